@@ -1,0 +1,1 @@
+"""cmas_follower."""

@@ -1,0 +1,25 @@
+from setuptools import find_packages, setup
+
+package_name = 'cmas_leader'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='cmas developers',
+    maintainer_email='cmas@example.org',
+    description='The leader: qLPV error model, Theorem 1 LMI synthesis, certified gain files, convex and Kanayama tracking laws, and the leader node.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'leader = cmas_leader.leader_node:main',
+            'synth = cmas_leader.synth_cli:main',
+        ],
+    },
+)

@@ -1,0 +1,26 @@
+from setuptools import find_packages, setup
+
+package_name = 'cmas_sim'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='cmas developers',
+    maintainer_email='cmas@example.org',
+    description='The kinematic simulator node, offline closed-loop simulation, MCAP recorder, scenarios, the cmas command line, replay and analysis.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'sim = cmas_sim.sim_node:main',
+            'recorder = cmas_sim.recorder_node:main',
+            'cmas = cmas_sim.cli:main',
+        ],
+    },
+)
