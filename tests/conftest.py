@@ -1,0 +1,90 @@
+"""Shared test fixtures: an isolated ROS context per test, on loopback, on a domain of its own.
+
+Modelled on rclpy's own ``test/test_executor.py``: one ``Context`` per test,
+``rclpy.init(context=ctx, domain_id=...)``, nodes created with ``context=ctx``, an executor on
+that context spun until a condition holds or a deadline passes, then torn down.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import time
+from pathlib import Path
+from typing import Callable
+
+import pytest
+
+# Before anything can import rclpy: DDS discovery stays on this machine, always.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.pop("ROS_STATIC_PEERS", None)
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+VENV = REPO_ROOT / ".venv"
+os.environ["AMENT_PREFIX_PATH"] = str(VENV)
+
+# Fast DDS maps a domain to UDP ports; ids 1..100 are valid. Each test draws an id from a
+# sequence offset by this process's pid, so concurrent pytest runs rarely share one, and the
+# tests of one run never do.
+_domain_ids = iter(
+    (offset + k) % 100 + 1 for offset in [random.Random(os.getpid()).randrange(100)] for k in range(10_000)
+)
+
+
+def next_domain_id() -> int:
+    """A ROS domain id that no earlier test of this session used (modulo 100)."""
+    return next(_domain_ids)
+
+
+@pytest.fixture
+def domain_id(monkeypatch) -> int:
+    """A fresh ROS_DOMAIN_ID, also exported for any subprocess the test starts."""
+    did = next_domain_id()
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(did))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return did
+
+
+@pytest.fixture
+def ros_context(domain_id):
+    """An initialised rclpy ``Context`` of this test alone; shut down and destroyed afterwards."""
+    rclpy = pytest.importorskip("rclpy")
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+        context.destroy()
+
+
+@pytest.fixture
+def executor(ros_context):
+    """A single-threaded executor on the test's context (shut down in teardown)."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    ex = SingleThreadedExecutor(context=ros_context)
+    try:
+        yield ex
+    finally:
+        for node in list(ex.get_nodes()):
+            ex.remove_node(node)
+            node.destroy_node()
+        ex.shutdown()
+
+
+def spin_until(executor, condition: Callable[[], bool], timeout: float = 10.0, step: float = 0.01) -> bool:
+    """Spin ``executor`` until ``condition()`` holds or ``timeout`` seconds pass; return whether it held."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        executor.spin_once(timeout_sec=step)
+    return condition()
+
+
+@pytest.fixture
+def spin():
+    """The ``spin_until`` helper, as a fixture for tests that prefer not to import conftest."""
+    return spin_until
