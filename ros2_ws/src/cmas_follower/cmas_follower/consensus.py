@@ -1,0 +1,224 @@
+"""The leader-follower consensus protocol of Section 5, eqs. (30)-(34) (ROS-free).
+
+Each follower i holds two consensus states, its heading phi_i and its speed v_i, and runs
+
+    phi_i' = sum_j a_ij (phi_j - phi_i) + m_i (phi_0 - phi_i)        (30)
+    v_i'   = sum_j a_ij (v_j - v_i)     + m_i (v_0 - v_i)
+
+using only what it hears: its in-neighbours' (phi_j, v_j) and, if m_i > 0, the leader's
+(phi_0, v_0). It drives with v = v_i and omega = phi_i', so the heading state is the robot's
+measured heading and the unicycle (eq. 4) integrates it. Stacked over the team this is
+x' = -(L + M) x + M 1 x_0 for x = phi or v, eqs. (33)-(34) (:func:`team_rates`).
+
+Headings are **unwrapped** (continuous, not reduced to [-pi, pi)): the protocol is linear in
+phi, so a 2*pi jump where a wrapped heading crosses +-pi would look like a full-turn
+disagreement and command a spin. On the paper's circle the leader's heading grows by 2*pi per
+lap and the followers' grow with it; at steady state they lag it by omega_r (L + M)^-1 1
+(errata, "Followers"). The caller unwraps odometry yaw before passing it in, and all agents
+must start on the same 2*pi branch (the paper's all start at pi/2).
+
+Positions are not controlled: followers keep their initial offsets up to the transient.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Hashable, Mapping
+
+import numpy as np
+
+__all__ = ['AgentState', 'FollowerCommand', 'FollowerConsensus', 'consensus_rate',
+           'team_rates']
+
+AgentId = Hashable
+
+
+def consensus_rate(own: float, neighbour_values: Mapping[AgentId, float],
+                   weights: Mapping[AgentId, float], leader_value: float | None = None,
+                   leader_weight: float = 0.0) -> float:
+    """Right-hand side of (30) for one follower and one state (heading or speed).
+
+    Parameters
+    ----------
+    own : the follower's value x_i.
+    neighbour_values : {j: x_j} for exactly the neighbours in ``weights``.
+    weights : {j: a_ij}, i hears j.
+    leader_value : x_0; required when ``leader_weight`` > 0, ignored otherwise.
+    leader_weight : m_i >= 0.
+
+    Returns
+    -------
+    sum_j a_ij (x_j - x_i) + m_i (x_0 - x_i)
+    """
+    missing = [j for j in weights if j not in neighbour_values]
+    if missing:
+        raise ValueError(f'neighbour_values: no value from neighbour(s) {missing}')
+    extra = [j for j in neighbour_values if j not in weights]
+    if extra:
+        raise ValueError(f'neighbour_values: {extra} are not neighbours (neighbours: '
+                         f'{list(weights)})')
+    rate = 0.0
+    for j, a_ij in weights.items():
+        rate += a_ij * (float(neighbour_values[j]) - own)
+    if leader_weight > 0:
+        if leader_value is None:
+            raise ValueError('leader_value: required when leader_weight > 0')
+        rate += leader_weight * (float(leader_value) - own)
+    if not math.isfinite(rate):
+        raise ValueError(f'consensus rate is not finite ({rate}); check the inputs')
+    return rate
+
+
+def team_rates(L, M, states, leader_state) -> np.ndarray:
+    """Global form (33)-(34): -(L + M) x + M 1 x_0.
+
+    ``L`` (N, N); ``M`` (N, N) diagonal or its diagonal (N,); ``states`` (N,) or (N, k) (e.g.
+    columns phi and v); ``leader_state`` a scalar or (k,).
+    """
+    L = np.asarray(L, dtype=float)
+    M = np.asarray(M, dtype=float)
+    M = np.diag(M) if M.ndim == 1 else M
+    x = np.asarray(states, dtype=float)
+    x0 = np.asarray(leader_state, dtype=float)
+    pinned = M @ np.ones(len(x))
+    leader_term = np.outer(pinned, x0) if x.ndim == 2 else pinned * x0
+    return -(L + M) @ x + leader_term
+
+
+@dataclass(frozen=True)
+class AgentState:
+    """What an agent publishes for the agents downstream: unwrapped heading (rad), speed (m/s)."""
+
+    heading: float
+    speed: float
+
+
+@dataclass(frozen=True)
+class FollowerCommand:
+    """One control step's output: drive with (v, omega); ``speed_rate`` is v_i' at this step.
+
+    ``v`` is v_i at the step's instant, which is also the speed the follower publishes with
+    its heading for that instant.
+    """
+
+    v: float
+    omega: float
+    speed_rate: float
+
+
+class FollowerConsensus:
+    """One follower's side of the protocol: holds v_i, turns neighbour states into commands.
+
+    Parameters
+    ----------
+    neighbour_weights : {j: a_ij} of the followers this one hears.
+    leader_weight : m_i >= 0 (> 0 if it hears the leader).
+    initial_speed : v_i(0), m/s.
+    integration : how v_i advances over a control step of length dt, the neighbours' and the
+        leader's values held:
+        ``'exact'`` (default) -- the exact solution of the linear ODE under that hold,
+        v_i <- v* + (v_i - v*) exp(-k dt), k = sum_j a_ij + m_i, v* its equilibrium; stable for
+        any dt and weights;
+        ``'euler'`` -- v_i <- v_i + dt v_i' (stable only for k dt < 2).
+    """
+
+    def __init__(self, neighbour_weights: Mapping[AgentId, float], leader_weight: float = 0.0,
+                 initial_speed: float = 0.0, integration: str = 'exact'):
+        self.neighbour_weights = dict(neighbour_weights)
+        for j, a_ij in self.neighbour_weights.items():
+            if isinstance(a_ij, bool) or not _finite(a_ij) or a_ij <= 0:
+                raise ValueError(f'neighbour_weights[{j!r}]: expected a positive weight, '
+                                 f'got {a_ij!r}')
+        if isinstance(leader_weight, bool) or not _finite(leader_weight) or leader_weight < 0:
+            raise ValueError(f'leader_weight: expected a weight >= 0, got {leader_weight!r}')
+        if not self.neighbour_weights and leader_weight == 0:
+            raise ValueError('a follower needs at least one neighbour or a leader weight')
+        if isinstance(initial_speed, bool) or not _finite(initial_speed):
+            raise ValueError(f'initial_speed: expected a finite number, got {initial_speed!r}')
+        if integration not in ('exact', 'euler'):
+            raise ValueError(f"integration: expected 'exact' or 'euler', got {integration!r}")
+        self.leader_weight = float(leader_weight)
+        self.integration = integration
+        self._speed = float(initial_speed)
+
+    @classmethod
+    def from_graph(cls, graph, agent: AgentId, initial_speed: float = 0.0,
+                   integration: str = 'exact') -> 'FollowerConsensus':
+        """The protocol of follower ``agent`` of a :class:`~cmas_follower.graph.CommunicationGraph`."""
+        return cls(graph.in_neighbours(agent), graph.leader_weight(agent), initial_speed,
+                   integration)
+
+    @property
+    def speed(self) -> float:
+        """The speed state v_i (after the last step: v_i at the next control instant)."""
+        return self._speed
+
+    @property
+    def hears_leader(self) -> bool:
+        return self.leader_weight > 0
+
+    def step(self, heading: float, neighbours: Mapping[AgentId, AgentState | tuple[float, float]],
+             leader: AgentState | tuple[float, float] | None, dt: float) -> FollowerCommand:
+        """One control step at instant t_k.
+
+        Parameters
+        ----------
+        heading : this robot's measured, unwrapped heading phi_i(t_k).
+        neighbours : {j: (heading_j, speed_j)} last heard from every in-neighbour.
+        leader : (heading_0, speed_0) last heard from the leader; None if this follower does
+            not hear it.
+        dt : s until the next control instant (> 0), for the speed update.
+
+        Returns
+        -------
+        FollowerCommand with v = v_i(t_k), omega = phi_i' (eq. 30); afterwards :attr:`speed`
+        holds v_i(t_{k+1}).
+        """
+        if isinstance(dt, bool) or not _finite(dt) or dt <= 0:
+            raise ValueError(f'dt: expected a positive step, got {dt!r}')
+        if not _finite(heading):
+            raise ValueError(f'heading: expected a finite number, got {heading!r}')
+        states = {j: _as_state(s, f'neighbours[{j!r}]') for j, s in neighbours.items()}
+        leader_state = _as_state(leader, 'leader') if leader is not None else None
+        if self.hears_leader and leader_state is None:
+            raise ValueError('leader: this follower hears the leader (leader_weight > 0) but got '
+                             'no leader state')
+        weights, m_i = self.neighbour_weights, self.leader_weight
+        leader_heading = leader_state.heading if leader_state else None
+        leader_speed = leader_state.speed if leader_state else None
+        omega = consensus_rate(float(heading), {j: s.heading for j, s in states.items()},
+                               weights, leader_heading, m_i)
+        v = self._speed
+        speed_rate = consensus_rate(v, {j: s.speed for j, s in states.items()}, weights,
+                                    leader_speed, m_i)
+        if self.integration == 'euler':
+            self._speed = v + dt * speed_rate
+        else:
+            gain = sum(weights.values()) + m_i
+            equilibrium = v + speed_rate / gain
+            self._speed = equilibrium + (v - equilibrium) * math.exp(-gain * dt)
+        return FollowerCommand(v=v, omega=omega, speed_rate=speed_rate)
+
+    def __repr__(self) -> str:
+        return (f'FollowerConsensus(neighbour_weights={self.neighbour_weights}, '
+                f'leader_weight={self.leader_weight}, speed={self._speed}, '
+                f'integration={self.integration!r})')
+
+
+def _finite(value) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value)
+
+
+def _as_state(value, where: str) -> AgentState:
+    if isinstance(value, AgentState):
+        state = value
+    else:
+        try:
+            heading, speed = value
+        except (TypeError, ValueError):
+            raise ValueError(f'{where}: expected (heading, speed), got {value!r}') from None
+        state = AgentState(heading, speed)
+    if not (_finite(state.heading) and _finite(state.speed)):
+        raise ValueError(f'{where}: expected finite heading and speed, got {value!r}')
+    return AgentState(float(state.heading), float(state.speed))
