@@ -1,0 +1,69 @@
+"""Actuator limits of a differential-drive robot (ROS-free).
+
+The controllers saturate what they send, and the simulator what it applies, with this one class.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ['ActuatorLimits']
+
+
+@dataclass(frozen=True)
+class ActuatorLimits:
+    """Symmetric bounds |v| <= v_max (m/s), |omega| <= omega_max (rad/s).
+
+    ``None`` or ``math.inf`` means no limit on that input; ``ActuatorLimits()`` limits nothing.
+    A TurtleBot3 Burger is ``ActuatorLimits(0.22, 2.84)``.
+    """
+
+    v_max: float | None = None
+    omega_max: float | None = None
+
+    def __post_init__(self):
+        for name in ('v_max', 'omega_max'):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
+                    or math.isnan(value) or value <= 0:
+                raise ValueError(f'{name}: expected a positive number, inf or None, '
+                                 f'got {value!r}')
+            object.__setattr__(self, name, float(value))
+
+    @property
+    def limited(self) -> bool:
+        """True when at least one input is bounded."""
+        return any(b is not None and math.isfinite(b) for b in (self.v_max, self.omega_max))
+
+    def saturate(self, v, omega):
+        """(v, omega) clipped to the bounds, each component independently (scalars or arrays).
+
+        Raises ``ValueError`` on non-finite input.
+        """
+        v_arr = np.asarray(v, dtype=float)
+        omega_arr = np.asarray(omega, dtype=float)
+        _require_finite(v=v_arr, omega=omega_arr)
+        v_out = _clip(v_arr, self.v_max)
+        omega_out = _clip(omega_arr, self.omega_max)
+        if v_out.ndim == 0 and omega_out.ndim == 0:
+            return float(v_out), float(omega_out)
+        return v_out, omega_out
+
+
+def _clip(value: np.ndarray, bound: float | None) -> np.ndarray:
+    return value if bound is None else np.clip(value, -bound, bound)
+
+
+def _require_finite(**arrays: np.ndarray) -> None:
+    for name, array in arrays.items():
+        bad = ~np.isfinite(array)
+        if np.any(bad):
+            if array.ndim == 0:
+                raise ValueError(f'{name}: non-finite value {float(array)!r}')
+            rows = np.unique(np.nonzero(bad)[0]).tolist()
+            raise ValueError(f'{name}: non-finite value for robot(s) {rows}')

@@ -1,0 +1,46 @@
+"""Building a leader controller by name: the one place that decides which gain files are accepted.
+
+Used by the leader node, the offline simulator's command line and the replay check, so they all
+refuse the same files for the same reasons.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+from .tracking import TrackingController
+
+CONTROLLERS = ("convex", "kanayama")
+
+
+def make_controller(kind: str, gains_file: str | None = None, allow_uncertified: bool = False,
+                    kanayama: Mapping[str, float] | None = None) -> tuple[TrackingController, list[str]]:
+    """The controller ``kind`` ("convex" or "kanayama") and a list of warnings for the log.
+
+    The convex controller's gain file is loaded and verified: a file that fails its integrity or
+    certificate checks is refused (``ValueError``); a file marked uncertified (the paper's Appendix
+    gains) is refused unless ``allow_uncertified``, and then accepted with a warning.
+    """
+    if kind == "kanayama":
+        from .kanayama import KanayamaController
+
+        return KanayamaController(**dict(kanayama or {})), []
+    if kind != "convex":
+        raise ValueError(f"controller: expected one of {', '.join(CONTROLLERS)}, got {kind!r}")
+    if not gains_file:
+        raise ValueError("gains_file: the convex controller needs a gain file")
+    from .convex_law import ConvexController
+    from .gainfile import load_gain_set, verify
+
+    gain_set = load_gain_set(gains_file)  # raises GainFileError (a ValueError) on a damaged file
+    warnings = []
+    if not gain_set.certified:
+        if not allow_uncertified:
+            raise ValueError(f"{gains_file}: the gains are marked uncertified (no certificate of stability); "
+                             "pass allow_uncertified to run them anyway")
+        warnings.append(f"{gains_file}: running UNCERTIFIED gains: nothing guarantees this closed loop is stable")
+    else:
+        report = verify(gains_file)
+        if not report.passed:
+            raise ValueError(f"{gains_file}: the certificate does not verify: {report.summary()}")
+    return ConvexController(gain_set), warnings

@@ -1,0 +1,90 @@
+"""The leader node: tracks the reference with the convex law (or Kanayama) on its own odometry.
+
+Namespace ``/leader`` (by convention); relative topics:
+``odom`` (in, nav_msgs/Odometry), ``cmd_vel`` (out, geometry_msgs/Twist), ``state`` (out,
+cmas_msgs/AgentState: what the followers hear), ``tracking_error`` (out, cmas_msgs/TrackingError).
+
+Parameters: ``controller`` (convex | kanayama), ``gains_file`` (a gain file, loaded and verified
+at start; a file that fails is refused), ``allow_uncertified`` (accept a file marked uncertified,
+such as the paper's Appendix gains, with a warning), ``kanayama.kx|ky|ktheta``, ``reference.*``
+(the trajectory, as in the scenario file), and those of :class:`AgentNode`.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from cmas_msgs.msg import TrackingError
+from rclpy.parameter import Parameter
+
+from .agent_node import AgentNode
+from .controllers import make_controller
+from .ros_shell import CountingPublisher, run_node, time_msg
+from .trajectories import reference_from_config
+
+
+def parameters_to_config(parameters: dict[str, Parameter]) -> dict:
+    """ROS parameters under a prefix (``reference.radius`` ...) back into a config mapping."""
+    config = {}
+    for name, parameter in parameters.items():
+        value = parameter.value
+        config[name] = list(value) if isinstance(value, (list, tuple)) or hasattr(value, "tolist") else value
+    if "waypoints" in config:  # ROS arrays are flat: [x0, y0, x1, y1, ...]
+        flat = config["waypoints"]
+        config["waypoints"] = [flat[k:k + 2] for k in range(0, len(flat), 2)]
+    return config
+
+
+class LeaderNode(AgentNode):
+    def __init__(self, **kwargs):
+        kwargs.setdefault("allow_undeclared_parameters", True)
+        kwargs.setdefault("automatically_declare_parameters_from_overrides", True)
+        super().__init__("controller", **kwargs)
+        kind = self.param("controller", "convex")
+        gains_file = self.param("gains_file", "")
+        allow_uncertified = bool(self.param("allow_uncertified", False))
+        kanayama = parameters_to_config(self.get_parameters_by_prefix("kanayama"))
+        reference = parameters_to_config(self.get_parameters_by_prefix("reference"))
+        if not reference:
+            raise ValueError("reference: no reference.* parameters given (e.g. reference.type: circle)")
+        self.trajectory = reference_from_config(reference)
+        self.controller, notes = make_controller(kind, gains_file or None, allow_uncertified, kanayama)
+        for note in notes:
+            self.get_logger().warn(note)
+        self.error_pub = CountingPublisher(self, TrackingError, "tracking_error")
+        self.publishers_counted.append(self.error_pub)
+        self.last_output = None
+        self.last_ref = None
+        self.get_logger().info(f"leader ready: {self.controller.name} controller, reference {self.trajectory!r}")
+
+    def decide(self, t, pose):
+        ref = self.trajectory.sample(t)
+        out = self.controller.command(pose, ref)
+        self.last_output, self.last_ref = out, ref
+        return out.v, out.omega, pose[2], out.v, "ok"
+
+    def after_publish(self, t: float) -> None:
+        out, ref = self.last_output, self.last_ref
+        if out is None:
+            return
+        self.last_output = None
+        msg = TrackingError()
+        msg.header.stamp = time_msg(t)
+        msg.header.frame_id = self.world_frame
+        msg.controller = self.controller.name
+        msg.e_x, msg.e_y, msg.e_s, msg.e_c = (float(e) for e in out.error)
+        msg.x_ref, msg.y_ref, msg.heading_ref, msg.v_ref, msg.omega_ref = ref.x, ref.y, ref.phi, ref.v, ref.omega
+        msg.zeta = [float(z) for z in out.zeta]
+        msg.zeta_clipped = bool(out.zeta_clipped)
+        msg.v_b, msg.omega_b = float(out.u_b[0]), float(out.u_b[1])
+        v_cmd, omega_cmd = self.limits.saturate(out.v, out.omega)
+        msg.v_cmd, msg.omega_cmd = float(v_cmd), float(omega_cmd)
+        self.error_pub.publish(msg)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(LeaderNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

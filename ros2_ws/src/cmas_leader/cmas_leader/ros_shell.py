@@ -1,0 +1,145 @@
+"""What every cmas node shares: QoS, message conversions, publication counts, a clean main.
+
+The nodes of all three packages (leader, followers, simulator, recorder) use this module, so
+QoS choices, the heading convention and the shutdown sequence are written down once.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import sys
+import tempfile
+import threading
+from pathlib import Path
+from typing import Callable
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+#: Every data topic of a run (odom, cmd_vel, state, tracking_error, /clock): reliable, volatile,
+#: keep-last 10. Reliable because a follower's consensus input and the recorded bag must not lose
+#: messages silently; a lost odometry or command is then a detected fault (stale data), not noise.
+#: Keep-last 10 holds a few control periods of backlog without unbounded memory.
+DATA_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+
+def yaw_from_quaternion(q) -> float:
+    """Heading (rad, in (-pi, pi]) of a planar orientation quaternion (x, y, z, w fields)."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def set_quaternion_from_yaw(q, yaw: float) -> None:
+    """Write the planar rotation by ``yaw`` into a geometry_msgs Quaternion."""
+    q.x, q.y, q.z, q.w = 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)
+
+
+class HeadingUnwrapper:
+    """Turns a sequence of wrapped headings into a continuous one (the consensus needs laps)."""
+
+    def __init__(self, initial: float | None = None):
+        self.value = initial
+
+    def __call__(self, wrapped: float) -> float:
+        if self.value is None:
+            self.value = wrapped
+        else:
+            self.value += math.remainder(wrapped - self.value, 2.0 * math.pi)
+        return self.value
+
+
+def stamp_seconds(stamp) -> float:
+    """A builtin_interfaces Time as float seconds."""
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+def time_msg(t: float):
+    """Float seconds as a builtin_interfaces Time (rounded to the nanosecond)."""
+    from builtin_interfaces.msg import Time
+
+    ns = int(round(t * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def write_json_atomic(path: str | Path, data) -> None:
+    """Write ``data`` as JSON to ``path`` through a temporary file and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(data, f, indent=2, sort_keys=True)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
+class CountingPublisher:
+    """A publisher that counts what it sent (the run checks the bag holds every message)."""
+
+    def __init__(self, node, msg_type, topic: str, qos=DATA_QOS):
+        self.publisher = node.create_publisher(msg_type, topic, qos)
+        self.count = 0
+
+    @property
+    def topic(self) -> str:
+        return self.publisher.topic_name
+
+    def publish(self, msg) -> None:
+        self.publisher.publish(msg)
+        self.count += 1
+
+
+def publication_counts(publishers) -> dict[str, int]:
+    return {p.topic: p.count for p in publishers}
+
+
+def run_node(make_node: Callable[..., object], argv: list[str] | None = None, use_events_executor: bool = True) -> int:
+    """The ``main`` of every cmas node: init, spin until SIGINT/SIGTERM or the node asks to stop,
+    then ``node.finish()`` (flush, write statistics), and a clean shutdown.
+
+    ``make_node(context=...)`` builds the node; a node may set ``node.done = True`` to stop the
+    process (the simulator does at the end of the mission) and ``node.exit_code``.
+    """
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    args = sys.argv if argv is None else argv
+    context = rclpy.context.Context()
+    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    node = None
+    executor = None
+    try:
+        node = make_node(context=context)
+        if use_events_executor:
+            from rclpy.experimental import EventsExecutor
+
+            executor = EventsExecutor(context=context)
+        else:
+            executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        while not stop.is_set() and not getattr(node, "done", False) and context.ok():
+            executor.spin_once(timeout_sec=0.05)
+        return int(getattr(node, "exit_code", 0))
+    except (ValueError, FileNotFoundError) as exc:  # configuration errors: one clear line
+        print(f"{getattr(node, 'get_fully_qualified_name', lambda: 'cmas node')()}: error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        if node is not None and hasattr(node, "finish"):
+            try:
+                node.finish()
+            except Exception as exc:  # a failing flush must not hide the run's own outcome
+                print(f"cmas node: error while finishing: {exc}", file=sys.stderr)
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)

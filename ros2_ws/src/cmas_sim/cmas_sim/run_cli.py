@@ -1,0 +1,293 @@
+"""``cmas run``: a scenario as ROS 2 nodes, one process per robot, recorded to MCAP.
+
+Everything is checked before anything is spawned (scenario, gain file, output folder). Then:
+recorder, simulator, leader and followers start as separate processes on one ROS domain; the
+runner waits until every node has discovered its peers, starts the simulated clock, shows
+progress, and stops everything in order (simulator, agents, recorder last, so the bag holds every
+message). A node that dies stops the run, naming it and quoting its log. Ctrl-C still leaves a
+finalized bag. The bag folder gets ``metrics.json``; a short summary is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from .scenario import Scenario, ScenarioError, load_scenario
+from .team import expected_graph, node_parameters
+
+DEFAULT_DOMAIN_ID = 64
+REPO_ROOT = Path(os.environ.get("CMAS_ROOT", Path(__file__).resolve().parents[4]))
+
+
+class RunError(RuntimeError):
+    """A run that cannot start or did not finish; the message says why."""
+
+
+@dataclass
+class Child:
+    name: str
+    process: subprocess.Popen
+    log: Path
+
+    def tail(self, lines: int = 12) -> str:
+        try:
+            text = self.log.read_text(errors="replace").rstrip().splitlines()
+        except OSError:
+            return "(no log)"
+        return "\n".join("    | " + line for line in text[-lines:])
+
+
+def parse_args(argv):
+    parser = argparse.ArgumentParser(prog="cmas run", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--scenario", default=str(REPO_ROOT / "scenarios" / "paper.yaml"), help="scenario YAML (default: scenarios/paper.yaml)")
+    parser.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    parser.add_argument("--out", help="bag folder to create (default: runs/<scenario>-<date>)")
+    parser.add_argument("--gains", help="gain file for the convex leader (default: the scenario's)")
+    parser.add_argument("--controller", choices=("convex", "kanayama"), help="override the scenario's leader controller")
+    parser.add_argument("--allow-uncertified", action="store_true", help="accept a gain file marked uncertified (the paper's Appendix gains)")
+    parser.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second; 0 = as fast as the nodes answer (default 1)")
+    parser.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", DEFAULT_DOMAIN_ID)),
+                        help=f"ROS_DOMAIN_ID of the run (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})")
+    parser.add_argument("--progress", choices=("auto", "on", "off"), default="auto", help="progress bar (auto: when stdout is a terminal)")
+    parser.add_argument("--startup-timeout", type=float, default=60.0, help="wall seconds allowed for discovery (default 60)")
+    return parser.parse_args(argv)
+
+
+# -- checks before anything is spawned --------------------------------------------------------
+def prepare(args) -> tuple[Scenario, Path, Path | None]:
+    """Validate everything; return (scenario, output folder, gain file or None)."""
+    scenario = load_scenario(args.scenario)
+    if args.duration is not None and not args.duration > 0:
+        raise ScenarioError(f"--duration: expected a positive number of seconds, got {args.duration:g}")
+    if not 0 <= args.domain_id <= 101:
+        raise ScenarioError(f"--domain-id: expected 0..101, got {args.domain_id}")
+    if args.speed < 0:
+        raise ScenarioError(f"--speed: expected >= 0, got {args.speed:g}")
+    controller = args.controller or scenario.leader.controller
+    gains = None
+    if controller == "convex":
+        gains = Path(args.gains).resolve() if args.gains else scenario.leader.gains
+        if args.gains and not gains.exists():
+            raise ScenarioError(f"--gains: no such gain file: {gains}")
+        if not gains.exists():
+            gains = synthesize_cached(scenario.leader.synthesis)
+        from cmas_leader.controllers import make_controller
+
+        try:
+            make_controller("convex", str(gains), args.allow_uncertified or scenario.leader.allow_uncertified)
+        except ValueError as exc:
+            raise ScenarioError(f"{gains}: {exc}") from None
+    out = Path(args.out) if args.out else REPO_ROOT / "runs" / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = out.resolve()
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ScenarioError(f"--out: {out} exists and is not an empty folder (choose a new one)")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise ScenarioError(f"--out: cannot write to {out}: {exc.strerror}") from None
+    return scenario, out, gains
+
+
+def synthesize_cached(config: Path | None) -> Path:
+    """The gain file synthesized from ``config``, cached under build/gains-cache by content."""
+    import hashlib
+
+    if config is None or not config.exists():
+        raise ScenarioError(f"leader.synthesis: no synthesis config to make the missing gain file from ({config})")
+    digest = hashlib.sha256(config.read_bytes()).hexdigest()[:16]
+    cached = REPO_ROOT / "build" / "gains-cache" / f"{config.stem}-{digest}.json"
+    if not cached.exists():
+        from cmas_leader.synth_cli import main as synth
+
+        print(f"run: synthesizing gains from {config} (cached in {cached})", file=sys.stderr)
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        if synth(["--config", str(config), "--out", str(cached)]) != 0:
+            raise ScenarioError(f"leader.synthesis: synthesis from {config} failed (see above)")
+    return cached
+
+
+# -- the processes ----------------------------------------------------------------------------
+def spawn(name: str, module: str, namespace: str, params_file: Path, logs: Path, env: dict) -> Child:
+    log = logs / f"{name}.log"
+    cmd = [sys.executable, "-m", module, "--ros-args", "-r", f"__ns:={namespace}", "--params-file", str(params_file)]
+    handle = open(log, "w")
+    process = subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                               start_new_session=True)
+    handle.close()
+    return Child(name, process, log)
+
+
+def stop(children: list[Child], grace: float = 10.0) -> None:
+    """SIGINT each child, wait up to ``grace`` s, then kill what is left."""
+    for child in children:
+        if child.process.poll() is None:
+            child.process.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + grace
+    for child in children:
+        try:
+            child.process.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            child.process.kill()
+            child.process.wait()
+
+
+# -- the run ----------------------------------------------------------------------------------
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        scenario, out, gains = prepare(args)
+    except (ScenarioError, RunError) as exc:
+        print(f"run: error: {exc}", file=sys.stderr)
+        return 1
+    try:
+        return execute(scenario, args, out, gains)
+    except RunError as exc:
+        print(f"run: error: {exc}", file=sys.stderr)
+        return 1
+
+
+def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.qos import qos_profile_sensor_data
+    from rosgraph_msgs.msg import Clock
+    from std_srvs.srv import Trigger
+
+    duration = args.duration or scenario.duration
+    logs = out / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    params_file = out / "params.yaml"
+    params_file.write_text(yaml.safe_dump(node_parameters(scenario, out, gains, args.duration, args.speed, args.controller, args.allow_uncertified), sort_keys=False))
+    env = {**os.environ, "ROS_DOMAIN_ID": str(args.domain_id),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
+           "PYTHONUNBUFFERED": "1"}
+    print(f"run: {scenario.name}: {len(scenario.robot_ids)} robots, {duration:g} s simulated, output {out}")
+    print(f"run: watch it with ROS_DOMAIN_ID={args.domain_id} "
+          f"ROS_AUTOMATIC_DISCOVERY_RANGE={env['ROS_AUTOMATIC_DISCOVERY_RANGE']} ros2 topic list")
+
+    recorder = spawn("recorder", "cmas_sim.recorder_node", "/", params_file, logs, env)
+    simulator = spawn("simulator", "cmas_sim.sim_node", "/", params_file, logs, env)
+    agents = [spawn(scenario.leader.id, "cmas_leader.leader_node", f"/{scenario.leader.id}", params_file, logs, env)]
+    agents += [spawn(f.id, "cmas_follower.follower_node", f"/{f.id}", params_file, logs, env) for f in scenario.followers]
+    children = [recorder, simulator, *agents]
+
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=args.domain_id)
+    node = Node("cmas_run", context=context)
+    progress = {"t": 0.0}
+    node.create_subscription(Clock, "/clock", lambda m: progress.__setitem__("t", m.clock.sec + 1e-9 * m.clock.nanosec),
+                             qos_profile_sensor_data)
+    start_client = node.create_client(Trigger, "/simulator/start")
+    outcome = "interrupted"
+    try:
+        wait_for_graph(node, context, expected_graph(scenario), children, args.startup_timeout, start_client)
+        future = start_client.call_async(Trigger.Request())
+        rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+        if not future.done() or not future.result().success:
+            raise RunError("the simulator did not accept the start request")
+        outcome = supervise(node, context, children, simulator, duration, progress, args.progress)
+    except KeyboardInterrupt:
+        print("\nrun: interrupted: stopping the nodes and finalizing the bag", file=sys.stderr)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        stop([simulator])
+        time.sleep(0.3)
+        stop(agents)
+        time.sleep(0.3)
+        stop([recorder], grace=30.0)
+
+    bag = out / "bag"
+    failed = [c for c in children if c.process.returncode not in (0, -signal.SIGINT)]
+    if outcome.startswith("died"):
+        print(f"run: error: {outcome}", file=sys.stderr)
+        return 1
+    if failed:
+        for c in failed:
+            print(f"run: error: {c.name} exited with code {c.process.returncode}:\n{c.tail()}", file=sys.stderr)
+        return 1
+    from .run_metrics import write_run_metrics
+
+    metrics = write_run_metrics(bag, out / "stats", scenario)
+    print_summary(metrics, bag)
+    return 0 if outcome == "complete" else 130
+
+
+def wait_for_graph(node, context, graph: dict[str, tuple[int, int]], children, timeout: float, start_client) -> None:
+    """Spin until every topic has its publishers and subscribers and the start service is up."""
+    import rclpy
+
+    deadline = time.monotonic() + timeout
+    while True:
+        check_alive(children)
+        missing = [f"{topic} (publishers {node.count_publishers(topic)}/{pubs}, subscribers {node.count_subscribers(topic)}/{subs})"
+                   for topic, (pubs, subs) in graph.items()
+                   if node.count_publishers(topic) < pubs or node.count_subscribers(topic) < subs]
+        if not missing and start_client.service_is_ready():
+            return
+        if time.monotonic() > deadline:
+            raise RunError(f"discovery incomplete after {timeout:g} s: " + "; ".join(missing or ["/simulator/start service"]))
+        rclpy.spin_once(node, timeout_sec=0.1)
+
+
+def check_alive(children) -> None:
+    for child in children:
+        rc = child.process.poll()
+        if rc is not None:
+            raise RunError(f"{child.name} died (exit code {rc}) before the run ended; its log ({child.log}):\n{child.tail()}")
+
+
+def supervise(node, context, children, simulator: Child, duration: float, progress: dict, mode: str) -> str:
+    """Spin until the simulator finishes; return "complete" or "died: ..."."""
+    import rclpy
+
+    show = mode == "on" or (mode == "auto" and sys.stdout.isatty())
+    bar = None
+    if show:
+        from tqdm import tqdm
+
+        bar = tqdm(total=round(duration, 2), unit="sim s", bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
+    try:
+        while True:
+            rclpy.spin_once(node, timeout_sec=0.1)
+            if bar is not None:
+                bar.update(round(min(progress["t"], duration) - bar.n, 2))
+            if simulator.process.poll() is not None:
+                if simulator.process.returncode == 0:
+                    return "complete"
+                return f"died: simulator exited with code {simulator.process.returncode}:\n{simulator.tail()}"
+            for child in children:
+                if child is not simulator and child.process.poll() is not None:
+                    return f"died: {child.name} exited with code {child.process.returncode} at t={progress['t']:.2f} s; its log ({child.log}):\n{child.tail()}"
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def print_summary(metrics: dict, bag: Path) -> None:
+    leader = metrics["leader"]
+    print(f"run: leader RMS error x {leader['rms_x']:.4f} m, y {leader['rms_y']:.4f} m "
+          f"(paper: 0.0145 m, 0.0261 m; second half {leader.get('rms_x_second_half', float('nan')):.4f} m, "
+          f"{leader.get('rms_y_second_half', float('nan')):.4f} m)")
+    for fid, f in metrics["followers"].items():
+        print(f"run: {fid}: final speed error {f['final_speed_error']:+.4f} m/s, heading error {f['final_heading_error']:+.4f} rad")
+    check = metrics.get("recording", {})
+    if check:
+        print(f"run: recorded {check.get('messages', 0)} messages; lost: {check.get('lost', {}) or 'none'}")
+    print(f"run: bag {bag}  (metrics: {bag / 'metrics.json'})")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,215 @@
+"""The simulator node: integrates every robot's unicycle and owns simulated time.
+
+Publishes ``/clock`` (rosgraph_msgs/Clock) and, per robot, ``/<robot>/odom`` (nav_msgs/Odometry:
+pose in the world frame, body twist, ``child_frame_id`` ``<robot>/base_link``); subscribes
+``/<robot>/cmd_vel`` (geometry_msgs/Twist). Any node that speaks these topics can replace it (a
+Gazebo model, a real robot's driver), like TurtleBot3's.
+
+Time: physics steps of 1/physics_rate s (RK4, command held); at every control step (a whole
+number of physics steps) it publishes /clock and every odometry. With ``lockstep`` on (default)
+it then waits, up to ``command_wait`` s of wall time, for one cmd_vel from every robot before
+integrating further, so each command acts from the instant of the odometry it answers, exactly as
+in the offline simulator; a robot that does not answer in time is logged, and its command goes
+stale. ``speed`` paces simulated time at K times wall time (1 = real time, 0 = as fast as the
+nodes answer). A robot whose last command is older than ``cmd_timeout`` s (simulated) is stopped:
+nobody drives on stale commands. Waits for a call of ``~/start`` (std_srvs/Trigger) unless
+``autostart`` is true, and stops itself after ``duration`` s.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
+
+from cmas_leader.actuators import ActuatorLimits
+from cmas_leader.ros_shell import DATA_QOS, CountingPublisher, publication_counts, run_node, \
+    set_quaternion_from_yaw, time_msg, write_json_atomic
+
+from .kinematics import rk4_step
+
+
+class SimulatorNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("simulator", **kwargs)
+        p = lambda name, default: self.declare_parameter(name, default).value  # noqa: E731
+        self.robots = list(p("robots", ["leader"]))
+        poses = list(p("initial_poses", [0.0, 0.0, 0.0]))
+        self.physics_rate = float(p("physics_rate", 200.0))
+        self.control_rate = float(p("control_rate", 50.0))
+        self.duration = float(p("duration", 10.0))
+        self.speed = float(p("speed", 1.0))
+        self.lockstep = bool(p("lockstep", True))
+        self.command_wait = float(p("command_wait", 2.0))
+        self.cmd_timeout = float(p("cmd_timeout", 0.25))
+        v_max, omega_max = float(p("v_max", 0.0)), float(p("omega_max", 0.0))
+        self.limits = ActuatorLimits(v_max if v_max > 0 else None, omega_max if omega_max > 0 else None)
+        self.position_std = float(p("noise_position_std", 0.0))
+        self.heading_std = float(p("noise_heading_std", 0.0))
+        self.rng = np.random.default_rng(int(p("noise_seed", 0)))
+        self.world_frame = p("world_frame", "world")
+        self.stats_file = p("stats_file", "")
+        autostart = bool(p("autostart", False))
+
+        if len(poses) != 3 * len(self.robots):
+            raise ValueError(f"initial_poses: expected {3 * len(self.robots)} numbers (x, y, heading per robot "
+                             f"of {self.robots}), got {len(poses)}")
+        ratio = self.physics_rate / self.control_rate
+        if self.physics_rate <= 0 or self.control_rate <= 0 or abs(ratio - round(ratio)) > 1e-9:
+            raise ValueError(f"physics_rate ({self.physics_rate}) must be a positive whole multiple of "
+                             f"control_rate ({self.control_rate})")
+        if self.duration <= 0:
+            raise ValueError(f"duration: expected a positive number of seconds, got {self.duration}")
+        self.dt = 1.0 / self.physics_rate
+        self.steps_per_control = int(round(ratio))
+        self.total_steps = int(round(self.duration * self.physics_rate))
+
+        n = len(self.robots)
+        self.poses = np.array(poses, dtype=float).reshape(n, 3)
+        self.commands = np.zeros((n, 2))  # as received (then saturated when applied)
+        self.applied = np.zeros((n, 2))
+        self.cmd_time = np.full(n, -math.inf)  # simulated time of each robot's last command
+        self.stale = np.zeros(n, dtype=bool)
+        self.commands_received = [0] * n
+        self.late_steps = [0] * n  # control steps a robot did not answer within command_wait
+        self.bad_commands = [0] * n
+        self.step = 0
+        self.awaiting: set[int] = set()
+        self.published_wall = 0.0
+        self.started = False
+        self.done = False
+        self.wall0 = 0.0
+
+        self.clock_pub = CountingPublisher(self, Clock, "/clock")
+        self.odom_pubs = [CountingPublisher(self, Odometry, f"/{r}/odom") for r in self.robots]
+        for i, r in enumerate(self.robots):
+            self.create_subscription(Twist, f"/{r}/cmd_vel", lambda msg, i=i: self._on_cmd(i, msg), DATA_QOS)
+        self.create_service(Trigger, "~/start", self._on_start)
+        period = 0.01 if self.speed <= 0 else min(max(1.0 / (self.physics_rate * self.speed), 0.001), 0.01)
+        self.create_timer(period, self.advance)
+        self.get_logger().info(f"simulating {n} robots, {self.duration:g} s at {self.physics_rate:g} Hz physics, "
+                               f"{self.control_rate:g} Hz odometry, speed {'max' if self.speed <= 0 else f'{self.speed:g}x'}, "
+                               f"lockstep {'on' if self.lockstep else 'off'}, limits {self.limits}")
+        if autostart:
+            self.start()
+
+    @property
+    def sim_time(self) -> float:
+        return self.step * self.dt
+
+    # -- control ------------------------------------------------------------------------------
+    def _on_start(self, request, response):
+        response.success = not self.started
+        response.message = "started" if response.success else "already running"
+        self.start()
+        return response
+
+    def start(self) -> None:
+        if self.started:
+            return
+        self.started = True
+        self.wall0 = time.monotonic()
+        self._publish_control_step()
+
+    def _on_cmd(self, i: int, msg: Twist) -> None:
+        v, omega = msg.linear.x, msg.angular.z
+        self.commands_received[i] += 1
+        if not (math.isfinite(v) and math.isfinite(omega)):
+            self.bad_commands[i] += 1
+            self.get_logger().error(f"{self.robots[i]}: non-finite cmd_vel ({v}, {omega}) ignored", throttle_duration_sec=1.0)
+            return
+        self.commands[i] = (v, omega)
+        self.cmd_time[i] = self.sim_time
+        self.awaiting.discard(i)
+        if not self.awaiting:
+            self.advance()
+
+    def advance(self) -> None:
+        """Integrate as far as the commands received and the pacing allow."""
+        while self.started and not self.done:
+            if self.awaiting:
+                if time.monotonic() - self.published_wall < self.command_wait:
+                    return
+                missing = sorted(self.awaiting)
+                for i in missing:
+                    self.late_steps[i] += 1
+                self.get_logger().warn(f"t={self.sim_time:.2f} s: no cmd_vel within {self.command_wait:g} s from "
+                                       f"{', '.join(self.robots[i] for i in missing)}; continuing",
+                                       throttle_duration_sec=5.0)
+                self.awaiting.clear()
+            if self.step >= self.total_steps:
+                self.done = True
+                self.get_logger().info(f"mission complete at t={self.sim_time:.2f} s")
+                return
+            if self.speed > 0 and (self.step + 1) * self.dt > self.speed * (time.monotonic() - self.wall0):
+                return
+            self._physics_step()
+            if self.step % self.steps_per_control == 0:
+                self._publish_control_step()
+
+    def _physics_step(self) -> None:
+        stale = self.sim_time - self.cmd_time > self.cmd_timeout
+        for i in np.flatnonzero(stale & ~self.stale):
+            if self.cmd_time[i] > -math.inf:
+                self.get_logger().warn(f"{self.robots[i]}: last cmd_vel {self.sim_time - self.cmd_time[i]:.2f} s old: stopping it")
+        for i in np.flatnonzero(~stale & self.stale):
+            self.get_logger().info(f"{self.robots[i]}: commands fresh again")
+        self.stale = stale
+        v, omega = self.limits.saturate(np.where(stale, 0.0, self.commands[:, 0]), np.where(stale, 0.0, self.commands[:, 1]))
+        self.applied = np.column_stack([v, omega])
+        self.poses = rk4_step(self.poses, v, omega, self.dt)
+        self.step += 1
+
+    def _publish_control_step(self) -> None:
+        t = self.sim_time
+        stamp = time_msg(t)
+        self.clock_pub.publish(Clock(clock=stamp))
+        noise = np.zeros_like(self.poses)
+        if self.position_std > 0 or self.heading_std > 0:
+            noise = self.rng.normal(size=self.poses.shape) * [self.position_std, self.position_std, self.heading_std]
+        for i, robot in enumerate(self.robots):
+            x, y, phi = self.poses[i] + noise[i]
+            odom = Odometry()
+            odom.header.stamp = stamp
+            odom.header.frame_id = self.world_frame
+            odom.child_frame_id = f"{robot}/base_link"
+            odom.pose.pose.position.x, odom.pose.pose.position.y = float(x), float(y)
+            set_quaternion_from_yaw(odom.pose.pose.orientation, float(phi))
+            odom.twist.twist.linear.x, odom.twist.twist.angular.z = (float(u) for u in self.applied[i])
+            self.odom_pubs[i].publish(odom)
+        if self.lockstep and self.step < self.total_steps:
+            self.awaiting = set(range(len(self.robots)))
+            self.published_wall = time.monotonic()
+
+    def finish(self) -> None:
+        publishers = [self.clock_pub, *self.odom_pubs]
+        from rclpy.duration import Duration
+
+        for p in publishers:
+            p.publisher.wait_for_all_acked(timeout=Duration(seconds=1.0))
+        if self.stats_file:
+            write_json_atomic(self.stats_file, {
+                "node": self.get_fully_qualified_name(),
+                "published": publication_counts(publishers),
+                "sim_time": self.sim_time,
+                "completed": self.done,
+                "commands_received": dict(zip(self.robots, self.commands_received)),
+                "late_steps": dict(zip(self.robots, self.late_steps)),
+                "bad_commands": dict(zip(self.robots, self.bad_commands)),
+                "final_poses": {r: self.poses[i].tolist() for i, r in enumerate(self.robots)},
+            })
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(SimulatorNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
