@@ -79,6 +79,9 @@ def prepare(args) -> tuple[Scenario, Path, Path | None]:
         if args.gains and not gains.exists():
             raise ScenarioError(f"--gains: no such gain file: {gains}")
         if not gains.exists():
+            if scenario.leader.synthesis is None:
+                raise ScenarioError(f"{scenario.path}: leader.gains: no such gain file: {gains} (and no leader.synthesis "
+                                    "config to make it from)")
             gains = synthesize_cached(scenario.leader.synthesis)
         from cmas_leader.controllers import make_controller
 

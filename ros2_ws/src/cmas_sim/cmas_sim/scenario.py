@@ -192,8 +192,6 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
     gains, synthesis = lf.path("gains"), lf.path("synthesis")
     if controller == "convex" and gains is None:
         lf.fail("gains", "the convex controller needs a gain file")
-    if controller == "convex" and not gains.exists() and (synthesis is None or not synthesis.exists()):
-        lf.fail("gains", f"no such gain file: {gains}" + ("" if synthesis is None else f" (nor synthesis config {synthesis})"))
     allow_uncertified = leader_data.get("allow_uncertified", False)
     if not isinstance(allow_uncertified, bool):
         lf.fail("allow_uncertified", f"expected true or false, got {allow_uncertified!r}")

@@ -1,0 +1,144 @@
+"""``cmas run``: refuses bad scenarios before spawning anything; records a whole run faithfully."""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from conftest import REPO_ROOT
+
+PAPER = REPO_ROOT / "scenarios" / "paper.yaml"
+CMAS = REPO_ROOT / "scripts" / "cmas"
+
+
+def write_scenario(tmp_path: Path, edit) -> Path:
+    data = copy.deepcopy(yaml.safe_load(PAPER.read_text()))
+    edit(data)
+    path = tmp_path / "scenario.yaml"
+    # keep the gain paths valid from the new location
+    for key in ("gains", "synthesis"):
+        if data["leader"].get(key):
+            data["leader"][key] = str((PAPER.parent / data["leader"][key]).resolve())
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def cmas(*args, env=None, timeout=600) -> subprocess.CompletedProcess:
+    return subprocess.run([str(CMAS), *map(str, args)], capture_output=True, text=True, timeout=timeout,
+                          env={**os.environ, **(env or {})})
+
+
+def _graph_unknown(d):
+    d["followers"][2]["neighbours"] = {"follower_9": 1.0}
+
+
+def _graph_unreachable(d):
+    d["followers"][4]["neighbours"] = {}
+    d["followers"][4]["leader_weight"] = 0.0
+
+
+def _missing_gains(d):
+    d["leader"]["gains"] = "/nonexistent/gains.json"
+    del d["leader"]["synthesis"]  # nothing to synthesize it from either
+
+
+BAD = {
+    "unknown robot in the graph": (_graph_unknown, [], "follower_9"),
+    "follower without a path from the leader": (_graph_unreachable, [], "follower_5"),
+    "missing gain file": (_missing_gains, [], "/nonexistent/gains.json"),
+    "non-positive duration": (lambda d: None, ["--duration", "0"], "--duration"),
+    "non-positive duration in the file": (lambda d: d.update(duration=-1), [], "duration"),
+    "typo in a key": (lambda d: d["leader"].update(controler="convex"), [], "controler"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD), ids=lambda c: c.replace(" ", "-"))
+def test_bad_scenario_stops_before_spawning(tmp_path, case):
+    edit, extra, named = BAD[case]
+    scenario = write_scenario(tmp_path, edit)
+    out = tmp_path / "run"
+    result = cmas("run", "--scenario", scenario, "--out", out, *extra)
+    assert result.returncode == 1, result.stdout + result.stderr
+    errors = [line for line in result.stderr.splitlines() if line.startswith("run: error:")]
+    assert len(errors) == 1 and named in errors[0], result.stderr
+    assert "Traceback" not in result.stderr
+    assert not (out / "logs").exists(), "nothing may be spawned"
+
+
+def test_unwritable_output_folder(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    result = cmas("run", "--scenario", PAPER, "--out", blocker / "run")
+    assert result.returncode == 1
+    assert "run: error: --out: cannot write to" in result.stderr, result.stderr
+
+
+def test_existing_output_folder_is_refused(tmp_path):
+    (tmp_path / "old.txt").write_text("keep me")
+    result = cmas("run", "--scenario", PAPER, "--out", tmp_path)
+    assert result.returncode == 1 and "exists and is not an empty folder" in result.stderr
+    assert (tmp_path / "old.txt").read_text() == "keep me"
+
+
+@pytest.mark.ros
+@pytest.mark.processes
+def test_run_as_processes_records_every_message(tmp_path, domain_id):
+    """A few simulated seconds as separate processes; the bag holds every message every node sent."""
+    out = tmp_path / "run"
+    result = cmas("run", "--scenario", PAPER, "--duration", 3, "--speed", 0, "--out", out, "--domain-id", domain_id,
+                  "--progress", "off", timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    bag = out / "bag"
+    metrics = json.loads((bag / "metrics.json").read_text())
+    for key in ("rms_x", "rms_y"):
+        assert metrics["leader"][key] > 0
+    assert set(metrics["followers"]) == {f"follower_{i}" for i in range(1, 6)}
+    for f in metrics["followers"].values():
+        assert {"final_speed_error", "final_heading_error"} <= set(f)
+
+    robots = ["leader"] + [f"follower_{i}" for i in range(1, 6)]
+    expected_types = {"/clock": "rosgraph_msgs/msg/Clock", "/leader/tracking_error": "cmas_msgs/msg/TrackingError"}
+    for r in robots:
+        expected_types |= {f"/{r}/odom": "nav_msgs/msg/Odometry", f"/{r}/cmd_vel": "geometry_msgs/msg/Twist",
+                           f"/{r}/state": "cmas_msgs/msg/AgentState"}
+    sent = {}
+    for stats in (out / "stats").glob("*.json"):
+        sent.update(json.loads(stats.read_text()).get("published", {}))
+    assert set(sent) == set(expected_types), f"publishers' counts: {sorted(sent)}"
+
+    # independent reader 1: rosbags
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    msg_dir = REPO_ROOT / "ros2_ws" / "src" / "cmas_msgs" / "msg"
+    for name in ("AgentState", "TrackingError"):
+        typestore.register(get_types_from_msg((msg_dir / f"{name}.msg").read_text(), f"cmas_msgs/msg/{name}"))
+    counts = {}
+    with AnyReader([bag], default_typestore=typestore) as reader:
+        assert {c.topic: c.msgtype for c in reader.connections} == expected_types
+        for connection, _, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+    assert counts == sent, "recorded counts must equal the counts the publishers sent"
+
+    # independent reader 2: mcap + mcap_ros2 decoder
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    (mcap_file,) = bag.glob("*.mcap")
+    mcap_counts = {}
+    with open(mcap_file, "rb") as f:
+        for schema, channel, _, decoded in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            assert schema.name == expected_types[channel.topic]
+            assert "offered_qos_profiles" in channel.metadata and channel.metadata.get("topic_type_hash", "").startswith("RIHS01_")
+            mcap_counts[channel.topic] = mcap_counts.get(channel.topic, 0) + 1
+    assert mcap_counts == sent
+    assert metrics["recording"]["lost"] == {}
