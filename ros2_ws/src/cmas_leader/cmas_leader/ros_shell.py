@@ -98,13 +98,16 @@ def publication_counts(publishers) -> dict[str, int]:
     return {p.topic: p.count for p in publishers}
 
 
-def run_node(make_node: Callable[..., object], argv: list[str] | None = None, use_events_executor: bool = True) -> int:
+def run_node(make_node: Callable[..., object], argv: list[str] | None = None) -> int:
     """The ``main`` of every cmas node: init, spin until SIGINT/SIGTERM or the node asks to stop,
     then ``node.finish()`` (flush, write statistics), and a clean shutdown.
 
     ``make_node(context=...)`` builds the node; a node may set ``node.done = True`` to stop the
-    process (the simulator does at the end of the mission) and ``node.exit_code``.
+    process (the simulator does at the end of the mission) and ``node.exit_code``. The executor is
+    rclpy's EventsExecutor (about 2.5x less CPU), or the SingleThreadedExecutor with
+    ``CMAS_EXECUTOR=single`` (the benchmark compares them).
     """
+    use_events_executor = os.environ.get("CMAS_EXECUTOR", "events") != "single"
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions

@@ -194,6 +194,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
                              qos_profile_sensor_data)
     start_client = node.create_client(Trigger, "/simulator/start")
     outcome = "interrupted"
+    wall_start = time.monotonic()
     try:
         wait_for_graph(node, context, expected_graph(scenario), children, args.startup_timeout, start_client)
         future = start_client.call_async(Trigger.Request())
@@ -211,6 +212,13 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         stop(agents)
         time.sleep(0.3)
         stop([recorder], grace=30.0)
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    wall = time.monotonic() - wall_start
+    runtime = {"wall_s": wall, "nodes_cpu_s": usage.ru_utime + usage.ru_stime, "speed": args.speed,
+               "executor": env.get("CMAS_EXECUTOR", "events"),
+               "nodes_cpu_percent_of_one_core": 100.0 * (usage.ru_utime + usage.ru_stime) / max(wall, 1e-9)}
 
     bag = out / "bag"
     failed = [c for c in children if c.process.returncode not in (0, -signal.SIGINT)]
@@ -223,7 +231,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         return 1
     from .run_metrics import write_run_metrics
 
-    metrics = write_run_metrics(bag, out / "stats", scenario)
+    metrics = write_run_metrics(bag, out / "stats", scenario, runtime)
     print_summary(metrics, bag)
     return 0 if outcome == "complete" else 130
 

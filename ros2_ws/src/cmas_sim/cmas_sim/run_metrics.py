@@ -136,24 +136,48 @@ def recording_check(bag: Bag, stats_dir: Path | None) -> dict:
     return {"messages": int(sum(recorded.values())), "recorded": recorded, "sent": sent, "lost": lost}
 
 
+def command_latency(bag: Bag, robots: list[str]) -> dict:
+    """Per robot: odometry-to-command latency (ms), p50/p99/max, from the publishers' send times.
+
+    Each ``cmd_vel`` is paired with the latest ``odom`` of its robot sent before it; both send
+    times come from this machine's one clock, so the figure is the agent's whole reaction time
+    (transport, executor, controller).
+    """
+    out = {}
+    for robot in robots:
+        odom = np.array([m.publish_time_ns for m in read_messages(bag, [f"/{robot}/odom"], decode=False)], dtype=np.int64)
+        cmds = np.array([m.publish_time_ns for m in read_messages(bag, [f"/{robot}/cmd_vel"], decode=False)], dtype=np.int64)
+        if not len(odom) or not len(cmds):
+            continue
+        idx = np.searchsorted(odom, cmds, side="right") - 1
+        ok = idx >= 0
+        lat = (cmds[ok] - odom[idx[ok]]) * 1e-6
+        out[robot] = {"p50_ms": float(np.percentile(lat, 50)), "p99_ms": float(np.percentile(lat, 99)),
+                      "max_ms": float(lat.max()), "samples": int(lat.size)}
+    return out
+
+
 def run_metrics(bag_path: Path, stats_dir: Path | None = None) -> dict:
     bag = open_bag(bag_path)
     team = read_team(bag)
     return {
         "leader": leader_metrics(team),
         "followers": follower_metrics(team),
+        "latency": command_latency(bag, list(team.agents)),
         "recording": recording_check(bag, stats_dir),
         "duration": float(team.tracking.t[-1] - team.tracking.t[0]),
     }
 
 
-def write_run_metrics(bag_path: Path, stats_dir: Path | None = None, scenario=None) -> dict:
+def write_run_metrics(bag_path: Path, stats_dir: Path | None = None, scenario=None, runtime: dict | None = None) -> dict:
     """Compute the run's metrics and write them to ``<bag>/metrics.json`` (atomically)."""
     from cmas_leader.ros_shell import write_json_atomic
 
     metrics = run_metrics(Path(bag_path), stats_dir)
     if scenario is not None:
         metrics["scenario"] = {"name": scenario.name, "file": str(scenario.path)}
+    if runtime is not None:
+        metrics["runtime"] = runtime
     write_json_atomic(Path(bag_path) / "metrics.json", metrics)
     return metrics
 
