@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from cmas_sim.kinematics import ActuatorLimits, rk4_step, unicycle_rhs
+from cmas_leader.actuators import ActuatorLimits
+from cmas_sim.kinematics import rk4_step, unicycle_rhs
 
 
 def exact_arc(pose, v, omega, t):

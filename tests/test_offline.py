@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
+from cmas_leader.actuators import ActuatorLimits
 from cmas_leader.kanayama import KanayamaController
 from cmas_leader.tracking import ControlOutput, tracking_error
 from cmas_leader.trajectories import Circle
-from cmas_sim.kinematics import ActuatorLimits
 from cmas_sim.offline import simulate_tracking
 
 PAPER_CIRCLE = Circle(center=(0.0, 0.0), radius=2.0, speed=0.2, direction=1, start_phase=0.0)

@@ -5,19 +5,20 @@ by 2*pi per lap on a circle, as the consensus protocol and the leader's referenc
 Everything is vectorised over robots: a pose array of shape (3,) or (N, 3) with v and omega
 scalars or arrays of shape (N,).
 
-Non-finite input is refused: :func:`rk4_step` and :meth:`ActuatorLimits.saturate` raise
-``ValueError`` naming the offending robots, so a broken controller cannot silently turn the
-simulated state into NaN. The simulator node decides what to do (log, stop the robot).
+Non-finite input is refused: :func:`rk4_step` raises ``ValueError`` naming the offending robots,
+so a broken controller cannot silently turn the simulated state into NaN. The simulator node
+decides what to do (log, stop the robot). Actuator limits live in ``cmas_leader.actuators``
+(``ActuatorLimits.saturate``, which refuses non-finite commands the same way), shared by the
+controllers and the simulator.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ['ActuatorLimits', 'rk4_step', 'unicycle_rhs']
+__all__ = ['rk4_step', 'unicycle_rhs']
 
 
 def unicycle_rhs(pose: np.ndarray, v, omega) -> np.ndarray:
@@ -78,52 +79,6 @@ def _rhs(pose: np.ndarray, v: np.ndarray, omega: np.ndarray) -> np.ndarray:
     out[..., 1] = v * np.sin(phi)
     out[..., 2] = omega
     return out
-
-
-@dataclass(frozen=True)
-class ActuatorLimits:
-    """Symmetric bounds |v| <= v_max (m/s), |omega| <= omega_max (rad/s).
-
-    ``None`` or ``math.inf`` means no limit on that input; ``ActuatorLimits()`` limits nothing.
-    A TurtleBot3 Burger is ``ActuatorLimits(0.22, 2.84)``.
-    """
-
-    v_max: float | None = None
-    omega_max: float | None = None
-
-    def __post_init__(self):
-        for name in ('v_max', 'omega_max'):
-            value = getattr(self, name)
-            if value is None:
-                continue
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
-                    or math.isnan(value) or value <= 0:
-                raise ValueError(f'{name}: expected a positive number, inf or None, '
-                                 f'got {value!r}')
-            object.__setattr__(self, name, float(value))
-
-    @property
-    def limited(self) -> bool:
-        """True when at least one input is bounded."""
-        return any(b is not None and math.isfinite(b) for b in (self.v_max, self.omega_max))
-
-    def saturate(self, v, omega):
-        """(v, omega) clipped to the bounds, each component independently (scalars or arrays).
-
-        Raises ``ValueError`` on non-finite input.
-        """
-        v_arr = np.asarray(v, dtype=float)
-        omega_arr = np.asarray(omega, dtype=float)
-        _require_finite(v=v_arr, omega=omega_arr)
-        v_out = _clip(v_arr, self.v_max)
-        omega_out = _clip(omega_arr, self.omega_max)
-        if v_out.ndim == 0 and omega_out.ndim == 0:
-            return float(v_out), float(omega_out)
-        return v_out, omega_out
-
-
-def _clip(value: np.ndarray, bound: float | None) -> np.ndarray:
-    return value if bound is None else np.clip(value, -bound, bound)
 
 
 def _require_finite(**arrays: np.ndarray) -> None:

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cmas_leader.actuators import ActuatorLimits
 from cmas_leader.tracking import TrackingController
-from cmas_sim.kinematics import ActuatorLimits, rk4_step
+from cmas_sim.kinematics import rk4_step
 
 __all__ = ['TrackingRun', 'simulate_tracking']
 
