@@ -1,11 +1,14 @@
 """Offline closed-loop simulator: sampling semantics, Kanayama on the paper scenario, limits."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from cmas_leader.actuators import ActuatorLimits
+from cmas_leader.convex_law import ConvexController
+from cmas_leader.gainfile import load_gains
 from cmas_leader.kanayama import KanayamaController
 from cmas_leader.tracking import ControlOutput, tracking_error
 from cmas_leader.trajectories import Circle
@@ -104,3 +107,26 @@ def test_bad_arguments_are_refused():
         simulate_tracking(Recording(), PAPER_CIRCLE, PAPER_START, 0.0)
     with pytest.raises(ValueError, match='pose0: expected three finite numbers'):
         simulate_tracking(Recording(), PAPER_CIRCLE, (1.0, 2.0), 1.0)
+
+
+# -- the convex law with the shipped gain files ------------------------------------------------
+
+GAINS = Path(__file__).resolve().parents[1] / 'gains'
+
+
+def convex(name):
+    return ConvexController(load_gains(GAINS / name))
+
+
+@pytest.mark.parametrize('limits', [None, BURGER], ids=['no limits', 'Burger limits'])
+def test_repaired_convex_gains_converge_from_the_paper_initial_condition(limits):
+    run = simulate_tracking(convex('repaired.json'), PAPER_CIRCLE, PAPER_START,
+                            duration=PAPER_CIRCLE.period, limits=limits)
+    distance = np.hypot(*run.world_error.T)
+    assert distance[0] == pytest.approx(2.0)
+    assert np.max(distance[run.t >= 20.0]) < 1e-5
+    assert distance[-1] < 1e-9
+    if limits is not None:
+        assert np.max(np.abs(run.command[:, 0])) <= limits.v_max
+        assert np.max(np.abs(run.command[:, 1])) <= limits.omega_max
+        assert np.max(np.abs(run.command_raw[:, 1])) > limits.omega_max  # limits were active
