@@ -30,17 +30,17 @@ def make_controller(kind: str, gains_file: str | None = None, allow_uncertified:
     if not gains_file:
         raise ValueError("gains_file: the convex controller needs a gain file")
     from .convex_law import ConvexController
-    from .gainfile import load_gain_set, verify
+    from .gainfile import load_gainfile, verify
 
-    gain_set = load_gain_set(gains_file)  # raises GainFileError (a ValueError) on a damaged file
+    gain_file = load_gainfile(gains_file)  # raises GainFileError (a ValueError) on a damaged file
     warnings = []
-    if not gain_set.certified:
+    if not gain_file.certified:
         if not allow_uncertified:
             raise ValueError(f"{gains_file}: the gains are marked uncertified (no certificate of stability); "
                              "pass allow_uncertified to run them anyway")
         warnings.append(f"{gains_file}: running UNCERTIFIED gains: nothing guarantees this closed loop is stable")
     else:
-        report = verify(gains_file)
+        report = verify(gain_file)
         if not report.passed:
-            raise ValueError(f"{gains_file}: the certificate does not verify: {report.summary()}")
-    return ConvexController(gain_set), warnings
+            raise ValueError(f"{gains_file}: the certificate does not verify:\n{report.render()}")
+    return ConvexController(gain_file.gain_set()), warnings
