@@ -163,6 +163,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     import rclpy
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.qos import qos_profile_sensor_data
     from rosgraph_msgs.msg import Clock
@@ -189,6 +190,8 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     context = rclpy.context.Context()
     rclpy.init(context=context, domain_id=args.domain_id)
     node = Node("cmas_run", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
     progress = {"t": 0.0}
     node.create_subscription(Clock, "/clock", lambda m: progress.__setitem__("t", m.clock.sec + 1e-9 * m.clock.nanosec),
                              qos_profile_sensor_data)
@@ -196,15 +199,16 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     outcome = "interrupted"
     wall_start = time.monotonic()
     try:
-        wait_for_graph(node, context, expected_graph(scenario), children, args.startup_timeout, start_client)
+        wait_for_graph(node, executor, expected_graph(scenario), children, args.startup_timeout, start_client)
         future = start_client.call_async(Trigger.Request())
-        rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+        executor.spin_until_future_complete(future, timeout_sec=10.0)
         if not future.done() or not future.result().success:
             raise RunError("the simulator did not accept the start request")
-        outcome = supervise(node, context, children, simulator, duration, progress, args.progress)
+        outcome = supervise(executor, children, simulator, duration, progress, args.progress)
     except KeyboardInterrupt:
         print("\nrun: interrupted: stopping the nodes and finalizing the bag", file=sys.stderr)
     finally:
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
         stop([simulator])
@@ -236,10 +240,8 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     return 0 if outcome == "complete" else 130
 
 
-def wait_for_graph(node, context, graph: dict[str, tuple[int, int]], children, timeout: float, start_client) -> None:
+def wait_for_graph(node, executor, graph: dict[str, tuple[int, int]], children, timeout: float, start_client) -> None:
     """Spin until every topic has its publishers and subscribers and the start service is up."""
-    import rclpy
-
     deadline = time.monotonic() + timeout
     while True:
         check_alive(children)
@@ -250,7 +252,7 @@ def wait_for_graph(node, context, graph: dict[str, tuple[int, int]], children, t
             return
         if time.monotonic() > deadline:
             raise RunError(f"discovery incomplete after {timeout:g} s: " + "; ".join(missing or ["/simulator/start service"]))
-        rclpy.spin_once(node, timeout_sec=0.1)
+        executor.spin_once(timeout_sec=0.1)
 
 
 def check_alive(children) -> None:
@@ -260,10 +262,8 @@ def check_alive(children) -> None:
             raise RunError(f"{child.name} died (exit code {rc}) before the run ended; its log ({child.log}):\n{child.tail()}")
 
 
-def supervise(node, context, children, simulator: Child, duration: float, progress: dict, mode: str) -> str:
+def supervise(executor, children, simulator: Child, duration: float, progress: dict, mode: str) -> str:
     """Spin until the simulator finishes; return "complete" or "died: ..."."""
-    import rclpy
-
     show = mode == "on" or (mode == "auto" and sys.stdout.isatty())
     bar = None
     if show:
@@ -272,7 +272,7 @@ def supervise(node, context, children, simulator: Child, duration: float, progre
         bar = tqdm(total=round(duration, 2), unit="sim s", bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
     try:
         while True:
-            rclpy.spin_once(node, timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.1)
             if bar is not None:
                 bar.update(round(min(progress["t"], duration) - bar.n, 2))
             if simulator.process.poll() is not None:
