@@ -76,3 +76,26 @@ def test_short_mission_converges(executor, ros_context, tmp_path, controller):
         start_gap = abs(received[0].consensus_speed - states[scenario.leader.id][0].consensus_speed)
         end_gap = abs(received[-1].consensus_speed - leader_speed)
         assert end_gap < max(0.5 * start_gap, 0.05), f"{f.id}: speed gap {start_gap:.3f} -> {end_gap:.3f} m/s"
+
+
+@pytest.mark.parametrize("scenario_file", ["paper.yaml", "paper-limited.yaml"])
+def test_ros_team_matches_the_offline_simulator(executor, ros_context, tmp_path, scenario_file):
+    """The distributed system adds no error of its own: leader RMS within 5 % of the offline run
+    (same controller, gains, reference, rates and limits)."""
+    from cmas_sim.metrics import tracking_summary
+    from cmas_sim.offline_cli import offline_leader_run, offline_summary
+    from cmas_sim.scenario import load_scenario
+
+    scenario = load_scenario(REPO_ROOT / "scenarios" / scenario_file)
+    duration = 8.0
+    states, errors, _ = run_inprocess(executor, ros_context, scenario, duration, tmp_path)
+    leader_states = {round(s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec, 6): s for s in states[scenario.leader.id]}
+    t = np.array([e.header.stamp.sec + 1e-9 * e.header.stamp.nanosec for e in errors])
+    pose = np.array([[leader_states[round(tk, 6)].x, leader_states[round(tk, 6)].y] for tk in t])
+    ref = np.array([[e.x_ref, e.y_ref] for e in errors])
+    cmd = np.array([[e.v_cmd, e.omega_cmd] for e in errors])
+    ros = tracking_summary(t, pose, ref, cmd)
+    offline = offline_summary(offline_leader_run(scenario, duration))
+    for key in ("rms_x", "rms_y"):
+        assert ros[key] == pytest.approx(offline[key], rel=0.05), f"{key}: ROS {ros[key]:.5f} vs offline {offline[key]:.5f}"
+    assert len(t) == int(round(duration * scenario.control_rate)) + 1
