@@ -42,7 +42,8 @@ from .synthesis import (
     Certified,
     TheoremOneParameters,
     VerificationReport,
-    _Fields,
+    bounded_subspace,
+    FieldReader,
     multiplier_closed_loops,
     negative_check,
     parameters_from_mapping,
@@ -221,7 +222,7 @@ def uncertified_gainfile_data(formulation: str, space: SchedulingSpace,
 # Load and validate
 # --------------------------------------------------------------------------------------------
 
-def _array(fields: _Fields, value: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
+def _array(fields: FieldReader, value: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
     """A nested list of numbers of exactly ``shape``."""
     def walk(v: Any, depth: int, where: str) -> Any:
         if depth == len(shape):
@@ -260,7 +261,7 @@ class GainFile:
                        self.certified, self.path)
 
 
-def _parameters(fields: _Fields, formulation: str, value: Any):
+def _parameters(fields: FieldReader, formulation: str, value: Any):
     if not isinstance(value, Mapping):
         raise fields.fail("parameters", f"expected a mapping, got {value!r}")
     return parameters_from_mapping(fields, formulation, value, where="parameters.")
@@ -268,7 +269,7 @@ def _parameters(fields: _Fields, formulation: str, value: Any):
 
 def parse_gainfile(data: Any, source: str = "<memory>") -> GainFile:
     """Validate parsed gain-file JSON (keys, types, shapes, bounds, hash)."""
-    fields = _Fields(source, GainFileError)
+    fields = FieldReader(source, GainFileError)
     if not isinstance(data, dict):
         raise fields.fail("<top level>", "expected a JSON object")
     fields.check_keys(data, KEYS)
@@ -311,10 +312,12 @@ def parse_gainfile(data: Any, source: str = "<memory>") -> GainFile:
         kind = "bounded" if formulation == "bounded" else "theorem1"
         shapes = CERTIFICATE_SHAPES[kind]
         fields.check_keys(data["certificate"], tuple(shapes), where="certificate.")
-        n_sub = 2 ** 3
+        sizes = {"l": space.n_vertices}
+        if kind == "bounded":
+            sizes["m"] = bounded_subspace(space)[0].n_vertices
         certificate = {
             k: _array(fields, data["certificate"][k], f"certificate.{k}",
-                      tuple({"l": space.n_vertices, "m": n_sub}.get(d, d) for d in shape))
+                      tuple(sizes.get(d, d) for d in shape))
             for k, shape in shapes.items()}
     if data["certified"] and certificate is None:
         raise fields.fail("certified", "true, but the file carries no certificate")

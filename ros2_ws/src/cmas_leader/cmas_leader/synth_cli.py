@@ -31,7 +31,10 @@ class _Parser(argparse.ArgumentParser):
 def _parser() -> argparse.ArgumentParser:
     from .synthesis import SOLVERS
 
-    p = _Parser(prog="cmas synth", description="Synthesize or verify the leader's gain files.")
+    p = _Parser(prog="cmas synth", description="Synthesize or verify the leader's gain files.",
+                epilog="exit codes: 0 done; 1 bad input (file, field, tampered gain file); "
+                       "2 no certificate (infeasible: nothing written, diagnosis printed; or a "
+                       "gain file that does not verify or carries no certificate)")
     what = p.add_mutually_exclusive_group(required=True)
     what.add_argument("--config", metavar="FILE", help="synthesis config (YAML)")
     what.add_argument("--verify", metavar="GAINS", help="re-check a gain file with numpy")
@@ -101,6 +104,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except _UsageError as exc:
         print(f"cmas synth: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except SystemExit as exc:  # --help
+        return int(exc.code or 0)
     except (ConfigError, GainFileError) as exc:
         print(f"cmas synth: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -122,7 +122,7 @@ PARAMETER_KEYS = {
 }
 
 
-class _Fields:
+class FieldReader:
     """Typed, named access to a config mapping: every failure names the file and the field."""
 
     def __init__(self, source: str, error: type[ValueError] = ConfigError):
@@ -177,7 +177,7 @@ class _Fields:
                          for k in keys])
 
 
-def parse_space(fields: _Fields, value: Any, name: str = "scheduling") -> SchedulingSpace:
+def parse_space(fields: FieldReader, value: Any, name: str = "scheduling") -> SchedulingSpace:
     """A ``{variable: [lower, upper]}`` mapping (in zeta order) as a SchedulingSpace."""
     if not isinstance(value, Mapping) or not value:
         raise fields.fail(name, "expected a mapping of scheduling variable -> [lower, upper] "
@@ -205,7 +205,7 @@ def parse_space(fields: _Fields, value: Any, name: str = "scheduling") -> Schedu
         raise fields.fail(name, str(exc)) from None
 
 
-def parameters_from_mapping(fields: _Fields, formulation: str, data: Mapping,
+def parameters_from_mapping(fields: FieldReader, formulation: str, data: Mapping,
                             where: str = "") -> TheoremOneParameters | BoundedParameters:
     """The formulation's given data from ``data`` (exactly the keys of PARAMETER_KEYS)."""
     fields.check_keys(data, PARAMETER_KEYS[formulation], where=where)
@@ -234,7 +234,7 @@ def parameters_from_mapping(fields: _Fields, formulation: str, data: Mapping,
 
 def config_from_mapping(data: Any, source: str = "<config>") -> SynthesisConfig:
     """Validate a parsed config (strict keys, shapes, ranges) into a SynthesisConfig."""
-    fields = _Fields(source)
+    fields = FieldReader(source)
     if not isinstance(data, Mapping):
         raise fields.fail("<top level>", "expected a mapping of keys to values")
     formulation = data.get("formulation")
