@@ -225,6 +225,8 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
                "nodes_cpu_percent_of_one_core": 100.0 * (usage.ru_utime + usage.ru_stime) / max(wall, 1e-9)}
 
     bag = out / "bag"
+    if bag.is_dir():
+        keep_run_description(bag, scenario, params_file, gains)
     failed = [c for c in children if c.process.returncode not in (0, -signal.SIGINT)]
     if outcome.startswith("died"):
         print(f"run: error: {outcome}", file=sys.stderr)
@@ -238,6 +240,19 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     metrics = write_run_metrics(bag, out / "stats", scenario, runtime)
     print_summary(metrics, bag)
     return 0 if outcome == "complete" else 130
+
+
+def keep_run_description(bag: Path, scenario: Scenario, params_file: Path, gains: Path | None) -> None:
+    """Copy what made the run into ``<bag>/run/`` (the nodes' parameters, the scenario, the gain
+    file), so replay and report need nothing but the bag folder."""
+    import shutil
+
+    folder = bag / "run"
+    folder.mkdir(exist_ok=True)
+    shutil.copyfile(params_file, folder / "params.yaml")
+    shutil.copyfile(scenario.path, folder / "scenario.yaml")
+    if gains is not None:
+        shutil.copyfile(gains, folder / "gains.json")
 
 
 def wait_for_graph(node, executor, graph: dict[str, tuple[int, int]], children, timeout: float, start_client) -> None:
