@@ -14,14 +14,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from benchdoc import REPO as ROOT, cpu_model, write_section  # noqa: E402
+
 SECTION = "## Distributed runtime"
 
 
@@ -35,16 +35,6 @@ def run_once(executor: str, duration: float, domain_id: int, folder: Path) -> di
     if result.returncode != 0:
         sys.exit(f"bench: {executor} run failed:\n{result.stdout}\n{result.stderr}")
     return json.loads((out / "bag" / "metrics.json").read_text())
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def table(results: dict[str, dict]) -> str:
@@ -88,15 +78,7 @@ def main() -> int:
                f"(one clock). CPU: user + system time of every node process over the run's wall time.\n\n{body}\n")
     print(section)
     if args.write:
-        path = ROOT / args.write
-        text = path.read_text() if path.exists() else "# Benchmarks\n"
-        if SECTION in text:
-            head, _, rest = text.partition(SECTION)
-            tail = rest[rest.find("\n## "):] if "\n## " in rest else ""
-            text = head + section + tail
-        else:
-            text = text.rstrip() + "\n\n" + section
-        path.write_text(text)
+        write_section(SECTION, section, ROOT / args.write)
     return 0
 
 

@@ -16,7 +16,6 @@ import argparse
 import datetime as dt
 import os
 import platform
-import re
 import statistics
 import sys
 import time
@@ -26,19 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-DOC = REPO / "docs" / "benchmarks.md"
+from benchdoc import REPO, cpu_model, write_section  # noqa: E402
+
 SECTION = "## Synthesis and control law"
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def time_synthesis(config, repeats: int):
@@ -67,17 +56,6 @@ def law_times(gains_path: Path, number: int = 20000):
     state = np.array([-0.05, 0.1, 0.05])
     best = lambda f: min(timeit.repeat(f, number=number, repeat=7)) / number * 1e6  # noqa: E731
     return best(lambda: ctrl.feedback(zeta, state)), best(lambda: ctrl.command(pose, ref))
-
-
-def write_section(text: str) -> None:
-    DOC.parent.mkdir(parents=True, exist_ok=True)
-    doc = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
-    if pattern.search(doc):
-        doc = pattern.sub(lambda _: text, doc)
-    else:
-        doc = doc.rstrip("\n") + "\n\n" + text
-    DOC.write_text(doc.rstrip("\n") + "\n")
 
 
 def main(argv=None) -> int:
@@ -153,7 +131,7 @@ def main(argv=None) -> int:
             f"{table}\n\n{ratio_line}\n"
             f"{law}\n\nTarget: one control-law evaluation under 20 µs (best of 7 x 20000 "
             f"calls; `command` includes `tracking_error` and building the `ControlOutput`).\n")
-        write_section(text)
+        write_section(SECTION, text)
         print(f"\nwrote the section to {DOC.relative_to(REPO)}", file=sys.stderr)
     return 0
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ['ActuatorLimits']
+__all__ = ['ActuatorLimits', 'require_finite']
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,7 @@ class ActuatorLimits:
         """
         v_arr = np.asarray(v, dtype=float)
         omega_arr = np.asarray(omega, dtype=float)
-        _require_finite(v=v_arr, omega=omega_arr)
+        require_finite(v=v_arr, omega=omega_arr)
         v_out = _clip(v_arr, self.v_max)
         omega_out = _clip(omega_arr, self.omega_max)
         if v_out.ndim == 0 and omega_out.ndim == 0:
@@ -59,7 +59,8 @@ def _clip(value: np.ndarray, bound: float | None) -> np.ndarray:
     return value if bound is None else np.clip(value, -bound, bound)
 
 
-def _require_finite(**arrays: np.ndarray) -> None:
+def require_finite(**arrays: np.ndarray) -> None:
+    """Raise ValueError naming the array (and the robots, for arrays) holding a non-finite value."""
     for name, array in arrays.items():
         bad = ~np.isfinite(array)
         if np.any(bad):

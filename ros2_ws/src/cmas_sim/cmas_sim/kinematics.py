@@ -18,6 +18,8 @@ import math
 
 import numpy as np
 
+from cmas_leader.actuators import require_finite
+
 __all__ = ['rk4_step', 'unicycle_rhs']
 
 
@@ -60,7 +62,7 @@ def rk4_step(pose: np.ndarray, v, omega, dt: float, steps: int = 1) -> np.ndarra
         raise ValueError(f'pose: expected shape (3,) or (N, 3), got {pose.shape}')
     v = np.broadcast_to(np.asarray(v, dtype=float), pose.shape[:-1])
     omega = np.broadcast_to(np.asarray(omega, dtype=float), pose.shape[:-1])
-    _require_finite(pose=pose, v=v, omega=omega)
+    require_finite(pose=pose, v=v, omega=omega)
     half, sixth = 0.5 * dt, dt / 6.0
     for _ in range(steps):
         k1 = _rhs(pose, v, omega)
@@ -79,13 +81,3 @@ def _rhs(pose: np.ndarray, v: np.ndarray, omega: np.ndarray) -> np.ndarray:
     out[..., 1] = v * np.sin(phi)
     out[..., 2] = omega
     return out
-
-
-def _require_finite(**arrays: np.ndarray) -> None:
-    for name, array in arrays.items():
-        bad = ~np.isfinite(array)
-        if np.any(bad):
-            if array.ndim == 0:
-                raise ValueError(f'{name}: non-finite value {float(array)!r}')
-            rows = np.unique(np.nonzero(bad)[0]).tolist()
-            raise ValueError(f'{name}: non-finite value for robot(s) {rows}')
