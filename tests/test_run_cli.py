@@ -142,3 +142,10 @@ def test_run_as_processes_records_every_message(tmp_path, domain_id):
             mcap_counts[channel.topic] = mcap_counts.get(channel.topic, 0) + 1
     assert mcap_counts == sent
     assert metrics["recording"]["lost"] == {}
+    # the distributed system adds no error of its own: metrics.json against the offline simulator
+    from cmas_sim.offline_cli import offline_leader_run, offline_summary
+    from cmas_sim.scenario import load_scenario
+
+    offline = offline_summary(offline_leader_run(load_scenario(PAPER), duration=3.0))
+    for key in ("rms_x", "rms_y"):
+        assert metrics["leader"][key] == pytest.approx(offline[key], rel=0.05), (key, metrics["leader"][key], offline[key])
