@@ -149,3 +149,38 @@ def test_run_as_processes_records_every_message(tmp_path, domain_id):
     offline = offline_summary(offline_leader_run(load_scenario(PAPER), duration=3.0))
     for key in ("rms_x", "rms_y"):
         assert metrics["leader"][key] == pytest.approx(offline[key], rel=0.05), (key, metrics["leader"][key], offline[key])
+
+
+@pytest.mark.ros
+@pytest.mark.processes
+def test_a_dead_node_stops_the_run_and_is_named(tmp_path, domain_id):
+    """Kill follower_3 mid-run: cmas run stops the others, names it, and the bag is still readable."""
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([str(CMAS), "run", "--scenario", str(PAPER), "--duration", "60", "--speed", "1",
+                             "--out", str(out), "--domain-id", str(domain_id), "--progress", "off"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        victim = None
+        while time.monotonic() < deadline and victim is None:
+            time.sleep(0.5)
+            stats = subprocess.run(["pgrep", "-f", f"__ns:=/follower_3 --params-file {out}"], capture_output=True, text=True)
+            clock_started = (out / "logs" / "simulator.log").exists() and "simulating" in (out / "logs" / "simulator.log").read_text()
+            if stats.stdout.strip() and clock_started:
+                time.sleep(3.0)  # let the mission run a little
+                victim = int(stats.stdout.split()[0])
+        assert victim, "follower_3 never started"
+        os.kill(victim, signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, stdout + stderr
+    assert "follower_3" in stderr and "exited with code -9" in stderr, stderr
+    from cmas_sim.bag_reader import open_bag, topic_counts
+
+    counts = topic_counts(open_bag(out / "bag"))
+    assert counts["/leader/odom"] > 0, "the bag was finalized and holds the run up to the failure"
