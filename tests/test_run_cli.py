@@ -184,3 +184,33 @@ def test_a_dead_node_stops_the_run_and_is_named(tmp_path, domain_id):
 
     counts = topic_counts(open_bag(out / "bag"))
     assert counts["/leader/odom"] > 0, "the bag was finalized and holds the run up to the failure"
+
+
+@pytest.mark.ros
+@pytest.mark.processes
+def test_ctrl_c_mid_run_leaves_a_finalized_bag(tmp_path, domain_id):
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([str(CMAS), "run", "--scenario", str(PAPER), "--duration", "60", "--speed", "1",
+                             "--out", str(out), "--domain-id", str(domain_id), "--progress", "off"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (out / "bag" / "bag_0.mcap").exists():
+            time.sleep(0.5)
+        time.sleep(4.0)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, stdout + stderr
+    assert "interrupted" in stderr
+    from cmas_sim.bag_reader import open_bag, topic_counts
+
+    bag = open_bag(out / "bag")  # refuses a truncated file: this one must be finalized
+    assert topic_counts(bag)["/clock"] > 10
+    metrics = json.loads((out / "bag" / "metrics.json").read_text())
+    assert metrics["recording"]["lost"] == {}
