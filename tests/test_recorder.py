@@ -209,6 +209,19 @@ def test_recorder_in_process_records_every_message_readable_by_rosbags_and_mcap(
     assert yaml.safe_load(records["rosbag2"]["serialized_metadata"]) == info
 
 
+@pytest.mark.ros
+def test_recorder_refuses_a_used_output_folder(ros_context, tmp_path):
+    from rclpy.parameter import Parameter
+
+    from cmas_sim.recorder_node import RecorderNode
+
+    (tmp_path / "bag").mkdir()
+    (tmp_path / "bag" / "old_0.mcap").write_bytes(b"an earlier run")
+    with pytest.raises(FileExistsError, match="not empty"):
+        RecorderNode(context=ros_context, parameter_overrides=[Parameter("output", value=str(tmp_path / "bag"))])
+    assert [p.name for p in (tmp_path / "bag").iterdir()] == ["old_0.mcap"]
+
+
 # -- (b) the recorder as a process, stopped by a signal ------------------------------------------
 
 

@@ -19,8 +19,9 @@ stats_file : string
     If set, on shutdown a JSON file ``{topic: messages recorded}`` is written there (atomically).
 
 Each topic is subscribed raw (the CDR bytes are written untouched) once a publisher for it is
-seen, with the QoS rosbag2 requests: reliable unless some publisher offers only best effort,
-transient-local if every publisher is (latched messages are then recorded too), KEEP_LAST 10000.
+seen, with the QoS rosbag2 requests for the publishers present then: reliable unless some
+publisher offers only best effort, transient-local if every publisher is (latched messages are
+then recorded too), KEEP_LAST 10000.
 The publishers' offered QoS and the type hash (``get_publishers_info_by_topic``) go into the
 channel metadata. ``log_time`` is the DDS receive timestamp and ``publish_time`` the source
 timestamp (system time, ns) from the message info; simulated time is in the recorded ``/clock``.
@@ -125,11 +126,15 @@ class RecorderNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__("recorder", **node_kwargs)
         list_param = ParameterDescriptor(dynamic_typing=True)
-        output = self.declare_parameter("output", "").value or time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
-        self.requested_topics = [self._absolute(t) for t in self._string_list("topics", [], list_param)]
-        self.exclude = {self._absolute(t) for t in self._string_list("exclude", DEFAULT_EXCLUDE, list_param)}
-        self.stats_file = self.declare_parameter("stats_file", "").value
-        self.writer = BagWriter(output)
+        try:
+            output = self.declare_parameter("output", "").value or time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+            self.requested_topics = [self._absolute(t) for t in self._string_list("topics", [], list_param)]
+            self.exclude = {self._absolute(t) for t in self._string_list("exclude", DEFAULT_EXCLUDE, list_param)}
+            self.stats_file = self.declare_parameter("stats_file", "").value
+            self.writer = BagWriter(output)
+        except (OSError, ValueError):  # a bad parameter or output folder: no half-built node left behind
+            super().destroy_node()
+            raise
         self._subscribed: dict[str, object] = {}
         self._skipped: set[str] = set()  # topics reported as unrecordable (logged once)
         self._closed = False
@@ -250,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
-    except (FileExistsError, ValueError) as exc:  # a bad output folder or parameter: one clear line
+    except (OSError, ValueError) as exc:  # a bad output folder or parameter: one clear line
         print(f"recorder: error: {exc}", file=sys.stderr)
         status = 2
     finally:
@@ -258,7 +263,11 @@ def main(argv: list[str] | None = None) -> int:
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, signal.SIG_IGN)
         if node is not None:
-            node.close()
+            try:
+                node.close()
+            except OSError as exc:  # e.g. an unwritable stats_file: the bag itself is already closed
+                print(f"recorder: error while finishing: {exc}", file=sys.stderr)
+                status = 1
         if executor is not None:
             executor.shutdown()
         if node is not None:
