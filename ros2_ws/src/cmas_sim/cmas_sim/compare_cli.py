@@ -130,6 +130,8 @@ def _lag_residual(metrics: dict) -> float | None:
 def _cell(value, digits: int) -> str:
     if value is None:
         return "never"
+    if value != 0 and abs(value) < 0.5 * 10.0 ** -digits:  # would print as 0.0000: show its size
+        return f"{value:.1e}"
     return f"{value:.{digits}f}"
 
 
@@ -251,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
 
     overlay = write_overlay(results, out, scenario.name)
     summary = {"scenario": str(scenario.path), "scenario_name": scenario.name, "duration": duration,
-               "paper": PAPER_RMS, "columns": [c[0] for c in COLUMNS], "runs": results,
+               "paper": PAPER_RMS, "columns": [c[0] for c in COLUMNS], "controllers": list(results), "runs": results,
                "overlay": overlay.name if overlay else None}
     write_json_atomic(out / "compare.json", summary)
     md = [f"# Controller comparison: {scenario.name}, {duration:g} s", "",
