@@ -151,35 +151,40 @@ def test_run_as_processes_records_every_message(tmp_path, domain_id):
         assert metrics["leader"][key] == pytest.approx(offline[key], rel=0.05), (key, metrics["leader"][key], offline[key])
 
 
+def start_long_run(tmp_path: Path, domain_id: int):
+    """Start a 60 s real-time run; return (process, run folder, stdout file) once its clock started."""
+    import time
+
+    out, log = tmp_path / "run", tmp_path / "stdout.txt"
+    with open(log, "w") as stdout_file:
+        proc = subprocess.Popen([str(CMAS), "run", "--scenario", str(PAPER), "--duration", "60", "--speed", "1",
+                                 "--out", str(out), "--domain-id", str(domain_id), "--progress", "off"],
+                                stdout=stdout_file, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and "run: started" not in log.read_text() and proc.poll() is None:
+        time.sleep(0.2)
+    assert "run: started" in log.read_text(), f"the run never started: {log.read_text()}"
+    time.sleep(3.0)  # let the mission run a little
+    return proc, out, log
+
+
 @pytest.mark.ros
 @pytest.mark.processes
 def test_a_dead_node_stops_the_run_and_is_named(tmp_path, domain_id):
     """Kill follower_3 mid-run: cmas run stops the others, names it, and the bag is still readable."""
     import signal
-    import time
 
-    out = tmp_path / "run"
-    proc = subprocess.Popen([str(CMAS), "run", "--scenario", str(PAPER), "--duration", "60", "--speed", "1",
-                             "--out", str(out), "--domain-id", str(domain_id), "--progress", "off"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc, out, log = start_long_run(tmp_path, domain_id)
     try:
-        deadline = time.monotonic() + 60
-        victim = None
-        while time.monotonic() < deadline and victim is None:
-            time.sleep(0.5)
-            stats = subprocess.run(["pgrep", "-f", f"__ns:=/follower_3 --params-file {out}"], capture_output=True, text=True)
-            clock_started = (out / "logs" / "simulator.log").exists() and "simulating" in (out / "logs" / "simulator.log").read_text()
-            if stats.stdout.strip() and clock_started:
-                time.sleep(3.0)  # let the mission run a little
-                victim = int(stats.stdout.split()[0])
-        assert victim, "follower_3 never started"
-        os.kill(victim, signal.SIGKILL)
-        stdout, stderr = proc.communicate(timeout=120)
+        found = subprocess.run(["pgrep", "-f", f"__ns:=/follower_3 --params-file {out}"], capture_output=True, text=True)
+        assert found.stdout.strip(), "follower_3 is not running"
+        os.kill(int(found.stdout.split()[0]), signal.SIGKILL)
+        _, stderr = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 1, stdout + stderr
-    assert "follower_3" in stderr and "exited with code -9" in stderr, stderr
+    assert proc.returncode == 1, log.read_text() + stderr
+    assert "follower_3 died (killed by signal SIGKILL)" in stderr, stderr
     from cmas_sim.bag_reader import open_bag, topic_counts
 
     counts = topic_counts(open_bag(out / "bag"))
@@ -190,23 +195,15 @@ def test_a_dead_node_stops_the_run_and_is_named(tmp_path, domain_id):
 @pytest.mark.processes
 def test_ctrl_c_mid_run_leaves_a_finalized_bag(tmp_path, domain_id):
     import signal
-    import time
 
-    out = tmp_path / "run"
-    proc = subprocess.Popen([str(CMAS), "run", "--scenario", str(PAPER), "--duration", "60", "--speed", "1",
-                             "--out", str(out), "--domain-id", str(domain_id), "--progress", "off"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc, out, log = start_long_run(tmp_path, domain_id)
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not (out / "bag" / "bag_0.mcap").exists():
-            time.sleep(0.5)
-        time.sleep(4.0)
         proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=120)
+        _, stderr = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 130, stdout + stderr
+    assert proc.returncode == 130, log.read_text() + stderr
     assert "interrupted" in stderr
     from cmas_sim.bag_reader import open_bag, topic_counts
 

@@ -204,6 +204,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         executor.spin_until_future_complete(future, timeout_sec=10.0)
         if not future.done() or not future.result().success:
             raise RunError("the simulator did not accept the start request")
+        print(f"run: started: all {len(children)} nodes discovered their peers in {time.monotonic() - wall_start:.1f} s", flush=True)
         outcome = supervise(executor, children, simulator, duration, progress, args.progress)
     except KeyboardInterrupt:
         print("\nrun: interrupted: stopping the nodes and finalizing the bag", file=sys.stderr)
@@ -233,11 +234,16 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         return 1
     if failed:
         for c in failed:
-            print(f"run: error: {c.name} exited with code {c.process.returncode}:\n{c.tail()}", file=sys.stderr)
+            print(f"run: error: {death_notice(c, 'while stopping')}", file=sys.stderr)
         return 1
+    from .bag_reader import BagError
     from .run_metrics import write_run_metrics
 
-    metrics = write_run_metrics(bag, out / "stats", scenario, runtime)
+    try:
+        metrics = write_run_metrics(bag, out / "stats", scenario, runtime)
+    except BagError as exc:
+        print(f"run: error: no metrics for this run: {exc}", file=sys.stderr)
+        return 1 if outcome == "complete" else 130
     print_summary(metrics, bag)
     return 0 if outcome == "complete" else 130
 
@@ -270,11 +276,18 @@ def wait_for_graph(node, executor, graph: dict[str, tuple[int, int]], children, 
         executor.spin_once(timeout_sec=0.1)
 
 
+def death_notice(child: Child, when: str) -> str:
+    """One message for a node that died: which, how, when, and the end of its log."""
+    rc = child.process.returncode
+    how = f"killed by signal {signal.Signals(-rc).name}" if rc is not None and rc < 0 else f"exit code {rc}"
+    return f"{child.name} died ({how}) {when}; the other nodes were stopped. Its log ({child.log}) ends:\n{child.tail()}"
+
+
 def check_alive(children) -> None:
     for child in children:
         rc = child.process.poll()
         if rc is not None:
-            raise RunError(f"{child.name} died (exit code {rc}) before the run ended; its log ({child.log}):\n{child.tail()}")
+            raise RunError(death_notice(child, "before the clock started"))
 
 
 def supervise(executor, children, simulator: Child, duration: float, progress: dict, mode: str) -> str:
@@ -293,10 +306,10 @@ def supervise(executor, children, simulator: Child, duration: float, progress: d
             if simulator.process.poll() is not None:
                 if simulator.process.returncode == 0:
                     return "complete"
-                return f"died: simulator exited with code {simulator.process.returncode}:\n{simulator.tail()}"
+                return "died: " + death_notice(simulator, f"at t={progress['t']:.2f} s")
             for child in children:
                 if child is not simulator and child.process.poll() is not None:
-                    return f"died: {child.name} exited with code {child.process.returncode} at t={progress['t']:.2f} s; its log ({child.log}):\n{child.tail()}"
+                    return "died: " + death_notice(child, f"at t={progress['t']:.2f} s")
     finally:
         if bar is not None:
             bar.close()
