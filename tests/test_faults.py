@@ -148,3 +148,34 @@ def test_simulator_stops_a_robot_without_fresh_commands(executor, ros_context):
     # driven for cmd_timeout (0.1 s) at 1 m/s, then stopped: x stays near 0.1 m, not 0.4 m
     assert 0.09 <= sim.poses[0, 0] <= 0.13, sim.poses
     assert sum(sim.late_steps) > 0, "the missing answers were counted"
+
+
+def test_simulator_refuses_to_start_before_its_topics_are_matched(executor, ros_context):
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+    from std_srvs.srv import Trigger
+
+    from cmas_sim.sim_node import SimulatorNode
+    from cmas_sim.team import as_parameter_overrides
+
+    sim = SimulatorNode(context=ros_context, parameter_overrides=as_parameter_overrides({
+        "robots": ["r1"], "initial_poses": [0.0, 0.0, 0.0], "duration": 0.1, "speed": 0.0}))
+    probe = Node("probe", context=ros_context)
+    for node in (sim, probe):
+        executor.add_node(node)
+    client = probe.create_client(Trigger, "/simulator/start")
+    assert spin_until(executor, client.service_is_ready, 10)
+
+    def ask():
+        future = client.call_async(Trigger.Request())
+        assert spin_until(executor, future.done, 10)
+        return future.result()
+
+    refused = ask()
+    assert not refused.success and "/r1/odom" in refused.message and "/r1/cmd_vel" in refused.message
+    assert not sim.started
+    probe.create_subscription(Odometry, "/r1/odom", lambda m: None, 10)
+    probe.create_publisher(Twist, "/r1/cmd_vel", 10)
+    assert spin_until(executor, lambda: not sim.not_ready(), 10)
+    assert ask().success and sim.started

@@ -20,6 +20,7 @@ setup(
         'console_scripts': [
             'sim = cmas_sim.sim_node:main',
             'recorder = cmas_sim.recorder_node:main',
+            'viz = cmas_sim.viz_node:main',
             'cmas = cmas_sim.cli:main',
         ],
     },

@@ -13,20 +13,34 @@ import signal
 import sys
 import tempfile
 import threading
+import time
 from pathlib import Path
 from typing import Callable
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-#: Every data topic of a run (odom, cmd_vel, state, tracking_error, /clock): reliable, volatile,
-#: keep-last 10. Reliable because a follower's consensus input and the recorded bag must not lose
-#: messages silently; a lost odometry or command is then a detected fault (stale data), not noise.
-#: Keep-last 10 holds a few control periods of backlog without unbounded memory.
+#: Subscriptions to the data topics of a run (odom, cmd_vel, state, tracking_error, /clock):
+#: reliable, volatile, keep-last 10. Reliable because a follower's consensus input and the
+#: recorded bag must not lose messages silently; a lost odometry or command is then a detected
+#: fault (stale data), not noise. Keep-last 10 holds a few control periods of backlog without
+#: unbounded memory. Volatile: an agent never receives old commands or states on joining late.
 DATA_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=10,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
+)
+
+#: Publishers of those topics: the same, but transient-local. Discovery matches each writer to
+#: each reader on its own schedule, so a recorder that the graph already shows may still be
+#: matching a writer when the clock starts; a transient-local writer hands such a late reader its
+#: last 10 messages (the bag stays complete), while volatile readers, the agents and the
+#: simulator, still get nothing old (nobody drives on stale commands).
+PUBLISHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
 
@@ -81,7 +95,7 @@ def write_json_atomic(path: str | Path, data) -> None:
 class CountingPublisher:
     """A publisher that counts what it sent (the run checks the bag holds every message)."""
 
-    def __init__(self, node, msg_type, topic: str, qos=DATA_QOS):
+    def __init__(self, node, msg_type, topic: str, qos=PUBLISHED_QOS):
         self.publisher = node.create_publisher(msg_type, topic, qos)
         self.count = 0
 
@@ -100,18 +114,22 @@ def publication_counts(publishers) -> dict[str, int]:
 
 def run_node(make_node: Callable[..., object], argv: list[str] | None = None) -> int:
     """The ``main`` of every cmas node: init, spin until SIGINT/SIGTERM or the node asks to stop,
-    then ``node.finish()`` (flush, write statistics), and a clean shutdown.
+    then drain and finish, and shut down cleanly.
 
-    ``make_node(context=...)`` builds the node; a node may set ``node.done = True`` to stop the
-    process (the simulator does at the end of the mission) and ``node.exit_code``. The executor is
-    rclpy's EventsExecutor (about 2.5x less CPU), or the SingleThreadedExecutor with
-    ``CMAS_EXECUTOR=single`` (the benchmark compares them).
+    ``make_node(context=...)`` builds the node. A node may set ``node.done = True`` to stop the
+    process (the simulator does at the end of the mission) and ``node.exit_code``; it may define
+    ``drain_seconds`` (keep taking what DDS already delivered for that long after the stop: the
+    recorder must not drop a message it has acknowledged) and ``finish()`` (flush, write
+    statistics), which no second signal can cut short. The executor is rclpy's EventsExecutor
+    (about 2.5x less CPU) or, with ``CMAS_EXECUTOR=single``, the SingleThreadedExecutor. Both are
+    spun with ``spin_once``: rclpy 7.1.6's ``EventsExecutor.spin()`` fires no timers, sees no
+    signals and keeps a core busy.
     """
-    use_events_executor = os.environ.get("CMAS_EXECUTOR", "events") != "single"
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
+    use_events_executor = os.environ.get("CMAS_EXECUTOR", "events") != "single"
     args = sys.argv if argv is None else argv
     context = rclpy.context.Context()
     rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
@@ -120,6 +138,7 @@ def run_node(make_node: Callable[..., object], argv: list[str] | None = None) ->
         signal.signal(sig, lambda *_: stop.set())
     node = None
     executor = None
+    status = 0
     try:
         node = make_node(context=context)
         if use_events_executor:
@@ -131,18 +150,26 @@ def run_node(make_node: Callable[..., object], argv: list[str] | None = None) ->
         executor.add_node(node)
         while not stop.is_set() and not getattr(node, "done", False) and context.ok():
             executor.spin_once(timeout_sec=0.05)
-        return int(getattr(node, "exit_code", 0))
-    except (ValueError, FileNotFoundError) as exc:  # configuration errors: one clear line
-        print(f"{getattr(node, 'get_fully_qualified_name', lambda: 'cmas node')()}: error: {exc}", file=sys.stderr)
-        return 1
+        drain_until = time.monotonic() + float(getattr(node, "drain_seconds", 0.0))
+        while time.monotonic() < drain_until and context.ok():
+            executor.spin_once(timeout_sec=0.02)
+        status = int(getattr(node, "exit_code", 0))
+    except (ValueError, OSError) as exc:  # configuration errors: one clear line
+        name = node.get_fully_qualified_name() if node is not None else getattr(make_node, "__name__", "cmas node")
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        status = 1
     finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
         if node is not None and hasattr(node, "finish"):
             try:
                 node.finish()
             except Exception as exc:  # a failing flush must not hide the run's own outcome
-                print(f"cmas node: error while finishing: {exc}", file=sys.stderr)
+                print(f"{node.get_fully_qualified_name()}: error while finishing: {exc}", file=sys.stderr)
+                status = status or 1
         if executor is not None:
             executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
+    return status

@@ -34,13 +34,10 @@ from __future__ import annotations
 
 import inspect
 import json
-import signal
 import sys
-import threading
 import time
 from pathlib import Path
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -53,7 +50,6 @@ from cmas_sim.msg_definitions import DefinitionNotFound, type_hash
 DISCOVERY_PERIOD_S = 0.5
 SUBSCRIPTION_DEPTH = 10_000
 DEFAULT_EXCLUDE = ["/parameter_events"]
-SPIN_TIMEOUT_S = 0.05
 
 
 def qos_to_dict(profile: QoSProfile) -> dict:
@@ -228,52 +224,28 @@ class RecorderNode(Node):
         total = sum(self.writer.counts.values())
         self.get_logger().info(f"bag {self.writer.folder} closed: {total} messages on {len(self._subscribed)} topics")
 
+    #: after the stop signal, keep taking what DDS already delivered (acknowledged messages
+    #: must reach the bag) for this many seconds
+    drain_seconds = 0.5
+
+    def finish(self) -> None:
+        self.close()
+
     def destroy_node(self) -> None:
         self.close()
         super().destroy_node()
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the recorder until SIGINT/SIGTERM or shutdown; ``argv`` like ``sys.argv`` (ROS args after ``--ros-args``).
+    """Run the recorder until SIGINT/SIGTERM; ``argv`` like ``sys.argv`` (ROS args after ``--ros-args``).
 
-    rclpy 7.1.6's ``EventsExecutor.spin()`` neither fires timers nor sees signals (and spins a
-    core), so the loop is ``spin_once`` with a short timeout, which returns to Python often enough
-    for the signal handlers to run.
+    After the signal it keeps taking, for ``drain_seconds``, what DDS already delivered, then
+    finalizes the bag (:meth:`RecorderNode.finish`). Exit 0, or 1 for a bad output folder or
+    parameter, or an unwritable ``stats_file`` (the bag itself is closed first).
     """
-    from rclpy.experimental import EventsExecutor
-    from rclpy.signals import SignalHandlerOptions
+    from cmas_leader.ros_shell import run_node
 
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    node = executor = None
-    status = 0
-    try:
-        rclpy.init(args=sys.argv if argv is None else argv, signal_handler_options=SignalHandlerOptions.NO)
-        node = RecorderNode()
-        executor = EventsExecutor()
-        executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
-    except (OSError, ValueError) as exc:  # a bad output folder or parameter: one clear line
-        print(f"recorder: error: {exc}", file=sys.stderr)
-        status = 2
-    finally:
-        # Finalizing must not be cut short by a second signal.
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, signal.SIG_IGN)
-        if node is not None:
-            try:
-                node.close()
-            except OSError as exc:  # e.g. an unwritable stats_file: the bag itself is already closed
-                print(f"recorder: error while finishing: {exc}", file=sys.stderr)
-                status = 1
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    return run_node(RecorderNode, argv)
 
 
 if __name__ == "__main__":

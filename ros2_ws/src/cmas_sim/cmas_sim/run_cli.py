@@ -57,6 +57,7 @@ def parse_args(argv):
     parser.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second; 0 = as fast as the nodes answer (default 1)")
     parser.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", DEFAULT_DOMAIN_ID)),
                         help=f"ROS_DOMAIN_ID of the run (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})")
+    parser.add_argument("--no-viz", action="store_true", help="do not start the viz node (/<robot>/path, /cmas/markers for RViz/Foxglove)")
     parser.add_argument("--progress", choices=("auto", "on", "off"), default="auto", help="progress bar (auto: when stdout is a terminal)")
     parser.add_argument("--startup-timeout", type=float, default=60.0, help="wall seconds allowed for discovery (default 60)")
     return parser.parse_args(argv)
@@ -186,6 +187,8 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     agents = [spawn(scenario.leader.id, "cmas_leader.leader_node", f"/{scenario.leader.id}", params_file, logs, env)]
     agents += [spawn(f.id, "cmas_follower.follower_node", f"/{f.id}", params_file, logs, env) for f in scenario.followers]
     children = [recorder, simulator, *agents]
+    if not args.no_viz:
+        children.append(spawn("viz", "cmas_sim.viz_node", "/", params_file, logs, env))
 
     context = rclpy.context.Context()
     rclpy.init(context=context, domain_id=args.domain_id)
@@ -200,10 +203,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     wall_start = time.monotonic()
     try:
         wait_for_graph(node, executor, expected_graph(scenario), children, args.startup_timeout, start_client)
-        future = start_client.call_async(Trigger.Request())
-        executor.spin_until_future_complete(future, timeout_sec=10.0)
-        if not future.done() or not future.result().success:
-            raise RunError("the simulator did not accept the start request")
+        start_simulation(executor, start_client, children, args.startup_timeout)
         print(f"run: started: all {len(children)} nodes discovered their peers in {time.monotonic() - wall_start:.1f} s", flush=True)
         outcome = supervise(executor, children, simulator, duration, progress, args.progress)
     except KeyboardInterrupt:
@@ -214,7 +214,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         rclpy.try_shutdown(context=context)
         stop([simulator])
         time.sleep(0.3)
-        stop(agents)
+        stop([c for c in children if c not in (simulator, recorder)])
         time.sleep(0.3)
         stop([recorder], grace=30.0)
     import resource
@@ -281,6 +281,24 @@ def death_notice(child: Child, when: str) -> str:
     rc = child.process.returncode
     how = f"killed by signal {signal.Signals(-rc).name}" if rc is not None and rc < 0 else f"exit code {rc}"
     return f"{child.name} died ({how}) {when}; the other nodes were stopped. Its log ({child.log}) ends:\n{child.tail()}"
+
+
+def start_simulation(executor, start_client, children, timeout: float) -> None:
+    """Ask the simulator to start until it agrees (it refuses while a writer-reader pair of its
+    topics is still matching)."""
+    from std_srvs.srv import Trigger
+
+    deadline = time.monotonic() + timeout
+    while True:
+        check_alive(children)
+        future = start_client.call_async(Trigger.Request())
+        executor.spin_until_future_complete(future, timeout_sec=10.0)
+        if future.done() and future.result().success:
+            return
+        answer = future.result().message if future.done() else "no answer"
+        if time.monotonic() > deadline:
+            raise RunError(f"the simulator did not start within {timeout:g} s: {answer}")
+        executor.spin_once(timeout_sec=0.1)
 
 
 def check_alive(children) -> None:

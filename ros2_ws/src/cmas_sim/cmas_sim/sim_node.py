@@ -56,6 +56,7 @@ class SimulatorNode(Node):
         self.rng = np.random.default_rng(int(p("noise_seed", 0)))
         self.world_frame = p("world_frame", "world")
         self.stats_file = p("stats_file", "")
+        self.min_odom_subscribers = int(p("min_odom_subscribers", 1))
         autostart = bool(p("autostart", False))
 
         if len(poses) != 3 * len(self.robots):
@@ -89,8 +90,8 @@ class SimulatorNode(Node):
 
         self.clock_pub = CountingPublisher(self, Clock, "/clock")
         self.odom_pubs = [CountingPublisher(self, Odometry, f"/{r}/odom") for r in self.robots]
-        for i, r in enumerate(self.robots):
-            self.create_subscription(Twist, f"/{r}/cmd_vel", lambda msg, i=i: self._on_cmd(i, msg), DATA_QOS)
+        self.cmd_subs = [self.create_subscription(Twist, f"/{r}/cmd_vel", lambda msg, i=i: self._on_cmd(i, msg), DATA_QOS)
+                         for i, r in enumerate(self.robots)]
         self.create_service(Trigger, "~/start", self._on_start)
         period = 0.01 if self.speed <= 0 else min(max(1.0 / (self.physics_rate * self.speed), 0.001), 0.01)
         self.create_timer(period, self.advance)
@@ -105,10 +106,23 @@ class SimulatorNode(Node):
         return self.step * self.dt
 
     # -- control ------------------------------------------------------------------------------
+    def not_ready(self) -> list[str]:
+        """What is not matched yet: an odometry without its ``min_odom_subscribers`` readers (the
+        agent, the recorder) or a cmd_vel without its writer. Discovery matches each writer-reader
+        pair on its own schedule; the graph showing a node is not enough."""
+        missing = [f"{p.topic} ({p.publisher.get_subscription_count()}/{self.min_odom_subscribers} readers)"
+                   for p in self.odom_pubs if p.publisher.get_subscription_count() < self.min_odom_subscribers]
+        missing += [f"{s.topic_name} (no writer)" for s in self.cmd_subs if s.get_publisher_count() < 1]
+        return missing
+
     def _on_start(self, request, response):
-        response.success = not self.started
-        response.message = "started" if response.success else "already running"
-        self.start()
+        """``~/start``: start the clock once every robot's odometry and command are matched."""
+        missing = [] if self.started else self.not_ready()
+        response.success = not self.started and not missing
+        response.message = ("started" if response.success else "already running" if self.started
+                            else "not matched yet: " + ", ".join(missing))
+        if response.success:
+            self.start()
         return response
 
     def start(self) -> None:

@@ -31,7 +31,8 @@ def node_parameters(scenario: Scenario, out: Path, gains: Path | None, duration:
             "command_wait": scenario.safety["command_wait"], "cmd_timeout": scenario.safety["cmd_timeout"],
             "noise_position_std": scenario.noise["position_std"], "noise_heading_std": scenario.noise["heading_std"],
             "noise_seed": int(scenario.noise["seed"]), "world_frame": scenario.world_frame,
-            "stats_file": str(stats / "simulator.json"), **limits,
+            "stats_file": str(stats / "simulator.json"), "min_odom_subscribers": 2,  # the agent and the recorder
+            **limits,
         },
         "/recorder": {"output": str(out / "bag"), "topics": topics_of(scenario), "stats_file": str(stats / "recorder.json"),
                       "use_sim_time": False},
@@ -54,6 +55,9 @@ def node_parameters(scenario: Scenario, out: Path, gains: Path | None, duration:
             "initial_speed": f.initial_speed, "neighbour_timeout": scenario.safety["neighbour_timeout"],
             "stats_file": str(stats / f"{f.id}.json"),
         }
+    from .viz_node import viz_parameters
+
+    params["/cmas_viz"] = {**viz_parameters(params), "use_sim_time": False}
     return {name: {"ros__parameters": values} for name, values in params.items()}
 
 
