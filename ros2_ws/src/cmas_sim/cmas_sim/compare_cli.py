@@ -35,6 +35,7 @@ from .run_cli import REPO_ROOT
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_RUN_FAILED = 0, 1, 2
 PAPER_RMS = {"rms_x": 0.0145, "rms_y": 0.0261}
+ERROR_FLOOR_M = 1e-6  # the overlay's log axis stops here (errors below it are drawn at it)
 
 #: controller name -> (extra ``cmas run`` arguments, description)
 CONTROLLERS: dict[str, tuple[list[str], str]] = {
@@ -190,7 +191,7 @@ def write_overlay(results: dict, out: Path, scenario_name: str) -> Path | None:
         path_ax.plot(err.pose[:, 0], err.pose[:, 1], color=color, linewidth=1.3, label=name)
         path_ax.plot(err.pose[0, 0], err.pose[0, 1], "o", color=color, markersize=5)
         norm = np.hypot(err.world[:, 0], err.world[:, 1])
-        err_ax.semilogy(err.t, np.maximum(norm, 1e-6), color=color, linewidth=1.2, label=name)
+        err_ax.semilogy(err.t, np.maximum(norm, ERROR_FLOOR_M), color=color, linewidth=1.2, label=name)
     path_ax.set_xlabel("x (m)")
     path_ax.set_ylabel("y (m)")
     path_ax.set_aspect("equal", adjustable="datalim")
@@ -202,7 +203,7 @@ def write_overlay(results: dict, out: Path, scenario_name: str) -> Path | None:
     err_ax.set_ylabel("position error ‖(x_r − x, y_r − y)‖ (m)")
     err_ax.grid(True, which="both", alpha=0.3)
     err_ax.legend(loc="upper right", fontsize="small")
-    err_ax.set_title("Leader position error")
+    err_ax.set_title(f"Leader position error (drawn down to {ERROR_FLOOR_M * 1e6:g} µm)")
     return save_figure(fig, out / "compare_overlay.png")
 
 

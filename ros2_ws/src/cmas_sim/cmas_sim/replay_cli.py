@@ -125,8 +125,11 @@ def replay(bag, topics: list[str], args, log=print) -> int:
     from .bag_reader import channel_qos, message_class, read_messages, topic_types
 
     types = topic_types(bag)
+    from rclpy.signals import SignalHandlerOptions
+
     context = rclpy.context.Context()
-    rclpy.init(context=context, domain_id=args.domain_id)
+    # rclpy's own SIGINT handler would swallow Ctrl-C (it shuts contexts down, the loop would go on)
+    rclpy.init(context=context, domain_id=args.domain_id, signal_handler_options=SignalHandlerOptions.NO)
     node = Node("cmas_replay", context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)

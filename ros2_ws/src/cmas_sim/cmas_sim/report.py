@@ -143,7 +143,7 @@ def fig_leader_states(team: TeamSeries, title: str = ""):
         ax.plot(tr.t, actual, color="tab:red", linewidth=1.2, label="leader" if "m)" in name else "command sent")
         ax.set_ylabel(name)
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right", fontsize="small")
+        ax.legend(loc="best", fontsize="small", framealpha=0.8)
     axes[-1, 0].set_xlabel("t (s, simulated)")
     axes[0, 0].set_title(title or f"Leader states and commands ({tr.controller} controller)")
     return fig
@@ -224,7 +224,7 @@ def fig_tracking_error(team: TeamSeries, title: str = ""):
     for ax in axes[:, 0]:
         ax.axhline(0.0, color="black", linewidth=0.6)
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right", fontsize="small")
+        ax.legend(loc="best", fontsize="small", framealpha=0.8)
     axes[0, 0].set_title(title or f"Leader tracking errors ({team.tracking.controller} controller)")
     return fig
 
