@@ -196,8 +196,10 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     progress = {"t": 0.0}
-    node.create_subscription(Clock, "/clock", lambda m: progress.__setitem__("t", m.clock.sec + 1e-9 * m.clock.nanosec),
-                             qos_profile_sensor_data)
+    show_progress = args.progress == "on" or (args.progress == "auto" and sys.stdout.isatty())
+    if show_progress:  # otherwise the runner stays off /clock: 50 wake-ups a second it does not need
+        node.create_subscription(Clock, "/clock", lambda m: progress.__setitem__("t", m.clock.sec + 1e-9 * m.clock.nanosec),
+                                 qos_profile_sensor_data)
     start_client = node.create_client(Trigger, "/simulator/start")
     outcome = "interrupted"
     wall_start = time.monotonic()
@@ -205,7 +207,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         wait_for_graph(node, executor, expected_graph(scenario), children, args.startup_timeout, start_client)
         start_simulation(executor, start_client, children, args.startup_timeout)
         print(f"run: started: all {len(children)} nodes discovered their peers in {time.monotonic() - wall_start:.1f} s", flush=True)
-        outcome = supervise(executor, children, simulator, duration, progress, args.progress)
+        outcome = supervise(executor, children, simulator, duration, progress, show_progress)
     except KeyboardInterrupt:
         print("\nrun: interrupted: stopping the nodes and finalizing the bag", file=sys.stderr)
     finally:
@@ -308,9 +310,9 @@ def check_alive(children) -> None:
             raise RunError(death_notice(child, "before the clock started"))
 
 
-def supervise(executor, children, simulator: Child, duration: float, progress: dict, mode: str) -> str:
+def supervise(executor, children, simulator: Child, duration: float, progress: dict, show: bool) -> str:
     """Spin until the simulator finishes; return "complete" or "died: ..."."""
-    show = mode == "on" or (mode == "auto" and sys.stdout.isatty())
+    started = time.monotonic()
     bar = None
     if show:
         from tqdm import tqdm
@@ -318,16 +320,16 @@ def supervise(executor, children, simulator: Child, duration: float, progress: d
         bar = tqdm(total=round(duration, 2), unit="sim s", bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
     try:
         while True:
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.1 if show else 0.25)
             if bar is not None:
                 bar.update(round(min(progress["t"], duration) - bar.n, 2))
             if simulator.process.poll() is not None:
                 if simulator.process.returncode == 0:
                     return "complete"
-                return "died: " + death_notice(simulator, f"at t={progress['t']:.2f} s")
+                return "died: " + death_notice(simulator, f"{time.monotonic() - started:.1f} s after the start")
             for child in children:
                 if child is not simulator and child.process.poll() is not None:
-                    return "died: " + death_notice(child, f"at t={progress['t']:.2f} s")
+                    return "died: " + death_notice(child, f"{time.monotonic() - started:.1f} s after the start")
     finally:
         if bar is not None:
             bar.close()

@@ -93,7 +93,10 @@ class SimulatorNode(Node):
         self.cmd_subs = [self.create_subscription(Twist, f"/{r}/cmd_vel", lambda msg, i=i: self._on_cmd(i, msg), DATA_QOS)
                          for i, r in enumerate(self.robots)]
         self.create_service(Trigger, "~/start", self._on_start)
-        period = 0.01 if self.speed <= 0 else min(max(1.0 / (self.physics_rate * self.speed), 0.001), 0.01)
+        # Wake twice per control period of wall time: advance() integrates every physics step that
+        # is due at once, so waking at the physics rate would only cost CPU. With speed 0 the
+        # commands drive the loop and the timer only watches for late answers.
+        period = 0.01 if self.speed <= 0 else min(max(0.5 / (self.control_rate * self.speed), 0.001), 0.01)
         self.create_timer(period, self.advance)
         self.get_logger().info(f"simulating {n} robots, {self.duration:g} s at {self.physics_rate:g} Hz physics, "
                                f"{self.control_rate:g} Hz odometry, speed {'max' if self.speed <= 0 else f'{self.speed:g}x'}, "
