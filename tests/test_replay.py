@@ -59,7 +59,7 @@ class _Recorder:
 @pytest.mark.processes
 def test_replay_republishes_every_message_in_order_with_the_recorded_qos(run_folder, ros_context, executor, domain_id):
     from rclpy.node import Node
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     from cmas_sim.bag_reader import message_class
 
@@ -72,6 +72,9 @@ def test_replay_republishes_every_message_in_order_with_the_recorded_qos(run_fol
         summary = make_reader(stream).get_summary()
     types = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
     assert "/clock" in types and len(types) == 20
+    import yaml
+
+    recorded_qos = {c.topic: yaml.safe_load(c.metadata["offered_qos_profiles"])[0] for c in summary.channels.values()}
 
     node = Node("replay_counter", context=ros_context)
     executor.add_node(node)
@@ -83,8 +86,10 @@ def test_replay_republishes_every_message_in_order_with_the_recorded_qos(run_fol
                                "--wait-for-subscribers", "30"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert spin_until(executor, lambda: node.count_publishers("/leader/odom") > 0, 30), "the player never appeared"
-        offered = node.get_publishers_info_by_topic("/leader/odom")[0].qos_profile
-        assert offered.reliability == ReliabilityPolicy.RELIABLE and offered.durability == DurabilityPolicy.VOLATILE
+        for topic in ("/leader/odom", "/clock", "/follower_3/state"):
+            offered = node.get_publishers_info_by_topic(topic)[0].qos_profile
+            assert offered.reliability.name.lower() == recorded_qos[topic]["reliability"], topic
+            assert offered.durability.name.lower() == recorded_qos[topic]["durability"], topic
         spin_until(executor, lambda: player.poll() is not None and len(received) >= len(expected), 120)
     finally:
         if player.poll() is None:
