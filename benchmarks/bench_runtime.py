@@ -30,7 +30,7 @@ def run_once(executor: str, duration: float, domain_id: int, folder: Path) -> di
     env = {**os.environ, "CMAS_EXECUTOR": executor, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     cmd = [str(ROOT / "scripts" / "cmas"), "run", "--scenario", str(ROOT / "scenarios" / "paper.yaml"),
            "--duration", str(duration), "--speed", "1", "--out", str(out), "--domain-id", str(domain_id),
-           "--progress", "off"]
+           "--progress", "off", "--no-viz"]
     result = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if result.returncode != 0:
         sys.exit(f"bench: {executor} run failed:\n{result.stdout}\n{result.stderr}")
@@ -48,10 +48,13 @@ def table(results: dict[str, dict]) -> str:
             cells += [f"{lat['p50_ms']:.2f}", f"{lat['p99_ms']:.2f}"]
         lines.append(f"| {r} | " + " | ".join(cells) + " |")
     worst = {e: max(m["latency"][r]["p99_ms"] for r in robots) for e, m in results.items()}
-    cpu = {e: m["runtime"]["nodes_cpu_percent_of_one_core"] for e, m in results.items()}
-    lines += ["", "| executor | worst p99 [ms] | CPU of all nodes [% of one core] | lost messages |", "|---|---|---|---|"]
+    cpu = {e: m["runtime"]["mission_cpu_percent_of_one_core"] for e, m in results.items()}
+    cpu_all = {e: m["runtime"]["nodes_cpu_percent_of_one_core"] for e, m in results.items()}
+    lines += ["", "| executor | worst p99 [ms] | CPU of all nodes during the mission [% of one core] | same, whole run with start-up [%] | lost messages |",
+              "|---|---|---|---|---|"]
     for e, m in results.items():
-        lines.append(f"| {e} | {worst[e]:.2f} | {cpu[e]:.1f} | {sum(m['recording']['lost'].values()) if m['recording']['lost'] else 0} |")
+        lost = sum(m["recording"]["lost"].values()) if m["recording"]["lost"] else 0
+        lines.append(f"| {e} | {worst[e]:.2f} | {cpu[e]:.1f} | {cpu_all[e]:.1f} | {lost} |")
     if "single" in results and "events" in results:
         lines += ["", f"events / single: CPU **{cpu['events'] / cpu['single']:.2f}x**, worst p99 "
                       f"**{worst['events'] / worst['single']:.2f}x** (targets: p99 under 5 ms, CPU under 50 % of one core)."]
@@ -71,11 +74,12 @@ def main() -> int:
     body = table(results)
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     section = (f"{SECTION}\n\nMeasured {stamp} on {os.cpu_count()} cores ({cpu_model()}), shared with other work; "
-               f"the paper mission (1 simulator, 1 leader, 5 followers, 1 recorder: 8 processes), real time, "
+               f"the paper mission (1 simulator, 1 leader, 5 followers, 1 recorder: 8 processes; the optional viz node off), real time, "
                f"control and odometry at 50 Hz, {args.duration:g} s per executor. Command:\n\n```\n"
                f".venv/bin/python benchmarks/bench_runtime.py --duration {args.duration:g}\n```\n\n"
                f"Latency: each robot's cmd_vel send time minus the send time of the odometry it answers "
-               f"(one clock). CPU: user + system time of every node process over the run's wall time.\n\n{body}\n")
+               f"(one clock). CPU: user + system time of every node process (from /proc) between the clock's start and the "
+               f"simulator's end, over that wall time; the whole-run figure adds imports, discovery and shutdown.\n\n{body}\n")
     print(section)
     if args.write:
         write_section(SECTION, section, ROOT / args.write)

@@ -203,11 +203,14 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     start_client = node.create_client(Trigger, "/simulator/start")
     outcome = "interrupted"
     wall_start = time.monotonic()
+    mission = {}  # CPU seconds of every node and wall time, at the start and at the end of the mission
     try:
         wait_for_graph(node, executor, expected_graph(scenario), children, args.startup_timeout, start_client)
         start_simulation(executor, start_client, children, args.startup_timeout)
         print(f"run: started: all {len(children)} nodes discovered their peers in {time.monotonic() - wall_start:.1f} s", flush=True)
+        mission["start"] = (time.monotonic(), nodes_cpu_seconds(children))
         outcome = supervise(executor, children, simulator, duration, progress, show_progress)
+        mission["end"] = (time.monotonic(), nodes_cpu_seconds(children))
     except KeyboardInterrupt:
         print("\nrun: interrupted: stopping the nodes and finalizing the bag", file=sys.stderr)
     finally:
@@ -226,6 +229,10 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     runtime = {"wall_s": wall, "nodes_cpu_s": usage.ru_utime + usage.ru_stime, "speed": args.speed,
                "executor": env.get("CMAS_EXECUTOR", "events"),
                "nodes_cpu_percent_of_one_core": 100.0 * (usage.ru_utime + usage.ru_stime) / max(wall, 1e-9)}
+    if "end" in mission:  # the mission alone: no imports, no discovery, no shutdown
+        (t0, cpu0), (t1, cpu1) = mission["start"], mission["end"]
+        runtime["mission_wall_s"] = t1 - t0
+        runtime["mission_cpu_percent_of_one_core"] = 100.0 * (cpu1 - cpu0) / max(t1 - t0, 1e-9)
 
     bag = out / "bag"
     if bag.is_dir():
@@ -301,6 +308,19 @@ def start_simulation(executor, start_client, children, timeout: float) -> None:
         if time.monotonic() > deadline:
             raise RunError(f"the simulator did not start within {timeout:g} s: {answer}")
         executor.spin_once(timeout_sec=0.1)
+
+
+def nodes_cpu_seconds(children) -> float:
+    """User + system CPU seconds used so far by the children still running (Linux /proc)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for child in children:
+        try:
+            fields = Path(f"/proc/{child.process.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+    return total
 
 
 def check_alive(children) -> None:
