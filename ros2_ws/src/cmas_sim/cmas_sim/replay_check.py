@@ -14,9 +14,11 @@ recorded commands bit for bit. A follower's also depends on which neighbour stat
 received when its odometry arrived, which DDS delivery order decides and the bag does not hold
 exactly. A state the follower used was sent before the follower sent its command, and a
 follower only moves forward in each neighbour's sequence; so for each decision the check takes,
-per neighbour, the newest state sent before the command or one of the two before it (never one
-older than the previous decision used), newest first, and keeps the first combination that
-reproduces the recorded command (and the speed state the next command shows). An unchanged
+per neighbour, the newest state sent before the command or one of the two before it, or else the
+one the previous decision used (nothing new delivered since), newest first, and keeps the first combination that
+reproduces the recorded command and the speed state v_i the next driving decision publishes (its
+``consensus_speed``, which actuator saturation does not clip: under saturation several inputs
+give the same command, and only v_i carries the choice forward). An unchanged
 follower is reproduced exactly; a changed one matches no candidate, and the check reports its
 difference against the newest candidates. ``resolved_earlier`` counts the decisions that used an
 earlier message than the newest one sent.
@@ -325,10 +327,15 @@ def check_follower(bag: Bag, robot: str, p: dict, tolerance: float, neighbour_st
             send_times = neighbour_states[s][0]
             # c messages heard (c = 0: none yet, else the newest is index c - 1): at most the number
             # sent before the command, at least as many as the previous decision had
+            # sent before the command, and as a last resort what the previous decision had (nothing
+            # new delivered yet: a subscription still matching at start-up misses several)
             newest = int(np.searchsorted(send_times, sent.sent_ns, side="left"))
             lowest = min(newest, max(used[s], newest - _CANDIDATES + 1))
-            options[s] = [c - 1 if c > 0 else None for c in range(newest, lowest - 1, -1)]
-        next_v = next((n.v for n in sent_list[k + 1:] if n.status != WATCHDOG_STATUS), None)
+            counts = list(range(newest, lowest - 1, -1)) + ([used[s]] if used[s] < lowest else [])
+            options[s] = [c - 1 if c > 0 else None for c in counts]
+        # v_i(t_k+1), the speed state this step makes: the next driving decision publishes it as
+        # its consensus speed, unsaturated (the command may be clipped; stops publish 0)
+        next_speed = next((n.consensus_speed for n in sent_list[k + 1:] if n.status == "ok"), None)
         best = None
         for combo in itertools.product(*(options[s] for s in sources)):
             chosen = dict(zip(sources, combo))
@@ -337,7 +344,7 @@ def check_follower(bag: Bag, robot: str, p: dict, tolerance: float, neighbour_st
                 best = (chosen, v, omega, status, new_speed)
             same_now = abs(v - sent.v) <= tolerance and abs(omega - sent.omega) <= tolerance
             same_status = (status == "ok") == (sent.status == "ok")
-            same_next = next_v is None or status != "ok" or abs(new_speed - next_v) <= tolerance
+            same_next = next_speed is None or status != "ok" or abs(new_speed - next_speed) <= tolerance
             if same_now and same_status and same_next:
                 best = (chosen, v, omega, status, new_speed)
                 break
