@@ -24,7 +24,7 @@ from rclpy.node import Node
 from cmas_msgs.msg import AgentState
 
 from .actuators import ActuatorLimits
-from .ros_shell import DATA_QOS, CountingPublisher, HeadingUnwrapper, publication_counts, stamp_seconds, \
+from .ros_shell import ACK_WAIT_S, DATA_QOS, CountingPublisher, HeadingUnwrapper, publication_counts, stamp_seconds, \
     time_msg, write_json_atomic, yaw_from_quaternion
 
 
@@ -132,7 +132,7 @@ class AgentNode(Node):
     def finish(self) -> None:
         """Called once at shutdown: let the last messages be acknowledged, write statistics."""
         for p in self.publishers_counted:
-            p.publisher.wait_for_all_acked(timeout=_duration(1.0))
+            p.publisher.wait_for_all_acked(timeout=_duration(ACK_WAIT_S))
         if self.stats_file:
             write_json_atomic(self.stats_file, {"node": self.get_fully_qualified_name(),
                                                 "published": publication_counts(self.publishers_counted),

@@ -31,17 +31,25 @@ DATA_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 
-#: Publishers of those topics: the same, but transient-local. Discovery matches each writer to
-#: each reader on its own schedule, so a recorder that the graph already shows may still be
-#: matching a writer when the clock starts; a transient-local writer hands such a late reader its
-#: last 10 messages (the bag stays complete), while volatile readers, the agents and the
-#: simulator, still get nothing old (nobody drives on stale commands).
+#: Publishers of those topics: reliable, transient-local, keep-last 1000. A reliable writer only
+#: resends what is still in its history: 1000 samples (20 s at 50 Hz) let a reader that falls
+#: behind, such as the recorder of a run at full speed, catch up without losing a message, where
+#: 10 would be overwritten. Discovery matches each writer to each reader on its own schedule, so a
+#: recorder that the graph already shows may still be matching a writer when the clock starts; a
+#: transient-local writer hands such a late reader its history (the bag stays complete), while
+#: volatile readers, the agents and the simulator, still get nothing old (nobody drives on stale
+#: commands).
 PUBLISHED_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=10,
+    depth=1000,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+
+
+#: How long a stopping node waits for its readers (the recorder) to acknowledge what it sent:
+#: unacknowledged samples die with the process. Below cmas run's 10 s grace before a kill.
+ACK_WAIT_S = 8.0
 
 
 def yaw_from_quaternion(q) -> float:
@@ -112,14 +120,30 @@ def publication_counts(publishers) -> dict[str, int]:
     return {p.topic: p.count for p in publishers}
 
 
+def drain(node, executor, context, limit: float = 30.0) -> None:
+    """After the stop signal, keep spinning while ``node.activity()`` (a count of work done, e.g.
+    messages recorded) still moves, until it has been still for ``node.drain_seconds`` or
+    ``limit`` seconds passed: a recorder behind its publishers must not drop what DDS delivered."""
+    activity = getattr(node, "activity", None)
+    quiet = float(getattr(node, "drain_seconds", 0.0))
+    if activity is None or quiet <= 0:
+        return
+    deadline = time.monotonic() + limit
+    last, still_since = activity(), time.monotonic()
+    while context.ok() and time.monotonic() < deadline and time.monotonic() - still_since < quiet:
+        executor.spin_once(timeout_sec=0.02)
+        now = activity()
+        if now != last:
+            last, still_since = now, time.monotonic()
+
+
 def run_node(make_node: Callable[..., object], argv: list[str] | None = None) -> int:
     """The ``main`` of every cmas node: init, spin until SIGINT/SIGTERM or the node asks to stop,
     then drain and finish, and shut down cleanly.
 
     ``make_node(context=...)`` builds the node. A node may set ``node.done = True`` to stop the
     process (the simulator does at the end of the mission) and ``node.exit_code``; it may define
-    ``drain_seconds`` (keep taking what DDS already delivered for that long after the stop: the
-    recorder must not drop a message it has acknowledged) and ``finish()`` (flush, write
+    ``activity()`` and ``drain_seconds`` (see :func:`drain`) and ``finish()`` (flush, write
     statistics), which no second signal can cut short. The executor is rclpy's EventsExecutor
     (about 2.5x less CPU) or, with ``CMAS_EXECUTOR=single``, the SingleThreadedExecutor. Both are
     spun with ``spin_once``: rclpy 7.1.6's ``EventsExecutor.spin()`` fires no timers, sees no
@@ -150,9 +174,7 @@ def run_node(make_node: Callable[..., object], argv: list[str] | None = None) ->
         executor.add_node(node)
         while not stop.is_set() and not getattr(node, "done", False) and context.ok():
             executor.spin_once(timeout_sec=0.05)
-        drain_until = time.monotonic() + float(getattr(node, "drain_seconds", 0.0))
-        while time.monotonic() < drain_until and context.ok():
-            executor.spin_once(timeout_sec=0.02)
+        drain(node, executor, context)
         status = int(getattr(node, "exit_code", 0))
     except (ValueError, OSError) as exc:  # configuration errors: one clear line
         name = node.get_fully_qualified_name() if node is not None else getattr(make_node, "__name__", "cmas node")

@@ -224,9 +224,13 @@ class RecorderNode(Node):
         total = sum(self.writer.counts.values())
         self.get_logger().info(f"bag {self.writer.folder} closed: {total} messages on {len(self._subscribed)} topics")
 
-    #: after the stop signal, keep taking what DDS already delivered (acknowledged messages
-    #: must reach the bag) for this many seconds
+    #: after the stop signal, keep taking what DDS delivers until nothing came for this long
+    #: (``cmas_leader.ros_shell.drain``): a recorder behind its publishers must catch up
     drain_seconds = 0.5
+
+    def activity(self) -> int:
+        """Messages written so far (what the drain after the stop watches)."""
+        return sum(self.writer.counts.values())
 
     def finish(self) -> None:
         self.close()

@@ -221,7 +221,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         time.sleep(0.3)
         stop([c for c in children if c not in (simulator, recorder)])
         time.sleep(0.3)
-        stop([recorder], grace=30.0)
+        stop([recorder], grace=45.0)  # it drains for up to 30 s (cmas_leader.ros_shell.drain)
     import resource
 
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)

@@ -30,7 +30,7 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from cmas_leader.actuators import ActuatorLimits
-from cmas_leader.ros_shell import DATA_QOS, CountingPublisher, publication_counts, run_node, \
+from cmas_leader.ros_shell import ACK_WAIT_S, DATA_QOS, CountingPublisher, publication_counts, run_node, \
     set_quaternion_from_yaw, time_msg, write_json_atomic
 
 from .kinematics import rk4_step
@@ -210,7 +210,7 @@ class SimulatorNode(Node):
         from rclpy.duration import Duration
 
         for p in publishers:
-            p.publisher.wait_for_all_acked(timeout=Duration(seconds=1.0))
+            p.publisher.wait_for_all_acked(timeout=Duration(seconds=ACK_WAIT_S))
         if self.stats_file:
             write_json_atomic(self.stats_file, {
                 "node": self.get_fully_qualified_name(),
