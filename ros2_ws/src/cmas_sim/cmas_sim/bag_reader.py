@@ -23,15 +23,15 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import yaml
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.reader import make_reader
+from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 METADATA_FILE = "metadata.yaml"
-
-# MCAP opcodes this module reads itself.
-_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_METADATA, _OP_FOOTER = 0x03, 0x04, 0x05, 0x06, 0x0C, 0x02
-_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
-_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-_CHUNK_HEAD = struct.Struct("<QQQI")  # start time, end time, uncompressed size, uncompressed crc
 
 
 class BagError(Exception):
@@ -106,10 +106,11 @@ def open_bag(path: Path | str, *, allow_truncated: bool = False) -> Bag:
         if head != MCAP_MAGIC:
             shown = head[:8] if head else b"(empty file)"
             raise BagError(f"{mcap_path} is not an MCAP file: it starts with {shown!r}, not the MCAP magic")
-        summary = _read_summary(stream, file_size)
-        if summary is not None:
+        indexed = _read_summary(stream, file_size)
+        if indexed is not None:
+            reader, summary = indexed
             bag = _bag_from_summary(mcap_path, folder, summary)
-            bag.metadata = _read_rosbag2_record(stream, summary) or _read_metadata_yaml(folder)
+            bag.metadata = _read_rosbag2_record(reader, mcap_path) or _read_metadata_yaml(folder)
             return bag
         scan = _scan(stream, file_size)
     bag = _bag_from_scan(mcap_path, folder, scan)
@@ -158,10 +159,7 @@ def _read_metadata_yaml(folder: Path | None) -> dict | None:
 
 
 def _read_summary(stream, file_size: int):
-    """The mcap Summary of a finished, indexed file; None when there is none to trust."""
-    from mcap.exceptions import McapError
-    from mcap.reader import SeekingReader
-
+    """A reader and the mcap Summary of a finished, indexed file; None when there is none to trust."""
     if file_size < 2 * len(MCAP_MAGIC) + 9:
         return None
     stream.seek(-len(MCAP_MAGIC), io.SEEK_END)
@@ -169,12 +167,13 @@ def _read_summary(stream, file_size: int):
         return None
     try:
         stream.seek(0)
-        summary = SeekingReader(stream).get_summary()
-    except (McapError, struct.error, ValueError, EOFError):
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+    except (McapError, struct.error, ValueError, EOFError, OSError):
         return None
     if summary is None or summary.statistics is None or not summary.chunk_indexes and summary.statistics.message_count:
         return None
-    return summary
+    return reader, summary
 
 
 def _bag_from_summary(mcap_path: Path, folder: Path | None, summary) -> Bag:
@@ -200,174 +199,109 @@ def _bag_from_summary(mcap_path: Path, folder: Path | None, summary) -> Bag:
     )
 
 
-def _read_rosbag2_record(stream, summary) -> dict | None:
-    from mcap.records import Metadata
-    from mcap.data_stream import ReadDataStream
-
-    for index in summary.metadata_indexes:
-        if index.name != "rosbag2":
-            continue
-        stream.seek(index.offset + _RECORD_HEAD.size)
-        record = Metadata.read(ReadDataStream(stream))
-        text = record.metadata.get("serialized_metadata")
+def _read_rosbag2_record(reader, mcap_path: Path) -> dict | None:
+    for record in reader.iter_metadata():
+        text = record.metadata.get("serialized_metadata") if record.name == "rosbag2" else None
         if text:
             try:
                 loaded = yaml.safe_load(text)
             except yaml.YAMLError as exc:
-                raise BagError(f"{stream.name}: the rosbag2 metadata record is not valid YAML: {exc}") from None
+                raise BagError(f"{mcap_path}: the rosbag2 metadata record is not valid YAML: {exc}") from None
             return loaded if isinstance(loaded, dict) else None
     return None
 
 
 # -- linear scan: files without a summary, truncated files ---------------------------------
 
+# What reading a file cut short (or with garbage after its last good record) can raise.
+_CUT_SHORT = (McapError, struct.error, UnicodeDecodeError, ValueError)
+
 
 @dataclass
 class _Scan:
     schemas: dict[int, str] = field(default_factory=dict)  # id -> type name
-    channels: dict[int, tuple[str, int, dict]] = field(default_factory=dict)  # id -> (topic, schema id, metadata)
-    messages: list = field(default_factory=list)  # (log, publish, channel id, data)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    messages: list[Message] = field(default_factory=list)
     metadata: dict | None = None
     bytes_read: int = len(MCAP_MAGIC)
     file_size: int = 0
     complete: bool = False
 
+    def take(self, record) -> None:
+        if isinstance(record, Message):
+            self.messages.append(record)
+        elif isinstance(record, Channel):
+            self.channels[record.id] = record
+        elif isinstance(record, Schema):
+            self.schemas[record.id] = record.name
+        elif isinstance(record, Metadata) and record.name == "rosbag2":
+            text = record.metadata.get("serialized_metadata")
+            loaded = yaml.safe_load(text) if text else None
+            self.metadata = loaded if isinstance(loaded, dict) else None
+
 
 def _scan(stream, file_size: int) -> _Scan:
     """Read every complete record from the start; stop at the footer or at the first incomplete one."""
     stream.seek(0)
-    data = memoryview(stream.read())
     scan = _Scan(file_size=file_size)
-    offset = len(MCAP_MAGIC)
     try:
-        for opcode, body, end in _records(data, offset, len(data)):
-            if opcode == _OP_CHUNK:
-                chunk_end = _scan_chunk(body, scan, base=end - len(body))
-                if chunk_end is not None:  # a chunk cut short: keep its complete records, then stop
-                    scan.bytes_read = chunk_end
-                    return scan
-            else:
-                _scan_record(opcode, body, scan)
-            scan.bytes_read = end
-            if opcode == _OP_FOOTER:
+        for record in StreamReader(stream, record_size_limit=file_size).records:
+            scan.take(record)
+            scan.bytes_read = stream.tell()  # the end of this record (of its chunk, for a chunk's records)
+            if isinstance(record, Footer):
                 scan.complete = True
                 return scan
-        # The records ran out before the footer: look inside a trailing partial chunk.
-        tail = scan.bytes_read
-        if len(data) - tail > _RECORD_HEAD.size:
-            opcode, _ = _RECORD_HEAD.unpack_from(data, tail)
-            if opcode == _OP_CHUNK:
-                start = tail + _RECORD_HEAD.size
-                end = _scan_chunk(data[start:], scan, base=start)
-                scan.bytes_read = end if end is not None else len(data)
-    except (struct.error, UnicodeDecodeError, ValueError):
-        pass  # garbage after the last good record: what was read stands
+    except _CUT_SHORT:
+        _scan_cut_chunk(stream, scan)  # what was read stands; a chunk cut short may hold more
     return scan
 
 
-def _records(data: memoryview, offset: int, end: int) -> Iterator[tuple[int, memoryview, int]]:
-    """Complete records ``(opcode, body, end offset)`` in ``data[offset:end]``."""
-    while offset + _RECORD_HEAD.size <= end:
-        opcode, length = _RECORD_HEAD.unpack_from(data, offset)
-        body_start = offset + _RECORD_HEAD.size
-        if body_start + length > end:
+def _scan_cut_chunk(stream, scan: _Scan) -> None:
+    """Take the complete records of an uncompressed chunk that the file cuts short at ``scan.bytes_read``.
+
+    StreamReader drops such a chunk whole; the chunk's own reader returns the part of its data
+    the file still holds, whose records StreamReader then reads up to the first incomplete one.
+    """
+    stream.seek(scan.bytes_read)
+    head = ReadDataStream(stream)
+    try:
+        if head.read1() != Opcode.CHUNK:
             return
-        yield opcode, data[body_start : body_start + length], body_start + length
-        offset = body_start + length
-
-
-def _scan_chunk(body: memoryview, scan: _Scan, base: int) -> int | None:
-    """Read a chunk's records; None if it was whole, else the file offset its complete records reach."""
-    pos = _CHUNK_HEAD.size  # start and end times, uncompressed size and crc: not needed here
-    (name_length,) = struct.unpack_from("<I", body, pos)
-    compression = bytes(body[pos + 4 : pos + 4 + name_length]).decode()
-    pos += 4 + name_length
-    (records_length,) = struct.unpack_from("<Q", body, pos)
-    pos += 8
-    records = body[pos : pos + records_length]
-    whole = len(records) == records_length
-    if compression:
-        if not whole:
-            return base  # a compressed chunk cut short cannot be read at all
-        records = memoryview(_decompress(compression, bytes(records)))
-    reached = 0
-    for opcode, record_body, end in _records(records, 0, len(records)):
-        _scan_record(opcode, record_body, scan)
-        reached = end
-    if whole:
-        return None
-    return base + pos + reached
-
-
-def _decompress(compression: str, data: bytes) -> bytes:
-    if compression == "zstd":
-        import zstandard
-
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=1 << 31)
-    if compression == "lz4":
-        import lz4.frame
-
-        return lz4.frame.decompress(data)
-    raise ValueError(f"unsupported chunk compression {compression!r}")
-
-
-def _prefixed_string(body: memoryview, pos: int) -> tuple[str, int]:
-    (length,) = struct.unpack_from("<I", body, pos)
-    return bytes(body[pos + 4 : pos + 4 + length]).decode("utf-8"), pos + 4 + length
-
-
-def _string_map(body: memoryview, pos: int) -> tuple[dict, int]:
-    (length,) = struct.unpack_from("<I", body, pos)
-    end = pos + 4 + length
-    pos += 4
-    result = {}
-    while pos < end:
-        key, pos = _prefixed_string(body, pos)
-        value, pos = _prefixed_string(body, pos)
-        result[key] = value
-    return result, end
-
-
-def _scan_record(opcode: int, body: memoryview, scan: _Scan) -> None:
-    if opcode == _OP_MESSAGE:
-        channel_id, _, log_time, publish_time = _MESSAGE_HEAD.unpack_from(body, 0)
-        scan.messages.append((log_time, publish_time, channel_id, bytes(body[_MESSAGE_HEAD.size :])))
-    elif opcode == _OP_CHANNEL:
-        (channel_id, schema_id) = struct.unpack_from("<HH", body, 0)
-        topic, pos = _prefixed_string(body, 4)
-        _, pos = _prefixed_string(body, pos)  # message encoding
-        metadata, _ = _string_map(body, pos)
-        scan.channels[channel_id] = (topic, schema_id, metadata)
-    elif opcode == _OP_SCHEMA:
-        (schema_id,) = struct.unpack_from("<H", body, 0)
-        name, _ = _prefixed_string(body, 2)
-        scan.schemas[schema_id] = name
-    elif opcode == _OP_METADATA:
-        name, pos = _prefixed_string(body, 0)
-        if name == "rosbag2":
-            values, _ = _string_map(body, pos)
-            text = values.get("serialized_metadata")
-            loaded = yaml.safe_load(text) if text else None
-            scan.metadata = loaded if isinstance(loaded, dict) else None
+        head.read8()  # the record length
+        chunk = Chunk.read(head)
+    except _CUT_SHORT:
+        return
+    if chunk.compression:
+        return  # a compressed chunk cut short cannot be decompressed
+    data_start = stream.tell() - len(chunk.data)
+    scan.bytes_read = data_start
+    records = io.BytesIO(chunk.data)
+    try:
+        for record in StreamReader(records, skip_magic=True).records:
+            scan.take(record)
+            scan.bytes_read = data_start + records.tell()
+    except _CUT_SHORT:
+        pass
 
 
 def _bag_from_scan(mcap_path: Path, folder: Path | None, scan: _Scan) -> Bag:
     counts: dict[int, int] = {channel_id: 0 for channel_id in scan.channels}
     salvaged = []
-    for log_time, publish_time, channel_id, data in scan.messages:
-        if channel_id not in scan.channels:
+    for message in scan.messages:
+        channel = scan.channels.get(message.channel_id)
+        if channel is None:
             continue  # a message whose channel record was lost: it cannot be named
-        counts[channel_id] += 1
-        salvaged.append((log_time, publish_time, scan.channels[channel_id][0], data))
+        counts[channel.id] += 1
+        salvaged.append((message.log_time, message.publish_time, channel.topic, message.data))
     salvaged.sort(key=lambda item: item[0])
     topics = {}
-    for channel_id, (topic, schema_id, metadata) in scan.channels.items():
-        topics[topic] = TopicInfo(
-            name=topic,
-            type_name=scan.schemas.get(schema_id, ""),
-            message_count=counts[channel_id],
-            offered_qos_profiles=metadata.get("offered_qos_profiles", ""),
-            type_hash=metadata.get("topic_type_hash", ""),
+    for channel in scan.channels.values():
+        topics[channel.topic] = TopicInfo(
+            name=channel.topic,
+            type_name=scan.schemas.get(channel.schema_id, ""),
+            message_count=counts[channel.id],
+            offered_qos_profiles=channel.metadata.get("offered_qos_profiles", ""),
+            type_hash=channel.metadata.get("topic_type_hash", ""),
         )
     truncation = None
     if not scan.complete:
@@ -472,9 +406,6 @@ def _raw_messages(bag: Bag, topics: list[str] | None) -> Iterator[tuple[str, int
             if selected is None or topic in selected:
                 yield topic, log_time, publish_time, data
         return
-    from mcap.reader import SeekingReader
-
     with open(bag.path, "rb") as stream:
-        reader = SeekingReader(stream)
-        for _, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
+        for _, channel, message in make_reader(stream).iter_messages(topics=topics, log_time_order=True):
             yield channel.topic, message.log_time, message.publish_time, message.data
