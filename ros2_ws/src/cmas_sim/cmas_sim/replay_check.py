@@ -53,7 +53,8 @@ class RobotCheck:
     sum_domega2: float = 0.0
     first_difference: float | None = None  # simulated time of the first command beyond tolerance
     resolved_earlier: int = 0
-    skipped: int = 0  # recorded commands that no decision explains (watchdog stops)
+    skipped: int = 0  # the odometry watchdog's stops: they answer no odometry, so nothing to recompute
+    unexplained: int = 0  # recorded commands with no odometry of their instant in the bag (counted as differing)
     notes: list[str] = field(default_factory=list)
 
     def add(self, t: float, dv: float, domega: float, tolerance: float) -> None:
@@ -82,7 +83,8 @@ class RobotCheck:
         return {"robot": self.robot, "decisions": self.decisions, "compared": self.compared,
                 "max_abs_dv": self.max_dv, "rms_dv": self.rms_dv, "max_abs_domega": self.max_domega,
                 "rms_domega": self.rms_domega, "first_difference_t": self.first_difference,
-                "resolved_earlier": self.resolved_earlier, "skipped": self.skipped, "notes": list(self.notes)}
+                "resolved_earlier": self.resolved_earlier, "skipped": self.skipped, "unexplained": self.unexplained,
+                "notes": list(self.notes)}
 
 
 @dataclass
@@ -114,6 +116,8 @@ class CheckReport:
                 extra.append(f"{r.resolved_earlier} inputs were an earlier neighbour message")
             if r.skipped:
                 extra.append(f"{r.skipped} watchdog commands skipped")
+            if r.unexplained:
+                extra.append(f"{r.unexplained} commands without odometry at their instant")
             extra += r.notes
             lines.append(f"  {r.robot:<12} {r.compared:>8} {r.max_dv:>12.3g} {r.rms_dv:>10.3g} {r.max_domega:>14.3g} "
                          f"{r.rms_domega:>10.3g}  {verdict}" + (f" ({'; '.join(extra)})" if extra else ""))
@@ -257,7 +261,7 @@ def check_leader(bag: Bag, robot: str, p: dict, controller, tolerance: float) ->
             continue
         decided = decisions.get(round(sent.t, 9))
         if decided is None:
-            result.notes.append(f"no odometry at t={sent.t:.3f} s for a recorded command")
+            result.unexplained += 1
             result.add(sent.t, math.inf, math.inf, tolerance)
             continue
         result.add(sent.t, decided[0] - sent.v, decided[1] - sent.omega, tolerance)
@@ -315,7 +319,7 @@ def check_follower(bag: Bag, robot: str, p: dict, tolerance: float, neighbour_st
             continue
         odom = odometry.get(round(sent.t, 9))
         if odom is None:
-            result.notes.append(f"no odometry at t={sent.t:.3f} s for a recorded command")
+            result.unexplained += 1
             result.add(sent.t, math.inf, math.inf, tolerance)
             continue
         if not odom.finite:
