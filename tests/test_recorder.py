@@ -464,3 +464,26 @@ def test_missing_definition_is_a_clear_error(monkeypatch):
     msg_text.cache_clear()
     with pytest.raises(DefinitionNotFound, match="AMENT_PREFIX_PATH"):
         full_definition("std_msgs/msg/Diagnostic")
+
+
+def test_a_sample_delivered_twice_is_recorded_once():
+    """A transient-local writer replays its history to a reader that matches again."""
+    from cmas_sim.recorder_node import _TopicCallback
+
+    class Writer:
+        closed = False
+
+        def __init__(self):
+            self.written = []
+
+        def write(self, topic, data, log_time, publish_time, sequence=0):
+            self.written.append((topic, data, publish_time, sequence))
+
+    writer = Writer()
+    callback = _TopicCallback("/t", writer)
+    first = {"source_timestamp": 100, "received_timestamp": 101, "publication_sequence_number": 1}
+    second = {"source_timestamp": 200, "received_timestamp": 201, "publication_sequence_number": 2}
+    for info in (first, second, dict(first, received_timestamp=500), dict(second, received_timestamp=501)):
+        callback(b"x", info)
+    callback((b"x", {"source_timestamp": 300, "received_timestamp": 301, "publication_sequence_number": 3}))
+    assert [w[3] for w in writer.written] == [1, 2, 3] and callback.duplicates == 2

@@ -32,6 +32,7 @@ The bag is finalized on SIGINT and SIGTERM (``main`` installs handlers for both)
 
 from __future__ import annotations
 
+import collections
 import inspect
 import json
 import sys
@@ -103,9 +104,16 @@ class _TopicCallback:
         ]
     )
 
+    #: how many recent (sequence number, send time) pairs are remembered per topic, to drop a
+    #: message delivered twice; above the publishers' history depth (ros_shell.PUBLISHED_QOS)
+    REMEMBERED = 4096
+
     def __init__(self, topic: str, writer: BagWriter):
         self.topic = topic
         self.writer = writer
+        self.recent: collections.deque = collections.deque(maxlen=self.REMEMBERED)
+        self.seen: set = set()
+        self.duplicates = 0
 
     def __call__(self, *args) -> None:
         data, info = args[0] if len(args) == 1 else args
@@ -113,7 +121,18 @@ class _TopicCallback:
             return
         received = info.get("received_timestamp") or time.time_ns()
         sent = info.get("source_timestamp") or received
-        self.writer.write(self.topic, data, received, sent, sequence=info.get("publication_sequence_number") or 0)
+        sequence = info.get("publication_sequence_number") or 0
+        # A transient-local writer replays its history to a reader that matches again (after a
+        # liveliness loss on a starved machine): the same sample, same sequence and send time.
+        key = (sequence, sent)
+        if key in self.seen:
+            self.duplicates += 1
+            return
+        if len(self.recent) == self.recent.maxlen:
+            self.seen.discard(self.recent[0])
+        self.recent.append(key)
+        self.seen.add(key)
+        self.writer.write(self.topic, data, received, sent, sequence=sequence)
 
 
 class RecorderNode(Node):
