@@ -45,6 +45,26 @@ def same_payload(received: bytes, recorded: bytes) -> bool:
     return received[: len(recorded)] == recorded and not received[len(recorded):].strip(b"\0") and len(received) - len(recorded) < 4
 
 
+def reader_qos(offered: dict):
+    """A deep reliable reader, transient-local if the recorded writers were (then a reader that
+    finishes matching late still gets what was published before: nothing to miss by a race)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    durability = DurabilityPolicy.TRANSIENT_LOCAL if offered["durability"] == "transient_local" else DurabilityPolicy.VOLATILE
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=durability)
+
+
+def recorded_offers(bag: Path) -> dict[str, dict]:
+    import yaml
+    from mcap.reader import make_reader
+
+    (mcap_file,) = bag.glob("*.mcap")
+    with open(mcap_file, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    return {c.topic: yaml.safe_load(c.metadata["offered_qos_profiles"])[0] for c in summary.channels.values()}
+
+
 class _Recorder:
     """A raw callback keeping (source timestamp, topic, bytes): SingleThreadedExecutor passes the info."""
 
@@ -59,8 +79,6 @@ class _Recorder:
 @pytest.mark.processes
 def test_replay_republishes_every_message_in_order_with_the_recorded_qos(run_folder, ros_context, executor, domain_id):
     from rclpy.node import Node
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-
     from cmas_sim.bag_reader import message_class
 
     bag = run_folder / "bag"
@@ -72,16 +90,14 @@ def test_replay_republishes_every_message_in_order_with_the_recorded_qos(run_fol
         summary = make_reader(stream).get_summary()
     types = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
     assert "/clock" in types and len(types) == 20
-    import yaml
-
-    recorded_qos = {c.topic: yaml.safe_load(c.metadata["offered_qos_profiles"])[0] for c in summary.channels.values()}
+    recorded_qos = recorded_offers(bag)
 
     node = Node("replay_counter", context=ros_context)
     executor.add_node(node)
     received: list = []
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000, reliability=ReliabilityPolicy.RELIABLE)
     for topic, type_name in types.items():
-        node.create_subscription(message_class(type_name), topic, _Recorder(topic, received), qos, raw=True)
+        node.create_subscription(message_class(type_name), topic, _Recorder(topic, received), reader_qos(recorded_qos[topic]),
+                                 raw=True)
     player = subprocess.Popen([str(REPO_ROOT / "scripts" / "cmas"), "replay", str(bag), "--domain-id", str(domain_id),
                                "--wait-for-subscribers", "30"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -121,10 +137,11 @@ def test_replay_of_chosen_topics(run_folder, ros_context, executor, domain_id):
 
     node = Node("replay_probe", context=ros_context)
     executor.add_node(node)
+    offers = recorded_offers(run_folder / "bag")
     got = []
-    node.create_subscription(Odometry, "/follower_2/odom", got.append, 1000)
+    node.create_subscription(Odometry, "/follower_2/odom", got.append, reader_qos(offers["/follower_2/odom"]))
     others = []
-    node.create_subscription(Odometry, "/leader/odom", others.append, 1000)
+    node.create_subscription(Odometry, "/leader/odom", others.append, reader_qos(offers["/leader/odom"]))
     player = subprocess.Popen([str(REPO_ROOT / "scripts" / "cmas"), "replay", str(run_folder / "bag"), "--rate", "4",
                                "--topics", "/follower_2/odom", "--domain-id", str(domain_id), "--wait-for-subscribers", "30"],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

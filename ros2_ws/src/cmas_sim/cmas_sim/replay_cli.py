@@ -35,6 +35,7 @@ from pathlib import Path
 EXIT_OK, EXIT_BAD_INPUT, EXIT_DIFFERS, EXIT_INTERRUPTED = 0, 1, 2, 130
 DEFAULT_DOMAIN_ID = 64
 INFINITE_NS = 9223372036854775807
+MATCH_SETTLE_S = 0.5  # after --wait-for-subscribers sees every topic matched
 
 
 class _UsageError(Exception):
@@ -56,7 +57,7 @@ def parse_args(argv):
                         help=f"ROS_DOMAIN_ID to publish on (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})")
     parser.add_argument("--delay", type=float, default=0.0, help="wall seconds to wait after creating the publishers")
     parser.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
-                        help="wait up to S wall seconds until every replayed topic has a subscriber")
+                        help="wait up to S wall seconds until every replayed topic has a subscriber (then 0.5 s more)")
     parser.add_argument("--queue-depth", type=int, default=100, help="keep-last depth of each publisher (default 100)")
     parser.add_argument("--viz", action="store_true", help="also run the visualisation node (paths, markers)")
     parser.add_argument("--allow-truncated", action="store_true",
@@ -147,6 +148,11 @@ def replay(bag, topics: list[str], args, log=print) -> int:
             lonely = [t for t, p in publishers.items() if not p.get_subscription_count()]
             if lonely:
                 log(f"replay: warning: no subscriber after {args.wait_for_subscribers:g} s on {', '.join(lonely)}", file=sys.stderr)
+            # A writer sees its reader before the reader has finished matching the writer; a
+            # volatile reader would miss what is published in between.
+            settle = time.monotonic() + MATCH_SETTLE_S
+            while time.monotonic() < settle:
+                executor.spin_once(timeout_sec=0.05)
         if args.delay > 0:
             end = time.monotonic() + args.delay
             while time.monotonic() < end:
