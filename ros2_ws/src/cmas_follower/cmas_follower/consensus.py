@@ -206,6 +206,32 @@ class FollowerConsensus:
                 f'integration={self.integration!r})')
 
 
+def follower_decision(consensus: FollowerConsensus, heard: Mapping[AgentId, tuple[float, float, float]],
+                      leader_id: AgentId, t: float, heading: float, neighbour_timeout: float,
+                      dt: float) -> tuple[float, float, str]:
+    """One follower's control step at ``t`` from what it has heard: ``(v, omega, status)``.
+
+    ``heard`` maps each source to its last (stamp, heading, speed). Every source the protocol
+    needs (its in-neighbours, and ``leader_id`` if it hears the leader) must have been heard and
+    be at most ``neighbour_timeout`` s old; otherwise the follower stands still, with the reason
+    as status ("waiting for j", "stale neighbour j (... s old)", "bad neighbour data: ...").
+    """
+    sources = list(consensus.neighbour_weights) + ([leader_id] if consensus.hears_leader else [])
+    for source in sources:
+        if source not in heard:
+            return 0.0, 0.0, f'waiting for {source}'
+        age = t - heard[source][0]
+        if age > neighbour_timeout:
+            return 0.0, 0.0, f'stale neighbour {source} ({age:.2f} s old)'
+    neighbours = {j: tuple(heard[j][1:]) for j in consensus.neighbour_weights}
+    leader = tuple(heard[leader_id][1:]) if consensus.hears_leader else None
+    try:
+        cmd = consensus.step(heading, neighbours, leader, dt)
+    except ValueError as exc:  # a neighbour sent a non-finite state
+        return 0.0, 0.0, f'bad neighbour data: {exc}'
+    return cmd.v, cmd.omega, 'ok'
+
+
 def _finite(value) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value)
 

@@ -23,7 +23,7 @@ from cmas_leader.agent_node import AgentNode
 from cmas_leader.ros_shell import DATA_QOS, run_node, stamp_seconds
 from cmas_msgs.msg import AgentState
 
-from .consensus import FollowerConsensus
+from .consensus import FollowerConsensus, follower_decision
 
 
 class FollowerNode(AgentNode):
@@ -49,19 +49,9 @@ class FollowerNode(AgentNode):
         self.heard[source] = (stamp_seconds(msg.header.stamp), msg.consensus_heading, msg.consensus_speed)
 
     def decide(self, t, pose):
-        for source in self.sources:
-            if source not in self.heard:
-                return 0.0, 0.0, pose[2], 0.0, f"waiting for {source}"
-            age = t - self.heard[source][0]
-            if age > self.neighbour_timeout:
-                return 0.0, 0.0, pose[2], 0.0, f"stale neighbour {source} ({age:.2f} s old)"
-        neighbours = {j: self.heard[j][1:] for j in self.consensus.neighbour_weights}
-        leader = self.heard[self.leader_id][1:] if self.consensus.hears_leader else None
-        try:
-            cmd = self.consensus.step(pose[2], neighbours, leader, 1.0 / self.control_rate)
-        except ValueError as exc:  # a neighbour sent a non-finite state
-            return 0.0, 0.0, pose[2], 0.0, f"bad neighbour data: {exc}"
-        return cmd.v, cmd.omega, pose[2], cmd.v, "ok"
+        v, omega, status = follower_decision(self.consensus, self.heard, self.leader_id, t, pose[2],
+                                             self.neighbour_timeout, 1.0 / self.control_rate)
+        return v, omega, pose[2], v, status
 
 
 def main(argv: list[str] | None = None) -> int:

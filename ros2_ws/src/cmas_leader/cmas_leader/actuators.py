@@ -35,6 +35,12 @@ class ActuatorLimits:
                                  f'got {value!r}')
             object.__setattr__(self, name, float(value))
 
+    @classmethod
+    def from_parameters(cls, v_max: float, omega_max: float) -> "ActuatorLimits":
+        """From ROS parameters, which cannot be null: 0 (or less) means unlimited."""
+        v_max, omega_max = float(v_max), float(omega_max)
+        return cls(v_max if v_max > 0 else None, omega_max if omega_max > 0 else None)
+
     @property
     def limited(self) -> bool:
         """True when at least one input is bounded."""

@@ -24,6 +24,7 @@ from rclpy.node import Node
 from cmas_msgs.msg import AgentState
 
 from .actuators import ActuatorLimits
+from .tracking import decision_due
 from .ros_shell import ACK_WAIT_S, DATA_QOS, CountingPublisher, HeadingUnwrapper, publication_counts, stamp_seconds, \
     time_msg, write_json_atomic, yaw_from_quaternion
 
@@ -40,10 +41,7 @@ class AgentNode(Node):
         self.world_frame = self.param("world_frame", "world")
         self.odom_timeout = float(self.param("odom_timeout", 0.5))
         self.stats_file = self.param("stats_file", "")
-        v_max = float(self.param("v_max", 0.0))
-        omega_max = float(self.param("omega_max", 0.0))
-        # 0 (or less) means unlimited: ROS parameters cannot be null.
-        self.limits = ActuatorLimits(v_max if v_max > 0 else None, omega_max if omega_max > 0 else None)
+        self.limits = ActuatorLimits.from_parameters(self.param("v_max", 0.0), self.param("omega_max", 0.0))
         if self.control_rate <= 0:
             raise ValueError(f"control_rate: expected a positive rate in Hz, got {self.control_rate}")
 
@@ -84,7 +82,7 @@ class AgentNode(Node):
                                     throttle_duration_sec=1.0)
             self._stop(t, "non-finite odometry")
             return
-        if self.last_decision_time is not None and t - self.last_decision_time < 1.0 / self.control_rate - 1e-6:
+        if not decision_due(t, self.last_decision_time, self.control_rate):
             return  # faster odometry than the control rate: decide at the control rate only
         self.last_decision_time = t
         pose = (p.x, p.y, self.heading(yaw_from_quaternion(q)))

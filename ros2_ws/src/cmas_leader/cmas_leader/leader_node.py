@@ -15,24 +15,11 @@ from __future__ import annotations
 import sys
 
 from cmas_msgs.msg import TrackingError
-from rclpy.parameter import Parameter
 
 from .agent_node import AgentNode
 from .controllers import make_controller
 from .ros_shell import CountingPublisher, run_node, time_msg
-from .trajectories import reference_from_config
-
-
-def parameters_to_config(parameters: dict[str, Parameter]) -> dict:
-    """ROS parameters under a prefix (``reference.radius`` ...) back into a config mapping."""
-    config = {}
-    for name, parameter in parameters.items():
-        value = parameter.value
-        config[name] = list(value) if isinstance(value, (list, tuple)) or hasattr(value, "tolist") else value
-    if "waypoints" in config:  # ROS arrays are flat: [x0, y0, x1, y1, ...]
-        flat = config["waypoints"]
-        config["waypoints"] = [flat[k:k + 2] for k in range(0, len(flat), 2)]
-    return config
+from .trajectories import reference_from_parameters
 
 
 class LeaderNode(AgentNode):
@@ -43,11 +30,11 @@ class LeaderNode(AgentNode):
         kind = self.param("controller", "convex")
         gains_file = self.param("gains_file", "")
         allow_uncertified = bool(self.param("allow_uncertified", False))
-        kanayama = parameters_to_config(self.get_parameters_by_prefix("kanayama"))
-        reference = parameters_to_config(self.get_parameters_by_prefix("reference"))
+        kanayama = {name: p.value for name, p in self.get_parameters_by_prefix("kanayama").items()}
+        reference = {name: p.value for name, p in self.get_parameters_by_prefix("reference").items()}
         if not reference:
             raise ValueError("reference: no reference.* parameters given (e.g. reference.type: circle)")
-        self.trajectory = reference_from_config(reference)
+        self.trajectory = reference_from_parameters(reference)
         self.controller, notes = make_controller(kind, gains_file or None, allow_uncertified, kanayama)
         for note in notes:
             self.get_logger().warn(note)

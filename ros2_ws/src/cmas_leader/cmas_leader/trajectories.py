@@ -401,3 +401,14 @@ def _waypoints(name: str, value: Any) -> np.ndarray:
         k = int(np.argmax(steps == 0))
         raise ValueError(f'{name}: points {k} and {k + 1} coincide')
     return points
+
+
+def reference_from_parameters(values: Mapping[str, Any], where: str = 'reference') -> Trajectory:
+    """The trajectory of a node's ``reference.*`` ROS parameters ({name: value}): as
+    :func:`reference_from_config`, with ROS's flat arrays ([x0, y0, x1, y1, ...] waypoints) folded."""
+    config = {k: (list(v) if isinstance(v, (list, tuple)) or hasattr(v, 'tolist') else v) for k, v in values.items()}
+    flat = config.get('waypoints')
+    if flat and not isinstance(flat[0], (list, tuple)):
+        config['waypoints'] = [flat[k:k + 2] for k in range(0, len(flat), 2)]
+    return reference_from_config(config, where)
+

@@ -194,34 +194,32 @@ def _node_params(params: dict, robot: str) -> dict:
 def _limits(p: dict):
     from cmas_leader.actuators import ActuatorLimits
 
-    v_max, omega_max = float(p.get("v_max", 0.0)), float(p.get("omega_max", 0.0))
-    return ActuatorLimits(v_max if v_max > 0 else None, omega_max if omega_max > 0 else None)
+    return ActuatorLimits.from_parameters(p.get("v_max", 0.0), p.get("omega_max", 0.0))
 
 
 def _decision_instants(odometry: list[_Odom], control_rate: float):
-    """The odometry samples an agent decides on (AgentNode._on_odom's rule), in order."""
+    """The odometry samples an agent decides on (the agents' own rule, ``decision_due``), in order."""
+    from cmas_leader.tracking import decision_due
+
     last = None
     for odom in odometry:
         if not odom.finite:
             yield odom
             continue
-        if last is not None and odom.t - last < 1.0 / control_rate - 1e-6:
+        if not decision_due(odom.t, last, control_rate):
             continue
         last = odom.t
         yield odom
 
 
 # -- the leader -------------------------------------------------------------------------------
-def reference_config(p: dict) -> dict:
-    """The ``reference`` parameters of the leader as the trajectory factory expects them."""
+def reference_parameters(p: dict) -> dict:
+    """The leader's ``reference.*`` parameters, nested or dotted as a params file holds them."""
     reference = dict(p.get("reference") or {})
     if not reference:
         reference = {k[len("reference."):]: v for k, v in p.items() if k.startswith("reference.")}
     if not reference:
         raise BagError("run/params.yaml: the leader has no reference.* parameters")
-    if "waypoints" in reference and reference["waypoints"] and not isinstance(reference["waypoints"][0], (list, tuple)):
-        flat = reference["waypoints"]
-        reference["waypoints"] = [flat[k:k + 2] for k in range(0, len(flat), 2)]
     return reference
 
 
@@ -239,10 +237,10 @@ def leader_controller(p: dict, gains: Path | None):
 
 def check_leader(bag: Bag, robot: str, p: dict, controller, tolerance: float) -> RobotCheck:
     from cmas_leader.ros_shell import HeadingUnwrapper
-    from cmas_leader.trajectories import reference_from_config
+    from cmas_leader.trajectories import reference_from_parameters
 
     result = RobotCheck(robot)
-    trajectory = reference_from_config(reference_config(p))
+    trajectory = reference_from_parameters(reference_parameters(p))
     limits = _limits(p)
     unwrap = HeadingUnwrapper()
     decisions = {}
@@ -271,7 +269,7 @@ def check_leader(bag: Bag, robot: str, p: dict, controller, tolerance: float) ->
 # -- a follower -------------------------------------------------------------------------------
 def check_follower(bag: Bag, robot: str, p: dict, tolerance: float, neighbour_states: dict) -> RobotCheck:
     """``neighbour_states``: {source: (send times, [(stamp, heading, speed)])} of every agent."""
-    from cmas_follower.consensus import FollowerConsensus
+    from cmas_follower.consensus import FollowerConsensus, follower_decision
     from cmas_leader.ros_shell import HeadingUnwrapper
 
     result = RobotCheck(robot)
@@ -294,22 +292,14 @@ def check_follower(bag: Bag, robot: str, p: dict, tolerance: float, neighbour_st
     sent_list = _read_commands(bag, robot)
 
     def decide(t, pose, chosen, speed_state):
-        """The node's decide() with the heard states ``chosen`` {source: index or None}."""
+        """The node's decision (``follower_decision``) with the heard states ``chosen``
+        {source: index or None}, from the speed state ``speed_state``."""
         consensus._speed = speed_state
         heard = {s: neighbour_states[s][1][i] for s, i in chosen.items() if i is not None}
-        for s in sources:
-            if s not in heard:
-                return 0.0, 0.0, f"waiting for {s}", speed_state
-            age = t - heard[s][0]
-            if age > timeout:
-                return 0.0, 0.0, f"stale neighbour {s} ({age:.2f} s old)", speed_state
-        neighbours = {j: heard[j][1:] for j in consensus.neighbour_weights}
-        leader = heard[leader_id][1:] if consensus.hears_leader else None
-        try:
-            cmd = consensus.step(pose[2], neighbours, leader, 1.0 / rate)
-        except ValueError as exc:
-            return 0.0, 0.0, f"bad neighbour data: {exc}", speed_state
-        v, omega = limits.saturate(cmd.v, cmd.omega)
+        v, omega, status = follower_decision(consensus, heard, leader_id, t, pose[2], timeout, 1.0 / rate)
+        if status != "ok":
+            return 0.0, 0.0, status, speed_state
+        v, omega = limits.saturate(v, omega)
         return float(v), float(omega), "ok", consensus.speed
 
     speed_state = consensus.speed
