@@ -24,9 +24,10 @@ from rclpy.node import Node
 from cmas_msgs.msg import AgentState
 
 from .actuators import ActuatorLimits
+from .atomic import write_json_atomic
 from .tracking import decision_due
 from .ros_shell import ACK_WAIT_S, DATA_QOS, CountingPublisher, HeadingUnwrapper, publication_counts, stamp_seconds, \
-    time_msg, write_json_atomic, yaw_from_quaternion
+    time_msg, yaw_from_quaternion
 
 
 class AgentNode(Node):

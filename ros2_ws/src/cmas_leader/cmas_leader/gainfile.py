@@ -26,14 +26,13 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
+from .atomic import write_text_atomic
 from .qlpv import SchedulingSpace, SchedulingSpaceError
 from .synthesis import (
     FORMULATIONS,
@@ -142,19 +141,7 @@ def write_gainfile(path: str | Path, data: Mapping) -> dict:
     """Hash ``data``, write it atomically (temp file + os.replace); returns what was written."""
     body = {k: data[k] for k in KEYS if k != "sha256"}
     body["sha256"] = content_hash(body)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(_readable(body) + "\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_text_atomic(path, _readable(body) + "\n")
     return body
 
 

@@ -20,12 +20,13 @@ can still recover (:mod:`cmas_sim.bag_reader` does).
 from __future__ import annotations
 
 import os
-import tempfile
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import yaml
+
+from cmas_leader.atomic import write_text_atomic
 from mcap.writer import CompressionType, Writer
 
 from cmas_sim.msg_definitions import full_definition, split_type_name
@@ -81,21 +82,8 @@ def offered_qos_yaml(profiles: Sequence[Mapping]) -> str:
 
 
 def atomic_write_text(path: Path | str, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as stream:
-            stream.write(text)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    """Write ``text`` to ``path`` atomically (``cmas_leader.atomic``)."""
+    write_text_atomic(path, text)
 
 
 class BagWriter:

@@ -250,7 +250,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"compare: {name}: run failed: {entry['error']}", file=sys.stderr)
         results[name] = entry
 
-    from .report import write_json_atomic, write_text_atomic
+    from cmas_leader.atomic import write_json_atomic, write_text_atomic
 
     overlay = write_overlay(results, out, scenario.name)
     summary = {"scenario": str(scenario.path), "scenario_name": scenario.name, "duration": duration,

@@ -235,7 +235,7 @@ def check(bag, args) -> int:
     report = check_controllers(bag, Path(args.gains) if args.gains else None, tolerance)
     print(report.render())
     if args.json:
-        from .report import write_json_atomic
+        from cmas_leader.atomic import write_json_atomic
 
         write_json_atomic(Path(args.json), report.as_dict())
     return EXIT_OK if report.passed else EXIT_DIFFERS

@@ -18,11 +18,11 @@ Every file is written to a temporary name in the output folder, then renamed.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from cmas_leader.atomic import atomic_output
 
 from .run_metrics import TeamSeries, consensus_errors, leader_errors
 
@@ -36,9 +36,6 @@ FIGURES = {
 }
 
 DPI = 100
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-_FILE_MODE = 0o666 & ~_UMASK  # what open() would give: mkstemp's 0600 is for secrets, not reports
 REFERENCE_STYLE = {"color": "black", "linestyle": "--", "linewidth": 1.2}
 
 
@@ -51,41 +48,10 @@ def _figure(rows: int = 1, cols: int = 1, size=(7.0, 5.0), **kwargs):
 
 
 def save_figure(fig, path: Path) -> Path:
-    """Write ``fig`` as PNG to ``path`` atomically (temporary file in the same folder, rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as stream:
-            fig.savefig(stream, format="png", dpi=DPI)
-        os.chmod(tmp, _FILE_MODE)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def write_text_atomic(path: Path, text: str) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as stream:
-            stream.write(text)
-        os.chmod(tmp, _FILE_MODE)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def write_json_atomic(path: Path, data) -> Path:
-    """``data`` as indented JSON (keys sorted), atomically."""
-    import json
-
-    return write_text_atomic(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
+    """Save ``fig`` as a PNG at ``path``, atomically."""
+    with atomic_output(path, "wb") as stream:
+        fig.savefig(stream, format="png", dpi=DPI)
+    return Path(path)
 
 
 def _robot_colors(team: TeamSeries) -> dict[str, str]:

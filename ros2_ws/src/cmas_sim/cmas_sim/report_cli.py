@@ -35,7 +35,9 @@ def default_out(bag_path: Path) -> Path:
 def make_report(bag_path: Path, out: Path | None = None, allow_truncated: bool = False) -> tuple[dict, dict]:
     """Write the report of ``bag_path`` into ``out``; return (metrics, {figure name: path})."""
     from .bag_reader import open_bag
-    from .report import summary_markdown, write_figures, write_json_atomic, write_text_atomic
+    from cmas_leader.atomic import write_json_atomic, write_text_atomic
+
+    from .report import summary_markdown, write_figures
     from .run_metrics import read_team, team_metrics
 
     bag = open_bag(bag_path, allow_truncated=allow_truncated)

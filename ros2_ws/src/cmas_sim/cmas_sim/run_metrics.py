@@ -379,7 +379,7 @@ def team_metrics(bag: Bag, team: TeamSeries, stats_dir: Path | None = None) -> d
 
 def write_run_metrics(bag_path: Path, stats_dir: Path | None = None, scenario=None, runtime: dict | None = None) -> dict:
     """Compute the run's metrics and write them to ``<bag>/metrics.json`` (atomically)."""
-    from cmas_leader.ros_shell import write_json_atomic
+    from cmas_leader.atomic import write_json_atomic
 
     metrics = run_metrics(Path(bag_path), stats_dir)
     if scenario is not None:

@@ -30,8 +30,9 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from cmas_leader.actuators import ActuatorLimits
+from cmas_leader.atomic import write_json_atomic
 from cmas_leader.ros_shell import ACK_WAIT_S, DATA_QOS, CountingPublisher, publication_counts, run_node, \
-    set_quaternion_from_yaw, time_msg, write_json_atomic
+    set_quaternion_from_yaw, time_msg
 
 from .kinematics import rk4_step
 
