@@ -36,6 +36,7 @@ from .atomic import write_text_atomic
 from .qlpv import SchedulingSpace, SchedulingSpaceError
 from .synthesis import (
     FORMULATIONS,
+    FieldError,
     VERTEX_MODEL,
     BoundedParameters,
     Certified,
@@ -62,12 +63,8 @@ CERTIFICATE_SHAPES = {
 }
 
 
-class GainFileError(ValueError):
+class GainFileError(FieldError):
     """A gain file that cannot be trusted or used; names the file and the field."""
-
-    def __init__(self, source: str, field: str, message: str):
-        self.source, self.field, self.detail = source, field, message
-        super().__init__(f"{source}: {field}: {message}")
 
 
 @dataclass(frozen=True)

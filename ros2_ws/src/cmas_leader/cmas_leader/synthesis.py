@@ -58,12 +58,16 @@ Progress = Callable[[str], None]
 # Configuration
 # --------------------------------------------------------------------------------------------
 
-class ConfigError(ValueError):
-    """A synthesis config that cannot be used; the message names the file and the field."""
+class FieldError(ValueError):
+    """Bad input in a file: the message names the file (``source``) and the field."""
 
     def __init__(self, source: str, field_name: str, message: str):
         self.source, self.field, self.detail = source, field_name, message
         super().__init__(f"{source}: {field_name}: {message}")
+
+
+class ConfigError(FieldError):
+    """A synthesis config that cannot be used."""
 
 
 @dataclass(frozen=True)

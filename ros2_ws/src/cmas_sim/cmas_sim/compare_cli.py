@@ -23,7 +23,6 @@ Exit codes: 0 every run finished; 1 bad input (scenario, output folder, unknown 
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -31,6 +30,7 @@ import sys
 import time
 from pathlib import Path
 
+from .cli import ArgumentParser, UsageError
 from .run_cli import REPO_ROOT
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_RUN_FAILED = 0, 1, 2
@@ -49,17 +49,8 @@ CONTROLLERS: dict[str, tuple[list[str], str]] = {
 }
 
 
-class _UsageError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # argparse would exit 2, which here means "a run failed"
-        raise _UsageError(message)
-
-
 def parse_args(argv):
-    parser = _Parser(prog="cmas compare", description=__doc__.split("\n\n")[0])
+    parser = ArgumentParser(prog="cmas compare", description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default=str(REPO_ROOT / "scenarios" / "paper.yaml"),
                         help="scenario YAML (default: scenarios/paper.yaml)")
     parser.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
@@ -73,9 +64,9 @@ def parse_args(argv):
     args = parser.parse_args(argv)
     unknown = [c for c in args.controllers if c not in CONTROLLERS]
     if unknown:
-        raise _UsageError(f"--controllers: unknown {', '.join(unknown)} (known: {', '.join(CONTROLLERS)})")
+        raise UsageError(f"--controllers: unknown {', '.join(unknown)} (known: {', '.join(CONTROLLERS)})")
     if args.duration is not None and not args.duration > 0:
-        raise _UsageError(f"--duration: expected a positive number of seconds, got {args.duration:g}")
+        raise UsageError(f"--duration: expected a positive number of seconds, got {args.duration:g}")
     return args
 
 
@@ -216,9 +207,9 @@ def main(argv: list[str] | None = None) -> int:
         out = Path(args.out) if args.out else REPO_ROOT / "runs" / f"compare-{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
         out = out.resolve()
         if out.exists() and (not out.is_dir() or any(out.iterdir())):
-            raise _UsageError(f"--out: {out} exists and is not an empty folder (choose a new one)")
+            raise UsageError(f"--out: {out} exists and is not an empty folder (choose a new one)")
         out.mkdir(parents=True, exist_ok=True)
-    except (_UsageError, ScenarioError) as exc:
+    except (UsageError, ScenarioError) as exc:
         print(f"compare: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except OSError as exc:

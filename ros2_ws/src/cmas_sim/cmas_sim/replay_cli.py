@@ -26,11 +26,12 @@ stderr; 2 the check found commands that differ by more than the tolerance; 130 i
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
 from pathlib import Path
+
+from .cli import ArgumentParser, UsageError
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_DIFFERS, EXIT_INTERRUPTED = 0, 1, 2, 130
 DEFAULT_DOMAIN_ID = 64
@@ -38,17 +39,8 @@ INFINITE_NS = 9223372036854775807
 MATCH_SETTLE_S = 0.5  # after --wait-for-subscribers sees every topic matched
 
 
-class _UsageError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # argparse would exit 2, which here means "commands differ"
-        raise _UsageError(message)
-
-
 def parse_args(argv):
-    parser = _Parser(prog="cmas replay", description=__doc__.split("\n\n")[0])
+    parser = ArgumentParser(prog="cmas replay", description=__doc__.split("\n\n")[0])
     parser.add_argument("bag", help="bag folder or .mcap file")
     parser.add_argument("--rate", type=float, default=1.0, help="playback rate factor on the recorded timing (default 1)")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="republish only these topics (default: all)")
@@ -69,15 +61,15 @@ def parse_args(argv):
     parser.add_argument("--json", help="with --check-controller: also write the comparison to this JSON file")
     args = parser.parse_args(argv)
     if not args.rate > 0:
-        raise _UsageError(f"--rate: expected a positive factor, got {args.rate:g}")
+        raise UsageError(f"--rate: expected a positive factor, got {args.rate:g}")
     if not 0 <= args.domain_id <= 232:
-        raise _UsageError(f"--domain-id: expected 0..232, got {args.domain_id}")
+        raise UsageError(f"--domain-id: expected 0..232, got {args.domain_id}")
     if args.queue_depth < 1:
-        raise _UsageError(f"--queue-depth: expected at least 1, got {args.queue_depth}")
+        raise UsageError(f"--queue-depth: expected at least 1, got {args.queue_depth}")
     if (args.gains or args.tolerance is not None or args.json) and not args.check_controller:
-        raise _UsageError("--gains, --tolerance and --json go with --check-controller")
+        raise UsageError("--gains, --tolerance and --json go with --check-controller")
     if args.gains and not Path(args.gains).is_file():
-        raise _UsageError(f"--gains: no such gain file: {args.gains}")
+        raise UsageError(f"--gains: no such gain file: {args.gains}")
     return args
 
 
@@ -251,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         args = parse_args(argv)
-    except _UsageError as exc:
+    except UsageError as exc:
         print(f"replay: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
