@@ -26,8 +26,8 @@ from cmas_msgs.msg import AgentState
 from .actuators import ActuatorLimits
 from .atomic import write_json_atomic
 from .tracking import decision_due
-from .ros_shell import ACK_WAIT_S, DATA_QOS, CountingPublisher, HeadingUnwrapper, publication_counts, stamp_seconds, \
-    time_msg, yaw_from_quaternion
+from .ros_shell import DATA_QOS, CountingPublisher, HeadingUnwrapper, publication_counts, stamp_seconds, \
+    time_msg, wait_for_acknowledgements, yaw_from_quaternion
 
 
 class AgentNode(Node):
@@ -130,15 +130,9 @@ class AgentNode(Node):
 
     def finish(self) -> None:
         """Called once at shutdown: let the last messages be acknowledged, write statistics."""
-        for p in self.publishers_counted:
-            p.publisher.wait_for_all_acked(timeout=_duration(ACK_WAIT_S))
+        if not wait_for_acknowledgements(self.publishers_counted):
+            self.get_logger().warn("not every reader acknowledged the last messages")
         if self.stats_file:
             write_json_atomic(self.stats_file, {"node": self.get_fully_qualified_name(),
                                                 "published": publication_counts(self.publishers_counted),
                                                 "odom_received": self.odom_received, "nan_odom": self.nan_odom})
-
-
-def _duration(seconds: float):
-    from rclpy.duration import Duration
-
-    return Duration(seconds=seconds)

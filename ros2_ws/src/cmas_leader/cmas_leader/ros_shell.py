@@ -44,9 +44,23 @@ PUBLISHED_QOS = QoSProfile(
 )
 
 
-#: How long a stopping node waits for its readers (the recorder) to acknowledge what it sent:
-#: unacknowledged samples die with the process. Below cmas run's 10 s grace before a kill.
-ACK_WAIT_S = 8.0
+#: How long, in all, a stopping node waits for its readers (the recorder) to acknowledge what it
+#: sent: unacknowledged samples die with the process. Well below cmas run's 10 s grace before a
+#: kill, since a reader that died without saying goodbye holds the wait until its deadline.
+ACK_WAIT_S = 5.0
+
+
+def wait_for_acknowledgements(publishers, budget: float = ACK_WAIT_S) -> bool:
+    """Wait until every reader acknowledged what ``publishers`` (CountingPublishers) sent, at
+    most ``budget`` seconds in all; return whether they all did."""
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + budget
+    acked = True
+    for p in publishers:
+        remaining = max(0.0, deadline - time.monotonic())
+        acked = p.publisher.wait_for_all_acked(timeout=Duration(seconds=remaining)) and acked
+    return acked
 
 
 def yaw_from_quaternion(q) -> float:

@@ -219,7 +219,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         rclpy.try_shutdown(context=context)
         stop([simulator])
         time.sleep(0.3)
-        stop([c for c in children if c not in (simulator, recorder)])
+        stop([c for c in children if c not in (simulator, recorder)], grace=15.0)  # > ACK_WAIT_S
         time.sleep(0.3)
         stop([recorder], grace=45.0)  # it drains for up to 30 s (cmas_leader.ros_shell.drain)
     import resource

@@ -31,8 +31,8 @@ from std_srvs.srv import Trigger
 
 from cmas_leader.actuators import ActuatorLimits
 from cmas_leader.atomic import write_json_atomic
-from cmas_leader.ros_shell import ACK_WAIT_S, DATA_QOS, CountingPublisher, publication_counts, run_node, \
-    set_quaternion_from_yaw, time_msg
+from cmas_leader.ros_shell import DATA_QOS, CountingPublisher, publication_counts, run_node, \
+    set_quaternion_from_yaw, time_msg, wait_for_acknowledgements
 
 from .kinematics import rk4_step
 
@@ -207,10 +207,8 @@ class SimulatorNode(Node):
 
     def finish(self) -> None:
         publishers = [self.clock_pub, *self.odom_pubs]
-        from rclpy.duration import Duration
-
-        for p in publishers:
-            p.publisher.wait_for_all_acked(timeout=Duration(seconds=ACK_WAIT_S))
+        if not wait_for_acknowledgements(publishers):
+            self.get_logger().warn("not every reader acknowledged the last messages")
         if self.stats_file:
             write_json_atomic(self.stats_file, {
                 "node": self.get_fully_qualified_name(),
