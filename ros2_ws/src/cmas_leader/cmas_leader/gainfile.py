@@ -37,6 +37,7 @@ from .qlpv import SchedulingSpace, SchedulingSpaceError
 from .synthesis import (
     FORMULATIONS,
     FieldError,
+    read_source,
     VERTEX_MODEL,
     BoundedParameters,
     Certified,
@@ -319,12 +320,7 @@ def parse_gainfile(data: Any, source: str = "<memory>") -> GainFile:
 def load_gainfile(path: str | Path) -> GainFile:
     """Read and validate a gain file; every failure is a GainFileError naming file and field."""
     source = str(path)
-    try:
-        text = Path(path).read_text()
-    except FileNotFoundError:
-        raise GainFileError(source, "file", "not found") from None
-    except OSError as exc:
-        raise GainFileError(source, "file", f"cannot be read ({exc.strerror})") from None
+    text = read_source(path, GainFileError)
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:

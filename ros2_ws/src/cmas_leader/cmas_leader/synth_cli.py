@@ -16,22 +16,15 @@ import datetime as _dt
 import sys
 from typing import Sequence
 
+from .usage import ArgumentParser, UsageError
+
 EXIT_OK, EXIT_BAD_INPUT, EXIT_NO_CERTIFICATE = 0, 1, 2
-
-
-class _UsageError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # argparse would exit 2, which here means "infeasible"
-        raise _UsageError(message)
 
 
 def _parser() -> argparse.ArgumentParser:
     from .synthesis import SOLVERS
 
-    p = _Parser(prog="cmas synth", description="Synthesize or verify the leader's gain files.",
+    p = ArgumentParser(prog="cmas synth", description="Synthesize or verify the leader's gain files.",
                 epilog="exit codes: 0 done; 1 bad input (file, field, tampered gain file); "
                        "2 no certificate (infeasible: nothing written, diagnosis printed; or a "
                        "gain file that does not verify or carries no certificate)")
@@ -96,12 +89,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = _parser().parse_args(argv)
         if args.config is not None:
             if args.out is None:
-                raise _UsageError("--out GAINS is required with --config")
+                raise UsageError("--out GAINS is required with --config")
             return _synthesize(args.config, args.out, args.solver)
         if args.out is not None or args.solver is not None:
-            raise _UsageError("--verify takes no --out or --solver")
+            raise UsageError("--verify takes no --out or --solver")
         return _verify(args.verify)
-    except _UsageError as exc:
+    except UsageError as exc:
         print(f"cmas synth: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except SystemExit as exc:  # --help

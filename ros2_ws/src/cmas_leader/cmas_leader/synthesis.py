@@ -70,6 +70,16 @@ class ConfigError(FieldError):
     """A synthesis config that cannot be used."""
 
 
+def read_source(path: str | Path, error: type[FieldError]) -> str:
+    """The text of ``path``; a missing or unreadable file is ``error(path, "file", ...)``."""
+    try:
+        return Path(path).read_text()
+    except FileNotFoundError:
+        raise error(str(path), "file", "not found") from None
+    except OSError as exc:
+        raise error(str(path), "file", f"cannot be read ({exc.strerror})") from None
+
+
 @dataclass(frozen=True)
 class TheoremOneParameters:
     """The given data of Theorem 1: G (3x2), mu, phi (bound on |d rho/dt|), sigma; and the
@@ -265,12 +275,7 @@ def load_config(path: str | Path) -> SynthesisConfig:
 
     path = Path(path)
     source = str(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise ConfigError(source, "file", "not found") from None
-    except OSError as exc:
-        raise ConfigError(source, "file", f"cannot be read ({exc.strerror})") from None
+    text = read_source(path, ConfigError)
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

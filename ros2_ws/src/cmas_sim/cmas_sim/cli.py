@@ -7,22 +7,11 @@ checkout is not listed (nothing pretends to exist).
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import importlib.util
 import sys
 
-class UsageError(Exception):
-    """A bad command line: the subcommand prints it as one line and exits 1."""
-
-
-class ArgumentParser(argparse.ArgumentParser):
-    """argparse, but a bad argument raises :class:`UsageError` instead of exiting 2: exit 2 has
-    a meaning of its own in some subcommands (no certificate, commands differ, a run failed)."""
-
-    def error(self, message: str):
-        raise UsageError(message)
-
+from cmas_leader.usage import ArgumentParser, UsageError  # noqa: F401 (the subcommands' parser)
 
 #: subcommand -> (module with ``main(argv) -> int``, one-line summary)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {

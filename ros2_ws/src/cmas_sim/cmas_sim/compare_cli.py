@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 
 from .cli import ArgumentParser, UsageError
-from .run_cli import REPO_ROOT
+from .run_cli import REPO_ROOT, new_output_folder
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_RUN_FAILED = 0, 1, 2
 PAPER_RMS = {"rms_x": 0.0145, "rms_y": 0.0261}
@@ -204,16 +204,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = parse_args(argv)
         scenario = load_scenario(args.scenario)
-        out = Path(args.out) if args.out else REPO_ROOT / "runs" / f"compare-{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-        out = out.resolve()
-        if out.exists() and (not out.is_dir() or any(out.iterdir())):
-            raise UsageError(f"--out: {out} exists and is not an empty folder (choose a new one)")
-        out.mkdir(parents=True, exist_ok=True)
+        out = new_output_folder(args.out, f"compare-{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     except (UsageError, ScenarioError) as exc:
         print(f"compare: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except OSError as exc:
-        print(f"compare: error: --out: cannot create {args.out}: {exc.strerror}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
     duration = args.duration or scenario.duration

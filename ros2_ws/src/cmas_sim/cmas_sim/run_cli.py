@@ -90,8 +90,14 @@ def prepare(args) -> tuple[Scenario, Path, Path | None]:
             make_controller("convex", str(gains), args.allow_uncertified or scenario.leader.allow_uncertified)
         except ValueError as exc:
             raise ScenarioError(f"{gains}: {exc}") from None
-    out = Path(args.out) if args.out else REPO_ROOT / "runs" / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    out = out.resolve()
+    out = new_output_folder(args.out, f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    return scenario, out, gains
+
+
+def new_output_folder(given: str | None, default_name: str) -> Path:
+    """The ``--out`` folder (``runs/<default_name>`` if not given), created empty and writable:
+    an existing non-empty folder is refused, never mixed into (``ScenarioError`` naming --out)."""
+    out = (Path(given) if given else REPO_ROOT / "runs" / default_name).resolve()
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ScenarioError(f"--out: {out} exists and is not an empty folder (choose a new one)")
     try:
@@ -101,7 +107,7 @@ def prepare(args) -> tuple[Scenario, Path, Path | None]:
         probe.unlink()
     except OSError as exc:
         raise ScenarioError(f"--out: cannot write to {out}: {exc.strerror}") from None
-    return scenario, out, gains
+    return out
 
 
 def synthesize_cached(config: Path | None) -> Path:
