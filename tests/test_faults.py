@@ -179,3 +179,42 @@ def test_simulator_refuses_to_start_before_its_topics_are_matched(executor, ros_
     probe.create_publisher(Twist, "/r1/cmd_vel", 10)
     assert spin_until(executor, lambda: not sim.not_ready(), 10)
     assert ask().success and sim.started
+
+
+HUNG_TEARDOWN = """
+import sys, time
+from rclpy.node import Node
+from cmas_leader import ros_shell
+
+class HangsOnDestroy(Node):
+    def __init__(self, **kwargs):
+        super().__init__("hangs_on_destroy", **kwargs)
+        self.done = True  # stop at once: only the teardown matters here
+
+    def finish(self):
+        print("finished: data flushed", flush=True)
+
+    def destroy_node(self):
+        time.sleep(60)  # stands for rclpy spinning forever in destroy_node()
+
+ros_shell.TEARDOWN_S = 1.0
+sys.exit(ros_shell.run_node(HangsOnDestroy, [sys.argv[0]]))
+"""
+
+
+@pytest.mark.processes
+def test_a_node_whose_teardown_hangs_exits_promptly_with_a_traceback(domain_id, tmp_path):
+    """After finish() flushed its data, a hung teardown ends the process within TEARDOWN_S, with
+    a traceback naming where it hung, instead of holding cmas run until it kills the node."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "hung_teardown.py"
+    script.write_text(HUNG_TEARDOWN)
+    started = time.monotonic()
+    result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=40)
+    elapsed = time.monotonic() - started
+    assert "finished: data flushed" in result.stdout
+    assert result.returncode == 1
+    assert "destroy_node" in result.stderr and "Timeout" in result.stderr
+    assert elapsed < 30  # the sleep alone would take 60 s

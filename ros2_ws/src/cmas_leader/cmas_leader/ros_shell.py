@@ -6,6 +6,7 @@ QoS choices, the heading convention and the shutdown sequence are written down o
 
 from __future__ import annotations
 
+import faulthandler
 import math
 import os
 import signal
@@ -48,6 +49,11 @@ PUBLISHED_QOS = QoSProfile(
 #: sent: unacknowledged samples die with the process. Well below cmas run's 10 s grace before a
 #: kill, since a reader that died without saying goodbye holds the wait until its deadline.
 ACK_WAIT_S = 5.0
+
+#: How long a node's teardown (executor shutdown, node destruction) may take once its data is
+#: flushed; it normally takes well under a second. ACK_WAIT_S + TEARDOWN_S stays below the 15 s
+#: that cmas run gives an agent to stop.
+TEARDOWN_S = 5.0
 
 
 def wait_for_acknowledgements(publishers, budget: float = ACK_WAIT_S) -> bool:
@@ -189,9 +195,17 @@ def run_node(make_node: Callable[..., object], argv: list[str] | None = None) ->
             except Exception as exc:  # a failing flush must not hide the run's own outcome
                 print(f"{node.get_fully_qualified_name()}: error while finishing: {exc}", file=sys.stderr)
                 status = status or 1
+        # Everything worth keeping is flushed by now. rclpy 7.1.6 was seen, rarely, to spin forever in
+        # destroy_node() after an EventsExecutor shutdown (holding the GIL, so no Python watchdog
+        # can run): remove the node from the executor first, and let faulthandler's C thread end the
+        # process with a traceback if the teardown still outlasts TEARDOWN_S.
+        faulthandler.dump_traceback_later(TEARDOWN_S, exit=True)
         if executor is not None:
+            if node is not None:
+                executor.remove_node(node)
             executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
+        faulthandler.cancel_dump_traceback_later()
     return status

@@ -139,6 +139,14 @@ def spawn(name: str, module: str, namespace: str, params_file: Path, logs: Path,
     return Child(name, process, log)
 
 
+def node_stop_grace() -> float:
+    """How long a simulator or agent gets to stop before it is killed: its acknowledgement wait and
+    its bounded teardown (cmas_leader.ros_shell), with a margin for a loaded machine."""
+    from cmas_leader.ros_shell import ACK_WAIT_S, TEARDOWN_S
+
+    return ACK_WAIT_S + TEARDOWN_S + 5.0
+
+
 def stop(children: list[Child], grace: float = 10.0) -> None:
     """SIGINT each child, wait up to ``grace`` s, then kill what is left."""
     for child in children:
@@ -223,9 +231,9 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-        stop([simulator])
+        stop([simulator], grace=node_stop_grace())
         time.sleep(0.3)
-        stop([c for c in children if c not in (simulator, recorder)], grace=15.0)  # > ACK_WAIT_S
+        stop([c for c in children if c not in (simulator, recorder)], grace=node_stop_grace())
         time.sleep(0.3)
         stop([recorder], grace=45.0)  # it drains for up to 30 s (cmas_leader.ros_shell.drain)
     import resource
