@@ -156,6 +156,39 @@ def test_replay_of_chosen_topics(run_folder, ros_context, executor, domain_id):
     assert others == [], "only the chosen topics are republished"
 
 
+@pytest.mark.ros
+@pytest.mark.processes
+def test_replay_loop_starts_again_at_the_end_until_ctrl_c(run_folder, ros_context, executor, domain_id):
+    import signal
+
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+
+    node = Node("replay_loop_probe", context=ros_context)
+    executor.add_node(node)
+    got = []
+    node.create_subscription(Odometry, "/follower_2/odom", got.append,
+                             reader_qos(recorded_offers(run_folder / "bag")["/follower_2/odom"]))
+    player = subprocess.Popen([str(REPO_ROOT / "scripts" / "cmas"), "replay", str(run_folder / "bag"), "--rate", "4",
+                               "--topics", "/follower_2/odom", "--loop", "--domain-id", str(domain_id),
+                               "--wait-for-subscribers", "30"],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert spin_until(executor, lambda: len(got) >= 151 + 20, 90), f"{len(got)} messages, player: {player.poll()}"
+        assert player.poll() is None, "a looping replay keeps going after the last message"
+        player.send_signal(signal.SIGINT)
+        _, err = player.communicate(timeout=30)
+    finally:
+        if player.poll() is None:
+            player.kill()
+            player.communicate(timeout=30)
+    assert player.returncode == 130, err
+    assert "interrupted after" in err
+    stamps = [round(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, 3) for m in got]
+    one_pass = [round(0.02 * k, 3) for k in range(151)]
+    assert stamps[:151] == one_pass and stamps[151:171] == one_pass[:20], "the second pass starts again at t = 0"
+
+
 # -- the controller check -----------------------------------------------------------------------
 @pytest.mark.ros
 @pytest.mark.processes
