@@ -204,8 +204,9 @@ sys.exit(ros_shell.run_node(HangsOnDestroy, [sys.argv[0]]))
 
 @pytest.mark.processes
 def test_a_node_whose_teardown_hangs_exits_promptly_with_a_traceback(domain_id, tmp_path):
-    """After finish() flushed its data, a hung teardown ends the process within TEARDOWN_S, with
-    a traceback naming where it hung, instead of holding cmas run until it kills the node."""
+    """After finish() flushed its data, a hung teardown ends the process soon after TEARDOWN_S, with
+    a traceback naming where it hung and a status of its own, instead of holding cmas run until it
+    kills the node and fails the run."""
     import subprocess
     import sys
 
@@ -214,7 +215,14 @@ def test_a_node_whose_teardown_hangs_exits_promptly_with_a_traceback(domain_id, 
     started = time.monotonic()
     result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=40)
     elapsed = time.monotonic() - started
+    from cmas_leader.ros_shell import TEARDOWN_TIMED_OUT
+    from cmas_sim.run_cli import Child, teardown_timed_out
+
     assert "finished: data flushed" in result.stdout
-    assert result.returncode == 1
+    assert result.returncode == TEARDOWN_TIMED_OUT, result.stderr
     assert "destroy_node" in result.stderr and "Timeout" in result.stderr
     assert elapsed < 30  # the sleep alone would take 60 s
+    # cmas run tells this exit from a failure (a warning, the run's data is complete)
+    as_child = lambda rc: Child("node", subprocess.CompletedProcess([], rc), tmp_path / "log")  # noqa: E731
+    assert teardown_timed_out(as_child(result.returncode))
+    assert not teardown_timed_out(as_child(1)) and not teardown_timed_out(as_child(0))

@@ -46,14 +46,17 @@ PUBLISHED_QOS = QoSProfile(
 
 
 #: How long, in all, a stopping node waits for its readers (the recorder) to acknowledge what it
-#: sent: unacknowledged samples die with the process. Well below cmas run's 10 s grace before a
-#: kill, since a reader that died without saying goodbye holds the wait until its deadline.
+#: sent: unacknowledged samples die with the process. A reader that died without saying goodbye
+#: holds the wait until its deadline, so it is bounded (cmas run's stop grace allows for it).
 ACK_WAIT_S = 5.0
 
 #: How long a node's teardown (executor shutdown, node destruction) may take once its data is
-#: flushed; it normally takes well under a second. ACK_WAIT_S + TEARDOWN_S stays below the 15 s
-#: that cmas run gives an agent to stop.
+#: flushed; it normally takes well under a second. Past it the process ends itself by SIGALRM.
 TEARDOWN_S = 5.0
+
+#: The exit status a parent sees from a node whose teardown outlasted TEARDOWN_S: killed by
+#: SIGALRM, after its data was flushed, so the run's data is complete (see run_node).
+TEARDOWN_TIMED_OUT = -signal.SIGALRM
 
 
 def wait_for_acknowledgements(publishers, budget: float = ACK_WAIT_S) -> bool:
@@ -150,8 +153,9 @@ def run_node(make_node: Callable[..., object], argv: list[str] | None = None) ->
     ``make_node(context=...)`` builds the node. A node may set ``node.done = True`` to stop the
     process (the simulator does at the end of the mission) and ``node.exit_code``; it may define
     ``activity()`` and ``drain_seconds`` (see :func:`drain`) and ``finish()`` (flush, write
-    statistics), which no second signal can cut short. The executor is rclpy's EventsExecutor
-    (about 2.5x less CPU) or, with ``CMAS_EXECUTOR=single``, the SingleThreadedExecutor. Both are
+    statistics), which no second signal can cut short; the teardown after it is bounded by
+    ``TEARDOWN_S``. The executor is rclpy's EventsExecutor (about half the CPU, see
+    docs/benchmarks.md) or, with ``CMAS_EXECUTOR=single``, the SingleThreadedExecutor. Both are
     spun with ``spin_once``: rclpy 7.1.6's ``EventsExecutor.spin()`` fires no timers, sees no
     signals and keeps a core busy.
     """
@@ -196,16 +200,22 @@ def run_node(make_node: Callable[..., object], argv: list[str] | None = None) ->
                 print(f"{node.get_fully_qualified_name()}: error while finishing: {exc}", file=sys.stderr)
                 status = status or 1
         # Everything worth keeping is flushed by now. rclpy 7.1.6 was seen, rarely, to spin forever in
-        # destroy_node() after an EventsExecutor shutdown (holding the GIL, so no Python watchdog
-        # can run): remove the node from the executor first, and let faulthandler's C thread end the
-        # process with a traceback if the teardown still outlasts TEARDOWN_S.
-        faulthandler.dump_traceback_later(TEARDOWN_S, exit=True)
-        if executor is not None:
+        # destroy_node() after an EventsExecutor shutdown, holding the GIL, so no Python watchdog
+        # can run. Remove the node from the executor first; if the teardown still outlasts
+        # TEARDOWN_S, faulthandler's C thread prints where it hangs and the kernel's SIGALRM ends
+        # the process (TEARDOWN_TIMED_OUT), which cmas run tells apart from a failure.
+        signal.signal(signal.SIGALRM, signal.SIG_DFL)
+        faulthandler.dump_traceback_later(TEARDOWN_S, exit=False)
+        signal.setitimer(signal.ITIMER_REAL, TEARDOWN_S + 0.5)
+        try:
+            if executor is not None:
+                if node is not None:
+                    executor.remove_node(node)
+                executor.shutdown()
             if node is not None:
-                executor.remove_node(node)
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        faulthandler.cancel_dump_traceback_later()
+                node.destroy_node()
+            rclpy.try_shutdown(context=context)
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            faulthandler.cancel_dump_traceback_later()
     return status

@@ -139,6 +139,14 @@ def spawn(name: str, module: str, namespace: str, params_file: Path, logs: Path,
     return Child(name, process, log)
 
 
+def teardown_timed_out(child: Child) -> bool:
+    """Whether a child ended itself because its teardown hung after its data was flushed
+    (cmas_leader.ros_shell.run_node): a warning, not a failure of the run."""
+    from cmas_leader.ros_shell import TEARDOWN_TIMED_OUT
+
+    return child.process.returncode == TEARDOWN_TIMED_OUT
+
+
 def node_stop_grace() -> float:
     """How long a simulator or agent gets to stop before it is killed: its acknowledgement wait and
     its bounded teardown (cmas_leader.ros_shell), with a margin for a loaded machine."""
@@ -251,7 +259,11 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     bag = out / "bag"
     if bag.is_dir():
         keep_run_description(bag, scenario, params_file, gains)
-    failed = [c for c in children if c.process.returncode not in (0, -signal.SIGINT)]
+    for c in children:
+        if teardown_timed_out(c):
+            print(f"run: warning: {c.name}: its teardown hung after its data was flushed (rclpy; see {c.log}); "
+                  f"it ended itself", file=sys.stderr)
+    failed = [c for c in children if c.process.returncode not in (0, -signal.SIGINT) and not teardown_timed_out(c)]
     if outcome.startswith("died"):
         print(f"run: error: {outcome}", file=sys.stderr)
         return 1
@@ -358,7 +370,7 @@ def supervise(executor, children, simulator: Child, duration: float, progress: d
             if bar is not None:
                 bar.update(round(min(progress["t"], duration) - bar.n, 2))
             if simulator.process.poll() is not None:
-                if simulator.process.returncode == 0:
+                if simulator.process.returncode == 0 or teardown_timed_out(simulator):
                     return "complete"
                 return "died: " + death_notice(simulator, f"{time.monotonic() - started:.1f} s after the start")
             for child in children:
