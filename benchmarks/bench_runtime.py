@@ -1,11 +1,13 @@
 """Benchmark (not a test): the paper mission as ROS processes, against the bare exchange it stands on.
 
-Each round runs, in turn: the paper mission through ``scripts/cmas run`` (real time, control at
-50 Hz) with the events executor and with the single-threaded one, then the latency floor of
-``floor_nodes.py`` (the same processes' message exchange with no cmas logic), without and with a
-recorder-like sink. It reports odometry-to-cmd_vel latency p50/p99 per robot and the CPU of all
-processes (percent of one core), as medians over the rounds. Everything runs in this one command,
-so the ratios between configurations are the figures to trust on a shared machine.
+Each round runs three configurations, in an order that rotates from round to round: the paper
+mission through ``scripts/cmas run`` (real time, control at 50 Hz) with the events executor and
+with the single-threaded one, and its floor (``floor_nodes.py``: the same lockstep exchange of
+Odometry and Twist between one process per robot and a simulator stand-in, recorded by cmas's
+recorder, with no controller, consensus, state messages or simulation). Latency is measured the
+same way for all three, from the bag; CPU is that of every process while the clock runs. It
+reports medians over the rounds. Everything runs in this one command, so the ratios between
+configurations are the figures to trust on a shared machine.
 
     .venv/bin/python benchmarks/bench_runtime.py [--duration 20] [--rounds 3] [--write docs/benchmarks.md]
 """
@@ -15,20 +17,24 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 from benchdoc import REPO as ROOT, cpu_model, write_section  # noqa: E402
 
 SECTION = "## Distributed runtime"
+P99_TARGET_MS, CPU_TARGET_PERCENT = 5.0, 50.0  # the issue's targets on this machine, at 50 Hz
+ROBOTS, RATE_HZ = 6, 50.0  # the paper mission: a leader and five followers, control at 50 Hz
 
 
 def run_once(executor: str, duration: float, domain_id: int, out: Path) -> dict:
-    """One ``cmas run`` of the paper mission with ``executor``; its metrics.json."""
+    """One ``cmas run`` of the paper mission with ``executor``; its figures from metrics.json."""
     env = {**os.environ, "CMAS_EXECUTOR": executor, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     cmd = [str(ROOT / "scripts" / "cmas"), "run", "--scenario", str(ROOT / "scenarios" / "paper.yaml"),
            "--duration", str(duration), "--speed", "1", "--out", str(out), "--domain-id", str(domain_id),
@@ -36,78 +42,91 @@ def run_once(executor: str, duration: float, domain_id: int, out: Path) -> dict:
     result = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if result.returncode != 0:
         sys.exit(f"bench: {executor} run failed:\n{result.stdout}\n{result.stderr}")
-    return json.loads((out / "bag" / "metrics.json").read_text())
+    metrics = json.loads((out / "bag" / "metrics.json").read_text())
+    lost = sum(metrics["recording"]["lost"].values()) if metrics["recording"]["lost"] else 0
+    return figures(metrics["latency"], metrics["runtime"]["mission_cpu_percent_of_one_core"], lost)
+
+
+def run_floor(duration: float, domain_id: int, out: Path) -> dict:
+    """One floor run (floor_nodes.py: a lockstep source, an echo per robot) recorded by cmas's
+    recorder into ``out``; latency from the bag as for the mission, CPU while the source ran."""
+    import yaml
+
+    from cmas_sim.bag_reader import open_bag
+    from cmas_sim.run_cli import nodes_cpu_seconds
+    from cmas_sim.run_metrics import command_latency
+    from floor_nodes import robot_names
+
+    out.mkdir(parents=True)
+    names = robot_names(ROBOTS)
+    params = out / "recorder.yaml"
+    params.write_text(yaml.safe_dump({"/recorder": {"ros__parameters": {
+        "output": str(out / "bag"), "topics": [f"/{r}/{t}" for r in names for t in ("odom", "cmd_vel")]}}}))
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain_id),
+           "CMAS_EXECUTOR": "events", "AMENT_PREFIX_PATH": os.environ.get("AMENT_PREFIX_PATH") or sys.prefix}
+    script = [sys.executable, str(FLOOR_SCRIPT)]
+    log = open(out / "nodes.log", "w")  # the nodes' own output, kept out of the benchmark's
+    nodes = [subprocess.Popen(script + ["echo", name], env=env, stdout=log, stderr=log) for name in names]
+    recorder = subprocess.Popen([sys.executable, "-m", "cmas_sim.recorder_node", "--ros-args", "-r", "__ns:=/",
+                                 "--params-file", str(params)], env=env, stdout=log, stderr=log)
+    source = subprocess.Popen(script + ["source", str(ROBOTS), str(RATE_HZ), str(duration), "--readers", "2"],
+                              env=env, stdout=subprocess.PIPE, stderr=log, text=True)
+    everyone = [SimpleNamespace(process=p) for p in [*nodes, recorder, source]]
+    marks = {}
+    try:
+        for line in source.stdout:
+            marks[line.strip()] = (time.monotonic(), nodes_cpu_seconds(everyone))
+        source.wait(timeout=30)
+        for group in (nodes, [recorder]):  # the recorder last: it records the echoes' last answers
+            for p in group:
+                p.send_signal(signal.SIGINT)
+            for p in group:
+                p.wait(timeout=60)
+    finally:
+        for p in [*nodes, recorder, source]:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        log.close()
+    failed = {" ".join(p.args[-2:]): p.returncode for p in [*nodes, recorder, source] if p.returncode != 0}
+    if failed or "started" not in marks or "done" not in marks:
+        tail = "\n".join((out / "nodes.log").read_text(errors="replace").splitlines()[-15:])
+        sys.exit(f"bench: the floor run failed (exit codes {failed}, marks {sorted(marks)}); its log ends:\n{tail}")
+    (t0, c0), (t1, c1) = marks["started"], marks["done"]
+    latency = command_latency(open_bag(out / "bag"), names)
+    if sorted(latency) != sorted(names):
+        sys.exit(f"bench: the floor's bag lacks the odometry or commands of {sorted(set(names) - set(latency))}")
+    return figures(latency, 100.0 * (c1 - c0) / (t1 - t0), None)
+
+
+def figures(latency: dict, cpu: float, lost) -> dict:
+    """One run's figures: per-robot p50 and p99 (ms), CPU (% of one core), messages lost (or None)."""
+    return {"p50": {r: v["p50_ms"] for r, v in latency.items()}, "p99": {r: v["p99_ms"] for r, v in latency.items()},
+            "cpu": cpu, "lost": lost}
 
 
 FLOOR_SCRIPT = Path(__file__).with_name("floor_nodes.py")
-
-
-def run_floor(duration: float, domain_id: int, folder: Path, with_sink: bool, robots: int = 6, rate: float = 50.0) -> dict:
-    """The bare exchange (floor_nodes.py): a source, one echo per robot, optionally a sink.
-    Returns the echoes' p50/p99 (ms) and the CPU of all its processes while the source ran."""
-    from types import SimpleNamespace
-
-    from cmas_sim.run_cli import nodes_cpu_seconds
-
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain_id)}
-    py = [sys.executable, str(FLOOR_SCRIPT)]
-    names = [f"robot_{i}" for i in range(robots)]
-    outs = [folder / f"floor-{name}.json" for name in names]
-    procs = [subprocess.Popen(py + ["echo", name, str(out)], env=env) for name, out in zip(names, outs)]
-    if with_sink:
-        procs.append(subprocess.Popen(py + ["sink", str(robots)], env=env))
-    source = subprocess.Popen(py + ["source", str(robots), str(rate), str(duration), "--readers", "2" if with_sink else "1"],
-                              env=env, stdout=subprocess.PIPE, text=True)
-    everyone = [SimpleNamespace(process=p) for p in procs + [source]]
-    marks = {}
-    for line in source.stdout:
-        marks[line.strip()] = (time.monotonic(), nodes_cpu_seconds(everyone))
-    source.wait()
-    for p in procs:
-        p.terminate()
-    for p in procs:
-        p.wait(timeout=30)
-    if "started" not in marks or "done" not in marks:
-        sys.exit(f"bench: the floor run did not start or finish (marks: {sorted(marks)})")
-    (t0, c0), (t1, c1) = marks["started"], marks["done"]
-    latency = {name: json.loads(out.read_text()) for name, out in zip(names, outs)}
-    return {"latency": latency, "cpu_percent": 100.0 * (c1 - c0) / (t1 - t0)}
-
-
+EVENTS, SINGLE, FLOOR = "mission, events executor", "mission, single-threaded", "floor: same exchange, no cmas logic"
 CONFIGS = {
-    "mission, events executor": lambda d, dom, tmp, r: mission_figures(run_once("events", d, dom, tmp / f"events-{r}")),
-    "mission, single-threaded": lambda d, dom, tmp, r: mission_figures(run_once("single", d, dom, tmp / f"single-{r}")),
-    "floor: source + 6 echoes": lambda d, dom, tmp, r: floor_figures(run_floor(d, dom, tmp, with_sink=False)),
-    "floor + a sink of every topic": lambda d, dom, tmp, r: floor_figures(run_floor(d, dom, tmp, with_sink=True)),
+    EVENTS: lambda d, dom, tmp, r: run_once("events", d, dom, tmp / f"events-{r}"),
+    SINGLE: lambda d, dom, tmp, r: run_once("single", d, dom, tmp / f"single-{r}"),
+    FLOOR: lambda d, dom, tmp, r: run_floor(d, dom, tmp / f"floor-{r}"),
 }
 
 
-def mission_figures(metrics: dict) -> dict:
-    lat = metrics["latency"]
-    lost = sum(metrics["recording"]["lost"].values()) if metrics["recording"]["lost"] else 0
-    return {"p50": {r: v["p50_ms"] for r, v in lat.items()}, "p99": {r: v["p99_ms"] for r, v in lat.items()},
-            "cpu": metrics["runtime"]["mission_cpu_percent_of_one_core"], "lost": lost}
-
-
-def floor_figures(result: dict) -> dict:
-    lat = result["latency"]
-    return {"p50": {r: v["p50_ms"] for r, v in lat.items()}, "p99": {r: v["p99_ms"] for r, v in lat.items()},
-            "cpu": result["cpu_percent"], "lost": None}
-
-
 def summary_table(rounds: dict[str, list[dict]]) -> str:
-    """One line per configuration: worst p99 of each round, medians over the rounds, CPU."""
+    """One line per configuration: each round's worst and median robot p99, medians, CPU."""
     med = statistics.median
-    lines = ["| configuration | worst robot's p99 per round [ms] | median [ms] | median robot's p99, median [ms] "
-             "| worst p50, median [ms] | CPU, median [% of one core] | lost messages |",
+    lines = ["| configuration | worst robot's p99, each round [ms] | median robot's p99, each round [ms] "
+             "| best robot's p99, median [ms] | worst robot's p50, median [ms] | CPU, median [% of one core] | lost messages |",
              "|---|---|---|---|---|---|---|"]
     for name, runs in rounds.items():
-        worst = [max(f["p99"].values()) for f in runs]
-        typical = [med(f["p99"].values()) for f in runs]
-        p50 = [max(f["p50"].values()) for f in runs]
-        lost = "n/a" if runs[0]["lost"] is None else str(sum(f["lost"] for f in runs))
-        lines.append(f"| {name} | {', '.join(f'{w:.1f}' for w in worst)} | {med(worst):.1f} | {med(typical):.1f} "
-                     f"| {med(p50):.2f} | {med(f['cpu'] for f in runs):.1f} | {lost} |")
+        worst = ", ".join(f"{max(f['p99'].values()):.1f}" for f in runs)
+        typical = ", ".join(f"{med(f['p99'].values()):.1f}" for f in runs)
+        best = med(min(f["p99"].values()) for f in runs)
+        p50 = med(max(f["p50"].values()) for f in runs)
+        lost = "not counted" if runs[0]["lost"] is None else str(sum(f["lost"] for f in runs))
+        lines.append(f"| {name} | {worst} | {typical} | {best:.1f} | {p50:.2f} | {med(f['cpu'] for f in runs):.1f} | {lost} |")
     return "\n".join(lines)
 
 
@@ -125,60 +144,74 @@ def robot_table(rounds: dict[str, list[dict]], names: list[str]) -> str:
     return "\n".join(lines)
 
 
-def verdict(worst, cpu, rounds, events, floor, floor_sink, p99_target=5.0, cpu_target=50.0) -> str:
+def against(value: float, target: float) -> str:
+    """"under", "at" or "over" ``target``, judged on ``value`` as printed (one decimal)."""
+    shown = round(value, 1)
+    return "under" if shown < target else "at" if shown == target else "over"
+
+
+def verdict(rounds: dict[str, list[dict]]) -> str:
     """What the figures say against the targets, worded from the figures themselves."""
-    floor_worst = [max(f["p99"].values()) for f in rounds[floor] + rounds[floor_sink]]
-    lines = [f"Reading: the mission's worst p99 is {worst[events]:.1f} ms (median of the rounds), "
-             f"{'within' if worst[events] < p99_target else 'above'} the {p99_target:g} ms target; its CPU is "
-             f"{cpu[events]:.1f} % of one core, {'within' if cpu[events] < cpu_target else 'above'} the {cpu_target:g} % target."]
-    if min(floor_worst) >= p99_target:
-        lines.append(f"The floor, the same exchange with no cmas code at all, has a worst p99 of {min(floor_worst):.1f} to "
-                     f"{max(floor_worst):.1f} ms over its {len(floor_worst)} runs: on this machine, in this command, one rclpy "
-                     f"process per robot does not answer within {p99_target:g} ms at the 99th percentile even with nothing "
-                     f"to compute, so the p99 target cannot be met here by any rclpy design of that shape.")
+    med = statistics.median
+    mission, floor = rounds[EVENTS], rounds[FLOOR]
+    worst = med(max(f["p99"].values()) for f in mission)
+    cpu = med(f["cpu"] for f in mission)
+    floor_worst = med(max(f["p99"].values()) for f in floor)
+    text = (f"Reading: the mission's worst robot p99 is {worst:.1f} ms (median of the rounds), "
+            f"{against(worst, P99_TARGET_MS)} the {P99_TARGET_MS:g} ms target; its CPU, {cpu:.1f} % of one core, is "
+            f"{against(cpu, CPU_TARGET_PERCENT)} the {CPU_TARGET_PERCENT:g} % target.")
+    missed = [f for f in floor if max(f["p99"].values()) >= P99_TARGET_MS]
+    if len(missed) == len(floor):
+        text += (f" The floor, with no cmas logic at all, missed the p99 target too, in every one of its {len(floor)} "
+                 f"runs (worst robot {min(max(f['p99'].values()) for f in floor):.1f} to "
+                 f"{max(max(f['p99'].values()) for f in floor):.1f} ms; median robot "
+                 f"{med(med(f['p99'].values()) for f in floor):.1f} ms at the median): on this machine the target was "
+                 f"out of reach in these runs before any controller, consensus or simulation ran, and the mission's "
+                 f"worst p99 is {worst / floor_worst:.2f}x the floor's.")
     else:
-        lines.append(f"The floor's worst p99 spans {min(floor_worst):.1f} to {max(floor_worst):.1f} ms over its "
-                     f"{len(floor_worst)} runs.")
-    return " ".join(lines)
+        text += (f" The floor met the p99 target in {len(floor) - len(missed)} of its {len(floor)} runs; the mission's "
+                 f"worst p99 is {worst / floor_worst:.2f}x the floor's.")
+    return text
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--duration", type=float, default=20.0, help="seconds per run (simulated = wall time)")
-    parser.add_argument("--rounds", type=int, default=3, help="rounds; each runs every configuration once, interleaved")
+    parser.add_argument("--rounds", type=int, default=3, help="rounds; each runs every configuration once")
     parser.add_argument("--domain-id", type=int, default=91)
     parser.add_argument("--write", help="Markdown file whose runtime section to replace (e.g. docs/benchmarks.md)")
     args = parser.parse_args()
     rounds: dict[str, list[dict]] = {name: [] for name in CONFIGS}
+    names = list(CONFIGS)
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
-            for name, run in CONFIGS.items():
-                rounds[name].append(run(args.duration, args.domain_id, Path(tmp), r))
+            for name in names[r % len(names):] + names[: r % len(names)]:  # rotate: no configuration always goes first
+                rounds[name].append(CONFIGS[name](args.duration, args.domain_id, Path(tmp), r))
                 print(f"bench: round {r + 1}/{args.rounds}: {name}: worst p99 {max(rounds[name][-1]['p99'].values()):.1f} ms, "
                       f"CPU {rounds[name][-1]['cpu']:.1f} %", file=sys.stderr)
     med = statistics.median
     worst = {n: med(max(f["p99"].values()) for f in runs) for n, runs in rounds.items()}
     cpu = {n: med(f["cpu"] for f in runs) for n, runs in rounds.items()}
-    events, single, floor, floor_sink = CONFIGS
-    ratios = (f"Ratios of medians, same command: events / single-threaded CPU **{cpu[events] / cpu[single]:.2f}x**, "
-              f"worst p99 **{worst[events] / worst[single]:.2f}x**; mission (events) / floor with sink: worst p99 "
-              f"**{worst[events] / worst[floor_sink]:.2f}x**, CPU **{cpu[events] / cpu[floor_sink]:.2f}x**. "
-              f"Targets: p99 under 5 ms, CPU under 50 % of one core.")
-    reading = verdict(worst, cpu, rounds, events, floor, floor_sink)
+    ratios = (f"Ratios of medians, same command: events / single-threaded CPU **{cpu[EVENTS] / cpu[SINGLE]:.2f}x**, "
+              f"worst p99 **{worst[EVENTS] / worst[SINGLE]:.2f}x**; mission (events) / floor: worst p99 "
+              f"**{worst[EVENTS] / worst[FLOOR]:.2f}x**, CPU **{cpu[EVENTS] / cpu[FLOOR]:.2f}x**. "
+              f"Targets: p99 under {P99_TARGET_MS:g} ms, CPU under {CPU_TARGET_PERCENT:g} % of one core.")
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     section = (f"{SECTION}\n\nMeasured {stamp} on {os.cpu_count()} cores ({cpu_model()}), shared with other work. "
-               f"{args.rounds} rounds of {args.duration:g} s; each round runs every configuration once, in turn. Command:\n\n```\n"
+               f"{args.rounds} rounds of {args.duration:g} s; each round runs every configuration once, the order "
+               f"rotating from round to round. Command:\n\n```\n"
                f".venv/bin/python benchmarks/bench_runtime.py --duration {args.duration:g} --rounds {args.rounds}\n```\n\n"
                f"- **mission**: the paper mission as `cmas run` starts it (1 simulator, 1 leader, 5 followers, 1 recorder: "
-               f"8 processes; the optional viz node off), real time, control and odometry at 50 Hz. Latency: each robot's "
-               f"cmd_vel send time minus the send time of the odometry it answers, from the bag (one clock). CPU: user + "
-               f"system time of every node process (from /proc) between the clock's start and the simulator's end.\n"
-               f"- **floor** (`benchmarks/floor_nodes.py`): the same exchange with no cmas logic, the baseline: one process "
-               f"publishes 6 Odometry at 50 Hz, 6 processes answer each with a Twist, with the mission's QoS and executor "
-               f"(events); \"+ a sink\" adds one process subscribed to all 12 topics, serialized, as the recorder is. "
-               f"Latency measured by each echo (Twist send minus Odometry send).\n\n"
-               f"{summary_table(rounds)}\n\n{ratios}\n\n{reading}\n\nPer robot, mission (medians over the rounds):\n\n"
-               f"{robot_table(rounds, [events, single])}\n")
+               f"8 processes; the optional viz node off), real time, control and odometry at {RATE_HZ:g} Hz.\n"
+               f"- **floor** (`benchmarks/floor_nodes.py`): the same 8 processes' skeleton with no cmas logic: a source "
+               f"that, like the simulator, publishes {ROBOTS} Odometry each period and waits for every answer; "
+               f"{ROBOTS} echoes that answer each with a Twist; cmas's recorder on those 12 topics. No controller, "
+               f"consensus, state or tracking-error messages, /clock or physics. Same QoS, executor (events) and spin loop.\n"
+               f"- Latency, for both: each robot's cmd_vel send time minus the send time of the odometry it answers, from the "
+               f"bag (DDS source timestamps, one clock; `cmas_sim.run_metrics.command_latency`). CPU: user + system time of "
+               f"every process (from /proc) while the clock (mission) or the source (floor) runs.\n\n"
+               f"{summary_table(rounds)}\n\n{ratios}\n\n{verdict(rounds)}\n\nPer robot, mission (medians over the rounds):\n\n"
+               f"{robot_table(rounds, [EVENTS, SINGLE])}\n")
     print(section)
     if args.write:
         write_section(SECTION, section, ROOT / args.write)
