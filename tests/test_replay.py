@@ -159,6 +159,7 @@ def test_replay_of_chosen_topics(run_folder, ros_context, executor, domain_id):
 @pytest.mark.ros
 @pytest.mark.processes
 def test_replay_loop_starts_again_at_the_end_until_ctrl_c(run_folder, ros_context, executor, domain_id):
+    """``--loop`` plays the bag again from its start after the last message, until Ctrl-C (exit 130)."""
     import signal
 
     from nav_msgs.msg import Odometry
