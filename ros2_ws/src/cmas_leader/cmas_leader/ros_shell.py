@@ -60,10 +60,13 @@ TEARDOWN_TIMED_OUT = -signal.SIGALRM
 
 
 def wait_for_acknowledgements(publishers, budget: float = ACK_WAIT_S) -> bool:
-    """Wait until every reader acknowledged what ``publishers`` (CountingPublishers) sent, at
-    most ``budget`` seconds in all; return whether they all did."""
+    """Seal ``publishers`` (CountingPublishers: they send nothing more), then wait until every
+    reader acknowledged what they sent, at most ``budget`` seconds in all; return whether they
+    all did. A node calls it when it finishes, before writing its counts."""
     from rclpy.duration import Duration
 
+    for p in publishers:
+        p.sealed = True
     deadline = time.monotonic() + budget
     acked = True
     for p in publishers:
@@ -110,17 +113,21 @@ def time_msg(t: float):
 
 
 class CountingPublisher:
-    """A publisher that counts what it sent (the run checks the bag holds every message)."""
+    """A publisher that counts what it sent (the run checks the bag holds every message). Once
+    ``sealed`` (its node finishing) it sends nothing more, so the count stays the truth."""
 
     def __init__(self, node, msg_type, topic: str, qos=PUBLISHED_QOS):
         self.publisher = node.create_publisher(msg_type, topic, qos)
         self.count = 0
+        self.sealed = False
 
     @property
     def topic(self) -> str:
         return self.publisher.topic_name
 
     def publish(self, msg) -> None:
+        if self.sealed:
+            return
         self.publisher.publish(msg)
         self.count += 1
 
@@ -147,17 +154,27 @@ def drain(node, executor, context, limit: float = 30.0) -> None:
 
 
 def run_node(make_node: Callable[..., object], argv: list[str] | None = None) -> int:
-    """The ``main`` of every cmas node: init, spin until SIGINT/SIGTERM or the node asks to stop,
-    then drain and finish, and shut down cleanly.
+    """The ``main`` of every cmas node process: :func:`run_nodes` with one node.
 
     ``make_node(context=...)`` builds the node. A node may set ``node.done = True`` to stop the
     process (the simulator does at the end of the mission) and ``node.exit_code``; it may define
     ``activity()`` and ``drain_seconds`` (see :func:`drain`) and ``finish()`` (flush, write
     statistics), which no second signal can cut short; the teardown after it is bounded by
-    ``TEARDOWN_S``. The executor is rclpy's EventsExecutor (about half the CPU, see
-    docs/benchmarks.md) or, with ``CMAS_EXECUTOR=single``, the SingleThreadedExecutor. Both are
-    spun with ``spin_once``: rclpy 7.1.6's ``EventsExecutor.spin()`` fires no timers, sees no
-    signals and keeps a core busy.
+    ``TEARDOWN_S``.
+    """
+    return run_nodes(lambda context: [make_node(context=context)], argv, getattr(make_node, "__name__", "cmas node"))
+
+
+def run_nodes(make_nodes: Callable[..., list], argv: list[str] | None = None, name: str = "cmas nodes") -> int:
+    """Init, spin ``make_nodes(context)``'s nodes on one executor until SIGINT/SIGTERM or until one
+    of them is done, then drain and finish them, and shut down cleanly (see :func:`run_node`).
+
+    On the way out the other nodes stop acting and finish first; nodes that record (they define
+    ``activity()``) then drain what DDS delivered and finish last, so a recorder in the same
+    process keeps everything the others sent. The executor is
+    rclpy's EventsExecutor (about half the CPU, see docs/benchmarks.md) or, with
+    ``CMAS_EXECUTOR=single``, the SingleThreadedExecutor. Both are spun with ``spin_once``:
+    rclpy 7.1.6's ``EventsExecutor.spin()`` fires no timers, sees no signals and keeps a core busy.
     """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -170,38 +187,47 @@ def run_node(make_node: Callable[..., object], argv: list[str] | None = None) ->
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    node = None
+    nodes: list = []
     executor = None
     status = 0
     try:
-        node = make_node(context=context)
+        nodes = list(make_nodes(context))
         if use_events_executor:
             from rclpy.experimental import EventsExecutor
 
             executor = EventsExecutor(context=context)
         else:
             executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        while not stop.is_set() and not getattr(node, "done", False) and context.ok():
+        for node in nodes:
+            executor.add_node(node)
+        while not stop.is_set() and not any(getattr(n, "done", False) for n in nodes) and context.ok():
             executor.spin_once(timeout_sec=0.05)
-        drain(node, executor, context)
-        status = int(getattr(node, "exit_code", 0))
+        status = next((int(n.exit_code) for n in nodes if getattr(n, "exit_code", 0)), 0)
     except (ValueError, OSError) as exc:  # configuration errors: one clear line
-        name = node.get_fully_qualified_name() if node is not None else getattr(make_node, "__name__", "cmas node")
-        print(f"{name}: error: {exc}", file=sys.stderr)
+        print(f"{nodes[0].get_fully_qualified_name() if nodes else name}: error: {exc}", file=sys.stderr)
         status = 1
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_IGN)
-        if node is not None and hasattr(node, "finish"):
-            try:
-                node.finish()
-            except Exception as exc:  # a failing flush must not hide the run's own outcome
-                print(f"{node.get_fully_qualified_name()}: error while finishing: {exc}", file=sys.stderr)
-                status = status or 1
+        senders = [n for n in nodes if not hasattr(n, "activity")]
+        recorders = [n for n in nodes if hasattr(n, "activity")]
+        spun = list(nodes) if executor is not None else []
+        for node in senders:  # they stop acting first: no message after their counts, none during the drain
+            if node in spun:
+                executor.remove_node(node)
+                spun.remove(node)
+        for node in senders:
+            failed = finish(node)
+            status = status or failed
+        if executor is not None:
+            for node in recorders:
+                drain(node, executor, context)
+        for node in recorders:
+            failed = finish(node)
+            status = status or failed
         # Everything worth keeping is flushed by now. rclpy 7.1.6 was seen, rarely, to spin forever in
         # destroy_node() after an EventsExecutor shutdown, holding the GIL, so no Python watchdog
-        # can run. Remove the node from the executor first; if the teardown still outlasts
+        # can run. Remove the nodes from the executor first; if the teardown still outlasts
         # TEARDOWN_S, faulthandler's C thread prints where it hangs and the kernel's SIGALRM ends
         # the process (TEARDOWN_TIMED_OUT), which cmas run tells apart from a failure.
         signal.signal(signal.SIGALRM, signal.SIG_DFL)
@@ -209,13 +235,26 @@ def run_node(make_node: Callable[..., object], argv: list[str] | None = None) ->
         signal.setitimer(signal.ITIMER_REAL, TEARDOWN_S + 0.5)
         try:
             if executor is not None:
-                if node is not None:
+                for node in spun:
                     executor.remove_node(node)
                 executor.shutdown()
-            if node is not None:
+            for node in nodes:
                 node.destroy_node()
             rclpy.try_shutdown(context=context)
         finally:
             signal.setitimer(signal.ITIMER_REAL, 0)
             faulthandler.cancel_dump_traceback_later()
     return status
+
+
+def finish(node) -> int:
+    """Call ``node.finish()`` if it has one; 1 if it failed (reported), else 0. A failing flush
+    must not hide the run's own outcome, nor stop the other nodes' flushes."""
+    if not hasattr(node, "finish"):
+        return 0
+    try:
+        node.finish()
+    except Exception as exc:
+        print(f"{node.get_fully_qualified_name()}: error while finishing: {exc}", file=sys.stderr)
+        return 1
+    return 0
