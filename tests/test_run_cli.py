@@ -89,11 +89,13 @@ def test_existing_output_folder_is_refused(tmp_path):
 
 @pytest.mark.ros
 @pytest.mark.processes
-def test_run_as_processes_records_every_message(tmp_path, domain_id):
-    """A few simulated seconds as separate processes; the bag holds every message every node sent."""
+@pytest.mark.parametrize("layout", [(), ("--one-process",)], ids=["a process per node", "one process"])
+def test_run_records_every_message(tmp_path, domain_id, layout):
+    """A few simulated seconds as separate processes (or, with --one-process, as nodes of one
+    process); the bag holds every message every node sent, and the leader tracks as offline."""
     out = tmp_path / "run"
     result = cmas("run", "--scenario", PAPER, "--duration", 3, "--speed", 0, "--out", out, "--domain-id", domain_id,
-                  "--progress", "off", timeout=300)
+                  "--progress", "off", *layout, timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
     bag = out / "bag"
     metrics = json.loads((bag / "metrics.json").read_text())
@@ -151,14 +153,14 @@ def test_run_as_processes_records_every_message(tmp_path, domain_id):
         assert metrics["leader"][key] == pytest.approx(offline[key], rel=0.05), (key, metrics["leader"][key], offline[key])
 
 
-def start_long_run(tmp_path: Path, domain_id: int):
+def start_long_run(tmp_path: Path, domain_id: int, *extra: str):
     """Start a 60 s real-time run; return (process, run folder, stdout file) once its clock started."""
     import time
 
     out, log = tmp_path / "run", tmp_path / "stdout.txt"
     with open(log, "w") as stdout_file:
         proc = subprocess.Popen([str(CMAS), "run", "--scenario", str(PAPER), "--duration", "60", "--speed", "1",
-                                 "--out", str(out), "--domain-id", str(domain_id), "--progress", "off"],
+                                 "--out", str(out), "--domain-id", str(domain_id), "--progress", "off", *extra],
                                 stdout=stdout_file, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline and "run: started" not in log.read_text() and proc.poll() is None:
@@ -193,10 +195,12 @@ def test_a_dead_node_stops_the_run_and_is_named(tmp_path, domain_id):
 
 @pytest.mark.ros
 @pytest.mark.processes
-def test_ctrl_c_mid_run_leaves_a_finalized_bag(tmp_path, domain_id):
+@pytest.mark.parametrize("layout", [(), ("--one-process",)], ids=["a process per node", "one process"])
+def test_ctrl_c_mid_run_leaves_a_finalized_bag(tmp_path, domain_id, layout):
+    """Ctrl-C mid-run: exit 130, a finalized bag holding every message sent."""
     import signal
 
-    proc, out, log = start_long_run(tmp_path, domain_id)
+    proc, out, log = start_long_run(tmp_path, domain_id, *layout)
     try:
         proc.send_signal(signal.SIGINT)
         _, stderr = proc.communicate(timeout=120)
@@ -211,3 +215,20 @@ def test_ctrl_c_mid_run_leaves_a_finalized_bag(tmp_path, domain_id):
     assert topic_counts(bag)["/clock"] > 10
     metrics = json.loads((out / "bag" / "metrics.json").read_text())
     assert metrics["recording"]["lost"] == {}
+
+
+def test_cpu_meter_keeps_what_an_exited_child_used():
+    """The mission CPU figure counts the simulator, which exits first: its last reading stands."""
+    import sys
+    import time
+    from types import SimpleNamespace
+
+    from cmas_sim.run_cli import CpuMeter
+
+    burn = "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.6: pass\ntime.sleep(0.5)\n"
+    child = subprocess.Popen([sys.executable, "-c", burn])
+    meter = CpuMeter([SimpleNamespace(process=child)])
+    while child.poll() is None:
+        meter.read()
+        time.sleep(0.05)
+    assert meter.read() >= 0.5, "the child's CPU before it exited is kept"

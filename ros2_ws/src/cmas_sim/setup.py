@@ -21,6 +21,7 @@ setup(
             'sim = cmas_sim.sim_node:main',
             'recorder = cmas_sim.recorder_node:main',
             'viz = cmas_sim.viz_node:main',
+            'team = cmas_sim.team_process:main',
             'cmas = cmas_sim.cli:main',
         ],
     },

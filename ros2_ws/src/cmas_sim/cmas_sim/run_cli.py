@@ -57,6 +57,9 @@ def parse_args(argv):
     parser.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second; 0 = as fast as the nodes answer (default 1)")
     parser.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", DEFAULT_DOMAIN_ID)),
                         help=f"ROS_DOMAIN_ID of the run (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})")
+    parser.add_argument("--one-process", action="store_true",
+                        help="run the recorder, the simulator and every agent as nodes of one process (composition): "
+                             "the same nodes and topics, less CPU (figures in docs/benchmarks.md)")
     parser.add_argument("--no-viz", action="store_true", help="do not start the viz node (/<robot>/path, /cmas/markers for RViz/Foxglove)")
     parser.add_argument("--progress", choices=("auto", "on", "off"), default="auto", help="progress bar (auto: when stdout is a terminal)")
     parser.add_argument("--startup-timeout", type=float, default=60.0, help="wall seconds allowed for discovery (default 60)")
@@ -129,9 +132,12 @@ def synthesize_cached(config: Path | None) -> Path:
 
 
 # -- the processes ----------------------------------------------------------------------------
-def spawn(name: str, module: str, namespace: str, params_file: Path, logs: Path, env: dict) -> Child:
+def spawn(name: str, module: str, namespace: str | None, params_file: Path, logs: Path, env: dict,
+          args: tuple[str, ...] = ()) -> Child:
+    """Start ``python -m module [args] --ros-args ...`` in ``namespace`` (None: the nodes choose)."""
     log = logs / f"{name}.log"
-    cmd = [sys.executable, "-m", module, "--ros-args", "-r", f"__ns:={namespace}", "--params-file", str(params_file)]
+    remap = ["-r", f"__ns:={namespace}"] if namespace is not None else []
+    cmd = [sys.executable, "-m", module, *args, "--ros-args", *remap, "--params-file", str(params_file)]
     handle = open(log, "w")
     process = subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                                start_new_session=True)
@@ -204,11 +210,18 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     print(f"run: watch it with ROS_DOMAIN_ID={args.domain_id} "
           f"ROS_AUTOMATIC_DISCOVERY_RANGE={env['ROS_AUTOMATIC_DISCOVERY_RANGE']} ros2 topic list")
 
-    recorder = spawn("recorder", "cmas_sim.recorder_node", "/", params_file, logs, env)
-    simulator = spawn("simulator", "cmas_sim.sim_node", "/", params_file, logs, env)
-    agents = [spawn(scenario.leader.id, "cmas_leader.leader_node", f"/{scenario.leader.id}", params_file, logs, env)]
-    agents += [spawn(f.id, "cmas_follower.follower_node", f"/{f.id}", params_file, logs, env) for f in scenario.followers]
-    children = [recorder, simulator, *agents]
+    if args.one_process:  # the recorder, the simulator and every agent: one process, still only topics between them
+        team = spawn("team", "cmas_sim.team_process", None, params_file, logs, env,
+                     ("--leader", scenario.leader.id, "--followers", *(f.id for f in scenario.followers)))
+        recorder = simulator = team
+        agents = []
+        children = [team]
+    else:
+        recorder = spawn("recorder", "cmas_sim.recorder_node", "/", params_file, logs, env)
+        simulator = spawn("simulator", "cmas_sim.sim_node", "/", params_file, logs, env)
+        agents = [spawn(scenario.leader.id, "cmas_leader.leader_node", f"/{scenario.leader.id}", params_file, logs, env)]
+        agents += [spawn(f.id, "cmas_follower.follower_node", f"/{f.id}", params_file, logs, env) for f in scenario.followers]
+        children = [recorder, simulator, *agents]
     if not args.no_viz:
         children.append(spawn("viz", "cmas_sim.viz_node", "/", params_file, logs, env))
 
@@ -230,16 +243,17 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         wait_for_graph(node, executor, expected_graph(scenario), children, args.startup_timeout, start_client)
         start_simulation(executor, start_client, children, args.startup_timeout)
         print(f"run: started: all {len(children)} nodes discovered their peers in {time.monotonic() - wall_start:.1f} s", flush=True)
-        mission["start"] = (time.monotonic(), nodes_cpu_seconds(children))
-        outcome = supervise(executor, children, simulator, duration, progress, show_progress)
-        mission["end"] = (time.monotonic(), nodes_cpu_seconds(children))
+        meter = CpuMeter(children)
+        mission["start"] = (time.monotonic(), meter.read())
+        outcome = supervise(executor, children, simulator, duration, progress, show_progress, meter)
+        mission["end"] = (time.monotonic(), meter.read())
     except KeyboardInterrupt:
         print("\nrun: interrupted: stopping the nodes and finalizing the bag", file=sys.stderr)
     finally:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-        stop([simulator], grace=node_stop_grace())
+        stop([simulator], grace=45.0 if simulator is recorder else node_stop_grace())  # one process: it drains too
         time.sleep(0.3)
         stop([c for c in children if c not in (simulator, recorder)], grace=node_stop_grace())
         time.sleep(0.3)
@@ -336,17 +350,26 @@ def start_simulation(executor, start_client, children, timeout: float) -> None:
         executor.spin_once(timeout_sec=0.1)
 
 
-def nodes_cpu_seconds(children) -> float:
-    """User + system CPU seconds used so far by the children still running (Linux /proc)."""
-    tick = os.sysconf("SC_CLK_TCK")
-    total = 0.0
-    for child in children:
-        try:
-            fields = Path(f"/proc/{child.process.pid}/stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        total += (int(fields[11]) + int(fields[12])) / tick  # utime, stime
-    return total
+class CpuMeter:
+    """User + system CPU seconds used so far by a set of child processes (Linux /proc). Each
+    child's last reading is kept, so one that exited since still counts what it used until then
+    (within one reading's interval): read often, as :func:`supervise` does."""
+
+    def __init__(self, children):
+        self.children = children
+        self.seen: dict[int, float] = {}  # pid -> CPU seconds, last reading
+
+    def read(self) -> float:
+        tick = os.sysconf("SC_CLK_TCK")
+        for child in self.children:
+            pid = child.process.pid
+            try:
+                fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue  # exited and reaped: its last reading stands
+            used = (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+            self.seen[pid] = max(used, self.seen.get(pid, 0.0))  # a zombie may read 0
+        return sum(self.seen.values())
 
 
 def check_alive(children) -> None:
@@ -356,8 +379,10 @@ def check_alive(children) -> None:
             raise RunError(death_notice(child, "before the clock started"))
 
 
-def supervise(executor, children, simulator: Child, duration: float, progress: dict, show: bool) -> str:
-    """Spin until the simulator finishes; return "complete" or "died: ..."."""
+def supervise(executor, children, simulator: Child, duration: float, progress: dict, show: bool,
+              meter: CpuMeter) -> str:
+    """Spin until the simulator finishes; return "complete" or "died: ...". Reads ``meter`` every
+    turn, so the simulator's CPU up to its exit is counted."""
     started = time.monotonic()
     bar = None
     if show:
@@ -367,6 +392,7 @@ def supervise(executor, children, simulator: Child, duration: float, progress: d
     try:
         while True:
             executor.spin_once(timeout_sec=0.1 if show else 0.25)
+            meter.read()
             if bar is not None:
                 bar.update(round(min(progress["t"], duration) - bar.n, 2))
             if simulator.process.poll() is not None:
