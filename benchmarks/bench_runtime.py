@@ -1,11 +1,12 @@
 """Benchmark (not a test): the paper mission as ROS processes, against the bare exchange it stands on.
 
-Each round runs three configurations, in an order that rotates from round to round: the paper
+Each round runs four configurations, in an order that rotates from round to round: the paper
 mission through ``scripts/cmas run`` (real time, control at 50 Hz) with the events executor and
-with the single-threaded one, and its floor (``floor_nodes.py``: the same lockstep exchange of
+with the single-threaded one; its floor (``floor_nodes.py``: the same lockstep exchange of
 Odometry and Twist between one process per robot and a simulator stand-in, recorded by cmas's
-recorder, with no controller, consensus, state messages or simulation). Latency is measured the
-same way for all three, from the bag; CPU is that of every process while the clock runs. It
+recorder, with no controller, consensus, state messages or simulation); and the mission with all
+its nodes in one process (``cmas run --one-process``). Latency is measured the same way for all, from
+the bag; CPU is that of every process while the clock runs. It
 reports medians over the rounds. Everything runs in this one command, so the ratios between
 configurations are the figures to trust on a shared machine.
 
@@ -33,12 +34,12 @@ P99_TARGET_MS, CPU_TARGET_PERCENT = 5.0, 50.0  # the issue's targets on this mac
 ROBOTS, RATE_HZ = 6, 50.0  # the paper mission: a leader and five followers, control at 50 Hz
 
 
-def run_once(executor: str, duration: float, domain_id: int, out: Path) -> dict:
-    """One ``cmas run`` of the paper mission with ``executor``; its figures from metrics.json."""
+def run_once(executor: str, duration: float, domain_id: int, out: Path, *options: str) -> dict:
+    """One ``cmas run`` of the paper mission with ``executor`` (and ``options``); its figures from metrics.json."""
     env = {**os.environ, "CMAS_EXECUTOR": executor, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     cmd = [str(ROOT / "scripts" / "cmas"), "run", "--scenario", str(ROOT / "scenarios" / "paper.yaml"),
            "--duration", str(duration), "--speed", "1", "--out", str(out), "--domain-id", str(domain_id),
-           "--progress", "off", "--no-viz"]
+           "--progress", "off", "--no-viz", *options]
     result = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if result.returncode != 0:
         sys.exit(f"bench: {executor} run failed:\n{result.stdout}\n{result.stderr}")
@@ -53,7 +54,7 @@ def run_floor(duration: float, domain_id: int, out: Path) -> dict:
     import yaml
 
     from cmas_sim.bag_reader import open_bag
-    from cmas_sim.run_cli import nodes_cpu_seconds
+    from cmas_sim.run_cli import CpuMeter
     from cmas_sim.run_metrics import command_latency
     from floor_nodes import robot_names
 
@@ -62,8 +63,7 @@ def run_floor(duration: float, domain_id: int, out: Path) -> dict:
     params = out / "recorder.yaml"
     params.write_text(yaml.safe_dump({"/recorder": {"ros__parameters": {
         "output": str(out / "bag"), "topics": [f"/{r}/{t}" for r in names for t in ("odom", "cmd_vel")]}}}))
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain_id),
-           "CMAS_EXECUTOR": "events", "AMENT_PREFIX_PATH": os.environ.get("AMENT_PREFIX_PATH") or sys.prefix}
+    env = node_env(domain_id)
     script = [sys.executable, str(FLOOR_SCRIPT)]
     log = open(out / "nodes.log", "w")  # the nodes' own output, kept out of the benchmark's
     nodes = [subprocess.Popen(script + ["echo", name], env=env, stdout=log, stderr=log) for name in names]
@@ -71,11 +71,11 @@ def run_floor(duration: float, domain_id: int, out: Path) -> dict:
                                  "--params-file", str(params)], env=env, stdout=log, stderr=log)
     source = subprocess.Popen(script + ["source", str(ROBOTS), str(RATE_HZ), str(duration), "--readers", "2"],
                               env=env, stdout=subprocess.PIPE, stderr=log, text=True)
-    everyone = [SimpleNamespace(process=p) for p in [*nodes, recorder, source]]
+    meter = CpuMeter([SimpleNamespace(process=p) for p in [*nodes, recorder, source]])
     marks = {}
     try:
         for line in source.stdout:
-            marks[line.strip()] = (time.monotonic(), nodes_cpu_seconds(everyone))
+            marks[line.strip()] = (time.monotonic(), meter.read())
         source.wait(timeout=30)
         for group in (nodes, [recorder]):  # the recorder last: it records the echoes' last answers
             for p in group:
@@ -99,6 +99,12 @@ def run_floor(duration: float, domain_id: int, out: Path) -> dict:
     return figures(latency, 100.0 * (c1 - c0) / (t1 - t0), None)
 
 
+def node_env(domain_id: int) -> dict:
+    """The environment of the benchmark's own node processes: on loopback, on ``domain_id``."""
+    return {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain_id),
+            "CMAS_EXECUTOR": "events", "AMENT_PREFIX_PATH": os.environ.get("AMENT_PREFIX_PATH") or sys.prefix}
+
+
 def figures(latency: dict, cpu: float, lost) -> dict:
     """One run's figures: per-robot p50 and p99 (ms), CPU (% of one core), messages lost (or None)."""
     return {"p50": {r: v["p50_ms"] for r, v in latency.items()}, "p99": {r: v["p99_ms"] for r, v in latency.items()},
@@ -106,11 +112,13 @@ def figures(latency: dict, cpu: float, lost) -> dict:
 
 
 FLOOR_SCRIPT = Path(__file__).with_name("floor_nodes.py")
-EVENTS, SINGLE, FLOOR = "mission, events executor", "mission, single-threaded", "floor: same exchange, no cmas logic"
+EVENTS, SINGLE, FLOOR, ONE_PROCESS = ("mission, events executor", "mission, single-threaded",
+                                      "floor: same exchange, no cmas logic", "mission, one process (--one-process)")
 CONFIGS = {
     EVENTS: lambda d, dom, tmp, r: run_once("events", d, dom, tmp / f"events-{r}"),
     SINGLE: lambda d, dom, tmp, r: run_once("single", d, dom, tmp / f"single-{r}"),
     FLOOR: lambda d, dom, tmp, r: run_floor(d, dom, tmp / f"floor-{r}"),
+    ONE_PROCESS: lambda d, dom, tmp, r: run_once("events", d, dom, tmp / f"one-process-{r}", "--one-process"),
 }
 
 
@@ -171,6 +179,13 @@ def verdict(rounds: dict[str, list[dict]]) -> str:
     else:
         text += (f" The floor met the p99 target in {len(floor) - len(missed)} of its {len(floor)} runs; the mission's "
                  f"worst p99 is {worst / floor_worst:.2f}x the floor's.")
+    if rounds.get(ONE_PROCESS):
+        one = rounds[ONE_PROCESS]
+        one_worst, one_cpu = med(max(f["p99"].values()) for f in one), med(f["cpu"] for f in one)
+        text += (f" The same nodes in one process (`--one-process`, as ROS composition would run them): worst robot "
+                 f"p99 {one_worst:.1f} ms, {against(one_worst, P99_TARGET_MS)} the target, and {one_cpu:.1f} % of one "
+                 f"core, {against(one_cpu, CPU_TARGET_PERCENT)} the CPU target ({one_cpu / cpu:.2f}x the CPU of the "
+                 f"mission as processes).")
     return text
 
 
@@ -207,7 +222,9 @@ def main() -> int:
                f"that, like the simulator, publishes {ROBOTS} Odometry each period and waits for every answer; "
                f"{ROBOTS} echoes that answer each with a Twist; cmas's recorder on those 12 topics. No controller, "
                f"consensus, state or tracking-error messages, /clock or physics. Same QoS, executor (events) and spin loop.\n"
-               f"- Latency, for both: each robot's cmd_vel send time minus the send time of the odometry it answers, from the "
+               f"- **one process**: `cmas run --one-process`, the mission's very nodes and parameters, recorder "
+               f"included, as nodes of one process on one events executor (as ROS composition would run them).\n"
+               f"- Latency, for all: each robot's cmd_vel send time minus the send time of the odometry it answers, from the "
                f"bag (DDS source timestamps, one clock; `cmas_sim.run_metrics.command_latency`). CPU: user + system time of "
                f"every process (from /proc) while the clock (mission) or the source (floor) runs.\n\n"
                f"{summary_table(rounds)}\n\n{ratios}\n\n{verdict(rounds)}\n\nPer robot, mission (medians over the rounds):\n\n"
