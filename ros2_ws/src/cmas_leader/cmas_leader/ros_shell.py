@@ -166,8 +166,9 @@ def run_node(make_node: Callable[..., object], argv: list[str] | None = None) ->
 
 
 def run_nodes(make_nodes: Callable[..., list], argv: list[str] | None = None, name: str = "cmas nodes") -> int:
-    """Init, spin ``make_nodes(context)``'s nodes on one executor until SIGINT/SIGTERM or until one
-    of them is done, then drain and finish them, and shut down cleanly (see :func:`run_node`).
+    """Init, spin the nodes ``make_nodes(context)`` yields on one executor until SIGINT/SIGTERM or
+    until one of them is done, then drain and finish them, and shut down cleanly (see
+    :func:`run_node`). ``name`` names the process in a configuration error.
 
     On the way out the other nodes stop acting and finish first; nodes that record (they define
     ``activity()``) then drain what DDS delivered and finish last, so a recorder in the same
@@ -190,8 +191,11 @@ def run_nodes(make_nodes: Callable[..., list], argv: list[str] | None = None, na
     nodes: list = []
     executor = None
     status = 0
+    built = False
     try:
-        nodes = list(make_nodes(context))
+        for node in make_nodes(context):  # one by one: if a later one fails, those built still finish
+            nodes.append(node)
+        built = True
         if use_events_executor:
             from rclpy.experimental import EventsExecutor
 
@@ -204,7 +208,7 @@ def run_nodes(make_nodes: Callable[..., list], argv: list[str] | None = None, na
             executor.spin_once(timeout_sec=0.05)
         status = next((int(n.exit_code) for n in nodes if getattr(n, "exit_code", 0)), 0)
     except (ValueError, OSError) as exc:  # configuration errors: one clear line
-        print(f"{nodes[0].get_fully_qualified_name() if nodes else name}: error: {exc}", file=sys.stderr)
+        print(f"{nodes[0].get_fully_qualified_name() if built and len(nodes) == 1 else name}: error: {exc}", file=sys.stderr)
         status = 1
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):

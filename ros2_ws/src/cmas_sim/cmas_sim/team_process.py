@@ -37,10 +37,11 @@ def main(argv: list[str] | None = None) -> int:
         from .recorder_node import RecorderNode
         from .sim_node import SimulatorNode
 
-        nodes = [RecorderNode(context=context), SimulatorNode(context=context),
-                 LeaderNode(context=context, namespace=f"/{args.leader}")]
-        nodes += [FollowerNode(context=context, namespace=f"/{f}") for f in args.followers]
-        return nodes
+        yield RecorderNode(context=context)
+        yield SimulatorNode(context=context)
+        yield LeaderNode(context=context, namespace=f"/{args.leader}")
+        for follower in args.followers:
+            yield FollowerNode(context=context, namespace=f"/{follower}")
 
     return run_nodes(make_nodes, [argv[0], *argv[len(own) + 1:]], "cmas_sim.team_process")
 
