@@ -226,3 +226,39 @@ def test_a_node_whose_teardown_hangs_exits_promptly_with_a_traceback(domain_id, 
     as_child = lambda rc: Child("node", subprocess.CompletedProcess([], rc), tmp_path / "log")  # noqa: E731
     assert teardown_timed_out(as_child(result.returncode))
     assert not teardown_timed_out(as_child(1)) and not teardown_timed_out(as_child(0))
+
+
+PARTLY_BUILT = """
+import sys
+from rclpy.node import Node
+from cmas_leader import ros_shell
+
+class Flushes(Node):
+    def __init__(self, **kwargs):
+        super().__init__("flushes", **kwargs)
+
+    def finish(self):
+        print("first node finished", flush=True)
+
+def make_nodes(context):
+    yield Flushes(context=context)
+    raise ValueError("second node: bad parameter")
+
+sys.exit(ros_shell.run_nodes(make_nodes, [sys.argv[0]], "two_nodes"))
+"""
+
+
+@pytest.mark.processes
+def test_nodes_built_before_a_configuration_error_still_finish(domain_id, tmp_path):
+    """One process, several nodes (cmas run --one-process): a node whose configuration fails stops
+    the process with one line naming it, and the nodes built before it (a recorder) still flush."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "partly_built.py"
+    script.write_text(PARTLY_BUILT)
+    result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 1
+    assert "first node finished" in result.stdout
+    assert "two_nodes: error: second node: bad parameter" in result.stderr
+    assert "Traceback" not in result.stderr
