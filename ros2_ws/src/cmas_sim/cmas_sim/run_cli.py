@@ -242,7 +242,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     try:
         wait_for_graph(node, executor, expected_graph(scenario), children, args.startup_timeout, start_client)
         start_simulation(executor, start_client, children, args.startup_timeout)
-        print(f"run: started: all {len(children)} nodes discovered their peers in {time.monotonic() - wall_start:.1f} s", flush=True)
+        print(f"run: started: every node discovered its peers in {time.monotonic() - wall_start:.1f} s ({len(children)} processes)", flush=True)
         meter = CpuMeter(children)
         mission["start"] = (time.monotonic(), meter.read())
         outcome = supervise(executor, children, simulator, duration, progress, show_progress, meter)
