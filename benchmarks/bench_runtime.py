@@ -42,7 +42,7 @@ def run_once(executor: str, duration: float, domain_id: int, out: Path, *options
            "--progress", "off", "--no-viz", *options]
     result = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if result.returncode != 0:
-        sys.exit(f"bench: {executor} run failed:\n{result.stdout}\n{result.stderr}")
+        sys.exit(f"bench: the {executor} run {' '.join(options)} failed:\n{result.stdout}\n{result.stderr}")
     metrics = json.loads((out / "bag" / "metrics.json").read_text())
     lost = sum(metrics["recording"]["lost"].values()) if metrics["recording"]["lost"] else 0
     return figures(metrics["latency"], metrics["runtime"]["mission_cpu_percent_of_one_core"], lost)

@@ -233,16 +233,21 @@ import sys
 from rclpy.node import Node
 from cmas_leader import ros_shell
 
-class Flushes(Node):
+class Records(Node):  # like the recorder: it has activity(), so it is finished last
+    drain_seconds = 0.1
+
     def __init__(self, **kwargs):
-        super().__init__("flushes", **kwargs)
+        super().__init__("records", **kwargs)
+
+    def activity(self):
+        return 0
 
     def finish(self):
         print("first node finished", flush=True)
 
 def make_nodes(context):
-    yield Flushes(context=context)
-    raise ValueError("second node: bad parameter")
+    yield Records(context=context)
+    raise ValueError("/second: bad parameter")
 
 sys.exit(ros_shell.run_nodes(make_nodes, [sys.argv[0]], "two_nodes"))
 """
@@ -251,7 +256,8 @@ sys.exit(ros_shell.run_nodes(make_nodes, [sys.argv[0]], "two_nodes"))
 @pytest.mark.processes
 def test_nodes_built_before_a_configuration_error_still_finish(domain_id, tmp_path):
     """One process, several nodes (cmas run --one-process): a node whose configuration fails stops
-    the process with one line naming it, and the nodes built before it (a recorder) still flush."""
+    the process with one line (team_process adds the node's name), and the nodes built before it
+    (here a recorder-like one) still flush."""
     import subprocess
     import sys
 
@@ -260,5 +266,5 @@ def test_nodes_built_before_a_configuration_error_still_finish(domain_id, tmp_pa
     result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60)
     assert result.returncode == 1
     assert "first node finished" in result.stdout
-    assert "two_nodes: error: second node: bad parameter" in result.stderr
+    assert "two_nodes: error: /second: bad parameter" in result.stderr
     assert "Traceback" not in result.stderr

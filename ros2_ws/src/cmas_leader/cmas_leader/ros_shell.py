@@ -13,7 +13,7 @@ import signal
 import sys
 import threading
 import time
-from typing import Callable
+from typing import Callable, Iterable
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -165,15 +165,16 @@ def run_node(make_node: Callable[..., object], argv: list[str] | None = None) ->
     return run_nodes(lambda context: [make_node(context=context)], argv, getattr(make_node, "__name__", "cmas node"))
 
 
-def run_nodes(make_nodes: Callable[..., list], argv: list[str] | None = None, name: str = "cmas nodes") -> int:
+def run_nodes(make_nodes: Callable[..., Iterable], argv: list[str] | None = None, name: str = "cmas nodes") -> int:
     """Init, spin the nodes ``make_nodes(context)`` yields on one executor until SIGINT/SIGTERM or
     until one of them is done, then drain and finish them, and shut down cleanly (see
     :func:`run_node`). ``name`` names the process in a configuration error.
 
-    On the way out the other nodes stop acting and finish first; nodes that record (they define
-    ``activity()``) then drain what DDS delivered and finish last, so a recorder in the same
-    process keeps everything the others sent. The executor is
-    rclpy's EventsExecutor (about half the CPU, see docs/benchmarks.md) or, with
+    When a node is done, every node keeps spinning until the recorders (nodes that define
+    ``activity()``) are quiet, so the others answer what it sent last. Then the other nodes stop
+    acting and finish, and the recorders drain what DDS delivered and finish last, so a recorder
+    in the same process keeps everything the others sent. The executor is
+    rclpy's EventsExecutor (about 0.6x the CPU, see docs/benchmarks.md) or, with
     ``CMAS_EXECUTOR=single``, the SingleThreadedExecutor. Both are spun with ``spin_once``:
     rclpy 7.1.6's ``EventsExecutor.spin()`` fires no timers, sees no signals and keeps a core busy.
     """
@@ -206,6 +207,9 @@ def run_nodes(make_nodes: Callable[..., list], argv: list[str] | None = None, na
             executor.add_node(node)
         while not stop.is_set() and not any(getattr(n, "done", False) for n in nodes) and context.ok():
             executor.spin_once(timeout_sec=0.05)
+        if not stop.is_set():  # a node is done (the simulator): the others still answer what it sent last
+            for node in nodes:
+                drain(node, executor, context)
         status = next((int(n.exit_code) for n in nodes if getattr(n, "exit_code", 0)), 0)
     except (ValueError, OSError) as exc:  # configuration errors: one clear line
         print(f"{nodes[0].get_fully_qualified_name() if built and len(nodes) == 1 else name}: error: {exc}", file=sys.stderr)
@@ -225,7 +229,11 @@ def run_nodes(make_nodes: Callable[..., list], argv: list[str] | None = None, na
             status = status or failed
         if executor is not None:
             for node in recorders:
-                drain(node, executor, context)
+                try:
+                    drain(node, executor, context)
+                except Exception as exc:  # a failing drain must not skip the bag's close nor the teardown
+                    print(f"{node.get_fully_qualified_name()}: error while draining: {exc}", file=sys.stderr)
+                    status = status or 1
         for node in recorders:
             failed = finish(node)
             status = status or failed

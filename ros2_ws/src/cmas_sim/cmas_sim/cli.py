@@ -17,7 +17,7 @@ from cmas_leader.usage import ArgumentParser, UsageError  # noqa: F401 (the subc
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("cmas_leader.synth_cli", "synthesize or verify the leader's convex gains (Theorem 1 LMIs)"),
     "offline": ("cmas_sim.offline_cli", "simulate the leader alone, without ROS (the reference for the ROS runs)"),
-    "run": ("cmas_sim.run_cli", "run a scenario as ROS 2 nodes, one process per robot, recorded to MCAP"),
+    "run": ("cmas_sim.run_cli", "run a scenario as ROS 2 nodes, one process per robot (or one in all), recorded to MCAP"),
     "replay": ("cmas_sim.replay_cli", "republish a recorded bag, or check controllers against it"),
     "report": ("cmas_sim.report_cli", "metrics, figures and a summary from a recorded bag"),
     "compare": ("cmas_sim.compare_cli", "run one scenario with every controller and tabulate them"),

@@ -1,4 +1,5 @@
-"""``cmas run``: a scenario as ROS 2 nodes, one process per robot, recorded to MCAP.
+"""``cmas run``: a scenario as ROS 2 nodes, one process per robot (or, with ``--one-process``,
+all in one), recorded to MCAP.
 
 Everything is checked before anything is spawned (scenario, gain file, output folder). Then:
 recorder, simulator, leader and followers start as separate processes on one ROS domain; the
@@ -153,6 +154,14 @@ def teardown_timed_out(child: Child) -> bool:
     return child.process.returncode == TEARDOWN_TIMED_OUT
 
 
+def team_stop_grace(scenario: Scenario) -> float:
+    """How long the one process of ``--one-process`` gets to stop: every node's acknowledgement
+    wait in turn, the recorder's drain (up to 30 s) and the bounded teardown, with a margin."""
+    from cmas_leader.ros_shell import ACK_WAIT_S, TEARDOWN_S
+
+    return (len(scenario.robot_ids) + 1) * ACK_WAIT_S + 30.0 + TEARDOWN_S + 5.0
+
+
 def node_stop_grace() -> float:
     """How long a simulator or agent gets to stop before it is killed: its acknowledgement wait and
     its bounded teardown (cmas_leader.ros_shell), with a margin for a loaded machine."""
@@ -242,7 +251,8 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     try:
         wait_for_graph(node, executor, expected_graph(scenario), children, args.startup_timeout, start_client)
         start_simulation(executor, start_client, children, args.startup_timeout)
-        print(f"run: started: every node discovered its peers in {time.monotonic() - wall_start:.1f} s ({len(children)} processes)", flush=True)
+        print(f"run: started: every node discovered its peers in {time.monotonic() - wall_start:.1f} s "
+              f"({len(children)} process{'es' if len(children) != 1 else ''})", flush=True)
         meter = CpuMeter(children)
         mission["start"] = (time.monotonic(), meter.read())
         outcome = supervise(executor, children, simulator, duration, progress, show_progress, meter)
@@ -253,17 +263,17 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-        stop([simulator], grace=45.0 if simulator is recorder else node_stop_grace())  # one process: it drains too
+        stop([simulator], grace=team_stop_grace(scenario) if args.one_process else node_stop_grace())
         time.sleep(0.3)
         stop([c for c in children if c not in (simulator, recorder)], grace=node_stop_grace())
         time.sleep(0.3)
-        stop([recorder], grace=45.0)  # it drains for up to 30 s (cmas_leader.ros_shell.drain)
+        stop([recorder], grace=team_stop_grace(scenario) if args.one_process else 45.0)  # it drains for up to 30 s
     import resource
 
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
     wall = time.monotonic() - wall_start
     runtime = {"wall_s": wall, "nodes_cpu_s": usage.ru_utime + usage.ru_stime, "speed": args.speed,
-               "executor": env.get("CMAS_EXECUTOR", "events"),
+               "executor": env.get("CMAS_EXECUTOR", "events"), "layout": "one process" if args.one_process else "a process per node",
                "nodes_cpu_percent_of_one_core": 100.0 * (usage.ru_utime + usage.ru_stime) / max(wall, 1e-9)}
     if "end" in mission:  # the mission alone: no imports, no discovery, no shutdown
         (t0, cpu0), (t1, cpu1) = mission["start"], mission["end"]
@@ -357,18 +367,18 @@ class CpuMeter:
 
     def __init__(self, children):
         self.children = children
-        self.seen: dict[int, float] = {}  # pid -> CPU seconds, last reading
+        self.seen: dict[int, float] = {}  # index of the child -> CPU seconds, last reading
 
     def read(self) -> float:
         tick = os.sysconf("SC_CLK_TCK")
-        for child in self.children:
-            pid = child.process.pid
+        for i, child in enumerate(self.children):
+            if child.process.returncode is not None:
+                continue  # reaped: its pid may be reused; its last reading stands
             try:
-                fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+                fields = Path(f"/proc/{child.process.pid}/stat").read_text().rsplit(")", 1)[1].split()
             except OSError:
-                continue  # exited and reaped: its last reading stands
-            used = (int(fields[11]) + int(fields[12])) / tick  # utime, stime
-            self.seen[pid] = max(used, self.seen.get(pid, 0.0))  # a zombie may read 0
+                continue
+            self.seen[i] = (int(fields[11]) + int(fields[12])) / tick  # utime, stime
         return sum(self.seen.values())
 
 

@@ -38,7 +38,7 @@ WATCHDOG_STATUS = "stale odom"
 class AgentSeries:
     """One robot's published states, one per control decision: t (n,), pose (n, 3), command (n, 2),
     consensus (n, 2), healthy (n,); ``watchdog_stops`` counts the watchdog's states left out (a
-    run's end always has some: the agents outlive the simulator)."""
+    run with a process per node ends with some: the agents outlive the simulator)."""
 
     id: str
     t: np.ndarray

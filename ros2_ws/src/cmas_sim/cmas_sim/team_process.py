@@ -37,11 +37,17 @@ def main(argv: list[str] | None = None) -> int:
         from .recorder_node import RecorderNode
         from .sim_node import SimulatorNode
 
-        yield RecorderNode(context=context)
-        yield SimulatorNode(context=context)
-        yield LeaderNode(context=context, namespace=f"/{args.leader}")
+        def built(name: str, make):
+            try:
+                return make()
+            except (ValueError, OSError) as exc:  # say which node, as its own process would
+                raise ValueError(f"{name}: {exc}") from exc
+
+        yield built("/recorder", lambda: RecorderNode(context=context))
+        yield built("/simulator", lambda: SimulatorNode(context=context))
+        yield built(f"/{args.leader}/controller", lambda: LeaderNode(context=context, namespace=f"/{args.leader}"))
         for follower in args.followers:
-            yield FollowerNode(context=context, namespace=f"/{follower}")
+            yield built(f"/{follower}/controller", lambda: FollowerNode(context=context, namespace=f"/{follower}"))
 
     return run_nodes(make_nodes, [argv[0], *argv[len(own) + 1:]], "cmas_sim.team_process")
 
