@@ -13,21 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import REPO_ROOT, next_domain_id, spin_until
-from test_report import assert_one_clear_error, cmas, copy_topics, truncated_copy
+from conftest import REPO_ROOT, spin_until
+from test_report import assert_one_clear_error, cmas, copy_topics, run_folder, truncated_copy  # noqa: F401 (run_folder: a fixture)
 
 PAPER = REPO_ROOT / "scenarios" / "paper.yaml"
 ROBOTS = ["leader"] + [f"follower_{i}" for i in range(1, 6)]
-
-
-@pytest.fixture(scope="module")
-def run_folder(tmp_path_factory) -> Path:
-    """A 3 s paper mission recorded by ``cmas run`` as processes, once for this module."""
-    out = tmp_path_factory.mktemp("replay") / "run"
-    result = cmas("run", "--scenario", PAPER, "--duration", 3, "--speed", 0, "--out", out,
-                  "--domain-id", next_domain_id(), "--progress", "off")
-    assert result.returncode == 0, result.stdout + result.stderr
-    return out
 
 
 def mcap_messages(bag: Path) -> list[tuple[str, bytes]]:

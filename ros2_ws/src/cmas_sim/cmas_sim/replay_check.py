@@ -253,17 +253,25 @@ def check_leader(bag: Bag, robot: str, p: dict, controller, tolerance: float) ->
         v, omega = limits.saturate(out.v, out.omega)
         decisions[round(odom.t, 9)] = (float(v), float(omega))
     result.decisions = len(decisions)
-    for sent in _read_commands(bag, robot):
+    for _, sent, decided in _matched_commands(_read_commands(bag, robot), decisions, result, tolerance):
+        result.add(sent.t, decided[0] - sent.v, decided[1] - sent.omega, tolerance)
+    return result
+
+
+def _matched_commands(sent_list: list[_Sent], by_stamp: dict, result: RobotCheck, tolerance: float):
+    """Each recorded command to explain, as (its index, it, the entry of ``by_stamp`` at its stamp).
+    Watchdog stops are counted as skipped; a command with no entry as unexplained (an infinite
+    difference): neither is yielded."""
+    for k, sent in enumerate(sent_list):
         if sent.status == WATCHDOG_STATUS:
             result.skipped += 1
             continue
-        decided = decisions.get(round(sent.t, 9))
-        if decided is None:
+        found = by_stamp.get(round(sent.t, 9))
+        if found is None:
             result.unexplained += 1
             result.add(sent.t, math.inf, math.inf, tolerance)
             continue
-        result.add(sent.t, decided[0] - sent.v, decided[1] - sent.omega, tolerance)
-    return result
+        yield k, sent, found
 
 
 # -- a follower -------------------------------------------------------------------------------
@@ -303,15 +311,7 @@ def check_follower(bag: Bag, robot: str, p: dict, tolerance: float, neighbour_st
         return float(v), float(omega), "ok", consensus.speed
 
     speed_state = consensus.speed
-    for k, sent in enumerate(sent_list):
-        if sent.status == WATCHDOG_STATUS:
-            result.skipped += 1
-            continue
-        odom = odometry.get(round(sent.t, 9))
-        if odom is None:
-            result.unexplained += 1
-            result.add(sent.t, math.inf, math.inf, tolerance)
-            continue
+    for k, sent, odom in _matched_commands(sent_list, odometry, result, tolerance):
         if not odom.finite:
             result.add(sent.t, -sent.v, -sent.omega, tolerance)
             continue
