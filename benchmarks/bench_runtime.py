@@ -36,7 +36,7 @@ ROBOTS, RATE_HZ = 6, 50.0  # the paper mission: a leader and five followers, con
 
 def run_once(executor: str, duration: float, domain_id: int, out: Path, *options: str) -> dict:
     """One ``cmas run`` of the paper mission with ``executor`` (and ``options``); its figures from metrics.json."""
-    env = {**os.environ, "CMAS_EXECUTOR": executor, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    env = {**node_env(domain_id), "CMAS_EXECUTOR": executor}
     cmd = [str(ROOT / "scripts" / "cmas"), "run", "--scenario", str(ROOT / "scenarios" / "paper.yaml"),
            "--duration", str(duration), "--speed", "1", "--out", str(out), "--domain-id", str(domain_id),
            "--progress", "off", "--no-viz", *options]

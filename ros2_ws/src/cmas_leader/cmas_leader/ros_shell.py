@@ -219,11 +219,9 @@ def run_nodes(make_nodes: Callable[..., Iterable], argv: list[str] | None = None
             signal.signal(sig, signal.SIG_IGN)
         senders = [n for n in nodes if not hasattr(n, "activity")]
         recorders = [n for n in nodes if hasattr(n, "activity")]
-        spun = list(nodes) if executor is not None else []
-        for node in senders:  # they stop acting first: no message after their counts, none during the drain
-            if node in spun:
+        if executor is not None:  # they stop acting first: no message after their counts, none during the drain
+            for node in senders:
                 executor.remove_node(node)
-                spun.remove(node)
         for node in senders:
             failed = finish(node)
             status = status or failed
@@ -247,7 +245,7 @@ def run_nodes(make_nodes: Callable[..., Iterable], argv: list[str] | None = None
         signal.setitimer(signal.ITIMER_REAL, TEARDOWN_S + 0.5)
         try:
             if executor is not None:
-                for node in spun:
+                for node in recorders:  # the others left it before finishing
                     executor.remove_node(node)
                 executor.shutdown()
             for node in nodes:
