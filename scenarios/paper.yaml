@@ -19,6 +19,7 @@ world_frame: world       # frame_id of every odometry message and agent state
 rates:
   physics: 200.0         # Hz: RK4 steps of the simulator
   control: 50.0          # Hz: odometry publication and every controller's rate
+  clock: 10.0            # Hz: /clock, with every 5th odometry (the nodes take time from message stamps)
 reference:
   type: circle
   center: [0.0, 0.0]     # m

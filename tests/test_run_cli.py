@@ -56,6 +56,7 @@ BAD = {
     "non-positive duration": (lambda d: None, ["--duration", "0"], "--duration"),
     "non-positive duration in the file": (lambda d: d.update(duration=-1), [], "duration"),
     "typo in a key": (lambda d: d["leader"].update(controler="convex"), [], "controler"),
+    "clock rate not a whole fraction of the control rate": (lambda d: d["rates"].update(clock=7.0), [], "rates.clock"),
 }
 
 
@@ -114,6 +115,8 @@ def test_run_records_every_message(tmp_path, domain_id, layout):
     for stats in (out / "stats").glob("*.json"):
         sent.update(json.loads(stats.read_text()).get("published", {}))
     assert set(sent) == set(expected_types), f"publishers' counts: {sorted(sent)}"
+    odometry = sent["/leader/odom"]  # /clock goes out with every 5th odometry (10 Hz of 50) and with the last
+    assert sent["/clock"] == len(set(range(0, odometry, 5)) | {odometry - 1}), sent
 
     # independent reader 1: rosbags
     from rosbags.highlevel import AnyReader

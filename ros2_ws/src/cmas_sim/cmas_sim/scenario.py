@@ -49,6 +49,7 @@ class Scenario:
     duration: float
     physics_rate: float
     control_rate: float
+    clock_rate: float
     world_frame: str
     reference: dict[str, Any]
     leader: LeaderSpec
@@ -84,6 +85,26 @@ class Scenario:
         return CommunicationGraph.from_config(
             {f.id: {"leader_weight": f.leader_weight, "neighbours": dict(f.neighbours)} for f in self.followers}
         )
+
+
+#: The /clock rate (Hz) a scenario gets unless it sets ``rates.clock`` (see default_clock_rate).
+#: Every cmas node takes its time from the stamp of the message it answers (odometry, neighbour
+#: states), never from its node clock, so a slower /clock costs no accuracy, and it spares every
+#: node under use_sim_time a wake-up in most control steps (CPU in docs/benchmarks.md). Gazebo's
+#: gazebo_ros_init publishes /clock at 10 Hz by default too. A node that stamps with its node
+#: clock sees time advance in these steps.
+DEFAULT_CLOCK_RATE = 10.0
+
+
+def default_clock_rate(control_rate: float) -> float:
+    """The rate nearest DEFAULT_CLOCK_RATE at which /clock can go out with every k-th odometry."""
+    return control_rate / max(1, round(control_rate / DEFAULT_CLOCK_RATE))
+
+
+def whole_multiple(rate: float, base: float) -> bool:
+    """Whether ``rate`` is ``base`` times a whole number (at least 1), within rounding."""
+    ratio = rate / base
+    return round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9
 
 
 _TOP_KEYS = {"name", "duration", "world_frame", "rates", "reference", "leader", "followers", "limits", "noise", "safety"}
@@ -179,12 +200,15 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
     path = Path(path)
     top = _Fields(path, "", data, _TOP_KEYS, {"duration", "reference", "leader", "followers"})
 
-    rates = _Fields(path, "rates", data.get("rates", {}), {"physics", "control"})
+    rates = _Fields(path, "rates", data.get("rates", {}), {"physics", "control", "clock"})
     physics_rate = rates.number("physics", 200.0, positive=True)
     control_rate = rates.number("control", 50.0, positive=True)
-    ratio = physics_rate / control_rate
-    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+    clock_rate = rates.number("clock", default_clock_rate(control_rate), positive=True)
+    if not whole_multiple(physics_rate, control_rate):
         rates.fail("physics", f"expected a whole multiple of rates.control ({control_rate:g} Hz), got {physics_rate:g}")
+    if not whole_multiple(control_rate, clock_rate):
+        rates.fail("clock", f"expected rates.control ({control_rate:g} Hz) divided by a whole number "
+                            f"(/clock goes out with every k-th odometry), got {clock_rate:g}")
 
     leader_data = data["leader"]
     lf = _Fields(path, "leader", leader_data, {"id", "pose", "controller", "gains", "synthesis", "allow_uncertified", "kanayama"}, {"pose"})
@@ -238,6 +262,7 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         duration=top.number("duration", positive=True),
         physics_rate=physics_rate,
         control_rate=control_rate,
+        clock_rate=clock_rate,
         world_frame=top.text("world_frame", "world"),
         reference=dict(reference),
         leader=leader,

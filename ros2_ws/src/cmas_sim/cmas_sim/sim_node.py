@@ -6,7 +6,9 @@ pose in the world frame, body twist, ``child_frame_id`` ``<robot>/base_link``); 
 Gazebo model, a real robot's driver), like TurtleBot3's.
 
 Time: physics steps of 1/physics_rate s (RK4, command held); at every control step (a whole
-number of physics steps) it publishes /clock and every odometry. With ``lockstep`` on (default)
+number of physics steps) it publishes every odometry, and ``/clock`` with every k-th of them
+(``clock_rate`` = control_rate / k, default 10 Hz, see ``cmas_sim.scenario.DEFAULT_CLOCK_RATE``)
+and with the last. With ``lockstep`` on (default)
 it then waits, up to ``command_wait`` s of wall time, for one cmd_vel from every robot before
 integrating further, so each command acts from the instant of the odometry it answers, exactly as
 in the offline simulator; a robot that does not answer in time is logged, and its command goes
@@ -35,6 +37,7 @@ from cmas_leader.ros_shell import DATA_QOS, CountingPublisher, publication_count
     set_quaternion_from_yaw, time_msg, wait_for_acknowledgements
 
 from .kinematics import rk4_step
+from .scenario import default_clock_rate, whole_multiple
 
 
 class SimulatorNode(Node):
@@ -45,6 +48,7 @@ class SimulatorNode(Node):
         poses = list(p("initial_poses", [0.0, 0.0, 0.0]))
         self.physics_rate = float(p("physics_rate", 200.0))
         self.control_rate = float(p("control_rate", 50.0))
+        self.clock_rate = float(p("clock_rate", default_clock_rate(self.control_rate)))
         self.duration = float(p("duration", 10.0))
         self.speed = float(p("speed", 1.0))
         self.lockstep = bool(p("lockstep", True))
@@ -62,14 +66,17 @@ class SimulatorNode(Node):
         if len(poses) != 3 * len(self.robots):
             raise ValueError(f"initial_poses: expected {3 * len(self.robots)} numbers (x, y, heading per robot "
                              f"of {self.robots}), got {len(poses)}")
-        ratio = self.physics_rate / self.control_rate
-        if self.physics_rate <= 0 or self.control_rate <= 0 or abs(ratio - round(ratio)) > 1e-9:
+        if min(self.physics_rate, self.control_rate, self.clock_rate) <= 0 or not whole_multiple(self.physics_rate, self.control_rate):
             raise ValueError(f"physics_rate ({self.physics_rate}) must be a positive whole multiple of "
                              f"control_rate ({self.control_rate})")
+        if not whole_multiple(self.control_rate, self.clock_rate):
+            raise ValueError(f"clock_rate: expected control_rate ({self.control_rate}) divided by a whole number, "
+                             f"got {self.clock_rate}")
         if self.duration <= 0:
             raise ValueError(f"duration: expected a positive number of seconds, got {self.duration}")
         self.dt = 1.0 / self.physics_rate
-        self.steps_per_control = int(round(ratio))
+        self.steps_per_control = int(round(self.physics_rate / self.control_rate))
+        self.steps_per_clock = self.steps_per_control * int(round(self.control_rate / self.clock_rate))
         self.total_steps = int(round(self.duration * self.physics_rate))
 
         n = len(self.robots)
@@ -99,7 +106,7 @@ class SimulatorNode(Node):
         period = 0.01 if self.speed <= 0 else min(max(0.5 / (self.control_rate * self.speed), 0.001), 0.01)
         self.create_timer(period, self.advance)
         self.get_logger().info(f"simulating {n} robots, {self.duration:g} s at {self.physics_rate:g} Hz physics, "
-                               f"{self.control_rate:g} Hz odometry, speed {'max' if self.speed <= 0 else f'{self.speed:g}x'}, "
+                               f"{self.control_rate:g} Hz odometry, {self.clock_rate:g} Hz /clock, speed {'max' if self.speed <= 0 else f'{self.speed:g}x'}, "
                                f"lockstep {'on' if self.lockstep else 'off'}, limits {self.limits}")
         if autostart:
             self.start()
@@ -187,7 +194,8 @@ class SimulatorNode(Node):
     def _publish_control_step(self) -> None:
         t = self.sim_time
         stamp = time_msg(t)
-        self.clock_pub.publish(Clock(clock=stamp))
+        if self.step % self.steps_per_clock == 0 or self.step + self.steps_per_control > self.total_steps:  # and the last
+            self.clock_pub.publish(Clock(clock=stamp))
         noise = np.zeros_like(self.poses)
         if self.position_std > 0 or self.heading_std > 0:
             noise = self.rng.normal(size=self.poses.shape) * [self.position_std, self.position_std, self.heading_std]

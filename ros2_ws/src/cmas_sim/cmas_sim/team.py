@@ -26,7 +26,7 @@ def node_parameters(scenario: Scenario, out: Path, gains: Path | None, duration:
         "/simulator": {
             "robots": scenario.robot_ids,
             "initial_poses": [float(v) for pose in scenario.initial_poses for v in pose],
-            "physics_rate": scenario.physics_rate, "control_rate": scenario.control_rate,
+            "physics_rate": scenario.physics_rate, "control_rate": scenario.control_rate, "clock_rate": scenario.clock_rate,
             "duration": float(duration), "speed": float(speed), "lockstep": True,
             "command_wait": scenario.safety["command_wait"], "cmd_timeout": scenario.safety["cmd_timeout"],
             "noise_position_std": scenario.noise["position_std"], "noise_heading_std": scenario.noise["heading_std"],
