@@ -147,6 +147,9 @@ def test_run_records_every_message(tmp_path, domain_id, layout):
             mcap_counts[channel.topic] = mcap_counts.get(channel.topic, 0) + 1
     assert mcap_counts == sent
     assert metrics["recording"]["lost"] == {}
+    by_process = metrics["runtime"]["mission_cpu_percent_by_process"]
+    assert set(by_process) == ({"team", "viz"} if layout else {"recorder", "simulator", "viz", *robots}), by_process
+    assert sum(by_process.values()) == pytest.approx(metrics["runtime"]["mission_cpu_percent_of_one_core"])
     # the distributed system adds no error of its own: metrics.json against the offline simulator
     from cmas_sim.offline_cli import offline_leader_run, offline_summary
     from cmas_sim.scenario import load_scenario
@@ -218,6 +221,9 @@ def test_ctrl_c_mid_run_leaves_a_finalized_bag(tmp_path, domain_id, layout):
     assert topic_counts(bag)["/clock"] > 10
     metrics = json.loads((out / "bag" / "metrics.json").read_text())
     assert metrics["recording"]["lost"] == {}
+    by_process = metrics["runtime"]["mission_cpu_percent_by_process"]
+    assert set(by_process) == ({"team", "viz"} if layout else {"recorder", "simulator", "viz", *robots}), by_process
+    assert sum(by_process.values()) == pytest.approx(metrics["runtime"]["mission_cpu_percent_of_one_core"])
 
 
 def test_cpu_meter_keeps_what_an_exited_child_used():
@@ -230,8 +236,9 @@ def test_cpu_meter_keeps_what_an_exited_child_used():
 
     burn = "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.6: pass\ntime.sleep(0.5)\n"
     child = subprocess.Popen([sys.executable, "-c", burn])
-    meter = CpuMeter([SimpleNamespace(process=child)])
+    meter = CpuMeter([SimpleNamespace(name="burner", process=child)])
     while child.poll() is None:
         meter.read()
         time.sleep(0.05)
     assert meter.read() >= 0.5, "the child's CPU before it exited is kept"
+    assert meter.by_child()["burner"] == meter.read()

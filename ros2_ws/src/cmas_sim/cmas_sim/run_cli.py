@@ -254,9 +254,9 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         print(f"run: started: every node discovered its peers in {time.monotonic() - wall_start:.1f} s "
               f"({len(children)} process{'es' if len(children) != 1 else ''})", flush=True)
         meter = CpuMeter(children)
-        mission["start"] = (time.monotonic(), meter.read())
+        mission["start"] = (time.monotonic(), meter.read(), meter.by_child())
         outcome = supervise(executor, children, simulator, duration, progress, show_progress, meter)
-        mission["end"] = (time.monotonic(), meter.read())
+        mission["end"] = (time.monotonic(), meter.read(), meter.by_child())
     except KeyboardInterrupt:
         print("\nrun: interrupted: stopping the nodes and finalizing the bag", file=sys.stderr)
     finally:
@@ -276,9 +276,11 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
                "executor": env.get("CMAS_EXECUTOR", "events"), "layout": "one process" if args.one_process else "a process per node",
                "nodes_cpu_percent_of_one_core": 100.0 * (usage.ru_utime + usage.ru_stime) / max(wall, 1e-9)}
     if "end" in mission:  # the mission alone: no imports, no discovery, no shutdown
-        (t0, cpu0), (t1, cpu1) = mission["start"], mission["end"]
+        (t0, cpu0, each0), (t1, cpu1, each1) = mission["start"], mission["end"]
         runtime["mission_wall_s"] = t1 - t0
         runtime["mission_cpu_percent_of_one_core"] = 100.0 * (cpu1 - cpu0) / max(t1 - t0, 1e-9)
+        runtime["mission_cpu_percent_by_process"] = {
+            name: 100.0 * (seconds - each0.get(name, 0.0)) / max(t1 - t0, 1e-9) for name, seconds in each1.items()}
 
     bag = out / "bag"
     if bag.is_dir():
@@ -380,6 +382,10 @@ class CpuMeter:
                 continue
             self.seen[i] = (int(fields[11]) + int(fields[12])) / tick  # utime, stime
         return sum(self.seen.values())
+
+    def by_child(self) -> dict[str, float]:
+        """The last reading of each child, by its name (CPU seconds)."""
+        return {self.children[i].name: seconds for i, seconds in self.seen.items()}
 
 
 def check_alive(children) -> None:
