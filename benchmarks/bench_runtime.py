@@ -1,8 +1,8 @@
 """Benchmark (not a test): the paper mission as ROS processes, against the bare exchange it stands on.
 
-Each round runs four configurations, in an order that rotates from round to round: the paper
+Each round runs five configurations, in an order that rotates from round to round: the paper
 mission through ``scripts/cmas run`` (real time, control at 50 Hz) with the events executor and
-with the single-threaded one; its floor (``floor_nodes.py``: the same lockstep exchange of
+with the single-threaded one; the same with /clock at the control rate instead of 10 Hz; its floor (``floor_nodes.py``: the same lockstep exchange of
 Odometry and Twist between one process per robot and a simulator stand-in, recorded by cmas's
 recorder, with no controller, consensus, state messages or simulation); and the mission with all
 its nodes in one process (``cmas run --one-process``). Latency is measured the same way for all, from
@@ -34,10 +34,13 @@ P99_TARGET_MS, CPU_TARGET_PERCENT = 5.0, 50.0  # the issue's targets on this mac
 ROBOTS, RATE_HZ = 6, 50.0  # the paper mission: a leader and five followers, control at 50 Hz
 
 
-def run_once(executor: str, duration: float, domain_id: int, out: Path, *options: str) -> dict:
-    """One ``cmas run`` of the paper mission with ``executor`` (and ``options``); its figures from metrics.json."""
+PAPER = ROOT / "scenarios" / "paper.yaml"
+
+
+def run_once(executor: str, duration: float, domain_id: int, out: Path, *options: str, scenario: Path = PAPER) -> dict:
+    """One ``cmas run`` of ``scenario`` with ``executor`` (and ``options``); its figures from metrics.json."""
     env = {**node_env(domain_id), "CMAS_EXECUTOR": executor}
-    cmd = [str(ROOT / "scripts" / "cmas"), "run", "--scenario", str(ROOT / "scenarios" / "paper.yaml"),
+    cmd = [str(ROOT / "scripts" / "cmas"), "run", "--scenario", str(scenario),
            "--duration", str(duration), "--speed", "1", "--out", str(out), "--domain-id", str(domain_id),
            "--progress", "off", "--no-viz", *options]
     result = subprocess.run(cmd, env=env, capture_output=True, text=True)
@@ -45,7 +48,23 @@ def run_once(executor: str, duration: float, domain_id: int, out: Path, *options
         sys.exit(f"bench: the {executor} run {' '.join(options)} failed:\n{result.stdout}\n{result.stderr}")
     metrics = json.loads((out / "bag" / "metrics.json").read_text())
     lost = sum(metrics["recording"]["lost"].values()) if metrics["recording"]["lost"] else 0
-    return figures(metrics["latency"], metrics["runtime"]["mission_cpu_percent_of_one_core"], lost)
+    return figures(metrics["latency"], metrics["runtime"]["mission_cpu_percent_of_one_core"], lost,
+                   metrics["runtime"]["mission_cpu_percent_by_process"])
+
+
+def clock_at_control_rate(folder: Path) -> Path:
+    """The paper scenario with /clock at the control rate (one /clock per odometry), written into
+    ``folder``; its file paths made absolute, since they are relative to the scenario file."""
+    import yaml
+
+    data = yaml.safe_load(PAPER.read_text())
+    data["rates"]["clock"] = data["rates"]["control"]
+    for key in ("gains", "synthesis"):
+        data["leader"][key] = str((PAPER.parent / data["leader"][key]).resolve())
+    path = folder / "paper-clock-at-control-rate.yaml"
+    if not path.exists():
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
 
 
 def run_floor(duration: float, domain_id: int, out: Path) -> dict:
@@ -105,18 +124,21 @@ def node_env(domain_id: int) -> dict:
             "CMAS_EXECUTOR": "events", "AMENT_PREFIX_PATH": os.environ.get("AMENT_PREFIX_PATH") or sys.prefix}
 
 
-def figures(latency: dict, cpu: float, lost) -> dict:
-    """One run's figures: per-robot p50 and p99 (ms), CPU (% of one core), messages lost (or None)."""
+def figures(latency: dict, cpu: float, lost, cpu_by_process: dict | None = None) -> dict:
+    """One run's figures: per-robot p50 and p99 (ms), CPU (% of one core, in all and by process),
+    messages lost (or None)."""
     return {"p50": {r: v["p50_ms"] for r, v in latency.items()}, "p99": {r: v["p99_ms"] for r, v in latency.items()},
-            "cpu": cpu, "lost": lost}
+            "cpu": cpu, "lost": lost, "cpu_by_process": cpu_by_process or {}}
 
 
 FLOOR_SCRIPT = Path(__file__).with_name("floor_nodes.py")
-EVENTS, SINGLE, FLOOR, ONE_PROCESS = ("mission, events executor", "mission, single-threaded",
-                                      "floor: same exchange, no cmas logic", "mission, one process (--one-process)")
+EVENTS, SINGLE, CLOCK_EVERY_STEP, FLOOR, ONE_PROCESS = (
+    "mission, events executor", "mission, single-threaded", "mission, /clock at 50 Hz (every control step)",
+    "floor: same exchange, no cmas logic", "mission, one process (--one-process)")
 CONFIGS = {
     EVENTS: lambda d, dom, tmp, r: run_once("events", d, dom, tmp / f"events-{r}"),
     SINGLE: lambda d, dom, tmp, r: run_once("single", d, dom, tmp / f"single-{r}"),
+    CLOCK_EVERY_STEP: lambda d, dom, tmp, r: run_once("events", d, dom, tmp / f"clock-{r}", scenario=clock_at_control_rate(tmp)),
     FLOOR: lambda d, dom, tmp, r: run_floor(d, dom, tmp / f"floor-{r}"),
     ONE_PROCESS: lambda d, dom, tmp, r: run_once("events", d, dom, tmp / f"one-process-{r}", "--one-process"),
 }
@@ -149,6 +171,16 @@ def robot_table(rounds: dict[str, list[dict]], names: list[str]) -> str:
         for n in names:
             cells += [f"{med(f['p50'][r] for f in rounds[n]):.2f}", f"{med(f['p99'][r] for f in rounds[n]):.2f}"]
         lines.append(f"| {r} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def process_table(rounds: dict[str, list[dict]], names: list[str]) -> str:
+    """Per process of the mission: CPU (% of one core), median over the rounds, for each configuration."""
+    med = statistics.median
+    processes = list(rounds[names[0]][0]["cpu_by_process"])
+    lines = ["| process | " + " | ".join(f"{n} [% of one core]" for n in names) + " |", "|---|" + "---|" * len(names)]
+    for proc in processes:
+        lines.append(f"| {proc} | " + " | ".join(f"{med(f['cpu_by_process'][proc] for f in rounds[n]):.1f}" for n in names) + " |")
     return "\n".join(lines)
 
 
@@ -209,7 +241,9 @@ def main() -> int:
     cpu = {n: med(f["cpu"] for f in runs) for n, runs in rounds.items()}
     ratios = (f"Ratios of medians, same command: events / single-threaded CPU **{cpu[EVENTS] / cpu[SINGLE]:.2f}x**, "
               f"worst p99 **{worst[EVENTS] / worst[SINGLE]:.2f}x**; mission (events) / floor: worst p99 "
-              f"**{worst[EVENTS] / worst[FLOOR]:.2f}x**, CPU **{cpu[EVENTS] / cpu[FLOOR]:.2f}x**. "
+              f"**{worst[EVENTS] / worst[FLOOR]:.2f}x**, CPU **{cpu[EVENTS] / cpu[FLOOR]:.2f}x**; /clock at 10 Hz "
+              f"(default) / at 50 Hz: CPU **{cpu[EVENTS] / cpu[CLOCK_EVERY_STEP]:.2f}x**, worst p99 "
+              f"**{worst[EVENTS] / worst[CLOCK_EVERY_STEP]:.2f}x**. "
               f"Targets: p99 under {P99_TARGET_MS:g} ms, CPU under {CPU_TARGET_PERCENT:g} % of one core.")
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     section = (f"{SECTION}\n\nMeasured {stamp} on {os.cpu_count()} cores ({cpu_model()}), shared with other work. "
@@ -217,7 +251,8 @@ def main() -> int:
                f"rotating from round to round. Command:\n\n```\n"
                f".venv/bin/python benchmarks/bench_runtime.py --duration {args.duration:g} --rounds {args.rounds}\n```\n\n"
                f"- **mission**: the paper mission as `cmas run` starts it (1 simulator, 1 leader, 5 followers, 1 recorder: "
-               f"8 processes; the optional viz node off), real time, control and odometry at {RATE_HZ:g} Hz.\n"
+               f"8 processes; the optional viz node off), real time, control and odometry at {RATE_HZ:g} Hz, "
+               f"/clock at 10 Hz (the scenario's `rates.clock`; the /clock-at-50-Hz runs set it to the control rate).\n"
                f"- **floor** (`benchmarks/floor_nodes.py`): the same 8 processes' skeleton with no cmas logic: a source "
                f"that, like the simulator, publishes {ROBOTS} Odometry each period and waits for every answer; "
                f"{ROBOTS} echoes that answer each with a Twist; cmas's recorder on those 12 topics. No controller, "
@@ -228,7 +263,8 @@ def main() -> int:
                f"bag (DDS source timestamps, one clock; `cmas_sim.run_metrics.command_latency`). CPU: user + system time of "
                f"every process (from /proc) while the clock (mission) or the source (floor) runs.\n\n"
                f"{summary_table(rounds)}\n\n{ratios}\n\n{verdict(rounds)}\n\nPer robot, mission (medians over the rounds):\n\n"
-               f"{robot_table(rounds, [EVENTS, SINGLE])}\n")
+               f"{robot_table(rounds, [EVENTS, SINGLE])}\n\nCPU by process, mission (medians over the rounds):\n\n"
+               f"{process_table(rounds, [EVENTS, CLOCK_EVERY_STEP, SINGLE])}\n")
     print(section)
     if args.write:
         write_section(SECTION, section, ROOT / args.write)
