@@ -91,12 +91,14 @@ def test_stale_odometry_stops_the_robot(executor, ros_context):
     executor.add_node(leader)
     h = Harness(executor, ros_context, "/leader")
     h.wait_connected()
-    h.send(h.odom, odometry(0.0, 2.0, 2.0, math.pi / 2), 1)
+    h.send(h.odom, odometry(1.5, 2.0, 2.0, math.pi / 2), 1)
     assert h.cmds[-1].linear.x != 0.0
     t0 = time.monotonic()
     assert spin_until(executor, lambda: len(h.states) >= 2, timeout=5), "the watchdog never fired"
     assert time.monotonic() - t0 >= 0.25
     assert h.states[-1].status == "stale odom" and not h.states[-1].healthy
+    stamp = h.states[-1].header.stamp
+    assert stamp.sec + 1e-9 * stamp.nanosec == 1.5, "stamped at the last simulated time seen, not the node clock"
     assert h.cmds[-1].linear.x == 0.0 and h.cmds[-1].angular.z == 0.0
 
 

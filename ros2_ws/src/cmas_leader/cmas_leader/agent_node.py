@@ -53,6 +53,7 @@ class AgentNode(Node):
         self.heading = HeadingUnwrapper()
         self.last_decision_time: float | None = None
         self.last_odom_wall = time.monotonic()
+        self.last_odom_stamp = 0.0  # simulated time of the last odometry: the agent's "now"
         self.odom_received = 0
         self.stopped_reason = ""  # non-empty while the agent holds a zero command
         self.nan_odom = 0
@@ -75,6 +76,7 @@ class AgentNode(Node):
         self.odom_received += 1
         self.last_odom_wall = time.monotonic()
         t = stamp_seconds(msg.header.stamp)
+        self.last_odom_stamp = t
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         values = (t, p.x, p.y, q.x, q.y, q.z, q.w)
         if not all(math.isfinite(v) for v in values):
@@ -107,8 +109,7 @@ class AgentNode(Node):
     def _watchdog(self) -> None:
         if self.odom_received and time.monotonic() - self.last_odom_wall > self.odom_timeout and not self.stopped_reason:
             self.get_logger().warn(f"no odometry for {self.odom_timeout:g} s: publishing a zero command")
-            now = self.get_clock().now().nanoseconds * 1e-9
-            self._stop(now, "stale odom")
+            self._stop(self.last_odom_stamp, "stale odom")  # stamped at the last simulated time it saw
 
     def _publish(self, t, pose, v, omega, consensus_heading, consensus_speed, healthy, status) -> None:
         cmd = Twist()

@@ -17,6 +17,7 @@ import numpy as np
 from cmas_leader.actuators import ActuatorLimits
 from cmas_leader.tracking import TrackingController
 from cmas_sim.kinematics import rk4_step
+from cmas_sim.rates import whole_ratio
 
 __all__ = ['TrackingRun', 'simulate_tracking']
 
@@ -87,11 +88,10 @@ def simulate_tracking(controller: TrackingController, reference, pose0, duration
         if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
                 or not math.isfinite(value) or value <= 0:
             raise ValueError(f'{name}: expected a positive number, got {value!r}')
-    substeps = physics_rate / control_rate
-    if abs(substeps - round(substeps)) > 1e-9:
+    substeps = whole_ratio(physics_rate, control_rate)
+    if substeps is None:
         raise ValueError(f'physics_rate: expected an integer multiple of control_rate '
                          f'({control_rate} Hz), got {physics_rate} Hz')
-    substeps = int(round(substeps))
     limits = limits if limits is not None else ActuatorLimits()
     dt_physics = 1.0 / physics_rate
 

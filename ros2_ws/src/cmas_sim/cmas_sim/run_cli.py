@@ -241,7 +241,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     executor.add_node(node)
     progress = {"t": 0.0}
     show_progress = args.progress == "on" or (args.progress == "auto" and sys.stdout.isatty())
-    if show_progress:  # otherwise the runner stays off /clock: 50 wake-ups a second it does not need
+    if show_progress:  # otherwise the runner stays off /clock: wake-ups it does not need
         node.create_subscription(Clock, "/clock", lambda m: progress.__setitem__("t", m.clock.sec + 1e-9 * m.clock.nanosec),
                                  qos_profile_sensor_data)
     start_client = node.create_client(Trigger, "/simulator/start")

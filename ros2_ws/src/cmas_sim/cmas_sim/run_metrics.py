@@ -16,7 +16,9 @@ seconds), so the figures do not depend on how fast the run went.
   omega_r (L + M)^-1 1 (errata, "Followers"); formation offsets (initial and final position
   relative to the leader, world frame); control effort and peaks;
 - ``consensus``: the worst of those over the followers;
-- ``latency``, ``recording``, ``duration`` and (from ``cmas run``) ``scenario``, ``runtime``.
+- ``latency``, ``recording``, ``duration`` and (from ``cmas run``) ``scenario``, ``runtime``
+  (wall time, executor, layout, and the CPU of the nodes while the clock ran, in all,
+  ``mission_cpu_percent_of_one_core``, and per process, ``mission_cpu_percent_by_process``).
 """
 
 from __future__ import annotations

@@ -15,6 +15,8 @@ from typing import Any, Mapping
 
 import yaml
 
+from .rates import default_clock_rate, whole_ratio
+
 
 class ScenarioError(ValueError):
     """A scenario file that cannot be run; the message names the file and the field."""
@@ -85,26 +87,6 @@ class Scenario:
         return CommunicationGraph.from_config(
             {f.id: {"leader_weight": f.leader_weight, "neighbours": dict(f.neighbours)} for f in self.followers}
         )
-
-
-#: The /clock rate (Hz) a scenario gets unless it sets ``rates.clock`` (see default_clock_rate).
-#: Every cmas node takes its time from the stamp of the message it answers (odometry, neighbour
-#: states), never from its node clock, so a slower /clock costs no accuracy, and it spares every
-#: node under use_sim_time a wake-up in most control steps (CPU in docs/benchmarks.md). Gazebo's
-#: gazebo_ros_init publishes /clock at 10 Hz by default too. A node that stamps with its node
-#: clock sees time advance in these steps.
-DEFAULT_CLOCK_RATE = 10.0
-
-
-def default_clock_rate(control_rate: float) -> float:
-    """The rate nearest DEFAULT_CLOCK_RATE at which /clock can go out with every k-th odometry."""
-    return control_rate / max(1, round(control_rate / DEFAULT_CLOCK_RATE))
-
-
-def whole_multiple(rate: float, base: float) -> bool:
-    """Whether ``rate`` is ``base`` times a whole number (at least 1), within rounding."""
-    ratio = rate / base
-    return round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9
 
 
 _TOP_KEYS = {"name", "duration", "world_frame", "rates", "reference", "leader", "followers", "limits", "noise", "safety"}
@@ -204,9 +186,9 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
     physics_rate = rates.number("physics", 200.0, positive=True)
     control_rate = rates.number("control", 50.0, positive=True)
     clock_rate = rates.number("clock", default_clock_rate(control_rate), positive=True)
-    if not whole_multiple(physics_rate, control_rate):
+    if whole_ratio(physics_rate, control_rate) is None:
         rates.fail("physics", f"expected a whole multiple of rates.control ({control_rate:g} Hz), got {physics_rate:g}")
-    if not whole_multiple(control_rate, clock_rate):
+    if whole_ratio(control_rate, clock_rate) is None:
         rates.fail("clock", f"expected rates.control ({control_rate:g} Hz) divided by a whole number "
                             f"(/clock goes out with every k-th odometry), got {clock_rate:g}")
 

@@ -7,7 +7,7 @@ Gazebo model, a real robot's driver), like TurtleBot3's.
 
 Time: physics steps of 1/physics_rate s (RK4, command held); at every control step (a whole
 number of physics steps) it publishes every odometry, and ``/clock`` with every k-th of them
-(``clock_rate`` = control_rate / k, default 10 Hz, see ``cmas_sim.scenario.DEFAULT_CLOCK_RATE``)
+(``clock_rate`` = control_rate / k, default 10 Hz, see ``cmas_sim.rates``)
 and with the last. With ``lockstep`` on (default)
 it then waits, up to ``command_wait`` s of wall time, for one cmd_vel from every robot before
 integrating further, so each command acts from the instant of the odometry it answers, exactly as
@@ -37,7 +37,7 @@ from cmas_leader.ros_shell import DATA_QOS, CountingPublisher, publication_count
     set_quaternion_from_yaw, time_msg, wait_for_acknowledgements
 
 from .kinematics import rk4_step
-from .scenario import default_clock_rate, whole_multiple
+from .rates import default_clock_rate, whole_ratio
 
 
 class SimulatorNode(Node):
@@ -66,17 +66,19 @@ class SimulatorNode(Node):
         if len(poses) != 3 * len(self.robots):
             raise ValueError(f"initial_poses: expected {3 * len(self.robots)} numbers (x, y, heading per robot "
                              f"of {self.robots}), got {len(poses)}")
-        if min(self.physics_rate, self.control_rate, self.clock_rate) <= 0 or not whole_multiple(self.physics_rate, self.control_rate):
+        steps_per_control = whole_ratio(self.physics_rate, self.control_rate)
+        controls_per_clock = whole_ratio(self.control_rate, self.clock_rate)
+        if steps_per_control is None:
             raise ValueError(f"physics_rate ({self.physics_rate}) must be a positive whole multiple of "
                              f"control_rate ({self.control_rate})")
-        if not whole_multiple(self.control_rate, self.clock_rate):
+        if controls_per_clock is None:
             raise ValueError(f"clock_rate: expected control_rate ({self.control_rate}) divided by a whole number, "
                              f"got {self.clock_rate}")
         if self.duration <= 0:
             raise ValueError(f"duration: expected a positive number of seconds, got {self.duration}")
         self.dt = 1.0 / self.physics_rate
-        self.steps_per_control = int(round(self.physics_rate / self.control_rate))
-        self.steps_per_clock = self.steps_per_control * int(round(self.control_rate / self.clock_rate))
+        self.steps_per_control = steps_per_control
+        self.steps_per_clock = steps_per_control * controls_per_clock
         self.total_steps = int(round(self.duration * self.physics_rate))
 
         n = len(self.robots)
