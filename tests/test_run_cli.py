@@ -57,6 +57,7 @@ BAD = {
     "non-positive duration in the file": (lambda d: d.update(duration=-1), [], "duration"),
     "typo in a key": (lambda d: d["leader"].update(controler="convex"), [], "controler"),
     "clock rate not a whole fraction of the control rate": (lambda d: d["rates"].update(clock=7.0), [], "rates.clock: expected rates.control (50 Hz) divided by a whole number"),
+    "a robot named like one of the run's processes": (lambda d: d["followers"][0].update(id="recorder"), [], "'recorder' is taken by the run itself"),
     "clock rate above the control rate": (lambda d: d["rates"].update(clock=100.0), [], "rates.clock: expected rates.control (50 Hz) divided by a whole number"),
 }
 

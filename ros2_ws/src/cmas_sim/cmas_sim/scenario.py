@@ -154,10 +154,17 @@ class _Fields:
         return (self.file.parent / value).resolve()
 
 
+#: Names a run's other processes and namespaces take (their logs, statistics files and CPU
+#: figures are filed by name), so no robot may be called so.
+RESERVED_IDS = ("simulator", "recorder", "viz", "team", "cmas")
+
+
 def _robot_id(fields: _Fields, key: str) -> str:
     value = fields.text(key)
     if not value.replace("_", "").isalnum() or not value[0].isalpha():
         fields.fail(key, f"expected a ROS name (letters, digits, underscores; starts with a letter), got {value!r}")
+    if value in RESERVED_IDS:
+        fields.fail(key, f"{value!r} is taken by the run itself (reserved: {', '.join(RESERVED_IDS)}); choose another id")
     return value
 
 
