@@ -52,6 +52,20 @@ def run_once(executor: str, duration: float, domain_id: int, out: Path, *options
                    metrics["runtime"]["mission_cpu_percent_by_process"])
 
 
+def deliveries_per_step(scenario_path: Path) -> float:
+    """Messages delivered (one publisher to one subscriber) per control step of a mission, from
+    its graph: each odometry to its agent and the recorder, each command to the simulator and the
+    recorder, each state to the recorder and the followers that hear it, the tracking error to the
+    recorder, and /clock (every k-th step) to every agent and the recorder."""
+    from cmas_sim.scenario import load_scenario
+
+    scenario = load_scenario(scenario_path)
+    robots = len(scenario.robot_ids)
+    heard = sum(len(f.neighbours) + (1 if f.leader_weight > 0 else 0) for f in scenario.followers)
+    clock_share = scenario.clock_rate / scenario.control_rate
+    return 2 * robots + 2 * robots + (robots + heard) + 1 + clock_share * (robots + 1)
+
+
 def clock_at_control_rate(folder: Path) -> Path:
     """The paper scenario with /clock at the control rate (one /clock per odometry), written into
     ``folder``; its file paths made absolute, since they are relative to the scenario file."""
@@ -245,6 +259,15 @@ def main() -> int:
               f"(default) / at 50 Hz: CPU **{cpu[EVENTS] / cpu[CLOCK_EVERY_STEP]:.2f}x**, worst p99 "
               f"**{worst[EVENTS] / worst[CLOCK_EVERY_STEP]:.2f}x**. "
               f"Targets: p99 under {P99_TARGET_MS:g} ms, CPU under {CPU_TARGET_PERCENT:g} % of one core.")
+    mission_deliveries, floor_deliveries = deliveries_per_step(PAPER), 4 * ROBOTS  # floor: Odometry and Twist, each to 2
+    ratios += (f"\n\nMessages delivered per control step (publisher to subscriber, from the graph: "
+               f"`deliveries_per_step`): mission {mission_deliveries:.1f}, floor {floor_deliveries}, "
+               f"**{mission_deliveries / floor_deliveries:.2f}x**, against a CPU ratio of "
+               f"**{cpu[EVENTS] / cpu[FLOOR]:.2f}x**")
+    extra = (cpu[EVENTS] / cpu[FLOOR]) / (mission_deliveries / floor_deliveries)
+    ratios += (": within 15 %, the mission costs what it delivers at the floor's price per delivery (that price: "
+               "\"Cost of one delivered message\" below)." if abs(extra - 1) < 0.15 else
+               f": the mission costs {extra:.2f}x the floor's price per delivery.")
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     section = (f"{SECTION}\n\nMeasured {stamp} on {os.cpu_count()} cores ({cpu_model()}), shared with other work. "
                f"{args.rounds} rounds of {args.duration:g} s; each round runs every configuration once, the order "
