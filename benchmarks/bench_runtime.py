@@ -2,13 +2,13 @@
 
 Each round runs five configurations, in an order that rotates from round to round: the paper
 mission through ``scripts/cmas run`` (real time, control at 50 Hz) with the events executor and
-with the single-threaded one; the same with /clock at the control rate instead of 10 Hz; its floor (``floor_nodes.py``: the same lockstep exchange of
-Odometry and Twist between one process per robot and a simulator stand-in, recorded by cmas's
-recorder, with no controller, consensus, state messages or simulation); and the mission with all
-its nodes in one process (``cmas run --one-process``). Latency is measured the same way for all, from
-the bag; CPU is that of every process while the clock runs. It
-reports medians over the rounds. Everything runs in this one command, so the ratios between
-configurations are the figures to trust on a shared machine.
+with the single-threaded one; the same with /clock at the control rate instead of 10 Hz; its
+floor (``floor_nodes.py``: the same lockstep exchange of Odometry and Twist between one process
+per robot and a simulator stand-in, recorded by cmas's recorder, with no controller, consensus,
+state messages or simulation); and the mission with all its nodes in one process (``cmas run
+--one-process``). Latency is measured the same way for all, from the bag; CPU is that of every
+process while the clock runs. It reports medians over the rounds. Everything runs in this one
+command, so the ratios between configurations are the figures to trust on a shared machine.
 
     .venv/bin/python benchmarks/bench_runtime.py [--duration 20] [--rounds 3] [--write docs/benchmarks.md]
 """

@@ -7,11 +7,10 @@ Gazebo model, a real robot's driver), like TurtleBot3's.
 
 Time: physics steps of 1/physics_rate s (RK4, command held); at every control step (a whole
 number of physics steps) it publishes every odometry, and ``/clock`` with every k-th of them
-(``clock_rate`` = control_rate / k, default 10 Hz, see ``cmas_sim.rates``)
-and with the last. With ``lockstep`` on (default)
-it then waits, up to ``command_wait`` s of wall time, for one cmd_vel from every robot before
-integrating further, so each command acts from the instant of the odometry it answers, exactly as
-in the offline simulator; a robot that does not answer in time is logged, and its command goes
+and with the last (``clock_rate`` = control_rate / k, default 10 Hz, see ``cmas_sim.rates``).
+With ``lockstep`` on (default) it then waits, up to ``command_wait`` s of wall time, for one
+cmd_vel from every robot before integrating further, so each command acts from the instant of the
+odometry it answers, exactly as in the offline simulator; a robot that does not answer in time is logged, and its command goes
 stale. ``speed`` paces simulated time at K times wall time (1 = real time, 0 = as fast as the
 nodes answer). A robot whose last command is older than ``cmd_timeout`` s (simulated) is stopped:
 nobody drives on stale commands. Waits for a call of ``~/start`` (std_srvs/Trigger) unless
