@@ -21,7 +21,7 @@ import subprocess
 import sys
 import time
 
-from benchdoc import REPO, cpu_model, write_section
+from benchdoc import REPO, measured_on, write_section
 
 SECTION = "## Cost of one delivered message"
 TYPES = {"Odometry": ("nav_msgs.msg", "Odometry"), "Twist": ("geometry_msgs.msg", "Twist"),
@@ -132,8 +132,7 @@ def main() -> int:
         per = med(r[0] for r in runs)
         conv = med(r[1] for r in runs)
         lines.append(f"| {name} | {', '.join(f'{r[0]:.0f}' for r in runs)} | {per:.0f} | {conv:.1f} | {per / conv:.0f}x |")
-    stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    section = (f"{SECTION}\n\nMeasured {stamp} on {os.cpu_count()} cores ({cpu_model()}), shared with other work. "
+    section = (f"{SECTION}\n\n{measured_on()}. "
                f"{args.rounds} rounds of {args.seconds:g} s per message type. Command:\n\n```\n"
                f".venv/bin/python benchmarks/bench_delivery.py --seconds {args.seconds:g} --rounds {args.rounds}\n```\n\n"
                f"One source process publishes the message on {TOPICS} topics at {RATE_HZ:g} Hz each (cmas's publisher "

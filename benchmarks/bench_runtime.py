@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from types import SimpleNamespace
 
-from benchdoc import REPO as ROOT, cpu_model, write_section  # noqa: E402
+from benchdoc import REPO as ROOT, measured_on, write_section  # noqa: E402
 
 SECTION = "## Distributed runtime"
 P99_TARGET_MS, CPU_TARGET_PERCENT = 5.0, 50.0  # the targets on this machine, at 50 Hz
@@ -268,8 +268,7 @@ def main() -> int:
     ratios += (": within 15 %, the mission costs what it delivers at the floor's price per delivery (that price: "
                "\"Cost of one delivered message\" below)." if abs(extra - 1) < 0.15 else
                f": the mission costs {extra:.2f}x the floor's price per delivery.")
-    stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    section = (f"{SECTION}\n\nMeasured {stamp} on {os.cpu_count()} cores ({cpu_model()}), shared with other work. "
+    section = (f"{SECTION}\n\n{measured_on()}. "
                f"{args.rounds} rounds of {args.duration:g} s; each round runs every configuration once, the order "
                f"rotating from round to round. Command:\n\n```\n"
                f".venv/bin/python benchmarks/bench_runtime.py --duration {args.duration:g} --rounds {args.rounds}\n```\n\n"

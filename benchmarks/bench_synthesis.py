@@ -13,8 +13,6 @@ without the Python and CVXPY import); solver time is the solver's own report.
 from __future__ import annotations
 
 import argparse
-import datetime as dt
-import os
 import platform
 import statistics
 import sys
@@ -25,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchdoc import REPO, cpu_model, write_section  # noqa: E402
+from benchdoc import REPO, measured_on, write_section  # noqa: E402
 
 SECTION = "## Synthesis and control law"
 
@@ -114,7 +112,6 @@ def main(argv=None) -> int:
         print(f"\nSCS / Clarabel: {ratio[0]:.0f}x wall, {ratio[1]:.0f}x solver time")
 
     if not args.no_write:
-        date = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
         cmd = "  ".join(["", ".venv/bin/python benchmarks/bench_synthesis.py"] +
                         (argv or sys.argv[1:]))
         ratio_line = (f"SCS / Clarabel on the same repaired problem: **{ratio[0]:.0f}x** wall "
@@ -122,8 +119,7 @@ def main(argv=None) -> int:
                       if ratio else "SCS not run (--no-scs).\n")
         text = (
             f"{SECTION}\n\n"
-            f"Measured {date} on {os.cpu_count()} cores ({cpu_model()}), shared with other "
-            f"work; Python {platform.python_version()}, CVXPY import {import_time:.2f} s "
+            f"{measured_on()}; Python {platform.python_version()}, CVXPY import {import_time:.2f} s "
             f"(not included below). Command:\n\n```\n{cmd.strip()}\n```\n\n"
             f"Wall = affine maps of the LMIs + CVXPY compile + solve, i.e. all of "
             f"`cmas synth` but the imports and the file write; first run, then the median of "

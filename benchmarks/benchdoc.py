@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import platform
 import re
+import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -19,6 +21,12 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or "unknown"
+
+
+def measured_on() -> str:
+    """The opening of a benchmark section: when and on what machine (no final full stop)."""
+    stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    return f"Measured {stamp} on {os.cpu_count()} cores ({cpu_model()}), shared with other work"
 
 
 def write_section(section: str, text: str, doc: Path = DOC) -> None:
