@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchdoc import REPO, measured_on, write_section  # noqa: E402
+from benchdoc import DOC, REPO, measured_on, write_section  # noqa: E402
 
 SECTION = "## Synthesis and control law"
 
