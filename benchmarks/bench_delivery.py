@@ -2,7 +2,7 @@
 
 A source process publishes one message type on three topics at 50 Hz each, with cmas's publisher
 QoS; a sink process subscribes to them with cmas's subscription QoS and an empty callback,
-spinning as every cmas node does (``ros_shell.run_nodes``: events executor, ``spin_once``). The
+spinning as every cmas node does (``cmas_common.runner.run_nodes``: events executor, ``spin_once``). The
 sink's CPU (all its threads: DDS transport, executor, conversion to Python) per message received
 is the cost of one delivery, set against the cost of only converting the same message to Python
 (``deserialize_message``), measured in the same sink. This is the unit the mission's CPU is made
@@ -38,7 +38,7 @@ def source(type_name: str, seconds: float) -> int:
     """Publish ``type_name`` on TOPICS topics at RATE_HZ each, back to back, for ``seconds``."""
     import rclpy
 
-    from cmas_leader.ros_shell import PUBLISHED_QOS
+    from cmas_common.qos import PUBLISHED_QOS
 
     rclpy.init()
     stop = []  # the parent's SIGTERM ends the loop, not the context under a publish
@@ -68,7 +68,7 @@ def sink(type_name: str, seconds: float) -> int:
     from rclpy.experimental import EventsExecutor
     from rclpy.serialization import deserialize_message, serialize_message
 
-    from cmas_leader.ros_shell import DATA_QOS
+    from cmas_common.qos import DATA_QOS
 
     rclpy.init()
     node = rclpy.create_node(f"delivery_sink_{os.getpid()}")

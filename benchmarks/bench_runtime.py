@@ -28,13 +28,14 @@ from pathlib import Path
 from types import SimpleNamespace
 
 from benchdoc import REPO as ROOT, measured_on, write_section  # noqa: E402
+from cmas_common.resources import share_path  # noqa: E402
 
 SECTION = "## Distributed runtime"
 P99_TARGET_MS, CPU_TARGET_PERCENT = 5.0, 50.0  # the issue's targets on this machine, at 50 Hz
 ROBOTS, RATE_HZ = 6, 50.0  # the paper mission: a leader and five followers, control at 50 Hz
 
 
-PAPER = ROOT / "scenarios" / "paper.yaml"
+PAPER = share_path("cmas_tools", "scenarios", "paper.yaml")
 
 
 def run_once(executor: str, duration: float, domain_id: int, out: Path, *options: str, scenario: Path = PAPER) -> dict:
@@ -57,7 +58,7 @@ def deliveries_per_step(scenario_path: Path) -> float:
     its graph: each odometry to its agent and the recorder, each command to the simulator and the
     recorder, each state to the recorder and the followers that hear it, the tracking error to the
     recorder, and /clock (every k-th step) to every agent and the recorder."""
-    from cmas_sim.scenario import load_scenario
+    from cmas_tools.scenario import load_scenario
 
     scenario = load_scenario(scenario_path)
     robots = len(scenario.robot_ids)
@@ -68,13 +69,11 @@ def deliveries_per_step(scenario_path: Path) -> float:
 
 def clock_at_control_rate(folder: Path) -> Path:
     """The paper scenario with /clock at the control rate (one /clock per odometry), written into
-    ``folder``; its file paths made absolute, since they are relative to the scenario file."""
+    ``folder`` (its package:// file paths hold from anywhere)."""
     import yaml
 
     data = yaml.safe_load(PAPER.read_text())
     data["rates"]["clock"] = data["rates"]["control"]
-    for key in ("gains", "synthesis"):
-        data["leader"][key] = str((PAPER.parent / data["leader"][key]).resolve())
     path = folder / "paper-clock-at-control-rate.yaml"
     if not path.exists():
         path.write_text(yaml.safe_dump(data, sort_keys=False))
@@ -86,9 +85,9 @@ def run_floor(duration: float, domain_id: int, out: Path) -> dict:
     recorder into ``out``; latency from the bag as for the mission, CPU while the source ran."""
     import yaml
 
-    from cmas_sim.bag_reader import open_bag
-    from cmas_sim.run_cli import CpuMeter
-    from cmas_sim.run_metrics import command_latency
+    from cmas_tools.bag.reader import open_bag
+    from cmas_tools.commands.run import CpuMeter
+    from cmas_tools.analysis.run_metrics import command_latency
     from floor_nodes import robot_names
 
     out.mkdir(parents=True)
@@ -100,7 +99,7 @@ def run_floor(duration: float, domain_id: int, out: Path) -> dict:
     script = [sys.executable, str(FLOOR_SCRIPT)]
     log = open(out / "nodes.log", "w")  # the nodes' own output, kept out of the benchmark's
     nodes = [subprocess.Popen(script + ["echo", name], env=env, stdout=log, stderr=log) for name in names]
-    recorder = subprocess.Popen([sys.executable, "-m", "cmas_sim.recorder_node", "--ros-args", "-r", "__ns:=/",
+    recorder = subprocess.Popen([sys.executable, "-m", "cmas_tools.bag.recorder_node", "--ros-args", "-r", "__ns:=/",
                                  "--params-file", str(params)], env=env, stdout=log, stderr=log)
     source = subprocess.Popen(script + ["source", str(ROBOTS), str(RATE_HZ), str(duration), "--readers", "2"],
                               env=env, stdout=subprocess.PIPE, stderr=log, text=True)
@@ -282,7 +281,7 @@ def main() -> int:
                f"- **one process**: `cmas run --one-process`, the mission's very nodes and parameters, recorder "
                f"included, as nodes of one process on one events executor (as ROS composition would run them).\n"
                f"- Latency, for all: each robot's cmd_vel send time minus the send time of the odometry it answers, from the "
-               f"bag (DDS source timestamps, one clock; `cmas_sim.run_metrics.command_latency`). CPU: user + system time of "
+               f"bag (DDS source timestamps, one clock; `cmas_tools.analysis.run_metrics.command_latency`). CPU: user + system time of "
                f"every process (from /proc) while the clock (mission) or the source (floor) runs.\n\n"
                f"{summary_table(rounds)}\n\n{ratios}\n\n{verdict(rounds)}\n\nPer robot, mission (medians over the rounds):\n\n"
                f"{robot_table(rounds, [EVENTS, SINGLE])}\n\nCPU by process, mission (medians over the rounds):\n\n"

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from benchdoc import DOC, REPO, measured_on, write_section  # noqa: E402
+from cmas_common.resources import share_path  # noqa: E402
 
 SECTION = "## Synthesis and control law"
 
@@ -68,8 +69,8 @@ def main(argv=None) -> int:
     import_time = time.perf_counter() - t0
     from cmas_leader.synthesis import load_config
 
-    repaired = load_config(REPO / "config/synthesis/repaired.yaml")
-    bounded = load_config(REPO / "config/synthesis/bounded.yaml")
+    repaired = load_config(share_path("cmas_leader", "config", "synthesis", "repaired.yaml"))
+    bounded = load_config(share_path("cmas_leader", "config", "synthesis", "bounded.yaml"))
     rows = []
 
     def row(label, runs):
@@ -91,7 +92,7 @@ def main(argv=None) -> int:
         scs_wall, scs_solve = row("repaired, 32 vertices, SCS",
                                   time_synthesis(replace(repaired, solver="scs"), 1))
         ratio = (scs_wall / cl_wall, scs_solve / cl_solve)
-    feedback_us, command_us = law_times(REPO / "gains" / "repaired.json")
+    feedback_us, command_us = law_times(share_path("cmas_leader", "gains", "repaired.json"))
 
     lines = [
         "| problem | first wall [s] | median wall [s] | median solver [s] | status | worst "

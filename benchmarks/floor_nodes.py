@@ -5,7 +5,7 @@ publishes an Odometry to each of N robots and waits for every robot's Twist befo
 One ``echo`` process per robot stands for an agent: it answers each odometry with a Twist on its
 ``cmd_vel`` and computes nothing. ``benchmarks/bench_runtime.py`` adds cmas's own recorder and
 measures latency from its bag exactly as for the mission. The QoS, the executor and the spin
-loop are the mission's (``cmas_leader.ros_shell``), so the figures are what one rclpy process per
+loop are the mission's (``cmas_common.runner``), so the figures are what one rclpy process per
 robot costs on this machine before any controller, consensus, state message or simulation runs.
 
     python floor_nodes.py source ROBOTS RATE DURATION --readers K
@@ -21,7 +21,8 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
-from cmas_leader.ros_shell import DATA_QOS, PUBLISHED_QOS, run_node
+from cmas_common.qos import DATA_QOS, PUBLISHED_QOS
+from cmas_common.runner import Managed, run_node
 
 MATCH_TIMEOUT_S = 60.0  # the source gives up if its readers and writers are not matched by then
 COMMAND_WAIT_S = 1.0  # like the simulator's command_wait: a missing answer does not stall forever
@@ -31,7 +32,7 @@ def robot_names(count: int) -> list[str]:
     return [f"robot_{i}" for i in range(count)]
 
 
-class Source(Node):
+class Source(Managed, Node):
     """Lockstep odometry at ``rate`` Hz (wall time) for ``duration`` s, once each odometry has
     ``readers`` readers and each cmd_vel a writer; prints ``started`` and ``done``."""
 
@@ -81,7 +82,7 @@ class Source(Node):
         self.awaiting = set(range(len(self.odom)))
 
 
-class Echo(Node):
+class Echo(Managed, Node):
     """Answers each odometry with a Twist, nothing else."""
 
     def __init__(self, robot: str, **kwargs):

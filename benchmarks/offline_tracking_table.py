@@ -26,9 +26,10 @@ from cmas_leader.convex_law import ConvexController
 from cmas_leader.gainfile import load_gains, verify
 from cmas_leader.kanayama import KanayamaController
 from cmas_leader.trajectories import Circle
-from cmas_leader.actuators import ActuatorLimits
-from cmas_sim.metrics import tracking_summary
-from cmas_sim.offline import simulate_tracking
+from cmas_common.resources import share_path
+from cmas_common.actuators import ActuatorLimits
+from cmas_tools.analysis.metrics import tracking_summary
+from cmas_tools.analysis.offline import simulate_tracking
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER_RMS = (0.0145, 0.0261)  # m, Section 6.1
@@ -70,7 +71,7 @@ def run_row(controller, limits, duration, control_rate, physics_rate):
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--gains-dir', type=Path, default=REPO / 'gains')
+    parser.add_argument('--gains-dir', type=Path, default=share_path('cmas_leader', 'gains'))
     parser.add_argument('--duration', type=float, default=PAPER_CIRCLE.period)
     parser.add_argument('--control-rate', type=float, default=50.0)
     parser.add_argument('--physics-rate', type=float, default=200.0)

@@ -24,6 +24,13 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 VENV = REPO_ROOT / ".venv"
 os.environ["AMENT_PREFIX_PATH"] = str(VENV)
 
+from cmas_common.resources import share_path  # noqa: E402 (after AMENT_PREFIX_PATH)
+
+#: The shipped data, found as every cmas command finds it: through the ament index.
+SCENARIOS = share_path("cmas_tools", "scenarios")
+GAINS = share_path("cmas_leader", "gains")
+SYNTHESIS_CONFIGS = share_path("cmas_leader", "config", "synthesis")
+
 # Fast DDS maps a domain to UDP ports; ids 1..100 are valid. Each test draws an id from a
 # sequence offset by this process's pid, so concurrent pytest runs rarely share one, and the
 # tests of one run never do.

@@ -3,16 +3,13 @@
 <package format="3">
   <name>cmas_follower</name>
   <version>0.1.0</version>
-  <description>Followers: the graph utilities and the leader-follower consensus protocol of Section 5, and the follower node.</description>
+  <description>Followers: graph utilities, the leader-follower consensus protocol of Section 5, and the follower node.</description>
   <maintainer email="cmas@example.org">cmas developers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>rclpy</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>nav_msgs</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>cmas_common</exec_depend>
   <exec_depend>cmas_msgs</exec_depend>
-  <exec_depend>cmas_leader</exec_depend>
+  <exec_depend>rclpy</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

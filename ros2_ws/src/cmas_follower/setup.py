@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'cmas_follower'
@@ -14,7 +16,7 @@ setup(
     zip_safe=True,
     maintainer='cmas developers',
     maintainer_email='cmas@example.org',
-    description='Followers: the graph utilities and the leader-follower consensus protocol of Section 5, and the follower node.',
+    description='Followers: graph utilities, the leader-follower consensus protocol of Section 5, and the follower node.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

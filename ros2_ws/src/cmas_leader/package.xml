@@ -3,19 +3,19 @@
 <package format="3">
   <name>cmas_leader</name>
   <version>0.1.0</version>
-  <description>The leader: qLPV error model, Theorem 1 LMI synthesis, certified gain files, convex and Kanayama tracking laws, and the leader node.</description>
+  <description>The leader: references, tracking error, qLPV model, Theorem 1 LMI synthesis, certified gain files, convex and Kanayama laws, and the leader node.</description>
   <maintainer email="cmas@example.org">cmas developers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>rclpy</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>nav_msgs</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>cmas_common</exec_depend>
   <exec_depend>cmas_msgs</exec_depend>
+  <exec_depend>rclpy</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-cvxpy-pip</exec_depend>
+  <exec_depend>python3-clarabel-pip</exec_depend>
+  <exec_depend>python3-scs-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'cmas_leader'
@@ -9,17 +11,18 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/gains', glob('gains/*.json')),
+        ('share/' + package_name + '/config/synthesis', glob('config/synthesis/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='cmas developers',
     maintainer_email='cmas@example.org',
-    description='The leader: qLPV error model, Theorem 1 LMI synthesis, certified gain files, convex and Kanayama tracking laws, and the leader node.',
+    description='The leader: references, tracking error, qLPV model, Theorem 1 LMI synthesis, certified gain files, convex and Kanayama laws, and the leader node.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'leader = cmas_leader.leader_node:main',
-            'synth = cmas_leader.synth_cli:main',
         ],
     },
 )

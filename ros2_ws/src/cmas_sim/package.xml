@@ -3,25 +3,20 @@
 <package format="3">
   <name>cmas_sim</name>
   <version>0.1.0</version>
-  <description>The kinematic simulator node, offline closed-loop simulation, MCAP recorder, scenarios, the cmas command line, replay and analysis.</description>
+  <description>The kinematic simulator node (lockstep unicycles, /clock), its rates and the viz node.</description>
   <maintainer email="cmas@example.org">cmas developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>cmas_common</exec_depend>
+  <exec_depend>cmas_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>visualization_msgs</exec_depend>
-  <exec_depend>cmas_msgs</exec_depend>
-  <exec_depend>cmas_leader</exec_depend>
-  <exec_depend>cmas_follower</exec_depend>
-  <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_srvs</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'cmas_sim'
@@ -14,15 +16,12 @@ setup(
     zip_safe=True,
     maintainer='cmas developers',
     maintainer_email='cmas@example.org',
-    description='The kinematic simulator node, offline closed-loop simulation, MCAP recorder, scenarios, the cmas command line, replay and analysis.',
+    description='The kinematic simulator node (lockstep unicycles, /clock), its rates and the viz node.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'sim = cmas_sim.sim_node:main',
-            'recorder = cmas_sim.recorder_node:main',
             'viz = cmas_sim.viz_node:main',
-            'team = cmas_sim.team_process:main',
-            'cmas = cmas_sim.cli:main',
         ],
     },
 )

@@ -12,18 +12,21 @@ older than ``neighbour_timeout`` s (simulated) — or never heard — stops the 
 
 Parameters: ``leader_id``, ``leader_weight`` (m_i), ``neighbours`` (ids) with
 ``neighbour_weights`` (a_ij, same order), ``initial_speed`` (v_i(0)), ``neighbour_timeout``, and
-those of :class:`cmas_leader.agent_node.AgentNode`.
+those of :class:`cmas_common.agent_node.AgentNode`.
 """
 
 from __future__ import annotations
 
 import sys
 
-from cmas_leader.agent_node import AgentNode
-from cmas_leader.ros_shell import DATA_QOS, run_node, stamp_seconds
+from cmas_common.agent_node import AgentNode
+from cmas_common.decisions import AgentDecision
+from cmas_common.conversions import stamp_seconds
+from cmas_common.qos import DATA_QOS
+from cmas_common.runner import run_node
 from cmas_msgs.msg import AgentState
 
-from .consensus import FollowerConsensus, follower_decision
+from cmas_follower.consensus import FollowerConsensus, follower_decision
 
 
 class FollowerNode(AgentNode):
@@ -51,7 +54,7 @@ class FollowerNode(AgentNode):
     def decide(self, t, pose):
         v, omega, status = follower_decision(self.consensus, self.heard, self.leader_id, t, pose[2],
                                              self.neighbour_timeout, 1.0 / self.control_rate)
-        return v, omega, pose[2], v, status
+        return AgentDecision(v, omega, consensus_heading=pose[2], consensus_speed=v, status=status)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .gainfile import GainSet, load_gains
-from .qlpv import signal_index
-from .tracking import ControlOutput, ReferenceSample, tracking_error
+from cmas_leader.gainfile import GainSet, load_gains
+from cmas_leader.qlpv import signal_index
+from cmas_leader.tracking import ControlOutput, ReferenceSample, tracking_error
 
 
 class ConvexController:

@@ -32,9 +32,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .atomic import write_text_atomic
-from .qlpv import SchedulingSpace, SchedulingSpaceError
-from .synthesis import (
+from cmas_common.atomic import write_text_atomic
+from cmas_leader.qlpv import SchedulingSpace, SchedulingSpaceError
+from cmas_leader.synthesis import (
     FORMULATIONS,
     FieldError,
     read_source,
@@ -347,7 +347,7 @@ def load_gains(path: str | Path, expected_bounds: np.ndarray | None = None) -> G
 
 def _uncertified_report(gf: GainFile) -> VerificationReport:
     """Facts about gains that come without a certificate (e.g. the paper's Appendix)."""
-    from .qlpv import vertex_matrices
+    from cmas_leader.qlpv import vertex_matrices
 
     A, B = vertex_matrices(gf.space, VERTEX_MODEL[gf.formulation])
     rates = np.linalg.eigvals(A - B @ gf.F).real.max(axis=1)

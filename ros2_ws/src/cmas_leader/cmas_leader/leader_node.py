@@ -16,10 +16,13 @@ import sys
 
 from cmas_msgs.msg import TrackingError
 
-from .agent_node import AgentNode
-from .controllers import make_controller
-from .ros_shell import CountingPublisher, run_node, time_msg
-from .trajectories import reference_from_parameters
+from cmas_common.agent_node import AgentNode
+from cmas_common.decisions import AgentDecision
+from cmas_leader.controllers import make_controller
+from cmas_common.conversions import time_msg
+from cmas_common.publishers import CountingPublisher
+from cmas_common.runner import run_node
+from cmas_leader.trajectories import reference_from_parameters
 
 
 class LeaderNode(AgentNode):
@@ -48,7 +51,7 @@ class LeaderNode(AgentNode):
         ref = self.trajectory.sample(t)
         out = self.controller.command(pose, ref)
         self.last_output, self.last_ref = out, ref
-        return out.v, out.omega, pose[2], out.v, "ok"
+        return AgentDecision(out.v, out.omega, consensus_heading=pose[2], consensus_speed=out.v)
 
     def after_publish(self, t: float) -> None:
         out, ref = self.last_output, self.last_ref

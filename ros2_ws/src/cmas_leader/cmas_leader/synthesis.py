@@ -35,7 +35,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .qlpv import (
+from cmas_leader.qlpv import (
     SIGNALS,
     SchedulingSpace,
     SchedulingSpaceError,
@@ -851,7 +851,7 @@ class Theorem1Diagnosis:
 
     def _det_zero(self, vertex: int, j: int) -> float:
         """Where det(sigma G^T B + mu I) vanishes on the edge from ``vertex`` along variable j."""
-        from .qlpv import input_matrix
+        from cmas_leader.qlpv import input_matrix
 
         zeta = self.space.vertices()[vertex].copy()
         lo, hi = self.space.bounds[j]

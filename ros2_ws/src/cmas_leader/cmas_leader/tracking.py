@@ -73,10 +73,3 @@ class TrackingController(Protocol):
     def command(self, pose: np.ndarray, ref: ReferenceSample) -> ControlOutput:
         """The command for a robot at ``pose`` = (x, y, phi) tracking ``ref``."""
         ...
-
-
-def decision_due(t: float, last_decision: float | None, control_rate: float) -> bool:
-    """Whether an agent decides on a sample stamped ``t``: the first one, then one per control
-    period (faster odometry is skipped, to a microsecond of slack for stamp rounding)."""
-    return last_decision is None or t - last_decision >= 1.0 / control_rate - 1e-6
-

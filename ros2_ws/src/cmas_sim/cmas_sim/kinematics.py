@@ -7,7 +7,7 @@ scalars or arrays of shape (N,).
 
 Non-finite input is refused: :func:`rk4_step` raises ``ValueError`` naming the offending robots,
 so a broken controller cannot silently turn the simulated state into NaN. The simulator node
-decides what to do (log, stop the robot). Actuator limits live in ``cmas_leader.actuators``
+decides what to do (log, stop the robot). Actuator limits live in ``cmas_common.actuators``
 (``ActuatorLimits.saturate``, which refuses non-finite commands the same way), shared by the
 controllers and the simulator.
 """
@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from cmas_leader.actuators import require_finite
+from cmas_common.actuators import require_finite
 
 __all__ = ['rk4_step', 'unicycle_rhs']
 

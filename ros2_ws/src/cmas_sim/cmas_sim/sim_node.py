@@ -27,19 +27,23 @@ import numpy as np
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+
+from cmas_common.runner import Managed
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
-from cmas_leader.actuators import ActuatorLimits
-from cmas_leader.atomic import write_json_atomic
-from cmas_leader.ros_shell import DATA_QOS, CountingPublisher, publication_counts, run_node, \
-    set_quaternion_from_yaw, time_msg, wait_for_acknowledgements
+from cmas_common.actuators import ActuatorLimits
+from cmas_common.atomic import write_json_atomic
+from cmas_common.conversions import set_quaternion_from_yaw, time_msg
+from cmas_common.publishers import CountingPublisher, publication_counts, wait_for_acknowledgements
+from cmas_common.qos import DATA_QOS
+from cmas_common.runner import run_node
 
-from .kinematics import rk4_step
-from .rates import default_clock_rate, whole_ratio
+from cmas_sim.kinematics import rk4_step
+from cmas_sim.rates import default_clock_rate, whole_ratio
 
 
-class SimulatorNode(Node):
+class SimulatorNode(Managed, Node):
     def __init__(self, **kwargs):
         super().__init__("simulator", **kwargs)
         p = lambda name, default: self.declare_parameter(name, default).value  # noqa: E731

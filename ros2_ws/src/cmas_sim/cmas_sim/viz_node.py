@@ -25,6 +25,8 @@ import sys
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+
+from cmas_common.runner import Managed
 from rcl_interfaces.msg import ParameterDescriptor
 
 PALETTE = [(0.84, 0.15, 0.16), (0.12, 0.47, 0.71), (0.17, 0.63, 0.17), (1.0, 0.5, 0.05), (0.58, 0.4, 0.74),
@@ -33,7 +35,7 @@ PALETTE = [(0.84, 0.15, 0.16), (0.12, 0.47, 0.71), (0.17, 0.63, 0.17), (1.0, 0.5
 
 def viz_parameters(params: dict) -> dict:
     """The viz node's parameters from a run's node parameters (``{node: {...}}``, with or without
-    the ``ros__parameters`` level, as ``cmas_sim.team.node_parameters`` or ``run/params.yaml`` hold them)."""
+    the ``ros__parameters`` level, as ``cmas_tools.launch.parameters.node_parameters`` or ``run/params.yaml`` hold them)."""
     flat = {name: (values.get("ros__parameters", values) if isinstance(values, dict) else {})
             for name, values in params.items()}
     agents = {name.strip("/").split("/")[0]: values for name, values in flat.items() if name.endswith("/controller")}
@@ -58,7 +60,7 @@ def viz_parameters_from_topics(topics: list[str]) -> dict:
     return {"robots": [leader] + [r for r in robots if r != leader], "leader": leader, "edges": [""], "world_frame": "world"}
 
 
-class VizNode(Node):
+class VizNode(Managed, Node):
     def __init__(self, **kwargs):
         super().__init__("cmas_viz", **kwargs)
         strings = ParameterDescriptor(dynamic_typing=True)
@@ -71,7 +73,7 @@ class VizNode(Node):
         self.max_poses = int(self.declare_parameter("path_max_poses", 5000).value)
         if rate <= 0:
             raise ValueError(f"publish_rate: expected a positive rate in Hz, got {rate}")
-        from cmas_leader.ros_shell import DATA_QOS
+        from cmas_common.qos import DATA_QOS
         from visualization_msgs.msg import MarkerArray
 
         self.qos = DATA_QOS
@@ -224,7 +226,7 @@ def _ns(msg) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from cmas_leader.ros_shell import run_node
+    from cmas_common.runner import run_node
 
     return run_node(VizNode, argv)
 

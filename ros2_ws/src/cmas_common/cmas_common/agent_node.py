@@ -1,0 +1,143 @@
+"""The ROS shell every robot agent shares (leader and followers).
+
+An agent reads its own ``odom`` (nav_msgs/Odometry), decides a command at the control rate,
+and publishes ``cmd_vel`` (geometry_msgs/Twist) and ``state`` (cmas_msgs/AgentState), all
+relative to the robot's namespace. It is driven by odometry: each odometry sample at least one
+control period after the previous decision triggers the next one, so a controller sees exactly the
+pose its command answers. Faults are handled here, once, for every agent:
+
+- non-finite odometry (NaN, inf) is refused, logged, and answered with a zero command;
+- odometry older than ``odom_timeout`` seconds of wall time (a dead simulator or driver) makes
+  the agent publish a zero command and report itself unhealthy: it never drives on stale data.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from cmas_msgs.msg import AgentState
+
+from cmas_common.actuators import ActuatorLimits
+from cmas_common.angles import HeadingUnwrapper
+from cmas_common.atomic import write_json_atomic
+from cmas_common.conversions import stamp_seconds, time_msg, yaw_from_quaternion
+from cmas_common.decisions import AgentDecision, decision_due
+from cmas_common.publishers import CountingPublisher, publication_counts, wait_for_acknowledgements
+from cmas_common.qos import DATA_QOS
+from cmas_common.runner import Managed
+
+
+class AgentNode(Managed, Node):
+    """Base class: subclasses implement ``decide(t, pose) -> AgentDecision`` and may publish
+    more topics (``after_publish``)."""
+
+    def __init__(self, node_name: str, **kwargs):
+        super().__init__(node_name, **kwargs)
+        self.agent_id = self.get_namespace().strip("/") or node_name
+        self.agent_index = self.param("agent_index", 0)
+        self.control_rate = float(self.param("control_rate", 50.0))
+        self.world_frame = self.param("world_frame", "world")
+        self.odom_timeout = float(self.param("odom_timeout", 0.5))
+        self.stats_file = self.param("stats_file", "")
+        self.limits = ActuatorLimits.from_parameters(self.param("v_max", 0.0), self.param("omega_max", 0.0))
+        if self.control_rate <= 0:
+            raise ValueError(f"control_rate: expected a positive rate in Hz, got {self.control_rate}")
+
+        self.cmd_pub = CountingPublisher(self, Twist, "cmd_vel")
+        self.state_pub = CountingPublisher(self, AgentState, "state")
+        self.publishers_counted = [self.cmd_pub, self.state_pub]
+        self.create_subscription(Odometry, "odom", self._on_odom, DATA_QOS)
+        self.heading = HeadingUnwrapper()
+        self.last_decision_time: float | None = None
+        self.last_odom_wall = time.monotonic()
+        self.last_odom_stamp = 0.0  # simulated time of the last odometry: the agent's "now"
+        self.odom_received = 0
+        self.stopped_reason = ""  # non-empty while the agent holds a zero command
+        self.nan_odom = 0
+        # The watchdog runs on the steady clock: under use_sim_time a dead simulator stops the
+        # simulated clock, and a sim-time watchdog would never fire.
+        self.create_timer(max(self.odom_timeout / 4.0, 0.02), self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def param(self, name: str, default):
+        """A parameter's value, declared with ``default`` unless already declared (from overrides)."""
+        if self.has_parameter(name):
+            return self.get_parameter(name).value
+        return self.declare_parameter(name, default).value
+
+    # -- subclass interface -------------------------------------------------------------------
+    def decide(self, t: float, pose: tuple[float, float, float]) -> AgentDecision:
+        """The decision at simulated time ``t`` for the robot at ``pose`` = (x, y, unwrapped heading)."""
+        raise NotImplementedError
+
+    # -- plumbing ------------------------------------------------------------------------------
+    def _on_odom(self, msg: Odometry) -> None:
+        self.odom_received += 1
+        self.last_odom_wall = time.monotonic()
+        t = stamp_seconds(msg.header.stamp)
+        self.last_odom_stamp = t
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        values = (t, p.x, p.y, q.x, q.y, q.z, q.w)
+        if not all(math.isfinite(v) for v in values):
+            self.nan_odom += 1
+            self.get_logger().error(f"non-finite odometry at t={t:.3f} s ({self.nan_odom} so far): holding a zero command",
+                                    throttle_duration_sec=1.0)
+            self._stop(t, "non-finite odometry")
+            return
+        if not decision_due(t, self.last_decision_time, self.control_rate):
+            return  # faster odometry than the control rate: decide at the control rate only
+        self.last_decision_time = t
+        pose = (p.x, p.y, self.heading(yaw_from_quaternion(q)))
+        decision = self.decide(t, pose)
+        if not decision.ok:
+            self._stop(t, decision.status, pose)
+            return
+        if self.stopped_reason:
+            self.get_logger().info(f"driving again ({self.stopped_reason} cleared)")
+            self.stopped_reason = ""
+        v, omega = self.limits.saturate(decision.v, decision.omega)
+        self._publish(t, pose, float(v), float(omega), decision.consensus_heading, decision.consensus_speed, True, "ok")
+
+    def _stop(self, t: float, reason: str, pose=None) -> None:
+        if reason != self.stopped_reason:
+            self.get_logger().warn(f"stopping: {reason}")
+            self.stopped_reason = reason
+        pose = pose or (math.nan, math.nan, self.heading.value if self.heading.value is not None else math.nan)
+        self._publish(t, pose, 0.0, 0.0, pose[2], 0.0, False, reason)
+
+    def _watchdog(self) -> None:
+        if self.odom_received and time.monotonic() - self.last_odom_wall > self.odom_timeout and not self.stopped_reason:
+            self.get_logger().warn(f"no odometry for {self.odom_timeout:g} s: publishing a zero command")
+            self._stop(self.last_odom_stamp, "stale odom")  # stamped at the last simulated time it saw
+
+    def _publish(self, t, pose, v, omega, consensus_heading, consensus_speed, healthy, status) -> None:
+        cmd = Twist()
+        cmd.linear.x, cmd.angular.z = v, omega
+        self.cmd_pub.publish(cmd)
+        state = AgentState()
+        state.header.stamp = time_msg(t)
+        state.header.frame_id = self.world_frame
+        state.agent_id, state.agent_index = self.agent_id, int(self.agent_index)
+        state.x, state.y, state.heading = float(pose[0]), float(pose[1]), float(pose[2])
+        state.speed, state.turn_rate = v, omega
+        state.consensus_heading, state.consensus_speed = float(consensus_heading), float(consensus_speed)
+        state.healthy, state.status = healthy, status
+        self.state_pub.publish(state)
+        self.after_publish(t)
+
+    def after_publish(self, t: float) -> None:
+        """Hook for subclasses that publish more per decision (the leader's tracking error)."""
+
+    def finish(self) -> None:
+        """Called once at shutdown: let the last messages be acknowledged, write statistics."""
+        if not wait_for_acknowledgements(self.publishers_counted):
+            self.get_logger().warn("not every reader acknowledged the last messages")
+        if self.stats_file:
+            write_json_atomic(self.stats_file, {"node": self.get_fully_qualified_name(),
+                                                "published": publication_counts(self.publishers_counted),
+                                                "odom_received": self.odom_received, "nan_odom": self.nan_odom})

@@ -1,0 +1,32 @@
+"""What an agent decides each control step, and when it decides (ROS-free)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class AgentDecision:
+    """One control step of an agent: the command and what it tells its neighbours.
+
+    ``v``, ``omega``: the body velocity command (m/s, rad/s), before actuator saturation.
+    ``consensus_heading``, ``consensus_speed``: the agent's consensus states, published in its
+    ``state`` for the followers that hear it.
+    ``status``: ``"ok"``, or why the agent holds a zero command instead (e.g. a stale neighbour).
+    """
+
+    v: float
+    omega: float
+    consensus_heading: float
+    consensus_speed: float
+    status: str = "ok"
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+def decision_due(t: float, last_decision: float | None, control_rate: float) -> bool:
+    """Whether an agent decides on a sample stamped ``t``: the first one, then one per control
+    period (faster odometry is skipped, to a microsecond of slack for stamp rounding)."""
+    return last_decision is None or t - last_decision >= 1.0 / control_rate - 1e-6

@@ -1,0 +1,32 @@
+"""The QoS profiles of a run's data topics (odom, cmd_vel, state, tracking_error, /clock)."""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+#: Subscriptions to the data topics of a run (odom, cmd_vel, state, tracking_error, /clock):
+#: reliable, volatile, keep-last 10. Reliable because a follower's consensus input and the
+#: recorded bag must not lose messages silently; a lost odometry or command is then a detected
+#: fault (stale data), not noise. Keep-last 10 holds a few control periods of backlog without
+#: unbounded memory. Volatile: an agent never receives old commands or states on joining late.
+DATA_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+#: Publishers of those topics: reliable, transient-local, keep-last 1000. A reliable writer only
+#: resends what is still in its history: 1000 samples (20 s at 50 Hz) let a reader that falls
+#: behind, such as the recorder of a run at full speed, catch up without losing a message, where
+#: 10 would be overwritten. Discovery matches each writer to each reader on its own schedule, so a
+#: recorder that the graph already shows may still be matching a writer when the clock starts; a
+#: transient-local writer hands such a late reader its history (the bag stays complete), while
+#: volatile readers, the agents and the simulator, still get nothing old (nobody drives on stale
+#: commands).
+PUBLISHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)

@@ -1,0 +1,1 @@
+"""Analysis of runs: metrics, run metrics, the report, the replay check, the offline simulation."""

@@ -1,0 +1,410 @@
+"""A run's figures from its bag alone: leader tracking, follower consensus, recording integrity.
+
+The team is read off the bag: every ``/<robot>/state`` topic is a robot, and the one with a
+``/<robot>/tracking_error`` topic is the leader. Times are the messages' header stamps (simulated
+seconds), so the figures do not depend on how fast the run went.
+
+``metrics.json`` (``cmas run`` and ``cmas report`` write the same keys):
+
+- ``leader``: world-frame RMS of x and y over the whole run (``rms_x``, ``rms_y``) and its second
+  half, settling times (position error norm and each axis below ``settle_threshold`` for good),
+  heading error RMS and final value, peaks of |v| and |omega|, control energy (ZOH integral of
+  v^2 + omega^2), the fraction of steps whose scheduling vector left the synthesis box;
+- ``followers.<id>``: ``final_speed_error`` and ``final_heading_error`` against the leader (signed,
+  last sample), their settling times, the steady heading lag (mean over the last tenth of the run)
+  and, when the bag folder holds ``run/params.yaml``, the lag the graph predicts,
+  omega_r (L + M)^-1 1 (errata, "Followers"); formation offsets (initial and final position
+  relative to the leader, world frame); control effort and peaks;
+- ``consensus``: the worst of those over the followers;
+- ``latency``, ``recording``, ``duration`` and (from ``cmas run``) ``scenario``, ``runtime``
+  (wall time, executor, layout, and the CPU of the nodes while the clock ran, in all,
+  ``mission_cpu_percent_of_one_core``, and per process, ``mission_cpu_percent_by_process``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cmas_tools.bag.reader import Bag, BagError, open_bag, read_messages, topic_counts
+
+
+#: The status of the states an agent's odometry watchdog publishes (``AgentNode._watchdog``): they
+#: answer no odometry (the pose is unknown, NaN), so the series leave them out and count them.
+WATCHDOG_STATUS = "stale odom"
+
+
+@dataclass(frozen=True)
+class AgentSeries:
+    """One robot's published states, one per control decision: t (n,), pose (n, 3), command (n, 2),
+    consensus (n, 2), healthy (n,); ``watchdog_stops`` counts the watchdog's states left out (a
+    run with a process per node ends with some: the agents outlive the simulator)."""
+
+    id: str
+    t: np.ndarray
+    pose: np.ndarray
+    command: np.ndarray
+    consensus: np.ndarray
+    healthy: np.ndarray
+    watchdog_stops: int = 0
+
+
+@dataclass(frozen=True)
+class LeaderTracking:
+    """The leader's tracking errors: t (n,), reference (n, 5: x, y, heading, v, omega), error (n, 4),
+    feedback (n, 2: v_b, omega_b), command (n, 2), zeta_clipped (n,)."""
+
+    t: np.ndarray
+    reference: np.ndarray
+    error: np.ndarray
+    feedback: np.ndarray
+    command: np.ndarray
+    zeta_clipped: np.ndarray
+    controller: str
+
+
+@dataclass(frozen=True)
+class TeamSeries:
+    leader: str
+    agents: dict[str, AgentSeries]  # leader first, then followers in topic order
+    tracking: LeaderTracking
+
+    @property
+    def followers(self) -> list[str]:
+        return [a for a in self.agents if a != self.leader]
+
+
+def read_team(bag: Bag) -> TeamSeries:
+    """Every robot's state series and the leader's tracking errors, from the bag."""
+    topics = set(topic_counts(bag))
+    robots = sorted(t.split("/")[1] for t in topics if t.count("/") == 2 and t.endswith("/state"))
+    leaders = [r for r in robots if f"/{r}/tracking_error" in topics]
+    if len(leaders) != 1:
+        found = ", ".join(f"/{r}/state" for r in robots) or "none"
+        raise BagError(f"{bag.path}: expected one leader (a /<robot>/state topic with a /<robot>/tracking_error "
+                       f"topic); state topics found: {found}; leaders found: {leaders or 'none'}")
+    leader = leaders[0]
+    rows: dict[str, list] = {r: [] for r in robots}
+    watchdog = {r: 0 for r in robots}
+    errors = []
+    wanted = [f"/{r}/state" for r in robots] + [f"/{leader}/tracking_error"]
+    for message in read_messages(bag, wanted):
+        m = message.message
+        t = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+        if message.topic.endswith("/tracking_error"):
+            errors.append((t, m.x_ref, m.y_ref, m.heading_ref, m.v_ref, m.omega_ref, m.e_x, m.e_y, m.e_s, m.e_c,
+                           m.v_b, m.omega_b, m.v_cmd, m.omega_cmd, float(m.zeta_clipped), m.controller))
+        elif m.status == WATCHDOG_STATUS:
+            watchdog[message.topic.split("/")[1]] += 1
+        else:
+            rows[message.topic.split("/")[1]].append(
+                (t, m.x, m.y, m.heading, m.speed, m.turn_rate, m.consensus_heading, m.consensus_speed, float(m.healthy)))
+    for robot, r in rows.items():
+        if not r:
+            raise BagError(f"{bag.path}: /{robot}/state holds no message"
+                           + (f" but {watchdog[robot]} watchdog stops" if watchdog[robot] else ""))
+    if not errors:
+        raise BagError(f"{bag.path}: /{leader}/tracking_error holds no message")
+    agents = {}
+    for robot in [leader] + [r for r in robots if r != leader]:
+        a = np.array(rows[robot], dtype=float)
+        order = np.argsort(a[:, 0], kind="stable")  # by stamp (a topic arrives in publication order anyway)
+        a = a[order]
+        agents[robot] = AgentSeries(robot, a[:, 0], a[:, 1:4], a[:, 4:6], a[:, 6:8], a[:, 8] > 0.5, watchdog[robot])
+    e = np.array([row[:-1] for row in errors], dtype=float)
+    e = e[np.argsort(e[:, 0], kind="stable")]
+    # A truncated bag ends mid-step: keep the span every series covers, so figures compare like with like.
+    lo = max([e[0, 0]] + [a.t[0] for a in agents.values()])
+    hi = min([e[-1, 0]] + [a.t[-1] for a in agents.values()])
+    if hi < lo:
+        raise BagError(f"{bag.path}: the robots' state topics and /{leader}/tracking_error share no time span")
+    agents = {robot: _trim(a, lo, hi) for robot, a in agents.items()}
+    e = e[(e[:, 0] >= lo) & (e[:, 0] <= hi)]
+    tracking = LeaderTracking(e[:, 0], e[:, 1:6], e[:, 6:10], e[:, 10:12], e[:, 12:14], e[:, 14] > 0.5, errors[-1][-1])
+    return TeamSeries(leader, agents, tracking)
+
+
+def _trim(a: AgentSeries, lo: float, hi: float) -> AgentSeries:
+    keep = (a.t >= lo) & (a.t <= hi)
+    if keep.all():
+        return a
+    return AgentSeries(a.id, a.t[keep], a.pose[keep], a.command[keep], a.consensus[keep], a.healthy[keep], a.watchdog_stops)
+
+
+#: Settling thresholds of the figures (also written into metrics.json).
+POSITION_SETTLE_M = 0.05
+SPEED_SETTLE_MPS = 0.01
+HEADING_SETTLE_RAD = 0.05
+
+
+@dataclass(frozen=True)
+class LeaderErrors:
+    """The leader's tracking errors against time (world frame and body frame)."""
+
+    t: np.ndarray
+    pose: np.ndarray  # (n, 3) the leader's measured x, y, heading at the control instants
+    world: np.ndarray  # (n, 2) x_ref - x, y_ref - y (m)
+    heading: np.ndarray  # (n,) heading_ref - heading, wrapped to [-pi, pi) (rad)
+    body: np.ndarray  # (n, 2) e_x, e_y (eq. 13, m)
+
+
+def leader_errors(team: TeamSeries) -> LeaderErrors:
+    from cmas_tools.analysis.metrics import wrap_angle
+
+    tr = team.tracking
+    pose = _at(team.agents[team.leader].t, team.agents[team.leader].pose, tr.t, team.leader)
+    return LeaderErrors(tr.t, pose, tr.reference[:, :2] - pose[:, :2], wrap_angle(tr.reference[:, 2] - pose[:, 2]),
+                        tr.error[:, :2])
+
+
+def leader_metrics(team: TeamSeries) -> dict:
+    """Tracking figures of the leader (world-frame RMS over the whole run and its second half, ...)."""
+    from cmas_tools.analysis.metrics import rms, settling_time, tracking_summary
+
+    tr = team.tracking
+    err = leader_errors(team)
+    summary = tracking_summary(tr.t, err.pose, tr.reference[:, :2], tr.command, settle_threshold=POSITION_SETTLE_M)
+    summary["rms_x_second_half"] = summary["rms_x_after_transient"]
+    summary["rms_y_second_half"] = summary["rms_y_after_transient"]
+    summary["settling_time_x"] = _finite_or_none(settling_time(tr.t, err.world[:, 0], POSITION_SETTLE_M))
+    summary["settling_time_y"] = _finite_or_none(settling_time(tr.t, err.world[:, 1], POSITION_SETTLE_M))
+    summary["settling_time_heading"] = _finite_or_none(settling_time(tr.t, err.heading, HEADING_SETTLE_RAD))
+    summary["heading_settle_threshold"] = HEADING_SETTLE_RAD
+    summary["rms_heading"] = float(rms(err.heading))
+    summary["rms_e_x"], summary["rms_e_y"] = (float(v) for v in rms(err.body))
+    summary["initial_position_error"] = float(np.hypot(*err.world[0]))
+    summary["final_position_error"] = float(np.hypot(*err.world[-1]))
+    summary["peak_position_error"] = float(np.max(np.hypot(err.world[:, 0], err.world[:, 1])))
+    summary["final_heading_error"] = float(err.heading[-1])
+    summary["peak_abs_v_feedback"] = float(np.max(np.abs(tr.feedback[:, 0])))
+    summary["peak_abs_omega_feedback"] = float(np.max(np.abs(tr.feedback[:, 1])))
+    summary["controller"] = tr.controller
+    summary["zeta_clipped_fraction"] = float(np.mean(tr.zeta_clipped))
+    summary["samples"] = int(len(tr.t))
+    summary["watchdog_stops"] = int(team.agents[team.leader].watchdog_stops)
+    return summary
+
+
+@dataclass(frozen=True)
+class ConsensusErrors:
+    """One follower's consensus states minus the leader's, at the follower's instants."""
+
+    t: np.ndarray
+    heading: np.ndarray  # (n,) consensus heading - leader's (rad, both unwrapped)
+    speed: np.ndarray  # (n,) consensus speed - leader's (m/s)
+
+
+def consensus_errors(team: TeamSeries, follower: str) -> ConsensusErrors:
+    f = team.agents[follower]
+    lead = _at(team.agents[team.leader].t, team.agents[team.leader].consensus, f.t, team.leader)
+    gap = f.consensus - lead
+    return ConsensusErrors(f.t, gap[:, 0], gap[:, 1])
+
+
+def follower_metrics(team: TeamSeries, predicted_lag: dict[str, float] | None = None) -> dict:
+    """Per follower: final speed and heading consensus errors against the leader, and more.
+
+    The heading error of a follower on a circle does not go to zero: it settles to a constant lag
+    (errata, "Followers"). ``heading_lag`` is its mean over the last tenth of the run, and
+    ``heading_settling_time`` the time after which the error stays within
+    ``HEADING_SETTLE_RAD`` of that lag. ``predicted_lag`` (from the graph) is reported beside it.
+    """
+    from cmas_tools.analysis.metrics import control_energy, peak_abs, settling_time
+
+    leader = team.agents[team.leader]
+    out = {}
+    for fid in team.followers:
+        f = team.agents[fid]
+        gap = consensus_errors(team, fid)
+        tail = gap.t >= gap.t[0] + 0.9 * (gap.t[-1] - gap.t[0])
+        lag = float(np.mean(gap.heading[tail]))
+        start = _at(leader.t, leader.pose, f.t[:1], team.leader)[0]
+        end = _at(leader.t, leader.pose, f.t[-1:], team.leader)[0]
+        offset0, offset1 = f.pose[0, :2] - start[:2], f.pose[-1, :2] - end[:2]
+        entry = {
+            "final_speed_error": float(gap.speed[-1]),
+            "final_heading_error": float(gap.heading[-1]),
+            "peak_abs_speed_error": float(np.max(np.abs(gap.speed))),
+            "speed_settling_time": _finite_or_none(settling_time(gap.t, gap.speed, SPEED_SETTLE_MPS)),
+            "heading_lag": lag,
+            "heading_settling_time": _finite_or_none(settling_time(gap.t, gap.heading - lag, HEADING_SETTLE_RAD)),
+            "initial_offset": [float(v) for v in offset0],
+            "final_offset": [float(v) for v in offset1],
+            "initial_distance": float(np.hypot(*offset0)),
+            "final_distance": float(np.hypot(*offset1)),
+            "peak_v": peak_abs(f.command[:, 0]),
+            "peak_omega": peak_abs(f.command[:, 1]),
+            "control_energy": control_energy(f.t, f.command[:, 0], f.command[:, 1]),
+            "unhealthy_steps": int(np.sum(~f.healthy)),
+            "watchdog_stops": int(f.watchdog_stops),
+            "samples": int(len(f.t)),
+        }
+        if predicted_lag and fid in predicted_lag:
+            entry["predicted_heading_lag"] = float(predicted_lag[fid])
+        out[fid] = entry
+    return out
+
+
+def consensus_summary(followers: dict) -> dict:
+    """The worst follower figures: what a table row of a run shows."""
+    if not followers:
+        return {}
+
+    def worst(key):
+        values = [f[key] for f in followers.values()]
+        return None if any(v is None for v in values) else float(max(values))
+
+    return {
+        "max_abs_final_speed_error": float(max(abs(f["final_speed_error"]) for f in followers.values())),
+        "max_abs_final_heading_error": float(max(abs(f["final_heading_error"]) for f in followers.values())),
+        "max_abs_heading_lag": float(max(abs(f["heading_lag"]) for f in followers.values())),
+        "speed_settling_time": worst("speed_settling_time"),
+        "heading_settling_time": worst("heading_settling_time"),
+        "speed_settle_threshold": SPEED_SETTLE_MPS,
+        "heading_settle_threshold": HEADING_SETTLE_RAD,
+    }
+
+
+def run_parameters(bag: Bag) -> dict | None:
+    """The nodes' ROS parameters kept in ``<bag folder>/run/params.yaml`` by ``cmas run``, if any."""
+    import yaml
+
+    if bag.folder is None or not (bag.folder / "run" / "params.yaml").is_file():
+        return None
+    path = bag.folder / "run" / "params.yaml"
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise BagError(f"{path} is not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise BagError(f"{path}: expected a mapping of node names to parameters")
+    return {name: (values or {}).get("ros__parameters", {}) for name, values in data.items()}
+
+
+def follower_graph(params: dict) -> dict[str, dict]:
+    """{follower: {"leader_weight": m_i, "neighbours": {j: a_ij}}} from the run's parameters."""
+    graph = {}
+    for name, p in params.items():
+        if not name.endswith("/controller") or "leader_weight" not in p:
+            continue
+        names = [n for n in p.get("neighbours", []) if n]
+        weights = [float(w) for w in p.get("neighbour_weights", [])][: len(names)]
+        graph[name.strip("/").split("/")[0]] = {"leader_weight": float(p["leader_weight"]),
+                                                  "neighbours": dict(zip(names, weights))}
+    return graph
+
+
+def predicted_heading_lags(graph: dict[str, dict], omega_r: float) -> dict[str, float]:
+    """Steady heading of each follower minus the leader's when the leader turns at ``omega_r``:
+    -omega_r (L + M)^-1 1 (consensus minus leader, so a lag is negative for omega_r > 0)."""
+    ids = sorted(graph)
+    index = {fid: k for k, fid in enumerate(ids)}
+    n = len(ids)
+    lm = np.zeros((n, n))
+    for fid, g in graph.items():
+        i = index[fid]
+        lm[i, i] += g["leader_weight"]
+        for j, a in g["neighbours"].items():
+            if j in index:
+                lm[i, i] += a
+                lm[i, index[j]] -= a
+    try:
+        lag = -omega_r * np.linalg.solve(lm, np.ones(n))
+    except np.linalg.LinAlgError:
+        return {}
+    return {fid: float(lag[index[fid]]) for fid in ids}
+
+
+def recording_check(bag: Bag, stats_dir: Path | None) -> dict:
+    """What each node says it published, against what the bag holds (lost = sent - recorded)."""
+    recorded = topic_counts(bag)
+    sent: dict[str, int] = {}
+    if stats_dir is not None and stats_dir.is_dir():
+        import json
+
+        for f in sorted(stats_dir.glob("*.json")):
+            data = json.loads(f.read_text())
+            sent.update(data.get("published", {}))
+    lost = {topic: n - recorded.get(topic, 0) for topic, n in sent.items() if n != recorded.get(topic, 0)}
+    return {"messages": int(sum(recorded.values())), "recorded": recorded, "sent": sent, "lost": lost}
+
+
+def command_latency(bag: Bag, robots: list[str]) -> dict:
+    """Per robot: odometry-to-command latency (ms), p50/p99/max, from the publishers' send times.
+
+    Each ``cmd_vel`` is paired with the latest ``odom`` of its robot sent before it; both send
+    times come from this machine's one clock, so the figure is the agent's whole reaction time
+    (transport, executor, controller).
+    """
+    out = {}
+    for robot in robots:
+        odom = np.array([m.publish_time_ns for m in read_messages(bag, [f"/{robot}/odom"], decode=False)], dtype=np.int64)
+        cmds = np.array([m.publish_time_ns for m in read_messages(bag, [f"/{robot}/cmd_vel"], decode=False)], dtype=np.int64)
+        if not len(odom) or not len(cmds):
+            continue
+        idx = np.searchsorted(odom, cmds, side="right") - 1
+        ok = idx >= 0
+        lat = (cmds[ok] - odom[idx[ok]]) * 1e-6
+        out[robot] = {"p50_ms": float(np.percentile(lat, 50)), "p99_ms": float(np.percentile(lat, 99)),
+                      "max_ms": float(lat.max()), "samples": int(lat.size)}
+    return out
+
+
+def run_metrics(bag_path: Path, stats_dir: Path | None = None, *, allow_truncated: bool = False) -> dict:
+    """Every figure of a run from its bag (see the module docstring for the keys)."""
+    bag = open_bag(bag_path, allow_truncated=allow_truncated)
+    team = read_team(bag)
+    return team_metrics(bag, team, stats_dir)
+
+
+def team_metrics(bag: Bag, team: TeamSeries, stats_dir: Path | None = None) -> dict:
+    params = run_parameters(bag)
+    predicted = None
+    if params:
+        half = team.tracking.t >= team.tracking.t[0] + 0.5 * (team.tracking.t[-1] - team.tracking.t[0])
+        predicted = predicted_heading_lags(follower_graph(params), float(np.mean(team.tracking.reference[half, 4])))
+    followers = follower_metrics(team, predicted)
+    metrics = {
+        "leader": leader_metrics(team),
+        "followers": followers,
+        "consensus": consensus_summary(followers),
+        "latency": command_latency(bag, list(team.agents)),
+        "recording": recording_check(bag, stats_dir),
+        "duration": float(team.tracking.t[-1] - team.tracking.t[0]),
+    }
+    if bag.truncation is not None:
+        metrics["truncated"] = bag.truncation.describe()
+    return metrics
+
+
+def write_run_metrics(bag_path: Path, stats_dir: Path | None = None, scenario=None, runtime: dict | None = None) -> dict:
+    """Compute the run's metrics and write them to ``<bag>/metrics.json`` (atomically)."""
+    from cmas_common.atomic import write_json_atomic
+
+    metrics = run_metrics(Path(bag_path), stats_dir)
+    if scenario is not None:
+        metrics["scenario"] = {"name": scenario.name, "file": str(scenario.path)}
+    if runtime is not None:
+        metrics["runtime"] = runtime
+    write_json_atomic(Path(bag_path) / "metrics.json", metrics)
+    return metrics
+
+
+def _finite_or_none(value: float) -> float | None:
+    return None if not np.isfinite(value) else float(value)
+
+
+def _at(t_source: np.ndarray, values: np.ndarray, t_target: np.ndarray, robot: str) -> np.ndarray:
+    """``values`` at the instants ``t_target``: exact stamp matches (every agent publishes at the
+    control instants), linear interpolation otherwise."""
+    from cmas_tools.analysis.metrics import resample
+
+    idx = np.clip(np.searchsorted(t_source, t_target), 0, len(t_source) - 1)
+    if np.allclose(t_source[idx], t_target, atol=1e-6):
+        return values[idx]
+    try:
+        return resample(t_target, t_source, values)
+    except ValueError as exc:
+        raise BagError(f"/{robot}/state does not cover the instants needed: {exc}") from None

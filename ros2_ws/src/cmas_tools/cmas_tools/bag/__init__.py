@@ -1,0 +1,1 @@
+"""Bags: the recorder node, the MCAP writer and reader, message definitions for schemas."""

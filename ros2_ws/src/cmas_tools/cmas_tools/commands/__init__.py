@@ -1,0 +1,1 @@
+"""The subcommands of ``cmas``: one module each, with ``main(argv) -> int``."""

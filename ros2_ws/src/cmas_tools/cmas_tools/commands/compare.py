@@ -1,0 +1,260 @@
+"""``cmas compare``: one scenario through the ROS system with each leader controller, side by side.
+
+    cmas compare [--scenario FILE] [--duration S] [--out DIR] [--controllers NAME ...] [--report]
+
+Each controller runs as a whole ``cmas run`` (separate processes, recorded; ``--speed 0``, whose
+lockstep makes the result independent of the machine's speed), one after the other on one ROS
+domain:
+
+- ``repaired``: the convex law with the repaired Theorem 1 gains (``gains/repaired.json``);
+- ``bounded``: the convex law with the input-bounded PDC gains (``gains/bounded.json``);
+- ``paper-appendix``: the convex law with the paper's Appendix gains (``gains/paper-appendix.json``,
+  uncertified: run with ``--allow-uncertified``);
+- ``kanayama``: the Kanayama et al. tracking law (the scenario's ``leader.kanayama`` gains).
+
+Every figure comes from each run's bag (:mod:`cmas_tools.analysis.run_metrics`). Writes into DIR (default
+``runs/compare-<scenario>-<date>``): ``runs/<controller>/`` (each run folder), ``compare.md`` and
+``compare.json`` (the table), ``compare_overlay.png`` (leader paths and position error of every
+controller). ``--report`` also writes each run's report (figures, summary) into its bag folder.
+
+Exit codes: 0 every run finished; 1 bad input (scenario, output folder, unknown controller);
+2 a run failed (the table is still written, with the failure in its row).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from cmas_tools.cli import ArgumentParser, UsageError
+from cmas_tools.commands.run import new_output_folder
+from cmas_tools.scenario import DEFAULT_SCENARIO
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_RUN_FAILED = 0, 1, 2
+PAPER_RMS = {"rms_x": 0.0145, "rms_y": 0.0261}
+ERROR_FLOOR_M = 1e-6  # the overlay's log axis stops here (errors below it are drawn at it)
+
+#: controller name -> (extra ``cmas run`` arguments, description)
+CONTROLLERS: dict[str, tuple[list[str], str]] = {
+    "repaired": (["--controller", "convex", "--gains", "package://cmas_leader/gains/repaired.json"],
+                 "convex law, repaired Theorem 1 gains (certified)"),
+    "bounded": (["--controller", "convex", "--gains", "package://cmas_leader/gains/bounded.json"],
+                "convex law, input-bounded PDC gains (local certificate)"),
+    "paper-appendix": (["--controller", "convex", "--gains", "package://cmas_leader/gains/paper-appendix.json",
+                        "--allow-uncertified"], "convex law, the paper's Appendix gains (uncertified)"),
+    "kanayama": (["--controller", "kanayama"], "Kanayama et al. (1990) tracking law"),
+}
+
+
+def parse_args(argv):
+    parser = ArgumentParser(prog="cmas compare", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--scenario", default=DEFAULT_SCENARIO,
+                        help=f"scenario YAML, or the name of a shipped one (default: {DEFAULT_SCENARIO})")
+    parser.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    parser.add_argument("--out", help="output folder (default: runs/compare-<scenario>-<date>)")
+    parser.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), metavar="NAME",
+                        help=f"which controllers, in order (default: all: {' '.join(CONTROLLERS)})")
+    parser.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", 64)),
+                        help="ROS_DOMAIN_ID of the runs (default: $ROS_DOMAIN_ID or 64)")
+    parser.add_argument("--report", action="store_true", help="also write each run's report (figures, summary)")
+    parser.add_argument("--timeout", type=float, default=1800.0, help="wall seconds allowed per run (default 1800)")
+    args = parser.parse_args(argv)
+    unknown = [c for c in args.controllers if c not in CONTROLLERS]
+    if unknown:
+        raise UsageError(f"--controllers: unknown {', '.join(unknown)} (known: {', '.join(CONTROLLERS)})")
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError(f"--duration: expected a positive number of seconds, got {args.duration:g}")
+    return args
+
+
+def run_command(name: str, scenario: Path, duration: float | None, out: Path, domain_id: int) -> list[str]:
+    """The ``cmas run`` command line of one controller's run."""
+    command = [sys.executable, "-m", "cmas_tools.cli", "run", "--scenario", str(scenario), "--speed", "0",
+               "--out", str(out), "--domain-id", str(domain_id), "--progress", "off", *CONTROLLERS[name][0]]
+    if duration is not None:
+        command[6:6] = ["--duration", f"{duration:g}"]
+    return command
+
+
+def _display(command: list[str]) -> str:
+    """A command line as a user types it (``cmas run ...``, paths under the working directory
+    made relative), for the docs: no path of this machine."""
+    cwd = str(Path.cwd()) + "/"
+    parts = ["cmas", *command[3:]] if command[1:3] == ["-m", "cmas_tools.cli"] else command
+    return " ".join(part.replace(cwd, "") for part in parts)
+
+
+def run_one(name: str, command: list[str], timeout: float) -> tuple[int, str]:
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")}
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=env, stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        return 1, f"did not finish within {timeout:g} s"
+    errors = [line for line in done.stderr.splitlines() if "error" in line.lower()]
+    return done.returncode, (errors[0] if errors else done.stderr.strip().splitlines()[-1] if done.stderr.strip() else "")
+
+
+# -- the table --------------------------------------------------------------------------------
+COLUMNS = [
+    ("RMS x (m)", lambda m: m["leader"]["rms_x"], 4),
+    ("RMS y (m)", lambda m: m["leader"]["rms_y"], 4),
+    ("RMS x, 2nd half (m)", lambda m: m["leader"]["rms_x_second_half"], 4),
+    ("RMS y, 2nd half (m)", lambda m: m["leader"]["rms_y_second_half"], 4),
+    ("settles < 5 cm (s)", lambda m: m["leader"]["settling_time"], 2),
+    ("peak |v| (m/s)", lambda m: m["leader"]["peak_v"], 3),
+    ("peak |ω| (rad/s)", lambda m: m["leader"]["peak_omega"], 2),
+    ("energy ∫v²+ω² dt", lambda m: m["leader"]["control_energy"], 2),
+    ("followers: max final |v_i − v_0| (m/s)", lambda m: m["consensus"]["max_abs_final_speed_error"], 4),
+    ("followers: max final |φ_i − φ_0 − lag| (rad)", lambda m: _lag_residual(m), 4),
+    ("followers: speeds settle < 0.01 (s)", lambda m: m["consensus"]["speed_settling_time"], 2),
+]
+
+
+def _lag_residual(metrics: dict) -> float | None:
+    """Worst final heading error against the lag the graph predicts (the steady state on a circle)."""
+    followers = metrics["followers"].values()
+    if not followers or any("predicted_heading_lag" not in f for f in followers):
+        return None
+    return float(max(abs(f["final_heading_error"] - f["predicted_heading_lag"]) for f in followers))
+
+
+def _cell(value, digits: int) -> str:
+    if value is None:
+        return "never"
+    if value != 0 and abs(value) < 0.5 * 10.0 ** -digits:  # would print as 0.0000: show its size
+        return f"{value:.1e}"
+    return f"{value:.{digits}f}"
+
+
+def table_rows(results: dict) -> list[list[str]]:
+    rows = []
+    for name, result in results.items():
+        if "metrics" not in result:
+            rows.append([name, f"run failed: {result.get('error', '?')}"] + [""] * (len(COLUMNS) - 1))
+            continue
+        rows.append([name] + [_cell(get(result["metrics"]), digits) for _, get, digits in COLUMNS])
+    rows.append(["paper (Section 6)", f"{PAPER_RMS['rms_x']:.4f}", f"{PAPER_RMS['rms_y']:.4f}"] + ["—"] * (len(COLUMNS) - 2))
+    return rows
+
+
+def markdown_table(results: dict) -> str:
+    def cell(text: str) -> str:
+        return text.replace("|", "\\|")
+
+    header = ["controller"] + [c[0] for c in COLUMNS]
+    lines = ["| " + " | ".join(cell(h) for h in header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(cell(c) for c in row) + " |" for row in table_rows(results)]
+    return "\n".join(lines)
+
+
+def text_table(results: dict) -> str:
+    header = ["controller"] + [c[0] for c in COLUMNS]
+    rows = table_rows(results)
+    widths = [max(len(r[k]) for r in [header] + rows) for k in range(len(header))]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths))]
+    lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    return "\n".join(lines)
+
+
+def write_overlay(results: dict, out: Path, scenario_name: str) -> Path | None:
+    """Leader paths of every run over the reference, and the position error norm against time."""
+    import numpy as np
+
+    from cmas_tools.bag.reader import open_bag
+    from cmas_tools.analysis.report import REFERENCE_STYLE, _figure, save_figure
+    from cmas_tools.analysis.run_metrics import leader_errors, read_team
+
+    teams = {}
+    for name, result in results.items():
+        if "metrics" in result:
+            teams[name] = read_team(open_bag(result["bag"]))
+    if not teams:
+        return None
+    fig, axes = _figure(1, 2, size=(12.0, 5.2))
+    path_ax, err_ax = axes[0, 0], axes[0, 1]
+    colors = ["tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:brown"]
+    reference = next(iter(teams.values())).tracking.reference
+    path_ax.plot(reference[:, 0], reference[:, 1], label="reference", **REFERENCE_STYLE)
+    for k, (name, team) in enumerate(teams.items()):
+        err = leader_errors(team)
+        color = colors[k % len(colors)]
+        path_ax.plot(err.pose[:, 0], err.pose[:, 1], color=color, linewidth=1.3, label=name)
+        path_ax.plot(err.pose[0, 0], err.pose[0, 1], "o", color=color, markersize=5)
+        norm = np.hypot(err.world[:, 0], err.world[:, 1])
+        err_ax.semilogy(err.t, np.maximum(norm, ERROR_FLOOR_M), color=color, linewidth=1.2, label=name)
+    path_ax.set_xlabel("x (m)")
+    path_ax.set_ylabel("y (m)")
+    path_ax.set_aspect("equal", adjustable="datalim")
+    path_ax.grid(True, alpha=0.3)
+    path_ax.legend(loc="best", fontsize="small")
+    path_ax.set_title(f"Leader paths ({scenario_name})")
+    err_ax.axhline(0.05, color="gray", linestyle=":", linewidth=1.0, label="5 cm")
+    err_ax.set_xlabel("t (s, simulated)")
+    err_ax.set_ylabel("position error ‖(x_r − x, y_r − y)‖ (m)")
+    err_ax.grid(True, which="both", alpha=0.3)
+    err_ax.legend(loc="upper right", fontsize="small")
+    err_ax.set_title(f"Leader position error (drawn down to {ERROR_FLOOR_M * 1e6:g} µm)")
+    return save_figure(fig, out / "compare_overlay.png")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from cmas_tools.scenario import ScenarioError, load_scenario
+
+    try:
+        args = parse_args(argv)
+        scenario = load_scenario(args.scenario)
+        out = new_output_folder(args.out, f"compare-{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    except (UsageError, ScenarioError) as exc:
+        print(f"compare: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+    duration = args.duration or scenario.duration
+    print(f"compare: {scenario.name}, {duration:g} s simulated, controllers {', '.join(args.controllers)}; output {out}")
+    results: dict[str, dict] = {}
+    for name in args.controllers:
+        run_out = out / "runs" / name
+        command = run_command(name, scenario.path, args.duration, run_out, args.domain_id)
+        started = time.monotonic()
+        code, message = run_one(name, command, args.timeout)
+        entry = {"command": _display(command), "description": CONTROLLERS[name][1], "wall_s": time.monotonic() - started,
+                 "bag": str(run_out / "bag")}
+        metrics_file = run_out / "bag" / "metrics.json"
+        if code == 0 and metrics_file.is_file():
+            entry["metrics"] = json.loads(metrics_file.read_text())
+            lead = entry["metrics"]["leader"]
+            print(f"compare: {name}: RMS x {lead['rms_x']:.4f} m, y {lead['rms_y']:.4f} m "
+                  f"(second half {lead['rms_x_second_half']:.4f}, {lead['rms_y_second_half']:.4f}) in {entry['wall_s']:.0f} s")
+            if args.report:
+                from cmas_tools.commands.report import make_report
+
+                make_report(run_out / "bag")
+        else:
+            entry["error"] = message or f"cmas run exited with code {code}"
+            print(f"compare: {name}: run failed: {entry['error']}", file=sys.stderr)
+        results[name] = entry
+
+    from cmas_common.atomic import write_json_atomic, write_text_atomic
+
+    overlay = write_overlay(results, out, scenario.name)
+    summary = {"scenario": str(scenario.path), "scenario_name": scenario.name, "duration": duration,
+               "paper": PAPER_RMS, "columns": [c[0] for c in COLUMNS], "controllers": list(results), "runs": results,
+               "overlay": overlay.name if overlay else None}
+    write_json_atomic(out / "compare.json", summary)
+    md = [f"# Controller comparison: {scenario.name}, {duration:g} s", "",
+          f"Scenario `{_display([str(scenario.path)])}`; every run through the ROS system (`cmas run --speed 0`); "
+          "figures from each run's bag.", "", markdown_table(results), "",
+          "Commands:", "", "```sh"] + [results[n]["command"] for n in results] + ["```", ""]
+    if overlay:
+        md += [f"![leader paths and errors]({overlay.name})", ""]
+    write_text_atomic(out / "compare.md", "\n".join(md))
+    print(text_table(results))
+    print(f"compare: table in {out / 'compare.md'} and {out / 'compare.json'}" + (f", overlay {overlay}" if overlay else ""))
+    return EXIT_OK if all("metrics" in r for r in results.values()) else EXIT_RUN_FAILED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

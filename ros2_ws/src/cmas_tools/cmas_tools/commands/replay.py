@@ -1,0 +1,267 @@
+"""``cmas replay BAG``: republish a recorded run, or check the controllers against it.
+
+    cmas replay BAG [--rate R] [--topics T ...] [--loop] [--domain-id N] [--delay S]
+                    [--wait-for-subscribers S] [--viz]
+    cmas replay BAG --check-controller [--gains FILE] [--tolerance TOL] [--json FILE]
+
+**Republishing** (like ``ros2 bag play``): every message of the bag (or of ``--topics``), ``/clock``
+included, is published as recorded (the CDR bytes, untouched) in log-time order, paced by the
+recorded log times divided by ``--rate``. Each topic's publisher takes the QoS its recorded
+publishers offered (channel metadata ``offered_qos_profiles``): reliability, durability,
+liveliness, deadline and lifespan. History and depth are not carried by DDS discovery (recorded
+as ``unknown``/0), so the player keeps the last ``--queue-depth`` messages (default 100). Nodes
+that should follow the recorded simulated time run with ``use_sim_time``. ``--viz`` also starts
+the visualisation node (:mod:`cmas_sim.viz_node`: paths and markers for RViz or Foxglove).
+Discovery stays on this machine unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` says otherwise.
+
+**Checking** (``--check-controller``, no DDS at all): fresh leader and follower controllers are
+fed the recorded odometry and time and their commands compared with the recorded ``cmd_vel``,
+per robot (max and RMS difference); see :mod:`cmas_tools.analysis.replay_check`. ``--gains OTHER`` checks
+the leader with another gain file (a changed controller shows a difference).
+
+Exit codes: 0 done (check: every command reproduced within the tolerance); 1 bad input (missing
+path, not MCAP, truncated bag, missing topics or run description, bad option), one line on
+stderr; 2 the check found commands that differ by more than the tolerance; 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+from cmas_tools.cli import ArgumentParser, UsageError
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_DIFFERS, EXIT_INTERRUPTED = 0, 1, 2, 130
+DEFAULT_DOMAIN_ID = 64
+INFINITE_NS = 9223372036854775807
+MATCH_SETTLE_S = 0.5  # after --wait-for-subscribers sees every topic matched
+
+
+def parse_args(argv):
+    parser = ArgumentParser(prog="cmas replay", description=__doc__.split("\n\n")[0])
+    parser.add_argument("bag", help="bag folder or .mcap file")
+    parser.add_argument("--rate", type=float, default=1.0, help="playback rate factor on the recorded timing (default 1)")
+    parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="republish only these topics (default: all)")
+    parser.add_argument("--loop", action="store_true", help="start again at the end, until Ctrl-C")
+    parser.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", DEFAULT_DOMAIN_ID)),
+                        help=f"ROS_DOMAIN_ID to publish on (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})")
+    parser.add_argument("--delay", type=float, default=0.0, help="wall seconds to wait after creating the publishers")
+    parser.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
+                        help="wait up to S wall seconds until every replayed topic has a subscriber (then 0.5 s more)")
+    parser.add_argument("--queue-depth", type=int, default=100, help="keep-last depth of each publisher (default 100)")
+    parser.add_argument("--viz", action="store_true", help="also run the visualisation node (paths, markers)")
+    parser.add_argument("--allow-truncated", action="store_true",
+                        help="use the readable part of a truncated bag (a killed recorder) instead of refusing it")
+    parser.add_argument("--check-controller", action="store_true",
+                        help="do not publish: recompute every agent's commands from the recorded odometry and compare")
+    parser.add_argument("--gains", help="with --check-controller: the leader's gain file to check (default: run/gains.json)")
+    parser.add_argument("--tolerance", type=float, default=None, help="with --check-controller: largest accepted difference (default 1e-9)")
+    parser.add_argument("--json", help="with --check-controller: also write the comparison to this JSON file")
+    args = parser.parse_args(argv)
+    if not args.rate > 0:
+        raise UsageError(f"--rate: expected a positive factor, got {args.rate:g}")
+    if not 0 <= args.domain_id <= 232:
+        raise UsageError(f"--domain-id: expected 0..232, got {args.domain_id}")
+    if args.queue_depth < 1:
+        raise UsageError(f"--queue-depth: expected at least 1, got {args.queue_depth}")
+    if (args.gains or args.tolerance is not None or args.json) and not args.check_controller:
+        raise UsageError("--gains, --tolerance and --json go with --check-controller")
+    if args.gains and not Path(args.gains).is_file():
+        raise UsageError(f"--gains: no such gain file: {args.gains}")
+    return args
+
+
+# -- QoS --------------------------------------------------------------------------------------
+def qos_from_recorded(profiles: list[dict], depth: int):
+    """The publisher QoS for a topic whose recorded publishers offered ``profiles`` (rosbag2 YAML
+    dicts): reliable only if every one was, transient-local only if every one was, the first
+    profile's liveliness, deadline and lifespan; keep-last ``depth``."""
+    from rclpy.duration import Duration
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
+
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth)
+    if not profiles:
+        return qos  # nothing recorded: rclpy's defaults (reliable, volatile)
+    reliabilities = {str(p.get("reliability", "reliable")).lower() for p in profiles}
+    durabilities = {str(p.get("durability", "volatile")).lower() for p in profiles}
+    qos.reliability = ReliabilityPolicy.BEST_EFFORT if "best_effort" in reliabilities else ReliabilityPolicy.RELIABLE
+    qos.durability = (DurabilityPolicy.TRANSIENT_LOCAL if durabilities == {"transient_local"}
+                      else DurabilityPolicy.VOLATILE)
+    first = profiles[0]
+    liveliness = str(first.get("liveliness", "automatic")).lower()
+    if liveliness == "manual_by_topic":
+        qos.liveliness = LivelinessPolicy.MANUAL_BY_TOPIC
+    elif liveliness == "automatic":
+        qos.liveliness = LivelinessPolicy.AUTOMATIC
+
+    def duration(value):
+        if not isinstance(value, dict):
+            return None
+        ns = int(value.get("sec", 0)) * 1_000_000_000 + int(value.get("nsec", 0))
+        return None if ns <= 0 or ns >= INFINITE_NS else Duration(nanoseconds=ns)
+
+    for name in ("deadline", "lifespan", "liveliness_lease_duration"):
+        d = duration(first.get(name))
+        if d is not None:
+            setattr(qos, name, d)
+    return qos
+
+
+# -- republishing -----------------------------------------------------------------------------
+def replay(bag, topics: list[str], args, log=print) -> int:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from cmas_tools.bag.reader import channel_qos, message_class, read_messages, topic_types
+
+    types = topic_types(bag)
+    from rclpy.signals import SignalHandlerOptions
+
+    context = rclpy.context.Context()
+    # rclpy's own SIGINT handler would swallow Ctrl-C (it shuts contexts down, the loop would go on)
+    rclpy.init(context=context, domain_id=args.domain_id, signal_handler_options=SignalHandlerOptions.NO)
+    node = Node("cmas_replay", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    viz = None
+    published = 0
+    try:
+        publishers = {t: node.create_publisher(message_class(types[t]), t, qos_from_recorded(channel_qos(bag, t), args.queue_depth))
+                      for t in topics}
+        if args.viz:
+            viz = spawn_viz(bag, args.domain_id)
+        if args.wait_for_subscribers > 0:
+            deadline = time.monotonic() + args.wait_for_subscribers
+            while time.monotonic() < deadline and not all(p.get_subscription_count() for p in publishers.values()):
+                executor.spin_once(timeout_sec=0.05)
+            lonely = [t for t, p in publishers.items() if not p.get_subscription_count()]
+            if lonely:
+                log(f"replay: warning: no subscriber after {args.wait_for_subscribers:g} s on {', '.join(lonely)}", file=sys.stderr)
+            # A writer sees its reader before the reader has finished matching the writer; a
+            # volatile reader would miss what is published in between.
+            settle = time.monotonic() + MATCH_SETTLE_S
+            while time.monotonic() < settle:
+                executor.spin_once(timeout_sec=0.05)
+        if args.delay > 0:
+            end = time.monotonic() + args.delay
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+        span = (bag.end_ns - bag.start_ns) * 1e-9
+        log(f"replay: {bag.folder or bag.path}: {sum(bag.topics[t].message_count for t in topics)} messages on "
+            f"{len(topics)} topics, {span:.2f} s recorded, rate {args.rate:g}{', looping' if args.loop else ''}, "
+            f"ROS_DOMAIN_ID={args.domain_id}")
+        wall_start = time.monotonic()
+        while True:
+            start_wall, start_log = time.monotonic(), None
+            for message in read_messages(bag, topics, decode=False):
+                if start_log is None:
+                    start_log = message.log_time_ns
+                due = start_wall + (message.log_time_ns - start_log) * 1e-9 / args.rate
+                wait = due - time.monotonic()
+                if wait > 0.002:
+                    time.sleep(wait)
+                publishers[message.topic].publish(bytes(message.message))
+                published += 1
+            if not args.loop:
+                break
+        played = time.monotonic() - wall_start
+        from rclpy.duration import Duration
+
+        for p in publishers.values():  # let reliable subscribers have the last messages
+            p.wait_for_all_acked(timeout=Duration(seconds=2.0))
+        log(f"replay: published {published} messages in {played:.2f} s")
+        return EXIT_OK
+    except KeyboardInterrupt:
+        log(f"replay: interrupted after {published} messages", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        if viz is not None:
+            import signal
+
+            from cmas_tools.commands.run import stop
+
+            stop([viz], grace=5.0)
+            if viz.process.returncode not in (0, -signal.SIGINT):
+                log(f"replay: warning: the visualisation node exited with code {viz.process.returncode}:\n{viz.tail()}",
+                    file=sys.stderr)
+            viz.log.unlink(missing_ok=True)
+            viz.log.with_suffix(".yaml").unlink(missing_ok=True)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def spawn_viz(bag, domain_id: int):
+    """The visualisation node as a child process, configured from the bag's run description."""
+    import subprocess
+
+    import yaml
+
+    from cmas_tools.commands.run import Child
+    from cmas_tools.analysis.run_metrics import run_parameters
+    from cmas_sim.viz_node import viz_parameters_from_topics, viz_parameters
+
+    params = run_parameters(bag)
+    values = viz_parameters(params) if params else viz_parameters_from_topics(list(bag.topics))
+    folder = Path(os.environ.get("TMPDIR", "/tmp"))
+    params_file = folder / f"cmas-replay-viz-{os.getpid()}.yaml"
+    params_file.write_text(yaml.safe_dump({"/cmas_viz": {"ros__parameters": values}}))
+    log = folder / f"cmas-replay-viz-{os.getpid()}.log"
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")}
+    with open(log, "w") as handle:
+        process = subprocess.Popen([sys.executable, "-m", "cmas_sim.viz_node", "--ros-args", "-r", "__node:=cmas_viz",
+                                    "--params-file", str(params_file)], stdout=handle, stderr=subprocess.STDOUT,
+                                   stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+    return Child("viz", process, log)
+
+
+# -- checking ---------------------------------------------------------------------------------
+def check(bag, args) -> int:
+    from cmas_tools.analysis.replay_check import DEFAULT_TOLERANCE, check_controllers
+
+    tolerance = DEFAULT_TOLERANCE if args.tolerance is None else args.tolerance
+    report = check_controllers(bag, Path(args.gains) if args.gains else None, tolerance)
+    print(report.render())
+    if args.json:
+        from cmas_common.atomic import write_json_atomic
+
+        write_json_atomic(Path(args.json), report.as_dict())
+    return EXIT_OK if report.passed else EXIT_DIFFERS
+
+
+def cli_hint(exc: Exception) -> str:
+    """A bag error in command-line terms (the reader speaks of its Python keyword)."""
+    return str(exc).replace("open it with allow_truncated=True", "pass --allow-truncated")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from cmas_tools.bag.reader import BagError, open_bag, require_topics
+
+    try:
+        args = parse_args(argv)
+    except UsageError as exc:
+        print(f"replay: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        bag = open_bag(args.bag, allow_truncated=args.allow_truncated)
+        if bag.truncation is not None:
+            print(f"replay: warning: truncated bag: {bag.truncation.describe()}", file=sys.stderr)
+        if args.check_controller:
+            return check(bag, args)
+        topics = list(args.topics) if args.topics else sorted(bag.topics)
+        require_topics(bag, topics)
+        return replay(bag, topics, args)
+    except BagError as exc:
+        print(f"replay: error: {cli_hint(exc)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (OSError, ValueError) as exc:
+        print(f"replay: error: {args.bag}: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

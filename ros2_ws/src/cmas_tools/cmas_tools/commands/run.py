@@ -1,0 +1,446 @@
+"""``cmas run``: a scenario as ROS 2 nodes, one process per robot (or, with ``--one-process``,
+all in one), recorded to MCAP.
+
+Everything is checked before anything is spawned (scenario, gain file, output folder). Then:
+recorder, simulator, leader and followers start as separate processes on one ROS domain; the
+runner waits until every node has discovered its peers, starts the simulated clock, shows
+progress, and stops everything in order (simulator, agents, recorder last, so the bag holds every
+message). A node that dies stops the run, naming it and quoting its log. Ctrl-C still leaves a
+finalized bag. The bag folder gets ``metrics.json``; a short summary is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from cmas_common.resources import resolve_path
+from cmas_tools.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError, load_scenario
+from cmas_tools.launch.parameters import expected_graph, node_parameters
+
+DEFAULT_DOMAIN_ID = 64
+
+
+class RunError(RuntimeError):
+    """A run that cannot start or did not finish; the message says why."""
+
+
+@dataclass
+class Child:
+    name: str
+    process: subprocess.Popen
+    log: Path
+
+    def tail(self, lines: int = 12) -> str:
+        try:
+            text = self.log.read_text(errors="replace").rstrip().splitlines()
+        except OSError:
+            return "(no log)"
+        return "\n".join("    | " + line for line in text[-lines:])
+
+
+def parse_args(argv):
+    parser = argparse.ArgumentParser(prog="cmas run", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--scenario", default=DEFAULT_SCENARIO,
+                        help=f"scenario YAML, or the name of a shipped one (default: {DEFAULT_SCENARIO})")
+    parser.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    parser.add_argument("--out", help="bag folder to create (default: runs/<scenario>-<date>)")
+    parser.add_argument("--gains", help="gain file for the convex leader (default: the scenario's)")
+    parser.add_argument("--controller", choices=("convex", "kanayama"), help="override the scenario's leader controller")
+    parser.add_argument("--allow-uncertified", action="store_true", help="accept a gain file marked uncertified (the paper's Appendix gains)")
+    parser.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second; 0 = as fast as the nodes answer (default 1)")
+    parser.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", DEFAULT_DOMAIN_ID)),
+                        help=f"ROS_DOMAIN_ID of the run (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})")
+    parser.add_argument("--one-process", action="store_true",
+                        help="run the recorder, the simulator and every agent as nodes of one process (composition): "
+                             "the same nodes and topics, less CPU (figures in docs/benchmarks.md)")
+    parser.add_argument("--no-viz", action="store_true", help="do not start the viz node (/<robot>/path, /cmas/markers for RViz/Foxglove)")
+    parser.add_argument("--progress", choices=("auto", "on", "off"), default="auto", help="progress bar (auto: when stdout is a terminal)")
+    parser.add_argument("--startup-timeout", type=float, default=60.0, help="wall seconds allowed for discovery (default 60)")
+    return parser.parse_args(argv)
+
+
+# -- checks before anything is spawned --------------------------------------------------------
+def prepare(args) -> tuple[Scenario, Path, Path | None]:
+    """Validate everything; return (scenario, output folder, gain file or None)."""
+    scenario = load_scenario(args.scenario)
+    if args.duration is not None and not args.duration > 0:
+        raise ScenarioError(f"--duration: expected a positive number of seconds, got {args.duration:g}")
+    if not 0 <= args.domain_id <= 101:
+        raise ScenarioError(f"--domain-id: expected 0..101, got {args.domain_id}")
+    if args.speed < 0:
+        raise ScenarioError(f"--speed: expected >= 0, got {args.speed:g}")
+    controller = args.controller or scenario.leader.controller
+    gains = None
+    if controller == "convex":
+        gains = resolve_path(args.gains) if args.gains else scenario.leader.gains
+        if args.gains and not gains.exists():
+            raise ScenarioError(f"--gains: no such gain file: {gains}")
+        if not gains.exists():
+            if scenario.leader.synthesis is None:
+                raise ScenarioError(f"{scenario.path}: leader.gains: no such gain file: {gains} (and no leader.synthesis "
+                                    "config to make it from)")
+            gains = synthesize_cached(scenario.leader.synthesis)
+        from cmas_leader.controllers import make_controller
+
+        try:
+            make_controller("convex", str(gains), args.allow_uncertified or scenario.leader.allow_uncertified)
+        except ValueError as exc:
+            raise ScenarioError(f"{gains}: {exc}") from None
+    out = new_output_folder(args.out, f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    return scenario, out, gains
+
+
+def new_output_folder(given: str | None, default_name: str) -> Path:
+    """The ``--out`` folder (``runs/<default_name>`` under the working directory if not given),
+    created empty and writable: an existing non-empty folder is refused, never mixed into
+    (``ScenarioError`` naming --out)."""
+    out = (Path(given) if given else Path.cwd() / "runs" / default_name).resolve()
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ScenarioError(f"--out: {out} exists and is not an empty folder (choose a new one)")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise ScenarioError(f"--out: cannot write to {out}: {exc.strerror}") from None
+    return out
+
+
+def synthesize_cached(config: Path | None) -> Path:
+    """The gain file synthesized from ``config``, cached by content in the user's cache folder
+    (``$XDG_CACHE_HOME/cmas/gains``, by default ``~/.cache/cmas/gains``)."""
+    import hashlib
+
+    if config is None or not config.exists():
+        raise ScenarioError(f"leader.synthesis: no synthesis config to make the missing gain file from ({config})")
+    digest = hashlib.sha256(config.read_bytes()).hexdigest()[:16]
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "cmas" / "gains"
+    cached = cache / f"{config.stem}-{digest}.json"
+    if not cached.exists():
+        from cmas_tools.commands.synth import main as synth
+
+        print(f"run: synthesizing gains from {config} (cached in {cached})", file=sys.stderr)
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        if synth(["--config", str(config), "--out", str(cached)]) != 0:
+            raise ScenarioError(f"leader.synthesis: synthesis from {config} failed (see above)")
+    return cached
+
+
+# -- the processes ----------------------------------------------------------------------------
+def spawn(name: str, module: str, namespace: str | None, params_file: Path, logs: Path, env: dict,
+          args: tuple[str, ...] = ()) -> Child:
+    """Start ``python -m module [args] --ros-args ...`` in ``namespace`` (None: the nodes choose)."""
+    log = logs / f"{name}.log"
+    remap = ["-r", f"__ns:={namespace}"] if namespace is not None else []
+    cmd = [sys.executable, "-m", module, *args, "--ros-args", *remap, "--params-file", str(params_file)]
+    handle = open(log, "w")
+    process = subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                               start_new_session=True)
+    handle.close()
+    return Child(name, process, log)
+
+
+def teardown_timed_out(child: Child) -> bool:
+    """Whether a child ended itself because its teardown hung after its data was flushed
+    (cmas_common.runner.run_nodes): a warning, not a failure of the run."""
+    from cmas_common.runner import TEARDOWN_TIMED_OUT
+
+    return child.process.returncode == TEARDOWN_TIMED_OUT
+
+
+def team_stop_grace(scenario: Scenario) -> float:
+    """How long the one process of ``--one-process`` gets to stop: every node's acknowledgement
+    wait in turn, the recorder's drain (up to 30 s) and the bounded teardown, with a margin."""
+    from cmas_common.publishers import ACK_WAIT_S
+    from cmas_common.runner import TEARDOWN_S
+
+    return (len(scenario.robot_ids) + 1) * ACK_WAIT_S + 30.0 + TEARDOWN_S + 5.0
+
+
+def node_stop_grace() -> float:
+    """How long a simulator or agent gets to stop before it is killed: its acknowledgement wait and
+    its bounded teardown (cmas_common.runner), with a margin for a loaded machine."""
+    from cmas_common.publishers import ACK_WAIT_S
+    from cmas_common.runner import TEARDOWN_S
+
+    return ACK_WAIT_S + TEARDOWN_S + 5.0
+
+
+def stop(children: list[Child], grace: float = 10.0) -> None:
+    """SIGINT each child, wait up to ``grace`` s, then kill what is left."""
+    for child in children:
+        if child.process.poll() is None:
+            child.process.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + grace
+    for child in children:
+        try:
+            child.process.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            child.process.kill()
+            child.process.wait()
+
+
+# -- the run ----------------------------------------------------------------------------------
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        scenario, out, gains = prepare(args)
+    except (ScenarioError, RunError) as exc:
+        print(f"run: error: {exc}", file=sys.stderr)
+        return 1
+    try:
+        return execute(scenario, args, out, gains)
+    except RunError as exc:
+        print(f"run: error: {exc}", file=sys.stderr)
+        return 1
+
+
+def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import qos_profile_sensor_data
+    from rosgraph_msgs.msg import Clock
+    from std_srvs.srv import Trigger
+
+    duration = args.duration or scenario.duration
+    logs = out / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    params_file = out / "params.yaml"
+    params_file.write_text(yaml.safe_dump(node_parameters(scenario, out, gains, args.duration, args.speed, args.controller, args.allow_uncertified), sort_keys=False))
+    env = {**os.environ, "ROS_DOMAIN_ID": str(args.domain_id),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
+           "PYTHONUNBUFFERED": "1"}
+    print(f"run: {scenario.name}: {len(scenario.robot_ids)} robots, {duration:g} s simulated, output {out}")
+    print(f"run: watch it with ROS_DOMAIN_ID={args.domain_id} "
+          f"ROS_AUTOMATIC_DISCOVERY_RANGE={env['ROS_AUTOMATIC_DISCOVERY_RANGE']} ros2 topic list")
+
+    if args.one_process:  # the recorder, the simulator and every agent: one process, still only topics between them
+        team = spawn("team", "cmas_tools.launch.team_process", None, params_file, logs, env,
+                     ("--leader", scenario.leader.id, "--followers", *(f.id for f in scenario.followers)))
+        recorder = simulator = team
+        agents = []
+        children = [team]
+    else:
+        recorder = spawn("recorder", "cmas_tools.bag.recorder_node", "/", params_file, logs, env)
+        simulator = spawn("simulator", "cmas_sim.sim_node", "/", params_file, logs, env)
+        agents = [spawn(scenario.leader.id, "cmas_leader.leader_node", f"/{scenario.leader.id}", params_file, logs, env)]
+        agents += [spawn(f.id, "cmas_follower.follower_node", f"/{f.id}", params_file, logs, env) for f in scenario.followers]
+        children = [recorder, simulator, *agents]
+    if not args.no_viz:
+        children.append(spawn("viz", "cmas_sim.viz_node", "/", params_file, logs, env))
+
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=args.domain_id)
+    node = Node("cmas_run", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    progress = {"t": 0.0}
+    show_progress = args.progress == "on" or (args.progress == "auto" and sys.stdout.isatty())
+    if show_progress:  # otherwise the runner stays off /clock: wake-ups it does not need
+        node.create_subscription(Clock, "/clock", lambda m: progress.__setitem__("t", m.clock.sec + 1e-9 * m.clock.nanosec),
+                                 qos_profile_sensor_data)
+    start_client = node.create_client(Trigger, "/simulator/start")
+    outcome = "interrupted"
+    wall_start = time.monotonic()
+    mission = {}  # CPU seconds of every node and wall time, at the start and at the end of the mission
+    try:
+        wait_for_graph(node, executor, expected_graph(scenario), children, args.startup_timeout, start_client)
+        start_simulation(executor, start_client, children, args.startup_timeout)
+        print(f"run: started: every node discovered its peers in {time.monotonic() - wall_start:.1f} s "
+              f"({len(children)} process{'es' if len(children) != 1 else ''})", flush=True)
+        meter = CpuMeter(children)
+        mission["start"] = (time.monotonic(), meter.read(), meter.by_child())
+        outcome = supervise(executor, children, simulator, duration, progress, show_progress, meter)
+        mission["end"] = (time.monotonic(), meter.read(), meter.by_child())
+    except KeyboardInterrupt:
+        print("\nrun: interrupted: stopping the nodes and finalizing the bag", file=sys.stderr)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        stop([simulator], grace=team_stop_grace(scenario) if args.one_process else node_stop_grace())
+        time.sleep(0.3)
+        stop([c for c in children if c not in (simulator, recorder)], grace=node_stop_grace())
+        time.sleep(0.3)
+        stop([recorder], grace=team_stop_grace(scenario) if args.one_process else 45.0)  # it drains for up to 30 s
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    wall = time.monotonic() - wall_start
+    runtime = {"wall_s": wall, "nodes_cpu_s": usage.ru_utime + usage.ru_stime, "speed": args.speed,
+               "executor": env.get("CMAS_EXECUTOR", "events"), "layout": "one process" if args.one_process else "a process per node",
+               "nodes_cpu_percent_of_one_core": 100.0 * (usage.ru_utime + usage.ru_stime) / max(wall, 1e-9)}
+    if "end" in mission:  # the mission alone: no imports, no discovery, no shutdown
+        (t0, cpu0, each0), (t1, cpu1, each1) = mission["start"], mission["end"]
+        runtime["mission_wall_s"] = t1 - t0
+        runtime["mission_cpu_percent_of_one_core"] = 100.0 * (cpu1 - cpu0) / max(t1 - t0, 1e-9)
+        runtime["mission_cpu_percent_by_process"] = {
+            name: 100.0 * (seconds - each0.get(name, 0.0)) / max(t1 - t0, 1e-9) for name, seconds in each1.items()}
+
+    bag = out / "bag"
+    if bag.is_dir():
+        keep_run_description(bag, scenario, params_file, gains)
+    for c in children:
+        if teardown_timed_out(c):
+            print(f"run: warning: {c.name}: its teardown hung after its data was flushed (rclpy; see {c.log}); "
+                  f"it ended itself", file=sys.stderr)
+    failed = [c for c in children if c.process.returncode not in (0, -signal.SIGINT) and not teardown_timed_out(c)]
+    if outcome.startswith("died"):
+        print(f"run: error: {outcome}", file=sys.stderr)
+        return 1
+    if failed:
+        for c in failed:
+            print(f"run: error: {death_notice(c, 'while stopping')}", file=sys.stderr)
+        return 1
+    from cmas_tools.bag.reader import BagError
+    from cmas_tools.analysis.run_metrics import write_run_metrics
+
+    try:
+        metrics = write_run_metrics(bag, out / "stats", scenario, runtime)
+    except BagError as exc:
+        print(f"run: error: no metrics for this run: {exc}", file=sys.stderr)
+        return 1 if outcome == "complete" else 130
+    print_summary(metrics, bag)
+    return 0 if outcome == "complete" else 130
+
+
+def keep_run_description(bag: Path, scenario: Scenario, params_file: Path, gains: Path | None) -> None:
+    """Copy what made the run into ``<bag>/run/`` (the nodes' parameters, the scenario, the gain
+    file), so replay and report need nothing but the bag folder."""
+    import shutil
+
+    folder = bag / "run"
+    folder.mkdir(exist_ok=True)
+    shutil.copyfile(params_file, folder / "params.yaml")
+    shutil.copyfile(scenario.path, folder / "scenario.yaml")
+    if gains is not None:
+        shutil.copyfile(gains, folder / "gains.json")
+
+
+def wait_for_graph(node, executor, graph: dict[str, tuple[int, int]], children, timeout: float, start_client) -> None:
+    """Spin until every topic has its publishers and subscribers and the start service is up."""
+    deadline = time.monotonic() + timeout
+    while True:
+        check_alive(children)
+        missing = [f"{topic} (publishers {node.count_publishers(topic)}/{pubs}, subscribers {node.count_subscribers(topic)}/{subs})"
+                   for topic, (pubs, subs) in graph.items()
+                   if node.count_publishers(topic) < pubs or node.count_subscribers(topic) < subs]
+        if not missing and start_client.service_is_ready():
+            return
+        if time.monotonic() > deadline:
+            raise RunError(f"discovery incomplete after {timeout:g} s: " + "; ".join(missing or ["/simulator/start service"]))
+        executor.spin_once(timeout_sec=0.1)
+
+
+def death_notice(child: Child, when: str) -> str:
+    """One message for a node that died: which, how, when, and the end of its log."""
+    rc = child.process.returncode
+    how = f"killed by signal {signal.Signals(-rc).name}" if rc is not None and rc < 0 else f"exit code {rc}"
+    return f"{child.name} died ({how}) {when}; the other nodes were stopped. Its log ({child.log}) ends:\n{child.tail()}"
+
+
+def start_simulation(executor, start_client, children, timeout: float) -> None:
+    """Ask the simulator to start until it agrees (it refuses while a writer-reader pair of its
+    topics is still matching)."""
+    from std_srvs.srv import Trigger
+
+    deadline = time.monotonic() + timeout
+    while True:
+        check_alive(children)
+        future = start_client.call_async(Trigger.Request())
+        executor.spin_until_future_complete(future, timeout_sec=10.0)
+        if future.done() and future.result().success:
+            return
+        answer = future.result().message if future.done() else "no answer"
+        if time.monotonic() > deadline:
+            raise RunError(f"the simulator did not start within {timeout:g} s: {answer}")
+        executor.spin_once(timeout_sec=0.1)
+
+
+class CpuMeter:
+    """User + system CPU seconds used so far by a set of child processes (Linux /proc). Each
+    child's last reading is kept, so one that exited since still counts what it used until then
+    (within one reading's interval): read often, as :func:`supervise` does."""
+
+    def __init__(self, children):
+        self.children = children
+        self.seen: dict[int, float] = {}  # index of the child -> CPU seconds, last reading
+
+    def read(self) -> float:
+        tick = os.sysconf("SC_CLK_TCK")
+        for i, child in enumerate(self.children):
+            if child.process.returncode is not None:
+                continue  # reaped: its pid may be reused; its last reading stands
+            try:
+                fields = Path(f"/proc/{child.process.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            self.seen[i] = (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+        return sum(self.seen.values())
+
+    def by_child(self) -> dict[str, float]:
+        """The last reading of each child, by its name (CPU seconds)."""
+        return {self.children[i].name: seconds for i, seconds in self.seen.items()}
+
+
+def check_alive(children) -> None:
+    for child in children:
+        rc = child.process.poll()
+        if rc is not None:
+            raise RunError(death_notice(child, "before the clock started"))
+
+
+def supervise(executor, children, simulator: Child, duration: float, progress: dict, show: bool,
+              meter: CpuMeter) -> str:
+    """Spin until the simulator finishes; return "complete" or "died: ...". Reads ``meter`` every
+    turn, so the simulator's CPU up to its exit is counted."""
+    started = time.monotonic()
+    bar = None
+    if show:
+        from tqdm import tqdm
+
+        bar = tqdm(total=round(duration, 2), unit="sim s", bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
+    try:
+        while True:
+            executor.spin_once(timeout_sec=0.1 if show else 0.25)
+            meter.read()
+            if bar is not None:
+                bar.update(round(min(progress["t"], duration) - bar.n, 2))
+            if simulator.process.poll() is not None:
+                if simulator.process.returncode == 0 or teardown_timed_out(simulator):
+                    return "complete"
+                return "died: " + death_notice(simulator, f"{time.monotonic() - started:.1f} s after the start")
+            for child in children:
+                if child is not simulator and child.process.poll() is not None:
+                    return "died: " + death_notice(child, f"{time.monotonic() - started:.1f} s after the start")
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def print_summary(metrics: dict, bag: Path) -> None:
+    leader = metrics["leader"]
+    print(f"run: leader RMS error x {leader['rms_x']:.4f} m, y {leader['rms_y']:.4f} m "
+          f"(paper: 0.0145 m, 0.0261 m; second half {leader.get('rms_x_second_half', float('nan')):.4f} m, "
+          f"{leader.get('rms_y_second_half', float('nan')):.4f} m)")
+    for fid, f in metrics["followers"].items():
+        print(f"run: {fid}: final speed error {f['final_speed_error']:+.4f} m/s, heading error {f['final_heading_error']:+.4f} rad")
+    check = metrics.get("recording", {})
+    if check:
+        print(f"run: recorded {check.get('messages', 0)} messages; lost: {check.get('lost', {}) or 'none'}")
+    print(f"run: bag {bag}  (metrics: {bag / 'metrics.json'})")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

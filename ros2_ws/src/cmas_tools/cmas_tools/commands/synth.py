@@ -1,0 +1,111 @@
+"""``cmas synth``: synthesize certified gain files, or verify one.
+
+    cmas synth --config FILE --out GAINS [--solver clarabel|scs]
+    cmas synth --verify GAINS
+
+``main(argv)`` takes the arguments after ``synth``. Exit codes: 0 done (certificate written /
+verified); 1 bad input (missing or malformed file, a bad field, a tampered gain file); 2 no
+certificate (infeasible: nothing is written and a diagnosis is printed; or a gain file that does
+not verify or carries no certificate).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import sys
+from typing import Sequence
+
+from cmas_tools.usage import ArgumentParser, UsageError
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_NO_CERTIFICATE = 0, 1, 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    from cmas_leader.synthesis import SOLVERS
+
+    p = ArgumentParser(prog="cmas synth", description="Synthesize or verify the leader's gain files.",
+                epilog="exit codes: 0 done; 1 bad input (file, field, tampered gain file); "
+                       "2 no certificate (infeasible: nothing written, diagnosis printed; or a "
+                       "gain file that does not verify or carries no certificate)")
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--config", metavar="FILE", help="synthesis config (YAML)")
+    what.add_argument("--verify", metavar="GAINS", help="re-check a gain file with numpy")
+    p.add_argument("--out", metavar="GAINS", help="gain file to write (with --config)")
+    p.add_argument("--solver", choices=sorted(SOLVERS), help="override the config's solver")
+    return p
+
+
+def _progress(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def _synthesize(config_path: str, out: str, solver: str | None) -> int:
+    from dataclasses import replace
+
+    from cmas_leader.gainfile import gainfile_data, write_gainfile
+    from cmas_leader.synthesis import Certified, load_config, synthesize
+
+    config = load_config(config_path)
+    if solver is not None:
+        config = replace(config, solver=solver)
+    outcome = synthesize(config, _progress)
+    if not isinstance(outcome, Certified):
+        print(outcome.render())
+        print(f"nothing written to {out}")
+        return EXIT_NO_CERTIFICATE
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    data = gainfile_data(outcome, f"cmas synth --config {config_path} "
+                                  f"--solver {config.solver} ({stamp})")
+    write_gainfile(out, data)
+    print(f"{out}: {config.formulation} gains for {config.space.n_vertices} vertices, "
+          f"{outcome.solver.name} {outcome.solver.status} in {outcome.solver.solve_time:.2f} s "
+          f"(total {outcome.solver.wall_time:.2f} s)")
+    print(outcome.verification.render())
+    return EXIT_OK
+
+
+def _verify(path: str) -> int:
+    from cmas_leader.gainfile import load_gainfile, verify
+
+    gf = load_gainfile(path)
+    report = verify(gf)
+    if not report.certified:
+        print(f"{path}: NOT a certificate ({gf.formulation} gains, certified: false).")
+    elif report.passed:
+        print(f"{path}: {gf.formulation} certificate verified.")
+    else:
+        print(f"{path}: the stored certificate does NOT verify.")
+    print(report.render())
+    return EXIT_OK if report.passed else EXIT_NO_CERTIFICATE
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from cmas_leader.gainfile import GainFileError
+    from cmas_leader.synthesis import ConfigError
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = _parser().parse_args(argv)
+        if args.config is not None:
+            if args.out is None:
+                raise UsageError("--out GAINS is required with --config")
+            return _synthesize(args.config, args.out, args.solver)
+        if args.out is not None or args.solver is not None:
+            raise UsageError("--verify takes no --out or --solver")
+        return _verify(args.verify)
+    except UsageError as exc:
+        print(f"cmas synth: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except SystemExit as exc:  # --help
+        return int(exc.code or 0)
+    except (ConfigError, GainFileError) as exc:
+        print(f"cmas synth: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as exc:
+        print(f"cmas synth: error: {exc.filename or ''}: {exc.strerror}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

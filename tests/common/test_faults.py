@@ -1,0 +1,272 @@
+"""Run-time faults are detected, logged and handled safely: nobody drives on stale or bad data."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+
+from conftest import spin_until
+
+pytestmark = pytest.mark.ros
+
+CIRCLE = {"type": "circle", "center": [0.0, 0.0], "radius": 2.0, "speed": 0.2, "direction": 1, "start_phase": 0.0}
+
+
+def odometry(t: float, x: float, y: float, yaw: float):
+    from nav_msgs.msg import Odometry
+
+    from cmas_common.conversions import set_quaternion_from_yaw, time_msg
+
+    msg = Odometry()
+    msg.header.stamp = time_msg(t)
+    msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
+    set_quaternion_from_yaw(msg.pose.pose.orientation, yaw)
+    return msg
+
+
+def agent_state(t: float, heading: float, speed: float):
+    from cmas_msgs.msg import AgentState
+
+    from cmas_common.conversions import time_msg
+
+    msg = AgentState()
+    msg.header.stamp = time_msg(t)
+    msg.consensus_heading, msg.consensus_speed, msg.healthy, msg.status = heading, speed, True, "ok"
+    return msg
+
+
+class Harness:
+    """A probe node that feeds one agent and records its commands and states."""
+
+    def __init__(self, executor, context, namespace: str):
+        from cmas_msgs.msg import AgentState
+        from geometry_msgs.msg import Twist
+        from nav_msgs.msg import Odometry
+        from rclpy.node import Node
+
+        self.executor = executor
+        self.node = Node("probe", context=context)
+        executor.add_node(self.node)
+        self.odom = self.node.create_publisher(Odometry, f"{namespace}/odom", 10)
+        self.cmds, self.states = [], []
+        self.node.create_subscription(Twist, f"{namespace}/cmd_vel", self.cmds.append, 100)
+        self.node.create_subscription(AgentState, f"{namespace}/state", self.states.append, 100)
+
+    def wait_connected(self, *publishers):
+        assert spin_until(self.executor, lambda: all(p.get_subscription_count() > 0 for p in (self.odom, *publishers)), 10)
+        assert spin_until(self.executor, lambda: self.node.count_publishers(self.odom.topic_name.replace("odom", "state")) > 0, 10)
+
+    def send(self, publisher, msg, expect_states: int):
+        publisher.publish(msg)
+        assert spin_until(self.executor, lambda: len(self.states) >= expect_states, 10), "the agent did not answer"
+
+
+def leader_node(context, **params):
+    from cmas_leader.leader_node import LeaderNode
+    from cmas_tools.launch.parameters import as_parameter_overrides
+
+    values = {"controller": "kanayama", "reference": CIRCLE, "odom_timeout": 0.3, **params}
+    return LeaderNode(context=context, namespace="/leader", parameter_overrides=as_parameter_overrides(values))
+
+
+def test_nan_odometry_is_refused_with_a_zero_command(executor, ros_context):
+    leader = leader_node(ros_context)
+    executor.add_node(leader)
+    h = Harness(executor, ros_context, "/leader")
+    h.wait_connected()
+    h.send(h.odom, odometry(0.0, 2.0, 2.0, math.pi / 2), 1)
+    assert h.states[-1].healthy and h.cmds[-1].linear.x != 0.0
+    h.send(h.odom, odometry(0.02, math.nan, 2.0, math.pi / 2), 2)
+    assert not h.states[-1].healthy and h.states[-1].status == "non-finite odometry"
+    assert h.cmds[-1].linear.x == 0.0 and h.cmds[-1].angular.z == 0.0
+    assert leader.nan_odom == 1
+    h.send(h.odom, odometry(0.04, 2.0, 2.0, math.pi / 2), 3)
+    assert h.states[-1].healthy, "fresh finite odometry resumes driving"
+
+
+def test_stale_odometry_stops_the_robot(executor, ros_context):
+    leader = leader_node(ros_context)
+    executor.add_node(leader)
+    h = Harness(executor, ros_context, "/leader")
+    h.wait_connected()
+    h.send(h.odom, odometry(1.5, 2.0, 2.0, math.pi / 2), 1)
+    assert h.cmds[-1].linear.x != 0.0
+    t0 = time.monotonic()
+    assert spin_until(executor, lambda: len(h.states) >= 2, timeout=5), "the watchdog never fired"
+    assert time.monotonic() - t0 >= 0.25
+    assert h.states[-1].status == "stale odom" and not h.states[-1].healthy
+    stamp = h.states[-1].header.stamp
+    assert stamp.sec + 1e-9 * stamp.nanosec == 1.5, "stamped at the last simulated time seen, not the node clock"
+    assert h.cmds[-1].linear.x == 0.0 and h.cmds[-1].angular.z == 0.0
+
+
+def test_follower_stops_when_a_neighbour_goes_silent(executor, ros_context):
+    from cmas_msgs.msg import AgentState
+
+    from cmas_follower.follower_node import FollowerNode
+    from cmas_tools.launch.parameters import as_parameter_overrides
+
+    follower = FollowerNode(context=ros_context, namespace="/follower_3", parameter_overrides=as_parameter_overrides({
+        "agent_index": 3, "neighbours": ["follower_1"], "neighbour_weights": [1.0], "leader_weight": 0.0,
+        "neighbour_timeout": 0.1, "odom_timeout": 5.0}))
+    executor.add_node(follower)
+    h = Harness(executor, ros_context, "/follower_3")
+    neighbour = h.node.create_publisher(AgentState, "/follower_1/state", 10)
+    h.wait_connected(neighbour)
+    h.send(h.odom, odometry(0.0, 0.0, 0.0, 0.0), 1)
+    assert h.states[-1].status == "waiting for follower_1" and h.cmds[-1].linear.x == 0.0
+    neighbour.publish(agent_state(0.0, 0.5, 0.2))
+    spin_until(executor, lambda: "follower_1" in follower.heard, 5)
+    h.send(h.odom, odometry(0.02, 0.0, 0.0, 0.0), 2)
+    assert h.states[-1].healthy and h.cmds[-1].angular.z == pytest.approx(0.5)
+    h.send(h.odom, odometry(0.2, 0.0, 0.0, 0.0), 3)  # the neighbour's last state is now 0.2 s old
+    assert not h.states[-1].healthy and h.states[-1].status.startswith("stale neighbour follower_1")
+    assert h.cmds[-1].linear.x == 0.0 and h.cmds[-1].angular.z == 0.0
+
+
+def test_simulator_stops_a_robot_without_fresh_commands(executor, ros_context):
+    from geometry_msgs.msg import Twist
+
+    from cmas_sim.sim_node import SimulatorNode
+    from cmas_tools.launch.parameters import as_parameter_overrides
+
+    sim = SimulatorNode(context=ros_context, parameter_overrides=as_parameter_overrides({
+        "robots": ["r1"], "initial_poses": [0.0, 0.0, 0.0], "duration": 0.4, "speed": 0.0, "lockstep": True,
+        "command_wait": 0.2, "cmd_timeout": 0.1}))
+    executor.add_node(sim)
+    from rclpy.node import Node
+
+    probe = Node("probe", context=ros_context)
+    executor.add_node(probe)
+    cmd = probe.create_publisher(Twist, "/r1/cmd_vel", 10)
+    assert spin_until(executor, lambda: cmd.get_subscription_count() > 0, 10)
+    sim.start()
+    go = Twist()
+    go.linear.x = 1.0
+    cmd.publish(go)  # one command at t = 0, then silence
+    assert spin_until(executor, lambda: sim.done, timeout=30)
+    # driven for cmd_timeout (0.1 s) at 1 m/s, then stopped: x stays near 0.1 m, not 0.4 m
+    assert 0.09 <= sim.poses[0, 0] <= 0.13, sim.poses
+    assert sum(sim.late_steps) > 0, "the missing answers were counted"
+
+
+def test_simulator_refuses_to_start_before_its_topics_are_matched(executor, ros_context):
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+    from std_srvs.srv import Trigger
+
+    from cmas_sim.sim_node import SimulatorNode
+    from cmas_tools.launch.parameters import as_parameter_overrides
+
+    sim = SimulatorNode(context=ros_context, parameter_overrides=as_parameter_overrides({
+        "robots": ["r1"], "initial_poses": [0.0, 0.0, 0.0], "duration": 0.1, "speed": 0.0}))
+    probe = Node("probe", context=ros_context)
+    for node in (sim, probe):
+        executor.add_node(node)
+    client = probe.create_client(Trigger, "/simulator/start")
+    assert spin_until(executor, client.service_is_ready, 10)
+
+    def ask():
+        future = client.call_async(Trigger.Request())
+        assert spin_until(executor, future.done, 10)
+        return future.result()
+
+    refused = ask()
+    assert not refused.success and "/r1/odom" in refused.message and "/r1/cmd_vel" in refused.message
+    assert not sim.started
+    probe.create_subscription(Odometry, "/r1/odom", lambda m: None, 10)
+    probe.create_publisher(Twist, "/r1/cmd_vel", 10)
+    assert spin_until(executor, lambda: not sim.not_ready(), 10)
+    assert ask().success and sim.started
+
+
+HUNG_TEARDOWN = """
+import sys, time
+from rclpy.node import Node
+from cmas_common import runner
+
+class HangsOnDestroy(runner.Managed, Node):
+    def __init__(self, **kwargs):
+        super().__init__("hangs_on_destroy", **kwargs)
+        self.done = True  # stop at once: only the teardown matters here
+
+    def finish(self):
+        print("finished: data flushed", flush=True)
+
+    def destroy_node(self):
+        time.sleep(60)  # stands for rclpy spinning forever in destroy_node()
+
+runner.TEARDOWN_S = 1.0
+sys.exit(runner.run_node(HangsOnDestroy, [sys.argv[0]]))
+"""
+
+
+@pytest.mark.processes
+def test_a_node_whose_teardown_hangs_exits_promptly_with_a_traceback(domain_id, tmp_path):
+    """After finish() flushed its data, a hung teardown ends the process soon after TEARDOWN_S, with
+    a traceback naming where it hung and a status of its own, instead of holding cmas run until it
+    kills the node and fails the run."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "hung_teardown.py"
+    script.write_text(HUNG_TEARDOWN)
+    started = time.monotonic()
+    result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=40)
+    elapsed = time.monotonic() - started
+    from cmas_common.runner import TEARDOWN_TIMED_OUT
+    from cmas_tools.commands.run import Child, teardown_timed_out
+
+    assert "finished: data flushed" in result.stdout
+    assert result.returncode == TEARDOWN_TIMED_OUT, result.stderr
+    assert "destroy_node" in result.stderr and "Timeout" in result.stderr
+    assert elapsed < 30  # the sleep alone would take 60 s
+    # cmas run tells this exit from a failure (a warning, the run's data is complete)
+    as_child = lambda rc: Child("node", subprocess.CompletedProcess([], rc), tmp_path / "log")  # noqa: E731
+    assert teardown_timed_out(as_child(result.returncode))
+    assert not teardown_timed_out(as_child(1)) and not teardown_timed_out(as_child(0))
+
+
+PARTLY_BUILT = """
+import sys
+from rclpy.node import Node
+from cmas_common import runner
+
+class Records(runner.Managed, Node):  # like the recorder: drain_seconds > 0, so it is finished last
+    drain_seconds = 0.1
+
+    def __init__(self, **kwargs):
+        super().__init__("records", **kwargs)
+
+    def activity(self):
+        return 0
+
+    def finish(self):
+        print("first node finished", flush=True)
+
+def make_nodes(context):
+    yield Records(context=context)
+    raise ValueError("/second: bad parameter")
+
+sys.exit(runner.run_nodes(make_nodes, [sys.argv[0]], "two_nodes"))
+"""
+
+
+@pytest.mark.processes
+def test_nodes_built_before_a_configuration_error_still_finish(domain_id, tmp_path):
+    """One process, several nodes (cmas run --one-process): a node whose configuration fails stops
+    the process with one line (team_process adds the node's name), and the nodes built before it
+    (here a recorder-like one) still flush."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "partly_built.py"
+    script.write_text(PARTLY_BUILT)
+    result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 1
+    assert "first node finished" in result.stdout
+    assert "two_nodes: error: /second: bad parameter" in result.stderr
+    assert "Traceback" not in result.stderr

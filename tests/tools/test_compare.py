@@ -1,0 +1,62 @@
+"""``cmas compare``: each controller through the ROS system, one table (Markdown, JSON) and an overlay."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from conftest import REPO_ROOT, SCENARIOS, next_domain_id
+from test_report import assert_one_clear_error, cmas
+
+PAPER = SCENARIOS / "paper.yaml"
+
+
+@pytest.fixture(scope="module")
+def comparison(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
+    out = tmp_path_factory.mktemp("compare") / "cmp"
+    result = cmas("compare", "--scenario", PAPER, "--duration", 3, "--controllers", "repaired", "kanayama",
+                  "--out", out, "--domain-id", next_domain_id(), timeout=600)
+    assert result.returncode == 0, result.stdout + result.stderr
+    return out, result
+
+
+@pytest.mark.ros
+@pytest.mark.processes
+def test_compare_tabulates_each_controller_from_its_bag(comparison):
+    from cmas_tools.analysis.run_metrics import run_metrics
+
+    out, result = comparison
+    data = json.loads((out / "compare.json").read_text())
+    assert data["controllers"] == ["repaired", "kanayama"] and set(data["runs"]) == {"repaired", "kanayama"}
+    assert data["duration"] == 3.0 and data["paper"] == {"rms_x": 0.0145, "rms_y": 0.0261}
+    for name, run in data["runs"].items():
+        assert "--speed 0" in run["command"] and "--out" in run["command"]
+        fresh = run_metrics(Path(run["bag"]))
+        assert run["metrics"]["leader"]["rms_x"] == fresh["leader"]["rms_x"], "the table's figures are the bag's"
+        assert run["metrics"]["leader"]["controller"] == ("kanayama" if name == "kanayama" else "convex")
+    repaired, kanayama = (data["runs"][n]["metrics"]["leader"] for n in ("repaired", "kanayama"))
+    assert repaired["rms_x"] != kanayama["rms_x"], "two different controllers, two different runs"
+    assert "--gains" in data["runs"]["repaired"]["command"] and "gains/repaired.json" in data["runs"]["repaired"]["command"]
+
+    table = (out / "compare.md").read_text()
+    for row in ("| repaired |", "| kanayama |", "| paper (Section 6) | 0.0145 | 0.0261 |"):
+        assert row in table, row
+    assert f"{repaired['rms_x']:.4f}" in table
+    assert "compare_overlay.png" in table
+    overlay = out / "compare_overlay.png"
+    assert overlay.read_bytes()[:4] == b"\x89PNG" and overlay.stat().st_size > 20_000
+    assert "paper (Section 6)" in result.stdout, "the table is printed too"
+
+
+def test_compare_refuses_bad_input_before_running(tmp_path):
+    assert_one_clear_error(cmas("compare", "--controllers", "pid", "--out", tmp_path / "a"), "compare", "pid")
+    assert not (tmp_path / "a").exists()
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "keep.txt").write_text("keep")
+    assert_one_clear_error(cmas("compare", "--out", tmp_path / "full"), "compare", "not an empty folder")
+    assert_one_clear_error(cmas("compare", "--duration", "-1", "--out", tmp_path / "b"), "compare", "--duration")
+    assert_one_clear_error(cmas("compare", "--scenario", tmp_path / "none.yaml", "--out", tmp_path / "c"), "compare",
+                           "none.yaml")
