@@ -24,8 +24,11 @@ import time
 from benchdoc import REPO, measured_on, write_section
 
 SECTION = "## Cost of one delivered message"
-TYPES = {"Odometry": ("nav_msgs.msg", "Odometry"), "Twist": ("geometry_msgs.msg", "Twist"),
-         "AgentState": ("cmas_msgs.msg", "AgentState")}
+TYPES = {
+    "Odometry": ("nav_msgs.msg", "Odometry"),
+    "Twist": ("geometry_msgs.msg", "Twist"),
+    "AgentState": ("cmas_msgs.msg", "AgentState"),
+}
 TOPICS, RATE_HZ = 3, 50.0
 
 
@@ -75,7 +78,9 @@ def sink(type_name: str, seconds: float) -> int:
     msg_type = message_type(type_name)
     received = [0]
     for i in range(TOPICS):
-        node.create_subscription(msg_type, f"/delivery/t{i}", lambda _m: received.__setitem__(0, received[0] + 1), DATA_QOS)
+        node.create_subscription(
+            msg_type, f"/delivery/t{i}", lambda _m: received.__setitem__(0, received[0] + 1), DATA_QOS
+        )
     executor = EventsExecutor()
     executor.add_node(node)
     warm_up_end = time.monotonic() + 30.0
@@ -102,8 +107,9 @@ def measure(type_name: str, seconds: float, domain_id: int) -> tuple[float, floa
     me = [sys.executable, __file__]
     src = subprocess.Popen(me + ["source", type_name, str(seconds + 6.0)], env=env)
     try:
-        out = subprocess.run(me + ["sink", type_name, str(seconds)], env=env, capture_output=True, text=True,
-                             timeout=seconds + 90)
+        out = subprocess.run(
+            me + ["sink", type_name, str(seconds)], env=env, capture_output=True, text=True, timeout=seconds + 90
+        )
     finally:
         src.terminate()
         src.wait(timeout=30)
@@ -124,22 +130,32 @@ def main() -> int:
     for r in range(args.rounds):
         for name in TYPES:
             results[name].append(measure(name, args.seconds, args.domain_id))
-            print(f"bench: round {r + 1}/{args.rounds}: {name}: {results[name][-1][0]:.0f} µs per message", file=sys.stderr)
+            print(
+                f"bench: round {r + 1}/{args.rounds}: {name}: {results[name][-1][0]:.0f} µs per message",
+                file=sys.stderr,
+            )
     med = statistics.median
-    lines = ["| message | CPU of the receiving process per delivered message, each round [µs] | median [µs] "
-             "| conversion to Python alone [µs] | delivery / conversion |", "|---|---|---|---|---|"]
+    lines = [
+        "| message | CPU of the receiving process per delivered message, each round [µs] | median [µs] "
+        "| conversion to Python alone [µs] | delivery / conversion |",
+        "|---|---|---|---|---|",
+    ]
     for name, runs in results.items():
         per = med(r[0] for r in runs)
         conv = med(r[1] for r in runs)
-        lines.append(f"| {name} | {', '.join(f'{r[0]:.0f}' for r in runs)} | {per:.0f} | {conv:.1f} | {per / conv:.0f}x |")
-    section = (f"{SECTION}\n\n{measured_on()}. "
-               f"{args.rounds} rounds of {args.seconds:g} s per message type. Command:\n\n```\n"
-               f".venv/bin/python benchmarks/bench_delivery.py --seconds {args.seconds:g} --rounds {args.rounds}\n```\n\n"
-               f"One source process publishes the message on {TOPICS} topics at {RATE_HZ:g} Hz each (cmas's publisher "
-               f"QoS); one sink process receives them with cmas's subscription QoS, an empty callback and cmas's spin "
-               f"loop (events executor, `spin_once`). CPU: user + system time of the whole sink process (its DDS "
-               f"threads included) over the messages it received; conversion: `deserialize_message` of the same "
-               f"message in the same process, the part of a delivery that is Python's.\n\n" + "\n".join(lines) + "\n")
+        lines.append(
+            f"| {name} | {', '.join(f'{r[0]:.0f}' for r in runs)} | {per:.0f} | {conv:.1f} | {per / conv:.0f}x |"
+        )
+    section = (
+        f"{SECTION}\n\n{measured_on()}. "
+        f"{args.rounds} rounds of {args.seconds:g} s per message type. Command:\n\n```\n"
+        f".venv/bin/python benchmarks/bench_delivery.py --seconds {args.seconds:g} --rounds {args.rounds}\n```\n\n"
+        f"One source process publishes the message on {TOPICS} topics at {RATE_HZ:g} Hz each (cmas's publisher "
+        f"QoS); one sink process receives them with cmas's subscription QoS, an empty callback and cmas's spin "
+        f"loop (events executor, `spin_once`). CPU: user + system time of the whole sink process (its DDS "
+        f"threads included) over the messages it received; conversion: `deserialize_message` of the same "
+        f"message in the same process, the part of a delivery that is Python's.\n\n" + "\n".join(lines) + "\n"
+    )
     print(section)
     if args.write:
         write_section(SECTION, section, REPO / args.write)

@@ -38,8 +38,7 @@ def time_synthesis(config, repeats: int):
         outcome = synthesize(config)
         total = time.perf_counter() - start
         if not isinstance(outcome, Certified):
-            raise SystemExit(f"{config.formulation} with {config.solver}: no certificate "
-                             f"({outcome.reason})")
+            raise SystemExit(f"{config.formulation} with {config.solver}: no certificate ({outcome.reason})")
         runs.append((outcome.solver.wall_time, outcome.solver.solve_time, total, outcome))
     return runs
 
@@ -66,6 +65,7 @@ def main(argv=None) -> int:
 
     t0 = time.perf_counter()
     import cvxpy  # noqa: F401  (import time reported separately)
+
     import_time = time.perf_counter() - t0
     from cmas_leader.synthesis import load_config
 
@@ -78,8 +78,16 @@ def main(argv=None) -> int:
         solves = [r[1] for r in runs]
         rep = runs[-1][3].verification
         psi = next((c for c in rep.checks if c.name.startswith(("Psi", "Theta"))), None)
-        rows.append((label, walls[0], statistics.median(walls), statistics.median(solves),
-                     runs[-1][3].solver.status, psi.worst if psi else float("nan")))
+        rows.append(
+            (
+                label,
+                walls[0],
+                statistics.median(walls),
+                statistics.median(solves),
+                runs[-1][3].solver.status,
+                psi.worst if psi else float("nan"),
+            )
+        )
         return statistics.median(walls), statistics.median(solves)
 
     print(f"repaired, Clarabel x{args.repeats} ...", file=sys.stderr)
@@ -89,8 +97,7 @@ def main(argv=None) -> int:
     ratio = None
     if not args.no_scs:
         print("repaired, SCS x1 (tens of seconds) ...", file=sys.stderr)
-        scs_wall, scs_solve = row("repaired, 32 vertices, SCS",
-                                  time_synthesis(replace(repaired, solver="scs"), 1))
+        scs_wall, scs_solve = row("repaired, 32 vertices, SCS", time_synthesis(replace(repaired, solver="scs"), 1))
         ratio = (scs_wall / cl_wall, scs_solve / cl_solve)
     feedback_us, command_us = law_times(share_path("cmas_leader", "gains", "repaired.json"))
 
@@ -99,13 +106,14 @@ def main(argv=None) -> int:
         "largest eig of Psi_i / Theta |",
         "|---|---|---|---|---|---|",
     ]
-    lines += [f"| {r[0]} | {r[1]:.3f} | {r[2]:.3f} | {r[3]:.3f} | {r[4]} | {r[5]:.4g} |"
-              for r in rows]
+    lines += [f"| {r[0]} | {r[1]:.3f} | {r[2]:.3f} | {r[3]:.3f} | {r[4]} | {r[5]:.4g} |" for r in rows]
     table = "\n".join(lines)
-    law = (f"| convex law, one evaluation | time [µs] |\n|---|---|\n"
-           f"| `ConvexController.feedback(zeta, e)` (memberships + blend) | {feedback_us:.1f} |\n"
-           f"| `ConvexController.command(pose, ref)` (error, zeta, law, output) | "
-           f"{command_us:.1f} |")
+    law = (
+        f"| convex law, one evaluation | time [µs] |\n|---|---|\n"
+        f"| `ConvexController.feedback(zeta, e)` (memberships + blend) | {feedback_us:.1f} |\n"
+        f"| `ConvexController.command(pose, ref)` (error, zeta, law, output) | "
+        f"{command_us:.1f} |"
+    )
     print(table)
     print()
     print(law)
@@ -113,11 +121,13 @@ def main(argv=None) -> int:
         print(f"\nSCS / Clarabel: {ratio[0]:.0f}x wall, {ratio[1]:.0f}x solver time")
 
     if not args.no_write:
-        cmd = "  ".join(["", ".venv/bin/python benchmarks/bench_synthesis.py"] +
-                        (argv or sys.argv[1:]))
-        ratio_line = (f"SCS / Clarabel on the same repaired problem: **{ratio[0]:.0f}x** wall "
-                      f"time, **{ratio[1]:.0f}x** solver time (target: at least 20x).\n"
-                      if ratio else "SCS not run (--no-scs).\n")
+        cmd = "  ".join(["", ".venv/bin/python benchmarks/bench_synthesis.py"] + (argv or sys.argv[1:]))
+        ratio_line = (
+            f"SCS / Clarabel on the same repaired problem: **{ratio[0]:.0f}x** wall "
+            f"time, **{ratio[1]:.0f}x** solver time (target: at least 20x).\n"
+            if ratio
+            else "SCS not run (--no-scs).\n"
+        )
         text = (
             f"{SECTION}\n\n"
             f"{measured_on()}; Python {platform.python_version()}, CVXPY import {import_time:.2f} s "
@@ -127,7 +137,8 @@ def main(argv=None) -> int:
             f"{args.repeats} (SCS: one run). Target: Clarabel under 1 s.\n\n"
             f"{table}\n\n{ratio_line}\n"
             f"{law}\n\nTarget: one control-law evaluation under 20 µs (best of 7 x 20000 "
-            f"calls; `command` includes `tracking_error` and building the `ControlOutput`).\n")
+            f"calls; `command` includes `tracking_error` and building the `ControlOutput`).\n"
+        )
         write_section(SECTION, text)
         print(f"\nwrote the section to {DOC.relative_to(REPO)}", file=sys.stderr)
     return 0

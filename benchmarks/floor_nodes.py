@@ -40,8 +40,10 @@ class Source(Managed, Node):
         super().__init__("floor_source", **kwargs)
         names = robot_names(robots)
         self.odom = [self.create_publisher(Odometry, f"/{r}/odom", PUBLISHED_QOS) for r in names]
-        self.cmds = [self.create_subscription(Twist, f"/{r}/cmd_vel", lambda _m, i=i: self.on_cmd(i), DATA_QOS)
-                     for i, r in enumerate(names)]
+        self.cmds = [
+            self.create_subscription(Twist, f"/{r}/cmd_vel", lambda _m, i=i: self.on_cmd(i), DATA_QOS)
+            for i, r in enumerate(names)
+        ]
         self.readers, self.duration, self.period = readers, duration, 1.0 / rate
         self.awaiting: set[int] = set()
         self.started = self.next_due = self.published_at = 0.0
@@ -50,8 +52,9 @@ class Source(Managed, Node):
         self.create_timer(min(self.period / 2.0, 0.01), self.tick)
 
     def matched(self) -> bool:
-        return (all(p.get_subscription_count() >= self.readers for p in self.odom)
-                and all(s.get_publisher_count() >= 1 for s in self.cmds))
+        return all(p.get_subscription_count() >= self.readers for p in self.odom) and all(
+            s.get_publisher_count() >= 1 for s in self.cmds
+        )
 
     def tick(self) -> None:
         if self.started:

@@ -22,12 +22,12 @@ import sys
 import time
 from pathlib import Path
 
+from cmas_common.actuators import ActuatorLimits
+from cmas_common.resources import share_path
 from cmas_leader.convex_law import ConvexController
 from cmas_leader.gainfile import load_gains, verify
 from cmas_leader.kanayama import KanayamaController
 from cmas_leader.trajectories import Circle
-from cmas_common.resources import share_path
-from cmas_common.actuators import ActuatorLimits
 from cmas_tools.analysis.metrics import tracking_summary
 from cmas_tools.analysis.offline import simulate_tracking
 
@@ -39,73 +39,87 @@ BURGER = ActuatorLimits(0.22, 2.84)
 
 #: (row label, gain file name, or Kanayama gains)
 CONTROLLERS = [
-    ('convex, repaired gains', 'repaired.json'),
-    ('convex, bounded gains', 'bounded.json'),
-    ('convex, Appendix gains (uncertified)', 'paper-appendix.json'),
-    ('Kanayama, default (1, 25, 10)', {}),
-    ('Kanayama, 1990 paper (10, 64, 16)', {'kx': 10.0, 'ky': 64.0, 'ktheta': 16.0}),
+    ("convex, repaired gains", "repaired.json"),
+    ("convex, bounded gains", "bounded.json"),
+    ("convex, Appendix gains (uncertified)", "paper-appendix.json"),
+    ("Kanayama, default (1, 25, 10)", {}),
+    ("Kanayama, 1990 paper (10, 64, 16)", {"kx": 10.0, "ky": 64.0, "ktheta": 16.0}),
 ]
 
 
 def make(spec, gains_dir):
     """The controller of a table row, and a note on its certificate."""
     if isinstance(spec, dict):
-        return KanayamaController(**spec), ''
+        return KanayamaController(**spec), ""
     path = gains_dir / spec
     gains = load_gains(path)
     failed = gains.certified and not verify(path).passed
-    return ConvexController(gains), ' (CERTIFICATE DOES NOT VERIFY)' if failed else ''
+    return ConvexController(gains), " (CERTIFICATE DOES NOT VERIFY)" if failed else ""
 
 
 def run_row(controller, limits, duration, control_rate, physics_rate):
-    run = simulate_tracking(controller, PAPER_CIRCLE, PAPER_START, duration,
-                            control_rate=control_rate, physics_rate=physics_rate, limits=limits)
+    run = simulate_tracking(
+        controller,
+        PAPER_CIRCLE,
+        PAPER_START,
+        duration,
+        control_rate=control_rate,
+        physics_rate=physics_rate,
+        limits=limits,
+    )
     summary = tracking_summary(run.t, run.pose, run.reference, run.command)
-    summary['peak_v_raw'] = float(abs(run.command_raw[:, 0]).max())
-    summary['peak_omega_raw'] = float(abs(run.command_raw[:, 1]).max())
-    scheduled = hasattr(controller, 'space')
-    summary['clipped'] = f'{100 * run.zeta_clipped.mean():.0f} %' if scheduled else '–'
-    summary['final_error'] = float(abs(run.world_error[-1]).max())
+    summary["peak_v_raw"] = float(abs(run.command_raw[:, 0]).max())
+    summary["peak_omega_raw"] = float(abs(run.command_raw[:, 1]).max())
+    scheduled = hasattr(controller, "space")
+    summary["clipped"] = f"{100 * run.zeta_clipped.mean():.0f} %" if scheduled else "–"
+    summary["final_error"] = float(abs(run.world_error[-1]).max())
     return summary
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--gains-dir', type=Path, default=share_path('cmas_leader', 'gains'))
-    parser.add_argument('--duration', type=float, default=PAPER_CIRCLE.period)
-    parser.add_argument('--control-rate', type=float, default=50.0)
-    parser.add_argument('--physics-rate', type=float, default=200.0)
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--gains-dir", type=Path, default=share_path("cmas_leader", "gains"))
+    parser.add_argument("--duration", type=float, default=PAPER_CIRCLE.period)
+    parser.add_argument("--control-rate", type=float, default=50.0)
+    parser.add_argument("--physics-rate", type=float, default=200.0)
     args = parser.parse_args(argv)
 
-    print(f'Paper scenario, {args.duration:.2f} s, control {args.control_rate:g} Hz, '
-          f'physics {args.physics_rate:g} Hz; RMS in m (world frame), second half from '
-          f'{args.duration / 2:.2f} s; limits: |v| <= {BURGER.v_max} m/s, '
-          f'|omega| <= {BURGER.omega_max} rad/s (TurtleBot3 Burger)\n')
-    print('| controller | limits | RMS x | RMS y | RMS x, 2nd half | RMS y, 2nd half | '
-          'final error | settle (5 cm) | peak asked v, omega | zeta clipped |')
-    print('|---|---|---|---|---|---|---|---|---|---|')
-    print(f'| paper, Section 6.1 (as reported) | none | {PAPER_RMS[0]:.4f} | {PAPER_RMS[1]:.4f} '
-          f'| – | – | – | – | – | – |')
+    print(
+        f"Paper scenario, {args.duration:.2f} s, control {args.control_rate:g} Hz, "
+        f"physics {args.physics_rate:g} Hz; RMS in m (world frame), second half from "
+        f"{args.duration / 2:.2f} s; limits: |v| <= {BURGER.v_max} m/s, "
+        f"|omega| <= {BURGER.omega_max} rad/s (TurtleBot3 Burger)\n"
+    )
+    print(
+        "| controller | limits | RMS x | RMS y | RMS x, 2nd half | RMS y, 2nd half | "
+        "final error | settle (5 cm) | peak asked v, omega | zeta clipped |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    print(
+        f"| paper, Section 6.1 (as reported) | none | {PAPER_RMS[0]:.4f} | {PAPER_RMS[1]:.4f} | – | – | – | – | – | – |"
+    )
     started = time.perf_counter()
     for label, spec in CONTROLLERS:
         try:
             controller, note = make(spec, args.gains_dir)
         except ValueError as error:  # missing or damaged gain file
-            print(f'| {label} | – | {error} | | | | | | | |')
+            print(f"| {label} | – | {error} | | | | | | | |")
             continue
-        for limits_label, limits in (('none', None), ('Burger', BURGER)):
-            if hasattr(controller, 'reset_counters'):
+        for limits_label, limits in (("none", None), ("Burger", BURGER)):
+            if hasattr(controller, "reset_counters"):
                 controller.reset_counters()
             s = run_row(controller, limits, args.duration, args.control_rate, args.physics_rate)
-            settle = '–' if s['settling_time'] is None else f"{s['settling_time']:.1f} s"
-            print(f"| {label}{note} | {limits_label} | {s['rms_x']:.4f} | {s['rms_y']:.4f} | "
-                  f"{s['rms_x_after_transient']:.1e} | {s['rms_y_after_transient']:.1e} | "
-                  f"{s['final_error']:.1e} | {settle} | "
-                  f"{s['peak_v_raw']:.2f}, {s['peak_omega_raw']:.2f} | "
-                  f"{s['clipped']} |")
-    print(f'\n({time.perf_counter() - started:.1f} s)', file=sys.stderr)
+            settle = "–" if s["settling_time"] is None else f"{s['settling_time']:.1f} s"
+            print(
+                f"| {label}{note} | {limits_label} | {s['rms_x']:.4f} | {s['rms_y']:.4f} | "
+                f"{s['rms_x_after_transient']:.1e} | {s['rms_y_after_transient']:.1e} | "
+                f"{s['final_error']:.1e} | {settle} | "
+                f"{s['peak_v_raw']:.2f}, {s['peak_omega_raw']:.2f} | "
+                f"{s['clipped']} |"
+            )
+    print(f"\n({time.perf_counter() - started:.1f} s)", file=sys.stderr)
     return 0
 
 
-if __name__ == '__main__':
+if __name__ == "__main__":
     sys.exit(main())

@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from cmas_follower.consensus import FollowerConsensus, follower_decision
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.decisions import decision_due
+from cmas_follower.consensus import FollowerConsensus, follower_decision
 from cmas_leader.trajectories import reference_from_parameters
 
 
@@ -42,7 +42,9 @@ def test_limits_from_ros_parameters():
 
 
 def test_reference_from_flat_ros_parameters():
-    path = reference_from_parameters({"type": "waypoints", "waypoints": [0.0, 0.0, 2.0, 0.0, 2.0, 2.0, 0.0, 2.0], "speed": 0.2})
+    path = reference_from_parameters(
+        {"type": "waypoints", "waypoints": [0.0, 0.0, 2.0, 0.0, 2.0, 2.0, 0.0, 2.0], "speed": 0.2}
+    )
     assert path.sample(0.0).v == pytest.approx(0.2, rel=0.2)
     with pytest.raises(ValueError, match="reference.radius"):
         reference_from_parameters({"type": "circle", "radius": -1.0})

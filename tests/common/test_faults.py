@@ -27,9 +27,8 @@ def odometry(t: float, x: float, y: float, yaw: float):
 
 
 def agent_state(t: float, heading: float, speed: float):
-    from cmas_msgs.msg import AgentState
-
     from cmas_common.conversions import time_msg
+    from cmas_msgs.msg import AgentState
 
     msg = AgentState()
     msg.header.stamp = time_msg(t)
@@ -41,10 +40,11 @@ class Harness:
     """A probe node that feeds one agent and records its commands and states."""
 
     def __init__(self, executor, context, namespace: str):
-        from cmas_msgs.msg import AgentState
         from geometry_msgs.msg import Twist
         from nav_msgs.msg import Odometry
         from rclpy.node import Node
+
+        from cmas_msgs.msg import AgentState
 
         self.executor = executor
         self.node = Node("probe", context=context)
@@ -55,8 +55,12 @@ class Harness:
         self.node.create_subscription(AgentState, f"{namespace}/state", self.states.append, 100)
 
     def wait_connected(self, *publishers):
-        assert spin_until(self.executor, lambda: all(p.get_subscription_count() > 0 for p in (self.odom, *publishers)), 10)
-        assert spin_until(self.executor, lambda: self.node.count_publishers(self.odom.topic_name.replace("odom", "state")) > 0, 10)
+        assert spin_until(
+            self.executor, lambda: all(p.get_subscription_count() > 0 for p in (self.odom, *publishers)), 10
+        )
+        assert spin_until(
+            self.executor, lambda: self.node.count_publishers(self.odom.topic_name.replace("odom", "state")) > 0, 10
+        )
 
     def send(self, publisher, msg, expect_states: int):
         publisher.publish(msg)
@@ -103,14 +107,24 @@ def test_stale_odometry_stops_the_robot(executor, ros_context):
 
 
 def test_follower_stops_when_a_neighbour_goes_silent(executor, ros_context):
-    from cmas_msgs.msg import AgentState
-
     from cmas_follower.follower_node import FollowerNode
+    from cmas_msgs.msg import AgentState
     from cmas_tools.launch.parameters import as_parameter_overrides
 
-    follower = FollowerNode(context=ros_context, namespace="/follower_3", parameter_overrides=as_parameter_overrides({
-        "agent_index": 3, "neighbours": ["follower_1"], "neighbour_weights": [1.0], "leader_weight": 0.0,
-        "neighbour_timeout": 0.1, "odom_timeout": 5.0}))
+    follower = FollowerNode(
+        context=ros_context,
+        namespace="/follower_3",
+        parameter_overrides=as_parameter_overrides(
+            {
+                "agent_index": 3,
+                "neighbours": ["follower_1"],
+                "neighbour_weights": [1.0],
+                "leader_weight": 0.0,
+                "neighbour_timeout": 0.1,
+                "odom_timeout": 5.0,
+            }
+        ),
+    )
     executor.add_node(follower)
     h = Harness(executor, ros_context, "/follower_3")
     neighbour = h.node.create_publisher(AgentState, "/follower_1/state", 10)
@@ -132,9 +146,20 @@ def test_simulator_stops_a_robot_without_fresh_commands(executor, ros_context):
     from cmas_sim.sim_node import SimulatorNode
     from cmas_tools.launch.parameters import as_parameter_overrides
 
-    sim = SimulatorNode(context=ros_context, parameter_overrides=as_parameter_overrides({
-        "robots": ["r1"], "initial_poses": [0.0, 0.0, 0.0], "duration": 0.4, "speed": 0.0, "lockstep": True,
-        "command_wait": 0.2, "cmd_timeout": 0.1}))
+    sim = SimulatorNode(
+        context=ros_context,
+        parameter_overrides=as_parameter_overrides(
+            {
+                "robots": ["r1"],
+                "initial_poses": [0.0, 0.0, 0.0],
+                "duration": 0.4,
+                "speed": 0.0,
+                "lockstep": True,
+                "command_wait": 0.2,
+                "cmd_timeout": 0.1,
+            }
+        ),
+    )
     executor.add_node(sim)
     from rclpy.node import Node
 
@@ -161,8 +186,12 @@ def test_simulator_refuses_to_start_before_its_topics_are_matched(executor, ros_
     from cmas_sim.sim_node import SimulatorNode
     from cmas_tools.launch.parameters import as_parameter_overrides
 
-    sim = SimulatorNode(context=ros_context, parameter_overrides=as_parameter_overrides({
-        "robots": ["r1"], "initial_poses": [0.0, 0.0, 0.0], "duration": 0.1, "speed": 0.0}))
+    sim = SimulatorNode(
+        context=ros_context,
+        parameter_overrides=as_parameter_overrides(
+            {"robots": ["r1"], "initial_poses": [0.0, 0.0, 0.0], "duration": 0.1, "speed": 0.0}
+        ),
+    )
     probe = Node("probe", context=ros_context)
     for node in (sim, probe):
         executor.add_node(node)

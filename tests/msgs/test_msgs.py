@@ -17,7 +17,9 @@ pytestmark = pytest.mark.ros
 
 def all_message_types() -> list[type]:
     """Every message class cmas_msgs defines (a new .msg is covered without editing this test)."""
-    return [cls for _, cls in inspect.getmembers(cmas_msgs, inspect.isclass) if hasattr(cls, "get_fields_and_field_types")]
+    return [
+        cls for _, cls in inspect.getmembers(cmas_msgs, inspect.isclass) if hasattr(cls, "get_fields_and_field_types")
+    ]
 
 
 def filled(cls, seed: int = 3):
@@ -104,7 +106,9 @@ def test_messages_cross_process(ros_context, executor, tmp_path):
     received: dict[str, list] = {cls.__name__: [] for cls in types}
     for cls in types:
         listener.create_subscription(cls, "probe_" + cls.__name__, received[cls.__name__].append, 10)
-    code = CHILD_PUBLISHER.format(tests=str(Path(__file__).parent), root=str(Path(__file__).parents[1]), names=[c.__name__ for c in types])
+    code = CHILD_PUBLISHER.format(
+        tests=str(Path(__file__).parent), root=str(Path(__file__).parents[1]), names=[c.__name__ for c in types]
+    )
     child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         ok = spin_until(executor, lambda: all(received.values()), timeout=30)

@@ -14,20 +14,22 @@ def exact_arc(pose, v, omega, t):
     x, y, phi = pose
     if omega == 0.0:
         return np.array([x + v * t * math.cos(phi), y + v * t * math.sin(phi), phi])
-    return np.array([x + v / omega * (math.sin(phi + omega * t) - math.sin(phi)),
-                     y - v / omega * (math.cos(phi + omega * t) - math.cos(phi)),
-                     phi + omega * t])
+    return np.array(
+        [
+            x + v / omega * (math.sin(phi + omega * t) - math.sin(phi)),
+            y - v / omega * (math.cos(phi + omega * t) - math.cos(phi)),
+            phi + omega * t,
+        ]
+    )
 
 
 def test_rhs_is_equation_4():
     rate = unicycle_rhs(np.array([1.0, 2.0, math.pi / 3]), 0.5, -0.2)
-    np.testing.assert_allclose(rate, [0.5 * math.cos(math.pi / 3), 0.5 * math.sin(math.pi / 3),
-                                      -0.2])
+    np.testing.assert_allclose(rate, [0.5 * math.cos(math.pi / 3), 0.5 * math.sin(math.pi / 3), -0.2])
 
 
 def test_rk4_matches_constant_turn_arc_for_a_team_of_robots():
-    poses = np.array([[0.0, 0.0, 0.0], [1.0, -1.0, 2.0], [2.0, 2.0, math.pi / 2],
-                      [-3.0, 0.5, -1.0]])
+    poses = np.array([[0.0, 0.0, 0.0], [1.0, -1.0, 2.0], [2.0, 2.0, math.pi / 2], [-3.0, 0.5, -1.0]])
     v = np.array([0.2, 0.5, 1.0, 0.3])
     omega = np.array([0.1, -1.5, 3.0, 0.0])
     dt, steps = 0.005, 2000  # 10 s
@@ -39,8 +41,7 @@ def test_rk4_matches_constant_turn_arc_for_a_team_of_robots():
 def test_rk4_error_is_fourth_order():
     pose, v, omega, t_end = np.array([0.0, 0.0, 0.3]), 1.0, 2.0, 2.0
     exact = exact_arc(pose, v, omega, t_end)
-    errors = [np.max(np.abs(rk4_step(pose, v, omega, t_end / n, steps=n) - exact))
-              for n in (20, 40)]
+    errors = [np.max(np.abs(rk4_step(pose, v, omega, t_end / n, steps=n) - exact)) for n in (20, 40)]
     assert 12.0 < errors[0] / errors[1] < 20.0  # 2**4 = 16
 
 
@@ -59,13 +60,16 @@ def test_rk4_does_not_modify_its_input():
     assert np.all(pose == 0.0)
 
 
-@pytest.mark.parametrize('kwargs, message', [
-    (dict(v=np.array([0.1, np.nan]), omega=0.0, dt=0.01), 'v: non-finite value for robot(s) [1]'),
-    (dict(v=0.1, omega=np.inf, dt=0.01), 'omega: non-finite'),
-    (dict(v=0.1, omega=0.0, dt=0.0), 'dt: expected a positive finite step'),
-    (dict(v=0.1, omega=0.0, dt=float('nan')), 'dt: expected a positive finite step'),
-    (dict(v=0.1, omega=0.0, dt=0.01, steps=0), 'steps: expected a positive integer'),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(v=np.array([0.1, np.nan]), omega=0.0, dt=0.01), "v: non-finite value for robot(s) [1]"),
+        (dict(v=0.1, omega=np.inf, dt=0.01), "omega: non-finite"),
+        (dict(v=0.1, omega=0.0, dt=0.0), "dt: expected a positive finite step"),
+        (dict(v=0.1, omega=0.0, dt=float("nan")), "dt: expected a positive finite step"),
+        (dict(v=0.1, omega=0.0, dt=0.01, steps=0), "steps: expected a positive integer"),
+    ],
+)
 def test_rk4_refuses_bad_input(kwargs, message):
     with pytest.raises(ValueError) as caught:
         rk4_step(np.zeros((2, 3)), **kwargs)
@@ -73,9 +77,9 @@ def test_rk4_refuses_bad_input(kwargs, message):
 
 
 def test_rk4_refuses_non_finite_pose_and_bad_shape():
-    with pytest.raises(ValueError, match=r'pose: non-finite value for robot\(s\) \[0\]'):
+    with pytest.raises(ValueError, match=r"pose: non-finite value for robot\(s\) \[0\]"):
         rk4_step(np.array([[np.nan, 0.0, 0.0], [0.0, 0.0, 0.0]]), 0.1, 0.1, 0.01)
-    with pytest.raises(ValueError, match='pose: expected shape'):
+    with pytest.raises(ValueError, match="pose: expected shape"):
         rk4_step(np.zeros(2), 0.1, 0.1, 0.01)
 
 
@@ -97,13 +101,12 @@ def test_no_limit_means_no_clipping():
     assert only_v.limited and only_v.saturate(1.0, 99.0) == (0.3, 99.0)
 
 
-@pytest.mark.parametrize('bounds', [(0.0, 1.0), (-0.2, 1.0), (0.2, float('nan')), (True, 1.0),
-                                    ('fast', 1.0)])
+@pytest.mark.parametrize("bounds", [(0.0, 1.0), (-0.2, 1.0), (0.2, float("nan")), (True, 1.0), ("fast", 1.0)])
 def test_bad_limits_are_refused(bounds):
-    with pytest.raises(ValueError, match='expected a positive number'):
+    with pytest.raises(ValueError, match="expected a positive number"):
         ActuatorLimits(*bounds)
 
 
 def test_saturate_refuses_non_finite_commands():
-    with pytest.raises(ValueError, match='v: non-finite'):
-        ActuatorLimits(0.22, 2.84).saturate(float('nan'), 0.0)
+    with pytest.raises(ValueError, match="v: non-finite"):
+        ActuatorLimits(0.22, 2.84).saturate(float("nan"), 0.0)

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ['ActuatorLimits', 'require_finite']
+__all__ = ["ActuatorLimits", "require_finite"]
 
 
 @dataclass(frozen=True)
@@ -25,18 +25,21 @@ class ActuatorLimits:
     omega_max: float | None = None
 
     def __post_init__(self):
-        for name in ('v_max', 'omega_max'):
+        for name in ("v_max", "omega_max"):
             value = getattr(self, name)
             if value is None:
                 continue
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
-                    or math.isnan(value) or value <= 0:
-                raise ValueError(f'{name}: expected a positive number, inf or None, '
-                                 f'got {value!r}')
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float, np.floating))
+                or math.isnan(value)
+                or value <= 0
+            ):
+                raise ValueError(f"{name}: expected a positive number, inf or None, got {value!r}")
             object.__setattr__(self, name, float(value))
 
     @classmethod
-    def from_parameters(cls, v_max: float, omega_max: float) -> "ActuatorLimits":
+    def from_parameters(cls, v_max: float, omega_max: float) -> ActuatorLimits:
         """From ROS parameters, which cannot be null: 0 (or less) means unlimited."""
         v_max, omega_max = float(v_max), float(omega_max)
         return cls(v_max if v_max > 0 else None, omega_max if omega_max > 0 else None)
@@ -71,6 +74,6 @@ def require_finite(**arrays: np.ndarray) -> None:
         bad = ~np.isfinite(array)
         if np.any(bad):
             if array.ndim == 0:
-                raise ValueError(f'{name}: non-finite value {float(array)!r}')
+                raise ValueError(f"{name}: non-finite value {float(array)!r}")
             rows = np.unique(np.nonzero(bad)[0]).tolist()
-            raise ValueError(f'{name}: non-finite value for robot(s) {rows}')
+            raise ValueError(f"{name}: non-finite value for robot(s) {rows}")

@@ -21,8 +21,6 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from cmas_msgs.msg import AgentState
-
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.angles import HeadingUnwrapper
 from cmas_common.atomic import write_json_atomic
@@ -31,6 +29,7 @@ from cmas_common.decisions import AgentDecision, decision_due
 from cmas_common.publishers import CountingPublisher, publication_counts, wait_for_acknowledgements
 from cmas_common.qos import DATA_QOS
 from cmas_common.runner import Managed
+from cmas_msgs.msg import AgentState
 
 
 class AgentNode(Managed, Node):
@@ -62,7 +61,9 @@ class AgentNode(Managed, Node):
         self.nan_odom = 0
         # The watchdog runs on the steady clock: under use_sim_time a dead simulator stops the
         # simulated clock, and a sim-time watchdog would never fire.
-        self.create_timer(max(self.odom_timeout / 4.0, 0.02), self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(
+            max(self.odom_timeout / 4.0, 0.02), self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
 
     def param(self, name: str, default):
         """A parameter's value, declared with ``default`` unless already declared (from overrides)."""
@@ -85,8 +86,10 @@ class AgentNode(Managed, Node):
         values = (t, p.x, p.y, q.x, q.y, q.z, q.w)
         if not all(math.isfinite(v) for v in values):
             self.nan_odom += 1
-            self.get_logger().error(f"non-finite odometry at t={t:.3f} s ({self.nan_odom} so far): holding a zero command",
-                                    throttle_duration_sec=1.0)
+            self.get_logger().error(
+                f"non-finite odometry at t={t:.3f} s ({self.nan_odom} so far): holding a zero command",
+                throttle_duration_sec=1.0,
+            )
             self._stop(t, "non-finite odometry")
             return
         if not decision_due(t, self.last_decision_time, self.control_rate):
@@ -111,7 +114,11 @@ class AgentNode(Managed, Node):
         self._publish(t, pose, 0.0, 0.0, pose[2], 0.0, False, reason)
 
     def _watchdog(self) -> None:
-        if self.odom_received and time.monotonic() - self.last_odom_wall > self.odom_timeout and not self.stopped_reason:
+        if (
+            self.odom_received
+            and time.monotonic() - self.last_odom_wall > self.odom_timeout
+            and not self.stopped_reason
+        ):
             self.get_logger().warn(f"no odometry for {self.odom_timeout:g} s: publishing a zero command")
             self._stop(self.last_odom_stamp, "stale odom")  # stamped at the last simulated time it saw
 
@@ -138,6 +145,12 @@ class AgentNode(Managed, Node):
         if not wait_for_acknowledgements(self.publishers_counted):
             self.get_logger().warn("not every reader acknowledged the last messages")
         if self.stats_file:
-            write_json_atomic(self.stats_file, {"node": self.get_fully_qualified_name(),
-                                                "published": publication_counts(self.publishers_counted),
-                                                "odom_received": self.odom_received, "nan_odom": self.nan_odom})
+            write_json_atomic(
+                self.stats_file,
+                {
+                    "node": self.get_fully_qualified_name(),
+                    "published": publication_counts(self.publishers_counted),
+                    "odom_received": self.odom_received,
+                    "nan_odom": self.nan_odom,
+                },
+            )

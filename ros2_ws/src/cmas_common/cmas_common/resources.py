@@ -32,7 +32,9 @@ def share_directory(package: str) -> Path:
         if marker.exists():
             return Path(sys.prefix) / "share" / package
     searched = os.environ.get("AMENT_PREFIX_PATH", "") or "(AMENT_PREFIX_PATH unset)"
-    raise ResourceError(f"package {package!r} is not installed: not in the ament index of {searched} nor of {sys.prefix}")
+    raise ResourceError(
+        f"package {package!r} is not installed: not in the ament index of {searched} nor of {sys.prefix}"
+    )
 
 
 def share_path(package: str, *parts: str) -> Path:
@@ -45,7 +47,7 @@ def resolve_path(text: str, anchor: Path | None = None) -> Path:
     is taken from ``anchor`` (the folder of the file that names it), else from the working
     directory; the result is absolute."""
     if text.startswith(PACKAGE_URL):
-        package, _, rest = text[len(PACKAGE_URL):].partition("/")
+        package, _, rest = text[len(PACKAGE_URL) :].partition("/")
         if not package or not rest:
             raise ResourceError(f"{text!r}: expected {PACKAGE_URL}<package>/<path>")
         return share_path(package, rest).resolve()

@@ -100,8 +100,9 @@ def run_node(make_node: Callable[..., ManagedNode], argv: list[str] | None = Non
     return run_nodes(lambda context: [make_node(context=context)], argv, getattr(make_node, "__name__", "cmas node"))
 
 
-def run_nodes(make_nodes: Callable[[Context], Iterable[ManagedNode]], argv: list[str] | None = None,
-              name: str = "cmas nodes") -> int:
+def run_nodes(
+    make_nodes: Callable[[Context], Iterable[ManagedNode]], argv: list[str] | None = None, name: str = "cmas nodes"
+) -> int:
     """Init, spin the nodes ``make_nodes(context)`` yields on one executor until SIGINT/SIGTERM or
     until one of them is done, then drain and finish them, and shut down cleanly; return the
     process's exit status. ``name`` names the process in a configuration error.
@@ -141,7 +142,10 @@ def run_nodes(make_nodes: Callable[[Context], Iterable[ManagedNode]], argv: list
                 drain(node, executor, context)
         status = next((int(n.exit_code) for n in nodes if n.exit_code), 0)
     except (ValueError, OSError) as exc:  # configuration errors: one clear line
-        print(f"{nodes[0].get_fully_qualified_name() if built and len(nodes) == 1 else name}: error: {exc}", file=sys.stderr)
+        print(
+            f"{nodes[0].get_fully_qualified_name() if built and len(nodes) == 1 else name}: error: {exc}",
+            file=sys.stderr,
+        )
         status = 1
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):

@@ -20,13 +20,12 @@ from __future__ import annotations
 import sys
 
 from cmas_common.agent_node import AgentNode
-from cmas_common.decisions import AgentDecision
 from cmas_common.conversions import stamp_seconds
+from cmas_common.decisions import AgentDecision
 from cmas_common.qos import DATA_QOS
 from cmas_common.runner import run_node
-from cmas_msgs.msg import AgentState
-
 from cmas_follower.consensus import FollowerConsensus, follower_decision
+from cmas_msgs.msg import AgentState
 
 
 class FollowerNode(AgentNode):
@@ -52,8 +51,9 @@ class FollowerNode(AgentNode):
         self.heard[source] = (stamp_seconds(msg.header.stamp), msg.consensus_heading, msg.consensus_speed)
 
     def decide(self, t, pose):
-        v, omega, status = follower_decision(self.consensus, self.heard, self.leader_id, t, pose[2],
-                                             self.neighbour_timeout, 1.0 / self.control_rate)
+        v, omega, status = follower_decision(
+            self.consensus, self.heard, self.leader_id, t, pose[2], self.neighbour_timeout, 1.0 / self.control_rate
+        )
         return AgentDecision(v, omega, consensus_heading=pose[2], consensus_speed=v, status=status)
 
 

@@ -14,15 +14,14 @@ from __future__ import annotations
 
 import sys
 
-from cmas_msgs.msg import TrackingError
-
 from cmas_common.agent_node import AgentNode
-from cmas_common.decisions import AgentDecision
-from cmas_leader.controllers import make_controller
 from cmas_common.conversions import time_msg
+from cmas_common.decisions import AgentDecision
 from cmas_common.publishers import CountingPublisher
 from cmas_common.runner import run_node
+from cmas_leader.controllers import make_controller
 from cmas_leader.trajectories import reference_from_parameters
+from cmas_msgs.msg import TrackingError
 
 
 class LeaderNode(AgentNode):

@@ -20,15 +20,16 @@ import numpy as np
 
 from cmas_common.actuators import require_finite
 
-__all__ = ['rk4_step', 'unicycle_rhs']
+__all__ = ["rk4_step", "unicycle_rhs"]
 
 
 def unicycle_rhs(pose: np.ndarray, v, omega) -> np.ndarray:
     """Eq. (4): d/dt (x, y, phi) = (v cos phi, v sin phi, omega), for pose (3,) or (N, 3)."""
     pose = np.asarray(pose, dtype=float)
     shape = pose.shape[:-1]
-    return _rhs(pose, np.broadcast_to(np.asarray(v, dtype=float), shape),
-                np.broadcast_to(np.asarray(omega, dtype=float), shape))
+    return _rhs(
+        pose, np.broadcast_to(np.asarray(v, dtype=float), shape), np.broadcast_to(np.asarray(omega, dtype=float), shape)
+    )
 
 
 def rk4_step(pose: np.ndarray, v, omega, dt: float, steps: int = 1) -> np.ndarray:
@@ -52,14 +53,13 @@ def rk4_step(pose: np.ndarray, v, omega, dt: float, steps: int = 1) -> np.ndarra
         If ``dt`` is not a positive finite number, ``steps`` not a positive integer, the pose
         shape wrong, or any pose, v or omega non-finite.
     """
-    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating)) \
-            or not math.isfinite(dt) or dt <= 0:
-        raise ValueError(f'dt: expected a positive finite step, got {dt!r}')
+    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating)) or not math.isfinite(dt) or dt <= 0:
+        raise ValueError(f"dt: expected a positive finite step, got {dt!r}")
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
-        raise ValueError(f'steps: expected a positive integer, got {steps!r}')
+        raise ValueError(f"steps: expected a positive integer, got {steps!r}")
     pose = np.array(pose, dtype=float)
     if pose.shape[-1:] != (3,) or pose.ndim > 2:
-        raise ValueError(f'pose: expected shape (3,) or (N, 3), got {pose.shape}')
+        raise ValueError(f"pose: expected shape (3,) or (N, 3), got {pose.shape}")
     v = np.broadcast_to(np.asarray(v, dtype=float), pose.shape[:-1])
     omega = np.broadcast_to(np.asarray(omega, dtype=float), pose.shape[:-1])
     require_finite(pose=pose, v=v, omega=omega)

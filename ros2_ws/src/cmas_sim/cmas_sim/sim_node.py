@@ -27,8 +27,6 @@ import numpy as np
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-
-from cmas_common.runner import Managed
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
@@ -37,8 +35,7 @@ from cmas_common.atomic import write_json_atomic
 from cmas_common.conversions import set_quaternion_from_yaw, time_msg
 from cmas_common.publishers import CountingPublisher, publication_counts, wait_for_acknowledgements
 from cmas_common.qos import DATA_QOS
-from cmas_common.runner import run_node
-
+from cmas_common.runner import Managed, run_node
 from cmas_sim.kinematics import rk4_step
 from cmas_sim.rates import default_clock_rate, whole_ratio
 
@@ -67,16 +64,22 @@ class SimulatorNode(Managed, Node):
         autostart = bool(p("autostart", False))
 
         if len(poses) != 3 * len(self.robots):
-            raise ValueError(f"initial_poses: expected {3 * len(self.robots)} numbers (x, y, heading per robot "
-                             f"of {self.robots}), got {len(poses)}")
+            raise ValueError(
+                f"initial_poses: expected {3 * len(self.robots)} numbers (x, y, heading per robot "
+                f"of {self.robots}), got {len(poses)}"
+            )
         steps_per_control = whole_ratio(self.physics_rate, self.control_rate)
         controls_per_clock = whole_ratio(self.control_rate, self.clock_rate)
         if steps_per_control is None:
-            raise ValueError(f"physics_rate ({self.physics_rate}) must be a positive whole multiple of "
-                             f"control_rate ({self.control_rate})")
+            raise ValueError(
+                f"physics_rate ({self.physics_rate}) must be a positive whole multiple of "
+                f"control_rate ({self.control_rate})"
+            )
         if controls_per_clock is None:
-            raise ValueError(f"clock_rate: expected control_rate ({self.control_rate}) divided by a whole number, "
-                             f"got {self.clock_rate}")
+            raise ValueError(
+                f"clock_rate: expected control_rate ({self.control_rate}) divided by a whole number, "
+                f"got {self.clock_rate}"
+            )
         if self.duration <= 0:
             raise ValueError(f"duration: expected a positive number of seconds, got {self.duration}")
         self.dt = 1.0 / self.physics_rate
@@ -102,17 +105,21 @@ class SimulatorNode(Managed, Node):
 
         self.clock_pub = CountingPublisher(self, Clock, "/clock")
         self.odom_pubs = [CountingPublisher(self, Odometry, f"/{r}/odom") for r in self.robots]
-        self.cmd_subs = [self.create_subscription(Twist, f"/{r}/cmd_vel", lambda msg, i=i: self._on_cmd(i, msg), DATA_QOS)
-                         for i, r in enumerate(self.robots)]
+        self.cmd_subs = [
+            self.create_subscription(Twist, f"/{r}/cmd_vel", lambda msg, i=i: self._on_cmd(i, msg), DATA_QOS)
+            for i, r in enumerate(self.robots)
+        ]
         self.create_service(Trigger, "~/start", self._on_start)
         # Wake twice per control period of wall time: advance() integrates every physics step that
         # is due at once, so waking at the physics rate would only cost CPU. With speed 0 the
         # commands drive the loop and the timer only watches for late answers.
         period = 0.01 if self.speed <= 0 else min(max(0.5 / (self.control_rate * self.speed), 0.001), 0.01)
         self.create_timer(period, self.advance)
-        self.get_logger().info(f"simulating {n} robots, {self.duration:g} s at {self.physics_rate:g} Hz physics, "
-                               f"{self.control_rate:g} Hz odometry, {self.clock_rate:g} Hz /clock, speed {'max' if self.speed <= 0 else f'{self.speed:g}x'}, "
-                               f"lockstep {'on' if self.lockstep else 'off'}, limits {self.limits}")
+        self.get_logger().info(
+            f"simulating {n} robots, {self.duration:g} s at {self.physics_rate:g} Hz physics, "
+            f"{self.control_rate:g} Hz odometry, {self.clock_rate:g} Hz /clock, speed {'max' if self.speed <= 0 else f'{self.speed:g}x'}, "
+            f"lockstep {'on' if self.lockstep else 'off'}, limits {self.limits}"
+        )
         if autostart:
             self.start()
 
@@ -125,8 +132,11 @@ class SimulatorNode(Managed, Node):
         """What is not matched yet: an odometry without its ``min_odom_subscribers`` readers (the
         agent, the recorder) or a cmd_vel without its writer. Discovery matches each writer-reader
         pair on its own schedule; the graph showing a node is not enough."""
-        missing = [f"{p.topic} ({p.publisher.get_subscription_count()}/{self.min_odom_subscribers} readers)"
-                   for p in self.odom_pubs if p.publisher.get_subscription_count() < self.min_odom_subscribers]
+        missing = [
+            f"{p.topic} ({p.publisher.get_subscription_count()}/{self.min_odom_subscribers} readers)"
+            for p in self.odom_pubs
+            if p.publisher.get_subscription_count() < self.min_odom_subscribers
+        ]
         missing += [f"{s.topic_name} (no writer)" for s in self.cmd_subs if s.get_publisher_count() < 1]
         return missing
 
@@ -134,8 +144,13 @@ class SimulatorNode(Managed, Node):
         """``~/start``: start the clock once every robot's odometry and command are matched."""
         missing = [] if self.started else self.not_ready()
         response.success = not self.started and not missing
-        response.message = ("started" if response.success else "already running" if self.started
-                            else "not matched yet: " + ", ".join(missing))
+        response.message = (
+            "started"
+            if response.success
+            else "already running"
+            if self.started
+            else "not matched yet: " + ", ".join(missing)
+        )
         if response.success:
             self.start()
         return response
@@ -152,7 +167,9 @@ class SimulatorNode(Managed, Node):
         self.commands_received[i] += 1
         if not (math.isfinite(v) and math.isfinite(omega)):
             self.bad_commands[i] += 1
-            self.get_logger().error(f"{self.robots[i]}: non-finite cmd_vel ({v}, {omega}) ignored", throttle_duration_sec=1.0)
+            self.get_logger().error(
+                f"{self.robots[i]}: non-finite cmd_vel ({v}, {omega}) ignored", throttle_duration_sec=1.0
+            )
             return
         self.commands[i] = (v, omega)
         self.cmd_time[i] = self.sim_time
@@ -169,9 +186,11 @@ class SimulatorNode(Managed, Node):
                 missing = sorted(self.awaiting)
                 for i in missing:
                     self.late_steps[i] += 1
-                self.get_logger().warn(f"t={self.sim_time:.2f} s: no cmd_vel within {self.command_wait:g} s from "
-                                       f"{', '.join(self.robots[i] for i in missing)}; continuing",
-                                       throttle_duration_sec=5.0)
+                self.get_logger().warn(
+                    f"t={self.sim_time:.2f} s: no cmd_vel within {self.command_wait:g} s from "
+                    f"{', '.join(self.robots[i] for i in missing)}; continuing",
+                    throttle_duration_sec=5.0,
+                )
                 self.awaiting.clear()
             if self.step >= self.total_steps:
                 self.done = True
@@ -187,11 +206,15 @@ class SimulatorNode(Managed, Node):
         stale = self.sim_time - self.cmd_time > self.cmd_timeout
         for i in np.flatnonzero(stale & ~self.stale):
             if self.cmd_time[i] > -math.inf:
-                self.get_logger().warn(f"{self.robots[i]}: last cmd_vel {self.sim_time - self.cmd_time[i]:.2f} s old: stopping it")
+                self.get_logger().warn(
+                    f"{self.robots[i]}: last cmd_vel {self.sim_time - self.cmd_time[i]:.2f} s old: stopping it"
+                )
         for i in np.flatnonzero(~stale & self.stale):
             self.get_logger().info(f"{self.robots[i]}: commands fresh again")
         self.stale = stale
-        v, omega = self.limits.saturate(np.where(stale, 0.0, self.commands[:, 0]), np.where(stale, 0.0, self.commands[:, 1]))
+        v, omega = self.limits.saturate(
+            np.where(stale, 0.0, self.commands[:, 0]), np.where(stale, 0.0, self.commands[:, 1])
+        )
         self.applied = np.column_stack([v, omega])
         self.poses = rk4_step(self.poses, v, omega, self.dt)
         self.step += 1
@@ -199,7 +222,9 @@ class SimulatorNode(Managed, Node):
     def _publish_control_step(self) -> None:
         t = self.sim_time
         stamp = time_msg(t)
-        if self.step % self.steps_per_clock == 0 or self.step + self.steps_per_control > self.total_steps:  # and the last
+        if (
+            self.step % self.steps_per_clock == 0 or self.step + self.steps_per_control > self.total_steps
+        ):  # and the last
             self.clock_pub.publish(Clock(clock=stamp))
         noise = np.zeros_like(self.poses)
         if self.position_std > 0 or self.heading_std > 0:
@@ -223,16 +248,19 @@ class SimulatorNode(Managed, Node):
         if not wait_for_acknowledgements(publishers):
             self.get_logger().warn("not every reader acknowledged the last messages")
         if self.stats_file:
-            write_json_atomic(self.stats_file, {
-                "node": self.get_fully_qualified_name(),
-                "published": publication_counts(publishers),
-                "sim_time": self.sim_time,
-                "completed": self.done,
-                "commands_received": dict(zip(self.robots, self.commands_received)),
-                "late_steps": dict(zip(self.robots, self.late_steps)),
-                "bad_commands": dict(zip(self.robots, self.bad_commands)),
-                "final_poses": {r: self.poses[i].tolist() for i, r in enumerate(self.robots)},
-            })
+            write_json_atomic(
+                self.stats_file,
+                {
+                    "node": self.get_fully_qualified_name(),
+                    "published": publication_counts(publishers),
+                    "sim_time": self.sim_time,
+                    "completed": self.done,
+                    "commands_received": dict(zip(self.robots, self.commands_received)),
+                    "late_steps": dict(zip(self.robots, self.late_steps)),
+                    "bad_commands": dict(zip(self.robots, self.bad_commands)),
+                    "final_poses": {r: self.poses[i].tolist() for i, r in enumerate(self.robots)},
+                },
+            )
 
 
 def main(argv: list[str] | None = None) -> int:

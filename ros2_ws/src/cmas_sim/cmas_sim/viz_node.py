@@ -23,21 +23,38 @@ from __future__ import annotations
 import math
 import sys
 
+from geometry_msgs.msg import Point, PoseStamped
+from nav_msgs.msg import Path
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from visualization_msgs.msg import Marker, MarkerArray
 
-from cmas_common.runner import Managed
-from rcl_interfaces.msg import ParameterDescriptor
+from cmas_common.qos import DATA_QOS
+from cmas_common.runner import Managed, run_node
+from cmas_msgs.msg import AgentState, TrackingError
 
-PALETTE = [(0.84, 0.15, 0.16), (0.12, 0.47, 0.71), (0.17, 0.63, 0.17), (1.0, 0.5, 0.05), (0.58, 0.4, 0.74),
-           (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5), (0.74, 0.74, 0.13), (0.09, 0.75, 0.81)]
+PALETTE = [
+    (0.84, 0.15, 0.16),
+    (0.12, 0.47, 0.71),
+    (0.17, 0.63, 0.17),
+    (1.0, 0.5, 0.05),
+    (0.58, 0.4, 0.74),
+    (0.55, 0.34, 0.29),
+    (0.89, 0.47, 0.76),
+    (0.5, 0.5, 0.5),
+    (0.74, 0.74, 0.13),
+    (0.09, 0.75, 0.81),
+]
 
 
 def viz_parameters(params: dict) -> dict:
     """The viz node's parameters from a run's node parameters (``{node: {...}}``, with or without
     the ``ros__parameters`` level, as ``cmas_tools.launch.parameters.node_parameters`` or ``run/params.yaml`` hold them)."""
-    flat = {name: (values.get("ros__parameters", values) if isinstance(values, dict) else {})
-            for name, values in params.items()}
+    flat = {
+        name: (values.get("ros__parameters", values) if isinstance(values, dict) else {})
+        for name, values in params.items()
+    }
     agents = {name.strip("/").split("/")[0]: values for name, values in flat.items() if name.endswith("/controller")}
     followers = {a: v for a, v in agents.items() if "leader_weight" in v}
     leaders = [a for a in agents if a not in followers]
@@ -57,7 +74,12 @@ def viz_parameters_from_topics(topics: list[str]) -> dict:
     robots = sorted(t.split("/")[1] for t in topics if t.count("/") == 2 and t.endswith("/state"))
     leaders = [r for r in robots if f"/{r}/tracking_error" in topics]
     leader = leaders[0] if leaders else (robots[0] if robots else "leader")
-    return {"robots": [leader] + [r for r in robots if r != leader], "leader": leader, "edges": [""], "world_frame": "world"}
+    return {
+        "robots": [leader] + [r for r in robots if r != leader],
+        "leader": leader,
+        "edges": [""],
+        "world_frame": "world",
+    }
 
 
 class VizNode(Managed, Node):
@@ -66,15 +88,15 @@ class VizNode(Managed, Node):
         strings = ParameterDescriptor(dynamic_typing=True)
         self.robots: list[str] = [r for r in (self.declare_parameter("robots", [""], strings).value or []) if r]
         self.leader = self.declare_parameter("leader", "leader").value
-        self.edges = [tuple(e.split(">", 1)) for e in (self.declare_parameter("edges", [""], strings).value or []) if ">" in e]
+        self.edges = [
+            tuple(e.split(">", 1)) for e in (self.declare_parameter("edges", [""], strings).value or []) if ">" in e
+        ]
         self.frame = self.declare_parameter("world_frame", "world").value
         rate = float(self.declare_parameter("publish_rate", 10.0).value)
         self.min_step = float(self.declare_parameter("path_min_step", 0.01).value)
         self.max_poses = int(self.declare_parameter("path_max_poses", 5000).value)
         if rate <= 0:
             raise ValueError(f"publish_rate: expected a positive rate in Hz, got {rate}")
-        from cmas_common.qos import DATA_QOS
-        from visualization_msgs.msg import MarkerArray
 
         self.qos = DATA_QOS
         self.latest: dict[str, object] = {}  # robot -> last AgentState
@@ -91,13 +113,13 @@ class VizNode(Managed, Node):
         self.create_timer(1.0 / rate, self.publish, clock=steady)
         if not self.robots:
             self.create_timer(1.0, self._discover, clock=steady)
-        self.get_logger().info(f"visualising {', '.join(self.robots) or 'every /<robot>/state topic'} in frame "
-                               f"'{self.frame}' ({len(self.edges)} graph edges)")
+        self.get_logger().info(
+            f"visualising {', '.join(self.robots) or 'every /<robot>/state topic'} in frame "
+            f"'{self.frame}' ({len(self.edges)} graph edges)"
+        )
 
     # -- subscriptions --------------------------------------------------------------------------
     def _track(self, robot: str) -> None:
-        from cmas_msgs.msg import AgentState
-        from nav_msgs.msg import Path
 
         if robot in self._tracked:
             return
@@ -111,7 +133,6 @@ class VizNode(Managed, Node):
         self.create_subscription(AgentState, f"/{robot}/state", lambda m, r=robot: self.on_state(r, m), self.qos)
 
     def _track_reference(self, leader: str) -> None:
-        from cmas_msgs.msg import TrackingError
 
         self.create_subscription(TrackingError, f"/{leader}/tracking_error", self.on_tracking_error, self.qos)
 
@@ -122,7 +143,6 @@ class VizNode(Managed, Node):
                 self._track(parts[1])
 
     def on_state(self, robot: str, msg) -> None:
-        from geometry_msgs.msg import PoseStamped
 
         if not (math.isfinite(msg.x) and math.isfinite(msg.y) and math.isfinite(msg.heading)):
             return
@@ -143,7 +163,10 @@ class VizNode(Managed, Node):
 
     def on_tracking_error(self, msg) -> None:
         self.reference_now = msg
-        if not self.reference or math.hypot(msg.x_ref - self.reference[-1][0], msg.y_ref - self.reference[-1][1]) >= self.min_step:
+        if (
+            not self.reference
+            or math.hypot(msg.x_ref - self.reference[-1][0], msg.y_ref - self.reference[-1][1]) >= self.min_step
+        ):
             self.reference.append((msg.x_ref, msg.y_ref))
             if len(self.reference) > self.max_poses:
                 del self.reference[: len(self.reference) - self.max_poses]
@@ -156,7 +179,6 @@ class VizNode(Managed, Node):
 
     # -- drawing --------------------------------------------------------------------------------
     def publish(self) -> None:
-        from visualization_msgs.msg import MarkerArray
 
         for robot, pub in self.path_pubs.items():
             if self.paths[robot].poses:
@@ -167,11 +189,11 @@ class VizNode(Managed, Node):
             self.marker_pub.publish(markers)
 
     def markers(self) -> list:
-        from geometry_msgs.msg import Point
-        from visualization_msgs.msg import Marker
 
         out = []
-        stamp = max((m.header.stamp for m in self.latest.values()), key=lambda s: s.sec * 10**9 + s.nanosec, default=None)
+        stamp = max(
+            (m.header.stamp for m in self.latest.values()), key=lambda s: s.sec * 10**9 + s.nanosec, default=None
+        )
 
         def marker(ns, mid, kind, color, scale):
             m = Marker()
@@ -192,7 +214,10 @@ class VizNode(Managed, Node):
             color = PALETTE[k % len(PALETTE)]
             arrow = marker("robots", k, Marker.ARROW, color, (0.3, 0.07, 0.07))
             arrow.pose.position.x, arrow.pose.position.y = state.x, state.y
-            arrow.pose.orientation.z, arrow.pose.orientation.w = math.sin(state.heading / 2), math.cos(state.heading / 2)
+            arrow.pose.orientation.z, arrow.pose.orientation.w = (
+                math.sin(state.heading / 2),
+                math.cos(state.heading / 2),
+            )
             if not state.healthy:
                 arrow.color.a = 0.4
             out.append(arrow)
@@ -226,7 +251,6 @@ def _ns(msg) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from cmas_common.runner import run_node
 
     return run_node(VizNode, argv)
 

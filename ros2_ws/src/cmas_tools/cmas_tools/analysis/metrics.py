@@ -23,18 +23,18 @@ import math
 import numpy as np
 
 __all__ = [
-    'consensus_error',
-    'consensus_settling_times',
-    'control_energy',
-    'final_consensus_error',
-    'peak_abs',
-    'resample',
-    'rms',
-    'settling_time',
-    'tracking_rms',
-    'tracking_summary',
-    'window_mask',
-    'wrap_angle',
+    "consensus_error",
+    "consensus_settling_times",
+    "control_energy",
+    "final_consensus_error",
+    "peak_abs",
+    "resample",
+    "rms",
+    "settling_time",
+    "tracking_rms",
+    "tracking_summary",
+    "window_mask",
+    "wrap_angle",
 ]
 
 
@@ -43,16 +43,14 @@ def wrap_angle(angle):
     return (np.asarray(angle, dtype=float) + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def window_mask(t: np.ndarray, t_start: float | None = None,
-                t_end: float | None = None) -> np.ndarray:
+def window_mask(t: np.ndarray, t_start: float | None = None, t_end: float | None = None) -> np.ndarray:
     """Boolean mask of the samples with t_start <= t <= t_end; refuses an empty window."""
     t = _times(t)
     lo = t[0] if t_start is None else t_start
     hi = t[-1] if t_end is None else t_end
     mask = (t >= lo) & (t <= hi)
     if not np.any(mask):
-        raise ValueError(f'window [{lo}, {hi}] s holds no samples (data span '
-                         f'[{t[0]}, {t[-1]}] s)')
+        raise ValueError(f"window [{lo}, {hi}] s holds no samples (data span [{t[0]}, {t[-1]}] s)")
     return mask
 
 
@@ -60,12 +58,13 @@ def rms(values, axis: int = 0) -> np.ndarray:
     """Root mean square along ``axis``."""
     values = np.asarray(values, dtype=float)
     if values.size == 0:
-        raise ValueError('rms: no samples')
+        raise ValueError("rms: no samples")
     return np.sqrt(np.mean(values**2, axis=axis))
 
 
-def tracking_rms(t, position, reference_position, t_start: float | None = None,
-                 t_end: float | None = None) -> np.ndarray:
+def tracking_rms(
+    t, position, reference_position, t_start: float | None = None, t_end: float | None = None
+) -> np.ndarray:
     """RMS of the world-frame position error in x and in y over a window.
 
     Parameters
@@ -78,8 +77,8 @@ def tracking_rms(t, position, reference_position, t_start: float | None = None,
     -------
     array([rms_x, rms_y]), m.
     """
-    position = _rows(t, position, 'position', min_columns=2)
-    reference_position = _rows(t, reference_position, 'reference_position', min_columns=2)
+    position = _rows(t, position, "position", min_columns=2)
+    reference_position = _rows(t, reference_position, "reference_position", min_columns=2)
     mask = window_mask(t, t_start, t_end)
     return rms(reference_position[mask, :2] - position[mask, :2])
 
@@ -91,11 +90,11 @@ def settling_time(t, signal, threshold: float) -> float:
     position error vector).
     """
     if not (math.isfinite(threshold) and threshold > 0):
-        raise ValueError(f'threshold: expected a positive number, got {threshold!r}')
+        raise ValueError(f"threshold: expected a positive number, got {threshold!r}")
     t = _times(t)
     signal = np.asarray(signal, dtype=float)
     if len(signal) != len(t):
-        raise ValueError(f'signal: expected {len(t)} samples, got {len(signal)}')
+        raise ValueError(f"signal: expected {len(t)} samples, got {len(signal)}")
     magnitude = np.abs(signal) if signal.ndim == 1 else np.linalg.norm(signal, axis=1)
     above = np.nonzero(~(magnitude < threshold))[0]
     if len(above) == 0:
@@ -109,26 +108,26 @@ def peak_abs(values) -> float:
     """Largest magnitude of a signal."""
     values = np.asarray(values, dtype=float)
     if values.size == 0:
-        raise ValueError('peak_abs: no samples')
+        raise ValueError("peak_abs: no samples")
     return float(np.max(np.abs(values)))
 
 
-def control_energy(t, v, omega, t_start: float | None = None,
-                   t_end: float | None = None) -> float:
+def control_energy(t, v, omega, t_start: float | None = None, t_end: float | None = None) -> float:
     """Integral of v^2 + omega^2 over a window, each command held until the next sample.
 
     Mixed units (m^2/s + rad^2/s), as is customary for this figure.
     """
     t = _times(t)
-    v = _rows(t, v, 'v')
-    omega = _rows(t, omega, 'omega')
+    v = _rows(t, v, "v")
+    omega = _rows(t, omega, "omega")
     mask = window_mask(t, t_start, t_end)
     tw, vw, ww = t[mask], v[mask], omega[mask]
     return float(np.sum((vw[:-1] ** 2 + ww[:-1] ** 2) * np.diff(tw)))
 
 
-def tracking_summary(t, pose, reference, command, after_transient_from: float | None = None,
-                     settle_threshold: float = 0.05) -> dict:
+def tracking_summary(
+    t, pose, reference, command, after_transient_from: float | None = None, settle_threshold: float = 0.05
+) -> dict:
     """The standard tracking figures of one run, as a JSON-friendly dictionary.
 
     Parameters
@@ -147,29 +146,30 @@ def tracking_summary(t, pose, reference, command, after_transient_from: float | 
     peak_v, peak_omega, control_energy.
     """
     t = _times(t)
-    pose = _rows(t, pose, 'pose', min_columns=2)
-    reference = _rows(t, reference, 'reference', min_columns=2)
-    command = _rows(t, command, 'command', min_columns=2)
+    pose = _rows(t, pose, "pose", min_columns=2)
+    reference = _rows(t, reference, "reference", min_columns=2)
+    command = _rows(t, command, "command", min_columns=2)
     if after_transient_from is None:
         after_transient_from = float(t[0] + 0.5 * (t[-1] - t[0]))
     whole = tracking_rms(t, pose, reference)
     late = tracking_rms(t, pose, reference, t_start=after_transient_from)
     settle = settling_time(t, reference[:, :2] - pose[:, :2], settle_threshold)
     return {
-        'rms_x': float(whole[0]),
-        'rms_y': float(whole[1]),
-        'rms_x_after_transient': float(late[0]),
-        'rms_y_after_transient': float(late[1]),
-        'after_transient_from': float(after_transient_from),
-        'settling_time': None if math.isinf(settle) else settle,
-        'settle_threshold': float(settle_threshold),
-        'peak_v': peak_abs(command[:, 0]),
-        'peak_omega': peak_abs(command[:, 1]),
-        'control_energy': control_energy(t, command[:, 0], command[:, 1]),
+        "rms_x": float(whole[0]),
+        "rms_y": float(whole[1]),
+        "rms_x_after_transient": float(late[0]),
+        "rms_y_after_transient": float(late[1]),
+        "after_transient_from": float(after_transient_from),
+        "settling_time": None if math.isinf(settle) else settle,
+        "settle_threshold": float(settle_threshold),
+        "peak_v": peak_abs(command[:, 0]),
+        "peak_omega": peak_abs(command[:, 1]),
+        "control_energy": control_energy(t, command[:, 0], command[:, 1]),
     }
 
 
 # -- consensus ------------------------------------------------------------------------------
+
 
 def consensus_error(leader, followers, angular: bool = False) -> np.ndarray:
     """Follower minus leader at every sample: (n, m) for leader (n,) and followers (n, m).
@@ -181,8 +181,10 @@ def consensus_error(leader, followers, angular: bool = False) -> np.ndarray:
     if followers.ndim == 1:
         followers = followers[:, None]
     if leader.ndim != 1 or followers.ndim != 2 or len(followers) != len(leader):
-        raise ValueError(f'followers: expected shape ({len(leader)}, m) against a leader of '
-                         f'shape ({len(leader)},), got {followers.shape} and {leader.shape}')
+        raise ValueError(
+            f"followers: expected shape ({len(leader)}, m) against a leader of "
+            f"shape ({len(leader)},), got {followers.shape} and {leader.shape}"
+        )
     difference = followers - leader[:, None]
     return wrap_angle(difference) if angular else difference
 
@@ -192,8 +194,7 @@ def final_consensus_error(leader, followers, angular: bool = False) -> np.ndarra
     return np.abs(consensus_error(leader, followers, angular)[-1])
 
 
-def consensus_settling_times(t, leader, followers, threshold: float,
-                             angular: bool = False) -> np.ndarray:
+def consensus_settling_times(t, leader, followers, threshold: float, angular: bool = False) -> np.ndarray:
     """Settling time of each follower's |follower - leader| below ``threshold``: shape (m,)."""
     errors = consensus_error(leader, followers, angular)
     return np.array([settling_time(t, errors[:, j], threshold) for j in range(errors.shape[1])])
@@ -208,33 +209,34 @@ def resample(t_target, t_source, values, angular: bool = False) -> np.ndarray:
     """
     t_source = _times(t_source)
     t_target = np.asarray(t_target, dtype=float)
-    values = _rows(t_source, values, 'values')
+    values = _rows(t_source, values, "values")
     if t_target.size and (t_target.min() < t_source[0] or t_target.max() > t_source[-1]):
-        raise ValueError(f't_target: [{t_target.min()}, {t_target.max()}] s leaves the source '
-                         f'span [{t_source[0]}, {t_source[-1]}] s')
+        raise ValueError(
+            f"t_target: [{t_target.min()}, {t_target.max()}] s leaves the source span [{t_source[0]}, {t_source[-1]}] s"
+        )
     if angular:
         values = np.unwrap(values, axis=0)
     if values.ndim == 1:
         return np.interp(t_target, t_source, values)
-    return np.column_stack([np.interp(t_target, t_source, values[:, j])
-                            for j in range(values.shape[1])])
+    return np.column_stack([np.interp(t_target, t_source, values[:, j]) for j in range(values.shape[1])])
 
 
 # -- input checks -------------------------------------------------------------------------------
 
+
 def _times(t) -> np.ndarray:
     t = np.asarray(t, dtype=float)
     if t.ndim != 1 or len(t) == 0:
-        raise ValueError(f't: expected a non-empty 1-D array of times, got shape {t.shape}')
+        raise ValueError(f"t: expected a non-empty 1-D array of times, got shape {t.shape}")
     if not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
-        raise ValueError('t: expected finite, non-decreasing times')
+        raise ValueError("t: expected finite, non-decreasing times")
     return t
 
 
 def _rows(t, values, name: str, min_columns: int | None = None) -> np.ndarray:
     values = np.asarray(values, dtype=float)
     if len(values) != len(t):
-        raise ValueError(f'{name}: expected {len(t)} samples (one per time), got {len(values)}')
+        raise ValueError(f"{name}: expected {len(t)} samples (one per time), got {len(values)}")
     if min_columns is not None and (values.ndim != 2 or values.shape[1] < min_columns):
-        raise ValueError(f'{name}: expected shape (n, >={min_columns}), got {values.shape}')
+        raise ValueError(f"{name}: expected shape (n, >={min_columns}), got {values.shape}")
     return values

@@ -19,7 +19,7 @@ from cmas_leader.tracking import TrackingController
 from cmas_sim.kinematics import rk4_step
 from cmas_sim.rates import whole_ratio
 
-__all__ = ['TrackingRun', 'simulate_tracking']
+__all__ = ["TrackingRun", "simulate_tracking"]
 
 
 @dataclass(frozen=True)
@@ -60,9 +60,15 @@ class TrackingRun:
         return self.reference[:, :2] - self.pose[:, :2]
 
 
-def simulate_tracking(controller: TrackingController, reference, pose0, duration: float,
-                      control_rate: float = 50.0, physics_rate: float = 200.0,
-                      limits: ActuatorLimits | None = None) -> TrackingRun:
+def simulate_tracking(
+    controller: TrackingController,
+    reference,
+    pose0,
+    duration: float,
+    control_rate: float = 50.0,
+    physics_rate: float = 200.0,
+    limits: ActuatorLimits | None = None,
+) -> TrackingRun:
     """Simulate one robot tracking ``reference`` under ``controller``.
 
     Parameters
@@ -82,16 +88,20 @@ def simulate_tracking(controller: TrackingController, reference, pose0, duration
     """
     pose = np.array(pose0, dtype=float)
     if pose.shape != (3,) or not np.all(np.isfinite(pose)):
-        raise ValueError(f'pose0: expected three finite numbers (x, y, phi), got {pose0!r}')
-    for name, value in (('duration', duration), ('control_rate', control_rate),
-                        ('physics_rate', physics_rate)):
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
-                or not math.isfinite(value) or value <= 0:
-            raise ValueError(f'{name}: expected a positive number, got {value!r}')
+        raise ValueError(f"pose0: expected three finite numbers (x, y, phi), got {pose0!r}")
+    for name, value in (("duration", duration), ("control_rate", control_rate), ("physics_rate", physics_rate)):
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float, np.floating))
+            or not math.isfinite(value)
+            or value <= 0
+        ):
+            raise ValueError(f"{name}: expected a positive number, got {value!r}")
     substeps = whole_ratio(physics_rate, control_rate)
     if substeps is None:
-        raise ValueError(f'physics_rate: expected an integer multiple of control_rate '
-                         f'({control_rate} Hz), got {physics_rate} Hz')
+        raise ValueError(
+            f"physics_rate: expected an integer multiple of control_rate ({control_rate} Hz), got {physics_rate} Hz"
+        )
     limits = limits if limits is not None else ActuatorLimits()
     dt_physics = 1.0 / physics_rate
 
@@ -115,8 +125,17 @@ def simulate_tracking(controller: TrackingController, reference, pose0, duration
         if k + 1 < n:
             pose = rk4_step(pose, v, omega, dt_physics, steps=substeps)
 
-    return TrackingRun(controller=controller.name, t=t, pose=poses, reference=ref.poses,
-                       reference_velocity=np.column_stack([ref.v, ref.omega]),
-                       command=commands, command_raw=commands_raw, error=errors,
-                       zeta_clipped=clipped, control_rate=float(control_rate),
-                       physics_rate=float(physics_rate), limits=limits)
+    return TrackingRun(
+        controller=controller.name,
+        t=t,
+        pose=poses,
+        reference=ref.poses,
+        reference_velocity=np.column_stack([ref.v, ref.omega]),
+        command=commands,
+        command_raw=commands_raw,
+        error=errors,
+        zeta_clipped=clipped,
+        control_rate=float(control_rate),
+        physics_rate=float(physics_rate),
+        limits=limits,
+    )

@@ -33,8 +33,15 @@ from pathlib import Path
 
 import numpy as np
 
+from cmas_common.actuators import ActuatorLimits
+from cmas_common.angles import HeadingUnwrapper
+from cmas_common.conversions import yaw_from_quaternion
+from cmas_common.decisions import decision_due
+from cmas_follower.consensus import FollowerConsensus, follower_decision
+from cmas_leader.controllers import make_controller
+from cmas_leader.trajectories import reference_from_parameters
+from cmas_tools.analysis.run_metrics import WATCHDOG_STATUS, follower_graph, run_parameters
 from cmas_tools.bag.reader import Bag, BagError, read_messages, require_topics
-from cmas_tools.analysis.run_metrics import WATCHDOG_STATUS, run_parameters
 
 DEFAULT_TOLERANCE = 1e-9
 _CANDIDATES = 3  # the newest state sent before a command, and the two before it
@@ -80,11 +87,20 @@ class RobotCheck:
         return self.compared > 0 and max(self.max_dv, self.max_domega) <= tolerance
 
     def as_dict(self) -> dict:
-        return {"robot": self.robot, "decisions": self.decisions, "compared": self.compared,
-                "max_abs_dv": self.max_dv, "rms_dv": self.rms_dv, "max_abs_domega": self.max_domega,
-                "rms_domega": self.rms_domega, "first_difference_t": self.first_difference,
-                "resolved_earlier": self.resolved_earlier, "skipped": self.skipped, "unexplained": self.unexplained,
-                "notes": list(self.notes)}
+        return {
+            "robot": self.robot,
+            "decisions": self.decisions,
+            "compared": self.compared,
+            "max_abs_dv": self.max_dv,
+            "rms_dv": self.rms_dv,
+            "max_abs_domega": self.max_domega,
+            "rms_domega": self.rms_domega,
+            "first_difference_t": self.first_difference,
+            "resolved_earlier": self.resolved_earlier,
+            "skipped": self.skipped,
+            "unexplained": self.unexplained,
+            "notes": list(self.notes),
+        }
 
 
 @dataclass
@@ -100,17 +116,33 @@ class CheckReport:
         return all(r.passed(self.tolerance) for r in self.robots)
 
     def as_dict(self) -> dict:
-        return {"bag": self.bag, "tolerance": self.tolerance, "gains": self.gains, "controller": self.controller,
-                "passed": self.passed, "robots": [r.as_dict() for r in self.robots]}
+        return {
+            "bag": self.bag,
+            "tolerance": self.tolerance,
+            "gains": self.gains,
+            "controller": self.controller,
+            "passed": self.passed,
+            "robots": [r.as_dict() for r in self.robots],
+        }
 
     def render(self) -> str:
-        lines = [f"replay check: {self.bag}: leader controller {self.controller}"
-                 + (f", gains {self.gains}" if self.gains else "") + f"; tolerance {self.tolerance:g}",
-                 f"  {'robot':<12} {'commands':>8} {'max|dv| m/s':>12} {'RMS dv':>10} {'max|dω| rad/s':>14} "
-                 f"{'RMS dω':>10}  result"]
+        lines = [
+            f"replay check: {self.bag}: leader controller {self.controller}"
+            + (f", gains {self.gains}" if self.gains else "")
+            + f"; tolerance {self.tolerance:g}",
+            f"  {'robot':<12} {'commands':>8} {'max|dv| m/s':>12} {'RMS dv':>10} {'max|dω| rad/s':>14} "
+            f"{'RMS dω':>10}  result",
+        ]
         for r in self.robots:
-            verdict = "same" if r.passed(self.tolerance) else (
-                f"DIFFERS from t={r.first_difference:.2f} s" if r.first_difference is not None else "nothing compared")
+            verdict = (
+                "same"
+                if r.passed(self.tolerance)
+                else (
+                    f"DIFFERS from t={r.first_difference:.2f} s"
+                    if r.first_difference is not None
+                    else "nothing compared"
+                )
+            )
             extra = []
             if r.resolved_earlier:
                 extra.append(f"{r.resolved_earlier} inputs were an earlier neighbour message")
@@ -119,8 +151,10 @@ class CheckReport:
             if r.unexplained:
                 extra.append(f"{r.unexplained} commands without odometry at their instant")
             extra += r.notes
-            lines.append(f"  {r.robot:<12} {r.compared:>8} {r.max_dv:>12.3g} {r.rms_dv:>10.3g} {r.max_domega:>14.3g} "
-                         f"{r.rms_domega:>10.3g}  {verdict}" + (f" ({'; '.join(extra)})" if extra else ""))
+            lines.append(
+                f"  {r.robot:<12} {r.compared:>8} {r.max_dv:>12.3g} {r.rms_dv:>10.3g} {r.max_domega:>14.3g} "
+                f"{r.rms_domega:>10.3g}  {verdict}" + (f" ({'; '.join(extra)})" if extra else "")
+            )
         lines.append(f"replay check: {'PASS: every command reproduced' if self.passed else 'FAIL: commands differ'}")
         return "\n".join(lines)
 
@@ -153,7 +187,6 @@ def _stamp(msg) -> float:
 
 
 def _read_odometry(bag: Bag, robot: str) -> list[_Odom]:
-    from cmas_common.conversions import yaw_from_quaternion
 
     out = []
     for m in read_messages(bag, [f"/{robot}/odom"]):
@@ -167,20 +200,36 @@ def _read_odometry(bag: Bag, robot: str) -> list[_Odom]:
 
 def _read_commands(bag: Bag, robot: str) -> list[_Sent]:
     """The robot's cmd_vel in send order, each paired with the state it published after it."""
-    cmds = sorted(((m.publish_time_ns, m.message.linear.x, m.message.angular.z)
-                   for m in read_messages(bag, [f"/{robot}/cmd_vel"])), key=lambda c: c[0])
-    states = sorted(((m.publish_time_ns, m.message) for m in read_messages(bag, [f"/{robot}/state"])), key=lambda s: s[0])
+    cmds = sorted(
+        (
+            (m.publish_time_ns, m.message.linear.x, m.message.angular.z)
+            for m in read_messages(bag, [f"/{robot}/cmd_vel"])
+        ),
+        key=lambda c: c[0],
+    )
+    states = sorted(
+        ((m.publish_time_ns, m.message) for m in read_messages(bag, [f"/{robot}/state"])), key=lambda s: s[0]
+    )
     if len(cmds) != len(states):
-        raise BagError(f"bag {bag.folder or bag.path}: /{robot}/cmd_vel has {len(cmds)} messages but /{robot}/state "
-                       f"{len(states)}: every decision publishes one of each")
-    return [_Sent(c[0], c[1], c[2], _stamp(s), s.status, s.consensus_heading, s.consensus_speed)
-            for c, (_, s) in zip(cmds, states)]
+        raise BagError(
+            f"bag {bag.folder or bag.path}: /{robot}/cmd_vel has {len(cmds)} messages but /{robot}/state "
+            f"{len(states)}: every decision publishes one of each"
+        )
+    return [
+        _Sent(c[0], c[1], c[2], _stamp(s), s.status, s.consensus_heading, s.consensus_speed)
+        for c, (_, s) in zip(cmds, states)
+    ]
 
 
 def _read_states(bag: Bag, robot: str) -> tuple[np.ndarray, list[tuple[float, float, float]]]:
     """(send times (n,), [(stamp, consensus heading, consensus speed)]) of ``/<robot>/state``."""
-    rows = sorted(((m.publish_time_ns, _stamp(m.message), m.message.consensus_heading, m.message.consensus_speed)
-                   for m in read_messages(bag, [f"/{robot}/state"])), key=lambda r: r[0])
+    rows = sorted(
+        (
+            (m.publish_time_ns, _stamp(m.message), m.message.consensus_heading, m.message.consensus_speed)
+            for m in read_messages(bag, [f"/{robot}/state"])
+        ),
+        key=lambda r: r[0],
+    )
     return np.array([r[0] for r in rows], dtype=np.int64), [r[1:] for r in rows]
 
 
@@ -192,14 +241,12 @@ def _node_params(params: dict, robot: str) -> dict:
 
 
 def _limits(p: dict):
-    from cmas_common.actuators import ActuatorLimits
 
     return ActuatorLimits.from_parameters(p.get("v_max", 0.0), p.get("omega_max", 0.0))
 
 
 def _decision_instants(odometry: list[_Odom], control_rate: float):
     """The odometry samples an agent decides on (the agents' own rule, ``decision_due``), in order."""
-    from cmas_common.decisions import decision_due
 
     last = None
     for odom in odometry:
@@ -217,27 +264,26 @@ def reference_parameters(p: dict) -> dict:
     """The leader's ``reference.*`` parameters, nested or dotted as a params file holds them."""
     reference = dict(p.get("reference") or {})
     if not reference:
-        reference = {k[len("reference."):]: v for k, v in p.items() if k.startswith("reference.")}
+        reference = {k[len("reference.") :]: v for k, v in p.items() if k.startswith("reference.")}
     if not reference:
         raise BagError("run/params.yaml: the leader has no reference.* parameters")
     return reference
 
 
 def leader_controller(p: dict, gains: Path | None):
-    from cmas_leader.controllers import make_controller
 
     kind = p.get("controller", "convex")
-    kanayama = dict(p.get("kanayama") or {k[len("kanayama."):]: v for k, v in p.items() if k.startswith("kanayama.")})
+    kanayama = dict(p.get("kanayama") or {k[len("kanayama.") :]: v for k, v in p.items() if k.startswith("kanayama.")})
     try:
-        controller, _ = make_controller(kind, str(gains) if gains else None, bool(p.get("allow_uncertified", False)), kanayama)
+        controller, _ = make_controller(
+            kind, str(gains) if gains else None, bool(p.get("allow_uncertified", False)), kanayama
+        )
     except ValueError as exc:
         raise BagError(f"cannot rebuild the leader's controller: {exc}") from None
     return controller
 
 
 def check_leader(bag: Bag, robot: str, p: dict, controller, tolerance: float) -> RobotCheck:
-    from cmas_common.angles import HeadingUnwrapper
-    from cmas_leader.trajectories import reference_from_parameters
 
     result = RobotCheck(robot)
     trajectory = reference_from_parameters(reference_parameters(p))
@@ -277,8 +323,6 @@ def _matched_commands(sent_list: list[_Sent], by_stamp: dict, result: RobotCheck
 # -- a follower -------------------------------------------------------------------------------
 def check_follower(bag: Bag, robot: str, p: dict, tolerance: float, neighbour_states: dict) -> RobotCheck:
     """``neighbour_states``: {source: (send times, [(stamp, heading, speed)])} of every agent."""
-    from cmas_follower.consensus import FollowerConsensus, follower_decision
-    from cmas_common.angles import HeadingUnwrapper
 
     result = RobotCheck(robot)
     leader_id = p.get("leader_id", "leader")
@@ -292,7 +336,9 @@ def check_follower(bag: Bag, robot: str, p: dict, tolerance: float, neighbour_st
     sources = names + ([leader_id] if leader_weight > 0 else [])
     missing = [s for s in sources if s not in neighbour_states]
     if missing:
-        raise BagError(f"bag {bag.folder or bag.path}: {robot} hears {', '.join(missing)}, whose state topic is not in the bag")
+        raise BagError(
+            f"bag {bag.folder or bag.path}: {robot} hears {', '.join(missing)}, whose state topic is not in the bag"
+        )
     unwrap = HeadingUnwrapper()
     odometry = {round(o.t, 9): o for o in _decision_instants(_read_odometry(bag, robot), rate)}
     result.decisions = len(odometry)
@@ -329,7 +375,7 @@ def check_follower(bag: Bag, robot: str, p: dict, tolerance: float, neighbour_st
             options[s] = [c - 1 if c > 0 else None for c in counts]
         # v_i(t_k+1), the speed state this step makes: the next driving decision publishes it as
         # its consensus speed, unsaturated (the command may be clipped; stops publish 0)
-        next_speed = next((n.consensus_speed for n in sent_list[k + 1:] if n.status == "ok"), None)
+        next_speed = next((n.consensus_speed for n in sent_list[k + 1 :] if n.status == "ok"), None)
         best = None
         for combo in itertools.product(*(options[s] for s in sources)):
             chosen = dict(zip(sources, combo))
@@ -354,16 +400,18 @@ def check_follower(bag: Bag, robot: str, p: dict, tolerance: float, neighbour_st
 
 
 # -- the whole check --------------------------------------------------------------------------
-def check_controllers(bag: Bag, gains: Path | None = None, tolerance: float = DEFAULT_TOLERANCE,
-                      leader_override=None) -> CheckReport:
+def check_controllers(
+    bag: Bag, gains: Path | None = None, tolerance: float = DEFAULT_TOLERANCE, leader_override=None
+) -> CheckReport:
     """Recompute every agent's commands from the bag; ``gains`` replaces the recorded gain file,
     ``leader_override`` (a controller object) the leader's controller altogether."""
-    from cmas_tools.analysis.run_metrics import follower_graph
 
     params = run_parameters(bag)
     if params is None:
-        raise BagError(f"bag {bag.folder or bag.path}: no run/params.yaml beside the bag: the check needs the nodes' "
-                       "parameters, which `cmas run` keeps in <bag folder>/run/")
+        raise BagError(
+            f"bag {bag.folder or bag.path}: no run/params.yaml beside the bag: the check needs the nodes' "
+            "parameters, which `cmas run` keeps in <bag folder>/run/"
+        )
     graph = follower_graph(params)
     agents = [name.strip("/").split("/")[0] for name in params if name.endswith("/controller")]
     leaders = [a for a in agents if a not in graph]
@@ -376,8 +424,10 @@ def check_controllers(bag: Bag, gains: Path | None = None, tolerance: float = DE
     if lp.get("controller", "convex") == "convex":
         use_gains = Path(gains) if gains else recorded_gains
         if use_gains is None or not use_gains.is_file():
-            raise BagError(f"bag {bag.folder or bag.path}: the leader ran the convex controller but its gain file "
-                           f"{use_gains} is missing (pass --gains FILE)")
+            raise BagError(
+                f"bag {bag.folder or bag.path}: the leader ran the convex controller but its gain file "
+                f"{use_gains} is missing (pass --gains FILE)"
+            )
     else:
         use_gains = None
         if gains:
@@ -387,5 +437,10 @@ def check_controllers(bag: Bag, gains: Path | None = None, tolerance: float = DE
     states = {a: _read_states(bag, a) for a in agents}
     for follower in sorted(graph):
         robots.append(check_follower(bag, follower, _node_params(params, follower), tolerance, states))
-    return CheckReport(str(bag.folder or bag.path), tolerance, str(use_gains) if use_gains else None,
-                       getattr(controller, "name", lp.get("controller", "?")), robots)
+    return CheckReport(
+        str(bag.folder or bag.path),
+        tolerance,
+        str(use_gains) if use_gains else None,
+        getattr(controller, "name", lp.get("controller", "?")),
+        robots,
+    )

@@ -20,10 +20,11 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import matplotlib
 import numpy as np
+from matplotlib.figure import Figure
 
 from cmas_common.atomic import atomic_output
-
 from cmas_tools.analysis.run_metrics import TeamSeries, consensus_errors, leader_errors
 
 FIGURES = {
@@ -40,7 +41,6 @@ REFERENCE_STYLE = {"color": "black", "linestyle": "--", "linewidth": 1.2}
 
 
 def _figure(rows: int = 1, cols: int = 1, size=(7.0, 5.0), **kwargs):
-    from matplotlib.figure import Figure
 
     fig = Figure(figsize=size, dpi=DPI, layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False, **kwargs)
@@ -55,16 +55,27 @@ def save_figure(fig, path: Path) -> Path:
 
 
 def _robot_colors(team: TeamSeries) -> dict[str, str]:
-    palette = ["tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink",
-               "tab:olive", "tab:cyan", "tab:gray"]
+    palette = [
+        "tab:red",
+        "tab:blue",
+        "tab:green",
+        "tab:orange",
+        "tab:purple",
+        "tab:brown",
+        "tab:pink",
+        "tab:olive",
+        "tab:cyan",
+        "tab:gray",
+    ]
     return {robot: palette[k % len(palette)] for k, robot in enumerate(team.agents)}
 
 
 def _robot_styles(team: TeamSeries) -> dict[str, str]:
     """Line styles that keep robots with identical series (followers of one parent) visible."""
     styles = ["-", "--", "-.", ":"]
-    return {robot: "-" if robot == team.leader else styles[k % len(styles)] for k, robot in enumerate(team.followers)} | {
-        team.leader: "-"}
+    return {
+        robot: "-" if robot == team.leader else styles[k % len(styles)] for k, robot in enumerate(team.followers)
+    } | {team.leader: "-"}
 
 
 def _label(robot: str) -> str:
@@ -123,8 +134,14 @@ def fig_paths(team: TeamSeries, title: str = ""):
     ax.plot(ref[:, 0], ref[:, 1], label="leader reference", **REFERENCE_STYLE)
     for robot, series in team.agents.items():
         ok = np.all(np.isfinite(series.pose[:, :2]), axis=1)
-        ax.plot(series.pose[ok, 0], series.pose[ok, 1], color=colors[robot], linestyle=styles[robot], linewidth=1.4,
-                label=_label(robot))
+        ax.plot(
+            series.pose[ok, 0],
+            series.pose[ok, 1],
+            color=colors[robot],
+            linestyle=styles[robot],
+            linewidth=1.4,
+            label=_label(robot),
+        )
         if ok.any():
             _mark_ends(ax, series.pose[ok], colors[robot])
     ax.set_xlabel("x (m)")
@@ -140,8 +157,12 @@ def fig_consensus(team: TeamSeries, title: str = ""):
     fig, axes = _figure(2, 1, size=(7.5, 6.5), sharex=True)
     colors, styles = _robot_colors(team), _robot_styles(team)
     for robot, series in team.agents.items():
-        style = {"color": colors[robot], "linestyle": styles[robot], "linewidth": 2.0 if robot == team.leader else 1.3,
-                 "label": _label(robot)}
+        style = {
+            "color": colors[robot],
+            "linestyle": styles[robot],
+            "linewidth": 2.0 if robot == team.leader else 1.3,
+            "label": _label(robot),
+        }
         axes[0, 0].plot(series.t, series.consensus[:, 1], **style)
         axes[1, 0].plot(series.t, series.consensus[:, 0], **style)
     axes[0, 0].set_ylabel("speed v_i (m/s)")
@@ -163,16 +184,23 @@ def _zoom_to_bulk(ax, values: np.ndarray, anchor: np.ndarray) -> None:
     if values.size < 10:
         return
     lo, hi = np.percentile(values, [1, 99])
-    late = anchor[len(anchor) // 2:]
+    late = anchor[len(anchor) // 2 :]
     lo, hi = min(lo, float(np.min(late)), 0.0), max(hi, float(np.max(late)), 0.0)
     full_lo, full_hi = float(values.min()), float(values.max())
     span = hi - lo
     if span <= 0 or (full_hi - full_lo) < 3 * span:
         return
     ax.set_ylim(lo - 0.1 * span, hi + 0.1 * span)
-    ax.text(0.01, 0.97, f"axis clipped to the bulk of the data; full range [{full_lo:.3g}, {full_hi:.3g}]",
-            transform=ax.transAxes, fontsize="x-small", color="dimgray", va="top",
-            bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8})
+    ax.text(
+        0.01,
+        0.97,
+        f"axis clipped to the bulk of the data; full range [{full_lo:.3g}, {full_hi:.3g}]",
+        transform=ax.transAxes,
+        fontsize="x-small",
+        color="dimgray",
+        va="top",
+        bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8},
+    )
 
 
 def fig_tracking_error(team: TeamSeries, title: str = ""):
@@ -212,17 +240,19 @@ def fig_consensus_error(team: TeamSeries, predicted_lag: dict[str, float] | None
         ax.axhline(0.0, color="black", linewidth=0.6)
         ax.grid(True, alpha=0.3)
     axes[0, 0].legend(loc="upper right", fontsize="small", ncol=2)
-    speeds = np.concatenate([consensus_errors(team, f).speed for f in team.followers]) if team.followers else np.zeros(0)
+    speeds = (
+        np.concatenate([consensus_errors(team, f).speed for f in team.followers]) if team.followers else np.zeros(0)
+    )
     _zoom_to_bulk(axes[0, 0], speeds, np.zeros(2))
     note = " (dotted: lag the graph predicts)" if predicted_lag else ""
     axes[0, 0].set_title(title or f"Followers minus leader{note}")
     return fig
 
 
-def write_figures(team: TeamSeries, out: Path, predicted_lag: dict[str, float] | None = None,
-                  title_suffix: str = "") -> dict[str, Path]:
+def write_figures(
+    team: TeamSeries, out: Path, predicted_lag: dict[str, float] | None = None, title_suffix: str = ""
+) -> dict[str, Path]:
     """Every figure of :data:`FIGURES` as ``<out>/<name>.png``; returns name -> path."""
-    import matplotlib
 
     matplotlib.use("Agg", force=False)
     out = Path(out)
@@ -285,7 +315,7 @@ def summary_markdown(metrics: dict, figures: dict[str, Path], source: str) -> st
         "## Followers (consensus against the leader)",
         "",
         "On a circle the headings do not meet: each follower settles to a constant lag behind the leader "
-        "(errata, \"Followers\"); the settling time of the heading is measured to that lag.",
+        '(errata, "Followers"); the settling time of the heading is measured to that lag.',
         "",
         "| follower | final speed error (m/s) | speed settles (s) | final heading error (rad) | steady lag (rad) "
         "| predicted lag (rad) | heading settles (s) | offset start → end (m) | peak &#124;v&#124; (m/s) | energy |",
@@ -296,11 +326,17 @@ def summary_markdown(metrics: dict, figures: dict[str, Path], source: str) -> st
             f"| {fid} | {f['final_speed_error']:+.4f} | {_fmt(f['speed_settling_time'], 2)} | "
             f"{f['final_heading_error']:+.4f} | {f['heading_lag']:+.4f} | {_fmt(f.get('predicted_heading_lag'), 4)} | "
             f"{_fmt(f['heading_settling_time'], 2)} | {f['initial_distance']:.3f} → {f['final_distance']:.3f} | "
-            f"{f['peak_v']:.3f} | {f['control_energy']:.3f} |")
+            f"{f['peak_v']:.3f} | {f['control_energy']:.3f} |"
+        )
     latency = metrics.get("latency") or {}
     if latency:
-        lines += ["", "## Odometry-to-command latency (wall clock)", "", "| robot | p50 (ms) | p99 (ms) | max (ms) |",
-                  "|---|---|---|---|"]
+        lines += [
+            "",
+            "## Odometry-to-command latency (wall clock)",
+            "",
+            "| robot | p50 (ms) | p99 (ms) | max (ms) |",
+            "|---|---|---|---|",
+        ]
         lines += [f"| {r} | {v['p50_ms']:.2f} | {v['p99_ms']:.2f} | {v['max_ms']:.2f} |" for r, v in latency.items()]
     lost = metrics.get("recording", {}).get("lost")
     if lost:

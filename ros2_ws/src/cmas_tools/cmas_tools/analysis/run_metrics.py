@@ -23,13 +23,24 @@ seconds), so the figures do not depend on how fast the run went.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import yaml
 
+from cmas_common.atomic import write_json_atomic
+from cmas_tools.analysis.metrics import (
+    control_energy,
+    peak_abs,
+    resample,
+    rms,
+    settling_time,
+    tracking_summary,
+    wrap_angle,
+)
 from cmas_tools.bag.reader import Bag, BagError, open_bag, read_messages, topic_counts
-
 
 #: The status of the states an agent's odometry watchdog publishes (``AgentNode._watchdog``): they
 #: answer no odometry (the pose is unknown, NaN), so the series leave them out and count them.
@@ -83,8 +94,10 @@ def read_team(bag: Bag) -> TeamSeries:
     leaders = [r for r in robots if f"/{r}/tracking_error" in topics]
     if len(leaders) != 1:
         found = ", ".join(f"/{r}/state" for r in robots) or "none"
-        raise BagError(f"{bag.path}: expected one leader (a /<robot>/state topic with a /<robot>/tracking_error "
-                       f"topic); state topics found: {found}; leaders found: {leaders or 'none'}")
+        raise BagError(
+            f"{bag.path}: expected one leader (a /<robot>/state topic with a /<robot>/tracking_error "
+            f"topic); state topics found: {found}; leaders found: {leaders or 'none'}"
+        )
     leader = leaders[0]
     rows: dict[str, list] = {r: [] for r in robots}
     watchdog = {r: 0 for r in robots}
@@ -94,17 +107,38 @@ def read_team(bag: Bag) -> TeamSeries:
         m = message.message
         t = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
         if message.topic.endswith("/tracking_error"):
-            errors.append((t, m.x_ref, m.y_ref, m.heading_ref, m.v_ref, m.omega_ref, m.e_x, m.e_y, m.e_s, m.e_c,
-                           m.v_b, m.omega_b, m.v_cmd, m.omega_cmd, float(m.zeta_clipped), m.controller))
+            errors.append(
+                (
+                    t,
+                    m.x_ref,
+                    m.y_ref,
+                    m.heading_ref,
+                    m.v_ref,
+                    m.omega_ref,
+                    m.e_x,
+                    m.e_y,
+                    m.e_s,
+                    m.e_c,
+                    m.v_b,
+                    m.omega_b,
+                    m.v_cmd,
+                    m.omega_cmd,
+                    float(m.zeta_clipped),
+                    m.controller,
+                )
+            )
         elif m.status == WATCHDOG_STATUS:
             watchdog[message.topic.split("/")[1]] += 1
         else:
             rows[message.topic.split("/")[1]].append(
-                (t, m.x, m.y, m.heading, m.speed, m.turn_rate, m.consensus_heading, m.consensus_speed, float(m.healthy)))
+                (t, m.x, m.y, m.heading, m.speed, m.turn_rate, m.consensus_heading, m.consensus_speed, float(m.healthy))
+            )
     for robot, r in rows.items():
         if not r:
-            raise BagError(f"{bag.path}: /{robot}/state holds no message"
-                           + (f" but {watchdog[robot]} watchdog stops" if watchdog[robot] else ""))
+            raise BagError(
+                f"{bag.path}: /{robot}/state holds no message"
+                + (f" but {watchdog[robot]} watchdog stops" if watchdog[robot] else "")
+            )
     if not errors:
         raise BagError(f"{bag.path}: /{leader}/tracking_error holds no message")
     agents = {}
@@ -130,7 +164,9 @@ def _trim(a: AgentSeries, lo: float, hi: float) -> AgentSeries:
     keep = (a.t >= lo) & (a.t <= hi)
     if keep.all():
         return a
-    return AgentSeries(a.id, a.t[keep], a.pose[keep], a.command[keep], a.consensus[keep], a.healthy[keep], a.watchdog_stops)
+    return AgentSeries(
+        a.id, a.t[keep], a.pose[keep], a.command[keep], a.consensus[keep], a.healthy[keep], a.watchdog_stops
+    )
 
 
 #: Settling thresholds of the figures (also written into metrics.json).
@@ -151,17 +187,16 @@ class LeaderErrors:
 
 
 def leader_errors(team: TeamSeries) -> LeaderErrors:
-    from cmas_tools.analysis.metrics import wrap_angle
 
     tr = team.tracking
     pose = _at(team.agents[team.leader].t, team.agents[team.leader].pose, tr.t, team.leader)
-    return LeaderErrors(tr.t, pose, tr.reference[:, :2] - pose[:, :2], wrap_angle(tr.reference[:, 2] - pose[:, 2]),
-                        tr.error[:, :2])
+    return LeaderErrors(
+        tr.t, pose, tr.reference[:, :2] - pose[:, :2], wrap_angle(tr.reference[:, 2] - pose[:, 2]), tr.error[:, :2]
+    )
 
 
 def leader_metrics(team: TeamSeries) -> dict:
     """Tracking figures of the leader (world-frame RMS over the whole run and its second half, ...)."""
-    from cmas_tools.analysis.metrics import rms, settling_time, tracking_summary
 
     tr = team.tracking
     err = leader_errors(team)
@@ -211,7 +246,6 @@ def follower_metrics(team: TeamSeries, predicted_lag: dict[str, float] | None = 
     ``heading_settling_time`` the time after which the error stays within
     ``HEADING_SETTLE_RAD`` of that lag. ``predicted_lag`` (from the graph) is reported beside it.
     """
-    from cmas_tools.analysis.metrics import control_energy, peak_abs, settling_time
 
     leader = team.agents[team.leader]
     out = {}
@@ -269,7 +303,6 @@ def consensus_summary(followers: dict) -> dict:
 
 def run_parameters(bag: Bag) -> dict | None:
     """The nodes' ROS parameters kept in ``<bag folder>/run/params.yaml`` by ``cmas run``, if any."""
-    import yaml
 
     if bag.folder is None or not (bag.folder / "run" / "params.yaml").is_file():
         return None
@@ -291,8 +324,10 @@ def follower_graph(params: dict) -> dict[str, dict]:
             continue
         names = [n for n in p.get("neighbours", []) if n]
         weights = [float(w) for w in p.get("neighbour_weights", [])][: len(names)]
-        graph[name.strip("/").split("/")[0]] = {"leader_weight": float(p["leader_weight"]),
-                                                  "neighbours": dict(zip(names, weights))}
+        graph[name.strip("/").split("/")[0]] = {
+            "leader_weight": float(p["leader_weight"]),
+            "neighbours": dict(zip(names, weights)),
+        }
     return graph
 
 
@@ -322,8 +357,6 @@ def recording_check(bag: Bag, stats_dir: Path | None) -> dict:
     recorded = topic_counts(bag)
     sent: dict[str, int] = {}
     if stats_dir is not None and stats_dir.is_dir():
-        import json
-
         for f in sorted(stats_dir.glob("*.json")):
             data = json.loads(f.read_text())
             sent.update(data.get("published", {}))
@@ -340,15 +373,23 @@ def command_latency(bag: Bag, robots: list[str]) -> dict:
     """
     out = {}
     for robot in robots:
-        odom = np.array([m.publish_time_ns for m in read_messages(bag, [f"/{robot}/odom"], decode=False)], dtype=np.int64)
-        cmds = np.array([m.publish_time_ns for m in read_messages(bag, [f"/{robot}/cmd_vel"], decode=False)], dtype=np.int64)
+        odom = np.array(
+            [m.publish_time_ns for m in read_messages(bag, [f"/{robot}/odom"], decode=False)], dtype=np.int64
+        )
+        cmds = np.array(
+            [m.publish_time_ns for m in read_messages(bag, [f"/{robot}/cmd_vel"], decode=False)], dtype=np.int64
+        )
         if not len(odom) or not len(cmds):
             continue
         idx = np.searchsorted(odom, cmds, side="right") - 1
         ok = idx >= 0
         lat = (cmds[ok] - odom[idx[ok]]) * 1e-6
-        out[robot] = {"p50_ms": float(np.percentile(lat, 50)), "p99_ms": float(np.percentile(lat, 99)),
-                      "max_ms": float(lat.max()), "samples": int(lat.size)}
+        out[robot] = {
+            "p50_ms": float(np.percentile(lat, 50)),
+            "p99_ms": float(np.percentile(lat, 99)),
+            "max_ms": float(lat.max()),
+            "samples": int(lat.size),
+        }
     return out
 
 
@@ -379,9 +420,10 @@ def team_metrics(bag: Bag, team: TeamSeries, stats_dir: Path | None = None) -> d
     return metrics
 
 
-def write_run_metrics(bag_path: Path, stats_dir: Path | None = None, scenario=None, runtime: dict | None = None) -> dict:
+def write_run_metrics(
+    bag_path: Path, stats_dir: Path | None = None, scenario=None, runtime: dict | None = None
+) -> dict:
     """Compute the run's metrics and write them to ``<bag>/metrics.json`` (atomically)."""
-    from cmas_common.atomic import write_json_atomic
 
     metrics = run_metrics(Path(bag_path), stats_dir)
     if scenario is not None:
@@ -399,7 +441,6 @@ def _finite_or_none(value: float) -> float | None:
 def _at(t_source: np.ndarray, values: np.ndarray, t_target: np.ndarray, robot: str) -> np.ndarray:
     """``values`` at the instants ``t_target``: exact stamp matches (every agent publishes at the
     control instants), linear interpolation otherwise."""
-    from cmas_tools.analysis.metrics import resample
 
     idx = np.clip(np.searchsorted(t_source, t_target), 0, len(t_source) - 1)
     if np.allclose(t_source[idx], t_target, atol=1e-6):

@@ -29,6 +29,7 @@ from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
+from rclpy.serialization import deserialize_message
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 METADATA_FILE = "metadata.yaml"
@@ -138,7 +139,9 @@ def _locate_mcap(given: Path) -> tuple[Path | None, Path]:
     if not names:
         raise BagError(f"bag folder {given} has no .mcap file")
     if len(names) > 1:
-        raise BagError(f"bag folder {given} is split into {len(names)} files ({', '.join(names)}); only one is supported")
+        raise BagError(
+            f"bag folder {given} is split into {len(names)} files ({', '.join(names)}); only one is supported"
+        )
     mcap_path = given / names[0]
     if not mcap_path.is_file():
         raise BagError(f"bag folder {given}: {METADATA_FILE} lists {names[0]}, which does not exist")
@@ -392,7 +395,6 @@ def read_messages(bag: Bag, topics: Iterable[str] | None = None, decode: bool = 
         for topic, log_time, publish_time, data in _raw_messages(bag, wanted):
             yield BagMessage(topic, types[topic], log_time, publish_time, data)
         return
-    from rclpy.serialization import deserialize_message
 
     classes = {topic: message_class(types[topic]) for topic in (wanted or types) if bag.topics[topic].message_count}
     for topic, log_time, publish_time, data in _raw_messages(bag, wanted):

@@ -8,54 +8,88 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from rclpy.parameter import Parameter
+
+from cmas_sim.viz_node import viz_parameters
 from cmas_tools.scenario import Scenario
 
 
-def node_parameters(scenario: Scenario, out: Path, gains: Path | None, duration: float | None = None,
-                    speed: float = 1.0, controller: str | None = None, allow_uncertified: bool = False) -> dict:
+def node_parameters(
+    scenario: Scenario,
+    out: Path,
+    gains: Path | None,
+    duration: float | None = None,
+    speed: float = 1.0,
+    controller: str | None = None,
+    allow_uncertified: bool = False,
+) -> dict:
     """The ROS parameters of every node of a run, by fully qualified node name, in the layout of
     a ``--params-file`` (``{node: {ros__parameters: {...}}}``). ``out`` receives statistics files
     and the bag."""
     duration = duration or scenario.duration
     allow_uncertified = allow_uncertified or scenario.leader.allow_uncertified
     limits = {"v_max": scenario.v_max or 0.0, "omega_max": scenario.omega_max or 0.0}
-    common = {"use_sim_time": True, "control_rate": scenario.control_rate, "world_frame": scenario.world_frame,
-              "odom_timeout": scenario.safety["odom_timeout"], **limits}
+    common = {
+        "use_sim_time": True,
+        "control_rate": scenario.control_rate,
+        "world_frame": scenario.world_frame,
+        "odom_timeout": scenario.safety["odom_timeout"],
+        **limits,
+    }
     stats = out / "stats"
     params = {
         "/simulator": {
             "robots": scenario.robot_ids,
             "initial_poses": [float(v) for pose in scenario.initial_poses for v in pose],
-            "physics_rate": scenario.physics_rate, "control_rate": scenario.control_rate, "clock_rate": scenario.clock_rate,
-            "duration": float(duration), "speed": float(speed), "lockstep": True,
-            "command_wait": scenario.safety["command_wait"], "cmd_timeout": scenario.safety["cmd_timeout"],
-            "noise_position_std": scenario.noise["position_std"], "noise_heading_std": scenario.noise["heading_std"],
-            "noise_seed": int(scenario.noise["seed"]), "world_frame": scenario.world_frame,
-            "stats_file": str(stats / "simulator.json"), "min_odom_subscribers": 2,  # the agent and the recorder
+            "physics_rate": scenario.physics_rate,
+            "control_rate": scenario.control_rate,
+            "clock_rate": scenario.clock_rate,
+            "duration": float(duration),
+            "speed": float(speed),
+            "lockstep": True,
+            "command_wait": scenario.safety["command_wait"],
+            "cmd_timeout": scenario.safety["cmd_timeout"],
+            "noise_position_std": scenario.noise["position_std"],
+            "noise_heading_std": scenario.noise["heading_std"],
+            "noise_seed": int(scenario.noise["seed"]),
+            "world_frame": scenario.world_frame,
+            "stats_file": str(stats / "simulator.json"),
+            "min_odom_subscribers": 2,  # the agent and the recorder
             **limits,
         },
-        "/recorder": {"output": str(out / "bag"), "topics": topics_of(scenario), "stats_file": str(stats / "recorder.json"),
-                      "use_sim_time": False},
+        "/recorder": {
+            "output": str(out / "bag"),
+            "topics": topics_of(scenario),
+            "stats_file": str(stats / "recorder.json"),
+            "use_sim_time": False,
+        },
     }
     reference = dict(scenario.reference)
     if "waypoints" in reference:  # ROS arrays are flat
         reference["waypoints"] = [float(v) for point in reference["waypoints"] for v in point]
     leader = scenario.leader
     params[f"/{leader.id}/controller"] = {
-        **common, "agent_index": 0, "controller": controller or leader.controller,
-        "gains_file": str(gains or ""), "allow_uncertified": bool(allow_uncertified),
-        "reference": reference, "stats_file": str(stats / f"{leader.id}.json"),
+        **common,
+        "agent_index": 0,
+        "controller": controller or leader.controller,
+        "gains_file": str(gains or ""),
+        "allow_uncertified": bool(allow_uncertified),
+        "reference": reference,
+        "stats_file": str(stats / f"{leader.id}.json"),
         **({"kanayama": leader.kanayama} if leader.kanayama else {}),
     }
     for f in scenario.followers:
         params[f"/{f.id}/controller"] = {
-            **common, "agent_index": scenario.follower_index(f.id), "leader_id": leader.id,
-            "leader_weight": f.leader_weight, "neighbours": list(f.neighbours) or [""],
+            **common,
+            "agent_index": scenario.follower_index(f.id),
+            "leader_id": leader.id,
+            "leader_weight": f.leader_weight,
+            "neighbours": list(f.neighbours) or [""],
             "neighbour_weights": [float(w) for w in f.neighbours.values()] or [0.0],
-            "initial_speed": f.initial_speed, "neighbour_timeout": scenario.safety["neighbour_timeout"],
+            "initial_speed": f.initial_speed,
+            "neighbour_timeout": scenario.safety["neighbour_timeout"],
             "stats_file": str(stats / f"{f.id}.json"),
         }
-    from cmas_sim.viz_node import viz_parameters
 
     params["/cmas_viz"] = {**viz_parameters(params), "use_sim_time": False}
     return {name: {"ros__parameters": values} for name, values in params.items()}
@@ -87,7 +121,6 @@ def expected_graph(scenario: Scenario) -> dict[str, tuple[int, int]]:
 
 def as_parameter_overrides(values: dict) -> list:
     """One node's ``ros__parameters`` mapping as rclpy ``Parameter`` overrides (nested keys dotted)."""
-    from rclpy.parameter import Parameter
 
     flat = {}
 

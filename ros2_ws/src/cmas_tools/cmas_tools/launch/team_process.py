@@ -15,6 +15,12 @@ from __future__ import annotations
 import argparse
 import sys
 
+from cmas_common.runner import run_nodes
+from cmas_follower.follower_node import FollowerNode
+from cmas_leader.leader_node import LeaderNode
+from cmas_sim.sim_node import SimulatorNode
+from cmas_tools.bag.recorder_node import RecorderNode
+
 
 def parse_args(argv: list[str]):
     parser = argparse.ArgumentParser(prog="cmas_tools.launch.team_process", description=__doc__.split("\n\n")[0])
@@ -24,18 +30,12 @@ def parse_args(argv: list[str]):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from cmas_common.runner import run_nodes
 
     argv = sys.argv if argv is None else argv
-    own = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    own = argv[1 : argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
     args = parse_args(own)
 
     def make_nodes(context):
-        from cmas_follower.follower_node import FollowerNode
-        from cmas_leader.leader_node import LeaderNode
-
-        from cmas_tools.bag.recorder_node import RecorderNode
-        from cmas_sim.sim_node import SimulatorNode
 
         def built(name: str, make):
             try:
@@ -47,9 +47,9 @@ def main(argv: list[str] | None = None) -> int:
         yield built("/simulator", lambda: SimulatorNode(context=context))
         yield built(f"/{args.leader}/controller", lambda: LeaderNode(context=context, namespace=f"/{args.leader}"))
         for follower in args.followers:
-            yield built(f"/{follower}/controller", lambda: FollowerNode(context=context, namespace=f"/{follower}"))
+            yield built(f"/{follower}/controller", lambda f=follower: FollowerNode(context=context, namespace=f"/{f}"))
 
-    return run_nodes(make_nodes, [argv[0], *argv[len(own) + 1:]], "cmas_tools.launch.team_process")
+    return run_nodes(make_nodes, [argv[0], *argv[len(own) + 1 :]], "cmas_tools.launch.team_process")
 
 
 if __name__ == "__main__":
