@@ -22,12 +22,13 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterable
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, cast, runtime_checkable
 
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 #: How long a node's teardown (executor shutdown, node destruction) may take once its data is
@@ -123,18 +124,20 @@ def run_nodes(
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     nodes: list[ManagedNode] = []
-    executor: EventsExecutor | SingleThreadedExecutor | None = None
+    executor: Any = None  # EventsExecutor or SingleThreadedExecutor (EventsExecutor is no rclpy Executor subclass)
     status = 0
     built = False
     try:
         for node in make_nodes(context):  # one by one: if a later one fails, those built still finish
-            if not isinstance(node, ManagedNode):
-                raise TypeError(f"{type(node).__name__} is not a ManagedNode (subclass cmas_common.runner.Managed)")
+            if not isinstance(node, Node) or not isinstance(node, ManagedNode):
+                raise TypeError(
+                    f"{type(node).__name__} is not an rclpy Node offering ManagedNode (subclass Managed, Node)"
+                )
             nodes.append(node)
         built = True
         executor = EventsExecutor(context=context) if use_events_executor else SingleThreadedExecutor(context=context)
         for node in nodes:
-            executor.add_node(node)
+            executor.add_node(cast(Node, node))
         while not stop.is_set() and not any(n.done for n in nodes) and context.ok():
             executor.spin_once(timeout_sec=0.05)
         if not stop.is_set():  # a node is done (the simulator): the others still answer what it sent last
@@ -154,7 +157,7 @@ def run_nodes(
         recorders = [n for n in nodes if is_recorder(n)]
         if executor is not None:  # they stop acting first: no message after their counts, none during the drain
             for node in senders:
-                executor.remove_node(node)
+                executor.remove_node(cast(Node, node))
         for node in senders:
             failed = finish(node)  # always called, whatever the status so far
             status = status or failed
@@ -179,7 +182,7 @@ def run_nodes(
         try:
             if executor is not None:
                 for node in recorders:  # the others left it before finishing
-                    executor.remove_node(node)
+                    executor.remove_node(cast(Node, node))
                 executor.shutdown()
             for node in nodes:
                 node.destroy_node()

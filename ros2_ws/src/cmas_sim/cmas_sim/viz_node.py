@@ -20,6 +20,7 @@ parameters (``run/params.yaml``).
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 
@@ -28,6 +29,7 @@ from nav_msgs.msg import Path
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from visualization_msgs.msg import Marker, MarkerArray
 
 from cmas_common.qos import DATA_QOS
@@ -99,9 +101,9 @@ class VizNode(Managed, Node):
             raise ValueError(f"publish_rate: expected a positive rate in Hz, got {rate}")
 
         self.qos = DATA_QOS
-        self.latest: dict[str, object] = {}  # robot -> last AgentState
-        self.paths: dict[str, object] = {}  # robot -> nav_msgs/Path
-        self.path_pubs: dict[str, object] = {}
+        self.latest: dict[str, AgentState] = {}  # robot -> last AgentState
+        self.paths: dict[str, Path] = {}  # robot -> nav_msgs/Path
+        self.path_pubs: dict[str, Publisher] = {}
         self.reference: list[tuple[float, float]] = []
         self.reference_now = None
         self.marker_pub = self.create_publisher(MarkerArray, "/cmas/markers", DATA_QOS)
@@ -120,7 +122,6 @@ class VizNode(Managed, Node):
 
     # -- subscriptions --------------------------------------------------------------------------
     def _track(self, robot: str) -> None:
-
         if robot in self._tracked:
             return
         self._tracked.add(robot)
@@ -130,10 +131,9 @@ class VizNode(Managed, Node):
         path.header.frame_id = self.frame
         self.paths[robot] = path
         self.path_pubs[robot] = self.create_publisher(Path, f"/{robot}/path", self.qos)
-        self.create_subscription(AgentState, f"/{robot}/state", lambda m, r=robot: self.on_state(r, m), self.qos)
+        self.create_subscription(AgentState, f"/{robot}/state", functools.partial(self.on_state, robot), self.qos)
 
     def _track_reference(self, leader: str) -> None:
-
         self.create_subscription(TrackingError, f"/{leader}/tracking_error", self.on_tracking_error, self.qos)
 
     def _discover(self) -> None:
@@ -143,7 +143,6 @@ class VizNode(Managed, Node):
                 self._track(parts[1])
 
     def on_state(self, robot: str, msg) -> None:
-
         if not (math.isfinite(msg.x) and math.isfinite(msg.y) and math.isfinite(msg.heading)):
             return
         if self.latest and msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec < _ns(self.latest.get(robot)):
@@ -179,7 +178,6 @@ class VizNode(Managed, Node):
 
     # -- drawing --------------------------------------------------------------------------------
     def publish(self) -> None:
-
         for robot, pub in self.path_pubs.items():
             if self.paths[robot].poses:
                 pub.publish(self.paths[robot])
@@ -189,7 +187,6 @@ class VizNode(Managed, Node):
             self.marker_pub.publish(markers)
 
     def markers(self) -> list:
-
         out = []
         stamp = max(
             (m.header.stamp for m in self.latest.values()), key=lambda s: s.sec * 10**9 + s.nanosec, default=None
@@ -251,7 +248,6 @@ def _ns(msg) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-
     return run_node(VizNode, argv)
 
 

@@ -271,7 +271,6 @@ def reference_parameters(p: dict) -> dict:
 
 
 def leader_controller(p: dict, gains: Path | None):
-
     kind = p.get("controller", "convex")
     kanayama = dict(p.get("kanayama") or {k[len("kanayama.") :]: v for k, v in p.items() if k.startswith("kanayama.")})
     try:
@@ -284,7 +283,6 @@ def leader_controller(p: dict, gains: Path | None):
 
 
 def check_leader(bag: Bag, robot: str, p: dict, controller, tolerance: float) -> RobotCheck:
-
     result = RobotCheck(robot)
     trajectory = reference_from_parameters(reference_parameters(p))
     limits = _limits(p)
@@ -388,6 +386,7 @@ def check_follower(bag: Bag, robot: str, p: dict, tolerance: float, neighbour_st
             if same_now and same_status and same_next:
                 best = (chosen, v, omega, status, new_speed)
                 break
+        assert best is not None  # itertools.product of non-empty option lists yields at least once
         chosen, v, omega, status, speed_state = best
         newest_combo = {s: options[s][0] for s in sources}
         if chosen != newest_combo:

@@ -41,7 +41,6 @@ REFERENCE_STYLE = {"color": "black", "linestyle": "--", "linewidth": 1.2}
 
 
 def _figure(rows: int = 1, cols: int = 1, size=(7.0, 5.0), **kwargs):
-
     fig = Figure(figsize=size, dpi=DPI, layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False, **kwargs)
     return fig, axes

@@ -187,7 +187,6 @@ class LeaderErrors:
 
 
 def leader_errors(team: TeamSeries) -> LeaderErrors:
-
     tr = team.tracking
     pose = _at(team.agents[team.leader].t, team.agents[team.leader].pose, tr.t, team.leader)
     return LeaderErrors(

@@ -119,6 +119,7 @@ def open_bag(path: Path | str, *, allow_truncated: bool = False) -> Bag:
         return bag
     bag.metadata = _read_metadata_yaml(folder)
     if not allow_truncated:
+        assert bag.truncation is not None  # an incomplete scan always says where it stopped
         raise BagError(
             f"{mcap_path} is truncated (the recorder did not finish it): {bag.truncation.describe()}; "
             f"open it with allow_truncated=True to use what was read"

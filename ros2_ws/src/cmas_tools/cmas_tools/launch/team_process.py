@@ -36,7 +36,6 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(own)
 
     def make_nodes(context):
-
         def built(name: str, make):
             try:
                 return make()
