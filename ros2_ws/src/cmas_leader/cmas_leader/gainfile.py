@@ -28,30 +28,29 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
 
 from cmas_common.atomic import write_text_atomic
-from cmas_leader.qlpv import SchedulingSpace, SchedulingSpaceError
-from cmas_leader.synthesis import (
+from cmas_leader.qlpv import SchedulingSpace, SchedulingSpaceError, vertex_matrices
+from cmas_leader.synthesis.config import (
     FORMULATIONS,
-    FieldError,
-    read_source,
     VERTEX_MODEL,
     BoundedParameters,
-    Certified,
-    TheoremOneParameters,
-    VerificationReport,
-    bounded_subspace,
+    FieldError,
     FieldReader,
-    multiplier_closed_loops,
-    negative_check,
-    parameters_from_mapping,
     SynthesisConfig,
-    theorem1_with_fixed_gains,
-    verify_certificate,
+    TheoremOneParameters,
+    bounded_subspace,
+    parameters_from_mapping,
+    read_source,
 )
+from cmas_leader.synthesis.diagnose import multiplier_closed_loops
+from cmas_leader.synthesis.verify import VerificationReport, negative_check, verify_certificate
+
+if TYPE_CHECKING:
+    from cmas_leader.synthesis.solve import Certified
 
 FORMAT = "cmas-gains/1"
 KEYS = ("format", "formulation", "certified", "scheduling_variables", "bounds", "vertex_order",
@@ -173,34 +172,6 @@ def gainfile_data(outcome: Certified, source: str) -> dict:
         "source": source,
         "notes": list(outcome.verification.notes),
     }
-
-
-def uncertified_gainfile_data(formulation: str, space: SchedulingSpace,
-                              parameters: TheoremOneParameters | BoundedParameters,
-                              F: np.ndarray, source: str, notes: list[str]) -> dict:
-    """The gain-file content of gains that come without a certificate (e.g. published ones).
-
-    The stored verification is the uncertified report of ``verify``: what numpy finds.
-    """
-    data = {
-        "format": FORMAT,
-        "formulation": formulation,
-        "certified": False,
-        "scheduling_variables": list(space.names),
-        "bounds": space.bounds.tolist(),
-        "vertex_order": vertex_order_text(space),
-        "vertex_model": VERTEX_MODEL[formulation],
-        "parameters": parameters.to_dict(),
-        "F": np.asarray(F, dtype=float).tolist(),
-        "certificate": None,
-        "solver": None,
-        "verification": None,
-        "source": source,
-        "notes": list(notes),
-    }
-    report = verify(dict(data, sha256=content_hash(data)))
-    data["verification"] = report.to_dict()
-    return data
 
 
 # --------------------------------------------------------------------------------------------
@@ -346,8 +317,10 @@ def load_gains(path: str | Path, expected_bounds: np.ndarray | None = None) -> G
 # --------------------------------------------------------------------------------------------
 
 def _uncertified_report(gf: GainFile) -> VerificationReport:
-    """Facts about gains that come without a certificate (e.g. the paper's Appendix)."""
-    from cmas_leader.qlpv import vertex_matrices
+    """Facts about gains that come without a certificate (e.g. the paper's Appendix). For Theorem 1
+    gains this solves the LMIs with F fixed: it imports CVXPY (about 0.6 s), here and not at module
+    top, so that loading a gain file, or verifying a certified one, never does."""
+    from cmas_leader.synthesis.solve import theorem1_with_fixed_gains  # noqa: PLC0415 (CVXPY, see above)
 
     A, B = vertex_matrices(gf.space, VERTEX_MODEL[gf.formulation])
     rates = np.linalg.eigvals(A - B @ gf.F).real.max(axis=1)
@@ -381,7 +354,8 @@ def _uncertified_report(gf: GainFile) -> VerificationReport:
 def verify(path_or_data: "str | Path | Mapping | GainFile") -> VerificationReport:
     """Re-run the numpy checks of a gain file from its stored certificate.
 
-    A file without a certificate gets an uncertified report saying why it proves nothing.
+    A file without a certificate gets an uncertified report saying why it proves nothing; for
+    Theorem 1 gains that report runs one solve (CVXPY). The leader node never asks for it.
     """
     if isinstance(path_or_data, GainFile):
         gf = path_or_data
