@@ -1,25 +1,24 @@
-from glob import glob
-
 from setuptools import find_packages, setup
 
-package_name = 'cmas_common'
+package_name = "cmas_common"
 
 setup(
     name=package_name,
-    version='0.1.0',
-    packages=find_packages(exclude=['test']),
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
     data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
     ],
-    install_requires=['setuptools'],
+    install_requires=["setuptools"],
+    # colcon test runs pytest only for a package that names it as a test requirement
+    extras_require={"test": ["pytest"]},
     zip_safe=True,
-    maintainer='cmas developers',
-    maintainer_email='cmas@example.org',
-    description='The plumbing every cmas node shares: QoS, message conversions, the node runner, the agent-node base, actuator limits, atomic writes, field validation and data lookup.',
-    license='Apache-2.0',
+    maintainer="cmas developers",
+    maintainer_email="cmas@example.org",
+    description="The plumbing every cmas node shares: QoS, message conversions, the node runner, the agent-node base, actuator limits, atomic writes, field validation and data lookup.",
+    license="Apache-2.0",
     entry_points={
-        'console_scripts': [
-        ],
+        "console_scripts": [],
     },
 )
