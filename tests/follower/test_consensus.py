@@ -62,13 +62,14 @@ def test_reachability_follows_edge_direction():
 @pytest.mark.parametrize('config, message', [
     ({'a': {'leader_weight': 1.0}, 'b': {'neighbours': {'z': 1.0}}},
      "graph.b.neighbours: unknown agent 'z'"),
-    ({'a': {'leader_weight': -1.0}}, 'graph.a.leader_weight: expected a weight >= 0, got -1.0'),
+    ({'a': {'leader_weight': -1.0}}, 'graph.a.leader_weight: expected a number >= 0, got -1.0'),
     ({'a': {'leader_weight': 1.0}, 'b': {'neighbours': {'a': -0.5}}},
-     'graph.b.neighbours.a: expected a weight >= 0'),
+     'graph.b.neighbours.a: expected a number >= 0, got -0.5'),
     ({'a': {'leader_weight': 1.0, 'neighbours': {'a': 1.0}}}, 'graph.a.neighbours: self loop'),
-    ({'a': {'leader_wieght': 1.0}}, "graph.a: unknown key(s) ['leader_wieght']"),
-    ({'a': {'leader_weight': float('nan')}}, 'graph.a.leader_weight: expected a weight'),
-    ({'a': {'leader_weight': True}}, 'graph.a.leader_weight: expected a weight'),
+    ({'a': {'leader_wieght': 1.0}}, "graph.a.leader_wieght: unknown key (did you mean 'leader_weight'?); "
+                                    "allowed: leader_weight, neighbours"),
+    ({'a': {'leader_weight': float('nan')}}, 'graph.a.leader_weight: expected a number >= 0, got nan'),
+    ({'a': {'leader_weight': True}}, 'graph.a.leader_weight: expected a number >= 0, got True'),
     ({'a': [1.0]}, 'graph.a: expected a mapping'),
     ({}, 'graph: expected a non-empty mapping'),
     ({True: {'leader_weight': 1.0}}, 'follower ids must be integers or strings'),
@@ -213,9 +214,9 @@ def test_consensus_rate_refuses_missing_or_foreign_neighbours_and_missing_leader
 def test_follower_refuses_bad_setup_and_missing_states():
     with pytest.raises(ValueError, match='at least one neighbour or a leader weight'):
         FollowerConsensus({})
-    with pytest.raises(ValueError, match="neighbour_weights\\['a'\\]: expected a positive"):
+    with pytest.raises(ValueError, match="neighbour_weights.a: expected a positive number, got 0.0"):
         FollowerConsensus({'a': 0.0})
-    with pytest.raises(ValueError, match="integration: expected 'exact' or 'euler'"):
+    with pytest.raises(ValueError, match="integration: expected one of exact, euler, got 'rk4'"):
         FollowerConsensus({'a': 1.0}, integration='rk4')
     pinned = FollowerConsensus({}, leader_weight=1.0)
     with pytest.raises(ValueError, match='got no leader state'):

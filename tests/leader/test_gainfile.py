@@ -120,7 +120,7 @@ def test_forged_bounds_with_a_fresh_hash_fail_verification(tmp_path, repaired):
     (lambda d: d.pop("verification"), "verification", "missing"),
     (lambda d: d["certificate"].update(P=d["certificate"]["P"][:3]), "certificate.P",
      "expected shape (32, 3, 3)"),
-    (lambda d: d["parameters"].update(G=[[1, 2]]), "parameters.G", "3x2 matrix"),
+    (lambda d: d["parameters"].update(G=[[1, 2]]), "parameters.G", "expected shape (3, 2)"),
     (lambda d: d.update(vertex_model="full"), "vertex_model", "uses 'small_error'"),
     (lambda d: d.update(scheduling_variables=list(reversed(d["scheduling_variables"]))),
      "vertex_order", "does not describe"),

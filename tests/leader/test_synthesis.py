@@ -240,13 +240,13 @@ _DELETE = object()
 @pytest.mark.parametrize("path,value,field,words", [
     (("scheduling", "v_r"), [0.2, 0.1], "scheduling.v_r", "lower bound 0.2 must be < upper"),
     (("scheduling", "e_x"), [4.0, 4.0], "scheduling.e_x", "must be <"),
-    (("G",), [[-700, 0], [0, -600]], "G", "expected a 3x2 matrix"),
-    (("G",), [[-700, 0, 1], [0, -600], [0, 0]], "G[0]", "row of 2 numbers"),
+    (("G",), [[-700, 0], [0, -600]], "G", "expected shape (3, 2) (a list of 3 lists of 2 numbers)"),
+    (("G",), [[-700, 0, 1], [0, -600], [0, 0]], "G[0]", "expected shape (2,) (a list of 2 numbers), got a list of 3"),
     (("formulation",), "optimal", "formulation", "expected one of paper, repaired, bounded"),
     (("solver",), "mosek", "solver", "expected one of clarabel, scs"),
     (("sigam",), 10.0, "sigam", "did you mean 'sigma'"),
     (("mu",), _DELETE, "mu", "missing"),
-    (("mu",), "100", "mu", "expected a number"),
+    (("mu",), "100", "mu", "expected a finite number, got '100'"),
     (("scheduling", "v_ref"), [0, 1], "scheduling.v_ref", "unknown scheduling variable"),
 ])
 def test_bad_config_exits_1_naming_the_field(tmp_path, capsys, path, value, field, words):

@@ -28,6 +28,8 @@ from typing import Hashable, Mapping
 
 import numpy as np
 
+from cmas_common.fields import Fields
+
 __all__ = ['AgentState', 'FollowerCommand', 'FollowerConsensus', 'consensus_rate',
            'team_rates']
 
@@ -125,22 +127,14 @@ class FollowerConsensus:
 
     def __init__(self, neighbour_weights: Mapping[AgentId, float], leader_weight: float = 0.0,
                  initial_speed: float = 0.0, integration: str = 'exact'):
-        self.neighbour_weights = dict(neighbour_weights)
-        for j, a_ij in self.neighbour_weights.items():
-            if isinstance(a_ij, bool) or not _finite(a_ij) or a_ij <= 0:
-                raise ValueError(f'neighbour_weights[{j!r}]: expected a positive weight, '
-                                 f'got {a_ij!r}')
-        if isinstance(leader_weight, bool) or not _finite(leader_weight) or leader_weight < 0:
-            raise ValueError(f'leader_weight: expected a weight >= 0, got {leader_weight!r}')
-        if not self.neighbour_weights and leader_weight == 0:
+        weights = Fields('', 'neighbour_weights', neighbour_weights)
+        self.neighbour_weights = {j: weights.number(j, positive=True) for j in weights.data}
+        args = Fields.arguments(leader_weight=leader_weight, initial_speed=initial_speed, integration=integration)
+        self.leader_weight = args.number('leader_weight', nonnegative=True)
+        if not self.neighbour_weights and self.leader_weight == 0:
             raise ValueError('a follower needs at least one neighbour or a leader weight')
-        if isinstance(initial_speed, bool) or not _finite(initial_speed):
-            raise ValueError(f'initial_speed: expected a finite number, got {initial_speed!r}')
-        if integration not in ('exact', 'euler'):
-            raise ValueError(f"integration: expected 'exact' or 'euler', got {integration!r}")
-        self.leader_weight = float(leader_weight)
-        self.integration = integration
-        self._speed = float(initial_speed)
+        self._speed = args.number('initial_speed')
+        self.integration = args.text('integration', choices=('exact', 'euler'))
 
     @classmethod
     def from_graph(cls, graph, agent: AgentId, initial_speed: float = 0.0,
@@ -233,6 +227,8 @@ def follower_decision(consensus: FollowerConsensus, heard: Mapping[AgentId, tupl
 
 
 def _finite(value) -> bool:
+    """Whether a value received at run time (a heading, a speed, a step) is a finite number; the
+    constructor's settings are checked as fields (cmas_common.fields)."""
     return isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value)
 
 

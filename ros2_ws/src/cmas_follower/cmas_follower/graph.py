@@ -15,11 +15,12 @@ refuses a graph without one and names the followers left out.
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from typing import Any, Hashable, Iterable, Mapping, Sequence
 
 import numpy as np
+
+from cmas_common.fields import Fields
 
 __all__ = ['CommunicationGraph', 'GraphError']
 
@@ -164,10 +165,10 @@ class CommunicationGraph:
                 raise GraphError(f'{where}: self loop (a follower cannot hear itself)')
             if W[i, j] != 0:
                 raise GraphError(f'{where}: given twice')
-            W[i, j] = _weight(weight, where)
-        for agent, weight in (leader_weights or {}).items():
-            m[_known(index, agent, f'leader weight of {agent!r}')] = \
-                _weight(weight, f'leader weight of {agent!r}')
+            W[i, j] = Fields('', '', {where: weight}, error=GraphError).number(where, nonnegative=True)
+        weights = Fields('', 'leader_weights', leader_weights or {}, error=GraphError)
+        for agent in weights.data:
+            m[_known(index, agent, f'leader weight of {agent!r}')] = weights.number(agent, nonnegative=True)
         graph = cls(followers, W, m)
         if require_leader_path:
             graph.check_leader_reachable()
@@ -191,33 +192,19 @@ class CommunicationGraph:
                              f'{{leader_weight, neighbours}}, got {config!r}')
         followers = tuple(config)
         edges, leader_weights = [], {}
-        for agent, entry in config.items():
+        top = Fields('', where, config, error=GraphError)
+        for agent in config:
             _check_id(agent, f'{where}')
-            field = f'{where}.{agent}'
-            if entry is None:
-                entry = {}
-            if not isinstance(entry, Mapping):
-                raise GraphError(f'{field}: expected a mapping with leader_weight and/or '
-                                 f'neighbours, got {entry!r}')
-            unknown = sorted(str(k) for k in entry if k not in ('leader_weight', 'neighbours'))
-            if unknown:
-                raise GraphError(f'{field}: unknown key(s) {unknown} (allowed: leader_weight, '
-                                 f'neighbours)')
-            leader_weights[agent] = _weight(entry.get('leader_weight', 0.0),
-                                            f'{field}.leader_weight')
-            neighbours = entry.get('neighbours') or {}
-            if not isinstance(neighbours, Mapping):
-                raise GraphError(f'{field}.neighbours: expected a mapping of follower id to '
-                                 f'weight, got {neighbours!r}')
-            for sender, weight in neighbours.items():
+            entry = top.mapping(agent, {}, allowed=('leader_weight', 'neighbours'))
+            leader_weights[agent] = entry.number('leader_weight', 0.0, nonnegative=True)
+            neighbours = entry.mapping('neighbours', {})
+            for sender in neighbours.data:
                 if sender not in config:
-                    raise GraphError(f'{field}.neighbours: unknown agent {sender!r} (followers: '
-                                     f'{list(followers)}; the leader is heard through '
-                                     f'leader_weight)')
+                    neighbours.fail('', f'unknown agent {sender!r} (followers: {list(followers)}; the leader is '
+                                        f'heard through leader_weight)')
                 if sender == agent:
-                    raise GraphError(f'{field}.neighbours: self loop (a follower cannot hear '
-                                     f'itself)')
-                edges.append((agent, sender, _weight(weight, f'{field}.neighbours.{sender}')))
+                    neighbours.fail('', 'self loop (a follower cannot hear itself)')
+                edges.append((agent, sender, neighbours.number(sender, nonnegative=True)))
         return cls.from_edges(followers, edges, leader_weights, require_leader_path)
 
     @classmethod
@@ -248,10 +235,3 @@ def _known(index: Mapping[AgentId, int], agent: AgentId, where: str) -> int:
     if agent not in index:
         raise GraphError(f'{where}: unknown agent {agent!r} (followers: {list(index)})')
     return index[agent]
-
-
-def _weight(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(value) or value < 0:
-        raise GraphError(f'{where}: expected a weight >= 0, got {value!r}')
-    return float(value)

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping
@@ -33,18 +32,17 @@ from typing import TYPE_CHECKING, Any, Mapping
 import numpy as np
 
 from cmas_common.atomic import write_text_atomic
+from cmas_common.fields import FieldError, Fields, field_error, read_text
 from cmas_leader.qlpv import SchedulingSpace, SchedulingSpaceError, vertex_matrices
 from cmas_leader.synthesis.config import (
     FORMULATIONS,
+    PARAMETER_KEYS,
     VERTEX_MODEL,
     BoundedParameters,
-    FieldError,
-    FieldReader,
     SynthesisConfig,
     TheoremOneParameters,
     bounded_subspace,
-    parameters_from_mapping,
-    read_source,
+    parameters_from_fields,
 )
 from cmas_leader.synthesis.diagnose import multiplier_closed_loops
 from cmas_leader.synthesis.verify import VerificationReport, negative_check, verify_certificate
@@ -178,21 +176,6 @@ def gainfile_data(outcome: Certified, source: str) -> dict:
 # Load and validate
 # --------------------------------------------------------------------------------------------
 
-def _array(fields: FieldReader, value: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
-    """A nested list of numbers of exactly ``shape``."""
-    def walk(v: Any, depth: int, where: str) -> Any:
-        if depth == len(shape):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise fields.fail(where, f"expected a finite number, got {v!r}")
-            return float(v)
-        if not isinstance(v, list) or len(v) != shape[depth]:
-            got = f"a list of {len(v)}" if isinstance(v, list) else repr(v)[:40]
-            raise fields.fail(where, f"expected shape {shape} (a list of {shape[depth]} at "
-                                     f"depth {depth}), got {got}")
-        return [walk(x, depth + 1, f"{where}[{i}]") for i, x in enumerate(v)]
-    return np.array(walk(value, 0, name), dtype=float).reshape(shape)
-
-
 @dataclass(frozen=True)
 class GainFile:
     """A loaded, validated gain file."""
@@ -217,85 +200,59 @@ class GainFile:
                        self.certified, self.path)
 
 
-def _parameters(fields: FieldReader, formulation: str, value: Any):
-    if not isinstance(value, Mapping):
-        raise fields.fail("parameters", f"expected a mapping, got {value!r}")
-    return parameters_from_mapping(fields, formulation, value, where="parameters.")
-
-
 def parse_gainfile(data: Any, source: str = "<memory>") -> GainFile:
     """Validate parsed gain-file JSON (keys, types, shapes, bounds, hash)."""
-    fields = FieldReader(source, GainFileError)
-    if not isinstance(data, dict):
-        raise fields.fail("<top level>", "expected a JSON object")
-    fields.check_keys(data, KEYS)
-    if data["format"] != FORMAT:
-        raise fields.fail("format", f"expected {FORMAT!r}, got {data['format']!r}")
-    if not isinstance(data["sha256"], str):
-        raise fields.fail("sha256", "expected a hex string")
+    fields = Fields(source, "", data, allowed=KEYS, required=KEYS, error=GainFileError)
+    fields.text("format", choices=(FORMAT,))
+    stored = fields.text("sha256")
     expected = content_hash(data)
-    if data["sha256"] != expected:
-        raise fields.fail("sha256", f"hash mismatch: the content was changed after it was "
-                                    f"written (file says {data['sha256'][:16]}..., content "
-                                    f"hashes to {expected[:16]}...)")
-    formulation = data["formulation"]
-    if formulation not in FORMULATIONS:
-        raise fields.fail("formulation", f"expected one of {', '.join(FORMULATIONS)}, "
-                                         f"got {formulation!r}")
-    if not isinstance(data["certified"], bool):
-        raise fields.fail("certified", f"expected true or false, got {data['certified']!r}")
-    names = data["scheduling_variables"]
-    if not isinstance(names, list) or not all(isinstance(n, str) for n in names) or not names:
-        raise fields.fail("scheduling_variables", f"expected a list of names, got {names!r}")
-    bounds = _array(fields, data["bounds"], "bounds", (len(names), 2))
+    if stored != expected:
+        fields.fail("sha256", f"hash mismatch: the content was changed after it was written (file says "
+                              f"{stored[:16]}..., content hashes to {expected[:16]}...)")
+    formulation = fields.text("formulation", choices=FORMULATIONS)
+    certified = fields.boolean("certified")
+    names = fields.strings("scheduling_variables", nonempty=True)
+    bounds = fields.array("bounds", (len(names), 2))
     try:
         space = SchedulingSpace(tuple(names), bounds)
     except SchedulingSpaceError as exc:
-        raise fields.fail("bounds", str(exc)) from None
+        fields.fail("bounds", str(exc))
     if data["vertex_model"] != VERTEX_MODEL[formulation]:
-        raise fields.fail("vertex_model", f"the {formulation} formulation uses "
-                                          f"{VERTEX_MODEL[formulation]!r}, got "
-                                          f"{data['vertex_model']!r}")
+        fields.fail("vertex_model", f"the {formulation} formulation uses {VERTEX_MODEL[formulation]!r}, got "
+                                    f"{data['vertex_model']!r}")
     if data["vertex_order"] != vertex_order_text(space):
-        raise fields.fail("vertex_order", "does not describe this library's vertex order for "
-                                          "these scheduling variables")
-    params = _parameters(fields, formulation, data["parameters"])
-    F = _array(fields, data["F"], "F", (space.n_vertices, 2, 3))
+        fields.fail("vertex_order", "does not describe this library's vertex order for these scheduling variables")
+    keys = PARAMETER_KEYS[formulation]
+    params = parameters_from_fields(fields.mapping("parameters", allowed=keys, required=keys), formulation)
+    F = fields.array("F", (space.n_vertices, 2, 3))
     certificate = None
     if data["certificate"] is not None:
-        if not isinstance(data["certificate"], dict):
-            raise fields.fail("certificate", "expected an object of matrices or null")
         kind = "bounded" if formulation == "bounded" else "theorem1"
         shapes = CERTIFICATE_SHAPES[kind]
-        fields.check_keys(data["certificate"], tuple(shapes), where="certificate.")
+        stored_certificate = fields.mapping("certificate", allowed=shapes, required=shapes)
         sizes = {"l": space.n_vertices}
         if kind == "bounded":
             sizes["m"] = bounded_subspace(space)[0].n_vertices
-        certificate = {
-            k: _array(fields, data["certificate"][k], f"certificate.{k}",
-                      tuple(sizes.get(d, d) for d in shape))
-            for k, shape in shapes.items()}
-    if data["certified"] and certificate is None:
-        raise fields.fail("certified", "true, but the file carries no certificate")
-    for key in ("source",):
-        if not isinstance(data[key], str):
-            raise fields.fail(key, f"expected a string, got {data[key]!r}")
-    if not isinstance(data["notes"], list) or not all(isinstance(n, str) for n in data["notes"]):
-        raise fields.fail("notes", "expected a list of strings")
+        certificate = {k: stored_certificate.array(k, tuple(d if isinstance(d, int) else sizes[d] for d in shape))
+                       for k, shape in shapes.items()}
+    if certified and certificate is None:
+        fields.fail("certified", "true, but the file carries no certificate")
+    fields.text("source")
+    fields.strings("notes")
     for key in ("solver", "verification"):
-        if data[key] is not None and not isinstance(data[key], dict):
-            raise fields.fail(key, f"expected an object or null, got {data[key]!r}")
+        if data[key] is not None:
+            fields.mapping(key)
     return GainFile(source, data, space, params, F, certificate)
 
 
 def load_gainfile(path: str | Path) -> GainFile:
     """Read and validate a gain file; every failure is a GainFileError naming file and field."""
     source = str(path)
-    text = read_source(path, GainFileError)
+    text = read_text(path, GainFileError)
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise GainFileError(source, f"line {exc.lineno}", f"not valid JSON ({exc.msg})") from None
+        raise field_error(GainFileError, source, f"line {exc.lineno}", f"not valid JSON ({exc.msg})") from None
     return parse_gainfile(data, source)
 
 
@@ -306,9 +263,8 @@ def load_gains(path: str | Path, expected_bounds: np.ndarray | None = None) -> G
         expected = np.asarray(expected_bounds, dtype=float)
         if expected.shape != gf.space.bounds.shape or not np.allclose(expected, gf.space.bounds,
                                                                       rtol=0, atol=1e-12):
-            raise GainFileError(str(path), "bounds",
-                                f"{gf.space.bounds.tolist()} do not match the expected "
-                                f"{expected.tolist()}")
+            raise field_error(GainFileError, str(path), "bounds",
+                              f"{gf.space.bounds.tolist()} do not match the expected {expected.tolist()}")
     return gf.gain_set()
 
 

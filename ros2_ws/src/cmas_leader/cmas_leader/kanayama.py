@@ -23,10 +23,9 @@ Kanayama's paper used k_x = 10, k_y = 64, k_theta = 16 for faster vehicles.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from cmas_common.fields import Fields
 from cmas_leader.tracking import ControlOutput, ReferenceSample, tracking_error
 
 __all__ = ['KanayamaController']
@@ -45,11 +44,8 @@ class KanayamaController:
     name = 'kanayama'
 
     def __init__(self, kx: float = 1.0, ky: float = 25.0, ktheta: float = 10.0):
-        for label, gain in (('kx', kx), ('ky', ky), ('ktheta', ktheta)):
-            if isinstance(gain, bool) or not isinstance(gain, (int, float, np.floating)) \
-                    or not math.isfinite(gain) or gain <= 0:
-                raise ValueError(f'{label}: expected a positive number, got {gain!r}')
-        self.kx, self.ky, self.ktheta = float(kx), float(ky), float(ktheta)
+        gains = Fields.arguments(kx=kx, ky=ky, ktheta=ktheta)
+        self.kx, self.ky, self.ktheta = (gains.number(k, positive=True) for k in ('kx', 'ky', 'ktheta'))
 
     def command(self, pose: np.ndarray, ref: ReferenceSample) -> ControlOutput:
         """The command for a robot at ``pose`` = (x, y, phi) tracking ``ref``."""

@@ -27,6 +27,7 @@ from typing import Any, Mapping
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from cmas_common.fields import Fields
 from cmas_leader.tracking import ReferenceSample
 
 __all__ = [
@@ -157,11 +158,12 @@ class Circle(Trajectory):
 
     def __init__(self, center=(0.0, 0.0), radius: float = 2.0, speed: float = 0.2,
                  direction: int = 1, start_phase: float = 0.0):
+        args = Fields.arguments(radius=radius, speed=speed, start_phase=start_phase)
         self.center = _point('center', center)
-        self.radius = _positive('radius', radius)
-        self.speed = _positive('speed', speed)
+        self.radius = args.number('radius', positive=True)
+        self.speed = args.number('speed', positive=True)
         self.direction = _direction('direction', direction)
-        self.start_phase = _number('start_phase', start_phase)
+        self.start_phase = args.number('start_phase')
         self.period = _TWO_PI * self.radius / self.speed
 
     def derivatives(self, ts):
@@ -199,12 +201,13 @@ class Lemniscate(Trajectory):
 
     def __init__(self, center=(0.0, 0.0), width: float = 4.0, height: float = 2.0,
                  period: float = 60.0, direction: int = 1, start_phase: float = 0.0):
+        args = Fields.arguments(width=width, height=height, period=period, start_phase=start_phase)
         self.center = _point('center', center)
-        self.width = _positive('width', width)
-        self.height = _positive('height', height)
-        self.period = _positive('period', period)
+        self.width = args.number('width', positive=True)
+        self.height = args.number('height', positive=True)
+        self.period = args.number('period', positive=True)
         self.direction = _direction('direction', direction)
-        self.start_phase = _number('start_phase', start_phase)
+        self.start_phase = args.number('start_phase')
 
     def derivatives(self, ts):
         rate = self.direction * _TWO_PI / self.period
@@ -247,11 +250,10 @@ class WaypointPath(Trajectory):
     _ARC_POINTS_PER_SEGMENT = 200
 
     def __init__(self, waypoints, speed: float = 0.2, closed: bool = True):
+        args = Fields.arguments(speed=speed, closed=closed)
         points = _waypoints('waypoints', waypoints)
-        self.speed = _positive('speed', speed)
-        if not isinstance(closed, bool):
-            raise ValueError(f'closed: expected true or false, got {closed!r}')
-        self.closed = closed
+        self.speed = args.number('speed', positive=True)
+        self.closed = args.boolean('closed')
         if closed and np.allclose(points[0], points[-1]):
             points = points[:-1]
         if closed and len(points) < 3:
@@ -334,19 +336,9 @@ def reference_from_config(config: Mapping[str, Any], where: str = 'reference') -
     constructor defaults. Unknown keys and bad values raise ``ValueError`` naming the field as
     ``<where>.<key>``.
     """
-    if not isinstance(config, Mapping):
-        raise ValueError(f'{where}: expected a mapping, got {type(config).__name__}')
-    kind = config.get('type')
-    if kind not in _TYPES:
-        raise ValueError(f'{where}.type: expected one of {sorted(_TYPES)}, got {kind!r}')
-    allowed = _KEYS[kind]
-    unknown = sorted(str(k) for k in config if k != 'type' and k not in allowed)
-    if unknown:
-        raise ValueError(f'{where}: unknown key(s) {unknown} for type {kind!r} '
-                         f'(allowed: {list(allowed)})')
-    missing = [k for k in _REQUIRED.get(kind, ()) if k not in config]
-    if missing:
-        raise ValueError(f'{where}.{missing[0]}: required for type {kind!r}')
+    fields = Fields('', where, config)
+    kind = fields.text('type', None, choices=tuple(_TYPES))
+    fields.expect_keys(('type',) + _KEYS[kind], required=_REQUIRED.get(kind, ()))
     try:
         return _TYPES[kind](**{k: v for k, v in config.items() if k != 'type'})
     except ValueError as error:
@@ -354,20 +346,6 @@ def reference_from_config(config: Mapping[str, Any], where: str = 'reference') -
 
 
 # -- validation helpers (messages start with the field name) ---------------------------------
-
-def _number(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(value):
-        raise ValueError(f'{name}: expected a finite number, got {value!r}')
-    return float(value)
-
-
-def _positive(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(value) or value <= 0:
-        raise ValueError(f'{name}: expected a positive number, got {value!r}')
-    return float(value)
-
 
 def _direction(name: str, value: Any) -> int:
     if isinstance(value, bool) or value not in (1, -1):

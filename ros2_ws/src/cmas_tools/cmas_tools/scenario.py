@@ -8,19 +8,18 @@ A scenario is a YAML file (see ``scenarios/paper.yaml``, whose comments document
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import yaml
 
+from cmas_common.fields import FieldError, Fields, field_error, read_text
 from cmas_common.resources import ResourceError, resolve_path, share_path
-
 from cmas_sim.rates import default_clock_rate, whole_ratio
 
 
-class ScenarioError(ValueError):
+class ScenarioError(FieldError):
     """A scenario file that cannot be run; the message names the file and the field."""
 
 
@@ -96,75 +95,12 @@ _SAFETY_DEFAULTS = {"odom_timeout": 0.5, "neighbour_timeout": 0.5, "cmd_timeout"
 _NOISE_DEFAULTS = {"position_std": 0.0, "heading_std": 0.0, "seed": 0}
 
 
-class _Fields:
-    """Typed access to one mapping of the file, with errors naming ``file: path.to.field``."""
-
-    def __init__(self, file: Path, where: str, data: Any, allowed: set[str], required: set[str] = frozenset()):
-        self.file, self.where = file, where
-        if not isinstance(data, Mapping):
-            self.fail("", f"expected a mapping, got {type(data).__name__}")
-        unknown = sorted(set(data) - allowed)
-        if unknown:
-            self.fail(unknown[0], f"unknown key (allowed: {', '.join(sorted(allowed))})")
-        missing = sorted(required - set(data))
-        if missing:
-            self.fail(missing[0], "missing")
-        self.data = data
-
-    def name(self, key: str) -> str:
-        return f"{self.where}.{key}" if self.where and key else (self.where or key)
-
-    def fail(self, key: str, problem: str):
-        raise ScenarioError(f"{self.file}: {self.name(key)}: {problem}")
-
-    def number(self, key: str, default=None, *, positive=False, nonnegative=False, allow_none=False):
-        value = self.data.get(key, default)
-        if value is None and allow_none:
-            return None
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            self.fail(key, f"expected a finite number, got {value!r}")
-        if positive and value <= 0:
-            self.fail(key, f"expected a positive number, got {value!r}")
-        if nonnegative and value < 0:
-            self.fail(key, f"expected a number >= 0, got {value!r}")
-        return float(value)
-
-    def text(self, key: str, default=None, choices=None) -> str:
-        value = self.data.get(key, default)
-        if not isinstance(value, str) or not value:
-            self.fail(key, f"expected a non-empty string, got {value!r}")
-        if choices and value not in choices:
-            self.fail(key, f"expected one of {', '.join(choices)}, got {value!r}")
-        return value
-
-    def pose(self, key: str) -> tuple[float, float, float]:
-        value = self.data.get(key)
-        if (
-            not isinstance(value, (list, tuple))
-            or len(value) != 3
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
-        ):
-            self.fail(key, f"expected [x, y, heading] (m, m, rad), got {value!r}")
-        return (float(value[0]), float(value[1]), float(value[2]))
-
-    def path(self, key: str) -> Path | None:
-        value = self.data.get(key)
-        if value is None:
-            return None
-        if not isinstance(value, str):
-            self.fail(key, f"expected a file path (or package://<package>/<path>), got {value!r}")
-        try:
-            return resolve_path(value, self.file.parent)
-        except ResourceError as exc:
-            self.fail(key, str(exc))
-
-
 #: Names a run's other processes and namespaces take (their logs, statistics files and CPU
 #: figures are filed by name), so no robot may be called so.
 RESERVED_IDS = ("simulator", "recorder", "viz", "team", "cmas")
 
 
-def _robot_id(fields: _Fields, key: str) -> str:
+def _robot_id(fields: Fields, key: str) -> str:
     value = fields.text(key)
     if not value.replace("_", "").isalnum() or not value[0].isalpha():
         fields.fail(key, f"expected a ROS name (letters, digits, underscores; starts with a letter), got {value!r}")
@@ -204,25 +140,24 @@ def load_scenario(path: str | Path) -> Scenario:
         path = scenario_path(str(path))
     except ResourceError as exc:
         raise ScenarioError(f"--scenario: {exc}") from None
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such scenario file") from None
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read: {exc.strerror}") from None
+    text = read_text(path, ScenarioError)
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ScenarioError(f"{path}: not valid YAML: {exc}") from None
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "YAML"
+        raise field_error(ScenarioError, str(path), where, f"not valid YAML ({getattr(exc, 'problem', exc)})") from None
     return scenario_from_dict(data, path)
 
 
 def scenario_from_dict(data: Any, path: Path) -> Scenario:
     """Validate a scenario mapping (``path`` names it in errors and anchors relative paths)."""
     path = Path(path)
-    top = _Fields(path, "", data, _TOP_KEYS, {"duration", "reference", "leader", "followers"})
+    source = str(path)
+    top = Fields(source, "", data, allowed=_TOP_KEYS, required={"duration", "reference", "leader", "followers"},
+                 error=ScenarioError)
 
-    rates = _Fields(path, "rates", data.get("rates", {}), {"physics", "control", "clock"})
+    rates = top.mapping("rates", {}, allowed={"physics", "control", "clock"})
     physics_rate = rates.number("physics", 200.0, positive=True)
     control_rate = rates.number("control", 50.0, positive=True)
     clock_rate = rates.number("clock", default_clock_rate(control_rate), positive=True)
@@ -232,51 +167,45 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         rates.fail("clock", f"expected rates.control ({control_rate:g} Hz) divided by a whole number "
                             f"(/clock goes out with every k-th odometry), got {clock_rate:g}")
 
-    leader_data = data["leader"]
-    lf = _Fields(path, "leader", leader_data, {"id", "pose", "controller", "gains", "synthesis", "allow_uncertified", "kanayama"}, {"pose"})
+    leader_keys = {"id", "pose", "controller", "gains", "synthesis", "allow_uncertified", "kanayama"}
+    lf = top.mapping("leader", allowed=leader_keys, required={"pose"})
     controller = lf.text("controller", "convex", choices=("convex", "kanayama"))
-    gains, synthesis = lf.path("gains"), lf.path("synthesis")
+    gains = lf.path("gains", None, anchor=path.parent, allow_none=True)
+    synthesis = lf.path("synthesis", None, anchor=path.parent, allow_none=True)
     if controller == "convex" and gains is None:
         lf.fail("gains", "the convex controller needs a gain file")
-    allow_uncertified = leader_data.get("allow_uncertified", False)
-    if not isinstance(allow_uncertified, bool):
-        lf.fail("allow_uncertified", f"expected true or false, got {allow_uncertified!r}")
-    kan = _Fields(path, "leader.kanayama", leader_data.get("kanayama", {}), {"kx", "ky", "ktheta"})
-    kanayama = {k: kan.number(k, positive=True) for k in ("kx", "ky", "ktheta") if k in kan.data}
-    leader = LeaderSpec(_robot_id(lf, "id") if "id" in leader_data else "leader", lf.pose("pose"), controller,
+    allow_uncertified = lf.boolean("allow_uncertified", False)
+    kan = lf.mapping("kanayama", {}, allowed={"kx", "ky", "ktheta"})
+    kanayama = {k: kan.number(k, positive=True) for k in ("kx", "ky", "ktheta") if k in kan}
+    leader = LeaderSpec(_robot_id(lf, "id") if "id" in lf else "leader", lf.pose("pose"), controller,
                         gains, synthesis, allow_uncertified, kanayama)
 
-    followers_data = data["followers"]
-    if not isinstance(followers_data, list):
-        top.fail("followers", f"expected a list of followers, got {type(followers_data).__name__}")
     ids = [leader.id]
     followers = []
-    for k, fd in enumerate(followers_data):
-        ff = _Fields(path, f"followers[{k}]", fd, {"id", "pose", "speed", "leader_weight", "neighbours"}, {"id", "pose"})
+    follower_fields = top.mappings("followers", allowed={"id", "pose", "speed", "leader_weight", "neighbours"},
+                                   required={"id", "pose"})
+    for ff in follower_fields:
         fid = _robot_id(ff, "id")
         if fid in ids:
             ff.fail("id", f"duplicate robot id {fid!r}")
         ids.append(fid)
-        neighbours_data = fd.get("neighbours", {}) or {}
-        nf = _Fields(path, f"followers[{k}].neighbours", neighbours_data, set(neighbours_data))
-        neighbours = {str(j): nf.number(j, positive=True) for j in neighbours_data}
+        nf = ff.mapping("neighbours", {})
+        neighbours = {str(j): nf.number(j, positive=True) for j in nf.data}
         followers.append(FollowerSpec(fid, ff.pose("pose"), ff.number("speed", 0.0),
                                       ff.number("leader_weight", 0.0, nonnegative=True), neighbours))
-    for k, f in enumerate(followers):
+    for ff, f in zip(follower_fields, followers):
         for j in f.neighbours:
             if j == leader.id:
-                raise ScenarioError(f"{path}: followers[{k}].neighbours: the leader is heard through leader_weight, not as a neighbour")
+                ff.fail("neighbours", "the leader is heard through leader_weight, not as a neighbour")
             if j not in ids:
-                raise ScenarioError(f"{path}: followers[{k}].neighbours: unknown robot {j!r} (robots: {', '.join(ids)})")
+                ff.fail("neighbours", f"unknown robot {j!r} (robots: {', '.join(ids)})")
             if j == f.id:
-                raise ScenarioError(f"{path}: followers[{k}].neighbours: {f.id} cannot hear itself")
+                ff.fail("neighbours", f"{f.id} cannot hear itself")
 
-    limits = _Fields(path, "limits", data.get("limits", {}) or {}, {"v_max", "omega_max"})
-    noise = _Fields(path, "noise", data.get("noise", {}) or {}, set(_NOISE_DEFAULTS))
-    safety = _Fields(path, "safety", data.get("safety", {}) or {}, set(_SAFETY_DEFAULTS))
-    reference = data["reference"]
-    if not isinstance(reference, Mapping):
-        top.fail("reference", f"expected a mapping, got {type(reference).__name__}")
+    limits = top.mapping("limits", {}, allowed={"v_max", "omega_max"})
+    noise = top.mapping("noise", {}, allowed=set(_NOISE_DEFAULTS))
+    safety = top.mapping("safety", {}, allowed=set(_SAFETY_DEFAULTS))
+    reference = top.mapping("reference").data
 
     scenario = Scenario(
         path=path,

@@ -40,16 +40,13 @@ from cmas_leader.synthesis.config import (
     VERTEX_MODEL,
     BoundedParameters,
     ConfigError,
-    FieldError,
-    FieldReader,
     SynthesisConfig,
     TheoremOneParameters,
     bounded_subspace,
     config_from_mapping,
     load_config,
-    parameters_from_mapping,
+    parameters_from_fields,
     parse_space,
-    read_source,
 )
 from cmas_leader.synthesis.diagnose import (
     Theorem1Diagnosis,
@@ -94,10 +91,10 @@ def __getattr__(name: str) -> Any:
 
 __all__ = [
     "CONSISTENCY_TOL", "FORMULATIONS", "PARAMETER_KEYS", "SOLVERS", "VERTEX_MODEL", "BoundedParameters", "Check",
-    "ConfigError", "FieldError", "FieldReader", "SynthesisConfig", "Theorem1Diagnosis", "TheoremOneParameters",
+    "ConfigError", "SynthesisConfig", "Theorem1Diagnosis", "TheoremOneParameters",
     "Unknowns", "VerificationReport", "affine_maps", "bound_check", "bounded_subspace", "config_from_mapping",
     "definiteness_check", "diagnose_theorem1", "initial_error_corners", "load_config", "multiplier_closed_loops",
-    "negative_check", "parameters_from_mapping", "parse_space", "pdc_blocks", "pdc_pairs", "pdc_unknowns",
-    "read_source", "structural_vertices", "theorem1_blocks", "theorem1_unknowns", "verify_bounded",
+    "negative_check", "parameters_from_fields", "parse_space", "pdc_blocks", "pdc_pairs", "pdc_unknowns",
+    "structural_vertices", "theorem1_blocks", "theorem1_unknowns", "verify_bounded",
     "verify_certificate", "verify_theorem1", *_SOLVE_NAMES,
 ]

@@ -1,0 +1,245 @@
+"""Field validation for every input format (scenario, synthesis config, gain file, trajectory and graph
+settings, constructor arguments), ROS-free.
+
+A :class:`Fields` reads one mapping of a file. Every problem raises the caller's error class (a
+``ValueError`` subclass, built from one message) as ``"<source>: <path.to.field>: <problem>"``, e.g.
+``scenarios/x.yaml: followers[2].pose: expected [x, y, heading] (m, m, rad), got [0, 1]``; with no
+source (values that do not come from a file) the message starts at the field.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any, Literal, NoReturn, overload
+
+import numpy as np
+
+from cmas_common.resources import ResourceError, resolve_path
+
+__all__ = ["MISSING", "FieldError", "Fields", "field_error", "read_text"]
+
+
+class FieldError(ValueError):
+    """Bad input, named by source and field; the default error class of :class:`Fields`."""
+
+
+class _Missing:
+    def __repr__(self) -> str:
+        return "MISSING"
+
+
+#: The default of a getter whose key is required: an absent key is an error ("missing").
+MISSING: Any = _Missing()
+
+_NUMBER_TYPES = (int, float, np.integer, np.floating)
+
+
+def field_error(error: type[ValueError], source: str, name: str, problem: str) -> ValueError:
+    """``error("<source>: <name>: <problem>")``; an empty source is left out, an empty name is
+    ``<top level>``."""
+    parts = ([source] if source else []) + [name or "<top level>", problem]
+    return error(": ".join(parts))
+
+
+def read_text(path: str | Path, error: type[ValueError] = FieldError) -> str:
+    """The text of the file ``path``; a missing or unreadable file is ``error("<path>: file: ...")``."""
+    try:
+        return Path(path).read_text()
+    except FileNotFoundError:
+        raise field_error(error, str(path), "file", "not found") from None
+    except OSError as exc:
+        raise field_error(error, str(path), "file", f"cannot be read ({exc.strerror})") from None
+
+
+def _listing(keys: Iterable[Any]) -> list[str]:
+    """Keys as text, in their given order (a set is sorted)."""
+    names = [str(k) for k in keys]
+    return sorted(names) if isinstance(keys, (set, frozenset)) else names
+
+
+def _is_number(value: Any) -> bool:
+    return not isinstance(value, bool) and isinstance(value, _NUMBER_TYPES) and math.isfinite(value)
+
+
+def _shape_text(shape: tuple[int, ...]) -> str:
+    """``(3, 2)`` -> ``a list of 3 lists of 2 numbers``."""
+    inner = f"{shape[-1]} numbers"
+    for n in reversed(shape[:-1]):
+        inner = f"{n} lists of {inner}"
+    return f"a list of {inner}"
+
+
+class Fields:
+    """Typed, named access to one mapping ``data`` found at ``where`` in ``source``.
+
+    ``allowed`` (if given) and ``required`` are checked at once: an unknown key (with the nearest
+    allowed one as a hint) or a missing one is an error. Getters take the key and a default; without
+    a default (``MISSING``) the key is required. Errors are ``error`` (default :class:`FieldError`).
+    """
+
+    def __init__(self, source: str, where: str, data: Any, *, allowed: Iterable[Any] | None = None,
+                 required: Iterable[Any] = (), error: type[ValueError] = FieldError):
+        self.source, self.where, self.error = str(source), where, error
+        if not isinstance(data, Mapping):
+            self.fail("", f"expected a mapping, got {type(data).__name__}")
+        self.data: Mapping[Any, Any] = data
+        if allowed is not None or required:
+            self.expect_keys(allowed, required)
+
+    @classmethod
+    def arguments(cls, error: type[ValueError] = FieldError, **values: Any) -> Fields:
+        """A function's keyword arguments as fields named by their keywords (no source)."""
+        return cls("", "", values, error=error)
+
+    # -- names and errors ----------------------------------------------------------------------
+
+    def name(self, key: Any) -> str:
+        """The path of ``key`` in the file: ``where.key`` (``where`` itself for the key "")."""
+        key = str(key)
+        return f"{self.where}.{key}" if self.where and key else (self.where or key)
+
+    def fail(self, key: Any, problem: str) -> NoReturn:
+        """Raise the error for the field ``key`` ("" for this mapping itself)."""
+        raise field_error(self.error, self.source, self.name(key), problem)
+
+    def unknown(self, key: Any, allowed: Iterable[Any], kind: str = "key") -> NoReturn:
+        """Raise "unknown <kind>" for ``key``, with the nearest of ``allowed`` as a hint."""
+        names = _listing(allowed)
+        near = difflib.get_close_matches(str(key), names, n=1)
+        hint = f" (did you mean '{near[0]}'?)" if near else ""
+        self.fail(key, f"unknown {kind}{hint}; allowed: {', '.join(names)}")
+
+    def expect_keys(self, allowed: Iterable[Any] | None, required: Iterable[Any] = ()) -> None:
+        """Refuse the first key not in ``allowed`` (None: any key), then the first missing one."""
+        if allowed is not None:
+            allowed = allowed if isinstance(allowed, (set, frozenset)) else list(allowed)
+            for key in self.data:
+                if key not in allowed:
+                    self.unknown(key, allowed)
+        for key in sorted(required, key=str) if isinstance(required, (set, frozenset)) else required:
+            if key not in self.data:
+                self.fail(key, "missing")
+
+    def __contains__(self, key: Any) -> bool:
+        return key in self.data
+
+    def get(self, key: Any, default: Any = MISSING) -> Any:
+        """The raw value of ``key``; ``default`` when absent (absent without a default: "missing")."""
+        if key in self.data:
+            return self.data[key]
+        if default is MISSING:
+            self.fail(key, "missing")
+        return default
+
+    # -- getters --------------------------------------------------------------------------------
+
+    @overload
+    def number(self, key: Any, default: Any = ..., *, positive: bool = ..., nonnegative: bool = ...,
+               allow_none: Literal[False] = ...) -> float: ...
+
+    @overload
+    def number(self, key: Any, default: Any = ..., *, positive: bool = ..., nonnegative: bool = ...,
+               allow_none: Literal[True]) -> float | None: ...
+
+    def number(self, key: Any, default: Any = MISSING, *, positive: bool = False, nonnegative: bool = False,
+               allow_none: bool = False) -> float | None:
+        """A finite number (bools are not numbers), > 0 if ``positive``, >= 0 if ``nonnegative``;
+        None for a null value if ``allow_none``."""
+        value = self.get(key, default)
+        if value is None and allow_none:
+            return None
+        wanted = "a positive number" if positive else "a number >= 0" if nonnegative else "a finite number"
+        if not _is_number(value) or (positive and value <= 0) or (nonnegative and value < 0):
+            self.fail(key, f"expected {wanted}, got {value!r}")
+        return float(value)
+
+    def text(self, key: Any, default: Any = MISSING, *, choices: Sequence[str] | None = None) -> str:
+        """A non-empty string; one of ``choices`` if given."""
+        value = self.get(key, default)
+        if choices is not None:
+            if not isinstance(value, str) or value not in choices:
+                self.fail(key, f"expected one of {', '.join(choices)}, got {value!r}")
+        elif not isinstance(value, str) or not value:
+            self.fail(key, f"expected a non-empty string, got {value!r}")
+        return value
+
+    def strings(self, key: Any, default: Any = MISSING, *, nonempty: bool = False) -> list[str]:
+        """A list of strings (at least one if ``nonempty``)."""
+        value = self.get(key, default)
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value) or (nonempty and not value):
+            self.fail(key, f"expected a {'non-empty ' if nonempty else ''}list of strings, got {value!r}")
+        return list(value)
+
+    def boolean(self, key: Any, default: Any = MISSING) -> bool:
+        """true or false."""
+        value = self.get(key, default)
+        if not isinstance(value, (bool, np.bool_)):
+            self.fail(key, f"expected true or false, got {value!r}")
+        return bool(value)
+
+    def pose(self, key: Any, default: Any = MISSING) -> tuple[float, float, float]:
+        """A planar pose [x, y, heading] (m, m, rad) of finite numbers."""
+        value = self.get(key, default)
+        if not isinstance(value, (list, tuple)) or len(value) != 3 or not all(_is_number(v) for v in value):
+            self.fail(key, f"expected [x, y, heading] (m, m, rad), got {value!r}")
+        return (float(value[0]), float(value[1]), float(value[2]))
+
+    def array(self, key: Any, shape: tuple[int, ...], default: Any = MISSING) -> np.ndarray:
+        """Nested lists of finite numbers of exactly ``shape``, as a float array; a bad entry is
+        named by its index, e.g. ``F[3][1][0]``."""
+
+        def walk(value: Any, depth: int, name: str) -> Any:
+            if depth == len(shape):
+                if not _is_number(value):
+                    raise field_error(self.error, self.source, name, f"expected a finite number, got {value!r}")
+                return float(value)
+            if isinstance(value, np.ndarray):
+                value = value.tolist()
+            if not isinstance(value, (list, tuple)) or len(value) != shape[depth]:
+                got = f"a list of {len(value)}" if isinstance(value, (list, tuple)) else repr(value)[:40]
+                rest = shape[depth:]
+                raise field_error(self.error, self.source, name,
+                                  f"expected shape {rest} ({_shape_text(rest)}), got {got}")
+            return [walk(v, depth + 1, f"{name}[{i}]") for i, v in enumerate(value)]
+
+        return np.array(walk(self.get(key, default), 0, self.name(key)), dtype=float).reshape(shape)
+
+    def named_numbers(self, key: Any, names: Sequence[str], *, positive: bool = False,
+                      nonnegative: bool = False) -> np.ndarray:
+        """A mapping with exactly the keys ``names`` to numbers, as an array in that order."""
+        section = self.mapping(key, allowed=names, required=names)
+        return np.array([section.number(n, positive=positive, nonnegative=nonnegative) for n in names])
+
+    def path(self, key: Any, default: Any = MISSING, *, anchor: Path | None = None,
+             allow_none: bool = False) -> Path | None:
+        """A file path as :func:`cmas_common.resources.resolve_path` reads it (``package://pkg/path``,
+        or relative to ``anchor``), absolute; None for a null value if ``allow_none``."""
+        value = self.get(key, default)
+        if value is None and allow_none:
+            return None
+        if not isinstance(value, str) or not value:
+            self.fail(key, f"expected a file path (or package://<package>/<path>), got {value!r}")
+        try:
+            return resolve_path(value, anchor)
+        except ResourceError as exc:
+            self.fail(key, str(exc))
+
+    def mapping(self, key: Any, default: Any = MISSING, *, allowed: Iterable[Any] | None = None,
+                required: Iterable[Any] = ()) -> Fields:
+        """The mapping at ``key`` as Fields (a null value counts as absent when a default is given)."""
+        value = self.get(key, default)
+        if value is None and default is not MISSING:
+            value = default
+        return Fields(self.source, self.name(key), value, allowed=allowed, required=required, error=self.error)
+
+    def mappings(self, key: Any, default: Any = MISSING, *, allowed: Iterable[Any] | None = None,
+                 required: Iterable[Any] = ()) -> list[Fields]:
+        """The list of mappings at ``key``, each as Fields named ``key[i]``."""
+        value = self.get(key, default)
+        if not isinstance(value, list):
+            self.fail(key, f"expected a list, got {type(value).__name__}")
+        return [Fields(self.source, f"{self.name(key)}[{i}]", item, allowed=allowed, required=required,
+                       error=self.error) for i, item in enumerate(value)]
