@@ -5,8 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from cmas_follower.consensus import (AgentState, FollowerConsensus, consensus_rate,
-                                     team_rates)
+from cmas_follower.consensus import AgentState, FollowerConsensus, consensus_rate, team_rates
 from cmas_follower.graph import CommunicationGraph, GraphError
 from cmas_sim.kinematics import rk4_step
 

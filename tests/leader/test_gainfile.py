@@ -2,12 +2,10 @@
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from cmas_tools.commands import synth as synth_cli
 from cmas_leader.convex_law import ConvexController
 from cmas_leader.gainfile import (
     GainFileError,
@@ -20,6 +18,7 @@ from cmas_leader.gainfile import (
 )
 from cmas_leader.qlpv import PAPER_SPACE
 from cmas_leader.tracking import ReferenceSample, tracking_error
+from cmas_tools.commands import synth as synth_cli
 from conftest import GAINS, SYNTHESIS_CONFIGS
 
 CONFIGS = SYNTHESIS_CONFIGS

@@ -1,13 +1,11 @@
 """Theorem 1 and the bounded design: the LMI formulas, the three formulations, the CLI."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
-from cmas_tools.commands import synth as synth_cli
 from cmas_leader.gainfile import load_gains, verify
 from cmas_leader.qlpv import PAPER_SPACE, input_matrix, state_matrix, vertex_matrices
 from cmas_leader.synthesis import (
@@ -22,6 +20,7 @@ from cmas_leader.synthesis import (
     theorem1_blocks,
     theorem1_unknowns,
 )
+from cmas_tools.commands import synth as synth_cli
 from conftest import SYNTHESIS_CONFIGS
 
 CONFIGS = SYNTHESIS_CONFIGS

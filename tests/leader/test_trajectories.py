@@ -5,8 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from cmas_leader.trajectories import (Circle, Lemniscate, WaypointPath,
-                                      reference_from_config)
+from cmas_leader.trajectories import Circle, Lemniscate, WaypointPath, reference_from_config
 
 SQUARE_ISH = [[0.0, 0.0], [3.0, 0.0], [3.5, 2.0], [0.0, 3.0]]
 

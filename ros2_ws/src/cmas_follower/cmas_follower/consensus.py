@@ -217,8 +217,8 @@ def follower_decision(consensus: FollowerConsensus, heard: Mapping[AgentId, tupl
         age = t - heard[source][0]
         if age > neighbour_timeout:
             return 0.0, 0.0, f'stale neighbour {source} ({age:.2f} s old)'
-    neighbours = {j: tuple(heard[j][1:]) for j in consensus.neighbour_weights}
-    leader = tuple(heard[leader_id][1:]) if consensus.hears_leader else None
+    neighbours = {j: (heard[j][1], heard[j][2]) for j in consensus.neighbour_weights}
+    leader = (heard[leader_id][1], heard[leader_id][2]) if consensus.hears_leader else None
     try:
         cmd = consensus.step(heading, neighbours, leader, dt)
     except ValueError as exc:  # a neighbour sent a non-finite state

@@ -8,6 +8,9 @@ from __future__ import annotations
 
 from typing import Mapping
 
+from cmas_leader.convex_law import ConvexController
+from cmas_leader.gainfile import load_gainfile, verify
+from cmas_leader.kanayama import KanayamaController
 from cmas_leader.tracking import TrackingController
 
 CONTROLLERS = ("convex", "kanayama")
@@ -22,16 +25,11 @@ def make_controller(kind: str, gains_file: str | None = None, allow_uncertified:
     gains) is refused unless ``allow_uncertified``, and then accepted with a warning.
     """
     if kind == "kanayama":
-        from cmas_leader.kanayama import KanayamaController
-
         return KanayamaController(**dict(kanayama or {})), []
     if kind != "convex":
         raise ValueError(f"controller: expected one of {', '.join(CONTROLLERS)}, got {kind!r}")
     if not gains_file:
         raise ValueError("gains_file: the convex controller needs a gain file")
-    from cmas_leader.convex_law import ConvexController
-    from cmas_leader.gainfile import load_gainfile, verify
-
     gain_file = load_gainfile(gains_file)  # raises GainFileError (a ValueError) on a damaged file
     warnings = []
     if not gain_file.certified:

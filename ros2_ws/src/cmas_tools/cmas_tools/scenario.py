@@ -16,6 +16,8 @@ import yaml
 
 from cmas_common.fields import FieldError, Fields, field_error, read_text
 from cmas_common.resources import ResourceError, resolve_path, share_path
+from cmas_follower.graph import CommunicationGraph
+from cmas_leader.trajectories import reference_from_config
 from cmas_sim.rates import default_clock_rate, whole_ratio
 
 
@@ -77,14 +79,10 @@ class Scenario:
 
     def trajectory(self):
         """The leader's reference trajectory."""
-        from cmas_leader.trajectories import reference_from_config
-
         return reference_from_config(self.reference)
 
     def graph(self):
         """The follower communication graph (checked: every follower reachable from the leader)."""
-        from cmas_follower.graph import CommunicationGraph
-
         return CommunicationGraph.from_config(
             {f.id: {"leader_weight": f.leader_weight, "neighbours": dict(f.neighbours)} for f in self.followers}
         )

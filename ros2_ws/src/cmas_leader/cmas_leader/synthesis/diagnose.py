@@ -48,17 +48,14 @@ def _common_values(space: SchedulingSpace, indices: Sequence[int]) -> list[str]:
 
 
 def _ranges(indices: Sequence[int]) -> str:
-    out, idx = [], sorted(indices)
-    start = prev = None
-    for i in idx + [None]:
-        if start is None:
-            start = prev = i
-        elif i is not None and i == prev + 1:
-            prev = i
+    """Sorted indices as runs: ``0-9, 12-13``."""
+    runs: list[list[int]] = []
+    for i in sorted(indices):
+        if runs and i == runs[-1][-1] + 1:
+            runs[-1].append(i)
         else:
-            out.append(f"{start}" if start == prev else f"{start}-{prev}")
-            start = prev = i
-    return ", ".join(out)
+            runs.append([i])
+    return ", ".join(f"{r[0]}" if len(r) == 1 else f"{r[0]}-{r[-1]}" for r in runs)
 
 
 STATE_NAMES = ("e_x", "e_y", "e_s")

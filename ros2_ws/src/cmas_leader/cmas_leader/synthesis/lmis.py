@@ -61,7 +61,7 @@ def _block(rows: list[list[np.ndarray]]) -> np.ndarray:
 
 
 def theorem1_unknowns(n_vertices: int, with_S: bool = True) -> Unknowns:
-    specs = [("N", (3, 3), False), ("O", (3, 3), False), ("K", (2, 3), False),
+    specs: list[tuple[str, tuple[int, ...], bool]] = [("N", (3, 3), False), ("O", (3, 3), False), ("K", (2, 3), False),
              ("I", (2, 2), False), ("X", (3, 3), True)]
     if with_S:
         specs.append(("S", (n_vertices, 2, 3), False))

@@ -19,6 +19,7 @@ from cmas_leader.synthesis.config import (
     SOLVERS,
     BoundedParameters,
     SynthesisConfig,
+    TheoremOneParameters,
     bounded_subspace,
 )
 from cmas_leader.synthesis.diagnose import Theorem1Diagnosis, diagnose_theorem1
@@ -167,6 +168,7 @@ SynthesisOutcome = Certified | Infeasible
 
 def _theorem1_problem(config: SynthesisConfig, F_fixed: np.ndarray | None = None):
     params = config.parameters
+    assert isinstance(params, TheoremOneParameters), config.formulation
     A, B = vertex_matrices(config.space, config.vertex_model)
     unknowns = theorem1_unknowns(config.space.n_vertices, with_S=F_fixed is None)
 
@@ -180,19 +182,19 @@ def _theorem1_problem(config: SynthesisConfig, F_fixed: np.ndarray | None = None
 
 
 def synthesize_theorem1(config: SynthesisConfig, progress: Progress | None = None) -> SynthesisOutcome:
+    params = config.parameters
+    assert isinstance(params, TheoremOneParameters), config.formulation
     unknowns, lmis, senses = _theorem1_problem(config)
     run = solve_lmis(unknowns, lmis, senses, config.solver, progress,
                      label=f"Theorem 1 ({config.formulation}, {config.space.n_vertices} vertices): ")
     if run.z is None or is_infeasible_status(run.status):
-        diagnosis = diagnose_theorem1(config.space, config.vertex_model, config.parameters,
-                                      run.status)
+        diagnosis = diagnose_theorem1(config.space, config.vertex_model, params, run.status)
         return Infeasible(config, f"{run.name} reports {run.status}", run, diagnosis)
     cert = unknowns.unpack(run.z)
     F = np.linalg.solve(cert["I"], cert["S"])
-    report = verify_theorem1(config.space, config.vertex_model, config.parameters, F, cert)
+    report = verify_theorem1(config.space, config.vertex_model, params, F, cert)
     if not report.passed:
-        diagnosis = diagnose_theorem1(config.space, config.vertex_model, config.parameters,
-                                      run.status)
+        diagnosis = diagnose_theorem1(config.space, config.vertex_model, params, run.status)
         return Infeasible(config, f"{run.name} returned '{run.status}' but its answer fails the "
                                   f"numpy re-check", run, diagnosis, report)
     return Certified(config, F, cert, run, report)
@@ -213,10 +215,11 @@ def _bounded_problem(config: SynthesisConfig, params: BoundedParameters):
 def best_decay_rate(config: SynthesisConfig, iterations: int = 8) -> float | None:
     """Largest feasible decay rate (bisection, Clarabel) with the other specs of ``config``."""
     params = config.parameters
+    assert isinstance(params, BoundedParameters), config.formulation
 
     def feasible(rate: float) -> bool:
-        trial = replace(config, parameters=replace(params, decay_rate=rate))
-        unknowns, lmis, senses = _bounded_problem(trial, trial.parameters)
+        trial = replace(params, decay_rate=rate)
+        unknowns, lmis, senses = _bounded_problem(replace(config, parameters=trial), trial)
         run = solve_lmis(unknowns, lmis, senses, "clarabel")
         return run.z is not None and run.status.startswith("optimal")
 
@@ -232,6 +235,7 @@ def best_decay_rate(config: SynthesisConfig, iterations: int = 8) -> float | Non
 
 def synthesize_bounded(config: SynthesisConfig, progress: Progress | None = None) -> SynthesisOutcome:
     params = config.parameters
+    assert isinstance(params, BoundedParameters), config.formulation
     sub, to_sub = bounded_subspace(config.space)
     unknowns, lmis, senses = _bounded_problem(config, params)
     run = solve_lmis(unknowns, lmis, senses, config.solver, progress,

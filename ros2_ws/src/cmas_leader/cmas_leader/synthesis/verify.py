@@ -160,7 +160,7 @@ def verify_theorem1(space: SchedulingSpace, vertex_model: str, params: TheoremOn
         negative_check("frozen vertex closed loops A_i - B_i F_i, max Re eig (implied by "
                        "Psi_i < 0)", np.linalg.eigvals(A - B @ F).real.max(axis=1), labels),
     ]
-    notes = (f"valid only while |d rho_i/dt| <= phi = {params.phi:g} (Theorem 1's assumption; "
+    notes: tuple[str, ...] = (f"valid only while |d rho_i/dt| <= phi = {params.phi:g} (Theorem 1's assumption; "
              "errata 7)",)
     if vertex_model == "small_error":
         notes += ("vertex model B at e_x = e_y = 0: a small-error certificate, no proof for "
@@ -223,7 +223,7 @@ def verify_bounded(space: SchedulingSpace, params: BoundedParameters, F: np.ndar
 def verify_certificate(formulation: str, space: SchedulingSpace,
                        params: TheoremOneParameters | BoundedParameters, F: np.ndarray,
                        certificate: Mapping[str, np.ndarray]) -> VerificationReport:
-    if formulation == "bounded":
+    if isinstance(params, BoundedParameters):
         return verify_bounded(space, params, F, certificate)
     return verify_theorem1(space, VERTEX_MODEL[formulation], params, F, certificate)
 
