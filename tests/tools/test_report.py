@@ -181,7 +181,7 @@ def assert_one_clear_error(result: subprocess.CompletedProcess, prefix: str, *na
     assert result.returncode == 1, result.stdout + result.stderr
     assert "Traceback" not in result.stderr, result.stderr
     lines = [line for line in result.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and lines[0].startswith(f"{prefix}: error:"), result.stderr
+    assert len(lines) == 1 and lines[0].startswith(f"cmas {prefix}: error:"), result.stderr
     for word in named:
         assert word in lines[0], f"{word!r} not in {lines[0]!r}"
     return lines[0]

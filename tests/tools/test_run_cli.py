@@ -65,7 +65,7 @@ def test_bad_scenario_stops_before_spawning(tmp_path, case):
     out = tmp_path / "run"
     result = cmas("run", "--scenario", scenario, "--out", out, *extra)
     assert result.returncode == 1, result.stdout + result.stderr
-    errors = [line for line in result.stderr.splitlines() if line.startswith("run: error:")]
+    errors = [line for line in result.stderr.splitlines() if line.startswith("cmas run: error:")]
     assert len(errors) == 1 and named in errors[0], result.stderr
     assert "Traceback" not in result.stderr
     assert not (out / "logs").exists(), "nothing may be spawned"
@@ -76,7 +76,7 @@ def test_unwritable_output_folder(tmp_path):
     blocker.write_text("")
     result = cmas("run", "--scenario", PAPER, "--out", blocker / "run")
     assert result.returncode == 1
-    assert "run: error: --out: cannot write to" in result.stderr, result.stderr
+    assert "cmas run: error: --out: cannot write to" in result.stderr, result.stderr
 
 
 def test_existing_output_folder_is_refused(tmp_path):
@@ -189,7 +189,7 @@ def test_a_dead_node_stops_the_run_and_is_named(tmp_path, domain_id):
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 1, log.read_text() + stderr
+    assert proc.returncode == 2, log.read_text() + stderr  # the run failed (cmas_tools.usage: 2)
     assert "follower_3 died (killed by signal SIGKILL)" in stderr, stderr
     from cmas_tools.bag.reader import open_bag, topic_counts
 

@@ -1,8 +1,9 @@
 """The ``cmas`` command line: one entry point, one subcommand per job.
 
-Each subcommand lives in its own module with a ``main(argv) -> int``; this dispatcher only
-finds it, so ``cmas --help`` costs no heavy import. A subcommand whose module is not in this
-checkout is not listed (nothing pretends to exist).
+Each subcommand lives in its own module with a ``main(argv) -> int`` that follows
+:mod:`cmas_tools.usage` (exit codes, errors, signals); this dispatcher only finds it, so
+``cmas --help`` costs no heavy import. A subcommand whose module is not in this checkout is not
+listed (nothing pretends to exist).
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import importlib
 import importlib.util
 import sys
 
-from cmas_tools.usage import ArgumentParser, UsageError  # noqa: F401 (the subcommands' parser)
+from cmas_tools import usage as conventions
 
 #: subcommand -> (module with ``main(argv) -> int``, one-line summary)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -30,29 +31,35 @@ def available_subcommands() -> dict[str, tuple[str, str]]:
 
 
 def usage(commands: dict[str, tuple[str, str]]) -> str:
+    """``cmas --help``: the commands, then the conventions of :mod:`cmas_tools.usage`."""
     width = max((len(name) for name in commands), default=0)
     lines = ["usage: cmas <command> [options]   (cmas <command> --help for its options)", "", "commands:"]
     lines += [f"  {name:<{width}}  {summary}" for name, (_, summary) in commands.items()]
+    lines += ["", conventions.__doc__.split("\n\n", 1)[1].rstrip()]
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     commands = available_subcommands()
-    if not argv or argv[0] in ("-h", "--help", "help"):
+    if argv and argv[0] in ("-h", "--help", "help"):
         print(usage(commands))
-        return 0 if argv else 1
+        return conventions.EXIT_OK
+    known = ", ".join(commands) or "none"
+    if not argv:
+        print(f"cmas: error: no command given (commands: {known}; cmas --help for more)", file=sys.stderr)
+        return conventions.EXIT_BAD_INPUT
     name, rest = argv[0], argv[1:]
     if name not in commands:
-        known = ", ".join(commands) or "none"
-        print(f"cmas: unknown command '{name}' (commands: {known})", file=sys.stderr)
-        return 1
-    module = importlib.import_module(commands[name][0])
+        print(f"cmas: error: unknown command '{name}' (commands: {known})", file=sys.stderr)
+        return conventions.EXIT_BAD_INPUT
     try:
-        return int(module.main(rest) or 0)
-    except KeyboardInterrupt:
-        print("cmas: interrupted", file=sys.stderr)
-        return 130
+        with conventions.interrupts_raise():  # from here on: a signal during the import counts too
+            module = importlib.import_module(commands[name][0])
+            return int(module.main(rest) or 0)
+    except KeyboardInterrupt as exc:
+        print(f"cmas {name}: interrupted by {conventions.interrupt_name(exc)}", file=sys.stderr)
+        return conventions.interrupt_exit_code(exc)
 
 
 if __name__ == "__main__":

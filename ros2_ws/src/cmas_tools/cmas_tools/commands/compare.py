@@ -17,24 +17,31 @@ Every figure comes from each run's bag (:mod:`cmas_tools.analysis.run_metrics`).
 ``compare.json`` (the table), ``compare_overlay.png`` (leader paths and position error of every
 controller). ``--report`` also writes each run's report (figures, summary) into its bag folder.
 
-Exit codes: 0 every run finished; 1 bad input (scenario, output folder, unknown controller);
-2 a run failed (the table is still written, with the failure in its row).
+Exit codes (:mod:`cmas_tools.usage`): 0 every run finished; 1 bad input (scenario, output folder,
+unknown controller); 2 a run failed (the table is still written, with the failure in its row);
+130, 143, 129 interrupted by SIGINT, SIGTERM, SIGHUP (the run under way gets the same signal and
+is waited for: it finalizes its bag; no table is written).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
-from cmas_tools.cli import ArgumentParser, UsageError
 from cmas_tools.commands.run import new_output_folder
 from cmas_tools.scenario import DEFAULT_SCENARIO
+from cmas_tools.usage import (EXIT_NEGATIVE, EXIT_OK, ArgumentParser, SignalInterrupt, UsageError, positive_seconds,
+                              run_subcommand)
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_RUN_FAILED = 0, 1, 2
+EXIT_RUN_FAILED = EXIT_NEGATIVE
+STOP_GRACE_S = 120.0  # a stopped ``cmas run``: its nodes stop, its recorder drains (up to 30 s), metrics
 PAPER_RMS = {"rms_x": 0.0145, "rms_y": 0.0261}
 ERROR_FLOOR_M = 1e-6  # the overlay's log axis stops here (errors below it are drawn at it)
 
@@ -54,20 +61,18 @@ def parse_args(argv):
     parser = ArgumentParser(prog="cmas compare", description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default=DEFAULT_SCENARIO,
                         help=f"scenario YAML, or the name of a shipped one (default: {DEFAULT_SCENARIO})")
-    parser.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    parser.add_argument("--duration", type=positive_seconds, help="simulated seconds (default: the scenario's)")
     parser.add_argument("--out", help="output folder (default: runs/compare-<scenario>-<date>)")
     parser.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), metavar="NAME",
                         help=f"which controllers, in order (default: all: {' '.join(CONTROLLERS)})")
-    parser.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", 64)),
-                        help="ROS_DOMAIN_ID of the runs (default: $ROS_DOMAIN_ID or 64)")
+    parser.add_domain_id_argument("of the runs")
     parser.add_argument("--report", action="store_true", help="also write each run's report (figures, summary)")
-    parser.add_argument("--timeout", type=float, default=1800.0, help="wall seconds allowed per run (default 1800)")
+    parser.add_argument("--timeout", type=positive_seconds, default=1800.0,
+                        help="wall seconds allowed per run (default 1800)")
     args = parser.parse_args(argv)
     unknown = [c for c in args.controllers if c not in CONTROLLERS]
     if unknown:
         raise UsageError(f"--controllers: unknown {', '.join(unknown)} (known: {', '.join(CONTROLLERS)})")
-    if args.duration is not None and not args.duration > 0:
-        raise UsageError(f"--duration: expected a positive number of seconds, got {args.duration:g}")
     return args
 
 
@@ -89,13 +94,36 @@ def _display(command: list[str]) -> str:
 
 
 def run_one(name: str, command: list[str], timeout: float) -> tuple[int, str]:
+    """Run one ``cmas run``; return its exit code and its first error line. It runs in a session of
+    its own (a Ctrl-C at the terminal reaches this process only): interrupted, this process passes
+    the signal on, waits until the run has finalized its bag, and goes on unwinding."""
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")}
+    with tempfile.TemporaryFile("w+") as stderr:
+        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stderr, text=True, env=env,
+                                   stdin=subprocess.DEVNULL, start_new_session=True)
+        try:
+            process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            stop_run(process, signal.SIGTERM)
+            return 1, f"did not finish within {timeout:g} s"
+        except KeyboardInterrupt as exc:
+            stop_run(process, exc.signum if isinstance(exc, SignalInterrupt) else signal.SIGINT)
+            raise
+        stderr.seek(0)
+        text = stderr.read()
+    errors = [line for line in text.splitlines() if "error" in line.lower()]
+    return process.returncode, (errors[0] if errors else text.strip().splitlines()[-1] if text.strip() else "")
+
+
+def stop_run(process: subprocess.Popen, signum: int) -> None:
+    """Send ``signum`` to a ``cmas run`` and wait up to STOP_GRACE_S for it to finish; then kill it."""
+    if process.poll() is None:
+        process.send_signal(signum)
     try:
-        done = subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=env, stdin=subprocess.DEVNULL)
+        process.wait(timeout=STOP_GRACE_S)
     except subprocess.TimeoutExpired:
-        return 1, f"did not finish within {timeout:g} s"
-    errors = [line for line in done.stderr.splitlines() if "error" in line.lower()]
-    return done.returncode, (errors[0] if errors else done.stderr.strip().splitlines()[-1] if done.stderr.strip() else "")
+        process.kill()
+        process.wait()
 
 
 # -- the table --------------------------------------------------------------------------------
@@ -201,27 +229,27 @@ def write_overlay(results: dict, out: Path, scenario_name: str) -> Path | None:
     return save_figure(fig, out / "compare_overlay.png")
 
 
-def main(argv: list[str] | None = None) -> int:
+def command(argv: list[str]) -> int:
+    """``cmas compare`` on ``argv``: its exit code; bad input raises :class:`UsageError`."""
     from cmas_tools.scenario import ScenarioError, load_scenario
 
+    args = parse_args(argv)
     try:
-        args = parse_args(argv)
         scenario = load_scenario(args.scenario)
         out = new_output_folder(args.out, f"compare-{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}")
-    except (UsageError, ScenarioError) as exc:
-        print(f"compare: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
 
     duration = args.duration or scenario.duration
     print(f"compare: {scenario.name}, {duration:g} s simulated, controllers {', '.join(args.controllers)}; output {out}")
     results: dict[str, dict] = {}
     for name in args.controllers:
         run_out = out / "runs" / name
-        command = run_command(name, scenario.path, args.duration, run_out, args.domain_id)
+        cmd = run_command(name, scenario.path, args.duration, run_out, args.domain_id)
         started = time.monotonic()
-        code, message = run_one(name, command, args.timeout)
-        entry = {"command": _display(command), "description": CONTROLLERS[name][1], "wall_s": time.monotonic() - started,
-                 "bag": str(run_out / "bag")}
+        code, message = run_one(name, cmd, args.timeout)
+        entry: dict[str, Any] = {"command": _display(cmd), "description": CONTROLLERS[name][1],
+                                 "wall_s": time.monotonic() - started, "bag": str(run_out / "bag")}
         metrics_file = run_out / "bag" / "metrics.json"
         if code == 0 and metrics_file.is_file():
             entry["metrics"] = json.loads(metrics_file.read_text())
@@ -254,6 +282,11 @@ def main(argv: list[str] | None = None) -> int:
     print(text_table(results))
     print(f"compare: table in {out / 'compare.md'} and {out / 'compare.json'}" + (f", overlay {overlay}" if overlay else ""))
     return EXIT_OK if all("metrics" in r for r in results.values()) else EXIT_RUN_FAILED
+
+
+def main(argv: list[str] | None = None) -> int:
+    """:func:`command` with the exit codes, errors and signals of :mod:`cmas_tools.usage`."""
+    return run_subcommand("compare", command, argv)
 
 
 if __name__ == "__main__":

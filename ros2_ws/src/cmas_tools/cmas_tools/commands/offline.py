@@ -2,15 +2,17 @@
 
 The reference the distributed system is measured against: same controller, gains, reference,
 control and physics rates, and actuator limits as ``cmas run`` on the same scenario.
+
+Exit codes (:mod:`cmas_tools.usage`): 0 done; 1 bad input (argument, scenario, gain file).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
 from cmas_tools.scenario import Scenario, ScenarioError, load_scenario
+from cmas_tools.usage import ArgumentParser, UsageError, positive_seconds, run_subcommand
 
 
 def offline_leader_run(scenario: Scenario, duration: float | None = None, controller: str | None = None,
@@ -36,23 +38,21 @@ def offline_summary(run) -> dict:
     return tracking_summary(run.t, run.pose, run.reference, run.command)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="cmas offline", description=__doc__.split("\n\n")[0])
+def command(argv: list[str]) -> int:
+    """``cmas offline`` on ``argv``: its exit code; bad input raises :class:`UsageError`."""
+    parser = ArgumentParser(prog="cmas offline", description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", required=True, help="scenario YAML")
-    parser.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    parser.add_argument("--duration", type=positive_seconds, help="simulated seconds (default: the scenario's)")
     parser.add_argument("--controller", choices=("convex", "kanayama"))
     parser.add_argument("--gains", help="gain file (default: the scenario's)")
     parser.add_argument("--allow-uncertified", action="store_true")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args(argv)
     try:
-        if args.duration is not None and not args.duration > 0:
-            raise ScenarioError(f"--duration: expected a positive number of seconds, got {args.duration:g}")
         scenario = load_scenario(args.scenario)
         run = offline_leader_run(scenario, args.duration, args.controller, args.gains, args.allow_uncertified)
     except (ScenarioError, ValueError) as exc:
-        print(f"offline: error: {exc}", file=sys.stderr)
-        return 1
+        raise UsageError(str(exc)) from None
     summary = offline_summary(run)
     if args.json:
         print(json.dumps(summary, indent=2))
@@ -63,6 +63,11 @@ def main(argv: list[str] | None = None) -> int:
               f"{summary['rms_y_after_transient']:.4f} m); peak |v| {summary['peak_v']:.3f} m/s, "
               f"|omega| {summary['peak_omega']:.3f} rad/s (paper: 0.0145 m, 0.0261 m)")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """:func:`command` with the exit codes, errors and signals of :mod:`cmas_tools.usage`."""
+    return run_subcommand("offline", command, argv)
 
 
 if __name__ == "__main__":

@@ -19,9 +19,10 @@ fed the recorded odometry and time and their commands compared with the recorded
 per robot (max and RMS difference); see :mod:`cmas_tools.analysis.replay_check`. ``--gains OTHER`` checks
 the leader with another gain file (a changed controller shows a difference).
 
-Exit codes: 0 done (check: every command reproduced within the tolerance); 1 bad input (missing
-path, not MCAP, truncated bag, missing topics or run description, bad option), one line on
-stderr; 2 the check found commands that differ by more than the tolerance; 130 interrupted.
+Exit codes (:mod:`cmas_tools.usage`): 0 done (check: every command reproduced within the
+tolerance); 1 bad input (missing path, not MCAP, truncated bag, missing topics or run
+description, bad option), one line on stderr; 2 the check found commands that differ by more
+than the tolerance; 130, 143, 129 interrupted by SIGINT, SIGTERM, SIGHUP.
 """
 
 from __future__ import annotations
@@ -31,10 +32,9 @@ import sys
 import time
 from pathlib import Path
 
-from cmas_tools.cli import ArgumentParser, UsageError
+from cmas_tools.usage import EXIT_NEGATIVE, EXIT_OK, ArgumentParser, UsageError, interrupt_exit_code, run_subcommand
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_DIFFERS, EXIT_INTERRUPTED = 0, 1, 2, 130
-DEFAULT_DOMAIN_ID = 64
+EXIT_DIFFERS = EXIT_NEGATIVE
 INFINITE_NS = 9223372036854775807
 MATCH_SETTLE_S = 0.5  # after --wait-for-subscribers sees every topic matched
 
@@ -45,8 +45,7 @@ def parse_args(argv):
     parser.add_argument("--rate", type=float, default=1.0, help="playback rate factor on the recorded timing (default 1)")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="republish only these topics (default: all)")
     parser.add_argument("--loop", action="store_true", help="start again at the end, until Ctrl-C")
-    parser.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", DEFAULT_DOMAIN_ID)),
-                        help=f"ROS_DOMAIN_ID to publish on (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})")
+    parser.add_domain_id_argument("to publish on")
     parser.add_argument("--delay", type=float, default=0.0, help="wall seconds to wait after creating the publishers")
     parser.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
                         help="wait up to S wall seconds until every replayed topic has a subscriber (then 0.5 s more)")
@@ -62,8 +61,6 @@ def parse_args(argv):
     args = parser.parse_args(argv)
     if not args.rate > 0:
         raise UsageError(f"--rate: expected a positive factor, got {args.rate:g}")
-    if not 0 <= args.domain_id <= 232:
-        raise UsageError(f"--domain-id: expected 0..232, got {args.domain_id}")
     if args.queue_depth < 1:
         raise UsageError(f"--queue-depth: expected at least 1, got {args.queue_depth}")
     if (args.gains or args.tolerance is not None or args.json) and not args.check_controller:
@@ -174,9 +171,9 @@ def replay(bag, topics: list[str], args, log=print) -> int:
             p.wait_for_all_acked(timeout=Duration(seconds=2.0))
         log(f"replay: published {published} messages in {played:.2f} s")
         return EXIT_OK
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM / SIGHUP (cmas_tools.usage.SignalInterrupt)
         log(f"replay: interrupted after {published} messages", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return interrupt_exit_code(exc)
     finally:
         if viz is not None:
             import signal
@@ -238,14 +235,11 @@ def cli_hint(exc: Exception) -> str:
     return str(exc).replace("open it with allow_truncated=True", "pass --allow-truncated")
 
 
-def main(argv: list[str] | None = None) -> int:
+def command(argv: list[str]) -> int:
+    """``cmas replay`` on ``argv``: its exit code; bad input raises :class:`UsageError`."""
     from cmas_tools.bag.reader import BagError, open_bag, require_topics
 
-    try:
-        args = parse_args(argv)
-    except UsageError as exc:
-        print(f"replay: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    args = parse_args(argv)
     try:
         bag = open_bag(args.bag, allow_truncated=args.allow_truncated)
         if bag.truncation is not None:
@@ -256,11 +250,14 @@ def main(argv: list[str] | None = None) -> int:
         require_topics(bag, topics)
         return replay(bag, topics, args)
     except BagError as exc:
-        print(f"replay: error: {cli_hint(exc)}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        raise UsageError(cli_hint(exc)) from None
     except (OSError, ValueError) as exc:
-        print(f"replay: error: {args.bag}: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        raise UsageError(f"{args.bag}: {exc}") from None
+
+
+def main(argv: list[str] | None = None) -> int:
+    """:func:`command` with the exit codes, errors and signals of :mod:`cmas_tools.usage`."""
+    return run_subcommand("replay", command, argv)
 
 
 if __name__ == "__main__":

@@ -6,20 +6,22 @@ Nothing else is needed: the team, the leader, the reference and every command ar
 Writes into DIR (default ``<bag folder>/report``): ``metrics.json``, the PNG figures of
 :mod:`cmas_tools.analysis.report` and ``summary.md``, each atomically.
 
-Exit codes: 0 written; 1 the bag cannot be used (missing, not MCAP, truncated, lacking the
-topics a figure needs: one line says which) or the output cannot be written; 2 bad arguments.
+Exit codes (:mod:`cmas_tools.usage`): 0 written; 1 bad input: a bad argument, a bag that cannot be
+used (missing, not MCAP, truncated, lacking the topics a figure needs: one line says which) or an
+output folder that cannot be written.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
+from cmas_tools.usage import ArgumentParser, UsageError, run_subcommand
+
 
 def parse_args(argv):
-    parser = argparse.ArgumentParser(prog="cmas report", description=__doc__.split("\n\n")[0])
+    parser = ArgumentParser(prog="cmas report", description=__doc__.split("\n\n")[0])
     parser.add_argument("bag", help="bag folder or .mcap file")
     parser.add_argument("--out", help="output folder (default: <bag folder>/report)")
     parser.add_argument("--allow-truncated", action="store_true",
@@ -63,7 +65,8 @@ def make_report(bag_path: Path, out: Path | None = None, allow_truncated: bool =
     return metrics, figures
 
 
-def main(argv: list[str] | None = None) -> int:
+def command(argv: list[str]) -> int:
+    """``cmas report`` on ``argv``: its exit code; bad input raises :class:`UsageError`."""
     args = parse_args(argv)
     from cmas_tools.bag.reader import BagError
 
@@ -72,14 +75,11 @@ def main(argv: list[str] | None = None) -> int:
     except BagError as exc:
         from cmas_tools.commands.replay import cli_hint
 
-        print(f"report: error: {cli_hint(exc)}", file=sys.stderr)
-        return 1
+        raise UsageError(cli_hint(exc)) from None
     except OSError as exc:
-        print(f"report: error: cannot write the report: {exc}", file=sys.stderr)
-        return 1
+        raise UsageError(f"cannot write the report: {exc}") from None
     except ValueError as exc:  # a series too short or malformed for a figure
-        print(f"report: error: {args.bag}: {exc}", file=sys.stderr)
-        return 1
+        raise UsageError(f"{args.bag}: {exc}") from None
     lead = metrics["leader"]
     out = Path(args.out) if args.out else default_out(Path(args.bag))
     settle = (f"never settles below {lead['settle_threshold']:g} m" if lead["settling_time"] is None
@@ -94,6 +94,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"report: warning: truncated bag: {metrics['truncated']}", file=sys.stderr)
     print(f"report: {len(figures)} figures, metrics.json and summary.md in {out}")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """:func:`command` with the exit codes, errors and signals of :mod:`cmas_tools.usage`."""
+    return run_subcommand("report", command, argv)
 
 
 if __name__ == "__main__":

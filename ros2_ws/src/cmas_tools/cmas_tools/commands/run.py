@@ -5,13 +5,16 @@ Everything is checked before anything is spawned (scenario, gain file, output fo
 recorder, simulator, leader and followers start as separate processes on one ROS domain; the
 runner waits until every node has discovered its peers, starts the simulated clock, shows
 progress, and stops everything in order (simulator, agents, recorder last, so the bag holds every
-message). A node that dies stops the run, naming it and quoting its log. Ctrl-C still leaves a
-finalized bag. The bag folder gets ``metrics.json``; a short summary is printed.
+message). A node that dies stops the run, naming it and quoting its log. Ctrl-C (or SIGTERM,
+SIGHUP) still leaves a finalized bag. The bag folder gets ``metrics.json``; a short summary is printed.
+
+Exit codes (:mod:`cmas_tools.usage`): 0 the run completed; 1 bad input (argument, scenario, gain
+file, output folder), nothing spawned; 2 the run failed (a node died, discovery incomplete, no
+metrics from the bag); 130, 143, 129 interrupted by SIGINT, SIGTERM, SIGHUP (bag finalized).
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 import signal
 import subprocess
@@ -25,8 +28,8 @@ import yaml
 from cmas_common.resources import resolve_path
 from cmas_tools.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError, load_scenario
 from cmas_tools.launch.parameters import expected_graph, node_parameters
-
-DEFAULT_DOMAIN_ID = 64
+from cmas_tools.usage import (EXIT_NEGATIVE, EXIT_OK, ArgumentParser, UsageError, interrupt_exit_code, interrupt_name,
+                              positive_seconds, run_subcommand)
 
 
 class RunError(RuntimeError):
@@ -48,46 +51,44 @@ class Child:
 
 
 def parse_args(argv):
-    parser = argparse.ArgumentParser(prog="cmas run", description=__doc__.split("\n\n")[0])
+    parser = ArgumentParser(prog="cmas run", description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default=DEFAULT_SCENARIO,
                         help=f"scenario YAML, or the name of a shipped one (default: {DEFAULT_SCENARIO})")
-    parser.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    parser.add_argument("--duration", type=positive_seconds, help="simulated seconds (default: the scenario's)")
     parser.add_argument("--out", help="bag folder to create (default: runs/<scenario>-<date>)")
     parser.add_argument("--gains", help="gain file for the convex leader (default: the scenario's)")
     parser.add_argument("--controller", choices=("convex", "kanayama"), help="override the scenario's leader controller")
     parser.add_argument("--allow-uncertified", action="store_true", help="accept a gain file marked uncertified (the paper's Appendix gains)")
     parser.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second; 0 = as fast as the nodes answer (default 1)")
-    parser.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", DEFAULT_DOMAIN_ID)),
-                        help=f"ROS_DOMAIN_ID of the run (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})")
+    parser.add_domain_id_argument("of the run")
     parser.add_argument("--one-process", action="store_true",
                         help="run the recorder, the simulator and every agent as nodes of one process (composition): "
                              "the same nodes and topics, less CPU (figures in docs/benchmarks.md)")
     parser.add_argument("--no-viz", action="store_true", help="do not start the viz node (/<robot>/path, /cmas/markers for RViz/Foxglove)")
     parser.add_argument("--progress", choices=("auto", "on", "off"), default="auto", help="progress bar (auto: when stdout is a terminal)")
-    parser.add_argument("--startup-timeout", type=float, default=60.0, help="wall seconds allowed for discovery (default 60)")
-    return parser.parse_args(argv)
+    parser.add_argument("--startup-timeout", type=positive_seconds, default=60.0,
+                        help="wall seconds allowed for discovery (default 60)")
+    args = parser.parse_args(argv)
+    if not args.speed >= 0:
+        raise UsageError(f"--speed: expected >= 0, got {args.speed:g}")
+    return args
 
 
 # -- checks before anything is spawned --------------------------------------------------------
 def prepare(args) -> tuple[Scenario, Path, Path | None]:
     """Validate everything; return (scenario, output folder, gain file or None)."""
     scenario = load_scenario(args.scenario)
-    if args.duration is not None and not args.duration > 0:
-        raise ScenarioError(f"--duration: expected a positive number of seconds, got {args.duration:g}")
-    if not 0 <= args.domain_id <= 101:
-        raise ScenarioError(f"--domain-id: expected 0..101, got {args.domain_id}")
-    if args.speed < 0:
-        raise ScenarioError(f"--speed: expected >= 0, got {args.speed:g}")
     controller = args.controller or scenario.leader.controller
     gains = None
     if controller == "convex":
         gains = resolve_path(args.gains) if args.gains else scenario.leader.gains
-        if args.gains and not gains.exists():
+        if args.gains and not (gains is not None and gains.exists()):
             raise ScenarioError(f"--gains: no such gain file: {gains}")
-        if not gains.exists():
+        if gains is None or not gains.exists():
             if scenario.leader.synthesis is None:
-                raise ScenarioError(f"{scenario.path}: leader.gains: no such gain file: {gains} (and no leader.synthesis "
-                                    "config to make it from)")
+                missing = f"no such gain file: {gains}" if gains is not None else "none given for the convex controller"
+                raise ScenarioError(f"{scenario.path}: leader.gains: {missing} (and no leader.synthesis config to make "
+                                    "it from; or pass --gains)")
             gains = synthesize_cached(scenario.leader.synthesis)
         from cmas_leader.controllers import make_controller
 
@@ -127,7 +128,7 @@ def synthesize_cached(config: Path | None) -> Path:
     cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "cmas" / "gains"
     cached = cache / f"{config.stem}-{digest}.json"
     if not cached.exists():
-        from cmas_tools.commands.synth import main as synth
+        from cmas_tools.commands.synth import command as synth  # its bad input and interrupts are this run's
 
         print(f"run: synthesizing gains from {config} (cached in {cached})", file=sys.stderr)
         cached.parent.mkdir(parents=True, exist_ok=True)
@@ -191,18 +192,23 @@ def stop(children: list[Child], grace: float = 10.0) -> None:
 
 
 # -- the run ----------------------------------------------------------------------------------
-def main(argv: list[str] | None = None) -> int:
+def command(argv: list[str]) -> int:
+    """``cmas run`` on ``argv``: its exit code; bad input raises :class:`UsageError`."""
     args = parse_args(argv)
     try:
         scenario, out, gains = prepare(args)
-    except (ScenarioError, RunError) as exc:
-        print(f"run: error: {exc}", file=sys.stderr)
-        return 1
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
     try:
         return execute(scenario, args, out, gains)
-    except RunError as exc:
-        print(f"run: error: {exc}", file=sys.stderr)
-        return 1
+    except RunError as exc:  # the run failed: the message may quote a log, on several lines
+        print(f"cmas run: error: {exc}", file=sys.stderr)
+        return EXIT_NEGATIVE
+
+
+def main(argv: list[str] | None = None) -> int:
+    """:func:`command` with the exit codes, errors and signals of :mod:`cmas_tools.usage`."""
+    return run_subcommand("run", command, argv)
 
 
 def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
@@ -248,10 +254,13 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     progress = {"t": 0.0}
     show_progress = args.progress == "on" or (args.progress == "auto" and sys.stdout.isatty())
     if show_progress:  # otherwise the runner stays off /clock: wake-ups it does not need
-        node.create_subscription(Clock, "/clock", lambda m: progress.__setitem__("t", m.clock.sec + 1e-9 * m.clock.nanosec),
-                                 qos_profile_sensor_data)
+        def on_clock(m) -> None:
+            progress["t"] = m.clock.sec + 1e-9 * m.clock.nanosec
+
+        node.create_subscription(Clock, "/clock", on_clock, qos_profile_sensor_data)
     start_client = node.create_client(Trigger, "/simulator/start")
     outcome = "interrupted"
+    interrupted: KeyboardInterrupt | None = None  # Ctrl-C, or SIGTERM / SIGHUP (cmas_tools.usage.SignalInterrupt)
     wall_start = time.monotonic()
     mission = {}  # CPU seconds of every node and wall time, at the start and at the end of the mission
     try:
@@ -263,8 +272,10 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         mission["start"] = (time.monotonic(), meter.read(), meter.by_child())
         outcome = supervise(executor, children, simulator, duration, progress, show_progress, meter)
         mission["end"] = (time.monotonic(), meter.read(), meter.by_child())
-    except KeyboardInterrupt:
-        print("\nrun: interrupted: stopping the nodes and finalizing the bag", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        interrupted = exc
+        print(f"\nrun: interrupted by {interrupt_name(exc)}: stopping the nodes and finalizing the bag",
+              file=sys.stderr)
     finally:
         executor.shutdown()
         node.destroy_node()
@@ -297,22 +308,22 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
                   f"it ended itself", file=sys.stderr)
     failed = [c for c in children if c.process.returncode not in (0, -signal.SIGINT) and not teardown_timed_out(c)]
     if outcome.startswith("died"):
-        print(f"run: error: {outcome}", file=sys.stderr)
-        return 1
+        print(f"cmas run: error: {outcome}", file=sys.stderr)
+        return EXIT_NEGATIVE
     if failed:
         for c in failed:
-            print(f"run: error: {death_notice(c, 'while stopping')}", file=sys.stderr)
-        return 1
+            print(f"cmas run: error: {death_notice(c, 'while stopping')}", file=sys.stderr)
+        return EXIT_NEGATIVE
     from cmas_tools.bag.reader import BagError
     from cmas_tools.analysis.run_metrics import write_run_metrics
 
     try:
         metrics = write_run_metrics(bag, out / "stats", scenario, runtime)
     except BagError as exc:
-        print(f"run: error: no metrics for this run: {exc}", file=sys.stderr)
-        return 1 if outcome == "complete" else 130
+        print(f"cmas run: error: no metrics for this run: {exc}", file=sys.stderr)
+        return EXIT_NEGATIVE if interrupted is None else interrupt_exit_code(interrupted)
     print_summary(metrics, bag)
-    return 0 if outcome == "complete" else 130
+    return EXIT_OK if interrupted is None else interrupt_exit_code(interrupted)
 
 
 def keep_run_description(bag: Path, scenario: Scenario, params_file: Path, gains: Path | None) -> None:

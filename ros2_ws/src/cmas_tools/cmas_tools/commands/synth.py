@@ -3,10 +3,10 @@
     cmas synth --config FILE --out GAINS [--solver clarabel|scs]
     cmas synth --verify GAINS
 
-``main(argv)`` takes the arguments after ``synth``. Exit codes: 0 done (certificate written /
-verified); 1 bad input (missing or malformed file, a bad field, a tampered gain file); 2 no
-certificate (infeasible: nothing is written and a diagnosis is printed; or a gain file that does
-not verify or carries no certificate).
+``main(argv)`` takes the arguments after ``synth``. Exit codes (:mod:`cmas_tools.usage`): 0 done
+(certificate written / verified); 1 bad input (missing or malformed file, a bad field, a tampered
+gain file); 2 no certificate (infeasible: nothing is written and a diagnosis is printed; or a gain
+file that does not verify or carries no certificate).
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ import datetime as _dt
 import sys
 from typing import Sequence
 
-from cmas_tools.usage import ArgumentParser, UsageError
+from cmas_tools.usage import EXIT_NEGATIVE, EXIT_OK, ArgumentParser, UsageError, run_subcommand
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_NO_CERTIFICATE = 0, 1, 2
+EXIT_NO_CERTIFICATE = EXIT_NEGATIVE
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -80,31 +80,29 @@ def _verify(path: str) -> int:
     return EXIT_OK if report.passed else EXIT_NO_CERTIFICATE
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def command(argv: list[str]) -> int:
+    """``cmas synth`` on ``argv``: its exit code; bad input raises :class:`UsageError`."""
     from cmas_leader.gainfile import GainFileError
     from cmas_leader.synthesis import ConfigError
 
-    argv = list(sys.argv[1:] if argv is None else argv)
+    args = _parser().parse_args(argv)
+    if args.config is not None and args.out is None:
+        raise UsageError("--out GAINS is required with --config")
+    if args.verify is not None and (args.out is not None or args.solver is not None):
+        raise UsageError("--verify takes no --out or --solver")
     try:
-        args = _parser().parse_args(argv)
         if args.config is not None:
-            if args.out is None:
-                raise UsageError("--out GAINS is required with --config")
             return _synthesize(args.config, args.out, args.solver)
-        if args.out is not None or args.solver is not None:
-            raise UsageError("--verify takes no --out or --solver")
         return _verify(args.verify)
-    except UsageError as exc:
-        print(f"cmas synth: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except SystemExit as exc:  # --help
-        return int(exc.code or 0)
     except (ConfigError, GainFileError) as exc:
-        print(f"cmas synth: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        raise UsageError(str(exc)) from None
     except OSError as exc:
-        print(f"cmas synth: error: {exc.filename or ''}: {exc.strerror}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        raise UsageError(f"{exc.filename or ''}: {exc.strerror}") from None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """:func:`command` with the exit codes, errors and signals of :mod:`cmas_tools.usage`."""
+    return run_subcommand("synth", command, argv)
 
 
 if __name__ == "__main__":
