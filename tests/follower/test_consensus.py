@@ -16,6 +16,7 @@ PAPER_POSES = np.array([[4.0, 0.0], [0.0, 0.0], [5.0, -1.0], [2.0, -2.0], [-2.0,
 
 # -- graph ----------------------------------------------------------------------------------
 
+
 def test_fig4_matrices_by_hand():
     W = np.zeros((5, 5))
     W[2, 0] = W[3, 0] = W[4, 1] = 1.0
@@ -30,49 +31,62 @@ def test_fig4_matrices_by_hand():
 
 
 def test_config_form_matches_the_scenario_and_the_fig4_helper():
-    config = {'follower_1': {'leader_weight': 1.0}, 'follower_2': {'leader_weight': 1},
-              'follower_3': {'neighbours': {'follower_1': 1.0}},
-              'follower_4': {'neighbours': {'follower_1': 1.0}, 'leader_weight': 0.0},
-              'follower_5': {'neighbours': {'follower_2': 1.0}}}
+    config = {
+        "follower_1": {"leader_weight": 1.0},
+        "follower_2": {"leader_weight": 1},
+        "follower_3": {"neighbours": {"follower_1": 1.0}},
+        "follower_4": {"neighbours": {"follower_1": 1.0}, "leader_weight": 0.0},
+        "follower_5": {"neighbours": {"follower_2": 1.0}},
+    }
     graph = CommunicationGraph.from_config(config)
     assert graph.followers == FIG4.followers
     np.testing.assert_array_equal(graph.L_plus_M, FIG4.L_plus_M)
 
 
 def test_follower_without_a_path_from_the_leader_is_refused_by_name():
-    config = {1: {'leader_weight': 1.0}, 2: {'neighbours': {1: 1.0}},
-              3: {'neighbours': {4: 1.0}}, 4: {'neighbours': {3: 1.0}}}  # 3 <-> 4, cut off
-    with pytest.raises(GraphError, match=r'no path from the leader to follower\(s\) \[3, 4\]'):
+    config = {
+        1: {"leader_weight": 1.0},
+        2: {"neighbours": {1: 1.0}},
+        3: {"neighbours": {4: 1.0}},
+        4: {"neighbours": {3: 1.0}},
+    }  # 3 <-> 4, cut off
+    with pytest.raises(GraphError, match=r"no path from the leader to follower\(s\) \[3, 4\]"):
         CommunicationGraph.from_config(config)
     graph = CommunicationGraph.from_config(config, require_leader_path=False)
     assert graph.unreachable_followers() == [3, 4]
     assert abs(np.linalg.det(graph.L_plus_M)) < 1e-12  # singular, as the check says
-    with pytest.raises(GraphError, match=r'\[5\]'):
+    with pytest.raises(GraphError, match=r"\[5\]"):
         CommunicationGraph.from_edges([1, 5], [], {1: 1.0})
 
 
 def test_reachability_follows_edge_direction():
     # 2 hears 1 and 1 hears the leader: fine. Reversed (1 hears 2), 2 is cut off.
     assert CommunicationGraph.from_edges([1, 2], [(2, 1, 1.0)], {1: 1.0}).followers == (1, 2)
-    with pytest.raises(GraphError, match=r'\[2\]'):
+    with pytest.raises(GraphError, match=r"\[2\]"):
         CommunicationGraph.from_edges([1, 2], [(1, 2, 1.0)], {1: 1.0})
 
 
-@pytest.mark.parametrize('config, message', [
-    ({'a': {'leader_weight': 1.0}, 'b': {'neighbours': {'z': 1.0}}},
-     "graph.b.neighbours: unknown agent 'z'"),
-    ({'a': {'leader_weight': -1.0}}, 'graph.a.leader_weight: expected a number >= 0, got -1.0'),
-    ({'a': {'leader_weight': 1.0}, 'b': {'neighbours': {'a': -0.5}}},
-     'graph.b.neighbours.a: expected a number >= 0, got -0.5'),
-    ({'a': {'leader_weight': 1.0, 'neighbours': {'a': 1.0}}}, 'graph.a.neighbours: self loop'),
-    ({'a': {'leader_wieght': 1.0}}, "graph.a.leader_wieght: unknown key (did you mean 'leader_weight'?); "
-                                    "allowed: leader_weight, neighbours"),
-    ({'a': {'leader_weight': float('nan')}}, 'graph.a.leader_weight: expected a number >= 0, got nan'),
-    ({'a': {'leader_weight': True}}, 'graph.a.leader_weight: expected a number >= 0, got True'),
-    ({'a': [1.0]}, 'graph.a: expected a mapping'),
-    ({}, 'graph: expected a non-empty mapping'),
-    ({True: {'leader_weight': 1.0}}, 'follower ids must be integers or strings'),
-])
+@pytest.mark.parametrize(
+    "config, message",
+    [
+        ({"a": {"leader_weight": 1.0}, "b": {"neighbours": {"z": 1.0}}}, "graph.b.neighbours: unknown agent 'z'"),
+        ({"a": {"leader_weight": -1.0}}, "graph.a.leader_weight: expected a number >= 0, got -1.0"),
+        (
+            {"a": {"leader_weight": 1.0}, "b": {"neighbours": {"a": -0.5}}},
+            "graph.b.neighbours.a: expected a number >= 0, got -0.5",
+        ),
+        ({"a": {"leader_weight": 1.0, "neighbours": {"a": 1.0}}}, "graph.a.neighbours: self loop"),
+        (
+            {"a": {"leader_wieght": 1.0}},
+            "graph.a.leader_wieght: unknown key (did you mean 'leader_weight'?); allowed: leader_weight, neighbours",
+        ),
+        ({"a": {"leader_weight": float("nan")}}, "graph.a.leader_weight: expected a number >= 0, got nan"),
+        ({"a": {"leader_weight": True}}, "graph.a.leader_weight: expected a number >= 0, got True"),
+        ({"a": [1.0]}, "graph.a: expected a mapping"),
+        ({}, "graph: expected a non-empty mapping"),
+        ({True: {"leader_weight": 1.0}}, "follower ids must be integers or strings"),
+    ],
+)
 def test_bad_config_is_refused_naming_the_field(config, message):
     with pytest.raises(GraphError) as caught:
         CommunicationGraph.from_config(config)
@@ -82,17 +96,18 @@ def test_bad_config_is_refused_naming_the_field(config, message):
 def test_bad_edges_are_refused():
     with pytest.raises(GraphError, match="unknown agent 9"):
         CommunicationGraph.from_edges([1, 2], [(2, 9, 1.0)], {1: 1.0})
-    with pytest.raises(GraphError, match='self loop'):
+    with pytest.raises(GraphError, match="self loop"):
         CommunicationGraph.from_edges([1, 2], [(2, 2, 1.0)], {1: 1.0})
-    with pytest.raises(GraphError, match='given twice'):
+    with pytest.raises(GraphError, match="given twice"):
         CommunicationGraph.from_edges([1, 2], [(2, 1, 1.0), (2, 1, 2.0)], {1: 1.0})
-    with pytest.raises(GraphError, match='duplicate id'):
+    with pytest.raises(GraphError, match="duplicate id"):
         CommunicationGraph([1, 1], np.zeros((2, 2)), [1, 1])
-    with pytest.raises(GraphError, match='unknown follower 7'):
+    with pytest.raises(GraphError, match="unknown follower 7"):
         FIG4.index(7)
 
 
 # -- local protocol against the global form ----------------------------------------------------
+
 
 def random_reachable_graph(rng, n):
     """Each follower k > 0 hears a random earlier one; extra random edges; follower 0 hears the
@@ -108,7 +123,7 @@ def random_reachable_graph(rng, n):
     return CommunicationGraph.from_edges(range(n), edges, leader)
 
 
-@pytest.mark.parametrize('seed', range(5))
+@pytest.mark.parametrize("seed", range(5))
 def test_local_rates_equal_the_global_form(seed):
     rng = np.random.default_rng(seed)
     graph = random_reachable_graph(rng, 7)
@@ -116,13 +131,18 @@ def test_local_rates_equal_the_global_form(seed):
     leader = rng.normal(size=2)
     global_rates = team_rates(graph.L, graph.M, states, leader)
     for column in range(2):
-        np.testing.assert_allclose(team_rates(graph.L, np.diag(graph.M), states[:, column],
-                                              leader[column]), global_rates[:, column])
+        np.testing.assert_allclose(
+            team_rates(graph.L, np.diag(graph.M), states[:, column], leader[column]), global_rates[:, column]
+        )
         for i, agent in enumerate(graph.followers):
             weights = graph.in_neighbours(agent)
-            local = consensus_rate(states[i, column],
-                                   {j: states[graph.index(j), column] for j in weights},
-                                   weights, leader[column], graph.leader_weight(agent))
+            local = consensus_rate(
+                states[i, column],
+                {j: states[graph.index(j), column] for j in weights},
+                weights,
+                leader[column],
+                graph.leader_weight(agent),
+            )
             assert local == pytest.approx(global_rates[i, column], abs=1e-12)
 
 
@@ -130,14 +150,11 @@ def test_follower_step_uses_both_states_and_matches_the_global_form():
     rng = np.random.default_rng(11)
     headings, speeds = rng.normal(size=5), rng.normal(size=5)
     leader = AgentState(heading=0.7, speed=0.2)
-    expected = team_rates(FIG4.L, FIG4.M, np.column_stack([headings, speeds]),
-                          [leader.heading, leader.speed])
+    expected = team_rates(FIG4.L, FIG4.M, np.column_stack([headings, speeds]), [leader.heading, leader.speed])
     for i, agent in enumerate(FIG4.followers):
         follower = FollowerConsensus.from_graph(FIG4, agent, initial_speed=speeds[i])
-        heard = {j: (headings[FIG4.index(j)], speeds[FIG4.index(j)])
-                 for j in FIG4.in_neighbours(agent)}
-        command = follower.step(headings[i], heard, leader if follower.hears_leader else None,
-                                dt=0.02)
+        heard = {j: (headings[FIG4.index(j)], speeds[FIG4.index(j)]) for j in FIG4.in_neighbours(agent)}
+        command = follower.step(headings[i], heard, leader if follower.hears_leader else None, dt=0.02)
         assert command.v == speeds[i]
         assert command.omega == pytest.approx(expected[i, 0])
         assert command.speed_rate == pytest.approx(expected[i, 1])
@@ -145,35 +162,35 @@ def test_follower_step_uses_both_states_and_matches_the_global_form():
 
 # -- closed-loop team behaviour ----------------------------------------------------------------
 
-def run_team(graph, leader_heading, leader_speed, duration, dt=0.02, integration='exact',
-             initial_speeds=None):
+
+def run_team(graph, leader_heading, leader_speed, duration, dt=0.02, integration="exact", initial_speeds=None):
     """Every follower steps its protocol on its neighbours' last published states and drives
     its unicycle; returns times, headings (n, N), speeds (n, N), positions at the end."""
     n = len(graph.followers)
-    followers = [FollowerConsensus.from_graph(graph, agent,
-                                              0.0 if initial_speeds is None else initial_speeds[i],
-                                              integration)
-                 for i, agent in enumerate(graph.followers)]
+    followers = [
+        FollowerConsensus.from_graph(graph, agent, 0.0 if initial_speeds is None else initial_speeds[i], integration)
+        for i, agent in enumerate(graph.followers)
+    ]
     poses = np.column_stack([PAPER_POSES[:n], np.full(n, math.pi / 2)])
     steps = int(round(duration / dt))
     headings, speeds, times = np.empty((steps, n)), np.empty((steps, n)), np.arange(steps) * dt
     for k, t in enumerate(times):
-        published = {agent: AgentState(poses[i, 2], followers[i].speed)
-                     for i, agent in enumerate(graph.followers)}
+        published = {agent: AgentState(poses[i, 2], followers[i].speed) for i, agent in enumerate(graph.followers)}
         leader = AgentState(leader_heading(t), leader_speed(t))
-        commands = [f.step(poses[i, 2], {j: published[j] for j in f.neighbour_weights},
-                           leader if f.hears_leader else None, dt)
-                    for i, f in enumerate(followers)]
+        commands = [
+            f.step(poses[i, 2], {j: published[j] for j in f.neighbour_weights}, leader if f.hears_leader else None, dt)
+            for i, f in enumerate(followers)
+        ]
         headings[k], speeds[k] = poses[:, 2], [c.v for c in commands]
-        poses = rk4_step(poses, np.array([c.v for c in commands]),
-                         np.array([c.omega for c in commands]), dt)
+        poses = rk4_step(poses, np.array([c.v for c in commands]), np.array([c.omega for c in commands]), dt)
     return times, headings, speeds
 
 
-@pytest.mark.parametrize('integration', ['exact', 'euler'])
+@pytest.mark.parametrize("integration", ["exact", "euler"])
 def test_fig4_speeds_converge_to_a_constant_leader_speed(integration):
-    times, headings, speeds = run_team(FIG4, lambda t: math.pi / 2 + 0.3, lambda t: 0.2,
-                                       duration=30.0, integration=integration)
+    times, headings, speeds = run_team(
+        FIG4, lambda t: math.pi / 2 + 0.3, lambda t: 0.2, duration=30.0, integration=integration
+    )
     assert np.max(np.abs(speeds[-1] - 0.2)) < 1e-6
     assert np.max(np.abs(headings[-1] - (math.pi / 2 + 0.3))) < 1e-6
     # directly pinned followers first, the second hop later: one more integrator in the chain
@@ -190,8 +207,7 @@ def test_exact_speed_update_is_the_closed_form_solution():
 
 def test_heading_lag_on_a_circle_is_omega_r_times_inverse_L_plus_M_ones():
     omega_r = 0.1  # the paper's circle: 0.2 m/s on 2 m radius
-    times, headings, speeds = run_team(FIG4, lambda t: math.pi / 2 + omega_r * t,
-                                       lambda t: 0.2, duration=40.0)
+    times, headings, speeds = run_team(FIG4, lambda t: math.pi / 2 + omega_r * t, lambda t: 0.2, duration=40.0)
     lag = (math.pi / 2 + omega_r * times[-1]) - headings[-1]
     expected = omega_r * np.linalg.solve(FIG4.L_plus_M, np.ones(5))
     np.testing.assert_allclose(expected, [0.1, 0.1, 0.2, 0.2, 0.2])
@@ -200,27 +216,28 @@ def test_heading_lag_on_a_circle_is_omega_r_times_inverse_L_plus_M_ones():
 
 # -- bad input ------------------------------------------------------------------------------
 
+
 def test_consensus_rate_refuses_missing_or_foreign_neighbours_and_missing_leader():
     with pytest.raises(ValueError, match=r"no value from neighbour\(s\) \['b'\]"):
-        consensus_rate(0.0, {'a': 1.0}, {'a': 1.0, 'b': 1.0})
+        consensus_rate(0.0, {"a": 1.0}, {"a": 1.0, "b": 1.0})
     with pytest.raises(ValueError, match=r"\['c'\] are not neighbours"):
-        consensus_rate(0.0, {'a': 1.0, 'c': 2.0}, {'a': 1.0})
-    with pytest.raises(ValueError, match='leader_value: required'):
+        consensus_rate(0.0, {"a": 1.0, "c": 2.0}, {"a": 1.0})
+    with pytest.raises(ValueError, match="leader_value: required"):
         consensus_rate(0.0, {}, {}, None, 1.0)
-    assert consensus_rate(1.0, {'a': 3.0}, {'a': 0.5}, leader_value=None) == 1.0
+    assert consensus_rate(1.0, {"a": 3.0}, {"a": 0.5}, leader_value=None) == 1.0
 
 
 def test_follower_refuses_bad_setup_and_missing_states():
-    with pytest.raises(ValueError, match='at least one neighbour or a leader weight'):
+    with pytest.raises(ValueError, match="at least one neighbour or a leader weight"):
         FollowerConsensus({})
     with pytest.raises(ValueError, match="neighbour_weights.a: expected a positive number, got 0.0"):
-        FollowerConsensus({'a': 0.0})
+        FollowerConsensus({"a": 0.0})
     with pytest.raises(ValueError, match="integration: expected one of exact, euler, got 'rk4'"):
-        FollowerConsensus({'a': 1.0}, integration='rk4')
+        FollowerConsensus({"a": 1.0}, integration="rk4")
     pinned = FollowerConsensus({}, leader_weight=1.0)
-    with pytest.raises(ValueError, match='got no leader state'):
+    with pytest.raises(ValueError, match="got no leader state"):
         pinned.step(0.0, {}, None, 0.02)
-    with pytest.raises(ValueError, match='leader: expected finite heading and speed'):
-        pinned.step(0.0, {}, (float('nan'), 0.2), 0.02)
-    with pytest.raises(ValueError, match='dt: expected a positive step'):
+    with pytest.raises(ValueError, match="leader: expected finite heading and speed"):
+        pinned.step(0.0, {}, (float("nan"), 0.2), 0.02)
+    with pytest.raises(ValueError, match="dt: expected a positive step"):
         pinned.step(0.0, {}, (0.0, 0.2), 0.0)

@@ -53,6 +53,7 @@ def expect_refused(path, field, words):
 
 # --- round trip, atomic write ----------------------------------------------------------------
 
+
 def test_round_trip_and_readable(tmp_path, repaired):
     path = tmp_path / "copy.json"
     write_gainfile(path, repaired)
@@ -74,6 +75,7 @@ def test_write_replaces_atomically(tmp_path, repaired):
 
 
 # --- tampering -------------------------------------------------------------------------------
+
 
 def test_edited_gain_is_a_hash_mismatch(tmp_path, repaired):
     data = json.loads(json.dumps(repaired))
@@ -107,23 +109,28 @@ def test_forged_bounds_with_a_fresh_hash_fail_verification(tmp_path, repaired):
     assert not next(c for c in report.checks if c.name.startswith("Psi_i")).ok
 
 
-@pytest.mark.parametrize("edit,field,words", [
-    (lambda d: d.update(F=d["F"][:31]), "F", "expected shape (32, 2, 3)"),
-    (lambda d: d["F"][0].append([1.0, 2.0, 3.0]), "F[0]", "expected shape"),
-    (lambda d: d["F"][0][0].__setitem__(0, "x"), "F[0][0][0]", "expected a finite number"),
-    (lambda d: d.update(bounds=d["bounds"][:4]), "bounds", "expected shape (5, 2)"),
-    (lambda d: d["bounds"].__setitem__(1, [0.2, 0.1]), "bounds", "lower 0.2 must be < upper"),
-    (lambda d: d.update(formulation="magic"), "formulation", "expected one of"),
-    (lambda d: d.update(certified="yes"), "certified", "expected true or false"),
-    (lambda d: d.update(extra=1), "extra", "unknown key"),
-    (lambda d: d.pop("verification"), "verification", "missing"),
-    (lambda d: d["certificate"].update(P=d["certificate"]["P"][:3]), "certificate.P",
-     "expected shape (32, 3, 3)"),
-    (lambda d: d["parameters"].update(G=[[1, 2]]), "parameters.G", "expected shape (3, 2)"),
-    (lambda d: d.update(vertex_model="full"), "vertex_model", "uses 'small_error'"),
-    (lambda d: d.update(scheduling_variables=list(reversed(d["scheduling_variables"]))),
-     "vertex_order", "does not describe"),
-])
+@pytest.mark.parametrize(
+    "edit,field,words",
+    [
+        (lambda d: d.update(F=d["F"][:31]), "F", "expected shape (32, 2, 3)"),
+        (lambda d: d["F"][0].append([1.0, 2.0, 3.0]), "F[0]", "expected shape"),
+        (lambda d: d["F"][0][0].__setitem__(0, "x"), "F[0][0][0]", "expected a finite number"),
+        (lambda d: d.update(bounds=d["bounds"][:4]), "bounds", "expected shape (5, 2)"),
+        (lambda d: d["bounds"].__setitem__(1, [0.2, 0.1]), "bounds", "lower 0.2 must be < upper"),
+        (lambda d: d.update(formulation="magic"), "formulation", "expected one of"),
+        (lambda d: d.update(certified="yes"), "certified", "expected true or false"),
+        (lambda d: d.update(extra=1), "extra", "unknown key"),
+        (lambda d: d.pop("verification"), "verification", "missing"),
+        (lambda d: d["certificate"].update(P=d["certificate"]["P"][:3]), "certificate.P", "expected shape (32, 3, 3)"),
+        (lambda d: d["parameters"].update(G=[[1, 2]]), "parameters.G", "expected shape (3, 2)"),
+        (lambda d: d.update(vertex_model="full"), "vertex_model", "uses 'small_error'"),
+        (
+            lambda d: d.update(scheduling_variables=list(reversed(d["scheduling_variables"]))),
+            "vertex_order",
+            "does not describe",
+        ),
+    ],
+)
 def test_malformed_files_are_refused_naming_the_field(tmp_path, repaired, edit, field, words):
     data = json.loads(json.dumps(repaired))
     edit(data)
@@ -153,6 +160,7 @@ def test_not_json_and_tampered_file_cli_exit_1(tmp_path, repaired, capsys):
 
 
 # --- the Appendix ----------------------------------------------------------------------------
+
 
 def test_appendix_file_is_uncertified_and_says_why(capsys):
     path = GAINS / "paper-appendix.json"
@@ -189,6 +197,7 @@ def test_shipped_gain_files_verify(name):
 
 
 # --- the convex law --------------------------------------------------------------------------
+
 
 def gain_set(F):
     return GainSet("paper", PAPER_SPACE.names, PAPER_SPACE.bounds, F, False)

@@ -59,20 +59,15 @@ def test_blend_of_vertex_matrices_is_the_model(model):
     A, B = vertex_matrices(PAPER_SPACE, model)
     zeta = random_inside(PAPER_SPACE, 200)
     rho, _ = PAPER_SPACE.memberships(zeta)
-    np.testing.assert_allclose(np.einsum("ni,ijk->njk", rho, A), state_matrix(PAPER_SPACE, zeta),
-                               atol=1e-12)
-    np.testing.assert_allclose(np.einsum("ni,ijk->njk", rho, B),
-                               input_matrix(PAPER_SPACE, zeta, model), atol=1e-12)
+    np.testing.assert_allclose(np.einsum("ni,ijk->njk", rho, A), state_matrix(PAPER_SPACE, zeta), atol=1e-12)
+    np.testing.assert_allclose(np.einsum("ni,ijk->njk", rho, B), input_matrix(PAPER_SPACE, zeta, model), atol=1e-12)
 
 
 def test_model_matches_eq_17():
     zeta = np.array([0.3, 0.15, -1.0, 2.0, 0.8])  # omega_r, v_r, e_y, e_x, e_c
-    np.testing.assert_array_equal(state_matrix(PAPER_SPACE, zeta),
-                                  [[0, 0.3, 0], [-0.3, 0, 0.15], [0, 0, 0]])
-    np.testing.assert_array_equal(input_matrix(PAPER_SPACE, zeta),
-                                  [[-1, -1.0], [0, -2.0], [0, -0.8]])
-    np.testing.assert_array_equal(input_matrix(PAPER_SPACE, zeta, "small_error"),
-                                  [[-1, 0], [0, 0], [0, -0.8]])
+    np.testing.assert_array_equal(state_matrix(PAPER_SPACE, zeta), [[0, 0.3, 0], [-0.3, 0, 0.15], [0, 0, 0]])
+    np.testing.assert_array_equal(input_matrix(PAPER_SPACE, zeta), [[-1, -1.0], [0, -2.0], [0, -0.8]])
+    np.testing.assert_array_equal(input_matrix(PAPER_SPACE, zeta, "small_error"), [[-1, 0], [0, 0], [0, -0.8]])
 
 
 def test_vertex_order_mistake_is_caught_by_the_blend():
@@ -111,14 +106,17 @@ def test_general_p_and_signals():
     np.testing.assert_array_equal(sig[signal_index(space)], [0.9, 0.5])
 
 
-@pytest.mark.parametrize("names,bounds,match", [
-    (("v_r",), [[0.2, 0.2]], "lower 0.2 must be < upper"),
-    (("v_r",), [[0.3, 0.1]], "must be <"),
-    (("speed",), [[0.0, 1.0]], "unknown scheduling variable"),
-    (("v_r", "v_r"), [[0, 1], [0, 1]], "repeated"),
-    (("v_r",), [[0.0, np.inf]], "finite"),
-    (("v_r", "e_c"), [[0.0, 1.0]], "pairs"),
-])
+@pytest.mark.parametrize(
+    "names,bounds,match",
+    [
+        (("v_r",), [[0.2, 0.2]], "lower 0.2 must be < upper"),
+        (("v_r",), [[0.3, 0.1]], "must be <"),
+        (("speed",), [[0.0, 1.0]], "unknown scheduling variable"),
+        (("v_r", "v_r"), [[0, 1], [0, 1]], "repeated"),
+        (("v_r",), [[0.0, np.inf]], "finite"),
+        (("v_r", "e_c"), [[0.0, 1.0]], "pairs"),
+    ],
+)
 def test_bad_boxes_are_refused(names, bounds, match):
     with pytest.raises(SchedulingSpaceError, match=match):
         SchedulingSpace(names, np.array(bounds, dtype=float))

@@ -38,6 +38,7 @@ def random_certificate(l):
 
 # --- the formula of Psi_i -------------------------------------------------------------------
 
+
 def test_psi_matches_the_printed_blocks():
     cfg = load_config(CONFIGS / "paper.yaml")
     p = cfg.parameters
@@ -83,11 +84,11 @@ def test_affine_map_reproduces_the_formula():
     z = RNG.standard_normal(unknowns.size)
     direct = lmis(unknowns.unpack(z))
     for name, (C, c0, shape) in maps.items():
-        np.testing.assert_allclose((C @ z + c0).reshape(shape), direct[name], rtol=1e-12,
-                                   atol=1e-8)
+        np.testing.assert_allclose((C @ z + c0).reshape(shape), direct[name], rtol=1e-12, atol=1e-8)
 
 
 # --- paper: infeasible, with a diagnosis -----------------------------------------------------
+
 
 def test_paper_data_violates_the_necessary_conditions():
     cfg = load_config(CONFIGS / "paper.yaml")
@@ -130,6 +131,7 @@ def test_paper_cli_leaves_an_existing_file_alone(tmp_path):
 
 # --- repaired and bounded: feasible, verified -----------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def shipped(tmp_path_factory):
     """repaired and bounded gain files synthesized once for this module."""
@@ -137,8 +139,7 @@ def shipped(tmp_path_factory):
     paths = {}
     for name in ("repaired", "bounded"):
         paths[name] = d / f"{name}.json"
-        assert synth_cli.main(["--config", str(CONFIGS / f"{name}.yaml"),
-                               "--out", str(paths[name])]) == 0
+        assert synth_cli.main(["--config", str(CONFIGS / f"{name}.yaml"), "--out", str(paths[name])]) == 0
     return paths
 
 
@@ -210,8 +211,7 @@ def test_bounded_too_fast_is_infeasible_with_advice(tmp_path, capsys):
 
 def test_scs_on_the_small_bounded_problem():
     """SCS is selectable; whatever it returns is re-checked by numpy."""
-    cfg = config_from_mapping(dict(yaml.safe_load((CONFIGS / "bounded.yaml").read_text()),
-                                   solver="scs"))
+    cfg = config_from_mapping(dict(yaml.safe_load((CONFIGS / "bounded.yaml").read_text()), solver="scs"))
     outcome = synthesize(cfg)
     assert outcome.solver.name == "SCS"
     if isinstance(outcome, Certified):
@@ -222,6 +222,7 @@ def test_scs_on_the_small_bounded_problem():
 
 
 # --- bad input -------------------------------------------------------------------------------
+
 
 def _edit(data, path, value):
     node = data
@@ -236,18 +237,26 @@ def _edit(data, path, value):
 _DELETE = object()
 
 
-@pytest.mark.parametrize("path,value,field,words", [
-    (("scheduling", "v_r"), [0.2, 0.1], "scheduling.v_r", "lower bound 0.2 must be < upper"),
-    (("scheduling", "e_x"), [4.0, 4.0], "scheduling.e_x", "must be <"),
-    (("G",), [[-700, 0], [0, -600]], "G", "expected shape (3, 2) (a list of 3 lists of 2 numbers)"),
-    (("G",), [[-700, 0, 1], [0, -600], [0, 0]], "G[0]", "expected shape (2,) (a list of 2 numbers), got a list of 3"),
-    (("formulation",), "optimal", "formulation", "expected one of paper, repaired, bounded"),
-    (("solver",), "mosek", "solver", "expected one of clarabel, scs"),
-    (("sigam",), 10.0, "sigam", "did you mean 'sigma'"),
-    (("mu",), _DELETE, "mu", "missing"),
-    (("mu",), "100", "mu", "expected a finite number, got '100'"),
-    (("scheduling", "v_ref"), [0, 1], "scheduling.v_ref", "unknown scheduling variable"),
-])
+@pytest.mark.parametrize(
+    "path,value,field,words",
+    [
+        (("scheduling", "v_r"), [0.2, 0.1], "scheduling.v_r", "lower bound 0.2 must be < upper"),
+        (("scheduling", "e_x"), [4.0, 4.0], "scheduling.e_x", "must be <"),
+        (("G",), [[-700, 0], [0, -600]], "G", "expected shape (3, 2) (a list of 3 lists of 2 numbers)"),
+        (
+            ("G",),
+            [[-700, 0, 1], [0, -600], [0, 0]],
+            "G[0]",
+            "expected shape (2,) (a list of 2 numbers), got a list of 3",
+        ),
+        (("formulation",), "optimal", "formulation", "expected one of paper, repaired, bounded"),
+        (("solver",), "mosek", "solver", "expected one of clarabel, scs"),
+        (("sigam",), 10.0, "sigam", "did you mean 'sigma'"),
+        (("mu",), _DELETE, "mu", "missing"),
+        (("mu",), "100", "mu", "expected a finite number, got '100'"),
+        (("scheduling", "v_ref"), [0, 1], "scheduling.v_ref", "unknown scheduling variable"),
+    ],
+)
 def test_bad_config_exits_1_naming_the_field(tmp_path, capsys, path, value, field, words):
     data = paper_config_data()
     _edit(data, path, value)
@@ -268,14 +277,16 @@ def test_bad_config_raises_config_error():
         config_from_mapping(data, "x.yaml")
 
 
-@pytest.mark.parametrize("argv,words", [
-    (["--config", "/nonexistent/cfg.yaml", "--out", "x.json"], "/nonexistent/cfg.yaml: file: not found"),
-    (["--config", str(CONFIGS / "paper.yaml")], "--out GAINS is required"),
-    (["--config", str(CONFIGS / "paper.yaml"), "--out", "x", "--solver", "cplex"],
-     "invalid choice"),
-    ([], "required"),
-    (["--verify", "/nonexistent/g.json"], "/nonexistent/g.json: file: not found"),
-])
+@pytest.mark.parametrize(
+    "argv,words",
+    [
+        (["--config", "/nonexistent/cfg.yaml", "--out", "x.json"], "/nonexistent/cfg.yaml: file: not found"),
+        (["--config", str(CONFIGS / "paper.yaml")], "--out GAINS is required"),
+        (["--config", str(CONFIGS / "paper.yaml"), "--out", "x", "--solver", "cplex"], "invalid choice"),
+        ([], "required"),
+        (["--verify", "/nonexistent/g.json"], "/nonexistent/g.json: file: not found"),
+    ],
+)
 def test_bad_command_lines_exit_1(capsys, argv, words):
     assert synth_cli.main(argv) == 1
     err = capsys.readouterr().err

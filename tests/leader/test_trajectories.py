@@ -18,15 +18,16 @@ def finite_difference_residuals(trajectory, ts):
     dx = np.gradient(ref.x, dt)[inner]
     dy = np.gradient(ref.y, dt)[inner]
     dphi = np.gradient(ref.phi, dt)[inner]
-    return (np.max(np.abs(dx - (ref.v * np.cos(ref.phi))[inner])),
-            np.max(np.abs(dy - (ref.v * np.sin(ref.phi))[inner])),
-            np.max(np.abs(dphi - ref.omega[inner])))
+    return (
+        np.max(np.abs(dx - (ref.v * np.cos(ref.phi))[inner])),
+        np.max(np.abs(dy - (ref.v * np.sin(ref.phi))[inner])),
+        np.max(np.abs(dphi - ref.omega[inner])),
+    )
 
 
-@pytest.mark.parametrize('direction', [1, -1])
+@pytest.mark.parametrize("direction", [1, -1])
 def test_circle_turn_rate_is_speed_over_radius_with_direction_sign(direction):
-    circle = Circle(center=(1.0, -2.0), radius=3.0, speed=0.4, direction=direction,
-                    start_phase=0.7)
+    circle = Circle(center=(1.0, -2.0), radius=3.0, speed=0.4, direction=direction, start_phase=0.7)
     ref = circle.sample_many(np.linspace(0.0, 100.0, 501))
     np.testing.assert_allclose(ref.omega, direction * 0.4 / 3.0, rtol=1e-12)
     np.testing.assert_allclose(ref.v, 0.4, rtol=1e-12)
@@ -43,14 +44,17 @@ def test_paper_circle_starts_at_2_0_heading_north_and_laps_in_62_83_s():
     assert after_lap.phi == pytest.approx(start.phi + 2 * math.pi)
 
 
-@pytest.mark.parametrize('trajectory', [
-    Circle(),
-    Circle(direction=-1, start_phase=2.0),
-    Lemniscate(width=4.0, height=2.0, period=40.0),
-    Lemniscate(center=(1.0, 1.0), width=3.0, height=3.0, period=30.0, direction=-1,
-               start_phase=1.0),
-    WaypointPath(SQUARE_ISH, speed=0.25, closed=True),
-], ids=repr)
+@pytest.mark.parametrize(
+    "trajectory",
+    [
+        Circle(),
+        Circle(direction=-1, start_phase=2.0),
+        Lemniscate(width=4.0, height=2.0, period=40.0),
+        Lemniscate(center=(1.0, 1.0), width=3.0, height=3.0, period=30.0, direction=-1, start_phase=1.0),
+        WaypointPath(SQUARE_ISH, speed=0.25, closed=True),
+    ],
+    ids=repr,
+)
 def test_numerical_derivatives_match_speed_heading_and_turn_rate(trajectory):
     ts = np.linspace(-10.0, 130.0, 70001)
     ex, ey, ephi = finite_difference_residuals(trajectory, ts)
@@ -58,9 +62,17 @@ def test_numerical_derivatives_match_speed_heading_and_turn_rate(trajectory):
     assert ephi < 1e-4
 
 
-@pytest.mark.parametrize('trajectory', [
-    Circle(), Circle(direction=-1), Lemniscate(period=20.0),
-    WaypointPath(SQUARE_ISH, closed=True), WaypointPath(SQUARE_ISH, closed=False)], ids=repr)
+@pytest.mark.parametrize(
+    "trajectory",
+    [
+        Circle(),
+        Circle(direction=-1),
+        Lemniscate(period=20.0),
+        WaypointPath(SQUARE_ISH, closed=True),
+        WaypointPath(SQUARE_ISH, closed=False),
+    ],
+    ids=repr,
+)
 def test_heading_is_continuous_and_single_samples_agree_with_vectorised(trajectory):
     ts = np.linspace(-50.0, 250.0, 30001)
     ref = trajectory.sample_many(ts)
@@ -87,8 +99,7 @@ def test_closed_waypoint_path_interpolates_waypoints_at_nearly_constant_speed():
     ref = path.sample_many(np.linspace(0.0, path.period, 50001))  # 0.24 mm apart
     np.testing.assert_allclose(ref.v, 0.25, rtol=1e-4)
     assert path.period == pytest.approx(path.length / 0.25)
-    dist = np.hypot(ref.x[:, None] - np.array(SQUARE_ISH)[:, 0],
-                    ref.y[:, None] - np.array(SQUARE_ISH)[:, 1])
+    dist = np.hypot(ref.x[:, None] - np.array(SQUARE_ISH)[:, 0], ref.y[:, None] - np.array(SQUARE_ISH)[:, 1])
     assert np.max(np.min(dist, axis=0)) < 2e-4  # passes through every waypoint
     again = path.sample(path.period + 3.0)
     first = path.sample(3.0)
@@ -109,34 +120,40 @@ def test_open_waypoint_path_is_at_rest_outside_its_duration():
 
 
 def test_config_builds_each_type():
-    circle = reference_from_config({'type': 'circle', 'center': [0, 0], 'radius': 2,
-                                    'speed': 0.2, 'direction': 1, 'start_phase': 0})
+    circle = reference_from_config(
+        {"type": "circle", "center": [0, 0], "radius": 2, "speed": 0.2, "direction": 1, "start_phase": 0}
+    )
     assert isinstance(circle, Circle) and circle.radius == 2.0
-    assert isinstance(reference_from_config({'type': 'lemniscate', 'period': 50}), Lemniscate)
-    path = reference_from_config({'type': 'waypoints', 'waypoints': SQUARE_ISH,
-                                  'closed': False})
+    assert isinstance(reference_from_config({"type": "lemniscate", "period": 50}), Lemniscate)
+    path = reference_from_config({"type": "waypoints", "waypoints": SQUARE_ISH, "closed": False})
     assert isinstance(path, WaypointPath) and not path.closed
 
 
-@pytest.mark.parametrize('config, message', [
-    ({'type': 'circle', 'radius': -1}, 'reference.radius: expected a positive number, got -1'),
-    ({'type': 'circle', 'radius': True}, 'reference.radius: expected a positive number'),
-    ({'type': 'circle', 'speed': 0}, 'reference.speed: expected a positive number, got 0'),
-    ({'type': 'circle', 'radus': 2}, "reference.radus: unknown key (did you mean 'radius'?); allowed: type, center"),
-    ({'type': 'circle', 'direction': 2}, 'reference.direction: expected +1'),
-    ({'type': 'circle', 'center': [0, 0, 0]}, 'reference.center: expected a point'),
-    ({'type': 'circle', 'start_phase': 'north'}, 'reference.start_phase: expected a finite'),
-    ({'type': 'spiral'}, "reference.type: expected one of"),
-    ({'radius': 2}, "reference.type: expected one of"),
-    ({'type': 'lemniscate', 'period': float('nan')}, 'reference.period: expected a positive'),
-    ({'type': 'waypoints'}, "reference.waypoints: missing"),
-    ({'type': 'waypoints', 'waypoints': [[0, 0], [0, 0], [1, 1]]},
-     'reference.waypoints: points 0 and 1 coincide'),
-    ({'type': 'waypoints', 'waypoints': [[0, 0], [1, 1]]},
-     'reference.waypoints: a closed path needs at least 3'),
-    ({'type': 'waypoints', 'waypoints': [[0, 0], [1, 1]], 'closed': 'yes'},
-     'reference.closed: expected true or false'),
-])
+@pytest.mark.parametrize(
+    "config, message",
+    [
+        ({"type": "circle", "radius": -1}, "reference.radius: expected a positive number, got -1"),
+        ({"type": "circle", "radius": True}, "reference.radius: expected a positive number"),
+        ({"type": "circle", "speed": 0}, "reference.speed: expected a positive number, got 0"),
+        (
+            {"type": "circle", "radus": 2},
+            "reference.radus: unknown key (did you mean 'radius'?); allowed: type, center",
+        ),
+        ({"type": "circle", "direction": 2}, "reference.direction: expected +1"),
+        ({"type": "circle", "center": [0, 0, 0]}, "reference.center: expected a point"),
+        ({"type": "circle", "start_phase": "north"}, "reference.start_phase: expected a finite"),
+        ({"type": "spiral"}, "reference.type: expected one of"),
+        ({"radius": 2}, "reference.type: expected one of"),
+        ({"type": "lemniscate", "period": float("nan")}, "reference.period: expected a positive"),
+        ({"type": "waypoints"}, "reference.waypoints: missing"),
+        ({"type": "waypoints", "waypoints": [[0, 0], [0, 0], [1, 1]]}, "reference.waypoints: points 0 and 1 coincide"),
+        ({"type": "waypoints", "waypoints": [[0, 0], [1, 1]]}, "reference.waypoints: a closed path needs at least 3"),
+        (
+            {"type": "waypoints", "waypoints": [[0, 0], [1, 1]], "closed": "yes"},
+            "reference.closed: expected true or false",
+        ),
+    ],
+)
 def test_bad_config_names_the_field(config, message):
     with pytest.raises(ValueError) as caught:
         reference_from_config(config)
@@ -144,5 +161,5 @@ def test_bad_config_names_the_field(config, message):
 
 
 def test_config_must_be_a_mapping():
-    with pytest.raises(ValueError, match='reference: expected a mapping'):
+    with pytest.raises(ValueError, match="reference: expected a mapping"):
         reference_from_config([1, 2])

@@ -21,8 +21,13 @@ SUBCOMMANDS = ["synth", "offline", "run", "replay", "report", "compare"]
 
 
 def cmas(*args, env=None, timeout=120) -> subprocess.CompletedProcess:
-    return subprocess.run([str(CMAS), *map(str, args)], capture_output=True, text=True, timeout=timeout,
-                          env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", **(env or {})})
+    return subprocess.run(
+        [str(CMAS), *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", **(env or {})},
+    )
 
 
 def one_error_line(result: subprocess.CompletedProcess, prefix: str) -> str:
@@ -73,8 +78,13 @@ def test_help_exits_0(name):
 def test_cmas_help_prints_the_convention():
     result = cmas("--help")
     assert result.returncode == 0 and result.stderr == ""
-    for line in ("exit codes:", "1    bad input", "2    the job ran and its answer is negative",
-                 "129  stopped by SIGHUP, 130 by SIGINT (Ctrl-C), 143 by SIGTERM", "--domain-id N, 0..101"):
+    for line in (
+        "exit codes:",
+        "1    bad input",
+        "2    the job ran and its answer is negative",
+        "129  stopped by SIGHUP, 130 by SIGINT (Ctrl-C), 143 by SIGTERM",
+        "--domain-id N, 0..101",
+    ):
         assert line in result.stdout, line
     for name in SUBCOMMANDS:
         assert f"  {name} " in result.stdout
@@ -154,6 +164,7 @@ def test_an_ignored_sighup_stays_ignored():
 
     previous = signal.signal(signal.SIGHUP, signal.SIG_IGN)
     try:
+
         def body(argv):
             os.kill(os.getpid(), signal.SIGHUP)
             time.sleep(0.3)
@@ -171,14 +182,16 @@ def test_compare_passes_a_signal_on_to_its_run_and_waits_for_it(tmp_path):
     from cmas_tools.usage import run_subcommand
 
     ready, noted = tmp_path / "ready", tmp_path / "noted"
-    stand_in = (f"import pathlib, signal, sys, time\n"
-                f"def stop(signum, frame):\n"
-                f"    time.sleep(1.0)\n"
-                f"    pathlib.Path({str(noted)!r}).write_text(signal.Signals(signum).name)\n"
-                f"    sys.exit(143)\n"
-                f"signal.signal(signal.SIGTERM, stop)\n"
-                f"pathlib.Path({str(ready)!r}).write_text('')\n"
-                f"time.sleep(60)\n")
+    stand_in = (
+        f"import pathlib, signal, sys, time\n"
+        f"def stop(signum, frame):\n"
+        f"    time.sleep(1.0)\n"
+        f"    pathlib.Path({str(noted)!r}).write_text(signal.Signals(signum).name)\n"
+        f"    sys.exit(143)\n"
+        f"signal.signal(signal.SIGTERM, stop)\n"
+        f"pathlib.Path({str(ready)!r}).write_text('')\n"
+        f"time.sleep(60)\n"
+    )
 
     def body(argv):
         def when_ready():
@@ -198,12 +211,14 @@ def test_compare_stops_a_run_that_times_out_with_sigterm(tmp_path):
     from cmas_tools.commands.compare import run_one
 
     noted = tmp_path / "noted"
-    stand_in = (f"import pathlib, signal, sys, time\n"
-                f"def stop(signum, frame):\n"
-                f"    pathlib.Path({str(noted)!r}).write_text('TERM')\n"
-                f"    sys.exit(0)\n"
-                f"signal.signal(signal.SIGTERM, stop)\n"
-                f"time.sleep(60)\n")
+    stand_in = (
+        f"import pathlib, signal, sys, time\n"
+        f"def stop(signum, frame):\n"
+        f"    pathlib.Path({str(noted)!r}).write_text('TERM')\n"
+        f"    sys.exit(0)\n"
+        f"signal.signal(signal.SIGTERM, stop)\n"
+        f"time.sleep(60)\n"
+    )
     code, message = run_one("stand-in", [sys.executable, "-c", stand_in], timeout=3.0)
     assert code == 1 and message == "did not finish within 3 s"
     assert noted.read_text() == "TERM"
@@ -240,9 +255,28 @@ def alive(pid: int, args: str) -> bool:
 def test_sigterm_stops_a_run_finalizes_its_bag_and_leaves_no_process(tmp_path, domain_id):
     out, log = tmp_path / "run", tmp_path / "stdout.txt"
     with open(log, "w") as stdout_file:
-        proc = subprocess.Popen([str(CMAS), "run", "--scenario", str(PAPER), "--speed", "1", "--duration", "30",
-                                 "--no-viz", "--domain-id", str(domain_id), "--out", str(out), "--progress", "off"],
-                                stdout=stdout_file, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [
+                str(CMAS),
+                "run",
+                "--scenario",
+                str(PAPER),
+                "--speed",
+                "1",
+                "--duration",
+                "30",
+                "--no-viz",
+                "--domain-id",
+                str(domain_id),
+                "--out",
+                str(out),
+                "--progress",
+                "off",
+            ],
+            stdout=stdout_file,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
     try:
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline and "run: started" not in log.read_text() and proc.poll() is None:

@@ -7,9 +7,9 @@ import subprocess
 from pathlib import Path
 
 import pytest
-
-from conftest import REPO_ROOT, SCENARIOS, next_domain_id
 from test_report import assert_one_clear_error, cmas
+
+from conftest import SCENARIOS, next_domain_id
 
 PAPER = SCENARIOS / "paper.yaml"
 
@@ -17,8 +17,21 @@ PAPER = SCENARIOS / "paper.yaml"
 @pytest.fixture(scope="module")
 def comparison(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
     out = tmp_path_factory.mktemp("compare") / "cmp"
-    result = cmas("compare", "--scenario", PAPER, "--duration", 3, "--controllers", "repaired", "kanayama",
-                  "--out", out, "--domain-id", next_domain_id(), timeout=600)
+    result = cmas(
+        "compare",
+        "--scenario",
+        PAPER,
+        "--duration",
+        3,
+        "--controllers",
+        "repaired",
+        "kanayama",
+        "--out",
+        out,
+        "--domain-id",
+        next_domain_id(),
+        timeout=600,
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     return out, result
 
@@ -39,7 +52,10 @@ def test_compare_tabulates_each_controller_from_its_bag(comparison):
         assert run["metrics"]["leader"]["controller"] == ("kanayama" if name == "kanayama" else "convex")
     repaired, kanayama = (data["runs"][n]["metrics"]["leader"] for n in ("repaired", "kanayama"))
     assert repaired["rms_x"] != kanayama["rms_x"], "two different controllers, two different runs"
-    assert "--gains" in data["runs"]["repaired"]["command"] and "gains/repaired.json" in data["runs"]["repaired"]["command"]
+    assert (
+        "--gains" in data["runs"]["repaired"]["command"]
+        and "gains/repaired.json" in data["runs"]["repaired"]["command"]
+    )
 
     table = (out / "compare.md").read_text()
     for row in ("| repaired |", "| kanayama |", "| paper (Section 6) | 0.0145 | 0.0261 |"):
@@ -58,5 +74,6 @@ def test_compare_refuses_bad_input_before_running(tmp_path):
     (tmp_path / "full" / "keep.txt").write_text("keep")
     assert_one_clear_error(cmas("compare", "--out", tmp_path / "full"), "compare", "not an empty folder")
     assert_one_clear_error(cmas("compare", "--duration", "-1", "--out", tmp_path / "b"), "compare", "--duration")
-    assert_one_clear_error(cmas("compare", "--scenario", tmp_path / "none.yaml", "--out", tmp_path / "c"), "compare",
-                           "none.yaml")
+    assert_one_clear_error(
+        cmas("compare", "--scenario", tmp_path / "none.yaml", "--out", tmp_path / "c"), "compare", "none.yaml"
+    )

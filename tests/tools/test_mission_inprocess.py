@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import GAINS, REPO_ROOT, SCENARIOS, spin_until
+from conftest import GAINS, SCENARIOS, spin_until
 
 pytestmark = pytest.mark.ros
 
@@ -27,9 +27,9 @@ def paper_scenario(**leader_overrides):
 
 def run_inprocess(executor, ros_context, scenario, duration, tmp_path):
     """Run the team to ``duration`` s; return (leader states, tracking errors, follower states)."""
-    from cmas_msgs.msg import AgentState, TrackingError
     from rclpy.node import Node
 
+    from cmas_msgs.msg import AgentState, TrackingError
     from cmas_tools.launch.inprocess import build_team
 
     simulator, leader, followers = build_team(scenario, ros_context, tmp_path, duration=duration, speed=0.0)
@@ -43,9 +43,15 @@ def run_inprocess(executor, ros_context, scenario, duration, tmp_path):
         executor.add_node(node)
     # discovery inside one process is quick but not instant: wait until every odom has its agent
     assert spin_until(executor, lambda: all(p.publisher.get_subscription_count() >= 1 for p in simulator.odom_pubs), 20)
-    assert spin_until(executor, lambda: all(
-        probe.count_publishers(f"/{f.id}/state") >= 1 and followers[0].count_subscribers(f"/{scenario.leader.id}/state") >= 2
-        for f in scenario.followers), 20)
+    assert spin_until(
+        executor,
+        lambda: all(
+            probe.count_publishers(f"/{f.id}/state") >= 1
+            and followers[0].count_subscribers(f"/{scenario.leader.id}/state") >= 2
+            for f in scenario.followers
+        ),
+        20,
+    )
     simulator.start()
     assert spin_until(executor, lambda: simulator.done, timeout=240), f"simulation stuck at t={simulator.sim_time}"
     spin_until(executor, lambda: False, timeout=0.3)  # let the last replies arrive
@@ -89,7 +95,9 @@ def test_ros_team_matches_the_offline_simulator(executor, ros_context, tmp_path,
     scenario = load_scenario(SCENARIOS / scenario_file)
     duration = 8.0
     states, errors, _ = run_inprocess(executor, ros_context, scenario, duration, tmp_path)
-    leader_states = {round(s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec, 6): s for s in states[scenario.leader.id]}
+    leader_states = {
+        round(s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec, 6): s for s in states[scenario.leader.id]
+    }
     t = np.array([e.header.stamp.sec + 1e-9 * e.header.stamp.nanosec for e in errors])
     pose = np.array([[leader_states[round(tk, 6)].x, leader_states[round(tk, 6)].y] for tk in t])
     ref = np.array([[e.x_ref, e.y_ref] for e in errors])
@@ -97,5 +105,7 @@ def test_ros_team_matches_the_offline_simulator(executor, ros_context, tmp_path,
     ros = tracking_summary(t, pose, ref, cmd)
     offline = offline_summary(offline_leader_run(scenario, duration))
     for key in ("rms_x", "rms_y"):
-        assert ros[key] == pytest.approx(offline[key], rel=0.05), f"{key}: ROS {ros[key]:.5f} vs offline {offline[key]:.5f}"
+        assert ros[key] == pytest.approx(offline[key], rel=0.05), (
+            f"{key}: ROS {ros[key]:.5f} vs offline {offline[key]:.5f}"
+        )
     assert len(t) == int(round(duration * scenario.control_rate)) + 1

@@ -1,7 +1,6 @@
 """Offline closed-loop simulator: sampling semantics, Kanayama on the paper scenario, limits."""
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,7 +21,7 @@ BURGER = ActuatorLimits(0.22, 2.84)
 class Recording:
     """A stand-in controller: fixed (v, omega) or pure feedforward, remembering what it saw."""
 
-    name = 'stand-in'
+    name = "stand-in"
 
     def __init__(self, fixed=None):
         self.fixed = fixed
@@ -32,14 +31,12 @@ class Recording:
         self.seen.append((np.array(pose), ref))
         v, omega = self.fixed if self.fixed is not None else (ref.v, ref.omega)
         error = tracking_error(pose, ref)
-        return ControlOutput(v=v, omega=omega, error=error,
-                             u_b=np.array([v - ref.v * error[3], omega - ref.omega]))
+        return ControlOutput(v=v, omega=omega, error=error, u_b=np.array([v - ref.v * error[3], omega - ref.omega]))
 
 
 def test_controller_sees_pose_and_reference_at_each_control_instant():
     stand_in = Recording(fixed=(0.3, 0.5))
-    run = simulate_tracking(stand_in, PAPER_CIRCLE, (0.0, 0.0, 0.0), duration=1.0,
-                            control_rate=10, physics_rate=100)
+    run = simulate_tracking(stand_in, PAPER_CIRCLE, (0.0, 0.0, 0.0), duration=1.0, control_rate=10, physics_rate=100)
     np.testing.assert_allclose(run.t, np.arange(11) / 10)
     assert len(stand_in.seen) == len(run.t)
     for k, (pose, ref) in enumerate(stand_in.seen):
@@ -47,8 +44,7 @@ def test_controller_sees_pose_and_reference_at_each_control_instant():
         assert ref == PAPER_CIRCLE.sample(run.t[k])
     # a constant command is integrated as the exact arc (RK4 error only)
     r = 0.3 / 0.5
-    np.testing.assert_allclose(run.pose[-1], [r * math.sin(0.5), r * (1 - math.cos(0.5)), 0.5],
-                               atol=1e-10)
+    np.testing.assert_allclose(run.pose[-1], [r * math.sin(0.5), r * (1 - math.cos(0.5)), 0.5], atol=1e-10)
 
 
 def test_command_is_held_between_control_instants():
@@ -59,20 +55,17 @@ def test_command_is_held_between_control_instants():
             turn = 1.0 if len(self.seen) == 1 else 0.0
             return ControlOutput(v=0.0, omega=turn, error=out.error, u_b=out.u_b)
 
-    run = simulate_tracking(TurnOnce(), PAPER_CIRCLE, (0.0, 0.0, 0.0), duration=1.0,
-                            control_rate=20, physics_rate=200)
+    run = simulate_tracking(TurnOnce(), PAPER_CIRCLE, (0.0, 0.0, 0.0), duration=1.0, control_rate=20, physics_rate=200)
     np.testing.assert_allclose(run.pose[1:, 2], 1.0 / 20)
 
 
 def test_feedforward_from_the_reference_start_tracks_exactly():
-    run = simulate_tracking(Recording(), PAPER_CIRCLE, PAPER_CIRCLE.sample(0.0).pose,
-                            duration=PAPER_CIRCLE.period)
+    run = simulate_tracking(Recording(), PAPER_CIRCLE, PAPER_CIRCLE.sample(0.0).pose, duration=PAPER_CIRCLE.period)
     assert np.max(np.abs(run.world_error)) < 1e-6
 
 
 def test_kanayama_converges_from_the_paper_initial_condition():
-    run = simulate_tracking(KanayamaController(), PAPER_CIRCLE, PAPER_START,
-                            duration=PAPER_CIRCLE.period)
+    run = simulate_tracking(KanayamaController(), PAPER_CIRCLE, PAPER_START, duration=PAPER_CIRCLE.period)
     distance = np.hypot(*run.world_error.T)
     assert distance[0] == pytest.approx(2.0)
     after_transient = run.t >= 15.0
@@ -87,8 +80,9 @@ def test_kanayama_converges_from_the_paper_initial_condition():
 
 
 def test_with_limits_commands_never_exceed_them_and_kanayama_still_converges():
-    run = simulate_tracking(KanayamaController(), PAPER_CIRCLE, PAPER_START,
-                            duration=PAPER_CIRCLE.period, limits=BURGER)
+    run = simulate_tracking(
+        KanayamaController(), PAPER_CIRCLE, PAPER_START, duration=PAPER_CIRCLE.period, limits=BURGER
+    )
     assert np.max(np.abs(run.command[:, 0])) <= BURGER.v_max
     assert np.max(np.abs(run.command[:, 1])) <= BURGER.omega_max
     # the limits were active (the raw law asked for more), so the check above means something
@@ -100,12 +94,11 @@ def test_with_limits_commands_never_exceed_them_and_kanayama_still_converges():
 
 
 def test_bad_arguments_are_refused():
-    with pytest.raises(ValueError, match='physics_rate: expected an integer multiple'):
-        simulate_tracking(Recording(), PAPER_CIRCLE, PAPER_START, 1.0, control_rate=50,
-                          physics_rate=120)
-    with pytest.raises(ValueError, match='duration: expected a positive number'):
+    with pytest.raises(ValueError, match="physics_rate: expected an integer multiple"):
+        simulate_tracking(Recording(), PAPER_CIRCLE, PAPER_START, 1.0, control_rate=50, physics_rate=120)
+    with pytest.raises(ValueError, match="duration: expected a positive number"):
         simulate_tracking(Recording(), PAPER_CIRCLE, PAPER_START, 0.0)
-    with pytest.raises(ValueError, match='pose0: expected three finite numbers'):
+    with pytest.raises(ValueError, match="pose0: expected three finite numbers"):
         simulate_tracking(Recording(), PAPER_CIRCLE, (1.0, 2.0), 1.0)
 
 
@@ -118,10 +111,11 @@ def convex(name):
     return ConvexController(load_gains(GAINS / name))
 
 
-@pytest.mark.parametrize('limits', [None, BURGER], ids=['no limits', 'Burger limits'])
+@pytest.mark.parametrize("limits", [None, BURGER], ids=["no limits", "Burger limits"])
 def test_repaired_convex_gains_converge_from_the_paper_initial_condition(limits):
-    run = simulate_tracking(convex('repaired.json'), PAPER_CIRCLE, PAPER_START,
-                            duration=PAPER_CIRCLE.period, limits=limits)
+    run = simulate_tracking(
+        convex("repaired.json"), PAPER_CIRCLE, PAPER_START, duration=PAPER_CIRCLE.period, limits=limits
+    )
     distance = np.hypot(*run.world_error.T)
     assert distance[0] == pytest.approx(2.0)
     assert np.max(distance[run.t >= 20.0]) < 1e-5

@@ -4,17 +4,15 @@ reproduces every recorded command with fresh controllers and catches a changed g
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from test_report import assert_one_clear_error, cmas, copy_topics, run_folder, truncated_copy  # noqa: F401 (run_folder: a fixture)
 
 from conftest import GAINS, REPO_ROOT, SCENARIOS, spin_until
-from test_report import assert_one_clear_error, cmas, copy_topics, run_folder, truncated_copy  # noqa: F401 (run_folder: a fixture)
 
 PAPER = SCENARIOS / "paper.yaml"
 ROBOTS = ["leader"] + [f"follower_{i}" for i in range(1, 6)]
@@ -26,13 +24,19 @@ def mcap_messages(bag: Path) -> list[tuple[str, bytes]]:
 
     (mcap_file,) = bag.glob("*.mcap")
     with open(mcap_file, "rb") as stream:
-        return [(channel.topic, bytes(message.data))
-                for _, channel, message in make_reader(stream).iter_messages(log_time_order=True)]
+        return [
+            (channel.topic, bytes(message.data))
+            for _, channel, message in make_reader(stream).iter_messages(log_time_order=True)
+        ]
 
 
 def same_payload(received: bytes, recorded: bytes) -> bool:
     """Equal CDR, up to the zero padding DDS may add to reach a multiple of 4 bytes."""
-    return received[: len(recorded)] == recorded and not received[len(recorded):].strip(b"\0") and len(received) - len(recorded) < 4
+    return (
+        received[: len(recorded)] == recorded
+        and not received[len(recorded) :].strip(b"\0")
+        and len(received) - len(recorded) < 4
+    )
 
 
 def reader_qos(offered: dict):
@@ -40,9 +44,12 @@ def reader_qos(offered: dict):
     finishes matching late still gets what was published before: nothing to miss by a race)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    durability = DurabilityPolicy.TRANSIENT_LOCAL if offered["durability"] == "transient_local" else DurabilityPolicy.VOLATILE
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=durability)
+    durability = (
+        DurabilityPolicy.TRANSIENT_LOCAL if offered["durability"] == "transient_local" else DurabilityPolicy.VOLATILE
+    )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=10_000, reliability=ReliabilityPolicy.RELIABLE, durability=durability
+    )
 
 
 def recorded_offers(bag: Path) -> dict[str, dict]:
@@ -69,6 +76,7 @@ class _Recorder:
 @pytest.mark.processes
 def test_replay_republishes_every_message_in_order_with_the_recorded_qos(run_folder, ros_context, executor, domain_id):
     from rclpy.node import Node
+
     from cmas_tools.bag.reader import message_class
 
     bag = run_folder / "bag"
@@ -86,10 +94,23 @@ def test_replay_republishes_every_message_in_order_with_the_recorded_qos(run_fol
     executor.add_node(node)
     received: list = []
     for topic, type_name in types.items():
-        node.create_subscription(message_class(type_name), topic, _Recorder(topic, received), reader_qos(recorded_qos[topic]),
-                                 raw=True)
-    player = subprocess.Popen([str(REPO_ROOT / "scripts" / "cmas"), "replay", str(bag), "--domain-id", str(domain_id),
-                               "--wait-for-subscribers", "30"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        node.create_subscription(
+            message_class(type_name), topic, _Recorder(topic, received), reader_qos(recorded_qos[topic]), raw=True
+        )
+    player = subprocess.Popen(
+        [
+            str(REPO_ROOT / "scripts" / "cmas"),
+            "replay",
+            str(bag),
+            "--domain-id",
+            str(domain_id),
+            "--wait-for-subscribers",
+            "30",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert spin_until(executor, lambda: node.count_publishers("/leader/odom") > 0, 30), "the player never appeared"
         for topic in ("/leader/odom", "/clock", "/follower_3/state"):
@@ -132,9 +153,24 @@ def test_replay_of_chosen_topics(run_folder, ros_context, executor, domain_id):
     node.create_subscription(Odometry, "/follower_2/odom", got.append, reader_qos(offers["/follower_2/odom"]))
     others = []
     node.create_subscription(Odometry, "/leader/odom", others.append, reader_qos(offers["/leader/odom"]))
-    player = subprocess.Popen([str(REPO_ROOT / "scripts" / "cmas"), "replay", str(run_folder / "bag"), "--rate", "4",
-                               "--topics", "/follower_2/odom", "--domain-id", str(domain_id), "--wait-for-subscribers", "30"],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    player = subprocess.Popen(
+        [
+            str(REPO_ROOT / "scripts" / "cmas"),
+            "replay",
+            str(run_folder / "bag"),
+            "--rate",
+            "4",
+            "--topics",
+            "/follower_2/odom",
+            "--domain-id",
+            str(domain_id),
+            "--wait-for-subscribers",
+            "30",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         spin_until(executor, lambda: player.poll() is not None and len(got) >= 151, 60)
     finally:
@@ -142,7 +178,9 @@ def test_replay_of_chosen_topics(run_folder, ros_context, executor, domain_id):
             player.kill()
         player.communicate(timeout=30)
     assert player.returncode == 0
-    assert [round(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, 3) for m in got] == [round(0.02 * k, 3) for k in range(151)]
+    assert [round(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, 3) for m in got] == [
+        round(0.02 * k, 3) for k in range(151)
+    ]
     assert others == [], "only the chosen topics are republished"
 
 
@@ -158,12 +196,28 @@ def test_replay_loop_starts_again_at_the_end_until_ctrl_c(run_folder, ros_contex
     node = Node("replay_loop_probe", context=ros_context)
     executor.add_node(node)
     got = []
-    node.create_subscription(Odometry, "/follower_2/odom", got.append,
-                             reader_qos(recorded_offers(run_folder / "bag")["/follower_2/odom"]))
-    player = subprocess.Popen([str(REPO_ROOT / "scripts" / "cmas"), "replay", str(run_folder / "bag"), "--rate", "4",
-                               "--topics", "/follower_2/odom", "--loop", "--domain-id", str(domain_id),
-                               "--wait-for-subscribers", "30"],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    node.create_subscription(
+        Odometry, "/follower_2/odom", got.append, reader_qos(recorded_offers(run_folder / "bag")["/follower_2/odom"])
+    )
+    player = subprocess.Popen(
+        [
+            str(REPO_ROOT / "scripts" / "cmas"),
+            "replay",
+            str(run_folder / "bag"),
+            "--rate",
+            "4",
+            "--topics",
+            "/follower_2/odom",
+            "--loop",
+            "--domain-id",
+            str(domain_id),
+            "--wait-for-subscribers",
+            "30",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert spin_until(executor, lambda: len(got) >= 151 + 20, 90), f"{len(got)} messages, player: {player.poll()}"
         assert player.poll() is None, "a looping replay keeps going after the last message"
@@ -199,8 +253,9 @@ def test_check_controller_reproduces_every_command(run_folder, tmp_path):
 @pytest.mark.processes
 def test_check_controller_catches_a_changed_gain(run_folder, tmp_path):
     report = tmp_path / "check.json"
-    result = cmas("replay", run_folder / "bag", "--check-controller", "--gains", GAINS / "bounded.json",
-                  "--json", report)
+    result = cmas(
+        "replay", run_folder / "bag", "--check-controller", "--gains", GAINS / "bounded.json", "--json", report
+    )
     assert result.returncode == 2, result.stdout + result.stderr
     assert "FAIL" in result.stdout and "DIFFERS" in result.stdout
     robots = {r["robot"]: r for r in json.loads(report.read_text())["robots"]}
@@ -215,9 +270,8 @@ def test_check_controller_catches_one_gain_changed_slightly(run_folder):
     """One entry of one vertex gain moved by 1e-6: the check sees it (no DDS, in process)."""
     from cmas_leader.convex_law import ConvexController
     from cmas_leader.gainfile import GainSet, load_gains
-
-    from cmas_tools.bag.reader import open_bag
     from cmas_tools.analysis.replay_check import check_controllers
+    from cmas_tools.bag.reader import open_bag
 
     bag = open_bag(run_folder / "bag")
     recorded = load_gains(run_folder / "bag" / "run" / "gains.json")
@@ -261,20 +315,27 @@ def test_bad_input_is_refused_in_one_line(run_folder, tmp_path):
 # -- the visualisation node -------------------------------------------------------------------
 @pytest.mark.ros
 def test_viz_node_draws_paths_robots_reference_and_graph(ros_context, executor):
-    from cmas_msgs.msg import AgentState, TrackingError
     from nav_msgs.msg import Path as PathMsg
     from rclpy.node import Node
     from visualization_msgs.msg import MarkerArray
 
     from cmas_common.conversions import time_msg
     from cmas_common.qos import DATA_QOS
-    from cmas_tools.launch.parameters import node_parameters, as_parameter_overrides
-    from cmas_tools.scenario import load_scenario
+    from cmas_msgs.msg import AgentState, TrackingError
     from cmas_sim.viz_node import VizNode, viz_parameters
+    from cmas_tools.launch.parameters import as_parameter_overrides, node_parameters
+    from cmas_tools.scenario import load_scenario
 
     values = viz_parameters(node_parameters(load_scenario(PAPER), Path("/tmp/unused"), None))
     assert values["robots"] == ROBOTS and sorted(values["edges"]) == sorted(
-        ["leader>follower_1", "leader>follower_2", "follower_1>follower_3", "follower_1>follower_4", "follower_2>follower_5"])
+        [
+            "leader>follower_1",
+            "leader>follower_2",
+            "follower_1>follower_3",
+            "follower_1>follower_4",
+            "follower_2>follower_5",
+        ]
+    )
     viz = VizNode(context=ros_context, parameter_overrides=as_parameter_overrides(values))
     probe = Node("viz_probe", context=ros_context)
     for n in (viz, probe):

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -17,21 +16,46 @@ from conftest import REPO_ROOT, SCENARIOS, next_domain_id
 
 CMAS = REPO_ROOT / "scripts" / "cmas"
 PAPER = SCENARIOS / "paper.yaml"
-FIGURES = ["fig5_leader_path", "fig6_leader_states", "fig7_paths", "fig8_consensus", "tracking_error", "consensus_error"]
+FIGURES = [
+    "fig5_leader_path",
+    "fig6_leader_states",
+    "fig7_paths",
+    "fig8_consensus",
+    "tracking_error",
+    "consensus_error",
+]
 ROBOTS = ["leader"] + [f"follower_{i}" for i in range(1, 6)]
 
 
 def cmas(*args, timeout=300, **env) -> subprocess.CompletedProcess:
-    return subprocess.run([str(CMAS), *map(str, args)], capture_output=True, text=True, timeout=timeout,
-                          env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", **env})
+    return subprocess.run(
+        [str(CMAS), *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", **env},
+    )
 
 
 @pytest.fixture(scope="module")
 def run_folder(tmp_path_factory) -> Path:
     """A 3 s paper mission recorded by ``cmas run`` as processes, once for this module."""
     out = tmp_path_factory.mktemp("report") / "run"
-    result = cmas("run", "--scenario", PAPER, "--duration", 3, "--speed", 0, "--out", out,
-                  "--domain-id", next_domain_id(), "--progress", "off")
+    result = cmas(
+        "run",
+        "--scenario",
+        PAPER,
+        "--duration",
+        3,
+        "--speed",
+        0,
+        "--out",
+        out,
+        "--domain-id",
+        next_domain_id(),
+        "--progress",
+        "off",
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     return out
 
@@ -126,15 +150,38 @@ def test_every_figure_is_written_and_not_empty(report):
 def test_metrics_hold_the_run_keys_and_more(report):
     _, metrics, _ = report
     lead = metrics["leader"]
-    for key in ("rms_x", "rms_y", "rms_x_second_half", "rms_y_second_half", "settling_time", "settling_time_x",
-                "settling_time_y", "peak_v", "peak_omega", "control_energy", "rms_heading", "zeta_clipped_fraction"):
+    for key in (
+        "rms_x",
+        "rms_y",
+        "rms_x_second_half",
+        "rms_y_second_half",
+        "settling_time",
+        "settling_time_x",
+        "settling_time_y",
+        "peak_v",
+        "peak_omega",
+        "control_energy",
+        "rms_heading",
+        "zeta_clipped_fraction",
+    ):
         assert key in lead, key
     assert lead["samples"] == 151 and lead["controller"] == "convex"
-    assert lead["initial_position_error"] == pytest.approx(2.0, abs=1e-9), "the leader starts at (2, 2), the reference at (2, 0)"
+    assert lead["initial_position_error"] == pytest.approx(2.0, abs=1e-9), (
+        "the leader starts at (2, 2), the reference at (2, 0)"
+    )
     assert set(metrics["followers"]) == set(ROBOTS[1:])
     for fid, f in metrics["followers"].items():
-        for key in ("final_speed_error", "final_heading_error", "speed_settling_time", "heading_lag",
-                    "heading_settling_time", "initial_offset", "final_offset", "peak_v", "control_energy"):
+        for key in (
+            "final_speed_error",
+            "final_heading_error",
+            "speed_settling_time",
+            "heading_lag",
+            "heading_settling_time",
+            "initial_offset",
+            "final_offset",
+            "peak_v",
+            "control_energy",
+        ):
             assert key in f, f"{fid}.{key}"
         assert f["watchdog_stops"] >= 0 and f["samples"] == 151
     # the graph's steady lag, omega_r (L + M)^-1 1: 0.1 rad for followers 1 and 2, 0.2 rad downstream
@@ -162,8 +209,12 @@ def copy_topics(source_bag: Path, target: Path, topics: set[str]) -> Path:
         writer = BagWriter(target)
         for channel in summary.channels.values():
             if channel.topic in topics:
-                writer.add_topic(channel.topic, summary.schemas[channel.schema_id].name,
-                                 channel.metadata.get("offered_qos_profiles", "[]"), channel.metadata.get("topic_type_hash", ""))
+                writer.add_topic(
+                    channel.topic,
+                    summary.schemas[channel.schema_id].name,
+                    channel.metadata.get("offered_qos_profiles", "[]"),
+                    channel.metadata.get("topic_type_hash", ""),
+                )
         for _, channel, message in reader.iter_messages(topics=sorted(topics)):
             writer.write(channel.topic, message.data, message.log_time, message.publish_time)
         writer.close()
@@ -198,12 +249,16 @@ def test_bad_bags_are_refused_in_one_line(run_folder, tmp_path):
     assert_one_clear_error(cmas("report", not_mcap), "report", "not an MCAP file")
 
     cut = truncated_copy(run_folder / "bag", tmp_path / "cut.mcap")
-    line = assert_one_clear_error(cmas("report", cut, "--out", tmp_path / "r1"), "report", "truncated", "--allow-truncated")
+    line = assert_one_clear_error(
+        cmas("report", cut, "--out", tmp_path / "r1"), "report", "truncated", "--allow-truncated"
+    )
     size = cut.stat().st_size
     assert f"of {size} bytes" in line and " messages (" in line, "says how much could be read"
     assert not (tmp_path / "r1").exists(), "nothing written for a refused bag"
 
-    only_odometry = copy_topics(run_folder / "bag", tmp_path / "odom-only", {"/clock", "/leader/odom", "/leader/cmd_vel"})
+    only_odometry = copy_topics(
+        run_folder / "bag", tmp_path / "odom-only", {"/clock", "/leader/odom", "/leader/cmd_vel"}
+    )
     assert_one_clear_error(cmas("report", only_odometry), "report", "tracking_error", "state")
 
 

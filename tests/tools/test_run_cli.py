@@ -27,8 +27,9 @@ def write_scenario(tmp_path: Path, edit) -> Path:
 
 
 def cmas(*args, env=None, timeout=600) -> subprocess.CompletedProcess:
-    return subprocess.run([str(CMAS), *map(str, args)], capture_output=True, text=True, timeout=timeout,
-                          env={**os.environ, **(env or {})})
+    return subprocess.run(
+        [str(CMAS), *map(str, args)], capture_output=True, text=True, timeout=timeout, env={**os.environ, **(env or {})}
+    )
 
 
 def _graph_unknown(d):
@@ -52,9 +53,21 @@ BAD = {
     "non-positive duration": (lambda d: None, ["--duration", "0"], "--duration"),
     "non-positive duration in the file": (lambda d: d.update(duration=-1), [], "duration"),
     "typo in a key": (lambda d: d["leader"].update(controler="convex"), [], "controler"),
-    "clock rate not a whole fraction of the control rate": (lambda d: d["rates"].update(clock=7.0), [], "rates.clock: expected rates.control (50 Hz) divided by a whole number"),
-    "a robot named like one of the run's processes": (lambda d: d["followers"][0].update(id="recorder"), [], "'recorder' is taken by the run itself"),
-    "clock rate above the control rate": (lambda d: d["rates"].update(clock=100.0), [], "rates.clock: expected rates.control (50 Hz) divided by a whole number"),
+    "clock rate not a whole fraction of the control rate": (
+        lambda d: d["rates"].update(clock=7.0),
+        [],
+        "rates.clock: expected rates.control (50 Hz) divided by a whole number",
+    ),
+    "a robot named like one of the run's processes": (
+        lambda d: d["followers"][0].update(id="recorder"),
+        [],
+        "'recorder' is taken by the run itself",
+    ),
+    "clock rate above the control rate": (
+        lambda d: d["rates"].update(clock=100.0),
+        [],
+        "rates.clock: expected rates.control (50 Hz) divided by a whole number",
+    ),
 }
 
 
@@ -93,8 +106,23 @@ def test_run_records_every_message(tmp_path, domain_id, layout):
     """A few simulated seconds as separate processes (or, with --one-process, as nodes of one
     process); the bag holds every message every node sent, and the leader tracks as offline."""
     out = tmp_path / "run"
-    result = cmas("run", "--scenario", PAPER, "--duration", 3.04, "--speed", 0, "--out", out, "--domain-id", domain_id,
-                  "--progress", "off", *layout, timeout=300)
+    result = cmas(
+        "run",
+        "--scenario",
+        PAPER,
+        "--duration",
+        3.04,
+        "--speed",
+        0,
+        "--out",
+        out,
+        "--domain-id",
+        domain_id,
+        "--progress",
+        "off",
+        *layout,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     bag = out / "bag"
     metrics = json.loads((bag / "metrics.json").read_text())
@@ -107,8 +135,11 @@ def test_run_records_every_message(tmp_path, domain_id, layout):
     robots = ["leader"] + [f"follower_{i}" for i in range(1, 6)]
     expected_types = {"/clock": "rosgraph_msgs/msg/Clock", "/leader/tracking_error": "cmas_msgs/msg/TrackingError"}
     for r in robots:
-        expected_types |= {f"/{r}/odom": "nav_msgs/msg/Odometry", f"/{r}/cmd_vel": "geometry_msgs/msg/Twist",
-                           f"/{r}/state": "cmas_msgs/msg/AgentState"}
+        expected_types |= {
+            f"/{r}/odom": "nav_msgs/msg/Odometry",
+            f"/{r}/cmd_vel": "geometry_msgs/msg/Twist",
+            f"/{r}/state": "cmas_msgs/msg/AgentState",
+        }
     sent = {}
     for stats in (out / "stats").glob("*.json"):
         sent.update(json.loads(stats.read_text()).get("published", {}))
@@ -140,9 +171,13 @@ def test_run_records_every_message(tmp_path, domain_id, layout):
     (mcap_file,) = bag.glob("*.mcap")
     mcap_counts = {}
     with open(mcap_file, "rb") as f:
-        for schema, channel, _, decoded in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        for schema, channel, _, _decoded in make_reader(
+            f, decoder_factories=[DecoderFactory()]
+        ).iter_decoded_messages():
             assert schema.name == expected_types[channel.topic]
-            assert "offered_qos_profiles" in channel.metadata and channel.metadata.get("topic_type_hash", "").startswith("RIHS01_")
+            assert "offered_qos_profiles" in channel.metadata and channel.metadata.get(
+                "topic_type_hash", ""
+            ).startswith("RIHS01_")
             mcap_counts[channel.topic] = mcap_counts.get(channel.topic, 0) + 1
     assert mcap_counts == sent
     assert metrics["recording"]["lost"] == {}
@@ -154,7 +189,11 @@ def test_run_records_every_message(tmp_path, domain_id, layout):
 
     offline = offline_summary(offline_leader_run(load_scenario(PAPER), duration=3.04))
     for key in ("rms_x", "rms_y"):
-        assert metrics["leader"][key] == pytest.approx(offline[key], rel=0.05), (key, metrics["leader"][key], offline[key])
+        assert metrics["leader"][key] == pytest.approx(offline[key], rel=0.05), (
+            key,
+            metrics["leader"][key],
+            offline[key],
+        )
 
 
 def start_long_run(tmp_path: Path, domain_id: int, *extra: str):
@@ -163,9 +202,28 @@ def start_long_run(tmp_path: Path, domain_id: int, *extra: str):
 
     out, log = tmp_path / "run", tmp_path / "stdout.txt"
     with open(log, "w") as stdout_file:
-        proc = subprocess.Popen([str(CMAS), "run", "--scenario", str(PAPER), "--duration", "60", "--speed", "1",
-                                 "--out", str(out), "--domain-id", str(domain_id), "--progress", "off", *extra],
-                                stdout=stdout_file, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [
+                str(CMAS),
+                "run",
+                "--scenario",
+                str(PAPER),
+                "--duration",
+                "60",
+                "--speed",
+                "1",
+                "--out",
+                str(out),
+                "--domain-id",
+                str(domain_id),
+                "--progress",
+                "off",
+                *extra,
+            ],
+            stdout=stdout_file,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline and "run: started" not in log.read_text() and proc.poll() is None:
         time.sleep(0.2)
@@ -182,7 +240,9 @@ def test_a_dead_node_stops_the_run_and_is_named(tmp_path, domain_id):
 
     proc, out, log = start_long_run(tmp_path, domain_id)
     try:
-        found = subprocess.run(["pgrep", "-f", f"__ns:=/follower_3 --params-file {out}"], capture_output=True, text=True)
+        found = subprocess.run(
+            ["pgrep", "-f", f"__ns:=/follower_3 --params-file {out}"], capture_output=True, text=True
+        )
         assert found.stdout.strip(), "follower_3 is not running"
         os.kill(int(found.stdout.split()[0]), signal.SIGKILL)
         _, stderr = proc.communicate(timeout=120)
@@ -223,7 +283,6 @@ def test_ctrl_c_mid_run_leaves_a_finalized_bag(tmp_path, domain_id, layout):
 
 def test_cpu_meter_keeps_what_an_exited_child_used():
     """The mission CPU figure counts the simulator, which exits first: its last reading stands."""
-    import sys
     import time
     from types import SimpleNamespace
 

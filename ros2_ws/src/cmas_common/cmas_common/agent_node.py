@@ -15,11 +15,13 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any, cast
 
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.angles import HeadingUnwrapper
@@ -64,6 +66,10 @@ class AgentNode(Managed, Node):
         self.create_timer(
             max(self.odom_timeout / 4.0, 0.02), self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
+
+    def params_with_prefix(self, prefix: str) -> dict[str, Any]:
+        """The values of the parameters ``<prefix>.<name>``, by name (e.g. ``reference.*``)."""
+        return {name: cast(Parameter, p).value for name, p in self.get_parameters_by_prefix(prefix).items()}
 
     def param(self, name: str, default):
         """A parameter's value, declared with ``default`` unless already declared (from overrides)."""

@@ -80,8 +80,16 @@ class Fields:
     a default (``MISSING``) the key is required. Errors are ``error`` (default :class:`FieldError`).
     """
 
-    def __init__(self, source: str, where: str, data: Any, *, allowed: Iterable[Any] | None = None,
-                 required: Iterable[Any] = (), error: type[ValueError] = FieldError):
+    def __init__(
+        self,
+        source: str,
+        where: str,
+        data: Any,
+        *,
+        allowed: Iterable[Any] | None = None,
+        required: Iterable[Any] = (),
+        error: type[ValueError] = FieldError,
+    ):
         self.source, self.where, self.error = str(source), where, error
         if not isinstance(data, Mapping):
             self.fail("", f"expected a mapping, got {type(data).__name__}")
@@ -137,15 +145,30 @@ class Fields:
     # -- getters --------------------------------------------------------------------------------
 
     @overload
-    def number(self, key: Any, default: Any = ..., *, positive: bool = ..., nonnegative: bool = ...,
-               allow_none: Literal[False] = ...) -> float: ...
+    def number(
+        self,
+        key: Any,
+        default: Any = ...,
+        *,
+        positive: bool = ...,
+        nonnegative: bool = ...,
+        allow_none: Literal[False] = ...,
+    ) -> float: ...
 
     @overload
-    def number(self, key: Any, default: Any = ..., *, positive: bool = ..., nonnegative: bool = ...,
-               allow_none: Literal[True]) -> float | None: ...
+    def number(
+        self, key: Any, default: Any = ..., *, positive: bool = ..., nonnegative: bool = ..., allow_none: Literal[True]
+    ) -> float | None: ...
 
-    def number(self, key: Any, default: Any = MISSING, *, positive: bool = False, nonnegative: bool = False,
-               allow_none: bool = False) -> float | None:
+    def number(
+        self,
+        key: Any,
+        default: Any = MISSING,
+        *,
+        positive: bool = False,
+        nonnegative: bool = False,
+        allow_none: bool = False,
+    ) -> float | None:
         """A finite number (bools are not numbers), > 0 if ``positive``, >= 0 if ``nonnegative``;
         None for a null value if ``allow_none``."""
         value = self.get(key, default)
@@ -201,20 +224,23 @@ class Fields:
             if not isinstance(value, (list, tuple)) or len(value) != shape[depth]:
                 got = f"a list of {len(value)}" if isinstance(value, (list, tuple)) else repr(value)[:40]
                 rest = shape[depth:]
-                raise field_error(self.error, self.source, name,
-                                  f"expected shape {rest} ({_shape_text(rest)}), got {got}")
+                raise field_error(
+                    self.error, self.source, name, f"expected shape {rest} ({_shape_text(rest)}), got {got}"
+                )
             return [walk(v, depth + 1, f"{name}[{i}]") for i, v in enumerate(value)]
 
         return np.array(walk(self.get(key, default), 0, self.name(key)), dtype=float).reshape(shape)
 
-    def named_numbers(self, key: Any, names: Sequence[str], *, positive: bool = False,
-                      nonnegative: bool = False) -> np.ndarray:
+    def named_numbers(
+        self, key: Any, names: Sequence[str], *, positive: bool = False, nonnegative: bool = False
+    ) -> np.ndarray:
         """A mapping with exactly the keys ``names`` to numbers, as an array in that order."""
         section = self.mapping(key, allowed=names, required=names)
         return np.array([section.number(n, positive=positive, nonnegative=nonnegative) for n in names])
 
-    def path(self, key: Any, default: Any = MISSING, *, anchor: Path | None = None,
-             allow_none: bool = False) -> Path | None:
+    def path(
+        self, key: Any, default: Any = MISSING, *, anchor: Path | None = None, allow_none: bool = False
+    ) -> Path | None:
         """A file path as :func:`cmas_common.resources.resolve_path` reads it (``package://pkg/path``,
         or relative to ``anchor``), absolute; None for a null value if ``allow_none``."""
         value = self.get(key, default)
@@ -227,19 +253,23 @@ class Fields:
         except ResourceError as exc:
             self.fail(key, str(exc))
 
-    def mapping(self, key: Any, default: Any = MISSING, *, allowed: Iterable[Any] | None = None,
-                required: Iterable[Any] = ()) -> Fields:
+    def mapping(
+        self, key: Any, default: Any = MISSING, *, allowed: Iterable[Any] | None = None, required: Iterable[Any] = ()
+    ) -> Fields:
         """The mapping at ``key`` as Fields (a null value counts as absent when a default is given)."""
         value = self.get(key, default)
         if value is None and default is not MISSING:
             value = default
         return Fields(self.source, self.name(key), value, allowed=allowed, required=required, error=self.error)
 
-    def mappings(self, key: Any, default: Any = MISSING, *, allowed: Iterable[Any] | None = None,
-                 required: Iterable[Any] = ()) -> list[Fields]:
+    def mappings(
+        self, key: Any, default: Any = MISSING, *, allowed: Iterable[Any] | None = None, required: Iterable[Any] = ()
+    ) -> list[Fields]:
         """The list of mappings at ``key``, each as Fields named ``key[i]``."""
         value = self.get(key, default)
         if not isinstance(value, list):
             self.fail(key, f"expected a list, got {type(value).__name__}")
-        return [Fields(self.source, f"{self.name(key)}[{i}]", item, allowed=allowed, required=required,
-                       error=self.error) for i, item in enumerate(value)]
+        return [
+            Fields(self.source, f"{self.name(key)}[{i}]", item, allowed=allowed, required=required, error=self.error)
+            for i, item in enumerate(value)
+        ]

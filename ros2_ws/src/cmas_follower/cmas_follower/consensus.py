@@ -23,22 +23,25 @@ Positions are not controlled: followers keep their initial offsets up to the tra
 from __future__ import annotations
 
 import math
+from collections.abc import Hashable, Mapping
 from dataclasses import dataclass
-from typing import Hashable, Mapping
 
 import numpy as np
 
 from cmas_common.fields import Fields
 
-__all__ = ['AgentState', 'FollowerCommand', 'FollowerConsensus', 'consensus_rate',
-           'team_rates']
+__all__ = ["AgentState", "FollowerCommand", "FollowerConsensus", "consensus_rate", "team_rates"]
 
 AgentId = Hashable
 
 
-def consensus_rate(own: float, neighbour_values: Mapping[AgentId, float],
-                   weights: Mapping[AgentId, float], leader_value: float | None = None,
-                   leader_weight: float = 0.0) -> float:
+def consensus_rate(
+    own: float,
+    neighbour_values: Mapping[AgentId, float],
+    weights: Mapping[AgentId, float],
+    leader_value: float | None = None,
+    leader_weight: float = 0.0,
+) -> float:
     """Right-hand side of (30) for one follower and one state (heading or speed).
 
     Parameters
@@ -55,20 +58,19 @@ def consensus_rate(own: float, neighbour_values: Mapping[AgentId, float],
     """
     missing = [j for j in weights if j not in neighbour_values]
     if missing:
-        raise ValueError(f'neighbour_values: no value from neighbour(s) {missing}')
+        raise ValueError(f"neighbour_values: no value from neighbour(s) {missing}")
     extra = [j for j in neighbour_values if j not in weights]
     if extra:
-        raise ValueError(f'neighbour_values: {extra} are not neighbours (neighbours: '
-                         f'{list(weights)})')
+        raise ValueError(f"neighbour_values: {extra} are not neighbours (neighbours: {list(weights)})")
     rate = 0.0
     for j, a_ij in weights.items():
         rate += a_ij * (float(neighbour_values[j]) - own)
     if leader_weight > 0:
         if leader_value is None:
-            raise ValueError('leader_value: required when leader_weight > 0')
+            raise ValueError("leader_value: required when leader_weight > 0")
         rate += leader_weight * (float(leader_value) - own)
     if not math.isfinite(rate):
-        raise ValueError(f'consensus rate is not finite ({rate}); check the inputs')
+        raise ValueError(f"consensus rate is not finite ({rate}); check the inputs")
     return rate
 
 
@@ -125,23 +127,28 @@ class FollowerConsensus:
         ``'euler'`` -- v_i <- v_i + dt v_i' (stable only for k dt < 2).
     """
 
-    def __init__(self, neighbour_weights: Mapping[AgentId, float], leader_weight: float = 0.0,
-                 initial_speed: float = 0.0, integration: str = 'exact'):
-        weights = Fields('', 'neighbour_weights', neighbour_weights)
+    def __init__(
+        self,
+        neighbour_weights: Mapping[AgentId, float],
+        leader_weight: float = 0.0,
+        initial_speed: float = 0.0,
+        integration: str = "exact",
+    ):
+        weights = Fields("", "neighbour_weights", neighbour_weights)
         self.neighbour_weights = {j: weights.number(j, positive=True) for j in weights.data}
         args = Fields.arguments(leader_weight=leader_weight, initial_speed=initial_speed, integration=integration)
-        self.leader_weight = args.number('leader_weight', nonnegative=True)
+        self.leader_weight = args.number("leader_weight", nonnegative=True)
         if not self.neighbour_weights and self.leader_weight == 0:
-            raise ValueError('a follower needs at least one neighbour or a leader weight')
-        self._speed = args.number('initial_speed')
-        self.integration = args.text('integration', choices=('exact', 'euler'))
+            raise ValueError("a follower needs at least one neighbour or a leader weight")
+        self._speed = args.number("initial_speed")
+        self.integration = args.text("integration", choices=("exact", "euler"))
 
     @classmethod
-    def from_graph(cls, graph, agent: AgentId, initial_speed: float = 0.0,
-                   integration: str = 'exact') -> 'FollowerConsensus':
+    def from_graph(
+        cls, graph, agent: AgentId, initial_speed: float = 0.0, integration: str = "exact"
+    ) -> FollowerConsensus:
         """The protocol of follower ``agent`` of a :class:`~cmas_follower.graph.CommunicationGraph`."""
-        return cls(graph.in_neighbours(agent), graph.leader_weight(agent), initial_speed,
-                   integration)
+        return cls(graph.in_neighbours(agent), graph.leader_weight(agent), initial_speed, integration)
 
     @property
     def speed(self) -> float:
@@ -152,8 +159,13 @@ class FollowerConsensus:
     def hears_leader(self) -> bool:
         return self.leader_weight > 0
 
-    def step(self, heading: float, neighbours: Mapping[AgentId, AgentState | tuple[float, float]],
-             leader: AgentState | tuple[float, float] | None, dt: float) -> FollowerCommand:
+    def step(
+        self,
+        heading: float,
+        neighbours: Mapping[AgentId, AgentState | tuple[float, float]],
+        leader: AgentState | tuple[float, float] | None,
+        dt: float,
+    ) -> FollowerCommand:
         """One control step at instant t_k.
 
         Parameters
@@ -170,23 +182,20 @@ class FollowerConsensus:
         holds v_i(t_{k+1}).
         """
         if isinstance(dt, bool) or not _finite(dt) or dt <= 0:
-            raise ValueError(f'dt: expected a positive step, got {dt!r}')
+            raise ValueError(f"dt: expected a positive step, got {dt!r}")
         if not _finite(heading):
-            raise ValueError(f'heading: expected a finite number, got {heading!r}')
-        states = {j: _as_state(s, f'neighbours[{j!r}]') for j, s in neighbours.items()}
-        leader_state = _as_state(leader, 'leader') if leader is not None else None
+            raise ValueError(f"heading: expected a finite number, got {heading!r}")
+        states = {j: _as_state(s, f"neighbours[{j!r}]") for j, s in neighbours.items()}
+        leader_state = _as_state(leader, "leader") if leader is not None else None
         if self.hears_leader and leader_state is None:
-            raise ValueError('leader: this follower hears the leader (leader_weight > 0) but got '
-                             'no leader state')
+            raise ValueError("leader: this follower hears the leader (leader_weight > 0) but got no leader state")
         weights, m_i = self.neighbour_weights, self.leader_weight
         leader_heading = leader_state.heading if leader_state else None
         leader_speed = leader_state.speed if leader_state else None
-        omega = consensus_rate(float(heading), {j: s.heading for j, s in states.items()},
-                               weights, leader_heading, m_i)
+        omega = consensus_rate(float(heading), {j: s.heading for j, s in states.items()}, weights, leader_heading, m_i)
         v = self._speed
-        speed_rate = consensus_rate(v, {j: s.speed for j, s in states.items()}, weights,
-                                    leader_speed, m_i)
-        if self.integration == 'euler':
+        speed_rate = consensus_rate(v, {j: s.speed for j, s in states.items()}, weights, leader_speed, m_i)
+        if self.integration == "euler":
             self._speed = v + dt * speed_rate
         else:
             gain = sum(weights.values()) + m_i
@@ -195,14 +204,22 @@ class FollowerConsensus:
         return FollowerCommand(v=v, omega=omega, speed_rate=speed_rate)
 
     def __repr__(self) -> str:
-        return (f'FollowerConsensus(neighbour_weights={self.neighbour_weights}, '
-                f'leader_weight={self.leader_weight}, speed={self._speed}, '
-                f'integration={self.integration!r})')
+        return (
+            f"FollowerConsensus(neighbour_weights={self.neighbour_weights}, "
+            f"leader_weight={self.leader_weight}, speed={self._speed}, "
+            f"integration={self.integration!r})"
+        )
 
 
-def follower_decision(consensus: FollowerConsensus, heard: Mapping[AgentId, tuple[float, float, float]],
-                      leader_id: AgentId, t: float, heading: float, neighbour_timeout: float,
-                      dt: float) -> tuple[float, float, str]:
+def follower_decision(
+    consensus: FollowerConsensus,
+    heard: Mapping[AgentId, tuple[float, float, float]],
+    leader_id: AgentId,
+    t: float,
+    heading: float,
+    neighbour_timeout: float,
+    dt: float,
+) -> tuple[float, float, str]:
     """One follower's control step at ``t`` from what it has heard: ``(v, omega, status)``.
 
     ``heard`` maps each source to its last (stamp, heading, speed). Every source the protocol
@@ -213,17 +230,17 @@ def follower_decision(consensus: FollowerConsensus, heard: Mapping[AgentId, tupl
     sources = list(consensus.neighbour_weights) + ([leader_id] if consensus.hears_leader else [])
     for source in sources:
         if source not in heard:
-            return 0.0, 0.0, f'waiting for {source}'
+            return 0.0, 0.0, f"waiting for {source}"
         age = t - heard[source][0]
         if age > neighbour_timeout:
-            return 0.0, 0.0, f'stale neighbour {source} ({age:.2f} s old)'
+            return 0.0, 0.0, f"stale neighbour {source} ({age:.2f} s old)"
     neighbours = {j: (heard[j][1], heard[j][2]) for j in consensus.neighbour_weights}
     leader = (heard[leader_id][1], heard[leader_id][2]) if consensus.hears_leader else None
     try:
         cmd = consensus.step(heading, neighbours, leader, dt)
     except ValueError as exc:  # a neighbour sent a non-finite state
-        return 0.0, 0.0, f'bad neighbour data: {exc}'
-    return cmd.v, cmd.omega, 'ok'
+        return 0.0, 0.0, f"bad neighbour data: {exc}"
+    return cmd.v, cmd.omega, "ok"
 
 
 def _finite(value) -> bool:
@@ -239,8 +256,8 @@ def _as_state(value, where: str) -> AgentState:
         try:
             heading, speed = value
         except (TypeError, ValueError):
-            raise ValueError(f'{where}: expected (heading, speed), got {value!r}') from None
+            raise ValueError(f"{where}: expected (heading, speed), got {value!r}") from None
         state = AgentState(heading, speed)
     if not (_finite(state.heading) and _finite(state.speed)):
-        raise ValueError(f'{where}: expected finite heading and speed, got {value!r}')
+        raise ValueError(f"{where}: expected finite heading and speed, got {value!r}")
     return AgentState(float(state.heading), float(state.speed))

@@ -17,7 +17,9 @@ those of :class:`cmas_common.agent_node.AgentNode`.
 
 from __future__ import annotations
 
+import functools
 import sys
+from collections.abc import Hashable
 
 from cmas_common.agent_node import AgentNode
 from cmas_common.conversions import stamp_seconds
@@ -40,10 +42,10 @@ class FollowerNode(AgentNode):
         if len(weights) != len(names):
             raise ValueError(f"neighbour_weights: expected one weight per neighbour {names}, got {weights}")
         self.consensus = FollowerConsensus(dict(zip(names, weights)), leader_weight, float(p("initial_speed", 0.0)))
-        self.heard: dict[str, tuple[float, float, float]] = {}  # id -> (stamp, heading, speed)
+        self.heard: dict[Hashable, tuple[float, float, float]] = {}  # id -> (stamp, heading, speed)
         sources = names + ([self.leader_id] if leader_weight > 0 else [])
         for source in sources:
-            self.create_subscription(AgentState, f"/{source}/state", lambda m, s=source: self._on_state(s, m), DATA_QOS)
+            self.create_subscription(AgentState, f"/{source}/state", functools.partial(self._on_state, source), DATA_QOS)
         self.sources = sources
         self.get_logger().info(f"follower ready: hears {', '.join(sources)} ({self.consensus!r})")
 

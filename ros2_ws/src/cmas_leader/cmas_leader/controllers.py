@@ -6,7 +6,7 @@ refuse the same files for the same reasons.
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 from cmas_leader.convex_law import ConvexController
 from cmas_leader.gainfile import load_gainfile, verify
@@ -16,8 +16,12 @@ from cmas_leader.tracking import TrackingController
 CONTROLLERS = ("convex", "kanayama")
 
 
-def make_controller(kind: str, gains_file: str | None = None, allow_uncertified: bool = False,
-                    kanayama: Mapping[str, float] | None = None) -> tuple[TrackingController, list[str]]:
+def make_controller(
+    kind: str,
+    gains_file: str | None = None,
+    allow_uncertified: bool = False,
+    kanayama: Mapping[str, float] | None = None,
+) -> tuple[TrackingController, list[str]]:
     """The controller ``kind`` ("convex" or "kanayama") and a list of warnings for the log.
 
     The convex controller's gain file is loaded and verified: a file that fails its integrity or
@@ -34,8 +38,10 @@ def make_controller(kind: str, gains_file: str | None = None, allow_uncertified:
     warnings = []
     if not gain_file.certified:
         if not allow_uncertified:
-            raise ValueError(f"{gains_file}: the gains are marked uncertified (no certificate of stability); "
-                             "pass allow_uncertified to run them anyway")
+            raise ValueError(
+                f"{gains_file}: the gains are marked uncertified (no certificate of stability); "
+                "pass allow_uncertified to run them anyway"
+            )
         warnings.append(f"{gains_file}: running UNCERTIFIED gains: nothing guarantees this closed loop is stable")
     else:
         report = verify(gain_file)

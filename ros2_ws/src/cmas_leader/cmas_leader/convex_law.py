@@ -33,7 +33,7 @@ class ConvexController:
         self.reset_counters()
 
     @classmethod
-    def from_file(cls, path: str | Path) -> "ConvexController":
+    def from_file(cls, path: str | Path) -> ConvexController:
         return cls(load_gains(path))
 
     def reset_counters(self) -> None:
@@ -44,8 +44,7 @@ class ConvexController:
     def clip_report(self) -> dict[str, int]:
         """How often each scheduling variable left its box, and the totals."""
         report = {"evaluations": self.evaluations, "clipped": self.clipped_evaluations}
-        report.update({f"clipped_{n}": int(c)
-                       for n, c in zip(self.space.names, self.clipped_by_variable)})
+        report.update({f"clipped_{n}": int(c) for n, c in zip(self.space.names, self.clipped_by_variable)})
         return report
 
     def feedback(self, zeta: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -67,5 +66,11 @@ class ConvexController:
             raise ValueError(f"non-finite pose or reference: pose={pose}, ref={ref}")
         zeta = signals[self._signal_index]
         u_b, clipped = self.feedback(zeta, error[:3])
-        return ControlOutput(v=float(ref.v * error[3] + u_b[0]), omega=float(ref.omega + u_b[1]),
-                             error=error, u_b=u_b, zeta=zeta, zeta_clipped=clipped)
+        return ControlOutput(
+            v=float(ref.v * error[3] + u_b[0]),
+            omega=float(ref.omega + u_b[1]),
+            error=error,
+            u_b=u_b,
+            zeta=zeta,
+            zeta_clipped=clipped,
+        )

@@ -25,9 +25,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -51,12 +52,25 @@ if TYPE_CHECKING:
     from cmas_leader.synthesis.solve import Certified
 
 FORMAT = "cmas-gains/1"
-KEYS = ("format", "formulation", "certified", "scheduling_variables", "bounds", "vertex_order",
-        "vertex_model", "parameters", "F", "certificate", "solver", "verification", "source",
-        "notes", "sha256")
+KEYS = (
+    "format",
+    "formulation",
+    "certified",
+    "scheduling_variables",
+    "bounds",
+    "vertex_order",
+    "vertex_model",
+    "parameters",
+    "F",
+    "certificate",
+    "solver",
+    "verification",
+    "source",
+    "notes",
+    "sha256",
+)
 CERTIFICATE_SHAPES = {
-    "theorem1": {"N": (3, 3), "O": (3, 3), "K": (2, 3), "I": (2, 2), "X": (3, 3),
-                 "S": ("l", 2, 3), "P": ("l", 3, 3)},
+    "theorem1": {"N": (3, 3), "O": (3, 3), "K": (2, 3), "I": (2, 2), "X": (3, 3), "S": ("l", 2, 3), "P": ("l", 3, 3)},
     "bounded": {"Q": (3, 3), "Y": ("m", 2, 3)},
 }
 
@@ -80,8 +94,9 @@ class GainSet:
         space = self.space  # validates names and bounds
         F = np.array(self.F, dtype=float)
         if F.shape != (space.n_vertices, 2, 3):
-            raise ValueError(f"F must have shape ({space.n_vertices}, 2, 3) for "
-                             f"{space.p} scheduling variables, got {F.shape}")
+            raise ValueError(
+                f"F must have shape ({space.n_vertices}, 2, 3) for {space.p} scheduling variables, got {F.shape}"
+            )
         if not np.all(np.isfinite(F)):
             raise ValueError("F has non-finite entries")
         F.setflags(write=False)
@@ -93,20 +108,22 @@ class GainSet:
 
 
 def vertex_order_text(space: SchedulingSpace) -> str:
-    return (f"vertex i = 0..{space.n_vertices - 1} read as {space.p} bits, "
-            f"{space.names[0]} the most significant, {space.names[-1]} the least; bit 0 takes "
-            f"the lower bound (membership eta0 = (upper - zeta)/(upper - lower)), bit 1 the "
-            f"upper bound (eta1 = 1 - eta0); rho_i is the product of one eta per variable")
+    return (
+        f"vertex i = 0..{space.n_vertices - 1} read as {space.p} bits, "
+        f"{space.names[0]} the most significant, {space.names[-1]} the least; bit 0 takes "
+        f"the lower bound (membership eta0 = (upper - zeta)/(upper - lower)), bit 1 the "
+        f"upper bound (eta1 = 1 - eta0); rho_i is the product of one eta per variable"
+    )
 
 
 # --------------------------------------------------------------------------------------------
 # Canonical form, hash, atomic write
 # --------------------------------------------------------------------------------------------
 
+
 def _canonical(data: Mapping) -> str:
     body = {k: v for k, v in data.items() if k != "sha256"}
-    return json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True,
-                      allow_nan=False)
+    return json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
 
 
 def content_hash(data: Mapping) -> str:
@@ -176,6 +193,7 @@ def gainfile_data(outcome: Certified, source: str) -> dict:
 # Load and validate
 # --------------------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class GainFile:
     """A loaded, validated gain file."""
@@ -196,8 +214,7 @@ class GainFile:
         return bool(self.data["certified"])
 
     def gain_set(self) -> GainSet:
-        return GainSet(self.formulation, self.space.names, self.space.bounds, self.F,
-                       self.certified, self.path)
+        return GainSet(self.formulation, self.space.names, self.space.bounds, self.F, self.certified, self.path)
 
 
 def parse_gainfile(data: Any, source: str = "<memory>") -> GainFile:
@@ -207,8 +224,11 @@ def parse_gainfile(data: Any, source: str = "<memory>") -> GainFile:
     stored = fields.text("sha256")
     expected = content_hash(data)
     if stored != expected:
-        fields.fail("sha256", f"hash mismatch: the content was changed after it was written (file says "
-                              f"{stored[:16]}..., content hashes to {expected[:16]}...)")
+        fields.fail(
+            "sha256",
+            f"hash mismatch: the content was changed after it was written (file says "
+            f"{stored[:16]}..., content hashes to {expected[:16]}...)",
+        )
     formulation = fields.text("formulation", choices=FORMULATIONS)
     certified = fields.boolean("certified")
     names = fields.strings("scheduling_variables", nonempty=True)
@@ -218,8 +238,10 @@ def parse_gainfile(data: Any, source: str = "<memory>") -> GainFile:
     except SchedulingSpaceError as exc:
         fields.fail("bounds", str(exc))
     if data["vertex_model"] != VERTEX_MODEL[formulation]:
-        fields.fail("vertex_model", f"the {formulation} formulation uses {VERTEX_MODEL[formulation]!r}, got "
-                                    f"{data['vertex_model']!r}")
+        fields.fail(
+            "vertex_model",
+            f"the {formulation} formulation uses {VERTEX_MODEL[formulation]!r}, got {data['vertex_model']!r}",
+        )
     if data["vertex_order"] != vertex_order_text(space):
         fields.fail("vertex_order", "does not describe this library's vertex order for these scheduling variables")
     keys = PARAMETER_KEYS[formulation]
@@ -233,8 +255,10 @@ def parse_gainfile(data: Any, source: str = "<memory>") -> GainFile:
         sizes = {"l": space.n_vertices}
         if kind == "bounded":
             sizes["m"] = bounded_subspace(space)[0].n_vertices
-        certificate = {k: stored_certificate.array(k, tuple(d if isinstance(d, int) else sizes[d] for d in shape))
-                       for k, shape in shapes.items()}
+        certificate = {
+            k: stored_certificate.array(k, tuple(d if isinstance(d, int) else sizes[d] for d in shape))
+            for k, shape in shapes.items()
+        }
     if certified and certificate is None:
         fields.fail("certified", "true, but the file carries no certificate")
     fields.text("source")
@@ -261,16 +285,20 @@ def load_gains(path: str | Path, expected_bounds: np.ndarray | None = None) -> G
     gf = load_gainfile(path)
     if expected_bounds is not None:
         expected = np.asarray(expected_bounds, dtype=float)
-        if expected.shape != gf.space.bounds.shape or not np.allclose(expected, gf.space.bounds,
-                                                                      rtol=0, atol=1e-12):
-            raise field_error(GainFileError, str(path), "bounds",
-                              f"{gf.space.bounds.tolist()} do not match the expected {expected.tolist()}")
+        if expected.shape != gf.space.bounds.shape or not np.allclose(expected, gf.space.bounds, rtol=0, atol=1e-12):
+            raise field_error(
+                GainFileError,
+                str(path),
+                "bounds",
+                f"{gf.space.bounds.tolist()} do not match the expected {expected.tolist()}",
+            )
     return gf.gain_set()
 
 
 # --------------------------------------------------------------------------------------------
 # Verify
 # --------------------------------------------------------------------------------------------
+
 
 def _uncertified_report(gf: GainFile) -> VerificationReport:
     """Facts about gains that come without a certificate (e.g. the paper's Appendix). For Theorem 1
@@ -281,33 +309,40 @@ def _uncertified_report(gf: GainFile) -> VerificationReport:
     A, B = vertex_matrices(gf.space, VERTEX_MODEL[gf.formulation])
     rates = np.linalg.eigvals(A - B @ gf.F).real.max(axis=1)
     labels = [str(i) for i in range(gf.space.n_vertices)]
-    checks = [negative_check("frozen vertex closed loops A_i - B_i F_i, max Re eig", rates,
-                             labels)]
+    checks = [negative_check("frozen vertex closed loops A_i - B_i F_i, max Re eig", rates, labels)]
     notes = [f"no certificate in this file ({gf.data['source']}): nothing here proves stability"]
     n_unstable = int((rates >= 0).sum())
-    notes.append(f"{n_unstable} of {len(rates)} frozen vertex closed loops A_i - B_i F_i are "
-                 f"unstable (max Re eig {rates.max():.4g} at vertex {int(rates.argmax())}); "
-                 f"Psi_i < 0 implies A_i - B_i F_i Hurwitz (restrict Psi_i to de/dt = A_i e + "
-                 f"B_i u, u = -F_i e, where both multiplier terms vanish), so these gains admit "
-                 f"no Theorem 1 certificate")
+    notes.append(
+        f"{n_unstable} of {len(rates)} frozen vertex closed loops A_i - B_i F_i are "
+        f"unstable (max Re eig {rates.max():.4g} at vertex {int(rates.argmax())}); "
+        f"Psi_i < 0 implies A_i - B_i F_i Hurwitz (restrict Psi_i to de/dt = A_i e + "
+        f"B_i u, u = -F_i e, where both multiplier terms vanish), so these gains admit "
+        f"no Theorem 1 certificate"
+    )
     params = gf.parameters
     if isinstance(params, TheoremOneParameters):
         near = np.abs(gf.F - params.G.T / params.mu).max()
-        notes.append(f"the gains sit within {near:.3g} of G^T/mu (max |F_i - G^T/mu|): close to "
-                     f"the multiplier's own ratio, not the look of a solution of the LMIs")
+        notes.append(
+            f"the gains sit within {near:.3g} of G^T/mu (max |F_i - G^T/mu|): close to "
+            f"the multiplier's own ratio, not the look of a solution of the LMIs"
+        )
         config = SynthesisConfig(gf.formulation, gf.space, params, "clarabel", gf.path)
         run = theorem1_with_fixed_gains(config, gf.F)
-        notes.append(f"Theorem 1 with F fixed to these gains (S_i = I F_i; unknowns N, O, K, I, "
-                     f"X, P_i): {run.name} reports {run.status}")
+        notes.append(
+            f"Theorem 1 with F fixed to these gains (S_i = I F_i; unknowns N, O, K, I, "
+            f"X, P_i): {run.name} reports {run.status}"
+        )
         A2, B2 = vertex_matrices(gf.space, "full")
         _, _, f0 = multiplier_closed_loops(A2, B2, params)
-        notes.append(f"for any F, Theorem 1 on this data fails its necessary condition at "
-                     f"{int((~(f0 < 0)).sum())} of {len(f0)} vertices (run the paper "
-                     f"formulation for the diagnosis)")
+        notes.append(
+            f"for any F, Theorem 1 on this data fails its necessary condition at "
+            f"{int((~(f0 < 0)).sum())} of {len(f0)} vertices (run the paper "
+            f"formulation for the diagnosis)"
+        )
     return VerificationReport(False, tuple(checks), tuple(notes))
 
 
-def verify(path_or_data: "str | Path | Mapping | GainFile") -> VerificationReport:
+def verify(path_or_data: str | Path | Mapping | GainFile) -> VerificationReport:
     """Re-run the numpy checks of a gain file from its stored certificate.
 
     A file without a certificate gets an uncertified report saying why it proves nothing; for
@@ -323,12 +358,20 @@ def verify(path_or_data: "str | Path | Mapping | GainFile") -> VerificationRepor
         return _uncertified_report(gf)
     report = verify_certificate(gf.formulation, gf.space, gf.parameters, gf.F, gf.certificate)
     if report.passed != gf.certified:
-        extra = (f"the file says certified={gf.certified}, the re-check says "
-                 f"{report.passed}",)
-        return VerificationReport(report.certified and gf.certified, report.checks,
-                                  report.notes + extra)
+        extra = (f"the file says certified={gf.certified}, the re-check says {report.passed}",)
+        return VerificationReport(report.certified and gf.certified, report.checks, report.notes + extra)
     return report
 
 
-__all__ = ["GainFileError", "GainSet", "GainFile", "load_gains", "load_gainfile",
-           "parse_gainfile", "write_gainfile", "gainfile_data", "verify", "content_hash"]
+__all__ = [
+    "GainFileError",
+    "GainSet",
+    "GainFile",
+    "load_gains",
+    "load_gainfile",
+    "parse_gainfile",
+    "write_gainfile",
+    "gainfile_data",
+    "verify",
+    "content_hash",
+]

@@ -28,7 +28,7 @@ import numpy as np
 from cmas_common.fields import Fields
 from cmas_leader.tracking import ControlOutput, ReferenceSample, tracking_error
 
-__all__ = ['KanayamaController']
+__all__ = ["KanayamaController"]
 
 
 class KanayamaController:
@@ -41,11 +41,11 @@ class KanayamaController:
     ktheta : 1/m, > 0.
     """
 
-    name = 'kanayama'
+    name = "kanayama"
 
     def __init__(self, kx: float = 1.0, ky: float = 25.0, ktheta: float = 10.0):
         gains = Fields.arguments(kx=kx, ky=ky, ktheta=ktheta)
-        self.kx, self.ky, self.ktheta = (gains.number(k, positive=True) for k in ('kx', 'ky', 'ktheta'))
+        self.kx, self.ky, self.ktheta = (gains.number(k, positive=True) for k in ("kx", "ky", "ktheta"))
 
     def command(self, pose: np.ndarray, ref: ReferenceSample) -> ControlOutput:
         """The command for a robot at ``pose`` = (x, y, phi) tracking ``ref``."""
@@ -53,8 +53,7 @@ class KanayamaController:
         e_x, e_y, e_s, e_c = error
         v_b = self.kx * e_x
         omega_b = ref.v * (self.ky * e_y + self.ktheta * e_s)
-        return ControlOutput(v=ref.v * e_c + v_b, omega=ref.omega + omega_b, error=error,
-                             u_b=np.array([v_b, omega_b]))
+        return ControlOutput(v=ref.v * e_c + v_b, omega=ref.omega + omega_b, error=error, u_b=np.array([v_b, omega_b]))
 
     def __repr__(self) -> str:
-        return f'KanayamaController(kx={self.kx}, ky={self.ky}, ktheta={self.ktheta})'
+        return f"KanayamaController(kx={self.kx}, ky={self.ky}, ktheta={self.ktheta})"

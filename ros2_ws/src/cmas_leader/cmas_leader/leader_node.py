@@ -32,8 +32,8 @@ class LeaderNode(AgentNode):
         kind = self.param("controller", "convex")
         gains_file = self.param("gains_file", "")
         allow_uncertified = bool(self.param("allow_uncertified", False))
-        kanayama = {name: p.value for name, p in self.get_parameters_by_prefix("kanayama").items()}
-        reference = {name: p.value for name, p in self.get_parameters_by_prefix("reference").items()}
+        kanayama = self.params_with_prefix("kanayama")
+        reference = self.params_with_prefix("reference")
         if not reference:
             raise ValueError("reference: no reference.* parameters given (e.g. reference.type: circle)")
         self.trajectory = reference_from_parameters(reference)
@@ -54,7 +54,7 @@ class LeaderNode(AgentNode):
 
     def after_publish(self, t: float) -> None:
         out, ref = self.last_output, self.last_ref
-        if out is None:
+        if out is None or ref is None:
             return
         self.last_output = None
         msg = TrackingError()

@@ -16,8 +16,8 @@ eta per variable (eq. 2).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -57,25 +57,22 @@ class SchedulingSpace:
         names = tuple(str(n) for n in self.names)
         bounds = np.array(self.bounds, dtype=float)
         if bounds.ndim != 2 or bounds.shape[1] != 2 or bounds.shape[0] != len(names):
-            raise SchedulingSpaceError(
-                f"bounds must be {len(names)} [lower, upper] pairs, got shape {bounds.shape}")
+            raise SchedulingSpaceError(f"bounds must be {len(names)} [lower, upper] pairs, got shape {bounds.shape}")
         if len(names) == 0:
             raise SchedulingSpaceError("at least one scheduling variable is needed")
         unknown = [n for n in names if n not in SIGNALS]
         if unknown:
-            raise SchedulingSpaceError(
-                f"unknown scheduling variable(s) {unknown}; expected names from {list(SIGNALS)}")
+            raise SchedulingSpaceError(f"unknown scheduling variable(s) {unknown}; expected names from {list(SIGNALS)}")
         if len(set(names)) != len(names):
             raise SchedulingSpaceError(f"scheduling variables repeated: {list(names)}")
         for name, (lo, hi) in zip(names, bounds):
             if not (np.isfinite(lo) and np.isfinite(hi)):
                 raise SchedulingSpaceError(f"bounds of {name} must be finite, got [{lo}, {hi}]")
             if not lo < hi:
-                raise SchedulingSpaceError(
-                    f"bounds of {name}: lower {lo} must be < upper {hi}")
+                raise SchedulingSpaceError(f"bounds of {name}: lower {lo} must be < upper {hi}")
         bounds.setflags(write=False)
         p = len(names)
-        bits = (np.arange(2 ** p)[:, None] >> np.arange(p - 1, -1, -1)[None, :]) & 1
+        bits = (np.arange(2**p)[:, None] >> np.arange(p - 1, -1, -1)[None, :]) & 1
         bits.setflags(write=False)
         # eta is laid out as [eta_0 of every variable, eta_1 of every variable]
         eta_index = bits * p + np.arange(p)[None, :]
@@ -94,7 +91,7 @@ class SchedulingSpace:
 
     @property
     def n_vertices(self) -> int:
-        return 2 ** self.p
+        return 2**self.p
 
     @property
     def lower(self) -> np.ndarray:
@@ -132,7 +129,7 @@ class SchedulingSpace:
         eta = np.concatenate((1.0 - clipped, clipped), axis=-1)
         return eta[..., self._eta_index].prod(axis=-1), clipped != eta_1
 
-    def subspace(self, names: Sequence[str]) -> tuple["SchedulingSpace", np.ndarray]:
+    def subspace(self, names: Sequence[str]) -> tuple[SchedulingSpace, np.ndarray]:
         """The box of the named variables alone, and the map vertex i -> its sub-vertex.
 
         Summing rho over the vertices that share a sub-vertex gives the sub-space memberships,
@@ -166,13 +163,12 @@ def signal_index(space: SchedulingSpace) -> np.ndarray:
 
 def _check_model(space: SchedulingSpace, vertex_model: str) -> None:
     if vertex_model not in VERTEX_MODELS:
-        raise SchedulingSpaceError(
-            f"unknown vertex model {vertex_model!r}; expected one of {list(VERTEX_MODELS)}")
+        raise SchedulingSpaceError(f"unknown vertex model {vertex_model!r}; expected one of {list(VERTEX_MODELS)}")
     missing = [n for n in _MODEL_NEEDS[vertex_model] if n not in space.names]
     if missing:
         raise SchedulingSpaceError(
-            f"the {vertex_model} model needs scheduling variables {missing}, "
-            f"not in {list(space.names)}")
+            f"the {vertex_model} model needs scheduling variables {missing}, not in {list(space.names)}"
+        )
 
 
 def model_variables(vertex_model: str) -> tuple[str, ...]:

@@ -21,8 +21,9 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -31,12 +32,12 @@ from cmas_common.fields import Fields
 from cmas_leader.tracking import ReferenceSample
 
 __all__ = [
-    'Circle',
-    'Lemniscate',
-    'ReferenceSeries',
-    'Trajectory',
-    'WaypointPath',
-    'reference_from_config',
+    "Circle",
+    "Lemniscate",
+    "ReferenceSeries",
+    "Trajectory",
+    "WaypointPath",
+    "reference_from_config",
 ]
 
 _TWO_PI = 2.0 * math.pi
@@ -68,8 +69,9 @@ class ReferenceSeries:
 
     def sample(self, k: int) -> ReferenceSample:
         """The k-th sample as a :class:`ReferenceSample`."""
-        return ReferenceSample(float(self.x[k]), float(self.y[k]), float(self.phi[k]),
-                               float(self.v[k]), float(self.omega[k]))
+        return ReferenceSample(
+            float(self.x[k]), float(self.y[k]), float(self.phi[k]), float(self.v[k]), float(self.omega[k])
+        )
 
 
 class Trajectory(ABC):
@@ -99,7 +101,7 @@ class Trajectory(ABC):
         """The reference at every time in ``ts`` (1-D), vectorised."""
         ts = np.asarray(ts, dtype=float).reshape(-1)
         if not np.all(np.isfinite(ts)):
-            raise ValueError('t: expected finite times')
+            raise ValueError("t: expected finite times")
         pos, vel, acc = self.derivatives(ts)
         speed_sq = vel[:, 0] ** 2 + vel[:, 1] ** 2
         speed = np.sqrt(speed_sq)
@@ -115,7 +117,7 @@ class Trajectory(ABC):
 
     def _heading_guess(self, ts: np.ndarray) -> np.ndarray:
         """A continuous heading within pi of the true one: the tabulated unwrapped heading."""
-        if not hasattr(self, '_table_t'):
+        if not hasattr(self, "_table_t"):
             self._build_heading_table()
         if self.period is not None:
             laps = np.floor(ts / self.period)
@@ -156,14 +158,15 @@ class Circle(Trajectory):
     heading pi/2, the paper scenario as we read it.
     """
 
-    def __init__(self, center=(0.0, 0.0), radius: float = 2.0, speed: float = 0.2,
-                 direction: int = 1, start_phase: float = 0.0):
+    def __init__(
+        self, center=(0.0, 0.0), radius: float = 2.0, speed: float = 0.2, direction: int = 1, start_phase: float = 0.0
+    ):
         args = Fields.arguments(radius=radius, speed=speed, start_phase=start_phase)
-        self.center = _point('center', center)
-        self.radius = args.number('radius', positive=True)
-        self.speed = args.number('speed', positive=True)
-        self.direction = _direction('direction', direction)
-        self.start_phase = args.number('start_phase')
+        self.center = _point("center", center)
+        self.radius = args.number("radius", positive=True)
+        self.speed = args.number("speed", positive=True)
+        self.direction = _direction("direction", direction)
+        self.start_phase = args.number("start_phase")
         self.period = _TWO_PI * self.radius / self.speed
 
     def derivatives(self, ts):
@@ -177,8 +180,10 @@ class Circle(Trajectory):
         return pos, vel, acc
 
     def __repr__(self) -> str:
-        return (f'Circle(center={self.center}, radius={self.radius}, speed={self.speed}, '
-                f'direction={self.direction}, start_phase={self.start_phase})')
+        return (
+            f"Circle(center={self.center}, radius={self.radius}, speed={self.speed}, "
+            f"direction={self.direction}, start_phase={self.start_phase})"
+        )
 
 
 class Lemniscate(Trajectory):
@@ -199,18 +204,26 @@ class Lemniscate(Trajectory):
     start_phase : rad.
     """
 
-    def __init__(self, center=(0.0, 0.0), width: float = 4.0, height: float = 2.0,
-                 period: float = 60.0, direction: int = 1, start_phase: float = 0.0):
+    def __init__(
+        self,
+        center=(0.0, 0.0),
+        width: float = 4.0,
+        height: float = 2.0,
+        period: float = 60.0,
+        direction: int = 1,
+        start_phase: float = 0.0,
+    ):
         args = Fields.arguments(width=width, height=height, period=period, start_phase=start_phase)
-        self.center = _point('center', center)
-        self.width = args.number('width', positive=True)
-        self.height = args.number('height', positive=True)
-        self.period = args.number('period', positive=True)
-        self.direction = _direction('direction', direction)
-        self.start_phase = args.number('start_phase')
+        self.center = _point("center", center)
+        self.width = args.number("width", positive=True)
+        self.height = args.number("height", positive=True)
+        self.lap_time = args.number("period", positive=True)
+        self.period = self.lap_time
+        self.direction = _direction("direction", direction)
+        self.start_phase = args.number("start_phase")
 
     def derivatives(self, ts):
-        rate = self.direction * _TWO_PI / self.period
+        rate = self.direction * _TWO_PI / self.lap_time
         theta = self.start_phase + rate * ts
         a, b = 0.5 * self.width, 0.5 * self.height
         s1, c1 = np.sin(theta), np.cos(theta)
@@ -221,9 +234,11 @@ class Lemniscate(Trajectory):
         return pos, vel, acc
 
     def __repr__(self) -> str:
-        return (f'Lemniscate(center={self.center}, width={self.width}, '
-                f'height={self.height}, period={self.period}, direction={self.direction}, '
-                f'start_phase={self.start_phase})')
+        return (
+            f"Lemniscate(center={self.center}, width={self.width}, "
+            f"height={self.height}, period={self.period}, direction={self.direction}, "
+            f"start_phase={self.start_phase})"
+        )
 
 
 class WaypointPath(Trajectory):
@@ -251,36 +266,35 @@ class WaypointPath(Trajectory):
 
     def __init__(self, waypoints, speed: float = 0.2, closed: bool = True):
         args = Fields.arguments(speed=speed, closed=closed)
-        points = _waypoints('waypoints', waypoints)
-        self.speed = args.number('speed', positive=True)
-        self.closed = args.boolean('closed')
+        points = _waypoints("waypoints", waypoints)
+        self.speed = args.number("speed", positive=True)
+        self.closed = args.boolean("closed")
         if closed and np.allclose(points[0], points[-1]):
             points = points[:-1]
         if closed and len(points) < 3:
-            raise ValueError(f'waypoints: a closed path needs at least 3 distinct points, '
-                             f'got {len(points)}')
+            raise ValueError(f"waypoints: a closed path needs at least 3 distinct points, got {len(points)}")
         self.waypoints = points
         knots_xy = np.vstack([points, points[:1]]) if closed else points
         chords = np.hypot(*np.diff(knots_xy, axis=0).T)
         u_knots = np.concatenate([[0.0], np.cumsum(chords)])
-        self._path = CubicSpline(u_knots, knots_xy, bc_type='periodic' if closed else 'natural')
+        self._path = CubicSpline(u_knots, knots_xy, bc_type="periodic" if closed else "natural")
         self._u_total = u_knots[-1]
 
         n = self._ARC_POINTS_PER_SEGMENT * (len(u_knots) - 1)
         u = np.linspace(0.0, self._u_total, n + 1)
         tangent_norm = np.hypot(*self._path(u, 1).T)
         if np.min(tangent_norm) < 1e-9 * self._u_total:
-            raise ValueError('waypoints: the spline through these points has a cusp '
-                             '(zero tangent); move or remove a waypoint')
-        arc = np.concatenate([[0.0], np.cumsum(0.5 * (tangent_norm[1:] + tangent_norm[:-1])
-                                              * np.diff(u))])
+            raise ValueError(
+                "waypoints: the spline through these points has a cusp (zero tangent); move or remove a waypoint"
+            )
+        arc = np.concatenate([[0.0], np.cumsum(0.5 * (tangent_norm[1:] + tangent_norm[:-1]) * np.diff(u))])
         self.length = float(arc[-1])
         t_grid = arc / self.speed
         if closed:
             self.period = float(t_grid[-1])
             self._drift = self._u_total / self.period
             # u(t) - drift * t is periodic; both splines extrapolate periodically
-            self._time_law = CubicSpline(t_grid, u - self._drift * t_grid, bc_type='periodic')
+            self._time_law = CubicSpline(t_grid, u - self._drift * t_grid, bc_type="periodic")
         else:
             self.period = None
             self.duration = float(t_grid[-1])
@@ -305,26 +319,28 @@ class WaypointPath(Trajectory):
         return pos, vel, acc
 
     def __repr__(self) -> str:
-        return (f'WaypointPath({len(self.waypoints)} waypoints, speed={self.speed}, '
-                f'closed={self.closed}, length={self.length:.3f})')
+        return (
+            f"WaypointPath({len(self.waypoints)} waypoints, speed={self.speed}, "
+            f"closed={self.closed}, length={self.length:.3f})"
+        )
 
 
 # -- configuration ---------------------------------------------------------------------------
 
 _TYPES: dict[str, type[Trajectory]] = {
-    'circle': Circle,
-    'lemniscate': Lemniscate,
-    'waypoints': WaypointPath,
+    "circle": Circle,
+    "lemniscate": Lemniscate,
+    "waypoints": WaypointPath,
 }
 _KEYS = {
-    'circle': ('center', 'radius', 'speed', 'direction', 'start_phase'),
-    'lemniscate': ('center', 'width', 'height', 'period', 'direction', 'start_phase'),
-    'waypoints': ('waypoints', 'speed', 'closed'),
+    "circle": ("center", "radius", "speed", "direction", "start_phase"),
+    "lemniscate": ("center", "width", "height", "period", "direction", "start_phase"),
+    "waypoints": ("waypoints", "speed", "closed"),
 }
-_REQUIRED = {'waypoints': ('waypoints',)}
+_REQUIRED = {"waypoints": ("waypoints",)}
 
 
-def reference_from_config(config: Mapping[str, Any], where: str = 'reference') -> Trajectory:
+def reference_from_config(config: Mapping[str, Any], where: str = "reference") -> Trajectory:
     """Build a trajectory from a scenario dictionary, e.g.
 
     ``{'type': 'circle', 'center': [0, 0], 'radius': 2.0, 'speed': 0.2, 'direction': 1,
@@ -336,21 +352,21 @@ def reference_from_config(config: Mapping[str, Any], where: str = 'reference') -
     constructor defaults. Unknown keys and bad values raise ``ValueError`` naming the field as
     ``<where>.<key>``.
     """
-    fields = Fields('', where, config)
-    kind = fields.text('type', None, choices=tuple(_TYPES))
-    fields.expect_keys(('type',) + _KEYS[kind], required=_REQUIRED.get(kind, ()))
+    fields = Fields("", where, config)
+    kind = fields.text("type", None, choices=tuple(_TYPES))
+    fields.expect_keys(("type",) + _KEYS[kind], required=_REQUIRED.get(kind, ()))
     try:
-        return _TYPES[kind](**{k: v for k, v in config.items() if k != 'type'})
+        return _TYPES[kind](**{k: v for k, v in config.items() if k != "type"})
     except ValueError as error:
-        raise ValueError(f'{where}.{error}') from None
+        raise ValueError(f"{where}.{error}") from None
 
 
 # -- validation helpers (messages start with the field name) ---------------------------------
 
+
 def _direction(name: str, value: Any) -> int:
     if isinstance(value, bool) or value not in (1, -1):
-        raise ValueError(f'{name}: expected +1 (counter-clockwise) or -1 (clockwise), '
-                         f'got {value!r}')
+        raise ValueError(f"{name}: expected +1 (counter-clockwise) or -1 (clockwise), got {value!r}")
     return int(value)
 
 
@@ -359,9 +375,13 @@ def _point(name: str, value: Any) -> tuple[float, float]:
         point = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         point = None
-    if point is None or point.shape != (2,) or not np.all(np.isfinite(point)) \
-            or any(isinstance(c, bool) for c in np.ravel(np.asarray(value, dtype=object))):
-        raise ValueError(f'{name}: expected a point [x, y] of two finite numbers, got {value!r}')
+    if (
+        point is None
+        or point.shape != (2,)
+        or not np.all(np.isfinite(point))
+        or any(isinstance(c, bool) for c in np.ravel(np.asarray(value, dtype=object)))
+    ):
+        raise ValueError(f"{name}: expected a point [x, y] of two finite numbers, got {value!r}")
     return float(point[0]), float(point[1])
 
 
@@ -370,23 +390,20 @@ def _waypoints(name: str, value: Any) -> np.ndarray:
         points = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         points = None
-    if points is None or points.ndim != 2 or points.shape[1] != 2 or len(points) < 2 \
-            or not np.all(np.isfinite(points)):
-        raise ValueError(f'{name}: expected a list of at least 2 points [x, y] of finite '
-                         f'numbers, got {value!r}')
+    if points is None or points.ndim != 2 or points.shape[1] != 2 or len(points) < 2 or not np.all(np.isfinite(points)):
+        raise ValueError(f"{name}: expected a list of at least 2 points [x, y] of finite numbers, got {value!r}")
     steps = np.hypot(*np.diff(points, axis=0).T)
     if np.any(steps == 0):
         k = int(np.argmax(steps == 0))
-        raise ValueError(f'{name}: points {k} and {k + 1} coincide')
+        raise ValueError(f"{name}: points {k} and {k + 1} coincide")
     return points
 
 
-def reference_from_parameters(values: Mapping[str, Any], where: str = 'reference') -> Trajectory:
+def reference_from_parameters(values: Mapping[str, Any], where: str = "reference") -> Trajectory:
     """The trajectory of a node's ``reference.*`` ROS parameters ({name: value}): as
     :func:`reference_from_config`, with ROS's flat arrays ([x0, y0, x1, y1, ...] waypoints) folded."""
-    config = {k: (list(v) if isinstance(v, (list, tuple)) or hasattr(v, 'tolist') else v) for k, v in values.items()}
-    flat = config.get('waypoints')
+    config = {k: (list(v) if isinstance(v, (list, tuple)) or hasattr(v, "tolist") else v) for k, v in values.items()}
+    flat = config.get("waypoints")
     if flat and not isinstance(flat[0], (list, tuple)):
-        config['waypoints'] = [flat[k:k + 2] for k in range(0, len(flat), 2)]
+        config["waypoints"] = [flat[k : k + 2] for k in range(0, len(flat), 2)]
     return reference_from_config(config, where)
-

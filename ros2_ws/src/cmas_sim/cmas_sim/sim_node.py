@@ -19,6 +19,7 @@ nobody drives on stale commands. Waits for a call of ``~/start`` (std_srvs/Trigg
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 import time
@@ -106,7 +107,7 @@ class SimulatorNode(Managed, Node):
         self.clock_pub = CountingPublisher(self, Clock, "/clock")
         self.odom_pubs = [CountingPublisher(self, Odometry, f"/{r}/odom") for r in self.robots]
         self.cmd_subs = [
-            self.create_subscription(Twist, f"/{r}/cmd_vel", lambda msg, i=i: self._on_cmd(i, msg), DATA_QOS)
+            self.create_subscription(Twist, f"/{r}/cmd_vel", functools.partial(self._on_cmd, i), DATA_QOS)
             for i, r in enumerate(self.robots)
         ]
         self.create_service(Trigger, "~/start", self._on_start)

@@ -17,8 +17,14 @@ from cmas_tools import usage as conventions
 #: subcommand -> (module with ``main(argv) -> int``, one-line summary)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("cmas_tools.commands.synth", "synthesize or verify the leader's convex gains (Theorem 1 LMIs)"),
-    "offline": ("cmas_tools.commands.offline", "simulate the leader alone, without ROS (the reference for the ROS runs)"),
-    "run": ("cmas_tools.commands.run", "run a scenario as ROS 2 nodes, one process per robot (or one in all), recorded to MCAP"),
+    "offline": (
+        "cmas_tools.commands.offline",
+        "simulate the leader alone, without ROS (the reference for the ROS runs)",
+    ),
+    "run": (
+        "cmas_tools.commands.run",
+        "run a scenario as ROS 2 nodes, one process per robot (or one in all), recorded to MCAP",
+    ),
     "replay": ("cmas_tools.commands.replay", "republish a recorded bag, or check controllers against it"),
     "report": ("cmas_tools.commands.report", "metrics, figures and a summary from a recorded bag"),
     "compare": ("cmas_tools.commands.compare", "run one scenario with every controller and tabulate them"),

@@ -88,7 +88,18 @@ class Scenario:
         )
 
 
-_TOP_KEYS = {"name", "duration", "world_frame", "rates", "reference", "leader", "followers", "limits", "noise", "safety"}
+_TOP_KEYS = {
+    "name",
+    "duration",
+    "world_frame",
+    "rates",
+    "reference",
+    "leader",
+    "followers",
+    "limits",
+    "noise",
+    "safety",
+}
 _SAFETY_DEFAULTS = {"odom_timeout": 0.5, "neighbour_timeout": 0.5, "cmd_timeout": 0.25, "command_wait": 2.0}
 _NOISE_DEFAULTS = {"position_std": 0.0, "heading_std": 0.0, "seed": 0}
 
@@ -103,7 +114,9 @@ def _robot_id(fields: Fields, key: str) -> str:
     if not value.replace("_", "").isalnum() or not value[0].isalpha():
         fields.fail(key, f"expected a ROS name (letters, digits, underscores; starts with a letter), got {value!r}")
     if value in RESERVED_IDS:
-        fields.fail(key, f"{value!r} is taken by the run itself (reserved: {', '.join(RESERVED_IDS)}); choose another id")
+        fields.fail(
+            key, f"{value!r} is taken by the run itself (reserved: {', '.join(RESERVED_IDS)}); choose another id"
+        )
     return value
 
 
@@ -126,8 +139,10 @@ def scenario_path(given: str) -> Path:
         shipped = share_path("cmas_tools", "scenarios", f"{given}.yaml")
         if shipped.exists():
             return shipped
-        raise ScenarioError(f"--scenario: {given!r} is neither a file nor a shipped scenario "
-                            f"(shipped: {', '.join(shipped_scenarios())})")
+        raise ScenarioError(
+            f"--scenario: {given!r} is neither a file nor a shipped scenario "
+            f"(shipped: {', '.join(shipped_scenarios())})"
+        )
     return path.resolve()
 
 
@@ -152,8 +167,14 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
     """Validate a scenario mapping (``path`` names it in errors and anchors relative paths)."""
     path = Path(path)
     source = str(path)
-    top = Fields(source, "", data, allowed=_TOP_KEYS, required={"duration", "reference", "leader", "followers"},
-                 error=ScenarioError)
+    top = Fields(
+        source,
+        "",
+        data,
+        allowed=_TOP_KEYS,
+        required={"duration", "reference", "leader", "followers"},
+        error=ScenarioError,
+    )
 
     rates = top.mapping("rates", {}, allowed={"physics", "control", "clock"})
     physics_rate = rates.number("physics", 200.0, positive=True)
@@ -162,8 +183,11 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
     if whole_ratio(physics_rate, control_rate) is None:
         rates.fail("physics", f"expected a whole multiple of rates.control ({control_rate:g} Hz), got {physics_rate:g}")
     if whole_ratio(control_rate, clock_rate) is None:
-        rates.fail("clock", f"expected rates.control ({control_rate:g} Hz) divided by a whole number "
-                            f"(/clock goes out with every k-th odometry), got {clock_rate:g}")
+        rates.fail(
+            "clock",
+            f"expected rates.control ({control_rate:g} Hz) divided by a whole number "
+            f"(/clock goes out with every k-th odometry), got {clock_rate:g}",
+        )
 
     leader_keys = {"id", "pose", "controller", "gains", "synthesis", "allow_uncertified", "kanayama"}
     lf = top.mapping("leader", allowed=leader_keys, required={"pose"})
@@ -175,13 +199,21 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
     allow_uncertified = lf.boolean("allow_uncertified", False)
     kan = lf.mapping("kanayama", {}, allowed={"kx", "ky", "ktheta"})
     kanayama = {k: kan.number(k, positive=True) for k in ("kx", "ky", "ktheta") if k in kan}
-    leader = LeaderSpec(_robot_id(lf, "id") if "id" in lf else "leader", lf.pose("pose"), controller,
-                        gains, synthesis, allow_uncertified, kanayama)
+    leader = LeaderSpec(
+        _robot_id(lf, "id") if "id" in lf else "leader",
+        lf.pose("pose"),
+        controller,
+        gains,
+        synthesis,
+        allow_uncertified,
+        kanayama,
+    )
 
     ids = [leader.id]
     followers = []
-    follower_fields = top.mappings("followers", allowed={"id", "pose", "speed", "leader_weight", "neighbours"},
-                                   required={"id", "pose"})
+    follower_fields = top.mappings(
+        "followers", allowed={"id", "pose", "speed", "leader_weight", "neighbours"}, required={"id", "pose"}
+    )
     for ff in follower_fields:
         fid = _robot_id(ff, "id")
         if fid in ids:
@@ -189,8 +221,15 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         ids.append(fid)
         nf = ff.mapping("neighbours", {})
         neighbours = {str(j): nf.number(j, positive=True) for j in nf.data}
-        followers.append(FollowerSpec(fid, ff.pose("pose"), ff.number("speed", 0.0),
-                                      ff.number("leader_weight", 0.0, nonnegative=True), neighbours))
+        followers.append(
+            FollowerSpec(
+                fid,
+                ff.pose("pose"),
+                ff.number("speed", 0.0),
+                ff.number("leader_weight", 0.0, nonnegative=True),
+                neighbours,
+            )
+        )
     for ff, f in zip(follower_fields, followers):
         for j in f.neighbours:
             if j == leader.id:

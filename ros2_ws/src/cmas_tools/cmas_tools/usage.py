@@ -23,6 +23,9 @@ import signal
 import sys
 import threading
 from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+
+from cmas_common.resources import ResourceError, resolve_path
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_NEGATIVE = 0, 1, 2
 EXIT_SIGHUP, EXIT_SIGINT, EXIT_SIGTERM = 128 + signal.SIGHUP, 128 + signal.SIGINT, 128 + signal.SIGTERM
@@ -117,9 +120,14 @@ class ArgumentParser(argparse.ArgumentParser):
     def add_domain_id_argument(self, what: str) -> None:
         """``--domain-id N``: 0..101, default ``$ROS_DOMAIN_ID`` if set, else 64; ``what`` completes
         "ROS_DOMAIN_ID ..." in the help."""
-        self.add_argument("--domain-id", type=domain_id, default=_FROM_ENVIRONMENT, metavar="N",
-                          help=f"ROS_DOMAIN_ID {what}, {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} "
-                               f"(default: $ROS_DOMAIN_ID if set, else {DEFAULT_DOMAIN_ID})")
+        self.add_argument(
+            "--domain-id",
+            type=domain_id,
+            default=_FROM_ENVIRONMENT,
+            metavar="N",
+            help=f"ROS_DOMAIN_ID {what}, {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} "
+            f"(default: $ROS_DOMAIN_ID if set, else {DEFAULT_DOMAIN_ID})",
+        )
 
     def parse_known_args(self, args=None, namespace=None):
         namespace, extras = super().parse_known_args(args, namespace)
@@ -151,8 +159,9 @@ def default_domain_id() -> int:
         return DEFAULT_DOMAIN_ID
     value = _domain_id_or_none(text)
     if value is None:
-        raise UsageError(f"ROS_DOMAIN_ID (the --domain-id default): expected {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX}, "
-                         f"got {text}")
+        raise UsageError(
+            f"ROS_DOMAIN_ID (the --domain-id default): expected {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX}, got {text}"
+        )
     return value
 
 
@@ -165,3 +174,15 @@ def positive_seconds(text: str) -> float:
     if not (value > 0 and math.isfinite(value)):
         raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text}")
     return value
+
+
+def gain_file(text: str) -> Path:
+    """A ``--gains`` argument: a gain file's path or ``package://<package>/<path>``, which must
+    exist (argparse ``type=``; the parser turns the error into a usage error naming --gains)."""
+    try:
+        path = resolve_path(text)
+    except ResourceError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"no such gain file: {text}")
+    return path

@@ -77,9 +77,20 @@ from cmas_leader.synthesis.verify import (
 )
 
 #: names of ``solve`` (which imports CVXPY), imported on first access by ``__getattr__``
-_SOLVE_NAMES = ("SPEC_SLACK", "Certified", "Infeasible", "SolverRun", "SynthesisOutcome", "best_decay_rate",
-                "is_infeasible_status", "solve_lmis", "synthesize", "synthesize_bounded", "synthesize_theorem1",
-                "theorem1_with_fixed_gains")
+_SOLVE_NAMES = (
+    "SPEC_SLACK",
+    "Certified",
+    "Infeasible",
+    "SolverRun",
+    "SynthesisOutcome",
+    "best_decay_rate",
+    "is_infeasible_status",
+    "solve_lmis",
+    "synthesize",
+    "synthesize_bounded",
+    "synthesize_theorem1",
+    "theorem1_with_fixed_gains",
+)
 
 
 def __getattr__(name: str) -> Any:
@@ -90,11 +101,39 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
-    "CONSISTENCY_TOL", "FORMULATIONS", "PARAMETER_KEYS", "SOLVERS", "VERTEX_MODEL", "BoundedParameters", "Check",
-    "ConfigError", "SynthesisConfig", "Theorem1Diagnosis", "TheoremOneParameters",
-    "Unknowns", "VerificationReport", "affine_maps", "bound_check", "bounded_subspace", "config_from_mapping",
-    "definiteness_check", "diagnose_theorem1", "initial_error_corners", "load_config", "multiplier_closed_loops",
-    "negative_check", "parameters_from_fields", "parse_space", "pdc_blocks", "pdc_pairs", "pdc_unknowns",
-    "structural_vertices", "theorem1_blocks", "theorem1_unknowns", "verify_bounded",
-    "verify_certificate", "verify_theorem1", *_SOLVE_NAMES,
+    "CONSISTENCY_TOL",
+    "FORMULATIONS",
+    "PARAMETER_KEYS",
+    "SOLVERS",
+    "VERTEX_MODEL",
+    "BoundedParameters",
+    "Check",
+    "ConfigError",
+    "SynthesisConfig",
+    "Theorem1Diagnosis",
+    "TheoremOneParameters",
+    "Unknowns",
+    "VerificationReport",
+    "affine_maps",
+    "bound_check",
+    "bounded_subspace",
+    "config_from_mapping",
+    "definiteness_check",
+    "diagnose_theorem1",
+    "initial_error_corners",
+    "load_config",
+    "multiplier_closed_loops",
+    "negative_check",
+    "parameters_from_fields",
+    "parse_space",
+    "pdc_blocks",
+    "pdc_pairs",
+    "pdc_unknowns",
+    "structural_vertices",
+    "theorem1_blocks",
+    "theorem1_unknowns",
+    "verify_bounded",
+    "verify_certificate",
+    "verify_theorem1",
+    *_SOLVE_NAMES,
 ]

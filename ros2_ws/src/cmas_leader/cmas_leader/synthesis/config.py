@@ -34,8 +34,7 @@ class TheoremOneParameters:
     margin: float
 
     def to_dict(self) -> dict:
-        return {"G": self.G.tolist(), "mu": self.mu, "phi": self.phi, "sigma": self.sigma,
-                "margin": self.margin}
+        return {"G": self.G.tolist(), "mu": self.mu, "phi": self.phi, "sigma": self.sigma, "margin": self.margin}
 
 
 @dataclass(frozen=True)
@@ -130,8 +129,7 @@ def config_from_mapping(data: Any, source: str = "<config>") -> SynthesisConfig:
     space = parse_space(fields)
     missing = [n for n in model_variables(VERTEX_MODEL[formulation]) if n not in space.names]
     if missing:
-        fields.fail("scheduling", f"the {formulation} formulation needs the scheduling variables "
-                                  f"{', '.join(missing)}")
+        fields.fail("scheduling", f"the {formulation} formulation needs the scheduling variables {', '.join(missing)}")
     return SynthesisConfig(formulation, space, parameters_from_fields(fields, formulation), solver, source)
 
 
@@ -151,4 +149,3 @@ def load_config(path: str | Path) -> SynthesisConfig:
 def bounded_subspace(space: SchedulingSpace) -> tuple[SchedulingSpace, np.ndarray]:
     """The (omega_r, v_r, e_c) box the bounded design lives on and the full -> sub vertex map."""
     return space.subspace(model_variables("small_error"))
-

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -43,8 +43,7 @@ def _common_values(space: SchedulingSpace, indices: Sequence[int]) -> list[str]:
         return []
     bits = space.vertex_bits()[list(indices)]
     vals = space.vertices()[list(indices)]
-    return [f"{n} = {vals[0, j]:g}" for j, n in enumerate(space.names)
-            if np.all(bits[:, j] == bits[0, j])]
+    return [f"{n} = {vals[0, j]:g}" for j, n in enumerate(space.names) if np.all(bits[:, j] == bits[0, j])]
 
 
 def _ranges(indices: Sequence[int]) -> str:
@@ -97,13 +96,24 @@ class Theorem1Diagnosis:
             lo, hi = self.space.bounds[j]
             side = lo if bits[first, j] == 0 else hi
             zero = self._det_zero(first, j)
-            return name, zero, (
-                f"det(sigma G^T B_i + mu I) < 0 at the {int(neg.sum())} vertices with {name} = "
-                f"{side:g} and > 0 at the others: sigma G^T B(zeta) + mu I is singular at "
-                f"{name} = {zero:.4g}, inside [{lo:g}, {hi:g}], so the multiplier "
-                f"[G; sigma G; mu I] I cannot serve the whole box")
-        return "", float("nan"), (f"det(sigma G^T B_i + mu I) changes sign between vertices "
-                                  f"({int(neg.sum())} negative): it is singular inside the box")
+            return (
+                name,
+                zero,
+                (
+                    f"det(sigma G^T B_i + mu I) < 0 at the {int(neg.sum())} vertices with {name} = "
+                    f"{side:g} and > 0 at the others: sigma G^T B(zeta) + mu I is singular at "
+                    f"{name} = {zero:.4g}, inside [{lo:g}, {hi:g}], so the multiplier "
+                    f"[G; sigma G; mu I] I cannot serve the whole box"
+                ),
+            )
+        return (
+            "",
+            float("nan"),
+            (
+                f"det(sigma G^T B_i + mu I) changes sign between vertices "
+                f"({int(neg.sum())} negative): it is singular inside the box"
+            ),
+        )
 
     def _det_zero(self, vertex: int, j: int) -> float:
         """Where det(sigma G^T B + mu I) vanishes on the edge from ``vertex`` along variable j."""
@@ -124,12 +134,16 @@ class Theorem1Diagnosis:
     def render(self) -> str:
         s = self.space
         l = s.n_vertices
-        lines = [f"Theorem 1 ({self.vertex_model} vertex model, {l} vertices) is infeasible: "
-                 f"the solver reports '{self.solver_status}'."]
+        lines = [
+            f"Theorem 1 ({self.vertex_model} vertex model, {l} vertices) is infeasible: "
+            f"the solver reports '{self.solver_status}'."
+        ]
         if not self.proves_infeasible:
-            lines.append("The data-only necessary conditions hold at every vertex; the solver's "
-                         "verdict is not explained by them (try the other solver, or relax G, mu, "
-                         "sigma, phi).")
+            lines.append(
+                "The data-only necessary conditions hold at every vertex; the solver's "
+                "verdict is not explained by them (try the other solver, or relax G, mu, "
+                "sigma, phi)."
+            )
             return "\n".join(lines)
         lines.append("Why, from the data alone (no solver involved):")
         step = 1
@@ -142,7 +156,8 @@ class Theorem1Diagnosis:
                 f"{', '.join(common) or 'no common value'}) the {'/'.join(states)} column of A_i "
                 f"and the {'/'.join(states)} row of G are zero, so Psi_i[{states[0]},{states[0]}]"
                 f" = phi X[{states[0]},{states[0]}]; summing (23) over delta gives X > 0, so "
-                f"Psi_i < 0 is impossible there, whatever the solver.")
+                f"Psi_i < 0 is impossible there, whatever the solver."
+            )
             step += 1
         fail = self.failing_vertices
         if fail:
@@ -150,42 +165,60 @@ class Theorem1Diagnosis:
                 f" {step}. Necessary condition: where both multiplier terms of (27) vanish, "
                 f"Psi_i < 0 forces A_i - B_i F0_i Hurwitz with F0_i = (sigma G^T B_i + mu I)^-1 "
                 f"G^T (I + sigma A_i), which depends on the data alone. It fails at {len(fail)} of "
-                f"{l} vertices: {_ranges(fail)}.")
+                f"{l} vertices: {_ranges(fail)}."
+            )
             rest = [i for i in fail if i not in struct_v]
             if struct_v:
-                lines.append(f"    {len([i for i in fail if i in struct_v])} of them are the "
-                             f"vertices of step 1 (an uncontrolled mode, eigenvalue 0).")
+                lines.append(
+                    f"    {len([i for i in fail if i in struct_v])} of them are the "
+                    f"vertices of step 1 (an uncontrolled mode, eigenvalue 0)."
+                )
             if rest:
                 common = _common_values(s, rest)
                 worst = max(rest, key=lambda i: self.hurwitz_rate[i])
-                lines.append(f"    The other {len(rest)} ({_ranges(rest)}) all have "
-                             f"{', '.join(common) or 'no common value'}; worst max Re eig "
-                             f"{self.hurwitz_rate[worst]:.4g} at vertex {worst} "
-                             f"({s.vertex_label(worst)}).")
+                lines.append(
+                    f"    The other {len(rest)} ({_ranges(rest)}) all have "
+                    f"{', '.join(common) or 'no common value'}; worst max Re eig "
+                    f"{self.hurwitz_rate[worst]:.4g} at vertex {worst} "
+                    f"({s.vertex_label(worst)})."
+                )
             change = self._sign_change()
             if change:
                 lines.append(f"    {change[2]}.")
         lines.append("What to change:")
         if struct_v:
             common = _common_values(s, struct_v)
-            lines.append(f" - move the box off {' and '.join(common) or 'those vertices'} so that "
-                         f"e_s enters every vertex model (errata 5 takes v_r in [0.1, 0.2]);")
+            lines.append(
+                f" - move the box off {' and '.join(common) or 'those vertices'} so that "
+                f"e_s enters every vertex model (errata 5 takes v_r in [0.1, 0.2]);"
+            )
         change = self._sign_change()
         if change or [i for i in fail if i not in struct_v]:
-            where = (f"keep {change[0]} on one side of {change[1]:.4g}, "
-                     if change and change[0] else "")
-            lines.append(" - keep sigma G^T B_i + mu I nonsingular with one sign of det over the "
-                         f"box: use the small-error vertex model (B at e_x = e_y = 0), {where}or "
-                         "retune G, sigma, mu;")
-        lines.append(" - 'formulation: repaired' (config/synthesis/repaired.yaml) does both and is "
-                     "feasible; 'formulation: bounded' adds input bounds.")
+            where = f"keep {change[0]} on one side of {change[1]:.4g}, " if change and change[0] else ""
+            lines.append(
+                " - keep sigma G^T B_i + mu I nonsingular with one sign of det over the "
+                f"box: use the small-error vertex model (B at e_x = e_y = 0), {where}or "
+                "retune G, sigma, mu;"
+            )
+        lines.append(
+            " - 'formulation: repaired' (config/synthesis/repaired.yaml) does both and is "
+            "feasible; 'formulation: bounded' adds input bounds."
+        )
         return "\n".join(lines)
 
 
-def diagnose_theorem1(space: SchedulingSpace, vertex_model: str, params: TheoremOneParameters,
-                      solver_status: str = "not solved") -> Theorem1Diagnosis:
+def diagnose_theorem1(
+    space: SchedulingSpace, vertex_model: str, params: TheoremOneParameters, solver_status: str = "not solved"
+) -> Theorem1Diagnosis:
     A, B = vertex_matrices(space, vertex_model)
     det, _, rate = multiplier_closed_loops(A, B, params)
-    return Theorem1Diagnosis(space, vertex_model, tuple(structural_vertices(A, params)), det,
-                             rate, solver_status, params.sigma * params.G.T, params.mu)
-
+    return Theorem1Diagnosis(
+        space,
+        vertex_model,
+        tuple(structural_vertices(A, params)),
+        det,
+        rate,
+        solver_status,
+        params.sigma * params.G.T,
+        params.mu,
+    )

@@ -3,9 +3,10 @@ affine map the solver is given."""
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from itertools import product
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -33,7 +34,7 @@ class Unknowns:
         out, offset = {}, 0
         for name, shape, symmetric in self.specs:
             k = self._size(shape, symmetric)
-            chunk = np.asarray(z[offset:offset + k], dtype=float)
+            chunk = np.asarray(z[offset : offset + k], dtype=float)
             offset += k
             if symmetric:
                 n = shape[-1]
@@ -61,16 +62,22 @@ def _block(rows: list[list[np.ndarray]]) -> np.ndarray:
 
 
 def theorem1_unknowns(n_vertices: int, with_S: bool = True) -> Unknowns:
-    specs: list[tuple[str, tuple[int, ...], bool]] = [("N", (3, 3), False), ("O", (3, 3), False), ("K", (2, 3), False),
-             ("I", (2, 2), False), ("X", (3, 3), True)]
+    specs: list[tuple[str, tuple[int, ...], bool]] = [
+        ("N", (3, 3), False),
+        ("O", (3, 3), False),
+        ("K", (2, 3), False),
+        ("I", (2, 2), False),
+        ("X", (3, 3), True),
+    ]
     if with_S:
         specs.append(("S", (n_vertices, 2, 3), False))
     specs.append(("P", (n_vertices, 3, 3), True))
     return Unknowns(tuple(specs))
 
 
-def theorem1_blocks(A: np.ndarray, B: np.ndarray, params: TheoremOneParameters,
-                    c: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+def theorem1_blocks(
+    A: np.ndarray, B: np.ndarray, params: TheoremOneParameters, c: Mapping[str, np.ndarray]
+) -> dict[str, np.ndarray]:
     """The matrices of Theorem 1 at every vertex (they are linear in the unknowns ``c``).
 
     ``Psi`` (l, 8, 8), eqs. (25)-(26), must be < 0; ``lyapunov`` (l, 3, 3), the left side of
@@ -88,9 +95,7 @@ def theorem1_blocks(A: np.ndarray, B: np.ndarray, params: TheoremOneParameters,
     psi31 = -_t(B) @ N.T - K @ A + I.T @ G.T + mu * S
     psi32 = sigma * I.T @ G.T + K - _t(B) @ O.T
     psi33 = mu * (I + I.T) - KB - _t(KB)
-    psi = _block([[psi11, _t(psi21), _t(psi31)],
-                  [psi21, psi22, _t(psi32)],
-                  [psi31, psi32, psi33]])
+    psi = _block([[psi11, _t(psi21), _t(psi31)], [psi21, psi22, _t(psi32)], [psi31, psi32, psi33]])
     return {"Psi": psi, "lyapunov": P - P.mean(axis=0) + X / l, "P": P}
 
 
@@ -110,8 +115,9 @@ def pdc_pairs(m: int) -> tuple[np.ndarray, np.ndarray]:
     return i, j
 
 
-def pdc_blocks(A: np.ndarray, B: np.ndarray, params: BoundedParameters,
-               c: Mapping[str, np.ndarray], *, slack: float = 0.0) -> dict[str, np.ndarray]:
+def pdc_blocks(
+    A: np.ndarray, B: np.ndarray, params: BoundedParameters, c: Mapping[str, np.ndarray], *, slack: float = 0.0
+) -> dict[str, np.ndarray]:
     """The bounded PDC design's matrices (affine in the unknowns Q, Y_i = F_i Q).
 
     ``decay`` (Theta_ii, Theta_ij + Theta_ji for i < j, with Theta_ij = A_i Q + Q A_i^T
@@ -138,7 +144,6 @@ def pdc_blocks(A: np.ndarray, B: np.ndarray, params: BoundedParameters,
     return {"decay": decay, "input": input_blocks, "containment": contain, "Q": Q[None]}
 
 
-
 def affine_maps(unknowns: Unknowns, lmis: LmiFunction) -> dict[str, tuple[Any, np.ndarray, tuple]]:
     """For each LMI family: (C, c0, shape) with vec(blocks(z)) = C z + c0 exactly."""
     n = unknowns.size
@@ -151,5 +156,6 @@ def affine_maps(unknowns: Unknowns, lmis: LmiFunction) -> dict[str, tuple[Any, n
         unit[k] = 0.0
         for name, blocks in values.items():
             columns[name].append((blocks - zero[name]).ravel())
-    return {name: (sp.csc_matrix(np.stack(columns[name], axis=1)), zero[name].ravel(),
-                   zero[name].shape) for name in zero}
+    return {
+        name: (sp.csc_matrix(np.stack(columns[name], axis=1)), zero[name].ravel(), zero[name].shape) for name in zero
+    }

@@ -8,8 +8,8 @@ from __future__ import annotations
 import threading
 import time
 import warnings
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
-from typing import Callable, Mapping
 
 import cvxpy as cp
 import numpy as np
@@ -51,7 +51,7 @@ def _cvxpy_constraints(z, maps, senses: Mapping[str, tuple[int, float]]):
         flat = C @ z + c0
         eye = margin * np.eye(k)
         for b in range(m):
-            block = cp.reshape(flat[b * k * k:(b + 1) * k * k], (k, k), order="C")
+            block = cp.reshape(flat[b * k * k : (b + 1) * k * k], (k, k), order="C")
             constraints.append(sense * block >> eye)
     return constraints
 
@@ -65,8 +65,12 @@ class SolverRun:
     z: np.ndarray | None
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "status": self.status, "solve_time_s": self.solve_time,
-                "wall_time_s": self.wall_time}
+        return {
+            "name": self.name,
+            "status": self.status,
+            "solve_time_s": self.solve_time,
+            "wall_time_s": self.wall_time,
+        }
 
 
 class _Ticker:
@@ -78,12 +82,13 @@ class _Ticker:
         self._thread: threading.Thread | None = None
 
     def __enter__(self):
-        if self.progress is not None:
+        progress = self.progress
+        if progress is not None:
             start = time.perf_counter()
 
             def run():
                 while not self._stop.wait(self.every):
-                    self.progress(f"{self.label} ... {time.perf_counter() - start:.0f} s")
+                    progress(f"{self.label} ... {time.perf_counter() - start:.0f} s")
 
             self._thread = threading.Thread(target=run, daemon=True)
             self._thread.start()
@@ -95,8 +100,14 @@ class _Ticker:
             self._thread.join()
 
 
-def solve_lmis(unknowns: Unknowns, lmis: LmiFunction, senses: Mapping[str, tuple[int, float]],
-               solver: str, progress: Progress | None = None, label: str = "") -> SolverRun:
+def solve_lmis(
+    unknowns: Unknowns,
+    lmis: LmiFunction,
+    senses: Mapping[str, tuple[int, float]],
+    solver: str,
+    progress: Progress | None = None,
+    label: str = "",
+) -> SolverRun:
     """Pose ``sense * blocks >= margin I`` for every family (a feasibility problem) and solve."""
     start = time.perf_counter()
     maps = affine_maps(unknowns, lmis)
@@ -105,8 +116,7 @@ def solve_lmis(unknowns: Unknowns, lmis: LmiFunction, senses: Mapping[str, tuple
     n_lmis = sum(shape[0] for _, _, shape in maps.values())
     cvx_solver = SOLVERS[solver]
     if progress:
-        progress(f"synth: {label}{n_lmis} LMIs in {unknowns.size} unknowns; solving with "
-                 f"{cvx_solver} ...")
+        progress(f"synth: {label}{n_lmis} LMIs in {unknowns.size} unknowns; solving with {cvx_solver} ...")
     with _Ticker(progress, f"synth: still solving with {cvx_solver}"):
         try:
             with warnings.catch_warnings():
@@ -114,21 +124,18 @@ def solve_lmis(unknowns: Unknowns, lmis: LmiFunction, senses: Mapping[str, tuple
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
                 problem.solve(solver=cvx_solver)
         except cp.error.SolverError as exc:
-            return SolverRun(cvx_solver, f"solver_error: {exc}", float("nan"),
-                             time.perf_counter() - start, None)
+            return SolverRun(cvx_solver, f"solver_error: {exc}", float("nan"), time.perf_counter() - start, None)
     wall = time.perf_counter() - start
     stats = problem.solver_stats
     solve_time = float(stats.solve_time) if stats and stats.solve_time is not None else wall
     value = None if z.value is None else np.array(z.value)
     if progress:
-        progress(f"synth: {cvx_solver} {problem.status} (solver {solve_time:.2f} s, "
-                 f"total {wall:.2f} s)")
+        progress(f"synth: {cvx_solver} {problem.status} (solver {solve_time:.2f} s, total {wall:.2f} s)")
     return SolverRun(cvx_solver, str(problem.status), solve_time, wall, value)
 
 
 def is_infeasible_status(status: str) -> bool:
     return status.startswith("infeasible")
-
 
 
 @dataclass(frozen=True)
@@ -185,8 +192,14 @@ def synthesize_theorem1(config: SynthesisConfig, progress: Progress | None = Non
     params = config.parameters
     assert isinstance(params, TheoremOneParameters), config.formulation
     unknowns, lmis, senses = _theorem1_problem(config)
-    run = solve_lmis(unknowns, lmis, senses, config.solver, progress,
-                     label=f"Theorem 1 ({config.formulation}, {config.space.n_vertices} vertices): ")
+    run = solve_lmis(
+        unknowns,
+        lmis,
+        senses,
+        config.solver,
+        progress,
+        label=f"Theorem 1 ({config.formulation}, {config.space.n_vertices} vertices): ",
+    )
     if run.z is None or is_infeasible_status(run.status):
         diagnosis = diagnose_theorem1(config.space, config.vertex_model, params, run.status)
         return Infeasible(config, f"{run.name} reports {run.status}", run, diagnosis)
@@ -195,8 +208,13 @@ def synthesize_theorem1(config: SynthesisConfig, progress: Progress | None = Non
     report = verify_theorem1(config.space, config.vertex_model, params, F, cert)
     if not report.passed:
         diagnosis = diagnose_theorem1(config.space, config.vertex_model, params, run.status)
-        return Infeasible(config, f"{run.name} returned '{run.status}' but its answer fails the "
-                                  f"numpy re-check", run, diagnosis, report)
+        return Infeasible(
+            config,
+            f"{run.name} returned '{run.status}' but its answer fails the numpy re-check",
+            run,
+            diagnosis,
+            report,
+        )
     return Certified(config, F, cert, run, report)
 
 
@@ -238,29 +256,42 @@ def synthesize_bounded(config: SynthesisConfig, progress: Progress | None = None
     assert isinstance(params, BoundedParameters), config.formulation
     sub, to_sub = bounded_subspace(config.space)
     unknowns, lmis, senses = _bounded_problem(config, params)
-    run = solve_lmis(unknowns, lmis, senses, config.solver, progress,
-                     label=f"bounded PDC on the {sub.n_vertices} vertices of "
-                           f"({', '.join(sub.names)}): ")
+    run = solve_lmis(
+        unknowns,
+        lmis,
+        senses,
+        config.solver,
+        progress,
+        label=f"bounded PDC on the {sub.n_vertices} vertices of ({', '.join(sub.names)}): ",
+    )
     if run.z is None or is_infeasible_status(run.status):
         if progress:
             progress("synth: searching the largest feasible decay rate ...")
         best = best_decay_rate(config)
         if best is None:
-            advice = ("not even plain stability fits: enlarge feedback_bounds, shrink "
-                      "initial_error, or narrow the omega_r interval to the trajectory's range "
-                      "(errata: the e_c = lower-bound vertex binds)",)
+            advice = (
+                "not even plain stability fits: enlarge feedback_bounds, shrink "
+                "initial_error, or narrow the omega_r interval to the trajectory's range "
+                "(errata: the e_c = lower-bound vertex binds)",
+            )
         else:
-            advice = (f"decay_rate {params.decay_rate:g} is too fast for these bounds: the "
-                      f"largest feasible is about {best:.3g} 1/s. Lower decay_rate, shrink "
-                      f"initial_error, or narrow the omega_r interval.",)
+            advice = (
+                f"decay_rate {params.decay_rate:g} is too fast for these bounds: the "
+                f"largest feasible is about {best:.3g} 1/s. Lower decay_rate, shrink "
+                f"initial_error, or narrow the omega_r interval.",
+            )
         return Infeasible(config, f"{run.name} reports {run.status}", run, advice=advice)
     cert = unknowns.unpack(run.z)
     F_sub = np.linalg.solve(cert["Q"].T, _t(cert["Y"])).swapaxes(-1, -2)  # Y Q^-1
     F = F_sub[to_sub]
     report = verify_bounded(config.space, params, F, cert)
     if not report.passed:
-        return Infeasible(config, f"{run.name} returned '{run.status}' but its answer fails the "
-                                  f"numpy re-check", run, verification=report)
+        return Infeasible(
+            config,
+            f"{run.name} returned '{run.status}' but its answer fails the numpy re-check",
+            run,
+            verification=report,
+        )
     return Certified(config, F, cert, run, report)
 
 

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -44,17 +44,27 @@ class Check:
         return f"{self.name}: worst {self.worst:.6g} (need {self.requirement}) -> {verdict}"
 
     def to_dict(self) -> dict:
-        d = {"name": self.name, "requirement": self.requirement, "worst": self.worst,
-             "passed": self.ok, "values": list(self.values),
-             "value_passed": list(self.passed)}
+        d = {
+            "name": self.name,
+            "requirement": self.requirement,
+            "worst": self.worst,
+            "passed": self.ok,
+            "values": list(self.values),
+            "value_passed": list(self.passed),
+        }
         if self.labels:
             d["labels"] = list(self.labels)
         return d
 
     @classmethod
-    def from_dict(cls, d: Mapping) -> "Check":
-        return cls(d["name"], d["requirement"], tuple(d["values"]),
-                   tuple(bool(p) for p in d["value_passed"]), tuple(d.get("labels", ())))
+    def from_dict(cls, d: Mapping) -> Check:
+        return cls(
+            d["name"],
+            d["requirement"],
+            tuple(d["values"]),
+            tuple(bool(p) for p in d["value_passed"]),
+            tuple(d.get("labels", ())),
+        )
 
 
 @dataclass(frozen=True)
@@ -76,13 +86,16 @@ class VerificationReport:
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
-        return {"certified": self.certified, "passed": self.passed,
-                "checks": [c.to_dict() for c in self.checks], "notes": list(self.notes)}
+        return {
+            "certified": self.certified,
+            "passed": self.passed,
+            "checks": [c.to_dict() for c in self.checks],
+            "notes": list(self.notes),
+        }
 
     @classmethod
-    def from_dict(cls, d: Mapping) -> "VerificationReport":
-        return cls(bool(d["certified"]), tuple(Check.from_dict(c) for c in d["checks"]),
-                   tuple(d.get("notes", ())))
+    def from_dict(cls, d: Mapping) -> VerificationReport:
+        return cls(bool(d["certified"]), tuple(Check.from_dict(c) for c in d["checks"]), tuple(d.get("notes", ())))
 
 
 def _tolerance(blocks: np.ndarray) -> np.ndarray:
@@ -91,8 +104,7 @@ def _tolerance(blocks: np.ndarray) -> np.ndarray:
     return 100.0 * k * np.finfo(float).eps * np.linalg.norm(blocks, ord=2, axis=(-2, -1))
 
 
-def definiteness_check(name: str, blocks: np.ndarray, sense: int,
-                       labels: Sequence[str] = ()) -> Check:
+def definiteness_check(name: str, blocks: np.ndarray, sense: int, labels: Sequence[str] = ()) -> Check:
     """Largest (sense -1) or smallest (sense +1) eigenvalue of every block, with its sign."""
     sym = 0.5 * (blocks + _t(blocks))
     eig = np.linalg.eigvalsh(sym)
@@ -108,33 +120,37 @@ def definiteness_check(name: str, blocks: np.ndarray, sense: int,
     return Check(name, req, tuple(values.tolist()), tuple(passed.tolist()), tuple(labels))
 
 
-def bound_check(name: str, values: np.ndarray, limit: float, upper: bool = True,
-                labels: Sequence[str] = ()) -> Check:
+def bound_check(name: str, values: np.ndarray, limit: float, upper: bool = True, labels: Sequence[str] = ()) -> Check:
     values = np.asarray(values, dtype=float).ravel()
     passed = values <= limit if upper else values >= limit
-    return Check(name, f"{'<=' if upper else '>='} {limit:.6g}", tuple(values.tolist()),
-                 tuple(passed.tolist()), tuple(labels))
+    return Check(
+        name, f"{'<=' if upper else '>='} {limit:.6g}", tuple(values.tolist()), tuple(passed.tolist()), tuple(labels)
+    )
 
 
 def negative_check(name: str, values: np.ndarray, labels: Sequence[str] = ()) -> Check:
     values = np.asarray(values, dtype=float).ravel()
-    return Check(name, "< 0", tuple(values.tolist()), tuple((values < 0).tolist()),
-                 tuple(labels))
+    return Check(name, "< 0", tuple(values.tolist()), tuple((values < 0).tolist()), tuple(labels))
 
 
 def _relative_mismatch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Per-block ||a - b|| / max(||a||, ||b||, tiny)."""
     axes = tuple(range(1, a.ndim))
     diff = np.sqrt(((a - b) ** 2).sum(axis=axes))
-    scale = np.maximum(np.sqrt((a ** 2).sum(axis=axes)), np.sqrt((b ** 2).sum(axis=axes)))
+    scale = np.maximum(np.sqrt((a**2).sum(axis=axes)), np.sqrt((b**2).sum(axis=axes)))
     return diff / np.maximum(scale, 1e-300)
 
 
 CONSISTENCY_TOL = 1e-8
 
 
-def verify_theorem1(space: SchedulingSpace, vertex_model: str, params: TheoremOneParameters,
-                    F: np.ndarray, certificate: Mapping[str, np.ndarray]) -> VerificationReport:
+def verify_theorem1(
+    space: SchedulingSpace,
+    vertex_model: str,
+    params: TheoremOneParameters,
+    F: np.ndarray,
+    certificate: Mapping[str, np.ndarray],
+) -> VerificationReport:
     """Re-check Theorem 1 for the gains F actually used: Psi_i built with S_i = I F_i."""
     A, B = vertex_matrices(space, vertex_model)
     labels = [str(i) for i in range(space.n_vertices)]
@@ -145,32 +161,41 @@ def verify_theorem1(space: SchedulingSpace, vertex_model: str, params: TheoremOn
     checks = [
         definiteness_check("Psi_i (24), largest eigenvalue", blocks["Psi"], -1, labels),
         definiteness_check("P_i, smallest eigenvalue", blocks["P"], +1, labels),
-        definiteness_check("(23) block P_d - sum P_i/l + X/l, smallest eigenvalue",
-                           blocks["lyapunov"], +1, labels),
-        bound_check("S_i = I F_i (relative mismatch of the stored S_i)",
-                    _relative_mismatch(certificate["S"], c["S"]), CONSISTENCY_TOL,
-                    labels=labels),
-        bound_check("symmetry of X and P_i (relative asymmetry)",
-                    _relative_mismatch(np.concatenate([certificate["X"][None], certificate["P"]]),
-                                       _t(np.concatenate([certificate["X"][None],
-                                                          certificate["P"]]))),
-                    CONSISTENCY_TOL),
-        bound_check("condition number of I (F_i = I^-1 S_i)", np.array([np.linalg.cond(I)]),
-                    1e12),
-        negative_check("frozen vertex closed loops A_i - B_i F_i, max Re eig (implied by "
-                       "Psi_i < 0)", np.linalg.eigvals(A - B @ F).real.max(axis=1), labels),
+        definiteness_check("(23) block P_d - sum P_i/l + X/l, smallest eigenvalue", blocks["lyapunov"], +1, labels),
+        bound_check(
+            "S_i = I F_i (relative mismatch of the stored S_i)",
+            _relative_mismatch(certificate["S"], c["S"]),
+            CONSISTENCY_TOL,
+            labels=labels,
+        ),
+        bound_check(
+            "symmetry of X and P_i (relative asymmetry)",
+            _relative_mismatch(
+                np.concatenate([certificate["X"][None], certificate["P"]]),
+                _t(np.concatenate([certificate["X"][None], certificate["P"]])),
+            ),
+            CONSISTENCY_TOL,
+        ),
+        bound_check("condition number of I (F_i = I^-1 S_i)", np.array([np.linalg.cond(I)]), 1e12),
+        negative_check(
+            "frozen vertex closed loops A_i - B_i F_i, max Re eig (implied by Psi_i < 0)",
+            np.linalg.eigvals(A - B @ F).real.max(axis=1),
+            labels,
+        ),
     ]
-    notes: tuple[str, ...] = (f"valid only while |d rho_i/dt| <= phi = {params.phi:g} (Theorem 1's assumption; "
-             "errata 7)",)
+    notes: tuple[str, ...] = (
+        f"valid only while |d rho_i/dt| <= phi = {params.phi:g} (Theorem 1's assumption; errata 7)",
+    )
     if vertex_model == "small_error":
-        notes += ("vertex model B at e_x = e_y = 0: a small-error certificate, no proof for "
-                  "errors of metres (errata 5)",)
+        notes += (
+            "vertex model B at e_x = e_y = 0: a small-error certificate, no proof for errors of metres (errata 5)",
+        )
     return VerificationReport(True, tuple(checks), notes)
 
 
-
-def verify_bounded(space: SchedulingSpace, params: BoundedParameters, F: np.ndarray,
-                   certificate: Mapping[str, np.ndarray]) -> VerificationReport:
+def verify_bounded(
+    space: SchedulingSpace, params: BoundedParameters, F: np.ndarray, certificate: Mapping[str, np.ndarray]
+) -> VerificationReport:
     """Re-check the bounded PDC design for the gains F actually used (Y_i = F_i Q)."""
     sub, to_sub = bounded_subspace(space)
     A, B = vertex_matrices(sub, "small_error")
@@ -185,26 +210,31 @@ def verify_bounded(space: SchedulingSpace, params: BoundedParameters, F: np.ndar
     L = blocks["decay"] - 2.0 * params.decay_rate * np.where(i == j, 1.0, 2.0)[:, None, None] * Q
     Qi_half = np.linalg.inv(np.linalg.cholesky(Q))
     scaled = Qi_half @ L @ Qi_half.T
-    certified_rate = np.linalg.eigvalsh(-0.5 * (scaled + _t(scaled)))[:, 0] / (
-        2.0 * np.where(i == j, 1.0, 2.0))
+    certified_rate = np.linalg.eigvalsh(-0.5 * (scaled + _t(scaled)))[:, 0] / (2.0 * np.where(i == j, 1.0, 2.0))
     worst_input = np.sqrt(np.einsum("mka,ab,mkb->mk", F_sub, Q, F_sub))
     Qinv = np.linalg.inv(Q)
     corners = initial_error_corners(params.initial_error)
     level = np.einsum("ca,ab,cb->c", corners, Qinv, corners)
     checks = [
         definiteness_check("Q (ellipsoid e^T Q^-1 e <= 1), smallest eigenvalue", Q[None], +1),
-        bound_check("F_i equal on vertices that share (omega_r, v_r, e_c) (relative mismatch)",
-                    _relative_mismatch(F, F_sub[to_sub]), CONSISTENCY_TOL),
-        bound_check("stored Y_i = F_i Q (relative mismatch)",
-                    _relative_mismatch(certificate["Y"], Y), CONSISTENCY_TOL),
-        definiteness_check(f"Theta blocks at alpha = {params.decay_rate:g}, largest eigenvalue",
-                           blocks["decay"], -1, pair_labels),
-        bound_check("decay rate certified by each Theta block", certified_rate,
-                    params.decay_rate, upper=False, labels=pair_labels),
-        bound_check("max |v_b| on the ellipsoid, per vertex", worst_input[:, 0],
-                    float(params.feedback_bounds[0])),
-        bound_check("max |omega_b| on the ellipsoid, per vertex", worst_input[:, 1],
-                    float(params.feedback_bounds[1])),
+        bound_check(
+            "F_i equal on vertices that share (omega_r, v_r, e_c) (relative mismatch)",
+            _relative_mismatch(F, F_sub[to_sub]),
+            CONSISTENCY_TOL,
+        ),
+        bound_check("stored Y_i = F_i Q (relative mismatch)", _relative_mismatch(certificate["Y"], Y), CONSISTENCY_TOL),
+        definiteness_check(
+            f"Theta blocks at alpha = {params.decay_rate:g}, largest eigenvalue", blocks["decay"], -1, pair_labels
+        ),
+        bound_check(
+            "decay rate certified by each Theta block",
+            certified_rate,
+            params.decay_rate,
+            upper=False,
+            labels=pair_labels,
+        ),
+        bound_check("max |v_b| on the ellipsoid, per vertex", worst_input[:, 0], float(params.feedback_bounds[0])),
+        bound_check("max |omega_b| on the ellipsoid, per vertex", worst_input[:, 1], float(params.feedback_bounds[1])),
         bound_check("initial-error corners: e^T Q^-1 e", level, 1.0),
     ]
     vr_ec = sub.vertices()[:, [1, 2]].prod(axis=1).max()
@@ -220,10 +250,13 @@ def verify_bounded(space: SchedulingSpace, params: BoundedParameters, F: np.ndar
     return VerificationReport(True, tuple(checks), notes)
 
 
-def verify_certificate(formulation: str, space: SchedulingSpace,
-                       params: TheoremOneParameters | BoundedParameters, F: np.ndarray,
-                       certificate: Mapping[str, np.ndarray]) -> VerificationReport:
+def verify_certificate(
+    formulation: str,
+    space: SchedulingSpace,
+    params: TheoremOneParameters | BoundedParameters,
+    F: np.ndarray,
+    certificate: Mapping[str, np.ndarray],
+) -> VerificationReport:
     if isinstance(params, BoundedParameters):
         return verify_bounded(space, params, F, certificate)
     return verify_theorem1(space, VERTEX_MODEL[formulation], params, F, certificate)
-

@@ -35,10 +35,24 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from cmas_common.atomic import write_json_atomic, write_text_atomic
+from cmas_tools.analysis.report import REFERENCE_STYLE, _figure, save_figure
+from cmas_tools.analysis.run_metrics import leader_errors, read_team
+from cmas_tools.bag.reader import open_bag
+from cmas_tools.commands.report import make_report
 from cmas_tools.commands.run import new_output_folder
-from cmas_tools.scenario import DEFAULT_SCENARIO
-from cmas_tools.usage import (EXIT_NEGATIVE, EXIT_OK, ArgumentParser, SignalInterrupt, UsageError, positive_seconds,
-                              run_subcommand)
+from cmas_tools.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
+from cmas_tools.usage import (
+    EXIT_NEGATIVE,
+    EXIT_OK,
+    ArgumentParser,
+    SignalInterrupt,
+    UsageError,
+    positive_seconds,
+    run_subcommand,
+)
 
 EXIT_RUN_FAILED = EXIT_NEGATIVE
 STOP_GRACE_S = 120.0  # a stopped ``cmas run``: its nodes stop, its recorder drains (up to 30 s), metrics
@@ -47,28 +61,43 @@ ERROR_FLOOR_M = 1e-6  # the overlay's log axis stops here (errors below it are d
 
 #: controller name -> (extra ``cmas run`` arguments, description)
 CONTROLLERS: dict[str, tuple[list[str], str]] = {
-    "repaired": (["--controller", "convex", "--gains", "package://cmas_leader/gains/repaired.json"],
-                 "convex law, repaired Theorem 1 gains (certified)"),
-    "bounded": (["--controller", "convex", "--gains", "package://cmas_leader/gains/bounded.json"],
-                "convex law, input-bounded PDC gains (local certificate)"),
-    "paper-appendix": (["--controller", "convex", "--gains", "package://cmas_leader/gains/paper-appendix.json",
-                        "--allow-uncertified"], "convex law, the paper's Appendix gains (uncertified)"),
+    "repaired": (
+        ["--controller", "convex", "--gains", "package://cmas_leader/gains/repaired.json"],
+        "convex law, repaired Theorem 1 gains (certified)",
+    ),
+    "bounded": (
+        ["--controller", "convex", "--gains", "package://cmas_leader/gains/bounded.json"],
+        "convex law, input-bounded PDC gains (local certificate)",
+    ),
+    "paper-appendix": (
+        ["--controller", "convex", "--gains", "package://cmas_leader/gains/paper-appendix.json", "--allow-uncertified"],
+        "convex law, the paper's Appendix gains (uncertified)",
+    ),
     "kanayama": (["--controller", "kanayama"], "Kanayama et al. (1990) tracking law"),
 }
 
 
 def parse_args(argv):
     parser = ArgumentParser(prog="cmas compare", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--scenario", default=DEFAULT_SCENARIO,
-                        help=f"scenario YAML, or the name of a shipped one (default: {DEFAULT_SCENARIO})")
+    parser.add_argument(
+        "--scenario",
+        default=DEFAULT_SCENARIO,
+        help=f"scenario YAML, or the name of a shipped one (default: {DEFAULT_SCENARIO})",
+    )
     parser.add_argument("--duration", type=positive_seconds, help="simulated seconds (default: the scenario's)")
     parser.add_argument("--out", help="output folder (default: runs/compare-<scenario>-<date>)")
-    parser.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), metavar="NAME",
-                        help=f"which controllers, in order (default: all: {' '.join(CONTROLLERS)})")
+    parser.add_argument(
+        "--controllers",
+        nargs="+",
+        default=list(CONTROLLERS),
+        metavar="NAME",
+        help=f"which controllers, in order (default: all: {' '.join(CONTROLLERS)})",
+    )
     parser.add_domain_id_argument("of the runs")
     parser.add_argument("--report", action="store_true", help="also write each run's report (figures, summary)")
-    parser.add_argument("--timeout", type=positive_seconds, default=1800.0,
-                        help="wall seconds allowed per run (default 1800)")
+    parser.add_argument(
+        "--timeout", type=positive_seconds, default=1800.0, help="wall seconds allowed per run (default 1800)"
+    )
     args = parser.parse_args(argv)
     unknown = [c for c in args.controllers if c not in CONTROLLERS]
     if unknown:
@@ -78,8 +107,23 @@ def parse_args(argv):
 
 def run_command(name: str, scenario: Path, duration: float | None, out: Path, domain_id: int) -> list[str]:
     """The ``cmas run`` command line of one controller's run."""
-    command = [sys.executable, "-m", "cmas_tools.cli", "run", "--scenario", str(scenario), "--speed", "0",
-               "--out", str(out), "--domain-id", str(domain_id), "--progress", "off", *CONTROLLERS[name][0]]
+    command = [
+        sys.executable,
+        "-m",
+        "cmas_tools.cli",
+        "run",
+        "--scenario",
+        str(scenario),
+        "--speed",
+        "0",
+        "--out",
+        str(out),
+        "--domain-id",
+        str(domain_id),
+        "--progress",
+        "off",
+        *CONTROLLERS[name][0],
+    ]
     if duration is not None:
         command[6:6] = ["--duration", f"{duration:g}"]
     return command
@@ -99,8 +143,15 @@ def run_one(name: str, command: list[str], timeout: float) -> tuple[int, str]:
     the signal on, waits until the run has finalized its bag, and goes on unwinding."""
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")}
     with tempfile.TemporaryFile("w+") as stderr:
-        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stderr, text=True, env=env,
-                                   stdin=subprocess.DEVNULL, start_new_session=True)
+        process = subprocess.Popen(
+            command,
+            stdout=subprocess.DEVNULL,
+            stderr=stderr,
+            text=True,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
         try:
             process.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
@@ -153,7 +204,7 @@ def _lag_residual(metrics: dict) -> float | None:
 def _cell(value, digits: int) -> str:
     if value is None:
         return "never"
-    if value != 0 and abs(value) < 0.5 * 10.0 ** -digits:  # would print as 0.0000: show its size
+    if value != 0 and abs(value) < 0.5 * 10.0**-digits:  # would print as 0.0000: show its size
         return f"{value:.1e}"
     return f"{value:.{digits}f}"
 
@@ -165,7 +216,9 @@ def table_rows(results: dict) -> list[list[str]]:
             rows.append([name, f"run failed: {result.get('error', '?')}"] + [""] * (len(COLUMNS) - 1))
             continue
         rows.append([name] + [_cell(get(result["metrics"]), digits) for _, get, digits in COLUMNS])
-    rows.append(["paper (Section 6)", f"{PAPER_RMS['rms_x']:.4f}", f"{PAPER_RMS['rms_y']:.4f}"] + ["—"] * (len(COLUMNS) - 2))
+    rows.append(
+        ["paper (Section 6)", f"{PAPER_RMS['rms_x']:.4f}", f"{PAPER_RMS['rms_y']:.4f}"] + ["—"] * (len(COLUMNS) - 2)
+    )
     return rows
 
 
@@ -190,11 +243,6 @@ def text_table(results: dict) -> str:
 
 def write_overlay(results: dict, out: Path, scenario_name: str) -> Path | None:
     """Leader paths of every run over the reference, and the position error norm against time."""
-    import numpy as np
-
-    from cmas_tools.bag.reader import open_bag
-    from cmas_tools.analysis.report import REFERENCE_STYLE, _figure, save_figure
-    from cmas_tools.analysis.run_metrics import leader_errors, read_team
 
     teams = {}
     for name, result in results.items():
@@ -231,7 +279,6 @@ def write_overlay(results: dict, out: Path, scenario_name: str) -> Path | None:
 
 def command(argv: list[str]) -> int:
     """``cmas compare`` on ``argv``: its exit code; bad input raises :class:`UsageError`."""
-    from cmas_tools.scenario import ScenarioError, load_scenario
 
     args = parse_args(argv)
     try:
@@ -241,46 +288,72 @@ def command(argv: list[str]) -> int:
         raise UsageError(str(exc)) from None
 
     duration = args.duration or scenario.duration
-    print(f"compare: {scenario.name}, {duration:g} s simulated, controllers {', '.join(args.controllers)}; output {out}")
+    print(
+        f"compare: {scenario.name}, {duration:g} s simulated, controllers {', '.join(args.controllers)}; output {out}"
+    )
     results: dict[str, dict] = {}
     for name in args.controllers:
         run_out = out / "runs" / name
         cmd = run_command(name, scenario.path, args.duration, run_out, args.domain_id)
         started = time.monotonic()
         code, message = run_one(name, cmd, args.timeout)
-        entry: dict[str, Any] = {"command": _display(cmd), "description": CONTROLLERS[name][1],
-                                 "wall_s": time.monotonic() - started, "bag": str(run_out / "bag")}
+        entry: dict[str, Any] = {
+            "command": _display(cmd),
+            "description": CONTROLLERS[name][1],
+            "wall_s": time.monotonic() - started,
+            "bag": str(run_out / "bag"),
+        }
         metrics_file = run_out / "bag" / "metrics.json"
         if code == 0 and metrics_file.is_file():
             entry["metrics"] = json.loads(metrics_file.read_text())
             lead = entry["metrics"]["leader"]
-            print(f"compare: {name}: RMS x {lead['rms_x']:.4f} m, y {lead['rms_y']:.4f} m "
-                  f"(second half {lead['rms_x_second_half']:.4f}, {lead['rms_y_second_half']:.4f}) in {entry['wall_s']:.0f} s")
+            print(
+                f"compare: {name}: RMS x {lead['rms_x']:.4f} m, y {lead['rms_y']:.4f} m "
+                f"(second half {lead['rms_x_second_half']:.4f}, {lead['rms_y_second_half']:.4f}) in {entry['wall_s']:.0f} s"
+            )
             if args.report:
-                from cmas_tools.commands.report import make_report
-
                 make_report(run_out / "bag")
         else:
             entry["error"] = message or f"cmas run exited with code {code}"
             print(f"compare: {name}: run failed: {entry['error']}", file=sys.stderr)
         results[name] = entry
 
-    from cmas_common.atomic import write_json_atomic, write_text_atomic
-
     overlay = write_overlay(results, out, scenario.name)
-    summary = {"scenario": str(scenario.path), "scenario_name": scenario.name, "duration": duration,
-               "paper": PAPER_RMS, "columns": [c[0] for c in COLUMNS], "controllers": list(results), "runs": results,
-               "overlay": overlay.name if overlay else None}
+    summary = {
+        "scenario": str(scenario.path),
+        "scenario_name": scenario.name,
+        "duration": duration,
+        "paper": PAPER_RMS,
+        "columns": [c[0] for c in COLUMNS],
+        "controllers": list(results),
+        "runs": results,
+        "overlay": overlay.name if overlay else None,
+    }
     write_json_atomic(out / "compare.json", summary)
-    md = [f"# Controller comparison: {scenario.name}, {duration:g} s", "",
-          f"Scenario `{_display([str(scenario.path)])}`; every run through the ROS system (`cmas run --speed 0`); "
-          "figures from each run's bag.", "", markdown_table(results), "",
-          "Commands:", "", "```sh"] + [results[n]["command"] for n in results] + ["```", ""]
+    md = (
+        [
+            f"# Controller comparison: {scenario.name}, {duration:g} s",
+            "",
+            f"Scenario `{_display([str(scenario.path)])}`; every run through the ROS system (`cmas run --speed 0`); "
+            "figures from each run's bag.",
+            "",
+            markdown_table(results),
+            "",
+            "Commands:",
+            "",
+            "```sh",
+        ]
+        + [results[n]["command"] for n in results]
+        + ["```", ""]
+    )
     if overlay:
         md += [f"![leader paths and errors]({overlay.name})", ""]
     write_text_atomic(out / "compare.md", "\n".join(md))
     print(text_table(results))
-    print(f"compare: table in {out / 'compare.md'} and {out / 'compare.json'}" + (f", overlay {overlay}" if overlay else ""))
+    print(
+        f"compare: table in {out / 'compare.md'} and {out / 'compare.json'}"
+        + (f", overlay {overlay}" if overlay else "")
+    )
     return EXIT_OK if all("metrics" in r for r in results.values()) else EXIT_RUN_FAILED
 
 

@@ -11,30 +11,41 @@ from __future__ import annotations
 import json
 import sys
 
+from cmas_common.actuators import ActuatorLimits
+from cmas_leader.controllers import make_controller
+from cmas_tools.analysis.metrics import tracking_summary
+from cmas_tools.analysis.offline import simulate_tracking
 from cmas_tools.scenario import Scenario, ScenarioError, load_scenario
-from cmas_tools.usage import ArgumentParser, UsageError, positive_seconds, run_subcommand
+from cmas_tools.usage import ArgumentParser, UsageError, gain_file, positive_seconds, run_subcommand
 
 
-def offline_leader_run(scenario: Scenario, duration: float | None = None, controller: str | None = None,
-                       gains: str | None = None, allow_uncertified: bool = False):
+def offline_leader_run(
+    scenario: Scenario,
+    duration: float | None = None,
+    controller: str | None = None,
+    gains: str | None = None,
+    allow_uncertified: bool = False,
+):
     """The offline ``TrackingRun`` of the scenario's leader."""
-    from cmas_common.actuators import ActuatorLimits
-    from cmas_leader.controllers import make_controller
-
-    from cmas_tools.analysis.offline import simulate_tracking
 
     kind = controller or scenario.leader.controller
     gains_file = gains or (str(scenario.leader.gains) if scenario.leader.gains else None)
-    law, _ = make_controller(kind, gains_file, allow_uncertified or scenario.leader.allow_uncertified,
-                             scenario.leader.kanayama)
+    law, _ = make_controller(
+        kind, gains_file, allow_uncertified or scenario.leader.allow_uncertified, scenario.leader.kanayama
+    )
     limits = ActuatorLimits(scenario.v_max, scenario.omega_max)
-    return simulate_tracking(law, scenario.trajectory(), scenario.leader.pose, duration or scenario.duration,
-                             scenario.control_rate, scenario.physics_rate, limits)
+    return simulate_tracking(
+        law,
+        scenario.trajectory(),
+        scenario.leader.pose,
+        duration or scenario.duration,
+        scenario.control_rate,
+        scenario.physics_rate,
+        limits,
+    )
 
 
 def offline_summary(run) -> dict:
-    from cmas_tools.analysis.metrics import tracking_summary
-
     return tracking_summary(run.t, run.pose, run.reference, run.command)
 
 
@@ -44,24 +55,27 @@ def command(argv: list[str]) -> int:
     parser.add_argument("--scenario", required=True, help="scenario YAML")
     parser.add_argument("--duration", type=positive_seconds, help="simulated seconds (default: the scenario's)")
     parser.add_argument("--controller", choices=("convex", "kanayama"))
-    parser.add_argument("--gains", help="gain file (default: the scenario's)")
+    parser.add_argument("--gains", type=gain_file, help="gain file or package://... (default: the scenario's)")
     parser.add_argument("--allow-uncertified", action="store_true")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args(argv)
     try:
         scenario = load_scenario(args.scenario)
-        run = offline_leader_run(scenario, args.duration, args.controller, args.gains, args.allow_uncertified)
+        gains = str(args.gains) if args.gains else None
+        run = offline_leader_run(scenario, args.duration, args.controller, gains, args.allow_uncertified)
     except (ScenarioError, ValueError) as exc:
         raise UsageError(str(exc)) from None
     summary = offline_summary(run)
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        print(f"offline: {scenario.name}, {run.controller} controller, {run.t[-1]:.2f} s: "
-              f"RMS x {summary['rms_x']:.4f} m, y {summary['rms_y']:.4f} m "
-              f"(after {summary['after_transient_from']:.1f} s: {summary['rms_x_after_transient']:.4f} m, "
-              f"{summary['rms_y_after_transient']:.4f} m); peak |v| {summary['peak_v']:.3f} m/s, "
-              f"|omega| {summary['peak_omega']:.3f} rad/s (paper: 0.0145 m, 0.0261 m)")
+        print(
+            f"offline: {scenario.name}, {run.controller} controller, {run.t[-1]:.2f} s: "
+            f"RMS x {summary['rms_x']:.4f} m, y {summary['rms_y']:.4f} m "
+            f"(after {summary['after_transient_from']:.1f} s: {summary['rms_x_after_transient']:.4f} m, "
+            f"{summary['rms_y_after_transient']:.4f} m); peak |v| {summary['peak_v']:.3f} m/s, "
+            f"|omega| {summary['peak_omega']:.3f} rad/s (paper: 0.0145 m, 0.0261 m)"
+        )
     return 0
 
 

@@ -28,11 +28,43 @@ than the tolerance; 130, 143, 129 interrupted by SIGINT, SIGTERM, SIGHUP.
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
 import sys
 import time
 from pathlib import Path
 
-from cmas_tools.usage import EXIT_NEGATIVE, EXIT_OK, ArgumentParser, UsageError, interrupt_exit_code, run_subcommand
+import rclpy
+import yaml
+from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from cmas_common.atomic import write_json_atomic
+from cmas_sim.viz_node import viz_parameters, viz_parameters_from_topics
+from cmas_tools.analysis.replay_check import DEFAULT_TOLERANCE, check_controllers
+from cmas_tools.analysis.run_metrics import run_parameters
+from cmas_tools.bag.reader import (
+    BagError,
+    channel_qos,
+    message_class,
+    open_bag,
+    read_messages,
+    require_topics,
+    topic_types,
+)
+from cmas_tools.commands.run import Child, stop
+from cmas_tools.usage import (
+    EXIT_NEGATIVE,
+    EXIT_OK,
+    ArgumentParser,
+    UsageError,
+    gain_file,
+    interrupt_exit_code,
+    run_subcommand,
+)
 
 EXIT_DIFFERS = EXIT_NEGATIVE
 INFINITE_NS = 9223372036854775807
@@ -42,21 +74,43 @@ MATCH_SETTLE_S = 0.5  # after --wait-for-subscribers sees every topic matched
 def parse_args(argv):
     parser = ArgumentParser(prog="cmas replay", description=__doc__.split("\n\n")[0])
     parser.add_argument("bag", help="bag folder or .mcap file")
-    parser.add_argument("--rate", type=float, default=1.0, help="playback rate factor on the recorded timing (default 1)")
+    parser.add_argument(
+        "--rate", type=float, default=1.0, help="playback rate factor on the recorded timing (default 1)"
+    )
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="republish only these topics (default: all)")
     parser.add_argument("--loop", action="store_true", help="start again at the end, until Ctrl-C")
     parser.add_domain_id_argument("to publish on")
     parser.add_argument("--delay", type=float, default=0.0, help="wall seconds to wait after creating the publishers")
-    parser.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
-                        help="wait up to S wall seconds until every replayed topic has a subscriber (then 0.5 s more)")
+    parser.add_argument(
+        "--wait-for-subscribers",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="wait up to S wall seconds until every replayed topic has a subscriber (then 0.5 s more)",
+    )
     parser.add_argument("--queue-depth", type=int, default=100, help="keep-last depth of each publisher (default 100)")
     parser.add_argument("--viz", action="store_true", help="also run the visualisation node (paths, markers)")
-    parser.add_argument("--allow-truncated", action="store_true",
-                        help="use the readable part of a truncated bag (a killed recorder) instead of refusing it")
-    parser.add_argument("--check-controller", action="store_true",
-                        help="do not publish: recompute every agent's commands from the recorded odometry and compare")
-    parser.add_argument("--gains", help="with --check-controller: the leader's gain file to check (default: run/gains.json)")
-    parser.add_argument("--tolerance", type=float, default=None, help="with --check-controller: largest accepted difference (default 1e-9)")
+    parser.add_argument(
+        "--allow-truncated",
+        action="store_true",
+        help="use the readable part of a truncated bag (a killed recorder) instead of refusing it",
+    )
+    parser.add_argument(
+        "--check-controller",
+        action="store_true",
+        help="do not publish: recompute every agent's commands from the recorded odometry and compare",
+    )
+    parser.add_argument(
+        "--gains",
+        type=gain_file,
+        help="with --check-controller: the leader's gain file (or package://...) to check (default: run/gains.json)",
+    )
+    parser.add_argument(
+        "--tolerance",
+        type=float,
+        default=None,
+        help="with --check-controller: largest accepted difference (default 1e-9)",
+    )
     parser.add_argument("--json", help="with --check-controller: also write the comparison to this JSON file")
     args = parser.parse_args(argv)
     if not args.rate > 0:
@@ -65,8 +119,6 @@ def parse_args(argv):
         raise UsageError(f"--queue-depth: expected at least 1, got {args.queue_depth}")
     if (args.gains or args.tolerance is not None or args.json) and not args.check_controller:
         raise UsageError("--gains, --tolerance and --json go with --check-controller")
-    if args.gains and not Path(args.gains).is_file():
-        raise UsageError(f"--gains: no such gain file: {args.gains}")
     return args
 
 
@@ -75,8 +127,6 @@ def qos_from_recorded(profiles: list[dict], depth: int):
     """The publisher QoS for a topic whose recorded publishers offered ``profiles`` (rosbag2 YAML
     dicts): reliable only if every one was, transient-local only if every one was, the first
     profile's liveliness, deadline and lifespan; keep-last ``depth``."""
-    from rclpy.duration import Duration
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth)
     if not profiles:
@@ -84,8 +134,9 @@ def qos_from_recorded(profiles: list[dict], depth: int):
     reliabilities = {str(p.get("reliability", "reliable")).lower() for p in profiles}
     durabilities = {str(p.get("durability", "volatile")).lower() for p in profiles}
     qos.reliability = ReliabilityPolicy.BEST_EFFORT if "best_effort" in reliabilities else ReliabilityPolicy.RELIABLE
-    qos.durability = (DurabilityPolicy.TRANSIENT_LOCAL if durabilities == {"transient_local"}
-                      else DurabilityPolicy.VOLATILE)
+    qos.durability = (
+        DurabilityPolicy.TRANSIENT_LOCAL if durabilities == {"transient_local"} else DurabilityPolicy.VOLATILE
+    )
     first = profiles[0]
     liveliness = str(first.get("liveliness", "automatic")).lower()
     if liveliness == "manual_by_topic":
@@ -108,14 +159,7 @@ def qos_from_recorded(profiles: list[dict], depth: int):
 
 # -- republishing -----------------------------------------------------------------------------
 def replay(bag, topics: list[str], args, log=print) -> int:
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-
-    from cmas_tools.bag.reader import channel_qos, message_class, read_messages, topic_types
-
     types = topic_types(bag)
-    from rclpy.signals import SignalHandlerOptions
 
     context = rclpy.context.Context()
     # rclpy's own SIGINT handler would swallow Ctrl-C (it shuts contexts down, the loop would go on)
@@ -126,8 +170,12 @@ def replay(bag, topics: list[str], args, log=print) -> int:
     viz = None
     published = 0
     try:
-        publishers = {t: node.create_publisher(message_class(types[t]), t, qos_from_recorded(channel_qos(bag, t), args.queue_depth))
-                      for t in topics}
+        publishers = {
+            t: node.create_publisher(
+                message_class(types[t]), t, qos_from_recorded(channel_qos(bag, t), args.queue_depth)
+            )
+            for t in topics
+        }
         if args.viz:
             viz = spawn_viz(bag, args.domain_id)
         if args.wait_for_subscribers > 0:
@@ -136,7 +184,10 @@ def replay(bag, topics: list[str], args, log=print) -> int:
                 executor.spin_once(timeout_sec=0.05)
             lonely = [t for t, p in publishers.items() if not p.get_subscription_count()]
             if lonely:
-                log(f"replay: warning: no subscriber after {args.wait_for_subscribers:g} s on {', '.join(lonely)}", file=sys.stderr)
+                log(
+                    f"replay: warning: no subscriber after {args.wait_for_subscribers:g} s on {', '.join(lonely)}",
+                    file=sys.stderr,
+                )
             # A writer sees its reader before the reader has finished matching the writer; a
             # volatile reader would miss what is published in between.
             settle = time.monotonic() + MATCH_SETTLE_S
@@ -147,9 +198,11 @@ def replay(bag, topics: list[str], args, log=print) -> int:
             while time.monotonic() < end:
                 executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
         span = (bag.end_ns - bag.start_ns) * 1e-9
-        log(f"replay: {bag.folder or bag.path}: {sum(bag.topics[t].message_count for t in topics)} messages on "
+        log(
+            f"replay: {bag.folder or bag.path}: {sum(bag.topics[t].message_count for t in topics)} messages on "
             f"{len(topics)} topics, {span:.2f} s recorded, rate {args.rate:g}{', looping' if args.loop else ''}, "
-            f"ROS_DOMAIN_ID={args.domain_id}")
+            f"ROS_DOMAIN_ID={args.domain_id}"
+        )
         wall_start = time.monotonic()
         while True:
             start_wall, start_log = time.monotonic(), None
@@ -165,8 +218,6 @@ def replay(bag, topics: list[str], args, log=print) -> int:
             if not args.loop:
                 break
         played = time.monotonic() - wall_start
-        from rclpy.duration import Duration
-
         for p in publishers.values():  # let reliable subscribers have the last messages
             p.wait_for_all_acked(timeout=Duration(seconds=2.0))
         log(f"replay: published {published} messages in {played:.2f} s")
@@ -176,14 +227,12 @@ def replay(bag, topics: list[str], args, log=print) -> int:
         return interrupt_exit_code(exc)
     finally:
         if viz is not None:
-            import signal
-
-            from cmas_tools.commands.run import stop
-
             stop([viz], grace=5.0)
             if viz.process.returncode not in (0, -signal.SIGINT):
-                log(f"replay: warning: the visualisation node exited with code {viz.process.returncode}:\n{viz.tail()}",
-                    file=sys.stderr)
+                log(
+                    f"replay: warning: the visualisation node exited with code {viz.process.returncode}:\n{viz.tail()}",
+                    file=sys.stderr,
+                )
             viz.log.unlink(missing_ok=True)
             viz.log.with_suffix(".yaml").unlink(missing_ok=True)
         executor.shutdown()
@@ -193,13 +242,6 @@ def replay(bag, topics: list[str], args, log=print) -> int:
 
 def spawn_viz(bag, domain_id: int):
     """The visualisation node as a child process, configured from the bag's run description."""
-    import subprocess
-
-    import yaml
-
-    from cmas_tools.commands.run import Child
-    from cmas_tools.analysis.run_metrics import run_parameters
-    from cmas_sim.viz_node import viz_parameters_from_topics, viz_parameters
 
     params = run_parameters(bag)
     values = viz_parameters(params) if params else viz_parameters_from_topics(list(bag.topics))
@@ -207,25 +249,38 @@ def spawn_viz(bag, domain_id: int):
     params_file = folder / f"cmas-replay-viz-{os.getpid()}.yaml"
     params_file.write_text(yaml.safe_dump({"/cmas_viz": {"ros__parameters": values}}))
     log = folder / f"cmas-replay-viz-{os.getpid()}.log"
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id),
-           "ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")}
+    env = {
+        **os.environ,
+        "ROS_DOMAIN_ID": str(domain_id),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
+    }
     with open(log, "w") as handle:
-        process = subprocess.Popen([sys.executable, "-m", "cmas_sim.viz_node", "--ros-args", "-r", "__node:=cmas_viz",
-                                    "--params-file", str(params_file)], stdout=handle, stderr=subprocess.STDOUT,
-                                   stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+        process = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "cmas_sim.viz_node",
+                "--ros-args",
+                "-r",
+                "__node:=cmas_viz",
+                "--params-file",
+                str(params_file),
+            ],
+            stdout=handle,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=env,
+            start_new_session=True,
+        )
     return Child("viz", process, log)
 
 
 # -- checking ---------------------------------------------------------------------------------
 def check(bag, args) -> int:
-    from cmas_tools.analysis.replay_check import DEFAULT_TOLERANCE, check_controllers
-
     tolerance = DEFAULT_TOLERANCE if args.tolerance is None else args.tolerance
-    report = check_controllers(bag, Path(args.gains) if args.gains else None, tolerance)
+    report = check_controllers(bag, args.gains, tolerance)
     print(report.render())
     if args.json:
-        from cmas_common.atomic import write_json_atomic
-
         write_json_atomic(Path(args.json), report.as_dict())
     return EXIT_OK if report.passed else EXIT_DIFFERS
 
@@ -237,7 +292,6 @@ def cli_hint(exc: Exception) -> str:
 
 def command(argv: list[str]) -> int:
     """``cmas replay`` on ``argv``: its exit code; bad input raises :class:`UsageError`."""
-    from cmas_tools.bag.reader import BagError, open_bag, require_topics
 
     args = parse_args(argv)
     try:

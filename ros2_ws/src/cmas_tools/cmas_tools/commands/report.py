@@ -17,6 +17,11 @@ import json
 import sys
 from pathlib import Path
 
+from cmas_common.atomic import write_json_atomic, write_text_atomic
+from cmas_tools.analysis.report import summary_markdown, write_figures
+from cmas_tools.analysis.run_metrics import read_team, team_metrics
+from cmas_tools.bag.reader import BagError, open_bag
+from cmas_tools.commands.replay import cli_hint
 from cmas_tools.usage import ArgumentParser, UsageError, run_subcommand
 
 
@@ -24,8 +29,11 @@ def parse_args(argv):
     parser = ArgumentParser(prog="cmas report", description=__doc__.split("\n\n")[0])
     parser.add_argument("bag", help="bag folder or .mcap file")
     parser.add_argument("--out", help="output folder (default: <bag folder>/report)")
-    parser.add_argument("--allow-truncated", action="store_true",
-                        help="report on the readable part of a truncated bag (a killed recorder) instead of refusing it")
+    parser.add_argument(
+        "--allow-truncated",
+        action="store_true",
+        help="report on the readable part of a truncated bag (a killed recorder) instead of refusing it",
+    )
     return parser.parse_args(argv)
 
 
@@ -36,11 +44,6 @@ def default_out(bag_path: Path) -> Path:
 
 def make_report(bag_path: Path, out: Path | None = None, allow_truncated: bool = False) -> tuple[dict, dict]:
     """Write the report of ``bag_path`` into ``out``; return (metrics, {figure name: path})."""
-    from cmas_tools.bag.reader import open_bag
-    from cmas_common.atomic import write_json_atomic, write_text_atomic
-
-    from cmas_tools.analysis.report import summary_markdown, write_figures
-    from cmas_tools.analysis.run_metrics import read_team, team_metrics
 
     bag = open_bag(bag_path, allow_truncated=allow_truncated)
     team = read_team(bag)
@@ -57,7 +60,9 @@ def make_report(bag_path: Path, out: Path | None = None, allow_truncated: bool =
             if key in recorded:
                 metrics[key] = recorded[key]
     out = Path(out) if out is not None else default_out(bag_path)
-    predicted = {fid: f["predicted_heading_lag"] for fid, f in metrics["followers"].items() if "predicted_heading_lag" in f}
+    predicted = {
+        fid: f["predicted_heading_lag"] for fid, f in metrics["followers"].items() if "predicted_heading_lag" in f
+    }
     figures = write_figures(team, out, predicted or None)
     metrics["figures"] = {name: path.name for name, path in figures.items()}
     write_json_atomic(out / "metrics.json", metrics)
@@ -68,13 +73,10 @@ def make_report(bag_path: Path, out: Path | None = None, allow_truncated: bool =
 def command(argv: list[str]) -> int:
     """``cmas report`` on ``argv``: its exit code; bad input raises :class:`UsageError`."""
     args = parse_args(argv)
-    from cmas_tools.bag.reader import BagError
 
     try:
         metrics, figures = make_report(Path(args.bag), Path(args.out) if args.out else None, args.allow_truncated)
     except BagError as exc:
-        from cmas_tools.commands.replay import cli_hint
-
         raise UsageError(cli_hint(exc)) from None
     except OSError as exc:
         raise UsageError(f"cannot write the report: {exc}") from None
@@ -82,14 +84,21 @@ def command(argv: list[str]) -> int:
         raise UsageError(f"{args.bag}: {exc}") from None
     lead = metrics["leader"]
     out = Path(args.out) if args.out else default_out(Path(args.bag))
-    settle = (f"never settles below {lead['settle_threshold']:g} m" if lead["settling_time"] is None
-              else f"settles below {lead['settle_threshold']:g} m at {lead['settling_time']:.2f} s")
-    print(f"report: leader RMS x {lead['rms_x']:.4f} m, y {lead['rms_y']:.4f} m (second half {lead['rms_x_second_half']:.4f} m, "
-          f"{lead['rms_y_second_half']:.4f} m; paper 0.0145 m, 0.0261 m); {settle}")
+    settle = (
+        f"never settles below {lead['settle_threshold']:g} m"
+        if lead["settling_time"] is None
+        else f"settles below {lead['settle_threshold']:g} m at {lead['settling_time']:.2f} s"
+    )
+    print(
+        f"report: leader RMS x {lead['rms_x']:.4f} m, y {lead['rms_y']:.4f} m (second half {lead['rms_x_second_half']:.4f} m, "
+        f"{lead['rms_y_second_half']:.4f} m; paper 0.0145 m, 0.0261 m); {settle}"
+    )
     cons = metrics.get("consensus") or {}
     if cons:
-        print(f"report: followers: worst final speed error {cons['max_abs_final_speed_error']:.4f} m/s, "
-              f"worst steady heading lag {cons['max_abs_heading_lag']:.4f} rad")
+        print(
+            f"report: followers: worst final speed error {cons['max_abs_final_speed_error']:.4f} m/s, "
+            f"worst steady heading lag {cons['max_abs_heading_lag']:.4f} rad"
+        )
     if metrics.get("truncated"):
         print(f"report: warning: truncated bag: {metrics['truncated']}", file=sys.stderr)
     print(f"report: {len(figures)} figures, metrics.json and summary.md in {out}")

@@ -15,7 +15,10 @@ metrics from the bag); 130, 143, 129 interrupted by SIGINT, SIGTERM, SIGHUP (bag
 
 from __future__ import annotations
 
+import hashlib
 import os
+import resource
+import shutil
 import signal
 import subprocess
 import sys
@@ -23,13 +26,34 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import rclpy
 import yaml
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
+from tqdm import tqdm
 
-from cmas_common.resources import resolve_path
-from cmas_tools.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError, load_scenario
+from cmas_common.publishers import ACK_WAIT_S
+from cmas_common.runner import TEARDOWN_S, TEARDOWN_TIMED_OUT
+from cmas_leader.controllers import make_controller
+from cmas_tools.analysis.run_metrics import write_run_metrics
+from cmas_tools.bag.reader import BagError
+from cmas_tools.commands.synth import command as synth
 from cmas_tools.launch.parameters import expected_graph, node_parameters
-from cmas_tools.usage import (EXIT_NEGATIVE, EXIT_OK, ArgumentParser, UsageError, interrupt_exit_code, interrupt_name,
-                              positive_seconds, run_subcommand)
+from cmas_tools.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError, load_scenario
+from cmas_tools.usage import (
+    EXIT_NEGATIVE,
+    EXIT_OK,
+    ArgumentParser,
+    UsageError,
+    gain_file,
+    interrupt_exit_code,
+    interrupt_name,
+    positive_seconds,
+    run_subcommand,
+)
 
 
 class RunError(RuntimeError):
@@ -52,22 +76,51 @@ class Child:
 
 def parse_args(argv):
     parser = ArgumentParser(prog="cmas run", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--scenario", default=DEFAULT_SCENARIO,
-                        help=f"scenario YAML, or the name of a shipped one (default: {DEFAULT_SCENARIO})")
+    parser.add_argument(
+        "--scenario",
+        default=DEFAULT_SCENARIO,
+        help=f"scenario YAML, or the name of a shipped one (default: {DEFAULT_SCENARIO})",
+    )
     parser.add_argument("--duration", type=positive_seconds, help="simulated seconds (default: the scenario's)")
     parser.add_argument("--out", help="bag folder to create (default: runs/<scenario>-<date>)")
-    parser.add_argument("--gains", help="gain file for the convex leader (default: the scenario's)")
-    parser.add_argument("--controller", choices=("convex", "kanayama"), help="override the scenario's leader controller")
-    parser.add_argument("--allow-uncertified", action="store_true", help="accept a gain file marked uncertified (the paper's Appendix gains)")
-    parser.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second; 0 = as fast as the nodes answer (default 1)")
+    parser.add_argument(
+        "--gains", type=gain_file, help="gain file (or package://...) for the convex leader (default: the scenario's)"
+    )
+    parser.add_argument(
+        "--controller", choices=("convex", "kanayama"), help="override the scenario's leader controller"
+    )
+    parser.add_argument(
+        "--allow-uncertified",
+        action="store_true",
+        help="accept a gain file marked uncertified (the paper's Appendix gains)",
+    )
+    parser.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help="simulated seconds per wall second; 0 = as fast as the nodes answer (default 1)",
+    )
     parser.add_domain_id_argument("of the run")
-    parser.add_argument("--one-process", action="store_true",
-                        help="run the recorder, the simulator and every agent as nodes of one process (composition): "
-                             "the same nodes and topics, less CPU (figures in docs/benchmarks.md)")
-    parser.add_argument("--no-viz", action="store_true", help="do not start the viz node (/<robot>/path, /cmas/markers for RViz/Foxglove)")
-    parser.add_argument("--progress", choices=("auto", "on", "off"), default="auto", help="progress bar (auto: when stdout is a terminal)")
-    parser.add_argument("--startup-timeout", type=positive_seconds, default=60.0,
-                        help="wall seconds allowed for discovery (default 60)")
+    parser.add_argument(
+        "--one-process",
+        action="store_true",
+        help="run the recorder, the simulator and every agent as nodes of one process (composition): "
+        "the same nodes and topics, less CPU (figures in docs/benchmarks.md)",
+    )
+    parser.add_argument(
+        "--no-viz",
+        action="store_true",
+        help="do not start the viz node (/<robot>/path, /cmas/markers for RViz/Foxglove)",
+    )
+    parser.add_argument(
+        "--progress",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="progress bar (auto: when stdout is a terminal)",
+    )
+    parser.add_argument(
+        "--startup-timeout", type=positive_seconds, default=60.0, help="wall seconds allowed for discovery (default 60)"
+    )
     args = parser.parse_args(argv)
     if not args.speed >= 0:
         raise UsageError(f"--speed: expected >= 0, got {args.speed:g}")
@@ -81,16 +134,15 @@ def prepare(args) -> tuple[Scenario, Path, Path | None]:
     controller = args.controller or scenario.leader.controller
     gains = None
     if controller == "convex":
-        gains = resolve_path(args.gains) if args.gains else scenario.leader.gains
-        if args.gains and not (gains is not None and gains.exists()):
-            raise ScenarioError(f"--gains: no such gain file: {gains}")
+        gains = args.gains or scenario.leader.gains
         if gains is None or not gains.exists():
             if scenario.leader.synthesis is None:
                 missing = f"no such gain file: {gains}" if gains is not None else "none given for the convex controller"
-                raise ScenarioError(f"{scenario.path}: leader.gains: {missing} (and no leader.synthesis config to make "
-                                    "it from; or pass --gains)")
+                raise ScenarioError(
+                    f"{scenario.path}: leader.gains: {missing} (and no leader.synthesis config to make "
+                    "it from; or pass --gains)"
+                )
             gains = synthesize_cached(scenario.leader.synthesis)
-        from cmas_leader.controllers import make_controller
 
         try:
             make_controller("convex", str(gains), args.allow_uncertified or scenario.leader.allow_uncertified)
@@ -120,7 +172,6 @@ def new_output_folder(given: str | None, default_name: str) -> Path:
 def synthesize_cached(config: Path | None) -> Path:
     """The gain file synthesized from ``config``, cached by content in the user's cache folder
     (``$XDG_CACHE_HOME/cmas/gains``, by default ``~/.cache/cmas/gains``)."""
-    import hashlib
 
     if config is None or not config.exists():
         raise ScenarioError(f"leader.synthesis: no synthesis config to make the missing gain file from ({config})")
@@ -128,8 +179,6 @@ def synthesize_cached(config: Path | None) -> Path:
     cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "cmas" / "gains"
     cached = cache / f"{config.stem}-{digest}.json"
     if not cached.exists():
-        from cmas_tools.commands.synth import command as synth  # its bad input and interrupts are this run's
-
         print(f"run: synthesizing gains from {config} (cached in {cached})", file=sys.stderr)
         cached.parent.mkdir(parents=True, exist_ok=True)
         if synth(["--config", str(config), "--out", str(cached)]) != 0:
@@ -138,15 +187,17 @@ def synthesize_cached(config: Path | None) -> Path:
 
 
 # -- the processes ----------------------------------------------------------------------------
-def spawn(name: str, module: str, namespace: str | None, params_file: Path, logs: Path, env: dict,
-          args: tuple[str, ...] = ()) -> Child:
+def spawn(
+    name: str, module: str, namespace: str | None, params_file: Path, logs: Path, env: dict, args: tuple[str, ...] = ()
+) -> Child:
     """Start ``python -m module [args] --ros-args ...`` in ``namespace`` (None: the nodes choose)."""
     log = logs / f"{name}.log"
     remap = ["-r", f"__ns:={namespace}"] if namespace is not None else []
     cmd = [sys.executable, "-m", module, *args, "--ros-args", *remap, "--params-file", str(params_file)]
     handle = open(log, "w")
-    process = subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
-                               start_new_session=True)
+    process = subprocess.Popen(
+        cmd, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True
+    )
     handle.close()
     return Child(name, process, log)
 
@@ -154,7 +205,6 @@ def spawn(name: str, module: str, namespace: str | None, params_file: Path, logs
 def teardown_timed_out(child: Child) -> bool:
     """Whether a child ended itself because its teardown hung after its data was flushed
     (cmas_common.runner.run_nodes): a warning, not a failure of the run."""
-    from cmas_common.runner import TEARDOWN_TIMED_OUT
 
     return child.process.returncode == TEARDOWN_TIMED_OUT
 
@@ -162,8 +212,6 @@ def teardown_timed_out(child: Child) -> bool:
 def team_stop_grace(scenario: Scenario) -> float:
     """How long the one process of ``--one-process`` gets to stop: every node's acknowledgement
     wait in turn, the recorder's drain (up to 30 s) and the bounded teardown, with a margin."""
-    from cmas_common.publishers import ACK_WAIT_S
-    from cmas_common.runner import TEARDOWN_S
 
     return (len(scenario.robot_ids) + 1) * ACK_WAIT_S + 30.0 + TEARDOWN_S + 5.0
 
@@ -171,8 +219,6 @@ def team_stop_grace(scenario: Scenario) -> float:
 def node_stop_grace() -> float:
     """How long a simulator or agent gets to stop before it is killed: its acknowledgement wait and
     its bounded teardown (cmas_common.runner), with a margin for a loaded machine."""
-    from cmas_common.publishers import ACK_WAIT_S
-    from cmas_common.runner import TEARDOWN_S
 
     return ACK_WAIT_S + TEARDOWN_S + 5.0
 
@@ -212,36 +258,50 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.qos import qos_profile_sensor_data
-    from rosgraph_msgs.msg import Clock
-    from std_srvs.srv import Trigger
-
     duration = args.duration or scenario.duration
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     params_file = out / "params.yaml"
-    params_file.write_text(yaml.safe_dump(node_parameters(scenario, out, gains, args.duration, args.speed, args.controller, args.allow_uncertified), sort_keys=False))
-    env = {**os.environ, "ROS_DOMAIN_ID": str(args.domain_id),
-           "ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
-           "PYTHONUNBUFFERED": "1"}
+    params_file.write_text(
+        yaml.safe_dump(
+            node_parameters(scenario, out, gains, args.duration, args.speed, args.controller, args.allow_uncertified),
+            sort_keys=False,
+        )
+    )
+    env = {
+        **os.environ,
+        "ROS_DOMAIN_ID": str(args.domain_id),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
+        "PYTHONUNBUFFERED": "1",
+    }
     print(f"run: {scenario.name}: {len(scenario.robot_ids)} robots, {duration:g} s simulated, output {out}")
-    print(f"run: watch it with ROS_DOMAIN_ID={args.domain_id} "
-          f"ROS_AUTOMATIC_DISCOVERY_RANGE={env['ROS_AUTOMATIC_DISCOVERY_RANGE']} ros2 topic list")
+    print(
+        f"run: watch it with ROS_DOMAIN_ID={args.domain_id} "
+        f"ROS_AUTOMATIC_DISCOVERY_RANGE={env['ROS_AUTOMATIC_DISCOVERY_RANGE']} ros2 topic list"
+    )
 
     if args.one_process:  # the recorder, the simulator and every agent: one process, still only topics between them
-        team = spawn("team", "cmas_tools.launch.team_process", None, params_file, logs, env,
-                     ("--leader", scenario.leader.id, "--followers", *(f.id for f in scenario.followers)))
+        team = spawn(
+            "team",
+            "cmas_tools.launch.team_process",
+            None,
+            params_file,
+            logs,
+            env,
+            ("--leader", scenario.leader.id, "--followers", *(f.id for f in scenario.followers)),
+        )
         recorder = simulator = team
         agents = []
         children = [team]
     else:
         recorder = spawn("recorder", "cmas_tools.bag.recorder_node", "/", params_file, logs, env)
         simulator = spawn("simulator", "cmas_sim.sim_node", "/", params_file, logs, env)
-        agents = [spawn(scenario.leader.id, "cmas_leader.leader_node", f"/{scenario.leader.id}", params_file, logs, env)]
-        agents += [spawn(f.id, "cmas_follower.follower_node", f"/{f.id}", params_file, logs, env) for f in scenario.followers]
+        agents = [
+            spawn(scenario.leader.id, "cmas_leader.leader_node", f"/{scenario.leader.id}", params_file, logs, env)
+        ]
+        agents += [
+            spawn(f.id, "cmas_follower.follower_node", f"/{f.id}", params_file, logs, env) for f in scenario.followers
+        ]
         children = [recorder, simulator, *agents]
     if not args.no_viz:
         children.append(spawn("viz", "cmas_sim.viz_node", "/", params_file, logs, env))
@@ -254,6 +314,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     progress = {"t": 0.0}
     show_progress = args.progress == "on" or (args.progress == "auto" and sys.stdout.isatty())
     if show_progress:  # otherwise the runner stays off /clock: wake-ups it does not need
+
         def on_clock(m) -> None:
             progress["t"] = m.clock.sec + 1e-9 * m.clock.nanosec
 
@@ -266,16 +327,20 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     try:
         wait_for_graph(node, executor, expected_graph(scenario), children, args.startup_timeout, start_client)
         start_simulation(executor, start_client, children, args.startup_timeout)
-        print(f"run: started: every node discovered its peers in {time.monotonic() - wall_start:.1f} s "
-              f"({len(children)} process{'es' if len(children) != 1 else ''})", flush=True)
+        print(
+            f"run: started: every node discovered its peers in {time.monotonic() - wall_start:.1f} s "
+            f"({len(children)} process{'es' if len(children) != 1 else ''})",
+            flush=True,
+        )
         meter = CpuMeter(children)
         mission["start"] = (time.monotonic(), meter.read(), meter.by_child())
         outcome = supervise(executor, children, simulator, duration, progress, show_progress, meter)
         mission["end"] = (time.monotonic(), meter.read(), meter.by_child())
     except KeyboardInterrupt as exc:
         interrupted = exc
-        print(f"\nrun: interrupted by {interrupt_name(exc)}: stopping the nodes and finalizing the bag",
-              file=sys.stderr)
+        print(
+            f"\nrun: interrupted by {interrupt_name(exc)}: stopping the nodes and finalizing the bag", file=sys.stderr
+        )
     finally:
         executor.shutdown()
         node.destroy_node()
@@ -285,27 +350,35 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         stop([c for c in children if c not in (simulator, recorder)], grace=node_stop_grace())
         time.sleep(0.3)
         stop([recorder], grace=team_stop_grace(scenario) if args.one_process else 45.0)  # it drains for up to 30 s
-    import resource
 
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
     wall = time.monotonic() - wall_start
-    runtime = {"wall_s": wall, "nodes_cpu_s": usage.ru_utime + usage.ru_stime, "speed": args.speed,
-               "executor": env.get("CMAS_EXECUTOR", "events"), "layout": "one process" if args.one_process else "a process per node",
-               "nodes_cpu_percent_of_one_core": 100.0 * (usage.ru_utime + usage.ru_stime) / max(wall, 1e-9)}
+    runtime = {
+        "wall_s": wall,
+        "nodes_cpu_s": usage.ru_utime + usage.ru_stime,
+        "speed": args.speed,
+        "executor": env.get("CMAS_EXECUTOR", "events"),
+        "layout": "one process" if args.one_process else "a process per node",
+        "nodes_cpu_percent_of_one_core": 100.0 * (usage.ru_utime + usage.ru_stime) / max(wall, 1e-9),
+    }
     if "end" in mission:  # the mission alone: no imports, no discovery, no shutdown
         (t0, cpu0, each0), (t1, cpu1, each1) = mission["start"], mission["end"]
         runtime["mission_wall_s"] = t1 - t0
         runtime["mission_cpu_percent_of_one_core"] = 100.0 * (cpu1 - cpu0) / max(t1 - t0, 1e-9)
         runtime["mission_cpu_percent_by_process"] = {
-            name: 100.0 * (seconds - each0.get(name, 0.0)) / max(t1 - t0, 1e-9) for name, seconds in each1.items()}
+            name: 100.0 * (seconds - each0.get(name, 0.0)) / max(t1 - t0, 1e-9) for name, seconds in each1.items()
+        }
 
     bag = out / "bag"
     if bag.is_dir():
         keep_run_description(bag, scenario, params_file, gains)
     for c in children:
         if teardown_timed_out(c):
-            print(f"run: warning: {c.name}: its teardown hung after its data was flushed (rclpy; see {c.log}); "
-                  f"it ended itself", file=sys.stderr)
+            print(
+                f"run: warning: {c.name}: its teardown hung after its data was flushed (rclpy; see {c.log}); "
+                f"it ended itself",
+                file=sys.stderr,
+            )
     failed = [c for c in children if c.process.returncode not in (0, -signal.SIGINT) and not teardown_timed_out(c)]
     if outcome.startswith("died"):
         print(f"cmas run: error: {outcome}", file=sys.stderr)
@@ -314,8 +387,6 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         for c in failed:
             print(f"cmas run: error: {death_notice(c, 'while stopping')}", file=sys.stderr)
         return EXIT_NEGATIVE
-    from cmas_tools.bag.reader import BagError
-    from cmas_tools.analysis.run_metrics import write_run_metrics
 
     try:
         metrics = write_run_metrics(bag, out / "stats", scenario, runtime)
@@ -329,7 +400,6 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
 def keep_run_description(bag: Path, scenario: Scenario, params_file: Path, gains: Path | None) -> None:
     """Copy what made the run into ``<bag>/run/`` (the nodes' parameters, the scenario, the gain
     file), so replay and report need nothing but the bag folder."""
-    import shutil
 
     folder = bag / "run"
     folder.mkdir(exist_ok=True)
@@ -344,13 +414,17 @@ def wait_for_graph(node, executor, graph: dict[str, tuple[int, int]], children, 
     deadline = time.monotonic() + timeout
     while True:
         check_alive(children)
-        missing = [f"{topic} (publishers {node.count_publishers(topic)}/{pubs}, subscribers {node.count_subscribers(topic)}/{subs})"
-                   for topic, (pubs, subs) in graph.items()
-                   if node.count_publishers(topic) < pubs or node.count_subscribers(topic) < subs]
+        missing = [
+            f"{topic} (publishers {node.count_publishers(topic)}/{pubs}, subscribers {node.count_subscribers(topic)}/{subs})"
+            for topic, (pubs, subs) in graph.items()
+            if node.count_publishers(topic) < pubs or node.count_subscribers(topic) < subs
+        ]
         if not missing and start_client.service_is_ready():
             return
         if time.monotonic() > deadline:
-            raise RunError(f"discovery incomplete after {timeout:g} s: " + "; ".join(missing or ["/simulator/start service"]))
+            raise RunError(
+                f"discovery incomplete after {timeout:g} s: " + "; ".join(missing or ["/simulator/start service"])
+            )
         executor.spin_once(timeout_sec=0.1)
 
 
@@ -358,13 +432,14 @@ def death_notice(child: Child, when: str) -> str:
     """One message for a node that died: which, how, when, and the end of its log."""
     rc = child.process.returncode
     how = f"killed by signal {signal.Signals(-rc).name}" if rc is not None and rc < 0 else f"exit code {rc}"
-    return f"{child.name} died ({how}) {when}; the other nodes were stopped. Its log ({child.log}) ends:\n{child.tail()}"
+    return (
+        f"{child.name} died ({how}) {when}; the other nodes were stopped. Its log ({child.log}) ends:\n{child.tail()}"
+    )
 
 
 def start_simulation(executor, start_client, children, timeout: float) -> None:
     """Ask the simulator to start until it agrees (it refuses while a writer-reader pair of its
     topics is still matching)."""
-    from std_srvs.srv import Trigger
 
     deadline = time.monotonic() + timeout
     while True:
@@ -412,16 +487,19 @@ def check_alive(children) -> None:
             raise RunError(death_notice(child, "before the clock started"))
 
 
-def supervise(executor, children, simulator: Child, duration: float, progress: dict, show: bool,
-              meter: CpuMeter) -> str:
+def supervise(
+    executor, children, simulator: Child, duration: float, progress: dict, show: bool, meter: CpuMeter
+) -> str:
     """Spin until the simulator finishes; return "complete" or "died: ...". Reads ``meter`` every
     turn, so the simulator's CPU up to its exit is counted."""
     started = time.monotonic()
     bar = None
     if show:
-        from tqdm import tqdm
-
-        bar = tqdm(total=round(duration, 2), unit="sim s", bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
+        bar = tqdm(
+            total=round(duration, 2),
+            unit="sim s",
+            bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]",
+        )
     try:
         while True:
             executor.spin_once(timeout_sec=0.1 if show else 0.25)
@@ -442,11 +520,15 @@ def supervise(executor, children, simulator: Child, duration: float, progress: d
 
 def print_summary(metrics: dict, bag: Path) -> None:
     leader = metrics["leader"]
-    print(f"run: leader RMS error x {leader['rms_x']:.4f} m, y {leader['rms_y']:.4f} m "
-          f"(paper: 0.0145 m, 0.0261 m; second half {leader.get('rms_x_second_half', float('nan')):.4f} m, "
-          f"{leader.get('rms_y_second_half', float('nan')):.4f} m)")
+    print(
+        f"run: leader RMS error x {leader['rms_x']:.4f} m, y {leader['rms_y']:.4f} m "
+        f"(paper: 0.0145 m, 0.0261 m; second half {leader.get('rms_x_second_half', float('nan')):.4f} m, "
+        f"{leader.get('rms_y_second_half', float('nan')):.4f} m)"
+    )
     for fid, f in metrics["followers"].items():
-        print(f"run: {fid}: final speed error {f['final_speed_error']:+.4f} m/s, heading error {f['final_heading_error']:+.4f} rad")
+        print(
+            f"run: {fid}: final speed error {f['final_speed_error']:+.4f} m/s, heading error {f['final_heading_error']:+.4f} rad"
+        )
     check = metrics.get("recording", {})
     if check:
         print(f"run: recorded {check.get('messages', 0)} messages; lost: {check.get('lost', {}) or 'none'}")

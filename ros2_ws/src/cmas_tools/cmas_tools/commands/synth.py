@@ -14,20 +14,25 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import sys
-from typing import Sequence
+from collections.abc import Sequence
+from dataclasses import replace
 
+from cmas_common.resources import PACKAGE_URL, ResourceError, resolve_path
+from cmas_leader.gainfile import GainFileError, gainfile_data, load_gainfile, verify, write_gainfile
+from cmas_leader.synthesis import SOLVERS, Certified, ConfigError, load_config, synthesize
 from cmas_tools.usage import EXIT_NEGATIVE, EXIT_OK, ArgumentParser, UsageError, run_subcommand
 
 EXIT_NO_CERTIFICATE = EXIT_NEGATIVE
 
 
 def _parser() -> argparse.ArgumentParser:
-    from cmas_leader.synthesis import SOLVERS
-
-    p = ArgumentParser(prog="cmas synth", description="Synthesize or verify the leader's gain files.",
-                epilog="exit codes: 0 done; 1 bad input (file, field, tampered gain file); "
-                       "2 no certificate (infeasible: nothing written, diagnosis printed; or a "
-                       "gain file that does not verify or carries no certificate)")
+    p = ArgumentParser(
+        prog="cmas synth",
+        description="Synthesize or verify the leader's gain files.",
+        epilog="exit codes: 0 done; 1 bad input (file, field, tampered gain file); "
+        "2 no certificate (infeasible: nothing written, diagnosis printed; or a "
+        "gain file that does not verify or carries no certificate)",
+    )
     what = p.add_mutually_exclusive_group(required=True)
     what.add_argument("--config", metavar="FILE", help="synthesis config (YAML)")
     what.add_argument("--verify", metavar="GAINS", help="re-check a gain file with numpy")
@@ -41,11 +46,6 @@ def _progress(line: str) -> None:
 
 
 def _synthesize(config_path: str, out: str, solver: str | None) -> int:
-    from dataclasses import replace
-
-    from cmas_leader.gainfile import gainfile_data, write_gainfile
-    from cmas_leader.synthesis import Certified, load_config, synthesize
-
     config = load_config(config_path)
     if solver is not None:
         config = replace(config, solver=solver)
@@ -54,20 +54,19 @@ def _synthesize(config_path: str, out: str, solver: str | None) -> int:
         print(outcome.render())
         print(f"nothing written to {out}")
         return EXIT_NO_CERTIFICATE
-    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
-    data = gainfile_data(outcome, f"cmas synth --config {config_path} "
-                                  f"--solver {config.solver} ({stamp})")
+    stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+    data = gainfile_data(outcome, f"cmas synth --config {config_path} --solver {config.solver} ({stamp})")
     write_gainfile(out, data)
-    print(f"{out}: {config.formulation} gains for {config.space.n_vertices} vertices, "
-          f"{outcome.solver.name} {outcome.solver.status} in {outcome.solver.solve_time:.2f} s "
-          f"(total {outcome.solver.wall_time:.2f} s)")
+    print(
+        f"{out}: {config.formulation} gains for {config.space.n_vertices} vertices, "
+        f"{outcome.solver.name} {outcome.solver.status} in {outcome.solver.solve_time:.2f} s "
+        f"(total {outcome.solver.wall_time:.2f} s)"
+    )
     print(outcome.verification.render())
     return EXIT_OK
 
 
 def _verify(path: str) -> int:
-    from cmas_leader.gainfile import load_gainfile, verify
-
     gf = load_gainfile(path)
     report = verify(gf)
     if not report.certified:
@@ -80,10 +79,13 @@ def _verify(path: str) -> int:
     return EXIT_OK if report.passed else EXIT_NO_CERTIFICATE
 
 
+def installed(path: str) -> str:
+    """A file argument as given, or the installed file a ``package://<package>/<path>`` names."""
+    return str(resolve_path(path)) if path.startswith(PACKAGE_URL) else path
+
+
 def command(argv: list[str]) -> int:
     """``cmas synth`` on ``argv``: its exit code; bad input raises :class:`UsageError`."""
-    from cmas_leader.gainfile import GainFileError
-    from cmas_leader.synthesis import ConfigError
 
     args = _parser().parse_args(argv)
     if args.config is not None and args.out is None:
@@ -92,9 +94,9 @@ def command(argv: list[str]) -> int:
         raise UsageError("--verify takes no --out or --solver")
     try:
         if args.config is not None:
-            return _synthesize(args.config, args.out, args.solver)
-        return _verify(args.verify)
-    except (ConfigError, GainFileError) as exc:
+            return _synthesize(installed(args.config), args.out, args.solver)
+        return _verify(installed(args.verify))
+    except (ConfigError, GainFileError, ResourceError) as exc:
         raise UsageError(str(exc)) from None
     except OSError as exc:
         raise UsageError(f"{exc.filename or ''}: {exc.strerror}") from None
