@@ -12,4 +12,10 @@ rosidl_generate_interfaces(${PROJECT_NAME}
 )
 
 ament_export_dependencies(rosidl_default_runtime)
+
+# colcon test: the messages' tests live with the others, in the repository's tests/msgs
+if(BUILD_TESTING)
+  find_package(ament_cmake_pytest REQUIRED)
+  ament_add_pytest_test(test_msgs "${CMAKE_CURRENT_SOURCE_DIR}/../../../tests/msgs" TIMEOUT 300)
+endif()
 ament_package()
