@@ -19,10 +19,18 @@ from pathlib import Path
 import pytest
 import yaml
 
-from conftest import spin_until
-from cmas_tools.bag.reader import BagError, channel_qos, open_bag, read_messages, require_topics, topic_counts, topic_types
-from cmas_tools.bag.writer import BagWriter, offered_qos_yaml
 from cmas_tools.bag.msg_definitions import DefinitionNotFound, full_definition, type_hash
+from cmas_tools.bag.reader import (
+    BagError,
+    channel_qos,
+    open_bag,
+    read_messages,
+    require_topics,
+    topic_counts,
+    topic_types,
+)
+from cmas_tools.bag.writer import BagWriter, offered_qos_yaml
+from conftest import spin_until
 
 INFINITE = {"sec": 9223372036, "nsec": 854775807}
 RELIABLE_QOS = {
@@ -91,14 +99,14 @@ def message_fields(msg) -> tuple:
 @pytest.mark.ros
 def test_recorder_in_process_records_every_message_readable_by_rosbags_and_mcap(ros_context, executor, tmp_path):
     import rclpy
+    from nav_msgs.msg import Odometry
     from rclpy.parameter import Parameter
     from rclpy.qos import DurabilityPolicy, QoSProfile
     from rclpy.serialization import serialize_message
-    from cmas_msgs.msg import AgentState
-    from nav_msgs.msg import Odometry
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import String
 
+    from cmas_msgs.msg import AgentState
     from cmas_tools.bag.recorder_node import RecorderNode
 
     n = 40
@@ -170,7 +178,7 @@ def test_recorder_in_process_records_every_message_readable_by_rosbags_and_mcap(
 
     # rosbags, an independent reader, on the bag folder.
     from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     typestore = get_typestore(Stores.ROS2_JAZZY)
     typestore.register(get_types_from_msg((Path(os.environ["AMENT_PREFIX_PATH"].split(os.pathsep)[0])
@@ -291,7 +299,7 @@ def write_sample_bag(folder: Path, n: int = 400, **writer_options) -> dict[str, 
         writer.add_topic("/clock", "rosgraph_msgs/msg/Clock", offered_qos_yaml([RELIABLE_QOS]),
                          type_hash("rosgraph_msgs/msg/Clock"))
         t = 1_700_000_000_000_000_000
-        for k in range(n):
+        for _ in range(n):
             for topic, make in (("/clock", make_clock), ("/robot_0/odom", make_odometry), ("/clock", make_clock)):
                 t += 1_000_000
                 msg = make(len(sent[topic]))
@@ -357,6 +365,35 @@ def test_killed_writer_leaves_every_flushed_message_readable(tmp_path):
         open_bag(killed)
     bag = open_bag(killed, allow_truncated=True)
     assert [m.message.data for m in read_messages(bag)] == [f"message {k}" for k in range(100)]
+
+
+def test_writer_finishes_a_chunk_every_flush_interval_and_keeps_send_time_apart(tmp_path, monkeypatch):
+    """A kill loses at most the last flush_interval_s; publish_time (send), log_time (receive), sequence kept."""
+    from types import SimpleNamespace
+
+    from mcap.reader import make_reader
+    from rclpy.serialization import serialize_message
+
+    import cmas_tools.bag.writer as writer_module
+
+    now = [0.0]
+    monkeypatch.setattr(writer_module, "time", SimpleNamespace(monotonic=lambda: now[0]))
+    writer = BagWriter(tmp_path / "run", flush_interval_s=1.0)
+    writer.add_topic("/chatter", "std_msgs/msg/String", offered_qos_yaml([RELIABLE_QOS]), "RIHS01_00")
+    for k in range(30):  # 0.1 s apart: chunks are finished by the writes at 1.0 s (k = 10) and 2.0 s (k = 20)
+        now[0] = k / 10
+        writer.write("/chatter", serialize_message(make_string(k)), 5000 + k, 4000 + k, sequence=k)
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    shutil.copy(writer.mcap_path, killed / "killed_0.mcap")
+    writer.close()
+
+    salvaged = list(read_messages(open_bag(killed, allow_truncated=True)))
+    assert [m.message.data for m in salvaged] == [f"message {k}" for k in range(21)]
+    assert [(m.log_time_ns, m.publish_time_ns) for m in salvaged] == [(5000 + k, 4000 + k) for k in range(21)]
+    with open(writer.mcap_path, "rb") as stream:
+        stored = [(m.log_time, m.publish_time, m.sequence) for _, _, m in make_reader(stream).iter_messages()]
+    assert stored == [(5000 + k, 4000 + k, k) for k in range(30)]
 
 
 def test_require_topics_names_the_missing_topics(tmp_path):

@@ -51,7 +51,7 @@ def _package_share(package: str) -> Path:
         raise DefinitionNotFound(f"message package {exc}; set AMENT_PREFIX_PATH to the prefix that installs it") from None
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def msg_text(type_name: str) -> str:
     """The verbatim text of one type's ``.msg`` file."""
     package, name = split_type_name(type_name)
@@ -84,7 +84,7 @@ def field_dependencies(text: str, package: str) -> list[str]:
     return sorted(dependencies)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def full_definition(type_name: str) -> str:
     """The ``ros2msg`` schema text rosbag2 writes for ``type_name`` (``"pkg/msg/Type"``)."""
     seen: set[str] = set()
@@ -104,7 +104,7 @@ def full_definition(type_name: str) -> str:
     return expand(type_name)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def type_hash(type_name: str) -> str:
     """The type's ``RIHS01_...`` hash from the ``.json`` type description rosidl installs."""
     package, name = split_type_name(type_name)

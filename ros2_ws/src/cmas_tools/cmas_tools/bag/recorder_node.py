@@ -34,21 +34,20 @@ from __future__ import annotations
 
 import collections
 import inspect
-import json
 import sys
 import time
-from pathlib import Path
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-
-from cmas_common.runner import Managed
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
 
-from cmas_tools.bag.reader import BagError, message_class
-from cmas_tools.bag.writer import BagWriter, atomic_write_text, offered_qos_yaml
+from cmas_common.atomic import write_json_atomic
+from cmas_common.runner import Managed, run_node
 from cmas_tools.bag.msg_definitions import DefinitionNotFound, type_hash
+from cmas_tools.bag.reader import BagError, message_class
+from cmas_tools.bag.writer import BagWriter, offered_qos_yaml
 
 DISCOVERY_PERIOD_S = 0.5
 SUBSCRIPTION_DEPTH = 10_000
@@ -152,7 +151,7 @@ class RecorderNode(Managed, Node):
         except (OSError, ValueError):  # a bad parameter or output folder: no half-built node left behind
             super().destroy_node()
             raise
-        self._subscribed: dict[str, object] = {}
+        self._subscribed: dict[str, Subscription] = {}
         self._skipped: set[str] = set()  # topics reported as unrecordable (logged once)
         self._closed = False
         # Discovery runs on the steady clock: under use_sim_time it must not wait for /clock.
@@ -241,7 +240,7 @@ class RecorderNode(Managed, Node):
         self.destroy_timer(self._timer)
         self.writer.close()
         if self.stats_file:
-            atomic_write_text(Path(self.stats_file), json.dumps(self.writer.counts, indent=2, sort_keys=True) + "\n")
+            write_json_atomic(self.stats_file, self.writer.counts)
         total = sum(self.writer.counts.values())
         self.get_logger().info(f"bag {self.writer.folder} closed: {total} messages on {len(self._subscribed)} topics")
 
@@ -268,8 +267,6 @@ def main(argv: list[str] | None = None) -> int:
     finalizes the bag (:meth:`RecorderNode.finish`). Exit 0, or 1 for a bad output folder or
     parameter, or an unwritable ``stats_file`` (the bag itself is closed first).
     """
-    from cmas_common.runner import run_node
-
     return run_node(RecorderNode, argv)
 
 

@@ -15,6 +15,18 @@ What ``ros2 bag info/play`` and Foxglove expect, as rosbag2_storage_mcap (Jazzy)
 Chunks are uncompressed by default (rosbag2's default) and finished at least every
 ``flush_interval_s`` seconds, so a killed recorder leaves a file whose complete chunks a reader
 can still recover (:mod:`cmas_tools.bag.reader` does).
+
+Why this writer (issue 10): rosbags 0.11.9's ``rosbags.rosbag2.Writer`` (MCAP plugin) was tried on
+the same recorded sequence. Its public API writes ``publish_time`` equal to ``log_time`` (one
+timestamp per ``write``; the replay check and run metrics need the send time), sequence 0, no
+``topic_type_hash`` channel metadata, and 1 MiB chunks with no flush: killed after 6 s at 79 kB/s
+its file was 0 bytes, where this writer lost only the last 0.6 s. It also hard-codes
+``ros_distro: rosbags`` and does not fsync. Getting the first four back means subclassing its
+private ``storage_mcap.McapWriter`` and encoding MCAP message and channel records by hand: 113
+code lines of glue against 186 here (blank and docstring lines excluded), on internals that are
+not its API, with ``ros_distro`` still wrong unless ``Writer.close`` is rewritten too. This writer
+uses only the public API of ``mcap``, which :mod:`cmas_tools.bag.reader` needs anyway; rosbags
+stays an independent reader in the tests.
 """
 
 from __future__ import annotations
@@ -25,10 +37,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import yaml
-
-from cmas_common.atomic import write_text_atomic
 from mcap.writer import CompressionType, Writer
 
+from cmas_common.atomic import write_text_atomic
 from cmas_tools.bag.msg_definitions import full_definition, split_type_name
 
 METADATA_VERSION = 9
@@ -79,11 +90,6 @@ def offered_qos_yaml(profiles: Sequence[Mapping]) -> str:
             raise ValueError(f"offered QoS profile {index} lacks {', '.join(missing)}")
         ordered.append({key: profile[key] for key in QOS_KEYS})
     return dump_yaml(ordered).rstrip("\n") if ordered else "[]"
-
-
-def atomic_write_text(path: Path | str, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (``cmas_common.atomic``)."""
-    write_text_atomic(path, text)
 
 
 class BagWriter:
@@ -250,7 +256,7 @@ class BagWriter:
             os.fsync(self._stream.fileno())
         finally:
             self._stream.close()
-        atomic_write_text(self.folder / METADATA_FILE, dump_yaml({"rosbag2_bagfile_information": metadata}))
+        write_text_atomic(self.folder / METADATA_FILE, dump_yaml({"rosbag2_bagfile_information": metadata}))
 
     def _check_open(self) -> None:
         if self._closed:
