@@ -34,9 +34,15 @@ from conftest import spin_until
 
 INFINITE = {"sec": 9223372036, "nsec": 854775807}
 RELIABLE_QOS = {
-    "history": "keep_last", "depth": 10, "reliability": "reliable", "durability": "volatile",
-    "deadline": INFINITE, "lifespan": INFINITE, "liveliness": "automatic",
-    "liveliness_lease_duration": INFINITE, "avoid_ros_namespace_conventions": False,
+    "history": "keep_last",
+    "depth": 10,
+    "reliability": "reliable",
+    "durability": "volatile",
+    "deadline": INFINITE,
+    "lifespan": INFINITE,
+    "liveliness": "automatic",
+    "liveliness_lease_duration": INFINITE,
+    "avoid_ros_namespace_conventions": False,
 }
 
 
@@ -65,8 +71,17 @@ def make_odometry(k):
 def make_agent_state(k):
     from cmas_msgs.msg import AgentState
 
-    return AgentState(agent_id="robot_0", agent_index=3, x=1.0 + k, y=2.0 - k, heading=0.1 * k, speed=0.2,
-                      consensus_speed=0.2, healthy=k % 2 == 0, status="ok")
+    return AgentState(
+        agent_id="robot_0",
+        agent_index=3,
+        x=1.0 + k,
+        y=2.0 - k,
+        heading=0.1 * k,
+        speed=0.2,
+        consensus_speed=0.2,
+        healthy=k % 2 == 0,
+        status="ok",
+    )
 
 
 def make_clock(k):
@@ -84,8 +99,14 @@ def message_fields(msg) -> tuple:
     if "String" in name:
         return (msg.data,)
     if "Odometry" in name:
-        return (msg.header.frame_id, msg.header.stamp.sec, msg.child_frame_id, msg.pose.pose.position.x,
-                msg.pose.pose.position.y, msg.twist.twist.angular.z)
+        return (
+            msg.header.frame_id,
+            msg.header.stamp.sec,
+            msg.child_frame_id,
+            msg.pose.pose.position.x,
+            msg.pose.pose.position.y,
+            msg.twist.twist.angular.z,
+        )
     if "AgentState" in name:
         return (msg.agent_id, msg.agent_index, msg.x, msg.y, msg.heading, bool(msg.healthy), msg.status)
     if "Clock" in name:
@@ -118,19 +139,28 @@ def test_recorder_in_process_records_every_message_readable_by_rosbags_and_mcap(
     }
     talker = rclpy.create_node("talker", context=ros_context)
     publishers = {topic: talker.create_publisher(cls, topic, n) for topic, (_, cls, _) in topics.items()}
-    latched = talker.create_publisher(String, "/latched", QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    latched = talker.create_publisher(
+        String, "/latched", QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    )
     latched.publish(String(data="published before the recorder started"))
     executor.add_node(talker)
 
     bag_dir, stats_file = tmp_path / "bag", tmp_path / "stats" / "recorder.json"
     stats_file.parent.mkdir()
-    recorder = RecorderNode(context=ros_context, parameter_overrides=[
-        Parameter("output", value=str(bag_dir)), Parameter("stats_file", value=str(stats_file))])
+    recorder = RecorderNode(
+        context=ros_context,
+        parameter_overrides=[Parameter("output", value=str(bag_dir)), Parameter("stats_file", value=str(stats_file))],
+    )
     executor.add_node(recorder)
     wanted = set(topics) | {"/latched"}
-    assert spin_until(executor, lambda: wanted <= set(recorder.recorded_topics)
-                      and all(p.get_subscription_count() >= 1 for p in publishers.values()), timeout=20), \
-        f"recorder subscribed to {recorder.recorded_topics} only"
+    assert spin_until(
+        executor,
+        lambda: (
+            wanted <= set(recorder.recorded_topics)
+            and all(p.get_subscription_count() >= 1 for p in publishers.values())
+        ),
+        timeout=20,
+    ), f"recorder subscribed to {recorder.recorded_topics} only"
     assert spin_until(executor, lambda: recorder.counts.get("/latched") == 1, timeout=10)
 
     sent = {topic: [] for topic in topics}
@@ -181,9 +211,14 @@ def test_recorder_in_process_records_every_message_readable_by_rosbags_and_mcap(
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     typestore = get_typestore(Stores.ROS2_JAZZY)
-    typestore.register(get_types_from_msg((Path(os.environ["AMENT_PREFIX_PATH"].split(os.pathsep)[0])
-                                           / "share/cmas_msgs/msg/AgentState.msg").read_text(),
-                                          "cmas_msgs/msg/AgentState"))
+    typestore.register(
+        get_types_from_msg(
+            (
+                Path(os.environ["AMENT_PREFIX_PATH"].split(os.pathsep)[0]) / "share/cmas_msgs/msg/AgentState.msg"
+            ).read_text(),
+            "cmas_msgs/msg/AgentState",
+        )
+    )
     with AnyReader([bag_dir], default_typestore=typestore) as reader:
         connections = {c.topic: c for c in reader.connections}
         assert {t: connections[t].msgtype for t in topics} == {t: spec[0] for t, spec in topics.items()}
@@ -247,13 +282,24 @@ def test_recorder_process_finalizes_bag_on_signal(ros_context, executor, tmp_pat
     chatter = talker.create_publisher(String, "/chatter", 100)
     clock = talker.create_publisher(Clock, "/clock", 100)
     executor.add_node(talker)
-    command = [sys.executable, "-m", "cmas_tools.bag.recorder_node", "--ros-args", "-p", f"output:={bag_dir}",
-               "-p", "topics:=[/chatter, /clock]", "-p", f"stats_file:={stats_file}"]
+    command = [
+        sys.executable,
+        "-m",
+        "cmas_tools.bag.recorder_node",
+        "--ros-args",
+        "-p",
+        f"output:={bag_dir}",
+        "-p",
+        "topics:=[/chatter, /clock]",
+        "-p",
+        f"stats_file:={stats_file}",
+    ]
     with open(log, "w") as out:
         process = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ))
     try:
-        assert spin_until(executor, lambda: chatter.get_subscription_count() >= 1
-                          and clock.get_subscription_count() >= 1, timeout=30), log.read_text()
+        assert spin_until(
+            executor, lambda: chatter.get_subscription_count() >= 1 and clock.get_subscription_count() >= 1, timeout=30
+        ), log.read_text()
         for k in range(30):
             chatter.publish(make_string(k))
             clock.publish(make_clock(k))
@@ -294,10 +340,15 @@ def write_sample_bag(folder: Path, n: int = 400, **writer_options) -> dict[str, 
 
     sent = {"/robot_0/odom": [], "/clock": []}
     with BagWriter(folder, **writer_options) as writer:
-        writer.add_topic("/robot_0/odom", "nav_msgs/msg/Odometry", offered_qos_yaml([RELIABLE_QOS]),
-                         type_hash("nav_msgs/msg/Odometry"))
-        writer.add_topic("/clock", "rosgraph_msgs/msg/Clock", offered_qos_yaml([RELIABLE_QOS]),
-                         type_hash("rosgraph_msgs/msg/Clock"))
+        writer.add_topic(
+            "/robot_0/odom",
+            "nav_msgs/msg/Odometry",
+            offered_qos_yaml([RELIABLE_QOS]),
+            type_hash("nav_msgs/msg/Odometry"),
+        )
+        writer.add_topic(
+            "/clock", "rosgraph_msgs/msg/Clock", offered_qos_yaml([RELIABLE_QOS]), type_hash("rosgraph_msgs/msg/Clock")
+        )
         t = 1_700_000_000_000_000_000
         for _ in range(n):
             for topic, make in (("/clock", make_clock), ("/robot_0/odom", make_odometry), ("/clock", make_clock)):
@@ -457,9 +508,17 @@ def test_odometry_full_definition_lists_each_dependency_once():
     text = full_definition("nav_msgs/msg/Odometry")
     own = Path(os.environ["AMENT_PREFIX_PATH"].split(os.pathsep)[0], "share/nav_msgs/msg/Odometry.msg")
     assert text.startswith(own.read_text())
-    dependencies = ["geometry_msgs/PoseWithCovariance", "geometry_msgs/Pose", "geometry_msgs/Point",
-                    "geometry_msgs/Quaternion", "geometry_msgs/TwistWithCovariance", "geometry_msgs/Twist",
-                    "geometry_msgs/Vector3", "std_msgs/Header", "builtin_interfaces/Time"]
+    dependencies = [
+        "geometry_msgs/PoseWithCovariance",
+        "geometry_msgs/Pose",
+        "geometry_msgs/Point",
+        "geometry_msgs/Quaternion",
+        "geometry_msgs/TwistWithCovariance",
+        "geometry_msgs/Twist",
+        "geometry_msgs/Vector3",
+        "std_msgs/Header",
+        "builtin_interfaces/Time",
+    ]
     lines = text.splitlines()
     assert [line[5:] for line in lines if line.startswith("MSG: ")] == dependencies  # depth-first, sorted
     for index, line in enumerate(lines):
@@ -472,10 +531,16 @@ def test_shared_dependencies_appear_once_where_first_reached():
     """nav_msgs/Path reaches std_msgs/Header twice (itself and through PoseStamped): one section."""
     lines = full_definition("nav_msgs/msg/Path").splitlines()
     assert [line[5:] for line in lines if line.startswith("MSG: ")] == [
-        "geometry_msgs/PoseStamped", "geometry_msgs/Pose", "geometry_msgs/Point", "geometry_msgs/Quaternion",
-        "std_msgs/Header", "builtin_interfaces/Time"]
-    sections = [line for line in full_definition("visualization_msgs/msg/MarkerArray").splitlines()
-                if line.startswith("MSG: ")]
+        "geometry_msgs/PoseStamped",
+        "geometry_msgs/Pose",
+        "geometry_msgs/Point",
+        "geometry_msgs/Quaternion",
+        "std_msgs/Header",
+        "builtin_interfaces/Time",
+    ]
+    sections = [
+        line for line in full_definition("visualization_msgs/msg/MarkerArray").splitlines() if line.startswith("MSG: ")
+    ]
     assert len(sections) == len(set(sections)) and "MSG: std_msgs/Header" in sections
 
 

@@ -25,8 +25,7 @@ SEPARATOR = "=" * 80
 
 #: Field types that are not messages (``string<=N`` and ``wstring`` bounds are stripped first).
 PRIMITIVE_TYPES = frozenset(
-    "bool byte char float32 float64 int8 uint8 int16 uint16 int32 uint32 int64 uint64 "
-    "string wstring".split()
+    "bool byte char float32 float64 int8 uint8 int16 uint16 int32 uint32 int64 uint64 string wstring".split()
 )
 
 _TYPE_NAME = re.compile(r"^([A-Za-z][A-Za-z0-9_]*)/(?:(msg)/)?([A-Za-z][A-Za-z0-9_]*)$")
@@ -48,7 +47,9 @@ def _package_share(package: str) -> Path:
     try:
         return share_directory(package)
     except ResourceError as exc:
-        raise DefinitionNotFound(f"message package {exc}; set AMENT_PREFIX_PATH to the prefix that installs it") from None
+        raise DefinitionNotFound(
+            f"message package {exc}; set AMENT_PREFIX_PATH to the prefix that installs it"
+        ) from None
 
 
 @functools.cache
