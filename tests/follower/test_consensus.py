@@ -1,11 +1,11 @@
-"""Follower graph and the consensus protocol of Section 5."""
+"""Follower graph, the consensus protocol of Section 5 and the follower's decision."""
 
 import math
 
 import numpy as np
 import pytest
 
-from cmas_follower.consensus import AgentState, FollowerConsensus, consensus_rate, team_rates
+from cmas_follower.consensus import AgentState, FollowerConsensus, consensus_rate, follower_decision, team_rates
 from cmas_follower.graph import CommunicationGraph, GraphError
 from cmas_sim.kinematics import rk4_step
 
@@ -241,3 +241,17 @@ def test_follower_refuses_bad_setup_and_missing_states():
         pinned.step(0.0, {}, (float("nan"), 0.2), 0.02)
     with pytest.raises(ValueError, match="dt: expected a positive step"):
         pinned.step(0.0, {}, (0.0, 0.2), 0.0)
+
+
+def test_follower_decision_statuses():
+    consensus = FollowerConsensus({"follower_1": 1.0}, leader_weight=1.0, initial_speed=0.1)
+    assert follower_decision(consensus, {}, "leader", 0.0, 0.0, 0.5, 0.02) == (0.0, 0.0, "waiting for follower_1")
+    heard = {"follower_1": (0.0, 0.2, 0.2), "leader": (0.0, 0.4, 0.3)}
+    v, omega, status = follower_decision(consensus, heard, "leader", 0.02, 0.0, 0.5, 0.02)
+    assert status == "ok" and v == pytest.approx(0.1) and omega == pytest.approx(0.2 + 0.4)
+    stale = follower_decision(consensus, heard, "leader", 1.0, 0.0, 0.5, 0.02)
+    assert stale[:2] == (0.0, 0.0) and stale[2].startswith("stale neighbour follower_1")
+    bad = dict(heard, leader=(0.9, math.nan, 0.3))
+    assert follower_decision(consensus, bad, "leader", 1.0, 0.0, 0.5, 0.02)[2].startswith("stale")  # follower_1 first
+    bad["follower_1"] = (0.99, 0.2, 0.2)
+    assert follower_decision(consensus, bad, "leader", 1.0, 0.0, 0.5, 0.02)[2].startswith("bad neighbour data")

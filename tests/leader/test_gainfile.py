@@ -1,10 +1,13 @@
-"""Gain files (hash, validation, verify), the Appendix transcription and the convex law."""
+"""Gain files (hash, validation, verify), the Appendix transcription and the convex law.
+
+``cmas synth --verify`` (its exit codes and output) is tested in tests/tools/test_synth_command.py."""
 
 import json
 import math
 
 import numpy as np
 import pytest
+from synthesized_gains import synthesized_gainfile
 
 from cmas_leader.convex_law import ConvexController
 from cmas_leader.gainfile import (
@@ -18,17 +21,13 @@ from cmas_leader.gainfile import (
 )
 from cmas_leader.qlpv import PAPER_SPACE
 from cmas_leader.tracking import ReferenceSample, tracking_error
-from cmas_tools.commands import synth as synth_cli
-from conftest import GAINS, SYNTHESIS_CONFIGS
-
-CONFIGS = SYNTHESIS_CONFIGS
+from conftest import GAINS
 
 
 @pytest.fixture(scope="module")
 def repaired(tmp_path_factory):
-    path = tmp_path_factory.mktemp("g") / "repaired.json"
-    assert synth_cli.main(["--config", str(CONFIGS / "repaired.yaml"), "--out", str(path)]) == 0
-    return json.loads(path.read_text())
+    """The content of a repaired gain file synthesized from the shipped config (once per session)."""
+    return json.loads(synthesized_gainfile("repaired", tmp_path_factory).read_text())
 
 
 def rewrite(tmp_path, data, rehash=True, name="g.json"):
@@ -89,7 +88,7 @@ def test_wrong_hash_is_refused(tmp_path, repaired):
     expect_refused(rewrite(tmp_path, data, rehash=False), "sha256", "hash mismatch")
 
 
-def test_forged_gain_with_a_fresh_hash_fails_verification(tmp_path, repaired, capsys):
+def test_forged_gain_with_a_fresh_hash_fails_verification(tmp_path, repaired):
     data = json.loads(json.dumps(repaired))
     data["F"][5][1][2] += 0.01
     path = rewrite(tmp_path, data)
@@ -97,8 +96,6 @@ def test_forged_gain_with_a_fresh_hash_fails_verification(tmp_path, repaired, ca
     assert not report.passed
     failed = [c.name for c in report.checks if not c.ok]
     assert any("S_i = I F_i" in n for n in failed)
-    assert synth_cli.main(["--verify", str(path)]) == 2
-    assert "does NOT verify" in capsys.readouterr().out
 
 
 def test_forged_bounds_with_a_fresh_hash_fail_verification(tmp_path, repaired):
@@ -146,23 +143,10 @@ def test_bounds_not_matching_the_expected_box(tmp_path, repaired):
     load_gains(path, expected_bounds=np.array(repaired["bounds"]))
 
 
-def test_not_json_and_tampered_file_cli_exit_1(tmp_path, repaired, capsys):
-    bad = tmp_path / "bad.json"
-    bad.write_text("{ not json")
-    assert synth_cli.main(["--verify", str(bad)]) == 1
-    assert f"{bad}: line 1: not valid JSON" in capsys.readouterr().err
-    data = json.loads(json.dumps(repaired))
-    data["F"][0][0][0] = 1.0
-    path = rewrite(tmp_path, data, rehash=False)
-    assert synth_cli.main(["--verify", str(path)]) == 1
-    err = capsys.readouterr().err
-    assert f"{path}: sha256: hash mismatch" in err and "Traceback" not in err
-
-
 # --- the Appendix ----------------------------------------------------------------------------
 
 
-def test_appendix_file_is_uncertified_and_says_why(capsys):
+def test_appendix_file_is_uncertified_and_says_why():
     path = GAINS / "paper-appendix.json"
     gf = load_gainfile(path)
     assert not gf.certified and gf.certificate is None
@@ -175,8 +159,6 @@ def test_appendix_file_is_uncertified_and_says_why(capsys):
     assert "Theorem 1 with F fixed" in notes and "infeasible" in notes
     near = np.abs(gf.F - gf.parameters.G.T / gf.parameters.mu).max()
     assert near < 0.24
-    assert synth_cli.main(["--verify", str(path)]) == 2
-    assert "NOT a certificate" in capsys.readouterr().out
 
 
 def test_appendix_transcription_follows_the_vertex_order():

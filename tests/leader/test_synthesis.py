@@ -1,10 +1,14 @@
-"""Theorem 1 and the bounded design: the LMI formulas, the three formulations, the CLI."""
+"""Theorem 1 and the bounded design: the LMI formulas, the three formulations, config errors.
+
+The ``cmas synth`` command (exit codes, printed diagnosis, ``--verify``) is tested in
+tests/tools/test_synth_command.py."""
 
 import json
 
 import numpy as np
 import pytest
 import yaml
+from synthesized_gains import synthesized_gainfile
 
 from cmas_leader.gainfile import load_gains, verify
 from cmas_leader.qlpv import PAPER_SPACE, input_matrix, state_matrix, vertex_matrices
@@ -20,7 +24,6 @@ from cmas_leader.synthesis import (
     theorem1_blocks,
     theorem1_unknowns,
 )
-from cmas_tools.commands import synth as synth_cli
 from conftest import SYNTHESIS_CONFIGS
 
 CONFIGS = SYNTHESIS_CONFIGS
@@ -109,46 +112,19 @@ def test_repaired_data_passes_the_necessary_conditions():
     assert not d.structural and not d.failing_vertices
 
 
-def test_paper_cli_exits_2_writes_nothing_and_diagnoses(tmp_path, capsys):
-    out = tmp_path / "paper.json"
-    code = synth_cli.main(["--config", str(CONFIGS / "paper.yaml"), "--out", str(out)])
-    text = capsys.readouterr()
-    assert code == 2
-    assert not out.exists() and list(tmp_path.iterdir()) == []
-    assert "infeasible" in text.out
-    assert "fails at 24 of 32 vertices: 0-9, 12-13, 16-25, 28-29" in text.out
-    assert "16 vertices (0-7, 16-23; all with v_r = 0)" in text.out
-    assert "repaired" in text.out
-    assert "solving with CLARABEL" in text.err  # the progress line
-
-
-def test_paper_cli_leaves_an_existing_file_alone(tmp_path):
-    out = tmp_path / "old.json"
-    out.write_text("previous")
-    assert synth_cli.main(["--config", str(CONFIGS / "paper.yaml"), "--out", str(out)]) == 2
-    assert out.read_text() == "previous"
-
-
 # --- repaired and bounded: feasible, verified -----------------------------------------------
 
 
 @pytest.fixture(scope="module")
 def shipped(tmp_path_factory):
-    """repaired and bounded gain files synthesized once for this module."""
-    d = tmp_path_factory.mktemp("gains")
-    paths = {}
-    for name in ("repaired", "bounded"):
-        paths[name] = d / f"{name}.json"
-        assert synth_cli.main(["--config", str(CONFIGS / f"{name}.yaml"), "--out", str(paths[name])]) == 0
-    return paths
+    """repaired and bounded gain files synthesized from the shipped configs (once per session)."""
+    return {name: synthesized_gainfile(name, tmp_path_factory) for name in ("repaired", "bounded")}
 
 
 @pytest.mark.parametrize("name", ["repaired", "bounded"])
-def test_feasible_formulations_write_files_that_verify(shipped, name, capsys):
+def test_feasible_formulations_write_files_that_verify(shipped, name):
     report = verify(shipped[name])
     assert report.certified and report.passed
-    assert synth_cli.main(["--verify", str(shipped[name])]) == 0
-    assert "certificate verified" in capsys.readouterr().out
     data = json.loads(shipped[name].read_text())
     assert data["formulation"] == name and data["certified"] is True
     assert np.array(data["F"]).shape == (32, 2, 3)
@@ -197,18 +173,6 @@ def test_bounded_gains_respect_their_input_bounds(shipped):
     assert (np.abs(u) <= np.array([0.2, 2.6]) + 1e-12).all()
 
 
-def test_bounded_too_fast_is_infeasible_with_advice(tmp_path, capsys):
-    data = yaml.safe_load((CONFIGS / "bounded.yaml").read_text())
-    data["decay_rate"] = 2.0
-    cfg_path = tmp_path / "fast.yaml"
-    cfg_path.write_text(yaml.safe_dump(data))
-    out = tmp_path / "fast.json"
-    assert synth_cli.main(["--config", str(cfg_path), "--out", str(out)]) == 2
-    assert not out.exists()
-    text = capsys.readouterr().out
-    assert "decay_rate 2 is too fast" in text and "largest feasible is about" in text
-
-
 def test_scs_on_the_small_bounded_problem():
     """SCS is selectable; whatever it returns is re-checked by numpy."""
     cfg = config_from_mapping(dict(yaml.safe_load((CONFIGS / "bounded.yaml").read_text()), solver="scs"))
@@ -224,80 +188,11 @@ def test_scs_on_the_small_bounded_problem():
 # --- bad input -------------------------------------------------------------------------------
 
 
-def _edit(data, path, value):
-    node = data
-    for k in path[:-1]:
-        node = node[k]
-    if value is _DELETE:
-        del node[path[-1]]
-    else:
-        node[path[-1]] = value
-
-
-_DELETE = object()
-
-
-@pytest.mark.parametrize(
-    "path,value,field,words",
-    [
-        (("scheduling", "v_r"), [0.2, 0.1], "scheduling.v_r", "lower bound 0.2 must be < upper"),
-        (("scheduling", "e_x"), [4.0, 4.0], "scheduling.e_x", "must be <"),
-        (("G",), [[-700, 0], [0, -600]], "G", "expected shape (3, 2) (a list of 3 lists of 2 numbers)"),
-        (
-            ("G",),
-            [[-700, 0, 1], [0, -600], [0, 0]],
-            "G[0]",
-            "expected shape (2,) (a list of 2 numbers), got a list of 3",
-        ),
-        (("formulation",), "optimal", "formulation", "expected one of paper, repaired, bounded"),
-        (("solver",), "mosek", "solver", "expected one of clarabel, scs"),
-        (("sigam",), 10.0, "sigam", "did you mean 'sigma'"),
-        (("mu",), _DELETE, "mu", "missing"),
-        (("mu",), "100", "mu", "expected a finite number, got '100'"),
-        (("scheduling", "v_ref"), [0, 1], "scheduling.v_ref", "unknown scheduling variable"),
-    ],
-)
-def test_bad_config_exits_1_naming_the_field(tmp_path, capsys, path, value, field, words):
-    data = paper_config_data()
-    _edit(data, path, value)
-    cfg_path = tmp_path / "bad.yaml"
-    cfg_path.write_text(yaml.safe_dump(data, sort_keys=False))
-    out = tmp_path / "g.json"
-    assert synth_cli.main(["--config", str(cfg_path), "--out", str(out)]) == 1
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "Traceback" not in err
-    assert f"{cfg_path}: {field}: " in err and words in err
-    assert not out.exists()
-
-
 def test_bad_config_raises_config_error():
     data = paper_config_data()
     data["phi"] = -1
     with pytest.raises(ConfigError, match="phi"):
         config_from_mapping(data, "x.yaml")
-
-
-@pytest.mark.parametrize(
-    "argv,words",
-    [
-        (["--config", "/nonexistent/cfg.yaml", "--out", "x.json"], "/nonexistent/cfg.yaml: file: not found"),
-        (["--config", str(CONFIGS / "paper.yaml")], "--out GAINS is required"),
-        (["--config", str(CONFIGS / "paper.yaml"), "--out", "x", "--solver", "cplex"], "invalid choice"),
-        ([], "required"),
-        (["--verify", "/nonexistent/g.json"], "/nonexistent/g.json: file: not found"),
-    ],
-)
-def test_bad_command_lines_exit_1(capsys, argv, words):
-    assert synth_cli.main(argv) == 1
-    err = capsys.readouterr().err
-    assert words in err and "Traceback" not in err
-
-
-def test_invalid_yaml_names_the_line(tmp_path, capsys):
-    cfg_path = tmp_path / "broken.yaml"
-    cfg_path.write_text("formulation: paper\nscheduling: [1, 2\n")
-    assert synth_cli.main(["--config", str(cfg_path), "--out", str(tmp_path / "g.json")]) == 1
-    assert "not valid YAML" in capsys.readouterr().err
 
 
 def test_paper_space_is_the_default_box():

@@ -1,11 +1,11 @@
-"""Reference trajectories: corrected heading and turn rate, continuity, config errors."""
+"""Reference trajectories: corrected heading and turn rate, continuity, config errors, ROS parameters."""
 
 import math
 
 import numpy as np
 import pytest
 
-from cmas_leader.trajectories import Circle, Lemniscate, WaypointPath, reference_from_config
+from cmas_leader.trajectories import Circle, Lemniscate, WaypointPath, reference_from_config, reference_from_parameters
 
 SQUARE_ISH = [[0.0, 0.0], [3.0, 0.0], [3.5, 2.0], [0.0, 3.0]]
 
@@ -163,3 +163,12 @@ def test_bad_config_names_the_field(config, message):
 def test_config_must_be_a_mapping():
     with pytest.raises(ValueError, match="reference: expected a mapping"):
         reference_from_config([1, 2])
+
+
+def test_reference_from_flat_ros_parameters():
+    path = reference_from_parameters(
+        {"type": "waypoints", "waypoints": [0.0, 0.0, 2.0, 0.0, 2.0, 2.0, 0.0, 2.0], "speed": 0.2}
+    )
+    assert path.sample(0.0).v == pytest.approx(0.2, rel=0.2)
+    with pytest.raises(ValueError, match="reference.radius"):
+        reference_from_parameters({"type": "circle", "radius": -1.0})

@@ -4,8 +4,10 @@ The import rules are read with ``ast`` from every ``.py`` file of each package (
 imported): ``import``, ``from ... import`` (at module top or inside a function) and
 ``importlib.import_module("...")`` / ``__import__("...")`` with a literal name. Each checker is a
 small function of a source tree, so the tests below also feed it synthetic trees and show that it
-reports a violation. What an import pulls in at run time (``cvxpy`` for the leader node, ``rclpy``
-for the ROS-free core) is checked in a fresh interpreter.
+reports a violation. The tests of each package, under ``tests/<area>`` (``colcon test`` runs them
+for that package alone), follow the same table plus the package's ``test_depend``s. What an import
+pulls in at run time (``cvxpy`` for the leader node, ``rclpy`` for the ROS-free core) is checked in
+a fresh interpreter.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import pytest
 from conftest import REPO_ROOT
 
 SRC = REPO_ROOT / "ros2_ws" / "src"
+TESTS = REPO_ROOT / "tests"
 
 #: package -> the other cmas packages its source may import. Arrows point down only: the tools
 #: stand on the roles, the roles (leader, follower, simulator) are peers on cmas_common.
@@ -35,6 +38,20 @@ ALLOWED: dict[str, frozenset[str]] = {
     "cmas_sim": frozenset({"cmas_common", "cmas_msgs"}),
     "cmas_tools": frozenset({"cmas_common", "cmas_msgs", "cmas_leader", "cmas_follower", "cmas_sim"}),
 }
+
+#: tests/<area> -> the package whose tests it holds (its setup.cfg's ``[tool:pytest] testpaths``).
+#: They may import what the package may import, plus its package.xml ``test_depend``s.
+TEST_AREAS: dict[str, str] = {
+    "common": "cmas_common",
+    "leader": "cmas_leader",
+    "follower": "cmas_follower",
+    "sim": "cmas_sim",
+    "tools": "cmas_tools",
+    "msgs": "cmas_msgs",
+}
+
+#: Folders of tests/ that belong to no package: they check the repository as a whole.
+WORKSPACE_TESTS = {"workspace"}
 
 #: Folders of a package that are not its installed source.
 NOT_SOURCE = {"test", "tests", "build", "install", "log", "__pycache__"}
@@ -110,15 +127,19 @@ def source_files(package_dir: Path) -> list[Path]:
     return [p for p in sorted(package_dir.rglob("*.py")) if not NOT_SOURCE & set(p.relative_to(package_dir).parts[:-1])]
 
 
+def cmas_imports_in(package: str, files: list[Path]) -> list[Import]:
+    """Every import of a ``cmas_*`` module in ``files``, made on behalf of ``package``."""
+    found = []
+    for path in files:
+        for module, line in imported_modules(path.read_text(), str(path)):
+            if module.split(".")[0].startswith("cmas_"):
+                found.append(Import(package, module, path, line))
+    return found
+
+
 def cmas_imports(src: Path) -> list[Import]:
     """Every import of a ``cmas_*`` module in the source of every package under ``src``."""
-    found = []
-    for package, folder in packages(src).items():
-        for path in source_files(folder):
-            for module, line in imported_modules(path.read_text(), str(path)):
-                if module.split(".")[0].startswith("cmas_"):
-                    found.append(Import(package, module, path, line))
-    return found
+    return [imp for package, folder in packages(src).items() for imp in cmas_imports_in(package, source_files(folder))]
 
 
 def import_violations(src: Path, allowed: dict[str, frozenset[str]] = ALLOWED) -> list[str]:
@@ -131,10 +152,47 @@ def import_violations(src: Path, allowed: dict[str, frozenset[str]] = ALLOWED) -
     ]
 
 
+def declared(manifest: Path, tags: tuple[str, ...]) -> set[str]:
+    """The dependencies a package.xml declares under ``tags``."""
+    root = ET.parse(manifest).getroot()
+    return {(e.text or "").strip() for tag in tags for e in root.iter(tag)}
+
+
 def exec_depends(manifest: Path) -> set[str]:
     """The run-time dependencies a package.xml declares (``exec_depend`` and ``depend``)."""
-    root = ET.parse(manifest).getroot()
-    return {(e.text or "").strip() for tag in ("exec_depend", "depend") for e in root.iter(tag)}
+    return declared(manifest, ("exec_depend", "depend"))
+
+
+def area_files(area_dir: Path) -> list[Path]:
+    """Every ``.py`` file under a tests/<area> folder (tests and their helpers)."""
+    return [p for p in sorted(area_dir.rglob("*.py")) if "__pycache__" not in p.parts]
+
+
+def area_import_violations(
+    tests: Path, src: Path, allowed: dict[str, frozenset[str]] = ALLOWED, areas: dict[str, str] = TEST_AREAS
+) -> list[str]:
+    """One line per import, in a file under ``tests/<area>``, that the area's package may not
+    make: what ``allowed`` permits it, itself, and the cmas packages its package.xml lists as
+    ``test_depend`` (or ``depend``). An area that is neither in ``areas`` nor a workspace folder is
+    reported too: its tests would belong to no package."""
+    manifests = packages(src)
+    problems = [
+        f"{folder.name}/: a test folder of no package (add it to TEST_AREAS or WORKSPACE_TESTS)"
+        for folder in sorted(tests.iterdir())
+        if folder.is_dir() and folder.name not in areas and folder.name not in WORKSPACE_TESTS and area_files(folder)
+    ]
+    for area, package in areas.items():
+        if not (tests / area).is_dir():
+            continue
+        test_depends = declared(manifests[package] / "package.xml", ("test_depend", "depend")) & set(allowed)
+        may = allowed.get(package, frozenset()) | test_depends
+        problems += [
+            f"{imp.path.relative_to(tests)}:{imp.line}: the tests of {package} import {imp.module} "
+            f"(they may import: {', '.join(sorted(may | {package}))})"
+            for imp in cmas_imports_in(package, area_files(tests / area))
+            if imp.target != package and imp.target not in may
+        ]
+    return problems
 
 
 def manifest_violations(src: Path, allowed: dict[str, frozenset[str]] = ALLOWED) -> list[str]:
@@ -181,17 +239,43 @@ def modules_brought_in(modules: list[str], watched: list[str], cwd: Path) -> dic
 
 
 # -- synthetic trees --------------------------------------------------------------------------
-def fake_package(src: Path, name: str, depends: list[str], files: dict[str, str]) -> None:
-    """A package folder under ``src``: a package.xml declaring ``depends`` and source ``files``."""
+def fake_package(
+    src: Path, name: str, depends: list[str], files: dict[str, str], test_depends: tuple[str, ...] = ()
+) -> None:
+    """A package folder under ``src``: a package.xml declaring ``depends`` (and ``test_depends``)
+    and source ``files``."""
     folder = src / name
     (folder / name).mkdir(parents=True)
     deps = "".join(f"<exec_depend>{d}</exec_depend>" for d in depends)
+    deps += "".join(f"<test_depend>{d}</test_depend>" for d in test_depends)
     (folder / "package.xml").write_text(f'<?xml version="1.0"?><package format="3"><name>{name}</name>{deps}</package>')
     (folder / name / "__init__.py").write_text("")
     for relative, text in files.items():
         path = folder / name / relative
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(textwrap.dedent(text))
+
+
+def fake_tests(tests: Path, files: dict[str, str]) -> None:
+    """Test files under a synthetic ``tests`` folder: relative path -> source."""
+    for relative, text in files.items():
+        path = tests / relative
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(textwrap.dedent(text))
+
+
+def copy_real_tree(target: Path) -> tuple[Path, Path]:
+    """The package.xml and source files of every package, and every test file, copied under
+    ``target``: (its src, its tests)."""
+    src, tests = target / "src", target / "tests"
+    for folder in packages(SRC).values():
+        for path in [folder / "package.xml", *source_files(folder)]:
+            (src / folder.name / path.relative_to(folder)).parent.mkdir(parents=True, exist_ok=True)
+            (src / folder.name / path.relative_to(folder)).write_text(path.read_text())
+    for path in area_files(TESTS):
+        (tests / path.relative_to(TESTS)).parent.mkdir(parents=True, exist_ok=True)
+        (tests / path.relative_to(TESTS)).write_text(path.read_text())
+    return src, tests
 
 
 # -- the real tree ----------------------------------------------------------------------------
@@ -206,6 +290,18 @@ def test_imports_respect_the_table():
 
 def test_package_xml_declares_what_is_imported():
     assert manifest_violations(SRC) == []
+
+
+def test_the_test_areas_name_every_package():
+    assert set(TEST_AREAS.values()) == set(packages(SRC)), "add the new package's tests/<area> to TEST_AREAS"
+
+
+def test_each_package_s_tests_import_what_the_package_may_import():
+    """tests/<area> is what ``colcon test`` runs for its package: it may use that package, what the
+    package may import and its package.xml test_depends (tests/follower: cmas_sim), nothing else."""
+    imports = [imp for area, pkg in TEST_AREAS.items() for imp in cmas_imports_in(pkg, area_files(TESTS / area))]
+    assert {imp.package for imp in imports} >= set(TEST_AREAS.values()) - {"cmas_msgs"}, "the checker read no tests"
+    assert area_import_violations(TESTS, SRC) == []
 
 
 def test_importing_the_leader_node_loads_no_solver(tmp_path):
@@ -340,6 +436,56 @@ def test_an_undeclared_or_forbidden_dependency_is_reported(tmp_path):
     ]
 
 
+def test_a_test_importing_beyond_its_package_is_reported(tmp_path):
+    src, tests = tmp_path / "src", tmp_path / "tests"
+    fake_package(src, "cmas_common", ["cmas_msgs"], {})
+    fake_package(src, "cmas_leader", ["cmas_common"], {})
+    fake_package(src, "cmas_follower", ["cmas_common"], {}, test_depends=("python3-pytest", "cmas_sim"))
+    fake_package(src, "cmas_tools", ["cmas_leader"], {})
+    fake_tests(
+        tests,
+        {
+            "leader/test_synth.py": "from cmas_leader.synthesis import synthesize\nfrom cmas_tools.commands import synth\n",
+            "leader/helpers.py": "import cmas_common.fields, conftest\n\ndef late():\n    import cmas_follower\n",
+            "common/test_faults.py": """
+            import importlib
+            from cmas_msgs.msg import AgentState
+            NODE = importlib.import_module("cmas_leader.leader_node")
+        """,
+            "follower/test_team.py": "import cmas_sim.kinematics\nfrom cmas_follower import graph\nimport cmas_tools\n",
+            "tools/test_all.py": "import cmas_leader, cmas_follower, cmas_sim, cmas_common, cmas_msgs\n",
+            "workspace/test_anything.py": "import cmas_tools, cmas_leader\n",
+            "stray/test_x.py": "import cmas_common\n",
+            "conftest.py": "import cmas_common.resources\n",  # shared by all, in no area
+        },
+    )
+    assert area_import_violations(tests, src) == [
+        "stray/: a test folder of no package (add it to TEST_AREAS or WORKSPACE_TESTS)",
+        "common/test_faults.py:4: the tests of cmas_common import cmas_leader.leader_node "
+        "(they may import: cmas_common, cmas_msgs)",
+        "leader/helpers.py:4: the tests of cmas_leader import cmas_follower "
+        "(they may import: cmas_common, cmas_leader, cmas_msgs)",
+        "leader/test_synth.py:2: the tests of cmas_leader import cmas_tools.commands "
+        "(they may import: cmas_common, cmas_leader, cmas_msgs)",
+        "follower/test_team.py:3: the tests of cmas_follower import cmas_tools "
+        "(they may import: cmas_common, cmas_follower, cmas_msgs, cmas_sim)",
+    ]
+
+
+def test_a_cli_import_added_to_a_copy_of_the_real_tests_is_reported(tmp_path):
+    """The real tests, copied with the real packages, pass; one import of the cmas synth command in
+    the leader's synthesis tests fails."""
+    src, tests = copy_real_tree(tmp_path)
+    assert area_import_violations(tests, src) == []
+    test_file = tests / "leader" / "test_synthesis.py"
+    lines = len(test_file.read_text().splitlines())
+    test_file.write_text(test_file.read_text() + "\n\ndef test_cli():\n    from cmas_tools.commands import synth\n")
+    assert area_import_violations(tests, src) == [
+        f"leader/test_synthesis.py:{lines + 4}: the tests of cmas_leader import cmas_tools.commands "
+        "(they may import: cmas_common, cmas_leader, cmas_msgs)"
+    ]
+
+
 def test_the_import_probe_sees_what_a_module_pulls_in(tmp_path):
     (tmp_path / "needs_ros.py").write_text("import rclpy\n")
     (tmp_path / "needs_a_solver.py").write_text("import clarabel\n")
@@ -350,18 +496,14 @@ def test_the_import_probe_sees_what_a_module_pulls_in(tmp_path):
 
 def test_a_late_import_added_to_a_copy_of_the_real_tree_is_reported(tmp_path):
     """The real sources, copied, pass; one late import of the leader in the simulator node fails."""
-    for folder in packages(SRC).values():
-        target = tmp_path / folder.name
-        for path in [folder / "package.xml", *source_files(folder)]:
-            (target / path.relative_to(folder)).parent.mkdir(parents=True, exist_ok=True)
-            (target / path.relative_to(folder)).write_text(path.read_text())
-    assert import_violations(tmp_path) == [] and manifest_violations(tmp_path) == []
-    sim_node = tmp_path / "cmas_sim" / "cmas_sim" / "sim_node.py"
+    src, _ = copy_real_tree(tmp_path)
+    assert import_violations(src) == [] and manifest_violations(src) == []
+    sim_node = src / "cmas_sim" / "cmas_sim" / "sim_node.py"
     lines = len(sim_node.read_text().splitlines())
     sim_node.write_text(sim_node.read_text() + "\n\ndef _late():\n    import cmas_leader.qlpv\n")
-    assert import_violations(tmp_path) == [
+    assert import_violations(src) == [
         f"cmas_sim/cmas_sim/sim_node.py:{lines + 4}: cmas_sim imports cmas_leader.qlpv (it may import: cmas_common, cmas_msgs)"
     ]
-    assert manifest_violations(tmp_path) == [
+    assert manifest_violations(src) == [
         "cmas_sim/package.xml: cmas_sim imports cmas_leader but has no <exec_depend>cmas_leader"
     ]

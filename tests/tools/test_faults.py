@@ -1,4 +1,8 @@
-"""Run-time faults are detected, logged and handled safely: nobody drives on stale or bad data."""
+"""Run-time faults are detected, logged and handled safely: nobody drives on stale or bad data.
+
+The agents and the simulator, configured as ``cmas run`` configures them
+(``cmas_tools.launch.parameters``), and how ``cmas run`` reads a node's exit status. How a node
+process ends (``cmas_common.runner``) is tested in tests/common/test_runner.py."""
 
 from __future__ import annotations
 
@@ -212,90 +216,15 @@ def test_simulator_refuses_to_start_before_its_topics_are_matched(executor, ros_
     assert ask().success and sim.started
 
 
-HUNG_TEARDOWN = """
-import sys, time
-from rclpy.node import Node
-from cmas_common import runner
-
-class HangsOnDestroy(runner.Managed, Node):
-    def __init__(self, **kwargs):
-        super().__init__("hangs_on_destroy", **kwargs)
-        self.done = True  # stop at once: only the teardown matters here
-
-    def finish(self):
-        print("finished: data flushed", flush=True)
-
-    def destroy_node(self):
-        time.sleep(60)  # stands for rclpy spinning forever in destroy_node()
-
-runner.TEARDOWN_S = 1.0
-sys.exit(runner.run_node(HangsOnDestroy, [sys.argv[0]]))
-"""
-
-
-@pytest.mark.processes
-def test_a_node_whose_teardown_hangs_exits_promptly_with_a_traceback(domain_id, tmp_path):
-    """After finish() flushed its data, a hung teardown ends the process soon after TEARDOWN_S, with
-    a traceback naming where it hung and a status of its own, instead of holding cmas run until it
-    kills the node and fails the run."""
+def test_cmas_run_reads_a_timed_out_teardown_as_a_warning(tmp_path):
+    """A node that flushed its data and then hung in its teardown ends with TEARDOWN_TIMED_OUT
+    (tests/common/test_runner.py): cmas run tells that exit from a failure (a warning, the run's
+    data is complete)."""
     import subprocess
-    import sys
 
-    script = tmp_path / "hung_teardown.py"
-    script.write_text(HUNG_TEARDOWN)
-    started = time.monotonic()
-    result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=40)
-    elapsed = time.monotonic() - started
     from cmas_common.runner import TEARDOWN_TIMED_OUT
     from cmas_tools.commands.run import Child, teardown_timed_out
 
-    assert "finished: data flushed" in result.stdout
-    assert result.returncode == TEARDOWN_TIMED_OUT, result.stderr
-    assert "destroy_node" in result.stderr and "Timeout" in result.stderr
-    assert elapsed < 30  # the sleep alone would take 60 s
-    # cmas run tells this exit from a failure (a warning, the run's data is complete)
     as_child = lambda rc: Child("node", subprocess.CompletedProcess([], rc), tmp_path / "log")  # noqa: E731
-    assert teardown_timed_out(as_child(result.returncode))
+    assert teardown_timed_out(as_child(TEARDOWN_TIMED_OUT))
     assert not teardown_timed_out(as_child(1)) and not teardown_timed_out(as_child(0))
-
-
-PARTLY_BUILT = """
-import sys
-from rclpy.node import Node
-from cmas_common import runner
-
-class Records(runner.Managed, Node):  # like the recorder: drain_seconds > 0, so it is finished last
-    drain_seconds = 0.1
-
-    def __init__(self, **kwargs):
-        super().__init__("records", **kwargs)
-
-    def activity(self):
-        return 0
-
-    def finish(self):
-        print("first node finished", flush=True)
-
-def make_nodes(context):
-    yield Records(context=context)
-    raise ValueError("/second: bad parameter")
-
-sys.exit(runner.run_nodes(make_nodes, [sys.argv[0]], "two_nodes"))
-"""
-
-
-@pytest.mark.processes
-def test_nodes_built_before_a_configuration_error_still_finish(domain_id, tmp_path):
-    """One process, several nodes (cmas run --one-process): a node whose configuration fails stops
-    the process with one line (team_process adds the node's name), and the nodes built before it
-    (here a recorder-like one) still flush."""
-    import subprocess
-    import sys
-
-    script = tmp_path / "partly_built.py"
-    script.write_text(PARTLY_BUILT)
-    result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60)
-    assert result.returncode == 1
-    assert "first node finished" in result.stdout
-    assert "two_nodes: error: /second: bad parameter" in result.stderr
-    assert "Traceback" not in result.stderr
