@@ -108,7 +108,7 @@ def run_floor(duration: float, domain_id: int, out: Path) -> dict:
 
     from cmas_tools.analysis.run_metrics import command_latency
     from cmas_tools.bag.reader import open_bag
-    from cmas_tools.commands.run import CpuMeter
+    from cmas_tools.launch.processes import CpuMeter
 
     out.mkdir(parents=True)
     names = robot_names(ROBOTS)

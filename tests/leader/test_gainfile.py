@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-from synthesized_gains import synthesized_gainfile
 
 from cmas_leader.convex_law import ConvexController
 from cmas_leader.gainfile import (
@@ -22,6 +21,7 @@ from cmas_leader.gainfile import (
 from cmas_leader.qlpv import PAPER_SPACE
 from cmas_leader.tracking import ReferenceSample, tracking_error
 from conftest import GAINS
+from synthesized_gains import synthesized_gainfile
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,6 @@ import json
 import numpy as np
 import pytest
 import yaml
-from synthesized_gains import synthesized_gainfile
 
 from cmas_leader.gainfile import load_gains, verify
 from cmas_leader.qlpv import PAPER_SPACE, input_matrix, state_matrix, vertex_matrices
@@ -25,6 +24,7 @@ from cmas_leader.synthesis import (
     theorem1_unknowns,
 )
 from conftest import SYNTHESIS_CONFIGS
+from synthesized_gains import synthesized_gainfile
 
 CONFIGS = SYNTHESIS_CONFIGS
 RNG = np.random.default_rng(3)

@@ -7,9 +7,9 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from test_report import assert_one_clear_error, cmas
 
 from conftest import SCENARIOS, next_domain_id
+from test_report import assert_one_clear_error, cmas
 
 PAPER = SCENARIOS / "paper.yaml"
 

@@ -223,7 +223,7 @@ def test_cmas_run_reads_a_timed_out_teardown_as_a_warning(tmp_path):
     import subprocess
 
     from cmas_common.runner import TEARDOWN_TIMED_OUT
-    from cmas_tools.commands.run import Child, teardown_timed_out
+    from cmas_tools.launch.processes import Child, teardown_timed_out
 
     as_child = lambda rc: Child("node", subprocess.CompletedProcess([], rc), tmp_path / "log")  # noqa: E731
     assert teardown_timed_out(as_child(TEARDOWN_TIMED_OUT))

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_report import assert_one_clear_error, cmas, copy_topics, run_folder, truncated_copy  # noqa: F401 (run_folder: a fixture)
 
 from conftest import GAINS, REPO_ROOT, SCENARIOS, spin_until
+from test_report import assert_one_clear_error, cmas, copy_topics, run_folder, truncated_copy  # noqa: F401 (run_folder: a fixture)
 
 PAPER = SCENARIOS / "paper.yaml"
 ROBOTS = ["leader"] + [f"follower_{i}" for i in range(1, 6)]

@@ -286,7 +286,7 @@ def test_cpu_meter_keeps_what_an_exited_child_used():
     import time
     from types import SimpleNamespace
 
-    from cmas_tools.commands.run import CpuMeter
+    from cmas_tools.launch.processes import CpuMeter
 
     burn = "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.6: pass\ntime.sleep(0.5)\n"
     child = subprocess.Popen([sys.executable, "-c", burn])

@@ -45,7 +45,9 @@ class FollowerNode(AgentNode):
         self.heard: dict[Hashable, tuple[float, float, float]] = {}  # id -> (stamp, heading, speed)
         sources = names + ([self.leader_id] if leader_weight > 0 else [])
         for source in sources:
-            self.create_subscription(AgentState, f"/{source}/state", functools.partial(self._on_state, source), DATA_QOS)
+            self.create_subscription(
+                AgentState, f"/{source}/state", functools.partial(self._on_state, source), DATA_QOS
+            )
         self.sources = sources
         self.get_logger().info(f"follower ready: hears {', '.join(sources)} ({self.consensus!r})")
 

@@ -55,7 +55,7 @@ from cmas_tools.bag.reader import (
     require_topics,
     topic_types,
 )
-from cmas_tools.commands.run import Child, stop
+from cmas_tools.launch.processes import Child, stop
 from cmas_tools.usage import (
     EXIT_NEGATIVE,
     EXIT_OK,

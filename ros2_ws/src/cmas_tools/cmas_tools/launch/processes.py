@@ -1,0 +1,202 @@
+"""The processes of a run: starting them, waiting for their discovery, supervising them, stopping them.
+
+``cmas run`` (and ``cmas replay``) start each node as ``python -m <module> --ros-args ...`` in a
+session of its own, wait until the ROS graph has every publisher and subscriber the scenario
+needs, start the simulated clock, then watch the processes until the simulator is done; a node
+that dies ends the run, named, with the end of its log. Stopping is SIGINT, a grace, then SIGKILL.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from std_srvs.srv import Trigger
+from tqdm import tqdm
+
+from cmas_common.publishers import ACK_WAIT_S
+from cmas_common.runner import TEARDOWN_S, TEARDOWN_TIMED_OUT
+from cmas_tools.scenario import Scenario
+
+
+class RunError(RuntimeError):
+    """A run that cannot start or did not finish; the message says why."""
+
+
+@dataclass
+class Child:
+    name: str
+    process: subprocess.Popen
+    log: Path
+
+    def tail(self, lines: int = 12) -> str:
+        try:
+            text = self.log.read_text(errors="replace").rstrip().splitlines()
+        except OSError:
+            return "(no log)"
+        return "\n".join("    | " + line for line in text[-lines:])
+
+
+# -- the processes ----------------------------------------------------------------------------
+def spawn(
+    name: str, module: str, namespace: str | None, params_file: Path, logs: Path, env: dict, args: tuple[str, ...] = ()
+) -> Child:
+    """Start ``python -m module [args] --ros-args ...`` in ``namespace`` (None: the nodes choose)."""
+    log = logs / f"{name}.log"
+    remap = ["-r", f"__ns:={namespace}"] if namespace is not None else []
+    cmd = [sys.executable, "-m", module, *args, "--ros-args", *remap, "--params-file", str(params_file)]
+    handle = open(log, "w")
+    process = subprocess.Popen(
+        cmd, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True
+    )
+    handle.close()
+    return Child(name, process, log)
+
+
+def teardown_timed_out(child: Child) -> bool:
+    """Whether a child ended itself because its teardown hung after its data was flushed
+    (cmas_common.runner.run_nodes): a warning, not a failure of the run."""
+
+    return child.process.returncode == TEARDOWN_TIMED_OUT
+
+
+def team_stop_grace(scenario: Scenario) -> float:
+    """How long the one process of ``--one-process`` gets to stop: every node's acknowledgement
+    wait in turn, the recorder's drain (up to 30 s) and the bounded teardown, with a margin."""
+
+    return (len(scenario.robot_ids) + 1) * ACK_WAIT_S + 30.0 + TEARDOWN_S + 5.0
+
+
+def node_stop_grace() -> float:
+    """How long a simulator or agent gets to stop before it is killed: its acknowledgement wait and
+    its bounded teardown (cmas_common.runner), with a margin for a loaded machine."""
+
+    return ACK_WAIT_S + TEARDOWN_S + 5.0
+
+
+def stop(children: list[Child], grace: float = 10.0) -> None:
+    """SIGINT each child, wait up to ``grace`` s, then kill what is left."""
+    for child in children:
+        if child.process.poll() is None:
+            child.process.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + grace
+    for child in children:
+        try:
+            child.process.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            child.process.kill()
+            child.process.wait()
+
+
+def wait_for_graph(node, executor, graph: dict[str, tuple[int, int]], children, timeout: float, start_client) -> None:
+    """Spin until every topic has its publishers and subscribers and the start service is up."""
+    deadline = time.monotonic() + timeout
+    while True:
+        check_alive(children)
+        missing = [
+            f"{topic} (publishers {node.count_publishers(topic)}/{pubs}, subscribers {node.count_subscribers(topic)}/{subs})"
+            for topic, (pubs, subs) in graph.items()
+            if node.count_publishers(topic) < pubs or node.count_subscribers(topic) < subs
+        ]
+        if not missing and start_client.service_is_ready():
+            return
+        if time.monotonic() > deadline:
+            raise RunError(
+                f"discovery incomplete after {timeout:g} s: " + "; ".join(missing or ["/simulator/start service"])
+            )
+        executor.spin_once(timeout_sec=0.1)
+
+
+def death_notice(child: Child, when: str) -> str:
+    """One message for a node that died: which, how, when, and the end of its log."""
+    rc = child.process.returncode
+    how = f"killed by signal {signal.Signals(-rc).name}" if rc is not None and rc < 0 else f"exit code {rc}"
+    return (
+        f"{child.name} died ({how}) {when}; the other nodes were stopped. Its log ({child.log}) ends:\n{child.tail()}"
+    )
+
+
+def start_simulation(executor, start_client, children, timeout: float) -> None:
+    """Ask the simulator to start until it agrees (it refuses while a writer-reader pair of its
+    topics is still matching)."""
+
+    deadline = time.monotonic() + timeout
+    while True:
+        check_alive(children)
+        future = start_client.call_async(Trigger.Request())
+        executor.spin_until_future_complete(future, timeout_sec=10.0)
+        if future.done() and future.result().success:
+            return
+        answer = future.result().message if future.done() else "no answer"
+        if time.monotonic() > deadline:
+            raise RunError(f"the simulator did not start within {timeout:g} s: {answer}")
+        executor.spin_once(timeout_sec=0.1)
+
+
+class CpuMeter:
+    """User + system CPU seconds used so far by a set of child processes (Linux /proc). Each
+    child's last reading is kept, so one that exited since still counts what it used until then
+    (within one reading's interval): read often, as :func:`supervise` does."""
+
+    def __init__(self, children):
+        self.children = children
+        self.seen: dict[int, float] = {}  # index of the child -> CPU seconds, last reading
+
+    def read(self) -> float:
+        tick = os.sysconf("SC_CLK_TCK")
+        for i, child in enumerate(self.children):
+            if child.process.returncode is not None:
+                continue  # reaped: its pid may be reused; its last reading stands
+            try:
+                fields = Path(f"/proc/{child.process.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            self.seen[i] = (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+        return sum(self.seen.values())
+
+    def by_child(self) -> dict[str, float]:
+        """The last reading of each child, by its name (CPU seconds)."""
+        return {self.children[i].name: seconds for i, seconds in self.seen.items()}
+
+
+def check_alive(children) -> None:
+    for child in children:
+        rc = child.process.poll()
+        if rc is not None:
+            raise RunError(death_notice(child, "before the clock started"))
+
+
+def supervise(
+    executor, children, simulator: Child, duration: float, progress: dict, show: bool, meter: CpuMeter
+) -> str:
+    """Spin until the simulator finishes; return "complete" or "died: ...". Reads ``meter`` every
+    turn, so the simulator's CPU up to its exit is counted."""
+    started = time.monotonic()
+    bar = None
+    if show:
+        bar = tqdm(
+            total=round(duration, 2),
+            unit="sim s",
+            bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]",
+        )
+    try:
+        while True:
+            executor.spin_once(timeout_sec=0.1 if show else 0.25)
+            meter.read()
+            if bar is not None:
+                bar.update(round(min(progress["t"], duration) - bar.n, 2))
+            if simulator.process.poll() is not None:
+                if simulator.process.returncode == 0 or teardown_timed_out(simulator):
+                    return "complete"
+                return "died: " + death_notice(simulator, f"{time.monotonic() - started:.1f} s after the start")
+            for child in children:
+                if child is not simulator and child.process.poll() is not None:
+                    return "died: " + death_notice(child, f"{time.monotonic() - started:.1f} s after the start")
+    finally:
+        if bar is not None:
+            bar.close()
