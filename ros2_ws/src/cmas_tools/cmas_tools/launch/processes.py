@@ -112,6 +112,45 @@ def wait_for_graph(node, executor, graph: dict[str, tuple[int, int]], children, 
         executor.spin_once(timeout_sec=0.1)
 
 
+class PublisherWatch:
+    """The run's own publishers of each topic of its graph, as discovery found them before the
+    start; a publisher that appears on one of those topics later is not the run's own (another
+    ROS 2 system on the domain) and contaminates the run."""
+
+    #: How often :meth:`foreign` looks at the graph (wall seconds).
+    PERIOD_S = 1.0
+
+    def __init__(self, node, graph: dict[str, tuple[int, int]]):
+        self.node = node
+        self.own: dict[str, set[bytes]] = {}
+        extra = []
+        for topic, (publishers, _) in graph.items():
+            infos = node.get_publishers_info_by_topic(topic)
+            self.own[topic] = {bytes(info.endpoint_gid) for info in infos}
+            if len(infos) > publishers:
+                names = ", ".join(sorted({self._name(info) for info in infos}))
+                extra.append(f"{topic} has {len(infos)} publishers, this run has {publishers} ({names})")
+        if extra:
+            raise RunError("another ROS 2 system publishes on this run's topics, on its domain: " + "; ".join(extra))
+        self.next_check = time.monotonic() + self.PERIOD_S
+
+    @staticmethod
+    def _name(info) -> str:
+        return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+
+    def foreign(self, force: bool = False) -> str | None:
+        """The first publisher that is not the run's own, as "topic (node ...)", or None; looks
+        at most once per :data:`PERIOD_S` unless ``force``."""
+        if not force and time.monotonic() < self.next_check:
+            return None
+        self.next_check = time.monotonic() + self.PERIOD_S
+        for topic, own in self.own.items():
+            for info in self.node.get_publishers_info_by_topic(topic):
+                if bytes(info.endpoint_gid) not in own:
+                    return f"{topic} (publisher of node {self._name(info)}, not this run's)"
+        return None
+
+
 def death_notice(child: Child, when: str) -> str:
     """One message for a node that died: which, how, when, and the end of its log."""
     rc = child.process.returncode
@@ -172,10 +211,18 @@ def check_alive(children) -> None:
 
 
 def supervise(
-    executor, children, simulator: Child, duration: float, progress: dict, show: bool, meter: CpuMeter
+    executor,
+    children,
+    simulator: Child,
+    duration: float,
+    progress: dict,
+    show: bool,
+    meter: CpuMeter,
+    watch: PublisherWatch | None = None,
 ) -> str:
-    """Spin until the simulator finishes; return "complete" or "died: ...". Reads ``meter`` every
-    turn, so the simulator's CPU up to its exit is counted."""
+    """Spin until the simulator finishes; return "complete", "died: ..." or "contaminated: ...".
+    Reads ``meter`` every turn, so the simulator's CPU up to its exit is counted; asks ``watch``
+    for a publisher that is not the run's own about once a second."""
     started = time.monotonic()
     bar = None
     if show:
@@ -190,6 +237,9 @@ def supervise(
             meter.read()
             if bar is not None:
                 bar.update(round(min(progress["t"], duration) - bar.n, 2))
+            intruder = watch.foreign() if watch is not None else None
+            if intruder is not None:
+                return f"contaminated: {intruder}"
             if simulator.process.poll() is not None:
                 if simulator.process.returncode == 0 or teardown_timed_out(simulator):
                     return "complete"

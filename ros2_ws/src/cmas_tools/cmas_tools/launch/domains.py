@@ -1,0 +1,106 @@
+"""ROS domains held by cmas runs on this machine, so two runs never share one.
+
+A run holds an exclusive ``flock`` on ``<registry>/<domain>.lock`` for its whole life and writes
+who it is into the file (pid, command, output folder, start time). The kernel drops the lock when
+the process ends, however it ends, so a crashed run never leaves a domain taken. A run given a
+domain explicitly (``--domain-id`` or ``$ROS_DOMAIN_ID``) that another run holds refuses to start
+and names that run; a run given none takes the first free domain from the default on.
+
+The registry is ``$CMAS_DOMAIN_REGISTRY``, else ``<tmp>/cmas-domains`` (one per machine, shared by
+every user: DDS domains are machine-wide).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+from cmas_tools.usage import DOMAIN_ID_MAX, DOMAIN_ID_MIN
+
+
+class DomainInUse(RuntimeError):
+    """The domain asked for is held by another run; the message names it."""
+
+
+def registry() -> Path:
+    """The folder of the domain locks (created world-writable and sticky, like /tmp)."""
+    folder = Path(os.environ.get("CMAS_DOMAIN_REGISTRY") or Path(tempfile.gettempdir()) / "cmas-domains")
+    if not folder.is_dir():
+        folder.mkdir(parents=True, exist_ok=True)
+        try:
+            folder.chmod(0o1777)
+        except OSError:
+            pass  # someone else's folder: locks still work if we may write into it
+    return folder
+
+
+@dataclass
+class DomainLease:
+    """A domain held by this process until :meth:`release` (or the process's end)."""
+
+    domain_id: int
+    path: Path
+    stream: IO[str]
+
+    def release(self) -> None:
+        if not self.stream.closed:
+            self.stream.close()  # closing the descriptor drops the flock
+
+    def __enter__(self) -> DomainLease:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def holder_of(domain_id: int) -> str:
+    """Who holds ``domain_id``, as its lock file says (or "another process")."""
+    try:
+        info = json.loads((registry() / f"{domain_id}.lock").read_text() or "{}")
+    except (OSError, ValueError):
+        return "another process"
+    started = time.strftime("%H:%M:%S", time.localtime(info.get("started", 0)))
+    return f"{info.get('what', 'a cmas run')} (pid {info.get('pid', '?')}, started {started}, output {info.get('output', '?')})"
+
+
+def _try_lock(domain_id: int, what: str, output: str) -> DomainLease | None:
+    path = registry() / f"{domain_id}.lock"
+    stream = open(path, "a+", encoding="utf-8")  # held open for the lease's life
+    try:
+        fcntl.flock(stream.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        stream.close()
+        return None
+    stream.seek(0)
+    stream.truncate()
+    stream.write(json.dumps({"pid": os.getpid(), "what": what, "output": output, "started": time.time()}))
+    stream.flush()
+    return DomainLease(domain_id, path, stream)
+
+
+def acquire(domain_id: int, explicit: bool, what: str, output: str) -> DomainLease:
+    """Hold ``domain_id`` (``explicit``: or fail with :class:`DomainInUse` naming its holder), or,
+    if not explicit, the first free domain from it upwards (wrapping round the valid range)."""
+    lease = _try_lock(domain_id, what, output)
+    if lease is not None:
+        return lease
+    if explicit:
+        raise DomainInUse(
+            f"ROS domain {domain_id} is in use by {holder_of(domain_id)}: choose another --domain-id, "
+            "or give none and a free one is taken"
+        )
+    span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
+    for k in range(1, span):
+        candidate = DOMAIN_ID_MIN + (domain_id - DOMAIN_ID_MIN + k) % span
+        if candidate == 0:
+            continue  # the ROS default domain: anything unconfigured on this machine talks there
+        lease = _try_lock(candidate, what, output)
+        if lease is not None:
+            return lease
+    raise DomainInUse(f"every ROS domain {DOMAIN_ID_MIN + 1}..{DOMAIN_ID_MAX} is held by a cmas run")
