@@ -1,4 +1,4 @@
-"""Metrics against hand computations."""
+"""Metrics against hand computations; the RMS is over time (trapezoid), not over samples."""
 
 import math
 
@@ -13,6 +13,7 @@ from cmas_tools.analysis.metrics import (
     peak_abs,
     resample,
     settling_time,
+    time_rms,
     tracking_rms,
     tracking_summary,
     window_mask,
@@ -25,12 +26,38 @@ REFERENCE = np.zeros((5, 3))
 
 
 def test_rms_by_hand():
-    # errors (ref - pose): x = 0, -1, 0, 0, -3 ; y = 0, 0, -2, 0, 0
-    np.testing.assert_allclose(tracking_rms(T, POSE, REFERENCE), [math.sqrt((1 + 9) / 5), math.sqrt(4 / 5)])
-    np.testing.assert_allclose(tracking_rms(T, POSE, REFERENCE, t_start=2.0), [math.sqrt(9 / 3), math.sqrt(4 / 3)])
+    # errors (ref - pose): x = 0, -1, 0, 0, -3 ; y = 0, 0, -2, 0, 0. Squares integrated by the
+    # trapezoid rule, 1 s apart: x (0+1)/2 + (1+0)/2 + 0 + (0+9)/2 = 5.5, y (0+4)/2 + (4+0)/2 = 4.
+    np.testing.assert_allclose(tracking_rms(T, POSE, REFERENCE), [math.sqrt(5.5 / 4), math.sqrt(4 / 4)])
+    np.testing.assert_allclose(tracking_rms(T, POSE, REFERENCE, t_start=2.0), [math.sqrt(4.5 / 2), math.sqrt(2 / 2)])
     np.testing.assert_allclose(
-        tracking_rms(T, POSE, REFERENCE, t_start=1.0, t_end=3.0), [math.sqrt(1 / 3), math.sqrt(4 / 3)]
+        tracking_rms(T, POSE, REFERENCE, t_start=1.0, t_end=3.0), [math.sqrt(0.5 / 2), math.sqrt(4 / 2)]
     )
+    np.testing.assert_allclose(tracking_rms(T, POSE, REFERENCE, t_start=4.0), [3.0, 0.0])  # one instant
+
+
+def test_time_rms_does_not_depend_on_where_the_samples_fall():
+    """A sine over whole periods has RMS 1/sqrt(2) however it is sampled; the sample RMS of a
+    record sampled densely in its first part is not."""
+    even = np.linspace(0.0, 4.0, 4001)
+    dense_start = np.concatenate([np.linspace(0.0, 0.125, 10001), np.linspace(0.126, 4.0, 3875)])
+    for t in (even, dense_start):
+        np.testing.assert_allclose(time_rms(t, np.sin(2 * math.pi * t)), 1 / math.sqrt(2), rtol=1e-5)
+    assert abs(float(np.sqrt(np.mean(np.sin(2 * math.pi * dense_start) ** 2))) - 1 / math.sqrt(2)) > 1e-3
+    columns = time_rms(even, np.column_stack([np.sin(2 * math.pi * even), 2 * np.ones_like(even)]))
+    np.testing.assert_allclose(columns, [1 / math.sqrt(2), 2.0], rtol=1e-5)
+
+
+def test_a_start_up_transient_weighs_its_duration_not_its_first_sample():
+    """2 exp(-t) over one lap at 50 Hz: the time RMS is sqrt(2 (1 - exp(-2 T)) / T) to the
+    trapezoid's accuracy; the sample RMS gives the 2 m first sample a whole 20 ms."""
+    t = np.arange(3142) / 50.0
+    error = np.column_stack([2.0 * np.exp(-t), np.zeros_like(t)])
+    span = t[-1]
+    exact = math.sqrt(2.0 * (1.0 - math.exp(-2.0 * span)) / span)
+    got = tracking_rms(t, error, np.zeros_like(error))
+    assert got[0] == pytest.approx(exact, rel=1e-4) and got[1] == 0.0
+    assert math.sqrt(np.mean(error[:, 0] ** 2)) > exact * 1.005  # what the sample mean reported
 
 
 def test_window_is_closed_and_refuses_empty():
@@ -69,9 +96,9 @@ def test_peaks_and_zero_order_hold_energy():
 def test_summary_uses_second_half_by_default():
     command = np.column_stack([np.ones(5), -2 * np.ones(5)])
     summary = tracking_summary(T, POSE, REFERENCE, command, settle_threshold=0.5)
-    assert summary["rms_x"] == pytest.approx(math.sqrt(2.0))
+    assert summary["rms_x"] == pytest.approx(math.sqrt(5.5 / 4))
     assert summary["after_transient_from"] == 2.0
-    assert summary["rms_x_after_transient"] == pytest.approx(math.sqrt(3.0))
+    assert summary["rms_x_after_transient"] == pytest.approx(1.5)
     assert summary["settling_time"] is None
     assert summary["peak_v"] == 1.0 and summary["peak_omega"] == 2.0
     assert summary["control_energy"] == pytest.approx(4 * 5.0)
@@ -108,6 +135,8 @@ def test_resample_linear_and_angular():
         (lambda: tracking_rms(T, POSE[:3], REFERENCE), "position: expected 5 samples"),
         (lambda: tracking_rms(T, POSE[:, 0], REFERENCE), "position: expected shape"),
         (lambda: tracking_rms(T[::-1], POSE, REFERENCE), "t: expected finite, non-decreasing"),
+        (lambda: time_rms(T, np.ones(4)), "values: expected 5 samples"),
+        (lambda: time_rms(T, np.ones(5), t_start=4.5), "holds no samples"),
         (lambda: settling_time(T, np.ones(5), 0.0), "threshold: expected a positive number"),
         (lambda: consensus_error(np.ones(3), np.ones((4, 2))), "followers: expected shape"),
     ],

@@ -1,17 +1,25 @@
-"""Offline closed-loop simulator: sampling semantics, Kanayama on the paper scenario, limits."""
+"""Offline closed-loop simulator: sampling semantics, Kanayama on the paper scenario, limits;
+``cmas offline``: gains that do not fit the reference, the figures as time RMS."""
 
+import json
 import math
 
 import numpy as np
 import pytest
+import yaml
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_leader.convex_law import ConvexController
-from cmas_leader.gainfile import load_gains
+from cmas_leader.gainfile import gainfile_data, load_gains, write_gainfile
 from cmas_leader.kanayama import KanayamaController
+from cmas_leader.synthesis import Certified, config_from_mapping, synthesize
 from cmas_leader.tracking import ControlOutput, tracking_error
 from cmas_leader.trajectories import Circle
 from cmas_tools.analysis.offline import simulate_tracking
+from cmas_tools.commands.offline import main as offline_main
+from cmas_tools.commands.offline import offline_leader_run, offline_summary
+from cmas_tools.scenario import load_scenario
+from conftest import GAINS, SCENARIOS, SYNTHESIS_CONFIGS
 
 PAPER_CIRCLE = Circle(center=(0.0, 0.0), radius=2.0, speed=0.2, direction=1, start_phase=0.0)
 PAPER_START = (2.0, 2.0, math.pi / 2)
@@ -104,8 +112,6 @@ def test_bad_arguments_are_refused():
 
 # -- the convex law with the shipped gain files ------------------------------------------------
 
-from conftest import GAINS  # noqa: E402
-
 
 def convex(name):
     return ConvexController(load_gains(GAINS / name))
@@ -124,3 +130,51 @@ def test_repaired_convex_gains_converge_from_the_paper_initial_condition(limits)
         assert np.max(np.abs(run.command[:, 0])) <= limits.v_max
         assert np.max(np.abs(run.command[:, 1])) <= limits.omega_max
         assert np.max(np.abs(run.command_raw[:, 1])) > limits.omega_max  # limits were active
+
+
+# -- cmas offline: the gain file must fit the scenario's reference --------------------------------
+
+
+@pytest.fixture(scope="module")
+def fast_gains(tmp_path_factory):
+    """A certified gain file for v_r in [0.3, 0.5] (the repaired config with v_r changed), synthesized once."""
+    config = yaml.safe_load((SYNTHESIS_CONFIGS / "repaired.yaml").read_text())
+    config["scheduling"]["v_r"] = [0.3, 0.5]
+    outcome = synthesize(config_from_mapping(config, "repaired.yaml with v_r in [0.3, 0.5]"))
+    assert isinstance(outcome, Certified), outcome.render()
+    path = tmp_path_factory.mktemp("fast") / "fast.json"
+    write_gainfile(path, gainfile_data(outcome, "tests/tools/test_offline.py"))
+    return path
+
+
+def test_cmas_offline_refuses_gains_that_do_not_fit_the_paper_reference(fast_gains, capsys):
+    assert offline_main(["--scenario", "paper", "--gains", str(fast_gains)]) == 1
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err == (
+        f"cmas offline: error: gain file {fast_gains}: scheduling variable v_r: the reference needs "
+        "[0.2, 0.2] m/s, the gains cover [0.3, 0.5] (clipped all run); pass --allow-clipping (leader "
+        "parameter allow_clipping) to run anyway\n"
+    )
+
+
+def test_cmas_offline_runs_them_with_allow_clipping_and_says_so(fast_gains, capsys):
+    argv = ["--scenario", "paper", "--gains", str(fast_gains), "--duration", "2", "--allow-clipping", "--json"]
+    assert offline_main(argv) == 0
+    captured = capsys.readouterr()
+    assert "offline: warning: gain file" in captured.err and "v_r" in captured.err and "[0.3, 0.5]" in captured.err
+    assert json.loads(captured.out)["rms_x"] >= 0
+
+
+def test_paper_figures_are_the_time_rms_of_the_run():
+    """What ``cmas offline --scenario paper`` prints is the trapezoid time RMS of the run's error."""
+    scenario = load_scenario(SCENARIOS / "paper.yaml")
+    run = offline_leader_run(scenario)
+    summary = offline_summary(run)
+    error = run.world_error
+    span = run.t[-1] - run.t[0]
+    for axis, key in enumerate(("rms_x", "rms_y")):
+        squares = error[:, axis] ** 2
+        integral = float(np.sum(0.5 * (squares[1:] + squares[:-1]) * np.diff(run.t)))
+        assert summary[key] == pytest.approx(math.sqrt(integral / span), rel=1e-12)
+    assert summary["rms_y"] < math.sqrt(np.mean(error[:, 1] ** 2))  # the start-up sample no longer counts whole

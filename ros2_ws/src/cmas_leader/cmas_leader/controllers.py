@@ -1,7 +1,7 @@
 """Building a leader controller by name: the one place that decides which gain files are accepted.
 
-Used by the leader node, the offline simulator's command line and the replay check, so they all
-refuse the same files for the same reasons.
+Used by the leader node, the offline simulator's command line, ``cmas run``'s checks before it
+spawns anything and the replay check, so they all refuse the same files for the same reasons.
 """
 
 from __future__ import annotations
@@ -11,7 +11,9 @@ from collections.abc import Mapping
 from cmas_leader.convex_law import ConvexController
 from cmas_leader.gainfile import load_gainfile, verify
 from cmas_leader.kanayama import KanayamaController
+from cmas_leader.scheduling_fit import check_scheduling_fit
 from cmas_leader.tracking import TrackingController
+from cmas_leader.trajectories import Trajectory
 
 CONTROLLERS = ("convex", "kanayama")
 
@@ -21,12 +23,20 @@ def make_controller(
     gains_file: str | None = None,
     allow_uncertified: bool = False,
     kanayama: Mapping[str, float] | None = None,
+    *,
+    reference: Trajectory | None = None,
+    duration: float | None = None,
+    allow_clipping: bool = False,
 ) -> tuple[TrackingController, list[str]]:
     """The controller ``kind`` ("convex" or "kanayama") and a list of warnings for the log.
 
     The convex controller's gain file is loaded and verified: a file that fails its integrity or
     certificate checks is refused (``ValueError``); a file marked uncertified (the paper's Appendix
-    gains) is refused unless ``allow_uncertified``, and then accepted with a warning.
+    gains) is refused unless ``allow_uncertified``, and then accepted with a warning. Given the
+    mission's ``reference`` (over [0, ``duration``]; None: one period, or an open path's length),
+    a file whose scheduling box misses the reference's omega_r or v_r is refused
+    (:class:`~cmas_leader.scheduling_fit.SchedulingFitError`) unless ``allow_clipping``, and then
+    accepted with a warning.
     """
     if kind == "kanayama":
         return KanayamaController(**dict(kanayama or {})), []
@@ -47,4 +57,6 @@ def make_controller(
         report = verify(gain_file)
         if not report.passed:
             raise ValueError(f"{gains_file}: the certificate does not verify:\n{report.render()}")
+    if reference is not None:
+        warnings += check_scheduling_fit(gain_file.space, reference, duration, gains_file, allow_clipping)
     return ConvexController(gain_file.gain_set()), warnings

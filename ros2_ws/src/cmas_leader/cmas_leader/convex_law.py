@@ -5,8 +5,10 @@
     u_b = [v_b, omega_b] = -sum_i rho_i(zeta) F_i [e_x, e_y, e_s]
     v = v_r e_c + v_b,   omega = omega_r + omega_b  (Section 4)
 
-zeta is clipped to the synthesis box for the memberships; every clipped evaluation is counted,
+zeta is clipped to the synthesis box for the memberships; every clipped evaluation (a value
+outside its bounds by more than ``cmas_leader.qlpv.BOX_TOLERANCE`` of the box's width) is counted,
 in total and per scheduling variable, because outside the box the gains carry no guarantee.
+``cmas_leader.scheduling_fit`` refuses, before a run, gains whose box misses the reference.
 """
 
 from __future__ import annotations

@@ -6,8 +6,11 @@ cmas_msgs/AgentState: what the followers hear), ``tracking_error`` (out, cmas_ms
 
 Parameters: ``controller`` (convex | kanayama), ``gains_file`` (a gain file, loaded and verified
 at start; a file that fails is refused), ``allow_uncertified`` (accept a file marked uncertified,
-such as the paper's Appendix gains, with a warning), ``kanayama.kx|ky|ktheta``, ``reference.*``
-(the trajectory, as in the scenario file), and those of :class:`AgentNode`.
+such as the paper's Appendix gains, with a warning), ``allow_clipping`` (accept a gain file whose
+scheduling box misses the reference's omega_r or v_r, with a warning; refused otherwise),
+``duration`` (s, the mission's length that check covers; 0: one period of the reference, or an
+open path's length), ``kanayama.kx|ky|ktheta``, ``reference.*`` (the trajectory, as in the
+scenario file), and those of :class:`AgentNode`.
 """
 
 from __future__ import annotations
@@ -32,12 +35,22 @@ class LeaderNode(AgentNode):
         kind = self.param("controller", "convex")
         gains_file = self.param("gains_file", "")
         allow_uncertified = bool(self.param("allow_uncertified", False))
+        allow_clipping = bool(self.param("allow_clipping", False))
+        duration = float(self.param("duration", 0.0))
         kanayama = self.params_with_prefix("kanayama")
         reference = self.params_with_prefix("reference")
         if not reference:
             raise ValueError("reference: no reference.* parameters given (e.g. reference.type: circle)")
         self.trajectory = reference_from_parameters(reference)
-        self.controller, notes = make_controller(kind, gains_file or None, allow_uncertified, kanayama)
+        self.controller, notes = make_controller(
+            kind,
+            gains_file or None,
+            allow_uncertified,
+            kanayama,
+            reference=self.trajectory,
+            duration=duration or None,
+            allow_clipping=allow_clipping,
+        )
         for note in notes:
             self.get_logger().warn(note)
         self.error_pub = CountingPublisher(self, TrackingError, "tracking_error")

@@ -12,6 +12,12 @@ Vertex order (used by every gain file): vertex index i = 0 .. 2**p - 1 read as p
 most significant; bit 0 takes the lower bound, whose membership is eta_0 = (upper - zeta) /
 (upper - lower) (eq. 3), bit 1 the upper bound, eta_1 = 1 - eta_0. rho_i is the product of one
 eta per variable (eq. 2).
+
+A value counts as outside its box (clipped) only beyond ``BOX_TOLERANCE`` of the box's width, so
+that rounding and ripple are no excursion: the paper circle's v_r = 0.2 m/s computes as
+0.2 + 3e-17 at some instants, a waypoint path's speed ripples by about 1e-6 of itself, and the box
+[0.1, 0.2] holds both. The memberships are clipped all the same; within the tolerance no eta
+moves by more than ``BOX_TOLERANCE``.
 """
 
 from __future__ import annotations
@@ -35,6 +41,9 @@ _MODEL_NEEDS = {
 
 N_STATES = 3
 N_INPUTS = 2
+
+#: how far outside its box, as a fraction of the box's width, a value may fall and count as inside
+BOX_TOLERANCE = 1e-4
 
 
 class SchedulingSpaceError(ValueError):
@@ -113,21 +122,25 @@ class SchedulingSpace:
         """'omega_r=-3.14, v_r=0, ...' for vertex i."""
         return ", ".join(f"{n}={z:g}" for n, z in zip(self.names, self.vertices()[i]))
 
+    def outside(self, zeta: np.ndarray) -> np.ndarray:
+        """Mask of the entries of zeta (..., p) outside the box by more than ``BOX_TOLERANCE``."""
+        eta_1 = (np.asarray(zeta, dtype=float) - self._lower) * self._inv_width
+        return np.abs(eta_1 - 0.5) > 0.5 + BOX_TOLERANCE
+
     def clip(self, zeta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """zeta clipped to the box and the mask of the entries that were outside it."""
+        """zeta clipped to the box and the mask of the entries that were outside it (:meth:`outside`)."""
         zeta = np.asarray(zeta, dtype=float)
-        outside = (zeta < self._lower) | (zeta > self._upper)
-        return np.minimum(np.maximum(zeta, self._lower), self._upper), outside
+        return np.minimum(np.maximum(zeta, self._lower), self._upper), self.outside(zeta)
 
     def memberships(self, zeta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """rho(zeta) of eqs. (2)-(3) for zeta of shape (..., p), clipped to the box first.
 
-        Returns (rho of shape (..., l), outside mask of shape (..., p)).
+        Returns (rho of shape (..., l), outside mask of shape (..., p), as :meth:`outside`).
         """
         eta_1 = (np.asarray(zeta, dtype=float) - self._lower) * self._inv_width
         clipped = np.minimum(np.maximum(eta_1, 0.0), 1.0)
         eta = np.concatenate((1.0 - clipped, clipped), axis=-1)
-        return eta[..., self._eta_index].prod(axis=-1), clipped != eta_1
+        return eta[..., self._eta_index].prod(axis=-1), np.abs(eta_1 - 0.5) > 0.5 + BOX_TOLERANCE
 
     def subspace(self, names: Sequence[str]) -> tuple[SchedulingSpace, np.ndarray]:
         """The box of the named variables alone, and the map vertex i -> its sub-vertex.

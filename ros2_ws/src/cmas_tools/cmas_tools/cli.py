@@ -28,6 +28,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("cmas_tools.commands.replay", "republish a recorded bag, or check controllers against it"),
     "report": ("cmas_tools.commands.report", "metrics, figures and a summary from a recorded bag"),
     "compare": ("cmas_tools.commands.compare", "run one scenario with every controller and tabulate them"),
+    "bag": ("cmas_tools.commands.bag", "bag reindex BAG: make a killed recorder's bag folder complete again"),
 }
 
 

@@ -208,13 +208,19 @@ def verify_bounded(
     pair_labels = [f"{a}" if a == b else f"{a}+{b}" for a, b in zip(i, j)]
     # the decay rate that Q and F certify: Theta(alpha) = L + c alpha Q <= 0 for every block
     L = blocks["decay"] - 2.0 * params.decay_rate * np.where(i == j, 1.0, 2.0)[:, None, None] * Q
-    Qi_half = np.linalg.inv(np.linalg.cholesky(Q))
-    scaled = Qi_half @ L @ Qi_half.T
-    certified_rate = np.linalg.eigvalsh(-0.5 * (scaled + _t(scaled)))[:, 0] / (2.0 * np.where(i == j, 1.0, 2.0))
-    worst_input = np.sqrt(np.einsum("mka,ab,mkb->mk", F_sub, Q, F_sub))
-    Qinv = np.linalg.inv(Q)
     corners = initial_error_corners(params.initial_error)
-    level = np.einsum("ca,ab,cb->c", corners, Qinv, corners)
+    try:
+        Qi_half = np.linalg.inv(np.linalg.cholesky(Q))
+    except np.linalg.LinAlgError:  # Q not > 0: no ellipsoid, so no rate, input bound or containment (NaN fails)
+        certified_rate = np.full(len(i), np.nan)
+        worst_input = np.full((sub.n_vertices, 2), np.nan)
+        level = np.full(len(corners), np.nan)
+    else:
+        scaled = Qi_half @ L @ Qi_half.T
+        certified_rate = np.linalg.eigvalsh(-0.5 * (scaled + _t(scaled)))[:, 0] / (2.0 * np.where(i == j, 1.0, 2.0))
+        worst_input = np.sqrt(np.einsum("mka,ab,mkb->mk", F_sub, Q, F_sub))
+        scaled_corners = corners @ Qi_half.T
+        level = np.einsum("ca,ca->c", scaled_corners, scaled_corners)
     checks = [
         definiteness_check("Q (ellipsoid e^T Q^-1 e <= 1), smallest eigenvalue", Q[None], +1),
         bound_check(

@@ -5,9 +5,13 @@ report tool (which feeds them arrays read from a bag). Conventions:
 
 - Time ``t`` is a 1-D non-decreasing array of sample instants, s; signals have one row per
   sample.
-- RMS is the root mean square **of the samples** in a window (the usual reading of the paper's
-  figures). For uniformly sampled signals, such as a controller's log at its control rate, this
-  equals the time RMS; resample irregular data first (:func:`resample`).
+- RMS is the RMS **over time** (:func:`time_rms`): sqrt of the trapezoid integral of the squared
+  signal over the window, divided by the window's span, so every second weighs the same however
+  the samples fall. The plain sample RMS (:func:`rms`) gives the first and last sample of a
+  uniform record a full sample's weight instead of half, which overweights a start-up transient
+  (the paper scenario under Kanayama at (10, 64, 16): y 0.0595 m as a sample RMS, 0.0537 m over
+  time). Every tracking figure (offline, run metrics, report, compare) comes from
+  :func:`tracking_rms`, hence from :func:`time_rms`.
 - A window is the closed interval [t_start, t_end]; ``None`` means the run's first/last sample.
 - Settling time is the first sample instant after which the signal's magnitude stays below the
   threshold for the rest of the record; ``math.inf`` if the last sample is not below it.
@@ -31,6 +35,7 @@ __all__ = [
     "resample",
     "rms",
     "settling_time",
+    "time_rms",
     "tracking_rms",
     "tracking_summary",
     "window_mask",
@@ -55,17 +60,36 @@ def window_mask(t: np.ndarray, t_start: float | None = None, t_end: float | None
 
 
 def rms(values, axis: int = 0) -> np.ndarray:
-    """Root mean square along ``axis``."""
+    """Root mean square of the samples along ``axis`` (no time weighting: see :func:`time_rms`)."""
     values = np.asarray(values, dtype=float)
     if values.size == 0:
         raise ValueError("rms: no samples")
     return np.sqrt(np.mean(values**2, axis=axis))
 
 
+def time_rms(t, values, t_start: float | None = None, t_end: float | None = None) -> np.ndarray:
+    """RMS over time of ``values`` (n,) or (n, k) sampled at ``t`` (n,), over a window.
+
+    sqrt(integral of values^2 dt / span), the integral by the trapezoid rule over the window's
+    samples and span = last - first sample time in the window. A window of one instant gives
+    that instant's magnitude. Shape: () for (n,) values, (k,) for (n, k).
+    """
+    t = _times(t)
+    values = _rows(t, values, "values")
+    mask = window_mask(t, t_start, t_end)
+    tw, squares = t[mask], values[mask] ** 2
+    span = tw[-1] - tw[0]
+    if span == 0:
+        return np.sqrt(np.mean(squares, axis=0))
+    steps = np.diff(tw).reshape((-1,) + (1,) * (squares.ndim - 1))
+    integral = np.sum(0.5 * (squares[1:] + squares[:-1]) * steps, axis=0)
+    return np.sqrt(integral / span)
+
+
 def tracking_rms(
     t, position, reference_position, t_start: float | None = None, t_end: float | None = None
 ) -> np.ndarray:
-    """RMS of the world-frame position error in x and in y over a window.
+    """RMS over time (:func:`time_rms`) of the world-frame position error in x and in y over a window.
 
     Parameters
     ----------
@@ -79,8 +103,7 @@ def tracking_rms(
     """
     position = _rows(t, position, "position", min_columns=2)
     reference_position = _rows(t, reference_position, "reference_position", min_columns=2)
-    mask = window_mask(t, t_start, t_end)
-    return rms(reference_position[mask, :2] - position[mask, :2])
+    return time_rms(t, reference_position[:, :2] - position[:, :2], t_start, t_end)
 
 
 def settling_time(t, signal, threshold: float) -> float:
@@ -141,7 +164,7 @@ def tracking_summary(
 
     Returns
     -------
-    dict with rms_x, rms_y (whole record), rms_x_after_transient, rms_y_after_transient,
+    dict with rms_x, rms_y (whole record, RMS over time), rms_x_after_transient, rms_y_after_transient,
     after_transient_from, settling_time (None if the error never settles), settle_threshold,
     peak_v, peak_omega, control_energy.
     """

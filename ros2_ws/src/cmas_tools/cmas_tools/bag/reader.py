@@ -8,8 +8,10 @@ No rclpy at import; decoding imports the message classes (``pkg.msg``) and
   truncated file (a killed recorder): then it says how many bytes and messages could be read, and
   of which topics. ``allow_truncated=True`` opens such a file anyway, over its readable part.
 - :func:`read_messages` yields :class:`BagMessage` tuples ``(topic, type_name, log_time_ns,
-  publish_time_ns, message)`` in log-time order.
-- :func:`require_topics`, :func:`topic_counts`, :func:`topic_types`, :func:`channel_qos`.
+  publish_time_ns, message)`` in log-time order; :func:`raw_records` the stored records
+  (:class:`RawRecord`: CDR bytes and sequence number too), to copy a bag.
+- :func:`require_topics`, :func:`topic_counts`, :func:`topic_types`, :func:`channel_qos`,
+  :func:`read_metadata_yaml`.
 """
 
 from __future__ import annotations
@@ -47,6 +49,16 @@ class BagMessage(NamedTuple):
     message: Any  # the decoded message, or the CDR bytes with decode=False
 
 
+class RawRecord(NamedTuple):
+    """One message as stored: topic, times (ns), the publisher's sequence number, CDR bytes."""
+
+    topic: str
+    log_time_ns: int
+    publish_time_ns: int
+    sequence: int
+    data: bytes
+
+
 @dataclass(frozen=True)
 class TopicInfo:
     name: str
@@ -54,6 +66,7 @@ class TopicInfo:
     message_count: int
     offered_qos_profiles: str  # the channel's YAML text, as recorded
     type_hash: str
+    schema_data: bytes = b""  # the type's full definition, as the bag holds it
 
 
 @dataclass(frozen=True)
@@ -85,11 +98,16 @@ class Bag:
     end_ns: int
     metadata: dict | None  # rosbag2 bag metadata (the MCAP 'rosbag2' record, else metadata.yaml)
     truncation: Truncation | None = None
-    _salvaged: list | None = field(default=None, repr=False)  # (log, publish, topic, data) of a truncated file
+    _salvaged: list | None = field(default=None, repr=False)  # (log, publish, topic, data, sequence), no summary
 
     @property
     def duration_ns(self) -> int:
         return self.end_ns - self.start_ns
+
+    @property
+    def indexed(self) -> bool:
+        """Whether the file was read through its summary section (a finished, indexed file)."""
+        return self._salvaged is None
 
 
 # -- opening ------------------------------------------------------------------------------
@@ -111,13 +129,13 @@ def open_bag(path: Path | str, *, allow_truncated: bool = False) -> Bag:
         if indexed is not None:
             reader, summary = indexed
             bag = _bag_from_summary(mcap_path, folder, summary)
-            bag.metadata = _read_rosbag2_record(reader, mcap_path) or _read_metadata_yaml(folder)
+            bag.metadata = _read_rosbag2_record(reader, mcap_path) or read_metadata_yaml(folder)
             return bag
         scan = _scan(stream, file_size)
     bag = _bag_from_scan(mcap_path, folder, scan)
     if scan.complete:  # a finished file without a summary section
         return bag
-    bag.metadata = _read_metadata_yaml(folder)
+    bag.metadata = read_metadata_yaml(folder)
     if not allow_truncated:
         assert bag.truncation is not None  # an incomplete scan always says where it stopped
         raise BagError(
@@ -132,7 +150,7 @@ def _locate_mcap(given: Path) -> tuple[Path | None, Path]:
         return None, given
     if not given.is_dir():
         raise BagError(f"{given} is neither a bag folder nor an .mcap file")
-    listed = _read_metadata_yaml(given)
+    listed = read_metadata_yaml(given)
     if listed and listed.get("relative_file_paths"):
         names = list(listed["relative_file_paths"])
     else:
@@ -149,7 +167,9 @@ def _locate_mcap(given: Path) -> tuple[Path | None, Path]:
     return given, mcap_path
 
 
-def _read_metadata_yaml(folder: Path | None) -> dict | None:
+def read_metadata_yaml(folder: Path | None) -> dict | None:
+    """The bag metadata of ``folder/metadata.yaml`` (inside its ``rosbag2_bagfile_information``),
+    None if there is none; :class:`BagError` if it is not such a file."""
     if folder is None or not (folder / METADATA_FILE).is_file():
         return None
     path = folder / METADATA_FILE
@@ -191,6 +211,7 @@ def _bag_from_summary(mcap_path: Path, folder: Path | None, summary) -> Bag:
             message_count=stats.channel_message_counts.get(channel.id, 0),
             offered_qos_profiles=channel.metadata.get("offered_qos_profiles", ""),
             type_hash=channel.metadata.get("topic_type_hash", ""),
+            schema_data=schema.data if schema else b"",
         )
     return Bag(
         path=mcap_path,
@@ -223,7 +244,7 @@ _CUT_SHORT = (McapError, struct.error, UnicodeDecodeError, ValueError)
 
 @dataclass
 class _Scan:
-    schemas: dict[int, str] = field(default_factory=dict)  # id -> type name
+    schemas: dict[int, Schema] = field(default_factory=dict)
     channels: dict[int, Channel] = field(default_factory=dict)
     messages: list[Message] = field(default_factory=list)
     metadata: dict | None = None
@@ -237,7 +258,7 @@ class _Scan:
         elif isinstance(record, Channel):
             self.channels[record.id] = record
         elif isinstance(record, Schema):
-            self.schemas[record.id] = record.name
+            self.schemas[record.id] = record
         elif isinstance(record, Metadata) and record.name == "rosbag2":
             text = record.metadata.get("serialized_metadata")
             loaded = yaml.safe_load(text) if text else None
@@ -296,16 +317,18 @@ def _bag_from_scan(mcap_path: Path, folder: Path | None, scan: _Scan) -> Bag:
         if channel is None:
             continue  # a message whose channel record was lost: it cannot be named
         counts[channel.id] += 1
-        salvaged.append((message.log_time, message.publish_time, channel.topic, message.data))
+        salvaged.append((message.log_time, message.publish_time, channel.topic, message.data, message.sequence))
     salvaged.sort(key=lambda item: item[0])
     topics = {}
     for channel in scan.channels.values():
+        schema = scan.schemas.get(channel.schema_id)
         topics[channel.topic] = TopicInfo(
             name=channel.topic,
-            type_name=scan.schemas.get(channel.schema_id, ""),
+            type_name=schema.name if schema else "",
             message_count=counts[channel.id],
             offered_qos_profiles=channel.metadata.get("offered_qos_profiles", ""),
             type_hash=channel.metadata.get("topic_type_hash", ""),
+            schema_data=schema.data if schema else b"",
         )
     truncation = None
     if not scan.complete:
@@ -393,22 +416,32 @@ def read_messages(bag: Bag, topics: Iterable[str] | None = None, decode: bool = 
         require_topics(bag, wanted)
     types = topic_types(bag)
     if not decode:
-        for topic, log_time, publish_time, data in _raw_messages(bag, wanted):
-            yield BagMessage(topic, types[topic], log_time, publish_time, data)
+        for record in _raw_records(bag, wanted):
+            yield BagMessage(record.topic, types[record.topic], record.log_time_ns, record.publish_time_ns, record.data)
         return
 
     classes = {topic: message_class(types[topic]) for topic in (wanted or types) if bag.topics[topic].message_count}
-    for topic, log_time, publish_time, data in _raw_messages(bag, wanted):
-        yield BagMessage(topic, types[topic], log_time, publish_time, deserialize_message(data, classes[topic]))
+    for record in _raw_records(bag, wanted):
+        message = deserialize_message(record.data, classes[record.topic])
+        yield BagMessage(record.topic, types[record.topic], record.log_time_ns, record.publish_time_ns, message)
 
 
-def _raw_messages(bag: Bag, topics: list[str] | None) -> Iterator[tuple[str, int, int, bytes]]:
+def raw_records(bag: Bag, topics: Iterable[str] | None = None) -> Iterator[RawRecord]:
+    """The stored messages of ``topics`` (all if None) in log-time order, undecoded, with their
+    sequence numbers (a truncated bag opened with ``allow_truncated``: what could be read)."""
+    wanted = None if topics is None else list(topics)
+    if wanted is not None:
+        require_topics(bag, wanted)
+    yield from _raw_records(bag, wanted)
+
+
+def _raw_records(bag: Bag, topics: list[str] | None) -> Iterator[RawRecord]:
     if bag._salvaged is not None:
         selected = None if topics is None else set(topics)
-        for log_time, publish_time, topic, data in bag._salvaged:
+        for log_time, publish_time, topic, data, sequence in bag._salvaged:
             if selected is None or topic in selected:
-                yield topic, log_time, publish_time, data
+                yield RawRecord(topic, log_time, publish_time, sequence, data)
         return
     with open(bag.path, "rb") as stream:
         for _, channel, message in make_reader(stream).iter_messages(topics=topics, log_time_order=True):
-            yield channel.topic, message.log_time, message.publish_time, message.data
+            yield RawRecord(channel.topic, message.log_time, message.publish_time, message.sequence, message.data)

@@ -12,9 +12,16 @@ What ``ros2 bag info/play`` and Foxglove expect, as rosbag2_storage_mcap (Jazzy)
   (schemas, channels, statistics, chunk and metadata indexes); then ``metadata.yaml`` (with the
   wrapper) beside the ``.mcap``, written atomically.
 
-Chunks are uncompressed by default (rosbag2's default) and finished at least every
-``flush_interval_s`` seconds, so a killed recorder leaves a file whose complete chunks a reader
-can still recover (:mod:`cmas_tools.bag.reader` does).
+Chunks are uncompressed by default (rosbag2's default). This writer, not the ``mcap`` library,
+decides where a chunk ends: once its messages reach ``chunk_size`` bytes, at the first
+:meth:`BagWriter.write` ``flush_interval_s`` after the last flush, and on every explicit
+:meth:`BagWriter.flush` (the recorder's discovery timer calls it twice a second). Each finished
+chunk, with its message indexes, is handed to the operating system at once (the library alone
+ends a chunk by size without flushing its stream, which can leave the chunk's tail in the
+process's buffer). So the file on disk always ends at a complete chunk but for the one being
+written, and a SIGKILLed recorder loses at most the chunk in progress: what arrived since the
+last flush. ``cmas bag reindex`` (:mod:`cmas_tools.bag.reindex`) turns such a file back into a
+complete bag.
 
 Why this writer (issue 10): rosbags 0.11.9's ``rosbags.rosbag2.Writer`` (MCAP plugin) was tried on
 the same recorded sequence. Its public API writes ``publish_time`` equal to ``log_time`` (one
@@ -35,6 +42,7 @@ import os
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import yaml
 from mcap.writer import CompressionType, Writer
@@ -60,6 +68,10 @@ QOS_KEYS = (
 )
 
 _COMPRESSION = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}
+
+#: bytes of an MCAP Message record besides its data (opcode, length, channel id, sequence, two times)
+MESSAGE_RECORD_OVERHEAD = 1 + 8 + 2 + 4 + 8 + 8
+_NEVER = 2**62  # the mcap library's own chunk size: it must never end a chunk by itself
 
 
 class _BlockDumper(yaml.SafeDumper):
@@ -92,13 +104,77 @@ def offered_qos_yaml(profiles: Sequence[Mapping]) -> str:
     return dump_yaml(ordered).rstrip("\n") if ordered else "[]"
 
 
+class TopicEntry(NamedTuple):
+    """One topic of the bag metadata: name, ``pkg/msg/Type``, offered QoS (YAML text), type hash, count."""
+
+    name: str
+    type_name: str
+    offered_qos_yaml: str
+    type_hash: str
+    message_count: int
+
+
+def bag_metadata(
+    file_name: str,
+    topics: Sequence[TopicEntry],
+    first_log_ns: int | None,
+    last_log_ns: int | None,
+    ros_distro: str,
+    custom_data: Mapping[str, str] | None = None,
+) -> dict:
+    """The rosbag2 bag metadata (version 9) of a one-file bag, without the
+    ``rosbag2_bagfile_information`` wrapper (as the ``rosbag2`` MCAP record holds it)."""
+    start = first_log_ns or 0
+    duration = (last_log_ns - start) if last_log_ns is not None else 0
+    total = sum(topic.message_count for topic in topics)
+    return {
+        "version": METADATA_VERSION,
+        "storage_identifier": "mcap",
+        "duration": {"nanoseconds": duration},
+        "starting_time": {"nanoseconds_since_epoch": start},
+        "message_count": total,
+        "topics_with_message_count": [
+            {
+                "topic_metadata": {
+                    "name": topic.name,
+                    "type": topic.type_name,
+                    "serialization_format": SERIALIZATION_FORMAT,
+                    "offered_qos_profiles": yaml.safe_load(topic.offered_qos_yaml) or [],
+                    "type_description_hash": topic.type_hash,
+                },
+                "message_count": topic.message_count,
+            }
+            for topic in topics
+        ],
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [file_name],
+        "files": [
+            {
+                "path": file_name,
+                "starting_time": {"nanoseconds_since_epoch": start},
+                "duration": {"nanoseconds": duration},
+                "message_count": total,
+            }
+        ],
+        "custom_data": dict(custom_data or {}),
+        "ros_distro": ros_distro,
+    }
+
+
+def metadata_yaml(metadata: Mapping) -> str:
+    """The text of ``metadata.yaml`` for bag metadata as :func:`bag_metadata` returns it."""
+    return dump_yaml({"rosbag2_bagfile_information": dict(metadata)})
+
+
 class BagWriter:
     """One rosbag2-style MCAP bag folder, written message by message.
 
     ``BagWriter(folder)`` creates ``folder`` (refusing a non-empty existing one) and starts
-    ``folder/<folder name>_0.mcap``. Register each topic with :meth:`add_topic`, then
-    :meth:`write` its serialized messages; :meth:`close` (idempotent; also on leaving a ``with``
-    block) finalizes the file and writes ``metadata.yaml``.
+    ``folder/<file_name>`` (default ``<folder name>_0.mcap``). Register each topic with
+    :meth:`add_topic`, then :meth:`write` its serialized messages; :meth:`close` (idempotent;
+    also on leaving a ``with`` block) finalizes the file and writes ``metadata.yaml``.
+    ``custom_data`` goes into the bag metadata's ``custom_data`` (strings).
     """
 
     def __init__(
@@ -109,6 +185,8 @@ class BagWriter:
         flush_interval_s: float = 1.0,
         compression: str = "none",
         ros_distro: str | None = None,
+        file_name: str | None = None,
+        custom_data: Mapping[str, str] | None = None,
     ):
         self.folder = Path(folder)
         if self.folder.exists():
@@ -118,16 +196,17 @@ class BagWriter:
                 raise FileExistsError(f"bag folder {self.folder} exists and is not empty; choose a new output")
         if compression not in _COMPRESSION:
             raise ValueError(f"compression must be one of {', '.join(_COMPRESSION)}, not {compression!r}")
+        if file_name is not None and (Path(file_name).name != file_name or not file_name.endswith(".mcap")):
+            raise ValueError(f"file_name must be a plain '<name>.mcap', not {file_name!r}")
         self.folder.mkdir(parents=True, exist_ok=True)
-        self.mcap_path = self.folder / f"{self.folder.resolve().name}_0.mcap"
+        self.mcap_path = self.folder / (file_name or f"{self.folder.resolve().name}_0.mcap")
         self.ros_distro = ros_distro or os.environ.get("ROS_DISTRO") or "jazzy"
+        self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
         self.flush_interval_s = flush_interval_s
+        self.chunk_size = chunk_size
+        self._chunk_bytes = 0  # message bytes in the chunk being built
         self._stream = open(self.mcap_path, "wb")
-        self._writer = Writer(
-            self._stream,
-            chunk_size=chunk_size,
-            compression=_COMPRESSION[compression],
-        )
+        self._writer = Writer(self._stream, chunk_size=_NEVER, compression=_COMPRESSION[compression])
         self._writer.start(profile="ros2", library="cmas_tools.bag.writer (mcap python)")
         self._schema_ids: dict[str, int] = {}
         self._topics: dict[str, dict] = {}  # name -> {channel_id, type, qos, hash}
@@ -139,8 +218,13 @@ class BagWriter:
 
     # -- topics and messages ---------------------------------------------------------------
 
-    def add_topic(self, name: str, type_name: str, offered_qos_yaml: str, type_hash: str) -> None:
-        """Register topic ``name`` of ``type_name`` (``pkg/msg/Type``); a repeat with the same type is a no-op."""
+    def add_topic(
+        self, name: str, type_name: str, offered_qos_yaml: str, type_hash: str, schema_data: bytes | None = None
+    ) -> None:
+        """Register topic ``name`` of ``type_name`` (``pkg/msg/Type``); a repeat with the same type is a no-op.
+
+        The type's schema is its installed full definition, or ``schema_data`` if given (the
+        definition a bag already holds, when copying one)."""
         self._check_open()
         if name in self._topics:
             known = self._topics[name]["type"]
@@ -151,9 +235,8 @@ class BagWriter:
         type_name = f"{package}/msg/{message}"
         schema_id = self._schema_ids.get(type_name)
         if schema_id is None:
-            schema_id = self._writer.register_schema(
-                name=type_name, encoding="ros2msg", data=full_definition(type_name).encode("utf-8")
-            )
+            data = schema_data if schema_data is not None else full_definition(type_name).encode("utf-8")
+            schema_id = self._writer.register_schema(name=type_name, encoding="ros2msg", data=data)
             self._schema_ids[type_name] = schema_id
         channel_id = self._writer.register_channel(
             topic=name,
@@ -178,18 +261,21 @@ class BagWriter:
             sequence=sequence & 0xFFFFFFFF,
         )
         self._counts[topic] += 1
+        self._chunk_bytes += len(cdr_bytes) + MESSAGE_RECORD_OVERHEAD
         if self._first_log_ns is None or log_time_ns < self._first_log_ns:
             self._first_log_ns = log_time_ns
         if self._last_log_ns is None or log_time_ns > self._last_log_ns:
             self._last_log_ns = log_time_ns
-        if time.monotonic() - self._last_flush >= self.flush_interval_s:
+        if self._chunk_bytes >= self.chunk_size or time.monotonic() - self._last_flush >= self.flush_interval_s:
             self.flush()
 
     def flush(self) -> None:
-        """Finish the chunk in progress and push it to the file (what survives a kill)."""
+        """Finish the chunk in progress and hand it, with its indexes, to the operating system
+        (what survives a kill of this process)."""
         if self._closed:
             return
-        self._writer.flush()
+        self._writer.flush()  # ends the chunk, writes it and its message indexes, flushes the stream
+        self._chunk_bytes = 0
         self._last_flush = time.monotonic()
 
     @property
@@ -205,43 +291,13 @@ class BagWriter:
 
     def bag_metadata(self) -> dict:
         """The rosbag2 bag metadata (version 9) for what has been written so far."""
-        start = self._first_log_ns or 0
-        duration = (self._last_log_ns - start) if self._last_log_ns is not None else 0
-        total = sum(self._counts.values())
-        relative = self.mcap_path.name
-        return {
-            "version": METADATA_VERSION,
-            "storage_identifier": "mcap",
-            "duration": {"nanoseconds": duration},
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": total,
-            "topics_with_message_count": [
-                {
-                    "topic_metadata": {
-                        "name": name,
-                        "type": entry["type"],
-                        "serialization_format": SERIALIZATION_FORMAT,
-                        "offered_qos_profiles": yaml.safe_load(entry["qos"]) or [],
-                        "type_description_hash": entry["hash"],
-                    },
-                    "message_count": self._counts[name],
-                }
-                for name, entry in self._topics.items()
-            ],
-            "compression_format": "",
-            "compression_mode": "",
-            "relative_file_paths": [relative],
-            "files": [
-                {
-                    "path": relative,
-                    "starting_time": {"nanoseconds_since_epoch": start},
-                    "duration": {"nanoseconds": duration},
-                    "message_count": total,
-                }
-            ],
-            "custom_data": {},
-            "ros_distro": self.ros_distro,
-        }
+        topics = [
+            TopicEntry(name, entry["type"], entry["qos"], entry["hash"], self._counts[name])
+            for name, entry in self._topics.items()
+        ]
+        return bag_metadata(
+            self.mcap_path.name, topics, self._first_log_ns, self._last_log_ns, self.ros_distro, self.custom_data
+        )
 
     def close(self) -> None:
         """Finalize the ``.mcap`` (metadata record, summary) and write ``metadata.yaml``. Idempotent."""
@@ -256,7 +312,7 @@ class BagWriter:
             os.fsync(self._stream.fileno())
         finally:
             self._stream.close()
-        write_text_atomic(self.folder / METADATA_FILE, dump_yaml({"rosbag2_bagfile_information": metadata}))
+        write_text_atomic(self.folder / METADATA_FILE, metadata_yaml(metadata))
 
     def _check_open(self) -> None:
         if self._closed:

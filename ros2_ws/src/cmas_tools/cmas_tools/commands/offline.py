@@ -25,20 +25,32 @@ def offline_leader_run(
     controller: str | None = None,
     gains: str | None = None,
     allow_uncertified: bool = False,
+    allow_clipping: bool = False,
 ):
-    """The offline ``TrackingRun`` of the scenario's leader."""
+    """The offline ``TrackingRun`` of the scenario's leader (gains checked against its reference
+    over the run, as :func:`cmas_leader.controllers.make_controller` does)."""
 
     kind = controller or scenario.leader.controller
     gains_file = gains or (str(scenario.leader.gains) if scenario.leader.gains else None)
-    law, _ = make_controller(
-        kind, gains_file, allow_uncertified or scenario.leader.allow_uncertified, scenario.leader.kanayama
+    reference = scenario.trajectory()
+    duration = duration or scenario.duration
+    law, notes = make_controller(
+        kind,
+        gains_file,
+        allow_uncertified or scenario.leader.allow_uncertified,
+        scenario.leader.kanayama,
+        reference=reference,
+        duration=duration,
+        allow_clipping=allow_clipping,
     )
+    for note in notes:
+        print(f"offline: warning: {note}", file=sys.stderr)
     limits = ActuatorLimits(scenario.v_max, scenario.omega_max)
     return simulate_tracking(
         law,
-        scenario.trajectory(),
+        reference,
         scenario.leader.pose,
-        duration or scenario.duration,
+        duration,
         scenario.control_rate,
         scenario.physics_rate,
         limits,
@@ -57,12 +69,19 @@ def command(argv: list[str]) -> int:
     parser.add_argument("--controller", choices=("convex", "kanayama"))
     parser.add_argument("--gains", type=gain_file, help="gain file or package://... (default: the scenario's)")
     parser.add_argument("--allow-uncertified", action="store_true")
+    parser.add_argument(
+        "--allow-clipping",
+        action="store_true",
+        help="run gains whose scheduling box misses the reference's omega_r or v_r (zeta clipped)",
+    )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args(argv)
     try:
         scenario = load_scenario(args.scenario)
         gains = str(args.gains) if args.gains else None
-        run = offline_leader_run(scenario, args.duration, args.controller, gains, args.allow_uncertified)
+        run = offline_leader_run(
+            scenario, args.duration, args.controller, gains, args.allow_uncertified, args.allow_clipping
+        )
     except (ScenarioError, ValueError) as exc:
         raise UsageError(str(exc)) from None
     summary = offline_summary(run)
