@@ -68,7 +68,8 @@ def test_short_mission_converges(executor, ros_context, tmp_path, controller):
     scenario = paper_scenario(**overrides)
     states, errors, simulator = run_inprocess(executor, ros_context, scenario, 6.0, tmp_path)
     n_steps = int(round(6.0 * scenario.control_rate))
-    assert simulator.late_steps == [0] * len(scenario.robot_ids), "every robot answered every control step"
+    assert simulator.commands_missing == [0] * len(scenario.robot_ids), "every robot answered every control step"
+    assert simulator.extra_commands == [0] * len(scenario.robot_ids), "and only once"
 
     norms = np.array([math.hypot(e.e_x, e.e_y) for e in errors])
     assert len(errors) >= n_steps

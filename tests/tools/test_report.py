@@ -143,6 +143,8 @@ def test_every_figure_is_written_and_not_empty(report):
         assert f"({name}.png)" in summary
     assert not [p for p in out.iterdir() if p.name.startswith(".")], "no temporary file left behind"
     assert "report: leader RMS x" in result.stdout
+    assert "## Status\n\n**complete**" in summary and "| late_steps | 0 of 151 control steps |" in summary
+    assert result.stdout.splitlines()[0] == "report: status: complete", "the status comes first"
 
 
 @pytest.mark.ros
@@ -190,7 +192,8 @@ def test_metrics_hold_the_run_keys_and_more(report):
     # formation: follower 3 starts at (5, -1), the leader at (2, 2)
     assert metrics["followers"]["follower_3"]["initial_offset"] == pytest.approx([3.0, -3.0])
     assert set(metrics["latency"]) == set(ROBOTS)
-    assert metrics["recording"]["lost"] == {}
+    assert metrics["recording"]["lost"] == {} and metrics["recording"]["unsent"] == {}
+    assert metrics["status"] == "complete" and metrics["health"]["outcome"] == "complete", metrics["health"]
     assert "runtime" in metrics and "scenario" in metrics, "carried over from the run's metrics.json"
     assert {"max_abs_final_speed_error", "speed_settling_time", "heading_settling_time"} <= set(metrics["consensus"])
 
@@ -271,4 +274,6 @@ def test_a_truncated_bag_can_be_reported_on_its_readable_part(run_folder, tmp_pa
     assert "truncated" in result.stderr
     metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())
     assert "truncated" in metrics and 0 < metrics["duration"] < 3.0
+    assert metrics["status"] == "unknown", "a bare .mcap has no statistics of its run beside it"
+    assert "report: status: unknown" in result.stdout
     assert all((tmp_path / "r" / f"{name}.png").stat().st_size > 10_000 for name in FIGURES)

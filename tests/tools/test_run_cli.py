@@ -180,7 +180,8 @@ def test_run_records_every_message(tmp_path, domain_id, layout):
             ).startswith("RIHS01_")
             mcap_counts[channel.topic] = mcap_counts.get(channel.topic, 0) + 1
     assert mcap_counts == sent
-    assert metrics["recording"]["lost"] == {}
+    assert metrics["recording"]["lost"] == {} and metrics["recording"]["unsent"] == {}
+    assert metrics["status"] == "complete" and metrics["health"]["reasons"] == [], metrics["health"]
     by_process = metrics["runtime"]["mission_cpu_percent_by_process"]
     assert set(by_process) == ({"team", "viz"} if layout else {"recorder", "simulator", "viz", *robots}), by_process
     # the distributed system adds no error of its own: metrics.json against the offline simulator
@@ -255,6 +256,9 @@ def test_a_dead_node_stops_the_run_and_is_named(tmp_path, domain_id):
 
     counts = topic_counts(open_bag(out / "bag"))
     assert counts["/leader/odom"] > 0, "the bag was finalized and holds the run up to the failure"
+    metrics = json.loads((out / "bag" / "metrics.json").read_text())
+    assert metrics["status"] == "failed" and metrics["health"]["outcome"] == "failed"
+    assert "follower_3" in metrics["health"]["missing_stats"], "the killed node wrote no statistics"
 
 
 @pytest.mark.ros
@@ -278,7 +282,8 @@ def test_ctrl_c_mid_run_leaves_a_finalized_bag(tmp_path, domain_id, layout):
     bag = open_bag(out / "bag")  # refuses a truncated file: this one must be finalized
     assert topic_counts(bag)["/clock"] > 10
     metrics = json.loads((out / "bag" / "metrics.json").read_text())
-    assert metrics["recording"]["lost"] == {}
+    assert metrics["recording"]["lost"] == {} and metrics["recording"]["unsent"] == {}
+    assert metrics["status"] == "interrupted" and metrics["health"]["mission_completed"] is False
 
 
 def test_cpu_meter_keeps_what_an_exited_child_used():

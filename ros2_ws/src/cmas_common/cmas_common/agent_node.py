@@ -8,7 +8,17 @@ pose its command answers. Faults are handled here, once, for every agent:
 
 - non-finite odometry (NaN, inf) is refused, logged, and answered with a zero command;
 - odometry older than ``odom_timeout`` seconds of wall time (a dead simulator or driver) makes
-  the agent publish a zero command and report itself unhealthy: it never drives on stale data.
+  the agent publish a zero command and report itself unhealthy: it never drives on stale data
+  (``watchdog_stops``). With ``lockstep_source`` true (``cmas run``: the odometry comes from a
+  lockstep simulator, which integrates nothing until each robot answered the step) a pause of the
+  odometry is no danger, and a zero command would be taken for the step's answer: the watchdog
+  then only logs and counts the stall (``odom_stalls``) and publishes nothing, neither cmd_vel
+  nor state.
+
+Statistics (``stats_file``, JSON): what it published, ``odom_received``, ``nan_odom``, and
+``watchdog_stops`` / ``odom_stalls`` with the simulated stamps of the last odometry before each
+(``watchdog_stop_stamps``, ``odom_stall_stamps``), so a stall at the end of the mission (the
+simulator is done) can be told from one during it.
 """
 
 from __future__ import annotations
@@ -46,6 +56,7 @@ class AgentNode(Managed, Node):
         self.world_frame = self.param("world_frame", "world")
         self.odom_timeout = float(self.param("odom_timeout", 0.5))
         self.stats_file = self.param("stats_file", "")
+        self.lockstep_source = bool(self.param("lockstep_source", False))
         self.limits = ActuatorLimits.from_parameters(self.param("v_max", 0.0), self.param("omega_max", 0.0))
         if self.control_rate <= 0:
             raise ValueError(f"control_rate: expected a positive rate in Hz, got {self.control_rate}")
@@ -61,6 +72,9 @@ class AgentNode(Managed, Node):
         self.odom_received = 0
         self.stopped_reason = ""  # non-empty while the agent holds a zero command
         self.nan_odom = 0
+        self.stalled = False  # no odometry for odom_timeout, noticed by the watchdog
+        self.watchdog_stop_stamps: list[float] = []  # the zero commands the watchdog published
+        self.odom_stall_stamps: list[float] = []  # the stalls it only logged (lockstep source)
         # The watchdog runs on the steady clock: under use_sim_time a dead simulator stops the
         # simulated clock, and a sim-time watchdog would never fire.
         self.create_timer(
@@ -85,6 +99,9 @@ class AgentNode(Managed, Node):
     # -- plumbing ------------------------------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:
         self.odom_received += 1
+        if self.stalled:
+            self.get_logger().info(f"odometry again after {time.monotonic() - self.last_odom_wall:.2f} s")
+            self.stalled = False
         self.last_odom_wall = time.monotonic()
         t = stamp_seconds(msg.header.stamp)
         self.last_odom_stamp = t
@@ -120,11 +137,18 @@ class AgentNode(Managed, Node):
         self._publish(t, pose, 0.0, 0.0, pose[2], 0.0, False, reason)
 
     def _watchdog(self) -> None:
-        if (
-            self.odom_received
-            and time.monotonic() - self.last_odom_wall > self.odom_timeout
-            and not self.stopped_reason
-        ):
+        if self.stalled or not self.odom_received or time.monotonic() - self.last_odom_wall <= self.odom_timeout:
+            return
+        self.stalled = True
+        if self.lockstep_source:  # the simulator waits for this agent's answer: nothing to stop
+            self.odom_stall_stamps.append(self.last_odom_stamp)
+            self.get_logger().warn(
+                f"no odometry for {self.odom_timeout:g} s after t={self.last_odom_stamp:.2f} s: "
+                "the lockstep simulator holds the robot; no command sent"
+            )
+            return
+        if not self.stopped_reason:
+            self.watchdog_stop_stamps.append(self.last_odom_stamp)
             self.get_logger().warn(f"no odometry for {self.odom_timeout:g} s: publishing a zero command")
             self._stop(self.last_odom_stamp, "stale odom")  # stamped at the last simulated time it saw
 
@@ -158,5 +182,10 @@ class AgentNode(Managed, Node):
                     "published": publication_counts(self.publishers_counted),
                     "odom_received": self.odom_received,
                     "nan_odom": self.nan_odom,
+                    "lockstep_source": self.lockstep_source,
+                    "watchdog_stops": len(self.watchdog_stop_stamps),
+                    "watchdog_stop_stamps": self.watchdog_stop_stamps,
+                    "odom_stalls": len(self.odom_stall_stamps),
+                    "odom_stall_stamps": self.odom_stall_stamps,
                 },
             )

@@ -8,13 +8,24 @@ Gazebo model, a real robot's driver), like TurtleBot3's.
 Time: physics steps of 1/physics_rate s (RK4, command held); at every control step (a whole
 number of physics steps) it publishes every odometry, and ``/clock`` with every k-th of them
 and with the last (``clock_rate`` = control_rate / k, default 10 Hz, see ``cmas_sim.rates``).
-With ``lockstep`` on (default) it then waits, up to ``command_wait`` s of wall time, for one
-cmd_vel from every robot before integrating further, so each command acts from the instant of the
-odometry it answers, exactly as in the offline simulator; a robot that does not answer in time is logged, and its command goes
-stale. ``speed`` paces simulated time at K times wall time (1 = real time, 0 = as fast as the
-nodes answer). A robot whose last command is older than ``cmd_timeout`` s (simulated) is stopped:
+``speed`` paces simulated time at K times wall time (1 = real time, 0 = as fast as the nodes
+answer). A robot whose last command is older than ``cmd_timeout`` s (simulated) is stopped:
 nobody drives on stale commands. Waits for a call of ``~/start`` (std_srvs/Trigger) unless
 ``autostart`` is true, and stops itself after ``duration`` s.
+
+Lockstep (``lockstep``, default on): after publishing a control step's odometry the simulator
+integrates nothing until every robot answered it with one cmd_vel, so each command acts from the
+instant of the odometry it answers, exactly as in the offline simulator. A robot's first command
+after a step's odometry is its answer; any further one before the next step answers nothing and
+is ignored (``extra_commands``). A robot that does not answer within ``command_wait`` s of wall
+time is logged and the step goes on with its previous command (``commands_missing``).
+
+Statistics (``stats_file``, JSON): what it published, the simulated time reached and whether the
+mission completed, per robot ``commands_received``, ``commands_missing``, ``extra_commands``,
+``bad_commands`` (non-finite, ignored), and the pacing: ``control_steps`` published,
+``late_steps`` (with ``speed`` > 0: steps published more than one control period of wall time,
+1 / (control_rate * speed), after their deadline wall0 + t / speed), ``max_lag_s``, and the
+``real_time_factor`` reached (simulated s / wall s, from the start to the last control step).
 """
 
 from __future__ import annotations
@@ -95,8 +106,14 @@ class SimulatorNode(Managed, Node):
         self.cmd_time = np.full(n, -math.inf)  # simulated time of each robot's last command
         self.stale = np.zeros(n, dtype=bool)
         self.commands_received = [0] * n
-        self.late_steps = [0] * n  # control steps a robot did not answer within command_wait
+        self.commands_missing = [0] * n  # control steps that went on without the robot's answer
+        self.extra_commands = [0] * n  # commands after the robot's answer to the current step
         self.bad_commands = [0] * n
+        self.answered = np.zeros(n, dtype=bool)  # lockstep: who answered the current step
+        self.control_steps = 0  # control steps published
+        self.late_steps = 0  # of them, published more than one control period behind the pacing
+        self.max_lag = 0.0  # s of wall time: the worst delay of a step behind its deadline
+        self.wall_last = 0.0  # when the last control step was published
         self.step = 0
         self.awaiting: set[int] = set()
         self.published_wall = 0.0
@@ -172,6 +189,16 @@ class SimulatorNode(Managed, Node):
                 f"{self.robots[i]}: non-finite cmd_vel ({v}, {omega}) ignored", throttle_duration_sec=1.0
             )
             return
+        if self.lockstep:
+            if self.answered[i]:  # it answered this step already: this one answers no odometry
+                self.extra_commands[i] += 1
+                self.get_logger().warn(
+                    f"t={self.sim_time:.2f} s: {self.robots[i]}: a second cmd_vel for one control step "
+                    f"ignored ({self.extra_commands[i]} so far)",
+                    throttle_duration_sec=5.0,
+                )
+                return
+            self.answered[i] = True
         self.commands[i] = (v, omega)
         self.cmd_time[i] = self.sim_time
         self.awaiting.discard(i)
@@ -186,7 +213,7 @@ class SimulatorNode(Managed, Node):
                     return
                 missing = sorted(self.awaiting)
                 for i in missing:
-                    self.late_steps[i] += 1
+                    self.commands_missing[i] += 1
                 self.get_logger().warn(
                     f"t={self.sim_time:.2f} s: no cmd_vel within {self.command_wait:g} s from "
                     f"{', '.join(self.robots[i] for i in missing)}; continuing",
@@ -220,9 +247,32 @@ class SimulatorNode(Managed, Node):
         self.poses = rk4_step(self.poses, v, omega, self.dt)
         self.step += 1
 
+    @property
+    def control_period_wall(self) -> float:
+        """One control period in wall time at the pacing (``speed`` > 0)."""
+        return 1.0 / (self.control_rate * self.speed)
+
+    def real_time_factor(self) -> float | None:
+        """Simulated seconds per wall second from the start to the last control step published
+        (None before a second step)."""
+        wall = self.wall_last - self.wall0
+        return self.sim_time / wall if self.started and wall > 0 else None
+
     def _publish_control_step(self) -> None:
         t = self.sim_time
         stamp = time_msg(t)
+        self.control_steps += 1
+        self.wall_last = time.monotonic()
+        if self.speed > 0:
+            lag = self.wall_last - (self.wall0 + t / self.speed)
+            self.max_lag = max(self.max_lag, lag)
+            if lag > self.control_period_wall:
+                self.late_steps += 1
+                self.get_logger().warn(
+                    f"t={t:.2f} s: control step {lag * 1e3:.1f} ms behind real time x{self.speed:g} "
+                    f"({self.late_steps} late so far)",
+                    throttle_duration_sec=5.0,
+                )
         if (
             self.step % self.steps_per_clock == 0 or self.step + self.steps_per_control > self.total_steps
         ):  # and the last
@@ -240,9 +290,11 @@ class SimulatorNode(Managed, Node):
             set_quaternion_from_yaw(odom.pose.pose.orientation, float(phi))
             odom.twist.twist.linear.x, odom.twist.twist.angular.z = (float(u) for u in self.applied[i])
             self.odom_pubs[i].publish(odom)
-        if self.lockstep and self.step < self.total_steps:
-            self.awaiting = set(range(len(self.robots)))
-            self.published_wall = time.monotonic()
+        if self.lockstep:
+            self.answered[:] = False
+            if self.step < self.total_steps:
+                self.awaiting = set(range(len(self.robots)))
+                self.published_wall = time.monotonic()
 
     def finish(self) -> None:
         publishers = [self.clock_pub, *self.odom_pubs]
@@ -256,9 +308,17 @@ class SimulatorNode(Managed, Node):
                     "published": publication_counts(publishers),
                     "sim_time": self.sim_time,
                     "completed": self.done,
+                    "duration": self.duration,
+                    "speed": self.speed,
+                    "lockstep": self.lockstep,
                     "commands_received": dict(zip(self.robots, self.commands_received)),
-                    "late_steps": dict(zip(self.robots, self.late_steps)),
+                    "commands_missing": dict(zip(self.robots, self.commands_missing)),
+                    "extra_commands": dict(zip(self.robots, self.extra_commands)),
                     "bad_commands": dict(zip(self.robots, self.bad_commands)),
+                    "control_steps": self.control_steps,
+                    "late_steps": self.late_steps,
+                    "max_lag_s": self.max_lag,
+                    "real_time_factor": self.real_time_factor(),
                     "final_poses": {r: self.poses[i].tolist() for i, r in enumerate(self.robots)},
                 },
             )

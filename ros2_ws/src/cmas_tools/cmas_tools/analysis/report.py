@@ -26,6 +26,7 @@ from matplotlib.figure import Figure
 
 from cmas_common.atomic import atomic_output
 from cmas_tools.analysis.run_metrics import TeamSeries, consensus_errors, leader_errors
+from cmas_tools.analysis.run_status import count_lines
 
 FIGURES = {
     "fig5_leader_path": "Fig. 5: leader path and reference",
@@ -282,6 +283,30 @@ def _fmt(value, digits: int = 4, unit: str = "") -> str:
     return f"{text} {unit}".strip()
 
 
+_STATUS_MEANING = {
+    "complete": "the mission ran to its end and nothing made its result differ from the nominal one",
+    "degraded": "the mission ran to its end, but its result may not be the nominal one",
+    "interrupted": "stopped by a signal before the end of the mission",
+    "contaminated": "a publisher that is not the run's own appeared on one of its topics",
+    "failed": "a node died, or the run could not start or be measured",
+    "unknown": "no statistics of the run's nodes beside the bag: what they sent cannot be checked",
+}
+
+
+def status_markdown(metrics: dict) -> list[str]:
+    """The ``## Status`` section: the run's status, why, and its health counts."""
+    status = metrics.get("status", "unknown")
+    health = metrics.get("health")
+    lines = ["", "## Status", "", f"**{status}**: {_STATUS_MEANING.get(status, status)}."]
+    if not health:
+        return lines
+    if health["reasons"]:
+        lines += [""] + [f"- {reason}" for reason in health["reasons"]]
+    lines += ["", "| count | value |", "|---|---|"]
+    lines += ["| {} | {} |".format(*line.split(": ", 1)) for line in count_lines(health)]
+    return lines
+
+
 def summary_markdown(metrics: dict, figures: dict[str, Path], source: str) -> str:
     """A short Markdown summary of ``metrics`` with links to ``figures`` (relative names)."""
     lead = metrics["leader"]
@@ -293,6 +318,7 @@ def summary_markdown(metrics: dict, figures: dict[str, Path], source: str) -> st
     ]
     if metrics.get("truncated"):
         lines += ["", f"**Truncated bag**: {metrics['truncated']}; the figures cover what could be read."]
+    lines += status_markdown(metrics)
     lines += [
         "",
         "## Leader tracking",
@@ -340,6 +366,9 @@ def summary_markdown(metrics: dict, figures: dict[str, Path], source: str) -> st
     lost = metrics.get("recording", {}).get("lost")
     if lost:
         lines += ["", f"**Messages lost in recording**: {lost}"]
+    unsent = metrics.get("recording", {}).get("unsent")
+    if unsent:
+        lines += ["", f"**Messages recorded but not sent by the run's nodes**: {unsent}"]
     lines += ["", "## Figures", ""]
     lines += [f"- {FIGURES.get(name, name)}: ![{name}]({Path(path).name})" for name, path in figures.items()]
     return "\n".join(lines) + "\n"

@@ -16,14 +16,16 @@ seconds), so the figures do not depend on how fast the run went.
   omega_r (L + M)^-1 1 (errata, "Followers"); formation offsets (initial and final position
   relative to the leader, world frame); control effort and peaks;
 - ``consensus``: the worst of those over the followers;
-- ``latency``, ``recording``, ``duration`` and (from ``cmas run``) ``scenario``, ``runtime``
+- ``latency``, ``recording`` (``sent`` by each publisher, ``recorded``, ``lost`` and ``unsent``
+  per topic, never negative), ``duration`` and (from ``cmas run``) ``scenario``, ``runtime``
   (wall time, executor, layout, and the CPU of the nodes while the clock ran, in all,
-  ``mission_cpu_percent_of_one_core``, and per process, ``mission_cpu_percent_by_process``).
+  ``mission_cpu_percent_of_one_core``, and per process, ``mission_cpu_percent_by_process``);
+- ``status`` (complete, interrupted, degraded, contaminated, failed) and ``health``, its counts
+  and reasons (:mod:`cmas_tools.analysis.run_status`).
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,18 +42,19 @@ from cmas_tools.analysis.metrics import (
     tracking_summary,
     wrap_angle,
 )
+from cmas_tools.analysis.run_status import read_stats, recording_balance, run_health, run_status, sent_counts
 from cmas_tools.bag.reader import Bag, BagError, open_bag, read_messages, topic_counts
 
-#: The status of the states an agent's odometry watchdog publishes (``AgentNode._watchdog``): they
-#: answer no odometry (the pose is unknown, NaN), so the series leave them out and count them.
+#: The status of the states an agent's odometry watchdog publishes (``AgentNode._watchdog``, with
+#: a source that is not a lockstep simulator): they answer no odometry (the pose is unknown, NaN),
+#: so the series leave them out and count them.
 WATCHDOG_STATUS = "stale odom"
 
 
 @dataclass(frozen=True)
 class AgentSeries:
     """One robot's published states, one per control decision: t (n,), pose (n, 3), command (n, 2),
-    consensus (n, 2), healthy (n,); ``watchdog_stops`` counts the watchdog's states left out (a
-    run with a process per node ends with some: the agents outlive the simulator)."""
+    consensus (n, 2), healthy (n,); ``watchdog_stops`` counts the watchdog's states left out."""
 
     id: str
     t: np.ndarray
@@ -351,16 +354,14 @@ def predicted_heading_lags(graph: dict[str, dict], omega_r: float) -> dict[str, 
     return {fid: float(lag[index[fid]]) for fid in ids}
 
 
-def recording_check(bag: Bag, stats_dir: Path | None) -> dict:
-    """What each node says it published, against what the bag holds (lost = sent - recorded)."""
+def recording_check(bag: Bag, stats: dict[str, dict]) -> dict:
+    """What each node says it published (``stats``, from :func:`read_stats`) against what the bag
+    holds: ``lost`` = max(0, sent - recorded), ``unsent`` = max(0, recorded - sent), per topic."""
     recorded = topic_counts(bag)
-    sent: dict[str, int] = {}
-    if stats_dir is not None and stats_dir.is_dir():
-        for f in sorted(stats_dir.glob("*.json")):
-            data = json.loads(f.read_text())
-            sent.update(data.get("published", {}))
-    lost = {topic: n - recorded.get(topic, 0) for topic, n in sent.items() if n != recorded.get(topic, 0)}
-    return {"messages": int(sum(recorded.values())), "recorded": recorded, "sent": sent, "lost": lost}
+    sent = sent_counts(stats)
+    return {"messages": int(sum(recorded.values())), "recorded": recorded, "sent": sent} | recording_balance(
+        sent, recorded
+    )
 
 
 def command_latency(bag: Bag, robots: list[str]) -> dict:
@@ -392,26 +393,35 @@ def command_latency(bag: Bag, robots: list[str]) -> dict:
     return out
 
 
-def run_metrics(bag_path: Path, stats_dir: Path | None = None, *, allow_truncated: bool = False) -> dict:
-    """Every figure of a run from its bag (see the module docstring for the keys)."""
+def run_metrics(
+    bag_path: Path, stats_dir: Path | None = None, *, allow_truncated: bool = False, outcome: str | None = None
+) -> dict:
+    """Every figure of a run from its bag (see the module docstring for the keys); ``outcome`` is
+    what the runner saw (:data:`cmas_tools.analysis.run_status.OUTCOMES`, None: not known)."""
     bag = open_bag(bag_path, allow_truncated=allow_truncated)
     team = read_team(bag)
-    return team_metrics(bag, team, stats_dir)
+    return team_metrics(bag, team, stats_dir, outcome)
 
 
-def team_metrics(bag: Bag, team: TeamSeries, stats_dir: Path | None = None) -> dict:
+def team_metrics(bag: Bag, team: TeamSeries, stats_dir: Path | None = None, outcome: str | None = None) -> dict:
+    """:func:`run_metrics` of a bag already read; ``stats_dir`` holds the nodes' statistics."""
+    stats = read_stats(stats_dir)
     params = run_parameters(bag)
     predicted = None
     if params:
         half = team.tracking.t >= team.tracking.t[0] + 0.5 * (team.tracking.t[-1] - team.tracking.t[0])
         predicted = predicted_heading_lags(follower_graph(params), float(np.mean(team.tracking.reference[half, 4])))
     followers = follower_metrics(team, predicted)
+    recording = recording_check(bag, stats)
+    health = run_health(stats, recording, outcome)
     metrics = {
+        "status": run_status(health),
+        "health": health,
         "leader": leader_metrics(team),
         "followers": followers,
         "consensus": consensus_summary(followers),
         "latency": command_latency(bag, list(team.agents)),
-        "recording": recording_check(bag, stats_dir),
+        "recording": recording,
         "duration": float(team.tracking.t[-1] - team.tracking.t[0]),
     }
     if bag.truncation is not None:
@@ -420,17 +430,39 @@ def team_metrics(bag: Bag, team: TeamSeries, stats_dir: Path | None = None) -> d
 
 
 def write_run_metrics(
-    bag_path: Path, stats_dir: Path | None = None, scenario=None, runtime: dict | None = None
+    bag_path: Path,
+    stats_dir: Path | None = None,
+    scenario=None,
+    runtime: dict | None = None,
+    outcome: str | None = "complete",
 ) -> dict:
     """Compute the run's metrics and write them to ``<bag>/metrics.json`` (atomically)."""
 
-    metrics = run_metrics(Path(bag_path), stats_dir)
+    metrics = run_metrics(Path(bag_path), stats_dir, outcome=outcome)
+    _describe_run(metrics, scenario, runtime)
+    write_json_atomic(Path(bag_path) / "metrics.json", metrics)
+    return metrics
+
+
+def write_unmeasured_run(
+    bag_path: Path, stats_dir: Path | None, outcome: str, error: str, scenario=None, runtime: dict | None = None
+) -> dict:
+    """``<bag>/metrics.json`` of a run whose bag gives no figures (``error`` says why): its status
+    and the health its nodes' statistics show. A run that went to its end but cannot be measured
+    is ``failed``."""
+
+    health = run_health(read_stats(stats_dir), None, "failed" if outcome == "complete" else outcome)
+    metrics = {"status": run_status(health), "health": health, "error": error}
+    _describe_run(metrics, scenario, runtime)
+    write_json_atomic(Path(bag_path) / "metrics.json", metrics)
+    return metrics
+
+
+def _describe_run(metrics: dict, scenario, runtime: dict | None) -> None:
     if scenario is not None:
         metrics["scenario"] = {"name": scenario.name, "file": str(scenario.path)}
     if runtime is not None:
         metrics["runtime"] = runtime
-    write_json_atomic(Path(bag_path) / "metrics.json", metrics)
-    return metrics
 
 
 def _finite_or_none(value: float) -> float | None:

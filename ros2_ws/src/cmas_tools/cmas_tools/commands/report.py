@@ -4,7 +4,10 @@ BAG is a bag folder (``metadata.yaml`` + ``.mcap``, as ``cmas run`` writes it) o
 Nothing else is needed: the team, the leader, the reference and every command are in the bag
 (``run/params.yaml`` in the bag folder, when present, adds the heading lag the graph predicts).
 Writes into DIR (default ``<bag folder>/report``): ``metrics.json``, the PNG figures of
-:mod:`cmas_tools.analysis.report` and ``summary.md``, each atomically.
+:mod:`cmas_tools.analysis.report` and ``summary.md``, each atomically. The run's status and health
+counts (:mod:`cmas_tools.analysis.run_status`) are recomputed from the statistics beside the bag
+(``<run folder>/stats``) and the outcome ``cmas run`` recorded in the bag folder's ``metrics.json``;
+without them the status is ``unknown``. Printed first, with the counts unless complete.
 
 Exit codes (:mod:`cmas_tools.usage`): 0 written; 1 bad input: a bad argument, a bag that cannot be
 used (missing, not MCAP, truncated, lacking the topics a figure needs: one line says which) or an
@@ -20,6 +23,7 @@ from pathlib import Path
 from cmas_common.atomic import write_json_atomic, write_text_atomic
 from cmas_tools.analysis.report import summary_markdown, write_figures
 from cmas_tools.analysis.run_metrics import read_team, team_metrics
+from cmas_tools.analysis.run_status import OUTCOMES, status_lines
 from cmas_tools.bag.reader import BagError, open_bag
 from cmas_tools.commands.replay import cli_hint
 from cmas_tools.usage import ArgumentParser, UsageError, run_subcommand
@@ -48,17 +52,21 @@ def make_report(bag_path: Path, out: Path | None = None, allow_truncated: bool =
     bag = open_bag(bag_path, allow_truncated=allow_truncated)
     team = read_team(bag)
     stats = bag.folder.parent / "stats" if bag.folder is not None else None
-    metrics = team_metrics(bag, team, stats if stats is not None and stats.is_dir() else None)
-    metrics["source"] = str(bag.folder or bag.path)
     previous = (bag.folder / "metrics.json") if bag.folder is not None else None
+    recorded = {}
     if previous is not None and previous.is_file():
         try:
             recorded = json.loads(previous.read_text())
         except (OSError, ValueError):
             recorded = {}
-        for key in ("scenario", "runtime"):
-            if key in recorded:
-                metrics[key] = recorded[key]
+    outcome = (recorded.get("health") or {}).get("outcome") if isinstance(recorded, dict) else None
+    metrics = team_metrics(
+        bag, team, stats if stats is not None and stats.is_dir() else None, outcome if outcome in OUTCOMES else None
+    )
+    metrics["source"] = str(bag.folder or bag.path)
+    for key in ("scenario", "runtime"):
+        if key in recorded:
+            metrics[key] = recorded[key]
     out = Path(out) if out is not None else default_out(bag_path)
     predicted = {
         fid: f["predicted_heading_lag"] for fid, f in metrics["followers"].items() if "predicted_heading_lag" in f
@@ -82,6 +90,8 @@ def command(argv: list[str]) -> int:
         raise UsageError(f"cannot write the report: {exc}") from None
     except ValueError as exc:  # a series too short or malformed for a figure
         raise UsageError(f"{args.bag}: {exc}") from None
+    for line in status_lines(metrics["status"], metrics["health"]):
+        print(f"report: {line}")
     lead = metrics["leader"]
     out = Path(args.out) if args.out else default_out(Path(args.bag))
     settle = (

@@ -6,11 +6,16 @@ recorder, simulator, leader and followers start as separate processes on one ROS
 runner waits until every node has discovered its peers, starts the simulated clock, shows
 progress, and stops everything in order (simulator, agents, recorder last, so the bag holds every
 message). A node that dies stops the run, naming it and quoting its log. Ctrl-C (or SIGTERM,
-SIGHUP) still leaves a finalized bag. The bag folder gets ``metrics.json``; a short summary is printed.
+SIGHUP) still leaves a finalized bag. The bag folder gets ``metrics.json`` with the run's
+``status`` (complete, degraded, interrupted, contaminated, failed) and ``health`` counts
+(:mod:`cmas_tools.analysis.run_status`); the summary printed starts with the status.
 
-Exit codes (:mod:`cmas_tools.usage`): 0 the run completed; 1 bad input (argument, scenario, gain
-file, output folder), nothing spawned; 2 the run failed (a node died, discovery incomplete, no
-metrics from the bag); 130, 143, 129 interrupted by SIGINT, SIGTERM, SIGHUP (bag finalized).
+Exit codes (:mod:`cmas_tools.usage`): 0 the run completed (or, with ``--allow-degraded``, was
+degraded); 1 bad input (argument, scenario, gain file, output folder), nothing spawned; 2 the run
+was degraded (its result may not be the nominal one: commands missing, a watchdog's stop, late
+steps, messages lost), contaminated or failed (a node died, discovery incomplete, no metrics from
+the bag); 130, 143, 129 interrupted by SIGINT, SIGTERM, SIGHUP (bag finalized, ``metrics.json``
+written with ``status: interrupted``).
 """
 
 from __future__ import annotations
@@ -33,7 +38,8 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from cmas_leader.controllers import make_controller
-from cmas_tools.analysis.run_metrics import write_run_metrics
+from cmas_tools.analysis.run_metrics import write_run_metrics, write_unmeasured_run
+from cmas_tools.analysis.run_status import exit_code, status_lines
 from cmas_tools.bag.reader import BagError
 from cmas_tools.commands.synth import command as synth
 from cmas_tools.launch.parameters import expected_graph, node_parameters
@@ -110,6 +116,11 @@ def parse_args(argv):
     )
     parser.add_argument(
         "--startup-timeout", type=positive_seconds, default=60.0, help="wall seconds allowed for discovery (default 60)"
+    )
+    parser.add_argument(
+        "--allow-degraded",
+        action="store_true",
+        help="exit 0 (with a warning) for a run whose status is degraded; metrics.json still says degraded",
     )
     args = parser.parse_args(argv)
     if not args.speed >= 0:
@@ -259,7 +270,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
 
         node.create_subscription(Clock, "/clock", on_clock, qos_profile_sensor_data)
     start_client = node.create_client(Trigger, "/simulator/start")
-    outcome = "interrupted"
+    outcome = "interrupted"  # or what supervise returns: "complete", "died: ...", "contaminated: ..."
     interrupted: KeyboardInterrupt | None = None  # Ctrl-C, or SIGTERM / SIGHUP (cmas_tools.usage.SignalInterrupt)
     wall_start = time.monotonic()
     mission = {}  # CPU seconds of every node and wall time, at the start and at the end of the mission
@@ -275,6 +286,8 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         mission["start"] = (time.monotonic(), meter.read(), meter.by_child())
         outcome = supervise(executor, children, simulator, duration, progress, show_progress, meter)
         mission["end"] = (time.monotonic(), meter.read(), meter.by_child())
+    except RunError as exc:  # it could not start: the nodes are stopped below, the run is failed
+        outcome = f"failed: {exc}"
     except KeyboardInterrupt as exc:
         interrupted = exc
         print(
@@ -319,21 +332,34 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
                 file=sys.stderr,
             )
     failed = [c for c in children if c.process.returncode not in (0, -signal.SIGINT) and not teardown_timed_out(c)]
-    if outcome.startswith("died"):
-        print(f"cmas run: error: {outcome}", file=sys.stderr)
-        return EXIT_NEGATIVE
-    if failed:
-        for c in failed:
-            print(f"cmas run: error: {death_notice(c, 'while stopping')}", file=sys.stderr)
-        return EXIT_NEGATIVE
+    errors = []
+    if outcome != "complete" and outcome != "interrupted":
+        errors.append(outcome.split(": ", 1)[1])
+        outcome = outcome.split(":", 1)[0].replace("died", "failed")
+    for c in failed:
+        errors.append(death_notice(c, "while stopping"))
+        outcome = "failed" if outcome == "complete" else outcome
+    for error in errors:
+        print(f"cmas run: error: {error}", file=sys.stderr)
 
+    metrics = None
     try:
-        metrics = write_run_metrics(bag, out / "stats", scenario, runtime)
-    except BagError as exc:
-        print(f"cmas run: error: no metrics for this run: {exc}", file=sys.stderr)
-        return EXIT_NEGATIVE if interrupted is None else interrupt_exit_code(interrupted)
-    print_summary(metrics, bag)
-    return EXIT_OK if interrupted is None else interrupt_exit_code(interrupted)
+        metrics = write_run_metrics(bag, out / "stats", scenario, runtime, outcome)
+    except (BagError, ValueError, OSError) as exc:  # no figures: the status and the nodes' counts still
+        if not errors:
+            print(f"cmas run: error: no metrics for this run: {exc}", file=sys.stderr)
+        try:
+            if bag.is_dir():
+                metrics = write_unmeasured_run(bag, out / "stats", outcome, str(exc), scenario, runtime)
+        except (ValueError, OSError) as again:  # unreadable statistics: the line above says the rest
+            print(f"cmas run: error: no status written: {again}", file=sys.stderr)
+    status = metrics["status"] if metrics is not None else "failed" if outcome == "complete" else outcome
+    if metrics is not None:
+        print_summary(metrics, bag)
+    code = exit_code(status, args.allow_degraded, interrupt_exit_code(interrupted) if interrupted else None)
+    if status == "degraded" and code == EXIT_OK:
+        print("run: warning: the run is degraded (see the status above); accepted by --allow-degraded", file=sys.stderr)
+    return code
 
 
 def keep_run_description(bag: Path, scenario: Scenario, params_file: Path, gains: Path | None) -> None:
@@ -349,6 +375,12 @@ def keep_run_description(bag: Path, scenario: Scenario, params_file: Path, gains
 
 
 def print_summary(metrics: dict, bag: Path) -> None:
+    """The status line first (and its counts unless complete), then the run's figures."""
+    for line in status_lines(metrics["status"], metrics["health"]):
+        print(f"run: {line}")
+    if "leader" not in metrics:
+        print(f"run: no figures ({metrics.get('error', 'the bag gives none')}); status in {bag / 'metrics.json'}")
+        return
     leader = metrics["leader"]
     print(
         f"run: leader RMS error x {leader['rms_x']:.4f} m, y {leader['rms_y']:.4f} m "
@@ -361,7 +393,10 @@ def print_summary(metrics: dict, bag: Path) -> None:
         )
     check = metrics.get("recording", {})
     if check:
-        print(f"run: recorded {check.get('messages', 0)} messages; lost: {check.get('lost', {}) or 'none'}")
+        print(
+            f"run: recorded {check.get('messages', 0)} messages; lost: {check.get('lost', {}) or 'none'}"
+            + (f"; recorded but not sent: {check['unsent']}" if check.get("unsent") else "")
+        )
     print(f"run: bag {bag}  (metrics: {bag / 'metrics.json'})")
 
 

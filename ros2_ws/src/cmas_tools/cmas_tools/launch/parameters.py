@@ -25,8 +25,13 @@ def node_parameters(
 ) -> dict:
     """The ROS parameters of every node of a run, by fully qualified node name, in the layout of
     a ``--params-file`` (``{node: {ros__parameters: {...}}}``). ``out`` receives statistics files
-    and the bag."""
+    and the bag.
+
+    The simulator runs in lockstep at every ``speed`` (it waits for each control step's commands),
+    and the agents are told so (``lockstep_source``): their odometry watchdog then logs a pause
+    instead of sending a zero command the simulator would take for the step's answer."""
     duration = duration or scenario.duration
+    lockstep = True
     allow_uncertified = allow_uncertified or scenario.leader.allow_uncertified
     limits = {"v_max": scenario.v_max or 0.0, "omega_max": scenario.omega_max or 0.0}
     common = {
@@ -34,6 +39,7 @@ def node_parameters(
         "control_rate": scenario.control_rate,
         "world_frame": scenario.world_frame,
         "odom_timeout": scenario.safety["odom_timeout"],
+        "lockstep_source": lockstep,
         **limits,
     }
     stats = out / "stats"
@@ -46,7 +52,7 @@ def node_parameters(
             "clock_rate": scenario.clock_rate,
             "duration": float(duration),
             "speed": float(speed),
-            "lockstep": True,
+            "lockstep": lockstep,
             "command_wait": scenario.safety["command_wait"],
             "cmd_timeout": scenario.safety["cmd_timeout"],
             "noise_position_std": scenario.noise["position_std"],

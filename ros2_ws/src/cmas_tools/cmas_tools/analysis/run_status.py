@@ -1,0 +1,219 @@
+"""A run's status and health counts, from what its nodes and its recorder say (ROS-free).
+
+``cmas run`` ends every run with one status in ``metrics.json``:
+
+- ``complete``: the mission ran to its end and nothing made its result differ from the nominal one;
+- ``degraded``: it ran to its end, but its result may not be the nominal one (the reasons say why);
+- ``interrupted``: stopped by a signal before its end;
+- ``contaminated``: a publisher that is not the run's own appeared on one of its topics;
+- ``failed``: a node died, or the run could not start or be measured.
+
+``unknown`` is left for ``cmas report`` on a bag without its run's statistics.
+
+What makes a run degraded (:func:`degraded_reasons`):
+
+- ``commands_missing`` (per robot): lockstep control steps the simulator continued without the
+  robot's command after ``command_wait``;
+- ``extra_commands`` (per robot): commands that answered no control step (ignored by the
+  simulator: a second one in one step), and ``bad_commands`` (non-finite, ignored);
+- ``watchdog_stops`` (per robot): zero commands an agent's odometry watchdog published during the
+  mission (not those after its end, when the agents outlive the simulator);
+- ``late_steps``: with ``--speed K`` > 0, control steps published more than one control period
+  behind their wall deadline (``real_time_factor`` is what the run reached, simulated s / wall s);
+- ``lost`` (per topic): messages a node sent that the bag lacks, max(0, sent - recorded), and
+  ``unsent``: messages the bag holds beyond what the node sent, max(0, recorded - sent);
+- ``missing_stats``: nodes that wrote no statistics (nothing above can be checked for them).
+
+``odom_stalls`` (per robot: pauses of the odometry a lockstep agent only logged) are counted and
+shown, but change no result: the simulator waited.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from cmas_tools.usage import EXIT_NEGATIVE, EXIT_OK
+
+STATUSES = ("complete", "interrupted", "degraded", "contaminated", "failed")
+#: What ``cmas run`` saw of the mission itself (the status adds the health counts).
+OUTCOMES = ("complete", "interrupted", "contaminated", "failed")
+
+SIMULATOR, RECORDER = "simulator", "recorder"
+
+
+def read_stats(stats_dir: Path | None) -> dict[str, dict]:
+    """Every ``<stats_dir>/<name>.json`` by name (``simulator``, ``recorder``, one per robot);
+    {} without a folder. A file that is not a JSON object is a ``ValueError`` naming it."""
+    if stats_dir is None or not Path(stats_dir).is_dir():
+        return {}
+    stats = {}
+    for path in sorted(Path(stats_dir).glob("*.json")):
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"{path}: not a readable statistics file: {exc}") from None
+        if not isinstance(data, dict):
+            raise ValueError(f"{path}: expected a JSON object")
+        stats[path.stem] = data
+    return stats
+
+
+def sent_counts(stats: dict[str, dict]) -> dict[str, int]:
+    """topic -> messages its publisher says it sent, over every node's statistics."""
+    sent: dict[str, int] = {}
+    for data in stats.values():
+        sent.update({topic: int(n) for topic, n in data.get("published", {}).items()})
+    return sent
+
+
+def recording_balance(sent: dict[str, int], recorded: dict[str, int]) -> dict[str, dict[str, int]]:
+    """Per topic with a sender's count: ``lost`` = max(0, sent - recorded) and ``unsent`` =
+    max(0, recorded - sent), each only where non-zero; never negative."""
+    lost = {t: n - recorded.get(t, 0) for t, n in sent.items() if n > recorded.get(t, 0)}
+    unsent = {t: recorded.get(t, 0) - n for t, n in sent.items() if recorded.get(t, 0) > n}
+    return {"lost": lost, "unsent": unsent}
+
+
+def _nonzero(counts: dict) -> dict[str, int]:
+    return {robot: int(n) for robot, n in counts.items() if n}
+
+
+def run_health(stats: dict[str, dict], recording: dict | None = None, outcome: str | None = None) -> dict:
+    """The health counts of a run from its nodes' statistics (:func:`read_stats`), the recording
+    check (``lost``/``unsent`` per topic, as ``run_metrics.recording_check`` gives it) and what the
+    runner saw (one of :data:`OUTCOMES`, None if not known). Per-robot counts keep only non-zero
+    entries; ``reasons`` are :func:`degraded_reasons`."""
+    if outcome is not None and outcome not in OUTCOMES:
+        raise ValueError(f"outcome: expected one of {', '.join(OUTCOMES)}, got {outcome!r}")
+    sim = stats.get(SIMULATOR)
+    robots = list((sim or {}).get("commands_received", {}))
+    missing, late = (sim or {}).get("commands_missing", {}), (sim or {}).get("late_steps", 0)
+    if isinstance(late, dict):  # a simulator of before issue 11 counted the commands missing as late_steps
+        missing, late = late, 0
+    agents = {name: data for name, data in stats.items() if name not in (SIMULATOR, RECORDER)}
+    end = float(sim["sim_time"]) if sim is not None and "sim_time" in sim else float("inf")
+
+    def during_mission(stamps: list) -> int:  # a stall at the last time the simulator reached is its end
+        return sum(1 for t in stamps if float(t) < end - 1e-9)
+
+    recording = recording or {}
+    health = {
+        "outcome": outcome,
+        "mission_completed": bool(sim.get("completed")) if sim is not None else None,
+        "sim_time": sim.get("sim_time") if sim is not None else None,
+        "speed": sim.get("speed") if sim is not None else None,
+        "control_steps": int(sim.get("control_steps", 0)) if sim is not None else 0,
+        "commands_missing": _nonzero(missing),
+        "extra_commands": _nonzero((sim or {}).get("extra_commands", {})),
+        "bad_commands": _nonzero((sim or {}).get("bad_commands", {})),
+        "watchdog_stops": _nonzero(
+            {robot: during_mission(a.get("watchdog_stop_stamps", [])) for robot, a in agents.items()}
+        ),
+        "odom_stalls": _nonzero({robot: during_mission(a.get("odom_stall_stamps", [])) for robot, a in agents.items()}),
+        "late_steps": int(late),
+        "max_lag_s": (sim or {}).get("max_lag_s"),
+        "real_time_factor": (sim or {}).get("real_time_factor"),
+        "lost": {t: int(n) for t, n in recording.get("lost", {}).items() if n > 0},
+        "unsent": {t: int(n) for t, n in recording.get("unsent", {}).items() if n > 0},
+        "missing_stats": ([] if sim is not None else [SIMULATOR]) + [r for r in robots if r not in agents],
+    }
+    health["reasons"] = degraded_reasons(health)
+    return health
+
+
+def _by_robot(counts: dict[str, int], what: str) -> str:
+    return ", ".join(f"{robot} {n}" for robot, n in counts.items()) + f" {what}"
+
+
+def degraded_reasons(health: dict) -> list[str]:
+    """One phrase per reason the run's result may not be the nominal one (empty: none)."""
+    reasons = []
+    if health["commands_missing"]:
+        reasons.append(
+            "commands_missing: "
+            + _by_robot(health["commands_missing"], "control step(s) continued without the robot's command")
+        )
+    if health["extra_commands"]:
+        reasons.append("extra_commands: " + _by_robot(health["extra_commands"], "command(s) answering no control step"))
+    if health["bad_commands"]:
+        reasons.append("bad_commands: " + _by_robot(health["bad_commands"], "non-finite command(s)"))
+    if health["watchdog_stops"]:
+        reasons.append("watchdog_stops: " + _by_robot(health["watchdog_stops"], "zero command(s) for stale odometry"))
+    if health["late_steps"]:
+        reasons.append(
+            f"late_steps: {health['late_steps']} of {health['control_steps']} control steps more than one "
+            f"control period behind real time x{health.get('speed') or 0:g}"
+        )
+    if health["lost"]:
+        reasons.append(f"lost: {sum(health['lost'].values())} message(s) sent but not recorded {health['lost']}")
+    if health["unsent"]:
+        reasons.append(f"unsent: {sum(health['unsent'].values())} message(s) recorded but not sent {health['unsent']}")
+    if health["missing_stats"]:
+        reasons.append(f"missing_stats: no statistics from {', '.join(health['missing_stats'])}")
+    if health["outcome"] == "complete" and health["mission_completed"] is False:
+        reasons.append(f"the simulator stopped at t={health['sim_time']:g} s, before the mission's end")
+    return reasons
+
+
+def run_status(health: dict) -> str:
+    """The status of a run with these health counts (:func:`run_health`): the runner's outcome
+    if it is not ``complete``, else ``degraded`` if there is a reason, else ``complete``. Without
+    a known outcome: ``unknown`` if the simulator's statistics are missing, ``interrupted`` if its
+    mission did not complete."""
+    outcome = health["outcome"]
+    if outcome is None:
+        if health["mission_completed"] is None:
+            return "unknown"
+        outcome = "complete" if health["mission_completed"] else "interrupted"
+    if outcome != "complete":
+        return outcome
+    return "degraded" if health["reasons"] else "complete"
+
+
+def exit_code(status: str, allow_degraded: bool = False, interrupt_code: int | None = None) -> int:
+    """``cmas run``'s exit code (:mod:`cmas_tools.usage`): complete 0; degraded 2, or 0 with
+    ``allow_degraded``; failed and contaminated 2; interrupted ``interrupt_code`` (130, 143, 129)."""
+    if status == "complete":
+        return EXIT_OK
+    if status == "degraded":
+        return EXIT_OK if allow_degraded else EXIT_NEGATIVE
+    if status == "interrupted":
+        if interrupt_code is None:
+            raise ValueError("interrupted: the signal's exit code is needed")
+        return interrupt_code
+    if status in ("failed", "contaminated"):
+        return EXIT_NEGATIVE
+    raise ValueError(f"status: expected one of {', '.join(STATUSES)}, got {status!r}")
+
+
+def count_lines(health: dict) -> list[str]:
+    """The health counts, one ``name: value`` each (per-robot counts as ``robot n``, or none)."""
+
+    def per(counts: dict) -> str:
+        return ", ".join(f"{k} {n}" for k, n in counts.items()) or "none"
+
+    rtf, speed = health.get("real_time_factor"), health.get("speed")
+    asked = "as fast as the nodes answer" if not speed else f"x{speed:g} asked"
+    return [
+        (f"real_time_factor: {rtf:.3f}" if rtf is not None else "real_time_factor: n/a") + f" ({asked})",
+        f"late_steps: {health['late_steps']} of {health['control_steps']} control steps",
+        f"commands_missing: {per(health['commands_missing'])}",
+        f"extra_commands: {per(health['extra_commands'])}",
+        f"bad_commands: {per(health['bad_commands'])}",
+        f"watchdog_stops: {per(health['watchdog_stops'])}",
+        f"odom_stalls (logged, no command sent): {per(health['odom_stalls'])}",
+        f"lost: {per(health['lost'])}",
+        f"unsent: {per(health['unsent'])}",
+    ]
+
+
+def status_lines(status: str, health: dict) -> list[str]:
+    """What a summary says of the status: its line first, then, unless complete, the reasons and
+    the counts (:func:`count_lines`)."""
+    lines = [f"status: {status}"]
+    if status == "complete":
+        return lines
+    lines += [f"  - {reason}" for reason in health["reasons"]]
+    lines += [f"  {line}" for line in count_lines(health)]
+    return lines

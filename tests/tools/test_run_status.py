@@ -1,0 +1,174 @@
+"""A run's status and health counts from its nodes' statistics (cmas_tools.analysis.run_status)."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import pytest
+
+from cmas_tools.analysis.report import status_markdown
+from cmas_tools.analysis.run_status import (
+    exit_code,
+    read_stats,
+    recording_balance,
+    run_health,
+    run_status,
+    status_lines,
+)
+
+ROBOTS = ["leader", "follower_1"]
+CLEAN = {
+    "simulator": {
+        "node": "/simulator",
+        "published": {"/clock": 11, "/leader/odom": 51, "/follower_1/odom": 51},
+        "sim_time": 1.0,
+        "completed": True,
+        "speed": 0.0,
+        "commands_received": {r: 50 for r in ROBOTS},
+        "commands_missing": {r: 0 for r in ROBOTS},
+        "extra_commands": {r: 0 for r in ROBOTS},
+        "bad_commands": {r: 0 for r in ROBOTS},
+        "control_steps": 51,
+        "late_steps": 0,
+        "max_lag_s": 0.0,
+        "real_time_factor": 4.2,
+    },
+    "recorder": {"/clock": 11, "/leader/odom": 51},
+    **{
+        r: {
+            "node": f"/{r}/controller",
+            "published": {f"/{r}/cmd_vel": 51, f"/{r}/state": 51},
+            "watchdog_stops": 0,
+            "watchdog_stop_stamps": [],
+            "odom_stalls": 1,
+            "odom_stall_stamps": [1.0],  # the stall after the end of the mission: the simulator is done
+        }
+        for r in ROBOTS
+    },
+}
+
+
+def stats(edit=None) -> dict:
+    data = copy.deepcopy(CLEAN)
+    if edit is not None:
+        edit(data)
+    return data
+
+
+def status_of(data: dict, recording: dict | None = None, outcome: str | None = "complete") -> tuple[str, dict]:
+    health = run_health(data, recording, outcome)
+    return run_status(health), health
+
+
+def test_a_clean_run_is_complete_and_exits_0():
+    status, health = status_of(stats())
+    assert status == "complete" and health["reasons"] == []
+    assert health["odom_stalls"] == {}, "a stall at the mission's end is no stall during it"
+    assert health["real_time_factor"] == 4.2 and health["late_steps"] == 0
+    assert exit_code(status) == 0
+    assert status_lines(status, health) == ["status: complete"]
+
+
+@pytest.mark.parametrize(
+    "edit, key, named",
+    [
+        (lambda d: d["simulator"]["commands_missing"].update(follower_1=3), "commands_missing", "follower_1 3"),
+        (lambda d: d["simulator"]["extra_commands"].update(leader=1), "extra_commands", "leader 1"),
+        (lambda d: d["simulator"]["bad_commands"].update(leader=2), "bad_commands", "leader 2"),
+        (
+            lambda d: d["follower_1"].update(watchdog_stops=1, watchdog_stop_stamps=[0.4]),
+            "watchdog_stops",
+            "follower_1 1",
+        ),
+        (lambda d: d["simulator"].update(late_steps=7, speed=1.0), "late_steps", "7 of 51"),
+        (lambda d: d.pop("follower_1"), "missing_stats", "follower_1"),
+    ],
+    ids=["commands missing", "extra commands", "bad commands", "watchdog stop", "late steps", "missing stats"],
+)
+def test_each_count_makes_the_run_degraded_and_names_what(edit, key, named):
+    status, health = status_of(stats(edit))
+    assert status == "degraded"
+    (reason,) = health["reasons"]
+    assert reason.startswith(f"{key}: ") and named in reason, reason
+    assert exit_code(status) == 2 and exit_code(status, allow_degraded=True) == 0
+    lines = status_lines(status, health)
+    assert lines[0] == "status: degraded" and any(named in line for line in lines[1:]), lines
+    assert any(line.strip().startswith("real_time_factor: ") for line in lines), "the counts follow"
+
+
+def test_a_watchdog_stop_at_the_end_of_the_mission_is_not_counted():
+    data = stats(lambda d: d["leader"].update(watchdog_stops=2, watchdog_stop_stamps=[0.5, 1.0]))
+    status, health = status_of(data)
+    assert health["watchdog_stops"] == {"leader": 1} and status == "degraded"
+
+
+def test_stalls_a_lockstep_agent_only_logged_are_shown_but_change_nothing():
+    status, health = status_of(stats(lambda d: d["leader"].update(odom_stalls=2, odom_stall_stamps=[0.3, 1.0])))
+    assert status == "complete" and health["odom_stalls"] == {"leader": 1}
+
+
+def test_lost_is_never_negative_and_unsent_is_counted_apart():
+    balance = recording_balance({"/a": 10, "/b": 5, "/c": 3}, {"/a": 8, "/b": 7, "/c": 3, "/d": 1})
+    assert balance == {"lost": {"/a": 2}, "unsent": {"/b": 2}}
+    for recording in ({"lost": {"/a": 2}, "unsent": {}}, {"lost": {}, "unsent": {"/b": 2}}):
+        status, health = status_of(stats(), recording)
+        assert status == "degraded" and len(health["reasons"]) == 1, health["reasons"]
+
+
+@pytest.mark.parametrize("outcome", ["interrupted", "failed", "contaminated"])
+def test_the_runners_outcome_comes_first(outcome):
+    status, health = status_of(stats(lambda d: d["simulator"]["commands_missing"].update(leader=1)), outcome=outcome)
+    assert status == outcome and health["commands_missing"] == {"leader": 1}, "the counts are kept"
+    assert exit_code(status, allow_degraded=True, interrupt_code=143) == (143 if outcome == "interrupted" else 2)
+
+
+def test_without_a_known_outcome_the_simulator_decides():
+    assert status_of(stats(), outcome=None)[0] == "complete"
+    assert status_of(stats(lambda d: d["simulator"].update(completed=False)), outcome=None)[0] == "interrupted"
+    assert status_of({}, outcome=None)[0] == "unknown"
+
+
+def test_a_simulator_that_stopped_early_is_no_complete_run():
+    status, health = status_of(stats(lambda d: d["simulator"].update(completed=False, sim_time=0.5)))
+    assert status == "degraded" and "before the mission's end" in health["reasons"][0]
+
+
+def test_statistics_of_before_issue_11_read_late_steps_as_commands_missing():
+    def old(d):
+        sim = d["simulator"]
+        del sim["commands_missing"], sim["extra_commands"], sim["control_steps"], sim["real_time_factor"]
+        sim["late_steps"] = {"leader": 0, "follower_1": 2}
+
+    status, health = status_of(stats(old))
+    assert health["commands_missing"] == {"follower_1": 2} and health["late_steps"] == 0 and status == "degraded"
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="outcome: expected one of"):
+        run_health(stats(), None, "done")
+    with pytest.raises(ValueError, match="status: expected one of"):
+        exit_code("fine")
+    with pytest.raises(ValueError, match="interrupted"):
+        exit_code("interrupted")
+
+
+def test_read_stats(tmp_path):
+    assert read_stats(None) == {} and read_stats(tmp_path / "missing") == {}
+    for name, data in CLEAN.items():
+        (tmp_path / f"{name}.json").write_text(json.dumps(data))
+    assert read_stats(tmp_path) == CLEAN
+    (tmp_path / "leader.json").write_text("{not json")
+    with pytest.raises(ValueError, match="leader.json: not a readable statistics file"):
+        read_stats(tmp_path)
+    (tmp_path / "leader.json").write_text("[1, 2]")
+    with pytest.raises(ValueError, match="leader.json: expected a JSON object"):
+        read_stats(tmp_path)
+
+
+def test_the_report_section_shows_status_reasons_and_counts():
+    status, health = status_of(stats(lambda d: d["simulator"]["commands_missing"].update(follower_1=1)))
+    text = "\n".join(status_markdown({"status": status, "health": health}))
+    assert "## Status" in text and "**degraded**" in text
+    assert "- commands_missing: follower_1 1" in text and "| commands_missing | follower_1 1 |" in text
+    assert "**unknown**" in "\n".join(status_markdown({}))
