@@ -17,7 +17,7 @@ from conftest import REPO_ROOT, SCENARIOS
 
 CMAS = REPO_ROOT / "scripts" / "cmas"
 PAPER = SCENARIOS / "paper.yaml"
-SUBCOMMANDS = ["synth", "offline", "run", "replay", "report", "compare"]
+SUBCOMMANDS = ["synth", "offline", "run", "replay", "report", "compare", "bag"]
 
 
 def cmas(*args, env=None, timeout=120) -> subprocess.CompletedProcess:
@@ -47,6 +47,7 @@ BAD_ARGUMENT = {
     "replay": (["bag", "--queue-depth", "0"], "--queue-depth: expected at least 1, got 0"),
     "report": (["bag", "--colour"], "unrecognized arguments: --colour"),
     "compare": (["--timeout", "0"], "--timeout: expected a positive number of seconds, got 0"),
+    "bag": (["reindex", "x", "--colour"], "unrecognized arguments: --colour"),
 }
 
 
@@ -62,7 +63,7 @@ def test_a_bad_argument_is_one_line_and_exit_1(name, tmp_path):
 @pytest.mark.parametrize("name", SUBCOMMANDS)
 def test_unknown_option_is_one_line_and_exit_1(name):
     """Not argparse's exit 2 (which means a negative answer here), whichever subcommand."""
-    positional = ["bag"] if name in ("replay", "report") else []
+    positional = ["bag"] if name in ("replay", "report") else ["reindex", "bag"] if name == "bag" else []
     extra = ["--verify", "g.json"] if name == "synth" else ["--scenario", PAPER] if name == "offline" else []
     line = one_error_line(cmas(name, *positional, *extra, "--no-such-option"), f"cmas {name}")
     assert "--no-such-option" in line

@@ -178,7 +178,7 @@ def test_simulator_stops_a_robot_without_fresh_commands(executor, ros_context):
     assert spin_until(executor, lambda: sim.done, timeout=30)
     # driven for cmd_timeout (0.1 s) at 1 m/s, then stopped: x stays near 0.1 m, not 0.4 m
     assert 0.09 <= sim.poses[0, 0] <= 0.13, sim.poses
-    assert sum(sim.late_steps) > 0, "the missing answers were counted"
+    assert sum(sim.commands_missing) > 0, "the missing answers were counted"
 
 
 def test_simulator_refuses_to_start_before_its_topics_are_matched(executor, ros_context):

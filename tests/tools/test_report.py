@@ -106,11 +106,15 @@ def test_rms_equals_an_independent_computation(run_folder, report):
     dy = np.array([e.y_ref - pose[round(stamp(e), 9)][1] for e in errors])
     assert len(t) == 151, "3 s at 50 Hz, both ends included"
     lead = metrics["leader"]
-    assert lead["rms_x"] == pytest.approx(math.sqrt(np.mean(dx**2)), rel=1e-12)
-    assert lead["rms_y"] == pytest.approx(math.sqrt(np.mean(dy**2)), rel=1e-12)
+
+    def time_rms(v, t):  # the RMS over time, by the trapezoid rule (docs: every RMS is one)
+        return math.sqrt(np.trapezoid(v**2, t) / (t[-1] - t[0]))
+
+    assert lead["rms_x"] == pytest.approx(time_rms(dx, t), rel=1e-12)
+    assert lead["rms_y"] == pytest.approx(time_rms(dy, t), rel=1e-12)
     late = t >= t[0] + 0.5 * (t[-1] - t[0])
-    assert lead["rms_x_second_half"] == pytest.approx(math.sqrt(np.mean(dx[late] ** 2)), rel=1e-12)
-    assert lead["rms_y_second_half"] == pytest.approx(math.sqrt(np.mean(dy[late] ** 2)), rel=1e-12)
+    assert lead["rms_x_second_half"] == pytest.approx(time_rms(dx[late], t[late]), rel=1e-12)
+    assert lead["rms_y_second_half"] == pytest.approx(time_rms(dy[late], t[late]), rel=1e-12)
     # ... and the run's own metrics.json (written by cmas run) holds the same figures
     recorded = json.loads((run_folder / "bag" / "metrics.json").read_text())
     assert recorded["leader"]["rms_x"] == lead["rms_x"] and recorded["leader"]["rms_y"] == lead["rms_y"]

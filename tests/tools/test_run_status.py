@@ -172,3 +172,12 @@ def test_the_report_section_shows_status_reasons_and_counts():
     assert "## Status" in text and "**degraded**" in text
     assert "- commands_missing: follower_1 1" in text and "| commands_missing | follower_1 1 |" in text
     assert "**unknown**" in "\n".join(status_markdown({}))
+
+
+def test_a_few_late_steps_are_counted_but_hold_real_time():
+    """Under 1 % of the steps late (a scheduling hiccup on a shared machine) is still real time;
+    just over it is not."""
+    status, health = status_of(stats(lambda d: d["simulator"].update(late_steps=5, control_steps=500, speed=1.0)))
+    assert status == "complete" and health["late_steps"] == 5 and health["reasons"] == []
+    status, health = status_of(stats(lambda d: d["simulator"].update(late_steps=6, control_steps=500, speed=1.0)))
+    assert status == "degraded" and health["reasons"][0].startswith("late_steps: 6 of 500")

@@ -252,7 +252,7 @@ def test_installed_cmas_runs_from_a_working_directory_of_its_own(workspace, doma
 
     offline = sourced(workspace, tmp_path, cmas, "offline", "--scenario", "paper", env=env)
     assert offline.returncode == 0, offline.stdout + offline.stderr
-    assert "RMS x 0.0574 m, y 0.1311 m" in offline.stdout, offline.stdout
+    assert "RMS x 0.0574 m, y 0.1287 m" in offline.stdout, offline.stdout
 
     args = ["run", "--duration", "2", "--speed", "0", "--no-viz", "--domain-id", str(domain_id)]
     run = sourced(workspace, tmp_path, cmas, *args, env=env)

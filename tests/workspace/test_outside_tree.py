@@ -49,7 +49,7 @@ def test_offline_finds_the_shipped_scenario_and_gains(tmp_path):
     result = cmas(tmp_path, "offline", "--scenario", "paper")
     assert result.returncode == 0, result.stdout + result.stderr
     figures = re.search(r"RMS x (\S+) m, y (\S+) m", result.stdout)
-    assert figures and figures.groups() == ("0.0574", "0.1311"), result.stdout
+    assert figures and figures.groups() == ("0.0574", "0.1287"), result.stdout
     assert list(tmp_path.iterdir()) == []
 
 

@@ -82,6 +82,33 @@ def interrupts_raise() -> Iterator[None]:
             signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
 
 
+@contextlib.contextmanager
+def signals_deferred(announce: str) -> Iterator[list[int]]:
+    """While inside (a run stopping its nodes): SIGINT, SIGTERM and SIGHUP do not interrupt; each
+    is noted (in the list yielded) and answered on stderr with ``announce``, so a second Ctrl-C
+    cannot cut the stop short and leave nodes running or a bag unfinished."""
+    arrived: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield arrived
+        return
+
+    def note(signum, frame):
+        arrived.append(signum)
+        print(f"\n{announce} ({signal.Signals(signum).name} noted)", file=sys.stderr, flush=True)
+
+    previous = {signum: signal.signal(signum, note) for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield arrived
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
+
+
+def interrupt_for(signum: int) -> KeyboardInterrupt:
+    """The exception :func:`interrupts_raise` would have raised for ``signum``."""
+    return KeyboardInterrupt() if signum == signal.SIGINT else SignalInterrupt(signum)
+
+
 def _one_line(message: str) -> str:
     return " ".join(line.strip() for line in message.splitlines() if line.strip())
 
@@ -133,6 +160,10 @@ class ArgumentParser(argparse.ArgumentParser):
         namespace, extras = super().parse_known_args(args, namespace)
         if getattr(namespace, "domain_id", None) is _FROM_ENVIRONMENT:
             namespace.domain_id = default_domain_id()
+            # given explicitly through the environment, or not at all (then any free domain will do)
+            namespace.domain_id_given = bool(os.environ.get("ROS_DOMAIN_ID", "").strip())
+        elif hasattr(namespace, "domain_id"):
+            namespace.domain_id_given = True
         return namespace, extras
 
 

@@ -33,7 +33,6 @@ __all__ = [
     "final_consensus_error",
     "peak_abs",
     "resample",
-    "rms",
     "settling_time",
     "time_rms",
     "tracking_rms",
@@ -57,14 +56,6 @@ def window_mask(t: np.ndarray, t_start: float | None = None, t_end: float | None
     if not np.any(mask):
         raise ValueError(f"window [{lo}, {hi}] s holds no samples (data span [{t[0]}, {t[-1]}] s)")
     return mask
-
-
-def rms(values, axis: int = 0) -> np.ndarray:
-    """Root mean square of the samples along ``axis`` (no time weighting: see :func:`time_rms`)."""
-    values = np.asarray(values, dtype=float)
-    if values.size == 0:
-        raise ValueError("rms: no samples")
-    return np.sqrt(np.mean(values**2, axis=axis))
 
 
 def time_rms(t, values, t_start: float | None = None, t_end: float | None = None) -> np.ndarray:

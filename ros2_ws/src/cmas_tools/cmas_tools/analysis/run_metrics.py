@@ -37,8 +37,8 @@ from cmas_tools.analysis.metrics import (
     control_energy,
     peak_abs,
     resample,
-    rms,
     settling_time,
+    time_rms,
     tracking_summary,
     wrap_angle,
 )
@@ -209,8 +209,8 @@ def leader_metrics(team: TeamSeries) -> dict:
     summary["settling_time_y"] = _finite_or_none(settling_time(tr.t, err.world[:, 1], POSITION_SETTLE_M))
     summary["settling_time_heading"] = _finite_or_none(settling_time(tr.t, err.heading, HEADING_SETTLE_RAD))
     summary["heading_settle_threshold"] = HEADING_SETTLE_RAD
-    summary["rms_heading"] = float(rms(err.heading))
-    summary["rms_e_x"], summary["rms_e_y"] = (float(v) for v in rms(err.body))
+    summary["rms_heading"] = float(time_rms(tr.t, err.heading))
+    summary["rms_e_x"], summary["rms_e_y"] = (float(v) for v in time_rms(tr.t, err.body))
     summary["initial_position_error"] = float(np.hypot(*err.world[0]))
     summary["final_position_error"] = float(np.hypot(*err.world[-1]))
     summary["peak_position_error"] = float(np.max(np.hypot(err.world[:, 0], err.world[:, 1])))

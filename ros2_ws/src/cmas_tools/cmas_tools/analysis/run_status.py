@@ -19,7 +19,9 @@ What makes a run degraded (:func:`degraded_reasons`):
 - ``watchdog_stops`` (per robot): zero commands an agent's odometry watchdog published during the
   mission (not those after its end, when the agents outlive the simulator);
 - ``late_steps``: with ``--speed K`` > 0, control steps published more than one control period
-  behind their wall deadline (``real_time_factor`` is what the run reached, simulated s / wall s);
+  behind their wall deadline, when they are more than :data:`LATE_STEPS_ALLOWED` of the steps
+  (the run did not hold real time; fewer are counted and shown, and change no lockstep result);
+  ``real_time_factor`` is what the run reached, simulated s / wall s;
 - ``lost`` (per topic): messages a node sent that the bag lacks, max(0, sent - recorded), and
   ``unsent``: messages the bag holds beyond what the node sent, max(0, recorded - sent);
 - ``missing_stats``: nodes that wrote no statistics (nothing above can be checked for them).
@@ -40,6 +42,12 @@ STATUSES = ("complete", "interrupted", "degraded", "contaminated", "failed")
 OUTCOMES = ("complete", "interrupted", "contaminated", "failed")
 
 SIMULATOR, RECORDER = "simulator", "recorder"
+
+#: The share of late control steps a run at ``--speed K`` may have and still count as holding
+#: real time (the definition of docs/benchmarks.md: 50 Hz held with under 1 % deadline misses).
+#: On a shared machine a single step behind by a scheduling hiccup is common and, in lockstep,
+#: changes no result.
+LATE_STEPS_ALLOWED = 0.01
 
 
 def read_stats(stats_dir: Path | None) -> dict[str, dict]:
@@ -140,10 +148,10 @@ def degraded_reasons(health: dict) -> list[str]:
         reasons.append("bad_commands: " + _by_robot(health["bad_commands"], "non-finite command(s)"))
     if health["watchdog_stops"]:
         reasons.append("watchdog_stops: " + _by_robot(health["watchdog_stops"], "zero command(s) for stale odometry"))
-    if health["late_steps"]:
+    if health["late_steps"] > LATE_STEPS_ALLOWED * max(health["control_steps"], 1):
         reasons.append(
             f"late_steps: {health['late_steps']} of {health['control_steps']} control steps more than one "
-            f"control period behind real time x{health.get('speed') or 0:g}"
+            f"control period behind real time x{health.get('speed') or 0:g} (more than {LATE_STEPS_ALLOWED:.0%})"
         )
     if health["lost"]:
         reasons.append(f"lost: {sum(health['lost'].values())} message(s) sent but not recorded {health['lost']}")

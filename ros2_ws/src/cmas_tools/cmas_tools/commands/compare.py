@@ -43,6 +43,7 @@ from cmas_tools.analysis.run_metrics import leader_errors, read_team
 from cmas_tools.bag.reader import open_bag
 from cmas_tools.commands.report import make_report
 from cmas_tools.commands.run import new_output_folder
+from cmas_tools.launch import domains
 from cmas_tools.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
 from cmas_tools.usage import (
     EXIT_NEGATIVE,
@@ -287,9 +288,18 @@ def command(argv: list[str]) -> int:
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
 
+    try:  # held for every run of the comparison, which each use it under this lease
+        lease = domains.acquire_for(args.domain_id, args.domain_id_given, f"cmas compare {scenario.name}", str(out))
+    except domains.DomainInUse as exc:
+        out.rmdir()
+        raise UsageError(f"--domain-id: {exc}") from None
+    if lease is not None:
+        args.domain_id = lease.domain_id
+        os.environ[domains.INHERITED] = str(lease.domain_id)
     duration = args.duration or scenario.duration
     print(
-        f"compare: {scenario.name}, {duration:g} s simulated, controllers {', '.join(args.controllers)}; output {out}"
+        f"compare: {scenario.name}, {duration:g} s simulated, controllers {', '.join(args.controllers)}; "
+        f"output {out}; ROS domain {args.domain_id}"
     )
     results: dict[str, dict] = {}
     for name in args.controllers:

@@ -42,9 +42,12 @@ from cmas_tools.analysis.run_metrics import write_run_metrics, write_unmeasured_
 from cmas_tools.analysis.run_status import exit_code, status_lines
 from cmas_tools.bag.reader import BagError
 from cmas_tools.commands.synth import command as synth
+from cmas_tools.launch import domains
 from cmas_tools.launch.parameters import expected_graph, node_parameters
 from cmas_tools.launch.processes import (
+    Child,
     CpuMeter,
+    PublisherWatch,
     RunError,
     death_notice,
     node_stop_grace,
@@ -64,9 +67,11 @@ from cmas_tools.usage import (
     UsageError,
     gain_file,
     interrupt_exit_code,
+    interrupt_for,
     interrupt_name,
     positive_seconds,
     run_subcommand,
+    signals_deferred,
 )
 
 
@@ -118,6 +123,11 @@ def parse_args(argv):
         "--startup-timeout", type=positive_seconds, default=60.0, help="wall seconds allowed for discovery (default 60)"
     )
     parser.add_argument(
+        "--allow-clipping",
+        action="store_true",
+        help="accept a gain file whose scheduling box does not cover what the reference needs (zeta clipped)",
+    )
+    parser.add_argument(
         "--allow-degraded",
         action="store_true",
         help="exit 0 (with a warning) for a run whose status is degraded; metrics.json still says degraded",
@@ -146,7 +156,14 @@ def prepare(args) -> tuple[Scenario, Path, Path | None]:
             gains = synthesize_cached(scenario.leader.synthesis)
 
         try:
-            make_controller("convex", str(gains), args.allow_uncertified or scenario.leader.allow_uncertified)
+            make_controller(
+                "convex",
+                str(gains),
+                args.allow_uncertified or scenario.leader.allow_uncertified,
+                reference=scenario.trajectory(),
+                duration=args.duration or scenario.duration,
+                allow_clipping=args.allow_clipping,
+            )
         except ValueError as exc:
             raise ScenarioError(f"{gains}: {exc}") from None
     out = new_output_folder(args.out, f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}")
@@ -196,10 +213,20 @@ def command(argv: list[str]) -> int:
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
     try:
+        lease = domains.acquire_for(args.domain_id, args.domain_id_given, f"cmas run {scenario.name}", str(out))
+    except domains.DomainInUse as exc:
+        out.rmdir()  # prepare made it, empty: a refused run leaves nothing
+        raise UsageError(f"--domain-id: {exc}") from None
+    if lease is not None:
+        args.domain_id = lease.domain_id
+    try:
         return execute(scenario, args, out, gains)
     except RunError as exc:  # the run failed: the message may quote a log, on several lines
         print(f"cmas run: error: {exc}", file=sys.stderr)
         return EXIT_NEGATIVE
+    finally:
+        if lease is not None:
+            lease.release()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -214,7 +241,16 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     params_file = out / "params.yaml"
     params_file.write_text(
         yaml.safe_dump(
-            node_parameters(scenario, out, gains, args.duration, args.speed, args.controller, args.allow_uncertified),
+            node_parameters(
+                scenario,
+                out,
+                gains,
+                args.duration,
+                args.speed,
+                args.controller,
+                args.allow_uncertified,
+                allow_clipping=args.allow_clipping,
+            ),
             sort_keys=False,
         )
     )
@@ -230,52 +266,57 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         f"ROS_AUTOMATIC_DISCOVERY_RANGE={env['ROS_AUTOMATIC_DISCOVERY_RANGE']} ros2 topic list"
     )
 
-    if args.one_process:  # the recorder, the simulator and every agent: one process, still only topics between them
-        team = spawn(
-            "team",
-            "cmas_tools.launch.team_process",
-            None,
-            params_file,
-            logs,
-            env,
-            ("--leader", scenario.leader.id, "--followers", *(f.id for f in scenario.followers)),
-        )
-        recorder = simulator = team
-        agents = []
-        children = [team]
-    else:
-        recorder = spawn("recorder", "cmas_tools.bag.recorder_node", "/", params_file, logs, env)
-        simulator = spawn("simulator", "cmas_sim.sim_node", "/", params_file, logs, env)
-        agents = [
-            spawn(scenario.leader.id, "cmas_leader.leader_node", f"/{scenario.leader.id}", params_file, logs, env)
-        ]
-        agents += [
-            spawn(f.id, "cmas_follower.follower_node", f"/{f.id}", params_file, logs, env) for f in scenario.followers
-        ]
-        children = [recorder, simulator, *agents]
-    if not args.no_viz:
-        children.append(spawn("viz", "cmas_sim.viz_node", "/", params_file, logs, env))
-
-    context = rclpy.context.Context()
-    rclpy.init(context=context, domain_id=args.domain_id)
-    node = Node("cmas_run", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+    children: list[Child] = []  # every process started so far: the finally below stops them all
+    simulator: Child | None = None
+    recorder: Child | None = None
+    context = node = executor = None
     progress = {"t": 0.0}
     show_progress = args.progress == "on" or (args.progress == "auto" and sys.stdout.isatty())
-    if show_progress:  # otherwise the runner stays off /clock: wake-ups it does not need
-
-        def on_clock(m) -> None:
-            progress["t"] = m.clock.sec + 1e-9 * m.clock.nanosec
-
-        node.create_subscription(Clock, "/clock", on_clock, qos_profile_sensor_data)
-    start_client = node.create_client(Trigger, "/simulator/start")
     outcome = "interrupted"  # or what supervise returns: "complete", "died: ...", "contaminated: ..."
     interrupted: KeyboardInterrupt | None = None  # Ctrl-C, or SIGTERM / SIGHUP (cmas_tools.usage.SignalInterrupt)
     wall_start = time.monotonic()
     mission = {}  # CPU seconds of every node and wall time, at the start and at the end of the mission
     try:
-        wait_for_graph(node, executor, expected_graph(scenario), children, args.startup_timeout, start_client)
+        if args.one_process:  # the recorder, the simulator and every agent: one process, still only topics between them
+            team = spawn(
+                "team",
+                "cmas_tools.launch.team_process",
+                None,
+                params_file,
+                logs,
+                env,
+                ("--leader", scenario.leader.id, "--followers", *(f.id for f in scenario.followers)),
+            )
+            recorder = simulator = team
+            children.append(team)
+        else:
+            recorder = spawn("recorder", "cmas_tools.bag.recorder_node", "/", params_file, logs, env)
+            children.append(recorder)
+            simulator = spawn("simulator", "cmas_sim.sim_node", "/", params_file, logs, env)
+            children.append(simulator)
+            children.append(
+                spawn(scenario.leader.id, "cmas_leader.leader_node", f"/{scenario.leader.id}", params_file, logs, env)
+            )
+            for f in scenario.followers:
+                children.append(spawn(f.id, "cmas_follower.follower_node", f"/{f.id}", params_file, logs, env))
+        if not args.no_viz:
+            children.append(spawn("viz", "cmas_sim.viz_node", "/", params_file, logs, env))
+
+        context = rclpy.context.Context()
+        rclpy.init(context=context, domain_id=args.domain_id)
+        node = Node("cmas_run", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        if show_progress:  # otherwise the runner stays off /clock: wake-ups it does not need
+
+            def on_clock(m) -> None:
+                progress["t"] = m.clock.sec + 1e-9 * m.clock.nanosec
+
+            node.create_subscription(Clock, "/clock", on_clock, qos_profile_sensor_data)
+        start_client = node.create_client(Trigger, "/simulator/start")
+        graph = expected_graph(scenario)
+        wait_for_graph(node, executor, graph, children, args.startup_timeout, start_client)
+        watch = PublisherWatch(node, graph)  # this run's publishers; any other later contaminates it
         start_simulation(executor, start_client, children, args.startup_timeout)
         print(
             f"run: started: every node discovered its peers in {time.monotonic() - wall_start:.1f} s "
@@ -284,7 +325,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         )
         meter = CpuMeter(children)
         mission["start"] = (time.monotonic(), meter.read(), meter.by_child())
-        outcome = supervise(executor, children, simulator, duration, progress, show_progress, meter)
+        outcome = supervise(executor, children, simulator, duration, progress, show_progress, meter, watch)
         mission["end"] = (time.monotonic(), meter.read(), meter.by_child())
     except RunError as exc:  # it could not start: the nodes are stopped below, the run is failed
         outcome = f"failed: {exc}"
@@ -294,14 +335,23 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
             f"\nrun: interrupted by {interrupt_name(exc)}: stopping the nodes and finalizing the bag", file=sys.stderr
         )
     finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        stop([simulator], grace=team_stop_grace(scenario) if args.one_process else node_stop_grace())
-        time.sleep(0.3)
-        stop([c for c in children if c not in (simulator, recorder)], grace=node_stop_grace())
-        time.sleep(0.3)
-        stop([recorder], grace=team_stop_grace(scenario) if args.one_process else 45.0)  # it drains for up to 30 s
+        with signals_deferred("run: already stopping the nodes and finalizing the bag") as arrived:
+            if executor is not None:
+                executor.shutdown()
+            if node is not None:
+                node.destroy_node()
+            if context is not None:
+                rclpy.try_shutdown(context=context)
+            if simulator is not None:
+                stop([simulator], grace=team_stop_grace(scenario) if args.one_process else node_stop_grace())
+                time.sleep(0.3)
+            stop([c for c in children if c not in (simulator, recorder)], grace=node_stop_grace())
+            time.sleep(0.3)
+            if recorder is not None:
+                stop([recorder], grace=team_stop_grace(scenario) if args.one_process else 45.0)  # it drains up to 30 s
+        if arrived and interrupted is None:  # a signal during the stop of a run that had ended otherwise
+            interrupted = interrupt_for(arrived[0])
+            outcome = "interrupted" if outcome == "complete" else outcome
 
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
     wall = time.monotonic() - wall_start

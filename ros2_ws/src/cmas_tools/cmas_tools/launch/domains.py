@@ -104,3 +104,16 @@ def acquire(domain_id: int, explicit: bool, what: str, output: str) -> DomainLea
         if lease is not None:
             return lease
     raise DomainInUse(f"every ROS domain {DOMAIN_ID_MIN + 1}..{DOMAIN_ID_MAX} is held by a cmas run")
+
+
+#: Set by a command that holds a lease for the runs it starts (``cmas compare``): those runs use
+#: that domain without leasing it again.
+INHERITED = "CMAS_DOMAIN_LEASE"
+
+
+def acquire_for(domain_id: int, explicit: bool, what: str, output: str) -> DomainLease | None:
+    """:func:`acquire`, unless the process that started this one holds ``domain_id`` for it
+    (``$CMAS_DOMAIN_LEASE``): then None, and nothing to release."""
+    if os.environ.get(INHERITED, "") == str(domain_id):
+        return None
+    return acquire(domain_id, explicit, what, output)

@@ -22,6 +22,7 @@ def node_parameters(
     speed: float = 1.0,
     controller: str | None = None,
     allow_uncertified: bool = False,
+    allow_clipping: bool = False,
 ) -> dict:
     """The ROS parameters of every node of a run, by fully qualified node name, in the layout of
     a ``--params-file`` (``{node: {ros__parameters: {...}}}``). ``out`` receives statistics files
@@ -80,6 +81,8 @@ def node_parameters(
         "controller": controller or leader.controller,
         "gains_file": str(gains or ""),
         "allow_uncertified": bool(allow_uncertified),
+        "allow_clipping": bool(allow_clipping),
+        "duration": float(duration),  # the span its gain file's scheduling box must cover
         "reference": reference,
         "stats_file": str(stats / f"{leader.id}.json"),
         **({"kanayama": leader.kanayama} if leader.kanayama else {}),

@@ -8,6 +8,8 @@ that dies ends the run, named, with the end of its log. Stopping is SIGINT, a gr
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import os
 import signal
 import subprocess
@@ -22,6 +24,9 @@ from tqdm import tqdm
 from cmas_common.publishers import ACK_WAIT_S
 from cmas_common.runner import TEARDOWN_S, TEARDOWN_TIMED_OUT
 from cmas_tools.scenario import Scenario
+
+#: prctl(2) option: the signal a process gets when its parent dies
+PR_SET_PDEATHSIG = 1
 
 
 class RunError(RuntimeError):
@@ -43,16 +48,33 @@ class Child:
 
 
 # -- the processes ----------------------------------------------------------------------------
+_prctl = ctypes.CDLL(None, use_errno=True).prctl  # looked up here: the child only calls it
+
+
+def _die_with_parent() -> None:
+    """In the child, before it runs: SIGINT when the process that started it dies (Linux
+    PR_SET_PDEATHSIG), so a run's nodes stop and flush even if ``cmas run`` is SIGKILLed."""
+    _prctl(PR_SET_PDEATHSIG, signal.SIGINT, 0, 0, 0)
+
+
 def spawn(
     name: str, module: str, namespace: str | None, params_file: Path, logs: Path, env: dict, args: tuple[str, ...] = ()
 ) -> Child:
-    """Start ``python -m module [args] --ros-args ...`` in ``namespace`` (None: the nodes choose)."""
+    """Start ``python -m module [args] --ros-args ...`` in ``namespace`` (None: the nodes choose),
+    in a session of its own (a terminal's Ctrl-C reaches ``cmas run`` only, which stops the nodes
+    in order), stopped by SIGINT if ``cmas run`` dies."""
     log = logs / f"{name}.log"
     remap = ["-r", f"__ns:={namespace}"] if namespace is not None else []
     cmd = [sys.executable, "-m", module, *args, "--ros-args", *remap, "--params-file", str(params_file)]
     handle = open(log, "w")
     process = subprocess.Popen(
-        cmd, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True
+        cmd,
+        stdout=handle,
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+        env=env,
+        start_new_session=True,
+        preexec_fn=_die_with_parent,
     )
     handle.close()
     return Child(name, process, log)
@@ -79,18 +101,26 @@ def node_stop_grace() -> float:
     return ACK_WAIT_S + TEARDOWN_S + 5.0
 
 
-def stop(children: list[Child], grace: float = 10.0) -> None:
-    """SIGINT each child, wait up to ``grace`` s, then kill what is left."""
+def stop(children: list[Child], grace: float = 10.0) -> list[str]:
+    """SIGINT each child, wait up to ``grace`` s, then SIGKILL what is left (and its process
+    group: anything it started); return the names of the children that had to be killed, after
+    saying so on stderr."""
     for child in children:
         if child.process.poll() is None:
             child.process.send_signal(signal.SIGINT)
     deadline = time.monotonic() + grace
+    killed = []
     for child in children:
         try:
             child.process.wait(timeout=max(0.1, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(child.process.pid, signal.SIGKILL)  # its own session: its group is its own
             child.process.kill()
             child.process.wait()
+            killed.append(child.name)
+            print(f"run: warning: {child.name} did not stop within {grace:g} s of SIGINT: killed", file=sys.stderr)
+    return killed
 
 
 def wait_for_graph(node, executor, graph: dict[str, tuple[int, int]], children, timeout: float, start_client) -> None:

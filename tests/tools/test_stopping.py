@@ -1,0 +1,102 @@
+"""However ``cmas run`` is stopped, every process it started stops and the bag is finalized: a
+second Ctrl-C during the stop, a SIGINT the shell had made ignored, and a SIGKILL of cmas run
+itself (its nodes get SIGINT from the kernel: PR_SET_PDEATHSIG)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from cmas_tools.bag.reader import open_bag, topic_counts
+from test_cli import CMAS, PAPER, alive, descendants
+
+pytestmark = [pytest.mark.ros, pytest.mark.processes]
+
+
+def start_run(tmp_path: Path, domain_id: int, ignore_sigint: bool = False) -> tuple[subprocess.Popen, Path, Path]:
+    """A 30 s paper run in real time, started as a user would; returns it once it is under way
+    (its stdout says so), with its output folder and stdout file."""
+    out, log = tmp_path / "run", tmp_path / "stdout.txt"
+    command = [str(CMAS), "run", "--scenario", str(PAPER), "--speed", "1", "--duration", "30", "--no-viz"]
+    command += ["--domain-id", str(domain_id), "--out", str(out), "--progress", "off"]
+
+    def as_a_background_job():  # what a non-interactive shell does to `cmd &`
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    with open(log, "w") as stdout_file:
+        proc = subprocess.Popen(
+            command,
+            stdout=stdout_file,
+            stderr=subprocess.PIPE,
+            text=True,
+            preexec_fn=as_a_background_job if ignore_sigint else None,
+        )
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and "run: started" not in log.read_text() and proc.poll() is None:
+        time.sleep(0.2)
+    if "run: started" not in log.read_text():
+        proc.kill()
+        pytest.fail(f"the run never started: {log.read_text()} {proc.communicate()[1]}")
+    time.sleep(1.0)
+    return proc, out, log
+
+
+def assert_stopped_and_finalized(proc_children: dict[int, str], out: Path) -> None:
+    deadline = time.monotonic() + 60  # after a SIGKILL of cmas run its nodes stop on their own
+    while time.monotonic() < deadline and any(alive(pid, args) for pid, args in proc_children.items()):
+        time.sleep(0.2)
+    survivors = {pid: args for pid, args in proc_children.items() if alive(pid, args)}
+    assert survivors == {}, f"processes of the run still running: {survivors}"
+    assert (out / "bag" / "metadata.yaml").is_file(), "the bag is finalized"
+    assert topic_counts(open_bag(out / "bag"))["/clock"] > 5, "a complete bag (a truncated one is refused)"
+
+
+def test_a_second_ctrl_c_does_not_cut_the_stop_short(tmp_path, domain_id):
+    proc, out, log = start_run(tmp_path, domain_id)
+    below = descendants(proc.pid)
+    try:
+        proc.send_signal(signal.SIGINT)
+        time.sleep(0.5)  # the stop is under way (the simulator, the agents, then the recorder)
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=150)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, stderr
+    assert "already stopping the nodes and finalizing the bag (SIGINT noted)" in stderr, stderr
+    assert "Traceback" not in stderr, stderr
+    assert_stopped_and_finalized(below, out)
+    metrics = json.loads((out / "bag" / "metrics.json").read_text())
+    assert metrics["status"] == "interrupted", metrics.get("status")
+
+
+def test_sigint_stops_a_run_started_with_sigint_ignored(tmp_path, domain_id):
+    """A background job of a script starts with SIGINT ignored; `kill -INT` must still stop it."""
+    proc, out, log = start_run(tmp_path, domain_id, ignore_sigint=True)
+    below = descendants(proc.pid)
+    try:
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=150)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, stderr
+    assert_stopped_and_finalized(below, out)
+
+
+def test_the_nodes_of_a_killed_cmas_run_stop_and_finalize_the_bag(tmp_path, domain_id):
+    """SIGKILL leaves cmas run no chance to stop anything: its nodes get SIGINT from the kernel
+    and stop as they would at the end of a run (the recorder drains and closes the bag)."""
+    proc, out, log = start_run(tmp_path, domain_id)
+    below = descendants(proc.pid)
+    assert sum(f"--params-file {out}" in args for args in below.values()) == 8, below
+    proc.kill()
+    proc.communicate(timeout=30)
+    assert_stopped_and_finalized(below, out)
