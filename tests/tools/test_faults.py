@@ -185,6 +185,7 @@ def test_simulator_refuses_to_start_before_its_topics_are_matched(executor, ros_
     from geometry_msgs.msg import Twist
     from nav_msgs.msg import Odometry
     from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
     from std_srvs.srv import Trigger
 
     from cmas_sim.sim_node import SimulatorNode
@@ -209,9 +210,12 @@ def test_simulator_refuses_to_start_before_its_topics_are_matched(executor, ros_
 
     refused = ask()
     assert not refused.success and "/r1/odom" in refused.message and "/r1/cmd_vel" in refused.message
+    assert "/clock" in refused.message, "the recorder must hear the clock from its first tick"
     assert not sim.started
     probe.create_subscription(Odometry, "/r1/odom", lambda m: None, 10)
     probe.create_publisher(Twist, "/r1/cmd_vel", 10)
+    assert spin_until(executor, lambda: sim.not_ready() == ["/clock (no reader)"], 10)
+    probe.create_subscription(Clock, "/clock", lambda m: None, 10)
     assert spin_until(executor, lambda: not sim.not_ready(), 10)
     assert ask().success and sim.started
 

@@ -40,6 +40,7 @@ from cmas_common.conversions import stamp_seconds, time_msg, yaw_from_quaternion
 from cmas_common.decisions import AgentDecision, decision_due
 from cmas_common.publishers import CountingPublisher, publication_counts, wait_for_acknowledgements
 from cmas_common.qos import DATA_QOS
+from cmas_common.readiness import MatchGate
 from cmas_common.runner import Managed
 from cmas_msgs.msg import AgentState
 
@@ -64,7 +65,13 @@ class AgentNode(Managed, Node):
         self.cmd_pub = CountingPublisher(self, Twist, "cmd_vel")
         self.state_pub = CountingPublisher(self, AgentState, "state")
         self.publishers_counted = [self.cmd_pub, self.state_pub]
-        self.create_subscription(Odometry, "odom", self._on_odom, DATA_QOS)
+        odom = self.create_subscription(Odometry, "odom", self._on_odom, DATA_QOS)
+        # ~/ready: the readers a run expects for each topic (0: none awaited, as on a real robot)
+        self.gate = MatchGate()
+        self.gate.expect_readers(self.cmd_pub.publisher, int(self.param("cmd_vel_readers", 0)))
+        self.gate.expect_readers(self.state_pub.publisher, int(self.param("state_readers", 0)))
+        self.gate.expect_writers(odom)
+        self.gate.serve(self)
         self.heading = HeadingUnwrapper()
         self.last_decision_time: float | None = None
         self.last_odom_wall = time.monotonic()

@@ -16,17 +16,16 @@ DATA_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 
-#: Publishers of those topics: reliable, transient-local, keep-last 1000. A reliable writer only
+#: Publishers of those topics: reliable, volatile, keep-last 1000. A reliable writer only
 #: resends what is still in its history: 1000 samples (20 s at 50 Hz) let a reader that falls
 #: behind, such as the recorder of a run at full speed, catch up without losing a message, where
-#: 10 would be overwritten. Discovery matches each writer to each reader on its own schedule, so a
-#: recorder that the graph already shows may still be matching a writer when the clock starts; a
-#: transient-local writer hands such a late reader its history (the bag stays complete), while
-#: volatile readers, the agents and the simulator, still get nothing old (nobody drives on stale
-#: commands).
+#: 10 would be overwritten. Volatile, so a late joiner (``ros2 topic echo`` started mid-run, which
+#: takes the publishers' durability) gets the present, never the oldest of 1000 kept samples;
+#: nothing is lost because a run's clock starts only once every writer-reader pair of its topics
+#: is matched, on both sides (:mod:`cmas_common.readiness`).
 PUBLISHED_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1000,
     reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    durability=DurabilityPolicy.VOLATILE,
 )

@@ -45,9 +45,10 @@ class FollowerNode(AgentNode):
         self.heard: dict[Hashable, tuple[float, float, float]] = {}  # id -> (stamp, heading, speed)
         sources = names + ([self.leader_id] if leader_weight > 0 else [])
         for source in sources:
-            self.create_subscription(
+            heard = self.create_subscription(
                 AgentState, f"/{source}/state", functools.partial(self._on_state, source), DATA_QOS
             )
+            self.gate.expect_writers(heard)
         self.sources = sources
         self.get_logger().info(f"follower ready: hears {', '.join(sources)} ({self.consensus!r})")
 

@@ -55,6 +55,7 @@ class LeaderNode(AgentNode):
             self.get_logger().warn(note)
         self.error_pub = CountingPublisher(self, TrackingError, "tracking_error")
         self.publishers_counted.append(self.error_pub)
+        self.gate.expect_readers(self.error_pub.publisher, int(self.param("tracking_error_readers", 0)))
         self.last_output = None
         self.last_ref = None
         self.get_logger().info(f"leader ready: {self.controller.name} controller, reference {self.trajectory!r}")

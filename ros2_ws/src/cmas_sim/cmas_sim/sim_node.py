@@ -156,6 +156,8 @@ class SimulatorNode(Managed, Node):
             if p.publisher.get_subscription_count() < self.min_odom_subscribers
         ]
         missing += [f"{s.topic_name} (no writer)" for s in self.cmd_subs if s.get_publisher_count() < 1]
+        if self.clock_pub.publisher.get_subscription_count() < 1:  # the recorder at least
+            missing.append("/clock (no reader)")
         return missing
 
     def _on_start(self, request, response):

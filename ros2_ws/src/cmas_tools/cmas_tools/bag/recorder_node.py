@@ -42,6 +42,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
+from std_srvs.srv import Trigger
 
 from cmas_common.atomic import write_json_atomic
 from cmas_common.runner import Managed, run_node
@@ -158,7 +159,17 @@ class RecorderNode(Managed, Node):
         self._timer = self.create_timer(DISCOVERY_PERIOD_S, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
         what = ", ".join(self.requested_topics) if self.requested_topics else "every topic"
         self.get_logger().info(f"recording {what} to {self.writer.folder}")
+        self.create_service(Trigger, "~/ready", self._on_ready)
         self.poll()
+
+    def _on_ready(self, request, response):
+        """``~/ready``: every requested topic subscribed and matched with at least one writer."""
+        self.poll()
+        missing = [f"{t} (not subscribed yet)" for t in self.requested_topics if t not in self._subscribed]
+        missing += [f"{t} (no writer matched)" for t, s in self._subscribed.items() if s.get_publisher_count() < 1]
+        response.success = not missing
+        response.message = "matched" if not missing else "not matched yet: " + ", ".join(missing)
+        return response
 
     # -- parameters ------------------------------------------------------------------------
 

@@ -314,10 +314,14 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
 
             node.create_subscription(Clock, "/clock", on_clock, qos_profile_sensor_data)
         start_client = node.create_client(Trigger, "/simulator/start")
+        ready_clients = [
+            (name, node.create_client(Trigger, f"{name}/ready"))
+            for name in ["/recorder", *(f"/{robot}/controller" for robot in scenario.robot_ids)]
+        ]
         graph = expected_graph(scenario)
         wait_for_graph(node, executor, graph, children, args.startup_timeout, start_client)
         watch = PublisherWatch(node, graph)  # this run's publishers; any other later contaminates it
-        start_simulation(executor, start_client, children, args.startup_timeout)
+        start_simulation(executor, start_client, children, args.startup_timeout, ready_clients)
         print(
             f"run: started: every node discovered its peers in {time.monotonic() - wall_start:.1f} s "
             f"({len(children)} process{'es' if len(children) != 1 else ''})",

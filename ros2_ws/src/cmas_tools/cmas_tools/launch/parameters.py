@@ -99,6 +99,12 @@ def node_parameters(
             "neighbour_timeout": scenario.safety["neighbour_timeout"],
             "stats_file": str(stats / f"{f.id}.json"),
         }
+    graph = expected_graph(scenario)  # the readers each agent awaits before the clock starts (~/ready)
+    for robot in scenario.robot_ids:
+        agent = params[f"/{robot}/controller"]
+        agent["cmd_vel_readers"] = graph[f"/{robot}/cmd_vel"][1]
+        agent["state_readers"] = graph[f"/{robot}/state"][1]
+    params[f"/{leader.id}/controller"]["tracking_error_readers"] = graph[f"/{leader.id}/tracking_error"][1]
 
     params["/cmas_viz"] = {**viz_parameters(params), "use_sim_time": False}
     return {name: {"ros__parameters": values} for name, values in params.items()}

@@ -190,20 +190,35 @@ def death_notice(child: Child, when: str) -> str:
     )
 
 
-def start_simulation(executor, start_client, children, timeout: float) -> None:
-    """Ask the simulator to start until it agrees (it refuses while a writer-reader pair of its
-    topics is still matching)."""
-
+def start_simulation(executor, start_client, children, timeout: float, ready_clients=()) -> None:
+    """Once every node in ``ready_clients`` ((name, ``~/ready`` client) pairs) says its writers and
+    readers are matched (:mod:`cmas_common.readiness`), ask the simulator to start until it agrees
+    (it refuses while a writer-reader pair of its own topics is still matching). Nothing is sent
+    before: with volatile topics, a message sent to a reader not yet matched would be lost."""
     deadline = time.monotonic() + timeout
+    waiting = dict(ready_clients)
     while True:
         check_alive(children)
-        future = start_client.call_async(Trigger.Request())
-        executor.spin_until_future_complete(future, timeout_sec=10.0)
-        if future.done() and future.result().success:
-            return
-        answer = future.result().message if future.done() else "no answer"
+        answers = {}
+        for name, client in list(waiting.items()):
+            if not client.service_is_ready():
+                answers[name] = "no ~/ready service yet"
+                continue
+            future = client.call_async(Trigger.Request())
+            executor.spin_until_future_complete(future, timeout_sec=10.0)
+            if future.done() and future.result().success:
+                del waiting[name]
+            else:
+                answers[name] = future.result().message if future.done() else "no answer"
+        if not waiting:
+            future = start_client.call_async(Trigger.Request())
+            executor.spin_until_future_complete(future, timeout_sec=10.0)
+            if future.done() and future.result().success:
+                return
+            answers["/simulator"] = future.result().message if future.done() else "no answer"
         if time.monotonic() > deadline:
-            raise RunError(f"the simulator did not start within {timeout:g} s: {answer}")
+            said = "; ".join(f"{name}: {answer}" for name, answer in answers.items())
+            raise RunError(f"the simulator did not start within {timeout:g} s: {said}")
         executor.spin_once(timeout_sec=0.1)
 
 
