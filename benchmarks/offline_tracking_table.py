@@ -5,7 +5,7 @@ a TurtleBot3 Burger's actuator limits, beside the paper's figures.
 Scenario (scenarios/paper.yaml as we read the paper): reference circle centred (0, 0), radius
 2 m, counter-clockwise at v_r = 0.2 m/s, at (2, 0) heading pi/2 at t = 0; leader starts at
 (2, 2, pi/2); one lap (62.83 s); control at 50 Hz, RK4 at 200 Hz. RMS is over the control
-instants, world frame: over the whole lap and over its second half (after the transient).
+instants, over time (trapezoid), world frame: over the whole lap and over its second half.
 
     .venv/bin/python benchmarks/offline_tracking_table.py [--gains-dir gains] [--duration S]
 
@@ -86,7 +86,7 @@ def main(argv=None) -> int:
 
     print(
         f"Paper scenario, {args.duration:.2f} s, control {args.control_rate:g} Hz, "
-        f"physics {args.physics_rate:g} Hz; RMS in m (world frame), second half from "
+        f"physics {args.physics_rate:g} Hz; RMS over time (trapezoid) in m (world frame), second half from "
         f"{args.duration / 2:.2f} s; limits: |v| <= {BURGER.v_max} m/s, "
         f"|omega| <= {BURGER.omega_max} rad/s (TurtleBot3 Burger)\n"
     )
