@@ -58,6 +58,7 @@ NOT_SOURCE = {"test", "tests", "build", "install", "log", "__pycache__"}
 
 #: Modules that must import without rclpy (the functional core of each package).
 ROS_FREE_CORE = [
+    "cmas_tools.generate",
     "cmas_tools.analysis.run_status",
     "cmas_leader.scheduling_fit",
     "cmas_common.actuators",
