@@ -44,7 +44,7 @@ BAD_ARGUMENT = {
     "synth": (["--verify", "gains.json", "--solver", "cplex"], "--solver: invalid choice: 'cplex'"),
     "offline": (["--scenario", PAPER, "--duration", "-1"], "--duration: expected a positive number of seconds, got -1"),
     "run": (["--speed", "fast"], "--speed: invalid float value: 'fast'"),
-    "replay": (["bag", "--queue-depth", "0"], "--queue-depth: expected at least 1, got 0"),
+    "replay": (["bag", "--queue-depth", "0"], "--queue-depth: expected 1..2147483647, got 0"),
     "report": (["bag", "--colour"], "unrecognized arguments: --colour"),
     "compare": (["--timeout", "0"], "--timeout: expected a positive number of seconds, got 0"),
     "bag": (["reindex", "x", "--colour"], "unrecognized arguments: --colour"),

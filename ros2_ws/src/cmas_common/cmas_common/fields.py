@@ -45,13 +45,18 @@ def field_error(error: type[ValueError], source: str, name: str, problem: str) -
 
 
 def read_text(path: str | Path, error: type[ValueError] = FieldError) -> str:
-    """The text of the file ``path``; a missing or unreadable file is ``error("<path>: file: ...")``."""
+    """The text (UTF-8) of the file ``path``; a missing or unreadable file, or one that is not text,
+    is ``error("<path>: file: ...")``."""
     try:
-        return Path(path).read_text()
+        return Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
         raise field_error(error, str(path), "file", "not found") from None
     except OSError as exc:
         raise field_error(error, str(path), "file", f"cannot be read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise field_error(
+            error, str(path), "file", f"not UTF-8 text (byte {exc.start} is 0x{exc.object[exc.start]:02x})"
+        ) from None
 
 
 def _listing(keys: Iterable[Any]) -> list[str]:
@@ -178,6 +183,20 @@ class Fields:
         if not _is_number(value) or (positive and value <= 0) or (nonnegative and value < 0):
             self.fail(key, f"expected {wanted}, got {value!r}")
         return float(value)
+
+    def integer(
+        self, key: Any, default: Any = MISSING, *, minimum: int | None = None, maximum: int | None = None
+    ) -> int:
+        """A whole number (``3``, also ``3.0``; bools are not numbers) within ``minimum``..``maximum``."""
+        value = self.get(key, default)
+        low = -math.inf if minimum is None else minimum
+        high = math.inf if maximum is None else maximum
+        if not (_is_number(value) and float(value).is_integer() and low <= value <= high):
+            bounds = {(False, False): f" in {minimum}..{maximum}", (False, True): f" >= {minimum}"}
+            bounds[(True, False)] = f" <= {maximum}"
+            wanted = bounds.get((minimum is None, maximum is None), "")
+            self.fail(key, f"expected a whole number{wanted}, got {value!r}")
+        return int(value)
 
     def text(self, key: Any, default: Any = MISSING, *, choices: Sequence[str] | None = None) -> str:
         """A non-empty string; one of ``choices`` if given."""

@@ -31,10 +31,10 @@ def share_directory(package: str) -> Path:
         marker = Path(sys.prefix) / "share" / "ament_index" / "resource_index" / "packages" / package
         if marker.exists():
             return Path(sys.prefix) / "share" / package
-    searched = os.environ.get("AMENT_PREFIX_PATH", "") or "(AMENT_PREFIX_PATH unset)"
-    raise ResourceError(
-        f"package {package!r} is not installed: not in the ament index of {searched} nor of {sys.prefix}"
-    )
+    searched = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    places = list(dict.fromkeys([*searched, sys.prefix]))  # each prefix once, in the order searched
+    unset = "" if searched else " (AMENT_PREFIX_PATH unset)"
+    raise ResourceError(f"package {package!r} is not installed: not in the ament index of {', '.join(places)}{unset}")
 
 
 def share_path(package: str, *parts: str) -> Path:

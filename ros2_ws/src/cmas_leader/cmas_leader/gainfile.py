@@ -46,7 +46,7 @@ from cmas_leader.synthesis.config import (
     parameters_from_fields,
 )
 from cmas_leader.synthesis.diagnose import multiplier_closed_loops
-from cmas_leader.synthesis.verify import VerificationReport, negative_check, verify_certificate
+from cmas_leader.synthesis.verify import Check, VerificationReport, negative_check, verify_certificate
 
 if TYPE_CHECKING:
     from cmas_leader.synthesis.solve import Certified
@@ -222,6 +222,10 @@ def parse_gainfile(data: Any, source: str = "<memory>") -> GainFile:
     fields = Fields(source, "", data, allowed=KEYS, required=KEYS, error=GainFileError)
     fields.text("format", choices=(FORMAT,))
     stored = fields.text("sha256")
+    bad = _non_finite(data, "")
+    if bad is not None:  # JSON has no NaN or Infinity (json.loads takes them): no hash either
+        name, value = bad
+        fields.fail(name, f"expected a finite number, got {value!r} (a gain file holds finite numbers only)")
     expected = content_hash(data)
     if stored != expected:
         fields.fail(
@@ -267,6 +271,23 @@ def parse_gainfile(data: Any, source: str = "<memory>") -> GainFile:
         if data[key] is not None:
             fields.mapping(key)
     return GainFile(source, data, space, params, F, certificate)
+
+
+def _non_finite(value: Any, name: str) -> tuple[str, float] | None:
+    """The field name and value of the first NaN or infinity in parsed JSON ``value``, or None."""
+    if isinstance(value, float) and not np.isfinite(value):
+        return name, value
+    if isinstance(value, Mapping):
+        items: Any = ((f"{name}.{key}" if name else str(key), item) for key, item in value.items())
+    elif isinstance(value, list):
+        items = ((f"{name}[{k}]", item) for k, item in enumerate(value))
+    else:
+        return None
+    for inner_name, item in items:
+        found = _non_finite(item, inner_name)
+        if found is not None:
+            return found
+    return None
 
 
 def load_gainfile(path: str | Path) -> GainFile:
@@ -356,7 +377,14 @@ def verify(path_or_data: str | Path | Mapping | GainFile) -> VerificationReport:
         gf = load_gainfile(path_or_data)
     if gf.certificate is None:
         return _uncertified_report(gf)
-    report = verify_certificate(gf.formulation, gf.space, gf.parameters, gf.F, gf.certificate)
+    try:
+        with np.errstate(all="ignore"):  # numbers too large to check give inf/nan: the check fails, below
+            report = verify_certificate(gf.formulation, gf.space, gf.parameters, gf.F, gf.certificate)
+    except np.linalg.LinAlgError as exc:
+        largest = max(float(np.abs(gf.F).max()), *(float(np.abs(v).max()) for v in gf.certificate.values()))
+        check = Check("numpy re-check of the stored certificate", "computable", (float("nan"),), (False,))
+        note = f"the certificate's blocks cannot be checked ({exc}; its largest entry is {largest:.3g})"
+        return VerificationReport(gf.certified, (check,), (note,))
     if report.passed != gf.certified:
         extra = (f"the file says certified={gf.certified}, the re-check says {report.passed}",)
         return VerificationReport(report.certified and gf.certified, report.checks, report.notes + extra)

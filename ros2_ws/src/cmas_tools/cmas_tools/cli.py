@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import os
 import sys
 
 from cmas_tools import usage as conventions
@@ -46,6 +47,18 @@ def usage(commands: dict[str, tuple[str, str]]) -> str:
     return "\n".join(lines)
 
 
+#: Environment variables the libraries a subcommand imports read at import time.
+IMPORT_ENVIRONMENT = ("MPLBACKEND", "MPLCONFIGDIR", "PYTHONPATH", "RMW_IMPLEMENTATION")
+
+
+def cannot_load(module: str, exc: BaseException) -> str:
+    """The one line for a subcommand whose module cannot be imported, naming the variables set that
+    such an import reads (``MPLBACKEND=nope`` makes matplotlib refuse to load)."""
+    import_env = [f"{k}={os.environ[k]}" for k in IMPORT_ENVIRONMENT if os.environ.get(k)]
+    looked_at = f" (environment: {', '.join(import_env)})" if import_env else ""
+    return f"cannot load {module}: {type(exc).__name__}: {exc}{looked_at}"
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     commands = available_subcommands()
@@ -62,7 +75,11 @@ def main(argv: list[str] | None = None) -> int:
         return conventions.EXIT_BAD_INPUT
     try:
         with conventions.interrupts_raise():  # from here on: a signal during the import counts too
-            module = importlib.import_module(commands[name][0])
+            try:
+                module = importlib.import_module(commands[name][0])
+            except (ImportError, ValueError, OSError) as exc:  # the environment, not the arguments
+                conventions.print_error(name, cannot_load(commands[name][0], exc))
+                return conventions.EXIT_BAD_INPUT
             return int(module.main(rest) or 0)
     except KeyboardInterrupt as exc:
         print(f"cmas {name}: interrupted by {conventions.interrupt_name(exc)}", file=sys.stderr)

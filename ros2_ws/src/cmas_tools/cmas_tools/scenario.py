@@ -8,6 +8,7 @@ A scenario is a YAML file (see ``scenarios/paper.yaml``, whose comments document
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -73,6 +74,18 @@ class Scenario:
     def initial_poses(self) -> list[tuple[float, float, float]]:
         return [self.leader.pose] + [f.pose for f in self.followers]
 
+    def check_duration(self, duration: float | None, name: str = "--duration") -> float:
+        """``duration`` (None: the scenario's), refused (``ScenarioError`` naming ``name``) unless it
+        holds at least one control step of ``rates.control``."""
+        if duration is None:
+            return self.duration
+        if control_steps(duration, self.control_rate) < 1:
+            raise ScenarioError(
+                f"{name}: expected at least one control period ({1.0 / self.control_rate:g} s at "
+                f"rates.control {self.control_rate:g} Hz of {self.path.name}), got {duration:g}"
+            )
+        return duration
+
     def follower_index(self, follower_id: str) -> int:
         """1-based index of a follower (its row of L + M)."""
         return 1 + [f.id for f in self.followers].index(follower_id)
@@ -118,6 +131,32 @@ def _robot_id(fields: Fields, key: str) -> str:
             key, f"{value!r} is taken by the run itself (reserved: {', '.join(RESERVED_IDS)}); choose another id"
         )
     return value
+
+
+#: A scenario's name becomes a folder name (``runs/<name>-<date>``): one plain file name, never a path.
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
+_NAME_MAX = 100
+
+
+def _scenario_name(fields: Fields, stem: str) -> str:
+    """The ``name`` field (default: the file's stem, made a plain file name): letters, digits and
+    ``_ . + -``, starting with a letter or digit, so that it can only name a folder inside the
+    runs folder (no ``/``, no ``..``)."""
+    if "name" not in fields:
+        return re.sub(r"[^A-Za-z0-9_.+-]", "_", stem).lstrip("._+-")[:_NAME_MAX] or "scenario"
+    value = fields.text("name")
+    if not _NAME.fullmatch(value) or len(value) > _NAME_MAX:
+        fields.fail(
+            "name",
+            f"expected a plain name of at most {_NAME_MAX} letters, digits and _ . + - (it names the run "
+            f"folder runs/<name>-<date>), starting with a letter or digit, got {value!r}",
+        )
+    return value
+
+
+def control_steps(duration: float, control_rate: float) -> int:
+    """The control steps a mission of ``duration`` s has at ``control_rate`` Hz."""
+    return int(duration * control_rate + 1e-9)
 
 
 #: The scenario ``cmas run`` and ``cmas compare`` use when none is given.
@@ -246,7 +285,7 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
 
     scenario = Scenario(
         path=path,
-        name=top.text("name", path.stem),
+        name=_scenario_name(top, path.stem),
         duration=top.number("duration", positive=True),
         physics_rate=physics_rate,
         control_rate=control_rate,
@@ -257,10 +296,18 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         followers=tuple(followers),
         v_max=limits.number("v_max", None, positive=True, allow_none=True),
         omega_max=limits.number("omega_max", None, positive=True, allow_none=True),
-        noise={k: noise.number(k, d, nonnegative=True) for k, d in _NOISE_DEFAULTS.items()},
+        noise={
+            "position_std": noise.number("position_std", 0.0, nonnegative=True),
+            "heading_std": noise.number("heading_std", 0.0, nonnegative=True),
+            "seed": noise.integer("seed", 0, minimum=0, maximum=2**63 - 1),  # a ROS integer parameter
+        },
         safety={k: safety.number(k, d, positive=True) for k, d in _SAFETY_DEFAULTS.items()},
         raw=dict(data),
     )
+    if control_steps(scenario.duration, control_rate) < 1:
+        top.fail(
+            "duration", f"expected at least one control period ({1.0 / control_rate:g} s), got {scenario.duration:g}"
+        )
     try:
         scenario.trajectory()
     except ValueError as exc:

@@ -4,9 +4,13 @@ No rclpy at import; decoding imports the message classes (``pkg.msg``) and
 ``rclpy.serialization`` when first needed.
 
 - :func:`open_bag` checks the file and reads its summary (topics, types, counts, QoS), raising
-  :class:`BagError` with one clear message for a missing path, a file that is not MCAP, or a
+  :class:`BagError` with one clear message for a missing path, a file that is not MCAP, a
   truncated file (a killed recorder): then it says how many bytes and messages could be read, and
-  of which topics. ``allow_truncated=True`` opens such a file anyway, over its readable part.
+  of which topics; or a damaged one (bytes changed after they were written: a chunk that fails
+  its CRC, a record that cannot be parsed, an index that does not match its chunk), naming where.
+  Every chunk's CRC is checked at opening, so a damaged bag is refused before anything is read
+  from it, never read as if it were whole. ``allow_truncated=True`` opens such a file anyway,
+  over its readable part: every intact chunk (damaged ones are skipped and named).
 - :func:`read_messages` yields :class:`BagMessage` tuples ``(topic, type_name, log_time_ns,
   publish_time_ns, message)`` in log-time order; :func:`raw_records` the stored records
   (:class:`RawRecord`: CDR bytes and sequence number too), to copy a bag.
@@ -19,6 +23,7 @@ from __future__ import annotations
 import importlib
 import io
 import struct
+import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,12 +34,14 @@ from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, ChunkIndex, Message, Metadata, Schema
+from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk, get_chunk_data_stream
 from rclpy.serialization import deserialize_message
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 METADATA_FILE = "metadata.yaml"
+RECORD_HEAD = struct.Struct("<BQ")  # a record's opcode and length
+FOOTER_RECORD = RECORD_HEAD.size + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, summary_crc
 
 
 class BagError(Exception):
@@ -77,12 +84,14 @@ class Truncation:
     bytes_read: int  # end of the last complete record recovered
     message_count: int
     topic_counts: dict[str, int]
+    damaged: tuple[str, ...] = ()  # the damaged records skipped, each "<what> at byte <n> (<why>)"
 
     def describe(self) -> str:
         topics = ", ".join(f"{name} {count}" for name, count in sorted(self.topic_counts.items()) if count)
+        skipped = f"; skipped as damaged: {', '.join(self.damaged)}" if self.damaged else ""
         return (
             f"read {self.bytes_read} of {self.file_size} bytes, {self.message_count} messages"
-            f" ({topics or 'no topic has messages'})"
+            f" ({topics or 'no topic has messages'}){skipped}"
         )
 
 
@@ -128,19 +137,36 @@ def open_bag(path: Path | str, *, allow_truncated: bool = False) -> Bag:
         indexed = _read_summary(stream, file_size)
         if indexed is not None:
             reader, summary = indexed
-            bag = _bag_from_summary(mcap_path, folder, summary)
-            bag.metadata = _read_rosbag2_record(reader, mcap_path) or read_metadata_yaml(folder)
-            return bag
+            damaged = _damaged_chunks(stream, summary, file_size)
+            if not damaged:
+                bag = _bag_from_summary(mcap_path, folder, summary)
+                try:
+                    bag.metadata = _read_rosbag2_record(reader, mcap_path) or read_metadata_yaml(folder)
+                except _BROKEN as exc:
+                    raise BagError(f"{mcap_path} is damaged: its metadata records cannot be read ({exc})") from None
+                return bag
+            if not allow_truncated:
+                more = f" (and {len(damaged) - 1} more)" if len(damaged) > 1 else ""
+                raise BagError(
+                    f"{mcap_path} is damaged: {damaged[0]}{more}: its bytes changed after they were written, "
+                    f"so it cannot be read as a whole; open it with allow_truncated=True to use its intact chunks"
+                )
         scan = _scan(stream, file_size)
+        finished = _ends_with_magic(stream, file_size)
     bag = _bag_from_scan(mcap_path, folder, scan)
-    if scan.complete:  # a finished file without a summary section
+    if scan.complete and not scan.damaged:  # a finished file without a (trustworthy) summary section
         return bag
-    bag.metadata = read_metadata_yaml(folder)
+    if bag.metadata is None:
+        bag.metadata = read_metadata_yaml(folder)
     if not allow_truncated:
-        assert bag.truncation is not None  # an incomplete scan always says where it stopped
+        assert bag.truncation is not None  # an incomplete or damaged scan always says where it stopped
+        what = (
+            "is damaged (records that cannot be read)"
+            if scan.damaged or finished
+            else "is truncated (the recorder did not finish it)"
+        )
         raise BagError(
-            f"{mcap_path} is truncated (the recorder did not finish it): {bag.truncation.describe()}; "
-            f"open it with allow_truncated=True to use what was read"
+            f"{mcap_path} {what}: {bag.truncation.describe()}; open it with allow_truncated=True to use what was read"
         )
     return bag
 
@@ -182,22 +208,81 @@ def read_metadata_yaml(folder: Path | None) -> dict | None:
     return loaded["rosbag2_bagfile_information"]
 
 
+# What reading bytes cut short or changed can raise (a length read as 2**63 cannot even be asked for).
+_BROKEN = (McapError, struct.error, UnicodeDecodeError, ValueError, OverflowError, EOFError, yaml.YAMLError)
+
+
+def _ends_with_magic(stream, file_size: int) -> bool:
+    """Whether the file ends as a finished MCAP file does (so a record it cannot read is damage, not a cut)."""
+    if file_size < 2 * len(MCAP_MAGIC):
+        return False
+    stream.seek(file_size - len(MCAP_MAGIC))
+    return stream.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+
+
+def _summary_crc_holds(stream, file_size: int) -> bool:
+    """Whether the summary section and the footer match the footer's CRC (0: none was written)."""
+    start = file_size - len(MCAP_MAGIC) - FOOTER_RECORD
+    stream.seek(start)
+    footer = stream.read(FOOTER_RECORD)
+    opcode, length = RECORD_HEAD.unpack_from(footer)
+    summary_start, _, summary_crc = struct.unpack_from("<QQI", footer, RECORD_HEAD.size)
+    if opcode != Opcode.FOOTER or length != FOOTER_RECORD - RECORD_HEAD.size or summary_start > start:
+        return False
+    if summary_crc == 0:
+        return True
+    first = summary_start if summary_start else start  # the CRC covers the summary and the footer up to itself
+    stream.seek(first)
+    return zlib.crc32(stream.read(start + FOOTER_RECORD - 4 - first)) == summary_crc
+
+
 def _read_summary(stream, file_size: int):
     """A reader and the mcap Summary of a finished, indexed file; None when there is none to trust."""
-    if file_size < 2 * len(MCAP_MAGIC) + 9:
-        return None
-    stream.seek(-len(MCAP_MAGIC), io.SEEK_END)
-    if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+    if file_size < 2 * len(MCAP_MAGIC) + FOOTER_RECORD or not _ends_with_magic(stream, file_size):
         return None
     try:
+        if not _summary_crc_holds(stream, file_size):
+            return None  # a damaged summary: the records themselves are read instead
         stream.seek(0)
-        reader = make_reader(stream)
+        reader = make_reader(stream, validate_crcs=True)
         summary = reader.get_summary()
-    except (McapError, struct.error, ValueError, EOFError, OSError):
+    except (*_BROKEN, OSError):
         return None
     if summary is None or summary.statistics is None or not summary.chunk_indexes and summary.statistics.message_count:
         return None
     return reader, summary
+
+
+def _damaged_chunks(stream, summary, file_size: int) -> list[str]:
+    """Every chunk the summary indexes that is not as written: "the chunk at byte <n> (<why>)"."""
+    damaged = []
+    for index in sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset):
+        problem = _chunk_problem(stream, index, file_size)
+        if problem is not None:
+            damaged.append(f"the chunk at byte {index.chunk_start_offset} ({problem})")
+    return damaged
+
+
+def _chunk_problem(stream, index: ChunkIndex, file_size: int) -> str | None:
+    start, length = index.chunk_start_offset, index.chunk_length
+    if start < len(MCAP_MAGIC) or length < RECORD_HEAD.size or start + length > file_size:
+        return "its index points outside the file"
+    stream.seek(start)
+    record = stream.read(length)
+    opcode, body = RECORD_HEAD.unpack_from(record)
+    if opcode != Opcode.CHUNK or RECORD_HEAD.size + body != length:
+        return "its record does not match its index"
+    try:
+        chunk = Chunk.read(ReadDataStream(io.BytesIO(record[RECORD_HEAD.size :])))
+        if chunk.uncompressed_crc:
+            get_chunk_data_stream(chunk, validate_crc=True)
+        else:  # written without a CRC: every record in it must at least parse
+            breakup_chunk(chunk)
+    except CRCValidationError:
+        return "its data fails its CRC check"
+    except _BROKEN as exc:
+        return f"it cannot be parsed: {type(exc).__name__}"
+    return None
 
 
 def _bag_from_summary(mcap_path: Path, folder: Path | None, summary) -> Bag:
@@ -238,8 +323,8 @@ def _read_rosbag2_record(reader, mcap_path: Path) -> dict | None:
 
 # -- linear scan: files without a summary, truncated files ---------------------------------
 
-# What reading a file cut short (or with garbage after its last good record) can raise.
-_CUT_SHORT = (McapError, struct.error, UnicodeDecodeError, ValueError)
+#: The records a scan takes, by opcode (every other record is stepped over by its length).
+_SCANNED: dict[int, Any] = {Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel, Opcode.METADATA: Metadata}
 
 
 @dataclass
@@ -251,6 +336,7 @@ class _Scan:
     bytes_read: int = len(MCAP_MAGIC)
     file_size: int = 0
     complete: bool = False
+    damaged: list[str] = field(default_factory=list)
 
     def take(self, record) -> None:
         if isinstance(record, Message):
@@ -261,24 +347,56 @@ class _Scan:
             self.schemas[record.id] = record
         elif isinstance(record, Metadata) and record.name == "rosbag2":
             text = record.metadata.get("serialized_metadata")
-            loaded = yaml.safe_load(text) if text else None
+            try:
+                loaded = yaml.safe_load(text) if text else None
+            except yaml.YAMLError:
+                loaded = None  # the folder's metadata.yaml, if any, is read instead
             self.metadata = loaded if isinstance(loaded, dict) else None
 
 
+def _parse_record(opcode: int, body: bytes) -> list:
+    """The records a scan takes from one record (a chunk's records, CRC checked); [] for the others."""
+    data = ReadDataStream(io.BytesIO(body))
+    if opcode == Opcode.CHUNK:
+        return breakup_chunk(Chunk.read(data), validate_crc=True)
+    if opcode == Opcode.MESSAGE:
+        return [Message.read(data, len(body))]
+    kind = _SCANNED.get(opcode)
+    return [kind.read(data)] if kind is not None else []
+
+
 def _scan(stream, file_size: int) -> _Scan:
-    """Read every complete record from the start; stop at the footer or at the first incomplete one."""
-    stream.seek(0)
+    """Read every complete record from the start; stop at the end of the data section (or the footer,
+    in a file without one) or at the first incomplete record.
+    A record that lies within the file but cannot be parsed (or a chunk that fails its CRC) is
+    skipped and noted in ``damaged``: the records after it are still read."""
     scan = _Scan(file_size=file_size)
-    try:
-        for record in StreamReader(stream, record_size_limit=file_size).records:
+    position = len(MCAP_MAGIC)
+    while True:
+        stream.seek(position)
+        head = stream.read(RECORD_HEAD.size)
+        if len(head) < RECORD_HEAD.size:
+            return scan
+        opcode, length = RECORD_HEAD.unpack(head)
+        end = position + RECORD_HEAD.size + length
+        if end > file_size:  # cut short: what was read stands; a chunk cut short may hold more
+            if opcode == Opcode.CHUNK:
+                _scan_cut_chunk(stream, scan)
+            return scan
+        try:
+            records = _parse_record(opcode, stream.read(length))
+        except CRCValidationError:
+            scan.damaged.append(f"the chunk at byte {position} (its data fails its CRC check)")
+            records = []
+        except _BROKEN as exc:
+            scan.damaged.append(f"a record at byte {position} ({type(exc).__name__})")
+            records = []
+        for record in records:
             scan.take(record)
-            scan.bytes_read = stream.tell()  # the end of this record (of its chunk, for a chunk's records)
-            if isinstance(record, Footer):
-                scan.complete = True
-                return scan
-    except _CUT_SHORT:
-        _scan_cut_chunk(stream, scan)  # what was read stands; a chunk cut short may hold more
-    return scan
+        scan.bytes_read = position = end
+        if opcode in (Opcode.DATA_END, Opcode.FOOTER):  # the data section is whole (the summary is only an index)
+            scan.complete = True
+            return scan
 
 
 def _scan_cut_chunk(stream, scan: _Scan) -> None:
@@ -294,7 +412,7 @@ def _scan_cut_chunk(stream, scan: _Scan) -> None:
             return
         head.read8()  # the record length
         chunk = Chunk.read(head)
-    except _CUT_SHORT:
+    except _BROKEN:
         return
     if chunk.compression:
         return  # a compressed chunk cut short cannot be decompressed
@@ -305,7 +423,7 @@ def _scan_cut_chunk(stream, scan: _Scan) -> None:
         for record in StreamReader(records, skip_magic=True).records:
             scan.take(record)
             scan.bytes_read = data_start + records.tell()
-    except _CUT_SHORT:
+    except _BROKEN:
         pass
 
 
@@ -331,12 +449,13 @@ def _bag_from_scan(mcap_path: Path, folder: Path | None, scan: _Scan) -> Bag:
             schema_data=schema.data if schema else b"",
         )
     truncation = None
-    if not scan.complete:
+    if not scan.complete or scan.damaged:
         truncation = Truncation(
             file_size=scan.file_size,
             bytes_read=scan.bytes_read,
             message_count=len(salvaged),
             topic_counts={topic: info.message_count for topic, info in topics.items()},
+            damaged=tuple(scan.damaged),
         )
     return Bag(
         path=mcap_path,
@@ -443,5 +562,11 @@ def _raw_records(bag: Bag, topics: list[str] | None) -> Iterator[RawRecord]:
                 yield RawRecord(topic, log_time, publish_time, sequence, data)
         return
     with open(bag.path, "rb") as stream:
-        for _, channel, message in make_reader(stream).iter_messages(topics=topics, log_time_order=True):
-            yield RawRecord(channel.topic, message.log_time, message.publish_time, message.sequence, message.data)
+        messages = make_reader(stream, validate_crcs=True).iter_messages(topics=topics, log_time_order=True)
+        try:
+            for _, channel, message in messages:
+                yield RawRecord(channel.topic, message.log_time, message.publish_time, message.sequence, message.data)
+        except _BROKEN as exc:  # changed since it was opened (every chunk was checked then)
+            raise BagError(
+                f"{bag.path} is damaged: reading its messages failed ({type(exc).__name__}: {exc})"
+            ) from None

@@ -19,7 +19,9 @@ No step can lose data, whatever stops it:
 
 Run again after an interruption, it finishes the job: a ``.orig`` that is the same file as the
 truncated ``.mcap`` is step 2 cut short; a complete ``.mcap`` without ``metadata.yaml`` gets one.
-A complete bag (summary and a ``metadata.yaml`` that agrees with it) is left as it is.
+A complete bag (summary and a ``metadata.yaml`` that agrees with it) is left as it is. A damaged
+one (a chunk that fails its CRC: bytes changed after they were written) is refused, unchanged:
+dropping its damaged chunks would make a bag that reads as whole what is not.
 """
 
 from __future__ import annotations
@@ -77,6 +79,12 @@ def reindex_bag(folder: Path | str) -> ReindexResult:
     if work.is_dir():
         shutil.rmtree(work)  # an earlier reindex stopped before it finished: its half-made copy
     bag = open_bag(folder, allow_truncated=True)
+    if bag.truncation is not None and bag.truncation.damaged:
+        raise ReindexError(
+            f"{bag.path} is damaged ({', '.join(bag.truncation.damaged)}): its bytes changed after they were "
+            "written; reindexing rebuilds what a killed recorder left, it does not repair changed bytes "
+            "(nothing was changed)"
+        )
     if not bag.indexed:
         return _rewrite(folder, bag, work)
     try:

@@ -9,7 +9,8 @@ complete chunk) is written into a new complete ``.mcap`` (summary, indexes, stat
 as it is.
 
 Exit codes (:mod:`cmas_tools.usage`): 0 done, or nothing to do; 1 bad input: BAG is no bag folder
-(missing, a file, no .mcap, not MCAP), or the folder cannot be written.
+(missing, a file, no .mcap, not MCAP), is damaged (bytes changed after they were written: it is
+left as it is), or the folder cannot be written.
 """
 
 from __future__ import annotations

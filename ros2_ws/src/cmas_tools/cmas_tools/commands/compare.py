@@ -284,6 +284,7 @@ def command(argv: list[str]) -> int:
     args = parse_args(argv)
     try:
         scenario = load_scenario(args.scenario)
+        scenario.check_duration(args.duration)
         out = new_output_folder(args.out, f"compare-{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None

@@ -16,7 +16,7 @@ from cmas_leader.controllers import make_controller
 from cmas_tools.analysis.metrics import tracking_summary
 from cmas_tools.analysis.offline import simulate_tracking
 from cmas_tools.scenario import Scenario, ScenarioError, load_scenario
-from cmas_tools.usage import ArgumentParser, UsageError, gain_file, positive_seconds, run_subcommand
+from cmas_tools.usage import ArgumentParser, UsageError, gain_file, in_option_terms, positive_seconds, run_subcommand
 
 
 def offline_leader_run(
@@ -78,12 +78,13 @@ def command(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     try:
         scenario = load_scenario(args.scenario)
+        scenario.check_duration(args.duration)
         gains = str(args.gains) if args.gains else None
         run = offline_leader_run(
             scenario, args.duration, args.controller, gains, args.allow_uncertified, args.allow_clipping
         )
     except (ScenarioError, ValueError) as exc:
-        raise UsageError(str(exc)) from None
+        raise UsageError(in_option_terms(str(exc))) from None
     summary = offline_summary(run)
     if args.json:
         print(json.dumps(summary, indent=2))

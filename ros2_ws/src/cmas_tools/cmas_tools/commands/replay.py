@@ -27,6 +27,7 @@ than the tolerance; 130, 143, 129 interrupted by SIGINT, SIGTERM, SIGHUP.
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
@@ -42,7 +43,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from cmas_common.atomic import write_json_atomic
+from cmas_common.atomic import OutputError, check_writable_file, write_json_atomic
 from cmas_sim.viz_node import viz_parameters, viz_parameters_from_topics
 from cmas_tools.analysis.replay_check import DEFAULT_TOLERANCE, check_controllers
 from cmas_tools.analysis.run_metrics import run_parameters
@@ -63,6 +64,7 @@ from cmas_tools.usage import (
     ArgumentParser,
     UsageError,
     gain_file,
+    in_option_terms,
     interrupt_exit_code,
     run_subcommand,
 )
@@ -70,6 +72,7 @@ from cmas_tools.usage import (
 EXIT_DIFFERS = EXIT_NEGATIVE
 INFINITE_NS = 9223372036854775807
 MATCH_SETTLE_S = 0.5  # after --wait-for-subscribers sees every topic matched
+MAX_QUEUE_DEPTH = 2**31 - 1  # a DDS history depth is a 32-bit signed integer
 
 
 def parse_args(argv):
@@ -116,10 +119,20 @@ def parse_args(argv):
     args = parser.parse_args(argv)
     if not args.rate > 0:
         raise UsageError(f"--rate: expected a positive factor, got {args.rate:g}")
-    if args.queue_depth < 1:
-        raise UsageError(f"--queue-depth: expected at least 1, got {args.queue_depth}")
+    if not 1 <= args.queue_depth <= MAX_QUEUE_DEPTH:
+        raise UsageError(f"--queue-depth: expected 1..{MAX_QUEUE_DEPTH}, got {args.queue_depth}")
+    for option, value in (("--delay", args.delay), ("--wait-for-subscribers", args.wait_for_subscribers)):
+        if not (value >= 0 and math.isfinite(value)):
+            raise UsageError(f"{option}: expected a finite number of seconds >= 0, got {value:g}")
+    if args.tolerance is not None and not (args.tolerance >= 0 and math.isfinite(args.tolerance)):
+        raise UsageError(f"--tolerance: expected a finite number >= 0, got {args.tolerance:g}")
     if (args.gains or args.tolerance is not None or args.json) and not args.check_controller:
         raise UsageError("--gains, --tolerance and --json go with --check-controller")
+    if args.json:
+        try:  # before the check, not after it
+            check_writable_file(args.json)
+        except OutputError as exc:
+            raise UsageError(f"--json: {exc}") from None
     return args
 
 
@@ -301,7 +314,7 @@ def check(bag, args) -> int:
 
 def cli_hint(exc: Exception) -> str:
     """A bag error in command-line terms (the reader speaks of its Python keyword)."""
-    return str(exc).replace("open it with allow_truncated=True", "pass --allow-truncated")
+    return in_option_terms(str(exc))
 
 
 def command(argv: list[str]) -> int:

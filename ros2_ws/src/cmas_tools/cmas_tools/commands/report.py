@@ -4,7 +4,10 @@ BAG is a bag folder (``metadata.yaml`` + ``.mcap``, as ``cmas run`` writes it) o
 Nothing else is needed: the team, the leader, the reference and every command are in the bag
 (``run/params.yaml`` in the bag folder, when present, adds the heading lag the graph predicts).
 Writes into DIR (default ``<bag folder>/report``): ``metrics.json``, the PNG figures of
-:mod:`cmas_tools.analysis.report` and ``summary.md``, each atomically. The run's status and health
+:mod:`cmas_tools.analysis.report` and ``summary.md``, as a whole: they are written into a new
+folder beside DIR that then takes its place, so DIR holds one complete report or is as it was. A
+DIR that holds anything but a previous report (which is replaced) is refused, as ``cmas run``
+refuses a used ``--out``; so is one that cannot be written, before the bag is read. The run's status and health
 counts (:mod:`cmas_tools.analysis.run_status`) are recomputed from the statistics beside the bag
 (``<run folder>/stats``) and the outcome ``cmas run`` recorded in the bag folder's ``metrics.json``;
 without them the status is ``unknown``. Printed first, with the counts unless complete.
@@ -17,11 +20,14 @@ output folder that cannot be written.
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
-from cmas_common.atomic import write_json_atomic, write_text_atomic
-from cmas_tools.analysis.report import summary_markdown, write_figures
+from cmas_common.atomic import FOLDER_MODE, OutputError, check_writable_file, write_json_atomic, write_text_atomic
+from cmas_tools.analysis.report import FIGURES, summary_markdown, write_figures
 from cmas_tools.analysis.run_metrics import read_team, team_metrics
 from cmas_tools.analysis.run_status import OUTCOMES, status_lines
 from cmas_tools.bag.reader import BagError, open_bag
@@ -46,9 +52,45 @@ def default_out(bag_path: Path) -> Path:
     return (bag_path if bag_path.is_dir() else bag_path.parent) / "report"
 
 
-def make_report(bag_path: Path, out: Path | None = None, allow_truncated: bool = False) -> tuple[dict, dict]:
-    """Write the report of ``bag_path`` into ``out``; return (metrics, {figure name: path})."""
+#: What a report folder holds: a folder of only these is a previous report, which a new one replaces.
+REPORT_FILES = frozenset({"metrics.json", "summary.md", *(f"{name}.png" for name in FIGURES)})
 
+
+#: Bytes free asked of the output's device before the bag is read (a report takes 0.3-0.5 MB).
+REPORT_ROOM = 2 * 1024 * 1024
+
+
+class ReportOutputError(ValueError):
+    """The report's output folder cannot take a report; the message names it and says why."""
+
+
+def check_out(out: Path, given: bool = True) -> Path:
+    """``out`` (absolute), checked before the bag is read: a folder that does not exist yet, is
+    empty or holds a previous report, and that can be written; :class:`ReportOutputError` otherwise."""
+    out = Path(out).absolute()
+    name = "--out" if given else "--out (default <bag folder>/report)"
+    if out.exists() and not out.is_dir():
+        raise ReportOutputError(f"{name}: {out} exists and is not a folder (choose a new one)")
+    if out.is_dir():
+        foreign = sorted(p.name for p in out.iterdir() if p.name not in REPORT_FILES and not p.name.startswith("."))
+        if foreign:
+            shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+            raise ReportOutputError(
+                f"{name}: {out} exists and holds files that are not a cmas report ({shown}); choose a new "
+                "folder (a previous report is replaced, nothing else is mixed into)"
+            )
+    try:
+        check_writable_file(out / "metrics.json", REPORT_ROOM)
+    except OutputError as exc:
+        raise ReportOutputError(f"{name}: {exc}") from None
+    return out
+
+
+def make_report(bag_path: Path, out: Path | None = None, allow_truncated: bool = False) -> tuple[dict, dict]:
+    """Write the report of ``bag_path`` into ``out`` (default ``<bag folder>/report``) as a whole;
+    return (metrics, {figure name: path})."""
+
+    out = check_out(Path(out) if out is not None else default_out(bag_path), given=out is not None)
     bag = open_bag(bag_path, allow_truncated=allow_truncated)
     team = read_team(bag)
     stats = bag.folder.parent / "stats" if bag.folder is not None else None
@@ -67,15 +109,38 @@ def make_report(bag_path: Path, out: Path | None = None, allow_truncated: bool =
     for key in ("scenario", "runtime"):
         if key in recorded:
             metrics[key] = recorded[key]
-    out = Path(out) if out is not None else default_out(bag_path)
     predicted = {
         fid: f["predicted_heading_lag"] for fid, f in metrics["followers"].items() if "predicted_heading_lag" in f
     }
-    figures = write_figures(team, out, predicted or None)
-    metrics["figures"] = {name: path.name for name, path in figures.items()}
-    write_json_atomic(out / "metrics.json", metrics)
-    write_text_atomic(out / "summary.md", summary_markdown(metrics, figures, metrics["source"]))
-    return metrics, figures
+    out.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    try:
+        written = write_figures(team, work, predicted or None)
+        metrics["figures"] = {name: path.name for name, path in written.items()}
+        write_json_atomic(work / "metrics.json", metrics)
+        write_text_atomic(work / "summary.md", summary_markdown(metrics, written, metrics["source"]))
+        os.chmod(work, FOLDER_MODE)
+        _replace_folder(work, out)
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        raise
+    return metrics, {name: out / path.name for name, path in written.items()}
+
+
+def _replace_folder(new: Path, out: Path) -> None:
+    """``new`` takes the place of ``out`` (absent, empty or a previous report) by renames."""
+    if not out.exists():
+        os.rename(new, out)
+        return
+    old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
+    os.rename(out, old / out.name)
+    try:
+        os.rename(new, out)
+    except BaseException:
+        os.rename(old / out.name, out)  # the previous report stays
+        raise
+    finally:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def command(argv: list[str]) -> int:
@@ -86,8 +151,10 @@ def command(argv: list[str]) -> int:
         metrics, figures = make_report(Path(args.bag), Path(args.out) if args.out else None, args.allow_truncated)
     except BagError as exc:
         raise UsageError(cli_hint(exc)) from None
-    except OSError as exc:
-        raise UsageError(f"cannot write the report: {exc}") from None
+    except ReportOutputError as exc:
+        raise UsageError(str(exc)) from None
+    except OSError as exc:  # e.g. a full disk while writing: nothing of this report stays
+        raise UsageError(f"cannot write the report: {exc.strerror or exc}; nothing was written") from None
     except ValueError as exc:  # a series too short or malformed for a figure
         raise UsageError(f"{args.bag}: {exc}") from None
     for line in status_lines(metrics["status"], metrics["health"]):

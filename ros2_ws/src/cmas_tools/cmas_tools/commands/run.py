@@ -8,7 +8,9 @@ progress, and stops everything in order (simulator, agents, recorder last, so th
 message). A node that dies stops the run, naming it and quoting its log. Ctrl-C (or SIGTERM,
 SIGHUP) still leaves a finalized bag. The bag folder gets ``metrics.json`` with the run's
 ``status`` (complete, degraded, interrupted, contaminated, failed) and ``health`` counts
-(:mod:`cmas_tools.analysis.run_status`); the summary printed starts with the status.
+(:mod:`cmas_tools.analysis.run_status`); the summary printed starts with the status. A disk that
+fills during the run ends it ``failed`` with one line saying so and what it left (the bag cut
+short, which readers refuse as truncated); every file the runner writes is whole or absent.
 
 Exit codes (:mod:`cmas_tools.usage`): 0 the run completed (or, with ``--allow-degraded``, was
 degraded); 1 bad input (argument, scenario, gain file, output folder), nothing spawned; 2 the run
@@ -20,7 +22,9 @@ written with ``status: interrupted``).
 
 from __future__ import annotations
 
+import errno
 import hashlib
+import math
 import os
 import resource
 import shutil
@@ -37,10 +41,18 @@ from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
+from cmas_common.atomic import (
+    OutputError,
+    check_writable_file,
+    copy_file_atomic,
+    out_of_space,
+    write_text_atomic,
+)
 from cmas_leader.controllers import make_controller
+from cmas_leader.synthesis import ConfigError, load_config
 from cmas_tools.analysis.run_metrics import write_run_metrics, write_unmeasured_run
 from cmas_tools.analysis.run_status import exit_code, status_lines
-from cmas_tools.bag.reader import BagError
+from cmas_tools.bag.reader import BagError, open_bag
 from cmas_tools.commands.synth import command as synth
 from cmas_tools.launch import domains
 from cmas_tools.launch.parameters import expected_graph, node_parameters
@@ -66,6 +78,7 @@ from cmas_tools.usage import (
     ArgumentParser,
     UsageError,
     gain_file,
+    in_option_terms,
     interrupt_exit_code,
     interrupt_for,
     interrupt_name,
@@ -133,8 +146,8 @@ def parse_args(argv):
         help="exit 0 (with a warning) for a run whose status is degraded; metrics.json still says degraded",
     )
     args = parser.parse_args(argv)
-    if not args.speed >= 0:
-        raise UsageError(f"--speed: expected >= 0, got {args.speed:g}")
+    if not (args.speed >= 0 and math.isfinite(args.speed)):
+        raise UsageError(f"--speed: expected a finite number >= 0 (0: as fast as the nodes answer), got {args.speed:g}")
     return args
 
 
@@ -142,6 +155,7 @@ def parse_args(argv):
 def prepare(args) -> tuple[Scenario, Path, Path | None]:
     """Validate everything; return (scenario, output folder, gain file or None)."""
     scenario = load_scenario(args.scenario)
+    duration = scenario.check_duration(args.duration)
     controller = args.controller or scenario.leader.controller
     gains = None
     if controller == "convex":
@@ -161,11 +175,12 @@ def prepare(args) -> tuple[Scenario, Path, Path | None]:
                 str(gains),
                 args.allow_uncertified or scenario.leader.allow_uncertified,
                 reference=scenario.trajectory(),
-                duration=args.duration or scenario.duration,
+                duration=duration,
                 allow_clipping=args.allow_clipping,
             )
-        except ValueError as exc:
-            raise ScenarioError(f"{gains}: {exc}") from None
+        except ValueError as exc:  # the gain file's own errors name it already
+            message = in_option_terms(str(exc))
+            raise ScenarioError(message if str(gains) in message else f"{gains}: {message}") from None
     out = new_output_folder(args.out, f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     return scenario, out, gains
 
@@ -174,7 +189,10 @@ def new_output_folder(given: str | None, default_name: str) -> Path:
     """The ``--out`` folder (``runs/<default_name>`` under the working directory if not given),
     created empty and writable: an existing non-empty folder is refused, never mixed into
     (``ScenarioError`` naming --out)."""
-    out = (Path(given) if given else Path.cwd() / "runs" / default_name).resolve()
+    runs = Path.cwd() / "runs"
+    out = (Path(given) if given else runs / default_name).resolve()
+    if not given and out.parent != runs.resolve():  # a scenario name is a plain name: this cannot happen
+        raise ScenarioError(f"name: {default_name!r} would place the run outside {runs}")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ScenarioError(f"--out: {out} exists and is not an empty folder (choose a new one)")
     try:
@@ -193,12 +211,23 @@ def synthesize_cached(config: Path | None) -> Path:
 
     if config is None or not config.exists():
         raise ScenarioError(f"leader.synthesis: no synthesis config to make the missing gain file from ({config})")
+    try:
+        load_config(config)  # a bad config is named before anything is announced or solved
+    except ConfigError as exc:
+        raise ScenarioError(f"leader.synthesis: {exc}") from None
     digest = hashlib.sha256(config.read_bytes()).hexdigest()[:16]
     cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "cmas" / "gains"
     cached = cache / f"{config.stem}-{digest}.json"
     if not cached.exists():
+        try:
+            check_writable_file(cached)
+            cached.parent.mkdir(parents=True, exist_ok=True)
+        except (OutputError, OSError) as exc:
+            raise ScenarioError(
+                f"leader.synthesis: cannot cache the gains synthesized from {config.name} "
+                f"({exc.strerror if isinstance(exc, OSError) else exc}); set XDG_CACHE_HOME or pass --gains"
+            ) from None
         print(f"run: synthesizing gains from {config} (cached in {cached})", file=sys.stderr)
-        cached.parent.mkdir(parents=True, exist_ok=True)
         if synth(["--config", str(config), "--out", str(cached)]) != 0:
             raise ScenarioError(f"leader.synthesis: synthesis from {config} failed (see above)")
     return cached
@@ -237,23 +266,23 @@ def main(argv: list[str] | None = None) -> int:
 def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     duration = args.duration or scenario.duration
     logs = out / "logs"
-    logs.mkdir(parents=True, exist_ok=True)
     params_file = out / "params.yaml"
-    params_file.write_text(
-        yaml.safe_dump(
-            node_parameters(
-                scenario,
-                out,
-                gains,
-                args.duration,
-                args.speed,
-                args.controller,
-                args.allow_uncertified,
-                allow_clipping=args.allow_clipping,
-            ),
-            sort_keys=False,
-        )
+    parameters = node_parameters(
+        scenario,
+        out,
+        gains,
+        args.duration,
+        args.speed,
+        args.controller,
+        args.allow_uncertified,
+        allow_clipping=args.allow_clipping,
     )
+    try:
+        logs.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(params_file, yaml.safe_dump(parameters, sort_keys=False))
+    except OSError as exc:  # e.g. a full disk: nothing was started, and nothing is left
+        shutil.rmtree(out, ignore_errors=True)
+        raise UsageError(f"--out: cannot write to {out}: {exc.strerror}") from None
     env = {
         **os.environ,
         "ROS_DOMAIN_ID": str(args.domain_id),
@@ -376,8 +405,18 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         }
 
     bag = out / "bag"
+    own_errors: list[OSError] = []  # what this process could not write
     if bag.is_dir():
-        keep_run_description(bag, scenario, params_file, gains)
+        try:
+            keep_run_description(bag, scenario, params_file, gains)
+        except OSError as exc:
+            own_errors.append(exc)
+    full = disk_full(out, children, own_errors)
+    for failure in own_errors if not full else ():
+        print(
+            f"cmas run: error: cannot keep the run's description in {bag / 'run'}: {failure.strerror}",
+            file=sys.stderr,
+        )
     for c in children:
         if teardown_timed_out(c):
             print(
@@ -393,23 +432,31 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     for c in failed:
         errors.append(death_notice(c, "while stopping"))
         outcome = "failed" if outcome == "complete" else outcome
-    for error in errors:
-        print(f"cmas run: error: {error}", file=sys.stderr)
+    if full:  # the cause of every failure: said once, last (below)
+        outcome = "interrupted" if outcome == "interrupted" else "failed"
+    else:
+        for error in errors:
+            print(f"cmas run: error: {error}", file=sys.stderr)
 
     metrics = None
     try:
         metrics = write_run_metrics(bag, out / "stats", scenario, runtime, outcome)
     except (BagError, ValueError, OSError) as exc:  # no figures: the status and the nodes' counts still
-        if not errors:
+        if not errors and not full:
             print(f"cmas run: error: no metrics for this run: {exc}", file=sys.stderr)
         try:
             if bag.is_dir():
                 metrics = write_unmeasured_run(bag, out / "stats", outcome, str(exc), scenario, runtime)
         except (ValueError, OSError) as again:  # unreadable statistics: the line above says the rest
-            print(f"cmas run: error: no status written: {again}", file=sys.stderr)
+            if not full:
+                print(f"cmas run: error: no status written: {again}", file=sys.stderr)
     status = metrics["status"] if metrics is not None else "failed" if outcome == "complete" else outcome
+    if full and status != "interrupted":
+        status = "failed"
     if metrics is not None:
         print_summary(metrics, bag)
+    if full:
+        print(f"cmas run: error: {full}", file=sys.stderr)
     code = exit_code(status, args.allow_degraded, interrupt_exit_code(interrupted) if interrupted else None)
     if status == "degraded" and code == EXIT_OK:
         print("run: warning: the run is degraded (see the status above); accepted by --allow-degraded", file=sys.stderr)
@@ -422,10 +469,43 @@ def keep_run_description(bag: Path, scenario: Scenario, params_file: Path, gains
 
     folder = bag / "run"
     folder.mkdir(exist_ok=True)
-    shutil.copyfile(params_file, folder / "params.yaml")
-    shutil.copyfile(scenario.path, folder / "scenario.yaml")
+    copy_file_atomic(params_file, folder / "params.yaml")  # whole or absent, also on a full disk
+    copy_file_atomic(scenario.path, folder / "scenario.yaml")
     if gains is not None:
-        shutil.copyfile(gains, folder / "gains.json")
+        copy_file_atomic(gains, folder / "gains.json")
+
+
+NO_SPACE = os.strerror(errno.ENOSPC)  # "No space left on device", as a node's log quotes it
+
+
+def disk_full(out: Path, children: list[Child], own_errors: list[OSError]) -> str | None:
+    """The one line for a run that ran out of disk space (this process's writes, or a node's log
+    says so), saying what that left; None if it did not."""
+    in_logs = [c.name for c in children if _log_mentions(c.log, NO_SPACE)]
+    if not in_logs and not any(out_of_space(exc) for exc in own_errors):
+        return None
+    who = f" ({', '.join(in_logs)} could not write)" if in_logs else ""
+    bag = out / "bag"
+    try:
+        complete = (bag / "metadata.yaml").is_file() and open_bag(bag) is not None
+    except BagError:
+        complete = False
+    if complete:
+        left = f"{bag} is complete, but not every file of the run folder could be written"
+    else:
+        left = (
+            f"{bag} is incomplete (cut short where the disk filled: cmas report refuses it; "
+            f"cmas bag reindex {bag} recovers what reached the disk once there is space)"
+        )
+    free = shutil.disk_usage(out).free if out.exists() else 0
+    return f"no space left on the device of {out} ({free} bytes free){who}: the run failed; {left}"
+
+
+def _log_mentions(log: Path, text: str) -> bool:
+    try:
+        return text in log.read_text(errors="replace")
+    except OSError:
+        return False
 
 
 def print_summary(metrics: dict, bag: Path) -> None:

@@ -17,12 +17,14 @@ import sys
 from collections.abc import Sequence
 from dataclasses import replace
 
+from cmas_common.atomic import OutputError, check_writable_file
 from cmas_common.resources import PACKAGE_URL, ResourceError, resolve_path
 from cmas_leader.gainfile import GainFileError, gainfile_data, load_gainfile, verify, write_gainfile
-from cmas_leader.synthesis import SOLVERS, Certified, ConfigError, load_config, synthesize
+from cmas_leader.synthesis import SOLVERS, Certified, ConfigError, SynthesisConfig, load_config, synthesize
 from cmas_tools.usage import EXIT_NEGATIVE, EXIT_OK, ArgumentParser, UsageError, run_subcommand
 
 EXIT_NO_CERTIFICATE = EXIT_NEGATIVE
+GAIN_FILE_ROOM = 256 * 1024  # bytes free asked of --out's device before solving (gain files: 20-40 kB)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -45,8 +47,7 @@ def _progress(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
-def _synthesize(config_path: str, out: str, solver: str | None) -> int:
-    config = load_config(config_path)
+def _synthesize(config: SynthesisConfig, config_path: str, out: str, solver: str | None) -> int:
     if solver is not None:
         config = replace(config, solver=solver)
     outcome = synthesize(config, _progress)
@@ -56,7 +57,10 @@ def _synthesize(config_path: str, out: str, solver: str | None) -> int:
         return EXIT_NO_CERTIFICATE
     stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
     data = gainfile_data(outcome, f"cmas synth --config {config_path} --solver {config.solver} ({stamp})")
-    write_gainfile(out, data)
+    try:
+        write_gainfile(out, data)
+    except OSError as exc:  # e.g. the disk filled while solving: atomic, so nothing half-written stays
+        raise UsageError(f"--out: cannot write {out}: {exc.strerror}; nothing was written") from None
     print(
         f"{out}: {config.formulation} gains for {config.space.n_vertices} vertices, "
         f"{outcome.solver.name} {outcome.solver.status} in {outcome.solver.solve_time:.2f} s "
@@ -92,10 +96,19 @@ def command(argv: list[str]) -> int:
         raise UsageError("--out GAINS is required with --config")
     if args.verify is not None and (args.out is not None or args.solver is not None):
         raise UsageError("--verify takes no --out or --solver")
+    option = "--config" if args.config is not None else "--verify"
+    try:
+        path = installed(args.config if args.config is not None else args.verify)
+    except ResourceError as exc:
+        raise UsageError(f"{option}: {exc}") from None
     try:
         if args.config is not None:
-            return _synthesize(installed(args.config), args.out, args.solver)
-        return _verify(installed(args.verify))
+            config = load_config(path)  # every field checked, and the output, before the solver starts
+            check_writable_file(args.out, GAIN_FILE_ROOM)
+            return _synthesize(config, path, args.out, args.solver)
+        return _verify(path)
+    except OutputError as exc:
+        raise UsageError(f"--out: {exc}") from None
     except (ConfigError, GainFileError, ResourceError) as exc:
         raise UsageError(str(exc)) from None
     except OSError as exc:
