@@ -17,7 +17,7 @@ from conftest import REPO_ROOT, SCENARIOS
 
 CMAS = REPO_ROOT / "scripts" / "cmas"
 PAPER = SCENARIOS / "paper.yaml"
-SUBCOMMANDS = ["synth", "offline", "run", "replay", "report", "compare", "bag"]
+SUBCOMMANDS = ["synth", "offline", "run", "replay", "report", "compare", "bag", "scenario"]
 
 
 def cmas(*args, env=None, timeout=120) -> subprocess.CompletedProcess:
@@ -48,6 +48,7 @@ BAD_ARGUMENT = {
     "report": (["bag", "--colour"], "unrecognized arguments: --colour"),
     "compare": (["--timeout", "0"], "--timeout: expected a positive number of seconds, got 0"),
     "bag": (["reindex", "x", "--colour"], "unrecognized arguments: --colour"),
+    "scenario": (["generate", "--followers", "0", "--graph", "chain", "--out", "x.yaml"], "--followers"),
 }
 
 
@@ -63,7 +64,9 @@ def test_a_bad_argument_is_one_line_and_exit_1(name, tmp_path):
 @pytest.mark.parametrize("name", SUBCOMMANDS)
 def test_unknown_option_is_one_line_and_exit_1(name):
     """Not argparse's exit 2 (which means a negative answer here), whichever subcommand."""
-    positional = ["bag"] if name in ("replay", "report") else ["reindex", "bag"] if name == "bag" else []
+    positional = {"replay": ["bag"], "report": ["bag"], "bag": ["reindex", "bag"]}.get(name, [])
+    if name == "scenario":
+        positional = ["generate", "--followers", "3", "--graph", "chain", "--out", "x.yaml"]
     extra = ["--verify", "g.json"] if name == "synth" else ["--scenario", PAPER] if name == "offline" else []
     line = one_error_line(cmas(name, *positional, *extra, "--no-such-option"), f"cmas {name}")
     assert "--no-such-option" in line

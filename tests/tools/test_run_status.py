@@ -181,3 +181,22 @@ def test_a_few_late_steps_are_counted_but_hold_real_time():
     assert status == "complete" and health["late_steps"] == 5 and health["reasons"] == []
     status, health = status_of(stats(lambda d: d["simulator"].update(late_steps=6, control_steps=500, speed=1.0)))
     assert status == "degraded" and health["reasons"][0].startswith("late_steps: 6 of 500")
+
+
+def test_run_parameters_of_a_damaged_params_file_are_one_clear_error(tmp_path):
+    """bag/run/params.yaml whose node entries are not {ros__parameters: {...}}: a BagError naming
+    the file and the node (replay --check-controller used to end in an AttributeError)."""
+    from types import SimpleNamespace
+
+    from cmas_tools.analysis.run_metrics import run_parameters
+    from cmas_tools.bag.reader import BagError
+
+    (tmp_path / "run").mkdir()
+    params = tmp_path / "run" / "params.yaml"
+    bag = SimpleNamespace(folder=tmp_path)
+    params.write_text("/leader/controller:\n  ros__parameters: {controller: convex}\n")
+    assert run_parameters(bag) == {"/leader/controller": {"controller": "convex"}}
+    for bad in ("x: 1\n", "x: {ros__parameters: [1, 2]}\n"):
+        params.write_text(bad)
+        with pytest.raises(BagError, match=r"params\.yaml: x: expected \{ros__parameters"):
+            run_parameters(bag)

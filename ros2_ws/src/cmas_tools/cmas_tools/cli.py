@@ -30,6 +30,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "report": ("cmas_tools.commands.report", "metrics, figures and a summary from a recorded bag"),
     "compare": ("cmas_tools.commands.compare", "run one scenario with every controller and tabulate them"),
     "bag": ("cmas_tools.commands.bag", "bag reindex BAG: make a killed recorder's bag folder complete again"),
+    "scenario": (
+        "cmas_tools.commands.scenario",
+        "scenario generate: N followers, a graph (chain, star, tree, ...), a layout",
+    ),
 }
 
 

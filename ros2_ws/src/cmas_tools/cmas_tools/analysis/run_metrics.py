@@ -315,6 +315,11 @@ def run_parameters(bag: Bag) -> dict | None:
         raise BagError(f"{path} is not valid YAML: {exc}") from None
     if not isinstance(data, dict):
         raise BagError(f"{path}: expected a mapping of node names to parameters")
+    for name, values in data.items():
+        if values is not None and not (
+            isinstance(values, dict) and isinstance(values.get("ros__parameters", {}), dict)
+        ):
+            raise BagError(f"{path}: {name}: expected {{ros__parameters: {{...}}}}, got {values!r}")
     return {name: (values or {}).get("ros__parameters", {}) for name, values in data.items()}
 
 
