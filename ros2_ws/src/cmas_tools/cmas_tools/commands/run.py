@@ -237,18 +237,21 @@ def synthesize_cached(config: Path | None) -> Path:
 def command(argv: list[str]) -> int:
     """``cmas run`` on ``argv``: its exit code; bad input raises :class:`UsageError`."""
     args = parse_args(argv)
-    try:
-        scenario, out, gains = prepare(args)
-    except ScenarioError as exc:
-        raise UsageError(str(exc)) from None
-    try:
-        lease = domains.acquire_for(args.domain_id, args.domain_id_given, f"cmas run {scenario.name}", str(out))
+    try:  # first: a run refused for its domain has made nothing yet
+        lease = domains.acquire_for(
+            args.domain_id, args.domain_id_given, f"cmas run {args.scenario}", args.out or str(Path.cwd() / "runs")
+        )
     except domains.DomainInUse as exc:
-        out.rmdir()  # prepare made it, empty: a refused run leaves nothing
         raise UsageError(f"--domain-id: {exc}") from None
     if lease is not None:
         args.domain_id = lease.domain_id
     try:
+        try:
+            scenario, out, gains = prepare(args)
+        except ScenarioError as exc:
+            raise UsageError(str(exc)) from None
+        if lease is not None:
+            lease.note(f"cmas run {scenario.name}", str(out))
         return execute(scenario, args, out, gains)
     except RunError as exc:  # the run failed: the message may quote a log, on several lines
         print(f"cmas run: error: {exc}", file=sys.stderr)

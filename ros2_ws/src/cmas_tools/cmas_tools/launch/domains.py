@@ -48,6 +48,15 @@ class DomainLease:
     path: Path
     stream: IO[str]
 
+    def note(self, what: str, output: str) -> None:
+        """Say who holds the domain, in its lock file (what another run's refusal quotes)."""
+        if self.stream.closed:
+            return
+        self.stream.seek(0)
+        self.stream.truncate()
+        self.stream.write(json.dumps({"pid": os.getpid(), "what": what, "output": output, "started": time.time()}))
+        self.stream.flush()
+
     def release(self) -> None:
         if not self.stream.closed:
             self.stream.close()  # closing the descriptor drops the flock
@@ -77,11 +86,9 @@ def _try_lock(domain_id: int, what: str, output: str) -> DomainLease | None:
     except BlockingIOError:
         stream.close()
         return None
-    stream.seek(0)
-    stream.truncate()
-    stream.write(json.dumps({"pid": os.getpid(), "what": what, "output": output, "started": time.time()}))
-    stream.flush()
-    return DomainLease(domain_id, path, stream)
+    lease = DomainLease(domain_id, path, stream)
+    lease.note(what, output)
+    return lease
 
 
 def acquire(domain_id: int, explicit: bool, what: str, output: str) -> DomainLease:

@@ -149,6 +149,8 @@ class PublisherWatch:
 
     #: How often :meth:`foreign` looks at the graph (wall seconds).
     PERIOD_S = 1.0
+    #: How long a foreign publisher whose node discovery has not named yet waits to be named (s).
+    NAME_WAIT_S = 3.0
 
     def __init__(self, node, graph: dict[str, tuple[int, int]]):
         self.node = node
@@ -163,6 +165,7 @@ class PublisherWatch:
         if extra:
             raise RunError("another ROS 2 system publishes on this run's topics, on its domain: " + "; ".join(extra))
         self.next_check = time.monotonic() + self.PERIOD_S
+        self.unnamed: dict[bytes, float] = {}  # foreign publishers seen, by GID: when first seen
 
     @staticmethod
     def _name(info) -> str:
@@ -170,14 +173,25 @@ class PublisherWatch:
 
     def foreign(self, force: bool = False) -> str | None:
         """The first publisher that is not the run's own, as "topic (node ...)", or None; looks
-        at most once per :data:`PERIOD_S` unless ``force``."""
+        at most once per :data:`PERIOD_S` unless ``force``. Discovery can show an endpoint before
+        its node's name: such a publisher is named at the next look, or unnamed after
+        :data:`NAME_WAIT_S`."""
         if not force and time.monotonic() < self.next_check:
             return None
         self.next_check = time.monotonic() + self.PERIOD_S
         for topic, own in self.own.items():
             for info in self.node.get_publishers_info_by_topic(topic):
-                if bytes(info.endpoint_gid) not in own:
-                    return f"{topic} (publisher of node {self._name(info)}, not this run's)"
+                gid = bytes(info.endpoint_gid)
+                if gid in own:
+                    continue
+                name = self._name(info)
+                first_seen = self.unnamed.setdefault(gid, time.monotonic())
+                if "_UNKNOWN_" in name and time.monotonic() - first_seen < self.NAME_WAIT_S:
+                    self.next_check = time.monotonic() + 0.1  # look again soon, for its name
+                    continue
+                if "_UNKNOWN_" in name:
+                    name = "a node that discovery does not name"
+                return f"{topic} (publisher of node {name}, not this run's)"
         return None
 
 
