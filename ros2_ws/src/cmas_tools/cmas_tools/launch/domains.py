@@ -50,7 +50,7 @@ class DomainLease:
 
     def note(self, what: str, output: str) -> None:
         """Say who holds the domain, in its lock file (what another run's refusal quotes)."""
-        if self.stream.closed:
+        if self.stream.closed or not self.stream.writable():
             return
         self.stream.seek(0)
         self.stream.truncate()
@@ -80,7 +80,10 @@ def holder_of(domain_id: int) -> str:
 
 def _try_lock(domain_id: int, what: str, output: str) -> DomainLease | None:
     path = registry() / f"{domain_id}.lock"
-    stream = open(path, "a+", encoding="utf-8")  # held open for the lease's life
+    try:
+        stream = open(path, "a+", encoding="utf-8")  # held open for the lease's life
+    except PermissionError:  # another user's lock file: a read-only descriptor locks as well
+        stream = open(path, encoding="utf-8")
     try:
         fcntl.flock(stream.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
