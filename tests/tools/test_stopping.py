@@ -1,6 +1,6 @@
 """However ``cmas run`` is stopped, every process it started stops and the bag is finalized: a
 second Ctrl-C during the stop, a SIGINT the shell had made ignored, and a SIGKILL of cmas run
-itself (its nodes get SIGINT from the kernel: PR_SET_PDEATHSIG)."""
+itself (the kernel signals its nodes: PR_SET_PDEATHSIG)."""
 
 from __future__ import annotations
 
@@ -92,8 +92,8 @@ def test_sigint_stops_a_run_started_with_sigint_ignored(tmp_path, domain_id):
 
 
 def test_the_nodes_of_a_killed_cmas_run_stop_and_finalize_the_bag(tmp_path, domain_id):
-    """SIGKILL leaves cmas run no chance to stop anything: its nodes get SIGINT from the kernel
-    and stop as they would at the end of a run (the recorder drains and closes the bag)."""
+    """SIGKILL leaves cmas run no chance to stop anything: the kernel sends its recorder SIGINT
+    (it drains and closes the bag) and kills its other nodes (PR_SET_PDEATHSIG)."""
     proc, out, log = start_run(tmp_path, domain_id)
     below = descendants(proc.pid)
     assert sum(f"--params-file {out}" in args for args in below.values()) == 8, below

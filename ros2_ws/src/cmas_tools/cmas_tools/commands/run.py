@@ -318,11 +318,14 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
                 logs,
                 env,
                 ("--leader", scenario.leader.id, "--followers", *(f.id for f in scenario.followers)),
+                on_orphan=signal.SIGINT,  # it holds the recorder: close the bag
             )
             recorder = simulator = team
             children.append(team)
         else:
-            recorder = spawn("recorder", "cmas_tools.bag.recorder_node", "/", params_file, logs, env)
+            recorder = spawn(
+                "recorder", "cmas_tools.bag.recorder_node", "/", params_file, logs, env, on_orphan=signal.SIGINT
+            )
             children.append(recorder)
             simulator = spawn("simulator", "cmas_sim.sim_node", "/", params_file, logs, env)
             children.append(simulator)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import os
 import signal
 import subprocess
@@ -51,18 +52,28 @@ class Child:
 _prctl = ctypes.CDLL(None, use_errno=True).prctl  # looked up here: the child only calls it
 
 
-def _die_with_parent() -> None:
-    """In the child, before it runs: SIGINT when the process that started it dies (Linux
-    PR_SET_PDEATHSIG), so a run's nodes stop and flush even if ``cmas run`` is SIGKILLed."""
-    _prctl(PR_SET_PDEATHSIG, signal.SIGINT, 0, 0, 0)
+def _die_with_parent(signum: int) -> None:
+    """In the child, before it runs: ``signum`` when the process that started it dies (Linux
+    PR_SET_PDEATHSIG), so no node of a run outlives ``cmas run``, even SIGKILLed."""
+    _prctl(PR_SET_PDEATHSIG, signum, 0, 0, 0)
 
 
 def spawn(
-    name: str, module: str, namespace: str | None, params_file: Path, logs: Path, env: dict, args: tuple[str, ...] = ()
+    name: str,
+    module: str,
+    namespace: str | None,
+    params_file: Path,
+    logs: Path,
+    env: dict,
+    args: tuple[str, ...] = (),
+    on_orphan: int = signal.SIGKILL,
 ) -> Child:
     """Start ``python -m module [args] --ros-args ...`` in ``namespace`` (None: the nodes choose),
     in a session of its own (a terminal's Ctrl-C reaches ``cmas run`` only, which stops the nodes
-    in order), stopped by SIGINT if ``cmas run`` dies."""
+    in order), and sent ``on_orphan`` if ``cmas run`` dies. SIGKILL by default: with nobody left
+    to kill a node whose stop hangs (rclpy 7.1.6 was seen blocked, deaf to SIGINT, when all its
+    peers stopped at once), a node must not outlive its run; a recorder gets SIGINT instead, to
+    close its bag."""
     log = logs / f"{name}.log"
     remap = ["-r", f"__ns:={namespace}"] if namespace is not None else []
     cmd = [sys.executable, "-m", module, *args, "--ros-args", *remap, "--params-file", str(params_file)]
@@ -74,7 +85,7 @@ def spawn(
         stdin=subprocess.DEVNULL,
         env=env,
         start_new_session=True,
-        preexec_fn=_die_with_parent,
+        preexec_fn=functools.partial(_die_with_parent, on_orphan),
     )
     handle.close()
     return Child(name, process, log)
