@@ -287,19 +287,15 @@ def command(argv: list[str]) -> int:
         scenario.check_duration(args.duration)
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
-    try:  # held (until this process ends) for every run of the comparison, which use it under this lease
-        lease = domains.acquire_for(
-            args.domain_id, args.domain_id_given, f"cmas compare {scenario.name}", args.out or str(Path.cwd() / "runs")
-        )
-    except domains.DomainInUse as exc:  # before the output folder is made: a refusal leaves nothing
-        raise UsageError(f"--domain-id: {exc}") from None
+    # held (until this process ends) for every run of the comparison, which use it under this lease;
+    # taken before the output folder is made: a refusal leaves nothing
+    lease = domains.lease_for_args(args, f"cmas compare {scenario.name}", args.out or str(Path.cwd() / "runs"))
     try:
         out = new_output_folder(args.out, f"compare-{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
     if lease is not None:
         lease.note(f"cmas compare {scenario.name}", str(out))
-        args.domain_id = lease.domain_id
         os.environ[domains.INHERITED] = str(lease.domain_id)
     duration = args.duration or scenario.duration
     print(

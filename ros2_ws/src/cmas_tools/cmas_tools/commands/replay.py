@@ -173,19 +173,16 @@ def qos_from_recorded(profiles: list[dict], depth: int):
 
 # -- republishing -----------------------------------------------------------------------------
 def replay(bag, topics: list[str], args, log=print) -> int:
-    try:  # a replay publishes a run's topics: it holds its domain like a run does
-        lease = domains.acquire_for(args.domain_id, args.domain_id_given, f"cmas replay {bag.path}", str(bag.path))
-    except domains.DomainInUse as exc:
-        raise UsageError(f"--domain-id: {exc}") from None
+    # a replay publishes a run's topics: it holds its domain like a run does
+    lease = domains.lease_for_args(args, f"cmas replay {bag.path}", str(bag.path))
     try:
-        return _replay(bag, topics, args, log, lease.domain_id if lease is not None else args.domain_id)
+        return _replay(bag, topics, args, log)
     finally:
         if lease is not None:
             lease.release()
 
 
-def _replay(bag, topics: list[str], args, log, domain_id: int) -> int:
-    args.domain_id = domain_id
+def _replay(bag, topics: list[str], args, log) -> int:
     types = topic_types(bag)
 
     context = rclpy.context.Context()

@@ -237,14 +237,8 @@ def synthesize_cached(config: Path | None) -> Path:
 def command(argv: list[str]) -> int:
     """``cmas run`` on ``argv``: its exit code; bad input raises :class:`UsageError`."""
     args = parse_args(argv)
-    try:  # first: a run refused for its domain has made nothing yet
-        lease = domains.acquire_for(
-            args.domain_id, args.domain_id_given, f"cmas run {args.scenario}", args.out or str(Path.cwd() / "runs")
-        )
-    except domains.DomainInUse as exc:
-        raise UsageError(f"--domain-id: {exc}") from None
-    if lease is not None:
-        args.domain_id = lease.domain_id
+    # first: a run refused for its domain has made nothing yet
+    lease = domains.lease_for_args(args, f"cmas run {args.scenario}", args.out or str(Path.cwd() / "runs"))
     try:
         try:
             scenario, out, gains = prepare(args)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
-from cmas_tools.usage import DOMAIN_ID_MAX, DOMAIN_ID_MIN
+from cmas_tools.usage import DOMAIN_ID_MAX, DOMAIN_ID_MIN, UsageError
 
 
 class DomainInUse(RuntimeError):
@@ -127,3 +127,16 @@ def acquire_for(domain_id: int, explicit: bool, what: str, output: str) -> Domai
     if os.environ.get(INHERITED, "") == str(domain_id):
         return None
     return acquire(domain_id, explicit, what, output)
+
+
+def lease_for_args(args, what: str, output: str) -> DomainLease | None:
+    """:func:`acquire_for` for a command's parsed ``--domain-id`` (``args.domain_id``,
+    ``args.domain_id_given``): a domain in use is a usage error naming its holder; the domain
+    taken is written back to ``args.domain_id``."""
+    try:
+        lease = acquire_for(args.domain_id, args.domain_id_given, what, output)
+    except DomainInUse as exc:
+        raise UsageError(f"--domain-id: {exc}") from None
+    if lease is not None:
+        args.domain_id = lease.domain_id
+    return lease
