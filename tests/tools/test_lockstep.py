@@ -187,11 +187,13 @@ def test_a_clean_lockstep_run_is_complete_and_tracks_as_offline(clean_run):
     t, pose, command = leader_samples(out)
     offline = offline_leader_run(load_scenario(PAPER), duration=5.0)
     assert len(t) == len(offline.t) == 251
-    # Equal up to the messages' representation: stamps in whole nanoseconds, headings through a
-    # quaternion (measured: 7e-15 m, 6e-14 in the command); a step taken with another command differs by mm.
-    np.testing.assert_allclose(t, offline.t, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(pose, offline.pose, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(command, offline.command, rtol=0, atol=1e-10)
+    # Bit for bit: the offline simulator reads time and heading through the messages' arithmetic
+    # (cmas_common.wire); without that, the stamps' nanoseconds and the quaternion leave 7e-15 m.
+    assert np.array_equal(t, offline.t), f"t differs by up to {np.max(np.abs(t - offline.t)):.3g} s"
+    assert np.array_equal(pose, offline.pose), f"pose differs by up to {np.max(np.abs(pose - offline.pose)):.3g}"
+    assert np.array_equal(command, offline.command), (
+        f"command differs by up to {np.max(np.abs(command - offline.command)):.3g}"
+    )
 
 
 @pytest.mark.ros

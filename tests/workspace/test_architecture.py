@@ -65,6 +65,7 @@ ROS_FREE_CORE = [
     "cmas_common.atomic",
     "cmas_common.angles",
     "cmas_common.decisions",
+    "cmas_common.wire",
     "cmas_leader.qlpv",
     "cmas_leader.tracking",
     "cmas_leader.convex_law",
@@ -76,6 +77,7 @@ ROS_FREE_CORE = [
     "cmas_sim.kinematics",
     "cmas_sim.rates",
     "cmas_tools.analysis.metrics",
+    "cmas_tools.analysis.offline",
 ]
 
 SOLVERS = ["cvxpy", "clarabel", "scs"]

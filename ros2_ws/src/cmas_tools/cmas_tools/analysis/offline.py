@@ -1,10 +1,14 @@
 """Offline closed-loop simulation of one tracking robot (ROS-free).
 
 This is the reference the distributed ROS system is measured against, so it does what the
-nodes do and nothing more: at every control instant t_k = k / control_rate the controller sees
-the pose at t_k and the reference sampled at t_k, its command is saturated by the actuator
-limits (when given) and held constant over [t_k, t_{k+1}) while the unicycle is integrated by
-RK4 at the physics rate. Run arrays are recorded at the control instants.
+nodes do and nothing more: the simulator counts physics steps of 1 / physics_rate, and control
+instant k is step k * (physics_rate / control_rate). There the controller sees what a node sees
+(:mod:`cmas_common.wire`): the time read back from a nanosecond stamp, the position, and the
+heading read back from a planar quaternion and unwrapped. It samples the reference at that time;
+its command is saturated by the actuator limits (when given) and held constant until the next
+instant while the unicycle is integrated by RK4 at the physics rate. Run arrays are recorded at
+the control instants, as the agent publishes them. So a clean lockstep ``cmas run`` gives the
+leader of this simulation bit for bit (tests/tools/test_lockstep.py).
 """
 
 from __future__ import annotations
@@ -15,6 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from cmas_common.actuators import ActuatorLimits
+from cmas_common.angles import HeadingUnwrapper
+from cmas_common.wire import heading_through_quaternion, time_through_stamp
 from cmas_leader.tracking import TrackingController
 from cmas_sim.kinematics import rk4_step
 from cmas_sim.rates import whole_ratio
@@ -29,8 +35,9 @@ class TrackingRun:
     Attributes
     ----------
     controller : the controller's ``name``.
-    t : (n,) control instants, s.
-    pose : (n, 3) robot pose (x, y, phi unwrapped) at each instant.
+    t : (n,) control instants, s, as a node reads them from the odometry's stamp.
+    pose : (n, 3) robot pose (x, y, phi unwrapped) at each instant, as the controller saw it
+        (the heading through a quaternion: within 1e-15 rad of the integrator's).
     reference : (n, 3) reference pose (x_r, y_r, phi_r).
     reference_velocity : (n, 2) (v_r, omega_r).
     command : (n, 2) (v, omega) as sent to the robot, after saturation, held until the next instant.
@@ -74,10 +81,10 @@ def simulate_tracking(
     Parameters
     ----------
     controller : anything with ``name`` and ``command(pose, ref) -> ControlOutput``.
-    reference : a trajectory with ``sample_many(ts)`` (see ``cmas_leader.trajectories``).
+    reference : a trajectory with ``sample(t)`` (see ``cmas_leader.trajectories``).
     pose0 : initial pose (x, y, phi).
-    duration : s, > 0. Control instants are k / control_rate for every k with
-        k / control_rate <= duration (to within 1e-9 s).
+    duration : s, > 0. There is a control instant for every k with k / control_rate <= duration
+        (to within 1e-9 s).
     control_rate : Hz, > 0.
     physics_rate : Hz; an integer multiple of ``control_rate``.
     limits : actuator limits applied to every command, or None for none.
@@ -106,31 +113,37 @@ def simulate_tracking(
     dt_physics = 1.0 / physics_rate
 
     n = int(math.floor(duration * control_rate + 1e-9)) + 1
-    t = np.arange(n) / control_rate
-    ref = reference.sample_many(t)
+    t = np.empty(n)
+    samples = []
     poses = np.empty((n, 3))
     commands = np.empty((n, 2))
     commands_raw = np.empty((n, 2))
     errors = np.empty((n, 4))
     clipped = np.zeros(n, dtype=bool)
+    heading = HeadingUnwrapper()
 
     for k in range(n):
-        poses[k] = pose
-        out = controller.command(pose, ref.sample(k))
+        t[k] = time_through_stamp((k * substeps) * dt_physics)
+        seen = (float(pose[0]), float(pose[1]), heading(heading_through_quaternion(float(pose[2]))))
+        sample = reference.sample(t[k])
+        out = controller.command(seen, sample)
         v, omega = limits.saturate(out.v, out.omega)
+        poses[k] = seen
+        samples.append(sample)
         commands_raw[k] = out.v, out.omega
         commands[k] = v, omega
         errors[k] = out.error
         clipped[k] = out.zeta_clipped
         if k + 1 < n:
             pose = rk4_step(pose, v, omega, dt_physics, steps=substeps)
+    ref = np.array([(s.x, s.y, s.phi, s.v, s.omega) for s in samples]).reshape(n, 5)
 
     return TrackingRun(
         controller=controller.name,
         t=t,
         pose=poses,
-        reference=ref.poses,
-        reference_velocity=np.column_stack([ref.v, ref.omega]),
+        reference=ref[:, :3],
+        reference_velocity=ref[:, 3:],
         command=commands,
         command_raw=commands_raw,
         error=errors,
