@@ -124,7 +124,7 @@ def simulate_tracking(
 
     for k in range(n):
         t[k] = time_through_stamp((k * substeps) * dt_physics)
-        seen = (float(pose[0]), float(pose[1]), heading(heading_through_quaternion(float(pose[2]))))
+        seen = np.array([pose[0], pose[1], heading(heading_through_quaternion(float(pose[2])))])
         sample = reference.sample(t[k])
         out = controller.command(seen, sample)
         v, omega = limits.saturate(out.v, out.omega)
