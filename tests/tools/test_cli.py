@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -256,7 +257,8 @@ def alive(pid: int, args: str) -> bool:
 
 @pytest.mark.ros
 @pytest.mark.processes
-def test_sigterm_stops_a_run_finalizes_its_bag_and_leaves_no_process(tmp_path, domain_id):
+@pytest.mark.parametrize("signum,code", [(signal.SIGTERM, 143), (signal.SIGHUP, 129)], ids=["SIGTERM", "SIGHUP"])
+def test_a_signal_stops_a_run_finalizes_its_bag_and_leaves_no_process(tmp_path, domain_id, signum, code):
     out, log = tmp_path / "run", tmp_path / "stdout.txt"
     with open(log, "w") as stdout_file:
         proc = subprocess.Popen(
@@ -289,16 +291,18 @@ def test_sigterm_stops_a_run_finalizes_its_bag_and_leaves_no_process(tmp_path, d
         below = descendants(proc.pid)
         assert sum(f"--params-file {out}" in args for args in below.values()) == 8, below  # recorder, sim, 6 robots
         time.sleep(1.0)
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(signum)
         _, stderr = proc.communicate(timeout=150)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert proc.returncode == 143, log.read_text() + stderr
-    assert "run: interrupted by SIGTERM: stopping the nodes and finalizing the bag" in stderr, stderr
+    name = signal.Signals(signum).name
+    assert proc.returncode == code, log.read_text() + stderr
+    assert f"run: interrupted by {name}: stopping the nodes and finalizing the bag" in stderr, stderr
     assert "Traceback" not in stderr, stderr
     assert (out / "bag" / "metadata.yaml").is_file()
+    assert json.loads((out / "bag" / "metrics.json").read_text())["status"] == "interrupted"
     from cmas_tools.bag.reader import open_bag, topic_counts
 
     assert topic_counts(open_bag(out / "bag"))["/clock"] > 5, "a finalized bag (a truncated one is refused)"

@@ -100,3 +100,44 @@ def test_the_nodes_of_a_killed_cmas_run_stop_and_finalize_the_bag(tmp_path, doma
     proc.kill()
     proc.communicate(timeout=30)
     assert_stopped_and_finalized(below, out)
+
+
+def test_a_child_that_ignores_sigint_is_killed_after_its_grace_with_its_group_and_named(tmp_path, capsys):
+    """``stop``: SIGINT, the grace, then SIGKILL of the child and of what it started; the child is
+    named on stderr and in the result, a child that stopped in time is not."""
+    import sys
+
+    from cmas_tools.launch.processes import Child, stop
+
+    stubborn_code = (
+        "import signal, subprocess, sys, time\n"
+        "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+        "grandchild = subprocess.Popen([sys.executable, '-c', 'import signal, time; "
+        "signal.signal(signal.SIGINT, signal.SIG_IGN); time.sleep(60)'])\n"
+        "print(grandchild.pid, flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    stubborn = subprocess.Popen(
+        [sys.executable, "-c", stubborn_code], stdout=subprocess.PIPE, text=True, start_new_session=True
+    )
+    polite = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"], start_new_session=True)
+    assert stubborn.stdout is not None
+    grandchild = int(stubborn.stdout.readline())
+    children = [Child("polite", polite, tmp_path / "p.log"), Child("stubborn", stubborn, tmp_path / "s.log")]
+    started = time.monotonic()
+    assert stop(children, grace=1.0) == ["stubborn"]
+    assert time.monotonic() - started < 10
+    assert polite.returncode == -signal.SIGINT and stubborn.returncode == -signal.SIGKILL
+    assert "run: warning: stubborn did not stop within 1 s of SIGINT: killed" in capsys.readouterr().err
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and running(grandchild):
+        time.sleep(0.05)
+    assert not running(grandchild), "what the stubborn child started was killed with it"
+
+
+def running(pid: int) -> bool:
+    """Whether ``pid`` exists and is not a zombie."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
