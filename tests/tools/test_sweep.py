@@ -1,0 +1,118 @@
+"""Sweep specs, their points and the sweep folder (cmas_tools.sweep), and `cmas sweep` end to end."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from cmas_tools.sweep import (
+    Point,
+    SweepError,
+    load_sweep,
+    read_results,
+    set_field,
+    table_rows,
+    write_result,
+    write_table,
+)
+from conftest import SCENARIOS
+
+
+def spec_file(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "sweep.yaml"
+    path.write_text(text)
+    return path
+
+
+GRID = """\
+scenario: paper
+duration: 2
+parameters:
+  noise.position_std: [0.0, 0.01]
+  followers[0].leader_weight: {from: 0.5, to: 1.5, num: 3}
+"""
+
+
+def test_a_grid_is_every_combination_with_stable_ids(tmp_path):
+    spec = load_sweep(spec_file(tmp_path, GRID))
+    assert len(spec.points) == 6 and spec.design == "grid"
+    assert [p.values for p in spec.points[:3]] == [
+        {"noise.position_std": 0.0, "followers[0].leader_weight": 0.5},
+        {"noise.position_std": 0.0, "followers[0].leader_weight": 1.0},
+        {"noise.position_std": 0.0, "followers[0].leader_weight": 1.5},
+    ]
+    assert len({p.id for p in spec.points}) == 6
+    assert [p.id for p in load_sweep(spec.path).points] == [p.id for p in spec.points], "ids are stable"
+    scenario = spec.scenario(spec.points[4])
+    assert scenario.noise["position_std"] == 0.01 and scenario.followers[0].leader_weight == 1.0
+    assert scenario.followers[1].leader_weight == 1.0, "only the named follower changes"
+
+
+def test_a_random_design_is_reproducible_from_its_seed(tmp_path):
+    text = "scenario: paper\ndesign: random\nsamples: 5\nseed: 3\nparameters:\n  noise.position_std: {from: 0.0, to: 0.1}\n"
+    first = load_sweep(spec_file(tmp_path, text))
+    again = load_sweep(first.path)
+    values = [p.values["noise.position_std"] for p in first.points]
+    assert values == [p.values["noise.position_std"] for p in again.points]
+    assert len(set(values)) == 5 and all(0.0 <= v <= 0.1 for v in values)
+    other = load_sweep(spec_file(tmp_path, text.replace("seed: 3", "seed: 4")))
+    assert [p.values["noise.position_std"] for p in other.points] != values
+
+
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        ("scenario: paper\nparameters: {}\n", "parameters: expected at least one field to sweep"),
+        ("scenario: paper\nparameters:\n  noise..std: [1]\n", "parameters.noise..std: expected a field path"),
+        ("scenario: paper\nparameters:\n  noise.position_std: 3\n", "expected a list of values or {from, to, num}"),
+        ("scenario: paper\nparameters:\n  noise.position_std: [-1.0]\n", "point 0 (noise.position_std=-1.0)"),
+        ("scenario: paper\nparameters:\n  noise.colour: [1]\n", "noise.colour: unknown key"),
+        ("scenario: paper\nparameters:\n  followers[9].speed: [1]\n", "parameters.followers[9].speed: no such field"),
+        ("scenario: nowhere\nparameters:\n  duration: [1]\n", "scenario: 'nowhere' is neither a file nor a shipped scenario"),
+        ("scenario: paper\nsamples: 3\nparameters:\n  duration: [1]\n", "samples: only for design: random"),
+        ("scenario: paper\ndesign: random\nparameters:\n  duration: [1]\n", "samples: missing"),
+        ("scenario: paper\nparameters:\n  duration: [1]\nseeds: 3\n", "seeds: unknown key"),
+    ],
+)
+def test_a_bad_spec_is_a_clear_error(tmp_path, text, message):
+    with pytest.raises(SweepError) as caught:
+        load_sweep(spec_file(tmp_path, text))
+    assert message in str(caught.value) and "sweep.yaml" in str(caught.value)
+
+
+def test_set_field_walks_mappings_and_list_items():
+    data = {"a": {"b": [{"c": 1}, {"c": 2}]}}
+    set_field(data, "a.b[1].c", 5)
+    set_field(data, "x.y", 3)
+    assert data == {"a": {"b": [{"c": 1}, {"c": 5}]}, "x": {"y": 3}}
+    with pytest.raises(IndexError):
+        set_field(data, "a.b[7].c", 1)
+
+
+def test_results_are_kept_per_point_and_only_a_matching_one_counts(tmp_path):
+    spec = load_sweep(spec_file(tmp_path, GRID))
+    out = tmp_path / "out"
+    write_result(out, spec.points[0], "offline", {"rms_x": 0.1})
+    write_result(out, spec.points[1], "offline", {"rms_x": 0.2})
+    stale = Point(2, spec.points[2].id, {"noise.position_std": 9.0})  # another spec's values under this id
+    write_result(out, stale, "offline", {"rms_x": 0.3})
+    (out / "points" / "offline" / f"{spec.points[3].id}.json").write_text("{half")  # a torn file
+    found = read_results(out, spec.points)
+    assert sorted(found) == sorted([spec.points[0].id, spec.points[1].id])
+    rows = table_rows(spec, list(found.values()))
+    table = write_table(out, rows)
+    with open(table) as stream:
+        read = list(csv.DictReader(stream))
+    assert [r["point"] for r in read] == ["0", "1"] and read[1]["rms_x"] == "0.2"
+    assert read[0]["noise.position_std"] == "0.0" and read[0]["path"] == "offline"
+    assert json.loads((out / "points" / "offline" / f"{spec.points[0].id}.json").read_text())["index"] == 0
+
+
+def test_the_shipped_scenarios_can_be_swept(tmp_path):
+    spec = load_sweep(
+        spec_file(tmp_path, f"scenario: {SCENARIOS / 'paper-limited.yaml'}\nparameters:\n  duration: [1, 2]\n")
+    )
+    assert [spec.scenario(p).name for p in spec.points] == ["paper-limited"] * 2
