@@ -1,0 +1,459 @@
+"""Network impairments of the graph's messages: delay, loss, duplication, seeded (ROS-free).
+
+A scenario's ``network:`` section (:class:`NetworkSpec`) gives each edge j -> i of the graph (the
+leader's state to the followers that hear it included) a :class:`ChannelSpec`: a delay model, a
+loss model and a duplication probability. The receiving node applies it in its inbound layer, on
+the real DDS path, and an offline simulator applies the very same functions, seeded the same way.
+
+**Time is simulated time.** A state stamped ``s`` that reaches follower i on edge j -> i and is
+not lost gets the release time ``s + delay``. At each decision at time ``t`` the follower applies
+every queued message whose release time is ``<= t`` (within :data:`RELEASE_TOLERANCE`, so that
+``s + 0.1`` still counts as ``t`` when the stamps' nanoseconds say it is), in release order (ties:
+arrival order), each overwriting the last state heard from its source; then it decides as without
+impairments (``cmas_follower.consensus.follower_decision``). A late old message therefore can
+overwrite a newer one: that is reordering, and it happens only where delays make it happen. The
+age of what a follower holds is ``t - stamp`` >= the delay, so the scenario's
+``safety.neighbour_timeout`` must exceed the largest delay of any edge (the scenario refuses
+otherwise, naming both values); a run of lost messages longer than the timeout stops the follower
+as a silent neighbour does.
+
+**Draws.** Each edge and message kind has its own random stream,
+``numpy.random.default_rng(stream_seed(seed, source, target, kind))``, and message ``m`` offered
+on it consumes exactly row ``m`` of ``rng.random((n, DRAWS_PER_MESSAGE))``, columns
+:data:`LOSS`, :data:`TRANSITION`, :data:`DELAY`, :data:`DUPLICATE`. A vectorised simulator can
+thus draw a whole stream at once and get the same fates as a node drawing one row per message.
+The fates (:func:`fates`) are vectorised over any leading dimensions (runs, edges); only the
+Gilbert–Elliott state is sequential over messages.
+
+**Models** (one message, draws u = row):
+
+- delay ``none``: 0; ``fixed``: ``value``; ``uniform``: ``low + (high - low) u[DELAY]``;
+- loss ``none``: never; ``bernoulli``: lost if ``u[LOSS] < p``; ``gilbert_elliott``: a two-state
+  Markov chain that starts good before the first message; at each message it first moves (good ->
+  bad if ``u[TRANSITION] < p_good_to_bad``, bad -> good if ``u[TRANSITION] < p_bad_to_good``),
+  then the message is lost if ``u[LOSS] <`` ``loss_in_good`` or ``loss_in_bad`` of the state it is
+  in. The stationary loss rate is (:func:`gilbert_elliott_stationary_loss`)
+  ``(p_bad_to_good loss_in_good + p_good_to_bad loss_in_bad) / (p_good_to_bad + p_bad_to_good)``;
+- duplication: a delivered message is also delivered a second time if ``u[DUPLICATE] <
+  duplicate``. The copy's delay is the delay model's at ``u[DUPLICATE] / duplicate`` (given a
+  duplication, that ratio is uniform on [0, 1) and independent of it): with a ``uniform`` delay
+  the copy comes at its own time, possibly before the original; with ``none`` or ``fixed`` at the
+  same time (applying the same state twice changes nothing but the counts).
+
+No ``network:`` section means no impairment: a follower then takes states as they arrive, as it
+always did.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from cmas_common.fields import Fields
+
+__all__ = [
+    "CHANNEL_KEYS",
+    "DELAY",
+    "DELAY_MODELS",
+    "DRAWS_PER_MESSAGE",
+    "DUPLICATE",
+    "LOSS",
+    "LOSS_MODELS",
+    "RELEASE_TOLERANCE",
+    "TRANSITION",
+    "ChannelSpec",
+    "Delay",
+    "EdgeChannel",
+    "Fates",
+    "Loss",
+    "NetworkSpec",
+    "ReleaseQueue",
+    "bernoulli_loss",
+    "channels_from_parameters",
+    "delays",
+    "draw_stream",
+    "fates",
+    "gilbert_elliott_loss",
+    "gilbert_elliott_stationary_loss",
+    "stream_seed",
+]
+
+#: Uniform draws one message consumes on its edge's stream, and their columns.
+DRAWS_PER_MESSAGE = 4
+LOSS, TRANSITION, DELAY, DUPLICATE = range(DRAWS_PER_MESSAGE)
+
+DELAY_MODELS = ("none", "fixed", "uniform")
+LOSS_MODELS = ("none", "bernoulli", "gilbert_elliott")
+#: The keys of one channel in a scenario (``network.default``, an entry of ``network.edges``).
+CHANNEL_KEYS = ("delay", "loss", "duplicate")
+#: A release time this close above a decision's time counts as due (stamps are whole nanoseconds).
+RELEASE_TOLERANCE = 1e-9
+#: The largest seed (a ROS integer parameter is a signed 64-bit number).
+MAX_SEED = 2**63 - 1
+
+
+# -- specifications ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Delay:
+    """A delay model: ``none``, ``fixed`` (``value`` s) or ``uniform`` (``low``..``high`` s)."""
+
+    model: str = "none"
+    value: float = 0.0
+    low: float = 0.0
+    high: float = 0.0
+
+    @property
+    def max(self) -> float:
+        """The largest delay the model gives (s)."""
+        return {"none": 0.0, "fixed": self.value, "uniform": self.high}[self.model]
+
+    def as_dict(self) -> dict[str, Any]:
+        keys = {"none": (), "fixed": ("value",), "uniform": ("low", "high")}[self.model]
+        return {"model": self.model, **{k: float(getattr(self, k)) for k in keys}}
+
+    @classmethod
+    def from_fields(cls, fields: Fields) -> Delay:
+        model = fields.text("model", choices=DELAY_MODELS)
+        keys = {"none": (), "fixed": ("value",), "uniform": ("low", "high")}[model]
+        fields.expect_keys(("model", *keys), required=keys)
+        values = {k: fields.number(k, nonnegative=True) for k in keys}
+        if model == "uniform" and values["low"] > values["high"]:
+            fields.fail("high", f"expected high >= low ({values['low']:g} s), got {values['high']:g}")
+        return cls(model, **values)
+
+
+@dataclass(frozen=True)
+class Loss:
+    """A loss model: ``none``, ``bernoulli`` (``p``) or ``gilbert_elliott`` (``p_good_to_bad``,
+    ``p_bad_to_good``, ``loss_in_good``, ``loss_in_bad``); probabilities per message."""
+
+    model: str = "none"
+    p: float = 0.0
+    p_good_to_bad: float = 0.0
+    p_bad_to_good: float = 0.0
+    loss_in_good: float = 0.0
+    loss_in_bad: float = 0.0
+
+    _KEYS = {
+        "none": (),
+        "bernoulli": ("p",),
+        "gilbert_elliott": ("p_good_to_bad", "p_bad_to_good", "loss_in_good", "loss_in_bad"),
+    }
+
+    @property
+    def mean(self) -> float:
+        """The long-run share of messages lost (the stationary rate of Gilbert–Elliott)."""
+        if self.model == "bernoulli":
+            return self.p
+        if self.model == "gilbert_elliott":
+            return float(
+                gilbert_elliott_stationary_loss(
+                    self.p_good_to_bad, self.p_bad_to_good, self.loss_in_good, self.loss_in_bad
+                )
+            )
+        return 0.0
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"model": self.model, **{k: float(getattr(self, k)) for k in self._KEYS[self.model]}}
+
+    @classmethod
+    def from_fields(cls, fields: Fields) -> Loss:
+        model = fields.text("model", choices=LOSS_MODELS)
+        keys = cls._KEYS[model]
+        fields.expect_keys(("model", *keys), required=keys)
+        return cls(model, **{k: _probability(fields, k) for k in keys})
+
+
+@dataclass(frozen=True)
+class ChannelSpec:
+    """What one edge does to the messages it carries: a :class:`Delay`, a :class:`Loss` and the
+    probability ``duplicate`` that a delivered message comes twice."""
+
+    delay: Delay = field(default_factory=Delay)
+    loss: Loss = field(default_factory=Loss)
+    duplicate: float = 0.0
+
+    @property
+    def ideal(self) -> bool:
+        """No delay, no loss, no duplication."""
+        loss = self.loss
+        never_lost = loss.model == "none" or (loss.model == "bernoulli" and loss.p == 0.0)
+        never_lost = never_lost or (loss.model == "gilbert_elliott" and loss.loss_in_good == loss.loss_in_bad == 0.0)
+        return self.delay.max == 0.0 and never_lost and self.duplicate == 0.0
+
+    @property
+    def max_delay(self) -> float:
+        return self.delay.max
+
+    def as_dict(self) -> dict[str, Any]:
+        """The mapping :meth:`from_fields` reads (every key given)."""
+        return {"delay": self.delay.as_dict(), "loss": self.loss.as_dict(), "duplicate": float(self.duplicate)}
+
+    @classmethod
+    def from_fields(
+        cls, fields: Fields, base: ChannelSpec | None = None, also_allowed: Iterable[str] = ()
+    ) -> ChannelSpec:
+        """One channel from a mapping with the keys :data:`CHANNEL_KEYS` (and ``also_allowed``,
+        read elsewhere): ``delay: {model: ..., ...}``, ``loss: {model: ..., ...}``, ``duplicate:
+        p``. A key not given is ``base``'s (default: no impairment). Errors name the file and the
+        field (``fields``' source and error class)."""
+        fields.expect_keys((*CHANNEL_KEYS, *also_allowed))
+        base = base or cls()
+        delay = Delay.from_fields(fields.mapping("delay", required=("model",))) if "delay" in fields else base.delay
+        loss = Loss.from_fields(fields.mapping("loss", required=("model",))) if "loss" in fields else base.loss
+        duplicate = _probability(fields, "duplicate") if "duplicate" in fields else base.duplicate
+        return cls(delay, loss, duplicate)
+
+
+@dataclass(frozen=True)
+class NetworkSpec:
+    """A scenario's ``network:`` section: ``seed``, the ``default`` channel of every edge of the
+    graph, and per-edge ``overrides`` {(source, target): channel}. ``graph_edges`` are the edges
+    j -> i it was checked against (empty: not known)."""
+
+    seed: int = 0
+    default: ChannelSpec = field(default_factory=ChannelSpec)
+    overrides: Mapping[tuple[str, str], ChannelSpec] = field(default_factory=dict)
+    graph_edges: tuple[tuple[str, str], ...] = ()
+
+    def channel(self, source: str, target: str) -> ChannelSpec:
+        """The channel of the edge ``source`` -> ``target``."""
+        return self.overrides.get((source, target), self.default)
+
+    def max_delay(self) -> float:
+        """The largest delay of any edge of the graph (of the default and overrides when the graph
+        is not known)."""
+        if self.graph_edges:
+            return max(self.channel(s, t).max_delay for s, t in self.graph_edges)
+        return max([self.default.max_delay] + [c.max_delay for c in self.overrides.values()])
+
+    def sources_of(self, target: str) -> list[str]:
+        """The sources ``target`` hears, in the graph's order."""
+        return [s for s, t in self.graph_edges if t == target]
+
+    def parameters(self, target: str, sources: Iterable[str]) -> dict[str, Any]:
+        """The ROS parameters ``network.*`` of the node ``target`` hearing ``sources``:
+        ``{"seed": ..., "from": {source: channel.as_dict()}}`` (read back by
+        :func:`channels_from_parameters`)."""
+        return {"seed": int(self.seed), "from": {s: self.channel(s, target).as_dict() for s in sources}}
+
+    @classmethod
+    def from_fields(cls, fields: Fields, graph_edges: Iterable[tuple[str, str]] | None = None) -> NetworkSpec:
+        """The section ``network`` (keys ``seed``, ``default``, ``edges``). An override of an edge
+        that is not in ``graph_edges`` (when given), or given twice, is an error naming it."""
+        fields.expect_keys(("seed", "default", "edges"))
+        seed = fields.integer("seed", 0, minimum=0, maximum=MAX_SEED)
+        default = ChannelSpec.from_fields(fields.mapping("default", {}))
+        edges = tuple(graph_edges) if graph_edges is not None else ()
+        overrides: dict[tuple[str, str], ChannelSpec] = {}
+        for entry in fields.mappings("edges", []):
+            entry.expect_keys(("from", "to", *CHANNEL_KEYS), required=("from", "to"))
+            key = (entry.text("from"), entry.text("to"))
+            if graph_edges is not None and key not in edges:
+                listed = ", ".join(f"{s} -> {t}" for s, t in edges)
+                entry.fail("", f"{key[0]} -> {key[1]} is not an edge of the graph (edges: {listed})")
+            if key in overrides:
+                entry.fail("", f"{key[0]} -> {key[1]} is given twice")
+            overrides[key] = ChannelSpec.from_fields(entry, default, also_allowed=("from", "to"))
+        return cls(seed, default, overrides, edges)
+
+
+def channels_from_parameters(values: Mapping[str, Any], where: str = "network") -> tuple[int, dict[str, ChannelSpec]]:
+    """``(seed, {source: channel})`` from a node's parameters ``network.*`` as dotted names
+    (``{"seed": 3, "from.leader.delay.model": "fixed", ...}``, as rclpy's prefix lookup gives
+    them), or nested as :meth:`NetworkSpec.parameters` writes them. Bad values are
+    ``FieldError``s naming the parameter."""
+    nested: dict[str, Any] = {}
+    for name, value in values.items():
+        *parents, leaf = str(name).split(".")
+        node = nested
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    top = Fields("", where, nested, allowed=("seed", "from"), required=("seed",))
+    seed = top.integer("seed", minimum=0, maximum=MAX_SEED)
+    sources = top.mapping("from", {})
+    return seed, {str(s): ChannelSpec.from_fields(sources.mapping(s)) for s in sources.data}
+
+
+def _probability(fields: Fields, key: str) -> float:
+    value = fields.number(key, nonnegative=True)
+    if value > 1.0:
+        fields.fail(key, f"expected a probability in [0, 1], got {fields.get(key)!r}")
+    return value
+
+
+# -- the random streams ------------------------------------------------------------------------------
+def stream_seed(seed: int, source: str, target: str, kind: str = "state") -> int:
+    """The seed of the edge ``source`` -> ``target``'s stream of ``kind`` messages: a stable hash
+    (BLAKE2b of the names, never Python's salted ``hash()``), 63 bits."""
+    text = "\x00".join(("cmas-impairments/1", str(int(seed)), str(source), str(target), str(kind)))
+    return int.from_bytes(hashlib.blake2b(text.encode(), digest_size=8).digest(), "big") >> 1
+
+
+def draw_stream(seed: int, source: str, target: str, n: int, kind: str = "state") -> np.ndarray:
+    """The draws of the first ``n`` messages of an edge's stream, shape (n, DRAWS_PER_MESSAGE)."""
+    return np.random.default_rng(stream_seed(seed, source, target, kind)).random((n, DRAWS_PER_MESSAGE))
+
+
+# -- fates, vectorised -------------------------------------------------------------------------------
+class Fates(NamedTuple):
+    """What happens to messages, arrays of the draws' shape without the last axis: ``delivered``
+    (not lost), ``delay`` (s; meaningful where delivered), ``duplicated`` (delivered twice),
+    ``copy_delay`` (s, the second copy's; meaningful where duplicated), ``bad`` (the
+    Gilbert–Elliott state each message met; all False for other models)."""
+
+    delivered: np.ndarray
+    delay: np.ndarray
+    duplicated: np.ndarray
+    copy_delay: np.ndarray
+    bad: np.ndarray
+
+
+def bernoulli_loss(u: np.ndarray, p) -> np.ndarray:
+    """Lost messages: ``u < p`` (``p`` broadcast against ``u``)."""
+    return np.asarray(u) < p
+
+
+def gilbert_elliott_loss(
+    u_loss, u_transition, p_good_to_bad, p_bad_to_good, loss_in_good, loss_in_bad, bad=False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Gilbert–Elliott losses of messages along the last axis of ``u_loss`` / ``u_transition``
+    (shape (..., n)); the parameters and ``bad`` (the state before the first message) broadcast
+    against the leading dimensions. Returns ``(lost, bad)``, each (..., n): ``bad`` is the state
+    each message met (its last entry the state to carry on from)."""
+    u_loss, u_transition = np.asarray(u_loss, dtype=float), np.asarray(u_transition, dtype=float)
+    lead = u_loss.shape[:-1]
+    state = np.broadcast_to(np.asarray(bad, dtype=bool), lead).copy()
+    p_gb, p_bg = np.broadcast_to(p_good_to_bad, lead), np.broadcast_to(p_bad_to_good, lead)
+    l_good, l_bad = np.broadcast_to(loss_in_good, lead), np.broadcast_to(loss_in_bad, lead)
+    lost = np.empty(u_loss.shape, dtype=bool)
+    states = np.empty(u_loss.shape, dtype=bool)
+    for m in range(u_loss.shape[-1]):
+        u = u_transition[..., m]
+        state = np.where(state, ~(u < p_bg), u < p_gb)
+        states[..., m] = state
+        lost[..., m] = u_loss[..., m] < np.where(state, l_bad, l_good)
+    return lost, states
+
+
+def gilbert_elliott_stationary_loss(p_good_to_bad, p_bad_to_good, loss_in_good, loss_in_bad):
+    """The long-run loss rate of a Gilbert–Elliott channel: the stationary probability of the bad
+    state, p_gb / (p_gb + p_bg), weighing the two states' loss rates. A chain that never moves
+    (p_gb = p_bg = 0) stays in its start, the good state."""
+    p_gb, p_bg = np.asarray(p_good_to_bad, dtype=float), np.asarray(p_bad_to_good, dtype=float)
+    total = p_gb + p_bg
+    bad = np.divide(p_gb, total, out=np.zeros(np.broadcast(p_gb, p_bg).shape), where=total > 0)
+    return (1.0 - bad) * loss_in_good + bad * loss_in_bad
+
+
+def delays(delay: Delay, u) -> np.ndarray:
+    """The delay model's delays (s) at uniform draws ``u``."""
+    u = np.asarray(u, dtype=float)
+    if delay.model == "fixed":
+        return np.full(u.shape, delay.value)
+    if delay.model == "uniform":
+        return delay.low + (delay.high - delay.low) * u
+    return np.zeros(u.shape)
+
+
+def fates(spec: ChannelSpec, draws, bad=False) -> Fates:
+    """The fates of messages from their draws (shape (..., n, DRAWS_PER_MESSAGE): leading
+    dimensions runs or edges, then messages in order); ``bad``: the Gilbert–Elliott state before
+    the first message (default good)."""
+    draws = np.asarray(draws, dtype=float)
+    if draws.ndim < 2 or draws.shape[-1] != DRAWS_PER_MESSAGE:
+        raise ValueError(f"draws: expected shape (..., n, {DRAWS_PER_MESSAGE}), got {draws.shape}")
+    u_loss, u_transition, u_delay, u_duplicate = (draws[..., k] for k in range(DRAWS_PER_MESSAGE))
+    loss = spec.loss
+    if loss.model == "bernoulli":
+        lost, states = bernoulli_loss(u_loss, loss.p), np.zeros(u_loss.shape, dtype=bool)
+    elif loss.model == "gilbert_elliott":
+        lost, states = gilbert_elliott_loss(
+            u_loss, u_transition, loss.p_good_to_bad, loss.p_bad_to_good, loss.loss_in_good, loss.loss_in_bad, bad
+        )
+    else:
+        lost, states = np.zeros(u_loss.shape, dtype=bool), np.broadcast_to(bad, u_loss.shape).copy()
+    delivered = ~lost
+    duplicated = delivered & (u_duplicate < spec.duplicate)
+    copy_u = np.divide(u_duplicate, spec.duplicate, out=np.zeros(u_duplicate.shape), where=duplicated)
+    return Fates(delivered, delays(spec.delay, u_delay), duplicated, delays(spec.delay, copy_u), states)
+
+
+# -- one edge, one message at a time -----------------------------------------------------------------
+class EdgeChannel:
+    """One edge's channel as a receiving node uses it: each :meth:`offer` consumes the next row of
+    the edge's stream and calls :func:`fates` on it, so its fates are those of the vectorised
+    functions on the whole stream."""
+
+    def __init__(self, spec: ChannelSpec, seed: int, source: str, target: str, kind: str = "state"):
+        self.spec, self.source, self.target, self.kind = spec, str(source), str(target), str(kind)
+        self.rng = np.random.default_rng(stream_seed(seed, source, target, kind))
+        self.bad = False  # the Gilbert–Elliott state after the last message
+        self.offered = self.delivered = self.dropped = self.duplicated = 0
+        self.delays: list[float] = []  # of the delivered messages (the originals)
+
+    def offer(self, stamp: float) -> list[float]:
+        """The release times (simulated s) of the message stamped ``stamp``: none if it is lost,
+        one, or two if it is duplicated (the original's first, then the copy's)."""
+        f = fates(self.spec, self.rng.random((1, DRAWS_PER_MESSAGE)), self.bad)
+        self.bad = bool(f.bad[-1])
+        self.offered += 1
+        if not f.delivered[0]:
+            self.dropped += 1
+            return []
+        self.delivered += 1
+        delay = float(f.delay[0])
+        self.delays.append(delay)
+        releases = [stamp + delay]
+        if f.duplicated[0]:
+            self.duplicated += 1
+            releases.append(stamp + float(f.copy_delay[0]))
+        return releases
+
+    def stats(self) -> dict[str, Any]:
+        """``source``, ``target``, ``kind``, counts ``offered``, ``delivered`` (not lost),
+        ``dropped``, ``duplicated`` (delivered twice), and the delivered messages' delay
+        percentiles ``delay_p50`` / ``delay_p99`` (s; None before any is delivered)."""
+        p50, p99 = (float(v) for v in np.percentile(self.delays, [50, 99])) if self.delays else (None, None)
+        return {
+            "source": self.source,
+            "target": self.target,
+            "kind": self.kind,
+            "offered": self.offered,
+            "delivered": self.delivered,
+            "dropped": self.dropped,
+            "duplicated": self.duplicated,
+            "delay_p50": p50,
+            "delay_p99": p99,
+        }
+
+
+class ReleaseQueue:
+    """Messages waiting for their release time: :meth:`push` what arrived, :meth:`due` what a
+    decision at time ``t`` applies (release <= t + :data:`RELEASE_TOLERANCE`), in release order,
+    ties in arrival order."""
+
+    def __init__(self) -> None:
+        self._heap: list[tuple[float, int, Any, Any]] = []
+        self._arrivals = 0
+
+    def __len__(self) -> int:
+        return len(self._heap)
+
+    def push(self, release: float, source: Any, payload: Any) -> None:
+        heapq.heappush(self._heap, (float(release), self._arrivals, source, payload))
+        self._arrivals += 1
+
+    def due(self, t: float) -> list[tuple[Any, Any]]:
+        """``(source, payload)`` of every message due at ``t``, removed from the queue."""
+        out = []
+        while self._heap and self._heap[0][0] <= t + RELEASE_TOLERANCE:
+            _, _, source, payload = heapq.heappop(self._heap)
+            out.append((source, payload))
+        return out
