@@ -331,3 +331,17 @@ def test_each_draw_column_decides_what_the_docs_say():
     assert not fates(ge, row).delivered[0] and fates(ge, row).bad[0]
     row[0, TRANSITION] = 0.6  # stays good
     assert fates(ge, row).delivered[0] and not fates(ge, row).bad[0]
+
+
+def test_an_edge_report_reads_back_as_it_was_written():
+    from cmas_common.impairments import report_from_values, report_values
+
+    edge = EdgeChannel(ChannelSpec(Delay("uniform", low=0.0, high=0.3)), 2, "leader", "follower_1")
+    for k in range(100):
+        edge.offer(0.02 * k)
+    stats = edge.stats() | {"applied": 97}
+    pairs = report_values(stats)
+    assert all(isinstance(k, str) and isinstance(v, str) for k, v in pairs)
+    assert report_from_values(pairs) == stats
+    empty = EdgeChannel(ChannelSpec(), 2, "leader", "follower_1").stats()
+    assert report_from_values(report_values(empty)) == empty

@@ -42,6 +42,12 @@ Gilbert–Elliott state is sequential over messages.
 
 No ``network:`` section means no impairment: a follower then takes states as they arrive, as it
 always did.
+
+**What the network did** is recorded: each follower publishes, on its ``diagnostics`` topic
+(:data:`DIAGNOSTICS_TOPIC`, diagnostic_msgs/DiagnosticArray, the ROS type for a component's
+counters), one status per inbound edge whose key/value pairs are :func:`report_values` of the
+edge's :meth:`EdgeChannel.stats` (cumulative, every second of simulated time and at the end), so
+the bag holds them; :func:`report_from_values` reads them back.
 """
 
 from __future__ import annotations
@@ -59,6 +65,7 @@ from cmas_common.fields import Fields
 __all__ = [
     "CHANNEL_KEYS",
     "DELAY",
+    "DIAGNOSTICS_TOPIC",
     "DELAY_MODELS",
     "DRAWS_PER_MESSAGE",
     "DUPLICATE",
@@ -70,6 +77,7 @@ __all__ = [
     "Delay",
     "EdgeChannel",
     "Fates",
+    "Inbox",
     "Loss",
     "NetworkSpec",
     "ReleaseQueue",
@@ -77,9 +85,12 @@ __all__ = [
     "channels_from_parameters",
     "delays",
     "draw_stream",
+    "report_from_values",
+    "report_values",
     "fates",
     "gilbert_elliott_loss",
     "gilbert_elliott_stationary_loss",
+    "least_neighbour_timeout",
     "stream_seed",
 ]
 
@@ -93,6 +104,8 @@ LOSS_MODELS = ("none", "bernoulli", "gilbert_elliott")
 CHANNEL_KEYS = ("delay", "loss", "duplicate")
 #: A release time this close above a decision's time counts as due (stamps are whole nanoseconds).
 RELEASE_TOLERANCE = 1e-9
+#: The topic (relative to a follower's namespace) of its per-edge channel reports.
+DIAGNOSTICS_TOPIC = "diagnostics"
 #: The largest seed (a ROS integer parameter is a signed 64-bit number).
 MAX_SEED = 2**63 - 1
 
@@ -457,3 +470,74 @@ class ReleaseQueue:
             _, _, source, payload = heapq.heappop(self._heap)
             out.append((source, payload))
         return out
+
+
+class Inbox:
+    """A receiving node's inbound layer: one :class:`EdgeChannel` per source it hears (``channels``:
+    {source: spec}) and one :class:`ReleaseQueue`. :meth:`offer` what arrives, take :meth:`due`
+    at each decision."""
+
+    def __init__(self, channels: Mapping[str, ChannelSpec], seed: int, target: str, kind: str = "state"):
+        self.target = str(target)
+        self.edges = {str(s): EdgeChannel(spec, seed, s, target, kind) for s, spec in channels.items()}
+        self.queue = ReleaseQueue()
+        self.applied = dict.fromkeys(self.edges, 0)
+
+    def offer(self, source: str, stamp: float, payload: Any) -> None:
+        """A message from ``source`` stamped ``stamp`` arrived: queue it for its release time(s),
+        or drop it."""
+        for release in self.edges[source].offer(stamp):
+            self.queue.push(release, source, payload)
+
+    def due(self, t: float) -> list[tuple[str, Any]]:
+        """``(source, payload)`` of every message released by ``t``, in release order."""
+        out = self.queue.due(t)
+        for source, _ in out:
+            self.applied[source] += 1
+        return out
+
+    def stats(self) -> list[dict[str, Any]]:
+        """Per edge: :meth:`EdgeChannel.stats` and ``applied``, the copies released into decisions
+        so far (delivered + duplicated - those still queued)."""
+        return [edge.stats() | {"applied": self.applied[s]} for s, edge in self.edges.items()]
+
+
+def least_neighbour_timeout(max_delay: float, control_period: float) -> float:
+    """The ``neighbour_timeout`` a follower's delays need to be exceeded: a state delayed by d is
+    applied at the first decision at or after its release, so the newest one a follower holds is
+    up to d plus one control period old even when nothing is lost."""
+    return float(max_delay) + float(control_period)
+
+
+# -- reports as text key/value pairs (diagnostic_msgs/KeyValue) --------------------------------------------
+def report_values(stats: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """An edge's statistics as (key, text) pairs: numbers exactly (``repr``), None as ``none``."""
+    pairs = []
+    for key, value in stats.items():
+        if value is None:
+            text = "none"
+        elif isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            text = str(value)
+        else:
+            text = repr(int(value)) if isinstance(value, (int, np.integer)) else repr(float(value))
+        pairs.append((str(key), text))
+    return pairs
+
+
+def report_from_values(pairs: Iterable[tuple[str, str]]) -> dict[str, Any]:
+    """The statistics :func:`report_values` wrote: whole numbers as int, other numbers as float,
+    ``none`` as None, any other text as it is."""
+    out: dict[str, Any] = {}
+    for key, text in pairs:
+        value: Any = text
+        if text == "none":
+            value = None
+        else:
+            for kind in (int, float):
+                try:
+                    value = kind(text)
+                    break
+                except ValueError:
+                    continue
+        out[key] = value
+    return out

@@ -13,17 +13,42 @@ older than ``neighbour_timeout`` s (simulated) — or never heard — stops the 
 Parameters: ``leader_id``, ``leader_weight`` (m_i), ``neighbours`` (ids) with
 ``neighbour_weights`` (a_ij, same order), ``initial_speed`` (v_i(0)), ``neighbour_timeout``, and
 those of :class:`cmas_common.agent_node.AgentNode`.
+
+**Impaired network** (issue 12): with parameters ``network.seed`` and
+``network.from.<source>.{delay,loss,duplicate}`` (a scenario's ``network:`` section, see
+``cmas_tools.launch.parameters``), every state heard goes through the inbound layer
+:class:`cmas_common.impairments.Inbox`: dropped, or queued to its release time (stamp + delay,
+simulated), and applied at the first decision at or after it, in release order (a late old state
+can overwrite a newer one). The follower then publishes its per-edge counts (offered, delivered,
+dropped, duplicated, applied, delay p50/p99) on ``diagnostics`` (diagnostic_msgs/DiagnosticArray,
+one status per edge) every ``network_report_period`` s of simulated time (default 1) and when it
+finishes, and writes them into its statistics file under ``network``. Without ``network.*``
+parameters the states are taken as they arrive, as before, and nothing more is published.
 """
 
 from __future__ import annotations
 
 import functools
+import json
+import math
 import sys
 from collections.abc import Hashable
+from pathlib import Path
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from cmas_common.agent_node import AgentNode
-from cmas_common.conversions import stamp_seconds
+from cmas_common.atomic import write_json_atomic
+from cmas_common.conversions import stamp_seconds, time_msg
 from cmas_common.decisions import AgentDecision
+from cmas_common.impairments import (
+    DIAGNOSTICS_TOPIC,
+    Inbox,
+    channels_from_parameters,
+    least_neighbour_timeout,
+    report_values,
+)
+from cmas_common.publishers import CountingPublisher
 from cmas_common.qos import DATA_QOS
 from cmas_common.runner import run_node
 from cmas_follower.consensus import FollowerConsensus, follower_decision
@@ -32,6 +57,8 @@ from cmas_msgs.msg import AgentState
 
 class FollowerNode(AgentNode):
     def __init__(self, **kwargs):
+        kwargs.setdefault("allow_undeclared_parameters", True)  # network.from.<source>.* come as overrides
+        kwargs.setdefault("automatically_declare_parameters_from_overrides", True)
         super().__init__("controller", **kwargs)
         p = self.param
         self.leader_id = p("leader_id", "leader")
@@ -50,16 +77,83 @@ class FollowerNode(AgentNode):
             )
             self.gate.expect_writers(heard)
         self.sources = sources
+        self.inbox = self._inbox(sources, self.params_with_prefix("network"))
         self.get_logger().info(f"follower ready: hears {', '.join(sources)} ({self.consensus!r})")
 
+    def _inbox(self, sources: list[str], network: dict) -> Inbox | None:
+        """The inbound layer of ``network.*`` (None without: states are taken as they arrive)."""
+        if not network:
+            return None
+        seed, channels = channels_from_parameters(network)
+        if sorted(channels) != sorted(sources):
+            raise ValueError(
+                f"network.from: expected a channel for each source heard {sources}, got {sorted(channels)}"
+            )
+        worst = max(sources, key=lambda s: channels[s].max_delay)
+        least = least_neighbour_timeout(channels[worst].max_delay, 1.0 / self.control_rate)
+        if self.neighbour_timeout <= least:
+            raise ValueError(
+                f"neighbour_timeout: expected more than {least:g} s (the delay of {worst}, "
+                f"{channels[worst].max_delay:g} s, plus one control period), got {self.neighbour_timeout:g}"
+            )
+        self.report_period = float(self.param("network_report_period", 1.0))
+        if not (math.isfinite(self.report_period) and self.report_period > 0):
+            raise ValueError(f"network_report_period: expected a positive number of s, got {self.report_period}")
+        self.next_report = self.report_period
+        self.report_pub = CountingPublisher(self, DiagnosticArray, DIAGNOSTICS_TOPIC)
+        self.publishers_counted.append(self.report_pub)
+        self.gate.expect_readers(self.report_pub.publisher, int(self.param("diagnostics_readers", 0)))
+        described = "; ".join(f"{s}: {channels[s].as_dict()}" for s in sources)
+        self.get_logger().info(f"impaired inbound states (seed {seed}): {described}")
+        return Inbox({s: channels[s] for s in sources}, seed, self.agent_id)
+
     def _on_state(self, source: str, msg: AgentState) -> None:
-        self.heard[source] = (stamp_seconds(msg.header.stamp), msg.consensus_heading, msg.consensus_speed)
+        heard = (stamp_seconds(msg.header.stamp), msg.consensus_heading, msg.consensus_speed)
+        if self.inbox is None:
+            self.heard[source] = heard
+        else:
+            self.inbox.offer(source, heard[0], heard)
 
     def decide(self, t, pose):
+        if self.inbox is not None:
+            for source, heard in self.inbox.due(t):
+                self.heard[source] = heard
         v, omega, status = follower_decision(
             self.consensus, self.heard, self.leader_id, t, pose[2], self.neighbour_timeout, 1.0 / self.control_rate
         )
         return AgentDecision(v, omega, consensus_heading=pose[2], consensus_speed=v, status=status)
+
+    def after_publish(self, t: float) -> None:
+        if self.inbox is not None and t >= self.next_report - 1e-9:
+            self._report(t)
+            self.next_report = (math.floor(t / self.report_period + 1e-9) + 1) * self.report_period
+
+    def _report(self, t: float) -> None:
+        """The per-edge counts so far, one DiagnosticStatus per inbound edge, stamped ``t``."""
+        assert self.inbox is not None
+        report = DiagnosticArray()
+        report.header.stamp = time_msg(t)
+        report.header.frame_id = self.world_frame
+        for edge in self.inbox.stats():
+            status = DiagnosticStatus()
+            status.level = DiagnosticStatus.OK
+            status.name = f"{self.agent_id}: state from {edge['source']}"
+            status.hardware_id = self.agent_id
+            status.message = (
+                f"{edge['offered']} offered, {edge['delivered']} delivered, {edge['dropped']} dropped, "
+                f"{edge['duplicated']} duplicated"
+            )
+            status.values = [KeyValue(key=k, value=v) for k, v in report_values(edge)]
+            report.status.append(status)
+        self.report_pub.publish(report)
+
+    def finish(self) -> None:
+        if self.inbox is not None:
+            self._report(self.last_decision_time if self.last_decision_time is not None else self.last_odom_stamp)
+        super().finish()
+        if self.inbox is not None and self.stats_file:  # AgentNode wrote its counts: the edges' beside them
+            path = Path(self.stats_file)
+            write_json_atomic(path, json.loads(path.read_text()) | {"network": self.inbox.stats()})
 
 
 def main(argv: list[str] | None = None) -> int:

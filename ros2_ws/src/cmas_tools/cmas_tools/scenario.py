@@ -1,21 +1,26 @@
-"""Mission files: robots, graph, reference, controller, rates, limits, noise (ROS-free).
+"""Mission files: robots, graph, reference, controller, rates, limits, noise, network (ROS-free).
 
 A scenario is a YAML file (see ``scenarios/paper.yaml``, whose comments document every key).
 ``load_scenario`` validates the whole file before anything is spawned: every problem is a
 ``ScenarioError`` naming the file and the field, e.g.
 ``scenarios/x.yaml: followers[2].neighbours: unknown robot 'follower_9'``.
+
+The optional ``network:`` section impairs the graph's state messages (delay, loss, duplication per
+edge, seeded; :mod:`cmas_common.impairments`, ``scenarios/paper-lossy.yaml``); without it the
+followers take every state as it arrives.
 """
 
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from cmas_common.fields import FieldError, Fields, field_error, read_text
+from cmas_common.impairments import NetworkSpec, least_neighbour_timeout
 from cmas_common.resources import ResourceError, resolve_path, share_path
 from cmas_follower.graph import CommunicationGraph
 from cmas_leader.trajectories import reference_from_config
@@ -65,6 +70,23 @@ class Scenario:
     noise: dict[str, float]
     safety: dict[str, float]
     raw: dict[str, Any] = field(repr=False, compare=False)
+    network: NetworkSpec | None = None  # None: no ``network:`` section, no impairment
+
+    @property
+    def graph_edges(self) -> list[tuple[str, str]]:
+        """Every edge j -> i of the state messages: the leader's to the followers that hear it,
+        then each follower's neighbours', in file order."""
+        edges = []
+        for f in self.followers:
+            if f.leader_weight > 0:
+                edges.append((self.leader.id, f.id))
+            edges += [(j, f.id) for j in f.neighbours]
+        return edges
+
+    def sources_of(self, follower_id: str) -> list[str]:
+        """The robots a follower hears, in the order its node subscribes (neighbours, then the leader)."""
+        f = next(f for f in self.followers if f.id == follower_id)
+        return list(f.neighbours) + ([self.leader.id] if f.leader_weight > 0 else [])
 
     @property
     def robot_ids(self) -> list[str]:
@@ -112,6 +134,7 @@ _TOP_KEYS = {
     "limits",
     "noise",
     "safety",
+    "network",
 }
 _SAFETY_DEFAULTS = {"odom_timeout": 0.5, "neighbour_timeout": 0.5, "cmd_timeout": 0.25, "command_wait": 2.0}
 _NOISE_DEFAULTS = {"position_std": 0.0, "heading_std": 0.0, "seed": 0}
@@ -316,4 +339,23 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         scenario.graph()
     except ValueError as exc:
         raise ScenarioError(f"{path}: followers: {exc}") from None
+    if "network" in top:
+        scenario = _with_network(scenario, top)
     return scenario
+
+
+def _with_network(scenario: Scenario, top: Fields) -> Scenario:
+    """The scenario with its ``network:`` section, checked against the graph and the timeout."""
+    network = NetworkSpec.from_fields(top.mapping("network", {}), scenario.graph_edges)
+    timeout, period = scenario.safety["neighbour_timeout"], 1.0 / scenario.control_rate
+    for source, target in network.graph_edges:
+        delay = network.channel(source, target).max_delay
+        least = least_neighbour_timeout(delay, period)
+        if timeout <= least:
+            top.fail(
+                "network",
+                f"edge {source} -> {target} delays states up to {delay:g} s, and a follower holds a state up to "
+                f"one control period ({period:g} s) longer: expected safety.neighbour_timeout above "
+                f"{least:g} s, got {timeout:g} s (a follower stops on a state older than the timeout)",
+            )
+    return replace(scenario, network=network)

@@ -307,6 +307,28 @@ def status_markdown(metrics: dict) -> list[str]:
     return lines
 
 
+def network_markdown(metrics: dict) -> list[str]:
+    """The ``## Network`` section: what each edge's channel did (a run with a ``network:`` section)."""
+    edges = (metrics.get("network") or {}).get("edges") or {}
+    if not edges:
+        return []
+    lines = [
+        "",
+        "## Network (per edge, as the receiving follower's inbound layer counted)",
+        "",
+        "| edge | offered | delivered | dropped | lost (%) | duplicated | delay p50 (s) | delay p99 (s) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name, e in edges.items():
+        lost = e.get("loss_fraction")
+        lines.append(
+            f"| {name.replace('->', ' → ')} | {e['offered']} | {e['delivered']} | {e['dropped']} | "
+            f"{'n/a' if lost is None else f'{100 * lost:.1f}'} | {e.get('duplicated', 0)} | "
+            f"{_fmt(e.get('delay_p50'), 3)} | {_fmt(e.get('delay_p99'), 3)} |"
+        )
+    return lines
+
+
 def summary_markdown(metrics: dict, figures: dict[str, Path], source: str) -> str:
     """A short Markdown summary of ``metrics`` with links to ``figures`` (relative names)."""
     lead = metrics["leader"]
@@ -363,6 +385,7 @@ def summary_markdown(metrics: dict, figures: dict[str, Path], source: str) -> st
             "|---|---|---|---|",
         ]
         lines += [f"| {r} | {v['p50_ms']:.2f} | {v['p99_ms']:.2f} | {v['max_ms']:.2f} |" for r, v in latency.items()]
+    lines += network_markdown(metrics)
     lost = metrics.get("recording", {}).get("lost")
     if lost:
         lines += ["", f"**Messages lost in recording**: {lost}"]

@@ -21,7 +21,13 @@ seconds), so the figures do not depend on how fast the run went.
   (wall time, executor, layout, and the CPU of the nodes while the clock ran, in all,
   ``mission_cpu_percent_of_one_core``, and per process, ``mission_cpu_percent_by_process``);
 - ``status`` (complete, interrupted, degraded, contaminated, failed) and ``health``, its counts
-  and reasons (:mod:`cmas_tools.analysis.run_status`).
+  and reasons (:mod:`cmas_tools.analysis.run_status`);
+- ``network`` (a run with a scenario ``network:`` section only): per edge ``<source>-><target>``,
+  what the receiving follower's inbound layer last reported on its ``diagnostics`` topic
+  (:mod:`cmas_common.impairments`): ``offered``, ``delivered``, ``dropped``, ``duplicated``,
+  ``applied``, ``delay_p50`` / ``delay_p99`` (s), ``loss_fraction`` = dropped / offered, the
+  report's ``stamp``, and ``source_states_recorded``, the states of the source the bag holds
+  (what there was to offer).
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ import numpy as np
 import yaml
 
 from cmas_common.atomic import write_json_atomic
+from cmas_common.impairments import DIAGNOSTICS_TOPIC, report_from_values
 from cmas_tools.analysis.metrics import (
     control_energy,
     peak_abs,
@@ -398,6 +405,33 @@ def command_latency(bag: Bag, robots: list[str]) -> dict:
     return out
 
 
+def network_metrics(bag: Bag) -> dict:
+    """Per edge, the last report of its receiving follower (``/<robot>/diagnostics``); {} for a
+    bag without reports (a run without a ``network:`` section)."""
+    counts = topic_counts(bag)
+    topics = sorted(t for t, n in counts.items() if n and t.count("/") == 2 and t.endswith(f"/{DIAGNOSTICS_TOPIC}"))
+    if not topics:
+        return {}
+    last: dict[str, tuple[float, list]] = {}
+    for message in read_messages(bag, topics):
+        m = message.message
+        t = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+        if message.topic not in last or t >= last[message.topic][0]:
+            last[message.topic] = (t, list(m.status))
+    edges = {}
+    for _, (t, statuses) in sorted(last.items()):
+        for status in statuses:
+            edge = report_from_values((kv.key, kv.value) for kv in status.values)
+            if not {"source", "target", "offered", "dropped"} <= set(edge):
+                raise BagError(f"{bag.path}: a network report of {status.name!r} lacks source, target or counts")
+            offered = int(edge["offered"])
+            edge["loss_fraction"] = float(edge["dropped"]) / offered if offered else None
+            edge["stamp"] = t
+            edge["source_states_recorded"] = int(counts.get(f"/{edge['source']}/state", 0))
+            edges[f"{edge['source']}->{edge['target']}"] = edge
+    return {"edges": edges}
+
+
 def run_metrics(
     bag_path: Path, stats_dir: Path | None = None, *, allow_truncated: bool = False, outcome: str | None = None
 ) -> dict:
@@ -429,6 +463,9 @@ def team_metrics(bag: Bag, team: TeamSeries, stats_dir: Path | None = None, outc
         "recording": recording,
         "duration": float(team.tracking.t[-1] - team.tracking.t[0]),
     }
+    network = network_metrics(bag)
+    if network:
+        metrics["network"] = network
     if bag.truncation is not None:
         metrics["truncated"] = bag.truncation.describe()
     return metrics

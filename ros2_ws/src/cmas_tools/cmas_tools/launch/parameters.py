@@ -10,6 +10,7 @@ from pathlib import Path
 
 from rclpy.parameter import Parameter
 
+from cmas_common.impairments import DIAGNOSTICS_TOPIC
 from cmas_sim.viz_node import viz_parameters
 from cmas_tools.scenario import Scenario
 
@@ -30,7 +31,12 @@ def node_parameters(
 
     The simulator runs in lockstep at every ``speed`` (it waits for each control step's commands),
     and the agents are told so (``lockstep_source``): their odometry watchdog then logs a pause
-    instead of sending a zero command the simulator would take for the step's answer."""
+    instead of sending a zero command the simulator would take for the step's answer.
+
+    A scenario with a ``network:`` section gives each follower the channels of the edges it hears
+    as ``network.seed`` and ``network.from.<source>.{delay,loss,duplicate}``
+    (:meth:`cmas_common.impairments.NetworkSpec.parameters`); without one, no ``network.*``
+    parameter is set and the followers take states as they arrive."""
     duration = duration or scenario.duration
     lockstep = True
     allow_uncertified = allow_uncertified or scenario.leader.allow_uncertified
@@ -99,6 +105,10 @@ def node_parameters(
             "neighbour_timeout": scenario.safety["neighbour_timeout"],
             "stats_file": str(stats / f"{f.id}.json"),
         }
+        if scenario.network is not None:
+            follower = params[f"/{f.id}/controller"]
+            follower["network"] = scenario.network.parameters(f.id, scenario.sources_of(f.id))
+            follower["diagnostics_readers"] = 1  # the recorder
     graph = expected_graph(scenario)  # the readers each agent awaits before the clock starts (~/ready)
     for robot in scenario.robot_ids:
         agent = params[f"/{robot}/controller"]
@@ -114,7 +124,15 @@ def topics_of(scenario: Scenario) -> list[str]:
     topics = ["/clock", f"/{scenario.leader.id}/tracking_error"]
     for robot in scenario.robot_ids:
         topics += [f"/{robot}/odom", f"/{robot}/cmd_vel", f"/{robot}/state"]
-    return topics
+    return topics + network_topics(scenario)
+
+
+def network_topics(scenario: Scenario) -> list[str]:
+    """The followers' per-edge channel reports (diagnostic_msgs/DiagnosticArray), with a ``network:``
+    section only."""
+    if scenario.network is None:
+        return []
+    return [f"/{f.id}/{DIAGNOSTICS_TOPIC}" for f in scenario.followers]
 
 
 def expected_graph(scenario: Scenario) -> dict[str, tuple[int, int]]:
@@ -130,6 +148,8 @@ def expected_graph(scenario: Scenario) -> dict[str, tuple[int, int]]:
         graph[f"/{robot}/odom"] = (1, 2)  # the agent and the recorder
         graph[f"/{robot}/cmd_vel"] = (1, 2)  # the simulator and the recorder
         graph[f"/{robot}/state"] = (1, 1 + hearers[robot])
+    for topic in network_topics(scenario):
+        graph[topic] = (1, 1)  # the follower and the recorder
     graph["/clock"] = (1, 1)  # at least the recorder (sim-time nodes subscribe lazily)
     return graph
 
