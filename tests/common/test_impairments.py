@@ -345,3 +345,21 @@ def test_an_edge_report_reads_back_as_it_was_written():
     assert report_from_values(pairs) == stats
     empty = EdgeChannel(ChannelSpec(), 2, "leader", "follower_1").stats()
     assert report_from_values(report_values(empty)) == empty
+
+
+# -- the actuators ------------------------------------------------------------------------------------------
+def test_an_actuator_disturbance_scales_by_the_slip_then_adds_the_bias():
+    from cmas_common.impairments import ActuatorDisturbance, disturb_command
+
+    v, omega = disturb_command(0.2, 0.1, v_bias=0.01, omega_bias=-0.02, slip=0.1, omega_slip=0.5)
+    assert float(v) == pytest.approx(0.9 * 0.2 + 0.01) and float(omega) == pytest.approx(0.5 * 0.1 - 0.02)
+    assert disturb_command(0.2, 0.1) == (0.2, 0.1), "no disturbance: the command itself"
+    slips = np.array([[0.0], [0.2]])  # two runs, three robots: broadcast
+    v, _ = disturb_command(np.array([0.1, 0.2, 0.3]), np.zeros(3), slip=slips)
+    assert v.shape == (2, 3) and np.allclose(v[1], 0.8 * np.array([0.1, 0.2, 0.3]))
+    d = ActuatorDisturbance.from_fields(Fields("s.yaml", "disturbance", {"slip": 0.1, "omega_bias": 0.05}))
+    assert d.apply(1.0, 0.0) == pytest.approx((0.9, 0.05)) and not d.none and ActuatorDisturbance().none
+    with pytest.raises(DemoError, match=r"s.yaml: disturbance.slip: expected a fraction below 1 .*got 1.0"):
+        ActuatorDisturbance.from_fields(Fields("s.yaml", "disturbance", {"slip": 1.0}, error=DemoError))
+    with pytest.raises(DemoError, match=r"disturbance.sip: unknown key \(did you mean 'slip'\?\)"):
+        ActuatorDisturbance.from_fields(Fields("s.yaml", "disturbance", {"sip": 0.1}, error=DemoError))

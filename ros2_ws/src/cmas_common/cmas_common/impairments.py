@@ -64,6 +64,8 @@ from cmas_common.fields import Fields
 
 __all__ = [
     "CHANNEL_KEYS",
+    "ActuatorDisturbance",
+    "disturb_command",
     "DELAY",
     "DIAGNOSTICS_TOPIC",
     "DELAY_MODELS",
@@ -541,3 +543,48 @@ def report_from_values(pairs: Iterable[tuple[str, str]]) -> dict[str, Any]:
                     continue
         out[key] = value
     return out
+
+
+# -- the actuators ---------------------------------------------------------------------------------------
+def disturb_command(v, omega, v_bias=0.0, omega_bias=0.0, slip=0.0, omega_slip=0.0) -> tuple[np.ndarray, np.ndarray]:
+    """What a disturbed robot does with the command (v, omega): ``((1 - slip) v + v_bias,
+    (1 - omega_slip) omega + omega_bias)``. ``slip`` is wheel slip, a multiplicative speed error
+    (0.1: the robot covers 10 % less than commanded; negative: more), ``v_bias`` / ``omega_bias``
+    an additive disturbance (m/s, rad/s). Vectorised: every argument broadcasts (robots, runs)."""
+    v_out = (1.0 - np.asarray(slip, dtype=float)) * np.asarray(v, dtype=float) + v_bias
+    omega_out = (1.0 - np.asarray(omega_slip, dtype=float)) * np.asarray(omega, dtype=float) + omega_bias
+    return v_out, omega_out
+
+
+@dataclass(frozen=True)
+class ActuatorDisturbance:
+    """A robot's actuator disturbance (:func:`disturb_command`), applied by a simulator to the
+    command it integrates, after the actuator limits: the odometry then shows what the robot did."""
+
+    v_bias: float = 0.0
+    omega_bias: float = 0.0
+    slip: float = 0.0
+    omega_slip: float = 0.0
+
+    KEYS = ("v_bias", "omega_bias", "slip", "omega_slip")
+
+    @property
+    def none(self) -> bool:
+        return not any(getattr(self, k) for k in self.KEYS)
+
+    def apply(self, v, omega) -> tuple[np.ndarray, np.ndarray]:
+        return disturb_command(v, omega, self.v_bias, self.omega_bias, self.slip, self.omega_slip)
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: float(getattr(self, k)) for k in self.KEYS}
+
+    @classmethod
+    def from_fields(cls, fields: Fields) -> ActuatorDisturbance:
+        """``{v_bias: m/s, omega_bias: rad/s, slip: fraction < 1, omega_slip: fraction < 1}``, each
+        optional (0); a slip of 1 or more would stop or reverse the robot, and is refused."""
+        fields.expect_keys(cls.KEYS)
+        values = {k: fields.number(k, 0.0) for k in cls.KEYS}
+        for key in ("slip", "omega_slip"):
+            if values[key] >= 1.0:
+                fields.fail(key, f"expected a fraction below 1 (the share of the command lost), got {values[key]!r}")
+        return cls(**values)
