@@ -74,6 +74,7 @@ ROS_FREE_CORE = [
     "cmas_leader.gainfile",
     "cmas_follower.consensus",
     "cmas_follower.graph",
+    "cmas_follower.delay_margin",
     "cmas_sim.kinematics",
     "cmas_sim.rates",
     "cmas_tools.analysis.metrics",
