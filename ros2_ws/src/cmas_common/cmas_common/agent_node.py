@@ -15,6 +15,10 @@ pose its command answers. Faults are handled here, once, for every agent:
   then only logs and counts the stall (``odom_stalls``) and publishes nothing, neither cmd_vel
   nor state.
 
+``odom_delay`` (s of simulated time, default 0) delays the agent's own odometry: it decides on the
+newest pose stamped at least that long ago (:class:`cmas_common.delay_line.DelayLine`), the
+impairment whose delay margin is finite (docs/robustness.md).
+
 Statistics (``stats_file``, JSON): what it published, ``odom_received``, ``nan_odom``, and
 ``watchdog_stops`` / ``odom_stalls`` with the simulated stamps of the last odometry before each
 (``watchdog_stop_stamps``, ``odom_stall_stamps``), so a stall at the end of the mission (the
@@ -38,6 +42,7 @@ from cmas_common.angles import HeadingUnwrapper
 from cmas_common.atomic import write_json_atomic
 from cmas_common.conversions import stamp_seconds, time_msg, yaw_from_quaternion
 from cmas_common.decisions import AgentDecision, decision_due
+from cmas_common.delay_line import DelayLine
 from cmas_common.publishers import CountingPublisher, publication_counts, wait_for_acknowledgements
 from cmas_common.qos import DATA_QOS
 from cmas_common.readiness import MatchGate
@@ -73,6 +78,7 @@ class AgentNode(Managed, Node):
         self.gate.expect_writers(odom)
         self.gate.serve(self)
         self.heading = HeadingUnwrapper()
+        self.odom_delay = DelayLine(float(self.param("odom_delay", 0.0)))
         self.last_decision_time: float | None = None
         self.last_odom_wall = time.monotonic()
         self.last_odom_stamp = 0.0  # simulated time of the last odometry: the agent's "now"
@@ -122,10 +128,10 @@ class AgentNode(Managed, Node):
             )
             self._stop(t, "non-finite odometry")
             return
+        pose = self.odom_delay.push(t, (p.x, p.y, self.heading(yaw_from_quaternion(q))))
         if not decision_due(t, self.last_decision_time, self.control_rate):
             return  # faster odometry than the control rate: decide at the control rate only
         self.last_decision_time = t
-        pose = (p.x, p.y, self.heading(yaw_from_quaternion(q)))
         decision = self.decide(t, pose)
         if not decision.ok:
             self._stop(t, decision.status, pose)
