@@ -30,7 +30,16 @@ import numpy as np
 
 from cmas_common.fields import Fields
 
-__all__ = ["AgentState", "FollowerCommand", "FollowerConsensus", "consensus_rate", "team_rates"]
+__all__ = [
+    "DECISION_STATUSES",
+    "AgentState",
+    "FollowerCommand",
+    "FollowerConsensus",
+    "TeamConsensus",
+    "TeamDecision",
+    "consensus_rate",
+    "team_rates",
+]
 
 AgentId = Hashable
 
@@ -241,6 +250,148 @@ def follower_decision(
     except ValueError as exc:  # a neighbour sent a non-finite state
         return 0.0, 0.0, f"bad neighbour data: {exc}"
     return cmd.v, cmd.omega, "ok"
+
+
+#: The status codes of :meth:`TeamConsensus.decide`, index = code: what :func:`follower_decision`
+#: says, without the source's name and age (``ok``, ``waiting for j``, ``stale neighbour j (...)``,
+#: ``bad neighbour data: ...``).
+DECISION_STATUSES = ("ok", "waiting", "stale", "bad neighbour data")
+OK, WAITING, STALE, BAD_DATA = range(len(DECISION_STATUSES))
+
+
+@dataclass(frozen=True)
+class TeamDecision:
+    """One control step of every follower of every run, arrays of shape (..., N).
+
+    ``v``, ``omega``: the command (zero where the follower stands still); ``speed``: v_i after the
+    step (unchanged where it stands still); ``status``: a code of :data:`DECISION_STATUSES`;
+    ``source``: the slot of the source the status names (-1 where ok or bad data).
+    """
+
+    v: np.ndarray
+    omega: np.ndarray
+    speed: np.ndarray
+    status: np.ndarray
+    source: np.ndarray
+
+    @property
+    def ok(self) -> np.ndarray:
+        return self.status == OK
+
+
+class TeamConsensus:
+    """The protocol of N followers as arrays, for a batch of runs: :func:`follower_decision` and
+    :meth:`FollowerConsensus.step` of every follower at once, over any leading dimensions (runs).
+
+    Built from the followers' :class:`FollowerConsensus` objects, whose arithmetic it repeats
+    operation for operation, so each follower of each run gets the scalar path's numbers bit for
+    bit (tests/tools/test_team_offline.py checks it): each follower's sources sit in slots in
+    :func:`follower_decision`'s order (its neighbours in ``neighbour_weights`` order, then the
+    leader if it hears it), the rate of eq. (30) is summed slot by slot from 0.0, and the unused
+    slots of followers with fewer sources add exactly 0.0. The exact speed update's gain and
+    decay exp(-gain dt) are computed once per follower with the scalar path's expressions.
+
+    Parameters
+    ----------
+    followers : {follower id: its FollowerConsensus}, in matrix order.
+    leader_id : the leader's id (a source like the others, in the slot after the neighbours).
+    dt : s, the control period (> 0), as the nodes pass it to the step.
+
+    Attributes
+    ----------
+    ids : the follower ids; ``slot_sources`` (N, S): the id heard in each slot (None: unused);
+    ``weights`` (N, S): a_ij or m_i per slot, 0.0 where unused; ``used`` (N, S) bool.
+    """
+
+    def __init__(self, followers: Mapping[AgentId, FollowerConsensus], leader_id: AgentId, dt: float):
+        if isinstance(dt, bool) or not _finite(dt) or dt <= 0:
+            raise ValueError(f"dt: expected a positive step, got {dt!r}")
+        if not followers:
+            raise ValueError("followers: expected at least one follower")
+        self.ids = tuple(followers)
+        self.leader_id = leader_id
+        self.dt = float(dt)
+        consensus = list(followers.values())
+        integrations = {c.integration for c in consensus}
+        if len(integrations) != 1:
+            raise ValueError(f"integration: expected one integration for the whole team, got {sorted(integrations)}")
+        self.integration = integrations.pop()
+        slots = [
+            list(c.neighbour_weights.items()) + ([(leader_id, c.leader_weight)] if c.hears_leader else [])
+            for c in consensus
+        ]
+        n, s = len(slots), max(len(row) for row in slots)
+        self.slot_sources: list[list[AgentId | None]] = [[j for j, _ in row] + [None] * (s - len(row)) for row in slots]
+        self.weights = np.zeros((n, s))
+        self.used = np.zeros((n, s), dtype=bool)
+        for i, row in enumerate(slots):
+            for k, (_, w) in enumerate(row):
+                self.weights[i, k], self.used[i, k] = w, True
+        # the scalar path's own expressions, per follower (math.exp is not numpy's exp bit for bit)
+        self.gain = np.array([sum(c.neighbour_weights.values()) + c.leader_weight for c in consensus])
+        self.decay = np.array([math.exp(-g * self.dt) for g in self.gain.tolist()])
+
+    @property
+    def slots(self) -> int:
+        return self.weights.shape[1]
+
+    def rate(self, own: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """Eq. (30) for every follower: own (..., N), the values heard per slot (..., N, S);
+        :func:`consensus_rate`'s sum, slot by slot from 0.0 (unused slots add 0.0)."""
+        delta = np.where(self.used, values - own[..., None], 0.0)
+        rate = np.zeros(np.shape(own))
+        for k in range(self.slots):
+            rate = rate + self.weights[:, k] * delta[..., k]
+        return rate
+
+    def decide(
+        self,
+        t: float,
+        heading: np.ndarray,
+        speed: np.ndarray,
+        heard: np.ndarray,
+        stamp: np.ndarray,
+        source_heading: np.ndarray,
+        source_speed: np.ndarray,
+        neighbour_timeout,
+    ) -> TeamDecision:
+        """:func:`follower_decision` of every follower at time ``t``.
+
+        Parameters
+        ----------
+        heading : (..., N) the measured, unwrapped headings; speed : (..., N) the speed states v_i.
+        heard : (..., N, S) bool, whether the slot's source was ever heard; stamp, source_heading,
+            source_speed : (..., N, S) its last (stamp, heading, speed) (any value where not heard).
+        neighbour_timeout : s, a scalar or broadcast against (..., N).
+        """
+        used = self.used
+        age = t - stamp
+        fail = np.where(
+            used & ~heard, WAITING, np.where(used & (age > np.expand_dims(neighbour_timeout, -1)), STALE, OK)
+        )
+        first = np.argmax(fail != OK, axis=-1)
+        status = np.take_along_axis(fail, first[..., None], axis=-1)[..., 0]
+        source = np.where(status != OK, first, -1)
+        inputs_finite = np.isfinite(heading) & np.all(
+            ~used | (np.isfinite(source_heading) & np.isfinite(source_speed)), axis=-1
+        )
+        omega = self.rate(heading, source_heading)
+        speed_rate = self.rate(speed, source_speed)
+        bad = (status == OK) & ~(inputs_finite & np.isfinite(omega) & np.isfinite(speed_rate))
+        status = np.where(bad, BAD_DATA, status)
+        ok = status == OK
+        if self.integration == "euler":
+            stepped = speed + self.dt * speed_rate
+        else:
+            equilibrium = speed + speed_rate / self.gain
+            stepped = equilibrium + (speed - equilibrium) * self.decay
+        return TeamDecision(
+            v=np.where(ok, speed, 0.0),
+            omega=np.where(ok, omega, 0.0),
+            speed=np.where(ok, stepped, speed),
+            status=status,
+            source=source,
+        )
 
 
 def _finite(value) -> bool:

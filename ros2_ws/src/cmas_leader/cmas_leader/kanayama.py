@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from cmas_common.fields import Fields
+from cmas_leader.convex_law import ControlBatch, tracking_errors
 from cmas_leader.tracking import ControlOutput, ReferenceSample, tracking_error
 
 __all__ = ["KanayamaController"]
@@ -54,6 +55,22 @@ class KanayamaController:
         v_b = self.kx * e_x
         omega_b = ref.v * (self.ky * e_y + self.ktheta * e_s)
         return ControlOutput(v=ref.v * e_c + v_b, omega=ref.omega + omega_b, error=error, u_b=np.array([v_b, omega_b]))
+
+    def command_batch(self, poses: np.ndarray, ref: ReferenceSample) -> ControlBatch:
+        """:meth:`command` for R robots at ``poses`` (R, 3) tracking the same ``ref``, row r equal
+        to ``command(poses[r], ref)`` bit for bit (the same operations, elementwise)."""
+        error = tracking_errors(poses, ref)
+        e_x, e_y, e_s, e_c = error.T
+        v_b = self.kx * e_x
+        omega_b = ref.v * (self.ky * e_y + self.ktheta * e_s)
+        return ControlBatch(
+            v=ref.v * e_c + v_b,
+            omega=ref.omega + omega_b,
+            error=error,
+            u_b=np.column_stack([v_b, omega_b]),
+            zeta=np.zeros((len(error), 0)),
+            zeta_clipped=np.zeros(len(error), dtype=bool),
+        )
 
     def __repr__(self) -> str:
         return f"KanayamaController(kx={self.kx}, ky={self.ky}, ktheta={self.ktheta})"

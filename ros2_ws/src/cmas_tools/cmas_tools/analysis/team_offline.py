@@ -1,0 +1,717 @@
+"""The whole team offline: leader, followers and graph simulated without ROS, batched across runs.
+
+What a parameter study runs. It does what a lockstep ``cmas run`` does, with the nodes' own core
+modules and nothing else: the simulator's physics (:func:`cmas_sim.kinematics.rk4_step` at the
+physics rate, every command held for a control period, saturated by
+:class:`cmas_common.actuators.ActuatorLimits`, the odometry noise of ``noise:`` drawn as the
+simulator draws it), what a node sees (:mod:`cmas_common.wire`: the time read back from a
+nanosecond stamp, the heading from a planar quaternion, unwrapped as
+:class:`cmas_common.angles.HeadingUnwrapper` does), the leader's law
+(:func:`cmas_leader.controllers.make_controller`, as ``cmas offline`` builds it) and every
+follower's decision (:func:`cmas_follower.consensus.follower_decision` on
+:class:`~cmas_follower.consensus.FollowerConsensus`: the neighbour timeout, the stop while a
+source is missing or stale, the exact speed update).
+
+Two implementations, one arithmetic:
+
+- :func:`simulate_team_reference`: one run, robot by robot and message by message, calling the
+  scalar functions the nodes call. It is the baseline of ``benchmarks/bench_team_offline.py``.
+- :func:`simulate_team`: a batch of runs at once, every array shaped (runs, robots, ...):
+  :meth:`ConvexController.command_batch` / :meth:`KanayamaController.command_batch` for the
+  leaders, :class:`cmas_follower.consensus.TeamConsensus` for the followers, one
+  :func:`rk4_step` for every robot of every run. Each run of a batch equals
+  :func:`simulate_team_reference` of that run alone, bit for bit (tests/tools/test_team_offline.py),
+  and the leader equals :func:`cmas_tools.analysis.offline.simulate_tracking` and a clean
+  lockstep ``cmas run``'s leader bit for bit.
+
+**Delivery convention.** In a ROS lockstep run, follower i deciding at step k holds whatever
+state of each source DDS delivered before its odometry of step k: the state of step k, k - 1 or
+even k - 2 (the sender publishes its state after its command, and the simulator may publish the
+next odometry before the state has reached the follower). Here a state published at step k is
+heard from step k + 1 on: every decision of step k sees its sources' states of step k - 1 (none
+at step 0: the followers wait, as they mostly do in a ROS run). Measured on 3 lockstep laps of
+the paper scenario (bags of ``cmas run --scenario paper --speed 0``, the state each follower used
+told from its command), a ROS follower used the state of step k in 4-23 % of its decisions, of
+k - 1 in 72-80 %, of k - 2 in 4-16 % (follower_1 and follower_2, which hear the leader, lag more).
+
+**Spread.** The leader's figures are equal (its series bit for bit). The followers' figures of
+``metrics.json`` (:func:`team_figures`) differ from a ROS run's by the delivery order; max abs
+difference, offline minus ROS, over the five followers and 3 laps of the paper scenario
+(``cmas run --scenario paper --speed 0``, 62.83 s, measured 2026-05-10 on 2 cores, Debian 12):
+
+    final_speed_error 3e-16 m/s      final_heading_error 0.0016 rad   heading_lag 0.0013 rad
+    speed_settling_time 0.12 s       heading_settling_time 0.08 s     unhealthy_steps 1
+    peak_v 0.051 m/s                 peak_omega 0.024 rad/s           control_energy 0.11
+    final_offset 0.032 m             final_distance 0.014 m           peak_abs_speed_error 0
+
+(against heading lags of 0.102 and 0.204 rad and peaks of 1 m/s, 3.3 rad/s). Over 5 runs of
+5 s, still in the transient, the spread is larger (final speed error 0.012 m/s, heading lag
+0.012 rad, peak_v 0.14 m/s): tests/tools/test_team_offline.py allows three times that. The
+one-step lag costs the followers omega_r T = 0.002 rad of extra heading lag per hop on the
+paper's circle (0.102 rad where omega_r (L + M)^-1 1 predicts 0.100).
+
+The leader's figures and the followers' are those of ``cmas run``'s ``metrics.json``
+(:func:`team_figures`, through :mod:`cmas_tools.analysis.run_metrics`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cmas_common.actuators import ActuatorLimits
+from cmas_common.angles import HeadingUnwrapper
+from cmas_common.fields import Fields
+from cmas_common.wire import heading_through_quaternion, time_through_stamp
+from cmas_follower.consensus import DECISION_STATUSES, FollowerConsensus, TeamConsensus, follower_decision
+from cmas_leader.controllers import make_controller
+from cmas_leader.convex_law import ConvexController
+from cmas_leader.kanayama import KanayamaController
+from cmas_leader.tracking import ReferenceSample
+from cmas_leader.trajectories import Trajectory
+from cmas_sim.kinematics import rk4_step
+from cmas_sim.rates import whole_ratio
+from cmas_tools.analysis.offline import TrackingRun
+from cmas_tools.scenario import Scenario, control_steps
+
+__all__ = [
+    "FIGURE_KEYS",
+    "RunSpec",
+    "TeamBatch",
+    "TeamModel",
+    "TeamRun",
+    "figures_from_metrics",
+    "run_spec_of",
+    "simulate_team",
+    "simulate_team_batch",
+    "simulate_team_reference",
+    "team_figures",
+    "team_model",
+]
+
+#: The keys of ``metrics.json`` that :func:`team_figures` gives (the rest is about the ROS run).
+FIGURE_KEYS = ("leader", "followers", "consensus", "duration")
+
+_TWO_PI = 2.0 * math.pi
+
+
+# -- what a batch shares, what each run varies -------------------------------------------------
+@dataclass(frozen=True)
+class FollowerSetup:
+    """One follower as its node is built: id, initial pose, v_i(0), m_i, {j: a_ij} (file order)."""
+
+    id: str
+    pose: tuple[float, float, float]
+    initial_speed: float
+    leader_weight: float
+    neighbours: dict[str, float]
+
+    def consensus(self) -> FollowerConsensus:
+        """A fresh protocol object, as the follower node builds it."""
+        weights: dict[Hashable, float] = {j: w for j, w in self.neighbours.items()}
+        return FollowerConsensus(weights, self.leader_weight, self.initial_speed)
+
+
+@dataclass(frozen=True)
+class TeamModel:
+    """Everything the runs of a batch share: the team of a scenario, as ``cmas run`` would start it.
+
+    Build one with :func:`team_model`.
+    """
+
+    name: str
+    leader_id: str
+    leader_pose: tuple[float, float, float]
+    controller: ConvexController | KanayamaController
+    reference: Trajectory
+    followers: tuple[FollowerSetup, ...]
+    duration: float
+    control_rate: float
+    physics_rate: float
+    limits: ActuatorLimits
+    neighbour_timeout: float
+    noise: dict[str, float] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()  # make_controller's warnings (uncertified gains, clipping allowed)
+
+    @property
+    def robot_ids(self) -> list[str]:
+        return [self.leader_id] + [f.id for f in self.followers]
+
+    @property
+    def substeps(self) -> int:
+        ratio = whole_ratio(self.physics_rate, self.control_rate)
+        assert ratio is not None  # checked by team_model
+        return ratio
+
+    @property
+    def instants(self) -> int:
+        """Control instants of a run: k = 0 .. floor(duration * control_rate)."""
+        return control_steps(self.duration, self.control_rate) + 1
+
+    def times(self) -> np.ndarray:
+        """The control instants as a node reads them from the odometry's stamps (s)."""
+        dt = 1.0 / self.physics_rate
+        return np.array([time_through_stamp((k * self.substeps) * dt) for k in range(self.instants)])
+
+    @property
+    def edges(self) -> list[tuple[str, str]]:
+        """Every state edge (source, follower), follower by follower in the order each one's
+        decision reads its sources: its neighbours (file order), then the leader."""
+        out = []
+        for f in self.followers:
+            out += [(j, f.id) for j in f.neighbours]
+            if f.leader_weight > 0:
+                out.append((self.leader_id, f.id))
+        return out
+
+    def graph(self) -> dict[str, dict]:
+        """{follower: {"leader_weight": m_i, "neighbours": {j: a_ij}}} (run_metrics' form)."""
+        return {f.id: {"leader_weight": f.leader_weight, "neighbours": dict(f.neighbours)} for f in self.followers}
+
+
+def team_model(
+    scenario: Scenario,
+    duration: float | None = None,
+    controller: str | None = None,
+    gains: str | None = None,
+    allow_uncertified: bool = False,
+    allow_clipping: bool = False,
+) -> TeamModel:
+    """The team of ``scenario`` (duration, leader controller and gains as ``cmas offline``'s
+    options: None means the scenario's). The gain file is checked as every command checks it
+    (:func:`~cmas_leader.controllers.make_controller`); its warnings are the model's ``notes``."""
+    duration = scenario.check_duration(duration)
+    kind = controller or scenario.leader.controller
+    gains_file = gains or (str(scenario.leader.gains) if scenario.leader.gains else None)
+    reference = scenario.trajectory()
+    law, notes = make_controller(
+        kind,
+        gains_file,
+        allow_uncertified or scenario.leader.allow_uncertified,
+        scenario.leader.kanayama,
+        reference=reference,
+        duration=duration,
+        allow_clipping=allow_clipping,
+    )
+    if not isinstance(law, (ConvexController, KanayamaController)):
+        raise TypeError(f"controller {kind!r}: no batch evaluation (command_batch) for {type(law).__name__}")
+    if whole_ratio(scenario.physics_rate, scenario.control_rate) is None:
+        raise ValueError(
+            f"rates: physics ({scenario.physics_rate} Hz) must be a whole multiple of control ({scenario.control_rate} Hz)"
+        )
+    followers = tuple(
+        FollowerSetup(f.id, _pose(f.pose), float(f.initial_speed), float(f.leader_weight), dict(f.neighbours))
+        for f in scenario.followers
+    )
+    return TeamModel(
+        name=scenario.name,
+        leader_id=scenario.leader.id,
+        leader_pose=_pose(scenario.leader.pose),
+        controller=law,
+        reference=reference,
+        followers=followers,
+        duration=float(duration),
+        control_rate=float(scenario.control_rate),
+        physics_rate=float(scenario.physics_rate),
+        limits=ActuatorLimits(scenario.v_max, scenario.omega_max),
+        neighbour_timeout=float(scenario.safety["neighbour_timeout"]),
+        noise=dict(scenario.noise),
+        notes=tuple(notes),
+    )
+
+
+def _pose(pose) -> tuple[float, float, float]:
+    x, y, phi = (float(v) for v in pose)
+    return x, y, phi
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What one run of a batch varies (None: the scenario's value).
+
+    ``noise_seed``, ``position_std`` (m), ``heading_std`` (rad): the simulator's odometry noise
+    (``noise:``); ``neighbour_timeout`` (s): the followers' (``safety.neighbour_timeout``).
+    """
+
+    noise_seed: int | None = None
+    position_std: float | None = None
+    heading_std: float | None = None
+    neighbour_timeout: float | None = None
+
+    def resolved(self, model: TeamModel, where: str) -> tuple[int, float, float, float]:
+        """(noise seed, position std, heading std, neighbour timeout), checked (ValueError naming
+        ``where`` and the field)."""
+        values = Fields(
+            "",
+            where,
+            {
+                "noise_seed": model.noise.get("seed", 0) if self.noise_seed is None else self.noise_seed,
+                "position_std": model.noise.get("position_std", 0.0)
+                if self.position_std is None
+                else self.position_std,
+                "heading_std": model.noise.get("heading_std", 0.0) if self.heading_std is None else self.heading_std,
+                "neighbour_timeout": model.neighbour_timeout
+                if self.neighbour_timeout is None
+                else self.neighbour_timeout,
+            },
+            error=ValueError,
+        )
+        return (
+            values.integer("noise_seed", minimum=0),
+            values.number("position_std", nonnegative=True),
+            values.number("heading_std", nonnegative=True),
+            values.number("neighbour_timeout", positive=True),
+        )
+
+
+# -- the result --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TeamBatch:
+    """R runs of a team, sampled at the n control instants; robots in ``robots`` order (the leader
+    first), as each agent publishes them in its state.
+
+    Attributes
+    ----------
+    t : (n,) the control instants (s), as the nodes read them.
+    pose : (R, robots, n, 3) the pose each agent saw (x, y, unwrapped heading).
+    command : (R, robots, n, 2) (v, omega) sent, after saturation (zero while a follower stands still).
+    consensus : (R, robots, n, 2) the consensus heading and speed each agent published.
+    status : (R, robots, n) int8, a code of :data:`cmas_follower.consensus.DECISION_STATUSES`
+        (the leader's always 0).
+    reference : (n, 5) the leader's reference x, y, heading, v, omega.
+    error : (R, n, 4) the leader's [e_x, e_y, e_s, e_c]; feedback : (R, n, 2) its u_b;
+    command_raw : (R, n, 2) its (v, omega) before saturation; zeta_clipped : (R, n).
+    """
+
+    model: TeamModel
+    runs: tuple[RunSpec, ...]
+    t: np.ndarray
+    pose: np.ndarray
+    command: np.ndarray
+    consensus: np.ndarray
+    status: np.ndarray
+    reference: np.ndarray
+    error: np.ndarray
+    feedback: np.ndarray
+    command_raw: np.ndarray
+    zeta_clipped: np.ndarray
+
+    @property
+    def robots(self) -> list[str]:
+        return self.model.robot_ids
+
+    @property
+    def healthy(self) -> np.ndarray:
+        """(R, robots, n) what each agent's state says: True unless it stood still."""
+        return self.status == 0
+
+    def __len__(self) -> int:
+        return len(self.runs)
+
+    def leader_run(self, r: int = 0) -> TrackingRun:
+        """Run ``r``'s leader as :func:`~cmas_tools.analysis.offline.simulate_tracking` gives it."""
+        m = self.model
+        return TrackingRun(
+            controller=m.controller.name,
+            t=self.t,
+            pose=self.pose[r, 0],
+            reference=self.reference[:, :3],
+            reference_velocity=self.reference[:, 3:],
+            command=self.command[r, 0],
+            command_raw=self.command_raw[r],
+            error=self.error[r],
+            zeta_clipped=self.zeta_clipped[r],
+            control_rate=m.control_rate,
+            physics_rate=m.physics_rate,
+            limits=m.limits,
+        )
+
+
+@dataclass(frozen=True)
+class TeamRun:
+    """Run ``index`` of a :class:`TeamBatch` (what :func:`simulate_team_batch` returns per scenario)."""
+
+    batch: TeamBatch
+    index: int
+
+
+def status_text(code: int) -> str:
+    return DECISION_STATUSES[int(code)]
+
+
+def figures_from_metrics(metrics: dict) -> dict:
+    """The part of a ROS run's ``metrics.json`` that :func:`team_figures` gives offline."""
+    return {key: metrics[key] for key in FIGURE_KEYS if key in metrics}
+
+
+def team_figures(batch: TeamBatch | TeamRun, r: int = 0) -> dict:
+    """Run ``r``'s figures as ``cmas run``'s ``metrics.json`` gives them (:data:`FIGURE_KEYS`:
+    ``leader``, ``followers``, ``consensus``, ``duration``), by
+    :mod:`cmas_tools.analysis.run_metrics`'s own functions on the run's series. A
+    :class:`TeamRun` names its batch and run itself."""
+    # run_metrics reads bags: it imports the bag reader, which imports rclpy.serialization. The
+    # figures need none of it, and the simulation must import without rclpy (a Dask worker
+    # without ROS), so it is loaded when figures are asked for.
+    from cmas_tools.analysis import run_metrics  # noqa: PLC0415 (see above)
+
+    if isinstance(batch, TeamRun):
+        r = batch.index
+        batch = batch.batch
+    if not 0 <= r < len(batch):
+        raise IndexError(f"run {r}: the batch holds runs 0..{len(batch) - 1}")
+    m = batch.model
+    agents = {
+        robot: run_metrics.AgentSeries(
+            robot, batch.t, batch.pose[r, i], batch.command[r, i], batch.consensus[r, i], batch.healthy[r, i]
+        )
+        for i, robot in enumerate(batch.robots)
+    }
+    tracking = run_metrics.LeaderTracking(
+        batch.t,
+        batch.reference,
+        batch.error[r],
+        batch.feedback[r],
+        batch.command[r, 0],
+        batch.zeta_clipped[r],
+        m.controller.name,
+    )
+    team = run_metrics.TeamSeries(m.leader_id, agents, tracking)
+    # as run_metrics.team_metrics: the lag the graph predicts at the mean omega_r of the second half
+    half = batch.t >= batch.t[0] + 0.5 * (batch.t[-1] - batch.t[0])
+    predicted = run_metrics.predicted_heading_lags(m.graph(), float(np.mean(batch.reference[half, 4])))
+    followers = run_metrics.follower_metrics(team, predicted)
+    return {
+        "leader": run_metrics.leader_metrics(team),
+        "followers": followers,
+        "consensus": run_metrics.consensus_summary(followers),
+        "duration": float(batch.t[-1] - batch.t[0]),
+    }
+
+
+# -- the batch ---------------------------------------------------------------------------------
+#: Steps of odometry noise drawn at once per run (the draws are the simulator's, in its order).
+_NOISE_BLOCK = 256
+
+
+def simulate_team(model: TeamModel, runs: int | Sequence[RunSpec] = 1) -> TeamBatch:
+    """A batch of runs of ``model``'s team, vectorised across the runs and the robots.
+
+    ``runs``: the :class:`RunSpec` of each run, or a number of runs of the scenario as it is.
+    Run r of the result equals ``simulate_team_reference(model, runs[r])`` bit for bit.
+    """
+    specs = _run_specs(runs)
+    resolved = [spec.resolved(model, f"runs[{r}]") for r, spec in enumerate(specs)]
+    robots = model.robot_ids
+    R, nr, n = len(specs), len(robots), model.instants
+    dt_physics, substeps, period = 1.0 / model.physics_rate, model.substeps, 1.0 / model.control_rate
+    limits, law = model.limits, model.controller
+    team = TeamConsensus({f.id: f.consensus() for f in model.followers}, model.leader_id, period)
+    t = model.times()
+    stamps = np.array([time_through_stamp(v) for v in t.tolist()])
+    timeout = np.array([r[3] for r in resolved])[:, None]
+    noise = _Noise(resolved, nr)
+    index = {robot: i for i, robot in enumerate(robots)}
+    edges = model.edges
+    # each edge's source (row of the robots) and the slot it fills (follower i, slot s, flattened)
+    edge_source = np.array([index[source] for source, _ in edges], dtype=np.intp)
+    slot_of = {
+        (team.ids[i], source): i * team.slots + s
+        for i in range(len(team.ids))
+        for s, source in enumerate(team.slot_sources[i])
+        if source is not None
+    }
+    edge_slot = np.array([slot_of[(target, source)] for source, target in edges], dtype=np.intp)
+    schedule = _ideal_schedule(R, len(edges), n)
+    run_rows = np.arange(R)[:, None]
+
+    poses = np.broadcast_to(
+        np.array([model.leader_pose] + [f.pose for f in model.followers], dtype=float), (R, nr, 3)
+    ).copy()
+    speed = np.broadcast_to(
+        np.array([f.initial_speed for f in model.followers], dtype=float), (R, len(team.ids))
+    ).copy()
+    unwrapped = np.empty((R, nr))
+    out = _Recorder(n, R, nr)
+    samples = [model.reference.sample(v) for v in t.tolist()]
+    shape = (R, len(team.ids), team.slots)
+    for k in range(n):
+        seen = poses + noise.at(k)
+        wrapped = _heading_through_quaternion(seen[..., 2])
+        unwrapped = wrapped if k == 0 else unwrapped + _remainder(wrapped - unwrapped, _TWO_PI)
+        seen[..., 2] = unwrapped
+        # the leader
+        sample = samples[k]
+        o = law.command_batch(seen[:, 0, :], sample)
+        v0, omega0 = limits.saturate(o.v, o.omega)
+        out.reference[k] = sample.x, sample.y, sample.phi, sample.v, sample.omega
+        out.error[k], out.feedback[k], out.zeta_clipped[k] = o.error, o.u_b, o.zeta_clipped
+        out.command_raw[k, :, 0], out.command_raw[k, :, 1] = o.v, o.omega
+        # the followers, from what they heard (the states of earlier steps)
+        m = schedule[:, :, k]
+        held = m >= 0
+        mk = np.where(held, m, 0)
+        heard = np.zeros(shape, dtype=bool).reshape(R, -1)
+        stamp, heading, spd = (np.zeros(shape).reshape(R, -1) for _ in range(3))
+        heard[:, edge_slot] = held
+        stamp[:, edge_slot] = stamps[mk]
+        state = np.where(held[..., None], out.consensus[mk, run_rows, edge_source], 0.0)
+        heading[:, edge_slot], spd[:, edge_slot] = state[..., 0], state[..., 1]
+        decision = team.decide(
+            t[k],
+            seen[:, 1:, 2],
+            speed,
+            heard.reshape(shape),
+            stamp.reshape(shape),
+            heading.reshape(shape),
+            spd.reshape(shape),
+            timeout,
+        )
+        speed = decision.speed
+        v, omega = limits.saturate(decision.v, decision.omega)
+        out.pose[k] = seen
+        out.command[k, :, 0, 0], out.command[k, :, 0, 1] = v0, omega0
+        out.command[k, :, 1:, 0], out.command[k, :, 1:, 1] = v, omega
+        out.consensus[k, :, :, 0] = seen[..., 2]
+        out.consensus[k, :, 0, 1], out.consensus[k, :, 1:, 1] = o.v, decision.v
+        out.status[k, :, 1:] = decision.status
+        if k + 1 < n:
+            v_all, omega_all = limits.saturate(out.command[k, ..., 0], out.command[k, ..., 1])  # the simulator's
+            poses = rk4_step(poses.reshape(-1, 3), v_all.reshape(-1), omega_all.reshape(-1), dt_physics, steps=substeps)
+            poses = poses.reshape(R, nr, 3)
+    return out.batch(model, tuple(specs), t)
+
+
+def run_spec_of(scenario: Scenario) -> RunSpec:
+    """What a scenario sets that runs of one batch may differ in: its noise and neighbour timeout."""
+    return RunSpec(
+        noise_seed=int(scenario.noise["seed"]),
+        position_std=float(scenario.noise["position_std"]),
+        heading_std=float(scenario.noise["heading_std"]),
+        neighbour_timeout=float(scenario.safety["neighbour_timeout"]),
+    )
+
+
+def _team_key(scenario: Scenario, duration: float) -> str:
+    """Equal for scenarios whose runs can share a batch: all but :func:`run_spec_of`'s fields."""
+    return repr(
+        (
+            scenario.leader,
+            scenario.followers,
+            sorted(scenario.reference.items()),
+            scenario.physics_rate,
+            scenario.control_rate,
+            scenario.v_max,
+            scenario.omega_max,
+            duration,
+        )
+    )
+
+
+def simulate_team_batch(
+    scenarios: Sequence[Scenario], durations: Sequence[float | None] | None = None
+) -> list[TeamRun]:
+    """One run of each scenario (of a sweep), the scenarios that differ only in what a
+    :class:`RunSpec` holds simulated as one batch; ``durations`` (None: each scenario's).
+    Returns the runs in the order of ``scenarios``."""
+    durations = list(durations) if durations is not None else [None] * len(scenarios)
+    if len(durations) != len(scenarios):
+        raise ValueError(f"durations: expected one per scenario ({len(scenarios)}), got {len(durations)}")
+    groups: dict[str, list[int]] = {}
+    resolved = []
+    for i, (scenario, duration) in enumerate(zip(scenarios, durations)):
+        resolved.append(scenario.check_duration(duration))
+        groups.setdefault(_team_key(scenario, resolved[i]), []).append(i)
+    out: list[TeamRun | None] = [None] * len(scenarios)
+    for members in groups.values():
+        first = scenarios[members[0]]
+        batch = simulate_team(team_model(first, resolved[members[0]]), [run_spec_of(scenarios[i]) for i in members])
+        for r, i in enumerate(members):
+            out[i] = TeamRun(batch, r)
+    return [run for run in out if run is not None]
+
+
+def _run_specs(runs: int | Sequence[RunSpec]) -> list[RunSpec]:
+    if isinstance(runs, (int, np.integer)) and not isinstance(runs, bool):
+        if runs < 1:
+            raise ValueError(f"runs: expected at least one run, got {runs}")
+        return [RunSpec()] * int(runs)
+    if isinstance(runs, (str, bytes)) or not isinstance(runs, Sequence):
+        raise ValueError(f"runs: expected a number of runs or a sequence of RunSpec, got {runs!r}")
+    specs = list(runs)
+    if not specs:
+        raise ValueError("runs: expected at least one run, got none")
+    for r, spec in enumerate(specs):
+        if not isinstance(spec, RunSpec):
+            raise ValueError(f"runs[{r}]: expected a RunSpec, got {spec!r}")
+    return specs
+
+
+def _ideal_schedule(runs: int, edges: int, n: int) -> np.ndarray:
+    """(runs, edges, n): the step whose state each edge's receiver holds at each step (-1: none);
+    on an ideal network, the previous step's."""
+    return np.broadcast_to(np.arange(-1, n - 1, dtype=np.intp), (runs, edges, n))
+
+
+class _Noise:
+    """The simulator's odometry noise of every run, step by step: run r draws from
+    ``default_rng(seed_r)`` one ``normal(size=(robots, 3))`` per control step, as the simulator
+    does (drawn in blocks of steps: the same numbers), scaled by (std, std, heading std)."""
+
+    def __init__(self, resolved: list[tuple[int, float, float, float]], robots: int):
+        self.robots = robots
+        self.noisy = [r for r, (_, p, h, _) in enumerate(resolved) if p > 0 or h > 0]
+        self.rngs = {r: np.random.default_rng(resolved[r][0]) for r in self.noisy}
+        self.scale = {r: np.array([resolved[r][1], resolved[r][1], resolved[r][2]]) for r in self.noisy}
+        self.zeros = np.zeros((len(resolved), robots, 3))
+        self.block = np.zeros((0,) + self.zeros.shape)  # no step drawn yet
+        self.first = 0
+
+    def at(self, k: int) -> np.ndarray:
+        if not self.noisy:
+            return self.zeros
+        if k - self.first >= len(self.block) or k < self.first:
+            size = _NOISE_BLOCK
+            block = np.zeros((size,) + self.zeros.shape)
+            for r in self.noisy:
+                block[:, r] = self.rngs[r].normal(size=(size, self.robots, 3)) * self.scale[r]
+            self.block, self.first = block, k
+        return self.block[k - self.first]
+
+
+def _heading_through_quaternion(yaw: np.ndarray) -> np.ndarray:
+    """:func:`cmas_common.wire.heading_through_quaternion` elementwise, bit for bit: its
+    operations on arrays (a planar quaternion's x = y = 0 terms included), but ``math.atan2`` per
+    element, since numpy's vectorised arctan2 differs from libm's by an ulp at 8 % of the angles
+    (numpy's sin and cos agree with libm's here; tests/tools/test_team_offline.py checks both)."""
+    z, w = np.sin(yaw / 2.0), np.cos(yaw / 2.0)
+    num = (2.0 * (w * z + 0.0 * 0.0)).ravel().tolist()
+    den = (1.0 - 2.0 * (0.0 * 0.0 + z * z)).ravel().tolist()
+    return np.fromiter(map(math.atan2, num, den), dtype=float, count=len(num)).reshape(np.shape(yaw))
+
+
+def _remainder(x: np.ndarray, y: float) -> np.ndarray:
+    """``math.remainder(x, y)`` elementwise for finite x and y > 0, bit for bit: the remainder
+    of fmod is exact, and so is the step of one y back into [-y/2, y/2] (Sterbenz); a tie
+    (|r| = y/2 exactly, the even quotient decides) goes to math.remainder itself."""
+    r = np.fmod(x, y)
+    half = 0.5 * y
+    r = np.where(np.abs(r) > half, r - np.copysign(y, r), r)
+    tie = np.abs(r) == half
+    if tie.any():
+        r[tie] = [math.remainder(v, y) for v in np.asarray(x)[tie].tolist()]
+    return r
+
+
+# -- the scalar reference: one run, robot by robot ---------------------------------------------
+def simulate_team_reference(model: TeamModel, run: RunSpec | None = None) -> TeamBatch:
+    """One run, as the nodes compute it: scalar calls, one robot and one message at a time (a
+    batch of one). The baseline the vectorised :func:`simulate_team` is checked and timed against."""
+    run = run or RunSpec()
+    seed, position_std, heading_std, timeout = run.resolved(model, "runs[0]")
+    robots = model.robot_ids
+    n, nr = model.instants, len(robots)
+    dt_physics, substeps, period = 1.0 / model.physics_rate, model.substeps, 1.0 / model.control_rate
+    limits, law = model.limits, model.controller
+    consensus = {f.id: f.consensus() for f in model.followers}
+    heard: dict[str, dict[Hashable, tuple[float, float, float]]] = {f.id: {} for f in model.followers}
+    unwrap = [HeadingUnwrapper() for _ in robots]
+    noisy = position_std > 0 or heading_std > 0
+    rng = np.random.default_rng(seed)
+    poses = np.array([model.leader_pose] + [f.pose for f in model.followers], dtype=float)
+    out = _Recorder(n, 1, nr)
+    for k in range(n):
+        t = time_through_stamp((k * substeps) * dt_physics)
+        noise = (
+            rng.normal(size=poses.shape) * [position_std, position_std, heading_std] if noisy else np.zeros_like(poses)
+        )
+        published: dict[str, tuple[float, float, float]] = {}
+        commands = np.zeros((nr, 2))
+        for i, robot in enumerate(robots):
+            x, y, phi = poses[i] + noise[i]
+            seen = np.array([x, y, unwrap[i](heading_through_quaternion(float(phi)))])
+            if i == 0:
+                sample = model.reference.sample(t)
+                o = law.command(seen, sample)
+                v, omega = limits.saturate(o.v, o.omega)
+                out.leader(k, 0, sample, o.error, o.u_b, (o.v, o.omega), o.zeta_clipped)
+                speed, code = o.v, 0
+            else:
+                f = model.followers[i - 1]
+                decided_v, decided_omega, status = follower_decision(
+                    consensus[f.id], heard[f.id], model.leader_id, t, float(seen[2]), timeout, period
+                )
+                code = _status_code(status)
+                if code == 0:  # it publishes the speed it decided (its v_i), and sends it saturated
+                    v, omega = limits.saturate(decided_v, decided_omega)
+                    speed = decided_v
+                else:  # it stands still and says so (AgentNode._stop)
+                    v, omega, speed = 0.0, 0.0, 0.0
+            out.agent(k, 0, i, seen, (v, omega), (float(seen[2]), speed), code)
+            published[robot] = (time_through_stamp(t), float(seen[2]), speed)
+            commands[i] = v, omega
+        for source, target in model.edges:  # heard from the next step on (the convention)
+            heard[target][source] = published[source]
+        if k + 1 < n:
+            v_all, omega_all = limits.saturate(commands[:, 0], commands[:, 1])  # the simulator's
+            poses = rk4_step(poses, v_all, omega_all, dt_physics, steps=substeps)
+    return out.batch(model, (run,), model.times())
+
+
+def _status_code(status: str) -> int:
+    """The code of a :func:`follower_decision` status text."""
+    if status == "ok":
+        return 0
+    for code, name in enumerate(DECISION_STATUSES):
+        if code and status.startswith(name):
+            return code
+    raise ValueError(f"unknown follower status {status!r}")
+
+
+class _Recorder:
+    """The arrays of a batch, filled step by step (time-major, handed out as (R, robots, n, ...))."""
+
+    def __init__(self, n: int, runs: int, robots: int):
+        self.pose = np.empty((n, runs, robots, 3))
+        self.command = np.empty((n, runs, robots, 2))
+        self.consensus = np.empty((n, runs, robots, 2))
+        self.status = np.zeros((n, runs, robots), dtype=np.int8)
+        self.reference = np.empty((n, 5))
+        self.error = np.empty((n, runs, 4))
+        self.feedback = np.empty((n, runs, 2))
+        self.command_raw = np.empty((n, runs, 2))
+        self.zeta_clipped = np.zeros((n, runs), dtype=bool)
+
+    def leader(self, k, r, sample: ReferenceSample, error, u_b, raw, clipped) -> None:
+        self.reference[k] = sample.x, sample.y, sample.phi, sample.v, sample.omega
+        self.error[k, r], self.feedback[k, r], self.command_raw[k, r], self.zeta_clipped[k, r] = (
+            error,
+            u_b,
+            raw,
+            clipped,
+        )
+
+    def agent(self, k, r, i, seen, command, consensus, code) -> None:
+        self.pose[k, r, i], self.command[k, r, i], self.consensus[k, r, i] = seen, command, consensus
+        self.status[k, r, i] = code
+
+    def batch(self, model: TeamModel, runs: tuple[RunSpec, ...], t: np.ndarray) -> TeamBatch:
+        def runs_first(a: np.ndarray, robots: bool = True) -> np.ndarray:
+            return np.moveaxis(a, 0, 2 if robots else 1)
+
+        return TeamBatch(
+            model=model,
+            runs=runs,
+            t=t,
+            pose=runs_first(self.pose),
+            command=runs_first(self.command),
+            consensus=runs_first(self.consensus),
+            status=runs_first(self.status),
+            reference=self.reference,
+            error=runs_first(self.error, False),
+            feedback=runs_first(self.feedback, False),
+            command_raw=runs_first(self.command_raw, False),
+            zeta_clipped=runs_first(self.zeta_clipped, False),
+        )

@@ -1,0 +1,352 @@
+"""The team offline (cmas_tools.analysis.team_offline): a batch of runs equals each run alone bit
+for bit, the leader equals simulate_tracking and a lockstep ``cmas run``'s bit for bit, the
+followers are within the spread DDS delivery order causes; the vectorised helpers (consensus,
+leader laws, wire arithmetic) equal the scalar ones; bad inputs are clear errors;
+``cmas offline --team``."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from cmas_common.angles import HeadingUnwrapper
+from cmas_common.wire import heading_through_quaternion
+from cmas_follower.consensus import FollowerConsensus, TeamConsensus, follower_decision
+from cmas_leader.controllers import make_controller
+from cmas_leader.kanayama import KanayamaController
+from cmas_leader.tracking import ReferenceSample
+from cmas_tools.analysis.team_offline import (
+    RunSpec,
+    TeamRun,
+    _heading_through_quaternion,
+    _remainder,
+    figures_from_metrics,
+    simulate_team,
+    simulate_team_batch,
+    simulate_team_reference,
+    team_figures,
+    team_model,
+)
+from cmas_tools.commands.offline import main as offline_main
+from cmas_tools.commands.offline import offline_leader_run
+from cmas_tools.scenario import ScenarioError, load_scenario
+from conftest import GAINS, REPO_ROOT, SCENARIOS, next_domain_id
+
+PAPER = load_scenario(SCENARIOS / "paper.yaml")
+ARRAYS = ("pose", "command", "consensus", "status", "error", "feedback", "command_raw", "zeta_clipped")
+
+
+def assert_same_run(batch, r, alone):
+    """Run r of ``batch`` and the single run ``alone``: every array equal, bit for bit."""
+    np.testing.assert_array_equal(batch.t, alone.t)
+    np.testing.assert_array_equal(batch.reference, alone.reference)
+    for name in ARRAYS:
+        mine, its = getattr(batch, name)[r], getattr(alone, name)[0]
+        assert np.array_equal(mine, its), f"run {r}: {name} differs by up to {np.max(np.abs(mine - its)):.3g}"
+
+
+# -- a batch is its runs --------------------------------------------------------------------------
+def test_a_batch_of_runs_equals_each_run_alone_bit_for_bit():
+    """Different noise seeds and levels and timeouts in one batch: each run equals the scalar
+    reference of that run alone (one robot, one message, one scalar call at a time)."""
+    model = team_model(PAPER, duration=6.0)  # over 256 steps: the noise is drawn in blocks
+    runs = [
+        RunSpec(),
+        RunSpec(noise_seed=7, position_std=0.01, heading_std=0.02),
+        RunSpec(noise_seed=8, position_std=0.01, heading_std=0.0),
+        RunSpec(neighbour_timeout=0.01),  # below one control period: every follower stands still
+    ]
+    batch = simulate_team(model, runs)
+    assert batch.pose.shape == (4, 6, 301, 3) and batch.command.shape == (4, 6, 301, 2)
+    for r, spec in enumerate(runs):
+        assert_same_run(batch, r, simulate_team_reference(model, spec))
+    assert not np.array_equal(batch.pose[1], batch.pose[2]), "the seeds and levels make different runs"
+    assert (batch.status[3, 1:, 1:] == 2).all() and (batch.command[3, 1:] == 0).all(), "stale: they stand still"
+    assert (batch.status[0, 1:, 1:] == 0).all() and (batch.status[0, 1:, 0] == 1).all(), "waiting at step 0 only"
+
+
+def test_the_scalar_reference_is_the_nodes_arithmetic_on_a_hand_checked_step():
+    """Step 1 of follower_3 (hears follower_1, a_31 = 1): omega = heading_1(step 0) - heading_3(step 1)
+    and v = its initial speed, as follower_decision gives them from what it heard at step 0."""
+    run = simulate_team_reference(team_model(PAPER, duration=0.1))
+    f1, f3 = 1, 3
+    omega = run.consensus[0, f1, 0, 0] - run.pose[0, f3, 1, 2]
+    assert run.command[0, f3, 1, 1] == 0.0 + 1.0 * omega
+    assert run.command[0, f3, 1, 0] == PAPER.followers[2].initial_speed
+    assert run.consensus[0, f1, 0, 1] == 0.0, "follower_1 waited at step 0: it published speed 0"
+
+
+def test_the_leader_is_simulate_trackings_bit_for_bit():
+    for controller in ("convex", "kanayama"):
+        model = team_model(PAPER, duration=10.0, controller=controller)
+        batch = simulate_team(model, 2)
+        alone = offline_leader_run(PAPER, 10.0, controller)
+        for r in range(2):
+            lead = batch.leader_run(r)
+            for name in ("t", "pose", "reference", "reference_velocity", "command", "command_raw", "error"):
+                assert np.array_equal(getattr(lead, name), getattr(alone, name)), f"{controller}: {name}"
+            assert np.array_equal(lead.zeta_clipped, alone.zeta_clipped)
+
+
+def test_the_leader_is_simulate_trackings_under_actuator_limits():
+    limited = load_scenario(SCENARIOS / "paper-limited.yaml")
+    batch = simulate_team(team_model(limited, duration=5.0), 1)
+    alone = offline_leader_run(limited, 5.0)
+    assert np.array_equal(batch.leader_run().pose, alone.pose)
+    assert np.abs(batch.command[0, :, :, 0]).max() <= limited.v_max, "every robot is saturated"
+
+
+# -- the vectorised helpers are the scalar ones -------------------------------------------------
+def test_the_wire_arithmetic_is_the_scalar_one_bit_for_bit():
+    rng = np.random.default_rng(1)
+    yaw = np.concatenate([rng.uniform(-50, 50, 20000), [0.0, -0.0, math.pi, -math.pi, 2 * math.pi, 1e-300]])
+    expected = np.array([heading_through_quaternion(float(v)) for v in yaw])
+    assert np.array_equal(_heading_through_quaternion(yaw), expected)
+    assert np.array_equal(_heading_through_quaternion(yaw.reshape(2, -1)), expected.reshape(2, -1))
+    two_pi = 2.0 * math.pi
+    ties = np.array([0.5, 1.5, 2.5, -0.5, -1.5, -2.5]) * two_pi  # exact multiples of pi: the even quotient
+    x = np.concatenate([rng.uniform(-40, 40, 20000), rng.normal(0, 1e-3, 1000), ties, [0.0, -0.0, 1e6]])
+    assert np.array_equal(_remainder(x, two_pi), np.array([math.remainder(v, two_pi) for v in x]))
+    # and so an unwrapped heading
+    wrapped = np.array([heading_through_quaternion(v) for v in np.cumsum(rng.normal(0, 0.3, 500))])
+    scalar = HeadingUnwrapper()
+    values = [scalar(w) for w in wrapped]
+    mine = [wrapped[0]]
+    for w in wrapped[1:]:
+        mine.append(mine[-1] + _remainder(np.array([w - mine[-1]]), two_pi)[0])
+    assert np.array_equal(mine, values)
+
+
+def test_the_batch_leader_laws_are_the_scalar_ones_bit_for_bit():
+    law, _ = make_controller("convex", str(GAINS / "repaired.json"))
+    rng = np.random.default_rng(2)
+    for _ in range(30):
+        rows = int(rng.integers(1, 200))
+        poses = rng.normal(size=(rows, 3)) * [3, 3, 6]
+        ref = ReferenceSample(*rng.normal(size=3), float(rng.uniform(0, 0.3)), float(rng.normal()))
+        for controller in (law, KanayamaController(kx=2.0, ky=30.0, ktheta=9.0)):
+            batch = controller.command_batch(poses, ref)
+            for r in range(rows):
+                one = controller.command(poses[r], ref)
+                assert (one.v, one.omega, one.zeta_clipped) == (batch.v[r], batch.omega[r], batch.zeta_clipped[r])
+                assert np.array_equal(one.error, batch.error[r]) and np.array_equal(one.u_b, batch.u_b[r])
+                assert np.array_equal(one.zeta, batch.zeta[r])
+    before = law.clipped_evaluations
+    law.command_batch(np.array([[0.0, 0.0, 0.0], [50.0, 0.0, 0.0]]), ReferenceSample(0.0, 0.0, 0.0, 0.2, 0.1))
+    assert law.clipped_evaluations == before + 1, "the far robot's zeta is clipped and counted"
+
+
+def random_team(rng, n_followers):
+    """A random graph's FollowerConsensus objects (ids f0.., the leader 'L'), some without neighbours."""
+    followers = {}
+    for i in range(n_followers):
+        others = [f"f{j}" for j in range(n_followers) if j != i]
+        picked = rng.choice(others, size=int(rng.integers(0, min(3, len(others)) + 1)), replace=False)
+        weights = {str(j): float(rng.uniform(0.1, 3)) for j in picked}
+        leader = float(rng.uniform(0.1, 2)) if (not weights or rng.random() < 0.5) else 0.0
+        followers[f"f{i}"] = FollowerConsensus(weights, leader, float(rng.normal()))
+    return followers
+
+
+@pytest.mark.parametrize("integration", ["exact", "euler"])
+def test_team_consensus_is_follower_decision_bit_for_bit(integration):
+    """Random graphs, states heard or not, stale or not, non-finite: every follower of every run
+    gets follower_decision's (v, omega, status) and speed state."""
+    rng = np.random.default_rng(3)
+    dt, timeout = 0.02, 0.5
+    for _ in range(40):
+        n = int(rng.integers(1, 7))
+        template = random_team(rng, n)
+        for c in template.values():
+            c.integration = integration
+        team = TeamConsensus(template, "L", dt)
+        runs, t = 5, 10.0
+        shape = (runs, n, team.slots)
+        heard = rng.random(shape) < 0.9
+        stamp = t - rng.choice([0.0, 0.02, 0.4, 0.6], size=shape)
+        head, spd = rng.normal(size=shape) * 3, rng.normal(size=shape)
+        head[rng.random(shape) < 0.03] = np.nan
+        heading, speed = rng.normal(size=(runs, n)) * 3, rng.normal(size=(runs, n))
+        decision = team.decide(
+            t, heading, speed, heard, stamp, np.where(heard, head, 0), np.where(heard, spd, 0), timeout
+        )
+        for r in range(runs):
+            for i, fid in enumerate(team.ids):
+                one = FollowerConsensus(
+                    template[fid].neighbour_weights, template[fid].leader_weight, float(speed[r, i]), integration
+                )
+                held = {
+                    source: (stamp[r, i, s], head[r, i, s], spd[r, i, s])
+                    for s, source in enumerate(team.slot_sources[i])
+                    if source is not None and heard[r, i, s]
+                }
+                v, omega, status = follower_decision(one, held, "L", t, float(heading[r, i]), timeout, dt)
+                assert (v, omega) == (decision.v[r, i], decision.omega[r, i]), (fid, status)
+                assert status.split(" ")[0] == (
+                    "bad" if decision.status[r, i] == 3 else ("ok", "waiting", "stale")[decision.status[r, i]]
+                )
+                assert one.speed == decision.speed[r, i]
+
+
+# -- the ROS path ---------------------------------------------------------------------------------
+#: The spread DDS delivery order causes in the follower figures of a 5 s lockstep run of the paper
+#: scenario: max abs difference, offline minus ROS, over the five followers and five runs of
+#: ``cmas run --scenario paper --speed 0 --duration 5`` (2 cores, Debian 12, 2026-05-10; a
+#: settling time not reached counts as the run's 5 s). The test allows three times it
+#: (``MARGIN``: five runs need not show the worst delivery order), and settling times at least
+#: ``TIME_FLOOR`` (they move in whole control steps of 0.02 s).
+SPREAD_5S = {
+    "final_speed_error": 0.0123,
+    "final_heading_error": 0.0106,
+    "heading_lag": 0.0118,
+    "peak_abs_speed_error": 0.0,
+    "peak_v": 0.136,
+    "peak_omega": 0.0391,
+    "control_energy": 0.176,
+    "final_distance": 0.0409,
+    "speed_settling_time": 0.32,
+    "heading_settling_time": 0.02,
+    "unhealthy_steps": 1,
+}
+MARGIN = 3.0
+TIME_FLOOR = 0.1
+
+
+def tolerance(key: str) -> float:
+    allowed = MARGIN * SPREAD_5S[key]
+    return max(allowed, TIME_FLOOR) if key.endswith("settling_time") else allowed
+
+
+@pytest.fixture(scope="module")
+def ros_run(tmp_path_factory):
+    """A 5 s lockstep run of the paper scenario (about 15 s of wall time here)."""
+    out = tmp_path_factory.mktemp("team_offline") / "run"
+    command = [str(REPO_ROOT / "scripts" / "cmas"), "run", "--out", str(out), "--progress", "off", "--no-viz"]
+    command += ["--scenario", "paper", "--duration", "5", "--speed", "0", "--domain-id", str(next_domain_id())]
+    result = subprocess.run(
+        command,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    return out / "bag"
+
+
+@pytest.mark.ros
+@pytest.mark.processes
+def test_the_team_offline_matches_a_lockstep_run(ros_run):
+    """The leader bit for bit (its series and every leader figure); the followers' figures within
+    the measured spread (with its margin)."""
+    from cmas_tools.analysis.run_metrics import read_team
+    from cmas_tools.bag.reader import open_bag
+
+    batch = simulate_team(team_model(PAPER, duration=5.0), 1)
+    team = read_team(open_bag(ros_run))
+    leader = team.agents[team.leader]
+    assert np.array_equal(leader.t, batch.t) and len(batch.t) == 251
+    assert np.array_equal(leader.pose, batch.pose[0, 0]), "the leader's pose, bit for bit"
+    assert np.array_equal(leader.command, batch.command[0, 0]), "the leader's commands, bit for bit"
+    assert np.array_equal(leader.consensus, batch.consensus[0, 0]), "what the followers hear from it"
+    assert np.array_equal(team.tracking.error, batch.error[0])
+    ros = figures_from_metrics(json.loads((ros_run / "metrics.json").read_text()))
+    mine = json.loads(json.dumps(team_figures(batch)))  # as metrics.json holds them
+    assert mine["leader"] == ros["leader"], "every leader figure, exactly"
+    for fid, f in mine["followers"].items():
+        for key in SPREAD_5S:
+            ours, theirs = (5.0 if v is None else v for v in (f[key], ros["followers"][fid][key]))
+            assert abs(ours - theirs) <= tolerance(key) + 1e-12, f"{fid}.{key}: offline {ours}, ROS {theirs}"
+        offsets = np.subtract(f["final_offset"], ros["followers"][fid]["final_offset"])
+        assert np.abs(offsets).max() <= MARGIN * 0.0791, f"{fid}.final_offset (measured spread 0.0791 m)"
+        assert f["initial_offset"] == ros["followers"][fid]["initial_offset"] and f["samples"] == 251
+
+
+def test_the_simulation_imports_without_rclpy():
+    code = "import sys, cmas_tools.analysis.team_offline; print('rclpy' in sys.modules)"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert result.stdout.strip() == "False", result.stdout + result.stderr
+
+
+# -- the batch API over scenarios -----------------------------------------------------------------
+def test_scenarios_that_differ_in_noise_share_a_batch_and_keep_their_order(tmp_path):
+    import yaml
+
+    data = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
+    data["leader"]["gains"] = str(GAINS / "repaired.json")
+    data["leader"].pop("synthesis")
+    files = []
+    for k, (seed, std) in enumerate([(1, 0.01), (2, 0.0), (3, 0.02)]):
+        data["noise"] = {"position_std": std, "heading_std": std, "seed": seed}
+        files.append(tmp_path / f"s{k}.yaml")
+        files[-1].write_text(yaml.safe_dump(data))
+    kanayama = dict(data, leader=dict(data["leader"], controller="kanayama"))
+    files.append(tmp_path / "k.yaml")
+    files[-1].write_text(yaml.safe_dump(kanayama))
+    scenarios = [load_scenario(f) for f in files]
+    runs = simulate_team_batch(scenarios, [1.0] * 4)
+    assert [isinstance(run, TeamRun) for run in runs] == [True] * 4
+    assert runs[0].batch is runs[1].batch is runs[2].batch and runs[3].batch is not runs[0].batch
+    assert [run.index for run in runs] == [0, 1, 2, 0]
+    for run, scenario in zip(runs, scenarios):
+        alone = simulate_team(team_model(scenario, 1.0), [RunSpec()])
+        assert_same_run(run.batch, run.index, alone)
+    assert team_figures(runs[3])["leader"]["controller"] == "kanayama"
+
+
+# -- bad inputs -----------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("runs", "words"),
+    [
+        (0, "runs: expected at least one run, got 0"),
+        ([], "runs: expected at least one run, got none"),
+        ("3", "runs: expected a number of runs or a sequence of RunSpec"),
+        ([RunSpec(), {"noise_seed": 1}], "runs[1]: expected a RunSpec"),
+        ([RunSpec(noise_seed=-1)], "runs[0].noise_seed"),
+        ([RunSpec(), RunSpec(position_std=float("nan"))], "runs[1].position_std"),
+        ([RunSpec(heading_std=-0.1)], "runs[0].heading_std"),
+        ([RunSpec(neighbour_timeout=0.0)], "runs[0].neighbour_timeout"),
+    ],
+)
+def test_bad_runs_are_clear_errors(runs, words):
+    model = team_model(PAPER, duration=0.1)
+    with pytest.raises(ValueError, match=words.replace("[", r"\[").replace("]", r"\]")):
+        simulate_team(model, runs)
+
+
+def test_bad_model_inputs_are_clear_errors():
+    with pytest.raises(ScenarioError, match="--duration: expected at least one control period"):
+        team_model(PAPER, duration=0.001)
+    with pytest.raises(ValueError, match="controller: expected one of convex, kanayama"):
+        team_model(PAPER, duration=1.0, controller="pid")
+    with pytest.raises(ValueError, match="uncertified"):
+        team_model(PAPER, duration=1.0, gains=str(GAINS / "paper-appendix.json"))
+    batch = simulate_team(team_model(PAPER, duration=0.1), 1)
+    with pytest.raises(IndexError, match="run 1: the batch holds runs 0..0"):
+        team_figures(batch, 1)
+    with pytest.raises(ValueError, match="durations: expected one per scenario"):
+        simulate_team_batch([PAPER], [1.0, 2.0])
+    with pytest.raises(ValueError, match="dt: expected a positive step"):
+        TeamConsensus({"a": FollowerConsensus({}, 1.0)}, "L", 0.0)
+
+
+# -- cmas offline --team --------------------------------------------------------------------------
+def test_cmas_offline_team_prints_the_run_summary_and_json(capsys):
+    assert offline_main(["--scenario", str(SCENARIOS / "paper.yaml"), "--team", "--duration", "2"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("offline: paper: team of 6 robots, convex controller, 2.00 s")
+    assert lines[1].startswith("offline: leader RMS error x ") and "(paper: 0.0145 m, 0.0261 m;" in lines[1]
+    assert [line.split(":")[1].strip() for line in lines[2:]] == [f"follower_{i}" for i in range(1, 6)]
+    figures = team_figures(simulate_team(team_model(PAPER, duration=2.0), 1))
+    assert f"heading error {figures['followers']['follower_3']['final_heading_error']:+.4f} rad" in lines[4]
+    assert offline_main(["--scenario", str(SCENARIOS / "paper.yaml"), "--team", "--duration", "2", "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed == json.loads(json.dumps(figures))
+    assert offline_main(["--scenario", str(SCENARIOS / "paper.yaml"), "--team", "--duration", "0.001"]) == 1
+    assert "--duration: expected at least one control period" in capsys.readouterr().err
