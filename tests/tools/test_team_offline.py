@@ -197,7 +197,7 @@ def test_team_consensus_is_follower_decision_bit_for_bit(integration):
 # -- the ROS path ---------------------------------------------------------------------------------
 #: The spread DDS delivery order causes in the follower figures of a 5 s lockstep run of the paper
 #: scenario: max abs difference, offline minus ROS, over the five followers and five runs of
-#: ``cmas run --scenario paper --speed 0 --duration 5`` (2 cores, Debian 12, 2026-05-10; a
+#: ``cmas run --scenario paper --speed 0 --duration 5`` (2 cores, Debian 12, 2026-12-15; a
 #: settling time not reached counts as the run's 5 s). The test allows three times it
 #: (``MARGIN``: five runs need not show the worst delivery order), and settling times at least
 #: ``TIME_FLOOR`` (they move in whole control steps of 0.02 s).

@@ -37,7 +37,7 @@ k - 1 in 72-80 %, of k - 2 in 4-16 % (follower_1 and follower_2, which hear the 
 **Spread.** The leader's figures are equal (its series bit for bit). The followers' figures of
 ``metrics.json`` (:func:`team_figures`) differ from a ROS run's by the delivery order; max abs
 difference, offline minus ROS, over the five followers and 3 laps of the paper scenario
-(``cmas run --scenario paper --speed 0``, 62.83 s, measured 2026-05-10 on 2 cores, Debian 12):
+(``cmas run --scenario paper --speed 0``, 62.83 s, measured 2026-12-15 on 2 cores, Debian 12):
 
     final_speed_error 3e-16 m/s      final_heading_error 0.0016 rad   heading_lag 0.0013 rad
     speed_settling_time 0.12 s       heading_settling_time 0.08 s     unhealthy_steps 1
