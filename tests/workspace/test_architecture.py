@@ -67,6 +67,7 @@ ROS_FREE_CORE = [
     "cmas_common.decisions",
     "cmas_common.wire",
     "cmas_common.delay_line",
+    "cmas_common.impairments",
     "cmas_leader.qlpv",
     "cmas_leader.tracking",
     "cmas_leader.convex_law",

@@ -183,6 +183,10 @@ class AgentNode(Managed, Node):
     def after_publish(self, t: float) -> None:
         """Hook for subclasses that publish more per decision (the leader's tracking error)."""
 
+    def extra_stats(self) -> dict[str, Any]:
+        """Hook for subclasses: more statistics for the stats file (the follower's network edges)."""
+        return {}
+
     def finish(self) -> None:
         """Called once at shutdown: let the last messages be acknowledged, write statistics."""
         if not wait_for_acknowledgements(self.publishers_counted):
@@ -200,5 +204,6 @@ class AgentNode(Managed, Node):
                     "watchdog_stop_stamps": self.watchdog_stop_stamps,
                     "odom_stalls": len(self.odom_stall_stamps),
                     "odom_stall_stamps": self.odom_stall_stamps,
-                },
+                }
+                | self.extra_stats(),
             )

@@ -29,16 +29,14 @@ parameters the states are taken as they arrive, as before, and nothing more is p
 from __future__ import annotations
 
 import functools
-import json
 import math
 import sys
 from collections.abc import Hashable
-from pathlib import Path
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from cmas_common.agent_node import AgentNode
-from cmas_common.atomic import write_json_atomic
 from cmas_common.conversions import stamp_seconds, time_msg
 from cmas_common.decisions import AgentDecision
 from cmas_common.impairments import (
@@ -151,9 +149,9 @@ class FollowerNode(AgentNode):
         if self.inbox is not None:
             self._report(self.last_decision_time if self.last_decision_time is not None else self.last_odom_stamp)
         super().finish()
-        if self.inbox is not None and self.stats_file:  # AgentNode wrote its counts: the edges' beside them
-            path = Path(self.stats_file)
-            write_json_atomic(path, json.loads(path.read_text()) | {"network": self.inbox.stats()})
+
+    def extra_stats(self) -> dict[str, Any]:
+        return {"network": self.inbox.stats()} if self.inbox is not None else {}
 
 
 def main(argv: list[str] | None = None) -> int:

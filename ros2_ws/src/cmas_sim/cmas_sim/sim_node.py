@@ -20,6 +20,10 @@ after a step's odometry is its answer; any further one before the next step answ
 is ignored (``extra_commands``). A robot that does not answer within ``command_wait`` s of wall
 time is logged and the step goes on with its previous command (``commands_missing``).
 
+Actuator disturbances (``disturbance.v_bias``, ``.omega_bias``, ``.slip``, ``.omega_slip``: one
+value per robot, default none): the robot does ``cmas_common.impairments.disturb_command`` of its
+(saturated) command, and its odometry shows what it did.
+
 Statistics (``stats_file``, JSON): what it published, the simulated time reached and whether the
 mission completed, per robot ``commands_received``, ``commands_missing``, ``extra_commands``,
 ``bad_commands`` (non-finite, ignored), and the pacing: ``control_steps`` published,
@@ -45,6 +49,7 @@ from std_srvs.srv import Trigger
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.atomic import write_json_atomic
 from cmas_common.conversions import set_quaternion_from_yaw, time_msg
+from cmas_common.impairments import ActuatorDisturbance, disturb_command
 from cmas_common.publishers import CountingPublisher, publication_counts, wait_for_acknowledgements
 from cmas_common.qos import DATA_QOS
 from cmas_common.runner import Managed, run_node
@@ -100,6 +105,15 @@ class SimulatorNode(Managed, Node):
         self.total_steps = int(round(self.duration * self.physics_rate))
 
         n = len(self.robots)
+        self.disturbance = {}  # key -> (n,) array; empty: no disturbance
+        for key in ActuatorDisturbance.KEYS:
+            values = [float(v) for v in p(f"disturbance.{key}", [0.0] * n)]
+            if len(values) != n:
+                raise ValueError(
+                    f"disturbance.{key}: expected {n} values (one per robot of {self.robots}), got {values}"
+                )
+            if any(values):
+                self.disturbance[key] = np.array(values)
         self.poses = np.array(poses, dtype=float).reshape(n, 3)
         self.commands = np.zeros((n, 2))  # as received (then saturated when applied)
         self.applied = np.zeros((n, 2))
@@ -245,6 +259,8 @@ class SimulatorNode(Managed, Node):
         v, omega = self.limits.saturate(
             np.where(stale, 0.0, self.commands[:, 0]), np.where(stale, 0.0, self.commands[:, 1])
         )
+        if self.disturbance:
+            v, omega = disturb_command(v, omega, **self.disturbance)
         self.applied = np.column_stack([v, omega])
         self.poses = rk4_step(self.poses, v, omega, self.dt)
         self.step += 1

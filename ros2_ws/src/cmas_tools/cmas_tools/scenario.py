@@ -20,7 +20,7 @@ from typing import Any
 import yaml
 
 from cmas_common.fields import FieldError, Fields, field_error, read_text
-from cmas_common.impairments import NetworkSpec, least_neighbour_timeout
+from cmas_common.impairments import ActuatorDisturbance, NetworkSpec, least_neighbour_timeout
 from cmas_common.resources import ResourceError, resolve_path, share_path
 from cmas_follower.graph import CommunicationGraph
 from cmas_leader.trajectories import reference_from_config
@@ -40,6 +40,7 @@ class LeaderSpec:
     synthesis: Path | None  # synthesis config used when the gain file does not exist yet
     allow_uncertified: bool
     kanayama: dict[str, float]
+    impairments: RobotImpairments = field(default_factory=lambda: RobotImpairments())
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,18 @@ class FollowerSpec:
     initial_speed: float
     leader_weight: float  # m_i
     neighbours: dict[str, float]  # follower id -> a_ij (i hears j)
+    impairments: RobotImpairments = field(default_factory=lambda: RobotImpairments())
+
+
+@dataclass(frozen=True)
+class RobotImpairments:
+    """What is wrong with one robot: its odometry reaches its controller ``odom_delay`` s late
+    (simulated; :class:`cmas_common.delay_line.DelayLine`), and its actuators are disturbed
+    (:class:`cmas_common.impairments.ActuatorDisturbance`, applied by the simulator). Set for every
+    robot in ``robot_defaults:``, per robot by the same keys in its entry (which win)."""
+
+    odom_delay: float = 0.0
+    disturbance: ActuatorDisturbance = field(default_factory=ActuatorDisturbance)
 
 
 @dataclass(frozen=True)
@@ -135,7 +148,9 @@ _TOP_KEYS = {
     "noise",
     "safety",
     "network",
+    "robot_defaults",
 }
+_IMPAIRMENT_KEYS = {"odom_delay", "disturbance"}
 _SAFETY_DEFAULTS = {"odom_timeout": 0.5, "neighbour_timeout": 0.5, "cmd_timeout": 0.25, "command_wait": 2.0}
 _NOISE_DEFAULTS = {"position_std": 0.0, "heading_std": 0.0, "seed": 0}
 
@@ -251,7 +266,8 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
             f"(/clock goes out with every k-th odometry), got {clock_rate:g}",
         )
 
-    leader_keys = {"id", "pose", "controller", "gains", "synthesis", "allow_uncertified", "kanayama"}
+    defaults = _robot_impairments(top.mapping("robot_defaults", {}, allowed=_IMPAIRMENT_KEYS), RobotImpairments())
+    leader_keys = {"id", "pose", "controller", "gains", "synthesis", "allow_uncertified", "kanayama"} | _IMPAIRMENT_KEYS
     lf = top.mapping("leader", allowed=leader_keys, required={"pose"})
     controller = lf.text("controller", "convex", choices=("convex", "kanayama"))
     gains = lf.path("gains", None, anchor=path.parent, allow_none=True)
@@ -269,12 +285,15 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         synthesis,
         allow_uncertified,
         kanayama,
+        _robot_impairments(lf, defaults),
     )
 
     ids = [leader.id]
     followers = []
     follower_fields = top.mappings(
-        "followers", allowed={"id", "pose", "speed", "leader_weight", "neighbours"}, required={"id", "pose"}
+        "followers",
+        allowed={"id", "pose", "speed", "leader_weight", "neighbours"} | _IMPAIRMENT_KEYS,
+        required={"id", "pose"},
     )
     for ff in follower_fields:
         fid = _robot_id(ff, "id")
@@ -290,6 +309,7 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
                 ff.number("speed", 0.0),
                 ff.number("leader_weight", 0.0, nonnegative=True),
                 neighbours,
+                _robot_impairments(ff, defaults),
             )
         )
     for ff, f in zip(follower_fields, followers):
@@ -342,6 +362,15 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
     if "network" in top:
         scenario = _with_network(scenario, top)
     return scenario
+
+
+def _robot_impairments(fields: Fields, defaults: RobotImpairments) -> RobotImpairments:
+    """A robot's ``odom_delay`` and ``disturbance`` keys (each absent one: ``defaults``')."""
+    odom_delay = fields.number("odom_delay", defaults.odom_delay, nonnegative=True)
+    disturbance = defaults.disturbance
+    if "disturbance" in fields:
+        disturbance = ActuatorDisturbance.from_fields(fields.mapping("disturbance"))
+    return RobotImpairments(odom_delay, disturbance)
 
 
 def _with_network(scenario: Scenario, top: Fields) -> Scenario:

@@ -51,3 +51,9 @@ safety:
   neighbour_timeout: 0.5 # s (simulated): a follower whose neighbour state is older stops
   cmd_timeout: 0.25      # s (simulated): the simulator stops a robot whose last cmd_vel is older
   command_wait: 2.0      # s (wall): how long the simulator waits for a control step's commands
+# Impairments, none in the paper's mission (see paper-lossy.yaml and docs/robustness.md):
+#   network:          delay, loss and duplication of the graph's state messages, per edge
+#   robot_defaults:   for every robot, overridden by the same keys in a robot's entry:
+#     odom_delay: 0.0               # s (simulated): the robot's controller reads its odometry this late
+#     disturbance: {v_bias: 0.0, omega_bias: 0.0, slip: 0.0, omega_slip: 0.0}
+#                                   # the robot does (1 - slip) v + v_bias, (1 - omega_slip) omega + omega_bias

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from rclpy.parameter import Parameter
 
-from cmas_common.impairments import DIAGNOSTICS_TOPIC
+from cmas_common.impairments import DIAGNOSTICS_TOPIC, ActuatorDisturbance
 from cmas_sim.viz_node import viz_parameters
 from cmas_tools.scenario import Scenario
 
@@ -36,7 +36,9 @@ def node_parameters(
     A scenario with a ``network:`` section gives each follower the channels of the edges it hears
     as ``network.seed`` and ``network.from.<source>.{delay,loss,duplicate}``
     (:meth:`cmas_common.impairments.NetworkSpec.parameters`); without one, no ``network.*``
-    parameter is set and the followers take states as they arrive."""
+    parameter is set and the followers take states as they arrive. A robot's ``odom_delay`` goes to
+    its agent, the actuator disturbances to the simulator (``disturbance.<key>``, one value per
+    robot in ``robots`` order), each only when set."""
     duration = duration or scenario.duration
     lockstep = True
     allow_uncertified = allow_uncertified or scenario.leader.allow_uncertified
@@ -109,6 +111,15 @@ def node_parameters(
             follower = params[f"/{f.id}/controller"]
             follower["network"] = scenario.network.parameters(f.id, scenario.sources_of(f.id))
             follower["diagnostics_readers"] = 1  # the recorder
+    robots = [leader, *scenario.followers]
+    for robot in robots:
+        if robot.impairments.odom_delay > 0:
+            params[f"/{robot.id}/controller"]["odom_delay"] = robot.impairments.odom_delay
+    if any(not robot.impairments.disturbance.none for robot in robots):
+        for key in ActuatorDisturbance.KEYS:
+            params["/simulator"][f"disturbance.{key}"] = [
+                float(getattr(r.impairments.disturbance, key)) for r in robots
+            ]
     graph = expected_graph(scenario)  # the readers each agent awaits before the clock starts (~/ready)
     for robot in scenario.robot_ids:
         agent = params[f"/{robot}/controller"]
