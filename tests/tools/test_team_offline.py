@@ -16,12 +16,14 @@ import numpy as np
 import pytest
 
 from cmas_common.angles import HeadingUnwrapper
+from cmas_common.impairments import ChannelSpec, Delay, Loss, NetworkSpec
 from cmas_common.wire import heading_through_quaternion
 from cmas_follower.consensus import FollowerConsensus, TeamConsensus, follower_decision
 from cmas_leader.controllers import make_controller
 from cmas_leader.kanayama import KanayamaController
 from cmas_leader.tracking import ReferenceSample
 from cmas_tools.analysis.team_offline import (
+    NO_NETWORK,
     RunSpec,
     TeamRun,
     _heading_through_quaternion,
@@ -274,6 +276,94 @@ def test_the_simulation_imports_without_rclpy():
     assert result.stdout.strip() == "False", result.stdout + result.stderr
 
 
+# -- impairments ----------------------------------------------------------------------------------
+def channel(delay=None, loss=None, duplicate=0.0) -> ChannelSpec:
+    return ChannelSpec(delay or Delay(), loss or Loss(), duplicate)
+
+
+NETWORKS = [
+    NetworkSpec(seed=1, default=channel(Delay("fixed", value=0.1))),
+    NetworkSpec(seed=2, default=channel(Delay("uniform", low=0.0, high=0.2), duplicate=0.3)),  # reordering
+    NetworkSpec(seed=3, default=channel(loss=Loss("bernoulli", p=0.3))),
+    NetworkSpec(
+        seed=4,
+        default=channel(
+            Delay("uniform", low=0.01, high=0.05),
+            Loss("gilbert_elliott", p_good_to_bad=0.1, p_bad_to_good=0.3, loss_in_good=0.01, loss_in_bad=0.8),
+            0.1,
+        ),
+        overrides={("leader", "follower_1"): channel(Delay("fixed", value=0.3))},
+    ),
+    NO_NETWORK,
+]
+
+
+def test_impaired_runs_of_a_batch_equal_each_run_through_the_nodes_inbound_layer():
+    """Each run alone goes through cmas_common.impairments.Inbox per follower, as FollowerNode
+    does (offer on arrival, apply what is due at each decision); the batch works the same fates
+    out beforehand from the vectorised functions: the same runs bit for bit, the same counts."""
+    model = team_model(PAPER, duration=4.0)
+    runs = [RunSpec(network=net) for net in NETWORKS]
+    batch = simulate_team(model, runs)
+    for r, spec in enumerate(runs):
+        alone = simulate_team_reference(model, spec)
+        assert_same_run(batch, r, alone)
+        assert batch.network is not None and batch.network[r] == (alone.network[0] if alone.network else [])
+    lossy = batch.network[2]
+    assert [(e["source"], e["target"]) for e in lossy] == model.edges
+    dropped = sum(e["dropped"] for e in lossy) / sum(e["offered"] for e in lossy)
+    assert 0.25 <= dropped <= 0.35, f"30 % Bernoulli loss dropped {dropped:.1%}"
+    assert any(e["duplicated"] for e in batch.network[1]) and batch.network[4] == []
+    assert not np.array_equal(batch.consensus[0, 1:], batch.consensus[4, 1:]), "the network changes the followers"
+    assert np.array_equal(batch.pose[0, 0], batch.pose[4, 0]), "and never the leader"
+
+
+def test_a_delay_on_every_edge_adds_its_lag_to_the_followers_heading():
+    """A fixed delay d on every edge: a state is applied at the first decision at or after its
+    release, so a hop lags by max(1, ceil(d / T)) control periods instead of one, and the steady
+    heading lag of a follower h hops from the leader grows to h omega_r (1/m + that delay); the
+    settling is later."""
+    model = team_model(PAPER, duration=30.0)
+    delays = [0.0, 0.1, 0.25, 0.5]
+    runs = [
+        RunSpec(network=NetworkSpec(default=channel(Delay("fixed", value=d))), neighbour_timeout=1.0) for d in delays
+    ]
+    figures = [team_figures(run) for run in simulate_team_batch_of(model, runs)]
+    T, omega_r = 0.02, PAPER.trajectory().sample(10.0).omega
+    for fid, hops in [("follower_1", 1), ("follower_3", 2), ("follower_5", 2)]:
+        lags = [f["followers"][fid]["heading_lag"] for f in figures]
+        settling = [f["followers"][fid]["heading_settling_time"] for f in figures]
+        assert lags == sorted(lags, reverse=True) and len(set(lags)) == len(lags), f"{fid}: the lag grows: {lags}"
+        assert settling == sorted(settling), f"{fid}: settles later: {settling}"
+        for d, lag in zip(delays, lags):
+            steps = max(1, math.ceil(d / T - 1e-6))
+            assert lag == pytest.approx(-hops * omega_r * (1.0 + steps * T), abs=2e-4), (fid, d)
+
+
+def simulate_team_batch_of(model, runs):
+    batch = simulate_team(model, runs)
+    return [TeamRun(batch, r) for r in range(len(runs))]
+
+
+def test_a_scenarios_network_section_is_the_batchs_and_no_network_overrides_it():
+    lossy = load_scenario(SCENARIOS / "paper-lossy.yaml")
+    assert lossy.network is not None
+    model = team_model(lossy, duration=2.0)
+    (run,) = simulate_team_batch([lossy], [2.0])
+    assert_same_run(run.batch, run.index, simulate_team_reference(model))
+    assert run.batch.network is not None and sum(e["dropped"] for e in run.batch.network[0]) > 0
+    clean = simulate_team(model, [RunSpec(network=NO_NETWORK)])
+    assert_same_run(clean, 0, simulate_team(team_model(PAPER, duration=2.0), 1))
+
+
+def test_a_network_whose_delay_outlasts_the_timeout_is_refused():
+    slow = NetworkSpec(default=channel(Delay("fixed", value=0.5)))
+    with pytest.raises(ValueError, match=r"runs\[1\]\.neighbour_timeout: expected more than 0\.52 s"):
+        simulate_team(team_model(PAPER, duration=0.1), [RunSpec(), RunSpec(network=slow)])
+    with pytest.raises(ValueError, match=r"runs\[0\]\.network: expected a NetworkSpec"):
+        simulate_team(team_model(PAPER, duration=0.1), [RunSpec(network="lossy")])
+
+
 # -- the batch API over scenarios -----------------------------------------------------------------
 def test_scenarios_that_differ_in_noise_share_a_batch_and_keep_their_order(tmp_path):
     import yaml
@@ -318,6 +408,18 @@ def test_bad_runs_are_clear_errors(runs, words):
     model = team_model(PAPER, duration=0.1)
     with pytest.raises(ValueError, match=words.replace("[", r"\[").replace("]", r"\]")):
         simulate_team(model, runs)
+
+
+def test_a_robots_own_impairments_are_refused_not_ignored(tmp_path):
+    import yaml
+
+    data = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
+    data["leader"]["gains"] = str(GAINS / "repaired.json")
+    data["followers"][2]["odom_delay"] = 0.1
+    path = tmp_path / "delayed.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ValueError, match="follower_3: odom_delay 0.1 s.*does not simulate a robot's own impairments"):
+        team_model(load_scenario(path), duration=1.0)
 
 
 def test_bad_model_inputs_are_clear_errors():

@@ -50,6 +50,23 @@ difference, offline minus ROS, over the five followers and 3 laps of the paper s
 one-step lag costs the followers omega_r T = 0.002 rad of extra heading lag per hop on the
 paper's circle (0.102 rad where omega_r (L + M)^-1 1 predicts 0.100).
 
+**Impairments** (a scenario's ``network:`` section, or a run's :attr:`RunSpec.network`): the same
+models, seeded the same way, as a follower node's inbound layer
+(:mod:`cmas_common.impairments`): message m of edge j -> i (the state of step m) takes row m of
+the edge's stream, its fates come from :func:`~cmas_common.impairments.fates`, each delivered
+copy is released at stamp + delay and applied at the first decision at or after its release
+(within ``RELEASE_TOLERANCE``) and after the step it was sent, in release order. The simulation
+without ROS cannot tell when a copy reaches a node, so it takes the convention above for that:
+a copy released at its own step's decision time (no delay) is applied one step later, and a
+delay of d on an edge makes the state held at a decision max(1, ceil(d / T)) control periods
+old. :func:`simulate_team_reference` runs the nodes' own ``Inbox`` per follower; the batch works
+every run's fates out before the simulation (the network is open loop), equal to it bit for bit,
+counts included (:attr:`TeamBatch.network`, the ``Inbox.stats()`` of every edge).
+
+Not modelled yet: a robot's own impairments (``odom_delay``, ``disturbance``: the agent's
+delay line and the simulator's actuator disturbance); :func:`team_model` refuses a scenario that
+sets them.
+
 The leader's figures and the followers' are those of ``cmas run``'s ``metrics.json``
 (:func:`team_figures`, through :mod:`cmas_tools.analysis.run_metrics`).
 """
@@ -65,6 +82,15 @@ import numpy as np
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.angles import HeadingUnwrapper
 from cmas_common.fields import Fields
+from cmas_common.impairments import (
+    RELEASE_TOLERANCE,
+    ChannelSpec,
+    Inbox,
+    NetworkSpec,
+    draw_stream,
+    fates,
+    least_neighbour_timeout,
+)
 from cmas_common.wire import heading_through_quaternion, time_through_stamp
 from cmas_follower.consensus import DECISION_STATUSES, FollowerConsensus, TeamConsensus, follower_decision
 from cmas_leader.controllers import make_controller
@@ -79,6 +105,7 @@ from cmas_tools.scenario import Scenario, control_steps
 
 __all__ = [
     "FIGURE_KEYS",
+    "NO_NETWORK",
     "RunSpec",
     "TeamBatch",
     "TeamModel",
@@ -135,6 +162,7 @@ class TeamModel:
     neighbour_timeout: float
     noise: dict[str, float] = field(default_factory=dict)
     notes: tuple[str, ...] = ()  # make_controller's warnings (uncertified gains, clipping allowed)
+    network: NetworkSpec | None = None  # the scenario's network: section (None: no impairment)
 
     @property
     def robot_ids(self) -> list[str]:
@@ -184,6 +212,14 @@ def team_model(
     options: None means the scenario's). The gain file is checked as every command checks it
     (:func:`~cmas_leader.controllers.make_controller`); its warnings are the model's ``notes``."""
     duration = scenario.check_duration(duration)
+    robots = [(scenario.leader.id, scenario.leader.impairments)] + [(f.id, f.impairments) for f in scenario.followers]
+    for robot, impairments in robots:
+        if impairments.odom_delay or not impairments.disturbance.none:
+            raise ValueError(
+                f"{scenario.path}: {robot}: odom_delay {impairments.odom_delay:g} s, disturbance "
+                f"{'none' if impairments.disturbance.none else 'set'}: the team offline does not simulate a "
+                "robot's own impairments (only the network's); run it with cmas run"
+            )
     kind = controller or scenario.leader.controller
     gains_file = gains or (str(scenario.leader.gains) if scenario.leader.gains else None)
     reference = scenario.trajectory()
@@ -220,7 +256,13 @@ def team_model(
         neighbour_timeout=float(scenario.safety["neighbour_timeout"]),
         noise=dict(scenario.noise),
         notes=tuple(notes),
+        network=scenario.network,
     )
+
+
+#: A run's network that is no network at all: states taken as they arrive (a scenario without a
+#: ``network:`` section), whatever the batch's scenario says.
+NO_NETWORK = NetworkSpec()
 
 
 def _pose(pose) -> tuple[float, float, float]:
@@ -233,13 +275,36 @@ class RunSpec:
     """What one run of a batch varies (None: the scenario's value).
 
     ``noise_seed``, ``position_std`` (m), ``heading_std`` (rad): the simulator's odometry noise
-    (``noise:``); ``neighbour_timeout`` (s): the followers' (``safety.neighbour_timeout``).
+    (``noise:``); ``neighbour_timeout`` (s): the followers' (``safety.neighbour_timeout``);
+    ``network``: the impairments of the state messages (``network:``,
+    :class:`cmas_common.impairments.NetworkSpec`; :data:`NO_NETWORK` for none, as without a
+    section, when the scenario has one).
     """
 
     noise_seed: int | None = None
     position_std: float | None = None
     heading_std: float | None = None
     neighbour_timeout: float | None = None
+    network: NetworkSpec | None = None
+
+    def network_of(self, model: TeamModel, timeout: float, where: str) -> NetworkSpec | None:
+        """The run's network (None: ideal), checked as a follower node checks its channels: the
+        timeout must exceed each follower's largest delay plus one control period."""
+        network = model.network if self.network is None else self.network
+        if network is None or network is NO_NETWORK:
+            return None
+        if not isinstance(network, NetworkSpec):
+            raise ValueError(f"{where}.network: expected a NetworkSpec, got {network!r}")
+        period = 1.0 / model.control_rate
+        for source, target in model.edges:
+            delay = network.channel(source, target).max_delay
+            least = least_neighbour_timeout(delay, period)
+            if timeout <= least:
+                raise ValueError(
+                    f"{where}.neighbour_timeout: expected more than {least:g} s (the delay of {source} -> {target}, "
+                    f"{delay:g} s, plus one control period), got {timeout:g}"
+                )
+        return network
 
     def resolved(self, model: TeamModel, where: str) -> tuple[int, float, float, float]:
         """(noise seed, position std, heading std, neighbour timeout), checked (ValueError naming
@@ -284,6 +349,10 @@ class TeamBatch:
     reference : (n, 5) the leader's reference x, y, heading, v, omega.
     error : (R, n, 4) the leader's [e_x, e_y, e_s, e_c]; feedback : (R, n, 2) its u_b;
     command_raw : (R, n, 2) its (v, omega) before saturation; zeta_clipped : (R, n).
+    network : per run, one dict per edge of :attr:`TeamModel.edges` (``source``, ``target``,
+        ``kind``, ``offered``, ``delivered``, ``dropped``, ``duplicated``, ``applied``,
+        ``delay_p50``, ``delay_p99``: a follower node's ``Inbox.stats()``); None if no run of the
+        batch has a network (an ideal run's entry is then none either).
     """
 
     model: TeamModel
@@ -298,6 +367,7 @@ class TeamBatch:
     feedback: np.ndarray
     command_raw: np.ndarray
     zeta_clipped: np.ndarray
+    network: tuple[list[dict], ...] | None = None
 
     @property
     def robots(self) -> list[str]:
@@ -424,7 +494,8 @@ def simulate_team(model: TeamModel, runs: int | Sequence[RunSpec] = 1) -> TeamBa
         if source is not None
     }
     edge_slot = np.array([slot_of[(target, source)] for source, target in edges], dtype=np.intp)
-    schedule = _ideal_schedule(R, len(edges), n)
+    networks = [spec.network_of(model, resolved[r][3], f"runs[{r}]") for r, spec in enumerate(specs)]
+    schedule, network_stats = _schedule(model, networks, stamps)
     run_rows = np.arange(R)[:, None]
 
     poses = np.broadcast_to(
@@ -481,16 +552,18 @@ def simulate_team(model: TeamModel, runs: int | Sequence[RunSpec] = 1) -> TeamBa
             v_all, omega_all = limits.saturate(out.command[k, ..., 0], out.command[k, ..., 1])  # the simulator's
             poses = rk4_step(poses.reshape(-1, 3), v_all.reshape(-1), omega_all.reshape(-1), dt_physics, steps=substeps)
             poses = poses.reshape(R, nr, 3)
-    return out.batch(model, tuple(specs), t)
+    return out.batch(model, tuple(specs), t, network_stats)
 
 
 def run_spec_of(scenario: Scenario) -> RunSpec:
-    """What a scenario sets that runs of one batch may differ in: its noise and neighbour timeout."""
+    """What a scenario sets that runs of one batch may differ in: noise, neighbour timeout, network
+    (:data:`NO_NETWORK` for a scenario without a section)."""
     return RunSpec(
         noise_seed=int(scenario.noise["seed"]),
         position_std=float(scenario.noise["position_std"]),
         heading_std=float(scenario.noise["heading_std"]),
         neighbour_timeout=float(scenario.safety["neighbour_timeout"]),
+        network=scenario.network if scenario.network is not None else NO_NETWORK,
     )
 
 
@@ -549,10 +622,82 @@ def _run_specs(runs: int | Sequence[RunSpec]) -> list[RunSpec]:
     return specs
 
 
-def _ideal_schedule(runs: int, edges: int, n: int) -> np.ndarray:
-    """(runs, edges, n): the step whose state each edge's receiver holds at each step (-1: none);
-    on an ideal network, the previous step's."""
-    return np.broadcast_to(np.arange(-1, n - 1, dtype=np.intp), (runs, edges, n))
+def _schedule(
+    model: TeamModel, networks: list[NetworkSpec | None], stamps: np.ndarray
+) -> tuple[np.ndarray, tuple[list[dict], ...] | None]:
+    """(runs, edges, n): the step whose state each edge's receiver holds at each decision (-1:
+    none yet), and the edges' statistics.
+
+    The network is open loop: which state a follower holds depends on the messages' fates and
+    stamps alone, so it is worked out before the simulation. On an ideal network it is the
+    previous step's. Otherwise message m of edge j -> i (the state of step m) gets its fates from
+    row m of the edge's stream (:func:`cmas_common.impairments.draw_stream`,
+    :func:`~cmas_common.impairments.fates`, the functions a follower's inbound layer calls), each
+    delivered copy the release stamp + delay; the copy is applied at the first decision k > m
+    whose time t_k has ``release <= t_k + RELEASE_TOLERANCE`` (the inbound layer's
+    :class:`~cmas_common.impairments.ReleaseQueue`), the copies applied at one decision in release
+    order (ties: message, then original before copy), the last one held.
+    """
+    edges, n, runs = model.edges, len(stamps), len(networks)
+    ideal = np.broadcast_to(np.arange(-1, n - 1, dtype=np.intp), (runs, len(edges), n))
+    if all(net is None for net in networks):
+        return ideal, None
+    schedule = np.array(ideal)
+    stats: list[list[dict]] = [[] for _ in range(runs)]
+    due_times = stamps + RELEASE_TOLERANCE
+    messages = np.arange(n)
+    for e, (source, target) in enumerate(edges):
+        # the runs whose channel on this edge is the same share one call of fates()
+        groups: dict[tuple[int, ChannelSpec], list[int]] = {}
+        for r, net in enumerate(networks):
+            if net is not None:
+                groups.setdefault((net.seed, net.channel(source, target)), []).append(r)
+        for (seed, spec), members in groups.items():
+            f = fates(spec, draw_stream(seed, source, target, n))
+            release = np.stack(
+                [
+                    np.where(f.delivered, stamps + f.delay, np.inf),
+                    np.where(f.duplicated, stamps + f.copy_delay, np.inf),
+                ],
+                axis=-1,
+            )  # (n, 2): original, copy
+            applied_at = np.maximum(np.searchsorted(due_times, release, side="left"), messages[:, None] + 1)
+            applied_at = np.where(np.isfinite(release), applied_at, n)
+            held = _held(applied_at, release, n)
+            delays = f.delay[f.delivered]
+            p50, p99 = (float(v) for v in np.percentile(delays, [50, 99])) if len(delays) else (None, None)
+            entry = {
+                "source": source,
+                "target": target,
+                "kind": "state",
+                "offered": n,
+                "delivered": int(f.delivered.sum()),
+                "dropped": int(n - f.delivered.sum()),
+                "duplicated": int(f.duplicated.sum()),
+                "delay_p50": p50,
+                "delay_p99": p99,
+                "applied": int((applied_at < n).sum()),
+            }
+            for r in members:
+                schedule[r, e] = held
+                stats[r].append(dict(entry))
+    for r, net in enumerate(networks):
+        if net is None:  # an ideal run beside impaired ones
+            stats[r] = []
+    return schedule, tuple(stats)
+
+
+def _held(applied_at: np.ndarray, release: np.ndarray, n: int) -> np.ndarray:
+    """(n,) the message held at each decision, from each copy's decision (n: never) and release,
+    both (n messages, copies)."""
+    order = np.lexsort((release.ravel(), applied_at.ravel()))  # stable: ties stay message, then copy
+    at = applied_at.ravel()[order]
+    message = (order // release.shape[1]).astype(np.intp)
+    last = np.append(at[1:] != at[:-1], True) & (at < n)  # the last copy applied at each decision
+    held = np.full(n, -1, dtype=np.intp)
+    held[at[last]] = message[last]
+    since = np.maximum.accumulate(np.where(held >= 0, np.arange(n), -1))
+    return np.where(since >= 0, held[np.maximum(since, 0)], -1)
 
 
 class _Noise:
@@ -611,6 +756,15 @@ def simulate_team_reference(model: TeamModel, run: RunSpec | None = None) -> Tea
     batch of one). The baseline the vectorised :func:`simulate_team` is checked and timed against."""
     run = run or RunSpec()
     seed, position_std, heading_std, timeout = run.resolved(model, "runs[0]")
+    network = run.network_of(model, timeout, "runs[0]")
+    inbox = (
+        {
+            f.id: Inbox({s: network.channel(s, f.id) for s, t in model.edges if t == f.id}, network.seed, f.id)
+            for f in model.followers
+        }
+        if network is not None
+        else None
+    )
     robots = model.robot_ids
     n, nr = model.instants, len(robots)
     dt_physics, substeps, period = 1.0 / model.physics_rate, model.substeps, 1.0 / model.control_rate
@@ -640,6 +794,9 @@ def simulate_team_reference(model: TeamModel, run: RunSpec | None = None) -> Tea
                 speed, code = o.v, 0
             else:
                 f = model.followers[i - 1]
+                if inbox is not None:  # FollowerNode.decide: apply what is due, in release order
+                    for source, state in inbox[f.id].due(t):
+                        heard[f.id][source] = state
                 decided_v, decided_omega, status = follower_decision(
                     consensus[f.id], heard[f.id], model.leader_id, t, float(seen[2]), timeout, period
                 )
@@ -653,11 +810,25 @@ def simulate_team_reference(model: TeamModel, run: RunSpec | None = None) -> Tea
             published[robot] = (time_through_stamp(t), float(seen[2]), speed)
             commands[i] = v, omega
         for source, target in model.edges:  # heard from the next step on (the convention)
-            heard[target][source] = published[source]
+            if inbox is None:
+                heard[target][source] = published[source]
+            else:  # FollowerNode._on_state: offered to the inbound layer
+                inbox[target].offer(source, published[source][0], published[source])
         if k + 1 < n:
             v_all, omega_all = limits.saturate(commands[:, 0], commands[:, 1])  # the simulator's
             poses = rk4_step(poses, v_all, omega_all, dt_physics, steps=substeps)
-    return out.batch(model, (run,), model.times())
+    stats = (
+        None
+        if inbox is None
+        else ([edge for f in model.followers for edge in _ordered(inbox[f.id].stats(), model, f.id)],)
+    )
+    return out.batch(model, (run,), model.times(), stats)
+
+
+def _ordered(stats: list[dict], model: TeamModel, target: str) -> list[dict]:
+    """One follower's inbox statistics in :attr:`TeamModel.edges` order."""
+    by_source = {edge["source"]: edge for edge in stats}
+    return [by_source[s] for s, t in model.edges if t == target]
 
 
 def _status_code(status: str) -> int:
@@ -697,7 +868,7 @@ class _Recorder:
         self.pose[k, r, i], self.command[k, r, i], self.consensus[k, r, i] = seen, command, consensus
         self.status[k, r, i] = code
 
-    def batch(self, model: TeamModel, runs: tuple[RunSpec, ...], t: np.ndarray) -> TeamBatch:
+    def batch(self, model: TeamModel, runs: tuple[RunSpec, ...], t: np.ndarray, network=None) -> TeamBatch:
         def runs_first(a: np.ndarray, robots: bool = True) -> np.ndarray:
             return np.moveaxis(a, 0, 2 if robots else 1)
 
@@ -714,4 +885,5 @@ class _Recorder:
             feedback=runs_first(self.feedback, False),
             command_raw=runs_first(self.command_raw, False),
             zeta_clipped=runs_first(self.zeta_clipped, False),
+            network=network,
         )
