@@ -4,7 +4,8 @@ The paper scenario's team (leader + 5 followers, 50 Hz control, 200 Hz physics, 
 62.83 s) simulated by :mod:`cmas_tools.analysis.team_offline`: the scalar per-run loop
 (:func:`simulate_team_reference`, the nodes' arithmetic robot by robot: the baseline), one run of
 the vectorised simulator, and batches of runs that differ in their odometry noise seed (noise
-0.001 m / 0.001 rad, so that every run, the leader's too, is its own). Real-time factor =
+0.001 m / 0.001 rad, so that every run, the leader's too, is its own) and in a fixed delay of
+every state message (run r of R: 0.2 r / R s, through cmas_common.impairments). Real-time factor =
 simulated seconds of all runs / wall seconds; the ratio is against the baseline's factor,
 measured in the same command. One core: BLAS is held to one thread, and the process's CPU time
 is shown beside the wall time.
@@ -26,6 +27,7 @@ import sys
 import time
 
 from benchdoc import REPO, measured_on, write_section
+from cmas_common.impairments import ChannelSpec, Delay, NetworkSpec
 from cmas_common.resources import share_path
 from cmas_tools.analysis.team_offline import RunSpec, simulate_team, simulate_team_reference, team_model
 from cmas_tools.scenario import load_scenario
@@ -34,7 +36,15 @@ SECTION = "## Team offline"
 
 
 def runs_of(count: int) -> list[RunSpec]:
-    return [RunSpec(noise_seed=r, position_std=0.001, heading_std=0.001) for r in range(count)]
+    return [
+        RunSpec(
+            noise_seed=r,
+            position_std=0.001,
+            heading_std=0.001,
+            network=NetworkSpec(seed=r, default=ChannelSpec(Delay("fixed", value=0.2 * r / count))),
+        )
+        for r in range(count)
+    ]
 
 
 def timed(call) -> tuple[float, float]:
@@ -97,7 +107,8 @@ def main() -> int:
         f"run, in `cmas_tools.analysis.team_offline`: the baseline is `simulate_team_reference`, the scalar loop "
         f"that calls the nodes' functions robot by robot (each run of a batch equals it bit for bit); "
         f"`simulate_team` runs a batch as arrays (runs, robots, ...). The runs of a batch differ in their "
-        f"odometry noise seed (0.001 m, 0.001 rad). One core: BLAS held to one thread (CPU time beside wall "
+        f"odometry noise seed (0.001 m, 0.001 rad) and in a fixed delay of every state message (run r of R: "
+        f"0.2 r / R s). One core: BLAS held to one thread (CPU time beside wall "
         f"time).\n\n" + "\n".join(lines) + "\n\n" + reading + "\n"
     )
     print(section)

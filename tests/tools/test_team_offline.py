@@ -364,6 +364,46 @@ def test_a_network_whose_delay_outlasts_the_timeout_is_refused():
         simulate_team(team_model(PAPER, duration=0.1), [RunSpec(network="lossy")])
 
 
+@pytest.mark.ros
+@pytest.mark.processes
+@pytest.mark.slow
+def test_with_delays_longer_than_a_control_period_the_ros_run_is_the_team_offline_bit_for_bit(tmp_path):
+    """Every state delayed 0.03-0.07 s (and 20 % lost): a state is due two or more decisions after
+    it is sent, long after DDS delivered it, so delivery order no longer matters: every robot's
+    series, every figure and every edge's counts are the offline's exactly (about 15 s here)."""
+    import yaml
+
+    data = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
+    data["leader"]["gains"] = str(GAINS / "repaired.json")
+    data["network"] = {
+        "seed": 5,
+        "default": {"delay": {"model": "uniform", "low": 0.03, "high": 0.07}, "loss": {"model": "bernoulli", "p": 0.2}},
+    }
+    path = tmp_path / "delayed.yaml"
+    path.write_text(yaml.safe_dump(data))
+    out = tmp_path / "run"
+    command = [str(REPO_ROOT / "scripts" / "cmas"), "run", "--out", str(out), "--progress", "off", "--no-viz"]
+    command += ["--scenario", str(path), "--duration", "5", "--speed", "0", "--domain-id", str(next_domain_id())]
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    result = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env)
+    assert result.returncode == 0, result.stdout + result.stderr
+    from cmas_tools.analysis.run_metrics import read_team
+    from cmas_tools.bag.reader import open_bag
+
+    batch = simulate_team(team_model(load_scenario(path), 5.0), 1)
+    team = read_team(open_bag(out / "bag"))
+    for i, robot in enumerate(batch.robots):
+        agent = team.agents[robot]
+        for name in ("pose", "command", "consensus"):
+            assert np.array_equal(getattr(agent, name), getattr(batch, name)[0, i]), f"{robot}: {name}"
+    metrics = json.loads((out / "bag" / "metrics.json").read_text())
+    assert json.loads(json.dumps(team_figures(batch))) == figures_from_metrics(metrics)
+    ros_edges = metrics["network"]["edges"]
+    for edge in batch.network[0]:
+        theirs = ros_edges[f"{edge['source']}->{edge['target']}"]
+        assert {k: theirs[k] for k in edge} == edge, f"{edge['source']} -> {edge['target']}"
+
+
 # -- the batch API over scenarios -----------------------------------------------------------------
 def test_scenarios_that_differ_in_noise_share_a_batch_and_keep_their_order(tmp_path):
     import yaml

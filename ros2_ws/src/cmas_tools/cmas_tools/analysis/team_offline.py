@@ -61,7 +61,11 @@ a copy released at its own step's decision time (no delay) is applied one step l
 delay of d on an edge makes the state held at a decision max(1, ceil(d / T)) control periods
 old. :func:`simulate_team_reference` runs the nodes' own ``Inbox`` per follower; the batch works
 every run's fates out before the simulation (the network is open loop), equal to it bit for bit,
-counts included (:attr:`TeamBatch.network`, the ``Inbox.stats()`` of every edge).
+counts included (:attr:`TeamBatch.network`, the ``Inbox.stats()`` of every edge). Where every
+delay exceeds a control period, a state is due two or more decisions after it was sent, long
+after DDS delivered it, and the spread is gone: a lockstep ``cmas run`` with delays of 0.03-0.07
+s and 20 % loss gave this module's series, figures and edge counts exactly (the slow test of
+tests/tools/test_team_offline.py).
 
 Not modelled yet: a robot's own impairments (``odom_delay``, ``disturbance``: the agent's
 delay line and the simulator's actuator disturbance); :func:`team_model` refuses a scenario that
