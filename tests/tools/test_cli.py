@@ -18,7 +18,7 @@ from conftest import REPO_ROOT, SCENARIOS
 
 CMAS = REPO_ROOT / "scripts" / "cmas"
 PAPER = SCENARIOS / "paper.yaml"
-SUBCOMMANDS = ["synth", "offline", "run", "replay", "report", "compare", "bag", "scenario"]
+SUBCOMMANDS = ["synth", "offline", "run", "replay", "report", "compare", "bag", "scenario", "sweep"]
 
 
 def cmas(*args, env=None, timeout=120) -> subprocess.CompletedProcess:
@@ -50,13 +50,14 @@ BAD_ARGUMENT = {
     "compare": (["--timeout", "0"], "--timeout: expected a positive number of seconds, got 0"),
     "bag": (["reindex", "x", "--colour"], "unrecognized arguments: --colour"),
     "scenario": (["generate", "--followers", "0", "--graph", "chain", "--out", "x.yaml"], "--followers"),
+    "sweep": (["spec.yaml", "--workers", "0"], "--workers: expected 1..256, got 0"),
 }
 
 
 @pytest.mark.parametrize("name", SUBCOMMANDS)
 def test_a_bad_argument_is_one_line_and_exit_1(name, tmp_path):
     argv, named = BAD_ARGUMENT[name]
-    out = ["--out", tmp_path / "out"] if name in ("run", "compare") else []
+    out = ["--out", tmp_path / "out"] if name in ("run", "compare", "sweep") else []
     result = cmas(name, *argv, *out)
     assert named in one_error_line(result, f"cmas {name}"), result.stderr
     assert not (tmp_path / "out").exists(), "a refused command line writes nothing"
@@ -65,7 +66,12 @@ def test_a_bad_argument_is_one_line_and_exit_1(name, tmp_path):
 @pytest.mark.parametrize("name", SUBCOMMANDS)
 def test_unknown_option_is_one_line_and_exit_1(name):
     """Not argparse's exit 2 (which means a negative answer here), whichever subcommand."""
-    positional = {"replay": ["bag"], "report": ["bag"], "bag": ["reindex", "bag"]}.get(name, [])
+    positional = {
+        "replay": ["bag"],
+        "report": ["bag"],
+        "bag": ["reindex", "bag"],
+        "sweep": ["s.yaml", "--out", "o"],
+    }.get(name, [])
     if name == "scenario":
         positional = ["generate", "--followers", "3", "--graph", "chain", "--out", "x.yaml"]
     extra = ["--verify", "g.json"] if name == "synth" else ["--scenario", PAPER] if name == "offline" else []

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -18,7 +20,7 @@ from cmas_tools.sweep import (
     write_result,
     write_table,
 )
-from conftest import SCENARIOS
+from conftest import REPO_ROOT, SCENARIOS, next_domain_id
 
 
 def spec_file(tmp_path: Path, text: str) -> Path:
@@ -71,7 +73,10 @@ def test_a_random_design_is_reproducible_from_its_seed(tmp_path):
         ("scenario: paper\nparameters:\n  noise.position_std: [-1.0]\n", "point 0 (noise.position_std=-1.0)"),
         ("scenario: paper\nparameters:\n  noise.colour: [1]\n", "noise.colour: unknown key"),
         ("scenario: paper\nparameters:\n  followers[9].speed: [1]\n", "parameters.followers[9].speed: no such field"),
-        ("scenario: nowhere\nparameters:\n  duration: [1]\n", "scenario: 'nowhere' is neither a file nor a shipped scenario"),
+        (
+            "scenario: nowhere\nparameters:\n  duration: [1]\n",
+            "scenario: 'nowhere' is neither a file nor a shipped scenario",
+        ),
         ("scenario: paper\nsamples: 3\nparameters:\n  duration: [1]\n", "samples: only for design: random"),
         ("scenario: paper\ndesign: random\nparameters:\n  duration: [1]\n", "samples: missing"),
         ("scenario: paper\nparameters:\n  duration: [1]\nseeds: 3\n", "seeds: unknown key"),
@@ -116,3 +121,98 @@ def test_the_shipped_scenarios_can_be_swept(tmp_path):
         spec_file(tmp_path, f"scenario: {SCENARIOS / 'paper-limited.yaml'}\nparameters:\n  duration: [1, 2]\n")
     )
     assert [spec.scenario(p).name for p in spec.points] == ["paper-limited"] * 2
+
+
+# -- cmas sweep, end to end ---------------------------------------------------------------------
+SMALL = """\
+scenario: paper
+duration: 2
+parameters:
+  noise.position_std: [0.0, 0.005]
+  followers[0].leader_weight: [1.0, 2.0]
+"""
+
+
+def cmas_sweep(spec: Path, out: Path, *args) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [str(REPO_ROOT / "scripts" / "cmas"), "sweep", str(spec), "--out", str(out), "--progress", "off", *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
+    )
+
+
+def table(out: Path) -> list[dict]:
+    with open(out / "results.csv") as stream:
+        return list(csv.DictReader(stream))
+
+
+@pytest.mark.processes
+def test_a_sweep_runs_on_a_local_dask_cluster_resumes_and_confirms_a_point_on_the_ros_path(tmp_path):
+    from cmas_tools.analysis.team_offline import simulate_team_batch, team_figures
+    from cmas_tools.commands.sweep import flat_figures
+
+    spec_path = spec_file(tmp_path, SMALL)
+    out = tmp_path / "out"
+    first = cmas_sweep(spec_path, out, "--workers", "2")
+    assert first.returncode == 0, first.stdout + first.stderr
+    assert "4 points (grid over noise.position_std, followers[0].leader_weight); 0 kept, 4 to compute" in first.stdout
+    rows = table(out)
+    assert [(r["point"], r["path"]) for r in rows] == [(str(k), "offline") for k in range(4)]
+    spec = load_sweep(spec_path)
+    alone = flat_figures(team_figures(simulate_team_batch([spec.scenario(spec.points[3])], [2.0])[0]))
+    assert float(rows[3]["leader.rms_x"]) == alone["leader.rms_x"], "a point of the sweep is that scenario's run"
+    assert float(rows[3]["consensus.max_abs_final_speed_error"]) == alone["consensus.max_abs_final_speed_error"]
+    figures = sorted(p.stem for p in (out / "figures").iterdir())
+    assert "leader.rms_x" in figures and "consensus.max_abs_final_speed_error" in figures, figures
+
+    (out / "points" / "offline" / f"{spec.points[2].id}.json").unlink()  # as if the sweep was killed there
+    again = cmas_sweep(spec_path, out, "--workers", "1", "--ros", "2", "--domain-id", str(next_domain_id()))
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert "3 kept, 1 to compute (resumed)" in again.stdout
+    resumed = table(out)
+    offline = [r for r in resumed if r["path"] == "offline"]
+    assert offline == rows, "the recomputed point is what it was, the kept ones untouched"
+    ros = [r for r in resumed if r["path"] == "ros"]
+    assert [r["point"] for r in ros] == ["2"]
+    assert (ros[0]["leader.rms_x"], ros[0]["leader.rms_y"]) == (rows[2]["leader.rms_x"], rows[2]["leader.rms_y"]), (
+        "the ROS path's leader is the team offline's, bit for bit"
+    )
+
+
+def test_a_folder_of_another_sweep_is_refused(tmp_path):
+    out = tmp_path / "out"
+    first = spec_file(tmp_path, SMALL)
+    from cmas_tools.commands.sweep import sweep_folder
+    from cmas_tools.usage import UsageError
+
+    assert sweep_folder(out, load_sweep(first)) is False and sweep_folder(out, load_sweep(first)) is True
+    other = tmp_path / "other.yaml"
+    other.write_text(SMALL.replace("duration: 2", "duration: 3"))
+    with pytest.raises(UsageError, match="holds another sweep"):
+        sweep_folder(out, load_sweep(other))
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "x").write_text("")
+    with pytest.raises(UsageError, match="not an empty folder or a sweep"):
+        sweep_folder(tmp_path / "full", load_sweep(first))
+
+
+def test_an_existing_dask_scheduler_is_used_by_its_address(tmp_path):
+    from dask.distributed import LocalCluster
+
+    spec_path = spec_file(tmp_path, SMALL.replace("[1.0, 2.0]", "[1.0]"))
+    with LocalCluster(n_workers=1, threads_per_worker=1, host="127.0.0.1", dashboard_address=None) as cluster:
+        result = cmas_sweep(spec_path, tmp_path / "out", "--scheduler", cluster.scheduler_address)
+        assert result.returncode == 0, result.stdout + result.stderr
+        assert len(cluster.scheduler.task_prefixes) >= 1, "the tasks ran on the given cluster"
+    assert len(table(tmp_path / "out")) == 2
+
+
+def test_an_unreachable_scheduler_is_a_clear_error(tmp_path):
+    result = cmas_sweep(
+        spec_file(tmp_path, SMALL), tmp_path / "out", "--scheduler", "tcp://127.0.0.1:9", "--scheduler-timeout", "2"
+    )
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert "Traceback" not in result.stderr
+    assert "cmas sweep: error: cannot start or reach --scheduler tcp://127.0.0.1:9" in result.stderr

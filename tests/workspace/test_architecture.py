@@ -81,6 +81,8 @@ ROS_FREE_CORE = [
     "cmas_sim.rates",
     "cmas_tools.analysis.metrics",
     "cmas_tools.analysis.offline",
+    "cmas_tools.analysis.team_offline",
+    "cmas_tools.sweep",
 ]
 
 SOLVERS = ["cvxpy", "clarabel", "scs"]

@@ -34,6 +34,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "cmas_tools.commands.scenario",
         "scenario generate: N followers, a graph (chain, star, tree, ...), a layout",
     ),
+    "sweep": ("cmas_tools.commands.sweep", "a grid or random design over scenario fields, on Dask (team offline)"),
 }
 
 

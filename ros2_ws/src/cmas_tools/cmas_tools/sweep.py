@@ -251,15 +251,20 @@ def write_result(out: Path, point: Point, path_kind: str, figures: Mapping[str, 
     )
 
 
-def read_results(out: Path, points: Iterable[Point], path_kind: str = "offline") -> dict[str, dict[str, Any]]:
-    """The kept results of ``points`` by point id (a file that does not parse is not a result)."""
+def read_results(
+    out: Path, points: Iterable[Point], path_kind: str = "offline", failed: bool = False
+) -> dict[str, dict[str, Any]]:
+    """The kept results of ``points`` by point id (a file that does not parse is not a result); a
+    point that failed counts only with ``failed`` (a resumed sweep tries it again)."""
     found = {}
     for point in points:
         try:
             data = json.loads(result_path(out, point, path_kind).read_text())
         except (OSError, ValueError):
             continue
-        if data.get("id") == point.id and data.get("values") == point.values:
+        if data.get("id") != point.id or data.get("values") != point.values:
+            continue
+        if failed or "error" not in data.get("figures", {}):
             found[point.id] = data
     return found
 

@@ -14,6 +14,18 @@ __all__ = ["figure_columns", "write_figures"]
 
 MAX_LINES = 10  # curves per figure (one per combination of the other swept fields)
 
+#: the table's columns drawn (the table holds every figure of metrics.json)
+HEADLINE = (
+    "leader.rms_x",
+    "leader.rms_y",
+    "leader.settling_time",
+    "consensus.max_abs_final_speed_error",
+    "consensus.max_abs_final_heading_error",
+    "consensus.max_abs_heading_lag",
+    "consensus.speed_settling_time",
+    "consensus.heading_settling_time",
+)
+
 
 def _number(value: Any) -> float | None:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -22,17 +34,16 @@ def _number(value: Any) -> float | None:
 
 
 def figure_columns(rows: Sequence[Mapping[str, Any]], parameters: Sequence[str]) -> list[str]:
-    """The numeric figure columns of the table (not the point's bookkeeping or its fields)."""
-    skip = {"point", "id", "path", "error", *parameters}
-    columns: list[str] = []
-    for row in rows:
-        columns += [c for c, v in row.items() if c not in skip and c not in columns and _number(v) is not None]
-    return columns
+    """The :data:`HEADLINE` columns with a number in some row (a swept field is an axis, not a figure)."""
+    return [c for c in HEADLINE if c not in parameters and any(_number(r.get(c)) is not None for r in rows)]
 
 
 def write_figures(spec, rows: Sequence[Mapping[str, Any]], folder: Path) -> list[Path]:
-    """One PNG per figure column against the sweep's first numeric field: a curve per combination
-    of the other fields (offline), the ROS-path points as black crosses. Returns the files."""
+    """One PNG per :data:`HEADLINE` column against the sweep's first numeric field: a curve per
+    combination of the other fields (offline), the ROS-path points as black crosses; the folder's
+    other PNGs are removed. Returns the files."""
+    for stale in folder.glob("*.png") if folder.is_dir() else []:  # the folder shows this table only
+        stale.unlink()
     axis = next((p for p in spec.parameters if any(_number(r.get(p)) is not None for r in rows)), None)
     if axis is None:
         return []

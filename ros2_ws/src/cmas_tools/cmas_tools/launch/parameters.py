@@ -12,7 +12,7 @@ from rclpy.parameter import Parameter
 
 from cmas_common.impairments import DIAGNOSTICS_TOPIC, ActuatorDisturbance
 from cmas_sim.viz_node import viz_parameters
-from cmas_tools.scenario import Scenario
+from cmas_tools.scenario import FollowerSpec, LeaderSpec, Scenario
 
 
 def node_parameters(
@@ -111,15 +111,13 @@ def node_parameters(
             follower = params[f"/{f.id}/controller"]
             follower["network"] = scenario.network.parameters(f.id, scenario.sources_of(f.id))
             follower["diagnostics_readers"] = 1  # the recorder
-    robots = [leader, *scenario.followers]
-    for robot in robots:
-        if robot.impairments.odom_delay > 0:
-            params[f"/{robot.id}/controller"]["odom_delay"] = robot.impairments.odom_delay
-    if any(not robot.impairments.disturbance.none for robot in robots):
+    specs: list[LeaderSpec | FollowerSpec] = [leader, *scenario.followers]
+    for spec in specs:
+        if spec.impairments.odom_delay > 0:
+            params[f"/{spec.id}/controller"]["odom_delay"] = spec.impairments.odom_delay
+    if any(not spec.impairments.disturbance.none for spec in specs):
         for key in ActuatorDisturbance.KEYS:
-            params["/simulator"][f"disturbance.{key}"] = [
-                float(getattr(r.impairments.disturbance, key)) for r in robots
-            ]
+            params["/simulator"][f"disturbance.{key}"] = [float(getattr(s.impairments.disturbance, key)) for s in specs]
     graph = expected_graph(scenario)  # the readers each agent awaits before the clock starts (~/ready)
     for robot in scenario.robot_ids:
         agent = params[f"/{robot}/controller"]
