@@ -1,16 +1,24 @@
-"""``cmas run``: a scenario as ROS 2 nodes, one process per robot (or, with ``--one-process``,
-all in one), recorded to MCAP.
+"""``cmas run``: a scenario as ROS 2 nodes, one process per robot (or, with ``--layout
+one-process``, all in one; with ``--processes K``, the agents in K), recorded to MCAP.
 
-Everything is checked before anything is spawned (scenario, gain file, output folder). Then:
-recorder, simulator, leader and followers start as separate processes on one ROS domain; the
-runner waits until every node has discovered its peers, starts the simulated clock, shows
-progress, and stops everything in order (simulator, agents, recorder last, so the bag holds every
-message). A node that dies stops the run, naming it and quoting its log. Ctrl-C (or SIGTERM,
-SIGHUP) still leaves a finalized bag. The bag folder gets ``metrics.json`` with the run's
-``status`` (complete, degraded, interrupted, contaminated, failed) and ``health`` counts
-(:mod:`cmas_tools.analysis.run_status`); the summary printed starts with the status. A disk that
-fills during the run ends it ``failed`` with one line saying so and what it left (the bag cut
-short, which readers refuse as truncated); every file the runner writes is whole or absent.
+Everything is checked before anything is spawned (scenario, gain file, output folder, layout).
+Then: recorder, simulator, leader and followers start on one ROS domain, as separate processes
+(``--layout per-robot``, the default), as nodes of one process (``one-process``; ``--one-process``
+says the same), or with the agents spread over K processes in contiguous blocks, the simulator and
+the recorder in the first (``--processes K``, or ``--layout grouped``: K = the usable cores, at
+most the agents; ``CMAS_GROUPED_PLACEMENT=apart|together`` puts them each alone or both in a
+process of their own, to compare); the same nodes, names, namespaces, topics and parameters in
+every layout (:func:`cmas_tools.launch.processes.plan_processes`). The runner waits until every
+node has discovered its peers, starts the simulated clock, shows progress, and stops everything
+in order (the simulator's process, the agents', the recorder's last, so the bag holds every
+message). A process that dies stops the run, naming it, the nodes it held and quoting its log.
+Ctrl-C (or SIGTERM, SIGHUP) still leaves a finalized bag. The bag folder gets ``metrics.json``
+with the run's ``status`` (complete, degraded, interrupted, contaminated, failed), ``health``
+counts (:mod:`cmas_tools.analysis.run_status`) and ``runtime`` (with ``layout``, ``processes``,
+``agent_processes``, ``nodes_by_process``); the summary printed starts with the status, then the
+layout. A disk that fills during the run ends it ``failed`` with one line saying so and what it
+left (the bag cut short, which readers refuse as truncated); every file the runner writes is
+whole or absent.
 
 Exit codes (:mod:`cmas_tools.usage`): 0 the run completed (or, with ``--allow-degraded``, was
 degraded); 1 bad input (argument, scenario, gain file, output folder), nothing spawned; 2 the run
@@ -22,6 +30,7 @@ written with ``status: interrupted``).
 
 from __future__ import annotations
 
+import argparse
 import errno
 import hashlib
 import math
@@ -57,17 +66,22 @@ from cmas_tools.commands.synth import command as synth
 from cmas_tools.launch import domains
 from cmas_tools.launch.parameters import expected_graph, node_parameters
 from cmas_tools.launch.processes import (
+    GROUPED_PLACEMENT,
+    LAYOUTS,
+    PLACEMENTS,
+    RECORDER,
+    SIMULATOR,
     Child,
     CpuMeter,
     PublisherWatch,
     RunError,
     death_notice,
-    node_stop_grace,
+    plan_processes,
     spawn,
+    spawn_plan,
     start_simulation,
     stop,
     supervise,
-    team_stop_grace,
     teardown_timed_out,
     wait_for_graph,
 )
@@ -116,10 +130,20 @@ def parse_args(argv):
     )
     parser.add_domain_id_argument("of the run")
     parser.add_argument(
-        "--one-process",
-        action="store_true",
-        help="run the recorder, the simulator and every agent as nodes of one process (composition): "
-        "the same nodes and topics, less CPU (figures in docs/benchmarks.md)",
+        "--layout",
+        choices=LAYOUTS,
+        help="which node runs in which process (the same nodes, topics and parameters in each): per-robot "
+        "(default) a process per node; one-process the recorder, the simulator and every agent as nodes of "
+        "one process (composition: less CPU, figures in docs/benchmarks.md); grouped the agents in K "
+        "processes (--processes K; default the usable cores), the simulator and the recorder in the first",
+    )
+    parser.add_argument("--one-process", action="store_true", help="the same as --layout one-process")
+    parser.add_argument(
+        "--processes",
+        type=process_count,
+        metavar="K",
+        help="spread the agents over K processes in contiguous blocks (the grouped layout; K at most the "
+        "scenario's agents), the simulator and the recorder in the first",
     )
     parser.add_argument(
         "--no-viz",
@@ -148,7 +172,56 @@ def parse_args(argv):
     args = parser.parse_args(argv)
     if not (args.speed >= 0 and math.isfinite(args.speed)):
         raise UsageError(f"--speed: expected a finite number >= 0 (0: as fast as the nodes answer), got {args.speed:g}")
+    args.layout = resolve_layout(args.layout, args.one_process, args.processes)
+    args.placement = os.environ.get("CMAS_GROUPED_PLACEMENT") or GROUPED_PLACEMENT
+    if args.placement not in PLACEMENTS:
+        raise UsageError(f"CMAS_GROUPED_PLACEMENT: expected one of {', '.join(PLACEMENTS)}, got {args.placement!r}")
     return args
+
+
+def process_count(text: str) -> int:
+    """The argparse type of ``--processes``: a whole number >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of processes >= 1, got {text}")
+    return value
+
+
+def resolve_layout(layout: str | None, one_process: bool, processes: int | None) -> str:
+    """The layout ``--layout``, ``--one-process`` and ``--processes`` say together (per-robot if
+    none does); a contradiction is a :class:`UsageError`."""
+    if one_process:
+        if layout not in (None, "one-process"):
+            raise UsageError(f"--one-process: is --layout one-process; it contradicts --layout {layout}")
+        layout = "one-process"
+    if processes is not None:
+        if layout not in (None, "grouped"):
+            given = "--one-process" if one_process else f"--layout {layout}"
+            raise UsageError(
+                f"--processes: spreads the agents over K processes (the grouped layout); it contradicts {given}"
+            )
+        layout = "grouped"
+    return layout or "per-robot"
+
+
+def agent_processes(args, scenario: Scenario) -> int | None:
+    """How many processes hold the agents in the grouped layout (None in the others):
+    ``--processes``, at most the scenario's agents (a larger K is a usage error, naming both), or,
+    not given, the cores this process may use, clamped to the agents."""
+    if args.layout != "grouped":
+        return None
+    agents = len(scenario.robot_ids)
+    if args.processes is None:
+        return max(1, min(len(os.sched_getaffinity(0)), agents))
+    if args.processes > agents:
+        raise ScenarioError(
+            f"--processes: expected at most {agents} (the agents of {scenario.name}: the leader and "
+            f"{agents - 1} follower{'s' if agents != 2 else ''}), got {args.processes}"
+        )
+    return args.processes
 
 
 # -- checks before anything is spawned --------------------------------------------------------
@@ -156,6 +229,7 @@ def prepare(args) -> tuple[Scenario, Path, Path | None]:
     """Validate everything; return (scenario, output folder, gain file or None)."""
     scenario = load_scenario(args.scenario)
     duration = scenario.check_duration(args.duration)
+    args.processes = agent_processes(args, scenario)
     controller = args.controller or scenario.leader.controller
     gains = None
     if controller == "convex":
@@ -303,33 +377,17 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     wall_start = time.monotonic()
     mission = {}  # CPU seconds of every node and wall time, at the start and at the end of the mission
     try:
-        if args.one_process:  # the recorder, the simulator and every agent: one process, still only topics between them
-            team = spawn(
-                "team",
-                "cmas_tools.launch.team_process",
-                None,
-                params_file,
-                logs,
-                env,
-                ("--leader", scenario.leader.id, "--followers", *(f.id for f in scenario.followers)),
-                on_orphan=signal.SIGINT,  # it holds the recorder: close the bag
-            )
-            recorder = simulator = team
-            children.append(team)
-        else:
-            recorder = spawn(
-                "recorder", "cmas_tools.bag.recorder_node", "/", params_file, logs, env, on_orphan=signal.SIGINT
-            )
-            children.append(recorder)
-            simulator = spawn("simulator", "cmas_sim.sim_node", "/", params_file, logs, env)
-            children.append(simulator)
-            children.append(
-                spawn(scenario.leader.id, "cmas_leader.leader_node", f"/{scenario.leader.id}", params_file, logs, env)
-            )
-            for f in scenario.followers:
-                children.append(spawn(f.id, "cmas_follower.follower_node", f"/{f.id}", params_file, logs, env))
+        # still only topics between the nodes, whichever process holds them; a process holding
+        # the recorder gets SIGINT if cmas run dies (it closes the bag), any other SIGKILL
+        for plan in plan_processes(scenario, args.layout, args.processes, args.placement):
+            child = spawn_plan(plan, params_file, logs, env)
+            children.append(child)
+            simulator = child if SIMULATOR in child.nodes else simulator
+            recorder = child if RECORDER in child.nodes else recorder
         if not args.no_viz:
             children.append(spawn("viz", "cmas_sim.viz_node", "/", params_file, logs, env))
+            children[-1].nodes = ("/cmas_viz",)
+        assert simulator is not None and recorder is not None, "every layout holds the simulator and the recorder"
 
         context = rclpy.context.Context()
         rclpy.init(context=context, domain_id=args.domain_id)
@@ -353,7 +411,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         start_simulation(executor, start_client, children, args.startup_timeout, ready_clients)
         print(
             f"run: started: every node discovered its peers in {time.monotonic() - wall_start:.1f} s "
-            f"({len(children)} process{'es' if len(children) != 1 else ''})",
+            f"({len(children)} process{'es' if len(children) != 1 else ''}, {layout_text(args.layout, children)})",
             flush=True,
         )
         meter = CpuMeter(children)
@@ -375,13 +433,15 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
                 node.destroy_node()
             if context is not None:
                 rclpy.try_shutdown(context=context)
+            # the simulator's process first (no odometry more), then the agents', the recorder's last
             if simulator is not None:
-                stop([simulator], grace=team_stop_grace(scenario) if args.one_process else node_stop_grace())
+                stop([simulator], grace=simulator.stop_grace())
                 time.sleep(0.3)
-            stop([c for c in children if c not in (simulator, recorder)], grace=node_stop_grace())
+            others = [c for c in children if c not in (simulator, recorder)]
+            stop(others, grace=max((c.stop_grace() for c in others), default=0.0))
             time.sleep(0.3)
             if recorder is not None:
-                stop([recorder], grace=team_stop_grace(scenario) if args.one_process else 45.0)  # it drains up to 30 s
+                stop([recorder], grace=recorder.stop_grace())  # it drains up to 30 s
         if arrived and interrupted is None:  # a signal during the stop of a run that had ended otherwise
             interrupted = interrupt_for(arrived[0])
             outcome = "interrupted" if outcome == "complete" else outcome
@@ -393,7 +453,11 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         "nodes_cpu_s": usage.ru_utime + usage.ru_stime,
         "speed": args.speed,
         "executor": env.get("CMAS_EXECUTOR", "events"),
-        "layout": "one process" if args.one_process else "a process per node",
+        "layout": args.layout,
+        **({"placement": args.placement} if args.layout == "grouped" else {}),  # of the simulator and recorder
+        "processes": len(children),  # every process started, the viz node's included
+        "agent_processes": sum(1 for c in children if any(n.endswith("/controller") for n in c.nodes)),
+        "nodes_by_process": {c.name: list(c.nodes) for c in children},
         "nodes_cpu_percent_of_one_core": 100.0 * (usage.ru_utime + usage.ru_stime) / max(wall, 1e-9),
     }
     if "end" in mission:  # the mission alone: no imports, no discovery, no shutdown
@@ -463,6 +527,16 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     return code
 
 
+def layout_text(layout: str, children: list[Child]) -> str:
+    """``"layout grouped: recorder, simulator, agents-1 (3 nodes), ..."``: the processes of a
+    layout that groups nodes; just the layout's name for per-robot."""
+    if layout == "per-robot":
+        return "layout per-robot"
+    return f"layout {layout}: " + ", ".join(
+        c.name + (f" ({len(c.nodes)} nodes)" if len(c.nodes) > 1 else "") for c in children
+    )
+
+
 def keep_run_description(bag: Path, scenario: Scenario, params_file: Path, gains: Path | None) -> None:
     """Copy what made the run into ``<bag>/run/`` (the nodes' parameters, the scenario, the gain
     file), so replay and report need nothing but the bag folder."""
@@ -512,6 +586,13 @@ def print_summary(metrics: dict, bag: Path) -> None:
     """The status line first (and its counts unless complete), then the run's figures."""
     for line in status_lines(metrics["status"], metrics["health"]):
         print(f"run: {line}")
+    runtime = metrics.get("runtime", {})
+    if "layout" in runtime:
+        count = runtime["processes"]
+        print(
+            f"run: layout {runtime['layout']}: {count} process{'es' if count != 1 else ''}, "
+            f"{runtime['agent_processes']} holding agents"
+        )
     if "leader" not in metrics:
         print(f"run: no figures ({metrics.get('error', 'the bag gives none')}); status in {bag / 'metrics.json'}")
         return

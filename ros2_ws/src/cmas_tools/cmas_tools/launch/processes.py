@@ -4,6 +4,10 @@
 session of its own, wait until the ROS graph has every publisher and subscriber the scenario
 needs, start the simulated clock, then watch the processes until the simulator is done; a node
 that dies ends the run, named, with the end of its log. Stopping is SIGINT, a grace, then SIGKILL.
+
+Which node runs in which process is the run's *layout* (:func:`plan_processes`): a process per
+node (``per-robot``), every node in one (``one-process``), or the agents in K processes
+(``grouped``); the nodes, their names, namespaces, topics and parameters are the same in each.
 """
 
 from __future__ import annotations
@@ -34,11 +38,151 @@ class RunError(RuntimeError):
     """A run that cannot start or did not finish; the message says why."""
 
 
+#: The layouts of a run (``cmas run --layout``).
+LAYOUTS = ("per-robot", "one-process", "grouped")
+
+RECORDER = "/recorder"
+SIMULATOR = "/simulator"
+
+
+@dataclass(frozen=True)
+class ProcessPlan:
+    """One process of a run: its name (its log is ``logs/<name>.log``), what it runs and the
+    fully qualified names of the nodes it holds."""
+
+    name: str
+    module: str
+    namespace: str | None  # None: the nodes choose (team_process)
+    args: tuple[str, ...]
+    nodes: tuple[str, ...]
+
+    @property
+    def holds_recorder(self) -> bool:
+        return RECORDER in self.nodes
+
+    @property
+    def on_orphan(self) -> int:
+        """What the kernel sends it if ``cmas run`` dies: SIGINT to a process holding the recorder
+        (it closes the bag), SIGKILL to any other (see :func:`spawn`)."""
+        return signal.SIGINT if self.holds_recorder else signal.SIGKILL
+
+
+def stop_grace(nodes: tuple[str, ...]) -> float:
+    """How long a process holding ``nodes`` gets to stop before it is killed: each of its nodes'
+    acknowledgement wait in turn (at least one), the recorder's drain (up to 30 s) if it holds
+    it, and the bounded teardown (cmas_common.runner), with a margin for a loaded machine: 15 s
+    for a lone simulator, agent or viz node, 45 s for a lone recorder."""
+    senders = sum(1 for node in nodes if node != RECORDER)
+    return ACK_WAIT_S * max(1, senders) + (30.0 if RECORDER in nodes else 0.0) + TEARDOWN_S + 5.0
+
+
+def _team(name: str, nodes: list[str], leader: str | None, followers: list[str]) -> ProcessPlan:
+    """A :mod:`cmas_tools.launch.team_process` holding ``nodes`` (in the order given)."""
+    args = [] if RECORDER in nodes else ["--no-recorder"]
+    args += [] if SIMULATOR in nodes else ["--no-simulator"]
+    args += ["--leader", leader] if leader is not None else []
+    args += ["--followers", *followers] if followers else []
+    return ProcessPlan(name, "cmas_tools.launch.team_process", None, tuple(args), tuple(nodes))
+
+
+def agent_blocks(agents: list[str], processes: int) -> list[list[str]]:
+    """``agents`` in ``processes`` contiguous blocks, in order, sizes differing by at most one
+    (the last ones larger: the first holds the simulator and the recorder too).
+
+    Blocks, not round-robin: a state heard inside its own process is a cheaper delivery (170-340
+    us to the receiving process across processes, benchmarks/bench_delivery.py; about 75 us in one
+    process, derived from a 31-robot lockstep run), and the generated graphs link a follower
+    mostly to nearby indices. Edges across the two processes of K = 2 for
+    50 generated followers (``cmas scenario generate --seed 3``), blocks against round-robin:
+    chain 1 / 50, ring-with-leader 2 / 51, k-nearest 24 / 62, random-tree 19 / 20, tree 26 / 25,
+    star 26 / 25 (the leader's block hears it at home either way)."""
+    if not 1 <= processes <= len(agents):
+        raise ValueError(f"expected 1 to {len(agents)} processes for {len(agents)} agents, got {processes}")
+    size, extra = divmod(len(agents), processes)
+    blocks, start = [], 0
+    for k in range(processes):
+        end = start + size + (1 if k >= processes - extra else 0)
+        blocks.append(agents[start:end])
+        start = end
+    return blocks
+
+
+#: Where ``grouped`` can put the simulator and the recorder (:func:`plan_processes`).
+PLACEMENTS = ("with-agents", "apart", "together")
+#: The default: with the first block of agents, so the run has K processes. Measured at
+#: ``--processes 2 --speed 0`` on this 2-core machine (median of 3 to 5 runs, real_time_factor of
+#: stats/simulator.json): the paper team 5.5x with-agents, 4.4x apart, 4.4x together; a
+#: generated 25-follower random tree 2.3x, 1.6x, 1.6x. The simulator's odometry to the recorder
+#: and to the first block, and that block's answers, then stay inside one process.
+#: ``CMAS_GROUPED_PLACEMENT`` (read by ``cmas run``) chooses another, to measure it again.
+GROUPED_PLACEMENT = "with-agents"
+
+
+def plan_processes(scenario: Scenario, layout: str, processes: int | None = None, placement: str | None = None):
+    """The processes of a run (the viz node apart) in start order, as :class:`ProcessPlan`.
+
+    - ``per-robot``: the recorder, the simulator, the leader and each follower in a process of
+      its own (``python -m`` of each node's module);
+    - ``one-process``: every node in one process, ``team``;
+    - ``grouped``: the agents (the leader first, then the followers in the scenario's order) in
+      ``processes`` contiguous blocks (:func:`agent_blocks`), ``agents-1`` .. ``agents-K``; the
+      simulator and the recorder by ``placement`` (default :data:`GROUPED_PLACEMENT`):
+      ``with-agents`` in ``agents-1`` (K processes), ``apart`` each alone (``simulator``,
+      ``recorder``: K + 2), ``together`` in one process ``simulator-recorder`` (K + 1).
+    """
+    leader = scenario.leader.id
+    followers = [f.id for f in scenario.followers]
+    controller = {robot: f"/{robot}/controller" for robot in scenario.robot_ids}
+    if layout == "per-robot":
+        return [
+            ProcessPlan("recorder", "cmas_tools.bag.recorder_node", "/", (), (RECORDER,)),
+            ProcessPlan("simulator", "cmas_sim.sim_node", "/", (), (SIMULATOR,)),
+            ProcessPlan(leader, "cmas_leader.leader_node", f"/{leader}", (), (controller[leader],)),
+            *(ProcessPlan(f, "cmas_follower.follower_node", f"/{f}", (), (controller[f],)) for f in followers),
+        ]
+    if layout == "one-process":
+        return [_team("team", [RECORDER, SIMULATOR, *controller.values()], leader, followers)]
+    if layout != "grouped":
+        raise ValueError(f"layout: expected one of {', '.join(LAYOUTS)}, got {layout!r}")
+    placement = placement or GROUPED_PLACEMENT
+    if placement not in PLACEMENTS:
+        raise ValueError(f"placement: expected one of {', '.join(PLACEMENTS)}, got {placement!r}")
+    blocks = agent_blocks(scenario.robot_ids, processes or 1)
+    plans = []
+    if placement == "apart":
+        plans += [
+            ProcessPlan("recorder", "cmas_tools.bag.recorder_node", "/", (), (RECORDER,)),
+            ProcessPlan("simulator", "cmas_sim.sim_node", "/", (), (SIMULATOR,)),
+        ]
+    elif placement == "together":
+        plans.append(_team("simulator-recorder", [RECORDER, SIMULATOR], None, []))
+    for k, block in enumerate(blocks):
+        infrastructure = [RECORDER, SIMULATOR] if placement == "with-agents" and k == 0 else []
+        has_leader = block[0] == leader
+        plans.append(
+            _team(
+                f"agents-{k + 1}",
+                [*infrastructure, *(controller[robot] for robot in block)],
+                leader if has_leader else None,
+                block[1:] if has_leader else block,
+            )
+        )
+    return plans
+
+
 @dataclass
 class Child:
     name: str
     process: subprocess.Popen
     log: Path
+    nodes: tuple[str, ...] = ()  # the fully qualified names of the nodes it holds
+
+    def stop_grace(self) -> float:
+        return stop_grace(self.nodes)
+
+    def held(self) -> str:
+        """``" (holding /a, /b, ...)"`` for a process of several nodes, else nothing."""
+        return f" (holding {', '.join(self.nodes)})" if len(self.nodes) > 1 else ""
 
     def tail(self, lines: int = 12) -> str:
         try:
@@ -91,25 +235,19 @@ def spawn(
     return Child(name, process, log)
 
 
+def spawn_plan(plan: ProcessPlan, params_file: Path, logs: Path, env: dict) -> Child:
+    """Start the process ``plan`` describes (:func:`spawn`, sent :attr:`ProcessPlan.on_orphan` if
+    ``cmas run`` dies); the child knows the nodes it holds."""
+    child = spawn(plan.name, plan.module, plan.namespace, params_file, logs, env, plan.args, plan.on_orphan)
+    child.nodes = plan.nodes
+    return child
+
+
 def teardown_timed_out(child: Child) -> bool:
     """Whether a child ended itself because its teardown hung after its data was flushed
     (cmas_common.runner.run_nodes): a warning, not a failure of the run."""
 
     return child.process.returncode == TEARDOWN_TIMED_OUT
-
-
-def team_stop_grace(scenario: Scenario) -> float:
-    """How long the one process of ``--one-process`` gets to stop: every node's acknowledgement
-    wait in turn, the recorder's drain (up to 30 s) and the bounded teardown, with a margin."""
-
-    return (len(scenario.robot_ids) + 1) * ACK_WAIT_S + 30.0 + TEARDOWN_S + 5.0
-
-
-def node_stop_grace() -> float:
-    """How long a simulator or agent gets to stop before it is killed: its acknowledgement wait and
-    its bounded teardown (cmas_common.runner), with a margin for a loaded machine."""
-
-    return ACK_WAIT_S + TEARDOWN_S + 5.0
 
 
 def stop(children: list[Child], grace: float = 10.0) -> list[str]:
@@ -211,7 +349,8 @@ def death_notice(child: Child, when: str) -> str:
     rc = child.process.returncode
     how = f"killed by signal {signal.Signals(-rc).name}" if rc is not None and rc < 0 else f"exit code {rc}"
     return (
-        f"{child.name} died ({how}) {when}; the other nodes were stopped. Its log ({child.log}) ends:\n{child.tail()}"
+        f"{child.name}{child.held()} died ({how}) {when}; the other nodes were stopped. "
+        f"Its log ({child.log}) ends:\n{child.tail()}"
     )
 
 
