@@ -134,6 +134,9 @@ class FollowerConsensus:
         v_i <- v* + (v_i - v*) exp(-k dt), k = sum_j a_ij + m_i, v* its equilibrium; stable for
         any dt and weights;
         ``'euler'`` -- v_i <- v_i + dt v_i' (stable only for k dt < 2).
+    allow_isolated : accept no neighbour and no leader weight (a follower cut off by the graph in
+        force of a switching schedule, :mod:`cmas_follower.topology`): both rates are then 0, so a
+        step holds v_i and commands omega = 0. A fixed graph refuses it (False, the default).
     """
 
     def __init__(
@@ -142,12 +145,14 @@ class FollowerConsensus:
         leader_weight: float = 0.0,
         initial_speed: float = 0.0,
         integration: str = "exact",
+        *,
+        allow_isolated: bool = False,
     ):
         weights = Fields("", "neighbour_weights", neighbour_weights)
         self.neighbour_weights = {j: weights.number(j, positive=True) for j in weights.data}
         args = Fields.arguments(leader_weight=leader_weight, initial_speed=initial_speed, integration=integration)
         self.leader_weight = args.number("leader_weight", nonnegative=True)
-        if not self.neighbour_weights and self.leader_weight == 0:
+        if not self.neighbour_weights and self.leader_weight == 0 and not allow_isolated:
             raise ValueError("a follower needs at least one neighbour or a leader weight")
         self._speed = args.number("initial_speed")
         self.integration = args.text("integration", choices=("exact", "euler"))
@@ -158,6 +163,15 @@ class FollowerConsensus:
     ) -> FollowerConsensus:
         """The protocol of follower ``agent`` of a :class:`~cmas_follower.graph.CommunicationGraph`."""
         return cls(graph.in_neighbours(agent), graph.leader_weight(agent), initial_speed, integration)
+
+    def reweight(self, neighbour_weights: Mapping[AgentId, float], leader_weight: float = 0.0) -> None:
+        """Switch to other weights (a switching graph, :mod:`cmas_follower.topology`), keeping the
+        speed state v_i: the next step runs eq. (30) with the new a_ij and m_i from the v_i the last
+        step left. No neighbour and no leader weight is accepted (cut off: the step holds v_i)."""
+        weights = Fields("", "neighbour_weights", neighbour_weights)
+        new = {j: weights.number(j, positive=True) for j in weights.data}
+        m_i = Fields.arguments(leader_weight=leader_weight).number("leader_weight", nonnegative=True)
+        self.neighbour_weights, self.leader_weight = new, m_i
 
     @property
     def speed(self) -> float:
@@ -208,8 +222,11 @@ class FollowerConsensus:
             self._speed = v + dt * speed_rate
         else:
             gain = sum(weights.values()) + m_i
-            equilibrium = v + speed_rate / gain
-            self._speed = equilibrium + (v - equilibrium) * math.exp(-gain * dt)
+            if gain == 0:  # cut off (allow_isolated, reweight): v_i' = 0, v_i held
+                self._speed = v
+            else:
+                equilibrium = v + speed_rate / gain
+                self._speed = equilibrium + (v - equilibrium) * math.exp(-gain * dt)
         return FollowerCommand(v=v, omega=omega, speed_rate=speed_rate)
 
     def __repr__(self) -> str:
