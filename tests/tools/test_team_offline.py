@@ -16,9 +16,11 @@ import numpy as np
 import pytest
 
 from cmas_common.angles import HeadingUnwrapper
-from cmas_common.impairments import ChannelSpec, Delay, Loss, NetworkSpec
+from cmas_common.delay_line import DelayLine
+from cmas_common.impairments import ActuatorDisturbance, ChannelSpec, Delay, Loss, NetworkSpec
 from cmas_common.wire import heading_through_quaternion
 from cmas_follower.consensus import FollowerConsensus, TeamConsensus, follower_decision
+from cmas_follower.delay_margin import sampled_spectral_radius
 from cmas_leader.controllers import make_controller
 from cmas_leader.kanayama import KanayamaController
 from cmas_leader.tracking import ReferenceSample
@@ -26,6 +28,7 @@ from cmas_tools.analysis.team_offline import (
     NO_NETWORK,
     RunSpec,
     TeamRun,
+    _delayed_steps,
     _heading_through_quaternion,
     _remainder,
     figures_from_metrics,
@@ -37,7 +40,7 @@ from cmas_tools.analysis.team_offline import (
 )
 from cmas_tools.commands.offline import main as offline_main
 from cmas_tools.commands.offline import offline_leader_run
-from cmas_tools.scenario import ScenarioError, load_scenario
+from cmas_tools.scenario import ScenarioError, load_scenario, scenario_from_dict
 from conftest import GAINS, REPO_ROOT, SCENARIOS, next_domain_id
 
 PAPER = load_scenario(SCENARIOS / "paper.yaml")
@@ -404,6 +407,179 @@ def test_with_delays_longer_than_a_control_period_the_ros_run_is_the_team_offlin
         assert {k: theirs[k] for k in edge} == edge, f"{edge['source']} -> {edge['target']}"
 
 
+# -- a robot's own impairments: odometry delay, actuator disturbance -----------------------------
+def paper_data(name: str = "paper") -> dict:
+    import yaml
+
+    return yaml.safe_load((SCENARIOS / f"{name}.yaml").read_text())
+
+
+def impaired_data(base: str = "paper") -> dict:
+    """The paper scenario (``base``: or paper-limited) with every robot's own impairments: odometry
+    delays of 0 to 0.1 s (0.03 and 0.05 not whole control periods), disturbances of every key,
+    defaults and entries."""
+    data = paper_data(base)
+    data["name"] = "robot-impaired"
+    data["leader"]["gains"] = str(GAINS / ("bounded.json" if base == "paper-limited" else "repaired.json"))
+    data["leader"].pop("synthesis")
+    data["robot_defaults"] = {"odom_delay": 0.03, "disturbance": {"slip": 0.05, "omega_bias": 0.02}}
+    data["leader"].update(odom_delay=0.05, disturbance={"v_bias": 0.01, "slip": 0.1, "omega_slip": 0.05})
+    data["followers"][2]["odom_delay"] = 0.0
+    data["followers"][4].update(odom_delay=0.1, disturbance={"v_bias": -0.01})
+    return data
+
+
+IMPAIRED = scenario_from_dict(impaired_data(), SCENARIOS / "paper.yaml")
+IMPAIRED_LIMITED = scenario_from_dict(impaired_data("paper-limited"), SCENARIOS / "paper.yaml")
+
+
+def test_the_delay_lines_index_arithmetic_is_delayline_bit_for_bit():
+    """The batch's step of the pose each agent decides on is what DelayLine.push returns, for
+    delays on, between and just off the control period's multiples, and longer than the run."""
+    t = team_model(PAPER, duration=3.0).times()
+    for delay in [0.0, 1e-10, 0.01, 0.019999999, 0.02, 0.03, 0.04, 0.05, 0.0300000001, 0.3, 0.7, 10.0]:
+        line = DelayLine(delay)
+        expected = [line.push(tk, k) for k, tk in enumerate(t.tolist())]
+        assert np.array_equal(_delayed_steps(t, delay), expected), delay
+    assert np.array_equal(_delayed_steps(t, 0.05)[10:], np.arange(7, len(t) - 3)), "0.05 s: 3 steps late"
+
+
+def test_a_robots_own_impairments_in_a_batch_equal_each_run_alone_bit_for_bit():
+    """The scenario's odometry delays and disturbances (run 0), and runs that change them (a
+    delay for every robot or per robot, 0 among them; disturbances), with noise and a network:
+    each run equals the scalar reference, which runs every agent's DelayLine and the simulator's
+    disturb_command."""
+    model = team_model(IMPAIRED, duration=4.0)
+    runs = [
+        RunSpec(),
+        RunSpec(odom_delay=0.0, disturbance=ActuatorDisturbance()),  # the clean paper team
+        RunSpec(odom_delay=0.07),
+        RunSpec(odom_delay={"leader": 0.0, "follower_2": 0.24}, disturbance={"follower_1": {"omega_slip": -0.2}}),
+        RunSpec(noise_seed=3, position_std=0.01, heading_std=0.01, disturbance=ActuatorDisturbance(v_bias=0.02)),
+        RunSpec(odom_delay=0.3, neighbour_timeout=1.0, network=NETWORKS[1]),
+    ]
+    batch = simulate_team(model, runs)
+    for r, spec in enumerate(runs):
+        assert_same_run(batch, r, simulate_team_reference(model, spec))
+    assert_same_run(batch, 1, simulate_team(team_model(PAPER, duration=4.0), 1))
+    for r in (0, 2, 3, 4, 5):
+        assert not np.array_equal(batch.pose[r, 1:], batch.pose[1, 1:]), f"run {r}: the impairments change the team"
+
+
+def test_a_disturbed_robot_does_the_disturbed_command_and_a_delayed_one_sees_its_pose_late():
+    """Followers that stand still (their neighbours' states are always stale) but are pushed by a
+    speed bias drift at that speed along their heading; with an odometry delay d each sees the
+    pose of ceil(d / T) steps before, the first one until then."""
+    model = team_model(PAPER, duration=2.0)
+    pushed = {f.id: ActuatorDisturbance(v_bias=0.05 * (i + 1)) for i, f in enumerate(PAPER.followers)}
+    runs = [
+        RunSpec(neighbour_timeout=0.01, disturbance=pushed),
+        RunSpec(neighbour_timeout=0.01, disturbance=pushed, odom_delay={"follower_1": 0.05, "follower_4": 0.2}),
+    ]
+    batch = simulate_team(model, runs)
+    assert (batch.command[:, 1:] == 0).all(), "they command nothing"
+    for i, f in enumerate(PAPER.followers, start=1):
+        drift = batch.pose[0, i, -1, :2] - batch.pose[0, i, 0, :2]
+        assert np.allclose(drift, [0.0, 0.05 * i * 2.0], atol=1e-12), f"{f.id} drifted {drift}"
+    assert np.array_equal(batch.pose[0, 0], simulate_team(model, 1).pose[0, 0]), "the leader is not pushed"
+    for i, lag in [(1, 3), (4, 10), (2, 0)]:
+        delayed, now = batch.pose[1, i], batch.pose[0, i]
+        assert np.array_equal(delayed[lag:], now[: len(now) - lag]), f"robot {i}: {lag} steps late"
+        assert (delayed[:lag] == now[0]).all(), f"robot {i}: its first pose until then"
+
+
+def test_scenarios_that_differ_in_a_robots_impairments_share_a_batch(tmp_path):
+    """A sweep over robot_defaults.odom_delay and a disturbance: one batch, each run its scenario's."""
+    scenarios = []
+    for delay, slip in [(0.0, 0.0), (0.05, 0.0), (0.3, 0.1)]:
+        data = impaired_data()
+        data["robot_defaults"] = {"odom_delay": delay, "disturbance": {"slip": slip}}
+        scenarios.append(scenario_from_dict(data, SCENARIOS / "paper.yaml"))
+    runs = simulate_team_batch(scenarios, [1.0] * 3)
+    assert runs[0].batch is runs[1].batch is runs[2].batch
+    for run, scenario in zip(runs, scenarios):
+        assert_same_run(run.batch, run.index, simulate_team_reference(team_model(scenario, 1.0)))
+
+
+#: The paper's graph with every weight x10 (tests/tools/test_robot_impairments.py's, the ROS path's
+#: version of the next test): the sampled margin of an odometry delay is 7 control steps.
+HEAVY_WEIGHT = 10.0
+
+
+def test_an_odometry_delay_past_the_sampled_margin_grows_the_followers_turn_rates():
+    """cmas_follower.delay_margin: with an odometry delay of d steps the own heading is d steps old
+    and a neighbour's d + 1; the spectral radius is < 1 at d = 5 and > 1 at d = 15. On the team
+    offline the followers' commanded turn rates (max |omega| over the last 2 s against 0.5-1 s)
+    die out at 5 steps and grow at 15 (measured: x0.012 and x13; the ROS path: x0.006 and x12)."""
+    data = paper_data()
+    for f in data["followers"]:
+        f["leader_weight"] = f.get("leader_weight", 0.0) * HEAVY_WEIGHT
+        f["neighbours"] = {j: w * HEAVY_WEIGHT for j, w in f.get("neighbours", {}).items()}
+    heavy = scenario_from_dict(data, SCENARIOS / "paper.yaml")
+    steps = (5, 15)
+    runs = [RunSpec(odom_delay={f.id: d * 0.02 for f in heavy.followers}) for d in steps]
+    batch = simulate_team(team_model(heavy, duration=6.0), runs)
+    assert (batch.status[:, 1:, 1:] == 0).all(), "no follower stops: what grows is the consensus"
+    for r, d in enumerate(steps):
+        radius = sampled_spectral_radius(heavy.graph(), 0.02, received_steps=d + 1, own_steps=d)
+        assert (radius < 1) == (d == 5), f"the theory: spectral radius {radius:.4f} at {d} steps"
+        omega = np.abs(batch.command[r, 1:, :, 1])
+        growth = omega[:, -100:].max() / omega[:, 25:50].max()
+        if d == 5:
+            assert growth < 0.1, f"below the margin the turn rates die out: x{growth:.3g}"
+        else:
+            assert growth > 3, f"past the margin they grow: x{growth:.3g}"
+
+
+@pytest.fixture(scope="module")
+def impaired_ros_run(tmp_path_factory):
+    """A 3 s lockstep run of :data:`IMPAIRED_LIMITED` (about 14 s of wall time here)."""
+    import yaml
+
+    folder = tmp_path_factory.mktemp("robot_impaired")
+    path = folder / "robot-impaired.yaml"
+    path.write_text(yaml.safe_dump(impaired_data("paper-limited")))
+    command = [str(REPO_ROOT / "scripts" / "cmas"), "run", "--out", str(folder / "run"), "--progress", "off"]
+    command += ["--no-viz", "--scenario", str(path), "--duration", "3", "--speed", "0"]
+    command += ["--domain-id", str(next_domain_id())]
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    result = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env)
+    assert result.returncode == 0, result.stdout + result.stderr
+    return folder / "run" / "bag"
+
+
+@pytest.mark.ros
+@pytest.mark.processes
+def test_with_a_robots_own_impairments_the_team_offline_matches_a_lockstep_run(impaired_ros_run):
+    """Odometry delays (the leader's 0.05 s, 2.5 control periods) and actuator disturbances on
+    every robot, a TurtleBot3's limits: the leader bit for bit (series, tracking error, every
+    figure), the followers' figures within the measured DDS-order spread of the clean 5 s runs
+    (with its margin). Measured over 6 runs (2026-12-15), this scenario's spread is within
+    SPREAD_5S itself (final speed error 0.0091 m/s, heading lag 0.0104 rad, peak_omega 0.035
+    rad/s, final distance 0.0053 m). Without limits (:data:`IMPAIRED`) it is not: the leader's
+    delayed high-gain start swings its speed from -9 to +5 m/s in 0.3 s, and which of its states
+    a follower used moves the follower's final distance by up to 0.2 m (11 runs)."""
+    from cmas_tools.analysis.run_metrics import read_team
+    from cmas_tools.bag.reader import open_bag
+
+    batch = simulate_team(team_model(IMPAIRED_LIMITED, duration=3.0), 1)
+    team = read_team(open_bag(impaired_ros_run))
+    leader = team.agents[team.leader]
+    assert np.array_equal(leader.t, batch.t) and len(batch.t) == 151
+    for name in ("pose", "command", "consensus"):
+        assert np.array_equal(getattr(leader, name), getattr(batch, name)[0, 0]), f"the leader's {name}, bit for bit"
+    assert np.array_equal(team.tracking.error, batch.error[0])
+    ros = figures_from_metrics(json.loads((impaired_ros_run / "metrics.json").read_text()))
+    mine = json.loads(json.dumps(team_figures(batch)))
+    assert mine["leader"] == ros["leader"], "every leader figure, exactly"
+    for fid, f in mine["followers"].items():
+        for key in SPREAD_5S:
+            ours, theirs = (3.0 if v is None else v for v in (f[key], ros["followers"][fid][key]))
+            assert abs(ours - theirs) <= tolerance(key) + 1e-12, f"{fid}.{key}: offline {ours}, ROS {theirs}"
+        offsets = np.subtract(f["final_offset"], ros["followers"][fid]["final_offset"])
+        assert np.abs(offsets).max() <= MARGIN * 0.0791, f"{fid}.final_offset (measured spread 0.0791 m)"
+
+
 # -- the batch API over scenarios -----------------------------------------------------------------
 def test_scenarios_that_differ_in_noise_share_a_batch_and_keep_their_order(tmp_path):
     import yaml
@@ -442,24 +618,18 @@ def test_scenarios_that_differ_in_noise_share_a_batch_and_keep_their_order(tmp_p
         ([RunSpec(), RunSpec(position_std=float("nan"))], "runs[1].position_std"),
         ([RunSpec(heading_std=-0.1)], "runs[0].heading_std"),
         ([RunSpec(neighbour_timeout=0.0)], "runs[0].neighbour_timeout"),
+        ([RunSpec(), RunSpec(odom_delay=-0.1)], "runs[1].odom_delay: expected a number >= 0, got -0.1"),
+        ([RunSpec(odom_delay={"follower_9": 0.1})], "runs[0].odom_delay.follower_9: unknown key"),
+        ([RunSpec(odom_delay={"leader": "long"})], "runs[0].odom_delay.leader: expected a number >= 0, got 'long'"),
+        ([RunSpec(disturbance=ActuatorDisturbance(slip=1.0))], "runs[0].disturbance.slip: expected a fraction below 1"),
+        ([RunSpec(disturbance={"leader": {"skid": 0.1}})], "runs[0].disturbance.leader.skid: unknown key"),
+        ([RunSpec(disturbance=0.1)], "runs[0].disturbance: expected an ActuatorDisturbance or a mapping"),
     ],
 )
 def test_bad_runs_are_clear_errors(runs, words):
     model = team_model(PAPER, duration=0.1)
     with pytest.raises(ValueError, match=words.replace("[", r"\[").replace("]", r"\]")):
         simulate_team(model, runs)
-
-
-def test_a_robots_own_impairments_are_refused_not_ignored(tmp_path):
-    import yaml
-
-    data = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
-    data["leader"]["gains"] = str(GAINS / "repaired.json")
-    data["followers"][2]["odom_delay"] = 0.1
-    path = tmp_path / "delayed.yaml"
-    path.write_text(yaml.safe_dump(data))
-    with pytest.raises(ValueError, match="follower_3: odom_delay 0.1 s.*does not simulate a robot's own impairments"):
-        team_model(load_scenario(path), duration=1.0)
 
 
 def test_bad_model_inputs_are_clear_errors():

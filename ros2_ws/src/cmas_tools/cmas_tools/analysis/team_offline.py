@@ -67,9 +67,25 @@ after DDS delivered it, and the spread is gone: a lockstep ``cmas run`` with del
 s and 20 % loss gave this module's series, figures and edge counts exactly (the slow test of
 tests/tools/test_team_offline.py).
 
-Not modelled yet: a robot's own impairments (``odom_delay``, ``disturbance``: the agent's
-delay line and the simulator's actuator disturbance); :func:`team_model` refuses a scenario that
-sets them.
+**A robot's own impairments** (a scenario's ``odom_delay`` and ``disturbance``, per robot or in
+``robot_defaults:``; a run's :attr:`RunSpec.odom_delay` / :attr:`RunSpec.disturbance`), as the
+nodes apply them: every agent pushes each odometry pose it reads (through the wire, unwrapped)
+into a :class:`cmas_common.delay_line.DelayLine` and decides on, and publishes as its pose and
+consensus heading, what that returns (the newest pose stamped at or before t - delay, else the
+first); the simulator does :func:`cmas_common.impairments.disturb_command` of every robot's
+saturated command (in a run where some robot is disturbed) before RK4. The reference runs the
+DelayLine and disturb_command themselves; the batch takes each agent's pose from a ring of the
+last steps at the index DelayLine's comparisons give (:func:`_delayed_steps`, tested equal), and
+calls disturb_command on (runs, robots) arrays. Against lockstep ``cmas run``s of 3 s with
+odometry delays of 0-0.1 s (the leader's 0.05 s) and disturbances on every robot: the leader's
+series and figures bit for bit; on a TurtleBot3's limits (paper-limited) the followers' figures
+within the 5 s spread above (6 runs, 2026-12-15: at most 0.0091 m/s final speed error, 0.0104
+rad heading lag, 0.0053 m final distance). Without limits the spread is larger: the leader's
+delayed high-gain start swings its speed from -9 to +5 m/s in 0.3 s, and which of its states a
+follower used then moves the follower's final distance by up to 0.2 m (11 runs). An odometry
+delay is the impairment with a finite delay margin (:mod:`cmas_follower.delay_margin`): on the
+paper's graph with every weight x10 (margin 7 steps) the followers' turn rates over the last 2 s
+of 6 s are x0.012 those of 0.5-1 s at 5 steps of delay, x13 at 15 (the ROS path: x0.006, x12).
 
 The leader's figures and the followers' are those of ``cmas run``'s ``metrics.json``
 (:func:`team_figures`, through :mod:`cmas_tools.analysis.run_metrics`).
@@ -77,20 +93,24 @@ The leader's figures and the followers' are those of ``cmas run``'s ``metrics.js
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Hashable, Sequence
+from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.angles import HeadingUnwrapper
+from cmas_common.delay_line import STAMP_SLACK_S, DelayLine
 from cmas_common.fields import Fields
 from cmas_common.impairments import (
     RELEASE_TOLERANCE,
+    ActuatorDisturbance,
     ChannelSpec,
     Inbox,
     NetworkSpec,
+    disturb_command,
     draw_stream,
     fates,
     least_neighbour_timeout,
@@ -105,7 +125,7 @@ from cmas_leader.trajectories import Trajectory
 from cmas_sim.kinematics import rk4_step
 from cmas_sim.rates import whole_ratio
 from cmas_tools.analysis.offline import TrackingRun
-from cmas_tools.scenario import Scenario, control_steps
+from cmas_tools.scenario import RobotImpairments, Scenario, control_steps
 
 __all__ = [
     "FIGURE_KEYS",
@@ -167,6 +187,10 @@ class TeamModel:
     noise: dict[str, float] = field(default_factory=dict)
     notes: tuple[str, ...] = ()  # make_controller's warnings (uncertified gains, clipping allowed)
     network: NetworkSpec | None = None  # the scenario's network: section (None: no impairment)
+    #: each robot's own impairments (robot_ids order; empty: none), the scenario's odom_delay
+    #: (s) and actuator disturbance
+    odom_delay: tuple[float, ...] = ()
+    disturbance: tuple[ActuatorDisturbance, ...] = ()
 
     @property
     def robot_ids(self) -> list[str]:
@@ -216,14 +240,7 @@ def team_model(
     options: None means the scenario's). The gain file is checked as every command checks it
     (:func:`~cmas_leader.controllers.make_controller`); its warnings are the model's ``notes``."""
     duration = scenario.check_duration(duration)
-    robots = [(scenario.leader.id, scenario.leader.impairments)] + [(f.id, f.impairments) for f in scenario.followers]
-    for robot, impairments in robots:
-        if impairments.odom_delay or not impairments.disturbance.none:
-            raise ValueError(
-                f"{scenario.path}: {robot}: odom_delay {impairments.odom_delay:g} s, disturbance "
-                f"{'none' if impairments.disturbance.none else 'set'}: the team offline does not simulate a "
-                "robot's own impairments (only the network's); run it with cmas run"
-            )
+    impairments = [scenario.leader.impairments] + [f.impairments for f in scenario.followers]
     kind = controller or scenario.leader.controller
     gains_file = gains or (str(scenario.leader.gains) if scenario.leader.gains else None)
     reference = scenario.trajectory()
@@ -261,12 +278,27 @@ def team_model(
         noise=dict(scenario.noise),
         notes=tuple(notes),
         network=scenario.network,
+        odom_delay=tuple(float(i.odom_delay) for i in impairments),
+        disturbance=tuple(i.disturbance for i in impairments),
     )
 
 
 #: A run's network that is no network at all: states taken as they arrive (a scenario without a
 #: ``network:`` section), whatever the batch's scenario says.
 NO_NETWORK = NetworkSpec()
+
+
+def _robot_value(key: str, value, name: str):
+    """One robot's ``odom_delay`` (s >= 0) or ``disturbance``, checked (ValueError naming ``name``)."""
+    if key == "odom_delay":
+        return Fields("", "", {name: value}, error=ValueError).number(name, nonnegative=True)
+    if isinstance(value, ActuatorDisturbance):
+        value = value.as_dict()
+    if not isinstance(value, Mapping):
+        raise ValueError(
+            f"{name}: expected an ActuatorDisturbance or a mapping of {', '.join(ActuatorDisturbance.KEYS)}, got {value!r}"
+        )
+    return ActuatorDisturbance.from_fields(Fields("", name, value, error=ValueError))
 
 
 def _pose(pose) -> tuple[float, float, float]:
@@ -282,7 +314,11 @@ class RunSpec:
     (``noise:``); ``neighbour_timeout`` (s): the followers' (``safety.neighbour_timeout``);
     ``network``: the impairments of the state messages (``network:``,
     :class:`cmas_common.impairments.NetworkSpec`; :data:`NO_NETWORK` for none, as without a
-    section, when the scenario has one).
+    section, when the scenario has one). A robot's own impairments: ``odom_delay`` (s, the
+    agent's :class:`~cmas_common.delay_line.DelayLine`) and ``disturbance`` (an
+    :class:`~cmas_common.impairments.ActuatorDisturbance`, the simulator's), each one value for
+    every robot or a mapping {robot id: value} (a robot it does not name keeps the scenario's; there
+    a disturbance may also be a mapping of its keys, as in the scenario).
     """
 
     noise_seed: int | None = None
@@ -290,6 +326,30 @@ class RunSpec:
     heading_std: float | None = None
     neighbour_timeout: float | None = None
     network: NetworkSpec | None = None
+    odom_delay: float | Mapping[str, float] | None = None
+    disturbance: ActuatorDisturbance | Mapping[str, ActuatorDisturbance | Mapping[str, float]] | None = None
+
+    def robots_of(self, model: TeamModel, where: str) -> tuple[list[float], list[ActuatorDisturbance]]:
+        """Each robot's odometry delay (s) and actuator disturbance (robot_ids order), checked as
+        the scenario checks them (ValueError naming ``where`` and the field)."""
+        robots = model.robot_ids
+        delays = list(model.odom_delay) or [0.0] * len(robots)
+        disturbances = list(model.disturbance) or [ActuatorDisturbance()] * len(robots)
+        for key, given, values in (
+            ("odom_delay", self.odom_delay, delays),
+            ("disturbance", self.disturbance, disturbances),
+        ):
+            if given is None:
+                continue
+            name = f"{where}.{key}"
+            if isinstance(given, Mapping):
+                named = Fields("", name, given, allowed=robots, error=ValueError)
+                for i, robot in enumerate(robots):
+                    if robot in named:
+                        values[i] = _robot_value(key, named.get(robot), named.name(robot))
+            else:
+                values[:] = [_robot_value(key, given, name)] * len(robots)
+        return delays, disturbances
 
     def network_of(self, model: TeamModel, timeout: float, where: str) -> NetworkSpec | None:
         """The run's network (None: ideal), checked as a follower node checks its channels: the
@@ -500,6 +560,9 @@ def simulate_team(model: TeamModel, runs: int | Sequence[RunSpec] = 1) -> TeamBa
     edge_slot = np.array([slot_of[(target, source)] for source, target in edges], dtype=np.intp)
     networks = [spec.network_of(model, resolved[r][3], f"runs[{r}]") for r, spec in enumerate(specs)]
     schedule, network_stats = _schedule(model, networks, stamps)
+    own = [spec.robots_of(model, f"runs[{r}]") for r, spec in enumerate(specs)]
+    odometry = _OdometryDelay(t, [delays for delays, _ in own])
+    disturbance = _disturbances([disturbances for _, disturbances in own])
     run_rows = np.arange(R)[:, None]
 
     poses = np.broadcast_to(
@@ -517,6 +580,7 @@ def simulate_team(model: TeamModel, runs: int | Sequence[RunSpec] = 1) -> TeamBa
         wrapped = _heading_through_quaternion(seen[..., 2])
         unwrapped = wrapped if k == 0 else unwrapped + _remainder(wrapped - unwrapped, _TWO_PI)
         seen[..., 2] = unwrapped
+        seen = odometry.seen(k, seen)  # what each agent decides on
         # the leader
         sample = samples[k]
         o = law.command_batch(seen[:, 0, :], sample)
@@ -554,6 +618,10 @@ def simulate_team(model: TeamModel, runs: int | Sequence[RunSpec] = 1) -> TeamBa
         out.status[k, :, 1:] = decision.status
         if k + 1 < n:
             v_all, omega_all = limits.saturate(out.command[k, ..., 0], out.command[k, ..., 1])  # the simulator's
+            if disturbance is not None:  # what the robots of the disturbed runs do with it
+                disturbed, values = disturbance
+                v_d, omega_d = disturb_command(v_all, omega_all, **values)
+                v_all, omega_all = np.where(disturbed, v_d, v_all), np.where(disturbed, omega_d, omega_all)
             poses = rk4_step(poses.reshape(-1, 3), v_all.reshape(-1), omega_all.reshape(-1), dt_physics, steps=substeps)
             poses = poses.reshape(R, nr, 3)
     return out.batch(model, tuple(specs), t, network_stats)
@@ -561,22 +629,27 @@ def simulate_team(model: TeamModel, runs: int | Sequence[RunSpec] = 1) -> TeamBa
 
 def run_spec_of(scenario: Scenario) -> RunSpec:
     """What a scenario sets that runs of one batch may differ in: noise, neighbour timeout, network
-    (:data:`NO_NETWORK` for a scenario without a section)."""
+    (:data:`NO_NETWORK` for a scenario without a section), every robot's odometry delay and
+    actuator disturbance."""
+    robots = {scenario.leader.id: scenario.leader.impairments} | {f.id: f.impairments for f in scenario.followers}
     return RunSpec(
         noise_seed=int(scenario.noise["seed"]),
         position_std=float(scenario.noise["position_std"]),
         heading_std=float(scenario.noise["heading_std"]),
         neighbour_timeout=float(scenario.safety["neighbour_timeout"]),
         network=scenario.network if scenario.network is not None else NO_NETWORK,
+        odom_delay={robot: float(own.odom_delay) for robot, own in robots.items()},
+        disturbance={robot: own.disturbance for robot, own in robots.items()},
     )
 
 
 def _team_key(scenario: Scenario, duration: float) -> str:
     """Equal for scenarios whose runs can share a batch: all but :func:`run_spec_of`'s fields."""
+    clean = RobotImpairments()
     return repr(
         (
-            scenario.leader,
-            scenario.followers,
+            dataclasses.replace(scenario.leader, impairments=clean),
+            [dataclasses.replace(f, impairments=clean) for f in scenario.followers],
             sorted(scenario.reference.items()),
             scenario.physics_rate,
             scenario.control_rate,
@@ -730,6 +803,52 @@ class _Noise:
         return self.block[k - self.first]
 
 
+def _delayed_steps(t: np.ndarray, delay: float) -> np.ndarray:
+    """(n,) the step whose sample a :class:`~cmas_common.delay_line.DelayLine` of ``delay`` fed
+    one sample at every instant ``t`` returns at each step: the newest stamped at or before
+    t_k - delay (``STAMP_SLACK_S`` over it counts), else the first; step k itself for no delay.
+    The same comparisons on the same floats as DelayLine.push (tests/tools/test_team_offline.py)."""
+    steps = np.arange(len(t))
+    if delay == 0:
+        return steps
+    due = t - delay + STAMP_SLACK_S
+    return np.minimum(steps, np.maximum(np.searchsorted(t, due, side="right") - 1, 0))
+
+
+class _OdometryDelay:
+    """Every agent's odometry delay line of a batch: at step k agent i of run r decides on the
+    pose of step ``table[which[r, i], k]`` (:func:`_delayed_steps` of its delay), kept in a ring of
+    the last ``depth`` steps (the largest lag + 1). No delay anywhere: the poses as they are."""
+
+    def __init__(self, t: np.ndarray, delays: list[list[float]]):
+        values = np.array(delays, dtype=float)  # (runs, robots)
+        self.active = bool((values > 0).any())
+        if not self.active:
+            return
+        unique, which = np.unique(values, return_inverse=True)
+        self.which = which.reshape(values.shape)
+        self.table = np.stack([_delayed_steps(t, d) for d in unique.tolist()])  # (delays, n)
+        self.depth = int((np.arange(len(t)) - self.table).max()) + 1
+        self.ring = np.empty((self.depth,) + values.shape + (3,))
+        self.rows, self.robots = np.arange(values.shape[0])[:, None], np.arange(values.shape[1])[None, :]
+
+    def seen(self, k: int, pose: np.ndarray) -> np.ndarray:
+        """(runs, robots, 3) the poses the agents decide on at step k, given this step's ``pose``."""
+        if not self.active:
+            return pose
+        self.ring[k % self.depth] = pose
+        return self.ring[self.table[self.which, k] % self.depth, self.rows, self.robots]
+
+
+def _disturbances(per_run: list[list[ActuatorDisturbance]]) -> tuple[np.ndarray, dict[str, np.ndarray]] | None:
+    """(disturbed (runs, 1), {key: (runs, robots)}): :func:`~cmas_common.impairments.disturb_command`'s
+    arguments for every robot of every run, and the runs where some robot is disturbed (the
+    simulator applies it to those only); None if none is."""
+    values = {key: np.array([[getattr(d, key) for d in run] for run in per_run]) for key in ActuatorDisturbance.KEYS}
+    disturbed = np.any([v.any(axis=1) for v in values.values()], axis=0)[:, None]
+    return (disturbed, values) if disturbed.any() else None
+
+
 def _heading_through_quaternion(yaw: np.ndarray) -> np.ndarray:
     """:func:`cmas_common.wire.heading_through_quaternion` elementwise, bit for bit: its
     operations on arrays (a planar quaternion's x = y = 0 terms included), but ``math.atan2`` per
@@ -761,6 +880,13 @@ def simulate_team_reference(model: TeamModel, run: RunSpec | None = None) -> Tea
     run = run or RunSpec()
     seed, position_std, heading_std, timeout = run.resolved(model, "runs[0]")
     network = run.network_of(model, timeout, "runs[0]")
+    delays, disturbances = run.robots_of(model, "runs[0]")
+    odometry = [DelayLine(d) for d in delays]  # AgentNode.odom_delay
+    disturbance = {  # SimulatorNode.disturbance: the keys some robot sets, one value per robot
+        key: np.array([getattr(d, key) for d in disturbances])
+        for key in ActuatorDisturbance.KEYS
+        if any(getattr(d, key) for d in disturbances)
+    }
     inbox = (
         {
             f.id: Inbox({s: network.channel(s, f.id) for s, t in model.edges if t == f.id}, network.seed, f.id)
@@ -789,7 +915,7 @@ def simulate_team_reference(model: TeamModel, run: RunSpec | None = None) -> Tea
         commands = np.zeros((nr, 2))
         for i, robot in enumerate(robots):
             x, y, phi = poses[i] + noise[i]
-            seen = np.array([x, y, unwrap[i](heading_through_quaternion(float(phi)))])
+            seen = odometry[i].push(t, np.array([x, y, unwrap[i](heading_through_quaternion(float(phi)))]))
             if i == 0:
                 sample = model.reference.sample(t)
                 o = law.command(seen, sample)
@@ -820,6 +946,8 @@ def simulate_team_reference(model: TeamModel, run: RunSpec | None = None) -> Tea
                 inbox[target].offer(source, published[source][0], published[source])
         if k + 1 < n:
             v_all, omega_all = limits.saturate(commands[:, 0], commands[:, 1])  # the simulator's
+            if disturbance:  # what the robots do with it
+                v_all, omega_all = disturb_command(v_all, omega_all, **disturbance)
             poses = rk4_step(poses, v_all, omega_all, dt_physics, steps=substeps)
     stats = (
         None
