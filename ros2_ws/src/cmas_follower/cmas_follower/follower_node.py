@@ -24,6 +24,15 @@ dropped, duplicated, applied, delay p50/p99) on ``diagnostics`` (diagnostic_msgs
 one status per edge) every ``network_report_period`` s of simulated time (default 1) and when it
 finishes, and writes them into its statistics file under ``network``. Without ``network.*``
 parameters the states are taken as they arrive, as before, and nothing more is published.
+
+**Switching graph** (issue 12): with parameters ``graph_schedule.times`` (s, the switches),
+``graph_schedule.sources`` and ``graph_schedule.weights`` (one row per switch, one weight per source:
+:class:`cmas_follower.topology.FollowerSchedule`) the follower subscribes to every source it hears in
+some graph, once, and at each decision applies the weights of the graph in force at the decision's
+simulated time (the speed state v_i carries over; each switch is logged once and listed under
+``graph_switches`` in its statistics). Only the sources of the graph in force are required: one it
+does not hear now may be silent. A graph that cuts it off (no source) makes it hold its speed and
+heading (omega = 0), healthy. Without ``graph_schedule.*`` the graph is fixed, as before.
 """
 
 from __future__ import annotations
@@ -50,6 +59,7 @@ from cmas_common.publishers import CountingPublisher
 from cmas_common.qos import DATA_QOS
 from cmas_common.runner import run_node
 from cmas_follower.consensus import FollowerConsensus, follower_decision
+from cmas_follower.topology import FollowerSchedule
 from cmas_msgs.msg import AgentState
 
 
@@ -66,9 +76,24 @@ class FollowerNode(AgentNode):
         self.neighbour_timeout = float(p("neighbour_timeout", 0.5))
         if len(weights) != len(names):
             raise ValueError(f"neighbour_weights: expected one weight per neighbour {names}, got {weights}")
-        self.consensus = FollowerConsensus(dict(zip(names, weights)), leader_weight, float(p("initial_speed", 0.0)))
+        schedule = self.params_with_prefix("graph_schedule")
+        self.schedule = (
+            FollowerSchedule.from_parameters(schedule, dict(zip(names, weights)), leader_weight, self.leader_id)
+            if schedule
+            else None
+        )
+        self.consensus = FollowerConsensus(
+            dict(zip(names, weights)),
+            leader_weight,
+            float(p("initial_speed", 0.0)),
+            allow_isolated=self.schedule is not None,
+        )
+        self.graph_index = 0  # the schedule's graph in force at the last decision
+        self.graph_switches: list[dict[str, Any]] = []
         self.heard: dict[Hashable, tuple[float, float, float]] = {}  # id -> (stamp, heading, speed)
         sources = names + ([self.leader_id] if leader_weight > 0 else [])
+        if self.schedule is not None:
+            sources += [s for s in self.schedule.sources if s not in sources]
         for source in sources:
             heard = self.create_subscription(
                 AgentState, f"/{source}/state", functools.partial(self._on_state, source), DATA_QOS
@@ -77,6 +102,12 @@ class FollowerNode(AgentNode):
         self.sources = sources
         self.inbox = self._inbox(sources, self.params_with_prefix("network"))
         self.get_logger().info(f"follower ready: hears {', '.join(sources)} ({self.consensus!r})")
+        if self.schedule is not None:
+            switches = "; ".join(
+                f"from {self.schedule.starts[k]:g} s: {self.schedule.hears(k)}"
+                for k in range(len(self.schedule.starts))
+            )
+            self.get_logger().info(f"graph schedule: {switches}")
 
     def _inbox(self, sources: list[str], network: dict) -> Inbox | None:
         """The inbound layer of ``network.*`` (None without: states are taken as they arrive)."""
@@ -112,10 +143,29 @@ class FollowerNode(AgentNode):
         else:
             self.inbox.offer(source, heard[0], heard)
 
+    def _switch(self, t: float) -> None:
+        """Apply the schedule's graph in force at ``t`` if it is not the one in force already."""
+        assert self.schedule is not None
+        k = self.schedule.index(t)
+        if k == self.graph_index:
+            return
+        same = self.schedule.weights(k) == self.schedule.weights(self.graph_index)
+        self.consensus.reweight(*self.schedule.weights(k))
+        self.graph_index = k
+        start = self.schedule.starts[k]
+        self.graph_switches.append({"graph": k, "at": start, "applied": t, "changed": not same})
+        heard = "unchanged for this follower" if same else f"hears {self.schedule.hears(k)}"
+        self.get_logger().info(
+            f"graph switch at t={t:.3f} s (graph {k}, from {start:g} s): {heard}; "
+            f"speed state kept ({self.consensus.speed:.4f} m/s)"
+        )
+
     def decide(self, t, pose):
         if self.inbox is not None:
             for source, heard in self.inbox.due(t):
                 self.heard[source] = heard
+        if self.schedule is not None:
+            self._switch(t)
         v, omega, status = follower_decision(
             self.consensus, self.heard, self.leader_id, t, pose[2], self.neighbour_timeout, 1.0 / self.control_rate
         )
@@ -151,7 +201,10 @@ class FollowerNode(AgentNode):
         super().finish()
 
     def extra_stats(self) -> dict[str, Any]:
-        return {"network": self.inbox.stats()} if self.inbox is not None else {}
+        stats: dict[str, Any] = {"network": self.inbox.stats()} if self.inbox is not None else {}
+        if self.schedule is not None:
+            stats["graph_switches"] = self.graph_switches
+        return stats
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,6 +8,12 @@ A scenario is a YAML file (see ``scenarios/paper.yaml``, whose comments document
 The optional ``network:`` section impairs the graph's state messages (delay, loss, duplication per
 edge, seeded; :mod:`cmas_common.impairments`, ``scenarios/paper-lossy.yaml``); without it the
 followers take every state as it arrives.
+
+The optional ``graph_schedule:`` section switches the followers' graph at given simulated times
+(:mod:`cmas_follower.topology`, ``scenarios/paper-switching.yaml``): every graph valid alone, or,
+with ``window``, jointly connected over every window of the mission; each follower subscribes to
+every source it hears in some graph (:meth:`Scenario.sources_of`) and applies the graph in force at
+each decision. Without it the ``followers`` graph holds for the whole mission.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from cmas_common.fields import FieldError, Fields, field_error, read_text
 from cmas_common.impairments import ActuatorDisturbance, NetworkSpec, least_neighbour_timeout
 from cmas_common.resources import ResourceError, resolve_path, share_path
 from cmas_follower.graph import CommunicationGraph
+from cmas_follower.topology import GraphSchedule
 from cmas_leader.trajectories import reference_from_config
 from cmas_sim.rates import default_clock_rate, whole_ratio
 
@@ -84,22 +91,30 @@ class Scenario:
     safety: dict[str, float]
     raw: dict[str, Any] = field(repr=False, compare=False)
     network: NetworkSpec | None = None  # None: no ``network:`` section, no impairment
+    graph_schedule: GraphSchedule | None = None  # None: no ``graph_schedule:``, the followers' graph throughout
 
     @property
     def graph_edges(self) -> list[tuple[str, str]]:
         """Every edge j -> i of the state messages: the leader's to the followers that hear it,
-        then each follower's neighbours', in file order."""
+        then each follower's neighbours', in file order; with a graph schedule, then every other
+        edge of its graphs (the union: the edges some graph uses)."""
         edges = []
         for f in self.followers:
             if f.leader_weight > 0:
                 edges.append((self.leader.id, f.id))
             edges += [(j, f.id) for j in f.neighbours]
+        if self.graph_schedule is not None:
+            edges += [(str(j), str(i)) for j, i in self.graph_schedule.edges() if (j, i) not in edges]
         return edges
 
     def sources_of(self, follower_id: str) -> list[str]:
-        """The robots a follower hears, in the order its node subscribes (neighbours, then the leader)."""
+        """The robots a follower hears, in the order its node subscribes (neighbours, then the
+        leader; with a graph schedule, then those it hears in later graphs only)."""
         f = next(f for f in self.followers if f.id == follower_id)
-        return list(f.neighbours) + ([self.leader.id] if f.leader_weight > 0 else [])
+        sources = list(f.neighbours) + ([self.leader.id] if f.leader_weight > 0 else [])
+        if self.graph_schedule is not None:
+            sources += [str(s) for s in self.graph_schedule.sources_of(follower_id) if s not in sources]
+        return sources
 
     @property
     def robot_ids(self) -> list[str]:
@@ -119,6 +134,15 @@ class Scenario:
                 f"{name}: expected at least one control period ({1.0 / self.control_rate:g} s at "
                 f"rates.control {self.control_rate:g} Hz of {self.path.name}), got {duration:g}"
             )
+        schedule = self.graph_schedule
+        if schedule is not None and schedule.window is not None and duration > self.duration:
+            try:  # the joint check covered the scenario's mission; the last graphs now last longer
+                schedule.check_joint(duration)
+            except ValueError as exc:
+                raise ScenarioError(
+                    f"{name}: {duration:g} s is longer than the mission of {self.path.name} ({self.duration:g} s), "
+                    f"and over it {exc}"
+                ) from None
         return duration
 
     def follower_index(self, follower_id: str) -> int:
@@ -129,11 +153,14 @@ class Scenario:
         """The leader's reference trajectory."""
         return reference_from_config(self.reference)
 
-    def graph(self):
-        """The follower communication graph (checked: every follower reachable from the leader)."""
-        return CommunicationGraph.from_config(
-            {f.id: {"leader_weight": f.leader_weight, "neighbours": dict(f.neighbours)} for f in self.followers}
-        )
+    def graph(self) -> CommunicationGraph:
+        """The follower communication graph (from t = 0 with a graph schedule), checked: every
+        follower reachable from the leader, unless a schedule with a ``window`` checks it jointly."""
+        joint = self.graph_schedule is not None and self.graph_schedule.window is not None
+        return CommunicationGraph.from_config(self._graph_config(), require_leader_path=not joint)
+
+    def _graph_config(self) -> dict[Any, dict[str, Any]]:
+        return {f.id: {"leader_weight": f.leader_weight, "neighbours": dict(f.neighbours)} for f in self.followers}
 
 
 _TOP_KEYS = {
@@ -149,6 +176,7 @@ _TOP_KEYS = {
     "safety",
     "network",
     "robot_defaults",
+    "graph_schedule",
 }
 _IMPAIRMENT_KEYS = {"odom_delay", "disturbance"}
 _SAFETY_DEFAULTS = {"odom_timeout": 0.5, "neighbour_timeout": 0.5, "cmd_timeout": 0.25, "command_wait": 2.0}
@@ -355,11 +383,14 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         scenario.trajectory()
     except ValueError as exc:
         raise ScenarioError(f"{path}: {exc}") from None
-    try:
-        scenario.graph()
-    except ValueError as exc:
-        raise ScenarioError(f"{path}: followers: {exc}") from None
-    if "network" in top:
+    if "graph_schedule" in top:
+        scenario = _with_graph_schedule(scenario, top)
+    else:
+        try:
+            scenario.graph()
+        except ValueError as exc:
+            raise ScenarioError(f"{path}: followers: {exc}") from None
+    if "network" in top:  # after the schedule: its edges are the union's
         scenario = _with_network(scenario, top)
     return scenario
 
@@ -371,6 +402,23 @@ def _robot_impairments(fields: Fields, defaults: RobotImpairments) -> RobotImpai
     if "disturbance" in fields:
         disturbance = ActuatorDisturbance.from_fields(fields.mapping("disturbance"))
     return RobotImpairments(odom_delay, disturbance)
+
+
+def _with_graph_schedule(scenario: Scenario, top: Fields) -> Scenario:
+    """The scenario with its ``graph_schedule:`` section, checked over its mission (the followers'
+    graph is the schedule's first, in force from t = 0, and checked with the others)."""
+    try:
+        initial = CommunicationGraph.from_config(scenario._graph_config(), require_leader_path=False)
+    except ValueError as exc:
+        raise ScenarioError(f"{scenario.path}: followers: {exc}") from None
+    schedule = GraphSchedule.from_fields(
+        top.mapping("graph_schedule"),
+        initial,
+        duration=scenario.duration,
+        period=1.0 / scenario.control_rate,
+        leader=scenario.leader.id,
+    )
+    return replace(scenario, graph_schedule=schedule)
 
 
 def _with_network(scenario: Scenario, top: Fields) -> Scenario:

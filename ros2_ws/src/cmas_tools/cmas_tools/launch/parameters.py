@@ -36,7 +36,11 @@ def node_parameters(
     A scenario with a ``network:`` section gives each follower the channels of the edges it hears
     as ``network.seed`` and ``network.from.<source>.{delay,loss,duplicate}``
     (:meth:`cmas_common.impairments.NetworkSpec.parameters`); without one, no ``network.*``
-    parameter is set and the followers take states as they arrive. A robot's ``odom_delay`` goes to
+    parameter is set and the followers take states as they arrive. A scenario with a
+    ``graph_schedule:`` gives each follower its own view of it as ``graph_schedule.{times,
+    sources, weights}`` (:meth:`cmas_follower.topology.FollowerSchedule.parameters`: flat arrays;
+    the graph from t = 0 stays ``leader_weight`` / ``neighbours``), and its network channels are
+    those of every source it hears in some graph. A robot's ``odom_delay`` goes to
     its agent, the actuator disturbances to the simulator (``disturbance.<key>``, one value per
     robot in ``robots`` order), each only when set."""
     duration = duration or scenario.duration
@@ -107,6 +111,8 @@ def node_parameters(
             "neighbour_timeout": scenario.safety["neighbour_timeout"],
             "stats_file": str(stats / f"{f.id}.json"),
         }
+        if scenario.graph_schedule is not None:
+            params[f"/{f.id}/controller"]["graph_schedule"] = scenario.graph_schedule.follower(f.id).parameters()
         if scenario.network is not None:
             follower = params[f"/{f.id}/controller"]
             follower["network"] = scenario.network.parameters(f.id, scenario.sources_of(f.id))
@@ -145,13 +151,12 @@ def network_topics(scenario: Scenario) -> list[str]:
 
 
 def expected_graph(scenario: Scenario) -> dict[str, tuple[int, int]]:
-    """topic -> (publishers, subscribers) that must be discovered before the clock starts."""
+    """topic -> (publishers, subscribers) that must be discovered before the clock starts; a
+    follower subscribes to every source it hears in some graph (:meth:`Scenario.sources_of`)."""
     hearers = {robot: 0 for robot in scenario.robot_ids}
     for f in scenario.followers:
-        if f.leader_weight > 0:
-            hearers[scenario.leader.id] += 1
-        for j in f.neighbours:
-            hearers[j] += 1
+        for source in scenario.sources_of(f.id):
+            hearers[source] += 1
     graph = {f"/{scenario.leader.id}/tracking_error": (1, 1)}
     for robot in scenario.robot_ids:
         graph[f"/{robot}/odom"] = (1, 2)  # the agent and the recorder
