@@ -632,6 +632,22 @@ def test_bad_runs_are_clear_errors(runs, words):
         simulate_team(model, runs)
 
 
+def test_a_switching_graph_is_refused_not_ignored():
+    import dataclasses
+
+    from cmas_tools.scenario import Scenario
+
+    if "graph_schedule" not in {f.name for f in dataclasses.fields(Scenario)}:
+        pytest.skip("the scenario has no graph_schedule: section yet")
+    data = paper_data()
+    data["graph_schedule"] = {
+        "graphs": [{"at": 2.0, "followers": {f["id"]: {"leader_weight": 2.0} for f in data["followers"]}}]
+    }
+    scenario = scenario_from_dict(data, SCENARIOS / "paper.yaml")
+    with pytest.raises(ValueError, match="graph_schedule: the team offline does not simulate a switching graph"):
+        team_model(scenario, duration=1.0)
+
+
 def test_bad_model_inputs_are_clear_errors():
     with pytest.raises(ScenarioError, match="--duration: expected at least one control period"):
         team_model(PAPER, duration=0.001)

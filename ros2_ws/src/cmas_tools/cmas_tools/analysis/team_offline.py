@@ -87,6 +87,9 @@ delay is the impairment with a finite delay margin (:mod:`cmas_follower.delay_ma
 paper's graph with every weight x10 (margin 7 steps) the followers' turn rates over the last 2 s
 of 6 s are x0.012 those of 0.5-1 s at 5 steps of delay, x13 at 15 (the ROS path: x0.006, x12).
 
+Not modelled yet: a switching graph (a scenario's ``graph_schedule:``, :mod:`cmas_follower.topology`);
+:func:`team_model` refuses a scenario that has one.
+
 The leader's figures and the followers' are those of ``cmas run``'s ``metrics.json``
 (:func:`team_figures`, through :mod:`cmas_tools.analysis.run_metrics`).
 """
@@ -238,8 +241,14 @@ def team_model(
 ) -> TeamModel:
     """The team of ``scenario`` (duration, leader controller and gains as ``cmas offline``'s
     options: None means the scenario's). The gain file is checked as every command checks it
-    (:func:`~cmas_leader.controllers.make_controller`); its warnings are the model's ``notes``."""
+    (:func:`~cmas_leader.controllers.make_controller`); its warnings are the model's ``notes``.
+    A scenario with a ``graph_schedule:`` (a switching graph) is refused, not simulated yet."""
     duration = scenario.check_duration(duration)
+    if getattr(scenario, "graph_schedule", None) is not None:  # cmas_follower.topology: not simulated here
+        raise ValueError(
+            f"{scenario.path}: graph_schedule: the team offline does not simulate a switching graph "
+            "(cmas_follower.topology) yet, and would run the first graph throughout; run it with cmas run"
+        )
     impairments = [scenario.leader.impairments] + [f.impairments for f in scenario.followers]
     kind = controller or scenario.leader.controller
     gains_file = gains or (str(scenario.leader.gains) if scenario.leader.gains else None)
