@@ -241,6 +241,9 @@ def test_a_jointly_connected_schedule_runs_complete_and_the_team_converges(tmp_p
     assert result.returncode == 0, result.stdout + result.stderr
     metrics = json.loads((out / "bag" / "metrics.json").read_text())
     assert metrics["status"] == "complete", metrics["health"]
+    assert not any("predicted_heading_lag" in m for m in metrics["followers"].values()), (
+        "no one steady lag to predict for a switching graph"
+    )
     for f in (F1, F2, F3, F4, F5):
         switches = json.loads((out / "stats" / f"{f}.json").read_text())["graph_switches"]
         assert [(s["at"], s["applied"]) for s in switches] == [(float(k), float(k)) for k in range(1, SECONDS)], f

@@ -77,6 +77,7 @@ ROS_FREE_CORE = [
     "cmas_follower.consensus",
     "cmas_follower.graph",
     "cmas_follower.delay_margin",
+    "cmas_follower.topology",
     "cmas_sim.kinematics",
     "cmas_sim.rates",
     "cmas_tools.analysis.metrics",

@@ -447,7 +447,8 @@ def team_metrics(bag: Bag, team: TeamSeries, stats_dir: Path | None = None, outc
     stats = read_stats(stats_dir)
     params = run_parameters(bag)
     predicted = None
-    if params:
+    switching = any("graph_schedule" in p for p in params.values()) if params else False
+    if params and not switching:  # a switching graph has no one steady lag to predict
         half = team.tracking.t >= team.tracking.t[0] + 0.5 * (team.tracking.t[-1] - team.tracking.t[0])
         predicted = predicted_heading_lags(follower_graph(params), float(np.mean(team.tracking.reference[half, 4])))
     followers = follower_metrics(team, predicted)
