@@ -14,6 +14,14 @@ The optional ``graph_schedule:`` section switches the followers' graph at given 
 with ``window``, jointly connected over every window of the mission; each follower subscribes to
 every source it hears in some graph (:meth:`Scenario.sources_of`) and applies the graph in force at
 each decision. Without it the ``followers`` graph holds for the whole mission.
+
+The optional ``faults:`` section schedules faults, so an experiment is a file
+(``scenarios/paper-faults.yaml``, :class:`Fault`): ``{kill: <robot>, at: t}`` (``cmas run``
+SIGKILLs the robot's agent process when the simulated clock passes t; with ``--respawn`` it comes
+back) and ``{silence: {from: j, to: i}, start: t1, end: t2}`` (the edge's states are dropped in
+i's inbound layer during [t1, t2): a ``silence`` window of the edge's channel in the scenario's
+network, :mod:`cmas_common.impairments`, which a scenario without a ``network:`` section then gets,
+every other edge ideal).
 """
 
 from __future__ import annotations
@@ -30,6 +38,8 @@ from cmas_common.impairments import ActuatorDisturbance, NetworkSpec, least_neig
 from cmas_common.resources import ResourceError, resolve_path, share_path
 from cmas_follower.graph import CommunicationGraph
 from cmas_follower.topology import GraphSchedule
+from cmas_leader.controllers import make_controller
+from cmas_leader.tracking import TrackingController
 from cmas_leader.trajectories import reference_from_config
 from cmas_sim.rates import default_clock_rate, whole_ratio
 
@@ -72,6 +82,25 @@ class RobotImpairments:
 
 
 @dataclass(frozen=True)
+class Fault:
+    """One scheduled fault of a scenario's ``faults:`` (simulated s): ``kill`` the agent process of
+    ``robot`` at ``at``, or ``silence`` the edge ``source`` -> ``target`` during [``start``, ``end``)."""
+
+    kind: str  # "kill" or "silence"
+    robot: str = ""
+    at: float = 0.0
+    source: str = ""
+    target: str = ""
+    start: float = 0.0
+    end: float = 0.0
+
+    def describe(self) -> str:
+        if self.kind == "kill":
+            return f"kill {self.robot} at {self.at:g} s"
+        return f"silence {self.source} -> {self.target} from {self.start:g} s to {self.end:g} s"
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated mission. Times in seconds (simulated), rates in Hz, angles in radians."""
 
@@ -92,6 +121,7 @@ class Scenario:
     raw: dict[str, Any] = field(repr=False, compare=False)
     network: NetworkSpec | None = None  # None: no ``network:`` section, no impairment
     graph_schedule: GraphSchedule | None = None  # None: no ``graph_schedule:``, the followers' graph throughout
+    faults: tuple[Fault, ...] = ()  # the ``faults:`` section, in file order
 
     @property
     def graph_edges(self) -> list[tuple[str, str]]:
@@ -153,6 +183,27 @@ class Scenario:
         """The leader's reference trajectory."""
         return reference_from_config(self.reference)
 
+    def leader_law(
+        self,
+        duration: float,
+        controller: str | None = None,
+        gains: str | None = None,
+        allow_uncertified: bool = False,
+        allow_clipping: bool = False,
+    ) -> tuple[TrackingController, list[str]]:
+        """The leader's control law as every offline command builds it (``controller``, ``gains``:
+        None for the scenario's), its gain file checked against the reference over ``duration``
+        (:func:`cmas_leader.controllers.make_controller`); with the warnings to print."""
+        return make_controller(
+            controller or self.leader.controller,
+            gains or (str(self.leader.gains) if self.leader.gains else None),
+            allow_uncertified or self.leader.allow_uncertified,
+            self.leader.kanayama,
+            reference=self.trajectory(),
+            duration=duration,
+            allow_clipping=allow_clipping,
+        )
+
     def graph(self) -> CommunicationGraph:
         """The follower communication graph (from t = 0 with a graph schedule), checked: every
         follower reachable from the leader, unless a schedule with a ``window`` checks it jointly."""
@@ -177,6 +228,7 @@ _TOP_KEYS = {
     "network",
     "robot_defaults",
     "graph_schedule",
+    "faults",
 }
 _IMPAIRMENT_KEYS = {"odom_delay", "disturbance"}
 _SAFETY_DEFAULTS = {"odom_timeout": 0.5, "neighbour_timeout": 0.5, "cmd_timeout": 0.25, "command_wait": 2.0}
@@ -392,7 +444,56 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
             raise ScenarioError(f"{path}: followers: {exc}") from None
     if "network" in top:  # after the schedule: its edges are the union's
         scenario = _with_network(scenario, top)
+    if "faults" in top:  # after the network: a silence is a window of an edge's channel
+        scenario = _with_faults(scenario, top)
     return scenario
+
+
+def _with_faults(scenario: Scenario, top: Fields) -> Scenario:
+    """The scenario with its ``faults:`` section: each entry a kill (``kill``, ``at``) or a silence
+    (``silence: {from, to}``, ``start``, ``end``), checked against the robots, the graph's edges and
+    the mission; every silence becomes a window of its edge's channel."""
+    faults = []
+    edges = scenario.graph_edges
+    for entry in top.mappings("faults", []):
+        if "kill" in entry:
+            entry.expect_keys(("kill", "at"), required=("at",))
+            robot = entry.text("kill")
+            if robot not in scenario.robot_ids:
+                entry.fail("kill", f"unknown robot {robot!r} (robots: {', '.join(scenario.robot_ids)})")
+            at = entry.number("at", nonnegative=True)
+            if not 0.0 < at < scenario.duration:
+                entry.fail("at", f"expected a time inside the mission, 0 < at < {scenario.duration:g} s, got {at:g}")
+            faults.append(Fault("kill", robot=robot, at=at))
+        elif "silence" in entry:
+            entry.expect_keys(("silence", "start", "end"), required=("start", "end"))
+            edge = entry.mapping("silence", allowed=("from", "to"), required=("from", "to"))
+            source, target = edge.text("from"), edge.text("to")
+            for key, robot in (("from", source), ("to", target)):
+                if robot not in scenario.robot_ids:
+                    edge.fail(key, f"unknown robot {robot!r} (robots: {', '.join(scenario.robot_ids)})")
+            if (source, target) not in edges:
+                listed = ", ".join(f"{s} -> {t}" for s, t in edges)
+                edge.fail("", f"{source} -> {target} is not an edge of the graph (edges: {listed})")
+            start, end = entry.number("start", nonnegative=True), entry.number("end")
+            if end <= start:
+                entry.fail("end", f"expected end > start ({start:g} s), got {end:g}")
+            if start >= scenario.duration:
+                entry.fail("start", f"expected a time inside the mission (< {scenario.duration:g} s), got {start:g}")
+            faults.append(Fault("silence", source=source, target=target, start=start, end=end))
+        else:
+            entry.fail("", "expected a fault: {kill: <robot>, at: t} or {silence: {from: j, to: i}, start: t1, end: t2}")
+    silences = [f for f in faults if f.kind == "silence"]
+    network = scenario.network
+    if silences:
+        network = network or NetworkSpec(graph_edges=tuple(edges))
+        overrides = dict(network.overrides)
+        for f in silences:
+            channel = overrides.get((f.source, f.target), network.default)
+            windows = tuple(sorted((*channel.silence, (f.start, f.end))))
+            overrides[(f.source, f.target)] = replace(channel, silence=windows)
+        network = replace(network, overrides=overrides)
+    return replace(scenario, faults=tuple(faults), network=network)
 
 
 def _robot_impairments(fields: Fields, defaults: RobotImpairments) -> RobotImpairments:

@@ -14,7 +14,6 @@ import json
 import sys
 
 from cmas_common.actuators import ActuatorLimits
-from cmas_leader.controllers import make_controller
 from cmas_tools.analysis.metrics import tracking_summary
 from cmas_tools.analysis.offline import simulate_tracking
 from cmas_tools.analysis.team_offline import simulate_team, team_figures, team_model
@@ -33,19 +32,9 @@ def offline_leader_run(
     """The offline ``TrackingRun`` of the scenario's leader (gains checked against its reference
     over the run, as :func:`cmas_leader.controllers.make_controller` does)."""
 
-    kind = controller or scenario.leader.controller
-    gains_file = gains or (str(scenario.leader.gains) if scenario.leader.gains else None)
     reference = scenario.trajectory()
     duration = duration or scenario.duration
-    law, notes = make_controller(
-        kind,
-        gains_file,
-        allow_uncertified or scenario.leader.allow_uncertified,
-        scenario.leader.kanayama,
-        reference=reference,
-        duration=duration,
-        allow_clipping=allow_clipping,
-    )
+    law, notes = scenario.leader_law(duration, controller, gains, allow_uncertified, allow_clipping)
     for note in notes:
         print(f"offline: warning: {note}", file=sys.stderr)
     limits = ActuatorLimits(scenario.v_max, scenario.omega_max)
