@@ -40,6 +40,12 @@ Gilbert–Elliott state is sequential over messages.
   the copy comes at its own time, possibly before the original; with ``none`` or ``fixed`` at the
   same time (applying the same state twice changes nothing but the counts).
 
+**Silence** (a scenario's ``faults:`` entry ``{silence: {from: j, to: i}, start, end}``): the
+channel's ``silence`` windows [start, end) (simulated s). A message whose stamp falls in one is
+dropped after its draws (it still consumes its row, so the fates of every other message are those
+of the stream), counted as ``silenced``, not as ``dropped`` (the loss model's): ``offered`` =
+``delivered`` + ``dropped`` + ``silenced`` (:func:`silenced`, used by the offline simulator too).
+
 No ``network:`` section means no impairment: a follower then takes states as they arrive, as it
 always did.
 
@@ -54,8 +60,9 @@ from __future__ import annotations
 
 import hashlib
 import heapq
+import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -90,6 +97,7 @@ __all__ = [
     "report_from_values",
     "report_values",
     "fates",
+    "silenced",
     "gilbert_elliott_loss",
     "gilbert_elliott_stationary_loss",
     "least_neighbour_timeout",
@@ -192,22 +200,32 @@ class ChannelSpec:
     delay: Delay = field(default_factory=Delay)
     loss: Loss = field(default_factory=Loss)
     duplicate: float = 0.0
+    #: windows [start, end) (simulated s) in which the edge's messages are dropped (a silence fault)
+    silence: tuple[tuple[float, float], ...] = ()
 
     @property
     def ideal(self) -> bool:
-        """No delay, no loss, no duplication."""
+        """No delay, no loss, no duplication, no silence."""
         loss = self.loss
         never_lost = loss.model == "none" or (loss.model == "bernoulli" and loss.p == 0.0)
         never_lost = never_lost or (loss.model == "gilbert_elliott" and loss.loss_in_good == loss.loss_in_bad == 0.0)
-        return self.delay.max == 0.0 and never_lost and self.duplicate == 0.0
+        return self.delay.max == 0.0 and never_lost and self.duplicate == 0.0 and not self.silence
 
     @property
     def max_delay(self) -> float:
         return self.delay.max
 
     def as_dict(self) -> dict[str, Any]:
-        """The mapping :meth:`from_fields` reads (every key given)."""
-        return {"delay": self.delay.as_dict(), "loss": self.loss.as_dict(), "duplicate": float(self.duplicate)}
+        """The mapping :meth:`from_fields` reads (every key given; ``silence`` as a flat list
+        ``[start, end, ...]``, a ROS double array, only when there is one)."""
+        out: dict[str, Any] = {
+            "delay": self.delay.as_dict(),
+            "loss": self.loss.as_dict(),
+            "duplicate": float(self.duplicate),
+        }
+        if self.silence:
+            out["silence"] = [float(t) for window in self.silence for t in window]
+        return out
 
     @classmethod
     def from_fields(
@@ -293,7 +311,38 @@ def channels_from_parameters(values: Mapping[str, Any], where: str = "network") 
     top = Fields("", where, nested, allowed=("seed", "from"), required=("seed",))
     seed = top.integer("seed", minimum=0, maximum=MAX_SEED)
     sources = top.mapping("from", {})
-    return seed, {str(s): ChannelSpec.from_fields(sources.mapping(s)) for s in sources.data}
+    channels = {}
+    for s in sources.data:
+        entry = sources.mapping(s)
+        spec = ChannelSpec.from_fields(entry, also_allowed=("silence",))
+        if "silence" in entry:
+            spec = replace(spec, silence=_windows(entry, "silence"))
+        channels[str(s)] = spec
+    return seed, channels
+
+
+def _windows(fields: Fields, key: str) -> tuple[tuple[float, float], ...]:
+    """A flat list ``[start, end, ...]`` (``ChannelSpec.as_dict``'s ``silence``) as windows."""
+    values = fields.get(key)
+    if not isinstance(values, (list, tuple)) or len(values) % 2:
+        fields.fail(key, f"expected a flat list of [start, end) pairs (s), got {values!r}")
+    try:
+        flat = [float(v) for v in values]
+    except (TypeError, ValueError):
+        fields.fail(key, f"expected numbers, got {values!r}")
+    windows = tuple((flat[k], flat[k + 1]) for k in range(0, len(flat), 2))
+    if any(not (math.isfinite(a) and math.isfinite(b) and b > a) for a, b in windows):
+        fields.fail(key, f"expected finite windows with end > start, got {values!r}")
+    return windows
+
+
+def silenced(windows: Iterable[tuple[float, float]], stamps) -> np.ndarray:
+    """Whether each stamp (simulated s) falls in one of the silence ``windows`` [start, end)."""
+    stamps = np.asarray(stamps, dtype=float)
+    out = np.zeros(stamps.shape, dtype=bool)
+    for start, end in windows:
+        out |= (stamps >= start) & (stamps < end)
+    return out
 
 
 def _probability(fields: Fields, key: str) -> float:
@@ -410,7 +459,7 @@ class EdgeChannel:
         self.spec, self.source, self.target, self.kind = spec, str(source), str(target), str(kind)
         self.rng = np.random.default_rng(stream_seed(seed, source, target, kind))
         self.bad = False  # the Gilbert–Elliott state after the last message
-        self.offered = self.delivered = self.dropped = self.duplicated = 0
+        self.offered = self.delivered = self.dropped = self.duplicated = self.silenced = 0
         self.delays: list[float] = []  # of the delivered messages (the originals)
 
     def offer(self, stamp: float) -> list[float]:
@@ -419,6 +468,9 @@ class EdgeChannel:
         f = fates(self.spec, self.rng.random((1, DRAWS_PER_MESSAGE)), self.bad)
         self.bad = bool(f.bad[-1])
         self.offered += 1
+        if self.spec.silence and silenced(self.spec.silence, stamp):  # after the draws: the stream stays aligned
+            self.silenced += 1
+            return []
         if not f.delivered[0]:
             self.dropped += 1
             return []
@@ -433,7 +485,7 @@ class EdgeChannel:
 
     def stats(self) -> dict[str, Any]:
         """``source``, ``target``, ``kind``, counts ``offered``, ``delivered`` (not lost),
-        ``dropped``, ``duplicated`` (delivered twice), and the delivered messages' delay
+        ``dropped``, ``duplicated`` (delivered twice), ``silenced`` (in a silence window), and the delivered messages' delay
         percentiles ``delay_p50`` / ``delay_p99`` (s; None before any is delivered)."""
         p50, p99 = (float(v) for v in np.percentile(self.delays, [50, 99])) if self.delays else (None, None)
         return {
@@ -444,6 +496,7 @@ class EdgeChannel:
             "delivered": self.delivered,
             "dropped": self.dropped,
             "duplicated": self.duplicated,
+            "silenced": self.silenced,
             "delay_p50": p50,
             "delay_p99": p99,
         }

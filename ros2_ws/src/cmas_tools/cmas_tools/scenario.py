@@ -482,7 +482,9 @@ def _with_faults(scenario: Scenario, top: Fields) -> Scenario:
                 entry.fail("start", f"expected a time inside the mission (< {scenario.duration:g} s), got {start:g}")
             faults.append(Fault("silence", source=source, target=target, start=start, end=end))
         else:
-            entry.fail("", "expected a fault: {kill: <robot>, at: t} or {silence: {from: j, to: i}, start: t1, end: t2}")
+            entry.fail(
+                "", "expected a fault: {kill: <robot>, at: t} or {silence: {from: j, to: i}, start: t1, end: t2}"
+            )
     silences = [f for f in faults if f.kind == "silence"]
     network = scenario.network
     if silences:

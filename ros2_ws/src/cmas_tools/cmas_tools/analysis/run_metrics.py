@@ -27,7 +27,15 @@ seconds), so the figures do not depend on how fast the run went.
   (:mod:`cmas_common.impairments`): ``offered``, ``delivered``, ``dropped``, ``duplicated``,
   ``applied``, ``delay_p50`` / ``delay_p99`` (s), ``loss_fraction`` = dropped / offered, the
   report's ``stamp``, and ``source_states_recorded``, the states of the source the bag holds
-  (what there was to offer).
+  (what there was to offer);
+- ``faults`` (a ``cmas run --respawn`` run whose agent died, killed by a scheduled fault or not):
+  one entry per death, ``node``, ``how``, ``died_at`` (the stamp of its last state before the gap
+  in its states nearest to ``runner_clock_at_death``, the runner's /clock reading when it killed or
+  saw it dead), ``restarted_at`` (the runner's clock when it restarted the process), ``back_at``
+  (its first state after), ``restart_speed`` (the speed a follower restarted from),
+  ``missing_steps`` (control steps without a state of the robot in that gap),
+  ``rejoined_at`` (:func:`fault_rejoins`) and ``time_to_rejoin`` = rejoined_at - died_at (None if
+  it did not rejoin).
 """
 
 from __future__ import annotations
@@ -433,17 +441,72 @@ def network_metrics(bag: Bag) -> dict:
 
 
 def run_metrics(
-    bag_path: Path, stats_dir: Path | None = None, *, allow_truncated: bool = False, outcome: str | None = None
+    bag_path: Path,
+    stats_dir: Path | None = None,
+    *,
+    allow_truncated: bool = False,
+    outcome: str | None = None,
+    faults: list[dict] | None = None,
 ) -> dict:
     """Every figure of a run from its bag (see the module docstring for the keys); ``outcome`` is
     what the runner saw (:data:`cmas_tools.analysis.run_status.OUTCOMES`, None: not known)."""
     bag = open_bag(bag_path, allow_truncated=allow_truncated)
     team = read_team(bag)
-    return team_metrics(bag, team, stats_dir, outcome)
+    return team_metrics(bag, team, stats_dir, outcome, faults)
 
 
-def team_metrics(bag: Bag, team: TeamSeries, stats_dir: Path | None = None, outcome: str | None = None) -> dict:
-    """:func:`run_metrics` of a bag already read; ``stats_dir`` holds the nodes' statistics."""
+#: A follower is back in consensus when its speed error |v_i - v_leader| is below this (m/s).
+REJOIN_SPEED_ERROR = 0.01
+
+
+def fault_rejoins(team: TeamSeries, records: list[dict], tolerance: float = REJOIN_SPEED_ERROR) -> list[dict]:
+    """Each death of ``records`` (``node``, ``died_at``, ...: :class:`cmas_tools.launch.processes.Faults`)
+    with ``missing_steps``, ``rejoined_at`` and ``time_to_rejoin``. A follower has rejoined at the
+    first of its states after the death from which its speed error |v_i - v_leader| stays below
+    ``tolerance`` to the end of the bag; the leader, at the first instant after its death from
+    which every follower's does (None: not rejoined)."""
+    out = []
+    for record in records:
+        died = float(record["died_at"])
+        robot = record["node"]
+        entry = dict(record)
+        series = team.agents.get(robot)
+        entry["missing_steps"] = 0
+        entry["runner_clock_at_death"] = died
+        if series is not None and len(series.t) > 2:
+            # the bag says when it died: the gap in its states nearest to the runner's reading
+            dt = float(np.median(np.diff(series.t)))
+            gaps = np.flatnonzero(np.diff(series.t) > 1.5 * dt)
+            if len(gaps):
+                g = gaps[np.argmin(np.abs(series.t[gaps] - died))]
+                died = float(series.t[g])  # its last state before the death
+                entry["died_at"] = died
+                entry["back_at"] = float(series.t[g + 1])  # its first state after the restart
+                entry["missing_steps"] = max(0, round((series.t[g + 1] - series.t[g]) / dt) - 1)
+        followers = [robot] if robot != team.leader else team.followers
+        rejoined = None
+        if robot in team.agents:
+            times: list[float] = []
+            for fid in followers:
+                err = consensus_errors(team, fid)
+                later = err.t > died + 1e-9
+                t, bad = err.t[later], ~(np.abs(err.speed[later]) < tolerance)
+                if not len(t) or bad[-1]:
+                    times = []
+                    break
+                times.append(float(t[np.flatnonzero(bad)[-1] + 1]) if bad.any() else float(t[0]))
+            rejoined = max(times) if times else None
+        entry["rejoined_at"] = rejoined
+        entry["time_to_rejoin"] = rejoined - died if rejoined is not None else None
+        out.append(entry)
+    return out
+
+
+def team_metrics(
+    bag: Bag, team: TeamSeries, stats_dir: Path | None = None, outcome: str | None = None, faults=None
+) -> dict:
+    """:func:`run_metrics` of a bag already read; ``stats_dir`` holds the nodes' statistics;
+    ``faults``: the deaths ``cmas run --respawn`` recorded (:func:`fault_rejoins`)."""
     stats = read_stats(stats_dir)
     params = run_parameters(bag)
     predicted = None
@@ -453,7 +516,8 @@ def team_metrics(bag: Bag, team: TeamSeries, stats_dir: Path | None = None, outc
         predicted = predicted_heading_lags(follower_graph(params), float(np.mean(team.tracking.reference[half, 4])))
     followers = follower_metrics(team, predicted)
     recording = recording_check(bag, stats)
-    health = run_health(stats, recording, outcome)
+    rejoins = fault_rejoins(team, faults) if faults else None
+    health = run_health(stats, recording, outcome, rejoins)
     metrics = {
         "status": run_status(health),
         "health": health,
@@ -467,6 +531,8 @@ def team_metrics(bag: Bag, team: TeamSeries, stats_dir: Path | None = None, outc
     network = network_metrics(bag)
     if network:
         metrics["network"] = network
+    if rejoins is not None:
+        metrics["faults"] = rejoins
     if bag.truncation is not None:
         metrics["truncated"] = bag.truncation.describe()
     return metrics
@@ -478,10 +544,12 @@ def write_run_metrics(
     scenario=None,
     runtime: dict | None = None,
     outcome: str | None = "complete",
+    faults: list[dict] | None = None,
 ) -> dict:
-    """Compute the run's metrics and write them to ``<bag>/metrics.json`` (atomically)."""
+    """Compute the run's metrics and write them to ``<bag>/metrics.json`` (atomically); ``faults``:
+    the deaths ``cmas run --respawn`` recorded."""
 
-    metrics = run_metrics(Path(bag_path), stats_dir, outcome=outcome)
+    metrics = run_metrics(Path(bag_path), stats_dir, outcome=outcome, faults=faults)
     _describe_run(metrics, scenario, runtime)
     write_json_atomic(Path(bag_path) / "metrics.json", metrics)
     return metrics

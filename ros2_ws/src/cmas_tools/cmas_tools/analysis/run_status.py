@@ -26,6 +26,13 @@ What makes a run degraded (:func:`degraded_reasons`):
   ``unsent``: messages the bag holds beyond what the node sent, max(0, recorded - sent);
 - ``missing_stats``: nodes that wrote no statistics (nothing above can be checked for them).
 
+**Faults** (``cmas run --respawn``, :func:`cmas_tools.analysis.run_metrics.fault_rejoins`): an
+injected or survived death is an experiment, not a degradation. A robot's ``commands_missing``
+up to its ``missing_steps`` (the control steps between its death and its restart's first state)
+count apart as ``fault_steps``, and the ``unsent`` of its own topics (the dead process's messages,
+which its successor's counts do not hold) as ``fault_unsent``; a death it did not rejoin from
+(speed error below 0.01 m/s to the end) is a reason (``not rejoined``).
+
 ``odom_stalls`` (per robot: pauses of the odometry a lockstep agent only logged) are counted and
 shown, but change no result: the simulator waited.
 """
@@ -87,7 +94,9 @@ def _nonzero(counts: dict) -> dict[str, int]:
     return {robot: int(n) for robot, n in counts.items() if n}
 
 
-def run_health(stats: dict[str, dict], recording: dict | None = None, outcome: str | None = None) -> dict:
+def run_health(
+    stats: dict[str, dict], recording: dict | None = None, outcome: str | None = None, faults: list[dict] | None = None
+) -> dict:
     """The health counts of a run from its nodes' statistics (:func:`read_stats`), the recording
     check (``lost``/``unsent`` per topic, as ``run_metrics.recording_check`` gives it) and what the
     runner saw (one of :data:`OUTCOMES`, None if not known). Per-robot counts keep only non-zero
@@ -106,6 +115,16 @@ def run_health(stats: dict[str, dict], recording: dict | None = None, outcome: s
         return sum(1 for t in stamps if float(t) < end - 1e-9)
 
     recording = recording or {}
+    faults = faults or []
+    fault_steps: dict[str, int] = {}
+    for fault in faults:
+        robot = fault["node"]
+        fault_steps[robot] = fault_steps.get(robot, 0) + int(fault.get("missing_steps", 0))
+    fault_steps = {r: min(n, int(missing.get(r, 0))) for r, n in fault_steps.items()}
+    missing = {r: int(n) - fault_steps.get(r, 0) for r, n in missing.items()}
+    unsent = {t: int(n) for t, n in recording.get("unsent", {}).items() if n > 0}
+    faulted = {f"/{fault['node']}/" for fault in faults}
+    fault_unsent = {t: n for t, n in unsent.items() if any(t.startswith(prefix) for prefix in faulted)}
     health = {
         "outcome": outcome,
         "mission_completed": bool(sim.get("completed")) if sim is not None else None,
@@ -123,9 +142,13 @@ def run_health(stats: dict[str, dict], recording: dict | None = None, outcome: s
         "max_lag_s": (sim or {}).get("max_lag_s"),
         "real_time_factor": (sim or {}).get("real_time_factor"),
         "lost": {t: int(n) for t, n in recording.get("lost", {}).items() if n > 0},
-        "unsent": {t: int(n) for t, n in recording.get("unsent", {}).items() if n > 0},
+        "unsent": {t: n for t, n in unsent.items() if t not in fault_unsent},
         "missing_stats": ([] if sim is not None else [SIMULATOR]) + [r for r in robots if r not in agents],
     }
+    if faults:
+        health["fault_steps"] = _nonzero(fault_steps)
+        health["fault_unsent"] = fault_unsent
+        health["not_rejoined"] = [f["node"] for f in faults if f.get("rejoined_at") is None]
     health["reasons"] = degraded_reasons(health)
     return health
 
@@ -157,6 +180,11 @@ def degraded_reasons(health: dict) -> list[str]:
         reasons.append(f"lost: {sum(health['lost'].values())} message(s) sent but not recorded {health['lost']}")
     if health["unsent"]:
         reasons.append(f"unsent: {sum(health['unsent'].values())} message(s) recorded but not sent {health['unsent']}")
+    if health.get("not_rejoined"):
+        reasons.append(
+            f"not rejoined: {', '.join(health['not_rejoined'])} did not come back in consensus after its death "
+            "(speed error below 0.01 m/s to the end)"
+        )
     if health["missing_stats"]:
         reasons.append(f"missing_stats: no statistics from {', '.join(health['missing_stats'])}")
     if health["outcome"] == "complete" and health["mission_completed"] is False:

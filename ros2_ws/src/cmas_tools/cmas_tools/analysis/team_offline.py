@@ -87,6 +87,10 @@ delay is the impairment with a finite delay margin (:mod:`cmas_follower.delay_ma
 paper's graph with every weight x10 (margin 7 steps) the followers' turn rates over the last 2 s
 of 6 s are x0.012 those of 0.5-1 s at 5 steps of delay, x13 at 15 (the ROS path: x0.006, x12).
 
+A scenario's silence faults (``faults: [{silence: ...}]``) are channel windows of its network
+(:func:`cmas_common.impairments.silenced`, applied by the batch's schedule and by the nodes'
+``Inbox``); its kill faults are refused by :func:`team_model` (a process dies on the ROS path only).
+
 Not modelled yet: a switching graph (a scenario's ``graph_schedule:``, :mod:`cmas_follower.topology`);
 :func:`team_model` refuses a scenario that has one.
 
@@ -117,10 +121,10 @@ from cmas_common.impairments import (
     draw_stream,
     fates,
     least_neighbour_timeout,
+    silenced,
 )
 from cmas_common.wire import heading_through_quaternion, time_through_stamp
 from cmas_follower.consensus import DECISION_STATUSES, FollowerConsensus, TeamConsensus, follower_decision
-from cmas_leader.controllers import make_controller
 from cmas_leader.convex_law import ConvexController
 from cmas_leader.kanayama import KanayamaController
 from cmas_leader.tracking import ReferenceSample
@@ -244,24 +248,21 @@ def team_model(
     (:func:`~cmas_leader.controllers.make_controller`); its warnings are the model's ``notes``.
     A scenario with a ``graph_schedule:`` (a switching graph) is refused, not simulated yet."""
     duration = scenario.check_duration(duration)
-    if getattr(scenario, "graph_schedule", None) is not None:  # cmas_follower.topology: not simulated here
+    if scenario.graph_schedule is not None:  # cmas_follower.topology: not simulated here
         raise ValueError(
             f"{scenario.path}: graph_schedule: the team offline does not simulate a switching graph "
             "(cmas_follower.topology) yet, and would run the first graph throughout; run it with cmas run"
         )
+    kills = [f for f in getattr(scenario, "faults", ()) if f.kind == "kill"]
+    if kills:  # a process killed and restarted by cmas run --respawn: nothing here to kill
+        raise ValueError(
+            f"{scenario.path}: faults: the team offline does not simulate a killed agent ({kills[0].describe()}); "
+            "run it with cmas run --respawn (a silence fault it does simulate)"
+        )
     impairments = [scenario.leader.impairments] + [f.impairments for f in scenario.followers]
     kind = controller or scenario.leader.controller
-    gains_file = gains or (str(scenario.leader.gains) if scenario.leader.gains else None)
     reference = scenario.trajectory()
-    law, notes = make_controller(
-        kind,
-        gains_file,
-        allow_uncertified or scenario.leader.allow_uncertified,
-        scenario.leader.kanayama,
-        reference=reference,
-        duration=duration,
-        allow_clipping=allow_clipping,
-    )
+    law, notes = scenario.leader_law(duration, controller, gains, allow_uncertified, allow_clipping)
     if not isinstance(law, (ConvexController, KanayamaController)):
         raise TypeError(f"controller {kind!r}: no batch evaluation (command_batch) for {type(law).__name__}")
     if whole_ratio(scenario.physics_rate, scenario.control_rate) is None:
@@ -740,26 +741,29 @@ def _schedule(
                 groups.setdefault((net.seed, net.channel(source, target)), []).append(r)
         for (seed, spec), members in groups.items():
             f = fates(spec, draw_stream(seed, source, target, n))
+            quiet = silenced(spec.silence, stamps)  # a silence fault: dropped after the draws, as the inbox does
+            delivered, duplicated = f.delivered & ~quiet, f.duplicated & ~quiet
             release = np.stack(
                 [
-                    np.where(f.delivered, stamps + f.delay, np.inf),
-                    np.where(f.duplicated, stamps + f.copy_delay, np.inf),
+                    np.where(delivered, stamps + f.delay, np.inf),
+                    np.where(duplicated, stamps + f.copy_delay, np.inf),
                 ],
                 axis=-1,
             )  # (n, 2): original, copy
             applied_at = np.maximum(np.searchsorted(due_times, release, side="left"), messages[:, None] + 1)
             applied_at = np.where(np.isfinite(release), applied_at, n)
             held = _held(applied_at, release, n)
-            delays = f.delay[f.delivered]
+            delays = f.delay[delivered]
             p50, p99 = (float(v) for v in np.percentile(delays, [50, 99])) if len(delays) else (None, None)
             entry = {
                 "source": source,
                 "target": target,
                 "kind": "state",
                 "offered": n,
-                "delivered": int(f.delivered.sum()),
-                "dropped": int(n - f.delivered.sum()),
-                "duplicated": int(f.duplicated.sum()),
+                "delivered": int(delivered.sum()),
+                "dropped": int((~f.delivered & ~quiet).sum()),
+                "duplicated": int(duplicated.sum()),
+                "silenced": int(quiet.sum()),
                 "delay_p50": p50,
                 "delay_p99": p99,
                 "applied": int((applied_at < n).sum()),

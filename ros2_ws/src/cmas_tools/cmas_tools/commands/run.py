@@ -11,7 +11,9 @@ process of their own, to compare); the same nodes, names, namespaces, topics and
 every layout (:func:`cmas_tools.launch.processes.plan_processes`). The runner waits until every
 node has discovered its peers, starts the simulated clock, shows progress, and stops everything
 in order (the simulator's process, the agents', the recorder's last, so the bag holds every
-message). A process that dies stops the run, naming it, the nodes it held and quoting its log.
+message). A process that dies stops the run, naming it, the nodes it held and quoting its log;
+with ``--respawn`` (per-robot layout) a dead agent is restarted instead, and the scenario's
+scheduled faults (``faults:``, kills at simulated times) are applied (docs/reliability.md).
 Ctrl-C (or SIGTERM, SIGHUP) still leaves a finalized bag. The bag folder gets ``metrics.json``
 with the run's ``status`` (complete, degraded, interrupted, contaminated, failed), ``health``
 counts (:mod:`cmas_tools.analysis.run_status`) and ``runtime`` (with ``layout``, ``processes``,
@@ -59,6 +61,7 @@ from cmas_common.atomic import (
 )
 from cmas_leader.controllers import make_controller
 from cmas_leader.synthesis import ConfigError, load_config
+from cmas_msgs.msg import AgentState
 from cmas_tools.analysis.run_metrics import write_run_metrics, write_unmeasured_run
 from cmas_tools.analysis.run_status import exit_code, status_lines
 from cmas_tools.bag.reader import BagError, open_bag
@@ -73,6 +76,7 @@ from cmas_tools.launch.processes import (
     SIMULATOR,
     Child,
     CpuMeter,
+    Faults,
     PublisherWatch,
     RunError,
     death_notice,
@@ -165,6 +169,12 @@ def parse_args(argv):
         help="accept a gain file whose scheduling box does not cover what the reference needs (zeta clipped)",
     )
     parser.add_argument(
+        "--respawn",
+        action="store_true",
+        help="restart an agent process that dies (layout per-robot; a follower from the speed it last published), "
+        "instead of ending the run failed; the time to rejoin consensus goes into metrics.json (faults)",
+    )
+    parser.add_argument(
         "--allow-degraded",
         action="store_true",
         help="exit 0 (with a warning) for a run whose status is degraded; metrics.json still says degraded",
@@ -173,6 +183,11 @@ def parse_args(argv):
     if not (args.speed >= 0 and math.isfinite(args.speed)):
         raise UsageError(f"--speed: expected a finite number >= 0 (0: as fast as the nodes answer), got {args.speed:g}")
     args.layout = resolve_layout(args.layout, args.one_process, args.processes)
+    if args.respawn and args.layout != "per-robot":
+        raise UsageError(
+            f"--respawn: restarts an agent's own process (layout per-robot); in the {args.layout} layout a process "
+            "holds several nodes: use --layout per-robot"
+        )
     args.placement = os.environ.get("CMAS_GROUPED_PLACEMENT") or GROUPED_PLACEMENT
     if args.placement not in PLACEMENTS:
         raise UsageError(f"CMAS_GROUPED_PLACEMENT: expected one of {', '.join(PLACEMENTS)}, got {args.placement!r}")
@@ -230,6 +245,18 @@ def prepare(args) -> tuple[Scenario, Path, Path | None]:
     scenario = load_scenario(args.scenario)
     duration = scenario.check_duration(args.duration)
     args.processes = agent_processes(args, scenario)
+    for k, fault in enumerate(scenario.faults):
+        if fault.kind != "kill":
+            continue
+        if not args.respawn:
+            raise ScenarioError(
+                f"{scenario.path}: faults[{k}]: {fault.describe()}: a scheduled kill needs --respawn (a dead agent "
+                "otherwise ends the run failed)"
+            )
+        if fault.at >= duration:
+            raise ScenarioError(
+                f"{scenario.path}: faults[{k}]: {fault.describe()}: expected a time inside --duration {duration:g} s"
+            )
     controller = args.controller or scenario.leader.controller
     gains = None
     if controller == "convex":
@@ -375,6 +402,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     outcome = "interrupted"  # or what supervise returns: "complete", "died: ...", "contaminated: ..."
     interrupted: KeyboardInterrupt | None = None  # Ctrl-C, or SIGTERM / SIGHUP (cmas_tools.usage.SignalInterrupt)
     wall_start = time.monotonic()
+    faults: Faults | None = None  # --respawn: the scheduled kills and the restarts
     mission = {}  # CPU seconds of every node and wall time, at the start and at the end of the mission
     try:
         # still only topics between the nodes, whichever process holds them; a process holding
@@ -394,12 +422,21 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         node = Node("cmas_run", context=context)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
-        if show_progress:  # otherwise the runner stays off /clock: wake-ups it does not need
+        kills = [(f.robot, f.at) for f in scenario.faults if f.kind == "kill"]
+        if show_progress or args.respawn:  # otherwise the runner stays off /clock: wake-ups it does not need
 
             def on_clock(m) -> None:
                 progress["t"] = m.clock.sec + 1e-9 * m.clock.nanosec
 
             node.create_subscription(Clock, "/clock", on_clock, qos_profile_sensor_data)
+        if args.respawn:  # a follower restarts from the speed it last published
+            faults = Faults(params_file, logs, env, kills, respawn=True)
+            for f in scenario.followers:
+
+                def on_state(m, robot=f.id) -> None:
+                    faults.speeds[robot] = float(m.consensus_speed)
+
+                node.create_subscription(AgentState, f"/{f.id}/state", on_state, qos_profile_sensor_data)
         start_client = node.create_client(Trigger, "/simulator/start")
         ready_clients = [
             (name, node.create_client(Trigger, f"{name}/ready"))
@@ -416,7 +453,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         )
         meter = CpuMeter(children)
         mission["start"] = (time.monotonic(), meter.read(), meter.by_child())
-        outcome = supervise(executor, children, simulator, duration, progress, show_progress, meter, watch)
+        outcome = supervise(executor, children, simulator, duration, progress, show_progress, meter, watch, faults)
         mission["end"] = (time.monotonic(), meter.read(), meter.by_child())
     except RunError as exc:  # it could not start: the nodes are stopped below, the run is failed
         outcome = f"failed: {exc}"
@@ -455,9 +492,12 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         "executor": env.get("CMAS_EXECUTOR", "events"),
         "layout": args.layout,
         **({"placement": args.placement} if args.layout == "grouped" else {}),  # of the simulator and recorder
-        "processes": len(children),  # every process started, the viz node's included
-        "agent_processes": sum(1 for c in children if any(n.endswith("/controller") for n in c.nodes)),
-        "nodes_by_process": {c.name: list(c.nodes) for c in children},
+        "processes": sum(1 for c in children if not c.replaced),  # the viz node's included, restarts not
+        **({"respawn": True, "restarts": sum(1 for c in children if c.replaced)} if args.respawn else {}),
+        "agent_processes": sum(
+            1 for c in children if any(n.endswith("/controller") for n in c.nodes) and not c.replaced
+        ),
+        "nodes_by_process": {c.name: list(c.nodes) for c in children if not c.replaced},
         "nodes_cpu_percent_of_one_core": 100.0 * (usage.ru_utime + usage.ru_stime) / max(wall, 1e-9),
     }
     if "end" in mission:  # the mission alone: no imports, no discovery, no shutdown
@@ -488,7 +528,11 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
                 f"it ended itself",
                 file=sys.stderr,
             )
-    failed = [c for c in children if c.process.returncode not in (0, -signal.SIGINT) and not teardown_timed_out(c)]
+    failed = [
+        c
+        for c in children
+        if c.process.returncode not in (0, -signal.SIGINT) and not teardown_timed_out(c) and not c.replaced
+    ]
     errors = []
     if outcome != "complete" and outcome != "interrupted":
         errors.append(outcome.split(": ", 1)[1])
@@ -504,7 +548,9 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
 
     metrics = None
     try:
-        metrics = write_run_metrics(bag, out / "stats", scenario, runtime, outcome)
+        metrics = write_run_metrics(
+            bag, out / "stats", scenario, runtime, outcome, faults=faults.records if faults is not None else None
+        )
     except (BagError, ValueError, OSError) as exc:  # no figures: the status and the nodes' counts still
         if not errors and not full:
             print(f"cmas run: error: no metrics for this run: {exc}", file=sys.stderr)
@@ -612,6 +658,14 @@ def print_summary(metrics: dict, bag: Path) -> None:
             f"run: recorded {check.get('messages', 0)} messages; lost: {check.get('lost', {}) or 'none'}"
             + (f"; recorded but not sent: {check['unsent']}" if check.get("unsent") else "")
         )
+    for fault in metrics.get("faults", []):
+        rejoined = (
+            f"rejoined consensus at t={fault['rejoined_at']:.2f} s, {fault['time_to_rejoin']:.2f} s after its death"
+            if fault.get("rejoined_at") is not None
+            else "did not rejoin consensus (|v - v_leader| >= 0.01 m/s to the end)"
+        )
+        restarted = f"restarted at t={fault['restarted_at']:.2f} s, " if fault.get("restarted_at") is not None else ""
+        print(f"run: fault: {fault['node']} died at t={fault['died_at']:.2f} s, {restarted}{rejoined}")
     print(f"run: bag {bag}  (metrics: {bag / 'metrics.json'})")
 
 

@@ -176,6 +176,8 @@ class Child:
     process: subprocess.Popen
     log: Path
     nodes: tuple[str, ...] = ()  # the fully qualified names of the nodes it holds
+    plan: ProcessPlan | None = None  # what started it (spawn_plan): what a respawn starts again
+    replaced: bool = False  # dead, and restarted as another Child (cmas run --respawn)
 
     def stop_grace(self) -> float:
         return stop_grace(self.nodes)
@@ -211,6 +213,8 @@ def spawn(
     env: dict,
     args: tuple[str, ...] = (),
     on_orphan: int = signal.SIGKILL,
+    log_name: str | None = None,
+    ros_args: tuple[str, ...] = (),
 ) -> Child:
     """Start ``python -m module [args] --ros-args ...`` in ``namespace`` (None: the nodes choose),
     in a session of its own (a terminal's Ctrl-C reaches ``cmas run`` only, which stops the nodes
@@ -218,9 +222,9 @@ def spawn(
     to kill a node whose stop hangs (rclpy 7.1.6 was seen blocked, deaf to SIGINT, when all its
     peers stopped at once), a node must not outlive its run; a recorder gets SIGINT instead, to
     close its bag."""
-    log = logs / f"{name}.log"
+    log = logs / f"{log_name or name}.log"
     remap = ["-r", f"__ns:={namespace}"] if namespace is not None else []
-    cmd = [sys.executable, "-m", module, *args, "--ros-args", *remap, "--params-file", str(params_file)]
+    cmd = [sys.executable, "-m", module, *args, "--ros-args", *remap, "--params-file", str(params_file), *ros_args]
     handle = open(log, "w")
     process = subprocess.Popen(
         cmd,
@@ -240,7 +244,75 @@ def spawn_plan(plan: ProcessPlan, params_file: Path, logs: Path, env: dict) -> C
     ``cmas run`` dies); the child knows the nodes it holds."""
     child = spawn(plan.name, plan.module, plan.namespace, params_file, logs, env, plan.args, plan.on_orphan)
     child.nodes = plan.nodes
+    child.plan = plan
     return child
+
+
+class Faults:
+    """The faults of a run, as :func:`supervise` applies them: the scenario's scheduled kills
+    (``kills``: (robot, simulated s), each SIGKILLed once the clock ``progress["t"]`` passes it)
+    and, with ``respawn`` (``cmas run --respawn``, per-robot layout), the restart of every agent
+    process that dies: the same command and parameters file, its log ``logs/<name>.restart-<k>.log``.
+    A follower restarts from the speed it last published on its ``state`` topic (``speeds``, kept
+    by ``cmas run``; ``-p initial_speed:=v`` after the parameters file), else from its
+    ``initial_speed`` parameter. ``records``: one dict per death, ``node`` (the robot),
+    ``died_at`` and ``restarted_at`` (simulated s, as the runner's clock had them), ``how``."""
+
+    def __init__(self, params_file: Path, logs: Path, env: dict, kills=(), respawn: bool = False, speeds=None):
+        self.params_file, self.logs, self.env = params_file, logs, env
+        self.pending = sorted(((float(at), str(robot)) for robot, at in kills), reverse=True)
+        self.respawn = respawn
+        self.speeds: dict[str, float] = speeds if speeds is not None else {}
+        self.records: list[dict] = []
+        self.restarts: dict[str, int] = {}
+
+    @staticmethod
+    def robot_of(child: Child) -> str | None:
+        """The robot whose agent ``child`` holds alone (per-robot layout), else None."""
+        agents = [n for n in child.nodes if n.endswith("/controller")]
+        return agents[0].split("/")[1] if len(child.nodes) == 1 and agents else None
+
+    def apply(self, children: list[Child], t: float, watch: PublisherWatch | None = None) -> None:
+        """Kill what is due at simulated time ``t``; restart (``respawn``) every agent that died."""
+        while self.pending and self.pending[-1][0] <= t + 1e-9:
+            at, robot = self.pending.pop()
+            for child in children:
+                if not child.replaced and self.robot_of(child) == robot and child.process.poll() is None:
+                    child.process.send_signal(signal.SIGKILL)
+                    child.process.wait()
+                    self.records.append({"node": robot, "died_at": t, "how": f"killed (faults: at {at:g} s)"})
+                    print(f"run: fault: {robot} killed at t={t:.2f} s (scheduled at {at:g} s)", flush=True)
+        if not self.respawn:
+            return
+        for child in list(children):
+            agent = self.robot_of(child)
+            if child.replaced or agent is None or child.plan is None or child.process.poll() is None:
+                continue
+            robot = agent
+            record = next((r for r in self.records if r["node"] == robot and "restarted_at" not in r), None)
+            if record is None:
+                rc = child.process.returncode
+                how = f"died (signal {signal.Signals(-rc).name})" if rc < 0 else f"died (exit code {rc})"
+                record = {"node": robot, "died_at": t, "how": how}
+                print(f"run: fault: {robot} {how} at t={t:.2f} s", flush=True)
+                self.records.append(record)
+            k = self.restarts[robot] = self.restarts.get(robot, 0) + 1
+            plan = child.plan
+            speed = self.speeds.get(robot)
+            extra = ("-p", f"initial_speed:={speed!r}") if speed is not None and "follower" in plan.module else ()
+            new = spawn(
+                plan.name, plan.module, plan.namespace, self.params_file, self.logs, self.env, plan.args,
+                plan.on_orphan, log_name=f"{plan.name}.restart-{k}", ros_args=extra,
+            )  # fmt: skip
+            new.nodes, new.plan = plan.nodes, plan
+            child.replaced = True
+            children.append(new)
+            record["restarted_at"] = t
+            record["restart_speed"] = speed
+            if watch is not None:
+                watch.adopt(plan.nodes)
+            resumed = f" from speed {speed:.4f} m/s (its last state)" if extra else ""
+            print(f"run: fault: {robot} restarted at t={t:.2f} s{resumed} (log {new.log})", flush=True)
 
 
 def teardown_timed_out(child: Child) -> bool:
@@ -315,6 +387,11 @@ class PublisherWatch:
             raise RunError("another ROS 2 system publishes on this run's topics, on its domain: " + "; ".join(extra))
         self.next_check = time.monotonic() + self.PERIOD_S
         self.unnamed: dict[bytes, float] = {}  # foreign publishers seen, by GID: when first seen
+        self.adopted: set[str] = set()  # nodes restarted by the run (--respawn): their new publishers are its own
+
+    def adopt(self, nodes) -> None:
+        """The run restarted ``nodes`` (fully qualified names): their new publishers are its own."""
+        self.adopted.update(nodes)
 
     @staticmethod
     def _name(info) -> str:
@@ -334,6 +411,9 @@ class PublisherWatch:
                 if gid in own:
                     continue
                 name = self._name(info)
+                if name in self.adopted:
+                    own.add(gid)
+                    continue
                 first_seen = self.unnamed.setdefault(gid, time.monotonic())
                 if "_UNKNOWN_" in name and time.monotonic() - first_seen < self.NAME_WAIT_S:
                     self.next_check = time.monotonic() + 0.1  # look again soon, for its name
@@ -428,10 +508,13 @@ def supervise(
     show: bool,
     meter: CpuMeter,
     watch: PublisherWatch | None = None,
+    faults: Faults | None = None,
 ) -> str:
     """Spin until the simulator finishes; return "complete", "died: ..." or "contaminated: ...".
     Reads ``meter`` every turn, so the simulator's CPU up to its exit is counted; asks ``watch``
-    for a publisher that is not the run's own about once a second."""
+    for a publisher that is not the run's own about once a second. ``faults`` (scheduled kills,
+    restarts) are applied every turn at the runner's clock ``progress["t"]``; a dead agent it
+    restarts does not end the run."""
     started = time.monotonic()
     bar = None
     if show:
@@ -440,21 +523,26 @@ def supervise(
             unit="sim s",
             bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]",
         )
+    next_read = 0.0
     try:
         while True:
             executor.spin_once(timeout_sec=0.1 if show else 0.25)
-            meter.read()
+            if faults is None or time.monotonic() >= next_read:  # a fault run hears the states: one turn each
+                meter.read()
+                next_read = time.monotonic() + 0.05
             if bar is not None:
                 bar.update(round(min(progress["t"], duration) - bar.n, 2))
             intruder = watch.foreign() if watch is not None else None
             if intruder is not None:
                 return f"contaminated: {intruder}"
+            if faults is not None:
+                faults.apply(children, progress["t"], watch)
             if simulator.process.poll() is not None:
                 if simulator.process.returncode == 0 or teardown_timed_out(simulator):
                     return "complete"
                 return "died: " + death_notice(simulator, f"{time.monotonic() - started:.1f} s after the start")
             for child in children:
-                if child is not simulator and child.process.poll() is not None:
+                if child is not simulator and not child.replaced and child.process.poll() is not None:
                     return "died: " + death_notice(child, f"{time.monotonic() - started:.1f} s after the start")
     finally:
         if bar is not None:
