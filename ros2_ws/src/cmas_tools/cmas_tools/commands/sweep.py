@@ -110,11 +110,9 @@ def sweep_folder(out: Path, spec: SweepSpec) -> bool:
 
 
 # -- the offline points, on Dask ----------------------------------------------------------------
-def evaluate_chunk(spec_path: str, indices: Sequence[int]) -> list[tuple[int, dict[str, Any]]]:
-    """The figures of the points ``indices`` of the spec at ``spec_path`` (a Dask task: it loads
-    the spec itself, so only names cross the network). A point that fails gives ``{"error": ...}``."""
-    spec = load_sweep(spec_path)
-    points = [spec.points[i] for i in indices]
+def evaluate_chunk(spec: SweepSpec, points: Sequence[Point]) -> list[tuple[int, dict[str, Any]]]:
+    """The figures of ``points`` of ``spec``, simulated as one batch (a Dask task; the spec is
+    sent to every worker once). A point that fails gives ``{"error": ...}``."""
     scenarios = [spec.scenario(p) for p in points]
     durations = [point_duration(spec, p) for p in points]
     try:
@@ -123,7 +121,7 @@ def evaluate_chunk(spec_path: str, indices: Sequence[int]) -> list[tuple[int, di
     except (ValueError, ArithmeticError) as exc:
         if len(points) == 1:
             return [(points[0].index, {"error": f"{type(exc).__name__}: {exc}"})]
-    return [item for p in points for item in evaluate_chunk(spec_path, [p.index])]  # find the one that failed
+    return [item for p in points for item in evaluate_chunk(spec, [p])]  # find the one that failed
 
 
 def flat_figures(figures: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -159,8 +157,9 @@ def run_offline(spec: SweepSpec, out: Path, todo: list[Point], args) -> None:
         where = f"--scheduler {args.scheduler}" if args.scheduler else "a local Dask cluster"
         raise UsageError(f"cannot start or reach {where}: {exc}") from None
     try:
-        chunks = [[p.index for p in todo[i : i + CHUNK]] for i in range(0, len(todo), CHUNK)]
-        futures = [client.submit(evaluate_chunk, str(spec.path), chunk, pure=False) for chunk in chunks]
+        chunks = [todo[i : i + CHUNK] for i in range(0, len(todo), CHUNK)]
+        shared = client.scatter(spec, broadcast=True)  # once per worker, not once per task
+        futures = [client.submit(evaluate_chunk, shared, chunk, pure=False) for chunk in chunks]
         with tqdm(total=len(todo), unit="point", desc="sweep", disable=not _progress(args), file=sys.stdout) as bar:
             for future in as_completed(futures):
                 for index, figures in future.result():
