@@ -48,9 +48,14 @@ ROSDEP_KEYS = {
     "mcap_ros2": "python3-mcap-ros2-support-pip",
     "rosbags": "python3-rosbags-pip",
     "pytest": "python3-pytest",
+    "dask": "python3-dask",
 }
-#: Run dependencies that no module imports: CVXPY's solvers, chosen by name.
-UNIMPORTED = {"cmas_leader": {"python3-clarabel-pip", "python3-scs-pip"}}
+#: Run dependencies that no module imports by their own name: CVXPY's solvers, chosen by name;
+#: Dask's distributed scheduler.
+UNIMPORTED = {
+    "cmas_leader": {"python3-clarabel-pip", "python3-scs-pip"},
+    "cmas_tools": {"python3-distributed"},  # imported as dask.distributed
+}
 
 BUILD_TIMEOUT = 600
 
