@@ -580,6 +580,183 @@ def test_with_a_robots_own_impairments_the_team_offline_matches_a_lockstep_run(i
         assert np.abs(offsets).max() <= MARGIN * 0.0791, f"{fid}.final_offset (measured spread 0.0791 m)"
 
 
+# -- a switching graph (graph_schedule:) ----------------------------------------------------------
+SWITCHING = load_scenario(SCENARIOS / "paper-switching.yaml")
+
+
+def switch_at_4_data() -> dict:
+    """The paper scenario whose follower_3 switches from follower_1 to follower_2 at 4 s (each
+    graph connected alone; follower_3's node subscribes to both, the edge follower_2 -> follower_3
+    is new). follower_2 hears the leader with m_2 = 2: with the paper's m_2 = 1 followers 1 and 2
+    publish the same consensus states bit for bit, and the switch would change no number."""
+    data = paper_data()
+    data["name"] = "switch-at-4"
+    data["leader"]["gains"] = str(GAINS / "repaired.json")
+    data["leader"].pop("synthesis")
+    data["followers"][1]["leader_weight"] = 2.0
+    after = {f["id"]: {k: f[k] for k in ("leader_weight", "neighbours") if k in f} for f in data["followers"]}
+    after["follower_3"] = {"neighbours": {"follower_2": 1.0}}
+    data["graph_schedule"] = {"graphs": [{"at": 4.0, "followers": after}]}
+    return data
+
+
+SWITCH_AT_4 = scenario_from_dict(switch_at_4_data(), SCENARIOS / "paper.yaml")
+
+
+def test_a_switching_graph_in_a_batch_equals_each_run_alone_bit_for_bit():
+    """paper-switching (jointly connected, followers cut off) over its first switches (4 s: A,
+    8 s: B) and the 4 s switch of follower_3, with noise and per-edge networks (checked against the
+    union of the schedule's edges): each run equals the scalar reference, which reweights each
+    follower's FollowerConsensus as its node does; the switches listed are the nodes'."""
+    for scenario, duration in ((SWITCHING, 10.0), (SWITCH_AT_4, 6.0)):
+        model = team_model(scenario, duration=duration)
+        runs = [
+            RunSpec(),
+            RunSpec(noise_seed=5, position_std=0.01, heading_std=0.01),
+            RunSpec(network=NETWORKS[1], neighbour_timeout=1.0),
+            RunSpec(network=NETWORKS[3]),
+        ]
+        batch = simulate_team(model, runs)
+        for r, spec in enumerate(runs):
+            alone = simulate_team_reference(model, spec)
+            assert_same_run(batch, r, alone)
+            assert alone.graph_switches == batch.graph_switches
+            assert batch.network is not None and batch.network[r] == (alone.network[0] if alone.network else [])
+        assert [(e["source"], e["target"]) for e in batch.network[2]] == model.edges
+    assert ("follower_2", "follower_3") in model.edges and ("follower_1", "follower_3") in model.edges
+    assert batch.graph_switches["follower_3"] == [{"graph": 1, "at": 4.0, "applied": 4.0, "changed": True}]
+    assert batch.graph_switches["follower_1"] == [{"graph": 1, "at": 4.0, "applied": 4.0, "changed": False}]
+
+
+def test_a_switch_changes_the_team_from_its_time_on_and_a_cut_off_follower_holds():
+    """Until 4 s the switching team is its fixed graph's bit for bit, then follower_3 differs; in graph A
+    (4-8 s of paper-switching) follower_2 and follower_4 hear nobody: healthy, turning at 0, their
+    speed state kept; in graph B follower_1 and follower_3 are."""
+    switching = simulate_team(team_model(SWITCH_AT_4, duration=6.0), 1)
+    data = switch_at_4_data()
+    data.pop("graph_schedule")
+    fixed = simulate_team(team_model(scenario_from_dict(data, SCENARIOS / "paper.yaml"), duration=6.0), 1)
+    k = int(np.flatnonzero(switching.t >= 4.0)[0])
+    assert np.array_equal(switching.command[0, :, :k], fixed.command[0, :, :k]), "the same team until the switch"
+    assert not np.array_equal(switching.command[0, 3, k:], fixed.command[0, 3, k:]), "follower_3 hears follower_2"
+    others = [0, 1, 2, 4, 5]  # nobody hears follower_3
+    assert np.array_equal(switching.command[0, others], fixed.command[0, others]), "and no one else changes"
+    run = simulate_team(team_model(SWITCHING, duration=10.0), 1)
+    t = run.t
+    for cut_off, (start, end) in [((2, 4), (4.0, 8.0)), ((1, 3), (8.0, 10.0))]:
+        during = (t >= start - 1e-9) & (t < end - 1e-9)
+        first = int(np.flatnonzero(during)[0])
+        for i in cut_off:
+            assert (run.status[0, i, during] == 0).all(), f"robot {i} stays healthy"
+            assert (run.command[0, i, during, 1] == 0.0).all(), f"robot {i} turns at 0"
+            assert (run.consensus[0, i, during, 1] == run.consensus[0, i, first, 1]).all(), f"robot {i} keeps v_i"
+            assert run.consensus[0, i, first, 1] != 0.0, "at the speed it had agreed"
+    assert (run.status[0, 1:, 1:] == 0).all(), "no follower ever stops"
+
+
+def test_team_consensus_of_a_cut_off_follower_is_follower_decision_bit_for_bit():
+    """TeamConsensus after a reweight to no source (a switching graph), one follower or all cut
+    off: v_i held, omega = 0, ok; beside it a follower with sources, unchanged."""
+    dt, t, timeout = 0.02, 3.0, 0.5
+    for weights in ([({}, 0.0), ({"a": 1.5}, 0.5)], [({}, 0.0), ({}, 0.0)]):
+        template = {}
+        for i, (w, m) in enumerate(weights):
+            c = FollowerConsensus({"x": 1.0}, 1.0, 0.3 * (i + 1), allow_isolated=True)
+            c.reweight(w, m)
+            template[f"f{i}"] = c
+        team = TeamConsensus(template, "L", dt)
+        shape = (2, 2, team.slots)
+        heard = np.ones(shape, dtype=bool)
+        stamp, head, spd = np.full(shape, t - dt), np.full(shape, 0.7), np.full(shape, 0.1)
+        heading, speed = np.array([[0.2, -0.4], [1.0, 2.0]]), np.array([[0.3, 0.6], [-0.5, 0.25]])
+        decision = team.decide(t, heading, speed, heard, stamp, head, spd, timeout)
+        for r in range(2):
+            for i, fid in enumerate(team.ids):
+                one = FollowerConsensus({}, 0.0, float(speed[r, i]), allow_isolated=True)
+                one.reweight(template[fid].neighbour_weights, template[fid].leader_weight)
+                held = {s: (t - dt, 0.7, 0.1) for s in ("a", "L")}
+                v, omega, status = follower_decision(one, held, "L", t, float(heading[r, i]), timeout, dt)
+                assert status == "ok" and decision.status[r, i] == 0
+                assert (v, omega, one.speed) == (decision.v[r, i], decision.omega[r, i], decision.speed[r, i])
+        assert decision.omega[:, 0].tolist() == [0.0, 0.0] and decision.speed[:, 0].tolist() == speed[:, 0].tolist()
+
+
+def test_scenarios_that_differ_in_their_graph_schedule_do_not_share_a_batch():
+    runs = simulate_team_batch([PAPER, SWITCH_AT_4, PAPER], [1.0] * 3)
+    assert runs[0].batch is runs[2].batch and runs[1].batch is not runs[0].batch
+    assert runs[1].batch.graph_switches is not None and runs[0].batch.graph_switches is None
+    assert_same_run(runs[1].batch, runs[1].index, simulate_team_reference(team_model(SWITCH_AT_4, 1.0)))
+
+
+#: The spread DDS delivery order causes in the follower figures of the 4 s switch: max abs
+#: difference, offline minus ROS, over the five followers and 4 lockstep runs of
+#: ``cmas run --scenario <SWITCH_AT_4> --speed 0 --duration 6`` (2 cores, Debian 12, 2026-12-15).
+#: Within the clean runs' SPREAD_5S but for peak_omega (0.110 rad/s: follower_2's m_2 = 2 doubles
+#: the turn rate a different leader state makes); the test allows MARGIN times the larger of the two.
+SPREAD_SWITCH = {
+    "final_speed_error": 0.0022,
+    "final_heading_error": 0.0039,
+    "heading_lag": 0.0045,
+    "peak_abs_speed_error": 0.0,
+    "peak_v": 0.0661,
+    "peak_omega": 0.1098,
+    "control_energy": 0.111,
+    "final_distance": 0.0425,
+    "speed_settling_time": 0.18,
+    "heading_settling_time": 0.04,
+    "unhealthy_steps": 1,
+}
+
+
+@pytest.fixture(scope="module")
+def switching_ros_run(tmp_path_factory):
+    """A 6 s lockstep run of :data:`SWITCH_AT_4` (about 12 s of wall time here)."""
+    import yaml
+
+    folder = tmp_path_factory.mktemp("switching")
+    path = folder / "switch-at-4.yaml"
+    path.write_text(yaml.safe_dump(switch_at_4_data()))
+    command = [str(REPO_ROOT / "scripts" / "cmas"), "run", "--out", str(folder / "run"), "--progress", "off"]
+    command += ["--no-viz", "--scenario", str(path), "--duration", "6", "--speed", "0"]
+    command += ["--domain-id", str(next_domain_id())]
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    result = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env)
+    assert result.returncode == 0, result.stdout + result.stderr
+    return folder / "run"
+
+
+@pytest.mark.ros
+@pytest.mark.processes
+def test_with_a_switching_graph_the_team_offline_matches_a_lockstep_run(switching_ros_run):
+    """The leader bit for bit (series, tracking error, every figure), every follower's
+    ``graph_switches`` as its node lists them, the followers' figures within the DDS-order spread."""
+    from cmas_tools.analysis.run_metrics import read_team
+    from cmas_tools.bag.reader import open_bag
+
+    bag = switching_ros_run / "bag"
+    batch = simulate_team(team_model(SWITCH_AT_4, duration=6.0), 1)
+    team = read_team(open_bag(bag))
+    leader = team.agents[team.leader]
+    assert np.array_equal(leader.t, batch.t) and len(batch.t) == 301
+    for name in ("pose", "command", "consensus"):
+        assert np.array_equal(getattr(leader, name), getattr(batch, name)[0, 0]), f"the leader's {name}, bit for bit"
+    assert np.array_equal(team.tracking.error, batch.error[0])
+    for fid, switches in batch.graph_switches.items():
+        stats = json.loads((switching_ros_run / "stats" / f"{fid}.json").read_text())
+        assert stats["graph_switches"] == switches, fid
+    ros = figures_from_metrics(json.loads((bag / "metrics.json").read_text()))
+    mine = json.loads(json.dumps(team_figures(batch)))
+    assert mine["leader"] == ros["leader"], "every leader figure, exactly"
+    for fid, f in mine["followers"].items():
+        for key in SPREAD_SWITCH:
+            allowed = max(tolerance(key), MARGIN * SPREAD_SWITCH[key])
+            ours, theirs = (6.0 if v is None else v for v in (f[key], ros["followers"][fid][key]))
+            assert abs(ours - theirs) <= allowed + 1e-12, f"{fid}.{key}: offline {ours}, ROS {theirs}"
+        offsets = np.subtract(f["final_offset"], ros["followers"][fid]["final_offset"])
+        assert np.abs(offsets).max() <= MARGIN * 0.0791, f"{fid}.final_offset (measured spread 0.0702 m here)"
+        assert "predicted_heading_lag" not in f and "predicted_heading_lag" not in ros["followers"][fid], "no one lag"
+
+
 # -- the batch API over scenarios -----------------------------------------------------------------
 def test_scenarios_that_differ_in_noise_share_a_batch_and_keep_their_order(tmp_path):
     import yaml
@@ -632,20 +809,12 @@ def test_bad_runs_are_clear_errors(runs, words):
         simulate_team(model, runs)
 
 
-def test_a_switching_graph_is_refused_not_ignored():
-    import dataclasses
-
-    from cmas_tools.scenario import Scenario
-
-    if "graph_schedule" not in {f.name for f in dataclasses.fields(Scenario)}:
-        pytest.skip("the scenario has no graph_schedule: section yet")
-    data = paper_data()
-    data["graph_schedule"] = {
-        "graphs": [{"at": 2.0, "followers": {f["id"]: {"leader_weight": 2.0} for f in data["followers"]}}]
-    }
-    scenario = scenario_from_dict(data, SCENARIOS / "paper.yaml")
-    with pytest.raises(ValueError, match="graph_schedule: the team offline does not simulate a switching graph"):
-        team_model(scenario, duration=1.0)
+def test_a_kill_fault_is_refused_a_switching_graph_is_not():
+    """A killed agent is the ROS path's alone (cmas run --respawn); a graph schedule is simulated."""
+    faults = load_scenario(SCENARIOS / "paper-faults.yaml")
+    with pytest.raises(ValueError, match="faults: the team offline does not simulate a killed agent"):
+        team_model(faults, duration=1.0)
+    assert team_model(SWITCHING, duration=1.0).switching and not team_model(PAPER, duration=1.0).switching
 
 
 def test_bad_model_inputs_are_clear_errors():

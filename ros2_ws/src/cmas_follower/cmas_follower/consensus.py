@@ -306,7 +306,10 @@ class TeamConsensus:
     :func:`follower_decision`'s order (its neighbours in ``neighbour_weights`` order, then the
     leader if it hears it), the rate of eq. (30) is summed slot by slot from 0.0, and the unused
     slots of followers with fewer sources add exactly 0.0. The exact speed update's gain and
-    decay exp(-gain dt) are computed once per follower with the scalar path's expressions.
+    decay exp(-gain dt) are computed once per follower with the scalar path's expressions; a
+    follower with no source (cut off by a switching graph: built with ``allow_isolated``) holds
+    v_i and turns at 0, as :meth:`FollowerConsensus.step` does. A switching graph is one
+    TeamConsensus per graph, the speed states passed from one to the next.
 
     Parameters
     ----------
@@ -337,7 +340,7 @@ class TeamConsensus:
             list(c.neighbour_weights.items()) + ([(leader_id, c.leader_weight)] if c.hears_leader else [])
             for c in consensus
         ]
-        n, s = len(slots), max(len(row) for row in slots)
+        n, s = len(slots), max(1, max(len(row) for row in slots))  # >= 1 slot: a graph may cut all off
         self.slot_sources: list[list[AgentId | None]] = [[j for j, _ in row] + [None] * (s - len(row)) for row in slots]
         self.weights = np.zeros((n, s))
         self.used = np.zeros((n, s), dtype=bool)
@@ -347,6 +350,9 @@ class TeamConsensus:
         # the scalar path's own expressions, per follower (math.exp is not numpy's exp bit for bit)
         self.gain = np.array([sum(c.neighbour_weights.values()) + c.leader_weight for c in consensus])
         self.decay = np.array([math.exp(-g * self.dt) for g in self.gain.tolist()])
+        # a follower cut off by a switching graph (allow_isolated): gain 0, v_i held, as the step does
+        self.isolated = self.gain == 0
+        self._divisor = np.where(self.isolated, 1.0, self.gain)
 
     @property
     def slots(self) -> int:
@@ -400,8 +406,8 @@ class TeamConsensus:
         if self.integration == "euler":
             stepped = speed + self.dt * speed_rate
         else:
-            equilibrium = speed + speed_rate / self.gain
-            stepped = equilibrium + (speed - equilibrium) * self.decay
+            equilibrium = speed + speed_rate / self._divisor
+            stepped = np.where(self.isolated, speed, equilibrium + (speed - equilibrium) * self.decay)
         return TeamDecision(
             v=np.where(ok, speed, 0.0),
             omega=np.where(ok, omega, 0.0),

@@ -91,8 +91,22 @@ A scenario's silence faults (``faults: [{silence: ...}]``) are channel windows o
 (:func:`cmas_common.impairments.silenced`, applied by the batch's schedule and by the nodes'
 ``Inbox``); its kill faults are refused by :func:`team_model` (a process dies on the ROS path only).
 
-Not modelled yet: a switching graph (a scenario's ``graph_schedule:``, :mod:`cmas_follower.topology`);
-:func:`team_model` refuses a scenario that has one.
+**A switching graph** (a scenario's ``graph_schedule:``, :mod:`cmas_follower.topology`), as the
+follower nodes apply it: each follower's :class:`~cmas_follower.topology.FollowerSchedule` is
+read back from the parameters ``cmas run`` gives its node (the same weights in the same order,
+so the same sums); at each decision, after the states due, the graph in force at the decision's
+time (:meth:`~cmas_follower.topology.FollowerSchedule.index` of the odometry stamp) is applied by
+:meth:`~cmas_follower.consensus.FollowerConsensus.reweight`, the speed state kept; a follower cut
+off from every source holds its speed, turns at 0 and stays healthy. Every follower hears the
+union of its sources over the schedule (:attr:`TeamModel.edges`, the edges a ``network:`` is
+checked against and impaired on); only the graph in force's sources are required. The reference
+reweights each follower's object; the batch holds one :class:`TeamConsensus` per graph and picks
+the one in force at each step (the switch times are the scenario's, the same for every run of a
+batch). :attr:`TeamBatch.graph_switches` is each node's ``graph_switches`` statistics. Against 4
+lockstep runs of 6 s of a switch of follower_3 from follower_1 to follower_2 at 4 s: the leader
+and every ``graph_switches`` list exactly, the followers within the 5 s spread above but for
+peak_omega (0.110 rad/s; tests/tools/test_team_offline.py states it); one 6 s run of
+paper-switching (followers cut off from 4 s): within it.
 
 The leader's figures and the followers' are those of ``cmas run``'s ``metrics.json``
 (:func:`team_figures`, through :mod:`cmas_tools.analysis.run_metrics`).
@@ -125,6 +139,7 @@ from cmas_common.impairments import (
 )
 from cmas_common.wire import heading_through_quaternion, time_through_stamp
 from cmas_follower.consensus import DECISION_STATUSES, FollowerConsensus, TeamConsensus, follower_decision
+from cmas_follower.topology import FollowerSchedule
 from cmas_leader.convex_law import ConvexController
 from cmas_leader.kanayama import KanayamaController
 from cmas_leader.tracking import ReferenceSample
@@ -159,18 +174,39 @@ _TWO_PI = 2.0 * math.pi
 # -- what a batch shares, what each run varies -------------------------------------------------
 @dataclass(frozen=True)
 class FollowerSetup:
-    """One follower as its node is built: id, initial pose, v_i(0), m_i, {j: a_ij} (file order)."""
+    """One follower as its node is built: id, initial pose, v_i(0), m_i, {j: a_ij} (file order);
+    ``schedule``: its view of a switching graph as its node reads it back from its parameters
+    (None: the graph is fixed)."""
 
     id: str
     pose: tuple[float, float, float]
     initial_speed: float
     leader_weight: float
     neighbours: dict[str, float]
+    schedule: FollowerSchedule | None = None
 
     def consensus(self) -> FollowerConsensus:
         """A fresh protocol object, as the follower node builds it."""
         weights: dict[Hashable, float] = {j: w for j, w in self.neighbours.items()}
-        return FollowerConsensus(weights, self.leader_weight, self.initial_speed)
+        return FollowerConsensus(
+            weights, self.leader_weight, self.initial_speed, allow_isolated=self.schedule is not None
+        )
+
+    def consensus_of(self, graph: int) -> FollowerConsensus:
+        """The protocol object after :meth:`FollowerConsensus.reweight` to graph ``graph`` of the
+        schedule (its speed state is the caller's: :class:`TeamConsensus` takes it as an input)."""
+        c = self.consensus()
+        if self.schedule is not None:
+            c.reweight(*self.schedule.weights(graph))
+        return c
+
+    def sources(self, leader_id: str) -> list[str]:
+        """What its node subscribes to, in that order: its neighbours, the leader, then the
+        sources it hears in later graphs of the schedule only."""
+        out = list(self.neighbours) + ([leader_id] if self.leader_weight > 0 else [])
+        if self.schedule is not None:
+            out += [s for s in self.schedule.sources if s not in out]
+        return out
 
 
 @dataclass(frozen=True)
@@ -221,14 +257,23 @@ class TeamModel:
 
     @property
     def edges(self) -> list[tuple[str, str]]:
-        """Every state edge (source, follower), follower by follower in the order each one's
-        decision reads its sources: its neighbours (file order), then the leader."""
-        out = []
-        for f in self.followers:
-            out += [(j, f.id) for j in f.neighbours]
-            if f.leader_weight > 0:
-                out.append((self.leader_id, f.id))
-        return out
+        """Every state edge (source, follower), follower by follower in the order its node
+        subscribes: its neighbours (file order), then the leader; with a switching graph, then the
+        sources of later graphs only (the union of the schedule's edges)."""
+        return [(s, f.id) for f in self.followers for s in f.sources(self.leader_id)]
+
+    @property
+    def switching(self) -> bool:
+        """Whether the followers' graph switches (a scenario's ``graph_schedule:``)."""
+        return any(f.schedule is not None for f in self.followers)
+
+    def graph_indices(self) -> np.ndarray:
+        """(n,) the schedule's graph in force at each control instant, as every follower reads it
+        from the decision's time (:meth:`FollowerSchedule.index`; all 0 without a schedule)."""
+        schedule = self.followers[0].schedule if self.followers else None
+        if schedule is None:
+            return np.zeros(self.instants, dtype=np.intp)
+        return np.array([schedule.index(t) for t in self.times().tolist()], dtype=np.intp)
 
     def graph(self) -> dict[str, dict]:
         """{follower: {"leader_weight": m_i, "neighbours": {j: a_ij}}} (run_metrics' form)."""
@@ -246,13 +291,9 @@ def team_model(
     """The team of ``scenario`` (duration, leader controller and gains as ``cmas offline``'s
     options: None means the scenario's). The gain file is checked as every command checks it
     (:func:`~cmas_leader.controllers.make_controller`); its warnings are the model's ``notes``.
-    A scenario with a ``graph_schedule:`` (a switching graph) is refused, not simulated yet."""
+    A ``graph_schedule:`` gives each follower its :class:`FollowerSchedule` as its node reads it
+    (through its ROS parameters: the same weights, in the same order)."""
     duration = scenario.check_duration(duration)
-    if scenario.graph_schedule is not None:  # cmas_follower.topology: not simulated here
-        raise ValueError(
-            f"{scenario.path}: graph_schedule: the team offline does not simulate a switching graph "
-            "(cmas_follower.topology) yet, and would run the first graph throughout; run it with cmas run"
-        )
     kills = [f for f in getattr(scenario, "faults", ()) if f.kind == "kill"]
     if kills:  # a process killed and restarted by cmas run --respawn: nothing here to kill
         raise ValueError(
@@ -270,7 +311,14 @@ def team_model(
             f"rates: physics ({scenario.physics_rate} Hz) must be a whole multiple of control ({scenario.control_rate} Hz)"
         )
     followers = tuple(
-        FollowerSetup(f.id, _pose(f.pose), float(f.initial_speed), float(f.leader_weight), dict(f.neighbours))
+        FollowerSetup(
+            f.id,
+            _pose(f.pose),
+            float(f.initial_speed),
+            float(f.leader_weight),
+            dict(f.neighbours),
+            _follower_schedule(scenario, f.id),
+        )
         for f in scenario.followers
     )
     return TeamModel(
@@ -291,6 +339,42 @@ def team_model(
         odom_delay=tuple(float(i.odom_delay) for i in impairments),
         disturbance=tuple(i.disturbance for i in impairments),
     )
+
+
+def _follower_schedule(scenario: Scenario, follower_id: str) -> FollowerSchedule | None:
+    """A follower's view of the scenario's graph schedule as its node builds it: from the
+    ``graph_schedule.*`` parameters ``cmas run`` gives it (:mod:`cmas_tools.launch.parameters`),
+    with its own graph from t = 0 (None: no schedule)."""
+    if scenario.graph_schedule is None:
+        return None
+    f = next(f for f in scenario.followers if f.id == follower_id)
+    return FollowerSchedule.from_parameters(
+        scenario.graph_schedule.follower(f.id).parameters(),
+        {j: float(w) for j, w in f.neighbours.items()},
+        float(f.leader_weight),
+        scenario.leader.id,
+    )
+
+
+def _graph_switches(model: TeamModel, graphs: np.ndarray, t: np.ndarray) -> dict[str, list[dict]] | None:
+    """Each follower's ``graph_switches`` as its node lists them in its statistics, from the
+    graph in force at each instant (None without a schedule)."""
+    if not model.switching:
+        return None
+    out: dict[str, list[dict]] = {}
+    for f in model.followers:
+        assert f.schedule is not None
+        changes = np.flatnonzero(graphs[1:] != graphs[:-1]) + 1
+        out[f.id] = [
+            {
+                "graph": int(graphs[k]),
+                "at": f.schedule.starts[graphs[k]],
+                "applied": float(t[k]),
+                "changed": f.schedule.weights(graphs[k]) != f.schedule.weights(graphs[k - 1]),
+            }
+            for k in changes.tolist()
+        ]
+    return out
 
 
 #: A run's network that is no network at all: states taken as they arrive (a scenario without a
@@ -427,6 +511,8 @@ class TeamBatch:
         ``kind``, ``offered``, ``delivered``, ``dropped``, ``duplicated``, ``applied``,
         ``delay_p50``, ``delay_p99``: a follower node's ``Inbox.stats()``); None if no run of the
         batch has a network (an ideal run's entry is then none either).
+    graph_switches : {follower: its node's ``graph_switches`` statistics} (``graph``, ``at``,
+        ``applied``, ``changed``: the same in every run of a batch); None without a switching graph.
     """
 
     model: TeamModel
@@ -442,6 +528,7 @@ class TeamBatch:
     command_raw: np.ndarray
     zeta_clipped: np.ndarray
     network: tuple[list[dict], ...] | None = None
+    graph_switches: dict[str, list[dict]] | None = None
 
     @property
     def robots(self) -> list[str]:
@@ -524,8 +611,11 @@ def team_figures(batch: TeamBatch | TeamRun, r: int = 0) -> dict:
     )
     team = run_metrics.TeamSeries(m.leader_id, agents, tracking)
     # as run_metrics.team_metrics: the lag the graph predicts at the mean omega_r of the second half
+    # (none for a switching graph: no one steady lag to predict)
     half = batch.t >= batch.t[0] + 0.5 * (batch.t[-1] - batch.t[0])
-    predicted = run_metrics.predicted_heading_lags(m.graph(), float(np.mean(batch.reference[half, 4])))
+    predicted = (
+        None if m.switching else run_metrics.predicted_heading_lags(m.graph(), float(np.mean(batch.reference[half, 4])))
+    )
     followers = run_metrics.follower_metrics(team, predicted)
     return {
         "leader": run_metrics.leader_metrics(team),
@@ -552,22 +642,14 @@ def simulate_team(model: TeamModel, runs: int | Sequence[RunSpec] = 1) -> TeamBa
     R, nr, n = len(specs), len(robots), model.instants
     dt_physics, substeps, period = 1.0 / model.physics_rate, model.substeps, 1.0 / model.control_rate
     limits, law = model.limits, model.controller
-    team = TeamConsensus({f.id: f.consensus() for f in model.followers}, model.leader_id, period)
     t = model.times()
+    graphs = model.graph_indices()  # the graph in force at each decision (one for all runs)
+    teams = {int(g): _GraphTeam(model, int(g), period) for g in np.unique(graphs).tolist()}
     stamps = np.array([time_through_stamp(v) for v in t.tolist()])
     timeout = np.array([r[3] for r in resolved])[:, None]
     noise = _Noise(resolved, nr)
     index = {robot: i for i, robot in enumerate(robots)}
-    edges = model.edges
-    # each edge's source (row of the robots) and the slot it fills (follower i, slot s, flattened)
-    edge_source = np.array([index[source] for source, _ in edges], dtype=np.intp)
-    slot_of = {
-        (team.ids[i], source): i * team.slots + s
-        for i in range(len(team.ids))
-        for s, source in enumerate(team.slot_sources[i])
-        if source is not None
-    }
-    edge_slot = np.array([slot_of[(target, source)] for source, target in edges], dtype=np.intp)
+    edge_source = np.array([index[source] for source, _ in model.edges], dtype=np.intp)  # its row of the robots
     networks = [spec.network_of(model, resolved[r][3], f"runs[{r}]") for r, spec in enumerate(specs)]
     schedule, network_stats = _schedule(model, networks, stamps)
     own = [spec.robots_of(model, f"runs[{r}]") for r, spec in enumerate(specs)]
@@ -579,12 +661,11 @@ def simulate_team(model: TeamModel, runs: int | Sequence[RunSpec] = 1) -> TeamBa
         np.array([model.leader_pose] + [f.pose for f in model.followers], dtype=float), (R, nr, 3)
     ).copy()
     speed = np.broadcast_to(
-        np.array([f.initial_speed for f in model.followers], dtype=float), (R, len(team.ids))
+        np.array([f.initial_speed for f in model.followers], dtype=float), (R, len(model.followers))
     ).copy()
     unwrapped = np.empty((R, nr))
     out = _Recorder(n, R, nr)
     samples = [model.reference.sample(v) for v in t.tolist()]
-    shape = (R, len(team.ids), team.slots)
     for k in range(n):
         seen = poses + noise.at(k)
         wrapped = _heading_through_quaternion(seen[..., 2])
@@ -598,15 +679,17 @@ def simulate_team(model: TeamModel, runs: int | Sequence[RunSpec] = 1) -> TeamBa
         out.reference[k] = sample.x, sample.y, sample.phi, sample.v, sample.omega
         out.error[k], out.feedback[k], out.zeta_clipped[k] = o.error, o.u_b, o.zeta_clipped
         out.command_raw[k, :, 0], out.command_raw[k, :, 1] = o.v, o.omega
-        # the followers, from what they heard (the states of earlier steps)
-        m = schedule[:, :, k]
+        # the followers, from what they heard (the states of earlier steps), on the graph in force
+        graph = teams[int(graphs[k])]
+        team, shape, used, edge_slot = graph.team, (R, *graph.team.weights.shape), graph.edges, graph.slots
+        m = schedule[:, used, k]
         held = m >= 0
         mk = np.where(held, m, 0)
         heard = np.zeros(shape, dtype=bool).reshape(R, -1)
         stamp, heading, spd = (np.zeros(shape).reshape(R, -1) for _ in range(3))
         heard[:, edge_slot] = held
         stamp[:, edge_slot] = stamps[mk]
-        state = np.where(held[..., None], out.consensus[mk, run_rows, edge_source], 0.0)
+        state = np.where(held[..., None], out.consensus[mk, run_rows, edge_source[used]], 0.0)
         heading[:, edge_slot], spd[:, edge_slot] = state[..., 0], state[..., 1]
         decision = team.decide(
             t[k],
@@ -634,7 +717,28 @@ def simulate_team(model: TeamModel, runs: int | Sequence[RunSpec] = 1) -> TeamBa
                 v_all, omega_all = np.where(disturbed, v_d, v_all), np.where(disturbed, omega_d, omega_all)
             poses = rk4_step(poses.reshape(-1, 3), v_all.reshape(-1), omega_all.reshape(-1), dt_physics, steps=substeps)
             poses = poses.reshape(R, nr, 3)
-    return out.batch(model, tuple(specs), t, network_stats)
+    return out.batch(model, tuple(specs), t, network_stats, _graph_switches(model, graphs, t))
+
+
+class _GraphTeam:
+    """One graph of the schedule (the fixed graph: graph 0) as the batch applies it: the
+    followers' :class:`TeamConsensus` on its weights (each follower's after ``reweight``, in its
+    node's order), the edges of :attr:`TeamModel.edges` it uses and the slot each fills
+    (follower i, slot s, flattened); the other edges' states are still held, and unused."""
+
+    def __init__(self, model: TeamModel, graph: int, period: float):
+        self.team = TeamConsensus({f.id: f.consensus_of(graph) for f in model.followers}, model.leader_id, period)
+        team = self.team
+        slot_of = {
+            (team.ids[i], source): i * team.slots + s
+            for i in range(len(team.ids))
+            for s, source in enumerate(team.slot_sources[i])
+            if source is not None
+        }
+        used = [e for e, (source, target) in enumerate(model.edges) if (target, source) in slot_of]
+        every = used == list(range(len(model.edges)))  # a fixed graph: basic slicing, no copy
+        self.edges: slice | np.ndarray = slice(None) if every else np.array(used, dtype=np.intp)
+        self.slots = np.array([slot_of[model.edges[e][1], model.edges[e][0]] for e in used], dtype=np.intp)
 
 
 def run_spec_of(scenario: Scenario) -> RunSpec:
@@ -666,6 +770,9 @@ def _team_key(scenario: Scenario, duration: float) -> str:
             scenario.v_max,
             scenario.omega_max,
             duration,
+            None  # the switching graph, as each follower's node is given it
+            if scenario.graph_schedule is None
+            else [scenario.graph_schedule.follower(f.id).parameters() for f in scenario.followers],
         )
     )
 
@@ -913,6 +1020,8 @@ def simulate_team_reference(model: TeamModel, run: RunSpec | None = None) -> Tea
     dt_physics, substeps, period = 1.0 / model.physics_rate, model.substeps, 1.0 / model.control_rate
     limits, law = model.limits, model.controller
     consensus = {f.id: f.consensus() for f in model.followers}
+    graph_index = {f.id: 0 for f in model.followers}  # FollowerNode.graph_index
+    switches: dict[str, list[dict]] = {f.id: [] for f in model.followers}
     heard: dict[str, dict[Hashable, tuple[float, float, float]]] = {f.id: {} for f in model.followers}
     unwrap = [HeadingUnwrapper() for _ in robots]
     noisy = position_std > 0 or heading_std > 0
@@ -940,6 +1049,15 @@ def simulate_team_reference(model: TeamModel, run: RunSpec | None = None) -> Tea
                 if inbox is not None:  # FollowerNode.decide: apply what is due, in release order
                     for source, state in inbox[f.id].due(t):
                         heard[f.id][source] = state
+                if f.schedule is not None:  # FollowerNode._switch: the graph in force at t, v_i kept
+                    g, before = f.schedule.index(t), graph_index[f.id]
+                    if g != before:
+                        consensus[f.id].reweight(*f.schedule.weights(g))
+                        graph_index[f.id] = g
+                        changed = f.schedule.weights(g) != f.schedule.weights(before)
+                        switches[f.id].append(
+                            {"graph": g, "at": f.schedule.starts[g], "applied": t, "changed": changed}
+                        )
                 decided_v, decided_omega, status = follower_decision(
                     consensus[f.id], heard[f.id], model.leader_id, t, float(seen[2]), timeout, period
                 )
@@ -967,7 +1085,7 @@ def simulate_team_reference(model: TeamModel, run: RunSpec | None = None) -> Tea
         if inbox is None
         else ([edge for f in model.followers for edge in _ordered(inbox[f.id].stats(), model, f.id)],)
     )
-    return out.batch(model, (run,), model.times(), stats)
+    return out.batch(model, (run,), model.times(), stats, switches if model.switching else None)
 
 
 def _ordered(stats: list[dict], model: TeamModel, target: str) -> list[dict]:
@@ -1013,7 +1131,9 @@ class _Recorder:
         self.pose[k, r, i], self.command[k, r, i], self.consensus[k, r, i] = seen, command, consensus
         self.status[k, r, i] = code
 
-    def batch(self, model: TeamModel, runs: tuple[RunSpec, ...], t: np.ndarray, network=None) -> TeamBatch:
+    def batch(
+        self, model: TeamModel, runs: tuple[RunSpec, ...], t: np.ndarray, network=None, switches=None
+    ) -> TeamBatch:
         def runs_first(a: np.ndarray, robots: bool = True) -> np.ndarray:
             return np.moveaxis(a, 0, 2 if robots else 1)
 
@@ -1031,4 +1151,5 @@ class _Recorder:
             command_raw=runs_first(self.command_raw, False),
             zeta_clipped=runs_first(self.zeta_clipped, False),
             network=network,
+            graph_switches=switches,
         )
