@@ -98,4 +98,4 @@ graph_schedule:
 # A and B alone leave followers without a path from the leader; their union is Fig. 4, and every
 # 8 s window holds one A and one B in full. The nodes subscribe once to every source they hear in
 # some graph (follower_3: follower_1; follower_4: follower_1), so a switch loses no message. The
-# team offline (cmas offline --team, cmas sweep) does not simulate a schedule yet: run it with cmas run.
+# team offline (cmas offline --team, cmas sweep) simulates the schedule as the nodes apply it.
