@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import random
+import subprocess
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -95,3 +96,15 @@ def spin_until(executor, condition: Callable[[], bool], timeout: float = 10.0, s
 def spin():
     """The ``spin_until`` helper, as a fixture for tests that prefer not to import conftest."""
     return spin_until
+
+
+@pytest.fixture(scope="session")
+def paper_lockstep_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
+    """A 5 s lockstep run (``cmas run --speed 0``) of the paper scenario as processes, made once per
+    test session for every test that only reads it (its run folder and the completed process)."""
+    out = tmp_path_factory.mktemp("paper_lockstep") / "run"
+    command = [str(REPO_ROOT / "scripts" / "cmas"), "run", "--out", str(out), "--progress", "off", "--no-viz"]
+    command += ["--scenario", str(SCENARIOS / "paper.yaml"), "--duration", "5", "--speed", "0"]
+    command += ["--domain-id", str(next_domain_id())]
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    return out, subprocess.run(command, capture_output=True, text=True, timeout=600, env=env)

@@ -4,11 +4,9 @@ reaches every follower, keeps its spacing and is reproducible; bad input writes 
 from __future__ import annotations
 
 import json
-import os
 import re
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -280,26 +278,8 @@ def test_the_generator_imports_without_rclpy(tmp_path):
     assert json.loads(result.stdout.splitlines()[-1]) == []
 
 
-@pytest.mark.ros
-@pytest.mark.processes
-@pytest.mark.slow
-def test_a_generated_50_follower_chain_runs_complete(tmp_path, capsys, domain_id):
-    scenario = tmp_path / "chain50.yaml"
-    assert run_generate(capsys, "--followers", 50, "--graph", "chain", "--out", scenario)[0] == 0
-    out = tmp_path / "run"
-    result = subprocess.run(
-        [str(CMAS), "run", "--scenario", str(scenario), "--one-process", "--speed", "0", "--duration", "2"]
-        + ["--no-viz", "--domain-id", str(domain_id), "--out", str(out), "--progress", "off"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
-    )
-    assert result.returncode == 0, result.stdout + result.stderr
-    metrics = json.loads(Path(out / "bag" / "metrics.json").read_text())
-    assert metrics["status"] == "complete", metrics["health"]
-    assert metrics["health"]["lost"] == {} and metrics["recording"]["lost"] == {}
-    assert set(metrics["followers"]) == {f"follower_{k}" for k in range(1, 51)}
+# A generated 50-follower team running complete, with nothing lost, in every layout:
+# tests/tools/test_layouts.py (it runs one instead of this file running another).
 
 
 def test_a_layout_closer_than_the_spacing_is_never_returned(tmp_path, monkeypatch):

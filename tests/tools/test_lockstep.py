@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import REPO_ROOT, SCENARIOS, next_domain_id, spin_until
+from conftest import REPO_ROOT, SCENARIOS, spin_until
 
 PAPER = SCENARIOS / "paper.yaml"
 CMAS = REPO_ROOT / "scripts" / "cmas"
@@ -166,11 +166,9 @@ def test_the_simulator_counts_late_steps_and_the_real_time_factor(executor, ros_
 
 # -- cmas run ---------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def clean_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
-    """A 5 s lockstep run (--speed 0) of the paper scenario, as processes, once for this module."""
-    out = tmp_path_factory.mktemp("lockstep") / "clean"
-    result = cmas_run(out, "--scenario", PAPER, "--duration", 5, "--speed", 0, "--domain-id", next_domain_id())
-    return out, result
+def clean_run(paper_lockstep_run) -> tuple[Path, subprocess.CompletedProcess]:
+    """The session's 5 s lockstep run (--speed 0) of the paper scenario (tests/conftest.py)."""
+    return paper_lockstep_run
 
 
 @pytest.mark.ros

@@ -229,18 +229,9 @@ def tolerance(key: str) -> float:
 
 
 @pytest.fixture(scope="module")
-def ros_run(tmp_path_factory):
-    """A 5 s lockstep run of the paper scenario (about 15 s of wall time here)."""
-    out = tmp_path_factory.mktemp("team_offline") / "run"
-    command = [str(REPO_ROOT / "scripts" / "cmas"), "run", "--out", str(out), "--progress", "off", "--no-viz"]
-    command += ["--scenario", "paper", "--duration", "5", "--speed", "0", "--domain-id", str(next_domain_id())]
-    result = subprocess.run(
-        command,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
-    )
+def ros_run(paper_lockstep_run):
+    """The session's 5 s lockstep run of the paper scenario (tests/conftest.py), its bag."""
+    out, result = paper_lockstep_run
     assert result.returncode == 0, result.stdout + result.stderr
     return out / "bag"
 
