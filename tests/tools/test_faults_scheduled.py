@@ -72,7 +72,10 @@ def test_a_silenced_leader_stops_its_follower_which_drives_again_after(fault_run
     assert 2.0 + timeout - 1e-9 <= t_stop <= 2.0 + timeout + period + 1e-9
     during = (f2.t >= t_stop) & (f2.t < 5.0)
     assert np.all(f2.command[during, 0] == 0.0) and not f2.healthy[during].any()
-    assert f2.healthy[f2.t >= 5.0 + period].all() and np.any(f2.command[f2.t >= 5.0 + period, 0] != 0.0)
+    # the leader's first state after the silence (stamped 5.0) is heard one or two steps later,
+    # as DDS delivers it (team_offline's docstring: 4-16 % of decisions use a state two steps old)
+    again = f2.t >= 5.0 + 2 * period + 1e-9
+    assert f2.healthy[again].all() and np.any(f2.command[again, 0] != 0.0), f2.t[~f2.healthy & (f2.t >= 5.0)][:5]
     # downstream: follower_5 hears follower_2's speed 0 (its speed state falls while follower_2 stands)
     f5 = team.agents["follower_5"]
     falling = (f5.t > t_stop + 0.1) & (f5.t < 5.0)
