@@ -294,7 +294,7 @@ def team_model(
     A ``graph_schedule:`` gives each follower its :class:`FollowerSchedule` as its node reads it
     (through its ROS parameters: the same weights, in the same order)."""
     duration = scenario.check_duration(duration)
-    kills = [f for f in getattr(scenario, "faults", ()) if f.kind == "kill"]
+    kills = [f for f in scenario.faults if f.kind == "kill"]
     if kills:  # a process killed and restarted by cmas run --respawn: nothing here to kill
         raise ValueError(
             f"{scenario.path}: faults: the team offline does not simulate a killed agent ({kills[0].describe()}); "
