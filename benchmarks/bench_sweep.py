@@ -72,14 +72,13 @@ def main() -> int:
     parser.add_argument("--write", help="Markdown file whose section to replace or append (docs/benchmarks.md)")
     args = parser.parse_args()
     spec = Path(args.spec).resolve()
-    # one task's work, in this process: what a worker does per CHUNK points (it loads the spec itself)
+    # one task's work, in this process: what a worker does per CHUNK points (the spec is loaded once
+    # by the command and sent to each worker once)
     load = statistics.median(timed(lambda: load_sweep(spec)) for _ in range(3))
-    indices = list(range(min(CHUNK, len(load_sweep(spec).points))))
-    task = statistics.median(timed(lambda: evaluate_chunk(str(spec), indices)) for _ in range(3))
-    print(
-        f"bench: one task of {len(indices)} points: {task:.2f} s, of which loading the spec {load:.2f} s",
-        file=sys.stderr,
-    )
+    loaded = load_sweep(spec)
+    chunk = list(loaded.points[: min(CHUNK, len(loaded.points))])
+    task = statistics.median(timed(lambda: evaluate_chunk(loaded, chunk)) for _ in range(3))
+    print(f"bench: one task of {len(chunk)} points: {task:.2f} s; loading the spec once: {load:.2f} s", file=sys.stderr)
     times: dict[int, list[tuple[float, float]]] = {n: [] for n in WORKERS}
     points = 0
     with tempfile.TemporaryDirectory(prefix="bench-sweep-") as tmp:
@@ -117,10 +116,10 @@ def main() -> int:
         "figures). Workers: one process of one thread each.\n\n"
         + "\n".join(lines)
         + f"\n\n1 worker / 2 workers, same command: **{ratio:.2f}x** wall ({ratio_own:.2f}x the sweep's own time).\n"
-        + f"\nOne Dask task of {len(indices)} points, timed in the benchmark's own process (median of 3): "
-        f"{task:.2f} s, of which {load:.2f} s ({100 * load / task:.0f} %) is loading and validating the whole spec "
-        f"({points} points), which every task does again (`cmas_tools.commands.sweep.evaluate_chunk`); the "
-        f"{len(indices)} simulations and their figures take the other {task - load:.2f} s.\n"
+        + f"\nOne Dask task of {len(chunk)} points, timed in the benchmark's own process (median of 3): "
+        f"{task:.2f} s (`cmas_tools.commands.sweep.evaluate_chunk`: the simulations and their figures). Loading "
+        f"and validating the whole spec ({points} points) takes {load:.2f} s; the command does it once and sends "
+        "the spec to each worker once (`client.scatter`).\n"
     )
     print(section)
     if args.write:
