@@ -216,3 +216,9 @@ def test_an_unreachable_scheduler_is_a_clear_error(tmp_path):
     assert result.returncode == 1, result.stdout + result.stderr
     assert "Traceback" not in result.stderr
     assert "cmas sweep: error: cannot start or reach --scheduler tcp://127.0.0.1:9" in result.stderr
+
+
+def test_a_base_scenario_that_is_not_yaml_is_a_clear_error(tmp_path):
+    (tmp_path / "broken.yaml").write_text("name: [unclosed\n")
+    with pytest.raises(SweepError, match=r"broken\.yaml: line 2: not valid YAML"):
+        load_sweep(spec_file(tmp_path, "scenario: broken.yaml\nparameters:\n  duration: [1]\n"))

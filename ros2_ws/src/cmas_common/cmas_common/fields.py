@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Literal, NoReturn, overload
 
 import numpy as np
+import yaml
 
 from cmas_common.resources import ResourceError, resolve_path
 
@@ -57,6 +58,22 @@ def read_text(path: str | Path, error: type[ValueError] = FieldError) -> str:
         raise field_error(
             error, str(path), "file", f"not UTF-8 text (byte {exc.start} is 0x{exc.object[exc.start]:02x})"
         ) from None
+
+
+def parse_yaml(text: str, source: str, error: type[ValueError] = FieldError) -> Any:
+    """The YAML document ``text`` of the file ``source``; invalid YAML is ``error("<source>: line N:
+    not valid YAML (...)")``."""
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "YAML"
+        raise field_error(error, source, where, f"not valid YAML ({getattr(exc, 'problem', exc)})") from None
+
+
+def read_yaml(path: str | Path, error: type[ValueError] = FieldError) -> Any:
+    """:func:`read_text` of ``path``, then :func:`parse_yaml`."""
+    return parse_yaml(read_text(path, error), str(path), error)
 
 
 def _listing(keys: Iterable[Any]) -> list[str]:

@@ -31,9 +31,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from cmas_common.fields import FieldError, Fields, field_error, read_text
+from cmas_common.fields import FieldError, Fields, read_yaml
 from cmas_common.impairments import ActuatorDisturbance, NetworkSpec, least_neighbour_timeout
 from cmas_common.resources import ResourceError, resolve_path, share_path
 from cmas_follower.graph import CommunicationGraph
@@ -310,14 +308,7 @@ def load_scenario(path: str | Path) -> Scenario:
         path = scenario_path(str(path))
     except ResourceError as exc:
         raise ScenarioError(f"--scenario: {exc}") from None
-    text = read_text(path, ScenarioError)
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else "YAML"
-        raise field_error(ScenarioError, str(path), where, f"not valid YAML ({getattr(exc, 'problem', exc)})") from None
-    return scenario_from_dict(data, path)
+    return scenario_from_dict(read_yaml(path, ScenarioError), path)
 
 
 def scenario_from_dict(data: Any, path: Path) -> Scenario:

@@ -35,10 +35,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from cmas_common.atomic import write_json_atomic, write_text_atomic
-from cmas_common.fields import FieldError, Fields, field_error, read_text
+from cmas_common.fields import FieldError, Fields, parse_yaml, read_text
 from cmas_tools.scenario import Scenario, ScenarioError, scenario_from_dict, scenario_path
 
 __all__ = [
@@ -92,10 +91,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
     """Read and validate a sweep spec and every one of its points' scenarios (``SweepError``)."""
     path = Path(path)
     text = read_text(path, SweepError)
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise field_error(SweepError, str(path), "YAML", f"not valid YAML ({getattr(exc, 'problem', exc)})") from None
+    data = parse_yaml(text, str(path), SweepError)
     top = Fields(
         str(path),
         "",
@@ -111,7 +107,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
     except (ScenarioError, ValueError) as exc:
         top.fail("scenario", str(exc).removeprefix("--scenario: "))
     base_text = read_text(base, SweepError)
-    base_data = yaml.safe_load(base_text)
+    base_data = parse_yaml(base_text, str(base), SweepError)
     if not isinstance(base_data, dict):
         top.fail("scenario", f"{base}: expected a scenario mapping")
     duration = top.number("duration", None, positive=True, allow_none=True)

@@ -7,9 +7,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from cmas_common.fields import FieldError, Fields, field_error, read_text
+from cmas_common.fields import FieldError, Fields, read_yaml
 from cmas_leader.qlpv import SIGNALS, SchedulingSpace, SchedulingSpaceError, model_variables
 
 FORMULATIONS = ("paper", "repaired", "bounded")
@@ -135,15 +134,7 @@ def config_from_mapping(data: Any, source: str = "<config>") -> SynthesisConfig:
 
 def load_config(path: str | Path) -> SynthesisConfig:
     """Read and validate a YAML synthesis config; errors are ConfigError naming file and field."""
-    source = str(path)
-    text = read_text(path, ConfigError)
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else "YAML"
-        raise field_error(ConfigError, source, where, f"not valid YAML ({getattr(exc, 'problem', exc)})") from None
-    return config_from_mapping(data, source)
+    return config_from_mapping(read_yaml(path, ConfigError), str(path))
 
 
 def bounded_subspace(space: SchedulingSpace) -> tuple[SchedulingSpace, np.ndarray]:
