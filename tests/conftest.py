@@ -32,16 +32,40 @@ SCENARIOS = share_path("cmas_tools", "scenarios")
 GAINS = share_path("cmas_leader", "gains")
 SYNTHESIS_CONFIGS = share_path("cmas_leader", "config", "synthesis")
 
-# Fast DDS maps a domain to UDP ports; ids 1..100 are valid. Each test draws an id from a
-# sequence offset by this process's pid, so concurrent pytest runs rarely share one, and the
-# tests of one run never do.
+
+# Fast DDS maps a domain to UDP ports. The tests draw their ids from 1..63: a run given no domain
+# takes the first free one from 64 on (cmas_tools.launch.domains), so the two never meet.
+# ``CMAS_TEST_DOMAINS=LO-HI`` narrows the range (two pytest sessions on one machine give each its
+# own). Under pytest-xdist each worker takes its own share of the range, so the workers' tests
+# never share an id; within a share the ids are drawn in turn from an offset set by the pid, so
+# concurrent sessions without a range of their own rarely meet.
+def _test_domain_range() -> range:
+    text = os.environ.get("CMAS_TEST_DOMAINS", "1-63")
+    try:
+        low, high = (int(part) for part in text.split("-"))
+    except ValueError:
+        raise pytest.UsageError(f"CMAS_TEST_DOMAINS={text!r}: expected LO-HI, e.g. 1-63") from None
+    if not 1 <= low <= high <= 101:
+        raise pytest.UsageError(f"CMAS_TEST_DOMAINS={text!r}: expected 1 <= LO <= HI <= 101")
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    ids = range(low, high + 1)
+    share = len(ids) // workers
+    if share < 2:
+        raise pytest.UsageError(f"CMAS_TEST_DOMAINS={text!r} is too narrow for {workers} workers (2 ids each at least)")
+    return ids[int(worker) * share : (int(worker) + 1) * share]
+
+
+_domains = _test_domain_range()
 _domain_ids = iter(
-    (offset + k) % 100 + 1 for offset in [random.Random(os.getpid()).randrange(100)] for k in range(10_000)
+    _domains[(offset + k) % len(_domains)]
+    for offset in [random.Random(os.getpid()).randrange(len(_domains))]
+    for k in range(100_000)
 )
 
 
 def next_domain_id() -> int:
-    """A ROS domain id that no earlier test of this session used (modulo 100)."""
+    """A ROS domain id of this session's range, the next in turn (reused only after the whole range)."""
     return next(_domain_ids)
 
 

@@ -67,9 +67,10 @@ def test_a_second_run_on_a_domain_in_use_refuses_and_names_the_first(tmp_path, d
     assert json.loads((tmp_path / "first" / "bag" / "metrics.json").read_text())["status"] == "complete"
 
 
-def test_runs_given_no_domain_take_different_free_ones(tmp_path, registry):
-    env = {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}
-    env["CMAS_DOMAIN_REGISTRY"] = str(registry)
+def test_runs_given_no_domain_take_different_free_ones(tmp_path):
+    # the machine's registry, as a user's runs share it: a registry of the test's own would take
+    # 64 and 65 whatever other runs (another test worker's, a user's) hold on this machine
+    env = {k: v for k, v in os.environ.items() if k not in ("ROS_DOMAIN_ID", "CMAS_DOMAIN_REGISTRY")}
     first, first_log = start(tmp_path / "first", "--speed", "0", "--duration", "40", env=env)
     try:
         wait_started(first, first_log)
