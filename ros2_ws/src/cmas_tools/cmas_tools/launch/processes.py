@@ -76,8 +76,9 @@ def stop_grace(nodes: tuple[str, ...]) -> float:
     return ACK_WAIT_S * max(1, senders) + (30.0 if RECORDER in nodes else 0.0) + TEARDOWN_S + 5.0
 
 
-def _team(name: str, nodes: list[str], leader: str | None, followers: list[str]) -> ProcessPlan:
-    """A :mod:`cmas_tools.launch.team_process` holding ``nodes`` (in the order given)."""
+def team_plan(name: str, nodes: list[str], leader: str | None, followers: list[str]) -> ProcessPlan:
+    """A :mod:`cmas_tools.launch.team_process` holding ``nodes`` (in the order given; also a host's
+    nodes in a multi-host run, :mod:`cmas_tools.launch.hosts`)."""
     args = [] if RECORDER in nodes else ["--no-recorder"]
     args += [] if SIMULATOR in nodes else ["--no-simulator"]
     args += ["--leader", leader] if leader is not None else []
@@ -141,7 +142,7 @@ def plan_processes(scenario: Scenario, layout: str, processes: int | None = None
             *(ProcessPlan(f, "cmas_follower.follower_node", f"/{f}", (), (controller[f],)) for f in followers),
         ]
     if layout == "one-process":
-        return [_team("team", [RECORDER, SIMULATOR, *controller.values()], leader, followers)]
+        return [team_plan("team", [RECORDER, SIMULATOR, *controller.values()], leader, followers)]
     if layout != "grouped":
         raise ValueError(f"layout: expected one of {', '.join(LAYOUTS)}, got {layout!r}")
     placement = placement or GROUPED_PLACEMENT
@@ -155,12 +156,12 @@ def plan_processes(scenario: Scenario, layout: str, processes: int | None = None
             ProcessPlan("simulator", "cmas_sim.sim_node", "/", (), (SIMULATOR,)),
         ]
     elif placement == "together":
-        plans.append(_team("simulator-recorder", [RECORDER, SIMULATOR], None, []))
+        plans.append(team_plan("simulator-recorder", [RECORDER, SIMULATOR], None, []))
     for k, block in enumerate(blocks):
         infrastructure = [RECORDER, SIMULATOR] if placement == "with-agents" and k == 0 else []
         has_leader = block[0] == leader
         plans.append(
-            _team(
+            team_plan(
                 f"agents-{k + 1}",
                 [*infrastructure, *(controller[robot] for robot in block)],
                 leader if has_leader else None,
