@@ -23,6 +23,30 @@ Statistics (``stats_file``, JSON): what it published, ``odom_received``, ``nan_o
 ``watchdog_stops`` / ``odom_stalls`` with the simulated stamps of the last odometry before each
 (``watchdog_stop_stamps``, ``odom_stall_stamps``), so a stall at the end of the mission (the
 simulator is done) can be told from one during it.
+
+**A robot outside cmas** (``external_robot`` true: ``cmas run --external-robots``, Gazebo or a
+real robot; docs/real-robots.md). The odometry is the robot's: wall-clock stamps, in the robot's
+own odometry frame (REP 105 ``<robot>/odom``), which starts at the robot's own origin.
+
+- ``odom_topic`` / ``cmd_vel_topic`` (default ``odom`` / ``cmd_vel``, relative to the agent's
+  namespace, or absolute: ``/tb3_0/odom``) name the robot's topics;
+- ``odom_origin`` = [x0, y0, yaw0]: where the odometry frame's origin sits in the world frame
+  (``world_frame``, shared by the team); every pose is taken into the world frame
+  (:func:`cmas_common.conversions.pose_in_world`) before the controller sees it;
+- ``mission_start`` (s of ROS time, the stamps' clock): the mission's t = 0. Negative: not started
+  yet; the agent decides nothing until it is set (``cmas run`` sets it on every agent at once,
+  ``ros2 param set`` does as well). The agent's time is stamp - mission_start: states and
+  tracking errors are stamped with it, as under cmas_sim;
+- ``stop_after`` (s of mission time, 0: never): from then on the agent sends one zero command
+  and decides nothing more;
+- when it finishes (SIGINT, the end of the run) it sends a zero command, unless the last one was;
+- its odometry subscription is best effort (:data:`cmas_common.qos.ROBOT_ODOM_QOS`: it hears a
+  reliable or a best-effort driver), its ``cmd_vel`` reliable keep-last 10
+  (:data:`cmas_common.qos.ROBOT_COMMAND_QOS`); the actuator limits (``v_max``, ``omega_max``) are
+  applied by the agent itself, as always (no cmas simulator clips for the robot).
+
+With the defaults (``external_robot`` false, ``mission_start`` 0, the identity origin) the agent
+behaves exactly as before: times and poses are the stamps and poses of the odometry.
 """
 
 from __future__ import annotations
@@ -33,6 +57,7 @@ from typing import Any, cast
 
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -40,11 +65,11 @@ from rclpy.parameter import Parameter
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.angles import HeadingUnwrapper
 from cmas_common.atomic import write_json_atomic
-from cmas_common.conversions import stamp_seconds, time_msg, yaw_from_quaternion
+from cmas_common.conversions import pose_in_world, seconds_since, time_msg, yaw_from_quaternion
 from cmas_common.decisions import AgentDecision, decision_due
 from cmas_common.delay_line import DelayLine
 from cmas_common.publishers import CountingPublisher, publication_counts, wait_for_acknowledgements
-from cmas_common.qos import DATA_QOS
+from cmas_common.qos import DATA_QOS, PUBLISHED_QOS, ROBOT_COMMAND_QOS, ROBOT_ODOM_QOS
 from cmas_common.readiness import MatchGate
 from cmas_common.runner import Managed
 from cmas_msgs.msg import AgentState
@@ -67,10 +92,24 @@ class AgentNode(Managed, Node):
         if self.control_rate <= 0:
             raise ValueError(f"control_rate: expected a positive rate in Hz, got {self.control_rate}")
 
-        self.cmd_pub = CountingPublisher(self, Twist, "cmd_vel")
+        self.external_robot = bool(self.param("external_robot", False))
+        self.odom_origin = self._origin(self.param("odom_origin", [0.0, 0.0, 0.0]))
+        self.mission_start_ns: int | None = None  # None: not started (external robot, mission_start < 0)
+        self._set_mission_start(float(self.param("mission_start", 0.0)))
+        self.stop_after = float(self.param("stop_after", 0.0))
+        if not (math.isfinite(self.stop_after) and self.stop_after >= 0):
+            raise ValueError(f"stop_after: expected seconds >= 0 (0: never), got {self.stop_after}")
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.mission_over = False
+        self.last_command: tuple[float, float] | None = None
+        self.final_zero_commands = 0  # zero commands sent at the end of the mission or at the stop
+
+        command_qos = ROBOT_COMMAND_QOS if self.external_robot else PUBLISHED_QOS
+        self.cmd_pub = CountingPublisher(self, Twist, self.param("cmd_vel_topic", "cmd_vel"), command_qos)
         self.state_pub = CountingPublisher(self, AgentState, "state")
         self.publishers_counted = [self.cmd_pub, self.state_pub]
-        odom = self.create_subscription(Odometry, "odom", self._on_odom, DATA_QOS)
+        odom_qos = ROBOT_ODOM_QOS if self.external_robot else DATA_QOS
+        odom = self.create_subscription(Odometry, self.param("odom_topic", "odom"), self._on_odom, odom_qos)
         # ~/ready: the readers a run expects for each topic (0: none awaited, as on a real robot)
         self.gate = MatchGate()
         self.gate.expect_readers(self.cmd_pub.publisher, int(self.param("cmd_vel_readers", 0)))
@@ -109,6 +148,52 @@ class AgentNode(Managed, Node):
         """The decision at simulated time ``t`` for the robot at ``pose`` = (x, y, unwrapped heading)."""
         raise NotImplementedError
 
+    # -- a robot outside cmas: its frame, the mission's start and end --------------------------
+    @staticmethod
+    def _origin(values) -> tuple[float, float, float] | None:
+        """``odom_origin`` as (x0, y0, yaw0); None for the identity (poses used as they come)."""
+        origin = tuple(float(v) for v in values)
+        if len(origin) != 3 or not all(math.isfinite(v) for v in origin):
+            raise ValueError(f"odom_origin: expected [x, y, yaw] (m, m, rad), finite, got {list(values)}")
+        return None if origin == (0.0, 0.0, 0.0) else (origin[0], origin[1], origin[2])
+
+    def _set_mission_start(self, seconds: float) -> None:
+        if not math.isfinite(seconds):
+            raise ValueError(f"mission_start: expected seconds of ROS time (negative: not started), got {seconds}")
+        self.mission_start_ns = None if seconds < 0 else int(round(seconds * 1e9))
+
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        """``mission_start`` may be set while the agent runs (that starts the mission); it can be
+        set once, and never moved once the mission has started."""
+        for parameter in parameters:
+            if parameter.name != "mission_start":
+                continue
+            value = parameter.value
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                return SetParametersResult(successful=False, reason=f"mission_start: expected seconds, got {value!r}")
+            if (
+                self.mission_start_ns is not None
+                and self.odom_received
+                and int(round(value * 1e9)) != self.mission_start_ns
+            ):
+                return SetParametersResult(successful=False, reason="mission_start: the mission has started already")
+            self._set_mission_start(float(value))
+            if self.mission_start_ns is not None:
+                self.get_logger().info(f"mission starts at {value:.3f} s (ROS time of the stamps)")
+        return SetParametersResult(successful=True)
+
+    def _end_mission(self, t: float) -> None:
+        """``stop_after`` reached: one zero command, then nothing more is decided."""
+        self.mission_over = True
+        self.get_logger().info(f"mission over at t={t:.2f} s: zero command sent, holding the robot")
+        self._zero_command()
+
+    def _zero_command(self) -> None:
+        """A zero ``cmd_vel`` alone (no decision, so no state): the robot is left stopped."""
+        self.cmd_pub.publish(Twist())
+        self.last_command = (0.0, 0.0)
+        self.final_zero_commands += 1
+
     # -- plumbing ------------------------------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:
         self.odom_received += 1
@@ -116,8 +201,15 @@ class AgentNode(Managed, Node):
             self.get_logger().info(f"odometry again after {time.monotonic() - self.last_odom_wall:.2f} s")
             self.stalled = False
         self.last_odom_wall = time.monotonic()
-        t = stamp_seconds(msg.header.stamp)
+        if self.mission_start_ns is None or self.mission_over:
+            return  # not started yet, or over: nothing to decide
+        t = seconds_since(msg.header.stamp, self.mission_start_ns)
+        if t < 0:
+            return  # odometry from before the mission's start
         self.last_odom_stamp = t
+        if self.stop_after and t >= self.stop_after:
+            self._end_mission(t)
+            return
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         values = (t, p.x, p.y, q.x, q.y, q.z, q.w)
         if not all(math.isfinite(v) for v in values):
@@ -128,7 +220,10 @@ class AgentNode(Managed, Node):
             )
             self._stop(t, "non-finite odometry")
             return
-        pose = self.odom_delay.push(t, (p.x, p.y, self.heading(yaw_from_quaternion(q))))
+        x, y, yaw = p.x, p.y, yaw_from_quaternion(q)
+        if self.odom_origin is not None:
+            x, y, yaw = pose_in_world(self.odom_origin, x, y, yaw)
+        pose = self.odom_delay.push(t, (x, y, self.heading(yaw)))
         if not decision_due(t, self.last_decision_time, self.control_rate):
             return  # faster odometry than the control rate: decide at the control rate only
         self.last_decision_time = t
@@ -150,7 +245,12 @@ class AgentNode(Managed, Node):
         self._publish(t, pose, 0.0, 0.0, pose[2], 0.0, False, reason)
 
     def _watchdog(self) -> None:
-        if self.stalled or not self.odom_received or time.monotonic() - self.last_odom_wall <= self.odom_timeout:
+        if (
+            self.mission_over
+            or self.stalled
+            or not self.odom_received
+            or time.monotonic() - self.last_odom_wall <= self.odom_timeout
+        ):
             return
         self.stalled = True
         if self.lockstep_source:  # the simulator waits for this agent's answer: nothing to stop
@@ -169,6 +269,7 @@ class AgentNode(Managed, Node):
         cmd = Twist()
         cmd.linear.x, cmd.angular.z = v, omega
         self.cmd_pub.publish(cmd)
+        self.last_command = (v, omega)
         state = AgentState()
         state.header.stamp = time_msg(t)
         state.header.frame_id = self.world_frame
@@ -188,7 +289,11 @@ class AgentNode(Managed, Node):
         return {}
 
     def finish(self) -> None:
-        """Called once at shutdown: let the last messages be acknowledged, write statistics."""
+        """Called once at shutdown: leave an external robot with a zero command, let the last
+        messages be acknowledged, write statistics."""
+        if self.external_robot and self.last_command not in (None, (0.0, 0.0)):
+            self.get_logger().info("stopping: zero command to the robot")
+            self._zero_command()
         if not wait_for_acknowledgements(self.publishers_counted):
             self.get_logger().warn("not every reader acknowledged the last messages")
         if self.stats_file:
@@ -204,6 +309,9 @@ class AgentNode(Managed, Node):
                     "watchdog_stop_stamps": self.watchdog_stop_stamps,
                     "odom_stalls": len(self.odom_stall_stamps),
                     "odom_stall_stamps": self.odom_stall_stamps,
+                    "external_robot": self.external_robot,
+                    "mission_start_ns": self.mission_start_ns,
+                    "final_zero_commands": self.final_zero_commands,
                 }
                 | self.extra_stats(),
             )

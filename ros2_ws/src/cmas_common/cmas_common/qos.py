@@ -1,4 +1,5 @@
-"""The QoS profiles of a run's data topics (odom, cmd_vel, state, tracking_error, /clock)."""
+"""The QoS profiles of a run's data topics (odom, cmd_vel, state, tracking_error, /clock), and of an
+agent's odom and cmd_vel when its robot is outside cmas (Gazebo, a real robot)."""
 
 from __future__ import annotations
 
@@ -26,6 +27,34 @@ DATA_QOS = QoSProfile(
 PUBLISHED_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+#: An agent's subscription to its robot's odometry when the odometry comes from outside cmas (an
+#: external simulator such as Gazebo through ros_gz_bridge, or a real robot's driver; ``cmas run
+#: --external-robots``): best effort, volatile, keep-last 10. A best-effort reader matches every
+#: writer, reliable (ros_gz_bridge, diff_drive_controller, the TurtleBot3 node publish odometry
+#: with the default reliable QoS) or best effort (drivers publishing with the sensor-data
+#: profile), where a reliable reader would not match a best-effort writer and hear nothing. A lost
+#: odometry sample is a skipped decision (the next one is 20 ms later at 50 Hz); a lasting silence
+#: is the watchdog's (``odom_timeout``).
+ROBOT_ODOM_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+#: An agent's ``cmd_vel`` publisher to a robot outside cmas: reliable, volatile, keep-last 10, the
+#: profile of rclpy's and rclcpp's ``create_publisher(Twist, "cmd_vel", 10)`` that Nav2's
+#: controller server, teleop_twist_keyboard and ros_gz_bridge use. A reliable writer matches both
+#: reliable and best-effort readers. Depth 10, not :data:`PUBLISHED_QOS`'s 1000: a robot's link
+#: that drops for a while must not receive seconds of old velocity commands replayed from the
+#: writer's history when it comes back.
+ROBOT_COMMAND_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
