@@ -66,7 +66,7 @@ from cmas_tools.analysis.run_metrics import write_run_metrics, write_unmeasured_
 from cmas_tools.analysis.run_status import exit_code, status_lines
 from cmas_tools.bag.reader import BagError, open_bag
 from cmas_tools.commands.synth import command as synth
-from cmas_tools.launch import domains
+from cmas_tools.launch import domains, hosts
 from cmas_tools.launch.parameters import expected_graph, node_parameters
 from cmas_tools.launch.processes import (
     GROUPED_PLACEMENT,
@@ -179,7 +179,19 @@ def parse_args(argv):
         action="store_true",
         help="exit 0 (with a warning) for a run whose status is degraded; metrics.json still says degraded",
     )
+    parser.add_argument(
+        "--hosts",
+        metavar="FILE",
+        help="a run over several machines: the hosts file saying which host runs the simulator and the recorder "
+        "(and keeps the run) and which robots each other runs; the same command on every host, each starting its "
+        "own nodes (docs/multihost.md)",
+    )
+    parser.add_argument(
+        "--host", metavar="NAME", help="with --hosts: which host this machine is (default: the one with its address)"
+    )
     args = parser.parse_args(argv)
+    if args.host is not None and args.hosts is None:
+        raise UsageError("--host: names a host of a hosts file: give --hosts FILE too")
     if not (args.speed >= 0 and math.isfinite(args.speed)):
         raise UsageError(f"--speed: expected a finite number >= 0 (0: as fast as the nodes answer), got {args.speed:g}")
     args.layout = resolve_layout(args.layout, args.one_process, args.processes)
@@ -244,6 +256,8 @@ def prepare(args) -> tuple[Scenario, Path, Path | None]:
     """Validate everything; return (scenario, output folder, gain file or None)."""
     scenario = load_scenario(args.scenario)
     duration = scenario.check_duration(args.duration)
+    if args.multihost is not None:
+        args.multihost.hosts.robots(scenario)  # every robot on exactly one host
     args.processes = agent_processes(args, scenario)
     for k, fault in enumerate(scenario.faults):
         if fault.kind != "kill":
@@ -338,6 +352,7 @@ def synthesize_cached(config: Path | None) -> Path:
 def command(argv: list[str]) -> int:
     """``cmas run`` on ``argv``: its exit code; bad input raises :class:`UsageError`."""
     args = parse_args(argv)
+    args.multihost = hosts.configure(args) if args.hosts else None  # the domain, ROS_STATIC_PEERS: before all
     # first: a run refused for its domain has made nothing yet
     lease = domains.lease_for_args(args, f"cmas run {args.scenario}", args.out or str(Path.cwd() / "runs"))
     try:
@@ -388,6 +403,15 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         "PYTHONUNBUFFERED": "1",
     }
     print(f"run: {scenario.name}: {len(scenario.robot_ids)} robots, {duration:g} s simulated, output {out}")
+    multihost = args.multihost
+    if multihost is not None:
+        print("\n".join(hosts.describe(multihost, scenario)), flush=True)
+        if not multihost.is_main:  # this host's agents only; the main host keeps the run
+            plans = hosts.local_plans(multihost, scenario, args.layout)
+            domain = args.domain_id
+            return hosts.run_member(
+                multihost, scenario, plans, duration, domain, params_file, logs, env, args.startup_timeout
+            )
     print(
         f"run: watch it with ROS_DOMAIN_ID={args.domain_id} "
         f"ROS_AUTOMATIC_DISCOVERY_RANGE={env['ROS_AUTOMATIC_DISCOVERY_RANGE']} ros2 topic list"
@@ -407,7 +431,8 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     try:
         # still only topics between the nodes, whichever process holds them; a process holding
         # the recorder gets SIGINT if cmas run dies (it closes the bag), any other SIGKILL
-        for plan in plan_processes(scenario, args.layout, args.processes, args.placement):
+        plans = plan_processes(scenario, args.layout, args.processes, args.placement)
+        for plan in plans if multihost is None else hosts.local_plans(multihost, scenario, args.layout):
             child = spawn_plan(plan, params_file, logs, env)
             children.append(child)
             simulator = child if SIMULATOR in child.nodes else simulator
@@ -443,6 +468,8 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
             for name in ["/recorder", *(f"/{robot}/controller" for robot in scenario.robot_ids)]
         ]
         graph = expected_graph(scenario)
+        if multihost is not None:  # every host's nodes first: a missing host is named
+            hosts.wait_for_nodes(node, executor, multihost, scenario, children, args.startup_timeout)
         wait_for_graph(node, executor, graph, children, args.startup_timeout, start_client)
         watch = PublisherWatch(node, graph)  # this run's publishers; any other later contaminates it
         start_simulation(executor, start_client, children, args.startup_timeout, ready_clients)
@@ -483,6 +510,9 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
             interrupted = interrupt_for(arrived[0])
             outcome = "interrupted" if outcome == "complete" else outcome
 
+    remote_errors = []  # once the clock ran: the other hosts' statistics, and their nodes' failures
+    if multihost is not None and "start" in mission:
+        remote_errors = hosts.collect_statistics(multihost, args.domain_id, out / "stats")
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
     wall = time.monotonic() - wall_start
     runtime = {
@@ -498,6 +528,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
             1 for c in children if any(n.endswith("/controller") for n in c.nodes) and not c.replaced
         ),
         "nodes_by_process": {c.name: list(c.nodes) for c in children if not c.replaced},
+        **({"hosts": multihost.hosts.nodes(scenario)} if multihost is not None else {}),
         "nodes_cpu_percent_of_one_core": 100.0 * (usage.ru_utime + usage.ru_stime) / max(wall, 1e-9),
     }
     if "end" in mission:  # the mission alone: no imports, no discovery, no shutdown
@@ -539,6 +570,9 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         outcome = outcome.split(":", 1)[0].replace("died", "failed")
     for c in failed:
         errors.append(death_notice(c, "while stopping"))
+        outcome = "failed" if outcome == "complete" else outcome
+    for error in remote_errors:  # another host's nodes failed, or it gave no statistics
+        errors.append(error)
         outcome = "failed" if outcome == "complete" else outcome
     if full:  # the cause of every failure: said once, last (below)
         outcome = "interrupted" if outcome == "interrupted" else "failed"

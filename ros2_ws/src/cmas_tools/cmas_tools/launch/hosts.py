@@ -1,0 +1,526 @@
+"""A run over several machines: ``cmas run --hosts FILE [--host NAME]``.
+
+A *hosts file* says which machine runs which of a run's nodes and where each machine is::
+
+    domain_id: 42                # optional: else --domain-id, the same on every host
+    discovery_range: LOCALHOST   # ROS_AUTOMATIC_DISCOVERY_RANGE on every host (LOCALHOST or SUBNET)
+    main: base                   # the host of the simulator and the recorder: it keeps the run
+    hosts:
+      base: {address: 192.168.1.10}
+      robot-a: {address: 192.168.1.11, robots: [leader]}
+      robot-b: {address: 192.168.1.12, robots: others}   # every robot no other host names
+
+The same ``cmas run --hosts FILE ...`` is typed on every machine (``--host NAME``, or the host whose
+address is this machine's). Each machine starts only its own nodes, with ``ROS_STATIC_PEERS`` set
+to the other hosts' addresses (DDS discovery by unicast to them: with ``LOCALHOST`` nothing is
+multicast at all) and the file's discovery range (:func:`configure`):
+
+- the **main** host runs the simulator, the recorder (and the viz node) exactly as a single-host
+  run does, but waits first until it has discovered every node of every host
+  (:func:`wait_for_nodes`: a host that is not there is named, with its missing nodes, after
+  ``--startup-timeout``), then every topic's endpoints and every agent's ``~/ready`` as always, and
+  starts the clock. At the end it stops its own nodes, then asks each other host for its nodes'
+  statistics (:func:`collect_statistics`) and keeps them with its own, so the bag, ``metrics.json``
+  (recording check, health) and the run folder are the whole run's, on this one machine;
+- every **other** host (:func:`run_member`) starts its robots' agents, waits for the simulator to
+  appear, supervises its processes while the simulator is there, stops them once it has left
+  (the end of the mission, or of the run however the main host ended it), and serves its nodes'
+  statistics on ``/cmas_run_<host>/statistics`` (std_srvs/Trigger, JSON in the message) until the
+  main host has taken them. It exits 0 if the clock reached the mission's end and its nodes
+  stopped cleanly, 2 otherwise (saying why), 130/143/129 if interrupted.
+
+docs/multihost.md has the commands, the ports to open and what tests/tools/test_multihost.py proves.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import os
+import re
+import signal
+import socket
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
+
+from cmas_common.atomic import write_text_atomic
+from cmas_common.fields import Fields, read_yaml
+from cmas_tools.analysis.run_status import read_stats
+from cmas_tools.launch.processes import (
+    RECORDER,
+    SIMULATOR,
+    Child,
+    ProcessPlan,
+    RunError,
+    check_alive,
+    death_notice,
+    plan_processes,
+    spawn_plan,
+    stop,
+    team_plan,
+    teardown_timed_out,
+)
+from cmas_tools.scenario import Scenario, ScenarioError
+from cmas_tools.usage import (
+    DOMAIN_ID_MAX,
+    DOMAIN_ID_MIN,
+    EXIT_NEGATIVE,
+    EXIT_OK,
+    UsageError,
+    interrupt_exit_code,
+    interrupt_name,
+    signals_deferred,
+)
+
+#: ``ROS_AUTOMATIC_DISCOVERY_RANGE`` values a hosts file may ask for: ``LOCALHOST`` (multicast
+#: nowhere; the hosts find each other through ``ROS_STATIC_PEERS`` only) or ``SUBNET`` (also
+#: multicast on the local subnet). ``OFF`` would ignore the static peers; ``SYSTEM_DEFAULT`` is
+#: the same as ``SUBNET`` in Jazzy.
+DISCOVERY_RANGES = ("LOCALHOST", "SUBNET")
+#: ``robots: others``: every robot of the scenario that no other host names.
+OTHERS = "others"
+#: The layouts a host's own nodes may take (``--layout``): a process per node, or one process.
+HOST_LAYOUTS = ("per-robot", "one-process")
+#: How long the main host waits for each other host's statistics, and another host for the main
+#: host to take them, once the run has stopped (wall s).
+REPORT_WAIT_S = 60.0
+#: How long another host keeps answering after the main host took its statistics (a lost reply is
+#: asked again) (wall s).
+LINGER_S = 2.0
+
+_HOST_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_.-]*\Z")
+_HOST_ADDRESS = re.compile(r"[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?\Z")  # a DNS name
+
+
+class HostsError(ValueError):
+    """A bad hosts file, named by file and field."""
+
+
+@dataclass(frozen=True)
+class Host:
+    """One machine of a run: its name, address, and the robots it runs (None: ``others``)."""
+
+    name: str
+    address: str
+    robots: tuple[str, ...] | None
+    main: bool
+
+    @property
+    def runner(self) -> str:
+        """The name of this host's ``cmas run`` node on the graph: ``cmas_run`` on the main host (as
+        in a single-host run), ``cmas_run_<host>`` on another."""
+        return "cmas_run" if self.main else "cmas_run_" + re.sub(r"[^A-Za-z0-9_]", "_", self.name)
+
+
+@dataclass(frozen=True)
+class Hosts:
+    """A hosts file, validated (:func:`load_hosts`)."""
+
+    path: Path
+    hosts: tuple[Host, ...]
+    discovery_range: str
+    domain_id: int | None
+
+    @property
+    def main(self) -> Host:
+        return next(h for h in self.hosts if h.main)
+
+    def host(self, name: str) -> Host:
+        for host in self.hosts:
+            if host.name == name:
+                return host
+        raise UsageError(f"--host: {name!r} is not a host of {self.path}; expected one of {self.names()}")
+
+    def names(self) -> str:
+        return ", ".join(h.name for h in self.hosts)
+
+    def static_peers(self, host: Host) -> str:
+        """``ROS_STATIC_PEERS`` on ``host``: every other host's address, ``;``-separated."""
+        return ";".join(h.address for h in self.hosts if h is not host)
+
+    def robots(self, scenario: Scenario) -> dict[str, tuple[str, ...]]:
+        """The robots each host runs, by host name, every robot of ``scenario`` on exactly one
+        host; a robot the scenario lacks, one named twice, or one no host runs is a
+        :class:`ScenarioError` naming the file and field."""
+        ids = scenario.robot_ids
+        where: dict[str, str] = {}
+        for host in self.hosts:
+            for k, robot in enumerate(host.robots or ()):
+                field = f"{self.path}: hosts.{host.name}.robots[{k}]"
+                if robot not in ids:
+                    raise ScenarioError(
+                        f"{field}: expected a robot of {scenario.name} ({', '.join(ids)}), got {robot!r}"
+                    )
+                if robot in where:
+                    raise ScenarioError(f"{field}: {robot} is run by host {where[robot]} already (one host per robot)")
+                where[robot] = host.name
+        rest = tuple(r for r in ids if r not in where)
+        others = [h for h in self.hosts if h.robots is None]
+        if rest and not others:
+            raise ScenarioError(
+                f"{self.path}: hosts: no host runs {', '.join(rest)} of {scenario.name} "
+                f"(name them in a host's robots, or give one host robots: {OTHERS})"
+            )
+        return {h.name: (rest if h.robots is None else h.robots) for h in self.hosts}
+
+    def nodes(self, scenario: Scenario) -> dict[str, tuple[str, ...]]:
+        """The fully qualified names of the nodes each host runs (the viz node apart)."""
+        robots = self.robots(scenario)
+        return {
+            h.name: ((RECORDER, SIMULATOR) if h.main else ()) + tuple(f"/{r}/controller" for r in robots[h.name])
+            for h in self.hosts
+        }
+
+
+def load_hosts(path: str | Path) -> Hosts:
+    """Read and validate a hosts file (format above); errors are :class:`HostsError` naming the
+    file and field. Robots are checked against a scenario later (:meth:`Hosts.robots`)."""
+    path = Path(path)
+    top = Fields(
+        str(path),
+        "",
+        read_yaml(path, HostsError),
+        allowed=("domain_id", "discovery_range", "main", "hosts"),
+        required=("main", "hosts"),
+        error=HostsError,
+    )
+    domain = (
+        top.integer("domain_id", None, minimum=DOMAIN_ID_MIN, maximum=DOMAIN_ID_MAX) if "domain_id" in top else None
+    )
+    discovery = top.text("discovery_range", "LOCALHOST", choices=DISCOVERY_RANGES)
+    table = top.mapping("hosts")
+    if len(table.data) < 2:
+        table.fail(
+            "", f"expected at least two hosts (one is a single-host run: leave --hosts out), got {len(table.data)}"
+        )
+    main = top.text("main")
+    if main not in table.data:
+        top.fail("main", f"expected one of the hosts ({', '.join(map(str, table.data))}), got {main!r}")
+    hosts: list[Host] = []
+    addresses: dict[str, str] = {}
+    for name in table.data:
+        if not isinstance(name, str) or not _HOST_NAME.match(name):
+            table.fail(name, "expected a host name (a letter, then letters, digits, '_', '-', '.')")
+        entry = table.mapping(name, allowed=("address", "robots"), required=("address",))
+        address = entry.text("address")
+        if not _is_address(address):
+            entry.fail("address", f"expected an IP address or a host name, got {address!r}")
+        if address in addresses:
+            entry.fail("address", f"{address} is host {addresses[address]}'s already (one host per machine)")
+        addresses[address] = name
+        robots: tuple[str, ...] | None
+        if entry.get("robots", ()) == OTHERS:
+            robots = None
+        else:
+            robots = tuple(entry.strings("robots", []))
+        if robots == () and name != main:
+            entry.fail("robots", f"expected the robots this host runs (a list, or {OTHERS}): it runs nothing")
+        hosts.append(Host(name, address, robots, name == main))
+    if sum(h.robots is None for h in hosts) > 1:
+        first, second = [h.name for h in hosts if h.robots is None][:2]
+        table.fail(f"{second}.robots", f"robots: {OTHERS} on one host only (host {first} has it)")
+    return Hosts(path, tuple(hosts), discovery, domain)
+
+
+def _is_address(text: str) -> bool:
+    try:
+        ipaddress.ip_address(text)
+        return True
+    except ValueError:
+        return bool(_HOST_ADDRESS.match(text))
+
+
+def _is_local(address: str) -> bool:
+    """Whether ``address`` is one of this machine's (binding a UDP socket to it succeeds; nothing
+    is sent). A host name is resolved first; one that does not resolve is not local."""
+    try:
+        infos = socket.getaddrinfo(address, None, type=socket.SOCK_DGRAM)
+    except OSError:
+        return False
+    for family, kind, proto, _, sockaddr in infos:
+        try:
+            with socket.socket(family, kind, proto) as probe:
+                probe.bind((sockaddr[0], 0))
+            return True
+        except OSError:
+            continue
+    return False
+
+
+@dataclass
+class HostsRun:
+    """This machine's part of a multi-host run."""
+
+    hosts: Hosts
+    host: Host
+
+    @property
+    def is_main(self) -> bool:
+        return self.host.main
+
+
+def select_host(hosts: Hosts, name: str | None) -> Host:
+    """The host this machine is: ``--host NAME``, or the one host whose address is this machine's."""
+    if name is not None:
+        return hosts.host(name)
+    local = [h for h in hosts.hosts if _is_local(h.address)]
+    if len(local) != 1:
+        found = f"{len(local)} of them ({', '.join(h.name for h in local)})" if local else "none of them"
+        raise UsageError(
+            f"--hosts: which host is this machine? The addresses of {hosts.path} that are this machine's: {found}; "
+            f"give --host NAME (one of {hosts.names()})"
+        )
+    return local[0]
+
+
+def configure(args) -> HostsRun:
+    """Before anything starts (before the domain is leased): read ``args.hosts``, choose this
+    machine's host (``args.host``), settle the domain (the file's ``domain_id`` or an explicit
+    ``--domain-id``: every host must use the same one, so none is picked at random), and set
+    ``ROS_STATIC_PEERS`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE`` in this process's environment, which
+    every node it starts (and its own node) inherits."""
+    try:
+        hosts = load_hosts(args.hosts)
+    except HostsError as exc:
+        raise UsageError(f"--hosts: {exc}") from None
+    host = select_host(hosts, args.host)
+    if hosts.domain_id is not None:
+        if args.domain_id_given and args.domain_id != hosts.domain_id:
+            raise UsageError(
+                f"--domain-id: {args.domain_id} contradicts domain_id: {hosts.domain_id} of {hosts.path} "
+                "(every host must use the same domain)"
+            )
+        args.domain_id, args.domain_id_given = hosts.domain_id, True
+    elif not args.domain_id_given:
+        raise UsageError(
+            f"--hosts: every host must use the same ROS domain: give domain_id: in {hosts.path} or --domain-id "
+            "(a domain picked at random on each machine would not meet)"
+        )
+    if args.layout not in HOST_LAYOUTS:
+        raise UsageError(f"--hosts: a host's nodes run in the layout {' or '.join(HOST_LAYOUTS)}, got {args.layout}")
+    if args.respawn:
+        raise UsageError("--respawn: not with --hosts (a dead agent on another host cannot be restarted from here)")
+    os.environ["ROS_STATIC_PEERS"] = hosts.static_peers(host)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = hosts.discovery_range
+    return HostsRun(hosts, host)
+
+
+def local_plans(run: HostsRun, scenario: Scenario, layout: str) -> list[ProcessPlan]:
+    """The processes this host starts: its nodes (:meth:`Hosts.nodes`), a process each
+    (``per-robot``, as :func:`plan_processes` names them) or all in one (``one-process``)."""
+    nodes = run.hosts.nodes(scenario)[run.host.name]
+    if layout == "per-robot":
+        return [p for p in plan_processes(scenario, "per-robot") if set(p.nodes) <= set(nodes)]
+    leader = scenario.leader.id if f"/{scenario.leader.id}/controller" in nodes else None
+    followers = [f.id for f in scenario.followers if f"/{f.id}/controller" in nodes]
+    ordered = [n for n in (RECORDER, SIMULATOR) if n in nodes]
+    ordered += [f"/{leader}/controller"] if leader else []
+    return [team_plan("team", [*ordered, *(f"/{f}/controller" for f in followers)], leader, followers)]
+
+
+def describe(run: HostsRun, scenario: Scenario) -> list[str]:
+    """What each host runs, a line each, for the run's first lines."""
+    nodes = run.hosts.nodes(scenario)
+    return [
+        f"run: host {h.name} ({h.address}{', this machine' if h is run.host else ''}): "
+        + ", ".join(nodes[h.name])
+        + (" (keeps the run)" if h.main else "")
+        for h in run.hosts.hosts
+    ]
+
+
+def _graph_nodes(node: Node) -> set[str]:
+    return {f"{ns.rstrip('/')}/{name}" for name, ns in node.get_node_names_and_namespaces()}
+
+
+# -- the main host -----------------------------------------------------------------------------
+def wait_for_nodes(node: Node, executor, run: HostsRun, scenario: Scenario, children, timeout: float) -> None:
+    """Spin until ``node`` has discovered every node of every host (and each other host's runner);
+    past ``timeout`` s a :class:`RunError` names each host still missing nodes, its address and
+    those nodes."""
+    expected = run.hosts.nodes(scenario)
+    runners = {h.name: f"/{h.runner}" for h in run.hosts.hosts if not h.main}
+    deadline = time.monotonic() + timeout
+    while True:
+        check_alive(children)
+        seen = _graph_nodes(node)
+        missing = {
+            h.name: [n for n in (*expected[h.name], *([runners[h.name]] if h.name in runners else [])) if n not in seen]
+            for h in run.hosts.hosts
+        }
+        missing = {name: nodes for name, nodes in missing.items() if nodes}
+        if not missing:
+            return
+        if time.monotonic() > deadline:
+            said = "; ".join(
+                f"host {name} ({run.hosts.host(name).address}): {', '.join(nodes)}" for name, nodes in missing.items()
+            )
+            raise RunError(
+                f"discovery incomplete after {timeout:g} s: not discovered: {said} (is cmas run --hosts started "
+                f"there, on ROS domain {os.environ.get('ROS_DOMAIN_ID', '?')}, with UDP open between the hosts? "
+                "docs/multihost.md)"
+            )
+        executor.spin_once(timeout_sec=0.1)
+
+
+def collect_statistics(run: HostsRun, domain_id: int, stats_dir: Path, timeout: float = REPORT_WAIT_S) -> list[str]:
+    """After the run stopped, on the main host: ask each other host for its nodes' statistics and
+    write them into ``stats_dir`` (whole files; one of the main host's own is never replaced), so
+    ``metrics.json`` counts the whole run. Returns an error line for each host that did not answer
+    within ``timeout`` s or whose nodes failed (its own words)."""
+    others = [h for h in run.hosts.hosts if not h.main]
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = Node("cmas_run_statistics", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    errors: list[str] = []
+    try:
+        clients = {h.name: node.create_client(Trigger, f"/{h.runner}/statistics") for h in others}
+        deadline = time.monotonic() + timeout
+        pending = dict(clients)
+        while pending and time.monotonic() < deadline:
+            for name, client in list(pending.items()):
+                if not client.service_is_ready():
+                    continue
+                future = client.call_async(Trigger.Request())
+                executor.spin_until_future_complete(future, timeout_sec=5.0)
+                if not future.done() or future.result() is None:
+                    continue
+                report = json.loads(future.result().message)
+                for stem, data in report.get("stats", {}).items():
+                    target = stats_dir / f"{stem}.json"
+                    if not target.exists():
+                        write_text_atomic(target, json.dumps(data, indent=2))
+                if report.get("error"):
+                    errors.append(f"host {name}: {report['error']}")
+                del pending[name]
+            executor.spin_once(timeout_sec=0.1)
+        for name in pending:
+            errors.append(
+                f"host {name} ({run.hosts.host(name).address}) gave no statistics of its nodes within {timeout:g} s "
+                "of the end: the run's health misses them (their stats/*.json stay on that host)"
+            )
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return errors
+
+
+# -- another host ------------------------------------------------------------------------------
+def run_member(
+    run: HostsRun,
+    scenario: Scenario,
+    plans: list[ProcessPlan],
+    duration: float,
+    domain_id: int,
+    params_file: Path,
+    logs: Path,
+    env: dict,
+    startup_timeout: float,
+) -> int:
+    """This host's part of a run kept by another (module docstring): its exit code."""
+    main = run.hosts.main
+    children: list[Child] = []
+    context = node = executor = None
+    clock = {"t": -1.0}
+    error: str | None = None  # this host's own failure (a node died), or discovery's
+    ended_early: str | None = None  # the run ended on the main host before the mission's end
+    interrupted: KeyboardInterrupt | None = None
+    try:
+        for plan in plans:
+            children.append(spawn_plan(plan, params_file, logs, env))
+        context = rclpy.context.Context()
+        rclpy.init(context=context, domain_id=domain_id)
+        node = Node(run.host.runner, context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+
+        def on_clock(m) -> None:
+            clock["t"] = m.clock.sec + 1e-9 * m.clock.nanosec
+
+        node.create_subscription(Clock, "/clock", on_clock, qos_profile_sensor_data)
+        deadline = time.monotonic() + startup_timeout
+        while SIMULATOR not in _graph_nodes(node):
+            check_alive(children)
+            if time.monotonic() > deadline:
+                raise RunError(
+                    f"host {main.name} ({main.address}) not discovered within {startup_timeout:g} s: no {SIMULATOR} "
+                    f"on ROS domain {domain_id} (is cmas run --hosts started there, with UDP open between the "
+                    "hosts? docs/multihost.md)"
+                )
+            executor.spin_once(timeout_sec=0.1)
+        print(f"run: found {SIMULATOR} of host {main.name}: running until it ends", flush=True)
+        started = time.monotonic()
+        while SIMULATOR in _graph_nodes(node):
+            executor.spin_once(timeout_sec=0.25)
+            for child in children:
+                if child.process.poll() is not None:
+                    raise RunError(death_notice(child, f"{time.monotonic() - started:.1f} s after the start"))
+        end = duration - 1.0 / scenario.clock_rate - 1e-9
+        if clock["t"] < end:
+            seen = f"t={clock['t']:.2f} s" if clock["t"] >= 0 else "before its clock started"
+            ended_early = f"the run ended on host {main.name} at {seen} of {duration:g} s (its output says why)"
+    except RunError as exc:
+        error = str(exc)
+    except KeyboardInterrupt as exc:
+        interrupted = exc
+        print(f"\nrun: interrupted by {interrupt_name(exc)}: stopping this host's nodes", file=sys.stderr)
+    finally:
+        with signals_deferred("run: already stopping this host's nodes"):
+            stop(children, grace=max((c.stop_grace() for c in children), default=0.0))
+    failed = [c for c in children if c.process.returncode not in (0, -signal.SIGINT) and not teardown_timed_out(c)]
+    if failed and error is None:
+        error = death_notice(failed[0], "while stopping")
+    for line in (error, ended_early):
+        if line is not None:
+            print(f"cmas run: error: {line}", file=sys.stderr)
+    try:
+        if node is not None and executor is not None and interrupted is None and clock["t"] >= 0:
+            _serve_statistics(node, executor, run, logs.parent / "stats", error)  # the clock ran: the main host asks
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        if context is not None:
+            rclpy.try_shutdown(context=context)
+    if interrupted is not None:
+        return interrupt_exit_code(interrupted)
+    return EXIT_NEGATIVE if error or ended_early else EXIT_OK
+
+
+def _serve_statistics(node: Node, executor, run: HostsRun, stats_dir: Path, error: str | None) -> None:
+    """Answer ``~/statistics`` with this host's nodes' statistics (and its error, if any) until the
+    main host has asked (then :data:`LINGER_S` more) or :data:`REPORT_WAIT_S` passed."""
+    report = json.dumps({"host": run.host.name, "error": error, "stats": read_stats(stats_dir)})
+    asked: list[float] = []
+
+    def statistics(request, response):
+        response.success, response.message = True, report
+        asked.append(time.monotonic())
+        return response
+
+    node.create_service(Trigger, "~/statistics", statistics)
+    deadline = time.monotonic() + REPORT_WAIT_S
+    while time.monotonic() < deadline and not (asked and time.monotonic() - asked[0] > LINGER_S):
+        executor.spin_once(timeout_sec=0.1)
+    main = run.hosts.main
+    if not asked:
+        print(
+            f"run: warning: host {main.name} ({main.address}) did not ask for this host's statistics within "
+            f"{REPORT_WAIT_S:g} s; they stay in {stats_dir}",
+            file=sys.stderr,
+        )
+    else:
+        print(f"run: host {run.host.name}: statistics taken by host {run.hosts.main.name}", flush=True)
