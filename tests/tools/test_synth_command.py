@@ -179,3 +179,45 @@ def test_not_json_and_tampered_file_cli_exit_1(tmp_path, capsys):
     assert synth_cli.main(["--verify", str(path)]) == 1
     err = capsys.readouterr().err
     assert f"{path}: sha256: hash mismatch" in err and "Traceback" not in err
+
+
+# --- families --------------------------------------------------------------------------------
+
+
+def test_sweep_writes_a_family_of_certified_files(tmp_path, capsys):
+    out = tmp_path / "family"
+    argv = ["--config", str(CONFIGS / "bounded.yaml"), "--sweep", "feedback_bounds.scale=1,0.5", "--out", str(out)]
+    assert synth_cli.main(argv) == 0
+    family = json.loads((out / "family.json").read_text())
+    assert [m["value"] for m in family["members"]] == [0.5, 1.0]
+    rates = [m["certified_decay_rate"] for m in family["members"]]
+    assert rates[0] <= rates[1]
+    for m in family["members"]:
+        assert synth_cli.main(["--verify", str(out / m["file"])]) == 0
+    assert "certified decay rate" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "sweep,words",
+    [
+        ("decay_rate=1,2", "sweep feedback_bounds"),
+        ("feedback_bounds.scale=1,x", "'x' is not a number"),
+        ("feedback_bounds.scale=1,-2", "positive numbers"),
+        ("feedback_bounds.scale", "expected KEY=V1,V2"),
+    ],
+)
+def test_bad_sweeps_exit_1_before_solving(tmp_path, capsys, sweep, words):
+    out = tmp_path / "family"
+    argv = ["--config", str(CONFIGS / "bounded.yaml"), "--sweep", sweep, "--out", str(out)]
+    assert synth_cli.main(argv) == 1
+    assert words in capsys.readouterr().err
+    assert not (out / "family.json").exists()
+
+
+def test_maximize_rate_writes_the_largest_certified_rate(tmp_path, capsys):
+    out = tmp_path / "fast.json"
+    assert synth_cli.main(["--config", str(CONFIGS / "bounded.yaml"), "--maximize-rate", "--out", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["parameters"]["decay_rate"] > 0.2  # the config's 0.2 is where the search started
+    assert any("maximized by bisection" in n for n in data["notes"])
+    assert synth_cli.main(["--config", str(CONFIGS / "paper.yaml"), "--maximize-rate", "--out", str(out)]) == 1

@@ -37,6 +37,7 @@ from cmas_common.fields import FieldError, Fields, field_error, read_text
 from cmas_leader.qlpv import SchedulingSpace, SchedulingSpaceError, vertex_matrices
 from cmas_leader.synthesis.config import (
     FORMULATIONS,
+    OPTIONAL_PARAMETER_KEYS,
     PARAMETER_KEYS,
     VERTEX_MODEL,
     BoundedParameters,
@@ -249,7 +250,8 @@ def parse_gainfile(data: Any, source: str = "<memory>") -> GainFile:
     if data["vertex_order"] != vertex_order_text(space):
         fields.fail("vertex_order", "does not describe this library's vertex order for these scheduling variables")
     keys = PARAMETER_KEYS[formulation]
-    params = parameters_from_fields(fields.mapping("parameters", allowed=keys, required=keys), formulation)
+    allowed = keys + OPTIONAL_PARAMETER_KEYS[formulation]
+    params = parameters_from_fields(fields.mapping("parameters", allowed=allowed, required=keys), formulation)
     F = fields.array("F", (space.n_vertices, 2, 3))
     certificate = None
     if data["certificate"] is not None:

@@ -76,27 +76,55 @@ def theorem1_unknowns(n_vertices: int, with_S: bool = True) -> Unknowns:
 
 
 def theorem1_blocks(
-    A: np.ndarray, B: np.ndarray, params: TheoremOneParameters, c: Mapping[str, np.ndarray]
+    A: np.ndarray,
+    B: np.ndarray,
+    params: TheoremOneParameters,
+    c: Mapping[str, np.ndarray],
+    *,
+    slack: float = 0.0,
+    decay_rate: float | None = None,
 ) -> dict[str, np.ndarray]:
-    """The matrices of Theorem 1 at every vertex (they are linear in the unknowns ``c``).
+    """The matrices of Theorem 1 at every vertex (affine in the unknowns ``c``).
 
     ``Psi`` (l, 8, 8), eqs. (25)-(26), must be < 0; ``lyapunov`` (l, 3, 3), the left side of
-    (23), must be > 0; ``P`` (l, 3, 3) must be > 0.
+    (23), must be > 0; ``P`` (l, 3, 3) must be > 0. With the performance options: the decay rate
+    alpha (``params.decay_rate``, or ``decay_rate`` if given) adds 2 alpha P_i to Psi's (1,1)
+    block (dV/dt + 2 alpha V < 0); ``params.effort`` adds the identity to its (3,3) block
+    (dV/dt + |u|^2 < 0) and the family ``energy`` (l * 4, 1, 1), E - c^T P_i c at every vertex
+    and initial-error corner c, which must be >= 0. ``slack`` asks that much more of the energy
+    bound (E (1 - slack)) and of the decay rate (alpha (1 + slack)).
     """
     G, mu, phi, sigma = params.G, params.mu, params.phi, params.sigma
+    alpha = (params.decay_rate if decay_rate is None else decay_rate) * (1.0 + slack)
     N, O, K, I, X, S, P = (c[k] for k in ("N", "O", "K", "I", "X", "S", "P"))
     l = A.shape[0]
     GS = G @ S
     NA = N @ A
     KB = K @ B
     psi11 = phi * X + GS + _t(GS) - (NA + _t(NA))
+    if alpha:
+        psi11 = psi11 + 2.0 * alpha * P
     psi21 = N.T + P - O @ A + sigma * GS
     psi22 = np.broadcast_to(O + O.T, (l, 3, 3))
     psi31 = -_t(B) @ N.T - K @ A + I.T @ G.T + mu * S
     psi32 = sigma * I.T @ G.T + K - _t(B) @ O.T
     psi33 = mu * (I + I.T) - KB - _t(KB)
+    if params.effort is not None:
+        psi33 = psi33 + np.eye(2)
     psi = _block([[psi11, _t(psi21), _t(psi31)], [psi21, psi22, _t(psi32)], [psi31, psi32, psi33]])
-    return {"Psi": psi, "lyapunov": P - P.mean(axis=0) + X / l, "P": P}
+    out = {"Psi": psi, "lyapunov": P - P.mean(axis=0) + X / l, "P": P}
+    if params.effort is not None:
+        corners = initial_error_corners(params.effort.initial_error)
+        levels = np.einsum("ca,lab,cb->lc", corners, P, corners).reshape(-1, 1, 1)
+        out["energy"] = params.effort.energy * (1.0 - slack) - levels
+    return out
+
+
+def theorem1_decay_part(P: np.ndarray) -> np.ndarray:
+    """d Psi_i / d alpha: 2 P_i in the (1,1) block, zero elsewhere (l, 8, 8)."""
+    out = np.zeros(P.shape[:-2] + (8, 8))
+    out[..., :3, :3] = 2.0 * P
+    return out
 
 
 def pdc_unknowns(n_vertices: int) -> Unknowns:

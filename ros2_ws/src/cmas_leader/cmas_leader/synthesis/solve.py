@@ -33,7 +33,13 @@ from cmas_leader.synthesis.lmis import (
     theorem1_blocks,
     theorem1_unknowns,
 )
-from cmas_leader.synthesis.verify import VerificationReport, verify_bounded, verify_theorem1
+from cmas_leader.synthesis.verify import (
+    VerificationReport,
+    certified_decay_rate,
+    verify_bounded,
+    verify_certificate,
+    verify_theorem1,
+)
 
 #: the bounded design asks the solver for this much more than the specification, so that the
 #: numpy re-check of the exact specification has room for the solver's tolerance
@@ -182,10 +188,10 @@ def _theorem1_problem(config: SynthesisConfig, F_fixed: np.ndarray | None = None
     def lmis(c):
         if F_fixed is not None:
             c = dict(c, S=c["I"] @ F_fixed)
-        return theorem1_blocks(A, B, params, c)
+        return theorem1_blocks(A, B, params, c, slack=SPEC_SLACK)
 
     m = params.margin
-    return unknowns, lmis, {"Psi": (-1, m), "lyapunov": (1, m), "P": (1, m)}
+    return unknowns, lmis, {"Psi": (-1, m), "lyapunov": (1, m), "P": (1, m), "energy": (1, 0.0)}
 
 
 def synthesize_theorem1(config: SynthesisConfig, progress: Progress | None = None) -> SynthesisOutcome:
@@ -201,6 +207,12 @@ def synthesize_theorem1(config: SynthesisConfig, progress: Progress | None = Non
         label=f"Theorem 1 ({config.formulation}, {config.space.n_vertices} vertices): ",
     )
     if run.z is None or is_infeasible_status(run.status):
+        if params.decay_rate > 0 or params.effort is not None:  # the performance asked may be what fails
+            advice = (
+                "the performance asked (decay_rate, effort) may be what cannot be met: lower decay_rate, "
+                "raise effort.energy, or set maximize: decay_rate to find the largest rate that fits",
+            )
+            return Infeasible(config, f"{run.name} reports {run.status}", run, advice=advice)
         diagnosis = diagnose_theorem1(config.space, config.vertex_model, params, run.status)
         return Infeasible(config, f"{run.name} reports {run.status}", run, diagnosis)
     cert = unknowns.unpack(run.z)
@@ -251,7 +263,11 @@ def best_decay_rate(config: SynthesisConfig, iterations: int = 8) -> float | Non
     return lo
 
 
-def synthesize_bounded(config: SynthesisConfig, progress: Progress | None = None) -> SynthesisOutcome:
+def synthesize_bounded(
+    config: SynthesisConfig, progress: Progress | None = None, *, advise: bool = True
+) -> SynthesisOutcome:
+    """The bounded PDC design; infeasible, with ``advise`` the largest feasible decay rate is
+    searched for the advice (8 more solves)."""
     params = config.parameters
     assert isinstance(params, BoundedParameters), config.formulation
     sub, to_sub = bounded_subspace(config.space)
@@ -264,6 +280,8 @@ def synthesize_bounded(config: SynthesisConfig, progress: Progress | None = None
         progress,
         label=f"bounded PDC on the {sub.n_vertices} vertices of ({', '.join(sub.names)}): ",
     )
+    if (run.z is None or is_infeasible_status(run.status)) and not advise:
+        return Infeasible(config, f"{run.name} reports {run.status}", run)
     if run.z is None or is_infeasible_status(run.status):
         if progress:
             progress("synth: searching the largest feasible decay rate ...")
@@ -295,11 +313,164 @@ def synthesize_bounded(config: SynthesisConfig, progress: Progress | None = None
     return Certified(config, F, cert, run, report)
 
 
-def synthesize(config: SynthesisConfig, progress: Progress | None = None) -> SynthesisOutcome:
-    """Solve the config's formulation; every answer is re-checked with numpy."""
+def _solve_as_given(config: SynthesisConfig, progress: Progress | None = None, advise: bool = True) -> SynthesisOutcome:
     if config.formulation == "bounded":
-        return synthesize_bounded(config, progress)
+        return synthesize_bounded(config, progress, advise=advise)
     return synthesize_theorem1(config, progress)
+
+
+def synthesize(config: SynthesisConfig, progress: Progress | None = None) -> SynthesisOutcome:
+    """Solve the config's formulation; every answer is re-checked with numpy. With
+    ``maximize: decay_rate`` the answer is the design of the largest decay rate certified
+    (:func:`maximize_decay_rate`)."""
+    if config.maximize == "decay_rate":
+        return maximize_decay_rate(config, progress=progress)
+    return _solve_as_given(config, progress)
+
+
+def with_decay_rate(config: SynthesisConfig, rate: float) -> SynthesisConfig:
+    """``config`` asking for the decay rate ``rate``, solved as given (no maximization)."""
+    return replace(config, parameters=replace(config.parameters, decay_rate=float(rate)), maximize=None)
+
+
+#: the bisection of :func:`maximize_decay_rate` stops when its bracket is this narrow, relative
+RATE_TOLERANCE = 0.02
+MIN_RATE = 1e-6  # 1/s: the bounded design needs a positive rate; below this a design counts as not decaying
+
+
+def maximize_decay_rate(
+    config: SynthesisConfig,
+    *,
+    start: Certified | None = None,
+    tolerance: float = RATE_TOLERANCE,
+    max_solves: int = 30,
+    progress: Progress | None = None,
+) -> SynthesisOutcome:
+    """The certified design of the largest decay rate alpha the config's other specifications
+    allow, found by bisection: every trial is a full solve and numpy re-check, and the answer is
+    the verified design of the largest alpha that passed (its rate is what it certifies, which is
+    at least the alpha asked).
+
+    The search starts at the config's decay rate (or ``start``'s certified rate, a design known to
+    fit: for a family swept along a relaxing parameter, the previous member), doubles it until a
+    solve fails, then halves the bracket until it is ``tolerance`` of its lower end narrow. If no
+    trial passes and ``start`` is given, ``start``'s certificate is re-checked against this config
+    (it holds whenever this config only relaxes ``start``'s) and returned when it verifies.
+    """
+    params = config.parameters
+    floor = MIN_RATE if config.formulation == "bounded" else 0.0
+    solves = 0
+
+    def attempt(rate: float) -> Certified | None:
+        nonlocal solves
+        solves += 1
+        outcome = _solve_as_given(with_decay_rate(config, rate), advise=False)
+        if progress:
+            verdict = "certified" if isinstance(outcome, Certified) else "no certificate"
+            progress(f"synth: decay rate {rate:.5g} 1/s: {verdict}")
+        return outcome if isinstance(outcome, Certified) else None
+
+    best: Certified | None = None
+    lo = max(floor, float(params.decay_rate))
+    if start is not None:
+        lo = max(lo, certified_rate_of(start) or 0.0)
+    best = attempt(lo)
+    if best is None and lo > floor:
+        lo = floor
+        best = attempt(lo)
+    if best is None:
+        fallback = _recheck(start, config) if start is not None else None
+        if fallback is not None:
+            return fallback
+        return _solve_as_given(with_decay_rate(config, lo), progress)  # the Infeasible, with its diagnosis
+    lo = max(lo, certified_rate_of(best) or lo)
+    hi = None
+    step = max(2.0 * lo, 0.05)
+    while hi is None and solves < max_solves:
+        trial = attempt(step)
+        if trial is None:
+            hi = step
+        else:
+            best, lo = trial, max(step, certified_rate_of(trial) or step)
+            step = 2.0 * lo
+    while hi is not None and hi - lo > tolerance * max(lo, 1e-3) and solves < max_solves:
+        mid = 0.5 * (lo + hi)
+        trial = attempt(mid)
+        if trial is None:
+            hi = mid
+        else:
+            best, lo = trial, max(mid, certified_rate_of(trial) or mid)
+    assert best is not None
+    rate = certified_rate_of(best) or 0.0
+    bound = f"{hi:.5g} 1/s had none" if hi is not None else f"stopped after {solves} solves, none failed"
+    note = f"decay rate maximized by bisection ({solves} solves): {rate:.5g} 1/s certified; {bound}"
+    report = replace(best.verification, notes=best.verification.notes + (note,))
+    return replace(best, config=replace(best.config, maximize="decay_rate"), verification=report)
+
+
+def certified_rate_of(outcome: Certified) -> float | None:
+    """The decay rate (1/s) the outcome's numpy re-check proves."""
+    return certified_decay_rate(outcome.verification)
+
+
+def _recheck(previous: Certified, config: SynthesisConfig) -> Certified | None:
+    """``previous``'s gains and certificate, re-verified against ``config`` at ``previous``'s rate."""
+    rate = certified_rate_of(previous) or 0.0
+    target = with_decay_rate(config, min(rate, float(previous.config.parameters.decay_rate) or rate))
+    report = verify_certificate(target.formulation, target.space, target.parameters, previous.F, previous.certificate)
+    if not report.passed:
+        return None
+    return Certified(replace(target, maximize="decay_rate"), previous.F, previous.certificate, previous.solver, report)
+
+
+#: the parameters a family may be swept along: they bound the effort, so a larger value relaxes
+#: the design (every certificate for a value holds for any larger one)
+SWEEPABLE = {
+    "bounded": ("feedback_bounds.v_b", "feedback_bounds.omega_b", "feedback_bounds.scale"),
+    "repaired": ("effort.energy",),
+}
+
+
+def with_parameter(config: SynthesisConfig, key: str, value: float) -> SynthesisConfig:
+    """``config`` with the swept parameter ``key`` (one of SWEEPABLE) set to ``value``
+    (``feedback_bounds.scale`` multiplies both feedback bounds)."""
+    params = config.parameters
+    if key not in SWEEPABLE.get(config.formulation, ()):
+        known = ", ".join(SWEEPABLE.get(config.formulation, ())) or "none"
+        raise ValueError(f"--sweep: {config.formulation} designs sweep {known}, not {key!r}")
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"--sweep: {key} values must be positive numbers, got {value!r}")
+    if isinstance(params, BoundedParameters):
+        bounds = params.feedback_bounds.copy()
+        if key == "feedback_bounds.scale":
+            bounds = bounds * value
+        else:
+            bounds[0 if key.endswith("v_b") else 1] = value
+        return replace(config, parameters=replace(params, feedback_bounds=bounds))
+    if params.effort is None:
+        raise ValueError("--sweep effort.energy: the config has no effort section to sweep")
+    return replace(config, parameters=replace(params, effort=replace(params.effort, energy=float(value))))
+
+
+def synthesize_family(
+    config: SynthesisConfig, key: str, values: list[float], progress: Progress | None = None
+) -> list[tuple[float, SynthesisOutcome]]:
+    """One design per value of the effort parameter ``key``, in ascending order, each of the
+    largest certified decay rate (:func:`maximize_decay_rate`), each search starting from the
+    previous member: a larger effort budget relaxes the LMIs, so the certified rate never drops
+    along the family (the previous certificate is re-verified and kept if the solver finds none
+    better)."""
+    family: list[tuple[float, SynthesisOutcome]] = []
+    previous: Certified | None = None
+    for value in sorted(values):
+        member = with_parameter(config, key, value)
+        if progress:
+            progress(f"synth: family member {key} = {value:g}")
+        outcome = maximize_decay_rate(member, start=previous, progress=progress)
+        if isinstance(outcome, Certified):
+            previous = outcome
+        family.append((value, outcome))
+    return family
 
 
 def theorem1_with_fixed_gains(config: SynthesisConfig, F: np.ndarray) -> SolverRun:

@@ -14,7 +14,14 @@ from cmas_leader.synthesis.config import (
     TheoremOneParameters,
     bounded_subspace,
 )
-from cmas_leader.synthesis.lmis import _t, initial_error_corners, pdc_blocks, pdc_pairs, theorem1_blocks
+from cmas_leader.synthesis.lmis import (
+    _t,
+    initial_error_corners,
+    pdc_blocks,
+    pdc_pairs,
+    theorem1_blocks,
+    theorem1_decay_part,
+)
 
 
 @dataclass(frozen=True)
@@ -142,6 +149,33 @@ def _relative_mismatch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 CONSISTENCY_TOL = 1e-8
+#: the name every certified-decay-rate check starts with (``certified_decay_rate`` reads it)
+RATE_CHECK = "decay rate certified by each"
+
+
+def certified_decay_rate(report: VerificationReport) -> float | None:
+    """The decay rate alpha (1/s) a verified report proves (dV/dt <= -2 alpha V): the smallest over
+    its blocks; None if the report has no such check or does not pass."""
+    for check in report.checks:
+        if check.name.startswith(RATE_CHECK):
+            return check.worst if report.passed else None
+    return None
+
+
+def theorem1_certified_rates(psi0: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Per vertex, the largest alpha with Psi_i(0) + alpha d Psi_i/d alpha < 0 (NaN where Psi_i(0)
+    is not < 0): 1 / lambda_max(L^-1 M L^-T) with -Psi_i(0) = L L^T, M = d Psi_i / d alpha >= 0."""
+    M = theorem1_decay_part(P)
+    rates = np.full(len(psi0), np.nan)
+    for i, (block, m) in enumerate(zip(psi0, M)):
+        try:
+            L = np.linalg.cholesky(-0.5 * (block + block.T))
+        except np.linalg.LinAlgError:
+            continue
+        Li = np.linalg.inv(L)
+        top = np.linalg.eigvalsh(Li @ (0.5 * (m + m.T)) @ Li.T)[-1]
+        rates[i] = np.inf if top <= 0 else 1.0 / top
+    return rates
 
 
 def verify_theorem1(
@@ -158,6 +192,7 @@ def verify_theorem1(
     c = dict(certificate)
     c["S"] = I @ F
     blocks = theorem1_blocks(A, B, params, c)
+    rates = theorem1_certified_rates(theorem1_blocks(A, B, params, c, decay_rate=0.0)["Psi"], c["P"])
     checks = [
         definiteness_check("Psi_i (24), largest eigenvalue", blocks["Psi"], -1, labels),
         definiteness_check("P_i, smallest eigenvalue", blocks["P"], +1, labels),
@@ -182,7 +217,25 @@ def verify_theorem1(
             np.linalg.eigvals(A - B @ F).real.max(axis=1),
             labels,
         ),
+        bound_check(
+            f"{RATE_CHECK} Psi_i (largest alpha with Psi_i + 2 alpha diag(P_i, 0, 0) < 0)",
+            rates,
+            params.decay_rate,
+            upper=False,
+            labels=labels,
+        ),
     ]
+    if params.effort is not None:
+        corners = initial_error_corners(params.effort.initial_error)
+        levels = np.einsum("ca,lab,cb->lc", corners, certificate["P"], corners).max(axis=1)
+        checks.append(
+            bound_check(
+                "energy bound: max over the initial-error corners of e^T P_i e (>= the integral of |u_b|^2)",
+                levels,
+                params.effort.energy,
+                labels=labels,
+            )
+        )
     notes: tuple[str, ...] = (
         f"valid only while |d rho_i/dt| <= phi = {params.phi:g} (Theorem 1's assumption; errata 7)",
     )
@@ -233,7 +286,7 @@ def verify_bounded(
             f"Theta blocks at alpha = {params.decay_rate:g}, largest eigenvalue", blocks["decay"], -1, pair_labels
         ),
         bound_check(
-            "decay rate certified by each Theta block",
+            f"{RATE_CHECK} Theta block",
             certified_rate,
             params.decay_rate,
             upper=False,
