@@ -22,6 +22,12 @@ back) and ``{silence: {from: j, to: i}, start: t1, end: t2}`` (the edge's states
 i's inbound layer during [t1, t2): a ``silence`` window of the edge's channel in the scenario's
 network, :mod:`cmas_common.impairments`, which a scenario without a ``network:`` section then gets,
 every other edge ideal).
+
+The optional ``external:`` section says how ``cmas run --external-robots`` reaches robots that
+are outside cmas (Gazebo, real robots; :class:`ExternalRobot`, docs/real-robots.md): each robot's
+namespace and topic names, and where its odometry frame's origin sits in the world frame.
+Without it every robot has the defaults: namespace its id, ``odom`` and ``cmd_vel``, its odometry
+starting at its scenario ``pose``.
 """
 
 from __future__ import annotations
@@ -99,6 +105,43 @@ class Fault:
 
 
 @dataclass(frozen=True)
+class ExternalRobot:
+    """How an agent reaches one robot outside cmas (``external.robots.<id>``): the robot's
+    ``namespace`` (default: its id), its odometry and command topics in it (``odom``, ``cmd_vel``,
+    as a TurtleBot3 or a Gazebo diff-drive names them; an absolute name is used as it is), and
+    ``odom_origin``, the pose (x, y, yaw) of its odometry frame ``<robot>/odom`` in the world frame:
+    its scenario pose by default (a real robot's odometry starts at zero where it stands), [0, 0, 0]
+    for odometry already in the world frame."""
+
+    namespace: str
+    odom: str
+    cmd_vel: str
+    odom_origin: tuple[float, float, float]
+
+    def _absolute(self, name: str) -> str:
+        return name if name.startswith("/") else f"/{self.namespace}/{name}"
+
+    @property
+    def odom_topic(self) -> str:
+        return self._absolute(self.odom)
+
+    @property
+    def cmd_vel_topic(self) -> str:
+        return self._absolute(self.cmd_vel)
+
+
+@dataclass(frozen=True)
+class ExternalSpec:
+    """The ``external:`` section: ``robots`` by id (every robot of the scenario), ``odom_wait``
+    (wall s ``cmas run`` waits for every robot's odometry to flow) and ``odom_loss`` (wall s of
+    silence of any robot's odometry that end the run failed)."""
+
+    robots: dict[str, ExternalRobot]
+    odom_wait: float = 30.0
+    odom_loss: float = 2.0
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated mission. Times in seconds (simulated), rates in Hz, angles in radians."""
 
@@ -120,6 +163,13 @@ class Scenario:
     network: NetworkSpec | None = None  # None: no ``network:`` section, no impairment
     graph_schedule: GraphSchedule | None = None  # None: no ``graph_schedule:``, the followers' graph throughout
     faults: tuple[Fault, ...] = ()  # the ``faults:`` section, in file order
+    external: ExternalSpec | None = None  # the ``external:`` section (every robot), filled in by load
+
+    def external_robot(self, robot: str) -> ExternalRobot:
+        """How ``cmas run --external-robots`` reaches ``robot`` (the defaults without a section)."""
+        if self.external is not None:
+            return self.external.robots[robot]
+        return _default_external(self, robot)
 
     @property
     def graph_edges(self) -> list[tuple[str, str]]:
@@ -227,6 +277,7 @@ _TOP_KEYS = {
     "robot_defaults",
     "graph_schedule",
     "faults",
+    "external",
 }
 _IMPAIRMENT_KEYS = {"odom_delay", "disturbance"}
 _SAFETY_DEFAULTS = {"odom_timeout": 0.5, "neighbour_timeout": 0.5, "cmd_timeout": 0.25, "command_wait": 2.0}
@@ -437,7 +488,63 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         scenario = _with_network(scenario, top)
     if "faults" in top:  # after the network: a silence is a window of an edge's channel
         scenario = _with_faults(scenario, top)
+    if "external" in top:
+        scenario = _with_external(scenario, top)
     return scenario
+
+
+#: A topic name relative to a namespace, or absolute: ROS name tokens separated by ``/``.
+_TOPIC = re.compile(r"/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
+
+
+def _default_external(scenario: Scenario, robot: str) -> ExternalRobot:
+    pose = next(spec.pose for spec in (scenario.leader, *scenario.followers) if spec.id == robot)
+    return ExternalRobot(robot, "odom", "cmd_vel", pose)
+
+
+def _with_external(scenario: Scenario, top: Fields) -> Scenario:
+    """The scenario with its ``external:`` section: ``odom_wait``, ``odom_loss`` and, per robot id
+    in ``robots``, ``namespace``, ``odom``, ``cmd_vel`` (ROS names) and ``odom_origin`` (``pose`` or
+    [x, y, yaw]); two robots may not share a topic."""
+    section = top.mapping("external", allowed=("robots", "odom_wait", "odom_loss"))
+    given = section.mapping("robots", {})
+    robots = {}
+    for robot in given.data:
+        if robot not in scenario.robot_ids:
+            given.fail(robot, f"unknown robot (robots: {', '.join(scenario.robot_ids)})")
+    for robot in scenario.robot_ids:
+        entry = given.mapping(robot, {}, allowed=("namespace", "odom", "cmd_vel", "odom_origin"))
+        default = _default_external(scenario, robot)
+        names = {}
+        for key, value in (("namespace", default.namespace), ("odom", default.odom), ("cmd_vel", default.cmd_vel)):
+            name = entry.text(key, value)
+            if not _TOPIC.fullmatch(name) or (key == "namespace" and name.startswith("/")):
+                what = "a namespace" if key == "namespace" else "a topic name (relative to the namespace, or absolute)"
+                entry.fail(key, f"expected {what} of letters, digits and underscores, got {name!r}")
+            names[key] = name
+        origin = default.odom_origin
+        if entry.get("odom_origin", "pose") != "pose":
+            origin = entry.pose("odom_origin")
+        robots[robot] = ExternalRobot(names["namespace"], names["odom"], names["cmd_vel"], origin)
+    for key in ("odom_topic", "cmd_vel_topic"):
+        seen: dict[str, str] = {}
+        for robot, spec in robots.items():
+            topic = getattr(spec, key)
+            if topic in seen:
+                given.fail(robot, f"{topic} is also {seen[topic]}'s: every robot needs its own topics")
+            seen[topic] = robot
+    spec = ExternalSpec(
+        robots,
+        section.number("odom_wait", 30.0, positive=True),
+        section.number("odom_loss", 2.0, positive=True),
+    )
+    if spec.odom_loss <= scenario.safety["odom_timeout"]:
+        section.fail(
+            "odom_loss",
+            f"expected more than safety.odom_timeout ({scenario.safety['odom_timeout']:g} s: the agents stop "
+            f"the robot first), got {spec.odom_loss:g}",
+        )
+    return replace(scenario, external=spec)
 
 
 def _with_faults(scenario: Scenario, top: Fields) -> Scenario:
