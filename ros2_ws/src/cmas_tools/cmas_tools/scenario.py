@@ -498,7 +498,8 @@ _TOPIC = re.compile(r"/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
 
 
 def _default_external(scenario: Scenario, robot: str) -> ExternalRobot:
-    pose = next(spec.pose for spec in (scenario.leader, *scenario.followers) if spec.id == robot)
+    specs: list[LeaderSpec | FollowerSpec] = [scenario.leader, *scenario.followers]
+    pose = next(spec.pose for spec in specs if spec.id == robot)
     return ExternalRobot(robot, "odom", "cmd_vel", pose)
 
 
@@ -528,8 +529,8 @@ def _with_external(scenario: Scenario, top: Fields) -> Scenario:
         robots[robot] = ExternalRobot(names["namespace"], names["odom"], names["cmd_vel"], origin)
     for key in ("odom_topic", "cmd_vel_topic"):
         seen: dict[str, str] = {}
-        for robot, spec in robots.items():
-            topic = getattr(spec, key)
+        for robot, external in robots.items():
+            topic = getattr(external, key)
             if topic in seen:
                 given.fail(robot, f"{topic} is also {seen[topic]}'s: every robot needs its own topics")
             seen[topic] = robot
