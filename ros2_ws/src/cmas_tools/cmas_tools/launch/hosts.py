@@ -469,8 +469,8 @@ def run_member(
                     raise RunError(death_notice(child, f"{time.monotonic() - started:.1f} s after the start"))
         end = duration - 1.0 / scenario.clock_rate - 1e-9
         if clock["t"] < end:
-            seen = f"t={clock['t']:.2f} s" if clock["t"] >= 0 else "before its clock started"
-            ended_early = f"the run ended on host {main.name} at {seen} of {duration:g} s (its output says why)"
+            seen = f"at t={clock['t']:.2f} s" if clock["t"] >= 0 else "before its clock started"
+            ended_early = f"the run ended on host {main.name} {seen} (of {duration:g} s; its output says why)"
     except RunError as exc:
         error = str(exc)
     except KeyboardInterrupt as exc:

@@ -1,0 +1,348 @@
+"""``cmas run --hosts FILE``: a run over several machines (cmas_tools.launch.hosts, docs/multihost.md).
+
+The hosts file and each host's plan are checked without ROS. The runs put three "machines" on this
+one: network namespaces made by the test (``ip netns add``), each with one veth end on a bridge
+that lives in a fourth namespace, addresses 10.231.0.1-3/24 that exist only inside them, and no
+route anywhere else: nothing the runs send can leave them. The simulator and the recorder run in
+the first, the leader in the second, the five followers in the third, each started as ``ip netns
+exec NS cmas run --hosts FILE ...`` (the same command on every host; each finds its host by its
+address), discovering each other through ``ROS_STATIC_PEERS`` with
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (no multicast). The bag is compared with the
+single-host run of the same scenario and duration: the same topics, types and message counts,
+every node's statistics, and the clock and the leader (odometry, commands, tracking error, state)
+bit for bit. The followers take their neighbours' states as they arrive (follower_node.py): which
+control step first sees the leader's state depends on delivery order, which differs between one
+process and three machines, so their values are not compared bit for bit (their counts are). The
+namespaces are deleted in every case; without root, ``ip`` or namespaces the runs are skipped.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+import yaml
+
+from cmas_tools.launch.hosts import HostsError, HostsRun, configure, load_hosts, local_plans
+from cmas_tools.launch.processes import RECORDER, SIMULATOR
+from cmas_tools.scenario import ScenarioError, load_scenario
+from cmas_tools.usage import UsageError
+from conftest import REPO_ROOT, SCENARIOS, next_domain_id
+
+PAPER = SCENARIOS / "paper.yaml"
+CMAS = REPO_ROOT / "scripts" / "cmas"
+EXAMPLE = REPO_ROOT / "ros2_ws" / "src" / "cmas_tools" / "config" / "hosts-example.yaml"
+DURATION = 3.0
+SUBNET = "10.231.0"
+HOSTS = {"base": ("sim", None), "lead": ("lead", ["leader"]), "team": ("team", "others")}  # name: (netns, robots)
+
+
+def hosts_file(folder: Path, domain: int | None, **changes) -> Path:
+    data: dict = {"main": "base", "hosts": {}}
+    if domain is not None:
+        data["domain_id"] = domain
+    for k, (name, (_, robots)) in enumerate(HOSTS.items()):
+        data["hosts"][name] = {"address": f"{SUBNET}.{k + 1}", **({"robots": robots} if robots else {})}
+    data.update(changes)
+    path = folder / "hosts.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+# -- the hosts file and each host's plan (no ROS traffic) ------------------------------------
+def test_the_example_hosts_file_is_valid_and_places_every_node_once():
+    hosts = load_hosts(EXAMPLE)
+    scenario = load_scenario(PAPER)
+    nodes = hosts.nodes(scenario)
+    every = [RECORDER, SIMULATOR, *(f"/{r}/controller" for r in scenario.robot_ids)]
+    assert sorted(n for held in nodes.values() for n in held) == sorted(every)
+    assert nodes[hosts.main.name] == (RECORDER, SIMULATOR)
+    assert hosts.discovery_range == "LOCALHOST" and hosts.domain_id == 42
+    for host in hosts.hosts:  # the other hosts' addresses, never its own
+        peers = hosts.static_peers(host).split(";")
+        assert sorted(peers) == sorted(h.address for h in hosts.hosts if h is not host)
+        for layout in ("per-robot", "one-process"):
+            plans = local_plans(HostsRun(hosts, host), scenario, layout)
+            assert sorted(n for p in plans for n in p.nodes) == sorted(nodes[host.name]), (host, layout)
+            assert len(plans) == (1 if layout == "one-process" else len(nodes[host.name]))
+
+
+BAD_FILES = {  # change to the test's file: words of the one error
+    "unknown key": ({"domian_id": 3}, "domian_id: unknown key (did you mean 'domain_id'?)"),
+    "main not a host": ({"main": "nowhere"}, "main: expected one of the hosts (base, lead, team), got 'nowhere'"),
+    "one host": ({"hosts": {"base": {"address": "10.0.0.1"}}}, "hosts: expected at least two hosts"),
+    "bad address": (
+        {"hosts": {"base": {"address": "10.0.0.1; rm"}, "x": {"address": "10.0.0.2", "robots": "others"}}},
+        "hosts.base.address: expected an IP address or a host name, got '10.0.0.1; rm'",
+    ),
+    "same address": (
+        {"hosts": {"base": {"address": "10.0.0.1"}, "x": {"address": "10.0.0.1", "robots": "others"}}},
+        "hosts.x.address: 10.0.0.1 is host base's already (one host per machine)",
+    ),
+    "host runs nothing": (
+        {"hosts": {"base": {"address": "10.0.0.1"}, "x": {"address": "10.0.0.2"}}},
+        "hosts.x.robots: expected the robots this host runs (a list, or others): it runs nothing",
+    ),
+    "others twice": (
+        {
+            "hosts": {
+                "base": {"address": "10.0.0.1", "robots": "others"},
+                "x": {"address": "10.0.0.2", "robots": "others"},
+            }
+        },
+        "hosts.x.robots: robots: others on one host only (host base has it)",
+    ),
+    "bad range": ({"discovery_range": "OFF"}, "discovery_range: expected one of LOCALHOST, SUBNET, got 'OFF'"),
+    "domain out of range": ({"domain_id": 200}, "domain_id:"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_FILES), ids=lambda c: c.replace(" ", "-"))
+def test_a_bad_hosts_file_is_one_error_naming_file_and_field(tmp_path, case):
+    change, words = BAD_FILES[case]
+    path = hosts_file(tmp_path, 7, **change)
+    with pytest.raises(HostsError) as error:
+        load_hosts(path)
+    assert str(error.value).startswith(f"{path}: ") and words in str(error.value), str(error.value)
+
+
+@pytest.mark.parametrize(
+    "robots,words",
+    [
+        ({"lead": ["leader", "follower_9"]}, "hosts.lead.robots[1]: expected a robot of paper (leader, follower_1"),
+        ({"lead": ["leader", "leader"]}, "hosts.lead.robots[1]: leader is run by host lead already"),
+        ({"team": ["follower_1"]}, "hosts: no host runs follower_2, follower_3, follower_4, follower_5 of paper"),
+    ],
+)
+def test_every_robot_of_the_scenario_on_exactly_one_host(tmp_path, robots, words):
+    data = yaml.safe_load(hosts_file(tmp_path, 7).read_text())
+    for name, value in robots.items():
+        data["hosts"][name]["robots"] = value
+    (tmp_path / "hosts.yaml").write_text(yaml.safe_dump(data))
+    with pytest.raises(ScenarioError, match=re.escape(words)):
+        load_hosts(tmp_path / "hosts.yaml").robots(load_scenario(PAPER))
+
+
+def _args(path: Path, **values) -> SimpleNamespace:
+    base = {"hosts": str(path), "host": "lead", "domain_id": 64, "domain_id_given": False}
+    return SimpleNamespace(**{**base, "layout": "per-robot", "respawn": False, **values})
+
+
+def test_configure_sets_the_domain_and_the_static_peers(tmp_path, monkeypatch):
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "SUBNET")  # both restored after the test
+    monkeypatch.delenv("ROS_STATIC_PEERS", raising=False)
+    args = _args(hosts_file(tmp_path, 17))
+    run = configure(args)
+    assert run.host.name == "lead" and not run.is_main
+    assert (args.domain_id, args.domain_id_given) == (17, True)
+    assert os.environ["ROS_STATIC_PEERS"] == f"{SUBNET}.1;{SUBNET}.3"
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST", "the file's range (its default) on every host"
+
+
+@pytest.mark.parametrize(
+    "domain,values,words",
+    [
+        (None, {}, "every host must use the same ROS domain: give domain_id: in"),
+        (17, {"domain_id": 18, "domain_id_given": True}, "--domain-id: 18 contradicts domain_id: 17"),
+        (17, {"host": "elsewhere"}, "--host: 'elsewhere' is not a host of"),
+        (17, {"host": None}, "which host is this machine?"),  # none of 10.231.0.x is this machine's
+        (17, {"layout": "grouped"}, "--hosts: a host's nodes run in the layout per-robot or one-process"),
+        (17, {"respawn": True}, "--respawn: not with --hosts"),
+    ],
+)
+def test_configure_refuses_what_cannot_meet(tmp_path, monkeypatch, domain, values, words):
+    monkeypatch.delenv("ROS_STATIC_PEERS", raising=False)
+    with pytest.raises(UsageError, match=words):
+        configure(_args(hosts_file(tmp_path, domain), **values))
+    assert "ROS_STATIC_PEERS" not in os.environ, "nothing set for a refused run"
+
+
+def test_host_without_hosts_is_a_usage_error(tmp_path):
+    result = subprocess.run(
+        [str(CMAS), "run", "--scenario", str(PAPER), "--host", "lead", "--out", str(tmp_path / "run")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    assert result.returncode == 1 and "--host: names a host of a hosts file: give --hosts FILE too" in result.stderr
+    assert not (tmp_path / "run").exists()
+
+
+# -- three network namespaces ----------------------------------------------------------------
+@dataclass
+class Machines:
+    """The namespaces of the test: one per host (by host name), and the switch's."""
+
+    names: dict[str, str]
+    switch: str
+
+
+def _ip(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=30)
+
+
+@pytest.fixture
+def machines():
+    """Three namespaces on a bridge of their own (in a fourth), 10.231.0.1-3/24, lo up, no other
+    route; deleted afterwards, whatever happened. Skips where they cannot be made."""
+    if os.geteuid() != 0:
+        pytest.skip("network namespaces need root (ip netns add): not root")
+    if shutil.which("ip") is None:
+        pytest.skip("network namespaces need iproute2's ip command: not found")
+    prefix = f"cmas-t{os.getpid()}-{time.monotonic_ns() % 100000}"
+    names = {host: f"{prefix}-{ns}" for host, (ns, _) in HOSTS.items()}
+    switch = f"{prefix}-sw"
+    made: list[str] = []
+    try:
+        for ns in (switch, *names.values()):
+            result = _ip("netns", "add", ns)
+            if result.returncode != 0:
+                pytest.skip(f"cannot make a network namespace here (ip netns add {ns}: {result.stderr.strip()})")
+            made.append(ns)
+        steps = [("-n", switch, "link", "add", "br0", "type", "bridge"), ("-n", switch, "link", "set", "br0", "up")]
+        for k, ns in enumerate(names.values()):
+            port = f"port{k}"
+            steps += [
+                ("link", "add", "veth0", "netns", ns, "type", "veth", "peer", "name", port, "netns", switch),
+                ("-n", switch, "link", "set", port, "master", "br0", "up"),
+                ("-n", ns, "addr", "add", f"{SUBNET}.{k + 1}/24", "dev", "veth0"),
+                ("-n", ns, "link", "set", "veth0", "up"),
+                ("-n", ns, "link", "set", "lo", "up"),
+            ]
+        for step in steps:
+            result = _ip(*step)
+            assert result.returncode == 0, f"ip {' '.join(step)}: {result.stderr}"
+        yield Machines(names, switch)
+    finally:
+        for ns in made:
+            _ip("netns", "del", ns)
+        assert not {ns for ns in made if ns in _ip("netns", "list").stdout}, "every namespace of the test deleted"
+
+
+def host_command(machines: Machines, host: str, hosts: Path, out: Path, *extra: str) -> list[str]:
+    command = ["ip", "netns", "exec", machines.names[host], str(CMAS), "run", "--scenario", str(PAPER)]
+    command += ["--hosts", str(hosts), "--speed", "0", "--duration", f"{DURATION:g}", "--one-process"]
+    return command + ["--no-viz", "--progress", "off", "--out", str(out), *extra]
+
+
+def run_hosts(machines: Machines, tmp_path: Path, hosts: Path, which: list[str], *extra: str) -> dict:
+    """``cmas run --hosts`` on each host of ``which`` at once, each in its namespace with a domain
+    registry of its own (as separate machines have); host -> (CompletedProcess, out folder)."""
+    procs = {}
+    try:
+        for host in which:
+            out = tmp_path / f"run-{host}"
+            env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+            env["CMAS_DOMAIN_REGISTRY"] = str(tmp_path / f"domains-{host}")
+            log = open(tmp_path / f"{host}.stdout", "w")
+            procs[host] = (
+                subprocess.Popen(
+                    host_command(machines, host, hosts, out, *extra),
+                    stdout=log,
+                    stderr=subprocess.PIPE,
+                    text=True,
+                    env=env,
+                    cwd=tmp_path,
+                ),
+                out,
+                log,
+            )
+        done = {}
+        for host, (proc, out, log) in procs.items():
+            _, stderr = proc.communicate(timeout=240)
+            log.close()
+            stdout = (tmp_path / f"{host}.stdout").read_text()
+            done[host] = (subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr), out)
+        return done
+    finally:
+        for proc, _, _ in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
+
+def canonical(bag: Path, topic: str) -> list[bytes]:
+    """The messages of ``topic`` decoded and serialized again: the content, without the padding
+    bytes a transport may add after a message (the same state is 111 bytes from a reader in its
+    writer's process, 112 across a network)."""
+    from rclpy.serialization import serialize_message
+
+    from cmas_tools.bag.reader import open_bag, read_messages
+
+    return [serialize_message(m.message) for m in read_messages(open_bag(bag), [topic])]
+
+
+@pytest.mark.ros
+@pytest.mark.processes
+@pytest.mark.slow
+def test_three_hosts_record_what_one_host_records(machines, tmp_path):
+    from cmas_tools.bag.reader import open_bag, topic_counts, topic_types
+
+    for ns in machines.names.values():  # the only route of each machine is its own /24: nothing can leave
+        routes = json.loads(_ip("-n", ns, "-j", "route", "show").stdout or "[]")
+        assert [r["dst"] for r in routes] == [f"{SUBNET}.0/24"], routes
+    hosts = hosts_file(tmp_path, next_domain_id())
+    runs = run_hosts(machines, tmp_path, hosts, list(HOSTS))
+    for host, (result, _) in runs.items():
+        assert result.returncode == 0, f"{host}:\n{result.stdout}\n{result.stderr}"
+    base, base_out = runs["base"]
+    assert "run: host base (10.231.0.1, this machine): /recorder, /simulator (keeps the run)" in base.stdout
+    for host in ("lead", "team"):
+        assert f"run: host {host}: statistics taken by host base" in runs[host][0].stdout
+        assert not (runs[host][1] / "bag").exists(), "the bag is kept by the main host alone"
+    metrics = json.loads((base_out / "bag" / "metrics.json").read_text())
+    assert metrics["status"] == "complete", metrics["health"]
+    assert metrics["health"]["missing_stats"] == [], "every host's statistics reached the main host"
+    assert metrics["recording"]["lost"] == {} and metrics["recording"]["unsent"] == {}
+    assert metrics["runtime"]["hosts"]["team"] == [f"/follower_{k}/controller" for k in range(1, 6)]
+
+    single = tmp_path / "single"
+    result = subprocess.run(
+        [str(CMAS), "run", "--scenario", str(PAPER), "--speed", "0", "--duration", f"{DURATION:g}", "--one-process"]
+        + ["--no-viz", "--progress", "off", "--domain-id", str(next_domain_id()), "--out", str(single)],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    mine, theirs = open_bag(base_out / "bag"), open_bag(single / "bag")
+    assert topic_types(mine) == topic_types(theirs)
+    assert topic_counts(mine) == topic_counts(theirs)
+    assert topic_counts(mine)["/leader/cmd_vel"] == round(DURATION * 50) + 1
+    assert (
+        metrics["recording"]["sent"] == json.loads((single / "bag" / "metrics.json").read_text())["recording"]["sent"]
+    )
+    same = ["/clock", "/leader/odom", "/leader/cmd_vel", "/leader/tracking_error", "/leader/state"]
+    for topic in same:
+        assert canonical(base_out / "bag", topic) == canonical(single / "bag", topic), f"{topic} differs"
+
+
+@pytest.mark.ros
+@pytest.mark.processes
+@pytest.mark.slow
+def test_a_missing_host_is_named_with_its_nodes_after_the_discovery_timeout(machines, tmp_path):
+    hosts = hosts_file(tmp_path, next_domain_id())
+    runs = run_hosts(machines, tmp_path, hosts, ["base", "lead"], "--startup-timeout", "8")
+    base, _ = runs["base"]
+    assert base.returncode == 2, base.stdout + base.stderr
+    errors = [line for line in base.stderr.splitlines() if line.startswith("cmas run: error:")]
+    assert (
+        errors
+        and "discovery incomplete after 8 s: not discovered: host team (10.231.0.3): "
+        + ", ".join(f"/follower_{k}/controller" for k in range(1, 6))
+        in errors[0]
+    ), base.stderr
+    assert "host lead" not in errors[0], "the host that came is not named"
+    lead, _ = runs["lead"]
+    assert lead.returncode == 2, lead.stdout + lead.stderr
+    assert "the run ended on host base before its clock started" in lead.stderr
