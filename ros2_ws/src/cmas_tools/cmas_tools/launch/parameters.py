@@ -24,6 +24,7 @@ def node_parameters(
     controller: str | None = None,
     allow_uncertified: bool = False,
     allow_clipping: bool = False,
+    external: bool = False,
 ) -> dict:
     """The ROS parameters of every node of a run, by fully qualified node name, in the layout of
     a ``--params-file`` (``{node: {ros__parameters: {...}}}``). ``out`` receives statistics files
@@ -42,13 +43,20 @@ def node_parameters(
     the graph from t = 0 stays ``leader_weight`` / ``neighbours``), and its network channels are
     those of every source it hears in some graph. A robot's ``odom_delay`` goes to
     its agent, the actuator disturbances to the simulator (``disturbance.<key>``, one value per
-    robot in ``robots`` order), each only when set."""
+    robot in ``robots`` order), each only when set.
+
+    ``external`` (``cmas run --external-robots``): the robots are outside cmas, so there is no
+    simulator and no ``/clock``; every node runs on wall-clock time (``use_sim_time`` false), the
+    agents are told so (``external_robot``: no lockstep source, their watchdog stops the robot)
+    and get their robot's topics, the pose of its odometry frame in the world frame
+    (``odom_origin``, :meth:`Scenario.external_robot`), ``mission_start`` -1 (not started: cmas
+    run sets it once every robot's odometry flows) and ``stop_after`` the mission's duration."""
     duration = duration or scenario.duration
-    lockstep = True
+    lockstep = not external
     allow_uncertified = allow_uncertified or scenario.leader.allow_uncertified
     limits = {"v_max": scenario.v_max or 0.0, "omega_max": scenario.omega_max or 0.0}
     common = {
-        "use_sim_time": True,
+        "use_sim_time": not external,
         "control_rate": scenario.control_rate,
         "world_frame": scenario.world_frame,
         "odom_timeout": scenario.safety["odom_timeout"],
@@ -78,7 +86,7 @@ def node_parameters(
         },
         "/recorder": {
             "output": str(out / "bag"),
-            "topics": topics_of(scenario),
+            "topics": topics_of(scenario, external),
             "stats_file": str(stats / "recorder.json"),
             "use_sim_time": False,
         },
@@ -124,21 +132,46 @@ def node_parameters(
     if any(not spec.impairments.disturbance.none for spec in specs):
         for key in ActuatorDisturbance.KEYS:
             params["/simulator"][f"disturbance.{key}"] = [float(getattr(s.impairments.disturbance, key)) for s in specs]
-    graph = expected_graph(scenario)  # the readers each agent awaits before the clock starts (~/ready)
+    graph = expected_graph(scenario, external)  # the readers each agent awaits before the clock starts (~/ready)
     for robot in scenario.robot_ids:
         agent = params[f"/{robot}/controller"]
-        agent["cmd_vel_readers"] = graph[f"/{robot}/cmd_vel"][1]
+        agent["cmd_vel_readers"] = graph[command_topic(scenario, robot, external)][1]
         agent["state_readers"] = graph[f"/{robot}/state"][1]
+        if external:
+            robot_spec = scenario.external_robot(robot)
+            agent["external_robot"] = True
+            agent["odom_topic"], agent["cmd_vel_topic"] = robot_spec.odom_topic, robot_spec.cmd_vel_topic
+            agent["odom_origin"] = [float(v) for v in robot_spec.odom_origin]
+            agent["mission_start"] = -1.0
+            agent["stop_after"] = float(duration)
+    if external:
+        del params["/simulator"]
     params[f"/{leader.id}/controller"]["tracking_error_readers"] = graph[f"/{leader.id}/tracking_error"][1]
 
     params["/cmas_viz"] = {**viz_parameters(params), "use_sim_time": False}
     return {name: {"ros__parameters": values} for name, values in params.items()}
 
 
-def topics_of(scenario: Scenario) -> list[str]:
-    topics = ["/clock", f"/{scenario.leader.id}/tracking_error"]
+def odometry_topic(scenario: Scenario, robot: str, external: bool = False) -> str:
+    """A robot's odometry topic: ``/<robot>/odom``, or what the scenario's ``external:`` names."""
+    return scenario.external_robot(robot).odom_topic if external else f"/{robot}/odom"
+
+
+def command_topic(scenario: Scenario, robot: str, external: bool = False) -> str:
+    """A robot's command topic: ``/<robot>/cmd_vel``, or what the scenario's ``external:`` names."""
+    return scenario.external_robot(robot).cmd_vel_topic if external else f"/{robot}/cmd_vel"
+
+
+def topics_of(scenario: Scenario, external: bool = False) -> list[str]:
+    """The recorded topics; ``external``: the robots' own odom and cmd_vel names, no /clock."""
+    topics = [] if external else ["/clock"]
+    topics.append(f"/{scenario.leader.id}/tracking_error")
     for robot in scenario.robot_ids:
-        topics += [f"/{robot}/odom", f"/{robot}/cmd_vel", f"/{robot}/state"]
+        topics += [
+            odometry_topic(scenario, robot, external),
+            command_topic(scenario, robot, external),
+            f"/{robot}/state",
+        ]
     return topics + network_topics(scenario)
 
 
@@ -150,21 +183,26 @@ def network_topics(scenario: Scenario) -> list[str]:
     return [f"/{f.id}/{DIAGNOSTICS_TOPIC}" for f in scenario.followers]
 
 
-def expected_graph(scenario: Scenario) -> dict[str, tuple[int, int]]:
+def expected_graph(scenario: Scenario, external: bool = False) -> dict[str, tuple[int, int]]:
     """topic -> (publishers, subscribers) that must be discovered before the clock starts; a
-    follower subscribes to every source it hears in some graph (:meth:`Scenario.sources_of`)."""
+    follower subscribes to every source it hears in some graph (:meth:`Scenario.sources_of`).
+    ``external``: each robot's odometry has its driver as publisher, its cmd_vel the agent and
+    ``cmas run``'s own stop publisher (the zero command it sends last) as publishers and the
+    robot and the recorder as subscribers; no /clock."""
     hearers = {robot: 0 for robot in scenario.robot_ids}
     for f in scenario.followers:
         for source in scenario.sources_of(f.id):
             hearers[source] += 1
     graph = {f"/{scenario.leader.id}/tracking_error": (1, 1)}
     for robot in scenario.robot_ids:
-        graph[f"/{robot}/odom"] = (1, 2)  # the agent and the recorder
-        graph[f"/{robot}/cmd_vel"] = (1, 2)  # the simulator and the recorder
+        graph[odometry_topic(scenario, robot, external)] = (1, 2)  # the agent and the recorder
+        # the simulator (the robot) and the recorder; external: the agent and cmas run's stop
+        graph[command_topic(scenario, robot, external)] = (2 if external else 1, 2)
         graph[f"/{robot}/state"] = (1, 1 + hearers[robot])
     for topic in network_topics(scenario):
         graph[topic] = (1, 1)  # the follower and the recorder
-    graph["/clock"] = (1, 1)  # at least the recorder (sim-time nodes subscribe lazily)
+    if not external:
+        graph["/clock"] = (1, 1)  # at least the recorder (sim-time nodes subscribe lazily)
     return graph
 
 
