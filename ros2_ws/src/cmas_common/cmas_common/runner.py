@@ -15,6 +15,7 @@ what it needs:
 
 from __future__ import annotations
 
+import cProfile
 import faulthandler
 import os
 import signal
@@ -38,6 +39,19 @@ TEARDOWN_S = 5.0
 #: The exit status a parent sees from a node whose teardown outlasted TEARDOWN_S: killed by
 #: SIGALRM, after its data was flushed, so the run's data is complete (see run_nodes).
 TEARDOWN_TIMED_OUT = -signal.SIGALRM
+
+
+#: How often (wall s) the spin loop looks whether a node is done or the context shut down: the
+#: events executor's ``spin_once`` handles one event, and looking at every node after each of them
+#: took about a tenth of a 50-robot process's time (docs/benchmarks.md, "Real-time limit").
+DONE_CHECK_S = 0.002
+
+
+def slow_path(name: str) -> bool:
+    """Whether ``name`` is listed in ``CMAS_SLOW_PATHS`` (comma-separated): the benchmark's switch
+    back to the path a speed-up replaced (``benchmarks/bench_scale.py --ab NAME``), the same
+    results by the slower way."""
+    return name in os.environ.get("CMAS_SLOW_PATHS", "").split(",")
 
 
 @runtime_checkable
@@ -118,6 +132,8 @@ def run_nodes(
     """
     use_events_executor = os.environ.get("CMAS_EXECUTOR", "events") != "single"
     args = sys.argv if argv is None else argv
+    profile_dir = os.environ.get("CMAS_PROFILE", "")  # benchmarks: cProfile of the spin, one file per process
+    profiler = cProfile.Profile() if profile_dir else None
     context = Context()
     rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
@@ -138,12 +154,20 @@ def run_nodes(
         executor = EventsExecutor(context=context) if use_events_executor else SingleThreadedExecutor(context=context)
         for node in nodes:
             executor.add_node(cast(Node, node))
-        while not stop.is_set() and not any(n.done for n in nodes) and context.ok():
-            executor.spin_once(timeout_sec=0.05)
+        if profiler is not None:
+            profiler.enable()
+        if slow_path("runner"):
+            while not stop.is_set() and not any(n.done for n in nodes) and context.ok():
+                executor.spin_once(timeout_sec=0.05)
+        else:
+            spin_until_done(executor, nodes, context, stop)
         if not stop.is_set():  # a node is done (the simulator): the others still answer what it sent last
             for node in nodes:
                 drain(node, executor, context)
         status = next((int(n.exit_code) for n in nodes if n.exit_code), 0)
+        if profiler is not None:
+            profiler.disable()
+            profiler.dump_stats(os.path.join(profile_dir, f"{name.rsplit('.', 1)[-1]}-{os.getpid()}.prof"))
     except (ValueError, OSError) as exc:  # configuration errors: one clear line
         print(
             f"{nodes[0].get_fully_qualified_name() if built and len(nodes) == 1 else name}: error: {exc}",
@@ -191,6 +215,19 @@ def run_nodes(
             signal.setitimer(signal.ITIMER_REAL, 0)
             faulthandler.cancel_dump_traceback_later()
     return status
+
+
+def spin_until_done(executor, nodes: list[ManagedNode], context: Context, stop: threading.Event) -> None:
+    """Spin until ``stop`` is set, a node is done or the context shut down; the last two are looked
+    at every :data:`DONE_CHECK_S` of wall time, not after every event."""
+    next_check = 0.0
+    while not stop.is_set():
+        now = time.monotonic()
+        if now >= next_check:
+            if any(n.done for n in nodes) or not context.ok():
+                return
+            next_check = now + DONE_CHECK_S
+        executor.spin_once(timeout_sec=0.05)
 
 
 def finish(node: ManagedNode) -> int:

@@ -39,11 +39,13 @@ from __future__ import annotations
 
 import functools
 import math
+import struct
 import sys
 from collections.abc import Hashable
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.serialization import deserialize_message
 
 from cmas_common.agent_node import AgentNode
 from cmas_common.conversions import stamp_seconds, time_msg
@@ -57,10 +59,37 @@ from cmas_common.impairments import (
 )
 from cmas_common.publishers import CountingPublisher
 from cmas_common.qos import DATA_QOS
-from cmas_common.runner import run_node
+from cmas_common.runner import run_node, slow_path
+from cmas_common.wire import seconds_from_stamp
 from cmas_follower.consensus import FollowerConsensus, follower_decision
 from cmas_follower.topology import FollowerSchedule
 from cmas_msgs.msg import AgentState
+
+#: The CDR encapsulation of the little-endian plain CDR (XCDR1) the states are sent in.
+CDR_LE = b"\x00\x01"
+
+
+def state_heard(data: bytes) -> tuple[float, float, float]:
+    """(stamp in s, consensus_heading, consensus_speed) of a serialized cmas_msgs/AgentState, read
+    from its bytes: what :meth:`FollowerNode._on_state` takes of a message, without building one
+    (about 13 us of Python objects per state heard; docs/benchmarks.md). Plain little-endian CDR:
+    after the stamp come the strings frame_id and agent_id (a length, the characters), agent_index
+    (uint32), then seven float64 from x to consensus_speed, aligned on 8 bytes from the body's start
+    (after the 4-byte encapsulation). Any other encoding is deserialized."""
+    if data[:2] != CDR_LE:
+        msg = deserialize_message(data, AgentState)
+        return (
+            seconds_from_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec),
+            msg.consensus_heading,
+            msg.consensus_speed,
+        )
+    sec, nanosec = struct.unpack_from("<iI", data, 4)
+    at = 8  # body offsets: the frame_id's length
+    at = (at + 4 + struct.unpack_from("<I", data, 4 + at)[0] + 3) & ~3  # the agent_id's length
+    at = (at + 4 + struct.unpack_from("<I", data, 4 + at)[0] + 3) & ~3  # agent_index
+    at = (at + 4 + 7) & ~7  # x
+    heading, speed = struct.unpack_from("<2d", data, 4 + at + 5 * 8)
+    return seconds_from_stamp(sec, nanosec), heading, speed
 
 
 class FollowerNode(AgentNode):
@@ -94,9 +123,12 @@ class FollowerNode(AgentNode):
         sources = names + ([self.leader_id] if leader_weight > 0 else [])
         if self.schedule is not None:
             sources += [s for s in self.schedule.sources if s not in sources]
+        # States read from their bytes (default) or, with CMAS_SLOW_PATHS=follower-wire, as messages
+        raw = not slow_path("follower-wire")
+        on_state = self._on_state_bytes if raw else self._on_state
         for source in sources:
             heard = self.create_subscription(
-                AgentState, f"/{source}/state", functools.partial(self._on_state, source), DATA_QOS
+                AgentState, f"/{source}/state", functools.partial(on_state, source), DATA_QOS, raw=raw
             )
             self.gate.expect_writers(heard)
         self.sources = sources
@@ -136,8 +168,13 @@ class FollowerNode(AgentNode):
         self.get_logger().info(f"impaired inbound states (seed {seed}): {described}")
         return Inbox({s: channels[s] for s in sources}, seed, self.agent_id)
 
+    def _on_state_bytes(self, source: str, data: bytes) -> None:
+        self._heard(source, state_heard(data))
+
     def _on_state(self, source: str, msg: AgentState) -> None:
-        heard = (stamp_seconds(msg.header.stamp), msg.consensus_heading, msg.consensus_speed)
+        self._heard(source, (stamp_seconds(msg.header.stamp), msg.consensus_heading, msg.consensus_speed))
+
+    def _heard(self, source: str, heard: tuple[float, float, float]) -> None:
         if self.inbox is None:
             self.heard[source] = heard
         else:

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import functools
 import math
+import struct
 import sys
 import time
 
@@ -43,6 +44,7 @@ import numpy as np
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
@@ -52,9 +54,89 @@ from cmas_common.conversions import set_quaternion_from_yaw, time_msg
 from cmas_common.impairments import ActuatorDisturbance, disturb_command
 from cmas_common.publishers import CountingPublisher, publication_counts, wait_for_acknowledgements
 from cmas_common.qos import DATA_QOS
-from cmas_common.runner import Managed, run_node
+from cmas_common.runner import Managed, run_node, slow_path
+from cmas_common.wire import planar_quaternion, stamp_from_seconds
 from cmas_sim.kinematics import rk4_step
 from cmas_sim.rates import default_clock_rate, whole_ratio
+
+#: The CDR encapsulation of the little-endian plain CDR (XCDR1) every message here is sent in.
+CDR_LE = b"\x00\x01"
+
+
+def marker_offsets(data: bytes, markers: dict[str, bytes]) -> dict[str, int]:
+    """Where each marker's bytes occur, once, in ``data`` (a message serialized with them)."""
+    offsets = {}
+    for name, pattern in markers.items():
+        at = data.find(pattern)
+        if at < 0 or data.find(pattern, at + 1) >= 0:
+            raise ValueError(f"{name}: its marker occurs {'never' if at < 0 else 'twice'} in the serialized message")
+        offsets[name] = at
+    return offsets
+
+
+class OdometryWire:
+    """One robot's Odometry as CDR bytes, written into a template instead of built as a message.
+
+    rclpy's ``publish(Odometry)`` builds about fifteen Python objects and converts them to C; this
+    writes the stamp, pose and twist into the bytes ``serialize_message`` gives for the same
+    frames (located once, by serializing marker values), and the publisher sends them as they are
+    (``publish_raw``). The bytes are the same as the message's (``tests/sim/test_sim_wire.py``).
+    """
+
+    def __init__(self, frame_id: str, child_frame_id: str):
+        probe = Odometry()
+        probe.header.frame_id, probe.child_frame_id = frame_id, child_frame_id
+        probe.header.stamp.sec, probe.header.stamp.nanosec = 0x5A3C1E0F, 0x1B2D3F4A
+        pose, twist = probe.pose.pose, probe.twist.twist
+        values = dict(x=1.0 + 1 / 3, y=2.0 + 1 / 7, z=3.0 + 1 / 11, qx=4.0 + 1 / 13, qy=5.0 + 1 / 17)
+        values |= dict(qz=6.0 + 1 / 19, qw=7.0 + 1 / 23, v=8.0 + 1 / 29, omega=9.0 + 1 / 31)
+        pose.position.x, pose.position.y, pose.position.z = values["x"], values["y"], values["z"]
+        o = pose.orientation
+        o.x, o.y, o.z, o.w = values["qx"], values["qy"], values["qz"], values["qw"]
+        twist.linear.x, twist.angular.z = values["v"], values["omega"]
+        markers = {k: struct.pack("<d", v) for k, v in values.items()}
+        markers |= {"sec": struct.pack("<i", 0x5A3C1E0F), "nanosec": struct.pack("<I", 0x1B2D3F4A)}
+        data = serialize_message(probe)
+        at = marker_offsets(data, markers)
+        if data[:2] != CDR_LE or at["nanosec"] != at["sec"] + 4:
+            raise ValueError(f"Odometry: unexpected serialized layout {data[:2]!r}, {at}")
+        for prev, name in zip(("x", "y", "z", "qx", "qy", "qz"), ("y", "z", "qx", "qy", "qz", "qw")):
+            if at[name] != at[prev] + 8:
+                raise ValueError(f"Odometry: pose fields not contiguous: {at}")
+        self.stamp_at, self.pose_at, self.v_at, self.omega_at = at["sec"], at["x"], at["v"], at["omega"]
+        blank = Odometry()
+        blank.header.frame_id, blank.child_frame_id = frame_id, child_frame_id
+        self.template = serialize_message(blank)
+
+    def encode(self, t: float, x: float, y: float, phi: float, v: float, omega: float) -> bytes:
+        """The serialized Odometry stamped ``t``, at (x, y, heading phi), moving at (v, omega)."""
+        buf = bytearray(self.template)
+        struct.pack_into("<iI", buf, self.stamp_at, *stamp_from_seconds(t))
+        struct.pack_into("<7d", buf, self.pose_at, x, y, 0.0, *planar_quaternion(phi))
+        struct.pack_into("<d", buf, self.v_at, v)
+        struct.pack_into("<d", buf, self.omega_at, omega)
+        return bytes(buf)
+
+
+def _twist_offsets() -> tuple[int, int]:
+    probe = Twist()
+    probe.linear.x, probe.angular.z = 1.0 + 1 / 3, 2.0 + 1 / 7
+    at = marker_offsets(
+        serialize_message(probe), {"v": struct.pack("<d", 1.0 + 1 / 3), "w": struct.pack("<d", 2.0 + 1 / 7)}
+    )
+    return at["v"], at["w"]
+
+
+def twist_command(data: bytes) -> tuple[float, float]:
+    """(linear.x, angular.z) of a serialized geometry_msgs/Twist, read at their offsets (plain
+    little-endian CDR; any other encoding is deserialized)."""
+    if data[:2] == CDR_LE:
+        return struct.unpack_from("<d", data, TWIST_V_AT)[0], struct.unpack_from("<d", data, TWIST_OMEGA_AT)[0]
+    msg = deserialize_message(data, Twist)
+    return msg.linear.x, msg.angular.z
+
+
+TWIST_V_AT, TWIST_OMEGA_AT = _twist_offsets()
 
 
 class SimulatorNode(Managed, Node):
@@ -137,8 +219,13 @@ class SimulatorNode(Managed, Node):
 
         self.clock_pub = CountingPublisher(self, Clock, "/clock")
         self.odom_pubs = [CountingPublisher(self, Odometry, f"/{r}/odom") for r in self.robots]
+        # The wire path (default): odometry written into CDR templates, commands read from their
+        # bytes; CMAS_SLOW_PATHS=sim-wire builds and reads messages (the same bytes, slower)
+        self.raw_wire = not slow_path("sim-wire")
+        self.odom_wire = [OdometryWire(self.world_frame, f"{r}/base_link") for r in self.robots]
+        on_cmd = self._on_cmd_bytes if self.raw_wire else self._on_cmd
         self.cmd_subs = [
-            self.create_subscription(Twist, f"/{r}/cmd_vel", functools.partial(self._on_cmd, i), DATA_QOS)
+            self.create_subscription(Twist, f"/{r}/cmd_vel", functools.partial(on_cmd, i), DATA_QOS, raw=self.raw_wire)
             for i, r in enumerate(self.robots)
         ]
         self.create_service(Trigger, "~/start", self._on_start)
@@ -196,8 +283,13 @@ class SimulatorNode(Managed, Node):
         self.wall0 = time.monotonic()
         self._publish_control_step()
 
+    def _on_cmd_bytes(self, i: int, data: bytes) -> None:
+        self._command(i, *twist_command(data))
+
     def _on_cmd(self, i: int, msg: Twist) -> None:
-        v, omega = msg.linear.x, msg.angular.z
+        self._command(i, msg.linear.x, msg.angular.z)
+
+    def _command(self, i: int, v: float, omega: float) -> None:
         self.commands_received[i] += 1
         if not (math.isfinite(v) and math.isfinite(omega)):
             self.bad_commands[i] += 1
@@ -298,6 +390,12 @@ class SimulatorNode(Managed, Node):
         noise = np.zeros_like(self.poses)
         if self.position_std > 0 or self.heading_std > 0:
             noise = self.rng.normal(size=self.poses.shape) * [self.position_std, self.position_std, self.heading_std]
+        if self.raw_wire:
+            for i, (x, y, phi) in enumerate((self.poses + noise).tolist()):
+                v, omega = self.applied[i].tolist()
+                self.odom_pubs[i].publish(self.odom_wire[i].encode(t, x, y, phi, v, omega))
+            self._await_step()
+            return
         for i, robot in enumerate(self.robots):
             x, y, phi = self.poses[i] + noise[i]
             odom = Odometry()
@@ -308,6 +406,10 @@ class SimulatorNode(Managed, Node):
             set_quaternion_from_yaw(odom.pose.pose.orientation, float(phi))
             odom.twist.twist.linear.x, odom.twist.twist.angular.z = (float(u) for u in self.applied[i])
             self.odom_pubs[i].publish(odom)
+        self._await_step()
+
+    def _await_step(self) -> None:
+        """Lockstep: wait for every robot's answer to the step just published."""
         if self.lockstep:
             self.answered[:] = False
             if self.step < self.total_steps:
