@@ -72,7 +72,9 @@ def test_the_example_hosts_file_is_valid_and_places_every_node_once():
         for layout in ("per-robot", "one-process"):
             plans = local_plans(HostsRun(hosts, host), scenario, layout)
             assert sorted(n for p in plans for n in p.nodes) == sorted(nodes[host.name]), (host, layout)
-            assert len(plans) == (1 if layout == "one-process" else len(nodes[host.name]))
+            alone = {"per-robot": len(nodes[host.name]), "one-process": 2 if host.main else 1}[layout]
+            assert len(plans) == alone, "the main host's recorder in a process of its own, stopped last"
+            assert not host.main or [p.nodes for p in plans if p.holds_recorder] == [(RECORDER,)]
 
 
 BAD_FILES = {  # change to the test's file: words of the one error

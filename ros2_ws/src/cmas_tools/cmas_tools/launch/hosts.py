@@ -19,8 +19,9 @@ multicast at all) and the file's discovery range (:func:`configure`):
   run does, but waits first until it has discovered every node of every host
   (:func:`wait_for_nodes`: a host that is not there is named, with its missing nodes, after
   ``--startup-timeout``), then every topic's endpoints and every agent's ``~/ready`` as always, and
-  starts the clock. At the end it stops its own nodes, then asks each other host for its nodes'
-  statistics (:func:`collect_statistics`) and keeps them with its own, so the bag, ``metrics.json``
+  starts the clock. At the end it stops its simulator and agents, asks each other host for its
+  nodes' statistics (:func:`collect_statistics`: a host answers once its agents stopped), keeps
+  them with its own, and stops its recorder (always a process of its own here) last, so the bag, ``metrics.json``
   (recording check, health) and the run folder are the whole run's, on this one machine;
 - every **other** host (:func:`run_member`) starts its robots' agents, waits for the simulator to
   appear, supervises its processes while the simulator is there, stops them once it has left
@@ -90,8 +91,9 @@ DISCOVERY_RANGES = ("LOCALHOST", "SUBNET")
 OTHERS = "others"
 #: The layouts a host's own nodes may take (``--layout``): a process per node, or one process.
 HOST_LAYOUTS = ("per-robot", "one-process")
-#: How long the main host waits for each other host's statistics, and another host for the main
-#: host to take them, once the run has stopped (wall s).
+#: How long the main host waits for the other hosts' statistics once its own agents stopped, and
+#: another host for the main host to take them once its agents stopped (wall s).
+COLLECT_WAIT_S = 30.0
 REPORT_WAIT_S = 60.0
 #: How long another host keeps answering after the main host took its statistics (a lost reply is
 #: asked again) (wall s).
@@ -316,15 +318,22 @@ def configure(args) -> HostsRun:
 
 def local_plans(run: HostsRun, scenario: Scenario, layout: str) -> list[ProcessPlan]:
     """The processes this host starts: its nodes (:meth:`Hosts.nodes`), a process each
-    (``per-robot``, as :func:`plan_processes` names them) or all in one (``one-process``)."""
+    (``per-robot``, as :func:`plan_processes` names them) or all in one (``one-process``), except
+    that the main host's recorder always has a process of its own: ``cmas run`` stops it last,
+    after every host's agents have stopped (:func:`collect_statistics`), so the bag keeps what
+    they sent last, however late it arrives (in a process shared with the simulator it would
+    drain only until quiet once the simulator is done)."""
     nodes = run.hosts.nodes(scenario)[run.host.name]
+    per_robot = plan_processes(scenario, "per-robot")
     if layout == "per-robot":
-        return [p for p in plan_processes(scenario, "per-robot") if set(p.nodes) <= set(nodes)]
+        return [p for p in per_robot if set(p.nodes) <= set(nodes)]
+    recorder = [p for p in per_robot if p.holds_recorder and RECORDER in nodes]
     leader = scenario.leader.id if f"/{scenario.leader.id}/controller" in nodes else None
     followers = [f.id for f in scenario.followers if f"/{f.id}/controller" in nodes]
-    ordered = [n for n in (RECORDER, SIMULATOR) if n in nodes]
+    ordered = [SIMULATOR] if SIMULATOR in nodes else []
     ordered += [f"/{leader}/controller"] if leader else []
-    return [team_plan("team", [*ordered, *(f"/{f}/controller" for f in followers)], leader, followers)]
+    team = team_plan("team", [*ordered, *(f"/{f}/controller" for f in followers)], leader, followers)
+    return [*recorder, team]
 
 
 def describe(run: HostsRun, scenario: Scenario) -> list[str]:
@@ -372,10 +381,12 @@ def wait_for_nodes(node: Node, executor, run: HostsRun, scenario: Scenario, chil
         executor.spin_once(timeout_sec=0.1)
 
 
-def collect_statistics(run: HostsRun, domain_id: int, stats_dir: Path, timeout: float = REPORT_WAIT_S) -> list[str]:
-    """After the run stopped, on the main host: ask each other host for its nodes' statistics and
-    write them into ``stats_dir`` (whole files; one of the main host's own is never replaced), so
-    ``metrics.json`` counts the whole run. Returns an error line for each host that did not answer
+def collect_statistics(run: HostsRun, domain_id: int, stats_dir: Path, timeout: float = COLLECT_WAIT_S) -> list[str]:
+    """On the main host, once its simulator and agents have stopped and before its recorder is:
+    ask each other host for its nodes' statistics and write them into ``stats_dir`` (whole files;
+    one of the main host's own is never replaced), so ``metrics.json`` counts the whole run. A host
+    answers only once its agents have stopped, so this is also the wait that lets the recorder
+    keep the last messages of every host. Returns an error line for each host that did not answer
     within ``timeout`` s or whose nodes failed (its own words)."""
     others = [h for h in run.hosts.hosts if not h.main]
     context = rclpy.context.Context()
