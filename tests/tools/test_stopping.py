@@ -120,9 +120,16 @@ def test_a_child_that_ignores_sigint_is_killed_after_its_grace_with_its_group_an
     stubborn = subprocess.Popen(
         [sys.executable, "-c", stubborn_code], stdout=subprocess.PIPE, text=True, start_new_session=True
     )
-    polite = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"], start_new_session=True)
-    assert stubborn.stdout is not None
+    polite = subprocess.Popen(
+        [sys.executable, "-c", "import time; print('up', flush=True); time.sleep(60)"],
+        stdout=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    assert stubborn.stdout is not None and polite.stdout is not None
     grandchild = int(stubborn.stdout.readline())
+    # a SIGINT before the interpreter is up is a start-up failure (exit 1), not the stop under test
+    assert polite.stdout.readline().strip() == "up"
     children = [Child("polite", polite, tmp_path / "p.log"), Child("stubborn", stubborn, tmp_path / "s.log")]
     started = time.monotonic()
     assert stop(children, grace=1.0) == ["stubborn"]
