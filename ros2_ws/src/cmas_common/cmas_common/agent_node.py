@@ -40,6 +40,9 @@ own odometry frame (REP 105 ``<robot>/odom``), which starts at the robot's own o
 - ``stop_after`` (s of mission time, 0: never): from then on the agent sends one zero command
   and decides nothing more;
 - when it finishes (SIGINT, the end of the run) it sends a zero command, unless the last one was;
+- it decides on the first odometry sample of each control period k (t in [k/rate, (k+1)/rate)),
+  not one period after the last decision: wall-clock odometry at 100 Hz with jitter otherwise
+  gives a decision every 20 or 30 ms (36 Hz measured), at 50 Hz every 20 or 40;
 - its odometry subscription is best effort (:data:`cmas_common.qos.ROBOT_ODOM_QOS`: it hears a
   reliable or a best-effort driver), its ``cmd_vel`` reliable keep-last 10
   (:data:`cmas_common.qos.ROBOT_COMMAND_QOS`); the actuator limits (``v_max``, ``omega_max``) are
@@ -119,6 +122,7 @@ class AgentNode(Managed, Node):
         self.heading = HeadingUnwrapper()
         self.odom_delay = DelayLine(float(self.param("odom_delay", 0.0)))
         self.last_decision_time: float | None = None
+        self.last_slot: int | None = None  # external robot: the control period k of the last decision
         self.last_odom_wall = time.monotonic()
         self.last_odom_stamp = 0.0  # simulated time of the last odometry: the agent's "now"
         self.odom_received = 0
@@ -224,7 +228,12 @@ class AgentNode(Managed, Node):
         if self.odom_origin is not None:
             x, y, yaw = pose_in_world(self.odom_origin, x, y, yaw)
         pose = self.odom_delay.push(t, (x, y, self.heading(yaw)))
-        if not decision_due(t, self.last_decision_time, self.control_rate):
+        if self.external_robot:  # wall-clock odometry jitters: one decision per control period's slot
+            slot = math.floor(t * self.control_rate + 1e-6)
+            if self.last_slot is not None and slot <= self.last_slot:
+                return
+            self.last_slot = slot
+        elif not decision_due(t, self.last_decision_time, self.control_rate):
             return  # faster odometry than the control rate: decide at the control rate only
         self.last_decision_time = t
         decision = self.decide(t, pose)
@@ -246,7 +255,8 @@ class AgentNode(Managed, Node):
 
     def _watchdog(self) -> None:
         if (
-            self.mission_over
+            self.mission_start_ns is None
+            or self.mission_over
             or self.stalled
             or not self.odom_received
             or time.monotonic() - self.last_odom_wall <= self.odom_timeout

@@ -66,7 +66,7 @@ from cmas_tools.analysis.run_metrics import write_run_metrics, write_unmeasured_
 from cmas_tools.analysis.run_status import exit_code, status_lines
 from cmas_tools.bag.reader import BagError, open_bag
 from cmas_tools.commands.synth import command as synth
-from cmas_tools.launch import domains, hosts
+from cmas_tools.launch import domains, external, hosts
 from cmas_tools.launch.parameters import expected_graph, node_parameters
 from cmas_tools.launch.processes import (
     GROUPED_PLACEMENT,
@@ -189,7 +189,16 @@ def parse_args(argv):
     parser.add_argument(
         "--host", metavar="NAME", help="with --hosts: which host this machine is (default: the one with its address)"
     )
+    parser.add_argument(
+        "--external-robots",
+        action="store_true",
+        help="beside an external simulator (Gazebo) or real robots: no cmas simulator, no /clock; the leader, the "
+        "followers and the recorder on wall-clock time, started once every robot's odometry flows, each robot left "
+        "with a zero command at the end (the scenario's external: section names the robots' topics and odometry "
+        "frames; docs/real-robots.md)",
+    )
     args = parser.parse_args(argv)
+    check_external_robots(args)
     if args.host is not None and args.hosts is None:
         raise UsageError("--host: names a host of a hosts file: give --hosts FILE too")
     if not (args.speed >= 0 and math.isfinite(args.speed)):
@@ -204,6 +213,29 @@ def parse_args(argv):
     if args.placement not in PLACEMENTS:
         raise UsageError(f"CMAS_GROUPED_PLACEMENT: expected one of {', '.join(PLACEMENTS)}, got {args.placement!r}")
     return args
+
+
+def check_external_robots(args) -> None:
+    """``--external-robots`` goes with a process per node, the robots' own time and no restarts."""
+    if not args.external_robots:
+        return
+    given = [
+        option
+        for option, used in (
+            ("--hosts", args.hosts is not None),
+            ("--respawn", args.respawn),
+            ("--one-process", args.one_process),
+            ("--processes", args.processes is not None),
+            (f"--layout {args.layout}", args.layout not in (None, "per-robot")),
+            (f"--speed {args.speed:g}", args.speed != 1.0),
+        )
+        if used
+    ]
+    if given:
+        raise UsageError(
+            f"--external-robots: runs on the robots' wall-clock time with a process per node; it does not go with "
+            f"{', '.join(given)}"
+        )
 
 
 def process_count(text: str) -> int:
@@ -389,6 +421,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         args.controller,
         args.allow_uncertified,
         allow_clipping=args.allow_clipping,
+        external=args.external_robots,
     )
     try:
         logs.mkdir(parents=True, exist_ok=True)
@@ -427,11 +460,15 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     interrupted: KeyboardInterrupt | None = None  # Ctrl-C, or SIGTERM / SIGHUP (cmas_tools.usage.SignalInterrupt)
     wall_start = time.monotonic()
     faults: Faults | None = None  # --respawn: the scheduled kills and the restarts
-    mission = {}  # CPU seconds of every node and wall time, at the start and at the end of the mission
+    mission: dict = {}  # CPU seconds of every node and wall time, at the start and at the end of the mission
+    link: external.RobotLink | None = None  # --external-robots: cmas run's own odometry watch and zero commands
+    mission_start: float | None = None  # --external-robots: the mission's t = 0 (ROS time, s)
     try:
         # still only topics between the nodes, whichever process holds them; a process holding
         # the recorder gets SIGINT if cmas run dies (it closes the bag), any other SIGKILL
         plans = plan_processes(scenario, args.layout, args.processes, args.placement)
+        if args.external_robots:  # the robots are outside cmas: no simulator
+            plans = [plan for plan in plans if SIMULATOR not in plan.nodes]
         for plan in plans if multihost is None else hosts.local_plans(multihost, scenario, args.layout):
             child = spawn_plan(plan, params_file, logs, env)
             children.append(child)
@@ -440,7 +477,8 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         if not args.no_viz:
             children.append(spawn("viz", "cmas_sim.viz_node", "/", params_file, logs, env))
             children[-1].nodes = ("/cmas_viz",)
-        assert simulator is not None and recorder is not None, "every layout holds the simulator and the recorder"
+        assert simulator is not None or args.external_robots, "every layout holds the simulator"
+        assert recorder is not None, "every layout holds the recorder"
 
         context = rclpy.context.Context()
         rclpy.init(context=context, domain_id=args.domain_id)
@@ -467,21 +505,28 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
             (name, node.create_client(Trigger, f"{name}/ready"))
             for name in ["/recorder", *(f"/{robot}/controller" for robot in scenario.robot_ids)]
         ]
-        graph = expected_graph(scenario)
-        if multihost is not None:  # every host's nodes first: a missing host is named
-            hosts.wait_for_nodes(node, executor, multihost, scenario, children, args.startup_timeout)
-        wait_for_graph(node, executor, graph, children, args.startup_timeout, start_client)
-        watch = PublisherWatch(node, graph)  # this run's publishers; any other later contaminates it
-        start_simulation(executor, start_client, children, args.startup_timeout, ready_clients)
-        print(
-            f"run: started: every node discovered its peers in {time.monotonic() - wall_start:.1f} s "
-            f"({len(children)} process{'es' if len(children) != 1 else ''}, {layout_text(args.layout, children)})",
-            flush=True,
-        )
-        meter = CpuMeter(children)
-        mission["start"] = (time.monotonic(), meter.read(), meter.by_child())
-        outcome = supervise(executor, children, simulator, duration, progress, show_progress, meter, watch, faults)
-        mission["end"] = (time.monotonic(), meter.read(), meter.by_child())
+        graph = expected_graph(scenario, args.external_robots)
+        if args.external_robots:  # beside robots outside cmas (cmas_tools.launch.external)
+            link = external.RobotLink(node, scenario)
+            outcome, mission_start = external.run_mission(
+                node, executor, scenario, graph, children, link, ready_clients, duration, args.startup_timeout, mission
+            )
+        else:
+            assert simulator is not None
+            if multihost is not None:  # every host's nodes first: a missing host is named
+                hosts.wait_for_nodes(node, executor, multihost, scenario, children, args.startup_timeout)
+            wait_for_graph(node, executor, graph, children, args.startup_timeout, start_client)
+            watch = PublisherWatch(node, graph)  # this run's publishers; any other later contaminates it
+            start_simulation(executor, start_client, children, args.startup_timeout, ready_clients)
+            print(
+                f"run: started: every node discovered its peers in {time.monotonic() - wall_start:.1f} s "
+                f"({len(children)} process{'es' if len(children) != 1 else ''}, {layout_text(args.layout, children)})",
+                flush=True,
+            )
+            meter = CpuMeter(children)
+            mission["start"] = (time.monotonic(), meter.read(), meter.by_child())
+            outcome = supervise(executor, children, simulator, duration, progress, show_progress, meter, watch, faults)
+            mission["end"] = (time.monotonic(), meter.read(), meter.by_child())
     except RunError as exc:  # it could not start: the nodes are stopped below, the run is failed
         outcome = f"failed: {exc}"
     except KeyboardInterrupt as exc:
@@ -491,6 +536,8 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         )
     finally:
         with signals_deferred("run: already stopping the nodes and finalizing the bag") as arrived:
+            if args.external_robots:  # the agents, the recorder, then a zero command to every robot
+                external.stop_external(children, recorder, link)
             if executor is not None:
                 executor.shutdown()
             if node is not None:
@@ -510,6 +557,9 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
             interrupted = interrupt_for(arrived[0])
             outcome = "interrupted" if outcome == "complete" else outcome
 
+    if args.external_robots:  # the mission's record, in the simulator's place
+        (out / "stats").mkdir(exist_ok=True)
+        external.write_mission_record(out / "stats" / "simulator.json", outcome, mission_start, time.time(), duration)
     remote_errors = []  # once the clock ran: the other hosts' statistics, and their nodes' failures
     if multihost is not None and "start" in mission:
         remote_errors = hosts.collect_statistics(multihost, args.domain_id, out / "stats")
