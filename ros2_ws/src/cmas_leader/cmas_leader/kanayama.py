@@ -19,6 +19,14 @@ k_y = 25 /m^2, k_theta = 10 /m give, at the paper's v_r = 0.2 m/s, a critically 
 longitudinal time constant: fast against the 63 s lap, yet gentle enough that a small robot's
 actuator limits (0.22 m/s, 2.84 rad/s) are only saturated during the initial transient.
 Kanayama's paper used k_x = 10, k_y = 64, k_theta = 16 for faster vehicles.
+
+Tuned gains. These defaults are a hand choice, not a tuned one, and a comparison against them says
+little. The shipped scenarios carry gains tuned by a documented procedure
+(``cmas_tools.analysis.tuning``: a grid over (k_x, k_y, k_theta), then a compass search, least
+time-RMS position error of the leader on the scenario, offline, within the peak |v|, |omega| of
+the design it is compared with; ``benchmarks/tune_kanayama.py``) in their ``leader.kanayama``;
+this class's defaults stay what they were, so code that asks for "Kanayama at its defaults"
+gets the same law as before. docs/results.md has the figures.
 """
 
 from __future__ import annotations

@@ -36,6 +36,7 @@ leader:
   pose: [2.0, 2.0, 1.5707963267948966]   # x (m), y (m), heading (rad)
   controller: convex                      # convex | kanayama
   gains: package://cmas_leader/gains/bounded.json   # installed data, or a path relative to this file
+  kanayama: {kx: 2.378, ky: 16.71, ktheta: 7.179}  # for --controller kanayama: tuned under these limits (docs/results.md)
   synthesis: package://cmas_leader/config/synthesis/bounded.yaml   # used to synthesize the gains when the file is missing
 followers:
   - {id: follower_1, pose: [4.0, 0.0, 1.5707963267948966], speed: 0.0, leader_weight: 1.0}

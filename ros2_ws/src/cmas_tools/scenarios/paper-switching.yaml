@@ -36,6 +36,7 @@ leader:
   pose: [2.0, 2.0, 1.5707963267948966]   # x (m), y (m), heading (rad)
   controller: convex                      # convex | kanayama
   gains: package://cmas_leader/gains/repaired.json   # installed data, or a path relative to this file
+  kanayama: {kx: 4.555, ky: 8.0, ktheta: 2.954}   # for --controller kanayama: tuned at the convex design's peak input (docs/results.md)
   synthesis: package://cmas_leader/config/synthesis/repaired.yaml   # used to synthesize the gains when the file is missing
 followers:
   - {id: follower_1, pose: [4.0, 0.0, 1.5707963267948966], speed: 0.0, leader_weight: 1.0}

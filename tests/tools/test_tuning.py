@@ -1,0 +1,68 @@
+"""Tuning the Kanayama baseline (cmas_tools.analysis.tuning): within the budget, better than the
+default at the same peak input, and the shipped scenarios' tuned gains."""
+
+import numpy as np
+import pytest
+
+from cmas_common.actuators import ActuatorLimits
+from cmas_leader.kanayama import KanayamaController
+from cmas_tools.analysis.tuning import Budget, Mission, evaluate, tune_kanayama
+from cmas_tools.scenario import load_scenario
+
+DEFAULT = {"kx": 1.0, "ky": 25.0, "ktheta": 10.0}
+BURGER = ActuatorLimits(0.22, 2.84)
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return Mission.from_scenario(load_scenario("paper"))
+
+
+def test_the_tuned_kanayama_beats_the_default_at_the_same_peak_input(paper):
+    """The procedure on a small grid (kx fixed at the default's: the start's e_x of 2 m makes
+    peak |v| = 2 kx - v_r, the budget's binding input) and a short compass search."""
+    default = evaluate(KanayamaController(**DEFAULT), paper)
+    budget = Budget.of(default)
+    result = tune_kanayama(paper, budget, grid=((1.0,), (4.0, 25.0), (2.0, 10.0)), refine_evaluations=4)
+    e = result.evaluation
+    assert e.peak_v <= budget.v and e.peak_omega <= budget.omega  # the same peak input, at most
+    assert e.rms < 0.97 * default.rms, (result.gains, e.rms, default.rms)
+    assert result.gains != DEFAULT
+    # the answer is the best evaluated point within the budget, and every point was evaluated afresh
+    within = [p for p in result.points if budget.excess(p[1]) == 0]
+    assert e.rms == min(p[1].rms for p in within)
+    again = evaluate(KanayamaController(**result.gains), paper)
+    assert again == e
+
+
+def test_no_point_within_the_budget_is_an_error(paper):
+    with pytest.raises(ValueError, match="no grid point"):
+        tune_kanayama(paper, Budget(0.01, 0.01), grid=((1.0,), (25.0,), (10.0,)), refine_evaluations=0)
+
+
+def test_the_budget_counts_what_is_sent():
+    b = Budget(1.0, 3.0)
+    e = evaluate(KanayamaController(**DEFAULT), Mission.from_scenario(load_scenario("paper"), limits=BURGER))
+    assert e.peak_v <= 0.22 + 1e-12 and e.peak_omega <= 2.84 + 1e-12 and e.peak_v_raw > 0.22
+    assert b.excess(e) == 0.0
+    assert Budget(0.11, 2.84).excess(e) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("name", ["paper", "paper-limited"])
+def test_the_shipped_tuned_gains_beat_the_default_within_their_budget(name):
+    """paper.yaml's gains were tuned at the peaks of its convex design (repaired.json),
+    paper-limited.yaml's under the Burger's limits (benchmarks/tune_kanayama.py)."""
+    scenario = load_scenario(name)
+    assert set(scenario.leader.kanayama) == {"kx", "ky", "ktheta"}
+    mission = Mission.from_scenario(scenario)
+    tuned = evaluate(KanayamaController(**scenario.leader.kanayama), mission)
+    default = evaluate(KanayamaController(**DEFAULT), mission)
+    if name == "paper":
+        convex, _ = scenario.leader_law(scenario.duration, controller="convex")
+        budget = Budget.of(evaluate(convex, mission))
+    else:
+        budget = Budget(scenario.v_max, scenario.omega_max)  # what either can send
+        assert budget.excess(default) == 0.0
+    assert budget.excess(tuned) == 0.0
+    assert tuned.rms < default.rms
+    assert np.isfinite(tuned.rms_second_half) and tuned.rms_second_half < 1e-3
