@@ -83,6 +83,8 @@ ROS_FREE_CORE = [
     "cmas_tools.analysis.metrics",
     "cmas_tools.analysis.offline",
     "cmas_tools.analysis.team_offline",
+    "cmas_tools.analysis.tuning",
+    "cmas_tools.analysis.front",
     "cmas_tools.sweep",
 ]
 
