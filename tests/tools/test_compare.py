@@ -77,3 +77,39 @@ def test_compare_refuses_bad_input_before_running(tmp_path):
     assert_one_clear_error(
         cmas("compare", "--scenario", tmp_path / "none.yaml", "--out", tmp_path / "c"), "compare", "none.yaml"
     )
+
+
+# --- the RMS-effort front (offline) ------------------------------------------------------------
+
+
+def test_front_marks_non_dominated_designs_and_says_who_holds_the_front(tmp_path):
+    from cmas_tools.commands import compare as compare_cli
+
+    out = tmp_path / "front"
+    argv = ["--front", "--scenario", str(PAPER), "--duration", "2", "--start", "behind", "--out", str(out)]
+    assert compare_cli.main(argv) == 0
+    data = json.loads((out / "front.json").read_text())
+    assert set(data["fronts"]) == {"behind_unlimited", "behind_burger"}
+    for key, front in data["fronts"].items():
+        points = front["points"]
+        families = {p["family"] for p in points}
+        assert {"kanayama", "convex bounded", "convex repaired"} <= families
+        # the marks are Pareto's definition, recomputed here
+        obj = [(p["rms"], p["peak_v"], p["peak_omega"], p["energy"]) for p in points]
+        for p, mine in zip(points, obj):
+            dominated = any(all(o <= m for o, m in zip(other, mine)) and other != mine for other in obj)
+            assert p["non_dominated"] == (not dominated), (key, p["name"])
+        if key.endswith("burger"):
+            assert max(p["peak_v"] for p in points) <= 0.22 + 1e-12
+            assert max(p["peak_omega"] for p in points) <= 2.84 + 1e-12
+        assert front["summary"][0].startswith("against peak |v|: ") and "non-dominated" in front["summary"][-1]
+        png = out / front["figure"]
+        assert png.read_bytes()[:4] == b"\x89PNG"
+    md = (out / "front.md").read_text()
+    assert "## start behind" in md and "best design within" in md
+
+
+def test_front_refuses_a_bad_start(tmp_path):
+    assert_one_clear_error(cmas("compare", "--front", "--start", "1,2", "--out", tmp_path / "f"), "compare", "--start")
+    assert_one_clear_error(cmas("compare", "--start", "behind", "--out", tmp_path / "g"), "compare", "--start")
+    assert not (tmp_path / "f").exists()

@@ -72,7 +72,7 @@ class Mission:
         return cls(
             name or scenario.name,
             scenario.trajectory(),
-            tuple(float(v) for v in (pose0 if pose0 is not None else scenario.leader.pose)),
+            _pose(pose0 if pose0 is not None else scenario.leader.pose),
             float(scenario.duration),
             float(scenario.control_rate),
             float(scenario.physics_rate),
@@ -161,7 +161,12 @@ class TuningResult:
         return len(self.points)
 
 
-def _gains(log_k: Sequence[float]) -> dict[str, float]:
+def _pose(values) -> tuple[float, float, float]:
+    x, y, phi = (float(v) for v in values)
+    return (x, y, phi)
+
+
+def _gains(log_k: Sequence[float] | np.ndarray) -> dict[str, float]:
     return dict(zip(("kx", "ky", "ktheta"), (float(math.exp(v)) for v in log_k)))
 
 

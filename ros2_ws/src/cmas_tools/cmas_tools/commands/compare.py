@@ -1,6 +1,17 @@
 """``cmas compare``: one scenario through the ROS system with each leader controller, side by side.
 
     cmas compare [--scenario FILE] [--duration S] [--out DIR] [--controllers NAME ...] [--report]
+    cmas compare --front [--scenario FILE] [--start START ...] [--out DIR]
+
+``--front`` is the RMS-effort front (:mod:`cmas_tools.analysis.front`): offline, no ROS, the
+leader alone; every design of every family (Kanayama on a gain grid, its default and the
+scenario's gains; the convex law with the bounded, repaired and Appendix gain files), without
+and with a TurtleBot3 Burger's limits (0.22 m/s, 2.84 rad/s), time RMS against peak |v|, peak
+|omega| and energy; the non-dominated designs marked, and in words which family holds the front
+where. START: ``scenario`` (the scenario's leader pose, the default), ``behind`` (on the reference
+5 s behind its start), ``heading-off`` (on the reference's start, heading 0.5 rad off) or
+``X,Y,PHI``. Writes ``front.json``, ``front.md`` and ``front_<start>_<limits>.png`` into DIR
+(default ``runs/front-<scenario>-<date>``).
 
 Each controller runs as a whole ``cmas run`` (separate processes, recorded; ``--speed 0``, whose
 lockstep makes the result independent of the machine's speed), one after the other on one ROS
@@ -26,20 +37,35 @@ is waited for: it finalizes its bag; no table is written).
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from cmas_common.actuators import ActuatorLimits
 from cmas_common.atomic import write_json_atomic, write_text_atomic
+from cmas_tools.analysis.front import (
+    BURGER,
+    COLORS,
+    EFFORTS,
+    FrontPoint,
+    default_designs,
+    describe,
+    equal_budget_table,
+    run_front,
+    two_d_front,
+)
 from cmas_tools.analysis.report import REFERENCE_STYLE, _figure, save_figure
 from cmas_tools.analysis.run_metrics import leader_errors, read_team
+from cmas_tools.analysis.tuning import Mission
 from cmas_tools.bag.reader import open_bag
 from cmas_tools.commands.report import make_report
 from cmas_tools.commands.run import new_output_folder
@@ -99,7 +125,16 @@ def parse_args(argv):
     parser.add_argument(
         "--timeout", type=positive_seconds, default=1800.0, help="wall seconds allowed per run (default 1800)"
     )
+    parser.add_argument("--front", action="store_true", help="the RMS-effort front, offline (no ROS runs)")
+    parser.add_argument(
+        "--start",
+        action="append",
+        metavar="START",
+        help="with --front: scenario | behind | heading-off | X,Y,PHI (repeatable; default scenario)",
+    )
     args = parser.parse_args(argv)
+    if args.start and not args.front:
+        raise UsageError("--start: only with --front")
     unknown = [c for c in args.controllers if c not in CONTROLLERS]
     if unknown:
         raise UsageError(f"--controllers: unknown {', '.join(unknown)} (known: {', '.join(CONTROLLERS)})")
@@ -278,6 +313,137 @@ def write_overlay(results: dict, out: Path, scenario_name: str) -> Path | None:
     return save_figure(fig, out / "compare_overlay.png")
 
 
+# -- the front ---------------------------------------------------------------------------------
+BEHIND_S = 5.0  # s: the ``behind`` start is on the reference this long before its start
+HEADING_OFF_RAD = 0.5
+#: (peak |v|, peak |omega|) budgets of the equal-effort table
+BUDGETS = ((0.22, 2.84), (1.0, 5.0), (3.0, 15.0), (10.0, 30.0), (math.inf, math.inf))
+
+
+def start_pose(text: str, scenario) -> tuple[float, float, float]:
+    """A ``--start`` value as a pose."""
+    reference = scenario.trajectory()
+    if text == "scenario":
+        return tuple(scenario.leader.pose)
+    if text == "behind":
+        x, y, phi = reference.sample(-BEHIND_S).pose
+        return (float(x), float(y), float(phi))
+    if text == "heading-off":
+        x, y, phi = reference.sample(0.0).pose
+        return (float(x), float(y), float(phi) + HEADING_OFF_RAD)
+    parts = text.split(",")
+    try:
+        pose = tuple(float(p) for p in parts)
+    except ValueError:
+        pose = ()
+    if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
+        raise UsageError(f"--start: expected scenario, behind, heading-off or X,Y,PHI, got {text!r}")
+    return (pose[0], pose[1], pose[2])
+
+
+def front_figure(points: list[FrontPoint], title: str, path: Path) -> Path:
+    """RMS against each effort measure (log-log), one colour per family; filled markers are the
+    non-dominated designs, the grey staircase each panel's two-dimensional front."""
+    fig, axes = _figure(1, 3, size=(15.0, 4.8))
+    floor = 1e-6
+    for ax, (effort, (label, unit)) in zip(axes[0], EFFORTS.items()):
+        for family, color in COLORS.items():
+            mine = [p for p in points if p.design.family == family]
+            if not mine:
+                continue
+            for flag, face in ((True, color), (False, "none")):
+                sel = [p for p in mine if p.non_dominated == flag]
+                if sel:
+                    ax.scatter(
+                        [getattr(p.evaluation, effort) for p in sel],
+                        [max(p.evaluation.rms, floor) for p in sel],
+                        facecolors=face,
+                        edgecolors=color,
+                        s=36,
+                        label=family if flag else None,
+                    )
+        front = two_d_front(points, effort)
+        xs = [getattr(p.evaluation, effort) for p in front]
+        ys = [max(p.evaluation.rms, floor) for p in front]
+        ax.step(xs, ys, where="post", color="gray", linewidth=1.0, alpha=0.7)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(f"{label}" + (f" ({unit})" if unit else ""))
+        ax.set_ylabel("time RMS of the position error (m)")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0, 0].legend(loc="best", fontsize="small", title="filled: non-dominated")
+    fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def _front_cell(p) -> str:
+    if p is None:
+        return "| – | – | – | – | – | – |"
+    e = p.evaluation
+    return f"| {p.design.name} | {e.rms:.4f} | {e.rms_second_half:.1e} | {e.peak_v:.3f} | {e.peak_omega:.3f} | {e.energy:.2f} |"
+
+
+def front_command(args, scenario) -> int:
+    starts = args.start or ["scenario"]
+    poses = {name: start_pose(name, scenario) for name in starts}
+    try:
+        out = new_output_folder(args.out, f"front-{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+    designs = default_designs(scenario.leader.kanayama or None)
+    duration = args.duration or scenario.duration
+    md = [
+        f"# RMS-effort front: {scenario.name}, {duration:g} s, leader alone (offline)",
+        "",
+        f"{len(designs)} designs: "
+        + ", ".join(f"{f} {sum(d.family == f for d in designs)}" for f in dict.fromkeys(d.family for d in designs))
+        + ". Non-dominated: no other design has an RMS and a peak |v|, peak |ω| and energy all at most its own.",
+        "",
+    ]
+    summary: dict[str, Any] = {"scenario": str(scenario.path), "duration": duration, "fronts": {}}
+    for start, pose in poses.items():
+        for limits_name, limits in (("unlimited", ActuatorLimits()), ("burger", BURGER)):
+            mission = Mission.from_scenario(scenario, pose0=pose, limits=limits, name=f"{scenario.name} {start}")
+            mission = replace(mission, duration=duration)
+            started = time.monotonic()
+            points = run_front(mission, designs, progress=lambda line: print(line, file=sys.stderr))
+            wall = time.monotonic() - started
+            key = f"{start}_{limits_name}"
+            slug = "".join(c if c.isalnum() or c in "-_" else "_" for c in key)
+            figure = front_figure(
+                points,
+                f"{scenario.name}, start {start} {tuple(round(v, 3) for v in pose)}, "
+                f"{'no actuator limits' if limits_name == 'unlimited' else 'TurtleBot3 Burger limits'}",
+                out / f"front_{slug}.png",
+            )
+            words = describe(points)
+            summary["fronts"][key] = {
+                "start": start,
+                "pose": list(pose),
+                "limits": limits_name,
+                "wall_s": wall,
+                "figure": figure.name,
+                "summary": words,
+                "points": [p.to_dict() for p in points],
+            }
+            md += [f"## start {start} {tuple(round(v, 3) for v in pose)}, {limits_name}", ""]
+            md += [f"- {w}" for w in words] + [""]
+            md += [
+                "| budget peak \\|v\\|, \\|ω\\| | family | best design within | RMS (m) | RMS 2nd half | peak \\|v\\| | peak \\|ω\\| | energy |",
+                "|---|---|---|---|---|---|---|---|",
+            ]
+            budgets = BUDGETS if limits_name == "unlimited" else ((math.inf, math.inf),)
+            for budget, family, best in equal_budget_table(points, budgets):
+                label = "none" if not math.isfinite(budget[0]) else f"{budget[0]:g}, {budget[1]:g}"
+                md.append(f"| {label} | {family} " + _front_cell(best))
+            md += ["", f"![front]({figure.name})", ""]
+            print(f"front: {key}: {len(points)} designs in {wall:.0f} s; {words[-1]}")
+    write_json_atomic(out / "front.json", summary)
+    write_text_atomic(out / "front.md", "\n".join(md))
+    print(f"front: {out / 'front.md'}, {out / 'front.json'}")
+    return EXIT_OK
+
+
 def command(argv: list[str]) -> int:
     """``cmas compare`` on ``argv``: its exit code; bad input raises :class:`UsageError`."""
 
@@ -287,6 +453,8 @@ def command(argv: list[str]) -> int:
         scenario.check_duration(args.duration)
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
+    if args.front:
+        return front_command(args, scenario)
     # held (until this process ends) for every run of the comparison, which use it under this lease;
     # taken before the output folder is made: a refusal leaves nothing
     lease = domains.lease_for_args(args, f"cmas compare {scenario.name}", args.out or str(Path.cwd() / "runs"))
