@@ -461,6 +461,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     wall_start = time.monotonic()
     faults: Faults | None = None  # --respawn: the scheduled kills and the restarts
     mission: dict = {}  # CPU seconds of every node and wall time, at the start and at the end of the mission
+    remote_errors: list[str] = []  # --hosts, once the clock ran: the other hosts' nodes' failures
     link: external.RobotLink | None = None  # --external-robots: cmas run's own odometry watch and zero commands
     mission_start: float | None = None  # --external-robots: the mission's t = 0 (ROS time, s)
     try:
@@ -551,6 +552,8 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
             others = [c for c in children if c not in (simulator, recorder)]
             stop(others, grace=max((c.stop_grace() for c in others), default=0.0))
             time.sleep(0.3)
+            if multihost is not None and "start" in mission:  # every host's agents stopped: then the recorder
+                remote_errors = hosts.collect_statistics(multihost, args.domain_id, out / "stats")
             if recorder is not None:
                 stop([recorder], grace=recorder.stop_grace())  # it drains up to 30 s
         if arrived and interrupted is None:  # a signal during the stop of a run that had ended otherwise
@@ -560,9 +563,6 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     if args.external_robots:  # the mission's record, in the simulator's place
         (out / "stats").mkdir(exist_ok=True)
         external.write_mission_record(out / "stats" / "simulator.json", outcome, mission_start, time.time(), duration)
-    remote_errors = []  # once the clock ran: the other hosts' statistics, and their nodes' failures
-    if multihost is not None and "start" in mission:
-        remote_errors = hosts.collect_statistics(multihost, args.domain_id, out / "stats")
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
     wall = time.monotonic() - wall_start
     runtime = {

@@ -407,14 +407,19 @@ def collect_statistics(run: HostsRun, domain_id: int, stats_dir: Path, timeout: 
                 executor.spin_until_future_complete(future, timeout_sec=5.0)
                 if not future.done() or future.result() is None:
                     continue
-                report = json.loads(future.result().message)
-                for stem, data in report.get("stats", {}).items():
-                    target = stats_dir / f"{stem}.json"
-                    if not target.exists():
-                        write_text_atomic(target, json.dumps(data, indent=2))
+                del pending[name]
+                try:
+                    report = json.loads(future.result().message)
+                    stats_dir.mkdir(parents=True, exist_ok=True)
+                    for stem, data in report.get("stats", {}).items():
+                        target = stats_dir / f"{Path(stem).name}.json"
+                        if not target.exists():
+                            write_text_atomic(target, json.dumps(data, indent=2))
+                except (ValueError, AttributeError, OSError) as exc:  # never keeps the recorder from its stop
+                    errors.append(f"host {name}: its statistics could not be kept: {exc}")
+                    continue
                 if report.get("error"):
                     errors.append(f"host {name}: {report['error']}")
-                del pending[name]
             executor.spin_once(timeout_sec=0.1)
         for name in pending:
             errors.append(
