@@ -10,6 +10,8 @@ process (PSS from ``/proc/<pid>/smaps_rollup``, the largest of a few samples dur
 and the discovery time (``cmas run``'s "discovered its peers in X s"). A layout stops at the
 first N that fails (that failure is kept as a data point); every attempt is bounded (discovery by
 ``--startup-timeout``, the whole run by a wall-clock timeout), a timeout is a failure recorded.
+On a shared machine a failed real-time attempt that got past discovery is repeated once
+(``--retries 0``: not); both are kept, the second decides.
 Then, for each N a layout reached, a lockstep run (``--speed 0``, ``--lockstep-duration`` s)
 gives the real-time factor (simulated s per wall s, the simulator's ``real_time_factor``).
 
@@ -20,7 +22,10 @@ and with ``--write`` the section of docs/benchmarks.md. Machine, date and the lo
 ``--ab NAME``: instead, an A/B of one optimisation switch in the same command: each round runs
 lockstep with ``CMAS_SLOW_PATHS=NAME`` (the old path, the baseline) and without it (the change),
 the order alternating, for each ``--ab-sizes`` N; it prints the median ratio of the real-time
-factors (and, with ``--ab-realtime``, the late-step fraction at speed 1).
+factors and of the CPU seconds per simulated second (and, with ``--ab-realtime``, the late-step
+fraction at speed 1), and keeps them in docs/figures/scale_ab.json. ``--ab-probe NAME``: the
+change is a benchmark probe (``benchmarks/probe``: ``agent-wire``, the agents' wire path, a patch
+of a file this benchmark does not own) loaded into the node processes, the baseline today's code.
 
     .venv/bin/python benchmarks/bench_scale.py [--duration 60] [--sizes 6 12 25 50 100 200]
         [--layouts one-process per-robot grouped] [--processes 2] [--write docs/benchmarks.md]
@@ -180,6 +185,8 @@ def cmas_run(scenario: Path, out: Path, layout: str, speed: float, duration: flo
         runtime = m.get("runtime", {})
         if "mission_cpu_percent_of_one_core" in runtime:
             result["cpu_percent"] = runtime["mission_cpu_percent_of_one_core"]
+            if result.get("real_time_factor"):  # CPU seconds per simulated second: less load-bound than the factor
+                result["cpu_s_per_sim_s"] = result["cpu_percent"] / 100.0 / result["real_time_factor"]
         lost = m.get("recording", {}).get("lost") or {}
         result["lost"] = sum(lost.values())
         latency = m.get("latency") or {}
@@ -196,16 +203,25 @@ def cmas_run(scenario: Path, out: Path, layout: str, speed: float, duration: flo
     return result
 
 
-def node_env(domain_id: int, slow: str = "") -> dict:
+PROBES = Path(__file__).with_name("probe")  # sitecustomize.py: CMAS_PROBE=<name> patches the node processes
+
+
+def node_env(domain_id: int, slow: str = "", probe: str = "") -> dict:
+    """The runs' environment: on loopback, on ``domain_id``; ``slow`` the CMAS_SLOW_PATHS taken
+    (the old paths), ``probe`` a benchmark probe loaded into every node process (benchmarks/probe)."""
     env = {
         **os.environ,
         "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
         "ROS_DOMAIN_ID": str(domain_id),
         "AMENT_PREFIX_PATH": os.environ.get("AMENT_PREFIX_PATH") or sys.prefix,
     }
-    env.pop("CMAS_SLOW_PATHS", None)
+    for key in ("CMAS_SLOW_PATHS", "CMAS_PROBE"):
+        env.pop(key, None)
     if slow:
         env["CMAS_SLOW_PATHS"] = slow
+    if probe:
+        env["CMAS_PROBE"] = probe
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(PROBES), os.environ.get("PYTHONPATH")]))
     return env
 
 
@@ -235,6 +251,15 @@ def sweep(args, folder: Path) -> list[dict]:
             run = cmas_run(scenario_for(n, folder), folder / f"{layout}-{n}-rt", layout, 1.0, args.duration, args, env)
             say(run)
             results.append(run)
+            if not run["holds"] and run["discovery_s"] is not None and args.retries:  # a shared machine: once more
+                again = cmas_run(
+                    scenario_for(n, folder), folder / f"{layout}-{n}-rt2", layout, 1.0, args.duration, args, env
+                )
+                say(again)
+                run["retried"] = True
+                again["retry_of_failure"] = run.get("failure")
+                results.append(again)
+                run = again
             if run["discovery_s"] is not None:
                 reached.append(n)
             if not run["holds"]:
@@ -251,15 +276,17 @@ def sweep(args, folder: Path) -> list[dict]:
 def ab(args, folder: Path) -> list[dict]:
     """Rounds of baseline (CMAS_SLOW_PATHS=name) and change, alternating; lockstep (and real time)."""
     results = []
+    variants = {"baseline": node_env(args.domain_id, slow=args.ab or "")}
+    variants["change"] = node_env(args.domain_id, probe=args.ab_probe) if args.ab_probe else node_env(args.domain_id)
     for r in range(args.rounds):
-        for slow in [args.ab, ""] if r % 2 == 0 else ["", args.ab]:
-            env = node_env(args.domain_id, slow)
+        for variant in ["baseline", "change"] if r % 2 == 0 else ["change", "baseline"]:
+            env = variants[variant]
             for n in args.ab_sizes:
                 for speed in [0.0] + ([1.0] if args.ab_realtime else []):
-                    out = folder / f"ab-{r}-{slow or 'change'}-{n}-{speed:g}"
+                    out = folder / f"ab-{r}-{variant}-{n}-{speed:g}"
                     duration = args.lockstep_duration if speed == 0 else args.duration
                     run = cmas_run(scenario_for(n, folder), out, args.ab_layout, speed, duration, args, env)
-                    run["variant"] = "baseline" if slow else "change"
+                    run["variant"] = variant
                     run["round"] = r
                     say(run)
                     results.append(run)
@@ -276,7 +303,7 @@ def ab_summary(results: list[dict], name: str) -> list[dict]:
 
             base, change = pick("baseline"), pick("change")
             row = {"switch": name, "robots": n, "speed": speed}
-            for key in ("real_time_factor", "cpu_percent", "late_fraction"):
+            for key in ("real_time_factor", "cpu_s_per_sim_s", "cpu_percent", "late_fraction"):
                 b = [r[key] for r in base if r.get(key) is not None]
                 c = [r[key] for r in change if r.get(key) is not None]
                 if b and c:
@@ -327,6 +354,7 @@ def plot(runs: list[dict], path: Path) -> None:
         (axes[1, 0], 1.0, "discovery_s", 1.0, "discovery time [s]", False),
         (axes[1, 1], 0.0, "real_time_factor", 1.0, "lockstep real-time factor [sim s / wall s]", True),
     ]
+    runs = [r for r in runs if not r.get("retried")]  # a repeated attempt: the second decides
     for r in runs:
         n = r["robots"]
         if r.get("cpu_percent") is not None:
@@ -408,8 +436,10 @@ def main() -> int:
     parser.add_argument("--lockstep-timeout", type=float, default=240.0, help="wall s a lockstep mission may take")
     parser.add_argument("--startup-timeout", type=float, default=90.0, help="wall s allowed for discovery")
     parser.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "21")))
+    parser.add_argument("--retries", type=int, default=1, choices=[0, 1], help="repeat a failed real-time attempt once")
     parser.add_argument("--write", help="Markdown file whose section to replace (docs/benchmarks.md)")
     parser.add_argument("--ab", help="A/B of one CMAS_SLOW_PATHS switch instead of the sweep")
+    parser.add_argument("--ab-probe", help="A/B of a benchmark probe (benchmarks/probe, CMAS_PROBE=NAME) against none")
     parser.add_argument("--ab-sizes", type=int, nargs="+", default=[6, 50])
     parser.add_argument("--ab-layout", default="one-process", choices=LAYOUTS)
     parser.add_argument("--ab-realtime", action="store_true", help="also a real-time run per size and variant")
@@ -417,14 +447,15 @@ def main() -> int:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-scale-") as tmp:
         folder = Path(tmp)
-        if args.ab:
+        if args.ab or args.ab_probe:
+            name = args.ab or f"probe {args.ab_probe}"
             runs = ab(args, folder)
-            rows = ab_summary(runs, args.ab)
+            rows = ab_summary(runs, name)
             print(json.dumps(rows, indent=1))
             FIGURES.mkdir(parents=True, exist_ok=True)
             out = FIGURES / "scale_ab.json"
             previous = json.loads(out.read_text()) if out.exists() else {}
-            previous[args.ab] = {"machine": machine(), "command": " ".join(sys.argv), "rows": rows, "runs": runs}
+            previous[name] = {"machine": machine(), "command": " ".join(sys.argv), "rows": rows, "runs": runs}
             out.write_text(json.dumps(previous, indent=1) + "\n")
             return 0
         runs = sweep(args, folder)

@@ -1,6 +1,8 @@
 """The simulator's wire path: odometry written into CDR templates, commands read from their bytes,
-byte for byte what building and converting the messages gives (the slow path,
-``CMAS_SLOW_PATHS=sim-wire``)."""
+field for field what building and converting the messages gives (the slow path,
+``CMAS_SLOW_PATHS=sim-wire``). Compared as messages, and as bytes of the same length: rclpy's
+serialization leaves the alignment padding as it finds it in memory (seen non-zero), the
+template's is zero."""
 
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ pytestmark = pytest.mark.ros
 @pytest.mark.parametrize("robot", ["leader", "f", "follower_123"])
 def test_the_odometry_template_gives_the_bytes_of_the_message(frame, robot):
     from nav_msgs.msg import Odometry
-    from rclpy.serialization import serialize_message
+    from rclpy.serialization import deserialize_message, serialize_message
 
     from cmas_common.conversions import set_quaternion_from_yaw, time_msg
     from cmas_sim.sim_node import OdometryWire
@@ -30,7 +32,9 @@ def test_the_odometry_template_gives_the_bytes_of_the_message(frame, robot):
         msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
         set_quaternion_from_yaw(msg.pose.pose.orientation, phi)
         msg.twist.twist.linear.x, msg.twist.twist.angular.z = v, omega
-        assert wire.encode(t, x, y, phi, v, omega) == serialize_message(msg)
+        data = wire.encode(t, x, y, phi, v, omega)
+        assert deserialize_message(data, Odometry) == msg
+        assert len(data) == len(serialize_message(msg))
 
 
 def test_a_command_is_read_from_its_bytes():
@@ -47,10 +51,11 @@ def test_a_command_is_read_from_its_bytes():
 
 
 def test_the_wire_path_publishes_what_the_message_path_does(ros_context, monkeypatch):
-    """Two simulators, one on each path, fed the same commands: every odometry the same bytes."""
+    """Two simulators, one on each path, fed the same commands: every odometry the same message."""
     from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
     from rclpy.parameter import Parameter
-    from rclpy.serialization import serialize_message
+    from rclpy.serialization import deserialize_message, serialize_message
 
     from cmas_sim.sim_node import SimulatorNode
 
@@ -64,7 +69,7 @@ def test_the_wire_path_publishes_what_the_message_path_does(ros_context, monkeyp
         "noise_heading_std": 0.01,
         "noise_seed": 4,
     }
-    sent: dict[str, list[bytes]] = {"wire": [], "messages": []}
+    sent: dict[str, list] = {"wire": [], "messages": []}
     sims = {}
     for path in sent:
         if path == "messages":
@@ -73,7 +78,7 @@ def test_the_wire_path_publishes_what_the_message_path_does(ros_context, monkeyp
         sim = SimulatorNode(context=ros_context, parameter_overrides=overrides)
         for pub in sim.odom_pubs:
             pub.publisher.publish = lambda m, out=sent[path]: out.append(
-                m if isinstance(m, bytes) else serialize_message(m)
+                deserialize_message(m, Odometry) if isinstance(m, bytes) else m
             )
         sims[path] = sim
     assert sims["wire"].raw_wire and not sims["messages"].raw_wire

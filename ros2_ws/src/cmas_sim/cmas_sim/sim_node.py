@@ -77,10 +77,11 @@ def marker_offsets(data: bytes, markers: dict[str, bytes]) -> dict[str, int]:
 class OdometryWire:
     """One robot's Odometry as CDR bytes, written into a template instead of built as a message.
 
-    rclpy's ``publish(Odometry)`` builds about fifteen Python objects and converts them to C; this
-    writes the stamp, pose and twist into the bytes ``serialize_message`` gives for the same
-    frames (located once, by serializing marker values), and the publisher sends them as they are
-    (``publish_raw``). The bytes are the same as the message's (``tests/sim/test_sim_wire.py``).
+        rclpy's ``publish(Odometry)`` builds about fifteen Python objects and converts them to C; this
+        writes the stamp, pose and twist into the bytes ``serialize_message`` gives for the same
+        frames (located once, by serializing marker values), and the publisher sends them as they are
+        (``publish_raw``). They hold the same message, field for field (``tests/sim/test_sim_wire.py``);
+    the alignment padding is zero, where rclpy's serialization leaves whatever its buffer held.
     """
 
     def __init__(self, frame_id: str, child_frame_id: str):
