@@ -122,13 +122,24 @@ def spin():
     return spin_until
 
 
+CMAS = REPO_ROOT / "scripts" / "cmas"
+
+
+def cmas_run(out: Path, *args, timeout: float = 600) -> subprocess.CompletedProcess:
+    """``cmas run --out OUT --progress off --no-viz ARGS...`` on loopback, to its end; its output captured."""
+    return subprocess.run(
+        [str(CMAS), "run", "--out", str(out), "--progress", "off", "--no-viz", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
+    )
+
+
 @pytest.fixture(scope="session")
 def paper_lockstep_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
     """A 5 s lockstep run (``cmas run --speed 0``) of the paper scenario as processes, made once per
     test session for every test that only reads it (its run folder and the completed process)."""
     out = tmp_path_factory.mktemp("paper_lockstep") / "run"
-    command = [str(REPO_ROOT / "scripts" / "cmas"), "run", "--out", str(out), "--progress", "off", "--no-viz"]
-    command += ["--scenario", str(SCENARIOS / "paper.yaml"), "--duration", "5", "--speed", "0"]
-    command += ["--domain-id", str(next_domain_id())]
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    return out, subprocess.run(command, capture_output=True, text=True, timeout=600, env=env)
+    scenario = SCENARIOS / "paper.yaml"
+    return out, cmas_run(out, "--scenario", scenario, "--duration", 5, "--speed", 0, "--domain-id", next_domain_id())

@@ -14,9 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from test_impairments_ros import cmas_run
 
-from conftest import SCENARIOS
+from conftest import SCENARIOS, cmas_run
 
 FAULTS = SCENARIOS / "paper-faults.yaml"
 SECONDS = 8
@@ -27,7 +26,9 @@ def fault_run(tmp_path_factory):
     from conftest import next_domain_id
 
     out = tmp_path_factory.mktemp("faults") / "run"
-    result = cmas_run(out, FAULTS, "--respawn", "--duration", SECONDS, "--speed", 0, "--domain-id", next_domain_id())
+    result = cmas_run(
+        out, "--scenario", FAULTS, "--respawn", "--duration", SECONDS, "--speed", 0, "--domain-id", next_domain_id()
+    )
     return out, result
 
 

@@ -11,14 +11,13 @@ the model, message for message.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 from pathlib import Path
 
 import pytest
 import yaml
 
-from conftest import REPO_ROOT, SCENARIOS
+from conftest import REPO_ROOT, SCENARIOS, cmas_run
 
 PAPER = SCENARIOS / "paper.yaml"
 CMAS = REPO_ROOT / "scripts" / "cmas"
@@ -35,27 +34,6 @@ def scenario_file(folder: Path, network: dict | None, **safety) -> Path:
     path = folder / "impaired.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
-
-
-def cmas_run(out: Path, scenario: Path, *args) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [
-            str(CMAS),
-            "run",
-            "--out",
-            str(out),
-            "--progress",
-            "off",
-            "--no-viz",
-            "--scenario",
-            str(scenario),
-            *map(str, args),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
-    )
 
 
 def bag_reports(bag: Path) -> tuple[dict[str, dict], dict[str, int]]:
@@ -163,7 +141,7 @@ def test_a_bad_network_section_is_refused_in_one_line(tmp_path, case):
     network, safety, words = BAD[case]
     scenario = scenario_file(tmp_path, network, **safety)
     before = sorted(p.name for p in tmp_path.iterdir())
-    result = cmas_run(tmp_path / "out", scenario, "--domain-id", "25")  # refused before any ROS traffic
+    result = cmas_run(tmp_path / "out", "--scenario", scenario, "--domain-id", "25")  # refused before any ROS traffic
     assert result.returncode == 1, result.stdout + result.stderr
     (line,) = result.stderr.splitlines()
     assert line.startswith(f"cmas run: error: {scenario}: {words}"), line
@@ -179,7 +157,7 @@ LOSSY = {"seed": 3, "edges": [{"from": "leader", "to": "follower_1", "loss": {"m
 def test_30_percent_loss_on_one_edge_delivers_30_percent_less_and_the_team_converges(tmp_path, domain_id):
     out = tmp_path / "run"
     result = cmas_run(
-        out, scenario_file(tmp_path, LOSSY), "--duration", SECONDS, "--speed", 0, "--domain-id", domain_id
+        out, "--scenario", scenario_file(tmp_path, LOSSY), "--duration", SECONDS, "--speed", 0, "--domain-id", domain_id
     )
     assert result.returncode == 0, result.stdout + result.stderr
     reports, counts = bag_reports(out / "bag")
@@ -232,7 +210,15 @@ DELAYED = {
 def test_a_run_with_delays_duplicates_and_bursts_is_complete_and_reported(tmp_path, domain_id):
     out = tmp_path / "run"
     result = cmas_run(
-        out, scenario_file(tmp_path, DELAYED), "--duration", SECONDS, "--speed", 0, "--domain-id", domain_id
+        out,
+        "--scenario",
+        scenario_file(tmp_path, DELAYED),
+        "--duration",
+        SECONDS,
+        "--speed",
+        0,
+        "--domain-id",
+        domain_id,
     )
     assert result.returncode == 0, result.stdout + result.stderr
     assert "run: status: complete" in result.stdout, "an impaired run is a nominal experiment"

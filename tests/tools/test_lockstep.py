@@ -22,21 +22,11 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import REPO_ROOT, SCENARIOS, spin_until
+from conftest import REPO_ROOT, SCENARIOS, cmas_run, spin_until
 
 PAPER = SCENARIOS / "paper.yaml"
 CMAS = REPO_ROOT / "scripts" / "cmas"
 CIRCLE = {"type": "circle", "center": [0.0, 0.0], "radius": 2.0, "speed": 0.2, "direction": 1, "start_phase": 0.0}
-
-
-def cmas_run(out: Path, *args, timeout: float = 600) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [str(CMAS), "run", "--out", str(out), "--progress", "off", "--no-viz", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
-    )
 
 
 def metrics_of(out: Path) -> dict:

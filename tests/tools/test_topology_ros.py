@@ -13,15 +13,13 @@ from __future__ import annotations
 
 import copy
 import json
-import os
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
-from conftest import REPO_ROOT, SCENARIOS
+from conftest import REPO_ROOT, SCENARIOS, cmas_run
 
 PAPER = SCENARIOS / "paper.yaml"
 CMAS = REPO_ROOT / "scripts" / "cmas"
@@ -65,17 +63,6 @@ def scenario_file(folder: Path, data: dict) -> Path:
     path = folder / "switching.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
-
-
-def cmas_run(out: Path, scenario: Path, *args) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [str(CMAS), "run", "--out", str(out), "--progress", "off", "--no-viz", "--scenario", str(scenario)]
-        + [str(a) for a in args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
-    )
 
 
 def team_of(out: Path):
@@ -187,7 +174,9 @@ def test_a_bad_graph_schedule_is_refused_in_one_line(tmp_path, case):
     data, args, words = BAD[case]
     scenario = scenario_file(tmp_path, data)
     before = sorted(p.name for p in tmp_path.iterdir())
-    result = cmas_run(tmp_path / "out", scenario, "--domain-id", "66", *args)  # refused before any ROS traffic
+    result = cmas_run(
+        tmp_path / "out", "--scenario", scenario, "--domain-id", "66", *args
+    )  # refused before any ROS traffic
     assert result.returncode == 1, result.stdout + result.stderr
     (line,) = result.stderr.splitlines()
     where = "" if words.startswith("--") else f"{scenario}: "
@@ -202,7 +191,9 @@ def test_a_follower_switched_to_another_source_at_4_s_follows_it_from_then_on(tm
     out = tmp_path / "run"
     data = scenario_data(dict(FIG4, **SLOW_F2), {"graphs": [{"at": 4.0, "followers": MOVED}]})
     data["followers"][1]["speed"] = 0.6
-    result = cmas_run(out, scenario_file(tmp_path, data), "--duration", SECONDS, "--speed", 0, "--domain-id", domain_id)
+    result = cmas_run(
+        out, "--scenario", scenario_file(tmp_path, data), "--duration", SECONDS, "--speed", 0, "--domain-id", domain_id
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     metrics = json.loads((out / "bag" / "metrics.json").read_text())
     assert metrics["status"] == "complete", metrics["health"]
@@ -237,7 +228,7 @@ def test_a_jointly_connected_schedule_runs_complete_and_the_team_converges(tmp_p
     out = tmp_path / "run"
     data = scenario_data(A, JOINT, duration=float(SECONDS))
     data["leader"]["pose"] = [2.0, 0.0, 1.5707963267948966]  # the reference's start
-    result = cmas_run(out, scenario_file(tmp_path, data), "--speed", 0, "--domain-id", domain_id)
+    result = cmas_run(out, "--scenario", scenario_file(tmp_path, data), "--speed", 0, "--domain-id", domain_id)
     assert result.returncode == 0, result.stdout + result.stderr
     metrics = json.loads((out / "bag" / "metrics.json").read_text())
     assert metrics["status"] == "complete", metrics["health"]
