@@ -49,6 +49,8 @@ ROSDEP_KEYS = {
     "rosbags": "python3-rosbags-pip",
     "pytest": "python3-pytest",
     "dask": "python3-dask",
+    "foxglove": "python3-foxglove-sdk-pip",
+    "websockets": "python3-websockets",
 }
 #: Run dependencies that no module imports by their own name: CVXPY's solvers, chosen by name;
 #: Dask's distributed scheduler.

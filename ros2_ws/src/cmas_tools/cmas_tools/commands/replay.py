@@ -1,7 +1,7 @@
 """``cmas replay BAG``: republish a recorded run, or check the controllers against it.
 
     cmas replay BAG [--rate R] [--topics T ...] [--loop] [--domain-id N] [--delay S]
-                    [--wait-for-subscribers S] [--viz]
+                    [--wait-for-subscribers S] [--viz] [--foxglove [--foxglove-port P] [--foxglove-host ADDR]]
     cmas replay BAG --check-controller [--gains FILE] [--tolerance TOL] [--json FILE]
 
 **Republishing** (like ``ros2 bag play``): every message of the bag (or of ``--topics``), ``/clock``
@@ -13,6 +13,9 @@ as ``unknown``/0), so the player keeps the last ``--queue-depth`` messages (defa
 that should follow the recorded simulated time run with ``use_sim_time``. ``--viz`` also starts
 the visualisation node (:mod:`cmas_sim.viz_node`: paths and markers for RViz or Foxglove).
 Discovery stays on this machine unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` says otherwise.
+``--foxglove`` also serves what is republished (and the viz node's paths and markers) over the
+Foxglove WebSocket protocol (:mod:`cmas_tools.live.foxglove_bridge`, foxglove-sdk), on
+127.0.0.1:8765 unless ``--foxglove-host`` / ``--foxglove-port`` say otherwise.
 
 **Checking** (``--check-controller``, no DDS at all): fresh leader and follower controllers are
 fed the recorded odometry and time and their commands compared with the recorded ``cmd_vel``,
@@ -58,6 +61,7 @@ from cmas_tools.bag.reader import (
 )
 from cmas_tools.launch import domains
 from cmas_tools.launch.processes import Child, stop
+from cmas_tools.live.foxglove_bridge import DEFAULT_HOST, DEFAULT_PORT, bridge_parameters, preflight, spawn_bridge
 from cmas_tools.usage import (
     EXIT_NEGATIVE,
     EXIT_OK,
@@ -94,6 +98,7 @@ def parse_args(argv):
     )
     parser.add_argument("--queue-depth", type=int, default=100, help="keep-last depth of each publisher (default 100)")
     parser.add_argument("--viz", action="store_true", help="also run the visualisation node (paths, markers)")
+    add_foxglove_arguments(parser)
     parser.add_argument(
         "--allow-truncated",
         action="store_true",
@@ -128,12 +133,53 @@ def parse_args(argv):
         raise UsageError(f"--tolerance: expected a finite number >= 0, got {args.tolerance:g}")
     if (args.gains or args.tolerance is not None or args.json) and not args.check_controller:
         raise UsageError("--gains, --tolerance and --json go with --check-controller")
+    check_foxglove_arguments(args)
+    if args.foxglove and args.check_controller:
+        raise UsageError("--foxglove serves a republished bag: it does not go with --check-controller")
     if args.json:
         try:  # before the check, not after it
             check_writable_file(args.json)
         except OutputError as exc:
             raise UsageError(f"--json: {exc}") from None
     return args
+
+
+def add_foxglove_arguments(parser) -> None:
+    """``--foxglove``, ``--foxglove-port``, ``--foxglove-host`` (``cmas run`` has the same)."""
+    parser.add_argument(
+        "--foxglove",
+        action="store_true",
+        help="serve the topics live over the Foxglove WebSocket protocol (foxglove-sdk), for Foxglove or Lichtblick "
+        "with docs/foxglove-layout.json",
+    )
+    parser.add_argument(
+        "--foxglove-port",
+        type=int,
+        default=DEFAULT_PORT,
+        metavar="P",
+        help=f"with --foxglove: the port (default {DEFAULT_PORT})",
+    )
+    parser.add_argument(
+        "--foxglove-host",
+        default=DEFAULT_HOST,
+        metavar="ADDR",
+        help=f"with --foxglove: the address to listen on (default {DEFAULT_HOST}: this machine only)",
+    )
+
+
+def check_foxglove_arguments(args) -> None:
+    """With ``--foxglove``: foxglove-sdk installed and the port free, else one :class:`UsageError` line."""
+    given = args.foxglove_port != DEFAULT_PORT or args.foxglove_host != DEFAULT_HOST
+    if given and not args.foxglove:
+        raise UsageError("--foxglove-port and --foxglove-host go with --foxglove")
+    if not args.foxglove:
+        return
+    if not 0 <= args.foxglove_port <= 65535:
+        raise UsageError(f"--foxglove-port: expected 0..65535, got {args.foxglove_port}")
+    try:
+        preflight(args.foxglove_host, args.foxglove_port)
+    except OSError as exc:
+        raise UsageError(f"--foxglove: {exc}") from None
 
 
 # -- QoS --------------------------------------------------------------------------------------
@@ -191,9 +237,12 @@ def _replay(bag, topics: list[str], args, log) -> int:
     node = Node("cmas_replay", context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    viz = None
+    viz = foxglove = None
     published = 0
     try:
+        if args.foxglove:
+            foxglove = spawn_replay_foxglove(args)
+            log(f"replay: live view on ws://{args.foxglove_host}:{args.foxglove_port} (Foxglove WebSocket)")
         publishers = {
             t: node.create_publisher(
                 message_class(types[t]), t, qos_from_recorded(channel_qos(bag, t), args.queue_depth)
@@ -250,6 +299,10 @@ def _replay(bag, topics: list[str], args, log) -> int:
         log(f"replay: interrupted after {published} messages", file=sys.stderr)
         return interrupt_exit_code(exc)
     finally:
+        if foxglove is not None:
+            stop([foxglove], grace=10.0)
+            foxglove.log.unlink(missing_ok=True)
+            foxglove.log.with_suffix(".yaml").unlink(missing_ok=True)
         if viz is not None:
             stop([viz], grace=5.0)
             if viz.process.returncode not in (0, -signal.SIGINT):
@@ -297,6 +350,21 @@ def spawn_viz(bag, domain_id: int):
             start_new_session=True,
         )
     return Child("viz", process, log)
+
+
+def spawn_replay_foxglove(args):
+    """The live-view bridge for a replay, on the replay's domain (parameters in a temporary file)."""
+    folder = Path(os.environ.get("TMPDIR", "/tmp"))
+    params_file = folder / f"cmas-replay-foxglove-{os.getpid()}.yaml"
+    values = bridge_parameters(args.foxglove_host, args.foxglove_port)
+    params_file.write_text(yaml.safe_dump({"/foxglove_bridge": {"ros__parameters": values}}))
+    env = {
+        **os.environ,
+        "ROS_DOMAIN_ID": str(args.domain_id),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
+        "PYTHONUNBUFFERED": "1",
+    }
+    return spawn_bridge(params_file, folder, env, log_name=f"cmas-replay-foxglove-{os.getpid()}")
 
 
 # -- checking ---------------------------------------------------------------------------------
