@@ -61,7 +61,8 @@ from cmas_tools.bag.reader import (
 )
 from cmas_tools.launch import domains
 from cmas_tools.launch.processes import Child, stop
-from cmas_tools.live.foxglove_bridge import DEFAULT_HOST, DEFAULT_PORT, bridge_parameters, preflight, spawn_bridge
+from cmas_tools.live.foxglove_bridge import bridge_parameters, spawn_bridge
+from cmas_tools.live.options import add_foxglove_arguments, check_foxglove_arguments
 from cmas_tools.usage import (
     EXIT_NEGATIVE,
     EXIT_OK,
@@ -142,44 +143,6 @@ def parse_args(argv):
         except OutputError as exc:
             raise UsageError(f"--json: {exc}") from None
     return args
-
-
-def add_foxglove_arguments(parser) -> None:
-    """``--foxglove``, ``--foxglove-port``, ``--foxglove-host`` (``cmas run`` has the same)."""
-    parser.add_argument(
-        "--foxglove",
-        action="store_true",
-        help="serve the topics live over the Foxglove WebSocket protocol (foxglove-sdk), for Foxglove or Lichtblick "
-        "with docs/foxglove-layout.json",
-    )
-    parser.add_argument(
-        "--foxglove-port",
-        type=int,
-        default=DEFAULT_PORT,
-        metavar="P",
-        help=f"with --foxglove: the port (default {DEFAULT_PORT})",
-    )
-    parser.add_argument(
-        "--foxglove-host",
-        default=DEFAULT_HOST,
-        metavar="ADDR",
-        help=f"with --foxglove: the address to listen on (default {DEFAULT_HOST}: this machine only)",
-    )
-
-
-def check_foxglove_arguments(args) -> None:
-    """With ``--foxglove``: foxglove-sdk installed and the port free, else one :class:`UsageError` line."""
-    given = args.foxglove_port != DEFAULT_PORT or args.foxglove_host != DEFAULT_HOST
-    if given and not args.foxglove:
-        raise UsageError("--foxglove-port and --foxglove-host go with --foxglove")
-    if not args.foxglove:
-        return
-    if not 0 <= args.foxglove_port <= 65535:
-        raise UsageError(f"--foxglove-port: expected 0..65535, got {args.foxglove_port}")
-    try:
-        preflight(args.foxglove_host, args.foxglove_port)
-    except OSError as exc:
-        raise UsageError(f"--foxglove: {exc}") from None
 
 
 # -- QoS --------------------------------------------------------------------------------------
