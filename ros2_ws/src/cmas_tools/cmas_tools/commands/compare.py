@@ -351,6 +351,7 @@ def front_figure(points: list[FrontPoint], title: str, path: Path) -> Path:
             mine = [p for p in points if p.design.family == family]
             if not mine:
                 continue
+            labelled = False
             for flag, face in ((True, color), (False, "none")):
                 sel = [p for p in mine if p.non_dominated == flag]
                 if sel:
@@ -360,8 +361,9 @@ def front_figure(points: list[FrontPoint], title: str, path: Path) -> Path:
                         facecolors=face,
                         edgecolors=color,
                         s=36,
-                        label=family if flag else None,
+                        label=None if labelled else family,
                     )
+                    labelled = True
         front = two_d_front(points, effort)
         xs = [getattr(p.evaluation, effort) for p in front]
         ys = [max(p.evaluation.rms, floor) for p in front]
@@ -371,7 +373,7 @@ def front_figure(points: list[FrontPoint], title: str, path: Path) -> Path:
         ax.set_xlabel(f"{label}" + (f" ({unit})" if unit else ""))
         ax.set_ylabel("time RMS of the position error (m)")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0, 0].legend(loc="best", fontsize="small", title="filled: non-dominated")
+    axes[0, 0].legend(loc="best", fontsize="small", title="filled: non-dominated", markerfirst=True)
     fig.suptitle(title)
     return save_figure(fig, path)
 
