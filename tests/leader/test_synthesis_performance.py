@@ -109,6 +109,16 @@ def test_a_family_never_certifies_a_lower_rate_for_more_effort():
     assert rates == sorted(rates) and rates[-1] > 1.3 * rates[0]
 
 
+def test_a_repaired_family_along_the_energy_bound_is_monotone_too():
+    cfg = small_repaired(maximize="decay_rate")
+    family = synthesize_family(cfg, "effort.energy", [3000.0, 1000.0])
+    assert all(isinstance(out, Certified) for _, out in family)
+    (low, lo_out), (high, hi_out) = family
+    assert (low, high) == (1000.0, 3000.0)
+    assert hi_out.config.parameters.effort.energy == 3000.0
+    assert certified_rate_of(lo_out) <= certified_rate_of(hi_out)
+
+
 def test_the_repaired_effort_bound_holds_on_every_frozen_vertex_loop(tmp_path):
     cfg = small_repaired(maximize="decay_rate")
     energy = cfg.parameters.effort.energy

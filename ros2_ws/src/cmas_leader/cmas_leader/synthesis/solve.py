@@ -415,8 +415,7 @@ def certified_rate_of(outcome: Certified) -> float | None:
 
 def _recheck(previous: Certified, config: SynthesisConfig) -> Certified | None:
     """``previous``'s gains and certificate, re-verified against ``config`` at ``previous``'s rate."""
-    rate = certified_rate_of(previous) or 0.0
-    target = with_decay_rate(config, min(rate, float(previous.config.parameters.decay_rate) or rate))
+    target = with_decay_rate(config, float(previous.config.parameters.decay_rate))  # the rate it was solved for
     report = verify_certificate(target.formulation, target.space, target.parameters, previous.F, previous.certificate)
     if not report.passed:
         return None
