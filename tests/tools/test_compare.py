@@ -112,4 +112,5 @@ def test_front_marks_non_dominated_designs_and_says_who_holds_the_front(tmp_path
 def test_front_refuses_a_bad_start(tmp_path):
     assert_one_clear_error(cmas("compare", "--front", "--start", "1,2", "--out", tmp_path / "f"), "compare", "--start")
     assert_one_clear_error(cmas("compare", "--start", "behind", "--out", tmp_path / "g"), "compare", "--start")
+    assert_one_clear_error(cmas("compare", "--front", "--report", "--out", tmp_path / "h"), "compare", "--front")
     assert not (tmp_path / "f").exists()

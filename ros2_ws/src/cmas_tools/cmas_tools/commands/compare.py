@@ -135,6 +135,8 @@ def parse_args(argv):
     args = parser.parse_args(argv)
     if args.start and not args.front:
         raise UsageError("--start: only with --front")
+    if args.front and (args.report or args.controllers != list(CONTROLLERS)):
+        raise UsageError("--front evaluates every family offline: it takes no --report or --controllers")
     unknown = [c for c in args.controllers if c not in CONTROLLERS]
     if unknown:
         raise UsageError(f"--controllers: unknown {', '.join(unknown)} (known: {', '.join(CONTROLLERS)})")
