@@ -516,6 +516,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
             assert simulator is not None
             if multihost is not None:  # every host's nodes first: a missing host is named
                 hosts.wait_for_nodes(node, executor, multihost, scenario, children, args.startup_timeout)
+                hosts.check_parameters(node, executor, multihost, scenario, parameters, min(10.0, args.startup_timeout))
             wait_for_graph(node, executor, graph, children, args.startup_timeout, start_client)
             watch = PublisherWatch(node, graph)  # this run's publishers; any other later contaminates it
             start_simulation(executor, start_client, children, args.startup_timeout, ready_clients)

@@ -47,8 +47,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import rclpy
+from rcl_interfaces.srv import GetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
@@ -351,7 +353,81 @@ def _graph_nodes(node: Node) -> set[str]:
     return {f"{ns.rstrip('/')}/{name}" for name, ns in node.get_node_names_and_namespaces()}
 
 
+def _simulator_present(node: Node) -> bool:
+    """Whether the run's simulator is on the graph: its node, and a publisher of ``/clock`` (its
+    own; a foreign one contaminates the run). In a test run the name alone stayed on another
+    host's graph for minutes after a simulator stopped a few seconds after its start (the cause
+    not established; rmw's node list comes from the participants' ``ros_discovery_info``
+    messages, its endpoints from DDS discovery)."""
+    return SIMULATOR in _graph_nodes(node) and node.count_publishers("/clock") > 0
+
+
 # -- the main host -----------------------------------------------------------------------------
+#: Parameters that name a file or folder of the machine a node runs on: not compared across hosts.
+LOCAL_PATHS = ("stats_file", "output", "gains_file")
+
+
+def _flat(values: dict, prefix: str = "") -> dict:
+    """A params file's nested parameters as ROS names them (``reference.kind``)."""
+    flat = {}
+    for key, value in values.items():
+        if isinstance(value, dict):
+            flat.update(_flat(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def _same(got, want) -> bool:
+    if isinstance(want, (list, tuple)):
+        return isinstance(got, (list, tuple)) and len(got) == len(want) and all(map(_same, got, want))
+    if isinstance(want, bool) or isinstance(got, bool):
+        return got is want
+    if isinstance(want, (int, float)) and isinstance(got, (int, float)):
+        return float(got) == float(want)
+    return got == want
+
+
+def check_parameters(node: Node, executor, run: HostsRun, scenario: Scenario, parameters: dict, timeout: float) -> None:
+    """Ask every node of the other hosts for its parameters (``get_parameters``) and compare them
+    with this host's ``parameters`` (the run's params file: what the same command gives there), the
+    paths of :data:`LOCAL_PATHS` apart: a host given another scenario, ``--duration``, controller
+    or gain set is a :class:`RunError` naming the host, node, parameter and both values, before the
+    clock starts. A parameter a node does not declare is not compared."""
+    differences = []
+    nodes = run.hosts.nodes(scenario)
+    for host in run.hosts.hosts:
+        if host.main:
+            continue
+        for name in nodes[host.name]:
+            want = {
+                key: value
+                for key, value in _flat(parameters[name]["ros__parameters"]).items()
+                if key.rsplit(".", 1)[-1] not in LOCAL_PATHS
+            }
+            client = node.create_client(GetParameters, f"{name}/get_parameters")
+            try:
+                future = None
+                if client.wait_for_service(timeout_sec=timeout):
+                    future = client.call_async(GetParameters.Request(names=list(want)))
+                    executor.spin_until_future_complete(future, timeout_sec=timeout)
+                if future is None or not future.done() or future.result() is None:
+                    differences.append(f"host {host.name}: {name} did not give its parameters within {timeout:g} s")
+                    continue
+                for key, value in zip(want, future.result().values):
+                    got = parameter_value_to_python(value)
+                    if got is not None and not _same(got, want[key]):
+                        differences.append(f"host {host.name}: {name} has {key} = {got!r}, this host {want[key]!r}")
+            finally:
+                node.destroy_client(client)
+    if differences:
+        shown = "; ".join(differences[:6]) + (f"; and {len(differences) - 6} more" if len(differences) > 6 else "")
+        raise RunError(
+            f"the hosts do not run the same mission: {shown} (type the same cmas run, with the same scenario, "
+            "gain file and options, on every host)"
+        )
+
+
 def wait_for_nodes(node: Node, executor, run: HostsRun, scenario: Scenario, children, timeout: float) -> None:
     """Spin until ``node`` has discovered every node of every host (and each other host's runner);
     past ``timeout`` s a :class:`RunError` names each host still missing nodes, its address and
@@ -375,7 +451,7 @@ def wait_for_nodes(node: Node, executor, run: HostsRun, scenario: Scenario, chil
             )
             raise RunError(
                 f"discovery incomplete after {timeout:g} s: not discovered: {said} (is cmas run --hosts started "
-                f"there, on ROS domain {os.environ.get('ROS_DOMAIN_ID', '?')}, with UDP open between the hosts? "
+                f"there, on ROS domain {node.context.get_domain_id()}, with UDP open between the hosts? "
                 "docs/multihost.md)"
             )
         executor.spin_once(timeout_sec=0.1)
@@ -467,7 +543,7 @@ def run_member(
 
         node.create_subscription(Clock, "/clock", on_clock, qos_profile_sensor_data)
         deadline = time.monotonic() + startup_timeout
-        while SIMULATOR not in _graph_nodes(node):
+        while not _simulator_present(node):
             check_alive(children)
             if time.monotonic() > deadline:
                 raise RunError(
@@ -478,7 +554,7 @@ def run_member(
             executor.spin_once(timeout_sec=0.1)
         print(f"run: found {SIMULATOR} of host {main.name}: running until it ends", flush=True)
         started = time.monotonic()
-        while SIMULATOR in _graph_nodes(node):
+        while _simulator_present(node):
             executor.spin_once(timeout_sec=0.25)
             for child in children:
                 if child.process.poll() is not None:
