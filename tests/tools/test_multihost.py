@@ -236,9 +236,12 @@ def host_command(machines: Machines, host: str, hosts: Path, out: Path, *extra: 
     return command + ["--no-viz", "--progress", "off", "--out", str(out), *extra]
 
 
-def run_hosts(machines: Machines, tmp_path: Path, hosts: Path, which: list[str], *extra: str) -> dict:
-    """``cmas run --hosts`` on each host of ``which`` at once, each in its namespace with a domain
-    registry of its own (as separate machines have); host -> (CompletedProcess, out folder)."""
+def run_hosts(
+    machines: Machines, tmp_path: Path, hosts: Path, which: list[str], *extra: str, per_host: dict | None = None
+) -> dict:
+    """``cmas run --hosts`` on each host of ``which`` at once (``extra`` arguments on each, then
+    ``per_host[host]``), each in its namespace with a domain registry of its own (as separate
+    machines have); host -> (CompletedProcess, out folder)."""
     procs = {}
     try:
         for host in which:
@@ -248,7 +251,7 @@ def run_hosts(machines: Machines, tmp_path: Path, hosts: Path, which: list[str],
             log = open(tmp_path / f"{host}.stdout", "w")
             procs[host] = (
                 subprocess.Popen(
-                    host_command(machines, host, hosts, out, *extra),
+                    host_command(machines, host, hosts, out, *extra, *(per_host or {}).get(host, ())),
                     stdout=log,
                     stderr=subprocess.PIPE,
                     text=True,
@@ -347,4 +350,33 @@ def test_a_missing_host_is_named_with_its_nodes_after_the_discovery_timeout(mach
     assert "host lead" not in errors[0], "the host that came is not named"
     lead, _ = runs["lead"]
     assert lead.returncode == 2, lead.stdout + lead.stderr
-    assert "the run ended on host base before its clock started" in lead.stderr
+    assert ENDED_EARLY in lead.stderr or NOT_FOUND in lead.stderr, lead.stderr
+
+
+#: What another host says when the run ended on the main host before it started: it saw the
+#: simulator come and go, or (the main host failed before this host had discovered it) never saw it.
+ENDED_EARLY = "the run ended on host base before its clock started"
+NOT_FOUND = "host base (10.231.0.1) not discovered within"
+
+
+@pytest.mark.ros
+@pytest.mark.processes
+@pytest.mark.slow
+def test_a_host_given_another_mission_is_refused_before_the_clock_starts(machines, tmp_path):
+    """The leader's host was given another --duration: the main host names the host, the node,
+    the parameter and both values (the parameters of every other host's nodes are compared)."""
+    hosts = hosts_file(tmp_path, next_domain_id())
+    runs = run_hosts(
+        machines, tmp_path, hosts, list(HOSTS), "--startup-timeout", "20", per_host={"lead": ("--duration", "4")}
+    )
+    base, out = runs["base"]
+    assert base.returncode == 2, base.stdout + base.stderr
+    assert (
+        "the hosts do not run the same mission: host lead: /leader/controller has duration = 4.0, this host 3.0"
+        in base.stderr
+    ), base.stderr
+    assert "host team" not in base.stderr, "the followers' host runs the same mission"
+    assert "run: started" not in base.stdout, "refused before the clock started"
+    for host in ("lead", "team"):
+        result = runs[host][0]
+        assert result.returncode == 2 and (ENDED_EARLY in result.stderr or NOT_FOUND in result.stderr), result
