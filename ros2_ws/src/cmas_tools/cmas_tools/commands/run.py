@@ -14,6 +14,9 @@ in order (the simulator's process, the agents', the recorder's last, so the bag 
 message). A process that dies stops the run, naming it, the nodes it held and quoting its log;
 with ``--respawn`` (per-robot layout) a dead agent is restarted instead, and the scenario's
 scheduled faults (``faults:``, kills at simulated times) are applied (docs/reliability.md).
+The node processes get ``<out>/fastdds.xml``, a Fast DDS profile with 0.2 s heartbeats, so each
+node's wait for its last messages' acknowledgements at its end is short (a profile of the user's
+own is left alone: :mod:`cmas_tools.launch.dds_profile`).
 Ctrl-C (or SIGTERM, SIGHUP) still leaves a finalized bag. The bag folder gets ``metrics.json``
 with the run's ``status`` (complete, degraded, interrupted, contaminated, failed), ``health``
 counts (:mod:`cmas_tools.analysis.run_status`) and ``runtime`` (with ``layout``, ``processes``,
@@ -66,7 +69,7 @@ from cmas_tools.analysis.run_metrics import write_run_metrics, write_unmeasured_
 from cmas_tools.analysis.run_status import exit_code, status_lines
 from cmas_tools.bag.reader import BagError, open_bag
 from cmas_tools.commands.synth import command as synth
-from cmas_tools.launch import domains, external, hosts
+from cmas_tools.launch import dds_profile, domains, external, hosts
 from cmas_tools.launch.parameters import expected_graph, node_parameters
 from cmas_tools.launch.processes import (
     GROUPED_PLACEMENT,
@@ -426,11 +429,13 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     try:
         logs.mkdir(parents=True, exist_ok=True)
         write_text_atomic(params_file, yaml.safe_dump(parameters, sort_keys=False))
+        dds = dds_profile.profile_environment(out, os.environ)  # short heartbeats: a quick, complete stop
     except OSError as exc:  # e.g. a full disk: nothing was started, and nothing is left
         shutil.rmtree(out, ignore_errors=True)
         raise UsageError(f"--out: cannot write to {out}: {exc.strerror}") from None
     env = {
         **os.environ,
+        **dds,
         "ROS_DOMAIN_ID": str(args.domain_id),
         "ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
         "PYTHONUNBUFFERED": "1",
