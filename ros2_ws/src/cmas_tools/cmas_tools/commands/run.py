@@ -92,6 +92,8 @@ from cmas_tools.launch.processes import (
     teardown_timed_out,
     wait_for_graph,
 )
+from cmas_tools.live.foxglove_bridge import bridge_parameters, spawn_bridge
+from cmas_tools.live.options import add_foxglove_arguments, check_foxglove_arguments
 from cmas_tools.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError, load_scenario
 from cmas_tools.usage import (
     EXIT_NEGATIVE,
@@ -200,8 +202,10 @@ def parse_args(argv):
         "with a zero command at the end (the scenario's external: section names the robots' topics and odometry "
         "frames; docs/real-robots.md)",
     )
+    add_foxglove_arguments(parser)  # the live view (cmas_tools.live)
     args = parser.parse_args(argv)
     check_external_robots(args)
+    check_foxglove_arguments(args)
     if args.host is not None and args.hosts is None:
         raise UsageError("--host: names a host of a hosts file: give --hosts FILE too")
     if not (args.speed >= 0 and math.isfinite(args.speed)):
@@ -426,6 +430,8 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         allow_clipping=args.allow_clipping,
         external=args.external_robots,
     )
+    if args.foxglove:  # the live view's node (cmas_tools.live.foxglove_bridge)
+        parameters["/foxglove_bridge"] = {"ros__parameters": bridge_parameters(args.foxglove_host, args.foxglove_port)}
     try:
         logs.mkdir(parents=True, exist_ok=True)
         write_text_atomic(params_file, yaml.safe_dump(parameters, sort_keys=False))
@@ -483,6 +489,13 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         if not args.no_viz:
             children.append(spawn("viz", "cmas_sim.viz_node", "/", params_file, logs, env))
             children[-1].nodes = ("/cmas_viz",)
+        if args.foxglove:  # one more process: it subscribes raw and forwards to foxglove-sdk's server
+            children.append(spawn_bridge(params_file, logs, env))
+            print(
+                f"run: live view on ws://{args.foxglove_host}:{args.foxglove_port} (Foxglove or Lichtblick: open a "
+                "Foxglove WebSocket connection; layout docs/foxglove-layout.json)",
+                flush=True,
+            )
         assert simulator is not None or args.external_robots, "every layout holds the simulator"
         assert recorder is not None, "every layout holds the recorder"
 
