@@ -275,15 +275,36 @@ def run_hosts(
                 proc.wait()
 
 
-def canonical(bag: Path, topic: str) -> list[bytes]:
-    """The messages of ``topic`` decoded and serialized again: the content, without the padding
-    bytes a transport may add after a message (the same state is 111 bytes from a reader in its
-    writer's process, 112 across a network)."""
-    from rclpy.serialization import serialize_message
+def veth_sent(machines: Machines, host: str) -> int:
+    """Bytes sent so far by the veth of ``host``'s namespace."""
+    link = json.loads(_ip("-n", machines.names[host], "-s", "-j", "link", "show", "veth0").stdout)[0]
+    return int(link["stats64"]["tx"]["bytes"])
 
+
+def exact(value):
+    """A message's content, every float by its exact bits (``float.hex``), nested messages and
+    arrays as lists: what bit-for-bit means, without the padding bytes between and after fields,
+    which the wire and ``serialize_message`` leave undefined (the same state is 111 bytes from a
+    reader in its writer's process, 112 across a network; a string's padding held stray bytes)."""
+    if hasattr(value, "get_fields_and_field_types"):
+        return [(name, exact(getattr(value, name))) for name in value.get_fields_and_field_types()]
+    if isinstance(value, float):
+        return value.hex()
+    if isinstance(value, (str, bytes, bool, int)):
+        return value
+    return [exact(item) for item in value]  # sequences and numpy arrays
+
+
+def content(bag: Path, topic: str) -> list:
     from cmas_tools.bag.reader import open_bag, read_messages
 
-    return [serialize_message(m.message) for m in read_messages(open_bag(bag), [topic])]
+    return [exact(m.message) for m in read_messages(open_bag(bag), [topic])]
+
+
+def payload_bytes(bag: Path, topics: list[str]) -> int:
+    from cmas_tools.bag.reader import open_bag, read_messages
+
+    return sum(len(m.message) for m in read_messages(open_bag(bag), topics, decode=False))
 
 
 @pytest.mark.ros
@@ -296,9 +317,15 @@ def test_three_hosts_record_what_one_host_records(machines, tmp_path):
         routes = json.loads(_ip("-n", ns, "-j", "route", "show").stdout or "[]")
         assert [r["dst"] for r in routes] == [f"{SUBNET}.0/24"], routes
     hosts = hosts_file(tmp_path, next_domain_id())
+    sent_before = veth_sent(machines, "team")
     runs = run_hosts(machines, tmp_path, hosts, list(HOSTS))
     for host, (result, _) in runs.items():
         assert result.returncode == 0, f"{host}:\n{result.stdout}\n{result.stderr}"
+    # the followers' commands and states reached the main host over the veth (not through shared
+    # memory, which the namespaces share): the followers' host sent at least their bytes
+    followers = [f"/follower_{k}/{t}" for k in range(1, 6) for t in ("cmd_vel", "state")]
+    payload = payload_bytes(runs["base"][1] / "bag", followers)
+    assert veth_sent(machines, "team") - sent_before >= payload > 0
     base, base_out = runs["base"]
     assert "run: host base (10.231.0.1, this machine): /recorder, /simulator (keeps the run)" in base.stdout
     for host in ("lead", "team"):
@@ -329,7 +356,7 @@ def test_three_hosts_record_what_one_host_records(machines, tmp_path):
     )
     same = ["/clock", "/leader/odom", "/leader/cmd_vel", "/leader/tracking_error", "/leader/state"]
     for topic in same:
-        assert canonical(base_out / "bag", topic) == canonical(single / "bag", topic), f"{topic} differs"
+        assert content(base_out / "bag", topic) == content(single / "bag", topic), f"{topic} differs"
 
 
 @pytest.mark.ros
