@@ -174,3 +174,31 @@ def test_sweeping_a_parameter_that_is_no_effort_bound_is_refused():
         with_parameter(cfg, "decay_rate", 1.0)
     with pytest.raises(ValueError, match="no effort section"):
         with_parameter(load_config(SYNTHESIS_CONFIGS / "repaired.yaml"), "effort.energy", 1.0)
+
+
+def test_a_member_keeps_the_previous_rate_when_the_solver_fails_near_it(monkeypatch):
+    """A solver that fails above a tenth of the previous member's rate (as a real one can near a
+    tight rate): the bisection alone ends far below it, and the previous certificate, which holds
+    for the relaxed member, is re-verified and kept."""
+    from cmas_leader.synthesis import solve, synthesize
+
+    cfg = load_config(SYNTHESIS_CONFIGS / "bounded.yaml")
+    previous = synthesize(cfg)
+    assert isinstance(previous, Certified)
+    rate = certified_rate_of(previous)
+    real = solve._solve_as_given
+
+    def flaky(config, progress=None, advise=True):
+        if config.parameters.decay_rate > 0.1 * rate:
+            return "no certificate"
+        return real(config, progress, advise)
+
+    monkeypatch.setattr(solve, "_solve_as_given", flaky)
+    member = with_parameter(cfg, "feedback_bounds.scale", 2.0)
+    out = maximize_decay_rate(member, start=previous)
+    assert isinstance(out, Certified)
+    assert certified_rate_of(out) >= rate
+    assert np.allclose(out.config.parameters.feedback_bounds, 2.0 * cfg.parameters.feedback_bounds)
+    assert verify_certificate(
+        out.config.formulation, out.config.space, out.config.parameters, out.F, out.certificate
+    ).passed

@@ -353,9 +353,13 @@ def maximize_decay_rate(
 
     The search starts at the config's decay rate (or ``start``'s certified rate, a design known to
     fit: for a family swept along a relaxing parameter, the previous member), doubles it until a
-    solve fails, then halves the bracket until it is ``tolerance`` of its lower end narrow. If no
-    trial passes and ``start`` is given, ``start``'s certificate is re-checked against this config
-    (it holds whenever this config only relaxes ``start``'s) and returned when it verifies.
+    solve fails, then halves the bracket until it is ``tolerance`` of its lower end narrow. The
+    search assumes feasibility is monotone in alpha, which holds for the LMIs (alpha enters as
+    2 alpha P_i or 2 alpha Q with P_i, Q > 0, so a certificate for alpha is one for any smaller
+    alpha) but not always for a solver's answers; every answer is re-checked, so a solver's
+    failure can only make the answer lower, never wrong. If no trial passes, or the best one
+    certifies less than ``start``, ``start``'s certificate is re-checked against this config (it
+    holds whenever this config only relaxes ``start``'s) and returned when it verifies.
     """
     params = config.parameters
     floor = MIN_RATE if config.formulation == "bounded" else 0.0
@@ -401,8 +405,18 @@ def maximize_decay_rate(
         else:
             best, lo = trial, max(mid, certified_rate_of(trial) or mid)
     assert best is not None
+    if start is not None and (certified_rate_of(best) or 0.0) < (certified_rate_of(start) or 0.0):
+        # the solver can fail at rates the relaxed problem admits (at start's own tight rate, say)
+        # and the bisection then ends below start's rate: start's certificate still holds here
+        kept = _recheck(start, config)
+        if kept is not None:
+            best = kept
     rate = certified_rate_of(best) or 0.0
-    bound = f"{hi:.5g} 1/s had none" if hi is not None else f"stopped after {solves} solves, none failed"
+    bound = (
+        f"the solver found none when asked {hi:.5g} 1/s"
+        if hi is not None
+        else f"stopped after {solves} solves, none failed"
+    )
     note = f"decay rate maximized by bisection ({solves} solves): {rate:.5g} 1/s certified; {bound}"
     report = replace(best.verification, notes=best.verification.notes + (note,))
     return replace(best, config=replace(best.config, maximize="decay_rate"), verification=report)
