@@ -109,8 +109,49 @@ def test_front_marks_non_dominated_designs_and_says_who_holds_the_front(tmp_path
     assert "## start behind" in md and "best design within" in md
 
 
-def test_front_refuses_a_bad_start(tmp_path):
-    assert_one_clear_error(cmas("compare", "--front", "--start", "1,2", "--out", tmp_path / "f"), "compare", "--start")
-    assert_one_clear_error(cmas("compare", "--start", "behind", "--out", tmp_path / "g"), "compare", "--start")
-    assert_one_clear_error(cmas("compare", "--front", "--report", "--out", tmp_path / "h"), "compare", "--front")
-    assert not (tmp_path / "f").exists()
+def _compare_in_process(capsys, *argv) -> subprocess.CompletedProcess:
+    """``cmas compare ARGV`` through its ``main`` (the CLI's error path, without a 3 s start-up)."""
+    from cmas_tools.commands import compare as compare_cli
+
+    code = compare_cli.main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return subprocess.CompletedProcess(list(argv), code, captured.out, captured.err)
+
+
+def test_front_refuses_a_bad_start(tmp_path, capsys):
+    run = lambda *argv: _compare_in_process(capsys, *argv)  # noqa: E731
+    assert_one_clear_error(run("--front", "--start", "1,2", "--out", tmp_path / "f"), "compare", "--start")
+    assert_one_clear_error(run("--start", "behind", "--out", tmp_path / "g"), "compare", "--start")
+    assert_one_clear_error(run("--front", "--report", "--out", tmp_path / "h"), "compare", "--front")
+    missing = run("--front", "--scenario", "no-such-scenario", "--out", tmp_path / "m")
+    assert_one_clear_error(missing, "compare", "--scenario")
+    assert not (tmp_path / "f").exists() and not (tmp_path / "m").exists()
+
+
+@pytest.mark.parametrize("start", ["nan,0,0", "inf,0,0", "a,b,c", "1,2,3,4", "", "Behind"])
+def test_front_refuses_every_malformed_start_before_writing(tmp_path, start):
+    from cmas_tools.commands import compare as compare_cli
+    from cmas_tools.scenario import load_scenario
+    from cmas_tools.usage import UsageError
+
+    with pytest.raises(UsageError, match="--start: expected scenario, behind, heading-off or X,Y,PHI"):
+        compare_cli.start_pose(start, load_scenario("paper"))
+
+
+def test_front_takes_a_negative_start_and_names_each_pose_apart():
+    from cmas_tools.commands import compare as compare_cli
+
+    args = compare_cli.parse_args(["--front", "--start", "-1,0,0", "--start", "behind"])
+    assert args.start == ["-1,0,0", "behind"]
+    # "1.5,2,0" and "1,5.2,0" were both front_1_5_2_0_*.png, the second overwriting the first
+    assert compare_cli._pose_slug((1.5, 2.0, 0.0)) != compare_cli._pose_slug((1.0, 5.2, 0.0))
+
+
+def test_a_diverged_design_is_never_marked_non_dominated():
+    from cmas_tools.analysis.front import non_dominated
+
+    assert non_dominated([(1.0, 1.0, 1.0, 1.0), (float("nan"), 0.1, 0.1, 0.1), (0.5, 2.0, 1.0, 1.0)]) == [
+        True,
+        False,
+        True,
+    ]

@@ -135,12 +135,13 @@ class FrontPoint:
 
 def non_dominated(objectives: Sequence[Sequence[float]]) -> list[bool]:
     """For each point (objectives to minimize), True when no other point is at most it in every
-    objective and lower in one."""
+    objective and lower in one. A point with a non-finite objective (a design that diverged) is
+    never marked: NaN compares false both ways, so it would otherwise count as non-dominated."""
     a = np.asarray(objectives, dtype=float)
     out = []
     for row in a:
         dominated = np.any(np.all(a <= row, axis=1) & np.any(a < row, axis=1))
-        out.append(not bool(dominated))
+        out.append(bool(np.all(np.isfinite(row))) and not bool(dominated))
     return out
 
 

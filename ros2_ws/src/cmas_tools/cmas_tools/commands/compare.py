@@ -39,6 +39,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -104,6 +105,21 @@ CONTROLLERS: dict[str, tuple[list[str], str]] = {
 }
 
 
+def _joined_starts(argv: list[str]) -> list[str]:
+    """``--start -1,0,0`` as ``--start=-1,0,0``: argparse takes a value that starts with ``-`` for
+    an option and would only say "expected one argument"."""
+    out: list[str] = []
+    k = 0
+    while k < len(argv):
+        if argv[k] == "--start" and k + 1 < len(argv) and re.match(r"-[\d.]", argv[k + 1]):
+            out.append(f"--start={argv[k + 1]}")
+            k += 2
+        else:
+            out.append(argv[k])
+            k += 1
+    return out
+
+
 def parse_args(argv):
     parser = ArgumentParser(prog="cmas compare", description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -132,7 +148,7 @@ def parse_args(argv):
         metavar="START",
         help="with --front: scenario | behind | heading-off | X,Y,PHI (repeatable; default scenario)",
     )
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_joined_starts(list(argv)))
     if args.start and not args.front:
         raise UsageError("--start: only with --front")
     if args.front and (args.report or args.controllers != list(CONTROLLERS)):
@@ -322,6 +338,15 @@ HEADING_OFF_RAD = 0.5
 BUDGETS = ((0.22, 2.84), (1.0, 5.0), (3.0, 15.0), (10.0, 30.0), (math.inf, math.inf))
 
 
+NAMED_STARTS = ("scenario", "behind", "heading-off")
+
+
+def _pose_slug(pose: tuple[float, float, float]) -> str:
+    """An ``X,Y,PHI`` start's pose as a file-name part, one pose to one name
+    (``1.5,-2,0`` -> ``1p5_m2p0_0p0``; ``repr`` of a float is exact)."""
+    return "_".join(repr(float(v)).replace(".", "p").replace("-", "m").replace("+", "") for v in pose)
+
+
 def start_pose(text: str, scenario) -> tuple[float, float, float]:
     """A ``--start`` value as a pose."""
     reference = scenario.trajectory()
@@ -413,7 +438,7 @@ def front_command(args, scenario) -> int:
             points = run_front(mission, designs, progress=lambda line: print(line, file=sys.stderr))
             wall = time.monotonic() - started
             key = f"{start}_{limits_name}"
-            slug = "".join(c if c.isalnum() or c in "-_" else "_" for c in key)
+            slug = key if start in NAMED_STARTS else _pose_slug(pose) + f"_{limits_name}"
             figure = front_figure(
                 points,
                 f"{scenario.name}, start {start} {tuple(round(v, 3) for v in pose)}, "
