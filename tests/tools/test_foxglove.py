@@ -13,6 +13,7 @@ import signal
 import socket
 import struct
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -173,4 +174,23 @@ def test_a_port_in_use_is_one_line(tmp_path):
     assert result.returncode == 1
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and f"port {port} on 127.0.0.1 is in use" in lines[0], result.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_foxglove_sdk_missing_is_one_line(tmp_path):
+    """``cmas run --foxglove`` where foxglove-sdk cannot be imported: one line, nothing made."""
+    script = f"""
+import sys
+class Block:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] == "foxglove":
+            raise ImportError("no foxglove here")
+sys.meta_path.insert(0, Block())
+from cmas_tools.cli import main
+sys.exit(main(["run", "--foxglove", "--out", {str(tmp_path / "x")!r}]))
+"""
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 1, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "foxglove-sdk package, which is not installed" in lines[0], result.stderr
     assert not (tmp_path / "x").exists()
