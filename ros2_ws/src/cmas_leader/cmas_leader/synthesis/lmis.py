@@ -114,8 +114,7 @@ def theorem1_blocks(
     psi = _block([[psi11, _t(psi21), _t(psi31)], [psi21, psi22, _t(psi32)], [psi31, psi32, psi33]])
     out = {"Psi": psi, "lyapunov": P - P.mean(axis=0) + X / l, "P": P}
     if params.effort is not None:
-        corners = initial_error_corners(params.effort.initial_error)
-        levels = np.einsum("ca,lab,cb->lc", corners, P, corners).reshape(-1, 1, 1)
+        levels = corner_levels(P, params.effort.initial_error).reshape(-1, 1, 1)
         out["energy"] = params.effort.energy * (1.0 - slack) - levels
     return out
 
@@ -135,6 +134,13 @@ def initial_error_corners(half_widths: np.ndarray) -> np.ndarray:
     """The corners of the initial-error box, one of each +/- pair (the ellipsoid is symmetric)."""
     signs = np.array([(1.0,) + s for s in product((1.0, -1.0), repeat=2)])
     return signs * half_widths
+
+
+def corner_levels(P: np.ndarray, half_widths: np.ndarray) -> np.ndarray:
+    """c^T P_i c at every vertex i and corner c of the initial-error box (l, 4): V(0) from the box
+    is at most their maximum (each is convex in c, and V(0) a convex combination over i)."""
+    corners = initial_error_corners(half_widths)
+    return np.einsum("ca,lab,cb->lc", corners, P, corners)
 
 
 def pdc_pairs(m: int) -> tuple[np.ndarray, np.ndarray]:

@@ -16,6 +16,7 @@ from cmas_leader.synthesis.config import (
 )
 from cmas_leader.synthesis.lmis import (
     _t,
+    corner_levels,
     initial_error_corners,
     pdc_blocks,
     pdc_pairs,
@@ -226,8 +227,7 @@ def verify_theorem1(
         ),
     ]
     if params.effort is not None:
-        corners = initial_error_corners(params.effort.initial_error)
-        levels = np.einsum("ca,lab,cb->lc", corners, certificate["P"], corners).max(axis=1)
+        levels = corner_levels(certificate["P"], params.effort.initial_error).max(axis=1)
         checks.append(
             bound_check(
                 "energy bound: max over the initial-error corners of e^T P_i e (>= the integral of |u_b|^2)",
