@@ -18,12 +18,12 @@ Cases:
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
 import time
 
+from cmas_common.atomic import write_json_atomic
 from cmas_leader.kanayama import KanayamaController
 from cmas_tools.analysis.tuning import Budget, Mission, evaluate, tune_kanayama
 from cmas_tools.scenario import load_scenario
@@ -99,8 +99,7 @@ def main(argv=None) -> int:
             "wall_s": wall,
         }
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=1)
+        write_json_atomic(args.json, out)  # whole or not at all
     return 0
 
 

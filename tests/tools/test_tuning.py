@@ -1,6 +1,8 @@
 """Tuning the Kanayama baseline (cmas_tools.analysis.tuning): within the budget, better than the
 default at the same peak input, and the shipped scenarios' tuned gains."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -15,7 +17,10 @@ BURGER = ActuatorLimits(0.22, 2.84)
 
 @pytest.fixture(scope="module")
 def paper():
-    return Mission.from_scenario(load_scenario("paper"))
+    """The paper's mission, its first 20 s: the peaks are at the start (the 2 m error), so the
+    budget is the lap's; the whole lap is 7x slower to simulate and is checked below with the
+    shipped gains."""
+    return replace(Mission.from_scenario(load_scenario("paper")), duration=20.0)
 
 
 def test_the_tuned_kanayama_beats_the_default_at_the_same_peak_input(paper):
