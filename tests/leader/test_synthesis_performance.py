@@ -144,15 +144,25 @@ def test_a_gain_file_with_an_edited_rate_or_energy_does_not_verify(tmp_path):
     cfg = small_repaired(maximize="decay_rate")
     out = maximize_decay_rate(cfg)
     data = gainfile_data(out, "test")
-    for key, value in (("decay_rate", 10 * data["parameters"]["decay_rate"] + 0.1), ("effort", None)):
+    rate = certified_rate_of(out)
+    level = max(
+        c @ P @ c for P in out.certificate["P"] for c in initial_error_corners(cfg.parameters.effort.initial_error)
+    )
+    # just past what the certificate proves: 1 % more rate, or an energy bound 1 % below V(0)'s bound
+    for key, value in (("decay_rate", 1.01 * rate), ("effort", 0.99 * level)):
         edited = dict(data, parameters=dict(data["parameters"]))
-        if value is None:
-            edited["parameters"]["effort"] = dict(edited["parameters"]["effort"], energy=1.0)
+        if key == "effort":
+            edited["parameters"]["effort"] = dict(edited["parameters"]["effort"], energy=value)
         else:
             edited["parameters"][key] = value
         path = tmp_path / f"{key}.json"
         write_gainfile(path, edited)
         assert not verify(path).passed, key
+    # and the claims it does prove still verify: 0.99 of the rate, 1.01 of the level
+    edited = dict(data, parameters=dict(data["parameters"], decay_rate=0.99 * rate))
+    edited["parameters"]["effort"] = dict(edited["parameters"]["effort"], energy=1.01 * level)
+    write_gainfile(tmp_path / "true.json", edited)
+    assert verify(tmp_path / "true.json").passed
 
 
 @pytest.mark.parametrize(
