@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import re
 import signal
 import socket
 import struct
@@ -19,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import SCENARIOS, next_domain_id
+from conftest import REPO_ROOT, SCENARIOS, next_domain_id
 from test_cli import CMAS
 
 pytestmark = [pytest.mark.ros, pytest.mark.processes]
@@ -92,6 +93,16 @@ def check_odometry(channels: dict, received: list, topic: str) -> None:
     assert all(b > a for a, b in zip(stamps, stamps[1:])), f"the stamps advance: {stamps}"
 
 
+def layout_topics() -> set[str]:
+    """The topics docs/foxglove-layout.json's panels name (message paths cut at the topic)."""
+    text = (REPO_ROOT / "docs" / "foxglove-layout.json").read_text()
+    topics = {
+        re.match(r"/[^./]+/[^./\[{]+", path).group(0) for path in re.findall(r'"(/[a-z_0-9]+/[a-z_]+[^"]*)"', text)
+    }
+    assert {"/leader/path", "/cmas/markers", "/leader/tracking_error"} <= topics
+    return topics
+
+
 def non_loopback_address() -> str | None:
     """This machine's address on its outward interface (a UDP socket's connect sends nothing)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -123,6 +134,7 @@ def test_cmas_run_serves_every_robot_live_and_only_on_loopback(tmp_path, domain_
         wait_for_line(log, "run: started", proc)
         wanted = {f"/{r}/{t}" for r in ROBOTS for t in ("odom", "cmd_vel")}
         wanted |= {"/leader/tracking_error", "/leader/path", "/cmas/markers"}
+        wanted |= layout_topics()  # every topic docs/foxglove-layout.json shows
         channels, received, subprotocol = asyncio.run(live_view(port, wanted, "/leader/odom", messages=5))
         assert subprotocol in SUBPROTOCOLS
         assert wanted <= set(channels), sorted(wanted - set(channels))
