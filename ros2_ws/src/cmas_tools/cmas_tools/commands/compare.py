@@ -50,6 +50,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.ticker import LogFormatterSciNotation
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.atomic import write_json_atomic, write_text_atomic
@@ -368,6 +369,13 @@ def start_pose(text: str, scenario) -> tuple[float, float, float]:
     return (pose[0], pose[1], pose[2])
 
 
+class _PlainLogFormatter(LogFormatterSciNotation):
+    """matplotlib's choice of which log ticks to label, each label a plain 3-digit number."""
+
+    def __call__(self, x, pos=None):
+        return f"{x:.3g}" if super().__call__(x, pos) else ""
+
+
 def front_figure(points: list[FrontPoint], title: str, path: Path) -> Path:
     """RMS against each effort measure (log-log), one colour per family; filled markers are the
     non-dominated designs, the grey staircase each panel's two-dimensional front."""
@@ -397,6 +405,9 @@ def front_figure(points: list[FrontPoint], title: str, path: Path) -> Path:
         ax.step(xs, ys, where="post", color="gray", linewidth=1.0, alpha=0.7)
         ax.set_xscale("log")
         ax.set_yscale("log")
+        # plain numbers ("0.21", "4"): the default 2.1x10^-1 minor labels overlapped on a narrow range
+        ax.xaxis.set_major_formatter(_PlainLogFormatter())
+        ax.xaxis.set_minor_formatter(_PlainLogFormatter(labelOnlyBase=False))
         ax.set_xlabel(f"{label}" + (f" ({unit})" if unit else ""))
         ax.set_ylabel("time RMS of the position error (m)")
         ax.grid(True, which="both", alpha=0.3)
