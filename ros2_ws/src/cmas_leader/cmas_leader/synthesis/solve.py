@@ -242,32 +242,19 @@ def _bounded_problem(config: SynthesisConfig, params: BoundedParameters):
     return unknowns, lmis, senses
 
 
-def best_decay_rate(config: SynthesisConfig, iterations: int = 8) -> float | None:
-    """Largest feasible decay rate (bisection, Clarabel) with the other specs of ``config``."""
-    params = config.parameters
-    assert isinstance(params, BoundedParameters), config.formulation
-
-    def feasible(rate: float) -> bool:
-        trial = replace(params, decay_rate=rate)
-        unknowns, lmis, senses = _bounded_problem(replace(config, parameters=trial), trial)
-        run = solve_lmis(unknowns, lmis, senses, "clarabel")
-        return run.z is not None and run.status.startswith("optimal")
-
-    lo, hi = 0.0, params.decay_rate
-    if not feasible(1e-6):
-        return None
-    lo = 1e-6
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if feasible(mid) else (lo, mid)
-    return lo
+def best_decay_rate(config: SynthesisConfig, max_solves: int = 12) -> float | None:
+    """Largest certified decay rate with the other specs of ``config`` (for the advice of an
+    infeasible bounded design): :func:`maximize_decay_rate` from zero; None when not even a
+    rate of MIN_RATE fits."""
+    outcome = maximize_decay_rate(with_decay_rate(config, 0.0), max_solves=max_solves, advise=False)
+    return certified_rate_of(outcome) if isinstance(outcome, Certified) else None
 
 
 def synthesize_bounded(
     config: SynthesisConfig, progress: Progress | None = None, *, advise: bool = True
 ) -> SynthesisOutcome:
     """The bounded PDC design; infeasible, with ``advise`` the largest feasible decay rate is
-    searched for the advice (8 more solves)."""
+    searched for the advice (up to 12 more solves, each verified)."""
     params = config.parameters
     assert isinstance(params, BoundedParameters), config.formulation
     sub, to_sub = bounded_subspace(config.space)
@@ -345,6 +332,7 @@ def maximize_decay_rate(
     tolerance: float = RATE_TOLERANCE,
     max_solves: int = 30,
     progress: Progress | None = None,
+    advise: bool = True,
 ) -> SynthesisOutcome:
     """The certified design of the largest decay rate alpha the config's other specifications
     allow, found by bisection: every trial is a full solve and numpy re-check, and the answer is
@@ -386,7 +374,7 @@ def maximize_decay_rate(
         fallback = _recheck(start, config) if start is not None else None
         if fallback is not None:
             return fallback
-        return _solve_as_given(with_decay_rate(config, lo), progress)  # the Infeasible, with its diagnosis
+        return _solve_as_given(with_decay_rate(config, lo), progress, advise)  # the Infeasible, with its diagnosis
     lo = max(lo, certified_rate_of(best) or lo)
     hi = None
     step = max(2.0 * lo, 0.05)
