@@ -376,22 +376,19 @@ def maximize_decay_rate(
             return fallback
         return _solve_as_given(with_decay_rate(config, lo), progress, advise)  # the Infeasible, with its diagnosis
     lo = max(lo, certified_rate_of(best) or lo)
-    hi = None
-    step = max(2.0 * lo, 0.05)
-    while hi is None and solves < max_solves:
-        trial = attempt(step)
-        if trial is None:
-            hi = step
+    hi: float | None = None
+    while solves < max_solves:
+        if hi is None:  # doubling until a trial fails
+            rate = max(2.0 * lo, 0.05)
+        elif hi - lo > tolerance * max(lo, 1e-3):  # then halving the bracket
+            rate = 0.5 * (lo + hi)
         else:
-            best, lo = trial, max(step, certified_rate_of(trial) or step)
-            step = 2.0 * lo
-    while hi is not None and hi - lo > tolerance * max(lo, 1e-3) and solves < max_solves:
-        mid = 0.5 * (lo + hi)
-        trial = attempt(mid)
+            break
+        trial = attempt(rate)
         if trial is None:
-            hi = mid
+            hi = rate
         else:
-            best, lo = trial, max(mid, certified_rate_of(trial) or mid)
+            best, lo = trial, max(rate, certified_rate_of(trial) or rate)
     assert best is not None
     if start is not None and (certified_rate_of(best) or 0.0) < (certified_rate_of(start) or 0.0):
         # the solver can fail at rates the relaxed problem admits (at start's own tight rate, say)

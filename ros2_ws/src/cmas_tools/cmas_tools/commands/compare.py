@@ -423,13 +423,18 @@ def _front_cell(p) -> str:
     return f"| {p.design.name} | {e.rms:.4f} | {e.rms_second_half:.1e} | {e.peak_v:.3f} | {e.peak_omega:.3f} | {e.energy:.2f} |"
 
 
+def _output_folder(out: str | None, kind: str, scenario_name: str) -> Path:
+    """``--out``, or ``runs/<kind>-<scenario>-<date>``, made new (a usage error if it cannot be)."""
+    try:
+        return new_output_folder(out, f"{kind}-{scenario_name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def front_command(args, scenario) -> int:
     starts = args.start or ["scenario"]
     poses = {name: start_pose(name, scenario) for name in starts}
-    try:
-        out = new_output_folder(args.out, f"front-{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}")
-    except ScenarioError as exc:
-        raise UsageError(str(exc)) from None
+    out = _output_folder(args.out, "front", scenario.name)
     designs = default_designs(scenario.leader.kanayama or None)
     duration = args.duration or scenario.duration
     md = [
@@ -498,10 +503,7 @@ def command(argv: list[str]) -> int:
     # held (until this process ends) for every run of the comparison, which use it under this lease;
     # taken before the output folder is made: a refusal leaves nothing
     lease = domains.lease_for_args(args, f"cmas compare {scenario.name}", args.out or str(Path.cwd() / "runs"))
-    try:
-        out = new_output_folder(args.out, f"compare-{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}")
-    except ScenarioError as exc:
-        raise UsageError(str(exc)) from None
+    out = _output_folder(args.out, "compare", scenario.name)
     if lease is not None:
         lease.note(f"cmas compare {scenario.name}", str(out))
         os.environ[domains.INHERITED] = str(lease.domain_id)
