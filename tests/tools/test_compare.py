@@ -98,7 +98,8 @@ def test_front_marks_non_dominated_designs_and_says_who_holds_the_front(tmp_path
         obj = [(p["rms"], p["peak_v"], p["peak_omega"], p["energy"]) for p in points]
         for p, mine in zip(points, obj):
             dominated = any(all(o <= m for o, m in zip(other, mine)) and other != mine for other in obj)
-            assert p["non_dominated"] == (not dominated), (key, p["name"])
+            finite = all(v == v and abs(v) != float("inf") for v in mine)
+            assert p["non_dominated"] == (finite and not dominated), (key, p["name"])
         if key.endswith("burger"):
             assert max(p["peak_v"] for p in points) <= 0.22 + 1e-12
             assert max(p["peak_omega"] for p in points) <= 2.84 + 1e-12
