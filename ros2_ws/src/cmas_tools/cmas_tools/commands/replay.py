@@ -72,6 +72,7 @@ from cmas_tools.usage import (
     in_option_terms,
     interrupt_exit_code,
     run_subcommand,
+    signals_deferred,
 )
 
 EXIT_DIFFERS = EXIT_NEGATIVE
@@ -263,9 +264,10 @@ def _replay(bag, topics: list[str], args, log) -> int:
         return interrupt_exit_code(exc)
     finally:
         if foxglove is not None:
-            stop([foxglove], grace=10.0)
-            foxglove.log.unlink(missing_ok=True)
-            foxglove.log.with_suffix(".yaml").unlink(missing_ok=True)
+            with signals_deferred("replay: already stopping the live view"):  # its temporary files go too
+                stop([foxglove], grace=10.0)
+                foxglove.log.unlink(missing_ok=True)
+                foxglove.log.with_suffix(".yaml").unlink(missing_ok=True)
         if viz is not None:
             stop([viz], grace=5.0)
             if viz.process.returncode not in (0, -signal.SIGINT):
