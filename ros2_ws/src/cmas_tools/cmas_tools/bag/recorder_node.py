@@ -17,6 +17,9 @@ exclude : string array
     ``ros2 bag record -a`` does).
 stats_file : string
     If set, on shutdown a JSON file ``{topic: messages recorded}`` is written there (atomically).
+drain_ignores : string array
+    Topics whose writers outlive the run (robots outside cmas keep publishing odometry): still
+    recorded, but the drain after the stop signal does not wait for them to fall silent.
 
 Each topic is subscribed raw (the CDR bytes are written untouched) once a publisher for it is
 seen, with the QoS rosbag2 requests for the publishers present then: reliable unless some
@@ -148,6 +151,7 @@ class RecorderNode(Managed, Node):
             self.requested_topics = [self._absolute(t) for t in self._string_list("topics", [], list_param)]
             self.exclude = {self._absolute(t) for t in self._string_list("exclude", DEFAULT_EXCLUDE, list_param)}
             self.stats_file = self.declare_parameter("stats_file", "").value
+            self.drain_ignores = {self._absolute(t) for t in self._string_list("drain_ignores", [], list_param)}
             self.writer = BagWriter(output)
         except (OSError, ValueError):  # a bad parameter or output folder: no half-built node left behind
             super().destroy_node()
@@ -260,8 +264,9 @@ class RecorderNode(Managed, Node):
     drain_seconds = 0.5
 
     def activity(self) -> int:
-        """Messages written so far (what the drain after the stop watches)."""
-        return sum(self.writer.counts.values())
+        """Messages written so far on the topics the drain after the stop waits for (all but
+        ``drain_ignores``)."""
+        return sum(n for topic, n in self.writer.counts.items() if topic not in self.drain_ignores)
 
     def finish(self) -> None:
         self.close()

@@ -89,6 +89,13 @@ def node_parameters(
             "topics": topics_of(scenario, external),
             "stats_file": str(stats / "recorder.json"),
             "use_sim_time": False,
+            # robots outside cmas never stop publishing odometry: the drain after the stop waits
+            # for the run's own topics only
+            **(
+                {"drain_ignores": [odometry_topic(scenario, robot, True) for robot in scenario.robot_ids]}
+                if external
+                else {}
+            ),
         },
     }
     reference = dict(scenario.reference)
