@@ -382,6 +382,10 @@ def plot(runs: list[dict], path: Path) -> None:
         if key == "real_time_factor":
             ax.axhline(1.0, color="r", linestyle="--", label="real time")
         ax.set_xscale("log")
+        ax.set_xticks(sorted({r["robots"] for r in runs}), [str(n) for n in sorted({r["robots"] for r in runs})])
+        ax.minorticks_off()
+        if key == "late_fraction":
+            ax.set_ylim(bottom=0)
         if logy:
             ax.set_yscale("symlog", linthresh=0.01) if key == "late_fraction" else ax.set_yscale("log")
         ax.set_xlabel("robots N")
