@@ -315,6 +315,7 @@ _COMMENTS = {
     "reference.start_phase": "rad: angle of the start point seen from the centre",
     "leader.pose": "x (m), y (m), heading (rad)",
     "leader.controller": "convex | kanayama",
+    "leader.kanayama": "for --controller kanayama: tuned at the convex design's peak input (docs/results.md)",
     "leader.gains": "installed data, or an absolute path",
     "leader.synthesis": "used to synthesize the gains when the file is missing",
     "limits.v_max": "m/s; null = unlimited (the paper's assumption)",
