@@ -35,7 +35,12 @@ PYTHON_PACKAGES = {
     "cmas_tools": "tools",
 }
 #: Data each package installs under share/<package>/ (setup.py data_files).
-DATA = [("cmas_leader", "gains"), ("cmas_leader", "config/synthesis"), ("cmas_tools", "scenarios"), ("cmas_tools", "config")]
+DATA = [
+    ("cmas_leader", "gains"),
+    ("cmas_leader", "config/synthesis"),
+    ("cmas_tools", "scenarios"),
+    ("cmas_tools", "config"),
+]
 #: Python modules that are not ROS packages, and their rosdep keys (a ROS package's module is its name).
 ROSDEP_KEYS = {
     "numpy": "python3-numpy",
