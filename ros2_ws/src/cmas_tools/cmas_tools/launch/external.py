@@ -27,12 +27,20 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.srv import SetParameters
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
-from std_srvs.srv import Trigger
 
 from cmas_common.atomic import write_json_atomic
 from cmas_common.qos import ROBOT_COMMAND_QOS, ROBOT_ODOM_QOS
 from cmas_tools.launch.parameters import command_topic, odometry_topic
-from cmas_tools.launch.processes import Child, CpuMeter, PublisherWatch, RunError, check_alive, death_notice, stop
+from cmas_tools.launch.processes import (
+    Child,
+    CpuMeter,
+    PublisherWatch,
+    RunError,
+    ask_ready,
+    check_alive,
+    death_notice,
+    stop,
+)
 from cmas_tools.scenario import Scenario
 
 #: How far ahead of the moment it is set the mission's t = 0 lies (s): every agent has its
@@ -114,16 +122,7 @@ def wait_for_robots(
         silent = [f"{link.topics[r]} not flowing" for r in link.not_flowing(odom_window)]
         answers = {}
         if not missing and not silent:
-            for name, client in list(waiting.items()):
-                if not client.service_is_ready():
-                    answers[name] = "no ~/ready service yet"
-                    continue
-                future = client.call_async(Trigger.Request())
-                executor.spin_until_future_complete(future, timeout_sec=5.0)
-                if future.done() and future.result().success:
-                    del waiting[name]
-                else:
-                    answers[name] = future.result().message if future.done() else "no answer"
+            answers = ask_ready(executor, waiting, answer_wait=5.0)
             if not waiting:
                 return
         if time.monotonic() > deadline:

@@ -435,6 +435,24 @@ def death_notice(child: Child, when: str) -> str:
     )
 
 
+def ask_ready(executor, waiting: dict, answer_wait: float) -> dict[str, str]:
+    """Ask each node of ``waiting`` (name -> its ``~/ready`` Trigger client) once whether its
+    writers and readers are matched; remove those that are from ``waiting``; return what the
+    others answered (or why they did not)."""
+    answers = {}
+    for name, client in list(waiting.items()):
+        if not client.service_is_ready():
+            answers[name] = "no ~/ready service yet"
+            continue
+        future = client.call_async(Trigger.Request())
+        executor.spin_until_future_complete(future, timeout_sec=answer_wait)
+        if future.done() and future.result().success:
+            del waiting[name]
+        else:
+            answers[name] = future.result().message if future.done() else "no answer"
+    return answers
+
+
 def start_simulation(executor, start_client, children, timeout: float, ready_clients=()) -> None:
     """Once every node in ``ready_clients`` ((name, ``~/ready`` client) pairs) says its writers and
     readers are matched (:mod:`cmas_common.readiness`), ask the simulator to start until it agrees
@@ -444,17 +462,7 @@ def start_simulation(executor, start_client, children, timeout: float, ready_cli
     waiting = dict(ready_clients)
     while True:
         check_alive(children)
-        answers = {}
-        for name, client in list(waiting.items()):
-            if not client.service_is_ready():
-                answers[name] = "no ~/ready service yet"
-                continue
-            future = client.call_async(Trigger.Request())
-            executor.spin_until_future_complete(future, timeout_sec=10.0)
-            if future.done() and future.result().success:
-                del waiting[name]
-            else:
-                answers[name] = future.result().message if future.done() else "no answer"
+        answers = ask_ready(executor, waiting, answer_wait=10.0)
         if not waiting:
             future = start_client.call_async(Trigger.Request())
             executor.spin_until_future_complete(future, timeout_sec=10.0)
