@@ -352,6 +352,25 @@ def scenario_path(given: str) -> Path:
     return path.resolve()
 
 
+#: The fastest rates a scenario may ask for (Hz): RK4 steps, and odometry and control.
+MAX_PHYSICS_RATE = 10_000.0
+MAX_CONTROL_RATE = 1_000.0
+
+#: A tf2 frame id: names of letters, digits and ``_`` joined by ``/``, no leading ``/`` (tf2
+#: refuses one), as REP 105's ``odom``, ``map``, ``robot_1/base_link``.
+_FRAME_ID = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
+
+
+def _frame_id(fields: Fields, key: str, default: str) -> str:
+    """A frame id field (see :data:`_FRAME_ID`)."""
+    frame = fields.text(key, default)
+    if not _FRAME_ID.fullmatch(frame):
+        fields.fail(
+            key, f"expected a tf2 frame id (letters, digits, _ and / between names, no leading /), got {frame!r}"
+        )
+    return frame
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file (or a shipped scenario's name, see :func:`scenario_path`);
     raise ``ScenarioError`` naming the file and field."""
@@ -379,6 +398,9 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
     physics_rate = rates.number("physics", 200.0, positive=True)
     control_rate = rates.number("control", 50.0, positive=True)
     clock_rate = rates.number("clock", default_clock_rate(control_rate), positive=True)
+    for key, rate, most in (("physics", physics_rate, MAX_PHYSICS_RATE), ("control", control_rate, MAX_CONTROL_RATE)):
+        if rate > most:  # a typo (200e3 for 200) would only show as a run that never ends
+            rates.fail(key, f"expected at most {most:g} Hz, got {rate:g}")
     if whole_ratio(physics_rate, control_rate) is None:
         rates.fail("physics", f"expected a whole multiple of rates.control ({control_rate:g} Hz), got {physics_rate:g}")
     if whole_ratio(control_rate, clock_rate) is None:
@@ -455,7 +477,7 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         physics_rate=physics_rate,
         control_rate=control_rate,
         clock_rate=clock_rate,
-        world_frame=top.text("world_frame", "world"),
+        world_frame=_frame_id(top, "world_frame", "world"),
         reference=dict(reference),
         leader=leader,
         followers=tuple(followers),
