@@ -82,6 +82,7 @@ from cmas_tools.launch.processes import (
     Faults,
     PublisherWatch,
     RunError,
+    close_ros,
     death_notice,
     plan_processes,
     spawn,
@@ -558,12 +559,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         with signals_deferred("run: already stopping the nodes and finalizing the bag") as arrived:
             if args.external_robots:  # the agents, the recorder, then a zero command to every robot
                 external.stop_external(children, recorder, link)
-            if executor is not None:
-                executor.shutdown()
-            if node is not None:
-                node.destroy_node()
-            if context is not None:
-                rclpy.try_shutdown(context=context)
+            close_ros(executor, node, context)
             # the simulator's process first (no odometry more), then the agents', the recorder's last
             if simulator is not None:
                 stop([simulator], grace=simulator.stop_grace())

@@ -40,6 +40,7 @@ from cmas_tools.launch.processes import (
     check_alive,
     death_notice,
     stop,
+    unmatched,
 )
 from cmas_tools.scenario import Scenario
 
@@ -114,11 +115,7 @@ def wait_for_robots(
     waiting = dict(ready_clients)
     while True:
         check_alive(children)
-        missing = [
-            f"{topic} (publishers {node.count_publishers(topic)}/{pubs}, subscribers {node.count_subscribers(topic)}/{subs})"
-            for topic, (pubs, subs) in graph.items()
-            if node.count_publishers(topic) < pubs or node.count_subscribers(topic) < subs
-        ]
+        missing = unmatched(node, graph)
         silent = [f"{link.topics[r]} not flowing" for r in link.not_flowing(odom_window)]
         answers = {}
         if not missing and not silent:

@@ -65,6 +65,7 @@ from cmas_tools.launch.processes import (
     ProcessPlan,
     RunError,
     check_alive,
+    close_ros,
     death_notice,
     plan_processes,
     spawn_plan,
@@ -581,12 +582,7 @@ def run_member(
         if node is not None and executor is not None and interrupted is None and clock["t"] >= 0:
             _serve_statistics(node, executor, run, logs.parent / "stats", error)  # the clock ran: the main host asks
     finally:
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        if context is not None:
-            rclpy.try_shutdown(context=context)
+        close_ros(executor, node, context)
     if interrupted is not None:
         return interrupt_exit_code(interrupted)
     return EXIT_NEGATIVE if error or ended_early else EXIT_OK

@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import rclpy
 from std_srvs.srv import Trigger
 from tqdm import tqdm
 
@@ -345,16 +346,32 @@ def stop(children: list[Child], grace: float = 10.0) -> list[str]:
     return killed
 
 
+def unmatched(node, graph: dict[str, tuple[int, int]]) -> list[str]:
+    """Each topic of ``graph`` (topic -> (publishers, subscribers) expected at least) that
+    ``node`` does not see with as many yet, with the counts it sees."""
+    return [
+        f"{topic} (publishers {node.count_publishers(topic)}/{pubs}, subscribers {node.count_subscribers(topic)}/{subs})"
+        for topic, (pubs, subs) in graph.items()
+        if node.count_publishers(topic) < pubs or node.count_subscribers(topic) < subs
+    ]
+
+
+def close_ros(executor, node, context) -> None:
+    """Shut down a runner's own executor, node and rclpy context, those that were made (None: not)."""
+    if executor is not None:
+        executor.shutdown()
+    if node is not None:
+        node.destroy_node()
+    if context is not None:
+        rclpy.try_shutdown(context=context)
+
+
 def wait_for_graph(node, executor, graph: dict[str, tuple[int, int]], children, timeout: float, start_client) -> None:
     """Spin until every topic has its publishers and subscribers and the start service is up."""
     deadline = time.monotonic() + timeout
     while True:
         check_alive(children)
-        missing = [
-            f"{topic} (publishers {node.count_publishers(topic)}/{pubs}, subscribers {node.count_subscribers(topic)}/{subs})"
-            for topic, (pubs, subs) in graph.items()
-            if node.count_publishers(topic) < pubs or node.count_subscribers(topic) < subs
-        ]
+        missing = unmatched(node, graph)
         if not missing and start_client.service_is_ready():
             return
         if time.monotonic() > deadline:
