@@ -33,6 +33,9 @@ EXIT_SIGHUP, EXIT_SIGINT, EXIT_SIGTERM = 128 + signal.SIGHUP, 128 + signal.SIGIN
 DEFAULT_DOMAIN_ID = 64
 DOMAIN_ID_MIN, DOMAIN_ID_MAX = 0, 101
 _FROM_ENVIRONMENT = object()  # the --domain-id default, resolved after parsing (see ArgumentParser)
+#: Where a parsed ``args.domain_id`` came from (``args.domain_id_source``): the option itself, the
+#: exported ``$ROS_DOMAIN_ID`` (the user's default), or neither (cmas's own default).
+DOMAIN_FROM_OPTION, DOMAIN_FROM_ENVIRONMENT, DOMAIN_FROM_DEFAULT = "--domain-id", "ROS_DOMAIN_ID", "default"
 
 
 class UsageError(Exception):
@@ -160,9 +163,13 @@ class ArgumentParser(argparse.ArgumentParser):
         namespace, extras = super().parse_known_args(args, namespace)
         if getattr(namespace, "domain_id", None) is _FROM_ENVIRONMENT:
             namespace.domain_id = default_domain_id()
-            # given explicitly through the environment, or not at all (then any free domain will do)
-            namespace.domain_id_given = bool(os.environ.get("ROS_DOMAIN_ID", "").strip())
+            exported = bool(os.environ.get("ROS_DOMAIN_ID", "").strip())
+            # exported: the user's default, which a run keeps unless a file of its own says otherwise;
+            # neither: any free domain will do
+            namespace.domain_id_source = DOMAIN_FROM_ENVIRONMENT if exported else DOMAIN_FROM_DEFAULT
+            namespace.domain_id_given = exported
         elif hasattr(namespace, "domain_id"):
+            namespace.domain_id_source = DOMAIN_FROM_OPTION
             namespace.domain_id_given = True
         return namespace, extras
 
