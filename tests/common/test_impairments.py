@@ -172,6 +172,33 @@ def test_an_edge_channel_gives_the_fates_of_the_whole_stream_and_counts_them():
     assert (stats["source"], stats["target"], stats["kind"]) == ("follower_1", "follower_3", "state")
 
 
+@pytest.mark.parametrize("loss", [Loss("bernoulli", p=0.3), GE], ids=["bernoulli", "gilbert-elliott"])
+def test_a_silence_window_over_a_lossy_edge_keeps_the_streams_fates_and_counts_each_message_once(loss):
+    """A silenced message still consumes its row of draws (and moves the Gilbert–Elliott chain):
+    every message outside the windows gets exactly the fates of the whole stream; it is counted
+    ``silenced``, never ``dropped``: offered = delivered + dropped + silenced, each by itself."""
+    windows = ((1.0, 2.0), (3.0, 3.5))  # [start, end): 1.0 and 3.0 silenced, 2.0 and 3.5 not
+    spec = ChannelSpec(Delay("uniform", low=0.0, high=0.05), loss, duplicate=0.1, silence=windows)
+    n = 250  # stamps 0 .. 4.98 s
+    stamps = np.arange(n) / 50.0
+    stream = fates(spec, draw_stream(6, "follower_1", "follower_3", n))
+    quiet = np.array([any(a <= s < b for a, b in windows) for s in stamps])
+    assert quiet.sum() == 50 + 25 and quiet[50] and not quiet[100] and quiet[150] and not quiet[175]
+    assert (~stream.delivered & quiet).any() and (stream.delivered & quiet).any(), "the windows hold both fates"
+    edge = EdgeChannel(spec, 6, "follower_1", "follower_3")
+    releases = [edge.offer(float(s)) for s in stamps]
+    kept = stream.delivered & ~quiet
+    assert [len(r) for r in releases] == list(kept.astype(int) + (stream.duplicated & ~quiet).astype(int))
+    assert np.array_equal([r[0] for r in releases if r], stamps[kept] + stream.delay[kept])
+    assert edge.bad == bool(stream.bad[-1]), "the chain moved through the silence"
+    stats = edge.stats()
+    assert stats["offered"] == n
+    assert stats["silenced"] == int(quiet.sum())
+    assert stats["dropped"] == int((~stream.delivered & ~quiet).sum())
+    assert stats["delivered"] == int(kept.sum())
+    assert stats["delivered"] + stats["dropped"] + stats["silenced"] == stats["offered"]
+
+
 def test_a_silent_edge_reports_no_delay_and_an_ideal_one_passes_everything_on_time():
     assert EdgeChannel(BERNOULLI_30, 0, "a", "b").stats()["delay_p50"] is None
     ideal = EdgeChannel(ChannelSpec(), 0, "a", "b")
