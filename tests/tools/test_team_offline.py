@@ -17,7 +17,15 @@ import pytest
 
 from cmas_common.angles import HeadingUnwrapper
 from cmas_common.delay_line import DelayLine
-from cmas_common.impairments import ActuatorDisturbance, ChannelSpec, Delay, Loss, NetworkSpec
+from cmas_common.impairments import (
+    ActuatorDisturbance,
+    ChannelSpec,
+    Delay,
+    Loss,
+    NetworkSpec,
+    draw_stream,
+    fates,
+)
 from cmas_common.wire import heading_through_quaternion
 from cmas_follower.consensus import FollowerConsensus, TeamConsensus, follower_decision
 from cmas_follower.delay_margin import sampled_spectral_radius
@@ -348,6 +356,52 @@ def test_a_scenarios_network_section_is_the_batchs_and_no_network_overrides_it()
     assert run.batch.network is not None and sum(e["dropped"] for e in run.batch.network[0]) > 0
     clean = simulate_team(model, [RunSpec(network=NO_NETWORK)])
     assert_same_run(clean, 0, simulate_team(team_model(PAPER, duration=2.0), 1))
+
+
+def silenced_lossy_data() -> dict:
+    """paper-lossy (uniform delays, 5 % Bernoulli loss by default, 30 % on leader -> follower_1)
+    with denser Gilbert–Elliott bursts on follower_2 -> follower_5, and silence faults on both
+    lossy edges and on a default one."""
+    data = paper_data("paper-lossy")
+    data["name"] = "silenced-lossy"
+    data["leader"]["gains"] = str(GAINS / "repaired.json")
+    data["leader"].pop("synthesis")
+    bursts = {"p_good_to_bad": 0.2, "p_bad_to_good": 0.3, "loss_in_good": 0.05, "loss_in_bad": 0.9}
+    data["network"]["edges"][1]["loss"] = {"model": "gilbert_elliott", **bursts}
+    data["faults"] = [
+        {"silence": {"from": "leader", "to": "follower_1"}, "start": 1.0, "end": 2.0},
+        {"silence": {"from": "follower_2", "to": "follower_5"}, "start": 0.5, "end": 1.5},
+        {"silence": {"from": "follower_1", "to": "follower_3"}, "start": 2.5, "end": 2.9},
+    ]
+    return data
+
+
+def test_a_silence_over_a_lossy_edge_is_the_inbound_layers_and_counts_each_state_once():
+    """The batch drops a silenced state after its draws, as the nodes' Inbox does (the reference
+    runs it): the same runs bit for bit and the same counts; on every edge offered = delivered +
+    dropped + silenced, the silenced states those of the windows, the dropped ones the stream's
+    losses outside them (a silenced state is never counted as dropped, lost or not)."""
+    scenario = scenario_from_dict(silenced_lossy_data(), SCENARIOS / "paper.yaml")
+    assert scenario.network is not None
+    model = team_model(scenario, duration=4.0)
+    batch = simulate_team(model, 1)
+    alone = simulate_team_reference(model)
+    assert_same_run(batch, 0, alone)
+    assert batch.network is not None and alone.network is not None
+    assert batch.network[0] == alone.network[0], "the counts are the inbound layer's"
+    n = len(batch.t)
+    silences = {(f.source, f.target): (f.start, f.end) for f in scenario.faults}
+    for edge in batch.network[0]:
+        key = (edge["source"], edge["target"])
+        start, end = silences.get(key, (0.0, 0.0))
+        quiet = (batch.t >= start - 1e-9) & (batch.t < end - 1e-9)
+        stream = fates(scenario.network.channel(*key), draw_stream(scenario.network.seed, *key, n))
+        assert edge["offered"] == n, key
+        assert edge["silenced"] == int(quiet.sum()) == round((end - start) * 50), edge
+        assert edge["dropped"] == int((~stream.delivered & ~quiet).sum()), edge
+        assert edge["delivered"] + edge["dropped"] + edge["silenced"] == edge["offered"], edge
+        if key in silences:  # the case under test: the stream loses states inside the window and outside
+            assert (~stream.delivered & quiet).any() and edge["dropped"] > 0, edge
 
 
 def test_a_network_whose_delay_outlasts_the_timeout_is_refused():
