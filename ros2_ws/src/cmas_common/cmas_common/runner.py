@@ -134,11 +134,14 @@ def run_nodes(
     args = sys.argv if argv is None else argv
     profile_dir = os.environ.get("CMAS_PROFILE", "")  # benchmarks: cProfile of the spin, one file per process
     profiler = cProfile.Profile() if profile_dir else None
-    context = Context()
-    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    # SIGINT and SIGTERM only set ``stop``, from before rclpy starts: a handler that raised would
+    # do so wherever the main thread is, also inside rclpy's C++ building a message it takes (the
+    # exception lost there as pybind11's "Unable to convert call argument"), or during rcl_init.
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    context = Context()
+    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[ManagedNode] = []
     executor: Any = None  # EventsExecutor or SingleThreadedExecutor (EventsExecutor is no rclpy Executor subclass)
     status = 0

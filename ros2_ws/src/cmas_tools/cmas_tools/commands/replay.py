@@ -73,6 +73,7 @@ from cmas_tools.usage import (
     interrupt_exit_code,
     run_subcommand,
     signals_deferred,
+    spin_once,
 )
 
 EXIT_DIFFERS = EXIT_NEGATIVE
@@ -218,7 +219,7 @@ def _replay(bag, topics: list[str], args, log) -> int:
         if args.wait_for_subscribers > 0:
             deadline = time.monotonic() + args.wait_for_subscribers
             while time.monotonic() < deadline and not all(p.get_subscription_count() for p in publishers.values()):
-                executor.spin_once(timeout_sec=0.05)
+                spin_once(executor, 0.05)
             lonely = [t for t, p in publishers.items() if not p.get_subscription_count()]
             if lonely:
                 log(
@@ -229,11 +230,11 @@ def _replay(bag, topics: list[str], args, log) -> int:
             # volatile reader would miss what is published in between.
             settle = time.monotonic() + MATCH_SETTLE_S
             while time.monotonic() < settle:
-                executor.spin_once(timeout_sec=0.05)
+                spin_once(executor, 0.05)
         if args.delay > 0:
             end = time.monotonic() + args.delay
             while time.monotonic() < end:
-                executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+                spin_once(executor, min(0.05, max(0.0, end - time.monotonic())))
         span = (bag.end_ns - bag.start_ns) * 1e-9
         log(
             f"replay: {bag.folder or bag.path}: {sum(bag.topics[t].message_count for t in topics)} messages on "

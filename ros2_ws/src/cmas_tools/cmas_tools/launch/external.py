@@ -43,6 +43,7 @@ from cmas_tools.launch.processes import (
     unmatched,
 )
 from cmas_tools.scenario import Scenario
+from cmas_tools.usage import spin_once, spin_until_future_complete
 
 #: How far ahead of the moment it is set the mission's t = 0 lies (s): every agent has its
 #: ``mission_start`` before any odometry stamped after it arrives.
@@ -128,7 +129,7 @@ def wait_for_robots(
                 f"the robots' team is not ready after {timeout:g} s (is every robot's driver or the external "
                 f"simulator running, on this domain?): " + "; ".join(said or [f"{name}: not ready" for name in waiting])
             )
-        executor.spin_once(timeout_sec=0.1)
+        spin_once(executor, 0.1)
 
 
 def start_mission(node, executor, agents: list[str], lead: float = START_LEAD_S) -> float:
@@ -145,7 +146,7 @@ def start_mission(node, executor, agents: list[str], lead: float = START_LEAD_S)
             raise RunError(f"{agent}: no set_parameters service: cannot start its mission")
         futures[agent] = client.call_async(request)
     for agent, future in futures.items():
-        executor.spin_until_future_complete(future, timeout_sec=5.0)
+        spin_until_future_complete(executor, future, 5.0)
         result = future.result() if future.done() else None
         if result is None or not result.results[0].successful:
             reason = result.results[0].reason if result is not None else "no answer"
@@ -161,7 +162,7 @@ def supervise_external(
     driver or the external simulator is gone) or "contaminated: ..."."""
     started = time.monotonic()
     while time.time() < end:
-        executor.spin_once(timeout_sec=0.1)
+        spin_once(executor, 0.1)
         intruder = watch.foreign() if watch is not None else None
         if intruder is not None:
             return f"contaminated: {intruder}"

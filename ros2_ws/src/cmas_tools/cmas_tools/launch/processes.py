@@ -30,6 +30,7 @@ from tqdm import tqdm
 from cmas_common.publishers import ACK_WAIT_S
 from cmas_common.runner import TEARDOWN_S, TEARDOWN_TIMED_OUT
 from cmas_tools.scenario import Scenario
+from cmas_tools.usage import spin_once, spin_until_future_complete
 
 #: prctl(2) option: the signal a process gets when its parent dies
 PR_SET_PDEATHSIG = 1
@@ -378,7 +379,7 @@ def wait_for_graph(node, executor, graph: dict[str, tuple[int, int]], children, 
             raise RunError(
                 f"discovery incomplete after {timeout:g} s: " + "; ".join(missing or ["/simulator/start service"])
             )
-        executor.spin_once(timeout_sec=0.1)
+        spin_once(executor, 0.1)
 
 
 class PublisherWatch:
@@ -462,7 +463,7 @@ def ask_ready(executor, waiting: dict, answer_wait: float) -> dict[str, str]:
             answers[name] = "no ~/ready service yet"
             continue
         future = client.call_async(Trigger.Request())
-        executor.spin_until_future_complete(future, timeout_sec=answer_wait)
+        spin_until_future_complete(executor, future, answer_wait)
         if future.done() and future.result().success:
             del waiting[name]
         else:
@@ -482,14 +483,14 @@ def start_simulation(executor, start_client, children, timeout: float, ready_cli
         answers = ask_ready(executor, waiting, answer_wait=10.0)
         if not waiting:
             future = start_client.call_async(Trigger.Request())
-            executor.spin_until_future_complete(future, timeout_sec=10.0)
+            spin_until_future_complete(executor, future, 10.0)
             if future.done() and future.result().success:
                 return
             answers["/simulator"] = future.result().message if future.done() else "no answer"
         if time.monotonic() > deadline:
             said = "; ".join(f"{name}: {answer}" for name, answer in answers.items())
             raise RunError(f"the simulator did not start within {timeout:g} s: {said}")
-        executor.spin_once(timeout_sec=0.1)
+        spin_once(executor, 0.1)
 
 
 class CpuMeter:
@@ -552,7 +553,7 @@ def supervise(
     next_read = 0.0
     try:
         while True:
-            executor.spin_once(timeout_sec=0.1 if show else 0.25)
+            spin_once(executor, 0.1 if show else 0.25)
             if faults is None or time.monotonic() >= next_read:  # a fault run hears the states: one turn each
                 meter.read()
                 next_read = time.monotonic() + 0.05
