@@ -99,6 +99,58 @@ def test_a_schedule_whose_window_misses_a_follower_is_refused_naming_the_window(
         short.check_joint(10.0)
 
 
+def test_a_mission_shorter_than_the_window_is_checked_as_one_window_over_the_whole_mission():
+    """D < w: no window fits the mission, so the one checked is [0, D), with every graph starting
+    in it; a union that misses a follower there is refused, not waved through."""
+    fits = GraphSchedule(graph(A), [(1.0, graph(B))], window=5.0, duration=3.0)
+    assert fits.windows() == [(0.0, 3.0, [0, 1])], "the whole mission, not [0, 5)"
+    only_a = [(1.0, graph(A)), (2.0, graph(A))]
+    with pytest.raises(GraphError) as error:
+        GraphSchedule(graph(A), only_a, window=5.0, duration=3.0)
+    assert str(error.value).startswith(
+        "graph_schedule.window: over [0, 3) s the union of the graphs in force (followers (from 0 s), "
+        "graph_schedule.graphs[0] (from 1 s), graph_schedule.graphs[1] (from 2 s)) leaves follower(s) "
+        "['follower_2', 'follower_4', 'follower_5'] without a path from the leader"
+    )
+    # from a scenario's section, as the scenario's validation builds it
+    with pytest.raises(FieldError, match=r"^x\.yaml: graph_schedule\.window: over \[0, 3\) s "):
+        GraphSchedule.from_fields(
+            section([{"at": 1.0, "followers": A}, {"at": 2.0, "followers": A}], window=5.0),
+            graph(A),
+            duration=3.0,
+            period=0.02,
+        )
+    # a run longer than that mission: B alone from 1 s on is not jointly connected over [1, 6)
+    with pytest.raises(GraphError, match=r"over \[1, 6\) s .*\(graph_schedule.graphs\[0\] \(from 1 s\)\) leaves"):
+        fits.check_joint(20.0)
+
+
+def test_a_graph_in_force_just_under_a_control_period_is_refused_one_period_is_not():
+    """At 0.02 s a graph in force for 0.015 s (4.0 -> 4.015) could fall between two decisions;
+    one whole period (4.0 -> 4.02, 0.0199999999999996 s in floats) is enough."""
+    with pytest.raises(GraphError) as error:
+        GraphSchedule(FIG4, [(4.0, graph(MOVED)), (4.015, FIG4)], duration=10.0, period=0.02)
+    assert str(error.value) == (
+        "graph_schedule.graphs[1].at: expected at least one control period (0.02 s) after "
+        "graph_schedule.graphs[0].at = 4 s, got 4.015 s: a graph in force for less could be applied by no decision"
+    )
+    with pytest.raises(
+        GraphError, match=r"^graph_schedule.graphs\[0\].at: expected at least one control period .* t = 0"
+    ):
+        GraphSchedule(FIG4, [(0.015, graph(MOVED))], duration=10.0, period=0.02)
+    assert 4.02 - 4.0 < 0.02
+    accepted = GraphSchedule(FIG4, [(4.0, graph(MOVED)), (4.02, FIG4)], duration=10.0, period=0.02)
+    assert accepted.index(4.0) == 1 and accepted.index(4.02) == 2
+    assert GraphSchedule(FIG4, [(0.02, graph(MOVED))], duration=10.0, period=0.02).index(0.02) == 1
+    with pytest.raises(FieldError, match=r"graphs\[1\].at: expected at least one control period \(0.02 s\)"):
+        GraphSchedule.from_fields(
+            section([{"at": 4.0, "followers": MOVED}, {"at": 4.015, "followers": FIG4_CONFIG}]),
+            FIG4,
+            duration=10.0,
+            period=0.02,
+        )
+
+
 def test_without_a_window_every_graph_must_be_valid_alone_and_is_named():
     with pytest.raises(GraphError, match=r"^followers: no path from the leader to follower\(s\) \['follower_2'"):
         GraphSchedule(graph(A), alternating(), duration=10.0)
