@@ -255,3 +255,40 @@ def test_follower_decision_statuses():
     assert follower_decision(consensus, bad, "leader", 1.0, 0.0, 0.5, 0.02)[2].startswith("stale")  # follower_1 first
     bad["follower_1"] = (0.99, 0.2, 0.2)
     assert follower_decision(consensus, bad, "leader", 1.0, 0.0, 0.5, 0.02)[2].startswith("bad neighbour data")
+
+
+def test_a_state_exactly_neighbour_timeout_old_is_still_used_one_ulp_older_is_stale():
+    """The rule is "at most neighbour_timeout s old" (a state *older* than the timeout stops the
+    follower): age == timeout is fresh, the next float above it stale; the team's batch
+    (TeamConsensus.decide, the team offline's) puts the boundary on the same side."""
+    from cmas_follower.consensus import OK, STALE, TeamConsensus
+
+    t, timeout = 1.5, 0.5
+    at_limit, past_limit = 1.0, float(np.nextafter(1.0, 0.0))
+    assert t - at_limit == timeout and t - past_limit > timeout
+    consensus = FollowerConsensus({F1: 1.0}, leader_weight=1.0, initial_speed=0.1)
+    fresh = {F1: (at_limit, 0.2, 0.2), "leader": (at_limit, 0.4, 0.3)}
+    v, fresh_omega, status = follower_decision(consensus, fresh, "leader", t, 0.0, timeout, 0.02)
+    assert status == "ok" and fresh_omega == pytest.approx(0.2 + 0.4) and v == pytest.approx(0.1)
+    for source in (F1, "leader"):
+        stale = dict(fresh, **{source: (past_limit, *fresh[source][1:])})
+        v, omega, status = follower_decision(
+            FollowerConsensus({F1: 1.0}, leader_weight=1.0, initial_speed=0.1), stale, "leader", t, 0.0, timeout, 0.02
+        )
+        assert (v, omega) == (0.0, 0.0) and status == f"stale neighbour {source} (0.50 s old)", status
+    team = TeamConsensus({F3: FollowerConsensus({F1: 1.0}, leader_weight=1.0, initial_speed=0.1)}, "leader", 0.02)
+    assert list(team.slot_sources[0]) == [F1, "leader"]
+    stamps = np.array([[[at_limit, at_limit]], [[past_limit, at_limit]], [[at_limit, past_limit]]])  # (runs, 1, 2)
+    decision = team.decide(
+        t,
+        np.zeros((3, 1)),
+        np.full((3, 1), 0.1),
+        np.ones((3, 1, 2), dtype=bool),
+        stamps,
+        np.broadcast_to([0.2, 0.4], (3, 1, 2)),
+        np.broadcast_to([0.2, 0.3], (3, 1, 2)),
+        timeout,
+    )
+    assert decision.status[:, 0].tolist() == [OK, STALE, STALE]
+    assert decision.source[:, 0].tolist() == [-1, 0, 1]
+    assert decision.omega[0, 0] == fresh_omega and decision.v[1:, 0].tolist() == [0.0, 0.0]
