@@ -276,6 +276,67 @@ def test_a_failure_while_writing_the_copy_leaves_the_folder_as_it_was(killed_tea
     assert (folder / "team_0.mcap").read_bytes() == killed
 
 
+#: metadata.yaml texts a bag folder may be left with that say nothing usable about it
+UNUSABLE_METADATA = {
+    "empty": "",
+    "not yaml": "rosbag2_bagfile_information: [unclosed\n",
+    "not a bag's": "just: a mapping\n",
+    "names a missing file": "rosbag2_bagfile_information:\n  relative_file_paths: [other_0.mcap]\n",
+}
+
+
+@pytest.mark.parametrize("text", UNUSABLE_METADATA.values(), ids=UNUSABLE_METADATA.keys())
+def test_reindex_rebuilds_an_unusable_metadata_yaml_of_a_killed_bag(killed_team_bag, tmp_path, capsys, text):
+    _, killed = killed_team_bag
+    folder = tmp_path / "team"
+    folder.mkdir()
+    (folder / "team_0.mcap").write_bytes(killed)
+    (folder / "metadata.yaml").write_text(text)
+    expected = {topic: len(v) for topic, v in complete_chunk_messages(folder / "team_0.mcap").items()}
+
+    assert bag_main(["reindex", str(folder)]) == 0, capsys.readouterr().err
+    assert "rewrote it complete" in capsys.readouterr().out
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "metadata.yaml",
+        "metadata.yaml.orig",
+        "team_0.mcap",
+        "team_0.mcap.orig",
+    ]
+    assert (folder / "metadata.yaml.orig").read_text() == text, "the old metadata.yaml is kept as it was"
+    assert metadata_counts(folder) == {topic: expected.get(topic, 0) for topic in TOPICS}
+    assert topic_counts(open_bag(folder)) == metadata_counts(folder)  # strict: a whole bag now
+
+
+@pytest.mark.parametrize("text", UNUSABLE_METADATA.values(), ids=UNUSABLE_METADATA.keys())
+def test_reindex_rebuilds_an_unusable_metadata_yaml_of_a_complete_bag(tmp_path, capsys, text):
+    folder = tmp_path / "team"
+    with BagWriter(folder, chunk_size=4096) as writer:
+        write_steps(writer, 20)
+    mcap_bytes = (folder / "team_0.mcap").read_bytes()
+    (folder / "metadata.yaml").write_text(text)
+
+    assert bag_main(["reindex", str(folder)]) == 0, capsys.readouterr().err
+    assert "team_0.mcap was complete; wrote its metadata.yaml" in capsys.readouterr().out
+    assert (folder / "team_0.mcap").read_bytes() == mcap_bytes, "a complete .mcap is not rewritten"
+    assert (folder / "metadata.yaml.orig").read_text() == text
+    assert metadata_counts(folder) == topic_counts(open_bag(folder)) and sum(metadata_counts(folder).values()) == 160
+    assert bag_main(["reindex", str(folder)]) == 0
+    assert "nothing changed" in capsys.readouterr().out
+
+
+def test_reindex_of_a_folder_of_two_mcaps_and_an_unusable_metadata_yaml_names_them(tmp_path, capsys):
+    folder = tmp_path / "team"
+    with BagWriter(folder, chunk_size=4096) as writer:
+        write_steps(writer, 5)
+    (folder / "other_0.mcap").write_bytes((folder / "team_0.mcap").read_bytes())
+    (folder / "metadata.yaml").write_text("")
+    before = folder_digest(folder)
+    assert bag_main(["reindex", str(folder)]) == 1
+    err = capsys.readouterr().err
+    assert "holds 2 .mcap files (other_0.mcap, team_0.mcap)" in err and err.count("\n") == 1, err
+    assert folder_digest(folder) == before
+
+
 @pytest.mark.parametrize(
     "make, words",
     [

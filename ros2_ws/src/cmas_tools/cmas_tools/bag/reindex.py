@@ -19,7 +19,9 @@ No step can lose data, whatever stops it:
 
 Run again after an interruption, it finishes the job: a ``.orig`` that is the same file as the
 truncated ``.mcap`` is step 2 cut short; a complete ``.mcap`` without ``metadata.yaml`` gets one.
-A complete bag (summary and a ``metadata.yaml`` that agrees with it) is left as it is. A damaged
+A ``metadata.yaml`` that is empty or invalid (not YAML, not a bag's, naming a file that is not
+there) is rebuilt like a missing one, the old one kept as ``metadata.yaml.orig``. A complete bag
+(summary and a ``metadata.yaml`` that agrees with it) is left as it is. A damaged
 one (a chunk that fails its CRC: bytes changed after they were written) is refused, unchanged:
 dropping its damaged chunks would make a bag that reads as whole what is not.
 """
@@ -78,7 +80,7 @@ def reindex_bag(folder: Path | str) -> ReindexResult:
     work = folder / WORK_FOLDER
     if work.is_dir():
         shutil.rmtree(work)  # an earlier reindex stopped before it finished: its half-made copy
-    bag = open_bag(folder, allow_truncated=True)
+    bag = _open_folder(folder)
     if bag.truncation is not None and bag.truncation.damaged:
         raise ReindexError(
             f"{bag.path} is damaged ({', '.join(bag.truncation.damaged)}): its bytes changed after they were "
@@ -97,6 +99,33 @@ def reindex_bag(folder: Path | str) -> ReindexResult:
     write_text_atomic(folder / METADATA_FILE, metadata_yaml(_summary_metadata(bag)))
     _sync_folder(folder)
     return ReindexResult(folder, bag.path, "metadata", topic_counts(bag))
+
+
+def _open_folder(folder: Path) -> Bag:
+    """The bag of ``folder``, truncated or not. A ``metadata.yaml`` that cannot be used (empty, not
+    YAML, not a bag's, or naming a file that is not there) is not what finds the ``.mcap`` then:
+    the folder's one ``.mcap`` file is read, and the metadata is rebuilt from it."""
+    try:
+        listed = read_metadata_yaml(folder)
+        files = listed.get("relative_file_paths") if listed else None
+        usable = listed is None or (
+            isinstance(files, list) and files and all(isinstance(f, str) and (folder / f).is_file() for f in files)
+        )
+    except BagError:
+        usable = False
+    if usable:
+        return open_bag(folder, allow_truncated=True)
+    found = sorted(p for p in folder.glob("*.mcap") if p.is_file())
+    if not found:
+        raise BagError(f"bag folder {folder} has no .mcap file")
+    if len(found) > 1:
+        raise ReindexError(
+            f"bag folder {folder} holds {len(found)} .mcap files ({', '.join(p.name for p in found)}) and its "
+            f"{METADATA_FILE} cannot say which is the bag: move the others out first (nothing was changed)"
+        )
+    bag = open_bag(found[0], allow_truncated=True)
+    bag.folder = folder
+    return bag
 
 
 def _rewrite(folder: Path, bag: Bag, work: Path) -> ReindexResult:
