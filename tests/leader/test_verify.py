@@ -91,6 +91,29 @@ def test_a_semidefinite_block_is_no_strict_sign():
     assert not check.ok
 
 
+@pytest.mark.parametrize("sense", [+1, -1], ids=["> 0", "< 0"])
+def test_a_zero_eigenvalue_is_no_strict_sign_in_either_sense(sense):
+    """A block with a zero eigenvalue, or one within rounding of zero (100 n eps ||block||), is
+    semidefinite: it fails ``> 0`` and ``< 0`` alike; a block whose deciding eigenvalue clears the
+    tolerance passes. Rotated, so the zero comes out of eigvalsh as rounding, not as an exact 0."""
+    rotation, _ = np.linalg.qr(np.random.default_rng(0).normal(size=(3, 3)))
+    zero = rotation @ np.diag([1.0, 0.0, 2.0]) @ rotation.T
+    tol = 100 * 3 * np.finfo(float).eps * 2.0  # _tolerance of a block of norm 2
+    blocks = sense * np.stack(
+        [
+            np.diag([1.0, 0.0, 2.0]),  # an exact zero
+            zero,  # a zero up to rounding
+            np.diag([1.0, 0.1 * tol, 2.0]),  # of the right sign, yet within rounding of zero
+            np.diag([1.0, 10.0 * tol, 2.0]),  # clear of it: a strict sign
+            np.diag([1.0, 1e-6, 2.0]),
+        ]
+    )
+    check = definiteness_check("blocks", blocks, sense)
+    assert check.passed == (False, False, False, True, True), check.values
+    assert not check.ok and check.values[0] == 0.0 and abs(check.values[1]) < tol
+    assert check.values[2] * sense > 0, "the sign alone is not enough"
+
+
 def test_an_indefinite_P_i_fails_verification():
     data = shipped("repaired")
     P = np.array(data["certificate"]["P"])
