@@ -5,10 +5,12 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
+from types import SimpleNamespace
 
 import pytest
 
 from cmas_tools.launch import domains
+from cmas_tools.usage import DOMAIN_FROM_DEFAULT, DOMAIN_FROM_ENVIRONMENT, DOMAIN_FROM_OPTION, UsageError
 
 
 @pytest.fixture(autouse=True)
@@ -78,3 +80,45 @@ def test_a_holder_that_dies_frees_its_domain(registry):
             if time.monotonic() > deadline:
                 raise
             time.sleep(0.05)
+
+
+def _args(domain_id: int, source: str) -> SimpleNamespace:
+    return SimpleNamespace(domain_id=domain_id, domain_id_given=source != DOMAIN_FROM_DEFAULT, domain_id_source=source)
+
+
+@pytest.mark.parametrize(
+    "source, origin",
+    [
+        (DOMAIN_FROM_OPTION, "--domain-id 60"),
+        (DOMAIN_FROM_ENVIRONMENT, "ROS_DOMAIN_ID=60 (exported)"),
+        (DOMAIN_FROM_DEFAULT, "the default domain 60"),
+        ("/x/hosts.yaml", "domain_id: 60 of /x/hosts.yaml"),
+    ],
+)
+def test_the_origin_of_a_domain_is_named_as_the_user_gave_it(source, origin):
+    assert domains.domain_origin(_args(60, source)) == origin
+
+
+@pytest.mark.parametrize(
+    "source, words",
+    [
+        (DOMAIN_FROM_OPTION, "--domain-id: ROS domain 60 is in use by cmas run a (pid "),
+        (DOMAIN_FROM_ENVIRONMENT, "ROS_DOMAIN_ID=60 (exported): ROS domain 60 is in use by cmas run a (pid "),
+        ("/x/hosts.yaml", "domain_id: 60 of /x/hosts.yaml: ROS domain 60 is in use by cmas run a (pid "),
+    ],
+)
+def test_a_domain_in_use_is_refused_naming_where_it_came_from(source, words):
+    with domains.acquire(60, explicit=True, what="cmas run a", output="runs/a"):
+        with pytest.raises(UsageError) as caught:
+            domains.lease_for_args(_args(60, source), "cmas run b", "runs/b")
+    assert str(caught.value).startswith(words), caught.value
+    assert ("unset ROS_DOMAIN_ID" in str(caught.value)) == (source == DOMAIN_FROM_ENVIRONMENT)
+    assert ("change domain_id in /x/hosts.yaml" in str(caught.value)) == (source == "/x/hosts.yaml")
+
+
+def test_the_default_domain_in_use_gives_the_next_free_one():
+    with domains.acquire(60, explicit=True, what="cmas run a", output="runs/a"):
+        args = _args(60, DOMAIN_FROM_DEFAULT)
+        lease = domains.lease_for_args(args, "cmas run b", "runs/b")
+        assert lease is not None and args.domain_id == lease.domain_id == 61
+        lease.release()

@@ -22,6 +22,7 @@ import json
 import os
 import re
 import shutil
+import socket
 import subprocess
 import time
 from dataclasses import dataclass
@@ -31,10 +32,11 @@ from types import SimpleNamespace
 import pytest
 import yaml
 
+from cmas_tools.launch import hosts as hosts_module
 from cmas_tools.launch.hosts import HostsError, HostsRun, configure, load_hosts, local_plans
 from cmas_tools.launch.processes import RECORDER, SIMULATOR
 from cmas_tools.scenario import ScenarioError, load_scenario
-from cmas_tools.usage import UsageError
+from cmas_tools.usage import DOMAIN_FROM_DEFAULT, DOMAIN_FROM_ENVIRONMENT, DOMAIN_FROM_OPTION, UsageError
 from conftest import REPO_ROOT, SCENARIOS, next_domain_id
 
 PAPER = SCENARIOS / "paper.yaml"
@@ -135,7 +137,13 @@ def test_every_robot_of_the_scenario_on_exactly_one_host(tmp_path, robots, words
 
 def _args(path: Path, **values) -> SimpleNamespace:
     base = {"hosts": str(path), "host": "lead", "domain_id": 64, "domain_id_given": False}
+    base["domain_id_source"] = DOMAIN_FROM_DEFAULT
     return SimpleNamespace(**{**base, "layout": "per-robot", "respawn": False, **values})
+
+
+#: ``args`` of a run given ``--domain-id 18``, and of one run with ``ROS_DOMAIN_ID=60`` exported
+GIVEN_18 = {"domain_id": 18, "domain_id_given": True, "domain_id_source": DOMAIN_FROM_OPTION}
+EXPORTED_60 = {"domain_id": 60, "domain_id_given": True, "domain_id_source": DOMAIN_FROM_ENVIRONMENT}
 
 
 def test_configure_sets_the_domain_and_the_static_peers(tmp_path, monkeypatch):
@@ -153,7 +161,7 @@ def test_configure_sets_the_domain_and_the_static_peers(tmp_path, monkeypatch):
     "domain,values,words",
     [
         (None, {}, "every host must use the same ROS domain: give domain_id: in"),
-        (17, {"domain_id": 18, "domain_id_given": True}, "--domain-id: 18 contradicts domain_id: 17"),
+        (17, GIVEN_18, "--domain-id: 18 contradicts domain_id: 17 of .*hosts.yaml"),
         (17, {"host": "elsewhere"}, "--host: 'elsewhere' is not a host of"),
         (17, {"host": None}, "which host is this machine?"),  # none of 10.231.0.x is this machine's
         (17, {"layout": "grouped"}, "--hosts: a host's nodes run in the layout per-robot or one-process"),
@@ -165,6 +173,102 @@ def test_configure_refuses_what_cannot_meet(tmp_path, monkeypatch, domain, value
     with pytest.raises(UsageError, match=words):
         configure(_args(hosts_file(tmp_path, domain), **values))
     assert "ROS_STATIC_PEERS" not in os.environ, "nothing set for a refused run"
+
+
+def test_an_exported_ros_domain_id_gives_way_to_the_files_domain_id_and_says_so(tmp_path, monkeypatch, capsys):
+    monkeypatch.delenv("ROS_STATIC_PEERS", raising=False)
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    path = hosts_file(tmp_path, 17)
+    args = _args(path, **EXPORTED_60)
+    configure(args)
+    assert (args.domain_id, args.domain_id_given, args.domain_id_source) == (17, True, str(path))
+    assert capsys.readouterr().out == f"run: domain 17 from {path} (ROS_DOMAIN_ID=60 exported is ignored)\n"
+    configure(_args(path, **{**EXPORTED_60, "domain_id": 17}))
+    assert capsys.readouterr().out == "", "an exported domain that is the file's is not worth a line"
+
+
+def test_an_exported_ros_domain_id_is_the_domain_of_a_file_without_one(tmp_path, monkeypatch):
+    monkeypatch.delenv("ROS_STATIC_PEERS", raising=False)
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    args = _args(hosts_file(tmp_path, None), **EXPORTED_60)
+    configure(args)
+    assert (args.domain_id, args.domain_id_source) == (60, DOMAIN_FROM_ENVIRONMENT)
+
+
+def test_ros_localhost_only_exported_with_a_hosts_file_is_refused(tmp_path, monkeypatch):
+    monkeypatch.delenv("ROS_STATIC_PEERS", raising=False)
+    monkeypatch.setenv("ROS_LOCALHOST_ONLY", "1")
+    with pytest.raises(
+        UsageError, match=r"--hosts: ROS_LOCALHOST_ONLY=1 \(exported\) keeps every node on this machine"
+    ):
+        configure(_args(hosts_file(tmp_path, 17)))
+    assert "ROS_STATIC_PEERS" not in os.environ, "nothing set for a refused run"
+    monkeypatch.setenv("ROS_LOCALHOST_ONLY", "0")  # what rcl takes as off
+    configure(_args(hosts_file(tmp_path, 17)))
+
+
+def test_a_host_whose_address_does_not_resolve_is_refused_naming_the_file_the_host_and_the_address(
+    tmp_path, monkeypatch
+):
+    asked = []
+
+    def resolver(host, *args, **kwargs):  # no query leaves this machine
+        asked.append(host)
+        if host == "robot-b.lan":
+            raise socket.gaierror(socket.EAI_NONAME, "Name or service not known")
+        return [(socket.AF_INET, socket.SOCK_DGRAM, 0, "", ("10.231.0.9", 0))]
+
+    monkeypatch.setattr(hosts_module.socket, "getaddrinfo", resolver)
+    path = hosts_file(tmp_path, 17)
+    data = yaml.safe_load(path.read_text())
+    data["hosts"]["lead"]["address"] = "robot-a.lan"
+    data["hosts"]["team"]["address"] = "robot-b.lan"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(HostsError) as caught:
+        load_hosts(path)
+    assert str(caught.value) == (
+        f"{path}: hosts.team.address: robot-b.lan does not resolve on this machine (Name or service not known): "
+        "DDS could not reach it"
+    )
+    assert asked == ["robot-a.lan", "robot-b.lan"], "IP addresses are not looked up"
+
+
+def test_cmas_run_refuses_a_hosts_file_it_cannot_use_before_anything_starts(tmp_path):
+    """The command line: an address no resolver can look up (a DNS label is at most 63
+    characters: refused on this machine, no query sent), ``ROS_LOCALHOST_ONLY=1``, a ``--domain-id``
+    against the file's; an exported ``ROS_DOMAIN_ID`` is not a ``--domain-id``."""
+    domain = next_domain_id()
+    good = hosts_file(tmp_path, domain)
+    data = yaml.safe_load(good.read_text())
+    for k, entry in enumerate(data["hosts"].values()):  # loopback: should a refusal fail, nothing leaves
+        entry["address"] = f"127.0.0.{k + 1}"
+    good.write_text(yaml.safe_dump(data))
+    data["hosts"]["team"]["address"] = "a" * 70 + ".lan"
+    bad = tmp_path / "unresolved.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    other = next_domain_id()
+    cases = [
+        (["--hosts", bad], {}, f"--hosts: {bad}: hosts.team.address: {'a' * 70}.lan does not resolve on this machine"),
+        (["--hosts", good], {"ROS_LOCALHOST_ONLY": "1"}, "--hosts: ROS_LOCALHOST_ONLY=1 (exported) keeps every node"),
+        (
+            ["--hosts", good, "--domain-id", other],
+            {"ROS_DOMAIN_ID": str(domain)},
+            f"--domain-id: {other} contradicts domain_id: {domain} of {good}",
+        ),
+    ]
+    for extra, exported, words in cases:
+        out = tmp_path / "run"
+        result = subprocess.run(
+            [str(CMAS), "run", "--scenario", str(PAPER), "--host", "lead", "--out", str(out), *map(str, extra)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            cwd=tmp_path,
+            env={**os.environ, "CMAS_DOMAIN_REGISTRY": str(tmp_path / "domains"), **exported},
+        )
+        lines = result.stderr.splitlines()
+        assert result.returncode == 1 and len(lines) == 1 and words in lines[0], (extra, exported, result.stderr)
+        assert not out.exists(), "nothing made"
 
 
 def test_host_without_hosts_is_a_usage_error(tmp_path):
@@ -237,16 +341,23 @@ def host_command(machines: Machines, host: str, hosts: Path, out: Path, *extra: 
 
 
 def run_hosts(
-    machines: Machines, tmp_path: Path, hosts: Path, which: list[str], *extra: str, per_host: dict | None = None
+    machines: Machines,
+    tmp_path: Path,
+    hosts: Path,
+    which: list[str],
+    *extra: str,
+    per_host: dict | None = None,
+    exported: dict | None = None,
 ) -> dict:
     """``cmas run --hosts`` on each host of ``which`` at once (``extra`` arguments on each, then
     ``per_host[host]``), each in its namespace with a domain registry of its own (as separate
-    machines have); host -> (CompletedProcess, out folder)."""
+    machines have), with ``exported`` in its environment as a user's shell would have it;
+    host -> (CompletedProcess, out folder)."""
     procs = {}
     try:
         for host in which:
             out = tmp_path / f"run-{host}"
-            env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+            env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", **(exported or {})}
             env["CMAS_DOMAIN_REGISTRY"] = str(tmp_path / f"domains-{host}")
             log = open(tmp_path / f"{host}.stdout", "w")
             procs[host] = (
@@ -316,11 +427,14 @@ def test_three_hosts_record_what_one_host_records(machines, tmp_path):
     for ns in machines.names.values():  # the only route of each machine is its own /24: nothing can leave
         routes = json.loads(_ip("-n", ns, "-j", "route", "show").stdout or "[]")
         assert [r["dst"] for r in routes] == [f"{SUBNET}.0/24"], routes
-    hosts = hosts_file(tmp_path, next_domain_id())
+    domain, exported = next_domain_id(), next_domain_id()
+    hosts = hosts_file(tmp_path, domain)
     sent_before = veth_sent(machines, "team")
-    runs = run_hosts(machines, tmp_path, hosts, list(HOSTS))
+    # a user's default domain, exported on every host: the file's domain_id wins over it
+    runs = run_hosts(machines, tmp_path, hosts, list(HOSTS), exported={"ROS_DOMAIN_ID": str(exported)})
     for host, (result, _) in runs.items():
         assert result.returncode == 0, f"{host}:\n{result.stdout}\n{result.stderr}"
+        assert f"run: domain {domain} from {hosts} (ROS_DOMAIN_ID={exported} exported is ignored)" in result.stdout
     # the followers' commands and states reached the main host over the veth (not through shared
     # memory, which the namespaces share): the followers' host sent at least their bytes
     followers = [f"/follower_{k}/{t}" for k in range(1, 6) for t in ("cmd_vel", "state")]

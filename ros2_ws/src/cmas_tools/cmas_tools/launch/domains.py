@@ -3,8 +3,9 @@
 A run holds an exclusive ``flock`` on ``<registry>/<domain>.lock`` for its whole life and writes
 who it is into the file (pid, command, output folder, start time). The kernel drops the lock when
 the process ends, however it ends, so a crashed run never leaves a domain taken. A run given a
-domain explicitly (``--domain-id`` or ``$ROS_DOMAIN_ID``) that another run holds refuses to start
-and names that run; a run given none takes the first free domain from the default on.
+domain (``--domain-id``, an exported ``$ROS_DOMAIN_ID``, a hosts file's ``domain_id``) that
+another run holds refuses to start, naming that run and where the domain came from; a run given
+none takes the first free domain from the default on.
 
 The registry is ``$CMAS_DOMAIN_REGISTRY``, else ``<tmp>/cmas-domains`` (one per machine, shared by
 every user: DDS domains are machine-wide).
@@ -21,11 +22,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
-from cmas_tools.usage import DOMAIN_ID_MAX, DOMAIN_ID_MIN, UsageError
+from cmas_tools.usage import (
+    DOMAIN_FROM_DEFAULT,
+    DOMAIN_FROM_ENVIRONMENT,
+    DOMAIN_FROM_OPTION,
+    DOMAIN_ID_MAX,
+    DOMAIN_ID_MIN,
+    UsageError,
+)
 
 
 class DomainInUse(RuntimeError):
-    """The domain asked for is held by another run; the message names it."""
+    """The domain asked for is held by another run; the message names it (``holder``: who)."""
+
+    def __init__(self, message: str, domain_id: int | None = None, holder: str | None = None):
+        super().__init__(message)
+        self.domain_id, self.holder = domain_id, holder
 
 
 def registry() -> Path:
@@ -101,9 +113,12 @@ def acquire(domain_id: int, explicit: bool, what: str, output: str) -> DomainLea
     if lease is not None:
         return lease
     if explicit:
+        holder = holder_of(domain_id)
         raise DomainInUse(
-            f"ROS domain {domain_id} is in use by {holder_of(domain_id)}: choose another --domain-id, "
-            "or give none and a free one is taken"
+            f"ROS domain {domain_id} is in use by {holder}: choose another --domain-id, "
+            "or give none and a free one is taken",
+            domain_id,
+            holder,
         )
     span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
     for k in range(1, span):
@@ -129,13 +144,42 @@ def acquire_for(domain_id: int, explicit: bool, what: str, output: str) -> Domai
     return acquire(domain_id, explicit, what, output)
 
 
+def domain_origin(args) -> str:
+    """Where a command's ``args.domain_id`` came from, as its messages name it, by
+    ``args.domain_id_source`` (:mod:`cmas_tools.usage`): ``--domain-id 60``, ``ROS_DOMAIN_ID=60
+    (exported)``, ``the default domain 64``, or ``domain_id: 14 of <file>`` (a source that is a
+    file's path: a hosts file's, :func:`cmas_tools.launch.hosts.configure`)."""
+    source = getattr(args, "domain_id_source", None)
+    if source is None:
+        source = DOMAIN_FROM_OPTION if getattr(args, "domain_id_given", False) else DOMAIN_FROM_DEFAULT
+    if source == DOMAIN_FROM_OPTION:
+        return f"--domain-id {args.domain_id}"
+    if source == DOMAIN_FROM_ENVIRONMENT:
+        return f"ROS_DOMAIN_ID={args.domain_id} (exported)"
+    if source == DOMAIN_FROM_DEFAULT:
+        return f"the default domain {args.domain_id}"
+    return f"domain_id: {args.domain_id} of {source}"
+
+
 def lease_for_args(args, what: str, output: str) -> DomainLease | None:
     """:func:`acquire_for` for a command's parsed ``--domain-id`` (``args.domain_id``,
-    ``args.domain_id_given``): a domain in use is a usage error naming its holder; the domain
-    taken is written back to ``args.domain_id``."""
+    ``args.domain_id_given``, ``args.domain_id_source``): a domain in use is a usage error naming
+    its holder and where the domain came from (:func:`domain_origin`: the option, the exported
+    ``ROS_DOMAIN_ID``, a hosts file); the domain taken is written back to ``args.domain_id``."""
     try:
         lease = acquire_for(args.domain_id, args.domain_id_given, what, output)
     except DomainInUse as exc:
+        source = getattr(args, "domain_id_source", DOMAIN_FROM_OPTION)
+        if source == DOMAIN_FROM_ENVIRONMENT:
+            raise UsageError(
+                f"{domain_origin(args)}: ROS domain {args.domain_id} is in use by {exc.holder}: give --domain-id N, "
+                "or unset ROS_DOMAIN_ID and a free one is taken"
+            ) from None
+        if source not in (DOMAIN_FROM_OPTION, DOMAIN_FROM_DEFAULT):  # a file's domain_id
+            raise UsageError(
+                f"{domain_origin(args)}: ROS domain {args.domain_id} is in use by {exc.holder}: stop that run, or "
+                f"change domain_id in {source} on every host"
+            ) from None
         raise UsageError(f"--domain-id: {exc}") from None
     if lease is not None:
         args.domain_id = lease.domain_id

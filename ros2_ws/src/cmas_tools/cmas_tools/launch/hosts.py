@@ -75,6 +75,9 @@ from cmas_tools.launch.processes import (
 )
 from cmas_tools.scenario import Scenario, ScenarioError
 from cmas_tools.usage import (
+    DOMAIN_FROM_DEFAULT,
+    DOMAIN_FROM_ENVIRONMENT,
+    DOMAIN_FROM_OPTION,
     DOMAIN_ID_MAX,
     DOMAIN_ID_MIN,
     EXIT_NEGATIVE,
@@ -219,6 +222,9 @@ def load_hosts(path: str | Path) -> Hosts:
         address = entry.text("address")
         if not _is_address(address):
             entry.fail("address", f"expected an IP address or a host name, got {address!r}")
+        unresolved = _resolution_problem(address)
+        if unresolved is not None:
+            entry.fail("address", f"{address} does not resolve on this machine ({unresolved}): DDS could not reach it")
         if address in addresses:
             entry.fail("address", f"{address} is host {addresses[address]}'s already (one host per machine)")
         addresses[address] = name
@@ -242,6 +248,21 @@ def _is_address(text: str) -> bool:
         return True
     except ValueError:
         return bool(_HOST_ADDRESS.match(text))
+
+
+def _resolution_problem(address: str) -> str | None:
+    """None if ``address`` is an IP address or a host name this machine resolves (as Fast DDS
+    resolves ``ROS_STATIC_PEERS``), else the resolver's reason."""
+    try:
+        ipaddress.ip_address(address)
+        return None
+    except ValueError:
+        pass
+    try:
+        socket.getaddrinfo(address, None, type=socket.SOCK_DGRAM)
+    except (OSError, UnicodeError) as exc:
+        return getattr(exc, "strerror", None) or str(exc)
+    return None
 
 
 def _is_local(address: str) -> bool:
@@ -289,22 +310,40 @@ def select_host(hosts: Hosts, name: str | None) -> Host:
 
 def configure(args) -> HostsRun:
     """Before anything starts (before the domain is leased): read ``args.hosts``, choose this
-    machine's host (``args.host``), settle the domain (the file's ``domain_id`` or an explicit
-    ``--domain-id``: every host must use the same one, so none is picked at random), and set
-    ``ROS_STATIC_PEERS`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE`` in this process's environment, which
-    every node it starts (and its own node) inherits."""
+    machine's host (``args.host``), settle the domain, and set ``ROS_STATIC_PEERS`` and
+    ``ROS_AUTOMATIC_DISCOVERY_RANGE`` in this process's environment, which every node it starts
+    (and its own node) inherits.
+
+    The domain (every host must use the same one, so none is picked at random) is the file's
+    ``domain_id``, over an exported ``ROS_DOMAIN_ID`` (the user's default: one line says it is
+    ignored); a ``--domain-id`` that contradicts it is refused naming both. Without one in the
+    file, ``--domain-id`` or ``ROS_DOMAIN_ID``. ``args.domain_id_source`` becomes the file's path
+    when the file gave it (:func:`cmas_tools.launch.domains.domain_origin`). ``ROS_LOCALHOST_ONLY=1``
+    exported is refused: rcl would ignore the static peers."""
     try:
         hosts = load_hosts(args.hosts)
     except HostsError as exc:
         raise UsageError(f"--hosts: {exc}") from None
+    if os.environ.get("ROS_LOCALHOST_ONLY", "").strip() == "1":
+        raise UsageError(
+            f"--hosts: ROS_LOCALHOST_ONLY=1 (exported) keeps every node on this machine, and rcl then ignores "
+            f"the other hosts of {hosts.path} (ROS_STATIC_PEERS): unset it (the file's discovery_range: "
+            f"{hosts.discovery_range} applies)"
+        )
     host = select_host(hosts, args.host)
+    source = getattr(args, "domain_id_source", DOMAIN_FROM_OPTION if args.domain_id_given else DOMAIN_FROM_DEFAULT)
     if hosts.domain_id is not None:
-        if args.domain_id_given and args.domain_id != hosts.domain_id:
+        if source == DOMAIN_FROM_OPTION and args.domain_id != hosts.domain_id:
             raise UsageError(
                 f"--domain-id: {args.domain_id} contradicts domain_id: {hosts.domain_id} of {hosts.path} "
-                "(every host must use the same domain)"
+                "(every host must use the same domain: leave --domain-id out, or change the file on every host)"
             )
-        args.domain_id, args.domain_id_given = hosts.domain_id, True
+        if source == DOMAIN_FROM_ENVIRONMENT and args.domain_id != hosts.domain_id:
+            print(
+                f"run: domain {hosts.domain_id} from {hosts.path} (ROS_DOMAIN_ID={args.domain_id} exported is ignored)",
+                flush=True,
+            )
+        args.domain_id, args.domain_id_given, args.domain_id_source = hosts.domain_id, True, str(hosts.path)
     elif not args.domain_id_given:
         raise UsageError(
             f"--hosts: every host must use the same ROS domain: give domain_id: in {hosts.path} or --domain-id "
