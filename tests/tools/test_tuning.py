@@ -8,7 +8,7 @@ import pytest
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_leader.kanayama import KanayamaController
-from cmas_tools.analysis.tuning import Budget, Mission, evaluate, tune_kanayama
+from cmas_tools.analysis.tuning import Budget, Evaluation, Mission, evaluate, tune_kanayama
 from cmas_tools.scenario import load_scenario
 
 DEFAULT = {"kx": 1.0, "ky": 25.0, "ktheta": 10.0}
@@ -38,6 +38,38 @@ def test_the_tuned_kanayama_beats_the_default_at_the_same_peak_input(paper):
     assert e.rms == min(p[1].rms for p in within)
     again = evaluate(KanayamaController(**result.gains), paper)
     assert again == e
+
+
+def test_a_budget_where_omega_binds_refuses_the_lower_rms_that_turns_too_fast(paper):
+    """Every point of the grid has the same peak |v| (2 kx - v_r at the start), so only peak |omega|
+    can rule one out: (1, 100, 10) has the least RMS of the grid at about 30 rad/s, (1, 4, 2) is
+    next at about 0.25; at 1 rad/s the answer is (1, 4, 2), and the refinement stays within 1 rad/s."""
+    mission = replace(paper, duration=10.0)
+    budget = Budget(v=2.0, omega=1.0)
+    grid = ((1.0,), (4.0, 100.0), (2.0, 10.0))
+    result = tune_kanayama(mission, budget, grid=grid, refine_evaluations=0)
+    fastest = min(result.points, key=lambda p: p[1].rms)
+    assert fastest[0] == {"kx": 1.0, "ky": 100.0, "ktheta": 10.0}, "the case under test: the best RMS turns too fast"
+    assert fastest[1].peak_v <= budget.v < fastest[1].peak_omega, "within the v budget: omega alone binds"
+    assert budget.excess(fastest[1]) == pytest.approx(fastest[1].peak_omega / budget.omega - 1.0)
+    assert result.gains == {"kx": 1.0, "ky": 4.0, "ktheta": 2.0}
+    assert result.evaluation.peak_omega <= budget.omega and result.evaluation.rms > fastest[1].rms
+    refined = tune_kanayama(mission, budget, grid=grid, refine_evaluations=6)
+    assert refined.evaluation.peak_omega <= budget.omega and refined.evaluation.peak_v <= budget.v
+    assert refined.evaluation.rms <= result.evaluation.rms
+
+
+def test_the_budget_weighs_each_input_against_its_own_bound():
+    def peaks(v: float, omega: float) -> Evaluation:
+        return Evaluation(0.1, 0.1, 0.0, 0.0, v, omega, v, omega, 1.0, None)
+
+    budget = Budget(v=0.5, omega=2.0)
+    assert budget.excess(peaks(0.5, 2.0)) == 0.0, "at the budget is within it"
+    assert budget.excess(peaks(0.4, 3.0)) == pytest.approx(0.5), "omega over by half, v within"
+    assert budget.excess(peaks(0.75, 1.0)) == pytest.approx(0.5), "v over by half, omega within"
+    assert budget.excess(peaks(0.75, 4.0)) == pytest.approx(1.0), "the larger of the two"
+    of = Budget.of(peaks(0.3, 7.0))
+    assert of.v == pytest.approx(0.3) and of.omega == pytest.approx(7.0) and of.excess(peaks(0.3, 7.0)) == 0.0
 
 
 def test_no_point_within_the_budget_is_an_error(paper):
