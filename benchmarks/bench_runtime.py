@@ -58,7 +58,6 @@ def run_once(executor: str, duration: float, domain_id: int, out: Path, *options
         "--progress",
         "off",
         "--no-viz",
-        "--allow-degraded",  # a real-time run on a busy machine may miss deadlines: measured, not fatal here
         *options,
     ]
     result = subprocess.run(cmd, env=env, capture_output=True, text=True)

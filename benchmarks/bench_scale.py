@@ -108,7 +108,9 @@ def cmas_run(scenario: Path, out: Path, layout: str, speed: float, duration: flo
     """One ``cmas run``, bounded in wall time; its figures, or the reason it failed."""
     cmd = [CMAS, "run", "--scenario", str(scenario), "--duration", f"{duration:g}", "--speed", f"{speed:g}"]
     cmd += ["--out", str(out), "--domain-id", str(args.domain_id), "--progress", "off", "--no-viz"]
-    cmd += ["--allow-degraded", "--startup-timeout", f"{args.startup_timeout:g}", "--layout", layout]
+    # the pace is what this benchmark measures: a shortfall is a degraded run, kept (--allow-degraded)
+    pace = ["--require-pace"] if speed > 0 else []
+    cmd += [*pace, "--allow-degraded", "--startup-timeout", f"{args.startup_timeout:g}", "--layout", layout]
     if layout == "grouped":
         cmd += ["--processes", str(args.processes)]
     wall_budget = args.startup_timeout + (duration / speed if speed > 0 else args.lockstep_timeout) + 90.0

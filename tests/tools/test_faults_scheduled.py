@@ -1,4 +1,4 @@
-"""Scheduled faults (issue 12): a scenario's ``faults:`` (kill, silence), ``cmas run --respawn``.
+"""Scheduled faults: a scenario's ``faults:`` (kill, silence), ``cmas run --respawn``.
 
 One lockstep run of the shipped ``paper-faults`` scenario (8 s simulated at --speed 0, about 30 s
 of wall time) serves both ROS-path tests: follower_3 is killed at 3 s and restarted, the edge
@@ -39,10 +39,17 @@ def test_a_killed_follower_is_restarted_and_back_in_consensus(fault_run):
     out, result = fault_run
     assert result.returncode == 0, result.stdout + result.stderr
     metrics = json.loads((out / "bag" / "metrics.json").read_text())
-    assert metrics["status"] == "complete", metrics["health"]
+    assert metrics["status"] == "recovered", metrics["health"]
+    assert result.stdout.count("run: status: recovered") == 1
+    # its successor's statistics against its successor's messages; the dead process's kept apart
+    recording = metrics["recording"]
+    assert not any(t.startswith("/follower_3/") for t in {**recording["lost"], **recording["unsent"]}), recording
+    before = recording["recorded_before_restart"]
+    assert before["/follower_3/state"] > 0 and before["/follower_3/state"] < recording["recorded"]["/follower_3/state"]
     assert (out / "logs" / "follower_3.restart-1.log").is_file()
     (fault,) = metrics["faults"]
     assert fault["node"] == "follower_3" and 3.0 - 0.05 <= fault["died_at"] < fault["back_at"]  # its last state
+    assert fault["runner_clock_at_death"] <= fault["restarted_at"]
     # the lockstep steps without its command fall in its death's gap: counted apart, not degrading
     assert "follower_3" not in metrics["health"]["commands_missing"]
     assert metrics["health"]["fault_steps"].get("follower_3", 0) <= fault["missing_steps"]

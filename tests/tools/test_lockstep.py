@@ -258,10 +258,10 @@ def chain_scenario(tmp_path: Path, followers: int) -> Path:
 @pytest.mark.ros
 @pytest.mark.processes
 @pytest.mark.slow
-def test_a_team_that_cannot_keep_up_in_real_time_says_so(tmp_path, domain_id):
-    """60 followers in a chain, one process, --speed 1: the team falls behind real time; the
-    summary and metrics.json say so, and the run is degraded. (30 followers nearly kept up on the
-    2-core machine of issue 11: 7 late steps of 251, real-time factor 0.998.)"""
+def test_a_team_that_cannot_keep_up_in_real_time_fails_a_required_pace(tmp_path, domain_id):
+    """60 followers in a chain, one process, --speed 1 --require-pace: the team falls behind real
+    time; the summary and metrics.json say so, and the run, asked to hold the pace, is degraded.
+    (30 followers nearly kept up on a 2-core machine: 7 late steps of 251, real-time factor 0.998.)"""
     out = tmp_path / "run"
     result = cmas_run(
         out,
@@ -272,33 +272,51 @@ def test_a_team_that_cannot_keep_up_in_real_time_says_so(tmp_path, domain_id):
         5,
         "--speed",
         1,
+        "--require-pace",
         "--domain-id",
         domain_id,
     )
     assert result.returncode == 2, result.stdout + result.stderr
     health = metrics_of(out)["health"]
-    assert metrics_of(out)["status"] == "degraded"
+    assert metrics_of(out)["status"] == "degraded" and health["pace_required"] is True
     assert health["real_time_factor"] < 1.0 and health["late_steps"] > 0, health
     summary = summary_of(result.stdout)
     assert summary[0] == "run: status: degraded"
     counts = [line.removeprefix("run:").strip() for line in summary]
-    assert any(line.startswith("real_time_factor: ") and "(x1 asked)" in line for line in counts), summary
-    assert any(line.startswith("- late_steps: ") for line in counts), summary
+    assert counts[1].startswith("pace: x1 asked, ") and counts[1].endswith("(not held, required)"), summary
+    assert any(line.startswith("- pace: ") for line in counts), summary
 
 
 @pytest.mark.ros
 @pytest.mark.processes
-@pytest.mark.parametrize("allow", [False, True], ids=["refused", "--allow-degraded"])
-def test_allow_degraded_turns_exit_2_into_0_and_the_status_stays(tmp_path, domain_id, allow):
+@pytest.mark.parametrize(
+    "options",
+    [(), ("--require-pace",), ("--require-pace", "--allow-degraded")],
+    ids=["reported", "required", "required, degraded allowed"],
+)
+def test_a_run_behind_its_pace_is_right_and_fails_only_a_required_pace(tmp_path, domain_id, options):
     """200x real time is more than any team answers in lockstep (one control period is 0.1 ms of
-    wall time): a degraded run, exit 2; with --allow-degraded exit 0 and a warning."""
+    wall time). The result is the nominal one, bit for bit the offline leader's: the run is
+    complete, exit 0, its pace reported in the summary and metrics.json. Asked to hold the pace
+    (--require-pace) it is degraded, exit 2; with --allow-degraded too, exit 0 and a warning."""
+    from cmas_tools.commands.offline import offline_leader_run
+    from cmas_tools.scenario import load_scenario
+
     out = tmp_path / "run"
-    extra = ["--allow-degraded"] if allow else []
     result = cmas_run(
-        out, "--scenario", PAPER, "--one-process", "--duration", 2, "--speed", 200, "--domain-id", domain_id, *extra
+        out, "--scenario", PAPER, "--one-process", "--duration", 2, "--speed", 200, "--domain-id", domain_id, *options
     )
-    assert result.returncode == (0 if allow else 2), result.stdout + result.stderr
+    required, allowed = "--require-pace" in options, "--allow-degraded" in options
+    assert result.returncode == (2 if required and not allowed else 0), result.stdout + result.stderr
     metrics = metrics_of(out)
-    assert metrics["status"] == "degraded" and metrics["health"]["late_steps"] > 0
-    assert summary_of(result.stdout)[0] == "run: status: degraded"
-    assert ("accepted by --allow-degraded" in result.stderr) == allow, result.stderr
+    health = metrics["health"]
+    assert health["late_steps"] > 0 and health["real_time_factor"] < 200, health
+    assert metrics["status"] == ("degraded" if required else "complete"), health["reasons"]
+    summary = [line.removeprefix("run:").strip() for line in summary_of(result.stdout)]
+    assert summary[0] == f"status: {metrics['status']}"
+    assert summary[1].startswith("pace: x200 asked, x") and "(not held" in summary[1], summary
+    assert ("accepted by --allow-degraded" in result.stderr) == allowed, result.stderr
+    t, pose, command = leader_samples(out)
+    offline = offline_leader_run(load_scenario(PAPER), duration=2.0)
+    assert np.array_equal(t, offline.t) and np.array_equal(pose, offline.pose)
+    assert np.array_equal(command, offline.command), "the pace changes no lockstep result"

@@ -149,6 +149,8 @@ def test_every_figure_is_written_and_not_empty(report):
     assert "report: leader RMS x" in result.stdout
     assert "## Status\n\n**complete**" in summary and "| late_steps | 0 of 151 control steps |" in summary
     assert result.stdout.splitlines()[0] == "report: status: complete", "the status comes first"
+    assert result.stdout.splitlines()[1].startswith("report: pace: "), "then its pace"
+    assert "**pace**: " in summary
 
 
 @pytest.mark.ros

@@ -56,8 +56,10 @@ def stats(edit=None) -> dict:
     return data
 
 
-def status_of(data: dict, recording: dict | None = None, outcome: str | None = "complete") -> tuple[str, dict]:
-    health = run_health(data, recording, outcome)
+def status_of(
+    data: dict, recording: dict | None = None, outcome: str | None = "complete", require_pace: bool = False
+) -> tuple[str, dict]:
+    health = run_health(data, recording, outcome, require_pace=require_pace)
     return run_status(health), health
 
 
@@ -67,7 +69,7 @@ def test_a_clean_run_is_complete_and_exits_0():
     assert health["odom_stalls"] == {}, "a stall at the mission's end is no stall during it"
     assert health["real_time_factor"] == 4.2 and health["late_steps"] == 0
     assert exit_code(status) == 0
-    assert status_lines(status, health) == ["status: complete"]
+    assert status_lines(status, health) == ["status: complete", "pace: as fast as the nodes answer, x4.2 reached"]
 
 
 @pytest.mark.parametrize(
@@ -81,10 +83,9 @@ def test_a_clean_run_is_complete_and_exits_0():
             "watchdog_stops",
             "follower_1 1",
         ),
-        (lambda d: d["simulator"].update(late_steps=7, speed=1.0), "late_steps", "7 of 51"),
         (lambda d: d.pop("follower_1"), "missing_stats", "follower_1"),
     ],
-    ids=["commands missing", "extra commands", "bad commands", "watchdog stop", "late steps", "missing stats"],
+    ids=["commands missing", "extra commands", "bad commands", "watchdog stop", "missing stats"],
 )
 def test_each_count_makes_the_run_degraded_and_names_what(edit, key, named):
     status, health = status_of(stats(edit))
@@ -174,13 +175,43 @@ def test_the_report_section_shows_status_reasons_and_counts():
     assert "**unknown**" in "\n".join(status_markdown({}))
 
 
-def test_a_few_late_steps_are_counted_but_hold_real_time():
-    """Under 1 % of the steps late (a scheduling hiccup on a shared machine) is still real time;
-    just over it is not."""
-    status, health = status_of(stats(lambda d: d["simulator"].update(late_steps=5, control_steps=500, speed=1.0)))
+def late(steps: int, of: int = 500, speed: float = 1.0):
+    return lambda d: d["simulator"].update(late_steps=steps, control_steps=of, speed=speed, max_lag_s=0.25)
+
+
+def test_late_steps_are_reported_and_judge_nothing_unless_the_pace_is_required():
+    """A lockstep run behind real time computes the nominal result: its pace is a line of the
+    summary, not a reason; with ``require_pace`` the same shortfall degrades it (exit 2)."""
+    status, health = status_of(stats(late(200)))
+    assert status == "complete" and health["reasons"] == [] and health["late_steps"] == 200
+    assert exit_code(status) == 0
+    assert status_lines(status, health) == [
+        "status: complete",
+        "pace: x1 asked, x4.2 reached; 200 of 500 control steps late, worst lag 0.25 s (not held)",
+    ]
+    status, health = status_of(stats(late(200)), require_pace=True)
+    assert status == "degraded" and exit_code(status) == 2
+    (reason,) = health["reasons"]
+    assert reason.startswith("pace: 200 of 500 control steps") and "real time x1" in reason, reason
+    assert "(not held, required)" in status_lines(status, health)[1]
+
+
+def test_a_few_late_steps_still_hold_the_pace():
+    """Under 1 % of the steps late (a scheduling hiccup on a shared machine) holds the pace asked;
+    just over it does not (what ``require_pace`` judges)."""
+    status, health = status_of(stats(late(5)), require_pace=True)
     assert status == "complete" and health["late_steps"] == 5 and health["reasons"] == []
-    status, health = status_of(stats(lambda d: d["simulator"].update(late_steps=6, control_steps=500, speed=1.0)))
-    assert status == "degraded" and health["reasons"][0].startswith("late_steps: 6 of 500")
+    assert status_lines(status, health)[1].endswith("(held, required)")
+    status, health = status_of(stats(late(6)), require_pace=True)
+    assert status == "degraded" and health["reasons"][0].startswith("pace: 6 of 500")
+
+
+@pytest.mark.parametrize("speed", [0.0, None], ids=["--speed 0", "no simulator"])
+def test_a_run_without_a_pace_to_hold_is_never_short_of_it(speed):
+    """``--speed 0`` (as fast as the nodes answer) or no simulator statistics (external robots):
+    nothing to hold, whatever the late count says."""
+    status, health = status_of(stats(late(400, speed=speed)), require_pace=True)
+    assert status == "complete" and health["reasons"] == [], health["reasons"]
 
 
 def test_run_parameters_of_a_damaged_params_file_are_one_clear_error(tmp_path):

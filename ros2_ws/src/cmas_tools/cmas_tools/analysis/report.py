@@ -26,7 +26,7 @@ from matplotlib.figure import Figure
 
 from cmas_common.atomic import atomic_output
 from cmas_tools.analysis.run_metrics import TeamSeries, consensus_errors, leader_errors
-from cmas_tools.analysis.run_status import count_lines
+from cmas_tools.analysis.run_status import count_lines, pace_line
 
 FIGURES = {
     "fig5_leader_path": "Fig. 5: leader path and reference",
@@ -285,6 +285,8 @@ def _fmt(value, digits: int = 4, unit: str = "") -> str:
 
 _STATUS_MEANING = {
     "complete": "the mission ran to its end and nothing made its result differ from the nominal one",
+    "recovered": "the mission ran to its end; an agent died during it, was restarted and rejoined consensus "
+    "(see the faults), and nothing else made its result differ",
     "degraded": "the mission ran to its end, but its result may not be the nominal one",
     "interrupted": "stopped by a signal before the end of the mission",
     "contaminated": "a publisher that is not the run's own appeared on one of its topics",
@@ -300,6 +302,7 @@ def status_markdown(metrics: dict) -> list[str]:
     lines = ["", "## Status", "", f"**{status}**: {_STATUS_MEANING.get(status, status)}."]
     if not health:
         return lines
+    lines += ["", "**pace**: " + pace_line(health).removeprefix("pace: ")]
     if health["reasons"]:
         lines += [""] + [f"- {reason}" for reason in health["reasons"]]
     lines += ["", "| count | value |", "|---|---|"]

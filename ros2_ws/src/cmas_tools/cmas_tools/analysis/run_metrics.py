@@ -29,13 +29,19 @@ seconds), so the figures do not depend on how fast the run went.
   report's ``stamp``, and ``source_states_recorded``, the states of the source the bag holds
   (what there was to offer);
 - ``faults`` (a ``cmas run --respawn`` run whose agent died, killed by a scheduled fault or not):
-  one entry per death, ``node``, ``how``, ``died_at`` (the stamp of its last state before the gap
-  in its states nearest to ``runner_clock_at_death``, the runner's /clock reading when it killed or
-  saw it dead), ``restarted_at`` (the runner's clock when it restarted the process), ``back_at``
-  (its first state after), ``restart_speed`` (the speed a follower restarted from),
-  ``missing_steps`` (control steps without a state of the robot in that gap),
-  ``rejoined_at`` (:func:`fault_rejoins`) and ``time_to_rejoin`` = rejoined_at - died_at (None if
-  it did not rejoin).
+  one entry per death, ``node``, ``how``, ``died_at`` (the stamp of the dead process's last state),
+  ``back_at`` (the stamp of its successor's first state), ``runner_clock_at_death`` and
+  ``restarted_at`` (the runner's /clock readings when it killed or saw it dead and when it
+  restarted the process: the runner reads the clock late, so these may precede ``died_at``),
+  ``restart_speed`` (the speed a follower restarted from), ``missing_steps`` (control steps without
+  a state of the robot between ``died_at`` and ``back_at``), ``rejoined_at`` (:func:`fault_rejoins`)
+  and ``time_to_rejoin`` = rejoined_at - died_at (None if it did not rejoin).
+
+Each process is counted by its own identity: a publisher numbers its messages from 1, so the
+messages a topic holds split into one run per process in turn (:func:`publisher_runs`). A
+restarted agent's statistics are its successor's, checked against its successor's messages only;
+what the bag holds of the dead process is ``recording.recorded_before_restart`` (its own count
+died with it), and its deaths and returns are read from the same split (:func:`restart_gaps`).
 """
 
 from __future__ import annotations
@@ -58,7 +64,7 @@ from cmas_tools.analysis.metrics import (
     wrap_angle,
 )
 from cmas_tools.analysis.run_status import read_stats, recording_balance, run_health, run_status, sent_counts
-from cmas_tools.bag.reader import Bag, BagError, open_bag, read_messages, topic_counts
+from cmas_tools.bag.reader import Bag, BagError, open_bag, raw_records, read_messages, topic_counts
 
 #: The status of the states an agent's odometry watchdog publishes (``AgentNode._watchdog``, with
 #: a source that is not a lockstep simulator): they answer no odometry (the pose is unknown, NaN),
@@ -374,14 +380,59 @@ def predicted_heading_lags(graph: dict[str, dict], omega_r: float) -> dict[str, 
     return {fid: float(lag[index[fid]]) for fid in ids}
 
 
-def recording_check(bag: Bag, stats: dict[str, dict]) -> dict:
+def publisher_runs(bag: Bag, topic: str) -> list[tuple[int, int]]:
+    """The messages of ``topic`` split by publisher in turn, as (first, last) index into the
+    topic's messages in log-time order: a publisher numbers its messages from 1, so a new one (a
+    restarted process) begins where a sequence number does not exceed the one before it. One
+    run for a bag whose sequence numbers are unknown (0)."""
+    runs: list[tuple[int, int]] = []
+    previous = None
+    for k, record in enumerate(raw_records(bag, [topic])):
+        if runs and (record.sequence == 0 or previous is None or record.sequence > previous):
+            runs[-1] = (runs[-1][0], k)
+        else:
+            runs.append((k, k))
+        previous = record.sequence or previous
+    return runs
+
+
+def restart_gaps(bag: Bag, robot: str) -> list[tuple[float, float]]:
+    """Per restart of ``robot``'s agent: (stamp of the last state of the process that ended, stamp
+    of its successor's first state), from the publisher runs of ``/<robot>/state``."""
+    topic = f"/{robot}/state"
+    if not bag.topics.get(topic) or not bag.topics[topic].message_count:
+        return []
+    runs = publisher_runs(bag, topic)
+    if len(runs) < 2:
+        return []
+    edges = {index for first, last in runs for index in (first, last)}
+    stamps = {}
+    for k, message in enumerate(read_messages(bag, [topic])):
+        if k in edges:
+            stamps[k] = message.message.header.stamp.sec + 1e-9 * message.message.header.stamp.nanosec
+    return [(stamps[before[1]], stamps[after[0]]) for before, after in zip(runs, runs[1:])]
+
+
+def recording_check(bag: Bag, stats: dict[str, dict], restarted: frozenset[str] = frozenset()) -> dict:
     """What each node says it published (``stats``, from :func:`read_stats`) against what the bag
-    holds: ``lost`` = max(0, sent - recorded), ``unsent`` = max(0, recorded - sent), per topic."""
+    holds: ``lost`` = max(0, sent - recorded), ``unsent`` = max(0, recorded - sent), per topic.
+    For the topics of a ``restarted`` robot, the statistics are its last process's, so only that
+    process's messages are theirs (:func:`publisher_runs`); the earlier processes' are
+    ``recorded_before_restart``."""
     recorded = topic_counts(bag)
     sent = sent_counts(stats)
-    return {"messages": int(sum(recorded.values())), "recorded": recorded, "sent": sent} | recording_balance(
-        sent, recorded
-    )
+    own = dict(recorded)
+    before: dict[str, int] = {}
+    for topic in sent:
+        if recorded.get(topic) and topic.split("/")[1] in restarted:
+            runs = publisher_runs(bag, topic)
+            if len(runs) > 1:
+                own[topic] = runs[-1][1] - runs[-1][0] + 1
+                before[topic] = recorded[topic] - own[topic]
+    check = {"messages": int(sum(recorded.values())), "recorded": recorded, "sent": sent}
+    if before:
+        check["recorded_before_restart"] = before
+    return check | recording_balance(sent, own)
 
 
 def command_latency(bag: Bag, robots: list[str]) -> dict:
@@ -447,24 +498,34 @@ def run_metrics(
     allow_truncated: bool = False,
     outcome: str | None = None,
     faults: list[dict] | None = None,
+    require_pace: bool = False,
 ) -> dict:
     """Every figure of a run from its bag (see the module docstring for the keys); ``outcome`` is
-    what the runner saw (:data:`cmas_tools.analysis.run_status.OUTCOMES`, None: not known)."""
+    what the runner saw (:data:`cmas_tools.analysis.run_status.OUTCOMES`, None: not known);
+    ``require_pace``: the run was asked to hold its speed (:func:`run_health`)."""
     bag = open_bag(bag_path, allow_truncated=allow_truncated)
     team = read_team(bag)
-    return team_metrics(bag, team, stats_dir, outcome, faults)
+    return team_metrics(bag, team, stats_dir, outcome, faults, require_pace)
 
 
 #: A follower is back in consensus when its speed error |v_i - v_leader| is below this (m/s).
 REJOIN_SPEED_ERROR = 0.01
 
 
-def fault_rejoins(team: TeamSeries, records: list[dict], tolerance: float = REJOIN_SPEED_ERROR) -> list[dict]:
+def fault_rejoins(
+    team: TeamSeries,
+    records: list[dict],
+    tolerance: float = REJOIN_SPEED_ERROR,
+    gaps: dict[str, list[tuple[float, float]]] | None = None,
+) -> list[dict]:
     """Each death of ``records`` (``node``, ``died_at``, ...: :class:`cmas_tools.launch.processes.Faults`)
-    with ``missing_steps``, ``rejoined_at`` and ``time_to_rejoin``. A follower has rejoined at the
-    first of its states after the death from which its speed error |v_i - v_leader| stays below
-    ``tolerance`` to the end of the bag; the leader, at the first instant after its death from
-    which every follower's does (None: not rejoined)."""
+    with ``missing_steps``, ``rejoined_at`` and ``time_to_rejoin``. When it died and came back:
+    the robot's restart gap (``gaps``, :func:`restart_gaps`: where one process's states end and
+    the next's begin) nearest to the runner's clock reading; without one, the gap in its state
+    series nearest to it. A follower has rejoined at the first of its states after the death from
+    which its speed error |v_i - v_leader| stays below ``tolerance`` to the end of the bag; the
+    leader, at the first instant after its death from which every follower's does (None: not
+    rejoined)."""
     out = []
     for record in records:
         died = float(record["died_at"])
@@ -474,15 +535,18 @@ def fault_rejoins(team: TeamSeries, records: list[dict], tolerance: float = REJO
         entry["missing_steps"] = 0
         entry["runner_clock_at_death"] = died
         if series is not None and len(series.t) > 2:
-            # the bag says when it died: the gap in its states nearest to the runner's reading
             dt = float(np.median(np.diff(series.t)))
-            gaps = np.flatnonzero(np.diff(series.t) > 1.5 * dt)
-            if len(gaps):
-                g = gaps[np.argmin(np.abs(series.t[gaps] - died))]
-                died = float(series.t[g])  # its last state before the death
+            candidates = list((gaps or {}).get(robot, []))
+            if not candidates:  # the gaps of its state series
+                candidates = [
+                    (float(series.t[g]), float(series.t[g + 1])) for g in np.flatnonzero(np.diff(series.t) > 1.5 * dt)
+                ]
+            if candidates:
+                last, first = min(candidates, key=lambda gap: abs(gap[0] - died))
+                died = last  # its last state before the death
                 entry["died_at"] = died
-                entry["back_at"] = float(series.t[g + 1])  # its first state after the restart
-                entry["missing_steps"] = max(0, round((series.t[g + 1] - series.t[g]) / dt) - 1)
+                entry["back_at"] = first  # its first state after the restart
+                entry["missing_steps"] = max(0, round((first - last) / dt) - 1)
         followers = [robot] if robot != team.leader else team.followers
         rejoined = None
         if robot in team.agents:
@@ -503,7 +567,12 @@ def fault_rejoins(team: TeamSeries, records: list[dict], tolerance: float = REJO
 
 
 def team_metrics(
-    bag: Bag, team: TeamSeries, stats_dir: Path | None = None, outcome: str | None = None, faults=None
+    bag: Bag,
+    team: TeamSeries,
+    stats_dir: Path | None = None,
+    outcome: str | None = None,
+    faults=None,
+    require_pace: bool = False,
 ) -> dict:
     """:func:`run_metrics` of a bag already read; ``stats_dir`` holds the nodes' statistics;
     ``faults``: the deaths ``cmas run --respawn`` recorded (:func:`fault_rejoins`)."""
@@ -515,9 +584,11 @@ def team_metrics(
         half = team.tracking.t >= team.tracking.t[0] + 0.5 * (team.tracking.t[-1] - team.tracking.t[0])
         predicted = predicted_heading_lags(follower_graph(params), float(np.mean(team.tracking.reference[half, 4])))
     followers = follower_metrics(team, predicted)
-    recording = recording_check(bag, stats)
-    rejoins = fault_rejoins(team, faults) if faults else None
-    health = run_health(stats, recording, outcome, rejoins)
+    restarted = frozenset(fault["node"] for fault in faults or [])
+    recording = recording_check(bag, stats, restarted)
+    gaps = {robot: restart_gaps(bag, robot) for robot in restarted}
+    rejoins = fault_rejoins(team, faults, gaps=gaps) if faults else None
+    health = run_health(stats, recording, outcome, rejoins, require_pace)
     metrics = {
         "status": run_status(health),
         "health": health,
@@ -545,24 +616,33 @@ def write_run_metrics(
     runtime: dict | None = None,
     outcome: str | None = "complete",
     faults: list[dict] | None = None,
+    require_pace: bool = False,
 ) -> dict:
     """Compute the run's metrics and write them to ``<bag>/metrics.json`` (atomically); ``faults``:
-    the deaths ``cmas run --respawn`` recorded."""
+    the deaths ``cmas run --respawn`` recorded; ``require_pace``: ``cmas run --require-pace``."""
 
-    metrics = run_metrics(Path(bag_path), stats_dir, outcome=outcome, faults=faults)
+    metrics = run_metrics(Path(bag_path), stats_dir, outcome=outcome, faults=faults, require_pace=require_pace)
     _describe_run(metrics, scenario, runtime)
     write_json_atomic(Path(bag_path) / "metrics.json", metrics)
     return metrics
 
 
 def write_unmeasured_run(
-    bag_path: Path, stats_dir: Path | None, outcome: str, error: str, scenario=None, runtime: dict | None = None
+    bag_path: Path,
+    stats_dir: Path | None,
+    outcome: str,
+    error: str,
+    scenario=None,
+    runtime: dict | None = None,
+    require_pace: bool = False,
 ) -> dict:
     """``<bag>/metrics.json`` of a run whose bag gives no figures (``error`` says why): its status
     and the health its nodes' statistics show. A run that went to its end but cannot be measured
     is ``failed``."""
 
-    health = run_health(read_stats(stats_dir), None, "failed" if outcome == "complete" else outcome)
+    health = run_health(
+        read_stats(stats_dir), None, "failed" if outcome == "complete" else outcome, require_pace=require_pace
+    )
     metrics = {"status": run_status(health), "health": health, "error": error}
     _describe_run(metrics, scenario, runtime)
     write_json_atomic(Path(bag_path) / "metrics.json", metrics)

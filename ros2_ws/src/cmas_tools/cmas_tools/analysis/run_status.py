@@ -3,6 +3,9 @@
 ``cmas run`` ends every run with one status in ``metrics.json``:
 
 - ``complete``: the mission ran to its end and nothing made its result differ from the nominal one;
+- ``recovered``: the same, but an agent died (a scheduled kill, or on its own) during it and,
+  restarted (``cmas run --respawn``), came back and rejoined consensus; the run's ``faults`` say
+  when (its result is that experiment's, not the fault-free one);
 - ``degraded``: it ran to its end, but its result may not be the nominal one (the reasons say why);
 - ``interrupted``: stopped by a signal before its end;
 - ``contaminated``: a publisher that is not the run's own appeared on one of its topics;
@@ -18,10 +21,9 @@ What makes a run degraded (:func:`degraded_reasons`):
   simulator: a second one in one step), and ``bad_commands`` (non-finite, ignored);
 - ``watchdog_stops`` (per robot): zero commands an agent's odometry watchdog published during the
   mission (not those after its end, when the agents outlive the simulator);
-- ``late_steps``: with ``--speed K`` > 0, control steps published more than one control period
-  behind their wall deadline, when they are more than :data:`LATE_STEPS_ALLOWED` of the steps
-  (the run did not hold real time; fewer are counted and shown, and change no lockstep result);
-  ``real_time_factor`` is what the run reached, simulated s / wall s;
+- ``pace`` (only when the run was asked to hold it, ``cmas run --require-pace``): with ``--speed K``
+  > 0, more than :data:`LATE_STEPS_ALLOWED` of the control steps published more than one control
+  period behind their wall deadline (the run did not hold the pace asked);
 - ``lost`` (per topic): messages a node sent that the bag lacks, max(0, sent - recorded), and
   ``unsent``: messages the bag holds beyond what the node sent, max(0, recorded - sent);
 - ``missing_stats``: nodes that wrote no statistics (nothing above can be checked for them).
@@ -29,12 +31,20 @@ What makes a run degraded (:func:`degraded_reasons`):
 **Faults** (``cmas run --respawn``, :func:`cmas_tools.analysis.run_metrics.fault_rejoins`): an
 injected or survived death is an experiment, not a degradation. A robot's ``commands_missing``
 up to its ``missing_steps`` (the control steps between its death and its restart's first state)
-count apart as ``fault_steps``, and the ``unsent`` of its own topics (the dead process's messages,
-which its successor's counts do not hold) as ``fault_unsent``; a death it did not rejoin from
-(speed error below 0.01 m/s to the end) is a reason (``not rejoined``).
+count apart as ``fault_steps``; its messages are checked process by process (the successor's
+statistics against the successor's messages, ``run_metrics.recording_check``), so a loss after
+the restart is ``lost`` like any other; a death it did not rejoin from (speed error below
+0.01 m/s to the end) is a reason (``not rejoined``). A run whose every fault was recovered from
+and which has no other reason is ``recovered``.
 
 ``odom_stalls`` (per robot: pauses of the odometry a lockstep agent only logged) are counted and
 shown, but change no result: the simulator waited.
+
+**Pace** is reported, not judged: in lockstep the simulator waits for every command, so a run
+that fell behind real time computes the same result as one that kept up. ``late_steps``,
+``max_lag_s`` and ``real_time_factor`` (simulated s / wall s reached) are in the health counts and
+in every summary's ``pace`` line (:func:`pace_line`); only a run that asked for the pace
+(``require_pace``) is degraded by a shortfall (:func:`pace_shortfall`).
 """
 
 from __future__ import annotations
@@ -44,7 +54,7 @@ from pathlib import Path
 
 from cmas_tools.usage import EXIT_NEGATIVE, EXIT_OK
 
-STATUSES = ("complete", "interrupted", "degraded", "contaminated", "failed")
+STATUSES = ("complete", "recovered", "interrupted", "degraded", "contaminated", "failed")
 #: What ``cmas run`` saw of the mission itself (the status adds the health counts).
 OUTCOMES = ("complete", "interrupted", "contaminated", "failed")
 
@@ -95,11 +105,16 @@ def _nonzero(counts: dict) -> dict[str, int]:
 
 
 def run_health(
-    stats: dict[str, dict], recording: dict | None = None, outcome: str | None = None, faults: list[dict] | None = None
+    stats: dict[str, dict],
+    recording: dict | None = None,
+    outcome: str | None = None,
+    faults: list[dict] | None = None,
+    require_pace: bool = False,
 ) -> dict:
     """The health counts of a run from its nodes' statistics (:func:`read_stats`), the recording
     check (``lost``/``unsent`` per topic, as ``run_metrics.recording_check`` gives it) and what the
-    runner saw (one of :data:`OUTCOMES`, None if not known). Per-robot counts keep only non-zero
+    runner saw (one of :data:`OUTCOMES`, None if not known); ``require_pace``: the run was asked to
+    hold its ``--speed`` (a shortfall is then a reason). Per-robot counts keep only non-zero
     entries; ``reasons`` are :func:`degraded_reasons`."""
     if outcome is not None and outcome not in OUTCOMES:
         raise ValueError(f"outcome: expected one of {', '.join(OUTCOMES)}, got {outcome!r}")
@@ -122,9 +137,6 @@ def run_health(
         fault_steps[robot] = fault_steps.get(robot, 0) + int(fault.get("missing_steps", 0))
     fault_steps = {r: min(n, int(missing.get(r, 0))) for r, n in fault_steps.items()}
     missing = {r: int(n) - fault_steps.get(r, 0) for r, n in missing.items()}
-    unsent = {t: int(n) for t, n in recording.get("unsent", {}).items() if n > 0}
-    faulted = {f"/{fault['node']}/" for fault in faults}
-    fault_unsent = {t: n for t, n in unsent.items() if any(t.startswith(prefix) for prefix in faulted)}
     health = {
         "outcome": outcome,
         "mission_completed": bool(sim.get("completed")) if sim is not None else None,
@@ -141,13 +153,14 @@ def run_health(
         "late_steps": int(late),
         "max_lag_s": (sim or {}).get("max_lag_s"),
         "real_time_factor": (sim or {}).get("real_time_factor"),
+        "pace_required": bool(require_pace),
         "lost": {t: int(n) for t, n in recording.get("lost", {}).items() if n > 0},
-        "unsent": {t: n for t, n in unsent.items() if t not in fault_unsent},
+        "unsent": {t: int(n) for t, n in recording.get("unsent", {}).items() if n > 0},
         "missing_stats": ([] if sim is not None else [SIMULATOR]) + [r for r in robots if r not in agents],
     }
     if faults:
+        health["faults"] = len(faults)
         health["fault_steps"] = _nonzero(fault_steps)
-        health["fault_unsent"] = fault_unsent
         health["not_rejoined"] = [f["node"] for f in faults if f.get("rejoined_at") is None]
     health["reasons"] = degraded_reasons(health)
     return health
@@ -171,11 +184,9 @@ def degraded_reasons(health: dict) -> list[str]:
         reasons.append("bad_commands: " + _by_robot(health["bad_commands"], "non-finite command(s)"))
     if health["watchdog_stops"]:
         reasons.append("watchdog_stops: " + _by_robot(health["watchdog_stops"], "zero command(s) for stale odometry"))
-    if health["late_steps"] > LATE_STEPS_ALLOWED * max(health["control_steps"], 1):
-        reasons.append(
-            f"late_steps: {health['late_steps']} of {health['control_steps']} control steps more than one "
-            f"control period behind real time x{health.get('speed') or 0:g} (more than {LATE_STEPS_ALLOWED:.0%})"
-        )
+    shortfall = pace_shortfall(health)
+    if shortfall is not None and health.get("pace_required"):
+        reasons.append(f"pace: {shortfall} (--require-pace)")
     if health["lost"]:
         reasons.append(f"lost: {sum(health['lost'].values())} message(s) sent but not recorded {health['lost']}")
     if health["unsent"]:
@@ -192,9 +203,41 @@ def degraded_reasons(health: dict) -> list[str]:
     return reasons
 
 
+def pace_shortfall(health: dict) -> str | None:
+    """Why a run did not hold the pace it was run at (``--speed K`` > 0: more than
+    :data:`LATE_STEPS_ALLOWED` of its control steps more than one control period behind their
+    wall deadline); None if it held it, or had no pace to hold (``--speed 0``, no simulator)."""
+    late, steps = int(health.get("late_steps") or 0), int(health.get("control_steps") or 0)
+    if not health.get("speed") or late <= LATE_STEPS_ALLOWED * max(steps, 1):
+        return None
+    return (
+        f"{late} of {steps} control steps more than one control period behind real time x{health['speed']:g} "
+        f"(more than {LATE_STEPS_ALLOWED:.0%})"
+    )
+
+
+def pace_line(health: dict) -> str:
+    """``pace: ...``: the speed asked, the real-time factor reached, the late steps and the worst
+    lag, and whether the pace was held (every summary shows it; it changes the status only with
+    ``require_pace``)."""
+    speed, rtf = health.get("speed"), health.get("real_time_factor")
+    reached = f"x{rtf:.3g} reached" if rtf is not None else "no real-time factor"
+    if health.get("speed") is None:
+        return f"pace: not measured ({reached})"
+    if not speed:
+        return f"pace: as fast as the nodes answer, {reached}"
+    late, steps = int(health.get("late_steps") or 0), int(health.get("control_steps") or 0)
+    lag = health.get("max_lag_s")
+    worst = f", worst lag {lag:.3g} s" if lag is not None else ""
+    held = "not held" if pace_shortfall(health) is not None else "held"
+    required = ", required" if health.get("pace_required") else ""
+    return f"pace: x{speed:g} asked, {reached}; {late} of {steps} control steps late{worst} ({held}{required})"
+
+
 def run_status(health: dict) -> str:
     """The status of a run with these health counts (:func:`run_health`): the runner's outcome
-    if it is not ``complete``, else ``degraded`` if there is a reason, else ``complete``. Without
+    if it is not ``complete``, else ``degraded`` if there is a reason, else ``recovered`` if an
+    agent died and came back, else ``complete``. Without
     a known outcome: ``unknown`` if the simulator's statistics are missing, ``interrupted`` if its
     mission did not complete."""
     outcome = health["outcome"]
@@ -204,13 +247,16 @@ def run_status(health: dict) -> str:
         outcome = "complete" if health["mission_completed"] else "interrupted"
     if outcome != "complete":
         return outcome
-    return "degraded" if health["reasons"] else "complete"
+    if health["reasons"]:
+        return "degraded"
+    return "recovered" if health.get("faults") else "complete"
 
 
 def exit_code(status: str, allow_degraded: bool = False, interrupt_code: int | None = None) -> int:
-    """``cmas run``'s exit code (:mod:`cmas_tools.usage`): complete 0; degraded 2, or 0 with
-    ``allow_degraded``; failed and contaminated 2; interrupted ``interrupt_code`` (130, 143, 129)."""
-    if status == "complete":
+    """``cmas run``'s exit code (:mod:`cmas_tools.usage`): complete and recovered 0; degraded 2, or
+    0 with ``allow_degraded``; failed and contaminated 2; interrupted ``interrupt_code`` (130, 143,
+    129)."""
+    if status in ("complete", "recovered"):
         return EXIT_OK
     if status == "degraded":
         return EXIT_OK if allow_degraded else EXIT_NEGATIVE
@@ -245,10 +291,10 @@ def count_lines(health: dict) -> list[str]:
 
 
 def status_lines(status: str, health: dict) -> list[str]:
-    """What a summary says of the status: its line first, then, unless complete, the reasons and
-    the counts (:func:`count_lines`)."""
-    lines = [f"status: {status}"]
-    if status == "complete":
+    """What a summary says of the status: its line first, then its pace (:func:`pace_line`), then,
+    unless complete, the reasons and the counts (:func:`count_lines`)."""
+    lines = [f"status: {status}", pace_line(health)]
+    if status in ("complete", "recovered"):
         return lines
     lines += [f"  - {reason}" for reason in health["reasons"]]
     lines += [f"  {line}" for line in count_lines(health)]

@@ -25,12 +25,17 @@ layout. A disk that fills during the run ends it ``failed`` with one line saying
 left (the bag cut short, which readers refuse as truncated); every file the runner writes is
 whole or absent.
 
-Exit codes (:mod:`cmas_tools.usage`): 0 the run completed (or, with ``--allow-degraded``, was
-degraded); 1 bad input (argument, scenario, gain file, output folder), nothing spawned; 2 the run
-was degraded (its result may not be the nominal one: commands missing, a watchdog's stop, late
-steps, messages lost), contaminated or failed (a node died, discovery incomplete, no metrics from
+Exit codes (:mod:`cmas_tools.usage`): 0 the run completed, or recovered from the faults it was
+told to recover from (or, with ``--allow-degraded``, was degraded); 1 bad input (argument,
+scenario, gain file, output folder), nothing spawned; 2 the run was degraded (its result may not
+be the nominal one: commands missing, a watchdog's stop, messages lost; with ``--require-pace``, the
+pace asked not held), contaminated or failed (a node died, discovery incomplete, no metrics from
 the bag); 130, 143, 129 interrupted by SIGINT, SIGTERM, SIGHUP (bag finalized, ``metrics.json``
-written with ``status: interrupted``).
+written with ``status: interrupted``). The pace a run reached (real-time factor, late steps, worst
+lag) is always reported and, unless ``--require-pace``, judges nothing: in lockstep a run behind
+real time computes the same result. A signal that arrives once the mission has ended, while the
+nodes stop and the bag is finalized, keeps the run's status (the summary says the close was
+hurried) and gives the signal's exit code.
 """
 
 from __future__ import annotations
@@ -179,6 +184,13 @@ def parse_args(argv):
         action="store_true",
         help="restart an agent process that dies (layout per-robot; a follower from the speed it last published), "
         "instead of ending the run failed; the time to rejoin consensus goes into metrics.json (faults)",
+    )
+    parser.add_argument(
+        "--require-pace",
+        action="store_true",
+        help="with --speed K > 0: a run that does not hold the pace asked (more than 1%% of its control steps "
+        "late) is degraded, exit 2 (a real-time capacity benchmark, real robots); by default the pace is "
+        "reported only",
     )
     parser.add_argument(
         "--allow-degraded",
@@ -447,7 +459,8 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         "ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
         "PYTHONUNBUFFERED": "1",
     }
-    print(f"run: {scenario.name}: {len(scenario.robot_ids)} robots, {duration:g} s simulated, output {out}")
+    clock = "of the robots' wall-clock time" if args.external_robots else "simulated"
+    print(f"run: {scenario.name}: {len(scenario.robot_ids)} robots, {duration:g} s {clock}, output {out}")
     multihost = args.multihost
     if multihost is not None:
         print("\n".join(hosts.describe(multihost, scenario)), flush=True)
@@ -476,6 +489,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     remote_errors: list[str] = []  # --hosts, once the clock ran: the other hosts' nodes' failures
     link: external.RobotLink | None = None  # --external-robots: cmas run's own odometry watch and zero commands
     mission_start: float | None = None  # --external-robots: the mission's t = 0 (ROS time, s)
+    signal_during_close: str | None = None  # a signal that arrived while the nodes stopped after the mission
     try:
         # still only topics between the nodes, whichever process holds them; a process holding
         # the recorder gets SIGINT if cmas run dies (it closes the bag), any other SIGKILL
@@ -571,9 +585,9 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
                 remote_errors = hosts.collect_statistics(multihost, args.domain_id, out / "stats")
             if recorder is not None:
                 stop([recorder], grace=recorder.stop_grace())  # it drains up to 30 s
-        if arrived and interrupted is None:  # a signal during the stop of a run that had ended otherwise
-            interrupted = interrupt_for(arrived[0])
-            outcome = "interrupted" if outcome == "complete" else outcome
+        if arrived and interrupted is None:  # a signal during the stop of a run that had ended otherwise:
+            interrupted = interrupt_for(arrived[0])  # its exit code, but the result stands
+            signal_during_close = signal.Signals(arrived[0]).name
 
     if args.external_robots:  # the mission's record, in the simulator's place
         (out / "stats").mkdir(exist_ok=True)
@@ -595,6 +609,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         "nodes_by_process": {c.name: list(c.nodes) for c in children if not c.replaced},
         **({"hosts": multihost.hosts.nodes(scenario)} if multihost is not None else {}),
         "nodes_cpu_percent_of_one_core": 100.0 * (usage.ru_utime + usage.ru_stime) / max(wall, 1e-9),
+        **({"signal_during_close": signal_during_close} if signal_during_close else {}),
     }
     if "end" in mission:  # the mission alone: no imports, no discovery, no shutdown
         (t0, cpu0, each0), (t1, cpu1, each1) = mission["start"], mission["end"]
@@ -648,14 +663,22 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     metrics = None
     try:
         metrics = write_run_metrics(
-            bag, out / "stats", scenario, runtime, outcome, faults=faults.records if faults is not None else None
+            bag,
+            out / "stats",
+            scenario,
+            runtime,
+            outcome,
+            faults=faults.records if faults is not None else None,
+            require_pace=args.require_pace,
         )
     except (BagError, ValueError, OSError) as exc:  # no figures: the status and the nodes' counts still
         if not errors and not full:
             print(f"cmas run: error: no metrics for this run: {exc}", file=sys.stderr)
         try:
             if bag.is_dir():
-                metrics = write_unmeasured_run(bag, out / "stats", outcome, str(exc), scenario, runtime)
+                metrics = write_unmeasured_run(
+                    bag, out / "stats", outcome, str(exc), scenario, runtime, require_pace=args.require_pace
+                )
         except (ValueError, OSError) as again:  # unreadable statistics: the line above says the rest
             if not full:
                 print(f"cmas run: error: no status written: {again}", file=sys.stderr)
@@ -667,6 +690,14 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     if full:
         print(f"cmas run: error: {full}", file=sys.stderr)
     code = exit_code(status, args.allow_degraded, interrupt_exit_code(interrupted) if interrupted else None)
+    if signal_during_close is not None and interrupted is not None:
+        print(
+            f"run: {signal_during_close} arrived after the mission's end, while the nodes stopped and the bag was "
+            f"finalized: the close was hurried along, the result stands ({status}); exit "
+            f"{interrupt_exit_code(interrupted)} for the signal",
+            file=sys.stderr,
+        )
+        code = interrupt_exit_code(interrupted)
     if status == "degraded" and code == EXIT_OK:
         print("run: warning: the run is degraded (see the status above); accepted by --allow-degraded", file=sys.stderr)
     return code
@@ -756,6 +787,11 @@ def print_summary(metrics: dict, bag: Path) -> None:
         print(
             f"run: recorded {check.get('messages', 0)} messages; lost: {check.get('lost', {}) or 'none'}"
             + (f"; recorded but not sent: {check['unsent']}" if check.get("unsent") else "")
+            + (
+                f"; from processes that died (their counts died with them): {check['recorded_before_restart']}"
+                if check.get("recorded_before_restart")
+                else ""
+            )
         )
     for fault in metrics.get("faults", []):
         rejoined = (
@@ -763,8 +799,13 @@ def print_summary(metrics: dict, bag: Path) -> None:
             if fault.get("rejoined_at") is not None
             else "did not rejoin consensus (|v - v_leader| >= 0.01 m/s to the end)"
         )
-        restarted = f"restarted at t={fault['restarted_at']:.2f} s, " if fault.get("restarted_at") is not None else ""
-        print(f"run: fault: {fault['node']} died at t={fault['died_at']:.2f} s, {restarted}{rejoined}")
+        back = (
+            f"back at t={fault['back_at']:.2f} s (its successor's first state, {fault['missing_steps']} control "
+            "step(s) without it), "
+            if fault.get("back_at") is not None
+            else ""
+        )
+        print(f"run: fault: {fault['node']} died at t={fault['died_at']:.2f} s (its last state), {back}{rejoined}")
     print(f"run: bag {bag}  (metrics: {bag / 'metrics.json'})")
 
 
