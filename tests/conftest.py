@@ -16,9 +16,35 @@ from pathlib import Path
 
 import pytest
 
-# Before anything can import rclpy: DDS discovery stays on this machine, always.
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.pop("ROS_STATIC_PEERS", None)
+#: The variables of the calling shell that ROS, its middleware or its logging read, by prefix; the
+#: suite removes them all (the ROS version apart), so a user's exported ``ROS_DOMAIN_ID``,
+#: ``ROS_LOCALHOST_ONLY=1``, ``RMW_IMPLEMENTATION``, Fast DDS profile or log folder cannot change an
+#: outcome. A test about one of them sets it itself (``monkeypatch``, or a child's ``env``).
+USER_ROS_PREFIXES = ("ROS_", "RMW_", "RCL_", "RCUTILS_", "FASTDDS_", "FASTRTPS_", "CYCLONEDDS_", "ZENOH_")
+USER_ROS_KEPT = frozenset({"ROS_DISTRO", "ROS_VERSION", "ROS_PYTHON_VERSION"})
+#: cmas's own variables that change what a run does (a domain lease inherited from a parent
+#: command, another placement of the grouped layout, another executor). ``CMAS_DOMAIN_REGISTRY``
+#: stays: where the leases are kept changes no outcome.
+USER_CMAS = ("CMAS_DOMAIN_LEASE", "CMAS_GROUPED_PLACEMENT", "CMAS_EXECUTOR")
+
+
+def sanitize_environment(environ) -> list[str]:
+    """Remove from ``environ`` every variable of :data:`USER_ROS_PREFIXES` (but
+    :data:`USER_ROS_KEPT`) and :data:`USER_CMAS`; then DDS discovery stays on this machine
+    (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``). Returns the names removed."""
+    removed = sorted(
+        name
+        for name in environ
+        if (name.startswith(USER_ROS_PREFIXES) and name not in USER_ROS_KEPT) or name in USER_CMAS
+    )
+    for name in removed:
+        del environ[name]
+    environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    return removed
+
+
+# Before anything can import rclpy (librcl reads RMW_IMPLEMENTATION as it loads).
+sanitize_environment(os.environ)
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
