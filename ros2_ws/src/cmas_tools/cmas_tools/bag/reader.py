@@ -36,7 +36,6 @@ from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, ChunkIndex, Message, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk, get_chunk_data_stream
-from rclpy.serialization import deserialize_message
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 METADATA_FILE = "metadata.yaml"
@@ -538,6 +537,8 @@ def read_messages(bag: Bag, topics: Iterable[str] | None = None, decode: bool = 
         for record in _raw_records(bag, wanted):
             yield BagMessage(record.topic, types[record.topic], record.log_time_ns, record.publish_time_ns, record.data)
         return
+
+    from rclpy.serialization import deserialize_message  # noqa: PLC0415 (decoding alone loads the middleware)
 
     classes = {topic: message_class(types[topic]) for topic in (wanted or types) if bag.topics[topic].message_count}
     for record in _raw_records(bag, wanted):

@@ -15,6 +15,11 @@ without them the status is ``unknown``. Printed first, with the counts unless co
 Exit codes (:mod:`cmas_tools.usage`): 0 written; 1 bad input: a bad argument, a bag that cannot be
 used (missing, not MCAP, truncated, lacking the topics a figure needs: one line says which) or an
 output folder that cannot be written.
+
+No middleware is needed: nothing is sent, and this module imports no rclpy. Decoding the recorded
+messages loads one (through rclpy), the same CDR through any; an ``RMW_IMPLEMENTATION`` naming a
+middleware that is not installed is left out of this process's environment
+(:func:`cmas_tools.launch.middleware.forget_missing_middleware`).
 """
 
 from __future__ import annotations
@@ -31,8 +36,8 @@ from cmas_tools.analysis.report import FIGURES, summary_markdown, write_figures
 from cmas_tools.analysis.run_metrics import read_team, team_metrics
 from cmas_tools.analysis.run_status import OUTCOMES, status_lines
 from cmas_tools.bag.reader import BagError, open_bag
-from cmas_tools.commands.replay import cli_hint
-from cmas_tools.usage import ArgumentParser, UsageError, run_subcommand
+from cmas_tools.launch.middleware import forget_missing_middleware
+from cmas_tools.usage import ArgumentParser, UsageError, in_option_terms, run_subcommand
 
 
 def parse_args(argv):
@@ -146,11 +151,11 @@ def _replace_folder(new: Path, out: Path) -> None:
 def command(argv: list[str]) -> int:
     """``cmas report`` on ``argv``: its exit code; bad input raises :class:`UsageError`."""
     args = parse_args(argv)
-
+    forget_missing_middleware()  # before rclpy loads: it would end this process (rcl's exit 102)
     try:
         metrics, figures = make_report(Path(args.bag), Path(args.out) if args.out else None, args.allow_truncated)
     except BagError as exc:
-        raise UsageError(cli_hint(exc)) from None
+        raise UsageError(in_option_terms(str(exc))) from None
     except ReportOutputError as exc:
         raise UsageError(str(exc)) from None
     except OSError as exc:  # e.g. a full disk while writing: nothing of this report stays
