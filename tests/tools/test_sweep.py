@@ -181,6 +181,64 @@ def test_a_sweep_runs_on_a_local_dask_cluster_resumes_and_confirms_a_point_on_th
     )
 
 
+def test_a_resumed_sweep_computes_a_failed_point_again_and_keeps_the_others(tmp_path, monkeypatch, capsys):
+    """A point whose simulation fails is kept with its error (its row says it, the sweep exits 2);
+    running the sweep again recomputes that point alone and leaves the others' files as they were.
+    The cluster is replaced by the same evaluate_chunk called in this process."""
+    from cmas_tools.commands import sweep as cmas_sweep_module
+
+    spec_path = spec_file(tmp_path, SMALL.replace("duration: 2", "duration: 0.2"))
+    out = tmp_path / "out"
+    computed: list[list[int]] = []
+    real_batch = cmas_sweep_module.simulate_team_batch
+    broken = {"on": True}
+
+    def flaky_batch(scenarios, durations):  # point 1 (position_std 0, leader_weight 2) fails the first time
+        if broken["on"] and any(
+            s.raw["noise"]["position_std"] == 0.0 and s.raw["followers"][0]["leader_weight"] == 2.0 for s in scenarios
+        ):
+            raise ValueError("injected failure")
+        return real_batch(scenarios, durations)
+
+    def in_process(spec, folder, todo, args):
+        computed.append([p.index for p in todo])
+        for index, figures in cmas_sweep_module.evaluate_chunk(spec, todo):
+            cmas_sweep_module.write_result(folder, spec.points[index], "offline", figures)
+
+    monkeypatch.setattr(cmas_sweep_module, "simulate_team_batch", flaky_batch)
+    monkeypatch.setattr(cmas_sweep_module, "run_offline", in_process)
+    argv = [str(spec_path), "--out", str(out), "--progress", "off"]
+
+    assert cmas_sweep_module.command(argv) == 2
+    first = capsys.readouterr()
+    assert "4 points" in first.out and "0 kept, 4 to compute" in first.out
+    assert "sweep: point 1 (offline) failed: ValueError: injected failure" in first.err
+    rows = table(out)
+    assert [r["point"] for r in rows] == ["0", "1", "2", "3"]
+    assert rows[1]["error"] == "ValueError: injected failure" and not any(r.get("error") for r in rows[:1] + rows[2:])
+    spec = load_sweep(spec_path)
+    kept_files = {p.id: result_file(out, p).read_bytes() for p in spec.points if p.index != 1}
+
+    broken["on"] = False
+    assert cmas_sweep_module.command(argv) == 0
+    again = capsys.readouterr()
+    assert "3 kept, 1 to compute (resumed)" in again.out and "failed" not in again.err
+    assert computed == [[0, 1, 2, 3], [1]], "only the failed point is computed again"
+    resumed = table(out)
+    assert not any(r.get("error") for r in resumed)
+    assert [r for i, r in enumerate(resumed) if i != 1] == [
+        {k: v for k, v in r.items() if k != "error"} for i, r in enumerate(rows) if i != 1
+    ], "the kept points' rows are as they were"
+    assert {p.id: result_file(out, p).read_bytes() for p in spec.points if p.index != 1} == kept_files
+    assert read_results(out, spec.points).keys() == {p.id for p in spec.points}
+    (alone,) = cmas_sweep_module.evaluate_chunk(spec, [spec.points[1]])
+    assert float(resumed[1]["leader.rms_x"]) == alone[1]["leader.rms_x"]
+
+
+def result_file(out: Path, point: Point) -> Path:
+    return out / "points" / "offline" / f"{point.id}.json"
+
+
 def test_a_folder_of_another_sweep_is_refused(tmp_path):
     out = tmp_path / "out"
     first = spec_file(tmp_path, SMALL)
