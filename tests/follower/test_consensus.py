@@ -1,6 +1,7 @@
 """Follower graph, the consensus protocol of Section 5 and the follower's decision."""
 
 import math
+from collections.abc import Hashable
 
 import numpy as np
 import pytest
@@ -267,11 +268,11 @@ def test_a_state_exactly_neighbour_timeout_old_is_still_used_one_ulp_older_is_st
     at_limit, past_limit = 1.0, float(np.nextafter(1.0, 0.0))
     assert t - at_limit == timeout and t - past_limit > timeout
     consensus = FollowerConsensus({F1: 1.0}, leader_weight=1.0, initial_speed=0.1)
-    fresh = {F1: (at_limit, 0.2, 0.2), "leader": (at_limit, 0.4, 0.3)}
+    fresh: dict[Hashable, tuple[float, float, float]] = {F1: (at_limit, 0.2, 0.2), "leader": (at_limit, 0.4, 0.3)}
     v, fresh_omega, status = follower_decision(consensus, fresh, "leader", t, 0.0, timeout, 0.02)
     assert status == "ok" and fresh_omega == pytest.approx(0.2 + 0.4) and v == pytest.approx(0.1)
     for source in (F1, "leader"):
-        stale = dict(fresh, **{source: (past_limit, *fresh[source][1:])})
+        stale = {**fresh, source: (past_limit, *fresh[source][1:])}
         v, omega, status = follower_decision(
             FollowerConsensus({F1: 1.0}, leader_weight=1.0, initial_speed=0.1), stale, "leader", t, 0.0, timeout, 0.02
         )

@@ -111,9 +111,11 @@ def test_kanayamas_lyapunov_function_never_grows_and_is_4_over_ky_at_the_reverse
     law = KanayamaController(*gains)
     rng = np.random.default_rng(1)
     for _ in range(300):
-        ref = ReferenceSample(*rng.normal(size=3), v=float(rng.uniform(0.0, 2.0)), omega=float(rng.normal()))
-        error = (*rng.normal(scale=2.0, size=2), float(rng.uniform(-math.pi, math.pi)))
-        e_x, e_y, e_theta = error
+        x, y, phi = (float(u) for u in rng.normal(size=3))
+        ref = ReferenceSample(x, y, phi, v=float(rng.uniform(0.0, 2.0)), omega=float(rng.normal()))
+        e_x, e_y = (float(u) for u in rng.normal(scale=2.0, size=2))
+        e_theta = float(rng.uniform(-math.pi, math.pi))
+        error = (e_x, e_y, e_theta)
         rate = error_rate(law, error, ref)
         v_dot = 2 * e_x * rate[0] + 2 * e_y * rate[1] + 2 * math.sin(e_theta) * rate[2] / ky
         closed_form = -2 * kx * e_x**2 - 2 * ref.v * ktheta * math.sin(e_theta) ** 2 / ky
