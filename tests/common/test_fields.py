@@ -1,11 +1,13 @@
 """cmas_common.fields: every getter with a good value and each kind of bad one, keys, errors, files."""
 
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
-from cmas_common.fields import FieldError, Fields, field_error, read_text
+from cmas_common.fields import FieldError, Fields, field_error, load_yaml, parse_yaml, read_text, read_yaml
 from cmas_common.resources import share_path
 
 
@@ -101,6 +103,65 @@ def test_number_bad_values(value, kind, message):
     refused(lambda: fields({"a": value}).number("a", **kind), f"f.yaml: sec.a: {message}")
 
 
+def test_number_ranges_are_inclusive_and_say_their_unit():
+    f = fields({"top": 100, "low": -100, "zero": 0, "over": 100.0000001, "under": -101, "huge": 1e300, "x": "x"})
+    assert f.number("top", positive=True, maximum=100) == 100.0
+    assert f.number("low", minimum=-100, maximum=100) == -100.0 and f.number("zero", nonnegative=True, maximum=1) == 0
+    refused(
+        lambda: f.number("over", positive=True, maximum=100, unit="m/s"),
+        "f.yaml: sec.over: expected a positive number up to 100 m/s, got 100.0000001",
+    )
+    refused(
+        lambda: f.number("zero", positive=True, maximum=100),
+        "f.yaml: sec.zero: expected a positive number up to 100, got 0",
+    )
+    refused(
+        lambda: f.number("under", minimum=-100, maximum=100, unit="rad"),
+        "f.yaml: sec.under: expected a number in -100..100 rad, got -101",
+    )
+    refused(
+        lambda: f.number("huge", nonnegative=True, maximum=1000),
+        "f.yaml: sec.huge: expected a number in 0..1000, got 1e+300",
+    )
+    refused(lambda: f.number("low", minimum=0.5, unit="s"), "f.yaml: sec.low: expected a number >= 0.5 s, got -100")
+    refused(lambda: f.number("top", maximum=10), "f.yaml: sec.top: expected a number <= 10, got 100")
+    refused(lambda: f.number("x", minimum=-1, maximum=1), "f.yaml: sec.x: expected a number in -1..1, got 'x'")
+
+
+def test_a_limit_bounds_every_number_without_a_range_of_its_own_below_it():
+    f = Fields("f.yaml", "", {"a": 1e6, "b": -1e7, "sub": {"c": 1e300}, "l": [{"d": 2e6}]}, limit=1e6, error=DemoError)
+    assert f.number("a") == 1e6 and f.number("b", minimum=-1e9, maximum=0) == -1e7  # its own range wins
+    refused(lambda: f.number("b"), "f.yaml: b: expected a number in -1e+06..1e+06, got -1e+07")
+    refused(
+        lambda: f.mapping("sub").number("c", positive=True),
+        "f.yaml: sub.c: expected a positive number up to 1e+06, got 1e+300",
+    )
+    refused(
+        lambda: f.mappings("l")[0].number("d", nonnegative=True),
+        "f.yaml: l[0].d: expected a number in 0..1e+06, got 2e+06",
+    )
+    assert Fields("f.yaml", "", {"c": 1e300}).number("c") == 1e300, "no limit: any finite number"
+
+
+def test_integer_bounds_are_inclusive():
+    f = fields({"lo": 0, "hi": 10, "below": -1, "above": 11, "whole": 3.0, "half": 2.5, "b": True})
+    assert f.integer("lo", minimum=0, maximum=10) == 0 and f.integer("hi", minimum=0, maximum=10) == 10
+    assert f.integer("whole") == 3 and isinstance(f.integer("whole"), int)
+    assert f.integer("hi", maximum=10) == 10 and f.integer("lo", minimum=0) == 0
+    refused(
+        lambda: f.integer("below", minimum=0, maximum=10), "f.yaml: sec.below: expected a whole number in 0..10, got -1"
+    )
+    refused(
+        lambda: f.integer("above", minimum=0, maximum=10), "f.yaml: sec.above: expected a whole number in 0..10, got 11"
+    )
+    refused(lambda: f.integer("above", maximum=10), "f.yaml: sec.above: expected a whole number <= 10, got 11")
+    refused(lambda: f.integer("below", minimum=0), "f.yaml: sec.below: expected a whole number >= 0, got -1")
+    refused(lambda: f.integer("half"), "f.yaml: sec.half: expected a whole number, got 2.5")
+    refused(lambda: f.integer("b"), "f.yaml: sec.b: expected a whole number, got True")
+    top = 2**63 - 1
+    assert fields({"s": top}).integer("s", minimum=0, maximum=top) == top
+
+
 # --- text, strings, boolean ----------------------------------------------------------------------------
 
 
@@ -139,6 +200,20 @@ def test_pose():
     assert f.pose("p") == (1.0, 2.5, -0.5) and f.pose("t") == (0.0, 0.0, 0.0)
     for key, got in (("short", "[0, 1]"), ("nan", "[0, 0, nan]"), ("b", "[0, 0, True]")):
         refused(lambda key=key: f.pose(key), f"f.yaml: sec.{key}: expected [x, y, heading] (m, m, rad), got {got}")
+
+
+def test_pose_ranges_name_the_coordinate():
+    f = fields({"edge": [1e6, -1e6, -7], "far": [0, 1e308, 0], "spun": [0, 0, 8]})
+    assert f.pose("edge", reach=1e6, turns=7) == (1e6, -1e6, -7.0)
+    assert f.pose("far") == (0.0, 1e308, 0.0), "no range asked: any finite pose"
+    refused(
+        lambda: f.pose("far", reach=1e6, turns=7),
+        "f.yaml: sec.far[1]: expected a number in -1e+06..1e+06 m (y), got 1e+308",
+    )
+    refused(
+        lambda: f.pose("spun", reach=1e6, turns=7),
+        "f.yaml: sec.spun[2]: expected a number in -7..7 rad (heading), got 8",
+    )
 
 
 def test_array():
@@ -234,3 +309,103 @@ def test_read_text(tmp_path):
     missing = tmp_path / "none.yaml"
     refused(lambda: read_text(missing, DemoError), f"{missing}: file: not found")
     refused(lambda: read_text(tmp_path, DemoError), f"{tmp_path}: file: cannot be read (Is a directory)")
+
+
+# --- the YAML reading ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "text,value",
+    [
+        ("1e-9", 1e-9),  # YAML 1.1: the string '1e-9'
+        ("1E+3", 1000.0),
+        ("-2.5e-3", -2.5e-3),
+        (".5", 0.5),  # YAML 1.1: 0.5 too, but '-.5' a string
+        ("-.5", -0.5),
+        ("1.", 1.0),
+        ("1.0e+300", 1e300),
+        ("0.2", 0.2),
+        ("1.5707963267948966", 1.5707963267948966),
+        (".inf", math.inf),
+        ("-.Inf", -math.inf),
+        ("5", 5),
+        ("-3", -3),
+        ("012", 12),  # YAML 1.1: octal 10
+        ("0o17", 15),
+        ("0x1F", 31),
+        ("1_000", 1000),  # as YAML 1.1: what the user means
+        ("true", True),
+        ("False", False),
+        ("on", "on"),  # YAML 1.1: True
+        ("OFF", "OFF"),  # YAML 1.1: False
+        ("yes", "yes"),
+        ("No", "No"),
+        ("y", "y"),
+        ("1:30", "1:30"),  # YAML 1.1: 90
+        ("~", None),
+        ("null", None),
+        ("'1e-9'", "1e-9"),
+        ("'on'", "on"),
+    ],
+)
+def test_yaml_is_read_with_yaml_1_2_numbers_and_booleans(text, value):
+    got = load_yaml(f"k: {text}\n")["k"]
+    assert got == value and type(got) is type(value), (text, got)
+    if isinstance(value, float):
+        assert got.hex() == value.hex()
+
+
+def test_numbers_both_yaml_versions_read_alike_read_bit_for_bit_alike():
+    """Every YAML file shipped (scenarios, synthesis configs, the hosts example) reads as
+    yaml.safe_load reads it, to the last bit of every float."""
+
+    def same(a, b):
+        if isinstance(a, dict):
+            return type(b) is dict and list(a) == list(b) and all(same(a[k], b[k]) for k in a)
+        if isinstance(a, list):
+            return type(b) is list and len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+        if isinstance(a, float):
+            return type(b) is float and a.hex() == b.hex()
+        return type(a) is type(b) and a == b
+
+    files = [
+        *share_path("cmas_tools", "scenarios").glob("*.yaml"),
+        *share_path("cmas_leader", "config", "synthesis").glob("*.yaml"),
+        *share_path("cmas_tools", "config").glob("*.yaml"),
+    ]
+    assert len(files) >= 10
+    for path in files:
+        text = path.read_text()
+        assert same(yaml.safe_load(text), load_yaml(text)), path
+
+
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        ("a: 1\nb: 2\na: 3\n", "f.yaml: a: key 'a' appears twice: lines 1 and 3"),
+        (
+            "reference:\n  type: circle\n  radius: 2\n  speed: 0.2\n  radius: 3\n",
+            "f.yaml: reference.radius: key 'radius' appears twice: lines 3 and 5",
+        ),
+        ("f:\n  - {id: a}\n  - {id: b, id: c}\n", "f.yaml: f[1].id: key 'id' appears twice: lines 3 and 3"),
+        ("x: {1: a, 1: b}\n", "f.yaml: x.1: key 1 appears twice: lines 1 and 1"),
+        ("x: {1: a, 01: b}\n", "f.yaml: x.1: key 1 appears twice: lines 1 and 1"),  # the same number
+    ],
+)
+def test_a_key_given_twice_is_refused_naming_both_lines(text, message):
+    refused(lambda: parse_yaml(text, "f.yaml", DemoError), message)
+
+
+def test_a_merge_key_may_be_given_again_and_keys_of_different_mappings_may_repeat():
+    text = "base: &b {k: 1, j: 2}\nd:\n  <<: *b\n  k: 3\ne: {k: 4}\n"
+    assert parse_yaml(text, "f.yaml") == {"base": {"k": 1, "j": 2}, "d": {"k": 3, "j": 2}, "e": {"k": 4}}
+    assert parse_yaml("a: 1\nb: '1'\n", "f.yaml") == {"a": 1, "b": "1"}
+
+
+def test_read_yaml_and_invalid_yaml(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("radius: 1e-9\nmode: OFF\n")
+    assert read_yaml(path) == {"radius": 1e-9, "mode": "OFF"}
+    path.write_text("a: [1, 2\n")
+    with pytest.raises(FieldError, match=r"c.yaml: line 2: not valid YAML \(expected ',' or '\]'"):
+        read_yaml(path)

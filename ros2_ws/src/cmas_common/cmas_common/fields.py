@@ -5,12 +5,19 @@ A :class:`Fields` reads one mapping of a file. Every problem raises the caller's
 ``ValueError`` subclass, built from one message) as ``"<source>: <path.to.field>: <problem>"``, e.g.
 ``scenarios/x.yaml: followers[2].pose: expected [x, y, heading] (m, m, rad), got [0, 1]``; with no
 source (values that do not come from a file) the message starts at the field.
+
+Every YAML file is read by :class:`YamlLoader` (:func:`load_yaml`, :func:`parse_yaml`): YAML 1.2's
+core schema for booleans and numbers, where ``yaml.safe_load`` reads YAML 1.1 (``1e-9`` is a
+number, not a string; ``on``, ``off``, ``yes``, ``no`` are strings, not booleans; ``012`` is 12,
+not octal 10; ``1:30`` is a string, not 90; ``1_000`` stays 1000), and a key given twice in one mapping is refused with
+both lines.
 """
 
 from __future__ import annotations
 
 import difflib
 import math
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal, NoReturn, overload
@@ -20,7 +27,18 @@ import yaml
 
 from cmas_common.resources import ResourceError, resolve_path
 
-__all__ = ["MISSING", "FieldError", "Fields", "field_error", "read_text"]
+__all__ = [
+    "MISSING",
+    "DuplicateKeyError",
+    "FieldError",
+    "Fields",
+    "YamlLoader",
+    "field_error",
+    "load_yaml",
+    "parse_yaml",
+    "read_text",
+    "read_yaml",
+]
 
 
 class FieldError(ValueError):
@@ -60,11 +78,107 @@ def read_text(path: str | Path, error: type[ValueError] = FieldError) -> str:
         ) from None
 
 
+_MERGE_TAG = "tag:yaml.org,2002:merge"
+
+
+class DuplicateKeyError(yaml.constructor.ConstructorError):
+    """A key given twice in one mapping of a YAML document; ``path`` names the key's field
+    (``reference.radius``, ``followers[2].id``), ``lines`` the two lines (1-based)."""
+
+    def __init__(self, path: str, key: Any, lines: tuple[int, int], mark: Any):
+        problem = f"key {key!r} appears twice: lines {lines[0]} and {lines[1]}"
+        super().__init__(None, None, problem, mark)
+        self.path, self.key, self.lines = path, key, lines
+
+
+class YamlLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` with YAML 1.2's core schema for plain booleans, integers and floats,
+    and duplicate keys refused (:class:`DuplicateKeyError`).
+
+    - booleans: ``true``, ``True``, ``TRUE``, ``false``, ``False``, ``FALSE`` only (YAML 1.1's
+      ``yes``, ``no``, ``on``, ``off``, ``y``, ``n`` are strings);
+    - integers: ``[-+]?[0-9]+`` (decimal, ``012`` is 12), ``0o17`` (octal), ``0x1F`` (hex), with
+      ``_`` between digits as YAML 1.1 allows (``1_000``); no ``0b``, no base 60 (``1:30`` is a
+      string);
+    - floats: ``1.5``, ``1e-9``, ``-2.5E+3``, ``.5``, ``1.``, ``.inf``, ``-.inf``, ``.nan``
+      (YAML 1.1 needs a dot and a signed exponent: its ``1e-9`` is a string).
+
+    Nulls, timestamps, merge keys (``<<``) and everything else are SafeLoader's. Numbers written
+    as both YAML versions read them (``0.2``, ``1.0e+300``, ``62.83``, ``5``) read the same."""
+
+    yaml_implicit_resolvers = {
+        first: [(tag, regexp) for tag, regexp in resolvers if tag.rsplit(":", 1)[-1] not in ("bool", "int", "float")]
+        for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+    }
+
+    def construct_yaml_int(self, node: yaml.ScalarNode) -> int:
+        value = str(self.construct_scalar(node)).replace("_", "")
+        sign = -1 if value.startswith("-") else 1
+        digits = value.lstrip("+-")
+        if digits.startswith("0o"):
+            return sign * int(digits[2:], 8)
+        if digits.startswith("0x"):
+            return sign * int(digits[2:], 16)
+        return sign * int(digits, 10)
+
+    def construct_document(self, node: yaml.Node) -> Any:
+        _refuse_duplicate_keys(self, node, "", set())
+        return super().construct_document(node)
+
+
+YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:bool", re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF")
+)
+YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:int", re.compile(r"^(?:[-+]?[0-9]+(?:_[0-9]+)*|0o[0-7]+|0x[0-9a-fA-F]+)$"), list("-+0123456789")
+)
+YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"^(?:[-+]?(?:\.[0-9]+(?:_[0-9]+)*|[0-9]+(?:_[0-9]+)*(?:\.(?:[0-9]+(?:_[0-9]+)*)?)?)(?:[eE][-+]?[0-9]+)?"
+        r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"
+    ),
+    list("-+0123456789."),
+)
+YamlLoader.add_constructor("tag:yaml.org,2002:int", YamlLoader.construct_yaml_int)
+
+
+def _refuse_duplicate_keys(loader: YamlLoader, node: yaml.Node, path: str, seen: set[int]) -> None:
+    """Raise :class:`DuplicateKeyError` for the first mapping under ``node`` (named ``path``) that
+    gives one key twice (merged keys ``<<`` may be given again: the mapping's own win)."""
+    if id(node) in seen:  # an alias of a node already checked
+        return
+    seen.add(id(node))
+    if isinstance(node, yaml.MappingNode):
+        lines: dict[Any, int] = {}
+        for key_node, value_node in node.value:
+            name = path
+            if key_node.tag != _MERGE_TAG and isinstance(key_node, yaml.ScalarNode):
+                key = loader.construct_object(key_node)
+                name = f"{path}.{key}" if path else str(key)
+                line = key_node.start_mark.line + 1
+                if key in lines:
+                    raise DuplicateKeyError(name, key, (lines[key], line), key_node.start_mark)
+                lines[key] = line
+            _refuse_duplicate_keys(loader, value_node, name, seen)
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            _refuse_duplicate_keys(loader, item, f"{path}[{i}]", seen)
+
+
+def load_yaml(text: str) -> Any:
+    """The YAML document ``text`` as :class:`YamlLoader` reads it (``yaml.YAMLError`` if invalid)."""
+    return yaml.load(text, Loader=YamlLoader)  # noqa: S506 (a SafeLoader)
+
+
 def parse_yaml(text: str, source: str, error: type[ValueError] = FieldError) -> Any:
-    """The YAML document ``text`` of the file ``source``; invalid YAML is ``error("<source>: line N:
-    not valid YAML (...)")``."""
+    """The YAML document ``text`` of the file ``source`` (:func:`load_yaml`); invalid YAML is
+    ``error("<source>: line N: not valid YAML (...)")``, a key given twice ``error("<source>:
+    <path.to.key>: key 'k' appears twice: lines A and B")``."""
     try:
-        return yaml.safe_load(text)
+        return load_yaml(text)
+    except DuplicateKeyError as exc:
+        raise field_error(error, source, exc.path, str(exc.problem)) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "YAML"
@@ -94,12 +208,40 @@ def _shape_text(shape: tuple[int, ...]) -> str:
     return f"a list of {inner}"
 
 
+def _shown(value: Any) -> str:
+    """A value as an error message shows it: a number as ``:g`` writes it where that is exact
+    (``1e+09``, not ``1000000000.0``), else as ``repr`` (``100.0000001``, ``'fast'``)."""
+    if isinstance(value, _NUMBER_TYPES) and not isinstance(value, bool):
+        short = f"{value:g}"
+        if float(short) == value or not math.isfinite(value):
+            return short
+    return repr(value)
+
+
+def _wanted(positive: bool, nonnegative: bool, minimum: float | None, maximum: float | None, unit: str) -> str:
+    """What :meth:`Fields.number` expects, in words: ``a positive number``, ``a number >= 0``,
+    ``a positive number up to 100 m/s``, ``a number in 0..1000``, ``a number in -1e+06..1e+06 m``."""
+    unit = f" {unit}" if unit else ""
+    if minimum is None and maximum is None:
+        return "a positive number" if positive else "a number >= 0" if nonnegative else "a finite number"
+    if positive and (minimum is None or minimum <= 0):
+        return f"a positive number up to {maximum:g}{unit}" if maximum is not None else "a positive number"
+    low = 0.0 if nonnegative and (minimum is None or minimum < 0) else minimum
+    if maximum is None:
+        return f"a number >= {low:g}{unit}"
+    if low is None:
+        return f"a number <= {maximum:g}{unit}"
+    return f"a number in {low:g}..{maximum:g}{unit}"
+
+
 class Fields:
     """Typed, named access to one mapping ``data`` found at ``where`` in ``source``.
 
     ``allowed`` (if given) and ``required`` are checked at once: an unknown key (with the nearest
     allowed one as a hint) or a missing one is an error. Getters take the key and a default; without
     a default (``MISSING``) the key is required. Errors are ``error`` (default :class:`FieldError`).
+    ``limit`` (if given) bounds the magnitude of every number read through these fields and the
+    mappings below them whose getter gives no range of its own (``minimum``, ``maximum``).
     """
 
     def __init__(
@@ -111,8 +253,9 @@ class Fields:
         allowed: Iterable[Any] | None = None,
         required: Iterable[Any] = (),
         error: type[ValueError] = FieldError,
+        limit: float | None = None,
     ):
-        self.source, self.where, self.error = str(source), where, error
+        self.source, self.where, self.error, self.limit = str(source), where, error, limit
         if not isinstance(data, Mapping):
             self.fail("", f"expected a mapping, got {type(data).__name__}")
         self.data: Mapping[Any, Any] = data
@@ -175,11 +318,23 @@ class Fields:
         positive: bool = ...,
         nonnegative: bool = ...,
         allow_none: Literal[False] = ...,
+        minimum: float | None = ...,
+        maximum: float | None = ...,
+        unit: str = ...,
     ) -> float: ...
 
     @overload
     def number(
-        self, key: Any, default: Any = ..., *, positive: bool = ..., nonnegative: bool = ..., allow_none: Literal[True]
+        self,
+        key: Any,
+        default: Any = ...,
+        *,
+        positive: bool = ...,
+        nonnegative: bool = ...,
+        allow_none: Literal[True],
+        minimum: float | None = ...,
+        maximum: float | None = ...,
+        unit: str = ...,
     ) -> float | None: ...
 
     def number(
@@ -190,15 +345,24 @@ class Fields:
         positive: bool = False,
         nonnegative: bool = False,
         allow_none: bool = False,
+        minimum: float | None = None,
+        maximum: float | None = None,
+        unit: str = "",
     ) -> float | None:
-        """A finite number (bools are not numbers), > 0 if ``positive``, >= 0 if ``nonnegative``;
-        None for a null value if ``allow_none``."""
+        """A finite number (bools are not numbers), > 0 if ``positive``, >= 0 if ``nonnegative``,
+        within ``minimum``..``maximum`` (inclusive; ``unit`` names their unit in the message); None
+        for a null value if ``allow_none``. Without a range, the fields' ``limit`` bounds its
+        magnitude."""
         value = self.get(key, default)
         if value is None and allow_none:
             return None
-        wanted = "a positive number" if positive else "a number >= 0" if nonnegative else "a finite number"
-        if not _is_number(value) or (positive and value <= 0) or (nonnegative and value < 0):
-            self.fail(key, f"expected {wanted}, got {value!r}")
+        if minimum is None and maximum is None and self.limit is not None:
+            maximum, minimum = self.limit, (None if positive or nonnegative else -self.limit)
+        low = 0.0 if positive or nonnegative else -math.inf
+        low = max(low, -math.inf if minimum is None else minimum)
+        high = math.inf if maximum is None else maximum
+        if not _is_number(value) or not low <= value <= high or (positive and value <= 0):
+            self.fail(key, f"expected {_wanted(positive, nonnegative, minimum, maximum, unit)}, got {_shown(value)}")
         return float(value)
 
     def integer(
@@ -239,11 +403,18 @@ class Fields:
             self.fail(key, f"expected true or false, got {value!r}")
         return bool(value)
 
-    def pose(self, key: Any, default: Any = MISSING) -> tuple[float, float, float]:
-        """A planar pose [x, y, heading] (m, m, rad) of finite numbers."""
+    def pose(
+        self, key: Any, default: Any = MISSING, *, reach: float | None = None, turns: float | None = None
+    ) -> tuple[float, float, float]:
+        """A planar pose [x, y, heading] (m, m, rad) of finite numbers, x and y within
+        -``reach``..``reach`` m and the heading within -``turns``..``turns`` rad if given; a number
+        out of range is named by its index (``pose[0]``)."""
         value = self.get(key, default)
         if not isinstance(value, (list, tuple)) or len(value) != 3 or not all(_is_number(v) for v in value):
             self.fail(key, f"expected [x, y, heading] (m, m, rad), got {value!r}")
+        for i, (bound, what) in enumerate(((reach, "m (x)"), (reach, "m (y)"), (turns, "rad (heading)"))):
+            if bound is not None and not -bound <= value[i] <= bound:
+                self.fail(f"{key}[{i}]", f"expected a number in {-bound:g}..{bound:g} {what}, got {value[i]!r}")
         return (float(value[0]), float(value[1]), float(value[2]))
 
     def array(self, key: Any, shape: tuple[int, ...], default: Any = MISSING) -> np.ndarray:
@@ -296,7 +467,9 @@ class Fields:
         value = self.get(key, default)
         if value is None and default is not MISSING:
             value = default
-        return Fields(self.source, self.name(key), value, allowed=allowed, required=required, error=self.error)
+        return Fields(
+            self.source, self.name(key), value, allowed=allowed, required=required, error=self.error, limit=self.limit
+        )
 
     def mappings(
         self, key: Any, default: Any = MISSING, *, allowed: Iterable[Any] | None = None, required: Iterable[Any] = ()
@@ -306,6 +479,14 @@ class Fields:
         if not isinstance(value, list):
             self.fail(key, f"expected a list, got {type(value).__name__}")
         return [
-            Fields(self.source, f"{self.name(key)}[{i}]", item, allowed=allowed, required=required, error=self.error)
+            Fields(
+                self.source,
+                f"{self.name(key)}[{i}]",
+                item,
+                allowed=allowed,
+                required=required,
+                error=self.error,
+                limit=self.limit,
+            )
             for i, item in enumerate(value)
         ]
