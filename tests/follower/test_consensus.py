@@ -71,7 +71,7 @@ def test_reachability_follows_edge_direction():
     "config, message",
     [
         ({"a": {"leader_weight": 1.0}, "b": {"neighbours": {"z": 1.0}}}, "graph.b.neighbours: unknown agent 'z'"),
-        ({"a": {"leader_weight": -1.0}}, "graph.a.leader_weight: expected a number >= 0, got -1.0"),
+        ({"a": {"leader_weight": -1.0}}, "graph.a.leader_weight: expected a number >= 0, got -1"),
         (
             {"a": {"leader_weight": 1.0}, "b": {"neighbours": {"a": -0.5}}},
             "graph.b.neighbours.a: expected a number >= 0, got -0.5",
@@ -231,7 +231,7 @@ def test_consensus_rate_refuses_missing_or_foreign_neighbours_and_missing_leader
 def test_follower_refuses_bad_setup_and_missing_states():
     with pytest.raises(ValueError, match="at least one neighbour or a leader weight"):
         FollowerConsensus({})
-    with pytest.raises(ValueError, match="neighbour_weights.a: expected a positive number, got 0.0"):
+    with pytest.raises(ValueError, match="neighbour_weights.a: expected a positive number, got 0"):
         FollowerConsensus({"a": 0.0})
     with pytest.raises(ValueError, match="integration: expected one of exact, euler, got 'rk4'"):
         FollowerConsensus({"a": 1.0}, integration="rk4")

@@ -204,7 +204,7 @@ BAD = {
     "a negative weight": (
         [{"at": 4.0, "followers": dict(MOVED, **{F1: {"leader_weight": -1.0}})}],
         {},
-        "graph_schedule.graphs[0].followers.follower_1.leader_weight: expected a number >= 0, got -1.0",
+        "graph_schedule.graphs[0].followers.follower_1.leader_weight: expected a number >= 0, got -1",
     ),
     "an unknown key": (
         [{"at": 4.0, "graph": MOVED}],
