@@ -9,8 +9,10 @@ autonomous mobile robot", ICRA 1990:
 with (e_x, e_y) the position error in the robot frame and e_theta = phi_r - phi. In the error
 variables of eq. (13), cos(e_theta) = e_c and sin(e_theta) = e_s, so the law has the same
 structure as the convex one, v = v_r e_c + v_b, omega = omega_r + omega_b, with
-u_b = [k_x e_x, v_r (k_y e_y + k_theta e_s)]. It is asymptotically stable for any positive
-gains when v_r > 0.
+u_b = [k_x e_x, v_r (k_y e_y + k_theta e_s)]. In continuous time and without saturation, for any
+positive gains and v_r > 0, V = e_x^2 + e_y^2 + 2 (1 - cos e_theta) / k_y never grows, so e = 0 is
+stable and every start with V < 4 / k_y converges to it; it is not global: e = (0, 0, pi) is an
+(unstable) equilibrium (docs/results.md, section 7).
 
 Default gains. Linearised about the reference, e_x decays at rate k_x and (e_y, e_theta) has the
 characteristic polynomial s^2 + v_r k_theta s + v_r^2 k_y. The defaults k_x = 1 /s,
