@@ -83,9 +83,14 @@ def test_a_clean_run_is_complete_and_exits_0():
             "watchdog_stops",
             "follower_1 1",
         ),
+        (
+            lambda d: d["follower_1"].update(stale_neighbour_stops={"leader": 4}),
+            "stale_neighbour_stops",
+            "follower_1 4",
+        ),
         (lambda d: d.pop("follower_1"), "missing_stats", "follower_1"),
     ],
-    ids=["commands missing", "extra commands", "bad commands", "watchdog stop", "missing stats"],
+    ids=["commands missing", "extra commands", "bad commands", "watchdog stop", "stale neighbour", "missing stats"],
 )
 def test_each_count_makes_the_run_degraded_and_names_what(edit, key, named):
     status, health = status_of(stats(edit))
@@ -231,3 +236,15 @@ def test_run_parameters_of_a_damaged_params_file_are_one_clear_error(tmp_path):
         params.write_text(bad)
         with pytest.raises(BagError, match=r"params\.yaml: x: expected \{ros__parameters"):
             run_parameters(bag)
+
+
+def test_stale_neighbour_stops_the_experiment_made_are_no_reason():
+    """A follower whose inbound states the scenario impairs ("network" in its statistics), or
+    whose stale source died in a fault, stops by design: counted nowhere as a reason."""
+    impaired = stats(lambda d: d["follower_1"].update(stale_neighbour_stops={"leader": 4}, network=[]))
+    assert status_of(impaired) == ("complete", status_of(impaired)[1])
+    assert status_of(impaired)[1]["stale_neighbour_stops"] == {}
+    data = stats(lambda d: d["follower_1"].update(stale_neighbour_stops={"leader": 4}))
+    fault = {"node": "leader", "died_at": 0.3, "missing_steps": 0, "rejoined_at": 0.6}
+    health = run_health(data, None, "complete", [fault])
+    assert health["stale_neighbour_stops"] == {} and run_status(health) == "recovered"

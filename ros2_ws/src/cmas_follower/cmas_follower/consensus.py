@@ -32,6 +32,7 @@ from cmas_common.fields import Fields
 
 __all__ = [
     "DECISION_STATUSES",
+    "STALE_PREFIX",
     "AgentState",
     "FollowerCommand",
     "FollowerConsensus",
@@ -237,6 +238,10 @@ class FollowerConsensus:
         )
 
 
+#: How :func:`follower_decision`'s status of a stop for a stale source begins (then the source and its age).
+STALE_PREFIX = "stale neighbour "
+
+
 def follower_decision(
     consensus: FollowerConsensus,
     heard: Mapping[AgentId, tuple[float, float, float]],
@@ -259,7 +264,7 @@ def follower_decision(
             return 0.0, 0.0, f"waiting for {source}"
         age = t - heard[source][0]
         if age > neighbour_timeout:
-            return 0.0, 0.0, f"stale neighbour {source} ({age:.2f} s old)"
+            return 0.0, 0.0, f"{STALE_PREFIX}{source} ({age:.2f} s old)"
     neighbours = {j: (heard[j][1], heard[j][2]) for j in consensus.neighbour_weights}
     leader = (heard[leader_id][1], heard[leader_id][2]) if consensus.hears_leader else None
     try:

@@ -9,6 +9,8 @@ Each control step it drives with v = v_i and omega = phi_i' of eq. (30), phi_i b
 (unwrapped) heading and v_i its speed state, advanced by eq. (31). A neighbour whose last state is
 older than ``neighbour_timeout`` s (simulated) — or never heard — stops the robot (zero command,
 ``healthy`` false in its state) until fresh data arrives: it never drives on stale inputs.
+Its statistics count the control steps it stopped for each stale source
+(``stale_neighbour_stops``: source -> steps).
 
 Parameters: ``leader_id``, ``leader_weight`` (m_i), ``neighbours`` (ids) with
 ``neighbour_weights`` (a_ij, same order), ``initial_speed`` (v_i(0)), ``neighbour_timeout``, and
@@ -61,7 +63,7 @@ from cmas_common.publishers import CountingPublisher
 from cmas_common.qos import DATA_QOS
 from cmas_common.runner import run_node, slow_path
 from cmas_common.wire import seconds_from_stamp
-from cmas_follower.consensus import FollowerConsensus, follower_decision
+from cmas_follower.consensus import STALE_PREFIX, FollowerConsensus, follower_decision
 from cmas_follower.topology import FollowerSchedule
 from cmas_msgs.msg import AgentState
 
@@ -120,6 +122,7 @@ class FollowerNode(AgentNode):
         self.graph_index = 0  # the schedule's graph in force at the last decision
         self.graph_switches: list[dict[str, Any]] = []
         self.heard: dict[Hashable, tuple[float, float, float]] = {}  # id -> (stamp, heading, speed)
+        self.stale_stops: dict[str, int] = {}  # source -> control steps stopped for its stale state
         sources = names + ([self.leader_id] if leader_weight > 0 else [])
         if self.schedule is not None:
             sources += [s for s in self.schedule.sources if s not in sources]
@@ -206,6 +209,9 @@ class FollowerNode(AgentNode):
         v, omega, status = follower_decision(
             self.consensus, self.heard, self.leader_id, t, pose[2], self.neighbour_timeout, 1.0 / self.control_rate
         )
+        if status.startswith(STALE_PREFIX):  # "stale neighbour <source> (<age> s old)"
+            source = status.removeprefix(STALE_PREFIX).split(" ", 1)[0]
+            self.stale_stops[source] = self.stale_stops.get(source, 0) + 1
         return AgentDecision(v, omega, consensus_heading=pose[2], consensus_speed=v, status=status)
 
     def after_publish(self, t: float) -> None:
@@ -239,6 +245,7 @@ class FollowerNode(AgentNode):
 
     def extra_stats(self) -> dict[str, Any]:
         stats: dict[str, Any] = {"network": self.inbox.stats()} if self.inbox is not None else {}
+        stats["stale_neighbour_stops"] = self.stale_stops
         if self.schedule is not None:
             stats["graph_switches"] = self.graph_switches
         return stats

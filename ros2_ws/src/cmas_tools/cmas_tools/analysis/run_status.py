@@ -21,6 +21,9 @@ What makes a run degraded (:func:`degraded_reasons`):
   simulator: a second one in one step), and ``bad_commands`` (non-finite, ignored);
 - ``watchdog_stops`` (per robot): zero commands an agent's odometry watchdog published during the
   mission (not those after its end, when the agents outlive the simulator);
+- ``stale_neighbour_stops`` (per follower): control steps it stood still because a source's state
+  was older than its ``neighbour_timeout``, except where that is the experiment: a follower whose
+  inbound states the scenario impairs (``network:``, silences), or a source that died (a fault);
 - ``pace`` (only when the run was asked to hold it, ``cmas run --require-pace``): with ``--speed K``
   > 0, more than :data:`LATE_STEPS_ALLOWED` of the control steps published more than one control
   period behind their wall deadline (the run did not hold the pace asked);
@@ -124,6 +127,12 @@ def run_health(
     if isinstance(late, dict):  # a simulator of before issue 11 counted the commands missing as late_steps
         missing, late = late, 0
     agents = {name: data for name, data in stats.items() if name not in (SIMULATOR, RECORDER)}
+    died = {fault["node"] for fault in faults or []}
+    stale_stops = {  # an impaired inbound layer ("network" in its statistics) stops by design
+        robot: sum(int(n) for source, n in a.get("stale_neighbour_stops", {}).items() if source not in died)
+        for robot, a in agents.items()
+        if "network" not in a
+    }
     end = float(sim["sim_time"]) if sim is not None and "sim_time" in sim else float("inf")
 
     def during_mission(stamps: list) -> int:  # a stall at the last time the simulator reached is its end
@@ -149,6 +158,7 @@ def run_health(
         "watchdog_stops": _nonzero(
             {robot: during_mission(a.get("watchdog_stop_stamps", [])) for robot, a in agents.items()}
         ),
+        "stale_neighbour_stops": _nonzero(stale_stops),
         "odom_stalls": _nonzero({robot: during_mission(a.get("odom_stall_stamps", [])) for robot, a in agents.items()}),
         "late_steps": int(late),
         "max_lag_s": (sim or {}).get("max_lag_s"),
@@ -184,6 +194,11 @@ def degraded_reasons(health: dict) -> list[str]:
         reasons.append("bad_commands: " + _by_robot(health["bad_commands"], "non-finite command(s)"))
     if health["watchdog_stops"]:
         reasons.append("watchdog_stops: " + _by_robot(health["watchdog_stops"], "zero command(s) for stale odometry"))
+    if health.get("stale_neighbour_stops"):
+        reasons.append(
+            "stale_neighbour_stops: "
+            + _by_robot(health["stale_neighbour_stops"], "control step(s) stopped for a neighbour's stale state")
+        )
     shortfall = pace_shortfall(health)
     if shortfall is not None and health.get("pace_required"):
         reasons.append(f"pace: {shortfall} (--require-pace)")
@@ -284,6 +299,7 @@ def count_lines(health: dict) -> list[str]:
         f"extra_commands: {per(health['extra_commands'])}",
         f"bad_commands: {per(health['bad_commands'])}",
         f"watchdog_stops: {per(health['watchdog_stops'])}",
+        f"stale_neighbour_stops: {per(health.get('stale_neighbour_stops', {}))}",
         f"odom_stalls (logged, no command sent): {per(health['odom_stalls'])}",
         f"lost: {per(health['lost'])}",
         f"unsent: {per(health['unsent'])}",
