@@ -28,15 +28,15 @@ USER_ROS_KEPT = frozenset({"ROS_DISTRO", "ROS_VERSION", "ROS_PYTHON_VERSION"})
 USER_CMAS = ("CMAS_DOMAIN_LEASE", "CMAS_GROUPED_PLACEMENT", "CMAS_EXECUTOR")
 
 
+def _is_ros_variable(name: str) -> bool:
+    return (name.startswith(USER_ROS_PREFIXES) and name not in USER_ROS_KEPT) or name in USER_CMAS
+
+
 def sanitize_environment(environ) -> list[str]:
     """Remove from ``environ`` every variable of :data:`USER_ROS_PREFIXES` (but
     :data:`USER_ROS_KEPT`) and :data:`USER_CMAS`; then DDS discovery stays on this machine
     (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``). Returns the names removed."""
-    removed = sorted(
-        name
-        for name in environ
-        if (name.startswith(USER_ROS_PREFIXES) and name not in USER_ROS_KEPT) or name in USER_CMAS
-    )
+    removed = sorted(name for name in environ if _is_ros_variable(name))
     for name in removed:
         del environ[name]
     environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -88,6 +88,18 @@ _domain_ids = iter(
     for offset in [random.Random(os.getpid()).randrange(len(_domains))]
     for k in range(100_000)
 )
+
+
+@pytest.fixture(autouse=True)
+def ros_environment_restored():
+    """After every test, the ROS variables of this process are the session's again (code under
+    test may set them in-process, as ``launch.hosts.configure`` sets ``ROS_STATIC_PEERS``, and
+    ``monkeypatch.delenv`` of an absent variable restores nothing)."""
+    before = {name: value for name, value in os.environ.items() if _is_ros_variable(name)}
+    yield
+    for name in [name for name in os.environ if _is_ros_variable(name) and name not in before]:
+        del os.environ[name]
+    os.environ.update(before)
 
 
 def next_domain_id() -> int:

@@ -248,7 +248,12 @@ def test_cmas_run_refuses_a_hosts_file_it_cannot_use_before_anything_starts(tmp_
     bad.write_text(yaml.safe_dump(data))
     other = next_domain_id()
     cases = [
-        (["--hosts", bad], {}, f"--hosts: {bad}: hosts.team.address: {'a' * 70}.lan does not resolve on this machine"),
+        (
+            ["--hosts", bad],
+            {},
+            f"--hosts: {bad}: hosts.team.address: {'a' * 70}.lan does not resolve on this machine (a label of the name "
+            "is empty or longer than 63 characters): DDS could not reach it",
+        ),
         (["--hosts", good], {"ROS_LOCALHOST_ONLY": "1"}, "--hosts: ROS_LOCALHOST_ONLY=1 (exported) keeps every node"),
         (
             ["--hosts", good, "--domain-id", other],

@@ -63,6 +63,18 @@ def test_the_session_holds_none_of_the_users_ros_variables(domain_id, ros_contex
     assert rclpy.get_rmw_implementation_identifier() in middleware.installed_middlewares()
 
 
+def test_a_test_may_set_ros_variables_in_process():
+    """Code under test sets them without monkeypatch (``launch.hosts.configure`` does); the next
+    test must not see them (tests/conftest.py's ``ros_environment_restored``)."""
+    os.environ["ROS_STATIC_PEERS"] = "127.0.0.9"
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+
+
+def test_the_next_test_sees_the_sessions_ros_variables_again():
+    assert "ROS_STATIC_PEERS" not in os.environ
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+
+
 @pytest.mark.ros
 def test_a_session_started_with_the_users_ros_variables_exported_is_the_same(tmp_path):
     """pytest itself (not scripts/test, which unsets them first) with every variable of

@@ -260,8 +260,10 @@ def _resolution_problem(address: str) -> str | None:
         pass
     try:
         socket.getaddrinfo(address, None, type=socket.SOCK_DGRAM)
-    except (OSError, UnicodeError) as exc:
-        return getattr(exc, "strerror", None) or str(exc)
+    except UnicodeError:  # refused before any query: no DNS name has such a label
+        return "a label of the name is empty or longer than 63 characters"
+    except OSError as exc:
+        return exc.strerror or str(exc)
     return None
 
 
