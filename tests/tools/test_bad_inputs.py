@@ -93,6 +93,18 @@ def scenario(edit: Callable[[dict], Any], *extra: Any) -> Make:
     return make
 
 
+def paper_text(old: str, new: str) -> Make:
+    """``--scenario`` the paper scenario's own text with ``old`` (found once) replaced by ``new``:
+    for what only the text shows (how YAML reads a word, a key given twice)."""
+
+    def make(bench: Bench) -> list:
+        text = PAPER.read_text()
+        assert text.count(old) == 1, old
+        return ["--scenario", bench.file("scenario.yaml", text.replace(old, new))]
+
+    return make
+
+
 def setter(path: str, value: Any) -> Callable[[dict], None]:
     """An edit that sets the field at ``path`` (``followers.2.neighbours``) to ``value``."""
 
@@ -230,6 +242,7 @@ ROWS: list[Row] = [
     row("synth-config-reversed-bounds", "synth", lambda b: ["--config", config(setter("scheduling.v_r", [0.2, 0.1]))(b), "--out", b.out], 1, "scheduling.v_r: lower bound 0.2 must be < upper bound 0.1"),
     row("synth-config-wrong-shape", "synth", lambda b: ["--config", config(setter("G", [[1, 2]]))(b), "--out", b.out], 1, "G: expected shape (3, 2)"),
     row("synth-config-non-finite", "synth", lambda b: ["--config", config(setter("mu", float("inf")))(b), "--out", b.out], 1, "mu: expected a finite number, got inf"),
+    row("synth-config-duplicate-key", "synth", lambda b: ["--config", b.file("c.yaml", REPAIRED.read_text() + "mu: 5.0\n"), "--out", b.out], 1, "c.yaml: mu: key 'mu' appears twice: lines 24 and 30"),
     row("synth-config-unknown-solver", "synth", lambda b: ["--config", config(setter("solver", "cplex"))(b), "--out", b.out], 1, "solver: expected one of clarabel, scs, got 'cplex'"),
     row("synth-out-missing", "synth", args("--config", REPAIRED), 1, "--out GAINS is required with --config"),
     row("synth-out-under-a-file", "synth", lambda b: ["--config", REPAIRED, "--out", b.file("f", "") / "g.json"], 1, "--out: cannot create", "is a file, not a folder"),
@@ -247,6 +260,7 @@ ROWS: list[Row] = [
     row("synth-verify-a-folder", "synth", lambda b: ["--verify", b.tmp], 1, "file: cannot be read (Is a directory)"),
     # -- offline: the scenario's leader ----------------------------------------------------------------------
     row("offline-duration-below-one-step", "offline", args("--scenario", PAPER, "--duration", "0.001"), 1, "--duration: expected at least one control period (0.02 s"),
+    row("offline-duration-beyond-a-day", "offline", args("--scenario", PAPER, "--duration", "1e9"), 1, "--duration: expected at most 86400 s (one day), got 1e+09"),
     row("offline-gains-nan", "offline", lambda b: ["--scenario", PAPER, "--gains", gain_file(None, text=first_gain("NaN"))(b)], 1, "F[0][0][0]: expected a finite number, got nan"),
     row("offline-gains-overflowing", "offline", lambda b: ["--scenario", PAPER, "--gains", gain_file(setter("F.0.0.0", 1e308))(b)], 1, "the certificate does not verify", "cannot be checked"),
     row("offline-gains-uncertified", "offline", args("--scenario", PAPER, "--gains", "package://cmas_leader/gains/paper-appendix.json"), 1, "marked uncertified", "pass --allow-uncertified"),
@@ -260,31 +274,45 @@ ROWS: list[Row] = [
     row("scenario-not-yaml", "run", lambda b: ["--scenario", b.file("s.yaml", "a: [1, 2\n")], 1, "line 2: not valid YAML"),
     row("scenario-empty", "run", lambda b: ["--scenario", b.file("s.yaml", "")], 1, "<top level>: expected a mapping, got NoneType"),
     row("scenario-unknown-name", "run", args("--scenario", "papr"), 1, "'papr' is neither a file nor a shipped scenario", "paper-limited"),
-    row("scenario-duration-text", "offline", scenario(setter("duration", "long")), 1, "duration: expected a positive number, got 'long'"),
+    row("scenario-duration-text", "offline", scenario(setter("duration", "long")), 1, "duration: expected a positive number up to 86400 s, got 'long'"),
     row("scenario-duration-below-one-step", "run", scenario(setter("duration", 0.001)), 1, "duration: expected at least one control period"),
-    row("scenario-rates-text", "offline", scenario(setter("rates.control", "fast")), 1, "rates.control: expected a positive number, got 'fast'"),
+    row("scenario-rates-text", "offline", scenario(setter("rates.control", "fast")), 1, "rates.control: expected a positive number up to 1000 Hz, got 'fast'"),
     row("scenario-rates-not-a-multiple", "run", scenario(setter("rates.physics", 75)), 1, "rates.physics: expected a whole multiple of rates.control (50 Hz), got 75"),
-    row("scenario-rates-absurd", "run", scenario(setter("rates.control", 5e6)), 1, "rates.control: expected at most 1000 Hz, got 5e+06"),
-    row("scenario-physics-rate-absurd", "offline", scenario(setter("rates.physics", 1e9)), 1, "rates.physics: expected at most 10000 Hz, got 1e+09"),
+    row("scenario-rates-absurd", "run", scenario(setter("rates.control", 5e6)), 1, "rates.control: expected a positive number up to 1000 Hz, got 5e+06"),
+    row("scenario-physics-rate-absurd", "offline", scenario(setter("rates.physics", 1e9)), 1, "rates.physics: expected a positive number up to 10000 Hz, got 1e+09"),
     row("scenario-world-frame-leading-slash", "run", scenario(setter("world_frame", "/world")), 1, "world_frame: expected a tf2 frame id", "got '/world'"),
     row("scenario-world-frame-space", "offline", scenario(setter("world_frame", "my world")), 1, "world_frame: expected a tf2 frame id", "got 'my world'"),
     row("scenario-reference-unknown-type", "offline", scenario(setter("reference", {"type": "square"})), 1, "reference.type: expected one of circle, lemniscate, waypoints, got 'square'"),
-    row("scenario-circle-radius", "offline", scenario(setter("reference.radius", -2)), 1, "reference.radius: expected a positive number, got -2"),
+    row("scenario-circle-radius", "offline", scenario(setter("reference.radius", -2)), 1, "reference.radius: expected a positive number up to 1e+06 m, got -2"),
+    row("scenario-circle-radius-huge", "offline", scenario(setter("reference.radius", 1e308)), 1, "reference.radius: expected a positive number up to 1e+06 m, got 1e+308"),
+    row("scenario-reference-speed-huge", "offline", scenario(setter("reference.speed", 1.0e300)), 1, "reference.speed: expected a positive number up to 100 m/s, got 1e+300"),
+    row("scenario-circle-radius-tiny", "offline", paper_text("radius: 2.0 ", "radius: 1e-9 "), 1, "reference: expected a path a robot can follow (speed at most 100 m/s, turn rate at most 100 rad/s), got a turn rate of 2e+08 rad/s"),
     row("scenario-circle-direction", "offline", scenario(setter("reference.direction", 2)), 1, "reference.direction: expected +1 (counter-clockwise) or -1 (clockwise), got 2"),
-    row("scenario-lemniscate-period", "offline", scenario(setter("reference", {"type": "lemniscate", "period": 0})), 1, "reference.period: expected a positive number, got 0"),
+    row("scenario-lemniscate-period", "offline", scenario(setter("reference", {"type": "lemniscate", "period": 0})), 1, "reference.period: expected a positive number up to 86400 s, got 0"),
     row("scenario-waypoints-one-point", "offline", scenario(setter("reference", {"type": "waypoints", "waypoints": [[0, 0]]})), 1, "reference.waypoints: expected a list of at least 2 points"),
     row("scenario-waypoints-coincide", "offline", scenario(setter("reference", {"type": "waypoints", "waypoints": [[0, 0], [0, 0], [1, 1]]})), 1, "reference.waypoints: points 0 and 1 coincide"),
     row("scenario-leader-pose", "run", scenario(setter("leader.pose", [1, 2])), 1, "leader.pose: expected [x, y, heading] (m, m, rad), got [1, 2]"),
+    row("scenario-leader-pose-huge", "run", scenario(setter("leader.pose", [1e308, 2.0, 1.5707963267948966])), 1, "leader.pose[0]: expected a number in -1e+06..1e+06 m (x), got 1e+308"),
+    row("scenario-follower-speed-huge", "run", scenario(setter("followers.0.speed", 1e300)), 1, "followers[0].speed: expected a number in -100..100 m/s, got 1e+300"),
+    row("scenario-leader-weight-huge", "run", scenario(setter("followers.0.leader_weight", 1e300)), 1, "followers[0].leader_weight: expected a number in 0..1000, got 1e+300"),
     row("scenario-leader-controller", "offline", scenario(setter("leader.controller", "pid")), 1, "leader.controller: expected one of convex, kanayama, got 'pid'"),
-    row("scenario-kanayama-gain", "offline", scenario(setter("leader.kanayama", {"kx": -1})), 1, "leader.kanayama.kx: expected a positive number, got -1"),
+    row("scenario-kanayama-gain", "offline", scenario(setter("leader.kanayama", {"kx": -1})), 1, "leader.kanayama.kx: expected a positive number up to 1000, got -1"),
     row("scenario-gains-missing-package", "run", scenario(setter("leader.gains", "package://no_such_pkg/g.json")), 1, "leader.gains: package 'no_such_pkg' is not installed"),
     row("scenario-leader-id", "run", scenario(setter("leader.id", "my-leader")), 1, "leader.id: expected a ROS name"),
+    row("scenario-robot-id-not-ascii", "run", scenario(setter("followers.4.id", "fölger_5")), 1, "followers[4].id: expected a ROS name of at most 200 characters: an ASCII letter", "got 'fölger_5'"),
+    row("scenario-robot-id-japanese", "run", scenario(setter("followers.4.id", "ロボット")), 1, "followers[4].id: expected a ROS name", "got 'ロボット'"),
+    row("scenario-robot-id-superscript", "run", scenario(setter("followers.4.id", "f²")), 1, "followers[4].id: expected a ROS name", "got 'f²'"),
+    row("scenario-robot-id-double-underscore", "run", scenario(setter("followers.4.id", "f__5")), 1, "followers[4].id: expected a ROS name", "single underscores", "got 'f__5'"),
+    row("scenario-robot-id-trailing-underscore", "run", scenario(setter("followers.4.id", "follower_")), 1, "followers[4].id: expected a ROS name", "not ending in _", "got 'follower_'"),
+    row("scenario-robot-id-too-long", "run", scenario(setter("followers.4.id", "f" * 301)), 1, "followers[4].id: expected a ROS name of at most 200 characters", "(301 characters)"),
     row("scenario-follower-duplicate", "run", scenario(setter("followers.1.id", "follower_1")), 1, "followers[1].id: duplicate robot id 'follower_1'"),
     row("scenario-follower-hears-itself", "offline", scenario(setter("followers.2.neighbours", {"follower_3": 1})), 1, "followers[2].neighbours: follower_3 cannot hear itself"),
-    row("scenario-limits-negative", "run", scenario(setter("limits.v_max", -1)), 1, "limits.v_max: expected a positive number, got -1"),
+    row("scenario-limits-negative", "run", scenario(setter("limits.v_max", -1)), 1, "limits.v_max: expected a positive number up to 100 m/s, got -1"),
     row("scenario-noise-seed-fraction", "run", scenario(setter("noise.seed", 1.5)), 1, "noise.seed: expected a whole number in 0..9223372036854775807, got 1.5"),
     row("scenario-noise-seed-too-large", "run", scenario(setter("noise.seed", 1e30)), 1, "noise.seed: expected a whole number", "got 1e+30"),
-    row("scenario-safety-zero", "run", scenario(setter("safety.odom_timeout", 0)), 1, "safety.odom_timeout: expected a positive number, got 0"),
+    row("scenario-safety-zero", "run", scenario(setter("safety.odom_timeout", 0)), 1, "safety.odom_timeout: expected a positive number up to 3600 s, got 0"),
+    row("scenario-yaml-off-is-a-word", "run", paper_text("  controller: convex ", "  allow_uncertified: OFF\n  controller: convex "), 1, "leader.allow_uncertified: expected true or false, got 'OFF'"),
+    row("scenario-duplicate-key", "offline", paper_text("  speed: 0.2 ", "  radius: 3.0\n  speed: 0.2 "), 1, "scenario.yaml: reference.radius: key 'radius' appears twice: lines 26 and 27"),
     row("scenario-safety-unknown-key", "offline", scenario(setter("safety.timeout", 1)), 1, "safety.timeout: unknown key (did you mean 'cmd_timeout'?)"),
     row("scenario-synthesis-bad-config", "run", lambda b: scenario(lambda d: d["leader"].update(gains=str(b.tmp / "none.json"), synthesis=str(config(setter("mu", "big"))(b))))(b), 1, "leader.synthesis:", "mu: expected a finite number, got 'big'"),
     row("scenario-synthesis-cache-unwritable", "run", lambda b: scenario(setter("leader.gains", "/nonexistent/gains.json"))(b), 1, "leader.synthesis: cannot cache the gains", "is a file, not a folder", env={"XDG_CACHE_HOME": "/dev/null"}),

@@ -210,6 +210,15 @@ BAD: dict[str, tuple[list[object], str]] = {
         ["--followers", 5, "--graph", "chain", "--weight", "2:1"],
         "--weight: expected 0 < low",
     ),
+    "a weight beyond the scenario's bound": (
+        ["--followers", 5, "--graph", "chain", "--weight", "1:1e300"],
+        "--weight: expected 0 < low <= high <= 1000, got 1.0:1e+300",
+    ),
+    "a spacing that leaves the world": (
+        ["--followers", 50, "--graph", "chain", "--spacing", 1e6],
+        "--spacing: the grid layout of 50 followers at 1e+06 m places a robot 4e+06 m from the world origin, "
+        "beyond a scenario's 1e+06 m",
+    ),
     "a negative seed": (["--followers", 5, "--graph", "random-tree", "--seed", -1], "--seed: expected an integer >= 0"),
     "nearest with a tree": (
         ["--followers", 5, "--graph", "tree", "--nearest", 2],
@@ -266,6 +275,17 @@ def test_the_core_alone(tmp_path):
     with pytest.raises(gen.GenerateError) as bad:
         gen.team_scenario(gen.TeamSpec(followers=5, graph="chain", spacing=float("nan")), base)
     assert bad.value.field == "spacing"
+
+
+@pytest.mark.parametrize("text", ["on", "OFF", "yes", "1e-9", "1_000", "0o17", "1:30", "null", "plain_name"])
+def test_a_string_is_written_so_that_both_yaml_readings_give_it_back(text):
+    """A plain string reads back as itself by yaml.safe_load (YAML 1.1) and by cmas's own reading
+    (YAML 1.2's core schema); any other is quoted."""
+    from cmas_common.fields import load_yaml
+
+    written = gen.flow({"k": [text]})
+    assert yaml.safe_load(written) == {"k": [text]} and load_yaml(written) == {"k": [text]}, written
+    assert (text not in ("plain_name",)) == ('"' in written), written
 
 
 def test_the_generator_imports_without_rclpy(tmp_path):

@@ -46,7 +46,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from cmas_tools.scenario import Scenario, scenario_from_dict
+from cmas_common.fields import load_yaml
+from cmas_tools.scenario import MAX_COORDINATE, MAX_WEIGHT, Scenario, scenario_from_dict
 
 GRAPHS = ("chain", "star", "tree", "random-tree", "ring-with-leader", "k-nearest")
 LAYOUTS = ("grid", "circle")
@@ -102,8 +103,8 @@ class TeamSpec:
         if not (_finite(self.spacing) and self.spacing > 0):
             raise GenerateError("spacing", f"expected a positive number of metres, got {self.spacing!r}")
         low, high = self.weights
-        if not (_finite(low) and _finite(high) and 0 < low <= high):
-            raise GenerateError("weight", f"expected 0 < low <= high (finite), got {low!r}:{high!r}")
+        if not (_finite(low) and _finite(high) and 0 < low <= high <= MAX_WEIGHT):
+            raise GenerateError("weight", f"expected 0 < low <= high <= {MAX_WEIGHT:g}, got {low!r}:{high!r}")
         if isinstance(self.nearest, bool) or not isinstance(self.nearest, (int, np.integer)) or self.nearest < 1:
             raise GenerateError("nearest", f"expected an integer >= 1, got {self.nearest!r}")
         if not isinstance(self.name, str) or not self.name.strip():
@@ -333,7 +334,9 @@ _PLAIN = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-./
 
 def flow(value: Any, inner: bool = False) -> str:
     """``value`` as one line of YAML flow style (numbers as Python writes them: they read back
-    exactly); ``inner``: inside a flow collection, where a plain string may hold no ``:``."""
+    exactly); ``inner``: inside a flow collection, where a plain string may hold no ``:``. A
+    string is plain only where YAML 1.1 (``yaml.safe_load``) and cmas's reading
+    (:func:`cmas_common.fields.load_yaml`) both read it back as that string."""
     if value is None:
         return "null"
     if isinstance(value, bool):
@@ -344,7 +347,12 @@ def flow(value: Any, inner: bool = False) -> str:
         return repr(float(value))
     if isinstance(value, str):
         allowed = _PLAIN - {":"} if inner else _PLAIN
-        plain = set(value) <= allowed and not value.startswith("-") and yaml.safe_load(value) == value
+        plain = (
+            set(value) <= allowed
+            and not value.startswith("-")
+            and yaml.safe_load(value) == value
+            and load_yaml(value) == value
+        )
         return value if plain else '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(value, Mapping):
         return "{" + ", ".join(f"{flow(k, True)}: {flow(v, True)}" for k, v in value.items()) + "}"
@@ -426,14 +434,22 @@ class GeneratedTeam:
 def generate(spec: TeamSpec, base: Scenario, command: str, path: str | Path) -> GeneratedTeam:
     """The team of ``spec`` on ``base`` as the text of the file ``path`` (which anchors nothing:
     every path in it is ``package://`` or absolute), checked: it parses back to the mapping,
-    validates as a scenario (``ScenarioError`` otherwise) and keeps the spacing."""
+    validates as a scenario (``ScenarioError`` otherwise; as ``cmas run`` reads it) and keeps
+    the spacing."""
     data = team_scenario(spec, base)
     points = np.array([[f["pose"][0], f["pose"][1]] for f in data["followers"]])
+    reach = float(np.max(np.abs(points)))
+    if reach > MAX_COORDINATE:
+        raise GenerateError(
+            "spacing",
+            f"the {spec.layout} layout of {spec.followers} followers at {spec.spacing:g} m places a robot "
+            f"{reach:g} m from the world origin, beyond a scenario's {MAX_COORDINATE:g} m",
+        )
     distance = min_pairwise_distance(np.vstack([base.leader.pose[:2], points]))
     if distance < spec.spacing - SPACING_TOLERANCE:  # the layouts are built to hold it
         raise RuntimeError(f"layout {spec.layout}: robots {distance} m apart, below the spacing {spec.spacing} m")
     text = scenario_text(data, spec, base, command, distance)
-    parsed = yaml.safe_load(text)
+    parsed = load_yaml(text)
     if parsed != data:
         raise RuntimeError("the generated YAML does not read back as the scenario it was written from")
     scenario = scenario_from_dict(parsed, Path(path))

@@ -32,10 +32,13 @@ starting at its scenario ``pose``.
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from cmas_common.fields import FieldError, Fields, read_yaml
 from cmas_common.impairments import ActuatorDisturbance, NetworkSpec, least_neighbour_timeout
@@ -207,6 +210,8 @@ class Scenario:
         holds at least one control step of ``rates.control``."""
         if duration is None:
             return self.duration
+        if duration > MAX_DURATION:
+            raise ScenarioError(f"{name}: expected at most {MAX_DURATION:g} s (one day), got {duration:g}")
         if control_steps(duration, self.control_rate) < 1:
             raise ScenarioError(
                 f"{name}: expected at least one control period ({1.0 / self.control_rate:g} s at "
@@ -288,11 +293,28 @@ _NOISE_DEFAULTS = {"position_std": 0.0, "heading_std": 0.0, "seed": 0}
 #: figures are filed by name), so no robot may be called so.
 RESERVED_IDS = ("simulator", "recorder", "viz", "team", "cmas")
 
+#: A robot id is a ROS namespace (``/<id>``), a part of frame ids (``<id>/base_link``) and of file
+#: names (``logs/<id>.log``, ``stats/<id>.json``): one ROS name token, ASCII only (rcl refuses any
+#: other letter), no ``__`` (reserved by ROS for its own names: ``__ns``, ``__node``), no trailing
+#: ``_``.
+_ROBOT_ID = re.compile(r"[A-Za-z](?:[A-Za-z0-9]|_(?=[A-Za-z0-9]))*")
+#: The longest id: the longest ROS name a robot's node makes, its parameter service
+#: ``/<id>/controller/set_parameters_atomically``, has 38 characters more and rcl allows 247
+#: (RMW_TOPIC_MAX_NAME_LENGTH; an id of 210 characters is refused when the node starts), and the
+#: longest file name, ``stats/.<id>.json.<8 random>.tmp`` of an atomic write, 19 more of 255 bytes
+#: (``logs/<id>.restart-<k>.log`` 13 + the digits of k). 200 leaves room for a longer service name.
+MAX_ROBOT_ID = 200
+
 
 def _robot_id(fields: Fields, key: str) -> str:
     value = fields.text(key)
-    if not value.replace("_", "").isalnum() or not value[0].isalpha():
-        fields.fail(key, f"expected a ROS name (letters, digits, underscores; starts with a letter), got {value!r}")
+    if not _ROBOT_ID.fullmatch(value) or len(value) > MAX_ROBOT_ID:
+        shown = repr(value) if len(value) <= 60 else f"{value[:40]!r}... ({len(value)} characters)"
+        fields.fail(
+            key,
+            f"expected a ROS name of at most {MAX_ROBOT_ID} characters: an ASCII letter, then ASCII letters, "
+            f"digits and single underscores, not ending in _, got {shown}",
+        )
     if value in RESERVED_IDS:
         fields.fail(
             key, f"{value!r} is taken by the run itself (reserved: {', '.join(RESERVED_IDS)}); choose another id"
@@ -356,6 +378,41 @@ def scenario_path(given: str) -> Path:
 MAX_PHYSICS_RATE = 10_000.0
 MAX_CONTROL_RATE = 1_000.0
 
+#: The physical range of a scenario's numbers. A value outside is a typo or a unit slip (a
+#: 1e300 m/s speed, a 1e308 m pose), and would only show as an overflow, a dead node or a
+#: meaningless result. Speeds: no ground robot does 100 m/s (a TurtleBot3 does 0.22); turn rates:
+#: 100 rad/s is 16 turns a second (a TurtleBot3 does 2.84); positions and lengths: 1000 km around
+#: the world frame's origin (float64 still resolves 1e-10 m there); angles (headings, phases):
+#: 1000 rad, 159 turns; a mission: one day of simulated time; times inside it (timeouts, delays,
+#: waits): an hour; graph weights and Kanayama gains: 1000 (the shipped ones are 1 to 17);
+#: odometry noise: 100 m and pi rad of standard deviation.
+MAX_SPEED = 100.0  # m/s
+MAX_TURN_RATE = 100.0  # rad/s
+MAX_COORDINATE = 1e6  # m
+MAX_ANGLE = 1000.0  # rad
+MAX_DURATION = 86_400.0  # s
+MAX_WAIT = 3_600.0  # s
+MAX_WEIGHT = 1000.0
+MAX_GAIN = 1000.0
+MAX_POSITION_STD = 100.0  # m
+MAX_HEADING_STD = math.pi  # rad
+#: The magnitude bound of every other number of a scenario (the sections read by
+#: cmas_common.impairments: network delays, disturbances; fault times), which have no range of
+#: their own here.
+MAX_MAGNITUDE = 1e6
+
+#: The reference's numbers by key: (minimum or None for > 0, maximum, unit).
+_REFERENCE_RANGES: dict[str, tuple[float | None, float, str]] = {
+    "radius": (None, MAX_COORDINATE, "m"),
+    "speed": (None, MAX_SPEED, "m/s"),
+    "width": (None, MAX_COORDINATE, "m"),
+    "height": (None, MAX_COORDINATE, "m"),
+    "period": (None, MAX_DURATION, "s"),
+    "start_phase": (-MAX_ANGLE, MAX_ANGLE, "rad"),
+}
+#: At most this many samples of the reference are checked against MAX_SPEED and MAX_TURN_RATE.
+_REFERENCE_SAMPLES = 100_000
+
 #: A tf2 frame id: names of letters, digits and ``_`` joined by ``/``, no leading ``/`` (tf2
 #: refuses one), as REP 105's ``odom``, ``map``, ``robot_1/base_link``.
 _FRAME_ID = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
@@ -392,15 +449,16 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         allowed=_TOP_KEYS,
         required={"duration", "reference", "leader", "followers"},
         error=ScenarioError,
+        limit=MAX_MAGNITUDE,
     )
 
     rates = top.mapping("rates", {}, allowed={"physics", "control", "clock"})
-    physics_rate = rates.number("physics", 200.0, positive=True)
-    control_rate = rates.number("control", 50.0, positive=True)
-    clock_rate = rates.number("clock", default_clock_rate(control_rate), positive=True)
-    for key, rate, most in (("physics", physics_rate, MAX_PHYSICS_RATE), ("control", control_rate, MAX_CONTROL_RATE)):
-        if rate > most:  # a typo (200e3 for 200) would only show as a run that never ends
-            rates.fail(key, f"expected at most {most:g} Hz, got {rate:g}")
+    # a typo (200e3 for 200) would only show as a run that never ends
+    physics_rate = rates.number("physics", 200.0, positive=True, maximum=MAX_PHYSICS_RATE, unit="Hz")
+    control_rate = rates.number("control", 50.0, positive=True, maximum=MAX_CONTROL_RATE, unit="Hz")
+    clock_rate = rates.number(
+        "clock", default_clock_rate(control_rate), positive=True, maximum=MAX_CONTROL_RATE, unit="Hz"
+    )
     if whole_ratio(physics_rate, control_rate) is None:
         rates.fail("physics", f"expected a whole multiple of rates.control ({control_rate:g} Hz), got {physics_rate:g}")
     if whole_ratio(control_rate, clock_rate) is None:
@@ -420,10 +478,10 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         lf.fail("gains", "the convex controller needs a gain file")
     allow_uncertified = lf.boolean("allow_uncertified", False)
     kan = lf.mapping("kanayama", {}, allowed={"kx", "ky", "ktheta"})
-    kanayama = {k: kan.number(k, positive=True) for k in ("kx", "ky", "ktheta") if k in kan}
+    kanayama = {k: kan.number(k, positive=True, maximum=MAX_GAIN) for k in ("kx", "ky", "ktheta") if k in kan}
     leader = LeaderSpec(
         _robot_id(lf, "id") if "id" in lf else "leader",
-        lf.pose("pose"),
+        lf.pose("pose", reach=MAX_COORDINATE, turns=MAX_ANGLE),
         controller,
         gains,
         synthesis,
@@ -445,13 +503,13 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
             ff.fail("id", f"duplicate robot id {fid!r}")
         ids.append(fid)
         nf = ff.mapping("neighbours", {})
-        neighbours = {str(j): nf.number(j, positive=True) for j in nf.data}
+        neighbours = {str(j): nf.number(j, positive=True, maximum=MAX_WEIGHT) for j in nf.data}
         followers.append(
             FollowerSpec(
                 fid,
-                ff.pose("pose"),
-                ff.number("speed", 0.0),
-                ff.number("leader_weight", 0.0, nonnegative=True),
+                ff.pose("pose", reach=MAX_COORDINATE, turns=MAX_ANGLE),
+                ff.number("speed", 0.0, minimum=-MAX_SPEED, maximum=MAX_SPEED, unit="m/s"),
+                ff.number("leader_weight", 0.0, nonnegative=True, maximum=MAX_WEIGHT),
                 neighbours,
                 _robot_impairments(ff, defaults),
             )
@@ -468,12 +526,12 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
     limits = top.mapping("limits", {}, allowed={"v_max", "omega_max"})
     noise = top.mapping("noise", {}, allowed=set(_NOISE_DEFAULTS))
     safety = top.mapping("safety", {}, allowed=set(_SAFETY_DEFAULTS))
-    reference = top.mapping("reference").data
+    reference = _reference_ranges(top.mapping("reference")).data
 
     scenario = Scenario(
         path=path,
         name=_scenario_name(top, path.stem),
-        duration=top.number("duration", positive=True),
+        duration=top.number("duration", positive=True, maximum=MAX_DURATION, unit="s"),
         physics_rate=physics_rate,
         control_rate=control_rate,
         clock_rate=clock_rate,
@@ -481,14 +539,14 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         reference=dict(reference),
         leader=leader,
         followers=tuple(followers),
-        v_max=limits.number("v_max", None, positive=True, allow_none=True),
-        omega_max=limits.number("omega_max", None, positive=True, allow_none=True),
+        v_max=limits.number("v_max", None, positive=True, allow_none=True, maximum=MAX_SPEED, unit="m/s"),
+        omega_max=limits.number("omega_max", None, positive=True, allow_none=True, maximum=MAX_TURN_RATE, unit="rad/s"),
         noise={
-            "position_std": noise.number("position_std", 0.0, nonnegative=True),
-            "heading_std": noise.number("heading_std", 0.0, nonnegative=True),
+            "position_std": noise.number("position_std", 0.0, nonnegative=True, maximum=MAX_POSITION_STD, unit="m"),
+            "heading_std": noise.number("heading_std", 0.0, nonnegative=True, maximum=MAX_HEADING_STD, unit="rad"),
             "seed": noise.integer("seed", 0, minimum=0, maximum=2**63 - 1),  # a ROS integer parameter
         },
-        safety={k: safety.number(k, d, positive=True) for k, d in _SAFETY_DEFAULTS.items()},
+        safety={k: safety.number(k, d, positive=True, maximum=MAX_WAIT, unit="s") for k, d in _SAFETY_DEFAULTS.items()},
         raw=dict(data),
     )
     if control_steps(scenario.duration, control_rate) < 1:
@@ -496,9 +554,10 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
             "duration", f"expected at least one control period ({1.0 / control_rate:g} s), got {scenario.duration:g}"
         )
     try:
-        scenario.trajectory()
+        trajectory = scenario.trajectory()
     except ValueError as exc:
         raise ScenarioError(f"{path}: {exc}") from None
+    _check_reference_followable(top, trajectory, scenario.duration, control_rate)
     if "graph_schedule" in top:
         scenario = _with_graph_schedule(scenario, top)
     else:
@@ -513,6 +572,49 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
     if "external" in top:
         scenario = _with_external(scenario, top)
     return scenario
+
+
+def _reference_ranges(reference: Fields) -> Fields:
+    """``reference`` with each number it gives checked against its physical range
+    (:data:`_REFERENCE_RANGES`; ``center`` and ``waypoints`` coordinates within
+    :data:`MAX_COORDINATE`); its types and shapes are checked by the trajectory itself."""
+    for key, (low, high, unit) in _REFERENCE_RANGES.items():
+        if key in reference:
+            reference.number(key, positive=low is None, minimum=low, maximum=high, unit=unit)
+    points = [("center", reference.get("center", None))]
+    waypoints = reference.get("waypoints", None)
+    if isinstance(waypoints, (list, tuple)):
+        points += [(f"waypoints[{i}]", point) for i, point in enumerate(waypoints)]
+    for name, point in points:
+        if isinstance(point, (list, tuple)):
+            for i, value in enumerate(point):
+                if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+                    if not -MAX_COORDINATE <= value <= MAX_COORDINATE:
+                        reference.fail(
+                            f"{name}[{i}]",
+                            f"expected a number in {-MAX_COORDINATE:g}..{MAX_COORDINATE:g} m, got {value!r}",
+                        )
+    return reference
+
+
+def _check_reference_followable(top: Fields, trajectory: Any, duration: float, rate: float) -> None:
+    """Refuse a reference whose speed or turn rate, sampled over the mission at ``rate`` (at most
+    :data:`_REFERENCE_SAMPLES` times), goes beyond :data:`MAX_SPEED` or :data:`MAX_TURN_RATE` (a
+    1 mm circle turns at 200 rad/s at 0.2 m/s)."""
+    ts = np.linspace(0.0, duration, min(_REFERENCE_SAMPLES, max(2, control_steps(duration, rate) + 1)))
+    series = trajectory.sample_many(ts)
+    for values, most, what, unit in (
+        (np.abs(series.v), MAX_SPEED, "a speed", "m/s"),
+        (np.abs(series.omega), MAX_TURN_RATE, "a turn rate", "rad/s"),
+    ):
+        beyond = ~(values <= most)  # NaN too
+        if np.any(beyond):
+            worst = int(np.argmax(beyond))  # the first sample beyond
+            top.fail(
+                "reference",
+                f"expected a path a robot can follow (speed at most {MAX_SPEED:g} m/s, turn rate at most "
+                f"{MAX_TURN_RATE:g} rad/s), got {what} of {values[worst]:.3g} {unit} at t = {ts[worst]:g} s",
+            )
 
 
 #: A topic name relative to a namespace, or absolute: ROS name tokens separated by ``/``.
@@ -547,7 +649,7 @@ def _with_external(scenario: Scenario, top: Fields) -> Scenario:
             names[key] = name
         origin = default.odom_origin
         if entry.get("odom_origin", "pose") != "pose":
-            origin = entry.pose("odom_origin")
+            origin = entry.pose("odom_origin", reach=MAX_COORDINATE, turns=MAX_ANGLE)
         robots[robot] = ExternalRobot(names["namespace"], names["odom"], names["cmd_vel"], origin)
     for key in ("odom_topic", "cmd_vel_topic"):
         seen: dict[str, str] = {}
@@ -558,8 +660,8 @@ def _with_external(scenario: Scenario, top: Fields) -> Scenario:
             seen[topic] = robot
     spec = ExternalSpec(
         robots,
-        section.number("odom_wait", 30.0, positive=True),
-        section.number("odom_loss", 2.0, positive=True),
+        section.number("odom_wait", 30.0, positive=True, maximum=MAX_WAIT, unit="s"),
+        section.number("odom_loss", 2.0, positive=True, maximum=MAX_WAIT, unit="s"),
     )
     if spec.odom_loss <= scenario.safety["odom_timeout"]:
         section.fail(
@@ -621,7 +723,7 @@ def _with_faults(scenario: Scenario, top: Fields) -> Scenario:
 
 def _robot_impairments(fields: Fields, defaults: RobotImpairments) -> RobotImpairments:
     """A robot's ``odom_delay`` and ``disturbance`` keys (each absent one: ``defaults``')."""
-    odom_delay = fields.number("odom_delay", defaults.odom_delay, nonnegative=True)
+    odom_delay = fields.number("odom_delay", defaults.odom_delay, nonnegative=True, maximum=MAX_WAIT, unit="s")
     disturbance = defaults.disturbance
     if "disturbance" in fields:
         disturbance = ActuatorDisturbance.from_fields(fields.mapping("disturbance"))
