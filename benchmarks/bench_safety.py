@@ -1,0 +1,92 @@
+"""Benchmark (not a test): the safety filter's cost per call with 10 robots in range.
+
+Scenes like a dense team's: a Burger (0.22 m/s, 2.84 rad/s, min_distance 0.3 m) with 10
+neighbours 0.46-0.9 m away in random directions and headings, a static obstacle and an arena, a
+nominal command that the neighbours mostly bend. Per call: :meth:`SafetyFilter.filter` (rows,
+closed-form QP, the report), against clarabel solving the same QP (the rows built by the filter,
+the solver set up and run: the baseline, measured in the same command). Both answers are compared.
+CPU time of this process, one BLAS thread; the median of ``--rounds`` rounds.
+
+    .venv/bin/python benchmarks/bench_safety.py [--scenes 500] [--rounds 5]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_name] = "1"
+
+import argparse
+import statistics
+import time
+
+import clarabel
+import numpy as np
+from scipy import sparse
+
+from cmas_common.actuators import ActuatorLimits
+from cmas_common.safety import SafetyFilter
+
+BURGER = ActuatorLimits(0.22, 2.84)
+
+
+def scenes(count: int, neighbours: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        pose = np.array([*rng.uniform(-0.5, 0.5, 2), rng.uniform(-np.pi, np.pi)])
+        angles = rng.uniform(0, 2 * np.pi, neighbours)
+        ranges = rng.uniform(0.46, 0.9, neighbours)
+        positions = pose[:2] + np.column_stack([ranges * np.cos(angles), ranges * np.sin(angles)])
+        out.append((pose, positions, rng.uniform(-np.pi, np.pi, neighbours), rng.uniform(0, 0.04, neighbours),
+                    float(rng.uniform(0.1, 0.22)), float(rng.uniform(-1.0, 1.0))))  # fmt: skip
+    return out
+
+
+def clarabel_filter(f: SafetyFilter, scene, settings) -> np.ndarray:
+    pose, positions, headings, ages, v, w = scene
+    A, b, _ = f._rows(pose, positions, headings, ages, None, None, None)
+    wv, ww = f.weights
+    box = np.array([[1.0, 0], [-1, 0], [0, 1], [0, -1]])
+    G = np.vstack([box, A])
+    h = np.concatenate([[0.22, 0.22, 2.84, 2.84], b])
+    P = sparse.csc_matrix(np.diag([2 * wv * wv, 2 * ww * ww]))
+    q = np.array([-2 * wv * wv * v, -2 * ww * ww * w])
+    solver = clarabel.DefaultSolver(P, q, sparse.csc_matrix(G), h, [clarabel.NonnegativeConeT(len(h))], settings)
+    return np.array(solver.solve().x)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenes", type=int, default=500)
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--neighbours", type=int, default=10)
+    args = parser.parse_args()
+    f = SafetyFilter(BURGER, 0.3, obstacles=[(1.5, 1.5, 0.3)], arena=(-3, 3, -3, 3))
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    cases = scenes(args.scenes, args.neighbours)
+    ours_t, theirs_t = [], []
+    for _ in range(args.rounds):
+        start = time.process_time()
+        ours = [f.filter(s[0], s[4], s[5], s[1], s[2], s[3]) for s in cases]
+        ours_t.append((time.process_time() - start) / len(cases))
+        start = time.process_time()
+        theirs = [clarabel_filter(f, s, settings) for s in cases]
+        theirs_t.append((time.process_time() - start) / len(cases))
+    feasible = [(r, z) for r, z in zip(ours, theirs, strict=True) if not r.infeasible]
+    gap = max(float(np.max(np.abs([r.v - z[0], r.omega - z[1]]))) for r, z in feasible)
+    changed = sum(r.changed for r in ours) / len(ours)
+    constraints = statistics.mean(r.constraints for r in ours)
+    mine, base = statistics.median(ours_t), statistics.median(theirs_t)
+    print(f"scenes: {len(cases)}, {args.neighbours} neighbours, changed {changed:.0%}, "
+          f"rows that could bind {constraints:.1f} (+4 box), infeasible {len(ours) - len(feasible)}")  # fmt: skip
+    print(f"safety filter (closed form): {mine * 1e6:7.1f} us per call (CPU)")
+    print(f"clarabel, same QP:           {base * 1e6:7.1f} us per call (CPU)")
+    print(f"ratio clarabel / closed form: {base / mine:.1f}x; largest difference {gap:.1e}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

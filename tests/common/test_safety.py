@@ -1,0 +1,325 @@
+"""The safety filter (cmas_common.safety): the QP against clarabel, the limits as constraints, and
+robots driven at each other, at an obstacle and at a wall, with fresh and with late, lossy news."""
+
+import math
+
+import clarabel
+import numpy as np
+import pytest
+from scipy import sparse
+
+from cmas_common.actuators import ActuatorLimits
+from cmas_common.safety import SafetyFilter, closest_point, least_violation
+from cmas_sim.kinematics import rk4_step
+
+BURGER = ActuatorLimits(0.22, 2.84)
+FOOTPRINT = 0.178
+T = 0.02
+
+
+def burger_filter(**kwargs) -> SafetyFilter:
+    return SafetyFilter(BURGER, 0.3, **kwargs)
+
+
+# -- the nominal command ------------------------------------------------------------------------
+
+
+def test_nothing_near_leaves_the_command_unchanged_bit_for_bit():
+    f = burger_filter(obstacles=[(10.0, 10.0, 0.5)], arena=(-20, 20, -20, 20))
+    v, omega = 0.1234567890123, -1.23456789
+    far = np.array([[5.0, 0.0], [0.0, -4.0]])
+    result = f.filter((0.0, 0.0, 0.3), v, omega, far, [0.0, 1.0], [0.1, 0.5])
+    assert result.v is v and result.omega is omega
+    assert not result.changed and result.active == () and result.change == 0.0 and not result.infeasible
+    bare = f.filter((0.0, 0.0, 0.3), v, omega)
+    assert bare.v is v and bare.omega is omega and bare.constraints == 0
+
+
+def test_a_command_outside_the_limits_is_brought_inside():
+    f = burger_filter()
+    result = f.filter((0.0, 0.0, 0.0), 0.5, -4.0)
+    assert (result.v, result.omega) == (0.22, -2.84)
+    assert result.changed and set(result.active) == {"v_max", "omega_min"}
+    no_reverse = burger_filter(allow_reverse=False).filter((0.0, 0.0, 0.0), -0.1, 0.0)
+    assert no_reverse.v == 0.0 and no_reverse.active == ("v_min",)
+
+
+def test_a_neighbour_ahead_slows_the_robot_and_names_the_constraint():
+    f = burger_filter()
+    result = f.filter((0.0, 0.0, 0.0), 0.22, 0.0, [[0.6, 0.0]], [math.pi], [0.0])
+    assert result.changed and result.v < 0.22 and "robot 0" in result.active
+    assert abs(result.v) <= 0.22 + 1e-12 and abs(result.omega) <= 2.84 + 1e-12
+
+
+def test_the_margin_grows_with_age_period_and_localization_error():
+    base = burger_filter().pair_radius(0.0)
+    s = math.hypot(0.22, 0.05 * 2.84)
+    assert base > 0.3 + 2 * 0.05 + 2 * s * T
+    assert burger_filter().pair_radius(0.2) == pytest.approx(base + 0.2 * s)
+    assert burger_filter(localization_error=0.02).pair_radius(0.0) == pytest.approx(base + 0.04)
+    slow = SafetyFilter(BURGER, 0.3, period=0.1, barrier_gain=1.0).pair_radius(0.0)
+    assert slow == pytest.approx(0.3 + 0.1 + 2 * s * 0.1 + 2 * 2.84 * s * 0.1**2 / 2)
+    unknown = burger_filter().pair_radius(0.2, heading_known=False)
+    assert unknown == pytest.approx(base + 0.05 + 0.22 * 0.2)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"min_distance": 0.0}, "min_distance: expected a positive number"),
+        ({"look_ahead": -0.1}, "look_ahead: expected a positive number"),
+        ({"barrier_gain": 60.0}, "barrier_gain: expected a positive number up to 50 1/s"),
+        ({"obstacles": [(1.0, 2.0)]}, r"obstacles\[0\]: expected \(x, y, radius\)"),
+        ({"obstacles": [(1.0, 2.0, -1.0)]}, r"obstacles\[0\].radius: expected a positive number"),
+        ({"arena": (1.0, 0.0, 0.0, 1.0)}, "arena: expected x_min < x_max"),
+        ({"weights": (1.0, 0.0)}, r"weights\[1\]: expected a positive number"),
+        ({"responsibility": 0.0}, "responsibility"),
+    ],
+)
+def test_bad_settings_are_refused_by_name(kwargs, message):
+    settings = {"min_distance": 0.3} | kwargs
+    with pytest.raises(ValueError, match=message):
+        SafetyFilter(BURGER, **settings)
+
+
+def test_limits_without_a_bound_are_refused():
+    with pytest.raises(ValueError, match="limits.omega_max: the safety filter needs a finite bound"):
+        SafetyFilter(ActuatorLimits(0.22, None), 0.3)
+
+
+# -- the QP against clarabel --------------------------------------------------------------------
+
+
+def clarabel_qp(A, b, z0):
+    """min |z - z0|^2 s.t. A z <= b with clarabel; None if it is not solved."""
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-10
+    P = sparse.csc_matrix(2.0 * np.eye(2))
+    solver = clarabel.DefaultSolver(
+        P, -2.0 * z0, sparse.csc_matrix(A), b, [clarabel.NonnegativeConeT(len(b))], settings
+    )
+    solution = solver.solve()
+    if "Infeasible" in str(solution.status):
+        return None
+    return np.array(solution.x)
+
+
+def random_polygon(rng):
+    m = int(rng.integers(3, 20))
+    angles = rng.uniform(0, 2 * np.pi, m)
+    A = np.column_stack([np.cos(angles), np.sin(angles)])
+    b = rng.uniform(-0.3, 1.0, m)
+    return A, b
+
+
+def test_the_projection_equals_clarabel_on_random_polygons():
+    rng = np.random.default_rng(22)
+    solved = empty = 0
+    for _ in range(400):
+        A, b = random_polygon(rng)
+        z0 = rng.uniform(-2.0, 2.0, 2)
+        ours = closest_point(A, b, z0)
+        theirs = clarabel_qp(A, b, z0)
+        if ours is None:
+            empty += 1
+            assert theirs is None or np.max(A @ theirs - b) > 1e-7
+            continue
+        solved += 1
+        assert theirs is not None
+        np.testing.assert_allclose(ours, theirs, atol=1e-6)
+    assert solved > 150 and empty > 20
+
+
+def test_the_filter_equals_clarabel_on_random_scenes():
+    """The whole filter (rows, weights, box) against clarabel's QP in (v, omega) on the same rows."""
+    rng = np.random.default_rng(7)
+    f = burger_filter(obstacles=[(0.9, 0.4, 0.2)], arena=(-2.0, 2.0, -2.0, 2.0))
+    changed = 0
+    for _ in range(300):
+        pose = np.array([*rng.uniform(-0.8, 0.8, 2), rng.uniform(-np.pi, np.pi)])
+        k = int(rng.integers(1, 11))
+        angles = rng.uniform(0, 2 * np.pi, k)
+        ranges = rng.uniform(0.46, 1.2, k)
+        positions = pose[:2] + np.column_stack([ranges * np.cos(angles), ranges * np.sin(angles)])
+        headings = rng.uniform(-np.pi, np.pi, k)
+        ages = rng.uniform(0.0, 0.05, k)
+        v0, w0 = rng.uniform(-0.3, 0.3), rng.uniform(-3.5, 3.5)
+        result = f.filter(pose, v0, w0, positions, headings, ages)
+        A, b, _ = f._rows(pose, positions, headings, ages, None, None, None)
+        W = np.diag(f.weights)
+        box = np.array([[1.0, 0], [-1, 0], [0, 1], [0, -1]])
+        A_all = np.vstack([box, A])
+        b_all = np.concatenate([[0.22, 0.22, 2.84, 2.84], b])
+        z = clarabel_qp(A_all @ np.linalg.inv(W), b_all, W @ [v0, w0])
+        if result.infeasible:
+            assert z is None or np.max(A_all @ np.linalg.solve(W, z) - b_all) > 1e-7
+            continue
+        assert z is not None
+        np.testing.assert_allclose([result.v, result.omega], np.linalg.solve(W, z), atol=1e-6)
+        changed += result.changed
+    assert changed > 100
+
+
+def test_infeasible_gives_the_least_violating_command_and_says_so():
+    f = burger_filter()
+    # two neighbours well inside the margin on either side, closing on the robot
+    result = f.filter((0.0, 0.0, 0.0), 0.22, 0.0, [[0.35, 0.0], [-0.35, 0.0]], [math.pi, 0.0], [0.0, 0.0])
+    assert result.infeasible and result.slack > 0
+    assert abs(result.v) <= 0.22 + 1e-12 and abs(result.omega) <= 2.84 + 1e-12
+    # the slack is the LP optimum: no command in the box does better (checked on a fine grid)
+    A, b, _ = f._rows((0.0, 0.0, 0.0), [[0.35, 0.0], [-0.35, 0.0]], [math.pi, 0.0], [0.0, 0.0], None, None, None)
+    Az = A / np.array(f.weights)
+    norms = np.linalg.norm(Az, axis=1)
+    vs, ws = np.meshgrid(np.linspace(-0.22, 0.22, 89), np.linspace(-2.84, 2.84, 89))
+    grid = np.column_stack([vs.ravel() * f.weights[0], ws.ravel() * f.weights[1]])
+    worst = np.max((grid @ (Az / norms[:, None]).T) - b / norms, axis=1)
+    assert result.slack <= worst.min() + 1e-9
+
+
+def test_least_violation_matches_clarabel_lp():
+    rng = np.random.default_rng(3)
+    box_A = np.array([[1.0, 0], [-1, 0], [0, 1], [0, -1]])
+    box_b = np.array([0.22, 0.22, 0.284, 0.284])
+    for _ in range(50):
+        A, b = random_polygon(rng)
+        b = b - 1.0  # mostly infeasible
+        t, z = least_violation(box_A, box_b, A, b)
+        # clarabel on the same LP in (z, t)
+        G = np.vstack([np.column_stack([A, -np.ones(len(A))]), np.column_stack([box_A, np.zeros(4)]), [[0, 0, -1.0]]])
+        h = np.concatenate([b, box_b, [0.0]])
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        solver = clarabel.DefaultSolver(
+            sparse.csc_matrix((3, 3)), np.array([0, 0, 1.0]), sparse.csc_matrix(G), h,
+            [clarabel.NonnegativeConeT(len(h))], settings,
+        )  # fmt: skip
+        assert t == pytest.approx(solver.solve().x[2], abs=1e-6)
+        assert np.max(A @ z - b) <= t + 1e-9 and np.all(box_A @ z <= box_b + 1e-9)
+
+
+# -- robots driven at each other ------------------------------------------------------------------
+
+
+def go_to(pose, goal, gain=1.0):
+    """A nominal go-to-goal command that ignores everyone else (and may exceed the limits)."""
+    dx, dy = goal[0] - pose[0], goal[1] - pose[1]
+    error = math.remainder(math.atan2(dy, dx) - pose[2], 2 * math.pi)
+    distance = math.hypot(dx, dy)
+    return 0.3 * math.tanh(gain * distance) * max(math.cos(error), 0.0), 3.0 * error
+
+
+def drive(poses, goals, steps, *, delay_steps=0, loss=0.0, seed=0, **filter_kwargs):
+    """Every robot filters its go-to-goal command against the others' poses as it last heard them
+    (``delay_steps`` periods late, each message lost with probability ``loss``); the true minimum
+    pairwise distance, the closest obstacle clearance and the final poses."""
+    rng = np.random.default_rng(seed)
+    poses = np.array(poses, dtype=float)
+    n = len(poses)
+    filters = [burger_filter(**filter_kwargs) for _ in range(n)]
+    history = [poses.copy()]
+    heard = np.zeros((n, n), dtype=int)  # the step of the last message i has from j
+    min_distance, infeasible = np.inf, 0
+    for k in range(steps):
+        arrived = k - delay_steps
+        if arrived >= 0:
+            kept = rng.random((n, n)) >= loss
+            heard = np.where(kept, arrived, heard)
+        commands = []
+        for i in range(n):
+            others = [j for j in range(n) if j != i]
+            seen = np.array([history[heard[i, j]][j] for j in others])
+            ages = np.array([(k - heard[i, j]) * T for j in others])
+            v, w = go_to(poses[i], goals[i])
+            result = filters[i].filter(poses[i], v, w, seen[:, :2], seen[:, 2], ages)
+            infeasible += result.infeasible
+            commands.append((result.v, result.omega))
+        v, w = np.array(commands).T
+        poses = rk4_step(poses, v, w, T)
+        history.append(poses.copy())
+        d = np.linalg.norm(poses[:, None, :2] - poses[None, :, :2], axis=2) + np.eye(n) * 1e9
+        min_distance = min(min_distance, float(d.min()))
+    return min_distance, poses, infeasible
+
+
+def test_two_robots_head_on_stop_or_swerve_and_keep_the_limit():
+    start = [(-1.0, 0.0, 0.0), (1.0, 0.01, math.pi)]
+    goals = [(1.0, 0.0), (-1.0, 0.0)]
+    closest, _, infeasible = drive(start, goals, 600)
+    assert 0.3 <= closest and infeasible == 0
+    unfiltered = SafetyFilter(BURGER, 0.3, look_ahead=0.05)  # a check the scene does collide without it
+    assert unfiltered.filter(start[0], *go_to(start[0], goals[0])).v > 0
+
+
+def test_head_on_with_messages_late_and_lost_keeps_the_limit():
+    start = [(-1.0, 0.0, 0.0), (1.0, 0.0, math.pi)]
+    goals = [(1.0, 0.0), (-1.0, 0.0)]
+    for seed in range(3):
+        closest, _, _ = drive(start, goals, 600, delay_steps=10, loss=0.3, seed=seed)
+        assert closest >= 0.3, f"seed {seed}: {closest:.3f} m"
+
+
+@pytest.mark.parametrize("with_ages", [True, False])
+def test_the_age_margin_is_what_keeps_the_limit_with_late_news(with_ages):
+    """Both robots see each other 1 s late: told the age, the filter keeps them apart; told the
+    news is fresh, the same scene comes closer than the limit (so the margin does the work)."""
+    start = [(-1.0, 0.0, 0.0), (1.0, 0.0, math.pi)]
+    goals = [(1.0, 0.0), (-1.0, 0.0)]
+    poses = np.array(start)
+    filters = [burger_filter(barrier_gain=20.0) for _ in range(2)]
+    history = [poses.copy()]
+    closest = np.inf
+    for k in range(400):
+        sent = max(0, k - 50)
+        seen, ages = history[sent], [(k - sent) * T] if with_ages else None
+        commands = [
+            filters[i].filter(poses[i], *go_to(poses[i], goals[i]), seen[[1 - i], :2], seen[[1 - i], 2], ages)
+            for i in (0, 1)
+        ]
+        poses = rk4_step(poses, [c.v for c in commands], [c.omega for c in commands], T)
+        history.append(poses.copy())
+        closest = min(closest, float(np.linalg.norm(poses[0, :2] - poses[1, :2])))
+    assert (closest >= 0.3) == with_ages, f"{closest:.3f} m"
+
+
+def test_two_rows_swapping_sides_keep_the_limit():
+    """Two rows of three, the rows 0.3 m apart sideways: every robot's straight path passes
+    within 0.3 m of three oncoming ones (closer than the limit plus the margin)."""
+    rows = (-0.6, 0.0, 0.6)
+    left = [(-1.2, y, 0.0) for y in rows]
+    right = [(1.2, y + 0.3, math.pi) for y in rows]
+    goals = [(1.2, y) for y in rows] + [(-1.2, y + 0.3) for y in rows]
+    closest, poses, _ = drive(left + right, goals, 2000)
+    assert closest >= 0.3
+    assert np.all(np.sign(poses[:3, 0]) > 0) and np.all(np.sign(poses[3:, 0]) < 0)  # they got across
+
+
+def test_robots_aimed_at_an_obstacle_stay_outside_it():
+    obstacle = (0.0, 0.0, 0.3)
+    start = [(-1.5, 0.0, 0.0), (0.0, -1.5, math.pi / 2), (1.2, 1.2, -3 * math.pi / 4)]
+    goals = [(1.5, 0.0), (0.0, 1.5), (-1.2, -1.2)]
+    history = []
+    filters = [burger_filter(obstacles=[obstacle], body_radius=FOOTPRINT / 2) for _ in start]
+    poses = np.array(start)
+    for _ in range(1500):
+        cmds = []
+        for i in range(3):
+            others = [j for j in range(3) if j != i]
+            cmds.append(filters[i].filter(poses[i], *go_to(poses[i], goals[i]), poses[others, :2], poses[others, 2]))
+        poses = rk4_step(poses, [c.v for c in cmds], [c.omega for c in cmds], T)
+        history.append(poses.copy())
+    path = np.array(history)
+    clearance = np.linalg.norm(path[..., :2], axis=2) - obstacle[2]
+    assert clearance.min() >= FOOTPRINT / 2
+    assert np.linalg.norm(path[:, :, None, :2] - path[:, None, :, :2], axis=3)[:, [0, 0, 1], [1, 2, 2]].min() >= 0.3
+
+
+def test_a_robot_driven_at_the_wall_stays_in_the_arena():
+    f = burger_filter(arena=(-1.0, 1.0, -1.0, 1.0), body_radius=FOOTPRINT / 2)
+    pose = np.array([0.0, 0.0, 0.3])
+    worst = 0.0
+    for _ in range(1000):
+        result = f.filter(pose, 0.22, 0.0)
+        pose = rk4_step(pose, result.v, result.omega, T)
+        worst = max(worst, abs(pose[0]), abs(pose[1]))
+    assert worst <= 1.0 - FOOTPRINT / 2
