@@ -397,8 +397,7 @@ MAX_GAIN = 1000.0
 MAX_POSITION_STD = 100.0  # m
 MAX_HEADING_STD = math.pi  # rad
 #: The magnitude bound of every other number of a scenario (the sections read by
-#: cmas_common.impairments: network delays, disturbances; fault times), which have no range of
-#: their own here.
+#: cmas_common.impairments: network delays, disturbances), which have no range of their own here.
 MAX_MAGNITUDE = 1e6
 
 #: The reference's numbers by key: (minimum or None for > 0, maximum, unit).
@@ -684,7 +683,7 @@ def _with_faults(scenario: Scenario, top: Fields) -> Scenario:
             robot = entry.text("kill")
             if robot not in scenario.robot_ids:
                 entry.fail("kill", f"unknown robot {robot!r} (robots: {', '.join(scenario.robot_ids)})")
-            at = entry.number("at", nonnegative=True)
+            at = entry.number("at", nonnegative=True, maximum=MAX_DURATION, unit="s")
             if not 0.0 < at < scenario.duration:
                 entry.fail("at", f"expected a time inside the mission, 0 < at < {scenario.duration:g} s, got {at:g}")
             faults.append(Fault("kill", robot=robot, at=at))
@@ -698,7 +697,8 @@ def _with_faults(scenario: Scenario, top: Fields) -> Scenario:
             if (source, target) not in edges:
                 listed = ", ".join(f"{s} -> {t}" for s, t in edges)
                 edge.fail("", f"{source} -> {target} is not an edge of the graph (edges: {listed})")
-            start, end = entry.number("start", nonnegative=True), entry.number("end")
+            start = entry.number("start", nonnegative=True, maximum=MAX_DURATION, unit="s")
+            end = entry.number("end", nonnegative=True, maximum=MAX_DURATION, unit="s")
             if end <= start:
                 entry.fail("end", f"expected end > start ({start:g} s), got {end:g}")
             if start >= scenario.duration:
