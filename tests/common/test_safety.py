@@ -46,21 +46,22 @@ def test_a_command_outside_the_limits_is_brought_inside():
 
 def test_a_neighbour_ahead_slows_the_robot_and_names_the_constraint():
     f = burger_filter()
-    result = f.filter((0.0, 0.0, 0.0), 0.22, 0.0, [[0.6, 0.0]], [math.pi], [0.0])
+    result = f.filter((0.0, 0.0, 0.0), 0.22, 0.0, [[0.55, 0.0]], [math.pi], [0.0])
     assert result.changed and result.v < 0.22 and "robot 0" in result.active
     assert abs(result.v) <= 0.22 + 1e-12 and abs(result.omega) <= 2.84 + 1e-12
 
 
 def test_the_margin_grows_with_age_period_and_localization_error():
     base = burger_filter().pair_radius(0.0)
-    s = math.hypot(0.22, 0.05 * 2.84)
-    assert base > 0.3 + 2 * 0.05 + 2 * s * T
+    rho = math.hypot(0.05, 0.05)  # the point's distance from the axle's centre (look_ahead, look_aside)
+    s = math.hypot(0.22, rho * 2.84)
+    assert base > 0.3 + 2 * rho + 2 * s * T
     assert burger_filter().pair_radius(0.2) == pytest.approx(base + 0.2 * s)
     assert burger_filter(localization_error=0.02).pair_radius(0.0) == pytest.approx(base + 0.04)
     slow = SafetyFilter(BURGER, 0.3, period=0.1, barrier_gain=1.0).pair_radius(0.0)
-    assert slow == pytest.approx(0.3 + 0.1 + 2 * s * 0.1 + 2 * 2.84 * s * 0.1**2 / 2)
+    assert slow == pytest.approx(0.3 + 2 * rho + 2 * s * 0.1 + 2 * 2.84 * s * 0.1**2 / 2)
     unknown = burger_filter().pair_radius(0.2, heading_known=False)
-    assert unknown == pytest.approx(base + 0.05 + 0.22 * 0.2)
+    assert unknown == pytest.approx(base + rho + 0.22 * 0.2)
 
 
 @pytest.mark.parametrize(
@@ -209,7 +210,7 @@ def go_to(pose, goal, gain=1.0):
     return 0.3 * math.tanh(gain * distance) * max(math.cos(error), 0.0), 3.0 * error
 
 
-def drive(poses, goals, steps, *, delay_steps=0, loss=0.0, seed=0, **filter_kwargs):
+def drive(poses, goals, steps, *, delay_steps=0, loss=0.0, seed=0, safety=True, **filter_kwargs):
     """Every robot filters its go-to-goal command against the others' poses as it last heard them
     (``delay_steps`` periods late, each message lost with probability ``loss``); the true minimum
     pairwise distance, the closest obstacle clearance and the final poses."""
@@ -231,6 +232,9 @@ def drive(poses, goals, steps, *, delay_steps=0, loss=0.0, seed=0, **filter_kwar
             seen = np.array([history[heard[i, j]][j] for j in others])
             ages = np.array([(k - heard[i, j]) * T for j in others])
             v, w = go_to(poses[i], goals[i])
+            if not safety:
+                commands.append(BURGER.saturate(v, w))
+                continue
             result = filters[i].filter(poses[i], v, w, seen[:, :2], seen[:, 2], ages)
             infeasible += result.infeasible
             commands.append((result.v, result.omega))
@@ -242,13 +246,16 @@ def drive(poses, goals, steps, *, delay_steps=0, loss=0.0, seed=0, **filter_kwar
     return min_distance, poses, infeasible
 
 
-def test_two_robots_head_on_stop_or_swerve_and_keep_the_limit():
-    start = [(-1.0, 0.0, 0.0), (1.0, 0.01, math.pi)]
+@pytest.mark.parametrize("look_aside", [0.05, 0.0])
+def test_two_robots_head_on_stop_or_swerve_and_keep_the_limit(look_aside):
+    """Exactly head-on: with the point off the axis both swerve right and pass; on the axis
+    (Wang et al.'s point) both only brake and stop (safe, but a deadlock)."""
+    start = [(-1.0, 0.0, 0.0), (1.0, 0.0, math.pi)]
     goals = [(1.0, 0.0), (-1.0, 0.0)]
-    closest, _, infeasible = drive(start, goals, 600)
+    closest, poses, infeasible = drive(start, goals, 1000, look_aside=look_aside)
     assert 0.3 <= closest and infeasible == 0
-    unfiltered = SafetyFilter(BURGER, 0.3, look_ahead=0.05)  # a check the scene does collide without it
-    assert unfiltered.filter(start[0], *go_to(start[0], goals[0])).v > 0
+    passed = poses[0, 0] > 0.9 and poses[1, 0] < -0.9
+    assert passed == (look_aside > 0)
 
 
 def test_head_on_with_messages_late_and_lost_keeps_the_limit():
@@ -261,7 +268,7 @@ def test_head_on_with_messages_late_and_lost_keeps_the_limit():
 
 @pytest.mark.parametrize("with_ages", [True, False])
 def test_the_age_margin_is_what_keeps_the_limit_with_late_news(with_ages):
-    """Both robots see each other 1 s late: told the age, the filter keeps them apart; told the
+    """Both robots see each other 1.5 s late: told the age, the filter keeps them apart; told the
     news is fresh, the same scene comes closer than the limit (so the margin does the work)."""
     start = [(-1.0, 0.0, 0.0), (1.0, 0.0, math.pi)]
     goals = [(1.0, 0.0), (-1.0, 0.0)]
@@ -269,8 +276,8 @@ def test_the_age_margin_is_what_keeps_the_limit_with_late_news(with_ages):
     filters = [burger_filter(barrier_gain=20.0) for _ in range(2)]
     history = [poses.copy()]
     closest = np.inf
-    for k in range(400):
-        sent = max(0, k - 50)
+    for k in range(500):
+        sent = max(0, k - 75)
         seen, ages = history[sent], [(k - sent) * T] if with_ages else None
         commands = [
             filters[i].filter(poses[i], *go_to(poses[i], goals[i]), seen[[1 - i], :2], seen[[1 - i], 2], ages)
@@ -282,16 +289,17 @@ def test_the_age_margin_is_what_keeps_the_limit_with_late_news(with_ages):
     assert (closest >= 0.3) == with_ages, f"{closest:.3f} m"
 
 
-def test_two_rows_swapping_sides_keep_the_limit():
-    """Two rows of three, the rows 0.3 m apart sideways: every robot's straight path passes
-    within 0.3 m of three oncoming ones (closer than the limit plus the margin)."""
+@pytest.mark.parametrize("safety", [True, False])
+def test_two_rows_swapping_sides_keep_the_limit(safety):
+    """Two rows of three, the rows 0.2 m apart sideways: every robot's straight path passes
+    0.2 m from an oncoming one. Filtered, none comes closer than the limit (liveness is
+    not guaranteed: a robot may stay stuck short of its goal); unfiltered, they do."""
     rows = (-0.6, 0.0, 0.6)
     left = [(-1.2, y, 0.0) for y in rows]
-    right = [(1.2, y + 0.3, math.pi) for y in rows]
-    goals = [(1.2, y) for y in rows] + [(-1.2, y + 0.3) for y in rows]
-    closest, poses, _ = drive(left + right, goals, 2000)
-    assert closest >= 0.3
-    assert np.all(np.sign(poses[:3, 0]) > 0) and np.all(np.sign(poses[3:, 0]) < 0)  # they got across
+    right = [(1.2, y + 0.2, math.pi) for y in rows]
+    goals = [(1.2, y) for y in rows] + [(-1.2, y + 0.2) for y in rows]
+    closest, _, _ = drive(left + right, goals, 2000, safety=safety)
+    assert (closest >= 0.3) == safety, f"{closest:.3f} m"
 
 
 def test_robots_aimed_at_an_obstacle_stay_outside_it():

@@ -4,11 +4,14 @@ The last thing before a command is sent, in the leader and in every follower. Af
 and Egerstedt, "Safety barrier certificates for collisions-free multirobot systems" (IEEE T-RO
 2017), through the near-identity diffeomorphism of the unicycle: the point
 
-    p = (x, y) + l (cos phi, sin phi)        (look-ahead distance l ahead of the wheel axle)
+    p = (x, y) + R(phi) (l, -d)        (l ahead of the wheel axle, d to its right)
 
-moves as p' = J(phi) u, J = [[cos phi, -l sin phi], [sin phi, l cos phi]], u = (v, omega), so
-every barrier on p is linear in both inputs (the robot may brake *or* swerve). The centre is
-within l of p, so two look-ahead points R + 2l apart keep the centres R apart.
+moves as p' = J(phi) u, J = [[cos phi, d cos phi - l sin phi], [sin phi, l cos phi + d sin phi]],
+u = (v, omega), so every barrier on p is linear in both inputs (the robot may brake *or* swerve).
+The centre is within rho = sqrt(l^2 + d^2) of p, so two points R + 2 rho apart keep the centres R
+apart. The small offset d (``look_aside``) breaks the symmetry of a head-on meeting, where a
+point on the axis gives the barrier no grip on omega and both robots only brake (a deadlock):
+off the axis, both swerve to their right.
 
 Constraints, each h >= 0 kept by h' >= -gamma h (gamma = ``barrier_gain``, 1/s):
 
@@ -19,17 +22,17 @@ Constraints, each h >= 0 kept by h' >= -gamma h (gamma = ``barrier_gain``, 1/s):
 - the actuator limits: -v_max <= v <= v_max (0 <= v without reverse), |omega| <= omega_max, as
   rows of the same problem, so nothing after the filter can undo its guarantee.
 
-Robust margins (all lengths in m). With s_k = sqrt(v_max_k^2 + (l omega_max_k)^2) the top speed
+Robust margins (all lengths in m). With s_k = sqrt(v_max_k^2 + (rho omega_max_k)^2) the top speed
 of robot k's look-ahead point, e_k its localization error, a_j the age of robot j's information
 and T the control period (zero-order hold):
 
-    R_j = d_min + 2 l + e_i + e_j + s_j a_j + (s_i + s_j) T + (omega_max_i s_i + omega_max_j s_j) T^2 / 2
-    R_o = r_o + r_body + l + e_i + s_i T + omega_max_i s_i T^2 / 2
+    R_j = d_min + 2 rho + e_i + e_j + s_j a_j + (s_i + s_j) T + (omega_max_i s_i + omega_max_j s_j) T^2 / 2
+    R_o = r_o + r_body + rho + e_i + s_i T + omega_max_i s_i T^2 / 2
 
 (d_min = ``min_distance``, centre to centre; r_body = ``body_radius``). s_j a_j covers how far
 robot j may have moved since it was sensed, (s_i + s_j) T what both travel during one held
 period, the T^2 term the bend of the look-ahead point's arc over a period. A neighbour whose
-heading is unknown (NaN, a range sensor) is taken at its centre, with l + v_max_j a_j in place of
+heading is unknown (NaN, a range sensor) is taken at its centre, with rho + v_max_j a_j in place of
 s_j a_j. So whenever every inflated barrier is >= 0 at a decision, the true centres stay at least
 d_min apart until the next one. Reverse is allowed by default: backing off is how a robot gets
 out of a barrier its margin grew into.
@@ -43,7 +46,7 @@ faster than its margin, a stale message); then the filter minimizes the largest 
 safety rows within the actuator box (an LP over three variables, by exact vertex enumeration),
 takes the command closest to nominal among those, and flags it.
 
-All robots of a team must use the same ``look_ahead`` and ``barrier_gain``: the split of a pair's
+All robots of a team must use the same ``look_ahead``, ``look_aside`` and ``barrier_gain``: the split of a pair's
 condition assumes both take half of the same barrier. docs/formation.md states what is proved.
 """
 
@@ -99,6 +102,7 @@ class SafetyFilter:
     limits : the robot's actuator limits, both finite.
     min_distance : m, centre to centre between any two robots (> 0).
     look_ahead : m, l of the diffeomorphism (> 0).
+    look_aside : m, d, the point's offset to the robot's right (>= 0; 0 is Wang et al.'s point).
     barrier_gain : 1/s, gamma, in (0, 1 / period] (the sampled condition needs gamma T <= 1).
     period : s, the control period T (commands held in between).
     localization_error : m, e_i, how far this robot's own pose estimate may be off.
@@ -118,7 +122,8 @@ class SafetyFilter:
         min_distance: float,
         *,
         look_ahead: float = 0.05,
-        barrier_gain: float = 3.0,
+        look_aside: float = 0.05,
+        barrier_gain: float = 10.0,
         period: float = 0.02,
         localization_error: float = 0.0,
         body_radius: float | None = None,
@@ -133,6 +138,7 @@ class SafetyFilter:
         args = Fields.arguments(
             min_distance=min_distance,
             look_ahead=look_ahead,
+            look_aside=look_aside,
             barrier_gain=barrier_gain,
             period=period,
             localization_error=localization_error,
@@ -147,6 +153,10 @@ class SafetyFilter:
         self.neighbour_limits = _finite_limits(neighbour_limits or limits, "neighbour_limits")
         self.min_distance = args.number("min_distance", positive=True, unit="m")
         self.look_ahead = args.number("look_ahead", positive=True, unit="m")
+        self.look_aside = args.number("look_aside", nonnegative=True, unit="m")
+        #: m, the point's distance from the wheel axle's centre
+        self.reach = math.hypot(self.look_ahead, self.look_aside)
+        self._bearing = math.atan2(self.look_aside, self.look_ahead)
         self.period = args.number("period", positive=True, unit="s")
         self.barrier_gain = args.number("barrier_gain", positive=True, maximum=1.0 / self.period, unit="1/s")
         self.localization_error = args.number("localization_error", nonnegative=True, unit="m")
@@ -166,7 +176,7 @@ class SafetyFilter:
     def point_speed(self, limits: ActuatorLimits) -> float:
         """m/s, the top speed of a look-ahead point of a robot with ``limits``."""
         assert limits.v_max is not None and limits.omega_max is not None
-        return math.hypot(limits.v_max, self.look_ahead * limits.omega_max)
+        return math.hypot(limits.v_max, self.reach * limits.omega_max)
 
     def pair_radius(self, age, v_max=None, omega_max=None, error=None, heading_known=True) -> np.ndarray:
         """R_j (m) for neighbours sensed ``age`` s ago (arrays broadcast), the module's formula."""
@@ -181,7 +191,7 @@ class SafetyFilter:
         v_j = np.asarray(nb.v_max if v_max is None else v_max, dtype=float)
         w_j = np.asarray(nb.omega_max if omega_max is None else omega_max, dtype=float)
         e_j = np.asarray(self.neighbour_localization_error if error is None else error, dtype=float)
-        ahead, T = self.look_ahead, self.period
+        ahead, T = self.reach, self.period
         s_j = np.hypot(v_j, ahead * w_j)
         spread = np.where(heading_known, s_j * np.asarray(age, dtype=float), ahead + v_j * np.asarray(age, dtype=float))
         hold = (self._s_i + s_j) * T + (self._bend_i + w_j * s_j) * T * T / 2
@@ -197,7 +207,7 @@ class SafetyFilter:
         self._s_j, self._v_j = self.point_speed(nb), nb.v_max
         self._radius_known = float(self.pair_radius(0.0, nb.v_max, nb.omega_max, None, True))
         self._radius_unknown = float(self.pair_radius(0.0, nb.v_max, nb.omega_max, None, False))
-        ahead, T = self.look_ahead, self.period
+        ahead, T = self.reach, self.period
         own = self.localization_error + self._s_i * T + self._bend_i * T * T / 2
         self._obstacle_radius = self.obstacles[:, 2] + self.body_radius + ahead + own
         self._obstacle_r2 = self._obstacle_radius**2
@@ -287,8 +297,9 @@ class SafetyFilter:
         the order robots, obstacles, arena (:meth:`_names`)."""
         x, y, phi = (float(c) for c in pose)
         c, s = math.cos(phi), math.sin(phi)
-        ahead, gamma = self.look_ahead, self.barrier_gain
-        p = np.array([x + ahead * c, y + ahead * s])
+        ahead, aside, gamma = self.look_ahead, self.look_aside, self.barrier_gain
+        p = np.array([x + ahead * c + aside * s, y + ahead * s - aside * c])
+        jx, jy = aside * c - ahead * s, ahead * c + aside * s  # d p / d omega
         parts_d, parts_r2, parts_gain = [], [], []
         k = 0 if positions is None else len(positions)
         if k:
@@ -299,10 +310,12 @@ class SafetyFilter:
                 heading = np.asarray(headings, dtype=float).reshape(k, 1)
                 known = bool(np.isfinite(heading).all()) or np.isfinite(heading[:, 0])
                 if known is True:
-                    q = q + ahead * np.cos(heading - _QUARTER)  # (cos h, sin h): the look-ahead points
+                    q = q + self.reach * np.cos(heading - self._bearing - _QUARTER)  # their points
                 elif isinstance(known, np.ndarray):
                     q = q + np.where(
-                        known[:, None], ahead * np.cos(np.where(known[:, None], heading, 0.0) - _QUARTER), 0.0
+                        known[:, None],
+                        self.reach * np.cos(np.where(known[:, None], heading, 0.0) - self._bearing - _QUARTER),
+                        0.0,
                     )
             radius = self.pair_radius(age, v_max, omega_max, errors, known)
             parts_d.append(p - q)
@@ -314,13 +327,13 @@ class SafetyFilter:
             parts_gain.append(self._obstacle_gain)
         if self.arena is not None:
             px, py = p
-            arena_A = np.array([[c, -ahead * s], [-c, ahead * s], [s, ahead * c], [-s, -ahead * c]])
+            arena_A = np.array([[c, jx], [-c, -jx], [s, jy], [-s, -jy]])
             arena_b = gamma * (self._arena_bounds - (px, -px, py, -py))
         if parts_d:
             d = parts_d[0] if len(parts_d) == 1 else np.concatenate(parts_d)
             r2 = parts_r2[0] if len(parts_r2) == 1 else np.concatenate(parts_r2)
             gain = parts_gain[0] if len(parts_gain) == 1 else np.concatenate(parts_gain)
-            A = d @ np.array([[-2.0 * c, 2.0 * ahead * s], [-2.0 * s, -2.0 * ahead * c]])
+            A = d @ np.array([[-2.0 * c, -2.0 * jx], [-2.0 * s, -2.0 * jy]])
             b = gain * ((d * d).sum(axis=1) - r2)
             if self.arena is not None:
                 A, b = np.concatenate([A, arena_A]), np.concatenate([b, arena_b])
