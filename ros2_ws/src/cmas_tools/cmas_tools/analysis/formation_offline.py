@@ -1,0 +1,363 @@
+"""The formation team offline (ROS-free, plain numpy): the leader on a circle, N followers with the
+distributed leader observer, the formation law and the safety filter in every agent.
+
+Every agent decides at the control period T (50 Hz by default) and its command is held until the
+next decision; the unicycle is integrated exactly (the arc of the held command). The leader tracks
+a circle with Kanayama's law (:mod:`cmas_leader.kanayama`) and filters its command like everyone.
+Each agent publishes one message per period after it decides: its true pose, its command and,
+for a follower, its leader estimate (the leader's is its own state). A message published at step
+s reaches each other agent at step s + max(1, ceil(delay / T)) unless lost (probability ``loss``,
+independent per message and receiver, seeded); a receiver keeps the last one it got. The
+observer uses its neighbours' messages over the communication graph (and the leader's where
+m_i > 0); the safety filter uses every agent's last message within ``sensing_range`` (the states
+on the network, with their ages).
+
+:func:`simulate_formation` returns a :class:`FormationRun`: poses, formation and estimate errors,
+filter activity, the minimum pairwise distance with its time and pair, collisions from the true
+poses; :meth:`FormationRun.summary` the issue 22 figures. docs/formation.md has the measurements.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cmas_common.actuators import ActuatorLimits
+from cmas_common.fields import Fields
+from cmas_common.safety import SafetyFilter
+from cmas_follower.formation import FormationTracker, place_reference
+from cmas_follower.graph import CommunicationGraph
+from cmas_follower.leader_observer import LeaderEstimate, LeaderObserver
+from cmas_leader.kanayama import KanayamaController
+from cmas_leader.tracking import ReferenceSample
+
+__all__ = ["BURGER", "FormationRun", "FormationSetup", "circle_start", "simulate_formation"]
+
+#: TurtleBot3 Burger limits.
+BURGER = ActuatorLimits(0.22, 2.84)
+
+
+@dataclass(frozen=True)
+class FormationSetup:
+    """A formation mission.
+
+    ``offsets`` (N, 2): each follower's place in the leader's frame; ``graph``: the followers'
+    communication graph (L, M); ``initial_poses`` (N + 1, 3): the leader's, then the followers';
+    the leader's reference is the counter-clockwise circle of ``radius`` m about ``centre`` at
+    ``speed`` m/s, starting at the leader's reference pose at t = 0 (``reference_phase`` rad).
+    """
+
+    offsets: np.ndarray
+    graph: CommunicationGraph
+    initial_poses: np.ndarray
+    duration: float
+    radius: float = 2.0
+    speed: float = 0.15
+    centre: tuple[float, float] = (0.0, 0.0)
+    reference_phase: float = -math.pi / 2
+    period: float = 0.02
+    limits: ActuatorLimits = BURGER
+    min_distance: float = 0.3
+    footprint: float = 0.178
+    delay: float = 0.0
+    loss: float = 0.0
+    seed: int = 0
+    safety: bool = True
+    obstacles: Sequence[Sequence[float]] = ()
+    arena: Sequence[float] | None = None
+    sensing_range: float = 2.0
+    observer_gain: float = 5.0
+    timeout: float = 0.5
+    localization_error: float = 0.0
+    safety_options: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        n = len(self.graph.followers)
+        offsets = np.asarray(self.offsets, dtype=float)
+        poses = np.asarray(self.initial_poses, dtype=float)
+        if offsets.shape != (n, 2):
+            raise ValueError(f"offsets: expected shape ({n}, 2) for {n} followers, got {offsets.shape}")
+        if poses.shape != (n + 1, 3):
+            raise ValueError(f"initial_poses: expected shape ({n + 1}, 3) (the leader first), got {poses.shape}")
+        args = Fields.arguments(
+            duration=self.duration, radius=self.radius, speed=self.speed, period=self.period,
+            delay=self.delay, loss=self.loss, sensing_range=self.sensing_range,
+        )  # fmt: skip
+        for name in ("duration", "radius", "speed", "period", "sensing_range"):
+            args.number(name, positive=True)
+        args.number("delay", nonnegative=True, unit="s")
+        args.number("loss", minimum=0.0, maximum=0.99)
+        object.__setattr__(self, "offsets", offsets)
+        object.__setattr__(self, "initial_poses", poses)
+
+    def reference(self, t: float) -> ReferenceSample:
+        """The leader's reference at time t."""
+        omega = self.speed / self.radius
+        angle = self.reference_phase + omega * t
+        x = self.centre[0] + self.radius * math.cos(angle)
+        y = self.centre[1] + self.radius * math.sin(angle)
+        return ReferenceSample(x, y, angle + math.pi / 2, self.speed, omega)
+
+    @property
+    def lap(self) -> float:
+        """s, the reference's lap time."""
+        return 2.0 * math.pi * self.radius / self.speed
+
+
+def circle_start(offsets, radius=2.0, speed=0.15, phase=-math.pi / 2, displacement=0.3, seed=0) -> np.ndarray:
+    """(N + 1, 3) initial poses: the leader on its reference at t = 0, each follower at its place
+    moved ``displacement`` m in a seeded random direction, heading the place's own path."""
+    rng = np.random.default_rng(seed)
+    leader = (radius * math.cos(phase), radius * math.sin(phase), phase + math.pi / 2, speed, speed / radius)
+    poses = [leader[:3]]
+    for offset in np.asarray(offsets, dtype=float):
+        x, y, heading, _, _ = place_reference(leader, offset)
+        direction = rng.uniform(0, 2 * math.pi)
+        poses.append((x + displacement * math.cos(direction), y + displacement * math.sin(direction), heading))
+    return np.array(poses, dtype=float)
+
+
+@dataclass(frozen=True)
+class FormationRun:
+    """The series of one run (K steps, A = N + 1 agents, the leader at index 0).
+
+    ``t`` (K + 1,) and ``poses`` (K + 1, A, 3): true poses at every decision and the end;
+    ``commands`` (K, A, 2): what each agent sent; ``nominal`` (K, A, 2): before the filter;
+    ``formation_error`` (K, N): m, each follower's distance to its place (from the leader's true
+    pose); ``heading_error`` (K, N): rad, against its place's own path (the place of the leader's
+    true pose moving at the reference's v_r, omega_r); ``estimate_error`` (K, N, 4):
+    position (m), heading (rad), v, omega errors of its leader estimate (NaN before its first);
+    ``filter_changed``, ``filter_infeasible`` (K, A) bool, ``filter_change`` (K, A);
+    ``distances`` (K + 1,): the smallest pairwise distance at each instant; ``min_distance`` with
+    ``min_distance_time`` and ``min_distance_pair``; ``collisions``: pairs entering contact
+    (centres closer than the footprint), ``collision_steps``: pair-instants in contact.
+    """
+
+    setup: FormationSetup
+    t: np.ndarray
+    poses: np.ndarray
+    commands: np.ndarray
+    nominal: np.ndarray
+    formation_error: np.ndarray
+    heading_error: np.ndarray
+    estimate_error: np.ndarray
+    filter_changed: np.ndarray
+    filter_change: np.ndarray
+    filter_infeasible: np.ndarray
+    distances: np.ndarray
+    min_distance: float
+    min_distance_time: float
+    min_distance_pair: tuple[int, int]
+    collisions: int
+    collision_steps: int
+
+    def summary(self) -> dict:
+        """The issue 22 figures: per follower the time it is last outside 5 cm of its place, the
+        RMS formation error over the second half and the largest |heading error| over the last
+        quarter; the filter's activity; the minimum distance and collisions."""
+        k = len(self.formation_error)
+        half, quarter = k // 2, (3 * k) // 4
+        outside = self.formation_error > 0.05
+        settled = [
+            float(self.t[np.flatnonzero(outside[:, i])[-1] + 1]) if outside[:, i].any() else 0.0
+            for i in range(outside.shape[1])
+        ]
+        return {
+            "lap_s": self.setup.lap,
+            "within_5cm_from_s": settled,
+            "rms_second_half_m": np.sqrt(np.mean(self.formation_error[half:] ** 2, axis=0)).tolist(),
+            "steady_heading_error_rad": np.max(np.abs(self.heading_error[quarter:]), axis=0).tolist(),
+            "estimate_position_error_end_m": self.estimate_error[-1, :, 0].tolist(),
+            "filter_changed_fraction": self.filter_changed.mean(axis=0).tolist(),
+            "filter_largest_change": self.filter_change.max(axis=0).tolist(),
+            "filter_infeasible_steps": self.filter_infeasible.sum(axis=0).tolist(),
+            "min_distance_m": self.min_distance,
+            "min_distance_time_s": self.min_distance_time,
+            "min_distance_pair": list(self.min_distance_pair),
+            "collisions": self.collisions,
+        }
+
+
+def _arc(poses: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
+    """Every pose after dt at its held (v, omega): the exact arc, as its chord."""
+    half = 0.5 * omega * dt
+    safe = np.where(half == 0, 1.0, half)
+    chord = v * dt * np.where(half == 0, 1.0, np.sin(safe) / safe)
+    heading = poses[:, 2] + half
+    return np.column_stack(
+        [poses[:, 0] + chord * np.cos(heading), poses[:, 1] + chord * np.sin(heading), poses[:, 2] + 2 * half]
+    )
+
+
+def simulate_formation(setup: FormationSetup) -> FormationRun:
+    """Run ``setup`` (module docstring) and return its series."""
+    T = setup.period
+    steps = int(round(setup.duration / T))
+    graph = setup.graph
+    n = len(graph.followers)
+    agents = n + 1
+    lag = max(1, math.ceil(setup.delay / T - 1e-9))
+    rng = np.random.default_rng(setup.seed)
+    leader_law = KanayamaController()
+    trackers = [FormationTracker(setup.offsets[i], setup.limits) for i in range(n)]
+    observers = [
+        LeaderObserver.from_graph(graph, f, gain=setup.observer_gain, timeout=setup.timeout) for f in graph.followers
+    ]
+    sources = [[graph.index(j) + 1 for j in obs.neighbour_weights] for obs in observers]
+    filters = [
+        SafetyFilter(
+            setup.limits,
+            setup.min_distance,
+            period=T,
+            obstacles=setup.obstacles,
+            arena=setup.arena,
+            body_radius=setup.footprint / 2,
+            localization_error=setup.localization_error,
+            **setup.safety_options,
+        )
+        for _ in range(agents)
+    ]
+    poses = setup.initial_poses.copy()
+    sent_poses = np.zeros((steps, agents, 3))
+    sent_states = np.full((steps, agents, 6), np.nan)  # a leader state or estimate, with its stamp
+    last = np.full((agents, agents), -1)  # the step of the last message a has from b
+    out_poses = np.zeros((steps + 1, agents, 3))
+    out_poses[0] = poses
+    commands = np.zeros((steps, agents, 2))
+    nominal = np.zeros((steps, agents, 2))
+    formation_error = np.zeros((steps, n))
+    heading_error = np.zeros((steps, n))
+    estimate_error = np.full((steps, n, 4), np.nan)
+    changed = np.zeros((steps, agents), dtype=bool)
+    change = np.zeros((steps, agents))
+    infeasible = np.zeros((steps, agents), dtype=bool)
+    others = [np.array([b for b in range(agents) if b != a]) for a in range(agents)]
+    for k in range(steps):
+        t = k * T
+        arrived = k - lag
+        if arrived >= 0:
+            kept = rng.random((agents, agents)) >= setup.loss
+            last = np.where(kept, arrived, last)
+        # the leader
+        ref = setup.reference(t)
+        leader_cmd = leader_law.command(poses[0], ref)
+        nominal[k, 0] = leader_cmd.v, leader_cmd.omega
+        commands[k, 0] = _filtered(
+            filters[0],
+            setup,
+            k,
+            0,
+            poses,
+            nominal[k, 0],
+            last,
+            sent_poses,
+            others,
+            T,
+            out=(changed, change, infeasible),
+        )
+        leader_state = (*poses[0], *commands[k, 0])
+        # the followers
+        for i in range(n):
+            a = i + 1
+            heard = {}
+            for j, b in zip(observers[i].neighbour_weights, sources[i], strict=True):
+                s = last[a, b]
+                if s >= 0 and np.isfinite(sent_states[s, b, 0]):
+                    heard[j] = LeaderEstimate(*sent_states[s, b])
+            s = last[a, 0]
+            leader_msg = LeaderEstimate(*sent_states[s, 0]) if observers[i].leader_weight > 0 and s >= 0 else None
+            estimate = observers[i].update(t, heard, leader_msg)
+            if estimate is None:
+                nominal[k, a] = 0.0, 0.0
+            else:
+                cmd = trackers[i].command(poses[a], estimate)
+                nominal[k, a] = cmd.v, cmd.omega
+                estimate_error[k, i] = _estimate_error(estimate, leader_state)
+            commands[k, a] = _filtered(
+                filters[a],
+                setup,
+                k,
+                a,
+                poses,
+                nominal[k, a],
+                last,
+                sent_poses,
+                others,
+                T,
+                out=(changed, change, infeasible),
+            )
+            place = place_reference((*poses[0], ref.v, ref.omega), setup.offsets[i])
+            formation_error[k, i] = math.hypot(place[0] - poses[a, 0], place[1] - poses[a, 1])
+            heading_error[k, i] = math.remainder(place[2] - poses[a, 2], 2 * math.pi)
+            if estimate is not None:
+                sent_states[k, a] = (estimate.x, estimate.y, estimate.heading, estimate.v, estimate.omega, t)
+        sent_poses[k] = poses
+        sent_states[k, 0] = (*leader_state, t)
+        poses = _arc(poses, commands[k, :, 0], commands[k, :, 1], T)
+        out_poses[k + 1] = poses
+    return _run(
+        setup, out_poses, commands, nominal, formation_error, heading_error, estimate_error, changed, change, infeasible
+    )
+
+
+def _filtered(f, setup, k, a, poses, command, last, sent_poses, others, T, out) -> tuple[float, float]:
+    """Agent a's command after its safety filter, against what it last heard within range."""
+    v, omega = float(command[0]), float(command[1])
+    if not setup.safety:
+        return setup.limits.saturate(v, omega)
+    changed, change, infeasible = out
+    senders = others[a]
+    steps = last[a, senders]
+    heard = steps >= 0
+    senders, steps = senders[heard], steps[heard]
+    seen = sent_poses[steps, senders]
+    near = np.hypot(seen[:, 0] - poses[a, 0], seen[:, 1] - poses[a, 1]) <= setup.sensing_range
+    seen, steps = seen[near], steps[near]
+    result = f.filter(poses[a], v, omega, seen[:, :2], seen[:, 2], (k - steps) * T)
+    changed[k, a], change[k, a], infeasible[k, a] = result.changed, result.change, result.infeasible
+    return result.v, result.omega
+
+
+def _estimate_error(estimate: LeaderEstimate, leader_state) -> tuple[float, float, float, float]:
+    x, y, heading, v, omega = leader_state
+    return (
+        math.hypot(estimate.x - x, estimate.y - y),
+        math.remainder(estimate.heading - heading, 2 * math.pi),
+        estimate.v - v,
+        estimate.omega - omega,
+    )
+
+
+def _run(setup, poses, commands, nominal, formation_error, heading_error, estimate_error, changed, change, infeasible):
+    steps = len(commands)
+    t = np.arange(steps + 1) * setup.period
+    n_agents = poses.shape[1]
+    pair_i, pair_j = np.triu_indices(n_agents, 1)
+    diff = poses[:, pair_i, :2] - poses[:, pair_j, :2]
+    d = np.sqrt((diff**2).sum(axis=2))  # (K + 1, pairs)
+    flat = int(np.argmin(d))
+    k_min, p_min = divmod(flat, d.shape[1])
+    contact = d < setup.footprint
+    entering = contact & ~np.vstack([np.zeros((1, d.shape[1]), dtype=bool), contact[:-1]])
+    return FormationRun(
+        setup=setup,
+        t=t,
+        poses=poses,
+        commands=commands,
+        nominal=nominal,
+        formation_error=formation_error,
+        heading_error=heading_error,
+        estimate_error=estimate_error,
+        filter_changed=changed,
+        filter_change=change,
+        filter_infeasible=infeasible,
+        distances=d.min(axis=1),
+        min_distance=float(d[k_min, p_min]),
+        min_distance_time=float(t[k_min]),
+        min_distance_pair=(int(pair_i[p_min]), int(pair_j[p_min])),
+        collisions=int(entering.sum()),
+        collision_steps=int(contact.sum()),
+    )
