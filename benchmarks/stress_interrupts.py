@@ -219,11 +219,17 @@ def interrupt(proc: subprocess.Popen, log: Path, delay: float) -> tuple[int | No
 
 
 def wait_exit(proc: subprocess.Popen) -> int | None:
+    """The exit code of ``proc`` within :data:`END_TIMEOUT_S`; None if it hung: then SIGABRT, so
+    that faulthandler (``PYTHONFAULTHANDLER``) writes every thread's stack to its log, and SIGKILL."""
     try:
         return proc.wait(timeout=END_TIMEOUT_S)
     except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+        proc.send_signal(signal.SIGABRT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
         return None
 
 
@@ -242,7 +248,12 @@ def run_trial(trial: Trial, folder: Path, domain_id: int, env: dict, listener: L
             )
     try:
         with open(log, "w") as handle:
-            proc = subprocess.Popen(command(trial, out, domain_id), stdout=handle, stderr=subprocess.STDOUT, env=env)
+            proc = subprocess.Popen(
+                command(trial, out, domain_id),
+                stdout=handle,
+                stderr=subprocess.STDOUT,
+                env={**env, "PYTHONFAULTHANDLER": "1"},  # a hung run's stacks (wait_exit)
+            )
         exit_code, note = interrupt(proc, log, trial.delay)
         if "Traceback" in log.read_text(errors="replace"):
             note = (note + "; " if note else "") + "a traceback in its output"
