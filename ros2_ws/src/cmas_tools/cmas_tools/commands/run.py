@@ -74,7 +74,8 @@ from cmas_tools.analysis.run_metrics import write_run_metrics, write_unmeasured_
 from cmas_tools.analysis.run_status import exit_code, status_lines
 from cmas_tools.bag.reader import BagError, open_bag
 from cmas_tools.commands.synth import command as synth
-from cmas_tools.launch import dds_profile, domains, external, hosts
+from cmas_tools.launch import dds_profile, domains, external, hosts, middleware
+from cmas_tools.launch.limits import ProcessLimitError, check_process_limit
 from cmas_tools.launch.parameters import expected_graph, node_parameters
 from cmas_tools.launch.processes import (
     GROUPED_PLACEMENT,
@@ -311,6 +312,7 @@ def prepare(args) -> tuple[Scenario, Path, Path | None]:
     if args.multihost is not None:
         args.multihost.hosts.robots(scenario)  # every robot on exactly one host
     args.processes = agent_processes(args, scenario)
+    check_processes_fit(args, scenario)
     for k, fault in enumerate(scenario.faults):
         if fault.kind != "kill":
             continue
@@ -350,6 +352,18 @@ def prepare(args) -> tuple[Scenario, Path, Path | None]:
             raise ScenarioError(message if str(gains) in message else f"{gains}: {message}") from None
     out = new_output_folder(args.out, f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     return scenario, out, gains
+
+
+def check_processes_fit(args, scenario: Scenario) -> None:
+    """The run's node processes (its layout's, the viz node's, the live view's) fit under the
+    user's process limit (:func:`cmas_tools.launch.limits.check_process_limit`), else a
+    :class:`ScenarioError` before anything is spawned."""
+    plans = plan_processes(scenario, args.layout, args.processes, args.placement)
+    count = len(plans) + (0 if args.no_viz else 1) + (1 if args.foxglove else 0)
+    try:
+        check_process_limit(count, args.layout)
+    except ProcessLimitError as exc:
+        raise ScenarioError(f"{scenario.path}: {len(scenario.robot_ids)} robots: {exc}") from None
 
 
 def new_output_folder(given: str | None, default_name: str) -> Path:
@@ -452,6 +466,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     except OSError as exc:  # e.g. a full disk: nothing was started, and nothing is left
         shutil.rmtree(out, ignore_errors=True)
         raise UsageError(f"--out: cannot write to {out}: {exc.strerror}") from None
+    os.environ.update(middleware.ros_log_environment(out, os.environ))  # the nodes' and this process's rclpy.init
     env = {
         **os.environ,
         **dds,
