@@ -1,7 +1,7 @@
 """Benchmark (not a test): the safety filter's cost per call with 10 robots in range.
 
 Scenes like a dense team's: a Burger (0.22 m/s, 2.84 rad/s, min_distance 0.3 m) with 10
-neighbours 0.46-0.9 m away in random directions and headings, a static obstacle and an arena, a
+neighbours 0.5-0.9 m away in random directions and headings (the margin is 0.45 m fresh), a static obstacle and an arena, a
 nominal command that the neighbours mostly bend. Per call: :meth:`SafetyFilter.filter` (rows,
 closed-form QP, the report), against clarabel solving the same QP (the rows built by the filter,
 the solver set up and run: the baseline, measured in the same command). Both answers are compared.
@@ -31,13 +31,13 @@ from cmas_common.safety import SafetyFilter
 BURGER = ActuatorLimits(0.22, 2.84)
 
 
-def scenes(count: int, neighbours: int, seed: int = 0):
+def scenes(count: int, neighbours: int, seed: int = 0, near: float = 0.5, far: float = 0.9):
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(count):
         pose = np.array([*rng.uniform(-0.5, 0.5, 2), rng.uniform(-np.pi, np.pi)])
         angles = rng.uniform(0, 2 * np.pi, neighbours)
-        ranges = rng.uniform(0.46, 0.9, neighbours)
+        ranges = rng.uniform(near, far, neighbours)
         positions = pose[:2] + np.column_stack([ranges * np.cos(angles), ranges * np.sin(angles)])
         out.append((pose, positions, rng.uniform(-np.pi, np.pi, neighbours), rng.uniform(0, 0.04, neighbours),
                     float(rng.uniform(0.1, 0.22)), float(rng.uniform(-1.0, 1.0))))  # fmt: skip
@@ -66,7 +66,10 @@ def main() -> int:
     f = SafetyFilter(BURGER, 0.3, obstacles=[(1.5, 1.5, 0.3)], arena=(-3, 3, -3, 3))
     settings = clarabel.DefaultSettings()
     settings.verbose = False
-    cases = scenes(args.scenes, args.neighbours)
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-10
+    drawn = scenes(args.scenes, args.neighbours)
+    # the feasible scenes are timed here, the infeasible ones (the LP path) apart below
+    cases = [c for c in drawn if not f.filter(c[0], c[4], c[5], c[1], c[2], c[3]).infeasible]
     ours_t, theirs_t = [], []
     for _ in range(args.rounds):
         start = time.process_time()
@@ -80,11 +83,18 @@ def main() -> int:
     changed = sum(r.changed for r in ours) / len(ours)
     constraints = statistics.mean(r.constraints for r in ours)
     mine, base = statistics.median(ours_t), statistics.median(theirs_t)
-    print(f"scenes: {len(cases)}, {args.neighbours} neighbours, changed {changed:.0%}, "
+    print(f"feasible scenes: {len(cases)} of {len(drawn)}, {args.neighbours} neighbours, changed {changed:.0%}, "
           f"rows that could bind {constraints:.1f} (+4 box), infeasible {len(ours) - len(feasible)}")  # fmt: skip
     print(f"safety filter (closed form): {mine * 1e6:7.1f} us per call (CPU)")
     print(f"clarabel, same QP:           {base * 1e6:7.1f} us per call (CPU)")
     print(f"ratio clarabel / closed form: {base / mine:.1f}x; largest difference {gap:.1e}")
+    kept = {id(c) for c in cases}
+    crowded = [c for c in drawn if id(c) not in kept] + scenes(20, args.neighbours, seed=1, near=0.3, far=0.5)
+    start = time.process_time()
+    results = [f.filter(s[0], s[4], s[5], s[1], s[2], s[3]) for s in crowded]
+    slow = (time.process_time() - start) / len(crowded)
+    print(f"infeasible scenes (the LP path; {len(crowded)} scenes, {sum(r.infeasible for r in results)} flagged): "
+          f"{slow * 1e6:.1f} us per call (CPU)")  # fmt: skip
     return 0
 
 

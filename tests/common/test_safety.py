@@ -10,11 +10,25 @@ from scipy import sparse
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.safety import SafetyFilter, closest_point, least_violation
-from cmas_sim.kinematics import rk4_step
 
 BURGER = ActuatorLimits(0.22, 2.84)
 FOOTPRINT = 0.178
 T = 0.02
+
+
+def arc_step(poses, v, omega, dt):
+    """The unicycle after dt at held (v, omega): the exact arc (tests/common may not import cmas_sim)."""
+    poses = np.array(poses, dtype=float)
+    flat = poses.reshape(-1, 3)
+    v = np.broadcast_to(np.asarray(v, dtype=float), len(flat))
+    omega = np.broadcast_to(np.asarray(omega, dtype=float), len(flat))
+    half = 0.5 * omega * dt
+    chord = v * dt * np.sinc(half / np.pi)
+    heading = flat[:, 2] + half
+    out = np.column_stack(
+        [flat[:, 0] + chord * np.cos(heading), flat[:, 1] + chord * np.sin(heading), flat[:, 2] + 2 * half]
+    )
+    return out.reshape(poses.shape)
 
 
 def burger_filter(**kwargs) -> SafetyFilter:
@@ -239,7 +253,7 @@ def drive(poses, goals, steps, *, delay_steps=0, loss=0.0, seed=0, safety=True, 
             infeasible += result.infeasible
             commands.append((result.v, result.omega))
         v, w = np.array(commands).T
-        poses = rk4_step(poses, v, w, T)
+        poses = arc_step(poses, v, w, T)
         history.append(poses.copy())
         d = np.linalg.norm(poses[:, None, :2] - poses[None, :, :2], axis=2) + np.eye(n) * 1e9
         min_distance = min(min_distance, float(d.min()))
@@ -283,7 +297,7 @@ def test_the_age_margin_is_what_keeps_the_limit_with_late_news(with_ages):
             filters[i].filter(poses[i], *go_to(poses[i], goals[i]), seen[[1 - i], :2], seen[[1 - i], 2], ages)
             for i in (0, 1)
         ]
-        poses = rk4_step(poses, [c.v for c in commands], [c.omega for c in commands], T)
+        poses = arc_step(poses, [c.v for c in commands], [c.omega for c in commands], T)
         history.append(poses.copy())
         closest = min(closest, float(np.linalg.norm(poses[0, :2] - poses[1, :2])))
     assert (closest >= 0.3) == with_ages, f"{closest:.3f} m"
@@ -314,7 +328,7 @@ def test_robots_aimed_at_an_obstacle_stay_outside_it():
         for i in range(3):
             others = [j for j in range(3) if j != i]
             cmds.append(filters[i].filter(poses[i], *go_to(poses[i], goals[i]), poses[others, :2], poses[others, 2]))
-        poses = rk4_step(poses, [c.v for c in cmds], [c.omega for c in cmds], T)
+        poses = arc_step(poses, [c.v for c in cmds], [c.omega for c in cmds], T)
         history.append(poses.copy())
     path = np.array(history)
     clearance = np.linalg.norm(path[..., :2], axis=2) - obstacle[2]
@@ -328,6 +342,6 @@ def test_a_robot_driven_at_the_wall_stays_in_the_arena():
     worst = 0.0
     for _ in range(1000):
         result = f.filter(pose, 0.22, 0.0)
-        pose = rk4_step(pose, result.v, result.omega, T)
+        pose = arc_step(pose, result.v, result.omega, T)
         worst = max(worst, abs(pose[0]), abs(pose[1]))
     assert worst <= 1.0 - FOOTPRINT / 2
