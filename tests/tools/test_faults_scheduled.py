@@ -115,3 +115,16 @@ def test_a_bad_fault_entry_is_a_one_line_error(fault, expected):
         scenario_from_dict({**BASE, "faults": [fault]}, Path("/x/faulty.yaml"))
     message = str(caught.value)
     assert expected in message and "\n" not in message and "faulty.yaml" in message
+
+
+def test_the_report_of_a_recovered_run_keeps_its_faults(fault_run, tmp_path):
+    """cmas report recomputes the figures from the bag with what cmas run knew beside it (its
+    faults): the same status and the same fault figures as the run's metrics.json."""
+    from cmas_tools.commands.report import make_report
+
+    out, _ = fault_run
+    recorded = json.loads((out / "bag" / "metrics.json").read_text())
+    metrics, _ = make_report(out / "bag", tmp_path / "report")
+    assert metrics["status"] == recorded["status"] == "recovered"
+    assert metrics["faults"] == recorded["faults"]
+    assert metrics["recording"]["lost"] == recorded["recording"]["lost"]

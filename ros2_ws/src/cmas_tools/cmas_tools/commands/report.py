@@ -91,6 +91,14 @@ def check_out(out: Path, given: bool = True) -> Path:
     return out
 
 
+def runner_record(fault: dict) -> dict:
+    """A fault of a run's ``metrics.json`` as ``cmas run`` recorded it, before the bag placed it
+    (:func:`cmas_tools.analysis.run_metrics.fault_rejoins` places it again)."""
+    record = {k: fault[k] for k in ("node", "how", "restarted_at", "restart_speed") if k in fault}
+    record["died_at"] = fault.get("runner_clock_at_death", fault.get("died_at"))
+    return record
+
+
 def make_report(bag_path: Path, out: Path | None = None, allow_truncated: bool = False) -> tuple[dict, dict]:
     """Write the report of ``bag_path`` into ``out`` (default ``<bag folder>/report``) as a whole;
     return (metrics, {figure name: path})."""
@@ -106,9 +114,17 @@ def make_report(bag_path: Path, out: Path | None = None, allow_truncated: bool =
             recorded = json.loads(previous.read_text())
         except (OSError, ValueError):
             recorded = {}
-    outcome = (recorded.get("health") or {}).get("outcome") if isinstance(recorded, dict) else None
-    metrics = team_metrics(
-        bag, team, stats if stats is not None and stats.is_dir() else None, outcome if outcome in OUTCOMES else None
+    recorded = recorded if isinstance(recorded, dict) else {}
+    health: dict = recorded["health"] if isinstance(recorded.get("health"), dict) else {}
+    outcome = health.get("outcome")
+    faults = recorded.get("faults") if isinstance(recorded.get("faults"), list) else None
+    metrics = team_metrics(  # what cmas run knew beside the bag: its outcome, its faults, a pace required
+        bag,
+        team,
+        stats if stats is not None and stats.is_dir() else None,
+        outcome if outcome in OUTCOMES else None,
+        [runner_record(f) for f in faults] if faults else None,
+        bool(health.get("pace_required")),
     )
     metrics["source"] = str(bag.folder or bag.path)
     for key in ("scenario", "runtime"):
