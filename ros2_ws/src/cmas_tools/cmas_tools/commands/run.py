@@ -450,7 +450,7 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         scenario,
         out,
         gains,
-        args.duration,
+        duration,
         args.speed,
         args.controller,
         args.allow_uncertified,
