@@ -9,6 +9,13 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+
+def wrap_angle(angle):
+    """Angles wrapped to [-pi, pi), elementwise (a number or an array; a numpy array back)."""
+    return (np.asarray(angle, dtype=float) + math.pi) % (2.0 * math.pi) - math.pi
+
 
 class HeadingUnwrapper:
     """Turns a sequence of wrapped headings into a continuous one (the consensus needs laps)."""

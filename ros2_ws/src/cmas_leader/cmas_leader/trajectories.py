@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from cmas_common.angles import wrap_angle
 from cmas_common.fields import Fields
 from cmas_leader.tracking import ReferenceSample
 
@@ -41,11 +42,6 @@ __all__ = [
 ]
 
 _TWO_PI = 2.0 * math.pi
-
-
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    """Angles wrapped to [-pi, pi)."""
-    return (angle + math.pi) % _TWO_PI - math.pi
 
 
 @dataclass(frozen=True)
@@ -108,7 +104,7 @@ class Trajectory(ABC):
         moving = speed > 1e-12
         branch = self._heading_guess(ts)
         exact = np.arctan2(vel[:, 1], vel[:, 0])
-        phi = np.where(moving, branch + _wrap(exact - branch), branch)
+        phi = np.where(moving, branch + wrap_angle(exact - branch), branch)
         cross = vel[:, 0] * acc[:, 1] - vel[:, 1] * acc[:, 0]
         omega = np.divide(cross, speed_sq, out=np.zeros_like(cross), where=moving)
         return ReferenceSeries(ts, pos[:, 0].copy(), pos[:, 1].copy(), phi, speed, omega)

@@ -26,6 +26,8 @@ import math
 
 import numpy as np
 
+from cmas_common.angles import wrap_angle
+
 __all__ = [
     "consensus_error",
     "consensus_settling_times",
@@ -40,11 +42,6 @@ __all__ = [
     "window_mask",
     "wrap_angle",
 ]
-
-
-def wrap_angle(angle):
-    """Angles wrapped to [-pi, pi)."""
-    return (np.asarray(angle, dtype=float) + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def window_mask(t: np.ndarray, t_start: float | None = None, t_end: float | None = None) -> np.ndarray:
