@@ -140,16 +140,6 @@ def test_a_simulator_that_stopped_early_is_no_complete_run():
     assert status == "degraded" and "before the mission's end" in health["reasons"][0]
 
 
-def test_statistics_of_before_issue_11_read_late_steps_as_commands_missing():
-    def old(d):
-        sim = d["simulator"]
-        del sim["commands_missing"], sim["extra_commands"], sim["control_steps"], sim["real_time_factor"]
-        sim["late_steps"] = {"leader": 0, "follower_1": 2}
-
-    status, health = status_of(stats(old))
-    assert health["commands_missing"] == {"follower_1": 2} and health["late_steps"] == 0 and status == "degraded"
-
-
 def test_bad_arguments():
     with pytest.raises(ValueError, match="outcome: expected one of"):
         run_health(stats(), None, "done")

@@ -124,8 +124,6 @@ def run_health(
     sim = stats.get(SIMULATOR)
     robots = list((sim or {}).get("commands_received", {}))
     missing, late = (sim or {}).get("commands_missing", {}), (sim or {}).get("late_steps", 0)
-    if isinstance(late, dict):  # a simulator of before issue 11 counted the commands missing as late_steps
-        missing, late = late, 0
     agents = {name: data for name, data in stats.items() if name not in (SIMULATOR, RECORDER)}
     died = {fault["node"] for fault in faults or []}
     stale_stops = {  # an impaired inbound layer ("network" in its statistics) stops by design

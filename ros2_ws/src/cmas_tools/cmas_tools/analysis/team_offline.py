@@ -569,10 +569,6 @@ class TeamRun:
     index: int
 
 
-def status_text(code: int) -> str:
-    return DECISION_STATUSES[int(code)]
-
-
 def figures_from_metrics(metrics: dict) -> dict:
     """The part of a ROS run's ``metrics.json`` that :func:`team_figures` gives offline."""
     return {key: metrics[key] for key in FIGURE_KEYS if key in metrics}

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -78,9 +78,6 @@ class Mission:
             float(scenario.physics_rate),
             limits if limits is not None else ActuatorLimits(scenario.v_max, scenario.omega_max),
         )
-
-    def with_limits(self, limits: ActuatorLimits, name: str | None = None) -> Mission:
-        return replace(self, limits=limits, name=name or self.name)
 
 
 @dataclass(frozen=True)
