@@ -27,10 +27,10 @@ def paper_scenario(**leader_overrides):
 
 def run_inprocess(executor, ros_context, scenario, duration, tmp_path):
     """Run the team to ``duration`` s; return (leader states, tracking errors, follower states)."""
+    from inprocess_team import build_team
     from rclpy.node import Node
 
     from cmas_msgs.msg import AgentState, TrackingError
-    from cmas_tools.launch.inprocess import build_team
 
     simulator, leader, followers = build_team(scenario, ros_context, tmp_path, duration=duration, speed=0.0)
     probe = Node("probe", context=ros_context)

@@ -1,5 +1,6 @@
-"""A whole team in one process: the simulator, the leader and every follower as nodes of one
-executor, with the parameters ``cmas run`` would give their processes (tests, quick studies)."""
+"""A whole team in one process for a test: the simulator, the leader and every follower as nodes
+of one context, with the parameters ``cmas run`` would give their processes
+(tests/tools/test_mission_inprocess.py)."""
 
 from __future__ import annotations
 
