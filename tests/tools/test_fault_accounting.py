@@ -15,17 +15,9 @@ import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 
-from cmas_tools.analysis.run_metrics import (
-    AgentSeries,
-    LeaderTracking,
-    TeamSeries,
-    fault_rejoins,
-    publisher_runs,
-    read_team,
-    restart_gaps,
-    team_metrics,
-)
+from cmas_tools.analysis.run_metrics import publisher_runs, read_team, restart_gaps, team_metrics
 from cmas_tools.analysis.run_status import exit_code, status_lines
+from cmas_tools.analysis.team_series import AgentSeries, LeaderTracking, TeamSeries, fault_rejoins
 from cmas_tools.bag.msg_definitions import type_hash
 from cmas_tools.bag.reader import open_bag
 from cmas_tools.bag.writer import BagWriter, offered_qos_yaml

@@ -33,7 +33,8 @@ def fault_run(tmp_path_factory):
 
 
 def test_a_killed_follower_is_restarted_and_back_in_consensus(fault_run):
-    from cmas_tools.analysis.run_metrics import consensus_errors, read_team
+    from cmas_tools.analysis.run_metrics import read_team
+    from cmas_tools.analysis.team_series import consensus_errors
     from cmas_tools.bag.reader import open_bag
 
     out, result = fault_run

@@ -223,7 +223,7 @@ def test_a_follower_switched_to_another_source_at_4_s_follows_it_from_then_on(tm
 def test_a_jointly_connected_schedule_runs_complete_and_the_team_converges(tmp_path, domain_id):
     """A and B alternate every second; neither is connected alone, every 2 s window holds both.
     The leader starts on its reference, so what converges is the followers' consensus."""
-    from cmas_tools.analysis.run_metrics import SPEED_SETTLE_MPS
+    from cmas_tools.analysis.team_series import SPEED_SETTLE_MPS
 
     out = tmp_path / "run"
     data = scenario_data(A, JOINT, duration=float(SECONDS))

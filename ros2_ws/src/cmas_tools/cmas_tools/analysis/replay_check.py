@@ -40,7 +40,7 @@ from cmas_common.decisions import decision_due
 from cmas_follower.consensus import FollowerConsensus, follower_decision
 from cmas_leader.controllers import make_controller
 from cmas_leader.trajectories import reference_from_parameters
-from cmas_tools.analysis.run_metrics import WATCHDOG_STATUS, follower_graph, run_parameters
+from cmas_tools.analysis.run_metrics import WATCHDOG_STATUS, run_parameters, run_scenario
 from cmas_tools.bag.reader import Bag, BagError, read_messages, require_topics
 
 DEFAULT_TOLERANCE = 1e-9
@@ -411,12 +411,19 @@ def check_controllers(
             f"bag {bag.folder or bag.path}: no run/params.yaml beside the bag: the check needs the nodes' "
             "parameters, which `cmas run` keeps in <bag folder>/run/"
         )
-    graph = follower_graph(params)
+    scenario = run_scenario(bag)
+    if scenario is None:
+        raise BagError(
+            f"bag {bag.folder or bag.path}: no run/scenario.yaml beside the bag: the check needs the run's team, "
+            "which `cmas run` keeps in <bag folder>/run/"
+        )
     agents = [name.strip("/").split("/")[0] for name in params if name.endswith("/controller")]
-    leaders = [a for a in agents if a not in graph]
-    if len(leaders) != 1:
-        raise BagError(f"run/params.yaml: expected one leader among the agents {agents}, found {leaders or 'none'}")
-    leader = leaders[0]
+    leader, followers = scenario.leader.id, [f.id for f in scenario.followers]
+    absent = [robot for robot in [leader, *followers] if robot not in agents]
+    if absent:
+        raise BagError(
+            f"run/params.yaml: no parameters of {', '.join(absent)} (agents: {agents}), whom run/scenario.yaml names"
+        )
     require_topics(bag, [f"/{r}/{kind}" for r in agents for kind in ("odom", "cmd_vel", "state")])
     lp = _node_params(params, leader)
     recorded_gains = bag.folder / "run" / "gains.json" if bag.folder is not None else None
@@ -434,7 +441,7 @@ def check_controllers(
     controller = leader_override or leader_controller(lp, use_gains)
     robots = [check_leader(bag, leader, lp, controller, tolerance)]
     states = {a: _read_states(bag, a) for a in agents}
-    for follower in sorted(graph):
+    for follower in sorted(followers):
         robots.append(check_follower(bag, follower, _node_params(params, follower), tolerance, states))
     return CheckReport(
         str(bag.folder or bag.path),

@@ -25,8 +25,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from cmas_common.atomic import atomic_output
-from cmas_tools.analysis.run_metrics import TeamSeries, consensus_errors, leader_errors
 from cmas_tools.analysis.run_status import count_lines, pace_line
+from cmas_tools.analysis.team_series import TeamSeries, consensus_errors, leader_errors
 
 FIGURES = {
     "fig5_leader_path": "Fig. 5: leader path and reference",

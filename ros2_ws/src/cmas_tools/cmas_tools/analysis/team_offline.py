@@ -109,7 +109,7 @@ peak_omega (0.110 rad/s; tests/tools/test_team_offline.py states it); one 6 s ru
 paper-switching (followers cut off from 4 s): within it.
 
 The leader's figures and the followers' are those of ``cmas run``'s ``metrics.json``
-(:func:`team_figures`, through :mod:`cmas_tools.analysis.run_metrics`).
+(:func:`team_figures`, through :mod:`cmas_tools.analysis.team_series`).
 """
 
 from __future__ import annotations
@@ -139,6 +139,7 @@ from cmas_common.impairments import (
 )
 from cmas_common.wire import heading_through_quaternion, time_through_stamp
 from cmas_follower.consensus import DECISION_STATUSES, FollowerConsensus, TeamConsensus, follower_decision
+from cmas_follower.graph import CommunicationGraph
 from cmas_follower.topology import FollowerSchedule
 from cmas_leader.convex_law import ConvexController
 from cmas_leader.kanayama import KanayamaController
@@ -147,6 +148,15 @@ from cmas_leader.trajectories import Trajectory
 from cmas_sim.kinematics import rk4_step
 from cmas_sim.rates import whole_ratio
 from cmas_tools.analysis.offline import TrackingRun
+from cmas_tools.analysis.team_series import (
+    AgentSeries,
+    LeaderTracking,
+    TeamSeries,
+    consensus_summary,
+    follower_metrics,
+    leader_metrics,
+    predicted_heading_lags,
+)
 from cmas_tools.scenario import RobotImpairments, Scenario, control_steps
 
 __all__ = [
@@ -275,9 +285,10 @@ class TeamModel:
             return np.zeros(self.instants, dtype=np.intp)
         return np.array([schedule.index(t) for t in self.times().tolist()], dtype=np.intp)
 
-    def graph(self) -> dict[str, dict]:
-        """{follower: {"leader_weight": m_i, "neighbours": {j: a_ij}}} (run_metrics' form)."""
-        return {f.id: {"leader_weight": f.leader_weight, "neighbours": dict(f.neighbours)} for f in self.followers}
+    def graph(self) -> CommunicationGraph:
+        """The followers' graph from t = 0 (m_i and a_ij as the scenario gives them)."""
+        config = {f.id: {"leader_weight": f.leader_weight, "neighbours": dict(f.neighbours)} for f in self.followers}
+        return CommunicationGraph.from_config(config, require_leader_path=False)
 
 
 def team_model(
@@ -577,13 +588,8 @@ def figures_from_metrics(metrics: dict) -> dict:
 def team_figures(batch: TeamBatch | TeamRun, r: int = 0) -> dict:
     """Run ``r``'s figures as ``cmas run``'s ``metrics.json`` gives them (:data:`FIGURE_KEYS`:
     ``leader``, ``followers``, ``consensus``, ``duration``), by
-    :mod:`cmas_tools.analysis.run_metrics`'s own functions on the run's series. A
+    :mod:`cmas_tools.analysis.team_series`' functions on the run's series, as a ROS run's. A
     :class:`TeamRun` names its batch and run itself."""
-    # run_metrics reads bags: it imports the bag reader, which imports rclpy.serialization. The
-    # figures need none of it, and the simulation must import without rclpy (a Dask worker
-    # without ROS), so it is loaded when figures are asked for.
-    from cmas_tools.analysis import run_metrics  # noqa: PLC0415 (see above)
-
     if isinstance(batch, TeamRun):
         r = batch.index
         batch = batch.batch
@@ -591,12 +597,12 @@ def team_figures(batch: TeamBatch | TeamRun, r: int = 0) -> dict:
         raise IndexError(f"run {r}: the batch holds runs 0..{len(batch) - 1}")
     m = batch.model
     agents = {
-        robot: run_metrics.AgentSeries(
+        robot: AgentSeries(
             robot, batch.t, batch.pose[r, i], batch.command[r, i], batch.consensus[r, i], batch.healthy[r, i]
         )
         for i, robot in enumerate(batch.robots)
     }
-    tracking = run_metrics.LeaderTracking(
+    tracking = LeaderTracking(
         batch.t,
         batch.reference,
         batch.error[r],
@@ -605,18 +611,16 @@ def team_figures(batch: TeamBatch | TeamRun, r: int = 0) -> dict:
         batch.zeta_clipped[r],
         m.controller.name,
     )
-    team = run_metrics.TeamSeries(m.leader_id, agents, tracking)
-    # as run_metrics.team_metrics: the lag the graph predicts at the mean omega_r of the second half
+    team = TeamSeries(m.leader_id, agents, tracking)
+    # as run_metrics.team_metrics does: the lag the graph predicts at the mean omega_r of the second half
     # (none for a switching graph: no one steady lag to predict)
     half = batch.t >= batch.t[0] + 0.5 * (batch.t[-1] - batch.t[0])
-    predicted = (
-        None if m.switching else run_metrics.predicted_heading_lags(m.graph(), float(np.mean(batch.reference[half, 4])))
-    )
-    followers = run_metrics.follower_metrics(team, predicted)
+    predicted = None if m.switching else predicted_heading_lags(m.graph(), float(np.mean(batch.reference[half, 4])))
+    followers = follower_metrics(team, predicted)
     return {
-        "leader": run_metrics.leader_metrics(team),
+        "leader": leader_metrics(team),
         "followers": followers,
-        "consensus": run_metrics.consensus_summary(followers),
+        "consensus": consensus_summary(followers),
         "duration": float(batch.t[-1] - batch.t[0]),
     }
 

@@ -66,7 +66,8 @@ from cmas_tools.analysis.front import (
     two_d_front,
 )
 from cmas_tools.analysis.report import REFERENCE_STYLE, _figure, save_figure
-from cmas_tools.analysis.run_metrics import leader_errors, read_team
+from cmas_tools.analysis.run_metrics import read_team
+from cmas_tools.analysis.team_series import leader_errors
 from cmas_tools.analysis.tuning import Mission
 from cmas_tools.bag.reader import open_bag
 from cmas_tools.commands.report import make_report
