@@ -14,8 +14,8 @@ pytestmark = pytest.mark.ros
 def test_a_state_read_from_its_bytes_is_the_message_s(frame, agent):
     from rclpy.serialization import serialize_message
 
+    from cmas_common.cdr import state_heard
     from cmas_common.conversions import stamp_seconds, time_msg
-    from cmas_follower.follower_node import state_heard
     from cmas_msgs.msg import AgentState
 
     rng = np.random.default_rng(len(frame) * 17 + len(agent))

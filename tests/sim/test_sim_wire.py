@@ -20,8 +20,8 @@ def test_the_odometry_template_gives_the_bytes_of_the_message(frame, robot):
     from nav_msgs.msg import Odometry
     from rclpy.serialization import deserialize_message, serialize_message
 
+    from cmas_common.cdr import OdometryWire
     from cmas_common.conversions import set_quaternion_from_yaw, time_msg
-    from cmas_sim.sim_node import OdometryWire
 
     wire = OdometryWire(frame, f"{robot}/base_link")
     rng = np.random.default_rng(len(frame) * 31 + len(robot))
@@ -41,7 +41,7 @@ def test_a_command_is_read_from_its_bytes():
     from geometry_msgs.msg import Twist
     from rclpy.serialization import serialize_message
 
-    from cmas_sim.sim_node import twist_command
+    from cmas_common.cdr import twist_command
 
     for v, omega in [(0.0, 0.0), (0.2, -1.5), (-3e-9, 7.25), (math.inf, math.nan)]:
         msg = Twist()

@@ -48,6 +48,9 @@ own odometry frame (REP 105 ``<robot>/odom``), which starts at the robot's own o
   (:data:`cmas_common.qos.ROBOT_COMMAND_QOS`); the actuator limits (``v_max``, ``omega_max``) are
   applied by the agent itself, as always (no cmas simulator clips for the robot).
 
+Every parameter is declared from :data:`cmas_common.agent_parameters.PARAMETERS` (a description,
+unit and range each: ``ros2 param describe``); all but ``mission_start`` are read-only.
+
 With the defaults (``external_robot`` false, ``mission_start`` 0, the identity origin) the agent
 behaves exactly as before: times and poses are the stamps and poses of the odometry.
 """
@@ -56,20 +59,21 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, cast
+from typing import Any
 
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 from cmas_common.actuators import ActuatorLimits
+from cmas_common.agent_parameters import PARAMETERS
 from cmas_common.angles import HeadingUnwrapper
 from cmas_common.atomic import write_json_atomic
 from cmas_common.conversions import pose_in_world, seconds_since, time_msg, yaw_from_quaternion
 from cmas_common.decisions import AgentDecision, decision_due
+from cmas_common.declaration import declare
 from cmas_common.delay_line import DelayLine
 from cmas_common.publishers import CountingPublisher, publication_counts, wait_for_acknowledgements
 from cmas_common.qos import DATA_QOS, PUBLISHED_QOS, ROBOT_COMMAND_QOS, ROBOT_ODOM_QOS
@@ -85,22 +89,23 @@ class AgentNode(Managed, Node):
     def __init__(self, node_name: str, **kwargs):
         super().__init__(node_name, **kwargs)
         self.agent_id = self.get_namespace().strip("/") or node_name
-        self.agent_index = self.param("agent_index", 0)
-        self.control_rate = float(self.param("control_rate", 50.0))
-        self.world_frame = self.param("world_frame", "world")
-        self.odom_timeout = float(self.param("odom_timeout", 0.5))
-        self.stats_file = self.param("stats_file", "")
-        self.lockstep_source = bool(self.param("lockstep_source", False))
-        self.limits = ActuatorLimits.from_parameters(self.param("v_max", 0.0), self.param("omega_max", 0.0))
+        p = declare(self, PARAMETERS)
+        self.agent_index = p["agent_index"]
+        self.control_rate = p["control_rate"]
+        self.world_frame = p["world_frame"]
+        self.odom_timeout = p["odom_timeout"]
+        self.stats_file = p["stats_file"]
+        self.lockstep_source = p["lockstep_source"]
+        self.limits = ActuatorLimits.from_parameters(p["v_max"], p["omega_max"])
         if self.control_rate <= 0:
             raise ValueError(f"control_rate: expected a positive rate in Hz, got {self.control_rate}")
 
-        self.external_robot = bool(self.param("external_robot", False))
-        self.odom_origin = self._origin(self.param("odom_origin", [0.0, 0.0, 0.0]))
+        self.external_robot = p["external_robot"]
+        self.odom_origin = self._origin(p["odom_origin"])
         self.mission_start_ns: int | None = None  # None: not started (external robot, mission_start < 0)
-        self._set_mission_start(float(self.param("mission_start", 0.0)))
-        self.stop_after = float(self.param("stop_after", 0.0))
-        if not (math.isfinite(self.stop_after) and self.stop_after >= 0):
+        self._set_mission_start(p["mission_start"])
+        self.stop_after = p["stop_after"]
+        if not math.isfinite(self.stop_after):
             raise ValueError(f"stop_after: expected seconds >= 0 (0: never), got {self.stop_after}")
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.mission_over = False
@@ -108,19 +113,19 @@ class AgentNode(Managed, Node):
         self.final_zero_commands = 0  # zero commands sent at the end of the mission or at the stop
 
         command_qos = ROBOT_COMMAND_QOS if self.external_robot else PUBLISHED_QOS
-        self.cmd_pub = CountingPublisher(self, Twist, self.param("cmd_vel_topic", "cmd_vel"), command_qos)
+        self.cmd_pub = CountingPublisher(self, Twist, p["cmd_vel_topic"], command_qos)
         self.state_pub = CountingPublisher(self, AgentState, "state")
         self.publishers_counted = [self.cmd_pub, self.state_pub]
         odom_qos = ROBOT_ODOM_QOS if self.external_robot else DATA_QOS
-        odom = self.create_subscription(Odometry, self.param("odom_topic", "odom"), self._on_odom, odom_qos)
+        odom = self.create_subscription(Odometry, p["odom_topic"], self._on_odom, odom_qos)
         # ~/ready: the readers a run expects for each topic (0: none awaited, as on a real robot)
         self.gate = MatchGate()
-        self.gate.expect_readers(self.cmd_pub.publisher, int(self.param("cmd_vel_readers", 0)))
-        self.gate.expect_readers(self.state_pub.publisher, int(self.param("state_readers", 0)))
+        self.gate.expect_readers(self.cmd_pub.publisher, p["cmd_vel_readers"])
+        self.gate.expect_readers(self.state_pub.publisher, p["state_readers"])
         self.gate.expect_writers(odom)
         self.gate.serve(self)
         self.heading = HeadingUnwrapper()
-        self.odom_delay = DelayLine(float(self.param("odom_delay", 0.0)))
+        self.odom_delay = DelayLine(p["odom_delay"])
         self.last_decision_time: float | None = None
         self.last_slot: int | None = None  # external robot: the control period k of the last decision
         self.last_odom_wall = time.monotonic()
@@ -136,16 +141,6 @@ class AgentNode(Managed, Node):
         self.create_timer(
             max(self.odom_timeout / 4.0, 0.02), self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
-
-    def params_with_prefix(self, prefix: str) -> dict[str, Any]:
-        """The values of the parameters ``<prefix>.<name>``, by name (e.g. ``reference.*``)."""
-        return {name: cast(Parameter, p).value for name, p in self.get_parameters_by_prefix(prefix).items()}
-
-    def param(self, name: str, default):
-        """A parameter's value, declared with ``default`` unless already declared (from overrides)."""
-        if self.has_parameter(name):
-            return self.get_parameter(name).value
-        return self.declare_parameter(name, default).value
 
     # -- subclass interface -------------------------------------------------------------------
     def decide(self, t: float, pose: tuple[float, float, float]) -> AgentDecision:
@@ -168,13 +163,12 @@ class AgentNode(Managed, Node):
 
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         """``mission_start`` may be set while the agent runs (that starts the mission); it can be
-        set once, and never moved once the mission has started."""
+        set once, and never moved once the mission has started. Its type and range (a double
+        within ROS time's span: no NaN) rclpy checks first, from its descriptor."""
         for parameter in parameters:
             if parameter.name != "mission_start":
                 continue
             value = parameter.value
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                return SetParametersResult(successful=False, reason=f"mission_start: expected seconds, got {value!r}")
             if (
                 self.mission_start_ns is not None
                 and self.odom_received

@@ -32,6 +32,8 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from cmas_common.cdr import slow_path
+
 #: How long a node's teardown (executor shutdown, node destruction) may take once its data is
 #: flushed; it normally takes well under a second. Past it the process ends itself by SIGALRM.
 TEARDOWN_S = 5.0
@@ -45,13 +47,6 @@ TEARDOWN_TIMED_OUT = -signal.SIGALRM
 #: events executor's ``spin_once`` handles one event, and looking at every node after each of them
 #: took about a tenth of a 50-robot process's time (docs/benchmarks.md, "Real-time limit").
 DONE_CHECK_S = 0.002
-
-
-def slow_path(name: str) -> bool:
-    """Whether ``name`` is listed in ``CMAS_SLOW_PATHS`` (comma-separated): the benchmark's switch
-    back to the path a speed-up replaced (``benchmarks/bench_scale.py --ab NAME``), the same
-    results by the slower way."""
-    return name in os.environ.get("CMAS_SLOW_PATHS", "").split(",")
 
 
 @runtime_checkable

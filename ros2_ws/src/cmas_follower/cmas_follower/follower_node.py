@@ -14,11 +14,13 @@ Its statistics count the control steps it stopped for each stale source
 
 Parameters: ``leader_id``, ``leader_weight`` (m_i), ``neighbours`` (ids) with
 ``neighbour_weights`` (a_ij, same order), ``initial_speed`` (v_i(0)), ``neighbour_timeout``, and
-those of :class:`cmas_common.agent_node.AgentNode`.
+those of :class:`cmas_common.agent_node.AgentNode`: every one declared, with its description, unit
+and range, from :mod:`cmas_follower.follower_parameters`.
 
 **Impaired network** (issue 12): with parameters ``network.seed`` and
 ``network.from.<source>.{delay,loss,duplicate}`` (a scenario's ``network:`` section, see
-``cmas_tools.launch.parameters``), every state heard goes through the inbound layer
+``cmas_tools.launch.parameters``; the channels of the sources it hears are declared once
+``network.seed`` is given), every state heard goes through the inbound layer
 :class:`cmas_common.impairments.Inbox`: dropped, or queued to its release time (stamp + delay,
 simulated), and applied at the first decision at or after it, in release order (a late old state
 can overwrite a newer one). The follower then publishes its per-edge counts (offered, delivered,
@@ -41,17 +43,17 @@ from __future__ import annotations
 
 import functools
 import math
-import struct
 import sys
 from collections.abc import Hashable
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.serialization import deserialize_message
 
 from cmas_common.agent_node import AgentNode
+from cmas_common.cdr import slow_path, state_heard
 from cmas_common.conversions import stamp_seconds, time_msg
 from cmas_common.decisions import AgentDecision
+from cmas_common.declaration import declare
 from cmas_common.impairments import (
     DIAGNOSTICS_TOPIC,
     Inbox,
@@ -61,53 +63,27 @@ from cmas_common.impairments import (
 )
 from cmas_common.publishers import CountingPublisher
 from cmas_common.qos import DATA_QOS
-from cmas_common.runner import run_node, slow_path
-from cmas_common.wire import seconds_from_stamp
+from cmas_common.runner import run_node
 from cmas_follower.consensus import STALE_PREFIX, FollowerConsensus, follower_decision
+from cmas_follower.follower_parameters import NETWORK, PARAMETERS, SCHEDULE, channel_parameters
 from cmas_follower.topology import FollowerSchedule
 from cmas_msgs.msg import AgentState
-
-#: The CDR encapsulation of the little-endian plain CDR (XCDR1) the states are sent in.
-CDR_LE = b"\x00\x01"
-
-
-def state_heard(data: bytes) -> tuple[float, float, float]:
-    """(stamp in s, consensus_heading, consensus_speed) of a serialized cmas_msgs/AgentState, read
-    from its bytes: what :meth:`FollowerNode._on_state` takes of a message, without building one
-    (about 13 us of Python objects per state heard; docs/benchmarks.md). Plain little-endian CDR:
-    after the stamp come the strings frame_id and agent_id (a length, the characters), agent_index
-    (uint32), then seven float64 from x to consensus_speed, aligned on 8 bytes from the body's start
-    (after the 4-byte encapsulation). Any other encoding is deserialized."""
-    if data[:2] != CDR_LE:
-        msg = deserialize_message(data, AgentState)
-        return (
-            seconds_from_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec),
-            msg.consensus_heading,
-            msg.consensus_speed,
-        )
-    sec, nanosec = struct.unpack_from("<iI", data, 4)
-    at = 8  # body offsets: the frame_id's length
-    at = (at + 4 + struct.unpack_from("<I", data, 4 + at)[0] + 3) & ~3  # the agent_id's length
-    at = (at + 4 + struct.unpack_from("<I", data, 4 + at)[0] + 3) & ~3  # agent_index
-    at = (at + 4 + 7) & ~7  # x
-    heading, speed = struct.unpack_from("<2d", data, 4 + at + 5 * 8)
-    return seconds_from_stamp(sec, nanosec), heading, speed
 
 
 class FollowerNode(AgentNode):
     def __init__(self, **kwargs):
-        kwargs.setdefault("allow_undeclared_parameters", True)  # network.from.<source>.* come as overrides
-        kwargs.setdefault("automatically_declare_parameters_from_overrides", True)
         super().__init__("controller", **kwargs)
-        p = self.param
-        self.leader_id = p("leader_id", "leader")
-        leader_weight = float(p("leader_weight", 0.0))
-        names = [n for n in p("neighbours", [""]) if n]
-        weights = list(p("neighbour_weights", [0.0]))[: len(names)]
-        self.neighbour_timeout = float(p("neighbour_timeout", 0.5))
+        p = declare(self, PARAMETERS)
+        self.leader_id = p["leader_id"]
+        leader_weight = p["leader_weight"]
+        names = [n for n in p["neighbours"] if n]
+        weights = list(p["neighbour_weights"])[: len(names)]
+        self.neighbour_timeout = p["neighbour_timeout"]
+        self.report_period = p["network_report_period"]
+        self.diagnostics_readers = p["diagnostics_readers"]
         if len(weights) != len(names):
             raise ValueError(f"neighbour_weights: expected one weight per neighbour {names}, got {weights}")
-        schedule = self.params_with_prefix("graph_schedule")
+        schedule = {k.removeprefix("graph_schedule."): v for k, v in declare(self, SCHEDULE).items() if v is not None}
         self.schedule = (
             FollowerSchedule.from_parameters(schedule, dict(zip(names, weights)), leader_weight, self.leader_id)
             if schedule
@@ -116,7 +92,7 @@ class FollowerNode(AgentNode):
         self.consensus = FollowerConsensus(
             dict(zip(names, weights)),
             leader_weight,
-            float(p("initial_speed", 0.0)),
+            p["initial_speed"],
             allow_isolated=self.schedule is not None,
         )
         self.graph_index = 0  # the schedule's graph in force at the last decision
@@ -135,7 +111,7 @@ class FollowerNode(AgentNode):
             )
             self.gate.expect_writers(heard)
         self.sources = sources
-        self.inbox = self._inbox(sources, self.params_with_prefix("network"))
+        self.inbox = self._inbox(sources, self._network(sources))
         self.get_logger().info(f"follower ready: hears {', '.join(sources)} ({self.consensus!r})")
         if self.schedule is not None:
             switches = "; ".join(
@@ -143,6 +119,18 @@ class FollowerNode(AgentNode):
                 for k in range(len(self.schedule.starts))
             )
             self.get_logger().info(f"graph schedule: {switches}")
+
+    def _network(self, sources: list[str]) -> dict[str, Any]:
+        """The ``network.*`` parameters given, by name below ``network.`` (empty: none): the
+        channels of the sources heard are declared only once ``network.seed`` is given."""
+        seed = declare(self, NETWORK)["network.seed"]
+        if seed is None:
+            return {}
+        given: dict[str, Any] = {"seed": seed}
+        for source in sources:
+            channel = declare(self, channel_parameters(source))
+            given |= {k.removeprefix("network."): v for k, v in channel.items() if v is not None}
+        return given
 
     def _inbox(self, sources: list[str], network: dict) -> Inbox | None:
         """The inbound layer of ``network.*`` (None without: states are taken as they arrive)."""
@@ -160,13 +148,12 @@ class FollowerNode(AgentNode):
                 f"neighbour_timeout: expected more than {least:g} s (the delay of {worst}, "
                 f"{channels[worst].max_delay:g} s, plus one control period), got {self.neighbour_timeout:g}"
             )
-        self.report_period = float(self.param("network_report_period", 1.0))
         if not (math.isfinite(self.report_period) and self.report_period > 0):
             raise ValueError(f"network_report_period: expected a positive number of s, got {self.report_period}")
         self.next_report = self.report_period
         self.report_pub = CountingPublisher(self, DiagnosticArray, DIAGNOSTICS_TOPIC)
         self.publishers_counted.append(self.report_pub)
-        self.gate.expect_readers(self.report_pub.publisher, int(self.param("diagnostics_readers", 0)))
+        self.gate.expect_readers(self.report_pub.publisher, self.diagnostics_readers)
         described = "; ".join(f"{s}: {channels[s].as_dict()}" for s in sources)
         self.get_logger().info(f"impaired inbound states (seed {seed}): {described}")
         return Inbox({s: channels[s] for s in sources}, seed, self.agent_id)

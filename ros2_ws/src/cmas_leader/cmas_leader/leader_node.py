@@ -10,7 +10,8 @@ such as the paper's Appendix gains, with a warning), ``allow_clipping`` (accept 
 scheduling box misses the reference's omega_r or v_r, with a warning; refused otherwise),
 ``duration`` (s, the mission's length that check covers; 0: one period of the reference, or an
 open path's length), ``kanayama.kx|ky|ktheta``, ``reference.*`` (the trajectory, as in the
-scenario file), and those of :class:`AgentNode`.
+scenario file), and those of :class:`AgentNode`: declared, with their descriptions, units and
+ranges, from :mod:`cmas_leader.leader_parameters`.
 """
 
 from __future__ import annotations
@@ -20,42 +21,39 @@ import sys
 from cmas_common.agent_node import AgentNode
 from cmas_common.conversions import time_msg
 from cmas_common.decisions import AgentDecision
+from cmas_common.declaration import declare
 from cmas_common.publishers import CountingPublisher
 from cmas_common.runner import run_node
 from cmas_leader.controllers import make_controller
+from cmas_leader.leader_parameters import PARAMETERS, REFERENCE
 from cmas_leader.trajectories import reference_from_parameters
 from cmas_msgs.msg import TrackingError
 
 
 class LeaderNode(AgentNode):
     def __init__(self, **kwargs):
-        kwargs.setdefault("allow_undeclared_parameters", True)
-        kwargs.setdefault("automatically_declare_parameters_from_overrides", True)
         super().__init__("controller", **kwargs)
-        kind = self.param("controller", "convex")
-        gains_file = self.param("gains_file", "")
-        allow_uncertified = bool(self.param("allow_uncertified", False))
-        allow_clipping = bool(self.param("allow_clipping", False))
-        duration = float(self.param("duration", 0.0))
-        kanayama = self.params_with_prefix("kanayama")
-        reference = self.params_with_prefix("reference")
+        p = declare(self, PARAMETERS)
+        given = {k: v for k, v in declare(self, REFERENCE).items() if v is not None}
+        reference = {name.removeprefix("reference."): value for name, value in given.items()}
+        kanayama = {k.removeprefix("kanayama."): v for k, v in p.items() if k.startswith("kanayama.")}
         if not reference:
             raise ValueError("reference: no reference.* parameters given (e.g. reference.type: circle)")
         self.trajectory = reference_from_parameters(reference)
         self.controller, notes = make_controller(
-            kind,
-            gains_file or None,
-            allow_uncertified,
+            p["controller"],
+            p["gains_file"] or None,
+            p["allow_uncertified"],
             kanayama,
             reference=self.trajectory,
-            duration=duration or None,
-            allow_clipping=allow_clipping,
+            duration=p["duration"] or None,
+            allow_clipping=p["allow_clipping"],
         )
         for note in notes:
             self.get_logger().warn(note)
         self.error_pub = CountingPublisher(self, TrackingError, "tracking_error")
         self.publishers_counted.append(self.error_pub)
-        self.gate.expect_readers(self.error_pub.publisher, int(self.param("tracking_error_readers", 0)))
+        self.gate.expect_readers(self.error_pub.publisher, p["tracking_error_readers"])
         self.last_output = None
         self.last_ref = None
         self.get_logger().info(f"leader ready: {self.controller.name} controller, reference {self.trajectory!r}")

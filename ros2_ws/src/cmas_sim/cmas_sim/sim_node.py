@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import functools
 import math
-import struct
 import sys
 import time
 
@@ -44,124 +43,47 @@ import numpy as np
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.atomic import write_json_atomic
+from cmas_common.cdr import OdometryWire, slow_path, twist_command
 from cmas_common.conversions import set_quaternion_from_yaw, time_msg
+from cmas_common.declaration import declare
 from cmas_common.impairments import ActuatorDisturbance, disturb_command
 from cmas_common.publishers import CountingPublisher, publication_counts, wait_for_acknowledgements
 from cmas_common.qos import DATA_QOS
-from cmas_common.runner import Managed, run_node, slow_path
-from cmas_common.wire import planar_quaternion, stamp_from_seconds
+from cmas_common.runner import Managed, run_node
 from cmas_sim.kinematics import rk4_step
 from cmas_sim.rates import default_clock_rate, whole_ratio
-
-#: The CDR encapsulation of the little-endian plain CDR (XCDR1) every message here is sent in.
-CDR_LE = b"\x00\x01"
-
-
-def marker_offsets(data: bytes, markers: dict[str, bytes]) -> dict[str, int]:
-    """Where each marker's bytes occur, once, in ``data`` (a message serialized with them)."""
-    offsets = {}
-    for name, pattern in markers.items():
-        at = data.find(pattern)
-        if at < 0 or data.find(pattern, at + 1) >= 0:
-            raise ValueError(f"{name}: its marker occurs {'never' if at < 0 else 'twice'} in the serialized message")
-        offsets[name] = at
-    return offsets
-
-
-class OdometryWire:
-    """One robot's Odometry as CDR bytes, written into a template instead of built as a message.
-
-        rclpy's ``publish(Odometry)`` builds about fifteen Python objects and converts them to C; this
-        writes the stamp, pose and twist into the bytes ``serialize_message`` gives for the same
-        frames (located once, by serializing marker values), and the publisher sends them as they are
-        (``publish_raw``). They hold the same message, field for field (``tests/sim/test_sim_wire.py``);
-    the alignment padding is zero, where rclpy's serialization leaves whatever its buffer held.
-    """
-
-    def __init__(self, frame_id: str, child_frame_id: str):
-        probe = Odometry()
-        probe.header.frame_id, probe.child_frame_id = frame_id, child_frame_id
-        probe.header.stamp.sec, probe.header.stamp.nanosec = 0x5A3C1E0F, 0x1B2D3F4A
-        pose, twist = probe.pose.pose, probe.twist.twist
-        values = dict(x=1.0 + 1 / 3, y=2.0 + 1 / 7, z=3.0 + 1 / 11, qx=4.0 + 1 / 13, qy=5.0 + 1 / 17)
-        values |= dict(qz=6.0 + 1 / 19, qw=7.0 + 1 / 23, v=8.0 + 1 / 29, omega=9.0 + 1 / 31)
-        pose.position.x, pose.position.y, pose.position.z = values["x"], values["y"], values["z"]
-        o = pose.orientation
-        o.x, o.y, o.z, o.w = values["qx"], values["qy"], values["qz"], values["qw"]
-        twist.linear.x, twist.angular.z = values["v"], values["omega"]
-        markers = {k: struct.pack("<d", v) for k, v in values.items()}
-        markers |= {"sec": struct.pack("<i", 0x5A3C1E0F), "nanosec": struct.pack("<I", 0x1B2D3F4A)}
-        data = serialize_message(probe)
-        at = marker_offsets(data, markers)
-        if data[:2] != CDR_LE or at["nanosec"] != at["sec"] + 4:
-            raise ValueError(f"Odometry: unexpected serialized layout {data[:2]!r}, {at}")
-        for prev, name in zip(("x", "y", "z", "qx", "qy", "qz"), ("y", "z", "qx", "qy", "qz", "qw")):
-            if at[name] != at[prev] + 8:
-                raise ValueError(f"Odometry: pose fields not contiguous: {at}")
-        self.stamp_at, self.pose_at, self.v_at, self.omega_at = at["sec"], at["x"], at["v"], at["omega"]
-        blank = Odometry()
-        blank.header.frame_id, blank.child_frame_id = frame_id, child_frame_id
-        self.template = serialize_message(blank)
-
-    def encode(self, t: float, x: float, y: float, phi: float, v: float, omega: float) -> bytes:
-        """The serialized Odometry stamped ``t``, at (x, y, heading phi), moving at (v, omega)."""
-        buf = bytearray(self.template)
-        struct.pack_into("<iI", buf, self.stamp_at, *stamp_from_seconds(t))
-        struct.pack_into("<7d", buf, self.pose_at, x, y, 0.0, *planar_quaternion(phi))
-        struct.pack_into("<d", buf, self.v_at, v)
-        struct.pack_into("<d", buf, self.omega_at, omega)
-        return bytes(buf)
-
-
-def _twist_offsets() -> tuple[int, int]:
-    probe = Twist()
-    probe.linear.x, probe.angular.z = 1.0 + 1 / 3, 2.0 + 1 / 7
-    at = marker_offsets(
-        serialize_message(probe), {"v": struct.pack("<d", 1.0 + 1 / 3), "w": struct.pack("<d", 2.0 + 1 / 7)}
-    )
-    return at["v"], at["w"]
-
-
-def twist_command(data: bytes) -> tuple[float, float]:
-    """(linear.x, angular.z) of a serialized geometry_msgs/Twist, read at their offsets (plain
-    little-endian CDR; any other encoding is deserialized)."""
-    if data[:2] == CDR_LE:
-        return struct.unpack_from("<d", data, TWIST_V_AT)[0], struct.unpack_from("<d", data, TWIST_OMEGA_AT)[0]
-    msg = deserialize_message(data, Twist)
-    return msg.linear.x, msg.angular.z
-
-
-TWIST_V_AT, TWIST_OMEGA_AT = _twist_offsets()
+from cmas_sim.sim_parameters import PARAMETERS
 
 
 class SimulatorNode(Managed, Node):
     def __init__(self, **kwargs):
         super().__init__("simulator", **kwargs)
-        p = lambda name, default: self.declare_parameter(name, default).value  # noqa: E731
-        self.robots = list(p("robots", ["leader"]))
-        poses = list(p("initial_poses", [0.0, 0.0, 0.0]))
-        self.physics_rate = float(p("physics_rate", 200.0))
-        self.control_rate = float(p("control_rate", 50.0))
-        self.clock_rate = float(p("clock_rate", default_clock_rate(self.control_rate)))
-        self.duration = float(p("duration", 10.0))
-        self.speed = float(p("speed", 1.0))
-        self.lockstep = bool(p("lockstep", True))
-        self.command_wait = float(p("command_wait", 2.0))
-        self.cmd_timeout = float(p("cmd_timeout", 0.25))
-        self.limits = ActuatorLimits.from_parameters(p("v_max", 0.0), p("omega_max", 0.0))
-        self.position_std = float(p("noise_position_std", 0.0))
-        self.heading_std = float(p("noise_heading_std", 0.0))
-        self.rng = np.random.default_rng(int(p("noise_seed", 0)))
-        self.world_frame = p("world_frame", "world")
-        self.stats_file = p("stats_file", "")
-        self.min_odom_subscribers = int(p("min_odom_subscribers", 1))
-        autostart = bool(p("autostart", False))
+        p = declare(self, PARAMETERS)
+        self.robots = list(p["robots"])
+        poses = list(p["initial_poses"])
+        self.physics_rate = p["physics_rate"]
+        self.control_rate = p["control_rate"]
+        self.clock_rate = p["clock_rate"] if p["clock_rate"] is not None else default_clock_rate(self.control_rate)
+        if p["duration"] is None:
+            raise ValueError("duration: expected the mission's length in s (the simulator has no default)")
+        self.duration = p["duration"]
+        self.speed = p["speed"]
+        self.lockstep = p["lockstep"]
+        self.command_wait = p["command_wait"]
+        self.cmd_timeout = p["cmd_timeout"]
+        self.limits = ActuatorLimits.from_parameters(p["v_max"], p["omega_max"])
+        self.position_std = p["noise_position_std"]
+        self.heading_std = p["noise_heading_std"]
+        self.rng = np.random.default_rng(p["noise_seed"])
+        self.world_frame = p["world_frame"]
+        self.stats_file = p["stats_file"]
+        self.min_odom_subscribers = p["min_odom_subscribers"]
+        autostart = p["autostart"]
 
         if len(poses) != 3 * len(self.robots):
             raise ValueError(
@@ -190,7 +112,8 @@ class SimulatorNode(Managed, Node):
         n = len(self.robots)
         self.disturbance = {}  # key -> (n,) array; empty: no disturbance
         for key in ActuatorDisturbance.KEYS:
-            values = [float(v) for v in p(f"disturbance.{key}", [0.0] * n)]
+            given = p[f"disturbance.{key}"]
+            values = [0.0] * n if given is None else [float(v) for v in given]
             if len(values) != n:
                 raise ValueError(
                     f"disturbance.{key}: expected {n} values (one per robot of {self.robots}), got {values}"

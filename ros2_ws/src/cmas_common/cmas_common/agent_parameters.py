@@ -1,0 +1,62 @@
+"""The parameters every agent node declares (:class:`cmas_common.agent_node.AgentNode`), as one
+table (ROS-free: the scenario layer takes its defaults from here)."""
+
+from __future__ import annotations
+
+import math
+
+from cmas_common.parameters import ROS_TIME_SPAN_S, ParameterSpec, Table
+
+INF = math.inf
+#: A count of readers a run awaits (0: none).
+READERS = (0, 2**31 - 1)
+
+PARAMETERS: Table = (
+    ParameterSpec("agent_index", 0, "the robot's index in the team (0: the leader), sent in its states", range=READERS),
+    ParameterSpec("control_rate", 50.0, "decisions per second (positive)", "Hz", (0.0, INF)),
+    ParameterSpec("world_frame", "world", "the frame of every pose and state the team shares"),
+    ParameterSpec(
+        "odom_timeout", 0.5, "wall time without odometry before the watchdog acts (positive)", "s", (0.0, INF)
+    ),
+    ParameterSpec("stats_file", "", "the JSON statistics written when the node finishes (empty: none)"),
+    ParameterSpec(
+        "lockstep_source",
+        False,
+        "the odometry comes from a lockstep simulator: a stall is logged and counted, no zero command sent",
+    ),
+    ParameterSpec("v_max", 0.0, "actuator limit on |v| applied to every command (0: none)", "m/s", (0.0, INF)),
+    ParameterSpec(
+        "omega_max", 0.0, "actuator limit on |omega| applied to every command (0: none)", "rad/s", (0.0, INF)
+    ),
+    ParameterSpec("external_robot", False, "the robot is outside cmas (Gazebo or a real robot): wall-clock odometry"),
+    ParameterSpec(
+        "odom_origin",
+        [0.0, 0.0, 0.0],
+        "[x0, y0, yaw0]: where the odometry frame's origin sits in the world frame",
+        "m, m, rad",
+        constraints="three finite numbers",
+    ),
+    ParameterSpec(
+        "mission_start",
+        0.0,
+        "ROS time of the mission's t = 0 (negative: not started); may be set once while the node runs",
+        "s",
+        (-ROS_TIME_SPAN_S, ROS_TIME_SPAN_S),
+        read_only=False,
+        constraints="not moved once the mission has started",
+    ),
+    ParameterSpec(
+        "stop_after",
+        0.0,
+        "mission time after which one zero command is sent and nothing decided (0: never)",
+        "s",
+        (0.0, INF),
+    ),
+    ParameterSpec("odom_topic", "odom", "the robot's odometry topic (relative to the namespace, or absolute)"),
+    ParameterSpec("cmd_vel_topic", "cmd_vel", "the robot's command topic (relative to the namespace, or absolute)"),
+    ParameterSpec("cmd_vel_readers", 0, "readers of cmd_vel awaited before ~/ready says matched", range=READERS),
+    ParameterSpec("state_readers", 0, "readers of state awaited before ~/ready says matched", range=READERS),
+    ParameterSpec(
+        "odom_delay", 0.0, "the agent decides on the newest odometry stamped at least this long ago", "s", (0.0, INF)
+    ),
+)

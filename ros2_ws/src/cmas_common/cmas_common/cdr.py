@@ -1,0 +1,141 @@
+"""The bytes of the messages on cmas's hot paths, in one place: CDR templates and raw readers.
+
+On big teams the simulator writes every odometry into a CDR template (:class:`OdometryWire`) and
+reads every command from its bytes (:func:`twist_command`), and a follower reads its neighbours'
+states from theirs (:func:`state_heard`): the same messages as rclpy's, without building Python
+message objects (tested field for field: tests/sim/test_sim_wire.py,
+tests/follower/test_follower_wire.py). Every one speaks little-endian plain CDR (XCDR1,
+:data:`CDR_LE`) and deserializes any other encoding. What a stamp and a quaternion do to a time and
+a heading is :mod:`cmas_common.wire` (ROS-free, shared with the offline simulators).
+
+For benchmarks only, ``CMAS_SLOW_PATHS`` (comma-separated names) takes back the path a speed-up
+replaced (:func:`slow_path`: ``runner``, ``sim-wire``, ``follower-wire``;
+``benchmarks/bench_scale.py --ab NAME``).
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.serialization import deserialize_message, serialize_message
+
+from cmas_common.wire import planar_quaternion, seconds_from_stamp, stamp_from_seconds
+from cmas_msgs.msg import AgentState
+
+__all__ = ["CDR_LE", "OdometryWire", "SLOW_PATHS", "marker_offsets", "slow_path", "state_heard", "twist_command"]
+
+#: The CDR encapsulation of the little-endian plain CDR (XCDR1) cmas's messages are sent in.
+CDR_LE = b"\x00\x01"
+
+#: The environment variable of the benchmarks' switches back to the slower paths.
+SLOW_PATHS = "CMAS_SLOW_PATHS"
+
+
+def slow_path(name: str) -> bool:
+    """Whether ``name`` is listed in ``CMAS_SLOW_PATHS`` (comma-separated): the benchmark's switch
+    back to the path a speed-up replaced (``benchmarks/bench_scale.py --ab NAME``), the same
+    results by the slower way."""
+    return name in os.environ.get(SLOW_PATHS, "").split(",")
+
+
+def marker_offsets(data: bytes, markers: dict[str, bytes]) -> dict[str, int]:
+    """Where each marker's bytes occur, once, in ``data`` (a message serialized with them)."""
+    offsets = {}
+    for name, pattern in markers.items():
+        at = data.find(pattern)
+        if at < 0 or data.find(pattern, at + 1) >= 0:
+            raise ValueError(f"{name}: its marker occurs {'never' if at < 0 else 'twice'} in the serialized message")
+        offsets[name] = at
+    return offsets
+
+
+class OdometryWire:
+    """One robot's Odometry as CDR bytes, written into a template instead of built as a message.
+
+        rclpy's ``publish(Odometry)`` builds about fifteen Python objects and converts them to C; this
+        writes the stamp, pose and twist into the bytes ``serialize_message`` gives for the same
+        frames (located once, by serializing marker values), and the publisher sends them as they are
+        (``publish_raw``). They hold the same message, field for field (``tests/sim/test_sim_wire.py``);
+    the alignment padding is zero, where rclpy's serialization leaves whatever its buffer held.
+    """
+
+    def __init__(self, frame_id: str, child_frame_id: str):
+        probe = Odometry()
+        probe.header.frame_id, probe.child_frame_id = frame_id, child_frame_id
+        probe.header.stamp.sec, probe.header.stamp.nanosec = 0x5A3C1E0F, 0x1B2D3F4A
+        pose, twist = probe.pose.pose, probe.twist.twist
+        values = dict(x=1.0 + 1 / 3, y=2.0 + 1 / 7, z=3.0 + 1 / 11, qx=4.0 + 1 / 13, qy=5.0 + 1 / 17)
+        values |= dict(qz=6.0 + 1 / 19, qw=7.0 + 1 / 23, v=8.0 + 1 / 29, omega=9.0 + 1 / 31)
+        pose.position.x, pose.position.y, pose.position.z = values["x"], values["y"], values["z"]
+        o = pose.orientation
+        o.x, o.y, o.z, o.w = values["qx"], values["qy"], values["qz"], values["qw"]
+        twist.linear.x, twist.angular.z = values["v"], values["omega"]
+        markers = {k: struct.pack("<d", v) for k, v in values.items()}
+        markers |= {"sec": struct.pack("<i", 0x5A3C1E0F), "nanosec": struct.pack("<I", 0x1B2D3F4A)}
+        data = serialize_message(probe)
+        at = marker_offsets(data, markers)
+        if data[:2] != CDR_LE or at["nanosec"] != at["sec"] + 4:
+            raise ValueError(f"Odometry: unexpected serialized layout {data[:2]!r}, {at}")
+        for prev, name in zip(("x", "y", "z", "qx", "qy", "qz"), ("y", "z", "qx", "qy", "qz", "qw")):
+            if at[name] != at[prev] + 8:
+                raise ValueError(f"Odometry: pose fields not contiguous: {at}")
+        self.stamp_at, self.pose_at, self.v_at, self.omega_at = at["sec"], at["x"], at["v"], at["omega"]
+        blank = Odometry()
+        blank.header.frame_id, blank.child_frame_id = frame_id, child_frame_id
+        self.template = serialize_message(blank)
+
+    def encode(self, t: float, x: float, y: float, phi: float, v: float, omega: float) -> bytes:
+        """The serialized Odometry stamped ``t``, at (x, y, heading phi), moving at (v, omega)."""
+        buf = bytearray(self.template)
+        struct.pack_into("<iI", buf, self.stamp_at, *stamp_from_seconds(t))
+        struct.pack_into("<7d", buf, self.pose_at, x, y, 0.0, *planar_quaternion(phi))
+        struct.pack_into("<d", buf, self.v_at, v)
+        struct.pack_into("<d", buf, self.omega_at, omega)
+        return bytes(buf)
+
+
+def _twist_offsets() -> tuple[int, int]:
+    probe = Twist()
+    probe.linear.x, probe.angular.z = 1.0 + 1 / 3, 2.0 + 1 / 7
+    at = marker_offsets(
+        serialize_message(probe), {"v": struct.pack("<d", 1.0 + 1 / 3), "w": struct.pack("<d", 2.0 + 1 / 7)}
+    )
+    return at["v"], at["w"]
+
+
+def twist_command(data: bytes) -> tuple[float, float]:
+    """(linear.x, angular.z) of a serialized geometry_msgs/Twist, read at their offsets (plain
+    little-endian CDR; any other encoding is deserialized)."""
+    if data[:2] == CDR_LE:
+        return struct.unpack_from("<d", data, TWIST_V_AT)[0], struct.unpack_from("<d", data, TWIST_OMEGA_AT)[0]
+    msg = deserialize_message(data, Twist)
+    return msg.linear.x, msg.angular.z
+
+
+TWIST_V_AT, TWIST_OMEGA_AT = _twist_offsets()
+
+
+def state_heard(data: bytes) -> tuple[float, float, float]:
+    """(stamp in s, consensus_heading, consensus_speed) of a serialized cmas_msgs/AgentState, read
+    from its bytes: what :meth:`FollowerNode._on_state` takes of a message, without building one
+    (about 13 us of Python objects per state heard; docs/benchmarks.md). Plain little-endian CDR:
+    after the stamp come the strings frame_id and agent_id (a length, the characters), agent_index
+    (uint32), then seven float64 from x to consensus_speed, aligned on 8 bytes from the body's start
+    (after the 4-byte encapsulation). Any other encoding is deserialized."""
+    if data[:2] != CDR_LE:
+        msg = deserialize_message(data, AgentState)
+        return (
+            seconds_from_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec),
+            msg.consensus_heading,
+            msg.consensus_speed,
+        )
+    sec, nanosec = struct.unpack_from("<iI", data, 4)
+    at = 8  # body offsets: the frame_id's length
+    at = (at + 4 + struct.unpack_from("<I", data, 4 + at)[0] + 3) & ~3  # the agent_id's length
+    at = (at + 4 + struct.unpack_from("<I", data, 4 + at)[0] + 3) & ~3  # agent_index
+    at = (at + 4 + 7) & ~7  # x
+    heading, speed = struct.unpack_from("<2d", data, 4 + at + 5 * 8)
+    return seconds_from_stamp(sec, nanosec), heading, speed
