@@ -2,8 +2,9 @@
 
 The paper scenario's team (leader + 5 followers, 50 Hz control, 200 Hz physics, one lap of
 62.83 s) simulated by :mod:`cmas_tools.analysis.team_offline`: the scalar per-run loop
-(:func:`simulate_team_reference`, the nodes' arithmetic robot by robot: the baseline), one run of
-the vectorised simulator, and batches of runs that differ in their odometry noise seed (noise
+(``simulate_team_reference`` of tests/tools/team_reference.py, the nodes' arithmetic robot by
+robot: the baseline), one run of the vectorised simulator, and batches of runs that differ in
+their odometry noise seed (noise
 0.001 m / 0.001 rad, so that every run, the leader's too, is its own) and in a fixed delay of
 every state message (run r of R: 0.2 r / R s, through cmas_common.impairments). Real-time factor =
 simulated seconds of all runs / wall seconds; the ratio is against the baseline's factor,
@@ -29,8 +30,11 @@ import time
 from benchdoc import REPO, measured_on, write_section
 from cmas_common.impairments import ChannelSpec, Delay, NetworkSpec
 from cmas_common.resources import share_path
-from cmas_tools.analysis.team_offline import RunSpec, simulate_team, simulate_team_reference, team_model
+from cmas_tools.analysis.team_offline import RunSpec, simulate_team, team_model
 from cmas_tools.scenario import load_scenario
+
+sys.path.insert(0, str(REPO / "tests" / "tools"))  # the scalar reference, the tests' oracle
+from team_reference import simulate_team_reference
 
 SECTION = "## Team offline"
 
@@ -104,7 +108,8 @@ def main() -> int:
         f".venv/bin/python benchmarks/bench_team_offline.py --batches {' '.join(map(str, args.batches))} "
         f"--rounds {args.rounds}\n```\n\n"
         f"The paper team (leader + 5 followers, 50 Hz control, 200 Hz physics), one lap ({lap:g} s simulated) per "
-        f"run, in `cmas_tools.analysis.team_offline`: the baseline is `simulate_team_reference`, the scalar loop "
+        f"run, in `cmas_tools.analysis.team_offline`: the baseline is `simulate_team_reference` "
+        f"(tests/tools/team_reference.py), the scalar loop "
         f"that calls the nodes' functions robot by robot (each run of a batch equals it bit for bit); "
         f"`simulate_team` runs a batch as arrays (runs, robots, ...). The runs of a batch differ in their "
         f"odometry noise seed (0.001 m, 0.001 rad) and in a fixed delay of every state message (run r of R: "

@@ -14,6 +14,7 @@ import sys
 
 import numpy as np
 import pytest
+from team_reference import simulate_team_reference
 
 from cmas_common.angles import HeadingUnwrapper
 from cmas_common.delay_line import DelayLine
@@ -36,16 +37,13 @@ from cmas_tools.analysis.team_offline import (
     NO_NETWORK,
     RunSpec,
     TeamRun,
-    _delayed_steps,
-    _heading_through_quaternion,
-    _remainder,
     figures_from_metrics,
     simulate_team,
     simulate_team_batch,
-    simulate_team_reference,
     team_figures,
     team_model,
 )
+from cmas_tools.analysis.team_offline.odometry import delayed_steps, headings_through_quaternion, remainder
 from cmas_tools.commands.offline import main as offline_main
 from cmas_tools.commands.offline import offline_leader_run
 from cmas_tools.scenario import ScenarioError, load_scenario, scenario_from_dict
@@ -120,19 +118,19 @@ def test_the_wire_arithmetic_is_the_scalar_one_bit_for_bit():
     rng = np.random.default_rng(1)
     yaw = np.concatenate([rng.uniform(-50, 50, 20000), [0.0, -0.0, math.pi, -math.pi, 2 * math.pi, 1e-300]])
     expected = np.array([heading_through_quaternion(float(v)) for v in yaw])
-    assert np.array_equal(_heading_through_quaternion(yaw), expected)
-    assert np.array_equal(_heading_through_quaternion(yaw.reshape(2, -1)), expected.reshape(2, -1))
+    assert np.array_equal(headings_through_quaternion(yaw), expected)
+    assert np.array_equal(headings_through_quaternion(yaw.reshape(2, -1)), expected.reshape(2, -1))
     two_pi = 2.0 * math.pi
     ties = np.array([0.5, 1.5, 2.5, -0.5, -1.5, -2.5]) * two_pi  # exact multiples of pi: the even quotient
     x = np.concatenate([rng.uniform(-40, 40, 20000), rng.normal(0, 1e-3, 1000), ties, [0.0, -0.0, 1e6]])
-    assert np.array_equal(_remainder(x, two_pi), np.array([math.remainder(v, two_pi) for v in x]))
+    assert np.array_equal(remainder(x, two_pi), np.array([math.remainder(v, two_pi) for v in x]))
     # and so an unwrapped heading
     wrapped = np.array([heading_through_quaternion(v) for v in np.cumsum(rng.normal(0, 0.3, 500))])
     scalar = HeadingUnwrapper()
     values = [scalar(w) for w in wrapped]
     mine = [wrapped[0]]
     for w in wrapped[1:]:
-        mine.append(mine[-1] + _remainder(np.array([w - mine[-1]]), two_pi)[0])
+        mine.append(mine[-1] + remainder(np.array([w - mine[-1]]), two_pi)[0])
     assert np.array_equal(mine, values)
 
 
@@ -485,8 +483,8 @@ def test_the_delay_lines_index_arithmetic_is_delayline_bit_for_bit():
     for delay in [0.0, 1e-10, 0.01, 0.019999999, 0.02, 0.03, 0.04, 0.05, 0.0300000001, 0.3, 0.7, 10.0]:
         line = DelayLine(delay)
         expected = [line.push(tk, k) for k, tk in enumerate(t.tolist())]
-        assert np.array_equal(_delayed_steps(t, delay), expected), delay
-    assert np.array_equal(_delayed_steps(t, 0.05)[10:], np.arange(7, len(t) - 3)), "0.05 s: 3 steps late"
+        assert np.array_equal(delayed_steps(t, delay), expected), delay
+    assert np.array_equal(delayed_steps(t, 0.05)[10:], np.arange(7, len(t) - 3)), "0.05 s: 3 steps late"
 
 
 def test_a_robots_own_impairments_in_a_batch_equal_each_run_alone_bit_for_bit():
