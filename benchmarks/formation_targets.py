@@ -3,11 +3,13 @@
 Five followers (Fig. 4's graph, a circle of places 0.6 m round the leader) with Burger limits on
 the 2 m circle at 0.15 m/s (every place within 0.9 v_max: check_formation), two laps: from 0.3 m
 off their places; the same with 0.2 s delay and 30 % loss; starting crossed (each at the mirror
-image of its place). A team of 25 (24 followers in a ring of 2.3 m, 0.6 m apart, on a 4 m circle
+image of its place), with the places assigned by proximity at the start (``crossed``) and kept
+as given, the deadlock breaker alone (``crossed_fixed``). A team of 25 (24 followers in a ring of 2.3 m, 0.6 m apart, on a 4 m circle
 at 0.1 m/s; followers 1-3 hear the leader, follower i hears follower i - 3), fresh and with 0.2 s
 delay and 30 % loss. One line of figures per case.
 
-    .venv/bin/python benchmarks/formation_targets.py [--cases five late crossed team team_late] [--duration S]
+    .venv/bin/python benchmarks/formation_targets.py [--cases five late crossed crossed_fixed team team_late]
+        [--duration S]
 """
 
 from __future__ import annotations
@@ -39,6 +41,10 @@ def crossed(**kwargs) -> FormationSetup:
     return FormationSetup(setup.offsets, setup.graph, start, duration=setup.duration, **kwargs)
 
 
+def crossed_assigned(**kwargs) -> FormationSetup:
+    return crossed(assign_places=True, **kwargs)
+
+
 def team(duration: float = 120.0, **kwargs) -> FormationSetup:
     n = 24
     followers = [f"follower_{i}" for i in range(1, n + 1)]
@@ -53,7 +59,8 @@ def team(duration: float = 120.0, **kwargs) -> FormationSetup:
 CASES = {
     "five": lambda d: five(),
     "late": lambda d: five(delay=0.2, loss=0.3, seed=4),
-    "crossed": lambda d: crossed(),
+    "crossed": lambda d: crossed_assigned(),
+    "crossed_fixed": lambda d: crossed(),
     "team": lambda d: team(d),
     "team_late": lambda d: team(d, delay=0.2, loss=0.3, seed=5),
 }
@@ -78,7 +85,8 @@ def main() -> int:
             f"  |heading error| over the last quarter (rad): max {max(s['steady_heading_error_rad']):.2e}\n"
             f"  estimate position error at the end (m): max {np.nanmax(s['estimate_position_error_end_m']):.2e}\n"
             f"  filter: changed {max(s['filter_changed_fraction']):.1%} of steps at most, largest change "
-            f"{max(s['filter_largest_change']):.3f}, infeasible steps {sum(s['filter_infeasible_steps'])}\n"
+            f"{max(s['filter_largest_change']):.3f}, infeasible steps {sum(s['filter_infeasible_steps'])}, "
+            f"circulating steps {sum(s['circulating_steps'])}\n"
             f"  min distance {s['min_distance_m']:.3f} m at {s['min_distance_time_s']:.2f} s (agents "
             f"{s['min_distance_pair']}), collisions {s['collisions']}",
             flush=True,

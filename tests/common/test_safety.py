@@ -9,7 +9,7 @@ import pytest
 from scipy import sparse
 
 from cmas_common.actuators import ActuatorLimits
-from cmas_common.safety import SafetyFilter, closest_point, least_violation
+from cmas_common.safety import DeadlockBreaker, SafetyFilter, circulation, closest_point, least_violation
 
 BURGER = ActuatorLimits(0.22, 2.84)
 FOOTPRINT = 0.178
@@ -224,14 +224,17 @@ def go_to(pose, goal, gain=1.0):
     return 0.3 * math.tanh(gain * distance) * max(math.cos(error), 0.0), 3.0 * error
 
 
-def drive(poses, goals, steps, *, delay_steps=0, loss=0.0, seed=0, safety=True, **filter_kwargs):
+def drive(poses, goals, steps, *, delay_steps=0, loss=0.0, seed=0, safety=True, breaker=False, **filter_kwargs):
     """Every robot filters its go-to-goal command against the others' poses as it last heard them
-    (``delay_steps`` periods late, each message lost with probability ``loss``); the true minimum
-    pairwise distance, the closest obstacle clearance and the final poses."""
+    (``delay_steps`` periods late, each message lost with probability ``loss``), inside a
+    :class:`DeadlockBreaker` if ``breaker``; the true minimum pairwise distance, the final poses
+    and the count of infeasible steps."""
     rng = np.random.default_rng(seed)
     poses = np.array(poses, dtype=float)
     n = len(poses)
-    filters = [burger_filter(**filter_kwargs) for _ in range(n)]
+    filters: list = [burger_filter(**filter_kwargs) for _ in range(n)]
+    if breaker:
+        filters = [DeadlockBreaker(f) for f in filters]
     history = [poses.copy()]
     heard = np.zeros((n, n), dtype=int)  # the step of the last message i has from j
     min_distance, infeasible = np.inf, 0
@@ -249,7 +252,8 @@ def drive(poses, goals, steps, *, delay_steps=0, loss=0.0, seed=0, safety=True, 
             if not safety:
                 commands.append(BURGER.saturate(v, w))
                 continue
-            result = filters[i].filter(poses[i], v, w, seen[:, :2], seen[:, 2], ages)
+            error = {"error": math.dist(poses[i, :2], goals[i])} if breaker else {}
+            result = filters[i].filter(poses[i], v, w, seen[:, :2], seen[:, 2], ages, **error)
             infeasible += result.infeasible
             commands.append((result.v, result.omega))
         v, w = np.array(commands).T
@@ -316,24 +320,33 @@ def test_two_rows_swapping_sides_keep_the_limit(safety):
     assert (closest >= 0.3) == safety, f"{closest:.3f} m"
 
 
-def test_robots_aimed_at_an_obstacle_stay_outside_it():
+@pytest.mark.parametrize("breaker", [True, False])
+def test_robots_aimed_at_an_obstacle_stay_outside_it(breaker):
+    """Three robots aimed through an obstacle's centre: never inside it nor closer than the limit;
+    the filter alone leaves two stuck in front of it, the deadlock breaker takes all three round."""
     obstacle = (0.0, 0.0, 0.3)
     start = [(-1.5, 0.0, 0.0), (0.0, -1.5, math.pi / 2), (1.2, 1.2, -3 * math.pi / 4)]
     goals = [(1.5, 0.0), (0.0, 1.5), (-1.2, -1.2)]
     history = []
-    filters = [burger_filter(obstacles=[obstacle], body_radius=FOOTPRINT / 2) for _ in start]
+    filters: list = [burger_filter(obstacles=[obstacle], body_radius=FOOTPRINT / 2) for _ in start]
+    if breaker:
+        filters = [DeadlockBreaker(f) for f in filters]
     poses = np.array(start)
-    for _ in range(1500):
+    for _ in range(3000):
         cmds = []
         for i in range(3):
             others = [j for j in range(3) if j != i]
-            cmds.append(filters[i].filter(poses[i], *go_to(poses[i], goals[i]), poses[others, :2], poses[others, 2]))
+            extra = {"error": math.dist(poses[i, :2], goals[i])} if breaker else {}
+            nominal = go_to(poses[i], goals[i])
+            cmds.append(filters[i].filter(poses[i], *nominal, poses[others, :2], poses[others, 2], **extra))
         poses = arc_step(poses, [c.v for c in cmds], [c.omega for c in cmds], T)
         history.append(poses.copy())
     path = np.array(history)
     clearance = np.linalg.norm(path[..., :2], axis=2) - obstacle[2]
     assert clearance.min() >= FOOTPRINT / 2
     assert np.linalg.norm(path[:, :, None, :2] - path[:, None, :, :2], axis=3)[:, [0, 0, 1], [1, 2, 2]].min() >= 0.3
+    reached = np.linalg.norm(poses[:, :2] - np.array(goals), axis=1) < 0.01
+    assert reached.all() == breaker, reached
 
 
 def test_a_robot_driven_at_the_wall_stays_in_the_arena():
@@ -345,3 +358,50 @@ def test_a_robot_driven_at_the_wall_stays_in_the_arena():
         pose = arc_step(pose, result.v, result.omega, T)
         worst = max(worst, abs(pose[0]), abs(pose[1]))
     assert worst <= 1.0 - FOOTPRINT / 2
+
+
+# -- deadlocks: the right-hand rule -----------------------------------------------------------------
+
+
+def test_circulation_passes_a_blocker_ahead_on_the_robots_left():
+    """A neighbour dead ahead: the rule moves the look-ahead point to the robot's right (-y) at the
+    given speed, and gives nothing when the nominal does not push into a barrier."""
+    f = burger_filter()
+    pose = (0.0, 0.0, 0.0)
+    A, b, _ = f._rows(pose, [[0.55, -0.05]], [math.pi], [0.0], None, None, None)
+    v, omega = circulation(A, b, (0.22, 0.0), 0.0, f.look_ahead, f.look_aside, 0.1)
+    J = np.array([[1.0, f.look_aside], [0.0, f.look_ahead]])  # p' = J u at phi = 0
+    velocity = J @ (v, omega)
+    assert velocity[1] == pytest.approx(-0.1, abs=0.02) and np.hypot(*velocity) == pytest.approx(0.1)
+    assert circulation(A, b, (-0.1, 0.0), 0.0, f.look_ahead, f.look_aside, 0.1) is None
+
+
+def test_the_breaker_circulates_only_after_its_patience_and_lets_go():
+    breaker = DeadlockBreaker(burger_filter(), patience=0.1, release=0.1)
+    pose, blocker = (0.0, 0.0, 0.0), ([[0.55, -0.05]], [math.pi], [0.0])
+    for _ in range(4):  # 0.08 s bound: still patient
+        breaker.filter(pose, 0.22, 0.0, *blocker, error=1.0)
+    assert not breaker.circulating
+    for _ in range(2):
+        breaker.filter(pose, 0.22, 0.0, *blocker, error=1.0)
+    assert breaker.circulating
+    for _ in range(5):  # nothing near for 0.1 s
+        breaker.filter(pose, 0.22, 0.0, error=1.0)
+    assert not breaker.circulating and breaker.steps > 0
+    progressing = DeadlockBreaker(burger_filter(), patience=0.1, progress=0.05)
+    for k in range(20):  # bound all along but closing on its goal by 5 cm per 0.1 s
+        progressing.filter(pose, 0.22, 0.0, *blocker, error=1.0 - 0.02 * k)
+    assert not progressing.circulating
+
+
+@pytest.mark.parametrize("breaker", [True, False])
+def test_two_rows_swapping_sides_get_through_with_the_right_hand_rule(breaker):
+    """The rows of the test above: the filter alone leaves four robots jammed in the middle;
+    with the deadlock breaker every robot reaches its goal, still never closer than the limit."""
+    rows = (-0.6, 0.0, 0.6)
+    start = [(-1.2, y, 0.0) for y in rows] + [(1.2, y + 0.2, math.pi) for y in rows]
+    goals = np.array([(1.2, y) for y in rows] + [(-1.2, y + 0.2) for y in rows])
+    closest, poses, _ = drive(start, goals, 3000, breaker=breaker)
+    assert closest >= 0.3
+    reached = np.linalg.norm(poses[:, :2] - goals, axis=1) < 0.01
+    assert reached.all() == breaker, reached

@@ -10,9 +10,11 @@ from cmas_common.actuators import ActuatorLimits
 from cmas_follower.formation import (
     FormationError,
     FormationTracker,
+    assign_places,
     check_formation,
     circle,
     line,
+    min_cost_assignment,
     place_reference,
     place_speed,
     shape,
@@ -120,3 +122,26 @@ def test_bad_tracker_arguments_are_refused_by_name():
         FormationTracker((1.0,), BURGER)
     with pytest.raises(FormationError, match="ky: expected a positive number"):
         FormationTracker((0.0, 1.0), BURGER, ky=-1.0)
+
+
+def test_the_assignment_is_the_cheapest_permutation():
+    import itertools
+
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 4, 6):
+        for _ in range(20):
+            cost = rng.integers(0, 4, (n, n)).astype(float)  # many ties
+            ours = min_cost_assignment(cost)
+            best = min(sum(cost[i, p[i]] for i in range(n)) for p in itertools.permutations(range(n)))
+            assert sorted(ours) == list(range(n)) and cost[np.arange(n), ours].sum() == best
+
+
+def test_places_go_to_the_nearest_followers():
+    places = circle(5, 0.6)
+    leader = (1.0, 2.0, 0.7)
+    c, s = math.cos(0.7), math.sin(0.7)
+    world = np.array([1.0, 2.0]) + places @ np.array([[c, s], [-s, c]])
+    order = [3, 0, 4, 1, 2]
+    assert list(assign_places(world[order] + 0.05, leader, places)) == order
+    with pytest.raises(FormationError, match="4 followers for 5 places"):
+        assign_places(world[:4], leader, places)

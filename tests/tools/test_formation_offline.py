@@ -71,3 +71,15 @@ def test_bad_setups_are_refused_by_name():
     with pytest.raises(ValueError, match="loss: expected a number in 0..0.99"):
         FormationSetup(PLACES, FIG4, circle_start(PLACES), duration=1.0, loss=1.0)
     assert math.isclose(FormationSetup(PLACES, FIG4, circle_start(PLACES), duration=1.0).lap, 2 * math.pi * 2 / 0.15)
+
+
+def test_a_crossed_start_with_places_assigned_by_proximity_reaches_the_formation():
+    """The crossed start: with the places given by proximity at the start (each a short move)
+    every follower is within 5 cm of a place before 15 s and stays there; never closer than
+    the limit."""
+    setup = FormationSetup(PLACES, FIG4, crossing_start(), duration=20.0, assign_places=True)
+    run = simulate_formation(setup)
+    assert max(run.summary()["within_5cm_from_s"]) < 15.0
+    assert np.max(run.formation_error[-100:]) < 1e-3
+    assert run.min_distance >= 0.3 and run.collisions == 0
+    assert sorted(map(tuple, run.places)) == sorted(map(tuple, PLACES)) and (run.places != PLACES).any()

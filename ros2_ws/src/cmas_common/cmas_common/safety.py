@@ -61,7 +61,7 @@ import numpy as np
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.fields import Fields
 
-__all__ = ["SafetyFilter", "SafetyResult", "closest_point", "least_violation"]
+__all__ = ["DeadlockBreaker", "SafetyFilter", "SafetyResult", "circulation", "closest_point", "least_violation"]
 
 _BOX_NAMES = ("v_max", "v_min", "omega_max", "omega_min")
 _ARENA_NAMES = ("arena x_max", "arena x_min", "arena y_max", "arena y_min")
@@ -242,18 +242,29 @@ class SafetyFilter:
         v_max=None,
         omega_max=None,
         errors=None,
+        circulate: float = 0.0,
     ) -> SafetyResult:
         """The safe command nearest (v, omega) for a robot at ``pose`` = (x, y, phi).
 
         ``positions`` (K, 2): the neighbours' sensed centres; ``headings`` (K,): theirs (NaN where
         unknown; None: all unknown); ``ages`` (K,): s since each was sensed (None: 0); ``v_max``,
         ``omega_max``, ``errors`` (K,): per-neighbour limits and localization errors (None: the
-        constructor's). Labels ``robot k`` in ``active`` index these arrays.
+        constructor's). Labels ``robot k`` in ``active`` index these arrays. ``circulate`` (m/s,
+        >= 0): where the nominal pushes into a barrier, the QP projects the right-hand rule's
+        command at that speed instead (:func:`circulation`, a deadlock breaker's); the result's
+        changes are against the (v, omega) given.
         """
         A, b, rows = self._rows(pose, positions, headings, ages, v_max, omega_max, errors)
         count = len(b)
         v_lo, v_hi = self._v_bounds
         w_lo, w_hi = self._omega_bounds
+        if circulate > 0 and count:
+            turned = circulation(A, b, (v, omega), float(pose[2]), self.look_ahead, self.look_aside, circulate)
+            if turned is not None:
+                v_turned, omega_turned = turned
+                result = self.filter(pose, v_turned, omega_turned, positions, headings, ages, v_max=v_max,
+                                     omega_max=omega_max, errors=errors)  # fmt: skip
+                return self._result(v, omega, result.v, result.omega, result.active, result.slack, result.constraints)
         if count == 0 or not (A @ (v, omega) > b).any():
             v_out = v if v_lo <= v <= v_hi else min(max(v, v_lo), v_hi)
             w_out = omega if w_lo <= omega <= w_hi else min(max(omega, w_lo), w_hi)
@@ -368,6 +379,100 @@ class SafetyFilter:
             f"barrier_gain={self.barrier_gain}, period={self.period}, obstacles={len(self.obstacles)}, "
             f"arena={self.arena})"
         )
+
+
+def circulation(A, b, u_nominal, heading: float, look_ahead: float, look_aside: float, speed: float):
+    """The command (v, omega) that moves the look-ahead point at ``speed`` m/s along the barriers
+    the nominal command ``u_nominal`` pushes into (the rows of A u <= b it violates), by the
+    right-hand rule: each blocker kept on the robot's left, so passed counter-clockwise round it;
+    None where the nominal violates no row or the tangents cancel.
+
+    Row k reads g_k . p' <= b_k with g_k = J^-T a_k pointing into its blocker; its tangent is g_k
+    turned a quarter turn clockwise. The unit tangents of the violated rows are summed, scaled to
+    ``speed`` and mapped back by J^-1. Two robots of a pair that both apply it turn their relative
+    position the same way (counter-clockwise): the rule is consistent.
+    """
+    violated = A @ np.asarray(u_nominal, dtype=float) > b
+    if not violated.any():
+        return None
+    c, s = math.cos(heading), math.sin(heading)
+    jx, jy = look_aside * c - look_ahead * s, look_ahead * c + look_aside * s
+    J = np.array([[c, jx], [s, jy]])
+    g = np.linalg.solve(J.T, A[violated].T).T  # (m, 2), each towards its blocker
+    norms = np.hypot(g[:, 0], g[:, 1])
+    g = g[norms > 0] / norms[norms > 0, None]
+    tangent = np.array([g[:, 1].sum(), -g[:, 0].sum()])  # each g turned clockwise
+    size = math.hypot(tangent[0], tangent[1])
+    if size < 1e-9:
+        return None
+    u = np.linalg.solve(J, tangent * (speed / size))
+    return float(u[0]), float(u[1])
+
+
+class DeadlockBreaker:
+    """A :class:`SafetyFilter` with the right-hand rule switched on when the robot is stuck.
+
+    Stuck: a safety row (a robot, an obstacle, the arena) tight at the command for ``patience`` s
+    on end while the caller's ``error`` (its distance to its goal, if given) has not fallen by
+    ``progress`` m. Then every call passes ``circulate = speed`` to the filter (where the nominal
+    pushes into a barrier, it is replaced by a motion along the blocking barriers), until no safety
+    row has been tight for ``release`` s. The filter stays the last thing: its QP and constraints
+    are unchanged, only the command it projects moves, so the safety guarantee is the filter's.
+
+    One per robot (it keeps the robot's history); ``steps`` counts the calls that circulated.
+    """
+
+    def __init__(
+        self,
+        safety: SafetyFilter,
+        *,
+        patience: float = 1.0,
+        release: float = 1.0,
+        speed: float | None = None,
+        progress: float = 0.05,
+    ):
+        assert safety.limits.v_max is not None
+        args = Fields.arguments(
+            patience=patience,
+            release=release,
+            speed=0.5 * safety.limits.v_max if speed is None else speed,
+            progress=progress,
+        )
+        self.safety = safety
+        self.patience = args.number("patience", positive=True, unit="s")
+        self.release = args.number("release", positive=True, unit="s")
+        self.speed = args.number("speed", positive=True, unit="m/s")
+        self.progress = args.number("progress", nonnegative=True, unit="m")
+        self.circulating = False
+        self.steps = 0
+        self._bound = self._free = 0.0
+        self._start_error: float | None = None
+
+    def filter(self, pose, v: float, omega: float, positions=None, headings=None, ages=None, *, error=None, **kw):
+        """:meth:`SafetyFilter.filter`, circulating while stuck; ``error`` m (optional): how far
+        the robot is from its goal."""
+        circulate = self.speed if self.circulating else 0.0
+        result = self.safety.filter(pose, v, omega, positions, headings, ages, circulate=circulate, **kw)
+        self.steps += self.circulating
+        self._update(any(not name.startswith(("v_", "omega_")) for name in result.active), error)
+        return result
+
+    def _update(self, bound: bool, error) -> None:
+        T = self.safety.period
+        if not bound:
+            self._bound, self._free = 0.0, self._free + T
+            self.circulating = self.circulating and self._free < self.release - 1e-9
+            return
+        if self._bound == 0.0:
+            self._start_error = error
+        self._bound, self._free = self._bound + T, 0.0
+        if self.circulating or self._bound < self.patience - 1e-9:
+            return
+        start = self._start_error
+        if error is not None and start is not None and start - error >= self.progress:
+            self._bound, self._start_error = T, error  # progressing: a new window
+            return
+        self.circulating = True
 
 
 def closest_point(A: np.ndarray, b: np.ndarray, z0: np.ndarray) -> np.ndarray | None:

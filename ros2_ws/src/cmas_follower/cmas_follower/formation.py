@@ -19,7 +19,8 @@ steady error, 50 Hz hold included.
 
 Shapes: :func:`line`, :func:`wedge`, :func:`circle` (``spacing`` m between neighbouring places,
 none at the leader's own position); :func:`check_formation` refuses a shape whose places the
-limits cannot hold.
+limits cannot hold; :func:`assign_places` gives the places to the followers by proximity at the
+start (the least sum of squared distances).
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ __all__ = [
     "FormationCommand",
     "FormationError",
     "FormationTracker",
+    "assign_places",
     "check_formation",
     "circle",
     "line",
@@ -183,6 +185,70 @@ def check_formation(
                 f"{agent}: its place ({a_x:g}, {a_y:g}) m in the leader's frame moves at {speed:.3g} m/s at "
                 f"v_r = {v:g} m/s, omega_r = {w:g} rad/s{where}, more than {fraction:g} v_max = {allowed:.3g} m/s"
             )
+
+
+# -- assignment -----------------------------------------------------------------------------------
+
+
+def assign_places(positions, leader_pose: Sequence[float], offsets) -> np.ndarray:
+    """(N,) the place (row of ``offsets``, (N, 2) in the leader's frame) of each follower at
+    ``positions`` (N, 2) about a leader at ``leader_pose`` = (x, y, phi): the assignment of least
+    sum of squared distances (exact, :func:`min_cost_assignment`).
+
+    With straight paths to its places at the same pace, such an assignment keeps the followers
+    apart once they start far enough apart (Turpin, Michael and Kumar, CAPT, IJRR 2014), so a
+    crossed start becomes a short move each. Deterministic: every follower that knows every
+    follower's position at the same instant computes the same assignment (docs/formation.md).
+    """
+    positions = np.asarray(positions, dtype=float).reshape(-1, 2)
+    offsets = np.asarray(offsets, dtype=float).reshape(-1, 2)
+    if len(positions) != len(offsets):
+        raise FormationError(f"assign_places: {len(positions)} followers for {len(offsets)} places")
+    x, y, phi = (float(c) for c in leader_pose)
+    c, s = math.cos(phi), math.sin(phi)
+    places = np.column_stack([x + c * offsets[:, 0] - s * offsets[:, 1], y + s * offsets[:, 0] + c * offsets[:, 1]])
+    cost = ((positions[:, None, :] - places[None, :, :]) ** 2).sum(axis=2)
+    return min_cost_assignment(cost)
+
+
+def min_cost_assignment(cost) -> np.ndarray:
+    """(n,) the column of each row of the square ``cost`` matrix in an assignment of least total
+    cost: the Hungarian method with potentials (O(n^3), exact; ties to the lower index)."""
+    cost = np.asarray(cost, dtype=float)
+    n = len(cost)
+    if cost.shape != (n, n) or not np.isfinite(cost).all():
+        raise FormationError(f"min_cost_assignment: expected a finite square matrix, got shape {cost.shape}")
+    u, v = np.zeros(n + 1), np.zeros(n + 1)
+    owner = np.zeros(n + 1, dtype=int)  # owner[j]: the row (1-based) holding column j; column 0 is a sentinel
+    for row in range(1, n + 1):
+        owner[0], col = row, 0
+        slack = np.full(n + 1, np.inf)
+        came_from = np.zeros(n + 1, dtype=int)
+        used = np.zeros(n + 1, dtype=bool)
+        while True:
+            used[col] = True
+            i = owner[col]
+            reduced = cost[i - 1] - u[i] - v[1:]
+            free = ~used[1:]
+            better = free & (reduced < slack[1:])
+            slack[1:][better] = reduced[better]
+            came_from[1:][better] = col
+            candidates = np.where(free, slack[1:], np.inf)
+            nxt = int(np.argmin(candidates)) + 1
+            delta = candidates[nxt - 1]
+            u[owner[used]] += delta
+            v[used] -= delta
+            slack[1:][free] -= delta
+            col = nxt
+            if owner[col] == 0:
+                break
+        while col:
+            prev = came_from[col]
+            owner[col] = owner[prev]
+            col = prev
+    out = np.zeros(n, dtype=int)
+    out[owner[1:] - 1] = np.arange(n)
+    return out
 
 
 # -- the tracking law -----------------------------------------------------------------------------

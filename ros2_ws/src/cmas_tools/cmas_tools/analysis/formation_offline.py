@@ -27,8 +27,8 @@ import numpy as np
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.fields import Fields
-from cmas_common.safety import SafetyFilter
-from cmas_follower.formation import FormationTracker, place_reference
+from cmas_common.safety import DeadlockBreaker, SafetyFilter
+from cmas_follower.formation import FormationTracker, assign_places, place_reference
 from cmas_follower.graph import CommunicationGraph
 from cmas_follower.leader_observer import LeaderEstimate, LeaderObserver
 from cmas_leader.kanayama import KanayamaController
@@ -73,6 +73,9 @@ class FormationSetup:
     timeout: float = 0.5
     localization_error: float = 0.0
     safety_options: dict = field(default_factory=dict)
+    deadlock_breaker: bool = True
+    assign_places: bool = False
+    breaker_options: dict = field(default_factory=dict)
 
     def __post_init__(self):
         n = len(self.graph.followers)
@@ -137,6 +140,7 @@ class FormationRun:
     """
 
     setup: FormationSetup
+    places: np.ndarray
     t: np.ndarray
     poses: np.ndarray
     commands: np.ndarray
@@ -147,6 +151,7 @@ class FormationRun:
     filter_changed: np.ndarray
     filter_change: np.ndarray
     filter_infeasible: np.ndarray
+    circulating: np.ndarray
     distances: np.ndarray
     min_distance: float
     min_distance_time: float
@@ -174,6 +179,7 @@ class FormationRun:
             "filter_changed_fraction": self.filter_changed.mean(axis=0).tolist(),
             "filter_largest_change": self.filter_change.max(axis=0).tolist(),
             "filter_infeasible_steps": self.filter_infeasible.sum(axis=0).tolist(),
+            "circulating_steps": self.circulating.sum(axis=0).tolist(),
             "min_distance_m": self.min_distance,
             "min_distance_time_s": self.min_distance_time,
             "min_distance_pair": list(self.min_distance_pair),
@@ -202,24 +208,15 @@ def simulate_formation(setup: FormationSetup) -> FormationRun:
     lag = max(1, math.ceil(setup.delay / T - 1e-9))
     rng = np.random.default_rng(setup.seed)
     leader_law = KanayamaController()
-    trackers = [FormationTracker(setup.offsets[i], setup.limits) for i in range(n)]
+    places = setup.offsets
+    if setup.assign_places:
+        places = setup.offsets[assign_places(setup.initial_poses[1:, :2], setup.initial_poses[0], setup.offsets)]
+    trackers = [FormationTracker(places[i], setup.limits) for i in range(n)]
     observers = [
         LeaderObserver.from_graph(graph, f, gain=setup.observer_gain, timeout=setup.timeout) for f in graph.followers
     ]
     sources = [[graph.index(j) + 1 for j in obs.neighbour_weights] for obs in observers]
-    filters = [
-        SafetyFilter(
-            setup.limits,
-            setup.min_distance,
-            period=T,
-            obstacles=setup.obstacles,
-            arena=setup.arena,
-            body_radius=setup.footprint / 2,
-            localization_error=setup.localization_error,
-            **setup.safety_options,
-        )
-        for _ in range(agents)
-    ]
+    filters = [_agent_filter(setup, a > 0) for a in range(agents)]
     poses = setup.initial_poses.copy()
     sent_poses = np.zeros((steps, agents, 3))
     sent_states = np.full((steps, agents, 6), np.nan)  # a leader state or estimate, with its stamp
@@ -234,6 +231,7 @@ def simulate_formation(setup: FormationSetup) -> FormationRun:
     changed = np.zeros((steps, agents), dtype=bool)
     change = np.zeros((steps, agents))
     infeasible = np.zeros((steps, agents), dtype=bool)
+    circulating = np.zeros((steps, agents), dtype=bool)
     others = [np.array([b for b in range(agents) if b != a]) for a in range(agents)]
     for k in range(steps):
         t = k * T
@@ -256,7 +254,8 @@ def simulate_formation(setup: FormationSetup) -> FormationRun:
             sent_poses,
             others,
             T,
-            out=(changed, change, infeasible),
+            out=(changed, change, infeasible, circulating),
+            error=math.hypot(ref.x - poses[0, 0], ref.y - poses[0, 1]),
         )
         leader_state = (*poses[0], *commands[k, 0])
         # the followers
@@ -270,11 +269,12 @@ def simulate_formation(setup: FormationSetup) -> FormationRun:
             s = last[a, 0]
             leader_msg = LeaderEstimate(*sent_states[s, 0]) if observers[i].leader_weight > 0 and s >= 0 else None
             estimate = observers[i].update(t, heard, leader_msg)
+            distance = None
             if estimate is None:
                 nominal[k, a] = 0.0, 0.0
             else:
                 cmd = trackers[i].command(poses[a], estimate)
-                nominal[k, a] = cmd.v, cmd.omega
+                nominal[k, a], distance = (cmd.v, cmd.omega), cmd.distance
                 estimate_error[k, i] = _estimate_error(estimate, leader_state)
             commands[k, a] = _filtered(
                 filters[a],
@@ -287,9 +287,10 @@ def simulate_formation(setup: FormationSetup) -> FormationRun:
                 sent_poses,
                 others,
                 T,
-                out=(changed, change, infeasible),
+                out=(changed, change, infeasible, circulating),
+                error=distance,
             )
-            place = place_reference((*poses[0], ref.v, ref.omega), setup.offsets[i])
+            place = place_reference((*poses[0], ref.v, ref.omega), places[i])
             formation_error[k, i] = math.hypot(place[0] - poses[a, 0], place[1] - poses[a, 1])
             heading_error[k, i] = math.remainder(place[2] - poses[a, 2], 2 * math.pi)
             if estimate is not None:
@@ -299,16 +300,39 @@ def simulate_formation(setup: FormationSetup) -> FormationRun:
         poses = _arc(poses, commands[k, :, 0], commands[k, :, 1], T)
         out_poses[k + 1] = poses
     return _run(
-        setup, out_poses, commands, nominal, formation_error, heading_error, estimate_error, changed, change, infeasible
+        setup,
+        places,
+        out_poses,
+        commands,
+        nominal,
+        formation_error,
+        heading_error,
+        estimate_error,
+        (changed, change, infeasible, circulating),
     )
 
 
-def _filtered(f, setup, k, a, poses, command, last, sent_poses, others, T, out) -> tuple[float, float]:
+def _agent_filter(setup: FormationSetup, follower: bool = True) -> SafetyFilter | DeadlockBreaker:
+    """One agent's safety filter, inside a deadlock breaker unless ``setup`` says not."""
+    f = SafetyFilter(
+        setup.limits,
+        setup.min_distance,
+        period=setup.period,
+        obstacles=setup.obstacles,
+        arena=setup.arena,
+        body_radius=setup.footprint / 2,
+        localization_error=setup.localization_error,
+        **setup.safety_options,
+    )
+    return DeadlockBreaker(f, **setup.breaker_options) if setup.deadlock_breaker and follower else f
+
+
+def _filtered(f, setup, k, a, poses, command, last, sent_poses, others, T, out, error=None) -> tuple[float, float]:
     """Agent a's command after its safety filter, against what it last heard within range."""
     v, omega = float(command[0]), float(command[1])
     if not setup.safety:
         return setup.limits.saturate(v, omega)
-    changed, change, infeasible = out
+    changed, change, infeasible, circulating = out
     senders = others[a]
     steps = last[a, senders]
     heard = steps >= 0
@@ -316,7 +340,11 @@ def _filtered(f, setup, k, a, poses, command, last, sent_poses, others, T, out) 
     seen = sent_poses[steps, senders]
     near = np.hypot(seen[:, 0] - poses[a, 0], seen[:, 1] - poses[a, 1]) <= setup.sensing_range
     seen, steps = seen[near], steps[near]
-    result = f.filter(poses[a], v, omega, seen[:, :2], seen[:, 2], (k - steps) * T)
+    if isinstance(f, DeadlockBreaker):
+        circulating[k, a] = f.circulating
+        result = f.filter(poses[a], v, omega, seen[:, :2], seen[:, 2], (k - steps) * T, error=error)
+    else:
+        result = f.filter(poses[a], v, omega, seen[:, :2], seen[:, 2], (k - steps) * T)
     changed[k, a], change[k, a], infeasible[k, a] = result.changed, result.change, result.infeasible
     return result.v, result.omega
 
@@ -331,7 +359,8 @@ def _estimate_error(estimate: LeaderEstimate, leader_state) -> tuple[float, floa
     )
 
 
-def _run(setup, poses, commands, nominal, formation_error, heading_error, estimate_error, changed, change, infeasible):
+def _run(setup, places, poses, commands, nominal, formation_error, heading_error, estimate_error, activity):
+    changed, change, infeasible, circulating = activity
     steps = len(commands)
     t = np.arange(steps + 1) * setup.period
     n_agents = poses.shape[1]
@@ -344,6 +373,7 @@ def _run(setup, poses, commands, nominal, formation_error, heading_error, estima
     entering = contact & ~np.vstack([np.zeros((1, d.shape[1]), dtype=bool), contact[:-1]])
     return FormationRun(
         setup=setup,
+        places=places,
         t=t,
         poses=poses,
         commands=commands,
@@ -354,6 +384,7 @@ def _run(setup, poses, commands, nominal, formation_error, heading_error, estima
         filter_changed=changed,
         filter_change=change,
         filter_infeasible=infeasible,
+        circulating=circulating,
         distances=d.min(axis=1),
         min_distance=float(d[k_min, p_min]),
         min_distance_time=float(t[k_min]),
