@@ -5,6 +5,8 @@ neighbours 0.5-0.9 m away in random directions and headings (the margin is 0.45 
 nominal command that the neighbours mostly bend. Per call: :meth:`SafetyFilter.filter` (rows,
 closed-form QP, the report), against clarabel solving the same QP (the rows built by the filter,
 the solver set up and run: the baseline, measured in the same command). Both answers are compared.
+The infeasible scenes (a barrier already violated) apart: the filter's least violation and the
+command nearest nominal within it, against clarabel's LP then QP.
 CPU time of this process, one BLAS thread; the median of ``--rounds`` rounds.
 
     .venv/bin/python benchmarks/bench_safety.py [--scenes 500] [--rounds 5]
@@ -90,12 +92,55 @@ def main() -> int:
     print(f"ratio clarabel / closed form: {base / mine:.1f}x; largest difference {gap:.1e}")
     kept = {id(c) for c in cases}
     crowded = [c for c in drawn if id(c) not in kept] + scenes(20, args.neighbours, seed=1, near=0.3, far=0.5)
-    start = time.process_time()
-    results = [f.filter(s[0], s[4], s[5], s[1], s[2], s[3]) for s in crowded]
-    slow = (time.process_time() - start) / len(crowded)
-    print(f"infeasible scenes (the LP path; {len(crowded)} scenes, {sum(r.infeasible for r in results)} flagged): "
-          f"{slow * 1e6:.1f} us per call (CPU)")  # fmt: skip
+    crowded = [c for c in crowded if f.filter(c[0], c[4], c[5], c[1], c[2], c[3]).infeasible]
+    ours_t, theirs_t = [], []
+    for _ in range(args.rounds):
+        start = time.process_time()
+        results = [f.filter(s[0], s[4], s[5], s[1], s[2], s[3]) for s in crowded]
+        ours_t.append((time.process_time() - start) / len(crowded))
+        start = time.process_time()
+        theirs = [clarabel_least_violation(f, s, settings) for s in crowded]
+        theirs_t.append((time.process_time() - start) / len(crowded))
+    slack_gap = max(abs(r.slack - t) for r, (t, _) in zip(results, theirs, strict=True))
+    wv, ww = f.weights
+    gap = max(
+        float(np.max(np.abs([wv * (r.v - z[0]), ww * (r.omega - z[1])])))
+        for r, (_, z) in zip(results, theirs, strict=True)
+    )
+    mine, base = statistics.median(ours_t), statistics.median(theirs_t)
+    print(f"infeasible scenes (least violation, then nearest nominal): {len(crowded)}")
+    print(f"safety filter (exact, in the plane): {mine * 1e6:7.1f} us per call (CPU)")
+    print(f"clarabel, the LP then the QP:       {base * 1e6:7.1f} us per call (CPU)")
+    print(
+        f"ratio clarabel / exact: {base / mine:.1f}x; largest difference: slack {slack_gap:.1e}, command {gap:.1e} (W u)"
+    )
     return 0
+
+
+def clarabel_least_violation(f: SafetyFilter, scene, settings) -> tuple[float, np.ndarray]:
+    """clarabel on the filter's infeasible path: the LP of least violation in z = W u, then the QP
+    nearest nominal within that violation; (t*, u)."""
+    pose, positions, headings, ages, v, w = scene
+    A, b, _ = f._rows(pose, positions, headings, ages, None, None, None)
+    W = np.array(f.weights)
+    Az = A / W
+    norms = np.linalg.norm(Az, axis=1)
+    Az, bz = Az / norms[:, None], b / norms
+    box = np.array([[1.0, 0], [-1, 0], [0, 1], [0, -1]])
+    box_b = np.array([0.22, 0.22, 2.84, 2.84]) * np.array([W[0], W[0], W[1], W[1]])
+    G = np.vstack([np.column_stack([Az, -np.ones(len(Az))]), np.column_stack([box, np.zeros(4)]), [[0, 0, -1.0]]])
+    h = np.concatenate([bz, box_b, [0.0]])
+    cones = [clarabel.NonnegativeConeT(len(h))]
+    lp = clarabel.DefaultSolver(
+        sparse.csc_matrix((3, 3)), np.array([0, 0, 1.0]), sparse.csc_matrix(G), h, cones, settings
+    )
+    t = float(lp.solve().x[2])
+    G = np.vstack([box, Az])
+    h = np.concatenate([box_b, bz + t + 1e-9])
+    P = sparse.csc_matrix(2.0 * np.eye(2))
+    q = -2.0 * W * (v, w)
+    qp = clarabel.DefaultSolver(P, q, sparse.csc_matrix(G), h, [clarabel.NonnegativeConeT(len(h))], settings)
+    return t, np.array(qp.solve().x) / W
 
 
 if __name__ == "__main__":

@@ -211,6 +211,60 @@ def test_least_violation_matches_clarabel_lp():
         )  # fmt: skip
         assert t == pytest.approx(solver.solve().x[2], abs=1e-6)
         assert np.max(A @ z - b) <= t + 1e-9 and np.all(box_A @ z <= box_b + 1e-9)
+    # two opposite rows: the least violation is reached along a segment, and the point of it
+    # nearest z0 is returned
+    opposite, both = np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([-0.1, -0.1])
+    for z0, nearest in (((0.2, 0.1), (0.0, 0.1)), ((0.0, 1.0), (0.0, 0.284)), ((-0.3, -0.5), (0.0, -0.284))):
+        t, z = least_violation(box_A, box_b, opposite, both, np.array(z0))
+        assert t == pytest.approx(0.1) and z == pytest.approx(nearest)
+
+
+def clarabel_lp(A, b, box_A, box_b) -> float:
+    """min t s.t. A z - t <= b, box_A z <= box_b, t >= 0 with clarabel."""
+    G = np.vstack(
+        [np.column_stack([A, -np.ones(len(A))]), np.column_stack([box_A, np.zeros(len(box_A))]), [[0, 0, -1.0]]]
+    )
+    h = np.concatenate([b, box_b, [0.0]])
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-10
+    solver = clarabel.DefaultSolver(
+        sparse.csc_matrix((3, 3)), np.array([0, 0, 1.0]), sparse.csc_matrix(G), h,
+        [clarabel.NonnegativeConeT(len(h))], settings,
+    )  # fmt: skip
+    return float(solver.solve().x[2])
+
+
+def test_the_filter_equals_clarabel_on_infeasible_scenes():
+    """Crowded scenes (neighbours inside the margin): the slack is clarabel's LP optimum and the
+    command clarabel's QP nearest nominal among the commands that violate by no more."""
+    rng = np.random.default_rng(11)
+    f = burger_filter(arena=(-2.0, 2.0, -2.0, 2.0))
+    box = np.array([[1.0, 0], [-1, 0], [0, 1], [0, -1]])
+    W = np.diag(f.weights)
+    box_b = np.array([0.22, 0.22, 2.84, 2.84]) * np.array([1.0, 1.0, 0.1, 0.1])
+    infeasible = 0
+    for _ in range(200):
+        pose = np.array([*rng.uniform(-0.5, 0.5, 2), rng.uniform(-np.pi, np.pi)])
+        k = int(rng.integers(2, 11))
+        angles = rng.uniform(0, 2 * np.pi, k)
+        positions = pose[:2] + np.column_stack(np.array([np.cos(angles), np.sin(angles)]) * rng.uniform(0.3, 0.6, k))
+        headings = rng.uniform(-np.pi, np.pi, k)
+        v0, w0 = rng.uniform(-0.3, 0.3), rng.uniform(-3.5, 3.5)
+        result = f.filter(pose, v0, w0, positions, headings)
+        if not result.infeasible:
+            continue
+        infeasible += 1
+        A, b, _ = f._rows(pose, positions, headings, None, None, None, None)
+        Az = A @ np.linalg.inv(W)
+        norms = np.linalg.norm(Az, axis=1)
+        Az, bz = Az / norms[:, None], b / norms
+        t = clarabel_lp(Az, bz, box, box_b)
+        assert result.slack == pytest.approx(t, abs=1e-7)
+        z = clarabel_qp(np.vstack([box, Az]), np.concatenate([box_b, bz + t + 1e-9]), W @ [v0, w0])
+        assert z is not None
+        np.testing.assert_allclose(W @ [result.v, result.omega], z, atol=1e-5)  # in the cost's metric
+    assert infeasible > 50
 
 
 # -- robots driven at each other ------------------------------------------------------------------
