@@ -29,7 +29,7 @@ def build_team(
         scenario,
         out,
         gains if gains is not None else scenario.leader.gains,
-        duration,
+        scenario.check_duration(duration),
         speed,
         controller,
         allow_uncertified,

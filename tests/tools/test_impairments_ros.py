@@ -81,7 +81,7 @@ def test_the_network_section_reaches_each_follower_as_the_channels_of_the_edges_
 
     lossy = load_scenario("paper-lossy")
     assert lossy.network is not None and lossy.network.graph_edges == tuple(lossy.graph_edges)
-    params = node_parameters(lossy, tmp_path, None)
+    params = node_parameters(lossy, tmp_path, None, lossy.duration)
     for f in lossy.followers:
         values = params[f"/{f.id}/controller"]["ros__parameters"]
         flat = {p.name: p.value for p in as_parameter_overrides(values)}  # as rclpy holds them
@@ -99,7 +99,7 @@ def test_the_network_section_reaches_each_follower_as_the_channels_of_the_edges_
 
     clean = load_scenario(PAPER)
     assert clean.network is None
-    clean_params = node_parameters(clean, tmp_path, None)
+    clean_params = node_parameters(clean, tmp_path, None, clean.duration)
     assert not any("network" in v["ros__parameters"] for v in clean_params.values())
     assert not any(t.endswith("/diagnostics") for t in topics_of(clean)), "a clean run records what it did"
 

@@ -326,7 +326,8 @@ def test_viz_node_draws_paths_robots_reference_and_graph(ros_context, executor):
     from cmas_tools.launch.parameters import as_parameter_overrides, node_parameters
     from cmas_tools.scenario import load_scenario
 
-    values = viz_parameters(node_parameters(load_scenario(PAPER), Path("/tmp/unused"), None))
+    paper = load_scenario(PAPER)
+    values = viz_parameters(node_parameters(paper, Path("/tmp/unused"), None, paper.duration))
     assert values["robots"] == ROBOTS and sorted(values["edges"]) == sorted(
         [
             "leader>follower_1",

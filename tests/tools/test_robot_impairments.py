@@ -42,12 +42,14 @@ def test_the_parameters_carry_them_to_the_agents_and_the_simulator(tmp_path):
     data = paper_data()
     data["followers"][1]["odom_delay"] = 0.2
     data["followers"][4]["disturbance"] = {"slip": 0.1}
-    params = node_parameters(scenario_from_dict(data, PAPER), tmp_path, None)
+    scenario = scenario_from_dict(data, PAPER)
+    params = node_parameters(scenario, tmp_path, None, scenario.duration)
     assert params["/follower_2/controller"]["ros__parameters"]["odom_delay"] == 0.2
     assert "odom_delay" not in params["/follower_1/controller"]["ros__parameters"], "only where set"
     sim = params["/simulator"]["ros__parameters"]
     assert sim["disturbance.slip"] == [0.0, 0.0, 0.0, 0.0, 0.0, 0.1] and sim["disturbance.v_bias"] == [0.0] * 6
-    clean = node_parameters(scenario_from_dict(paper_data(), PAPER), tmp_path, None)
+    clean_scenario = scenario_from_dict(paper_data(), PAPER)
+    clean = node_parameters(clean_scenario, tmp_path, None, clean_scenario.duration)
     assert not any(k.startswith("disturbance") for k in clean["/simulator"]["ros__parameters"]), "a clean run: none"
 
 

@@ -104,7 +104,7 @@ def test_each_follower_gets_its_view_of_the_schedule_and_subscribes_to_the_union
     assert scenario.graph_schedule.describe() == "graph schedule: 2 graphs (from 0, 4 s), each connected"
     assert scenario.sources_of(F3) == [F1, F2] and (F2, F3) in scenario.graph_edges
     assert scenario.network is not None and scenario.network.channel(F2, F3).loss.p == 0.3, "a scheduled edge"
-    params = node_parameters(scenario, tmp_path, None)
+    params = node_parameters(scenario, tmp_path, None, scenario.duration)
     f3 = params[f"/{F3}/controller"]["ros__parameters"]
     assert f3["neighbours"] == [F1], "the graph from t = 0 stays the follower's own parameters"
     assert f3["graph_schedule"] == {"times": [4.0], "sources": [F1, F2], "weights": [0.0, 1.0]}
@@ -127,7 +127,10 @@ def test_each_follower_gets_its_view_of_the_schedule_and_subscribes_to_the_union
 
     clean = load_scenario(PAPER)
     assert clean.graph_schedule is None
-    assert not any("graph_schedule" in v["ros__parameters"] for v in node_parameters(clean, tmp_path, None).values())
+    assert not any(
+        "graph_schedule" in v["ros__parameters"]
+        for v in node_parameters(clean, tmp_path, None, clean.duration).values()
+    )
 
     shipped = load_scenario("paper-switching")
     assert shipped.graph_schedule is not None and not shipped.graph_schedule.each_connected

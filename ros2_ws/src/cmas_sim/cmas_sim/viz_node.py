@@ -14,8 +14,9 @@ listens to what the agents publish, so it works the same during ``cmas run`` and
 Parameters: ``robots`` (ids; empty: every ``/<id>/state`` topic seen, looked for each second),
 ``leader`` (id, default ``leader``), ``edges`` (``"source>hearer"`` strings), ``world_frame``,
 ``publish_rate`` (Hz, default 10), ``path_min_step`` (m, default 0.01), ``path_max_poses``
-(default 5000; older poses are dropped). :func:`viz_parameters` derives them from a run's node
-parameters (``run/params.yaml``).
+(default 5000; older poses are dropped): the table :data:`PARAMETERS`. ``cmas run`` gives them
+from the scenario (``edges``: :func:`viz_edges` of ``Scenario.graph_edges``);
+:func:`viz_parameters` derives them from a run's node parameters (``run/params.yaml``).
 """
 
 from __future__ import annotations
@@ -23,15 +24,17 @@ from __future__ import annotations
 import functools
 import math
 import sys
+from collections.abc import Iterable
 
 from geometry_msgs.msg import Point, PoseStamped
 from nav_msgs.msg import Path
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from visualization_msgs.msg import Marker, MarkerArray
 
+from cmas_common.declaration import declare
+from cmas_common.parameters import ParameterSpec, Table
 from cmas_common.qos import DATA_QOS
 from cmas_common.runner import Managed, run_node
 from cmas_msgs.msg import AgentState, TrackingError
@@ -84,19 +87,36 @@ def viz_parameters_from_topics(topics: list[str]) -> dict:
     }
 
 
+#: The viz node's parameters (:mod:`cmas_common.parameters`).
+PARAMETERS: Table = (
+    ParameterSpec("robots", [""], "the robots drawn ([''] : every /<id>/state topic seen, looked for each second)"),
+    ParameterSpec("leader", "leader", "the leader's id (its tracking_error gives the reference)"),
+    ParameterSpec("edges", [""], "the graph's edges as 'source>hearer' ([''] : none)"),
+    ParameterSpec("world_frame", "world", "the frame of every path and marker (RViz's fixed frame)"),
+    ParameterSpec(
+        "publish_rate", 10.0, "paths and markers published per second of wall time (positive)", "Hz", (0.0, math.inf)
+    ),
+    ParameterSpec("path_min_step", 0.01, "a path's next pose at least this far from its last", "m", (0.0, math.inf)),
+    ParameterSpec("path_max_poses", 5000, "poses kept per path (older ones dropped)", range=(1, 2**31 - 1)),
+)
+
+
+def viz_edges(edges: Iterable[tuple[str, str]]) -> list[str]:
+    """The ``edges`` parameter of the graph's edges (source, hearer)."""
+    return [f"{source}>{hearer}" for source, hearer in edges] or [""]
+
+
 class VizNode(Managed, Node):
     def __init__(self, **kwargs):
         super().__init__("cmas_viz", **kwargs)
-        strings = ParameterDescriptor(dynamic_typing=True)
-        self.robots: list[str] = [r for r in (self.declare_parameter("robots", [""], strings).value or []) if r]
-        self.leader = self.declare_parameter("leader", "leader").value
-        self.edges = [
-            tuple(e.split(">", 1)) for e in (self.declare_parameter("edges", [""], strings).value or []) if ">" in e
-        ]
-        self.frame = self.declare_parameter("world_frame", "world").value
-        rate = float(self.declare_parameter("publish_rate", 10.0).value)
-        self.min_step = float(self.declare_parameter("path_min_step", 0.01).value)
-        self.max_poses = int(self.declare_parameter("path_max_poses", 5000).value)
+        p = declare(self, PARAMETERS)
+        self.robots: list[str] = [r for r in p["robots"] if r]
+        self.leader = p["leader"]
+        self.edges = [tuple(e.split(">", 1)) for e in p["edges"] if ">" in e]
+        self.frame = p["world_frame"]
+        rate = p["publish_rate"]
+        self.min_step = p["path_min_step"]
+        self.max_poses = p["path_max_poses"]
         if rate <= 0:
             raise ValueError(f"publish_rate: expected a positive rate in Hz, got {rate}")
 

@@ -40,14 +40,19 @@ from typing import Any
 
 import numpy as np
 
+from cmas_common import agent_parameters
 from cmas_common.fields import FieldError, Fields, read_yaml
 from cmas_common.impairments import ActuatorDisturbance, NetworkSpec, least_neighbour_timeout
+from cmas_common.parameters import default
 from cmas_common.resources import ResourceError, resolve_path, share_path
+from cmas_follower import follower_parameters
 from cmas_follower.graph import CommunicationGraph
 from cmas_follower.topology import GraphSchedule
-from cmas_leader.controllers import make_controller
+from cmas_leader import leader_parameters
+from cmas_leader.controllers import CONTROLLERS, make_controller
 from cmas_leader.tracking import TrackingController
 from cmas_leader.trajectories import reference_from_config
+from cmas_sim import sim_parameters
 from cmas_sim.rates import default_clock_rate, whole_ratio
 
 
@@ -285,8 +290,15 @@ _TOP_KEYS = {
     "external",
 }
 _IMPAIRMENT_KEYS = {"odom_delay", "disturbance"}
-_SAFETY_DEFAULTS = {"odom_timeout": 0.5, "neighbour_timeout": 0.5, "cmd_timeout": 0.25, "command_wait": 2.0}
-_NOISE_DEFAULTS = {"position_std": 0.0, "heading_std": 0.0, "seed": 0}
+# the nodes' defaults, from their parameter tables
+_AGENT, _FOLLOWER, _SIM = agent_parameters.PARAMETERS, follower_parameters.PARAMETERS, sim_parameters.PARAMETERS
+_SAFETY_DEFAULTS = {
+    "odom_timeout": default(_AGENT, "odom_timeout"),
+    "neighbour_timeout": default(_FOLLOWER, "neighbour_timeout"),
+    "cmd_timeout": default(_SIM, "cmd_timeout"),
+    "command_wait": default(_SIM, "command_wait"),
+}
+_NOISE_DEFAULTS = {k: default(_SIM, f"noise_{k}") for k in ("position_std", "heading_std", "seed")}
 
 
 #: Names a run's other processes and namespaces take (their logs, statistics files and CPU
@@ -453,8 +465,12 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
 
     rates = top.mapping("rates", {}, allowed={"physics", "control", "clock"})
     # a typo (200e3 for 200) would only show as a run that never ends
-    physics_rate = rates.number("physics", 200.0, positive=True, maximum=MAX_PHYSICS_RATE, unit="Hz")
-    control_rate = rates.number("control", 50.0, positive=True, maximum=MAX_CONTROL_RATE, unit="Hz")
+    physics_rate = rates.number(
+        "physics", default(_SIM, "physics_rate"), positive=True, maximum=MAX_PHYSICS_RATE, unit="Hz"
+    )
+    control_rate = rates.number(
+        "control", default(_AGENT, "control_rate"), positive=True, maximum=MAX_CONTROL_RATE, unit="Hz"
+    )
     clock_rate = rates.number(
         "clock", default_clock_rate(control_rate), positive=True, maximum=MAX_CONTROL_RATE, unit="Hz"
     )
@@ -470,12 +486,12 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
     defaults = _robot_impairments(top.mapping("robot_defaults", {}, allowed=_IMPAIRMENT_KEYS), RobotImpairments())
     leader_keys = {"id", "pose", "controller", "gains", "synthesis", "allow_uncertified", "kanayama"} | _IMPAIRMENT_KEYS
     lf = top.mapping("leader", allowed=leader_keys, required={"pose"})
-    controller = lf.text("controller", "convex", choices=("convex", "kanayama"))
+    controller = lf.text("controller", default(leader_parameters.PARAMETERS, "controller"), choices=CONTROLLERS)
     gains = lf.path("gains", None, anchor=path.parent, allow_none=True)
     synthesis = lf.path("synthesis", None, anchor=path.parent, allow_none=True)
     if controller == "convex" and gains is None:
         lf.fail("gains", "the convex controller needs a gain file")
-    allow_uncertified = lf.boolean("allow_uncertified", False)
+    allow_uncertified = lf.boolean("allow_uncertified", default(leader_parameters.PARAMETERS, "allow_uncertified"))
     kan = lf.mapping("kanayama", {}, allowed={"kx", "ky", "ktheta"})
     kanayama = {k: kan.number(k, positive=True, maximum=MAX_GAIN) for k in ("kx", "ky", "ktheta") if k in kan}
     leader = LeaderSpec(
@@ -541,9 +557,15 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         v_max=limits.number("v_max", None, positive=True, allow_none=True, maximum=MAX_SPEED, unit="m/s"),
         omega_max=limits.number("omega_max", None, positive=True, allow_none=True, maximum=MAX_TURN_RATE, unit="rad/s"),
         noise={
-            "position_std": noise.number("position_std", 0.0, nonnegative=True, maximum=MAX_POSITION_STD, unit="m"),
-            "heading_std": noise.number("heading_std", 0.0, nonnegative=True, maximum=MAX_HEADING_STD, unit="rad"),
-            "seed": noise.integer("seed", 0, minimum=0, maximum=2**63 - 1),  # a ROS integer parameter
+            "position_std": noise.number(
+                "position_std", _NOISE_DEFAULTS["position_std"], nonnegative=True, maximum=MAX_POSITION_STD, unit="m"
+            ),
+            "heading_std": noise.number(
+                "heading_std", _NOISE_DEFAULTS["heading_std"], nonnegative=True, maximum=MAX_HEADING_STD, unit="rad"
+            ),
+            "seed": noise.integer(
+                "seed", _NOISE_DEFAULTS["seed"], minimum=0, maximum=2**63 - 1
+            ),  # a ROS integer parameter
         },
         safety={k: safety.number(k, d, positive=True, maximum=MAX_WAIT, unit="s") for k, d in _SAFETY_DEFAULTS.items()},
         raw=dict(data),

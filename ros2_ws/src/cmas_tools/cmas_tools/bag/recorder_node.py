@@ -8,7 +8,7 @@ output : string
     The bag folder to create (must not exist or be empty). Empty: ``rosbag2_YYYY_MM_DD-HH_MM_SS``
     in the working directory, as ``ros2 bag record`` names it.
 topics : string array
-    Topics to record, exactly these (relative names are resolved in the node's namespace). Empty
+    Topics to record, exactly these (relative names are resolved in the node's namespace). ``['']``
     (the default): every topic discovered, looked for every 0.5 s, except ``exclude`` and hidden
     topics (a name part starting with ``_``). ``/clock`` is recorded like any other topic.
 exclude : string array
@@ -20,6 +20,9 @@ stats_file : string
 drain_ignores : string array
     Topics whose writers outlive the run (robots outside cmas keep publishing odometry): still
     recorded, but the drain after the stop signal does not wait for them to fall silent.
+
+Each is declared from :data:`PARAMETERS` with its description (``ros2 param describe``), statically
+typed (a single string for a list is refused) and read-only.
 
 Each topic is subscribed raw (the CDR bytes are written untouched) once a publisher for it is
 seen, with the QoS rosbag2 requests for the publishers present then: reliable unless some
@@ -40,7 +43,6 @@ import inspect
 import sys
 import time
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -48,6 +50,8 @@ from rclpy.subscription import Subscription
 from std_srvs.srv import Trigger
 
 from cmas_common.atomic import write_json_atomic
+from cmas_common.declaration import declare
+from cmas_common.parameters import ParameterSpec, Table
 from cmas_common.runner import Managed, run_node
 from cmas_tools.bag.msg_definitions import DefinitionNotFound, type_hash
 from cmas_tools.bag.reader import BagError, message_class
@@ -140,18 +144,30 @@ class _TopicCallback:
         self.writer.write(self.topic, data, received, sent, sequence=sequence)
 
 
+#: The recorder's parameters (:mod:`cmas_common.parameters`; the module docstring says more).
+PARAMETERS: Table = (
+    ParameterSpec("output", "", "the bag folder to create, absent or empty (empty: rosbag2_<date>-<time> here)"),
+    ParameterSpec("topics", [""], "exactly these topics ([''] : every topic discovered but exclude and hidden ones)"),
+    ParameterSpec("exclude", DEFAULT_EXCLUDE, "topics not recorded when topics is [''] "),
+    ParameterSpec("stats_file", "", "the JSON {topic: messages recorded} written at the end (empty: none)"),
+    ParameterSpec(
+        "drain_ignores", [""], "topics recorded whose writers outlive the run: the drain does not wait for them"
+    ),
+)
+
+
 class RecorderNode(Managed, Node):
     """Records topics to a bag folder; see the module docstring for parameters and behaviour."""
 
     def __init__(self, **node_kwargs):
         super().__init__("recorder", **node_kwargs)
-        list_param = ParameterDescriptor(dynamic_typing=True)
         try:
-            output = self.declare_parameter("output", "").value or time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
-            self.requested_topics = [self._absolute(t) for t in self._string_list("topics", [], list_param)]
-            self.exclude = {self._absolute(t) for t in self._string_list("exclude", DEFAULT_EXCLUDE, list_param)}
-            self.stats_file = self.declare_parameter("stats_file", "").value
-            self.drain_ignores = {self._absolute(t) for t in self._string_list("drain_ignores", [], list_param)}
+            p = declare(self, PARAMETERS)
+            output = p["output"] or time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+            self.requested_topics = [self._absolute(t) for t in p["topics"] if t]
+            self.exclude = {self._absolute(t) for t in p["exclude"] if t}
+            self.stats_file = p["stats_file"]
+            self.drain_ignores = {self._absolute(t) for t in p["drain_ignores"] if t}
             self.writer = BagWriter(output)
         except (OSError, ValueError):  # a bad parameter or output folder: no half-built node left behind
             super().destroy_node()
@@ -176,16 +192,6 @@ class RecorderNode(Managed, Node):
         return response
 
     # -- parameters ------------------------------------------------------------------------
-
-    def _string_list(self, name: str, default: list[str], descriptor: ParameterDescriptor) -> list[str]:
-        value = self.declare_parameter(name, default, descriptor).value
-        if value is None or (isinstance(value, (list, tuple)) and len(value) == 0):
-            return []
-        if isinstance(value, str):
-            value = [value]
-        if not all(isinstance(item, str) for item in value):
-            raise ValueError(f"parameter '{name}' must be a list of topic names, got {value!r}")
-        return [item for item in value if item]
 
     def _absolute(self, topic: str) -> str:
         return topic if topic.startswith("/") else self.resolve_topic_name(topic)

@@ -10,8 +10,15 @@ from pathlib import Path
 
 from rclpy.parameter import Parameter
 
+from cmas_common import agent_parameters
 from cmas_common.impairments import DIAGNOSTICS_TOPIC, ActuatorDisturbance
-from cmas_sim.viz_node import viz_parameters
+from cmas_common.parameters import Table, as_declared
+from cmas_follower import follower_parameters
+from cmas_follower.follower_parameters import NETWORK, SCHEDULE, channel_parameters
+from cmas_leader import leader_parameters
+from cmas_sim import sim_parameters, viz_node
+from cmas_sim.viz_node import viz_edges
+from cmas_tools.bag import recorder_node
 from cmas_tools.scenario import FollowerSpec, LeaderSpec, Scenario
 
 
@@ -19,7 +26,7 @@ def node_parameters(
     scenario: Scenario,
     out: Path,
     gains: Path | None,
-    duration: float | None = None,
+    duration: float,
     speed: float = 1.0,
     controller: str | None = None,
     allow_uncertified: bool = False,
@@ -28,7 +35,9 @@ def node_parameters(
 ) -> dict:
     """The ROS parameters of every node of a run, by fully qualified node name, in the layout of
     a ``--params-file`` (``{node: {ros__parameters: {...}}}``). ``out`` receives statistics files
-    and the bag.
+    and the bag; ``duration`` is the mission's, resolved (:meth:`Scenario.check_duration`). Every
+    value has the type its node's parameter table declares (:func:`node_tables`), so rclpy takes
+    it; a parameter the scenario does not set keeps the table's default.
 
     The simulator runs in lockstep at every ``speed`` (it waits for each control step's commands),
     and the agents are told so (``lockstep_source``): their odometry watchdog then logs a pause
@@ -51,7 +60,6 @@ def node_parameters(
     and get their robot's topics, the pose of its odometry frame in the world frame
     (``odom_origin``, :meth:`Scenario.external_robot`), ``mission_start`` -1 (not started: cmas
     run sets it once every robot's odometry flows) and ``stop_after`` the mission's duration."""
-    duration = duration or scenario.duration
     lockstep = not external
     allow_uncertified = allow_uncertified or scenario.leader.allow_uncertified
     limits = {"v_max": scenario.v_max or 0.0, "omega_max": scenario.omega_max or 0.0}
@@ -155,8 +163,31 @@ def node_parameters(
         del params["/simulator"]
     params[f"/{leader.id}/controller"]["tracking_error_readers"] = graph[f"/{leader.id}/tracking_error"][1]
 
-    params["/cmas_viz"] = {**viz_parameters(params), "use_sim_time": False}
-    return {name: {"ros__parameters": values} for name, values in params.items()}
+    params["/cmas_viz"] = {
+        "robots": scenario.robot_ids,
+        "leader": leader.id,
+        "edges": viz_edges(scenario.graph_edges),
+        "world_frame": scenario.world_frame,
+        "use_sim_time": False,
+    }
+    tables = node_tables(scenario)
+    return {name: {"ros__parameters": as_declared(tables[name], values)} for name, values in params.items()}
+
+
+def node_tables(scenario: Scenario) -> dict[str, Table]:
+    """The parameter table of every node of a run of ``scenario``, by fully qualified name."""
+    leader = (*agent_parameters.PARAMETERS, *leader_parameters.PARAMETERS, *leader_parameters.REFERENCE)
+    follower = (*agent_parameters.PARAMETERS, *follower_parameters.PARAMETERS, *SCHEDULE, *NETWORK)
+    tables: dict[str, Table] = {
+        "/simulator": sim_parameters.PARAMETERS,
+        "/recorder": recorder_node.PARAMETERS,
+        "/cmas_viz": viz_node.PARAMETERS,
+        f"/{scenario.leader.id}/controller": leader,
+    }
+    for f in scenario.followers:
+        heard = scenario.sources_of(f.id) if scenario.network is not None else []
+        tables[f"/{f.id}/controller"] = follower + tuple(spec for s in heard for spec in channel_parameters(s))
+    return tables
 
 
 def odometry_topic(scenario: Scenario, robot: str, external: bool = False) -> str:

@@ -30,6 +30,8 @@ from typing import Any
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
+from cmas_common.declaration import declare
+from cmas_common.parameters import ParameterSpec, Table
 from cmas_common.runner import Managed, run_node
 from cmas_tools.bag.msg_definitions import DefinitionNotFound, full_definition
 from cmas_tools.bag.reader import BagError, message_class
@@ -66,17 +68,22 @@ def start_foxglove_server(foxglove, context, host: str, port: int, name: str = "
         raise OSError(f"foxglove: cannot start the server on {host}:{port}: {text}") from None
 
 
+#: The bridge's parameters (:mod:`cmas_common.parameters`).
+PARAMETERS: Table = (
+    ParameterSpec("host", DEFAULT_HOST, "the address to listen on (127.0.0.1: this machine only)"),
+    ParameterSpec("port", DEFAULT_PORT, "the WebSocket port (0: any free one, logged)", range=(0, 65535)),
+    ParameterSpec("topics", [""], "only these topics ([''] : every topic found)"),
+)
+
+
 class FoxgloveBridge(Managed, Node):
     """Serves every ROS topic it finds (or ``topics``) on a foxglove-sdk WebSocket server."""
 
     def __init__(self, **kwargs):
         super().__init__("foxglove_bridge", **kwargs)
-        self.host = str(self.declare_parameter("host", DEFAULT_HOST).value)
-        self.port = int(self.declare_parameter("port", DEFAULT_PORT).value)
-        wanted = list(self.declare_parameter("topics", [""]).value)
-        self.wanted = {t for t in wanted if t}
-        if not 0 <= self.port <= 65535:
-            raise ValueError(f"port: expected 0..65535, got {self.port}")
+        p = declare(self, PARAMETERS)
+        self.host, self.port = p["host"], p["port"]
+        self.wanted = {t for t in p["topics"] if t}
         self.foxglove = import_foxglove()
         self.fox_context = self.foxglove.Context()
         self.server = start_foxglove_server(self.foxglove, self.fox_context, self.host, self.port)
