@@ -211,7 +211,8 @@ class SafetyFilter:
         self._radius_unknown = float(self.pair_radius(0.0, nb.v_max, nb.omega_max, None, False))
         ahead, T = self.reach, self.period
         own = self.localization_error + self._s_i * T + self._bend_i * T * T / 2
-        self._obstacle_radius = self.obstacles[:, 2] + self.body_radius + ahead + own
+        self._obstacle_inset = self.body_radius + ahead + own
+        self._obstacle_radius = self.obstacles[:, 2] + self._obstacle_inset
         self._obstacle_r2 = self._obstacle_radius**2
         self._obstacle_gain = np.full(len(self.obstacles), self.barrier_gain)
         if self.arena is not None:
@@ -245,6 +246,7 @@ class SafetyFilter:
         omega_max=None,
         errors=None,
         circulate: float = 0.0,
+        sensed=None,
     ) -> SafetyResult:
         """The safe command nearest (v, omega) for a robot at ``pose`` = (x, y, phi).
 
@@ -254,9 +256,11 @@ class SafetyFilter:
         constructor's). Labels ``robot k`` in ``active`` index these arrays. ``circulate`` (m/s,
         >= 0): where the nominal pushes into a barrier, the QP projects the right-hand rule's
         command at that speed instead (:func:`circulation`, a deadlock breaker's); the result's
-        changes are against the (v, omega) given.
+        changes are against the (v, omega) given. ``sensed`` (C, 3): circles (x, y, radius) seen
+        this step (a range scan, :func:`cmas_common.scan.scan_circles` and ``to_world``), kept
+        clear like the static obstacles; labels ``sensed k``.
         """
-        A, b, rows = self._rows(pose, positions, headings, ages, v_max, omega_max, errors)
+        A, b, rows = self._rows(pose, positions, headings, ages, v_max, omega_max, errors, sensed)
         count = len(b)
         v_lo, v_hi = self._v_bounds
         w_lo, w_hi = self._omega_bounds
@@ -265,7 +269,7 @@ class SafetyFilter:
             if turned is not None:
                 v_turned, omega_turned = turned
                 result = self.filter(pose, v_turned, omega_turned, positions, headings, ages, v_max=v_max,
-                                     omega_max=omega_max, errors=errors)  # fmt: skip
+                                     omega_max=omega_max, errors=errors, sensed=sensed)  # fmt: skip
                 return self._result(v, omega, result.v, result.omega, result.active, result.slack, result.constraints)
         if count == 0 or not (A @ (v, omega) > b).any():
             v_out = v if v_lo <= v <= v_hi else min(max(v, v_lo), v_hi)
@@ -293,7 +297,7 @@ class SafetyFilter:
         residual = A_all @ z - b_all
         tight = np.flatnonzero(residual >= -1e-6 * (1.0 + np.abs(b_all)))
         k = 0 if positions is None else len(positions)
-        names = self._names(k, rows[tight[tight >= 4] - 4])
+        names = self._names(k, rows[tight[tight >= 4] - 4], 0 if sensed is None else len(sensed))
         active = tuple(_BOX_NAMES[t] for t in tight if t < 4) + tuple(names)
         return self._result(v, omega, float(z[0] / wv), float(z[1] / ww), active, float(slack), count)
 
@@ -303,9 +307,9 @@ class SafetyFilter:
         changed = dv != 0 or dw != 0
         return SafetyResult(v_out, w_out, changed, dv, dw, change, active, slack > 0, slack, count)
 
-    def _rows(self, pose, positions, headings, ages, v_max, omega_max, errors):
+    def _rows(self, pose, positions, headings, ages, v_max, omega_max, errors, sensed=None):
         """The safety rows A u <= b (u-space) that can bind within the box, and their indices in
-        the order robots, obstacles, arena (:meth:`_names`)."""
+        the order robots, obstacles, sensed circles, arena (:meth:`_names`)."""
         x, y, phi = (float(c) for c in pose)
         c, s = math.cos(phi), math.sin(phi)
         ahead, aside, gamma = self.look_ahead, self.look_aside, self.barrier_gain
@@ -336,6 +340,11 @@ class SafetyFilter:
             parts_d.append(p - self.obstacles[:, :2])
             parts_r2.append(self._obstacle_r2)
             parts_gain.append(self._obstacle_gain)
+        if sensed is not None and len(sensed):
+            seen = np.asarray(sensed, dtype=float).reshape(-1, 3)
+            parts_d.append(p - seen[:, :2])
+            parts_r2.append((seen[:, 2] + self._obstacle_inset) ** 2)
+            parts_gain.append(np.full(len(seen), gamma))
         if self.arena is not None:
             px, py = p
             arena_A = np.array([[c, jx], [-c, -jx], [s, jy], [-s, -jy]])
@@ -360,8 +369,8 @@ class SafetyFilter:
             return A, b, keep
         return A[keep], b[keep], keep
 
-    def _names(self, k: int, rows: np.ndarray) -> list[str]:
-        """The names of the kept rows (``robot j``, ``obstacle j``, ``arena ...``)."""
+    def _names(self, k: int, rows: np.ndarray, n_sensed: int = 0) -> list[str]:
+        """The names of the kept rows (``robot j``, ``obstacle j``, ``sensed j``, ``arena ...``)."""
         n_obs = len(self.obstacles)
         out = []
         for r in rows.tolist():
@@ -369,8 +378,10 @@ class SafetyFilter:
                 out.append(f"robot {r}")
             elif r < k + n_obs:
                 out.append(f"obstacle {r - k}")
+            elif r < k + n_obs + n_sensed:
+                out.append(f"sensed {r - k - n_obs}")
             else:
-                out.append(_ARENA_NAMES[r - k - n_obs])
+                out.append(_ARENA_NAMES[r - k - n_obs - n_sensed])
         return out
 
     def __repr__(self) -> str:
