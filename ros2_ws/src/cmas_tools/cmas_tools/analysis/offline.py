@@ -93,22 +93,7 @@ def simulate_tracking(
     -------
     TrackingRun
     """
-    pose = np.array(pose0, dtype=float)
-    if pose.shape != (3,) or not np.all(np.isfinite(pose)):
-        raise ValueError(f"pose0: expected three finite numbers (x, y, phi), got {pose0!r}")
-    for name, value in (("duration", duration), ("control_rate", control_rate), ("physics_rate", physics_rate)):
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, (int, float, np.floating))
-            or not math.isfinite(value)
-            or value <= 0
-        ):
-            raise ValueError(f"{name}: expected a positive number, got {value!r}")
-    substeps = whole_ratio(physics_rate, control_rate)
-    if substeps is None:
-        raise ValueError(
-            f"physics_rate: expected an integer multiple of control_rate ({control_rate} Hz), got {physics_rate} Hz"
-        )
+    pose, substeps = _checked(pose0, duration, control_rate, physics_rate)
     limits = limits if limits is not None else ActuatorLimits()
     dt_physics = 1.0 / physics_rate
 
@@ -152,3 +137,25 @@ def simulate_tracking(
         physics_rate=float(physics_rate),
         limits=limits,
     )
+
+
+def _checked(pose0, duration, control_rate, physics_rate) -> tuple[np.ndarray, int]:
+    """:func:`simulate_tracking`'s start pose as an array and its physics substeps per control
+    period, its arguments checked (ValueError naming the argument)."""
+    pose = np.array(pose0, dtype=float)
+    if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+        raise ValueError(f"pose0: expected three finite numbers (x, y, phi), got {pose0!r}")
+    for name, value in (("duration", duration), ("control_rate", control_rate), ("physics_rate", physics_rate)):
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float, np.floating))
+            or not math.isfinite(value)
+            or value <= 0
+        ):
+            raise ValueError(f"{name}: expected a positive number, got {value!r}")
+    substeps = whole_ratio(physics_rate, control_rate)
+    if substeps is None:
+        raise ValueError(
+            f"physics_rate: expected an integer multiple of control_rate ({control_rate} Hz), got {physics_rate} Hz"
+        )
+    return pose, substeps
