@@ -1,4 +1,4 @@
-"""The degradation curves of docs/robustness.md from the sweeps' results.csv files (issue 12).
+"""The degradation curves of docs/robustness.md from the sweeps' results.csv files.
 
 Each curve is a sweep of ``benchmarks/sweeps/<name>.yaml`` run into ``runs/sweeps/<name>``
 (``scripts/cmas sweep benchmarks/sweeps/<name>.yaml --out runs/sweeps/<name> --workers 2 --ros
