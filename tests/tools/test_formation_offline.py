@@ -8,7 +8,13 @@ import pytest
 
 from cmas_follower.formation import circle, place_reference
 from cmas_follower.graph import CommunicationGraph
-from cmas_tools.analysis.formation_offline import FormationSetup, circle_start, simulate_formation
+from cmas_tools.analysis.formation_offline import (
+    FormationSetup,
+    circle_start,
+    simulate_formation,
+    sweep_point,
+    sweep_setup,
+)
 
 FIG4 = CommunicationGraph.paper_fig4()
 PLACES = circle(5, 0.6)
@@ -83,3 +89,19 @@ def test_a_crossed_start_with_places_assigned_by_proximity_reaches_the_formation
     assert np.max(run.formation_error[-100:]) < 1e-3
     assert run.min_distance >= 0.3 and run.collisions == 0
     assert sorted(map(tuple, run.places)) == sorted(map(tuple, PLACES)) and (run.places != PLACES).any()
+
+
+def test_a_sweep_point_is_a_flat_dict_in_and_scalar_figures_out():
+    figures = sweep_point({"duration": 12.0, "seed": 1})
+    assert set(figures) == {
+        "min_distance_m", "collisions", "formation_rms_m", "time_to_place_s", "heading_error_rad",
+        "filter_active", "filter_largest_change", "infeasible_steps", "circulating_steps",
+    }  # fmt: skip
+    assert all(isinstance(v, (int, float)) for v in figures.values())
+    assert figures["min_distance_m"] >= 0.3 and figures["collisions"] == 0 and figures["time_to_place_s"] < 12.0
+    setup = sweep_setup({"loss": 0.2, "delay": 0.1, "robots": 8, "min_distance": 0.35, "seed": 3})
+    assert (setup.loss, setup.delay, setup.min_distance, len(setup.offsets)) == (0.2, 0.1, 0.35, 8)
+    start = setup.initial_poses[:, :2]
+    assert np.linalg.norm(start[:, None] - start[None], axis=2)[np.triu_indices(9, 1)].min() >= 0.5
+    with pytest.raises(ValueError, match=r"unknown \['los'\]"):
+        sweep_setup({"los": 0.1})

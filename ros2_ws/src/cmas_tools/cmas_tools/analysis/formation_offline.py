@@ -14,7 +14,10 @@ on the network, with their ages).
 
 :func:`simulate_formation` returns a :class:`FormationRun`: poses, formation and estimate errors,
 filter activity, the minimum pairwise distance with its time and pair, collisions from the true
-poses; :meth:`FormationRun.summary` the issue 22 figures. docs/formation.md has the measurements.
+poses; :meth:`FormationRun.summary` the issue 22 figures. Every follower's filter sits in a
+:class:`~cmas_common.safety.DeadlockBreaker` (``deadlock_breaker``); ``assign_places`` gives the
+places by proximity at the start. :func:`sweep_point` runs a flat dict of parameters and returns
+scalar figures, for sweeps (benchmarks/formation_sweep.py). docs/formation.md has the measurements.
 """
 
 from __future__ import annotations
@@ -28,13 +31,22 @@ import numpy as np
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.fields import Fields
 from cmas_common.safety import DeadlockBreaker, SafetyFilter
-from cmas_follower.formation import FormationTracker, assign_places, place_reference
+from cmas_follower.formation import FormationTracker, assign_places, circle, place_reference
 from cmas_follower.graph import CommunicationGraph
 from cmas_follower.leader_observer import LeaderEstimate, LeaderObserver
 from cmas_leader.kanayama import KanayamaController
 from cmas_leader.tracking import ReferenceSample
 
-__all__ = ["BURGER", "FormationRun", "FormationSetup", "circle_start", "simulate_formation"]
+__all__ = [
+    "BURGER",
+    "SWEEP_DEFAULTS",
+    "FormationRun",
+    "FormationSetup",
+    "circle_start",
+    "simulate_formation",
+    "sweep_point",
+    "sweep_setup",
+]
 
 #: TurtleBot3 Burger limits.
 BURGER = ActuatorLimits(0.22, 2.84)
@@ -392,3 +404,83 @@ def _run(setup, places, poses, commands, nominal, formation_error, heading_error
         collisions=int(entering.sum()),
         collision_steps=int(contact.sum()),
     )
+
+
+#: The parameters :func:`sweep_point` reads, with their defaults.
+SWEEP_DEFAULTS = {
+    "loss": 0.0,
+    "delay": 0.0,
+    "seed": 0,
+    "robots": 5,
+    "min_distance": 0.3,
+    "duration": 100.0,
+    "spacing": 0.6,
+    "displacement": 0.3,
+    "safety": True,
+    "deadlock_breaker": True,
+}
+
+
+def sweep_setup(params: dict) -> FormationSetup:
+    """The formation mission of a flat dict of parameters (:data:`SWEEP_DEFAULTS`; an unknown key
+        is refused): ``robots`` followers on ``circle(robots, spacing)`` round the leader, followers 1-3
+        hearing the leader and follower i follower i - 3 (Fig. 4's graph for five), the reference the
+        2 m circle at 0.15 m/s slowed so that the outermost place needs at most 0.85 v_max (4 m for
+        more than five), the followers ``displacement`` m off their places (seeded; a draw with two agents closer than
+    0.5 m is drawn again, so that every start is safe with a margin)."""
+    unknown = set(params) - set(SWEEP_DEFAULTS)
+    if unknown:
+        raise ValueError(f"sweep parameters: unknown {sorted(unknown)}, expected some of {list(SWEEP_DEFAULTS)}")
+    p = SWEEP_DEFAULTS | params
+    n = Fields.arguments(robots=p["robots"]).integer("robots", minimum=1)
+    places = circle(n, float(p["spacing"]))
+    if n == 5:
+        graph = CommunicationGraph.paper_fig4()
+    else:
+        followers = [f"follower_{i}" for i in range(1, n + 1)]
+        edges = [(followers[i], followers[i - 3], 1.0) for i in range(3, n)]
+        graph = CommunicationGraph.from_edges(followers, edges, {f: 1.0 for f in followers[: min(3, n)]})
+    radius = 2.0 if n <= 5 else 4.0
+    assert BURGER.v_max is not None
+    reach = radius + float(np.max(np.hypot(places[:, 0], places[:, 1])))
+    speed = min(0.15, 0.85 * BURGER.v_max * radius / reach)
+    start = _spread_start(places, radius, speed, float(p["displacement"]), int(p["seed"]))
+    return FormationSetup(
+        places, graph, start, duration=float(p["duration"]), radius=radius, speed=speed,
+        min_distance=float(p["min_distance"]), delay=float(p["delay"]), loss=float(p["loss"]),
+        seed=int(p["seed"]), safety=bool(p["safety"]), deadlock_breaker=bool(p["deadlock_breaker"]),
+    )  # fmt: skip
+
+
+def _spread_start(places, radius, speed, displacement, seed, apart=0.5) -> np.ndarray:
+    """:func:`circle_start` with the first of the seeds seed * 1000 + 0, 1, ... whose agents all
+    start ``apart`` m or more from each other."""
+    for attempt in range(1000):
+        start = circle_start(places, radius, speed, displacement=displacement, seed=seed * 1000 + attempt)
+        d = np.hypot(*(start[:, None, :2] - start[None, :, :2]).transpose(2, 0, 1))
+        if d[np.triu_indices(len(start), 1)].min() >= apart:
+            return start
+    raise ValueError(f"no start with every agent {apart} m from the others in 1000 draws")
+
+
+def sweep_point(params: dict) -> dict:
+    """One point of a sweep: the run of :func:`sweep_setup` (``params``) as scalar figures:
+    ``min_distance_m``, ``collisions``, ``formation_rms_m`` (the worst follower's RMS over the
+    second half), ``time_to_place_s`` (the last follower within 5 cm for good; NaN if one never
+    is), ``heading_error_rad`` (the largest over the last quarter), ``filter_active`` (fraction
+    of agent-steps the filter changed), ``filter_largest_change``, ``infeasible_steps``,
+    ``circulating_steps``."""
+    run = simulate_formation(sweep_setup(params))
+    s = run.summary()
+    last = max(s["within_5cm_from_s"])
+    return {
+        "min_distance_m": s["min_distance_m"],
+        "collisions": s["collisions"],
+        "formation_rms_m": max(s["rms_second_half_m"]),
+        "time_to_place_s": last if last < run.t[-2] else math.nan,
+        "heading_error_rad": max(s["steady_heading_error_rad"]),
+        "filter_active": float(run.filter_changed.mean()),
+        "filter_largest_change": max(s["filter_largest_change"]),
+        "infeasible_steps": sum(s["filter_infeasible_steps"]),
+        "circulating_steps": sum(s["circulating_steps"]),
+    }
