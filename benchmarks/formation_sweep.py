@@ -1,6 +1,7 @@
 """Measurement (not a test): the formation protocol's delay and loss curves, offline.
 
-Five followers (Fig. 4's graph, ``circle(5, 0.6)``, Burger limits, the 2 m circle at 0.15 m/s),
+Five followers (Fig. 4's graph, ``circle(5, spacing)``, Burger limits, the 2 m circle at 0.15 m/s
+or slower: the outermost place at 0.85 v_max),
 100 s from 0.3 m off their places, for every message loss in ``--loss`` and delay in ``--delay``
 (every message the observer and the filter use), ``--seeds`` seeds each, with the safety filter
 and the deadlock breaker; :func:`cmas_tools.analysis.formation_offline.sweep_point` per point. It
@@ -9,7 +10,7 @@ docs/figures/formation_sweep.png (minimum distance, formation RMS, steady headin
 filter activity against loss, one line per delay).
 
     .venv/bin/python benchmarks/formation_sweep.py [--loss 0 0.1 0.3 0.5] [--delay 0 0.1 0.2 0.4]
-        [--seeds 2] [--duration 100] [--robots 5] [--out docs/figures/formation_sweep.png]
+        [--seeds 2] [--duration 100] [--robots 5] [--spacing 0.6] [--out docs/figures/formation_sweep.png]
 """
 
 from __future__ import annotations
@@ -25,13 +26,22 @@ FIGURES = ("min_distance_m", "formation_rms_m", "heading_error_rad", "filter_act
 WORST = {"min_distance_m": min}  # everything else: the largest over the seeds
 
 
-def measure(losses, delays, seeds, duration, robots) -> dict:
+def measure(losses, delays, seeds, duration, robots, spacing=0.6) -> dict:
     """{(loss, delay): figures, the worst over the seeds}."""
     table = {}
     for loss in losses:
         for delay in delays:
             points = [
-                sweep_point({"loss": loss, "delay": delay, "seed": s, "duration": duration, "robots": robots})
+                sweep_point(
+                    {
+                        "loss": loss,
+                        "delay": delay,
+                        "seed": s,
+                        "duration": duration,
+                        "robots": robots,
+                        "spacing": spacing,
+                    }
+                )
                 for s in range(seeds)
             ]
             table[loss, delay] = {
@@ -94,10 +104,11 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--duration", type=float, default=100.0)
     parser.add_argument("--robots", type=int, default=5)
+    parser.add_argument("--spacing", type=float, default=0.6, help="m between neighbouring places")
     parser.add_argument("--out", type=Path, default=Path("docs/figures/formation_sweep.png"))
     args = parser.parse_args()
     start = time.process_time()
-    table = measure(args.loss, args.delay, args.seeds, args.duration, args.robots)
+    table = measure(args.loss, args.delay, args.seeds, args.duration, args.robots, args.spacing)
     text = markdown(table)
     print(text)
     print(f"CPU {time.process_time() - start:.0f} s")

@@ -446,6 +446,10 @@ def test_the_breaker_circulates_only_after_its_patience_and_lets_go():
     for k in range(20):  # bound all along but closing on its goal by 5 cm per 0.1 s
         progressing.filter(pose, 0.22, 0.0, *blocker, error=1.0 - 0.02 * k)
     assert not progressing.circulating
+    near_goal = DeadlockBreaker(burger_filter(), patience=0.1, engage=0.2)
+    for _ in range(20):  # bound all along but 0.1 m from its goal: held off it, not stuck
+        near_goal.filter(pose, 0.22, 0.0, *blocker, error=0.1)
+    assert not near_goal.circulating
 
 
 @pytest.mark.parametrize("breaker", [True, False])

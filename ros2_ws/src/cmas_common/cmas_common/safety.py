@@ -424,8 +424,9 @@ class DeadlockBreaker:
     """A :class:`SafetyFilter` with the right-hand rule switched on when the robot is stuck.
 
     Stuck: a safety row (a robot, an obstacle, the arena) tight at the command for ``patience`` s
-    on end while the caller's ``error`` (its distance to its goal, if given) has not fallen by
-    ``progress`` m. Then every call passes ``circulate = speed`` to the filter (where the nominal
+    on end while the caller's ``error`` (its distance to its goal, if given) has stayed at least
+    ``engage`` m and has not fallen by ``progress`` m (a robot held a little off its goal by a
+    margin, stale news for instance, is not stuck: circulating would only take it away). Then every call passes ``circulate = speed`` to the filter (where the nominal
     pushes into a barrier, it is replaced by a motion along the blocking barriers), until no safety
     row has been tight for ``release`` s. The filter stays the last thing: its QP and constraints
     are unchanged, only the command it projects moves, so the safety guarantee is the filter's.
@@ -441,6 +442,7 @@ class DeadlockBreaker:
         release: float = 1.0,
         speed: float | None = None,
         progress: float = 0.05,
+        engage: float = 0.2,
     ):
         assert safety.limits.v_max is not None
         args = Fields.arguments(
@@ -448,12 +450,14 @@ class DeadlockBreaker:
             release=release,
             speed=0.5 * safety.limits.v_max if speed is None else speed,
             progress=progress,
+            engage=engage,
         )
         self.safety = safety
         self.patience = args.number("patience", positive=True, unit="s")
         self.release = args.number("release", positive=True, unit="s")
         self.speed = args.number("speed", positive=True, unit="m/s")
         self.progress = args.number("progress", nonnegative=True, unit="m")
+        self.engage = args.number("engage", nonnegative=True, unit="m")
         self.circulating = False
         self.steps = 0
         self._bound = self._free = 0.0
@@ -470,6 +474,8 @@ class DeadlockBreaker:
 
     def _update(self, bound: bool, error) -> None:
         T = self.safety.period
+        if error is not None and error < self.engage:
+            bound = False  # near its goal: held off it, not stuck
         if not bound:
             self._bound, self._free = 0.0, self._free + T
             self.circulating = self.circulating and self._free < self.release - 1e-9
