@@ -281,7 +281,7 @@ def test_bad_graphs_are_clear_errors():
 @pytest.mark.parametrize(
     "call, message",
     [
-        (lambda: sampled_common_delay_margin(PAPER, 0.0), "period: expected a positive number, got 0.0"),
+        (lambda: sampled_common_delay_margin(PAPER, 0.0), "period: expected a positive number, got 0"),
         (lambda: sampled_common_delay_margin(PAPER, math.nan), "period: expected a positive number"),
         (lambda: sampled_spectral_radius(PAPER, True, 3), "period: expected a positive number, got True"),
         (lambda: sampled_spectral_radius(PAPER, H, -1), "received_steps: expected a whole number >= 0, got -1"),

@@ -75,8 +75,8 @@ CHILD_PUBLISHER = textwrap.dedent(
     from rclpy.node import Node
     sys.path[:0] = [{tests!r}, {root!r}]  # this folder (test_msgs) and tests/ (conftest)
     import cmas_msgs.msg
-    from test_msgs import filled
-    rclpy.init()
+    from test_msgs import filled  # its conftest import clears the ROS variables: the domain is passed
+    rclpy.init(domain_id={domain})
     node = Node("child_talker")
     pubs = {{name: node.create_publisher(getattr(cmas_msgs.msg, name), "probe_" + name, 10) for name in {names!r}}}
     deadline = time.monotonic() + 20
@@ -107,7 +107,10 @@ def test_messages_cross_process(ros_context, executor, tmp_path):
     for cls in types:
         listener.create_subscription(cls, "probe_" + cls.__name__, received[cls.__name__].append, 10)
     code = CHILD_PUBLISHER.format(
-        tests=str(Path(__file__).parent), root=str(Path(__file__).parents[1]), names=[c.__name__ for c in types]
+        tests=str(Path(__file__).parent),
+        root=str(Path(__file__).parents[1]),
+        names=[c.__name__ for c in types],
+        domain=ros_context.get_domain_id(),
     )
     child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:

@@ -187,6 +187,27 @@ def _metadata_not_yaml(bench: Bench) -> list:
     return [bench.bag]
 
 
+def _metadata_empty(bench: Bench) -> list:
+    (bench.bag / "metadata.yaml").write_text("")
+    return ["reindex", bench.bag]
+
+
+def _hosts(bench: Bench, team_address: str = "127.0.0.3") -> Path:
+    """A hosts file of three hosts on loopback addresses (should a refusal fail, nothing leaves this
+    machine), on the test's own domain (``domain_id``'s ROS_DOMAIN_ID)."""
+    hosts = {
+        "base": {"address": "127.0.0.1"},
+        "lead": {"address": "127.0.0.2", "robots": ["leader"]},
+        "team": {"address": team_address, "robots": "others"},
+    }
+    data = {"domain_id": int(os.environ["ROS_DOMAIN_ID"]), "main": "base", "hosts": hosts}
+    return bench.file("hosts.yaml", yaml.safe_dump(data, sort_keys=False))
+
+
+#: A middleware that is not installed, exported.
+NOT_INSTALLED = {"RMW_IMPLEMENTATION": "rmw_nonexistent"}
+
+
 def _two_mcap_files(bench: Bench) -> list:
     (bench.bag / "metadata.yaml").unlink()  # which file is the bag's, then, is not said
     shutil.copy(bench.mcap, bench.bag / "x.mcap")
@@ -327,6 +348,10 @@ ROWS: list[Row] = [
     row("run-out-under-a-file", "run", lambda b: ["--out", b.file("f", "") / "run"], 1, "--out: cannot write to"),
     row("run-domain-id-text", "run", args(), 1, "ROS_DOMAIN_ID (the --domain-id default): expected 0..101, got abc", env={"ROS_DOMAIN_ID": "abc"}),
     row("run-domain-id-option", "run", args("--domain-id", "102"), 1, "--domain-id: expected 0..101, got 102"),
+    row("run-hosts-address-unresolved", "run", lambda b: ["--hosts", _hosts(b, "a" * 70 + ".lan"), "--host", "lead"], 1, "hosts.team.address: " + "a" * 70 + ".lan does not resolve on this machine (a label of the name is empty or longer than 63 characters)"),
+    row("run-hosts-localhost-only", "run", lambda b: ["--hosts", _hosts(b), "--host", "lead"], 1, "--hosts: ROS_LOCALHOST_ONLY=1 (exported) keeps every node on this machine", "ignores the other hosts of", "unset it", env={"ROS_LOCALHOST_ONLY": "1"}),
+    row("run-hosts-domain-id-contradicts", "run", lambda b: ["--hosts", _hosts(b), "--host", "lead", "--domain-id", "101"], 1, "--domain-id: 101 contradicts domain_id:", "hosts.yaml (every host must use the same domain"),
+    row("run-middleware-not-installed", "run", args(), 1, "RMW_IMPLEMENTATION=rmw_nonexistent (exported) is not an installed ROS middleware: installed here: rmw_fastrtps_cpp", env=NOT_INSTALLED),
     # -- replay ----------------------------------------------------------------------------------------------
     row("replay-domain-id-too-large", "replay", args(BAG), 1, "ROS_DOMAIN_ID (the --domain-id default): expected 0..101, got 300", env={"ROS_DOMAIN_ID": "300"}),
     row("replay-tolerance-nan", "replay", args(BAG, "--check-controller", "--tolerance", "nan"), 1, "--tolerance: expected a finite number >= 0, got nan"),
@@ -364,11 +389,19 @@ ROWS: list[Row] = [
     row("bag-reindex-not-mcap", "bag", lambda b: ["reindex", _fill(b, {"bag_0.mcap": "hello\n"})], 1, "is not an MCAP file"),
     row("bag-reindex-overwritten", "bag", lambda b: ["reindex", damaged_bag(b"\x00")(b)[0]], 1, "is damaged", "does not repair changed bytes", "(nothing was changed)"),
     row("bag-reindex-without-metadata", "bag", _without_metadata, 0, "was complete; wrote its metadata.yaml"),
+    row("bag-reindex-metadata-empty", "bag", _metadata_empty, 0, "was complete; wrote its metadata.yaml"),
+    row("bag-reindex-middleware-not-installed", "bag", _without_metadata, 0, "was complete; wrote its metadata.yaml", env=NOT_INSTALLED),
+    row("report-middleware-not-installed", "report", args(BAG, "--out", OUT), 0, "report: leader RMS", env=NOT_INSTALLED),
 ]
 # fmt: on
 
 # The rows whose commands write on purpose (exit 0), so the folder may change.
-WRITES = {"bag-reindex-without-metadata"}
+WRITES = {
+    "bag-reindex-without-metadata",
+    "bag-reindex-metadata-empty",
+    "bag-reindex-middleware-not-installed",
+    "report-middleware-not-installed",
+}
 
 
 def _snapshot(folder: Path) -> dict[str, tuple[int, bytes]]:

@@ -148,3 +148,32 @@ def running(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
     except (OSError, IndexError):
         return False
+
+
+def test_a_signal_after_the_missions_end_keeps_the_result_and_gives_its_exit_code(tmp_path, domain_id):
+    """SIGINT once the simulator has ended the mission (it wrote its statistics and exits), while
+    cmas run stops the agents and the recorder finalizes the bag: the run's figures say complete,
+    metrics.json names the signal, the exit code is the signal's."""
+    out = tmp_path / "run"
+    command = [str(CMAS), "run", "--scenario", str(PAPER), "--speed", "0", "--duration", "2", "--no-viz"]
+    command += ["--domain-id", str(domain_id), "--out", str(out), "--progress", "off"]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 150
+        while time.monotonic() < deadline and not (out / "stats" / "simulator.json").exists() and proc.poll() is None:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run ended before the mission's statistics appeared"
+        time.sleep(0.4)  # the runner has seen the simulator exit: the close is under way
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=150)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, stdout + stderr
+    assert "Traceback" not in stderr, stderr
+    metrics = json.loads((out / "bag" / "metrics.json").read_text())
+    assert metrics["status"] == "complete", metrics["health"]["reasons"]
+    assert metrics["runtime"]["signal_during_close"] == "SIGINT"
+    assert "after the mission's end" in stderr and "the result stands (complete)" in stderr, stderr
+    assert "run: status: complete" in stdout

@@ -19,6 +19,8 @@
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-scipy</test_depend>
+  <test_depend>python3-clarabel-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

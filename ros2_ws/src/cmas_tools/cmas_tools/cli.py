@@ -14,6 +14,7 @@ import os
 import sys
 
 from cmas_tools import usage as conventions
+from cmas_tools.launch import middleware
 
 #: subcommand -> (module with ``main(argv) -> int``, one-line summary)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -56,6 +57,11 @@ def usage(commands: dict[str, tuple[str, str]]) -> str:
 IMPORT_ENVIRONMENT = ("MPLBACKEND", "MPLCONFIGDIR", "PYTHONPATH", "RMW_IMPLEMENTATION")
 
 
+#: The subcommands whose modules load rclpy and start ROS nodes: the middleware the environment
+#: names must be installed before they are imported (librcl ends the process otherwise).
+ROS_COMMANDS = ("run", "replay", "compare", "sweep")
+
+
 def cannot_load(module: str, exc: BaseException) -> str:
     """The one line for a subcommand whose module cannot be imported, naming the variables set that
     such an import reads (``MPLBACKEND=nope`` makes matplotlib refuse to load)."""
@@ -77,6 +83,10 @@ def main(argv: list[str] | None = None) -> int:
     name, rest = argv[0], argv[1:]
     if name not in commands:
         print(f"cmas: error: unknown command '{name}' (commands: {known})", file=sys.stderr)
+        return conventions.EXIT_BAD_INPUT
+    problem = middleware.middleware_problem(os.environ) if name in ROS_COMMANDS else None
+    if problem is not None:
+        conventions.print_error(name, problem)
         return conventions.EXIT_BAD_INPUT
     try:
         with conventions.interrupts_raise():  # from here on: a signal during the import counts too

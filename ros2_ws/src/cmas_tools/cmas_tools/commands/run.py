@@ -581,9 +581,13 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         outcome = f"failed: {exc}"
     except KeyboardInterrupt as exc:
         interrupted = exc
-        print(
-            f"\nrun: interrupted by {interrupt_name(exc)}: stopping the nodes and finalizing the bag", file=sys.stderr
-        )
+        if mission_ended(simulator, outcome):  # the mission is whole: only its close is hurried
+            outcome, signal_during_close = "complete", interrupt_name(exc)
+        else:
+            print(
+                f"\nrun: interrupted by {interrupt_name(exc)}: stopping the nodes and finalizing the bag",
+                file=sys.stderr,
+            )
     finally:
         with signals_deferred("run: already stopping the nodes and finalizing the bag") as arrived:
             if args.external_robots:  # the agents, the recorder, then a zero command to every robot
@@ -716,6 +720,14 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     if status == "degraded" and code == EXIT_OK:
         print("run: warning: the run is degraded (see the status above); accepted by --allow-degraded", file=sys.stderr)
     return code
+
+
+def mission_ended(simulator: Child | None, outcome: str) -> bool:
+    """Whether the mission had ended when a signal arrived: the runner saw it complete, or the
+    simulator had already finished it and exited cleanly (the runner had not looked yet)."""
+    if outcome == "complete":
+        return True
+    return simulator is not None and simulator.process.poll() == 0
 
 
 def layout_text(layout: str, children: list[Child]) -> str:

@@ -86,6 +86,8 @@ from cmas_tools.usage import (
     interrupt_exit_code,
     interrupt_name,
     signals_deferred,
+    spin_once,
+    spin_until_future_complete,
 )
 
 #: ``ROS_AUTOMATIC_DISCOVERY_RANGE`` values a hosts file may ask for: ``LOCALHOST`` (multicast
@@ -452,7 +454,7 @@ def check_parameters(node: Node, executor, run: HostsRun, scenario: Scenario, pa
                 future = None
                 if client.wait_for_service(timeout_sec=timeout):
                     future = client.call_async(GetParameters.Request(names=list(want)))
-                    executor.spin_until_future_complete(future, timeout_sec=timeout)
+                    spin_until_future_complete(executor, future, timeout)
                 if future is None or not future.done() or future.result() is None:
                     differences.append(f"host {host.name}: {name} did not give its parameters within {timeout:g} s")
                     continue
@@ -496,7 +498,7 @@ def wait_for_nodes(node: Node, executor, run: HostsRun, scenario: Scenario, chil
                 f"there, on ROS domain {node.context.get_domain_id()}, with UDP open between the hosts? "
                 "docs/multihost.md)"
             )
-        executor.spin_once(timeout_sec=0.1)
+        spin_once(executor, 0.1)
 
 
 def collect_statistics(run: HostsRun, domain_id: int, stats_dir: Path, timeout: float = COLLECT_WAIT_S) -> list[str]:
@@ -522,7 +524,7 @@ def collect_statistics(run: HostsRun, domain_id: int, stats_dir: Path, timeout: 
                 if not client.service_is_ready():
                     continue
                 future = client.call_async(Trigger.Request())
-                executor.spin_until_future_complete(future, timeout_sec=5.0)
+                spin_until_future_complete(executor, future, 5.0)
                 if not future.done() or future.result() is None:
                     continue
                 del pending[name]
@@ -538,7 +540,7 @@ def collect_statistics(run: HostsRun, domain_id: int, stats_dir: Path, timeout: 
                     continue
                 if report.get("error"):
                     errors.append(f"host {name}: {report['error']}")
-            executor.spin_once(timeout_sec=0.1)
+            spin_once(executor, 0.1)
         for name in pending:
             errors.append(
                 f"host {name} ({run.hosts.host(name).address}) gave no statistics of its nodes within {timeout:g} s "
@@ -593,11 +595,11 @@ def run_member(
                     f"on ROS domain {domain_id} (is cmas run --hosts started there, with UDP open between the "
                     "hosts? docs/multihost.md)"
                 )
-            executor.spin_once(timeout_sec=0.1)
+            spin_once(executor, 0.1)
         print(f"run: found {SIMULATOR} of host {main.name}: running until it ends", flush=True)
         started = time.monotonic()
         while _simulator_present(node):
-            executor.spin_once(timeout_sec=0.25)
+            spin_once(executor, 0.25)
             for child in children:
                 if child.process.poll() is not None:
                     raise RunError(death_notice(child, f"{time.monotonic() - started:.1f} s after the start"))
@@ -643,7 +645,7 @@ def _serve_statistics(node: Node, executor, run: HostsRun, stats_dir: Path, erro
     node.create_service(Trigger, "~/statistics", statistics)
     deadline = time.monotonic() + REPORT_WAIT_S
     while time.monotonic() < deadline and not (asked and time.monotonic() - asked[0] > LINGER_S):
-        executor.spin_once(timeout_sec=0.1)
+        spin_once(executor, 0.1)
     main = run.hosts.main
     if not asked:
         print(
