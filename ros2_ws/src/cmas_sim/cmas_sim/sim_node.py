@@ -90,36 +90,9 @@ class SimulatorNode(Managed, Node):
                 f"initial_poses: expected {3 * len(self.robots)} numbers (x, y, heading per robot "
                 f"of {self.robots}), got {len(poses)}"
             )
-        steps_per_control = whole_ratio(self.physics_rate, self.control_rate)
-        controls_per_clock = whole_ratio(self.control_rate, self.clock_rate)
-        if steps_per_control is None:
-            raise ValueError(
-                f"physics_rate ({self.physics_rate}) must be a positive whole multiple of "
-                f"control_rate ({self.control_rate})"
-            )
-        if controls_per_clock is None:
-            raise ValueError(
-                f"clock_rate: expected control_rate ({self.control_rate}) divided by a whole number, "
-                f"got {self.clock_rate}"
-            )
-        if self.duration <= 0:
-            raise ValueError(f"duration: expected a positive number of seconds, got {self.duration}")
-        self.dt = 1.0 / self.physics_rate
-        self.steps_per_control = steps_per_control
-        self.steps_per_clock = steps_per_control * controls_per_clock
-        self.total_steps = int(round(self.duration * self.physics_rate))
-
+        self._check_steps()
         n = len(self.robots)
-        self.disturbance = {}  # key -> (n,) array; empty: no disturbance
-        for key in ActuatorDisturbance.KEYS:
-            given = p[f"disturbance.{key}"]
-            values = [0.0] * n if given is None else [float(v) for v in given]
-            if len(values) != n:
-                raise ValueError(
-                    f"disturbance.{key}: expected {n} values (one per robot of {self.robots}), got {values}"
-                )
-            if any(values):
-                self.disturbance[key] = np.array(values)
+        self.disturbance = self._disturbances(p)  # key -> (n,) array; empty: no disturbance
         self.poses = np.array(poses, dtype=float).reshape(n, 3)
         self.commands = np.zeros((n, 2))  # as received (then saturated when applied)
         self.applied = np.zeros((n, 2))
@@ -165,6 +138,42 @@ class SimulatorNode(Managed, Node):
         )
         if autostart:
             self.start()
+
+    def _check_steps(self) -> None:
+        """The physics, control and clock rates as whole ratios, and the mission's steps."""
+        steps_per_control = whole_ratio(self.physics_rate, self.control_rate)
+        controls_per_clock = whole_ratio(self.control_rate, self.clock_rate)
+        if steps_per_control is None:
+            raise ValueError(
+                f"physics_rate ({self.physics_rate}) must be a positive whole multiple of "
+                f"control_rate ({self.control_rate})"
+            )
+        if controls_per_clock is None:
+            raise ValueError(
+                f"clock_rate: expected control_rate ({self.control_rate}) divided by a whole number, "
+                f"got {self.clock_rate}"
+            )
+        if self.duration <= 0:
+            raise ValueError(f"duration: expected a positive number of seconds, got {self.duration}")
+        self.dt = 1.0 / self.physics_rate
+        self.steps_per_control = steps_per_control
+        self.steps_per_clock = steps_per_control * controls_per_clock
+        self.total_steps = int(round(self.duration * self.physics_rate))
+
+    def _disturbances(self, p: dict) -> dict[str, np.ndarray]:
+        """The ``disturbance.<key>`` given with a non-zero value, one value per robot."""
+        n = len(self.robots)
+        disturbance = {}
+        for key in ActuatorDisturbance.KEYS:
+            given = p[f"disturbance.{key}"]
+            values = [0.0] * n if given is None else [float(v) for v in given]
+            if len(values) != n:
+                raise ValueError(
+                    f"disturbance.{key}: expected {n} values (one per robot of {self.robots}), got {values}"
+                )
+            if any(values):
+                disturbance[key] = np.array(values)
+        return disturbance
 
     @property
     def sim_time(self) -> float:

@@ -61,7 +61,6 @@ def node_parameters(
     (``odom_origin``, :meth:`Scenario.external_robot`), ``mission_start`` -1 (not started: cmas
     run sets it once every robot's odometry flows) and ``stop_after`` the mission's duration."""
     lockstep = not external
-    allow_uncertified = allow_uncertified or scenario.leader.allow_uncertified
     limits = {"v_max": scenario.v_max or 0.0, "omega_max": scenario.omega_max or 0.0}
     common = {
         "use_sim_time": not external,
@@ -73,81 +72,123 @@ def node_parameters(
     }
     stats = out / "stats"
     params = {
-        "/simulator": {
-            "robots": scenario.robot_ids,
-            "initial_poses": [float(v) for pose in scenario.initial_poses for v in pose],
-            "physics_rate": scenario.physics_rate,
-            "control_rate": scenario.control_rate,
-            "clock_rate": scenario.clock_rate,
-            "duration": float(duration),
-            "speed": float(speed),
-            "lockstep": lockstep,
-            "command_wait": scenario.safety["command_wait"],
-            "cmd_timeout": scenario.safety["cmd_timeout"],
-            "noise_position_std": scenario.noise["position_std"],
-            "noise_heading_std": scenario.noise["heading_std"],
-            "noise_seed": int(scenario.noise["seed"]),
-            "world_frame": scenario.world_frame,
-            "stats_file": str(stats / "simulator.json"),
-            "min_odom_subscribers": 2,  # the agent and the recorder
-            **limits,
-        },
-        "/recorder": {
-            "output": str(out / "bag"),
-            "topics": topics_of(scenario, external),
-            "stats_file": str(stats / "recorder.json"),
-            "use_sim_time": False,
-            # robots outside cmas never stop publishing odometry: the drain after the stop waits
-            # for the run's own topics only
-            **(
-                {"drain_ignores": [odometry_topic(scenario, robot, True) for robot in scenario.robot_ids]}
-                if external
-                else {}
-            ),
-        },
+        "/simulator": _simulator(scenario, stats, duration, speed, lockstep, limits),
+        "/recorder": _recorder(scenario, out, stats, external),
     }
-    reference = dict(scenario.reference)
-    if "waypoints" in reference:  # ROS arrays are flat
-        reference["waypoints"] = [float(v) for point in reference["waypoints"] for v in point]
     leader = scenario.leader
     params[f"/{leader.id}/controller"] = {
         **common,
         "agent_index": 0,
         "controller": controller or leader.controller,
         "gains_file": str(gains or ""),
-        "allow_uncertified": bool(allow_uncertified),
+        "allow_uncertified": bool(allow_uncertified or leader.allow_uncertified),
         "allow_clipping": bool(allow_clipping),
         "duration": float(duration),  # the span its gain file's scheduling box must cover
-        "reference": reference,
+        "reference": _reference(scenario),
         "stats_file": str(stats / f"{leader.id}.json"),
         **({"kanayama": leader.kanayama} if leader.kanayama else {}),
+        **_odom_delay(leader),
     }
     for f in scenario.followers:
-        params[f"/{f.id}/controller"] = {
-            **common,
-            "agent_index": scenario.follower_index(f.id),
-            "leader_id": leader.id,
-            "leader_weight": f.leader_weight,
-            "neighbours": list(f.neighbours) or [""],
-            "neighbour_weights": [float(w) for w in f.neighbours.values()] or [0.0],
-            "initial_speed": f.initial_speed,
-            "neighbour_timeout": scenario.safety["neighbour_timeout"],
-            "stats_file": str(stats / f"{f.id}.json"),
-        }
-        if scenario.graph_schedule is not None:
-            params[f"/{f.id}/controller"]["graph_schedule"] = scenario.graph_schedule.follower(f.id).parameters()
-        if scenario.network is not None:
-            follower = params[f"/{f.id}/controller"]
-            follower["network"] = scenario.network.parameters(f.id, scenario.sources_of(f.id))
-            follower["diagnostics_readers"] = 1  # the recorder
-    specs: list[LeaderSpec | FollowerSpec] = [leader, *scenario.followers]
-    for spec in specs:
-        if spec.impairments.odom_delay > 0:
-            params[f"/{spec.id}/controller"]["odom_delay"] = spec.impairments.odom_delay
+        params[f"/{f.id}/controller"] = _follower(scenario, f, common, stats)
+    _add_readiness(params, scenario, external, duration)
+    if external:
+        del params["/simulator"]
+    params[f"/{leader.id}/controller"]["tracking_error_readers"] = expected_graph(scenario, external)[
+        f"/{leader.id}/tracking_error"
+    ][1]
+    params["/cmas_viz"] = {
+        "robots": scenario.robot_ids,
+        "leader": leader.id,
+        "edges": viz_edges(scenario.graph_edges),
+        "world_frame": scenario.world_frame,
+        "use_sim_time": False,
+    }
+    tables = node_tables(scenario)
+    return {name: {"ros__parameters": as_declared(tables[name], values)} for name, values in params.items()}
+
+
+def _simulator(scenario: Scenario, stats: Path, duration: float, speed: float, lockstep: bool, limits: dict) -> dict:
+    """The simulator's parameters; the actuator disturbances (``disturbance.<key>``, one value per
+    robot in ``robots`` order) only when some robot has one."""
+    values = {
+        "robots": scenario.robot_ids,
+        "initial_poses": [float(v) for pose in scenario.initial_poses for v in pose],
+        "physics_rate": scenario.physics_rate,
+        "control_rate": scenario.control_rate,
+        "clock_rate": scenario.clock_rate,
+        "duration": float(duration),
+        "speed": float(speed),
+        "lockstep": lockstep,
+        "command_wait": scenario.safety["command_wait"],
+        "cmd_timeout": scenario.safety["cmd_timeout"],
+        "noise_position_std": scenario.noise["position_std"],
+        "noise_heading_std": scenario.noise["heading_std"],
+        "noise_seed": int(scenario.noise["seed"]),
+        "world_frame": scenario.world_frame,
+        "stats_file": str(stats / "simulator.json"),
+        "min_odom_subscribers": 2,  # the agent and the recorder
+        **limits,
+    }
+    specs: list[LeaderSpec | FollowerSpec] = [scenario.leader, *scenario.followers]
     if any(not spec.impairments.disturbance.none for spec in specs):
         for key in ActuatorDisturbance.KEYS:
-            params["/simulator"][f"disturbance.{key}"] = [float(getattr(s.impairments.disturbance, key)) for s in specs]
-    graph = expected_graph(scenario, external)  # the readers each agent awaits before the clock starts (~/ready)
+            values[f"disturbance.{key}"] = [float(getattr(s.impairments.disturbance, key)) for s in specs]
+    return values
+
+
+def _recorder(scenario: Scenario, out: Path, stats: Path, external: bool) -> dict:
+    """The recorder's parameters: the run's topics into ``out/bag``."""
+    values = {
+        "output": str(out / "bag"),
+        "topics": topics_of(scenario, external),
+        "stats_file": str(stats / "recorder.json"),
+        "use_sim_time": False,
+    }
+    if external:  # robots outside cmas never stop publishing odometry: the drain waits for the run's own topics
+        values["drain_ignores"] = [odometry_topic(scenario, robot, True) for robot in scenario.robot_ids]
+    return values
+
+
+def _reference(scenario: Scenario) -> dict:
+    """The leader's ``reference.*``: the scenario's, the waypoints flat (ROS arrays are flat)."""
+    reference = dict(scenario.reference)
+    if "waypoints" in reference:
+        reference["waypoints"] = [float(v) for point in reference["waypoints"] for v in point]
+    return reference
+
+
+def _odom_delay(spec: LeaderSpec | FollowerSpec) -> dict:
+    """A robot's ``odom_delay``, only when it has one."""
+    return {"odom_delay": spec.impairments.odom_delay} if spec.impairments.odom_delay > 0 else {}
+
+
+def _follower(scenario: Scenario, f: FollowerSpec, common: dict, stats: Path) -> dict:
+    """A follower's parameters: its graph from t = 0, its view of the graph schedule and the
+    network channels of the sources it hears (each only with its section)."""
+    values = {
+        **common,
+        "agent_index": scenario.follower_index(f.id),
+        "leader_id": scenario.leader.id,
+        "leader_weight": f.leader_weight,
+        "neighbours": list(f.neighbours) or [""],
+        "neighbour_weights": [float(w) for w in f.neighbours.values()] or [0.0],
+        "initial_speed": f.initial_speed,
+        "neighbour_timeout": scenario.safety["neighbour_timeout"],
+        "stats_file": str(stats / f"{f.id}.json"),
+    }
+    if scenario.graph_schedule is not None:
+        values["graph_schedule"] = scenario.graph_schedule.follower(f.id).parameters()
+    if scenario.network is not None:
+        values["network"] = scenario.network.parameters(f.id, scenario.sources_of(f.id))
+        values["diagnostics_readers"] = 1  # the recorder
+    return values | _odom_delay(f)
+
+
+def _add_readiness(params: dict, scenario: Scenario, external: bool, duration: float) -> None:
+    """Each agent's readers awaited before the clock starts (``~/ready``) and, ``external``, its
+    robot's topics, odometry frame, an unset ``mission_start`` and ``stop_after``."""
+    graph = expected_graph(scenario, external)
     for robot in scenario.robot_ids:
         agent = params[f"/{robot}/controller"]
         agent["cmd_vel_readers"] = graph[command_topic(scenario, robot, external)][1]
@@ -159,19 +200,6 @@ def node_parameters(
             agent["odom_origin"] = [float(v) for v in robot_spec.odom_origin]
             agent["mission_start"] = -1.0
             agent["stop_after"] = float(duration)
-    if external:
-        del params["/simulator"]
-    params[f"/{leader.id}/controller"]["tracking_error_readers"] = graph[f"/{leader.id}/tracking_error"][1]
-
-    params["/cmas_viz"] = {
-        "robots": scenario.robot_ids,
-        "leader": leader.id,
-        "edges": viz_edges(scenario.graph_edges),
-        "world_frame": scenario.world_frame,
-        "use_sim_time": False,
-    }
-    tables = node_tables(scenario)
-    return {name: {"ros__parameters": as_declared(tables[name], values)} for name, values in params.items()}
 
 
 def node_tables(scenario: Scenario) -> dict[str, Table]:
