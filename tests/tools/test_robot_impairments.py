@@ -56,11 +56,11 @@ def test_the_parameters_carry_them_to_the_agents_and_the_simulator(tmp_path):
 @pytest.mark.parametrize(
     "where,value,message",
     [
-        ("robot_defaults", {"odom_delay": -0.1}, "robot_defaults.odom_delay: expected a number >= 0, got -0.1"),
+        ("robot_defaults", {"odom_delay": -0.1}, "robot_defaults.odom_delay: expected a number in 0..3600 s, got -0.1"),
         ("robot_defaults", {"odom_lag": 0.1}, "robot_defaults.odom_lag: unknown key"),
         ("follower", {"disturbance": {"slip": 1.0}}, "followers[0].disturbance.slip: expected a fraction below 1"),
         ("follower", {"disturbance": {"skid": 0.1}}, "followers[0].disturbance.skid: unknown key"),
-        ("follower", {"odom_delay": "long"}, "followers[0].odom_delay: expected a number >= 0, got 'long'"),
+        ("follower", {"odom_delay": "long"}, "followers[0].odom_delay: expected a number in 0..3600 s, got 'long'"),
     ],
 )
 def test_bad_robot_impairments_are_clear_errors(where, value, message):
