@@ -18,7 +18,7 @@ import json
 import os
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import IO
 
@@ -144,43 +144,72 @@ def acquire_for(domain_id: int, explicit: bool, what: str, output: str) -> Domai
     return acquire(domain_id, explicit, what, output)
 
 
-def domain_origin(args) -> str:
-    """Where a command's ``args.domain_id`` came from, as its messages name it, by
-    ``args.domain_id_source`` (:mod:`cmas_tools.usage`): ``--domain-id 60``, ``ROS_DOMAIN_ID=60
-    (exported)``, ``the default domain 64``, or ``domain_id: 14 of <file>`` (a source that is a
-    file's path: a hosts file's, :func:`cmas_tools.launch.hosts.configure`)."""
-    source = getattr(args, "domain_id_source", None)
-    if source is None:
-        source = DOMAIN_FROM_OPTION if getattr(args, "domain_id_given", False) else DOMAIN_FROM_DEFAULT
-    if source == DOMAIN_FROM_OPTION:
-        return f"--domain-id {args.domain_id}"
-    if source == DOMAIN_FROM_ENVIRONMENT:
-        return f"ROS_DOMAIN_ID={args.domain_id} (exported)"
-    if source == DOMAIN_FROM_DEFAULT:
-        return f"the default domain {args.domain_id}"
-    return f"domain_id: {args.domain_id} of {source}"
+@dataclass(frozen=True)
+class Domain:
+    """A command's ROS domain and where it came from: ``source`` is :data:`DOMAIN_FROM_OPTION`,
+    :data:`DOMAIN_FROM_ENVIRONMENT`, :data:`DOMAIN_FROM_DEFAULT` (:mod:`cmas_tools.usage`) or the
+    path of the file that gave it (a hosts file's ``domain_id``); ``given`` whether the user chose
+    it (then it is not moved to a free one)."""
+
+    domain_id: int
+    given: bool
+    source: str
+
+    @classmethod
+    def of_args(cls, args) -> Domain:
+        """The domain of a command's parsed ``--domain-id`` (``args.domain_id``,
+        ``args.domain_id_given``, ``args.domain_id_source``)."""
+        given = bool(getattr(args, "domain_id_given", False))
+        source = getattr(args, "domain_id_source", None)
+        if source is None:
+            source = DOMAIN_FROM_OPTION if given else DOMAIN_FROM_DEFAULT
+        return cls(args.domain_id, given, source)
 
 
-def lease_for_args(args, what: str, output: str) -> DomainLease | None:
-    """:func:`acquire_for` for a command's parsed ``--domain-id`` (``args.domain_id``,
-    ``args.domain_id_given``, ``args.domain_id_source``): a domain in use is a usage error naming
-    its holder and where the domain came from (:func:`domain_origin`: the option, the exported
-    ``ROS_DOMAIN_ID``, a hosts file); the domain taken is written back to ``args.domain_id``."""
+def domain_origin(domain) -> str:
+    """Where a command's domain (a :class:`Domain`, or parsed arguments: :meth:`Domain.of_args`)
+    came from, as its messages name it: ``--domain-id 60``, ``ROS_DOMAIN_ID=60 (exported)``, ``the
+    default domain 64``, or ``domain_id: 14 of <file>`` (a source that is a file's path: a hosts
+    file's, :func:`cmas_tools.launch.hosts.configure`)."""
+    if not isinstance(domain, Domain):
+        domain = Domain.of_args(domain)
+    if domain.source == DOMAIN_FROM_OPTION:
+        return f"--domain-id {domain.domain_id}"
+    if domain.source == DOMAIN_FROM_ENVIRONMENT:
+        return f"ROS_DOMAIN_ID={domain.domain_id} (exported)"
+    if domain.source == DOMAIN_FROM_DEFAULT:
+        return f"the default domain {domain.domain_id}"
+    return f"domain_id: {domain.domain_id} of {domain.source}"
+
+
+def lease_domain(domain: Domain, what: str, output: str) -> tuple[DomainLease | None, Domain]:
+    """:func:`acquire_for` for ``domain``: the lease (None if the parent holds it) and the domain
+    taken (a default one in use moves on to the next free one). A domain in use is a usage error
+    naming its holder and where the domain came from (:func:`domain_origin`: the option, the
+    exported ``ROS_DOMAIN_ID``, a hosts file)."""
     try:
-        lease = acquire_for(args.domain_id, args.domain_id_given, what, output)
+        lease = acquire_for(domain.domain_id, domain.given, what, output)
     except DomainInUse as exc:
-        source = getattr(args, "domain_id_source", DOMAIN_FROM_OPTION)
-        if source == DOMAIN_FROM_ENVIRONMENT:
+        origin = domain_origin(domain)
+        if domain.source == DOMAIN_FROM_ENVIRONMENT:
             raise UsageError(
-                f"{domain_origin(args)}: ROS domain {args.domain_id} is in use by {exc.holder}: give --domain-id N, "
+                f"{origin}: ROS domain {domain.domain_id} is in use by {exc.holder}: give --domain-id N, "
                 "or unset ROS_DOMAIN_ID and a free one is taken"
             ) from None
-        if source not in (DOMAIN_FROM_OPTION, DOMAIN_FROM_DEFAULT):  # a file's domain_id
+        if domain.source not in (DOMAIN_FROM_OPTION, DOMAIN_FROM_DEFAULT):  # a file's domain_id
             raise UsageError(
-                f"{domain_origin(args)}: ROS domain {args.domain_id} is in use by {exc.holder}: stop that run, or "
-                f"change domain_id in {source} on every host"
+                f"{origin}: ROS domain {domain.domain_id} is in use by {exc.holder}: stop that run, or "
+                f"change domain_id in {domain.source} on every host"
             ) from None
         raise UsageError(f"--domain-id: {exc}") from None
     if lease is not None:
-        args.domain_id = lease.domain_id
+        domain = replace(domain, domain_id=lease.domain_id)
+    return lease, domain
+
+
+def lease_for_args(args, what: str, output: str) -> DomainLease | None:
+    """:func:`lease_domain` for a command's parsed ``--domain-id`` (:meth:`Domain.of_args`); the
+    domain taken is written back to ``args.domain_id``."""
+    lease, domain = lease_domain(Domain.of_args(args), what, output)
+    args.domain_id = domain.domain_id
     return lease
