@@ -361,17 +361,17 @@ def test_the_age_margin_is_what_keeps_the_limit_with_late_news(with_ages):
     assert (closest >= 0.3) == with_ages, f"{closest:.3f} m"
 
 
-@pytest.mark.parametrize("safety", [True, False])
-def test_two_rows_swapping_sides_keep_the_limit(safety):
+def test_two_rows_swapping_sides_unfiltered_break_the_limit():
     """Two rows of three, the rows 0.2 m apart sideways: every robot's straight path passes
-    0.2 m from an oncoming one. Filtered, none comes closer than the limit (liveness is
-    not guaranteed: a robot may stay stuck short of its goal); unfiltered, they do."""
+    0.2 m from an oncoming one, so unfiltered they come closer than the limit. Filtered, none
+    does, with the deadlock breaker or without (the right-hand-rule test below, which also
+    shows that liveness needs the breaker)."""
     rows = (-0.6, 0.0, 0.6)
     left = [(-1.2, y, 0.0) for y in rows]
     right = [(1.2, y + 0.2, math.pi) for y in rows]
     goals = [(1.2, y) for y in rows] + [(-1.2, y + 0.2) for y in rows]
-    closest, _, _ = drive(left + right, goals, 2000, safety=safety)
-    assert (closest >= 0.3) == safety, f"{closest:.3f} m"
+    closest, _, _ = drive(left + right, goals, 2000, safety=False)
+    assert closest < 0.3, f"{closest:.3f} m"
 
 
 @pytest.mark.parametrize("breaker", [True, False])

@@ -58,8 +58,9 @@ def test_the_observer_removes_the_paper_protocols_heading_lag():
     lag = omega_r * np.linalg.solve(FIG4.L_plus_M, np.ones(5))
     np.testing.assert_allclose(lag, [0.1, 0.1, 0.2, 0.2, 0.2])
     phi = np.full(5, math.pi / 2)
-    for k in range(int(100 / 0.001)):  # the paper protocol, eq. (30), integrated finely
-        phi = phi + 0.001 * team_rates(FIG4.L, FIG4.M, phi, math.pi / 2 + omega_r * k * 0.001)
+    dt = 0.01  # Euler on eq. (30): its steady lag under a ramp is omega_r (L + M)^-1 1 at any step
+    for k in range(int(100 / dt)):  # the paper protocol, eq. (30)
+        phi = phi + dt * team_rates(FIG4.L, FIG4.M, phi, math.pi / 2 + omega_r * k * dt)
     paper_lag = math.pi / 2 + omega_r * 100 - phi
     np.testing.assert_allclose(paper_lag, lag, atol=1e-3)
     observers = {f: LeaderObserver.from_graph(FIG4, f) for f in FIG4.followers}
