@@ -33,6 +33,7 @@ import pytest
 import yaml
 
 from cmas_tools.launch import hosts as hosts_module
+from cmas_tools.launch.domains import Domain
 from cmas_tools.launch.hosts import HostsError, HostsRun, configure, load_hosts, local_plans
 from cmas_tools.launch.processes import RECORDER, SIMULATOR
 from cmas_tools.scenario import ScenarioError, load_scenario
@@ -141,6 +142,11 @@ def _args(path: Path, **values) -> SimpleNamespace:
     return SimpleNamespace(**{**base, "layout": "per-robot", "respawn": False, **values})
 
 
+def _configure(args: SimpleNamespace) -> tuple[HostsRun, Domain]:
+    """:func:`configure` with the options ``args`` give, as cmas run's own options carry them."""
+    return configure(args.hosts, args.host, Domain.of_args(args), args.layout, args.respawn)
+
+
 #: ``args`` of a run given ``--domain-id 18``, and of one run with ``ROS_DOMAIN_ID=60`` exported
 GIVEN_18 = {"domain_id": 18, "domain_id_given": True, "domain_id_source": DOMAIN_FROM_OPTION}
 EXPORTED_60 = {"domain_id": 60, "domain_id_given": True, "domain_id_source": DOMAIN_FROM_ENVIRONMENT}
@@ -150,11 +156,16 @@ def test_configure_sets_the_domain_and_the_static_peers(tmp_path, monkeypatch):
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "SUBNET")  # both restored after the test
     monkeypatch.delenv("ROS_STATIC_PEERS", raising=False)
     args = _args(hosts_file(tmp_path, 17))
-    run = configure(args)
+    run, domain = _configure(args)
     assert run.host.name == "lead" and not run.is_main
-    assert (args.domain_id, args.domain_id_given) == (17, True)
-    assert os.environ["ROS_STATIC_PEERS"] == f"{SUBNET}.1;{SUBNET}.3"
-    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST", "the file's range (its default) on every host"
+    assert (domain.domain_id, domain.given) == (17, True)
+    assert run.environment["ROS_STATIC_PEERS"] == f"{SUBNET}.1;{SUBNET}.3"
+    assert run.environment["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST", (
+        "the file's range (its default) on every host"
+    )
+    assert "ROS_STATIC_PEERS" not in os.environ and os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET", (
+        "this process's environment is the caller's to change"
+    )
 
 
 @pytest.mark.parametrize(
@@ -171,7 +182,7 @@ def test_configure_sets_the_domain_and_the_static_peers(tmp_path, monkeypatch):
 def test_configure_refuses_what_cannot_meet(tmp_path, monkeypatch, domain, values, words):
     monkeypatch.delenv("ROS_STATIC_PEERS", raising=False)
     with pytest.raises(UsageError, match=words):
-        configure(_args(hosts_file(tmp_path, domain), **values))
+        _configure(_args(hosts_file(tmp_path, domain), **values))
     assert "ROS_STATIC_PEERS" not in os.environ, "nothing set for a refused run"
 
 
@@ -180,10 +191,10 @@ def test_an_exported_ros_domain_id_gives_way_to_the_files_domain_id_and_says_so(
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     path = hosts_file(tmp_path, 17)
     args = _args(path, **EXPORTED_60)
-    configure(args)
-    assert (args.domain_id, args.domain_id_given, args.domain_id_source) == (17, True, str(path))
+    _, domain = _configure(args)
+    assert (domain.domain_id, domain.given, domain.source) == (17, True, str(path))
     assert capsys.readouterr().out == f"run: domain 17 from {path} (ROS_DOMAIN_ID=60 exported is ignored)\n"
-    configure(_args(path, **{**EXPORTED_60, "domain_id": 17}))
+    _configure(_args(path, **{**EXPORTED_60, "domain_id": 17}))
     assert capsys.readouterr().out == "", "an exported domain that is the file's is not worth a line"
 
 
@@ -191,8 +202,8 @@ def test_an_exported_ros_domain_id_is_the_domain_of_a_file_without_one(tmp_path,
     monkeypatch.delenv("ROS_STATIC_PEERS", raising=False)
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     args = _args(hosts_file(tmp_path, None), **EXPORTED_60)
-    configure(args)
-    assert (args.domain_id, args.domain_id_source) == (60, DOMAIN_FROM_ENVIRONMENT)
+    _, domain = _configure(args)
+    assert (domain.domain_id, domain.source) == (60, DOMAIN_FROM_ENVIRONMENT)
 
 
 def test_ros_localhost_only_exported_with_a_hosts_file_is_refused(tmp_path, monkeypatch):
@@ -201,10 +212,10 @@ def test_ros_localhost_only_exported_with_a_hosts_file_is_refused(tmp_path, monk
     with pytest.raises(
         UsageError, match=r"--hosts: ROS_LOCALHOST_ONLY=1 \(exported\) keeps every node on this machine"
     ):
-        configure(_args(hosts_file(tmp_path, 17)))
+        _configure(_args(hosts_file(tmp_path, 17)))
     assert "ROS_STATIC_PEERS" not in os.environ, "nothing set for a refused run"
     monkeypatch.setenv("ROS_LOCALHOST_ONLY", "0")  # what rcl takes as off
-    configure(_args(hosts_file(tmp_path, 17)))
+    _configure(_args(hosts_file(tmp_path, 17)))
 
 
 def test_a_host_whose_address_does_not_resolve_is_refused_naming_the_file_the_host_and_the_address(

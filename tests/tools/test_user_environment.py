@@ -64,7 +64,7 @@ def test_the_session_holds_none_of_the_users_ros_variables(domain_id, ros_contex
 
 
 def test_a_test_may_set_ros_variables_in_process():
-    """Code under test sets them without monkeypatch (``launch.hosts.configure`` does); the next
+    """Code under test sets them without monkeypatch (``cmas run --hosts`` does, in-process); the next
     test must not see them (tests/conftest.py's ``ros_environment_restored``)."""
     os.environ["ROS_STATIC_PEERS"] = "127.0.0.9"
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"

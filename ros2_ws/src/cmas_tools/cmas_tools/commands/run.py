@@ -50,6 +50,7 @@ import shutil
 import signal
 import sys
 import time
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import rclpy
@@ -75,17 +76,22 @@ from cmas_tools.analysis.run_status import exit_code, status_lines
 from cmas_tools.bag.reader import BagError, open_bag
 from cmas_tools.commands.synth import command as synth
 from cmas_tools.launch import dds_profile, domains, external, hosts, middleware
+from cmas_tools.launch.hosts import HostsRun
 from cmas_tools.launch.limits import ProcessLimitError, check_process_limit
 from cmas_tools.launch.parameters import expected_graph, node_parameters
 from cmas_tools.launch.processes import (
+    COMPLETE,
     GROUPED_PLACEMENT,
+    INTERRUPTED,
     LAYOUTS,
     PLACEMENTS,
     RECORDER,
     SIMULATOR,
     Child,
     CpuMeter,
+    Ending,
     Faults,
+    Outcome,
     PublisherWatch,
     RunError,
     close_ros,
@@ -118,8 +124,104 @@ from cmas_tools.usage import (
 )
 
 
-def parse_args(argv):
+@dataclass(frozen=True)
+class RunOptions:
+    """What ``cmas run`` was asked, each value settled once: built by :func:`parse_args` from the
+    parsed arguments (the layout ``--layout``, ``--one-process`` and ``--processes`` say together,
+    the grouped placement, the domain and where it came from); a value settled later is a new
+    options object (:func:`dataclasses.replace`): the hosts file's domain and this machine's part of
+    it (:func:`cmas_tools.launch.hosts.configure`), the leased domain
+    (:func:`cmas_tools.launch.domains.lease_domain`), the grouped layout's process count and the
+    mission's duration (:func:`prepare`)."""
+
+    scenario: str
+    out: str | None
+    gains: Path | None
+    controller: str | None
+    allow_uncertified: bool
+    allow_clipping: bool
+    speed: float
+    domain: domains.Domain
+    layout: str
+    processes: int | None  #: --processes; once prepared, the grouped layout's agent processes (else None)
+    placement: str
+    no_viz: bool
+    progress: str
+    startup_timeout: float
+    respawn: bool
+    require_pace: bool
+    allow_degraded: bool
+    external_robots: bool
+    foxglove: bool
+    foxglove_host: str
+    foxglove_port: int
+    hosts: str | None
+    host: str | None
+    duration: float | None  #: --duration; once prepared, the mission's (scenario.check_duration)
+    multihost: HostsRun | None = None  #: with --hosts: this machine's part
+
+    @property
+    def domain_id(self) -> int:
+        return self.domain.domain_id
+
+    @property
+    def mission_duration(self) -> float:
+        """The mission's duration, as :func:`prepare` resolved it."""
+        assert self.duration is not None, "resolved by prepare"
+        return self.duration
+
+
+def parse_args(argv) -> RunOptions:
     parser = ArgumentParser(prog="cmas run", description=__doc__.split("\n\n")[0])
+    add_mission_arguments(parser)
+    add_process_arguments(parser)
+    add_foxglove_arguments(parser)  # the live view (cmas_tools.live)
+    args = parser.parse_args(argv)
+    check_external_robots(args)
+    check_foxglove_arguments(args)
+    if args.host is not None and args.hosts is None:
+        raise UsageError("--host: names a host of a hosts file: give --hosts FILE too")
+    if not (args.speed >= 0 and math.isfinite(args.speed)):
+        raise UsageError(f"--speed: expected a finite number >= 0 (0: as fast as the nodes answer), got {args.speed:g}")
+    layout = resolve_layout(args.layout, args.one_process, args.processes)
+    if args.respawn and layout != "per-robot":
+        raise UsageError(
+            f"--respawn: restarts an agent's own process (layout per-robot); in the {layout} layout a process "
+            "holds several nodes: use --layout per-robot"
+        )
+    placement = os.environ.get("CMAS_GROUPED_PLACEMENT") or GROUPED_PLACEMENT
+    if placement not in PLACEMENTS:
+        raise UsageError(f"CMAS_GROUPED_PLACEMENT: expected one of {', '.join(PLACEMENTS)}, got {placement!r}")
+    return RunOptions(
+        scenario=args.scenario,
+        out=args.out,
+        gains=args.gains,
+        controller=args.controller,
+        allow_uncertified=args.allow_uncertified,
+        allow_clipping=args.allow_clipping,
+        speed=args.speed,
+        domain=domains.Domain.of_args(args),
+        layout=layout,
+        processes=args.processes,
+        placement=placement,
+        no_viz=args.no_viz,
+        progress=args.progress,
+        startup_timeout=args.startup_timeout,
+        respawn=args.respawn,
+        require_pace=args.require_pace,
+        allow_degraded=args.allow_degraded,
+        external_robots=args.external_robots,
+        foxglove=args.foxglove,
+        foxglove_host=args.foxglove_host,
+        foxglove_port=args.foxglove_port,
+        hosts=args.hosts,
+        host=args.host,
+        duration=args.duration,
+    )
+
+
+def add_mission_arguments(parser: ArgumentParser) -> None:
+    """What the mission is: scenario, duration, output, gains, controller, speed, domain."""
     parser.add_argument(
         "--scenario",
         default=DEFAULT_SCENARIO,
@@ -145,6 +247,10 @@ def parse_args(argv):
         help="simulated seconds per wall second; 0 = as fast as the nodes answer (default 1)",
     )
     parser.add_domain_id_argument("of the run")
+
+
+def add_process_arguments(parser: ArgumentParser) -> None:
+    """How the run is held: layout, viz, progress, discovery, restarts, judging, hosts, robots."""
     parser.add_argument(
         "--layout",
         choices=LAYOUTS,
@@ -216,24 +322,6 @@ def parse_args(argv):
         "with a zero command at the end (the scenario's external: section names the robots' topics and odometry "
         "frames; docs/real-robots.md)",
     )
-    add_foxglove_arguments(parser)  # the live view (cmas_tools.live)
-    args = parser.parse_args(argv)
-    check_external_robots(args)
-    check_foxglove_arguments(args)
-    if args.host is not None and args.hosts is None:
-        raise UsageError("--host: names a host of a hosts file: give --hosts FILE too")
-    if not (args.speed >= 0 and math.isfinite(args.speed)):
-        raise UsageError(f"--speed: expected a finite number >= 0 (0: as fast as the nodes answer), got {args.speed:g}")
-    args.layout = resolve_layout(args.layout, args.one_process, args.processes)
-    if args.respawn and args.layout != "per-robot":
-        raise UsageError(
-            f"--respawn: restarts an agent's own process (layout per-robot); in the {args.layout} layout a process "
-            "holds several nodes: use --layout per-robot"
-        )
-    args.placement = os.environ.get("CMAS_GROUPED_PLACEMENT") or GROUPED_PLACEMENT
-    if args.placement not in PLACEMENTS:
-        raise UsageError(f"CMAS_GROUPED_PLACEMENT: expected one of {', '.join(PLACEMENTS)}, got {args.placement!r}")
-    return args
 
 
 def check_external_robots(args) -> None:
@@ -305,18 +393,28 @@ def agent_processes(args, scenario: Scenario) -> int | None:
 
 
 # -- checks before anything is spawned --------------------------------------------------------
-def prepare(args) -> tuple[Scenario, Path, Path | None]:
-    """Validate everything; return (scenario, output folder, gain file or None)."""
-    scenario = load_scenario(args.scenario)
-    duration = scenario.check_duration(args.duration)
-    if args.multihost is not None:
-        args.multihost.hosts.robots(scenario)  # every robot on exactly one host
-    args.processes = agent_processes(args, scenario)
-    check_processes_fit(args, scenario)
+def prepare(options: RunOptions) -> tuple[Scenario, RunOptions, Path, Path | None]:
+    """Validate everything; return (scenario, the options with the mission's duration and the
+    grouped layout's process count resolved, output folder, gain file or None)."""
+    scenario = load_scenario(options.scenario)
+    duration = scenario.check_duration(options.duration)
+    if options.multihost is not None:
+        options.multihost.hosts.robots(scenario)  # every robot on exactly one host
+    options = replace(options, duration=duration, processes=agent_processes(options, scenario))
+    check_processes_fit(options, scenario)
+    gains = check_leader(scenario, options)
+    out = new_output_folder(options.out, f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    return scenario, options, out, gains
+
+
+def check_leader(scenario: Scenario, options: RunOptions) -> Path | None:
+    """The scenario's scheduled kills fit the run, and the convex leader's gain file (given, the
+    scenario's, or synthesized) loads for the mission; return that gain file (None: kanayama)."""
+    duration = options.mission_duration
     for k, fault in enumerate(scenario.faults):
         if fault.kind != "kill":
             continue
-        if not args.respawn:
+        if not options.respawn:
             raise ScenarioError(
                 f"{scenario.path}: faults[{k}]: {fault.describe()}: a scheduled kill needs --respawn (a dead agent "
                 "otherwise ends the run failed)"
@@ -325,10 +423,10 @@ def prepare(args) -> tuple[Scenario, Path, Path | None]:
             raise ScenarioError(
                 f"{scenario.path}: faults[{k}]: {fault.describe()}: expected a time inside --duration {duration:g} s"
             )
-    controller = args.controller or scenario.leader.controller
-    gains = None
+    controller = options.controller or scenario.leader.controller
+    gains: Path | None = None
     if controller == "convex":
-        gains = args.gains or scenario.leader.gains
+        gains = options.gains or scenario.leader.gains
         if gains is None or not gains.exists():
             if scenario.leader.synthesis is None:
                 missing = f"no such gain file: {gains}" if gains is not None else "none given for the convex controller"
@@ -342,26 +440,25 @@ def prepare(args) -> tuple[Scenario, Path, Path | None]:
             make_controller(
                 "convex",
                 str(gains),
-                args.allow_uncertified or scenario.leader.allow_uncertified,
+                options.allow_uncertified or scenario.leader.allow_uncertified,
                 reference=scenario.trajectory(),
                 duration=duration,
-                allow_clipping=args.allow_clipping,
+                allow_clipping=options.allow_clipping,
             )
         except ValueError as exc:  # the gain file's own errors name it already
             message = in_option_terms(str(exc))
             raise ScenarioError(message if str(gains) in message else f"{gains}: {message}") from None
-    out = new_output_folder(args.out, f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}")
-    return scenario, out, gains
+    return gains
 
 
-def check_processes_fit(args, scenario: Scenario) -> None:
+def check_processes_fit(options: RunOptions, scenario: Scenario) -> None:
     """The run's node processes (its layout's, the viz node's, the live view's) fit under the
     user's process limit (:func:`cmas_tools.launch.limits.check_process_limit`), else a
     :class:`ScenarioError` before anything is spawned."""
-    plans = plan_processes(scenario, args.layout, args.processes, args.placement)
-    count = len(plans) + (0 if args.no_viz else 1) + (1 if args.foxglove else 0)
+    plans = plan_processes(scenario, options.layout, options.processes, options.placement)
+    count = len(plans) + (0 if options.no_viz else 1) + (1 if options.foxglove else 0)
     try:
-        check_process_limit(count, args.layout)
+        check_process_limit(count, options.layout)
     except ProcessLimitError as exc:
         raise ScenarioError(f"{scenario.path}: {len(scenario.robot_ids)} robots: {exc}") from None
 
@@ -417,18 +514,24 @@ def synthesize_cached(config: Path | None) -> Path:
 # -- the run ----------------------------------------------------------------------------------
 def command(argv: list[str]) -> int:
     """``cmas run`` on ``argv``: its exit code; bad input raises :class:`UsageError`."""
-    args = parse_args(argv)
-    args.multihost = hosts.configure(args) if args.hosts else None  # the domain, ROS_STATIC_PEERS: before all
+    options = parse_args(argv)
+    if options.hosts is not None:  # the domain, ROS_STATIC_PEERS: before all
+        multihost, domain = hosts.configure(
+            options.hosts, options.host, options.domain, options.layout, options.respawn
+        )
+        options = replace(options, multihost=multihost, domain=domain)
     # first: a run refused for its domain has made nothing yet
-    lease = domains.lease_for_args(args, f"cmas run {args.scenario}", args.out or str(Path.cwd() / "runs"))
+    output = options.out or str(Path.cwd() / "runs")
+    lease, domain = domains.lease_domain(options.domain, f"cmas run {options.scenario}", output)
+    options = replace(options, domain=domain)
     try:
         try:
-            scenario, out, gains = prepare(args)
+            scenario, options, out, gains = prepare(options)
         except ScenarioError as exc:
             raise UsageError(str(exc)) from None
         if lease is not None:
             lease.note(f"cmas run {scenario.name}", str(out))
-        return execute(scenario, args, out, gains)
+        return execute(scenario, options, out, gains)
     except RunError as exc:  # the run failed: the message may quote a log, on several lines
         print(f"cmas run: error: {exc}", file=sys.stderr)
         return EXIT_NEGATIVE
@@ -442,8 +545,107 @@ def main(argv: list[str] | None = None) -> int:
     return run_subcommand("run", command, argv)
 
 
-def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
-    duration = args.duration or scenario.duration
+@dataclass(frozen=True)
+class RunFiles:
+    """What :func:`plan_run` wrote and settled before anything starts: the nodes' parameters (and
+    their file), the logs' folder, the environment every node process gets."""
+
+    out: Path
+    params_file: Path
+    logs: Path
+    parameters: dict
+    env: dict[str, str]
+
+
+@dataclass
+class Team:
+    """The node processes started so far (the stop phase stops them all, however far the spawn
+    went), and which of them holds the simulator and the recorder."""
+
+    children: list[Child] = field(default_factory=list)
+    simulator: Child | None = None
+    recorder: Child | None = None
+
+
+@dataclass
+class Runner:
+    """cmas run's own ROS node and what it holds: the context, the executor, the clock it heard,
+    the faults it applies (``--respawn``), its link to external robots and its service clients."""
+
+    context: rclpy.context.Context | None = None
+    node: Node | None = None
+    executor: SingleThreadedExecutor | None = None
+    progress: dict = field(default_factory=lambda: {"t": 0.0})
+    faults: Faults | None = None  # --respawn: the scheduled kills and the restarts
+    link: external.RobotLink | None = None  # --external-robots: the odometry watch and zero commands
+    start_client: object = None
+    ready_clients: list = field(default_factory=list)
+
+
+@dataclass
+class Course:
+    """How the run went, as the phases learn it: the outcome (interrupted until supervise says
+    otherwise), the signal that interrupted it, a signal that arrived while the nodes stopped after
+    the mission, the mission's wall time and CPU at its start and end, the mission's t = 0 beside
+    external robots (ROS time, s), and the other hosts' failures (``--hosts``)."""
+
+    wall_start: float
+    outcome: Outcome = INTERRUPTED
+    interrupted: KeyboardInterrupt | None = None  # Ctrl-C, or SIGTERM / SIGHUP (usage.SignalInterrupt)
+    signal_during_close: str | None = None
+    mission: dict = field(default_factory=dict)
+    mission_start: float | None = None
+    remote_errors: list[str] = field(default_factory=list)
+
+
+def execute(scenario: Scenario, options: RunOptions, out: Path, gains: Path | None) -> int:
+    """The run's phases: plan (parameters, files, environment), spawn, start, supervise, stop,
+    account. A host of a multi-host run that is not the main one runs its agents only."""
+    files = plan_run(scenario, options, out, gains)
+    multihost = options.multihost
+    if multihost is not None and not multihost.is_main:  # this host's agents only; the main host keeps the run
+        plans = hosts.local_plans(multihost, scenario, options.layout)
+        return hosts.run_member(
+            multihost,
+            scenario,
+            plans,
+            options.mission_duration,
+            options.domain_id,
+            files.params_file,
+            files.logs,
+            files.env,
+            options.startup_timeout,
+        )
+    print(
+        f"run: watch it with ROS_DOMAIN_ID={options.domain_id} "
+        f"ROS_AUTOMATIC_DISCOVERY_RANGE={files.env['ROS_AUTOMATIC_DISCOVERY_RANGE']} ros2 topic list"
+    )
+    team, runner, course = Team(), Runner(), Course(wall_start=time.monotonic())
+    try:
+        spawn_team(scenario, options, files, team)
+        start_runner(scenario, options, files, runner)
+        course.outcome = supervise_mission(scenario, options, files, team, runner, course)
+    except RunError as exc:  # it could not start: the nodes are stopped below, the run is failed
+        course.outcome = Outcome(Ending.FAILED, str(exc))
+    except KeyboardInterrupt as exc:
+        course.interrupted = exc
+        if mission_ended(team.simulator, course.outcome):  # the mission is whole: only its close is hurried
+            course.outcome, course.signal_during_close = COMPLETE, interrupt_name(exc)
+        else:
+            print(
+                f"\nrun: interrupted by {interrupt_name(exc)}: stopping the nodes and finalizing the bag",
+                file=sys.stderr,
+            )
+    finally:
+        stop_team(options, out, team, runner, course)
+    return account(scenario, options, files, gains, team, runner, course)
+
+
+def plan_run(scenario: Scenario, options: RunOptions, out: Path, gains: Path | None) -> RunFiles:
+    """The nodes' parameters and the logs' folder written, the environment settled: this
+    process's own (the nodes' logs; a hosts file's static peers and discovery range) applied to it
+    before its rclpy.init, and every node's. Says what the run is."""
+    duration = options.mission_duration
     logs = out / "logs"
     params_file = out / "params.yaml"
     parameters = node_parameters(
@@ -451,14 +653,16 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         out,
         gains,
         duration,
-        args.speed,
-        args.controller,
-        args.allow_uncertified,
-        allow_clipping=args.allow_clipping,
-        external=args.external_robots,
+        options.speed,
+        options.controller,
+        options.allow_uncertified,
+        allow_clipping=options.allow_clipping,
+        external=options.external_robots,
     )
-    if args.foxglove:  # the live view's node (cmas_tools.live.foxglove_bridge)
-        parameters["/foxglove_bridge"] = {"ros__parameters": bridge_parameters(args.foxglove_host, args.foxglove_port)}
+    if options.foxglove:  # the live view's node (cmas_tools.live.foxglove_bridge)
+        parameters["/foxglove_bridge"] = {
+            "ros__parameters": bridge_parameters(options.foxglove_host, options.foxglove_port)
+        }
     try:
         logs.mkdir(parents=True, exist_ok=True)
         write_text_atomic(params_file, yaml.safe_dump(parameters, sort_keys=False))
@@ -466,241 +670,217 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     except OSError as exc:  # e.g. a full disk: nothing was started, and nothing is left
         shutil.rmtree(out, ignore_errors=True)
         raise UsageError(f"--out: cannot write to {out}: {exc.strerror}") from None
-    os.environ.update(middleware.ros_log_environment(out, os.environ))  # the nodes' and this process's rclpy.init
+    own = middleware.ros_log_environment(out, os.environ)  # the nodes' and this process's rclpy.init
+    if options.multihost is not None:  # the other hosts as static peers, the file's discovery range
+        own = {**own, **options.multihost.environment}
+    os.environ.update(own)
     env = {
         **os.environ,
         **dds,
-        "ROS_DOMAIN_ID": str(args.domain_id),
+        "ROS_DOMAIN_ID": str(options.domain_id),
         "ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
         "PYTHONUNBUFFERED": "1",
     }
-    clock = "of the robots' wall-clock time" if args.external_robots else "simulated"
+    clock = "of the robots' wall-clock time" if options.external_robots else "simulated"
     print(f"run: {scenario.name}: {len(scenario.robot_ids)} robots, {duration:g} s {clock}, output {out}")
-    multihost = args.multihost
-    if multihost is not None:
-        print("\n".join(hosts.describe(multihost, scenario)), flush=True)
-        if not multihost.is_main:  # this host's agents only; the main host keeps the run
-            plans = hosts.local_plans(multihost, scenario, args.layout)
-            domain = args.domain_id
-            return hosts.run_member(
-                multihost, scenario, plans, duration, domain, params_file, logs, env, args.startup_timeout
-            )
+    if options.multihost is not None:
+        print("\n".join(hosts.describe(options.multihost, scenario)), flush=True)
+    return RunFiles(out, params_file, logs, parameters, env)
+
+
+def spawn_team(scenario: Scenario, options: RunOptions, files: RunFiles, team: Team) -> None:
+    """Start the layout's node processes (this host's, with ``--hosts``; no simulator beside
+    external robots), the viz node and the live view, each appended to ``team`` as it starts."""
+    # still only topics between the nodes, whichever process holds them; a process holding
+    # the recorder gets SIGINT if cmas run dies (it closes the bag), any other SIGKILL
+    plans = plan_processes(scenario, options.layout, options.processes, options.placement)
+    if options.external_robots:  # the robots are outside cmas: no simulator
+        plans = [plan for plan in plans if SIMULATOR not in plan.nodes]
+    if options.multihost is not None:
+        plans = hosts.local_plans(options.multihost, scenario, options.layout)
+    for plan in plans:
+        child = spawn_plan(plan, files.params_file, files.logs, files.env)
+        team.children.append(child)
+        team.simulator = child if SIMULATOR in child.nodes else team.simulator
+        team.recorder = child if RECORDER in child.nodes else team.recorder
+    if not options.no_viz:
+        team.children.append(spawn("viz", "cmas_sim.viz_node", "/", files.params_file, files.logs, files.env))
+        team.children[-1].nodes = ("/cmas_viz",)
+    if options.foxglove:  # one more process: it subscribes raw and forwards to foxglove-sdk's server
+        team.children.append(spawn_bridge(files.params_file, files.logs, files.env))
+        print(
+            f"run: live view on ws://{options.foxglove_host}:{options.foxglove_port} (Foxglove or Lichtblick: open a "
+            "Foxglove WebSocket connection; layout docs/foxglove-layout.json)",
+            flush=True,
+        )
+    assert team.simulator is not None or options.external_robots, "every layout holds the simulator"
+    assert team.recorder is not None, "every layout holds the recorder"
+
+
+def start_runner(scenario: Scenario, options: RunOptions, files: RunFiles, runner: Runner) -> None:
+    """cmas run's own node on the run's domain: the clock it hears (progress, scheduled faults),
+    the followers' states (a restart's speed), the simulator's start and every node's ready."""
+    runner.context = rclpy.context.Context()
+    rclpy.init(context=runner.context, domain_id=options.domain_id)
+    node = runner.node = Node("cmas_run", context=runner.context)
+    runner.executor = SingleThreadedExecutor(context=runner.context)
+    runner.executor.add_node(node)
+    kills = [(f.robot, f.at) for f in scenario.faults if f.kind == "kill"]
+    progress = runner.progress
+    if show_progress(options) or options.respawn:  # otherwise the runner stays off /clock: no needless wake-ups
+
+        def on_clock(m) -> None:
+            progress["t"] = m.clock.sec + 1e-9 * m.clock.nanosec
+
+        node.create_subscription(Clock, "/clock", on_clock, qos_profile_sensor_data)
+    if options.respawn:  # a follower restarts from the speed it last published
+        faults = runner.faults = Faults(files.params_file, files.logs, files.env, kills, respawn=True)
+        for f in scenario.followers:
+
+            def on_state(m, robot=f.id) -> None:
+                faults.speeds[robot] = float(m.consensus_speed)
+
+            node.create_subscription(AgentState, f"/{f.id}/state", on_state, qos_profile_sensor_data)
+    runner.start_client = node.create_client(Trigger, "/simulator/start")
+    runner.ready_clients = [
+        (name, node.create_client(Trigger, f"{name}/ready"))
+        for name in ["/recorder", *(f"/{robot}/controller" for robot in scenario.robot_ids)]
+    ]
+
+
+def show_progress(options: RunOptions) -> bool:
+    return options.progress == "on" or (options.progress == "auto" and sys.stdout.isatty())
+
+
+def supervise_mission(
+    scenario: Scenario, options: RunOptions, files: RunFiles, team: Team, runner: Runner, course: Course
+) -> Outcome:
+    """Wait until every node has discovered its peers (every host's, with ``--hosts``), start
+    the clock (or, beside external robots, the mission), and supervise it to its end; the
+    mission's wall time and CPU at its start and end go into ``course``."""
+    node, executor = runner.node, runner.executor
+    assert node is not None and executor is not None
+    duration, timeout = options.mission_duration, options.startup_timeout
+    graph = expected_graph(scenario, options.external_robots)
+    if options.external_robots:  # beside robots outside cmas (cmas_tools.launch.external)
+        link = runner.link = external.RobotLink(node, scenario)
+        outcome, course.mission_start = external.run_mission(
+            node,
+            executor,
+            scenario,
+            graph,
+            team.children,
+            link,
+            runner.ready_clients,
+            duration,
+            timeout,
+            course.mission,
+        )
+        return outcome
+    simulator, multihost = team.simulator, options.multihost
+    assert simulator is not None
+    if multihost is not None:  # every host's nodes first: a missing host is named
+        hosts.wait_for_nodes(node, executor, multihost, scenario, team.children, timeout)
+        hosts.check_parameters(node, executor, multihost, scenario, files.parameters, min(10.0, timeout))
+    wait_for_graph(node, executor, graph, team.children, timeout, runner.start_client)
+    watch = PublisherWatch(node, graph)  # this run's publishers; any other later contaminates it
+    start_simulation(executor, runner.start_client, team.children, timeout, runner.ready_clients)
+    count = len(team.children)
     print(
-        f"run: watch it with ROS_DOMAIN_ID={args.domain_id} "
-        f"ROS_AUTOMATIC_DISCOVERY_RANGE={env['ROS_AUTOMATIC_DISCOVERY_RANGE']} ros2 topic list"
+        f"run: started: every node discovered its peers in {time.monotonic() - course.wall_start:.1f} s "
+        f"({count} process{'es' if count != 1 else ''}, {layout_text(options.layout, team.children)})",
+        flush=True,
     )
+    meter = CpuMeter(team.children)
+    course.mission["start"] = (time.monotonic(), meter.read(), meter.by_child())
+    outcome = supervise(
+        executor,
+        team.children,
+        simulator,
+        duration,
+        runner.progress,
+        show_progress(options),
+        meter,
+        watch,
+        runner.faults,
+    )
+    course.mission["end"] = (time.monotonic(), meter.read(), meter.by_child())
+    return outcome
 
-    children: list[Child] = []  # every process started so far: the finally below stops them all
-    simulator: Child | None = None
-    recorder: Child | None = None
-    context = node = executor = None
-    progress = {"t": 0.0}
-    show_progress = args.progress == "on" or (args.progress == "auto" and sys.stdout.isatty())
-    outcome = "interrupted"  # or what supervise returns: "complete", "died: ...", "contaminated: ..."
-    interrupted: KeyboardInterrupt | None = None  # Ctrl-C, or SIGTERM / SIGHUP (cmas_tools.usage.SignalInterrupt)
-    wall_start = time.monotonic()
-    faults: Faults | None = None  # --respawn: the scheduled kills and the restarts
-    mission: dict = {}  # CPU seconds of every node and wall time, at the start and at the end of the mission
-    remote_errors: list[str] = []  # --hosts, once the clock ran: the other hosts' nodes' failures
-    link: external.RobotLink | None = None  # --external-robots: cmas run's own odometry watch and zero commands
-    mission_start: float | None = None  # --external-robots: the mission's t = 0 (ROS time, s)
-    signal_during_close: str | None = None  # a signal that arrived while the nodes stopped after the mission
-    try:
-        # still only topics between the nodes, whichever process holds them; a process holding
-        # the recorder gets SIGINT if cmas run dies (it closes the bag), any other SIGKILL
-        plans = plan_processes(scenario, args.layout, args.processes, args.placement)
-        if args.external_robots:  # the robots are outside cmas: no simulator
-            plans = [plan for plan in plans if SIMULATOR not in plan.nodes]
-        for plan in plans if multihost is None else hosts.local_plans(multihost, scenario, args.layout):
-            child = spawn_plan(plan, params_file, logs, env)
-            children.append(child)
-            simulator = child if SIMULATOR in child.nodes else simulator
-            recorder = child if RECORDER in child.nodes else recorder
-        if not args.no_viz:
-            children.append(spawn("viz", "cmas_sim.viz_node", "/", params_file, logs, env))
-            children[-1].nodes = ("/cmas_viz",)
-        if args.foxglove:  # one more process: it subscribes raw and forwards to foxglove-sdk's server
-            children.append(spawn_bridge(params_file, logs, env))
-            print(
-                f"run: live view on ws://{args.foxglove_host}:{args.foxglove_port} (Foxglove or Lichtblick: open a "
-                "Foxglove WebSocket connection; layout docs/foxglove-layout.json)",
-                flush=True,
-            )
-        assert simulator is not None or args.external_robots, "every layout holds the simulator"
-        assert recorder is not None, "every layout holds the recorder"
 
-        context = rclpy.context.Context()
-        rclpy.init(context=context, domain_id=args.domain_id)
-        node = Node("cmas_run", context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        kills = [(f.robot, f.at) for f in scenario.faults if f.kind == "kill"]
-        if show_progress or args.respawn:  # otherwise the runner stays off /clock: wake-ups it does not need
-
-            def on_clock(m) -> None:
-                progress["t"] = m.clock.sec + 1e-9 * m.clock.nanosec
-
-            node.create_subscription(Clock, "/clock", on_clock, qos_profile_sensor_data)
-        if args.respawn:  # a follower restarts from the speed it last published
-            faults = Faults(params_file, logs, env, kills, respawn=True)
-            for f in scenario.followers:
-
-                def on_state(m, robot=f.id) -> None:
-                    faults.speeds[robot] = float(m.consensus_speed)
-
-                node.create_subscription(AgentState, f"/{f.id}/state", on_state, qos_profile_sensor_data)
-        start_client = node.create_client(Trigger, "/simulator/start")
-        ready_clients = [
-            (name, node.create_client(Trigger, f"{name}/ready"))
-            for name in ["/recorder", *(f"/{robot}/controller" for robot in scenario.robot_ids)]
-        ]
-        graph = expected_graph(scenario, args.external_robots)
-        if args.external_robots:  # beside robots outside cmas (cmas_tools.launch.external)
-            link = external.RobotLink(node, scenario)
-            outcome, mission_start = external.run_mission(
-                node, executor, scenario, graph, children, link, ready_clients, duration, args.startup_timeout, mission
-            )
-        else:
-            assert simulator is not None
-            if multihost is not None:  # every host's nodes first: a missing host is named
-                hosts.wait_for_nodes(node, executor, multihost, scenario, children, args.startup_timeout)
-                hosts.check_parameters(node, executor, multihost, scenario, parameters, min(10.0, args.startup_timeout))
-            wait_for_graph(node, executor, graph, children, args.startup_timeout, start_client)
-            watch = PublisherWatch(node, graph)  # this run's publishers; any other later contaminates it
-            start_simulation(executor, start_client, children, args.startup_timeout, ready_clients)
-            print(
-                f"run: started: every node discovered its peers in {time.monotonic() - wall_start:.1f} s "
-                f"({len(children)} process{'es' if len(children) != 1 else ''}, {layout_text(args.layout, children)})",
-                flush=True,
-            )
-            meter = CpuMeter(children)
-            mission["start"] = (time.monotonic(), meter.read(), meter.by_child())
-            outcome = supervise(executor, children, simulator, duration, progress, show_progress, meter, watch, faults)
-            mission["end"] = (time.monotonic(), meter.read(), meter.by_child())
-    except RunError as exc:  # it could not start: the nodes are stopped below, the run is failed
-        outcome = f"failed: {exc}"
-    except KeyboardInterrupt as exc:
-        interrupted = exc
-        if mission_ended(simulator, outcome):  # the mission is whole: only its close is hurried
-            outcome, signal_during_close = "complete", interrupt_name(exc)
-        else:
-            print(
-                f"\nrun: interrupted by {interrupt_name(exc)}: stopping the nodes and finalizing the bag",
-                file=sys.stderr,
-            )
-    finally:
-        with signals_deferred("run: already stopping the nodes and finalizing the bag") as arrived:
-            if args.external_robots:  # the agents, the recorder, then a zero command to every robot
-                external.stop_external(children, recorder, link)
-            close_ros(executor, node, context)
-            # the simulator's process first (no odometry more), then the agents', the recorder's last
-            if simulator is not None:
-                stop([simulator], grace=simulator.stop_grace())
-                time.sleep(0.3)
-            others = [c for c in children if c not in (simulator, recorder)]
-            stop(others, grace=max((c.stop_grace() for c in others), default=0.0))
+def stop_team(options: RunOptions, out: Path, team: Team, runner: Runner, course: Course) -> None:
+    """Stop every process in order, signals deferred: beside external robots the agents, the
+    recorder, then a zero command to every robot; else the simulator's process first (no odometry
+    more), then the agents', the recorder's last (it drains). A signal that arrives meanwhile in a
+    run that had ended otherwise gives its exit code, but the result stands."""
+    children, simulator, recorder = team.children, team.simulator, team.recorder
+    with signals_deferred("run: already stopping the nodes and finalizing the bag") as arrived:
+        if options.external_robots:
+            external.stop_external(children, recorder, runner.link)
+        close_ros(runner.executor, runner.node, runner.context)
+        if simulator is not None:
+            stop([simulator], grace=simulator.stop_grace())
             time.sleep(0.3)
-            if multihost is not None and "start" in mission:  # every host's agents stopped: then the recorder
-                remote_errors = hosts.collect_statistics(multihost, args.domain_id, out / "stats")
-            if recorder is not None:
-                stop([recorder], grace=recorder.stop_grace())  # it drains up to 30 s
-        if arrived and interrupted is None:  # a signal during the stop of a run that had ended otherwise:
-            interrupted = interrupt_for(arrived[0])  # its exit code, but the result stands
-            signal_during_close = signal.Signals(arrived[0]).name
+        others = [c for c in children if c not in (simulator, recorder)]
+        stop(others, grace=max((c.stop_grace() for c in others), default=0.0))
+        time.sleep(0.3)
+        if (
+            options.multihost is not None and "start" in course.mission
+        ):  # every host's agents stopped: then the recorder
+            course.remote_errors = hosts.collect_statistics(options.multihost, options.domain_id, out / "stats")
+        if recorder is not None:
+            stop([recorder], grace=recorder.stop_grace())  # it drains up to 30 s
+    if arrived and course.interrupted is None:
+        course.interrupted = interrupt_for(arrived[0])
+        course.signal_during_close = signal.Signals(arrived[0]).name
 
-    if args.external_robots:  # the mission's record, in the simulator's place
+
+def account(
+    scenario: Scenario,
+    options: RunOptions,
+    files: RunFiles,
+    gains: Path | None,
+    team: Team,
+    runner: Runner,
+    course: Course,
+) -> int:
+    """What the run leaves and says: the mission's record beside external robots, the run's
+    description in the bag, its status and figures in ``metrics.json``, the summary, the exit
+    code."""
+    out = files.out
+    if options.external_robots:  # the mission's record, in the simulator's place
         (out / "stats").mkdir(exist_ok=True)
-        external.write_mission_record(out / "stats" / "simulator.json", outcome, mission_start, time.time(), duration)
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    wall = time.monotonic() - wall_start
-    runtime = {
-        "wall_s": wall,
-        "nodes_cpu_s": usage.ru_utime + usage.ru_stime,
-        "speed": args.speed,
-        "executor": env.get("CMAS_EXECUTOR", "events"),
-        "layout": args.layout,
-        **({"placement": args.placement} if args.layout == "grouped" else {}),  # of the simulator and recorder
-        "processes": sum(1 for c in children if not c.replaced),  # the viz node's included, restarts not
-        **({"respawn": True, "restarts": sum(1 for c in children if c.replaced)} if args.respawn else {}),
-        "agent_processes": sum(
-            1 for c in children if any(n.endswith("/controller") for n in c.nodes) and not c.replaced
-        ),
-        "nodes_by_process": {c.name: list(c.nodes) for c in children if not c.replaced},
-        **({"hosts": multihost.hosts.nodes(scenario)} if multihost is not None else {}),
-        "nodes_cpu_percent_of_one_core": 100.0 * (usage.ru_utime + usage.ru_stime) / max(wall, 1e-9),
-        **({"signal_during_close": signal_during_close} if signal_during_close else {}),
-    }
-    if "end" in mission:  # the mission alone: no imports, no discovery, no shutdown
-        (t0, cpu0, each0), (t1, cpu1, each1) = mission["start"], mission["end"]
-        runtime["mission_wall_s"] = t1 - t0
-        runtime["mission_cpu_percent_of_one_core"] = 100.0 * (cpu1 - cpu0) / max(t1 - t0, 1e-9)
-        runtime["mission_cpu_percent_by_process"] = {
-            name: 100.0 * (seconds - each0.get(name, 0.0)) / max(t1 - t0, 1e-9) for name, seconds in each1.items()
-        }
-
+        external.write_mission_record(
+            out / "stats" / "simulator.json",
+            course.outcome,
+            course.mission_start,
+            time.time(),
+            options.mission_duration,
+        )
+    runtime = runtime_record(scenario, options, files, team, course)
     bag = out / "bag"
     own_errors: list[OSError] = []  # what this process could not write
     if bag.is_dir():
         try:
-            keep_run_description(bag, scenario, params_file, gains)
+            keep_run_description(bag, scenario, files.params_file, gains)
         except OSError as exc:
             own_errors.append(exc)
-    full = disk_full(out, children, own_errors)
+    full = disk_full(out, team.children, own_errors)
     for failure in own_errors if not full else ():
         print(
             f"cmas run: error: cannot keep the run's description in {bag / 'run'}: {failure.strerror}",
             file=sys.stderr,
         )
-    for c in children:
+    for c in team.children:
         if teardown_timed_out(c):
             print(
                 f"run: warning: {c.name}: its teardown hung after its data was flushed (rclpy; see {c.log}); "
                 f"it ended itself",
                 file=sys.stderr,
             )
-    failed = [
-        c
-        for c in children
-        if c.process.returncode not in (0, -signal.SIGINT) and not teardown_timed_out(c) and not c.replaced
-    ]
-    errors = []
-    if outcome != "complete" and outcome != "interrupted":
-        errors.append(outcome.split(": ", 1)[1])
-        outcome = outcome.split(":", 1)[0].replace("died", "failed")
-    for c in failed:
-        errors.append(death_notice(c, "while stopping"))
-        outcome = "failed" if outcome == "complete" else outcome
-    for error in remote_errors:  # another host's nodes failed, or it gave no statistics
-        errors.append(error)
-        outcome = "failed" if outcome == "complete" else outcome
-    if full:  # the cause of every failure: said once, last (below)
-        outcome = "interrupted" if outcome == "interrupted" else "failed"
-    else:
-        for error in errors:
-            print(f"cmas run: error: {error}", file=sys.stderr)
-
-    metrics = None
-    try:
-        metrics = write_run_metrics(
-            bag,
-            out / "stats",
-            scenario,
-            runtime,
-            outcome,
-            faults=faults.records if faults is not None else None,
-            require_pace=args.require_pace,
-        )
-    except (BagError, ValueError, OSError) as exc:  # no figures: the status and the nodes' counts still
-        if not errors and not full:
-            print(f"cmas run: error: no metrics for this run: {exc}", file=sys.stderr)
-        try:
-            if bag.is_dir():
-                metrics = write_unmeasured_run(
-                    bag, out / "stats", outcome, str(exc), scenario, runtime, require_pace=args.require_pace
-                )
-        except (ValueError, OSError) as again:  # unreadable statistics: the line above says the rest
-            if not full:
-                print(f"cmas run: error: no status written: {again}", file=sys.stderr)
+    outcome, errors = settle_outcome(team, course, full)
+    faults = runner.faults.records if runner.faults is not None else None
+    metrics = measure(bag, out, scenario, runtime, outcome, faults, options, quiet=bool(errors or full), full=full)
     status = metrics["status"] if metrics is not None else "failed" if outcome == "complete" else outcome
     if full and status != "interrupted":
         status = "failed"
@@ -708,7 +888,107 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
         print_summary(metrics, bag)
     if full:
         print(f"cmas run: error: {full}", file=sys.stderr)
-    code = exit_code(status, args.allow_degraded, interrupt_exit_code(interrupted) if interrupted else None)
+    return verdict(status, options, course)
+
+
+def runtime_record(scenario: Scenario, options: RunOptions, files: RunFiles, team: Team, course: Course) -> dict:
+    """``metrics.json``'s ``runtime``: wall time and the nodes' CPU, the layout and its processes,
+    the restarts, the hosts, a signal during the close, and the mission's own wall time and CPU."""
+    children = team.children
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    wall = time.monotonic() - course.wall_start
+    runtime = {
+        "wall_s": wall,
+        "nodes_cpu_s": usage.ru_utime + usage.ru_stime,
+        "speed": options.speed,
+        "executor": files.env.get("CMAS_EXECUTOR", "events"),
+        "layout": options.layout,
+        **({"placement": options.placement} if options.layout == "grouped" else {}),  # of the simulator and recorder
+        "processes": sum(1 for c in children if not c.replaced),  # the viz node's included, restarts not
+        **({"respawn": True, "restarts": sum(1 for c in children if c.replaced)} if options.respawn else {}),
+        "agent_processes": sum(
+            1 for c in children if any(n.endswith("/controller") for n in c.nodes) and not c.replaced
+        ),
+        "nodes_by_process": {c.name: list(c.nodes) for c in children if not c.replaced},
+        **({"hosts": options.multihost.hosts.nodes(scenario)} if options.multihost is not None else {}),
+        "nodes_cpu_percent_of_one_core": 100.0 * (usage.ru_utime + usage.ru_stime) / max(wall, 1e-9),
+        **({"signal_during_close": course.signal_during_close} if course.signal_during_close else {}),
+    }
+    mission = course.mission
+    if "end" in mission:  # the mission alone: no imports, no discovery, no shutdown
+        (t0, cpu0, each0), (t1, cpu1, each1) = mission["start"], mission["end"]
+        runtime["mission_wall_s"] = t1 - t0
+        runtime["mission_cpu_percent_of_one_core"] = 100.0 * (cpu1 - cpu0) / max(t1 - t0, 1e-9)
+        runtime["mission_cpu_percent_by_process"] = {
+            name: 100.0 * (seconds - each0.get(name, 0.0)) / max(t1 - t0, 1e-9) for name, seconds in each1.items()
+        }
+    return runtime
+
+
+def settle_outcome(team: Team, course: Course, full: str | None) -> tuple[str, list[str]]:
+    """The run's status as the runner knows it (complete, interrupted, contaminated, failed) and
+    its errors: the outcome's message, every process that failed while stopping, the other hosts'
+    failures (each makes a complete run failed). A full disk makes any run but an interrupted one
+    failed, and is said once, last; else the errors are printed here."""
+    outcome = course.outcome
+    status = outcome.status
+    errors = [] if outcome.ending in (Ending.COMPLETE, Ending.INTERRUPTED) else [outcome.message]
+    failed = [
+        c
+        for c in team.children
+        if c.process.returncode not in (0, -signal.SIGINT) and not teardown_timed_out(c) and not c.replaced
+    ]
+    for c in failed:
+        errors.append(death_notice(c, "while stopping"))
+        status = "failed" if status == "complete" else status
+    for error in course.remote_errors:  # another host's nodes failed, or it gave no statistics
+        errors.append(error)
+        status = "failed" if status == "complete" else status
+    if full:  # the cause of every failure: said once, last
+        status = "interrupted" if status == "interrupted" else "failed"
+    else:
+        for error in errors:
+            print(f"cmas run: error: {error}", file=sys.stderr)
+    return status, errors
+
+
+def measure(
+    bag: Path,
+    out: Path,
+    scenario: Scenario,
+    runtime: dict,
+    outcome: str,
+    faults: list | None,
+    options: RunOptions,
+    quiet: bool,
+    full: str | None,
+) -> dict | None:
+    """``metrics.json`` from the bag; without figures, the status and the nodes' counts still
+    (None if not even those could be written). ``quiet``: the errors said already explain a bag
+    without figures."""
+    try:
+        return write_run_metrics(
+            bag, out / "stats", scenario, runtime, outcome, faults=faults, require_pace=options.require_pace
+        )
+    except (BagError, ValueError, OSError) as exc:
+        if not quiet:
+            print(f"cmas run: error: no metrics for this run: {exc}", file=sys.stderr)
+        try:
+            if bag.is_dir():
+                return write_unmeasured_run(
+                    bag, out / "stats", outcome, str(exc), scenario, runtime, require_pace=options.require_pace
+                )
+        except (ValueError, OSError) as again:  # unreadable statistics: the line above says the rest
+            if not full:
+                print(f"cmas run: error: no status written: {again}", file=sys.stderr)
+    return None
+
+
+def verdict(status: str, options: RunOptions, course: Course) -> int:
+    """The exit code of a run of ``status``: a signal's own (also one that arrived during the
+    close of a run that had ended, whose result stands), else by the status."""
+    interrupted, signal_during_close = course.interrupted, course.signal_during_close
+    code = exit_code(status, options.allow_degraded, interrupt_exit_code(interrupted) if interrupted else None)
     if signal_during_close is not None and interrupted is not None:
         print(
             f"run: {signal_during_close} arrived after the mission's end, while the nodes stopped and the bag was "
@@ -722,10 +1002,10 @@ def execute(scenario: Scenario, args, out: Path, gains: Path | None) -> int:
     return code
 
 
-def mission_ended(simulator: Child | None, outcome: str) -> bool:
+def mission_ended(simulator: Child | None, outcome: Outcome) -> bool:
     """Whether the mission had ended when a signal arrived: the runner saw it complete, or the
     simulator had already finished it and exited cleanly (the runner had not looked yet)."""
-    if outcome == "complete":
+    if outcome.complete:
         return True
     return simulator is not None and simulator.process.poll() == 0
 

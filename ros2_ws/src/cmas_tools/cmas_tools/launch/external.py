@@ -32,8 +32,11 @@ from cmas_common.atomic import write_json_atomic
 from cmas_common.qos import ROBOT_COMMAND_QOS, ROBOT_ODOM_QOS
 from cmas_tools.launch.parameters import command_topic, odometry_topic
 from cmas_tools.launch.processes import (
+    COMPLETE,
     Child,
     CpuMeter,
+    Ending,
+    Outcome,
     PublisherWatch,
     RunError,
     ask_ready,
@@ -156,25 +159,26 @@ def start_mission(node, executor, agents: list[str], lead: float = START_LEAD_S)
 
 def supervise_external(
     executor, children: list[Child], link: RobotLink, end: float, odom_loss: float, watch: PublisherWatch | None
-) -> str:
-    """Spin until the wall clock (``time.time()``) reaches ``end``; return "complete", or "died: ..."
-    (a process of the run died), "failed: ..." (a robot's odometry stopped for ``odom_loss`` s: its
-    driver or the external simulator is gone) or "contaminated: ..."."""
+) -> Outcome:
+    """Spin until the wall clock (``time.time()``) reaches ``end``; return the :class:`Outcome`:
+    complete, died (a process of the run died), failed (a robot's odometry stopped for
+    ``odom_loss`` s: its driver or the external simulator is gone) or contaminated."""
     started = time.monotonic()
     while time.time() < end:
         spin_once(executor, 0.1)
         intruder = watch.foreign() if watch is not None else None
         if intruder is not None:
-            return f"contaminated: {intruder}"
+            return Outcome(Ending.CONTAMINATED, intruder)
         silent = link.silent(odom_loss)
         if silent is not None:
-            return (
-                f"failed: the robots' odometry stopped: {silent} (the robot's driver or the external simulator is gone)"
+            return Outcome(
+                Ending.FAILED,
+                f"the robots' odometry stopped: {silent} (the robot's driver or the external simulator is gone)",
             )
         for child in children:
             if child.process.poll() is not None:
-                return "died: " + death_notice(child, f"{time.monotonic() - started:.1f} s after the start")
-    return "complete"
+                return Outcome(Ending.DIED, death_notice(child, f"{time.monotonic() - started:.1f} s after the start"))
+    return COMPLETE
 
 
 def stop_external(children: list[Child], recorder: Child | None, link: RobotLink | None) -> None:
@@ -200,7 +204,7 @@ def stop_external(children: list[Child], recorder: Child | None, link: RobotLink
         link.stop_robots()
 
 
-def write_mission_record(path, outcome: str, start: float | None, end_wall: float, duration: float) -> None:
+def write_mission_record(path, outcome: Outcome, start: float | None, end_wall: float, duration: float) -> None:
     """The mission's record in the simulator's place (``stats/simulator.json``, which the run's
     status reads): the robots were external, the mission time reached (wall s since
     ``mission_start``), whether the whole duration ran."""
@@ -211,7 +215,7 @@ def write_mission_record(path, outcome: str, start: float | None, end_wall: floa
             "node": "external robots (kept by cmas run)",
             "external": True,
             "mission_start": start,
-            "completed": outcome == "complete" and start is not None,
+            "completed": outcome.complete and start is not None,
             "sim_time": reached,
             "speed": 1.0,
             "control_steps": 0,
@@ -223,7 +227,7 @@ def write_mission_record(path, outcome: str, start: float | None, end_wall: floa
 def run_mission(
     node, executor, scenario: Scenario, graph, children: list[Child], link: RobotLink, ready_clients,
     duration: float, timeout: float, mission: dict,
-) -> tuple[str, float | None]:  # fmt: skip
+) -> tuple[Outcome, float | None]:  # fmt: skip
     """The mission beside external robots, once the processes are started: wait for the team and
     the robots (:func:`wait_for_robots`), start it (:func:`start_mission`), supervise it
     (:func:`supervise_external`) for ``duration`` s plus :data:`END_SETTLE_S`; fill ``mission``

@@ -43,7 +43,7 @@ import signal
 import socket
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import rclpy
@@ -58,6 +58,7 @@ from std_srvs.srv import Trigger
 from cmas_common.atomic import write_text_atomic
 from cmas_common.fields import Fields, read_yaml
 from cmas_tools.analysis.run_status import read_stats
+from cmas_tools.launch.domains import Domain
 from cmas_tools.launch.processes import (
     RECORDER,
     SIMULATOR,
@@ -75,7 +76,6 @@ from cmas_tools.launch.processes import (
 )
 from cmas_tools.scenario import Scenario, ScenarioError
 from cmas_tools.usage import (
-    DOMAIN_FROM_DEFAULT,
     DOMAIN_FROM_ENVIRONMENT,
     DOMAIN_FROM_OPTION,
     DOMAIN_ID_MAX,
@@ -288,10 +288,13 @@ def _is_local(address: str) -> bool:
 
 @dataclass
 class HostsRun:
-    """This machine's part of a multi-host run."""
+    """This machine's part of a multi-host run: the hosts file, this machine's host and the
+    environment variables the run must give its nodes and its own process (``ROS_STATIC_PEERS``,
+    ``ROS_AUTOMATIC_DISCOVERY_RANGE``)."""
 
     hosts: Hosts
     host: Host
+    environment: dict[str, str] = field(default_factory=dict)
 
     @property
     def is_main(self) -> bool:
@@ -312,20 +315,22 @@ def select_host(hosts: Hosts, name: str | None) -> Host:
     return local[0]
 
 
-def configure(args) -> HostsRun:
-    """Before anything starts (before the domain is leased): read ``args.hosts``, choose this
-    machine's host (``args.host``), settle the domain, and set ``ROS_STATIC_PEERS`` and
-    ``ROS_AUTOMATIC_DISCOVERY_RANGE`` in this process's environment, which every node it starts
-    (and its own node) inherits.
+def configure(path: str, name: str | None, domain: Domain, layout: str, respawn: bool) -> tuple[HostsRun, Domain]:
+    """Before anything starts (before the domain is leased): read the hosts file ``path``, choose
+    this machine's host (``name``: ``--host``), settle the domain, and say which
+    ``ROS_STATIC_PEERS`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE`` every node of the run (and the
+    runner's own node) must have (:attr:`HostsRun.environment`: the caller applies them; this
+    process's environment is left alone).
 
     The domain (every host must use the same one, so none is picked at random) is the file's
     ``domain_id``, over an exported ``ROS_DOMAIN_ID`` (the user's default: one line says it is
     ignored); a ``--domain-id`` that contradicts it is refused naming both. Without one in the
-    file, ``--domain-id`` or ``ROS_DOMAIN_ID``. ``args.domain_id_source`` becomes the file's path
-    when the file gave it (:func:`cmas_tools.launch.domains.domain_origin`). ``ROS_LOCALHOST_ONLY=1``
-    exported is refused: rcl would ignore the static peers."""
+    file, ``--domain-id`` or ``ROS_DOMAIN_ID``. Returns this machine's part and the run's domain:
+    ``domain``, or the file's with the file's path as its source when the file gave it
+    (:func:`cmas_tools.launch.domains.domain_origin`). ``ROS_LOCALHOST_ONLY=1`` exported is
+    refused: rcl would ignore the static peers."""
     try:
-        hosts = load_hosts(args.hosts)
+        hosts = load_hosts(path)
     except HostsError as exc:
         raise UsageError(f"--hosts: {exc}") from None
     if os.environ.get("ROS_LOCALHOST_ONLY", "").strip() == "1":
@@ -334,32 +339,34 @@ def configure(args) -> HostsRun:
             f"the other hosts of {hosts.path} (ROS_STATIC_PEERS): unset it (the file's discovery_range: "
             f"{hosts.discovery_range} applies)"
         )
-    host = select_host(hosts, args.host)
-    source = getattr(args, "domain_id_source", DOMAIN_FROM_OPTION if args.domain_id_given else DOMAIN_FROM_DEFAULT)
+    host = select_host(hosts, name)
     if hosts.domain_id is not None:
-        if source == DOMAIN_FROM_OPTION and args.domain_id != hosts.domain_id:
+        if domain.source == DOMAIN_FROM_OPTION and domain.domain_id != hosts.domain_id:
             raise UsageError(
-                f"--domain-id: {args.domain_id} contradicts domain_id: {hosts.domain_id} of {hosts.path} "
+                f"--domain-id: {domain.domain_id} contradicts domain_id: {hosts.domain_id} of {hosts.path} "
                 "(every host must use the same domain: leave --domain-id out, or change the file on every host)"
             )
-        if source == DOMAIN_FROM_ENVIRONMENT and args.domain_id != hosts.domain_id:
+        if domain.source == DOMAIN_FROM_ENVIRONMENT and domain.domain_id != hosts.domain_id:
             print(
-                f"run: domain {hosts.domain_id} from {hosts.path} (ROS_DOMAIN_ID={args.domain_id} exported is ignored)",
+                f"run: domain {hosts.domain_id} from {hosts.path} (ROS_DOMAIN_ID={domain.domain_id} exported is "
+                "ignored)",
                 flush=True,
             )
-        args.domain_id, args.domain_id_given, args.domain_id_source = hosts.domain_id, True, str(hosts.path)
-    elif not args.domain_id_given:
+        domain = replace(domain, domain_id=hosts.domain_id, given=True, source=str(hosts.path))
+    elif not domain.given:
         raise UsageError(
             f"--hosts: every host must use the same ROS domain: give domain_id: in {hosts.path} or --domain-id "
             "(a domain picked at random on each machine would not meet)"
         )
-    if args.layout not in HOST_LAYOUTS:
-        raise UsageError(f"--hosts: a host's nodes run in the layout {' or '.join(HOST_LAYOUTS)}, got {args.layout}")
-    if args.respawn:
+    if layout not in HOST_LAYOUTS:
+        raise UsageError(f"--hosts: a host's nodes run in the layout {' or '.join(HOST_LAYOUTS)}, got {layout}")
+    if respawn:
         raise UsageError("--respawn: not with --hosts (a dead agent on another host cannot be restarted from here)")
-    os.environ["ROS_STATIC_PEERS"] = hosts.static_peers(host)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = hosts.discovery_range
-    return HostsRun(hosts, host)
+    environment = {
+        "ROS_STATIC_PEERS": hosts.static_peers(host),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": hosts.discovery_range,
+    }
+    return HostsRun(hosts, host, environment), domain
 
 
 def local_plans(run: HostsRun, scenario: Scenario, layout: str) -> list[ProcessPlan]:

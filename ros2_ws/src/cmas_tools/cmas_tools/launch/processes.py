@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import enum
 import functools
 import os
 import signal
@@ -34,6 +35,39 @@ from cmas_tools.usage import spin_once, spin_until_future_complete
 
 #: prctl(2) option: the signal a process gets when its parent dies
 PR_SET_PDEATHSIG = 1
+
+
+class Ending(enum.Enum):
+    """How a mission ended, as the runner saw it."""
+
+    COMPLETE = "complete"  #: the simulator (or the wall clock, beside external robots) reached the end
+    DIED = "died"  #: a process of the run died; the message is its death notice
+    CONTAMINATED = "contaminated"  #: a publisher that is not the run's own; the message names it
+    FAILED = "failed"  #: the run could not go on (it could not start, the robots went silent)
+    INTERRUPTED = "interrupted"  #: a signal stopped it before its end
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What :func:`supervise` (or :func:`cmas_tools.launch.external.supervise_external`) returns:
+    how the mission ended and, unless complete or interrupted, the one message that says why."""
+
+    ending: Ending
+    message: str = ""
+
+    @property
+    def status(self) -> str:
+        """The run's status this outcome gives (:mod:`cmas_tools.analysis.run_status`): a death
+        is a failure."""
+        return Ending.FAILED.value if self.ending is Ending.DIED else self.ending.value
+
+    @property
+    def complete(self) -> bool:
+        return self.ending is Ending.COMPLETE
+
+
+COMPLETE = Outcome(Ending.COMPLETE)
+INTERRUPTED = Outcome(Ending.INTERRUPTED)
 
 
 class RunError(RuntimeError):
@@ -536,8 +570,9 @@ def supervise(
     meter: CpuMeter,
     watch: PublisherWatch | None = None,
     faults: Faults | None = None,
-) -> str:
-    """Spin until the simulator finishes; return "complete", "died: ..." or "contaminated: ...".
+) -> Outcome:
+    """Spin until the simulator finishes; return its :class:`Outcome`: complete, died (with the
+    death notice) or contaminated (naming the intruder).
     Reads ``meter`` every turn, so the simulator's CPU up to its exit is counted; asks ``watch``
     for a publisher that is not the run's own about once a second. ``faults`` (scheduled kills,
     restarts) are applied every turn at the runner's clock ``progress["t"]``; a dead agent it
@@ -561,16 +596,20 @@ def supervise(
                 bar.update(round(min(progress["t"], duration) - bar.n, 2))
             intruder = watch.foreign() if watch is not None else None
             if intruder is not None:
-                return f"contaminated: {intruder}"
+                return Outcome(Ending.CONTAMINATED, intruder)
             if faults is not None:
                 faults.apply(children, progress["t"], watch)
             if simulator.process.poll() is not None:
                 if simulator.process.returncode == 0 or teardown_timed_out(simulator):
-                    return "complete"
-                return "died: " + death_notice(simulator, f"{time.monotonic() - started:.1f} s after the start")
+                    return COMPLETE
+                return Outcome(
+                    Ending.DIED, death_notice(simulator, f"{time.monotonic() - started:.1f} s after the start")
+                )
             for child in children:
                 if child is not simulator and not child.replaced and child.process.poll() is not None:
-                    return "died: " + death_notice(child, f"{time.monotonic() - started:.1f} s after the start")
+                    return Outcome(
+                        Ending.DIED, death_notice(child, f"{time.monotonic() - started:.1f} s after the start")
+                    )
     finally:
         if bar is not None:
             bar.close()
