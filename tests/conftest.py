@@ -93,8 +93,8 @@ _domain_ids = iter(
 @pytest.fixture(autouse=True)
 def ros_environment_restored():
     """After every test, the ROS variables of this process are the session's again (code under
-    test may set them in-process, as ``launch.hosts.configure`` sets ``ROS_STATIC_PEERS``, and
-    ``monkeypatch.delenv`` of an absent variable restores nothing)."""
+    test may set them in-process, as ``cmas run --hosts`` applies ``ROS_STATIC_PEERS`` to its own
+    process, and ``monkeypatch.delenv`` of an absent variable restores nothing)."""
     before = {name: value for name, value in os.environ.items() if _is_ros_variable(name)}
     yield
     for name in [name for name in os.environ if _is_ros_variable(name) and name not in before]:
