@@ -261,3 +261,20 @@ def test_a_run_with_a_middleware_that_is_not_installed_is_one_line(tmp_path):
         "installed here: rmw_fastrtps_cpp (unset RMW_IMPLEMENTATION, or export one of them)"
     )
     assert not out.exists()
+
+
+def test_a_command_without_a_run_folder_logs_in_the_temporary_folder_when_home_cannot(tmp_path):
+    """replay's live view starts ROS in its own process: with HOME unset, a file or an unwritable
+    folder, and no ROS_LOG_DIR or ROS_HOME, its ROS logs go under the temporary folder."""
+    from cmas_tools.launch.middleware import fallback_log_environment
+
+    home = tmp_path / "home"
+    home.mkdir()
+    assert fallback_log_environment({"HOME": str(home)}, tmp_path) == {}, "a writable home: rcl's own folder"
+    a_file = tmp_path / "file"
+    a_file.write_text("")
+    for environ in ({}, {"HOME": ""}, {"HOME": str(a_file)}):
+        moved = fallback_log_environment(environ, tmp_path)
+        assert moved == {"ROS_LOG_DIR": str(tmp_path / f"cmas-ros-log-{os.getuid()}")}, environ
+    for chosen in ({"ROS_LOG_DIR": "/x"}, {"ROS_HOME": "/y"}):
+        assert fallback_log_environment({"HOME": str(a_file), **chosen}, tmp_path) == {}

@@ -88,6 +88,13 @@ def main(argv: list[str] | None = None) -> int:
     if problem is not None:
         conventions.print_error(name, problem)
         return conventions.EXIT_BAD_INPUT
+    if name in ROS_COMMANDS and name != "run":  # a run logs under its own folder (commands.run)
+        fallback = middleware.fallback_log_environment(os.environ)
+        if fallback:
+            print(
+                f"cmas {name}: HOME gives ROS no log folder: its logs go to {fallback['ROS_LOG_DIR']}", file=sys.stderr
+            )
+            os.environ.update(fallback)
     try:
         with conventions.interrupts_raise():  # from here on: a signal during the import counts too
             try:

@@ -22,6 +22,7 @@ that import: rcl's ``exiting with 102``):
 from __future__ import annotations
 
 import os
+import tempfile
 from collections.abc import Mapping, MutableMapping
 from pathlib import Path
 
@@ -124,3 +125,27 @@ def ros_log_environment(out: Path, environ: Mapping[str, str] | None = None) -> 
     if environ.get("ROS_LOG_DIR", "").strip() or environ.get("ROS_HOME", "").strip():
         return {}
     return {"ROS_LOG_DIR": str(Path(out).absolute() / ROS_LOG_FOLDER)}
+
+
+def _nearest_existing(path: Path) -> Path:
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
+
+
+def fallback_log_environment(environ: Mapping[str, str] | None = None, temp: Path | None = None) -> dict[str, str]:
+    """For a command that starts ROS in its own process without a run folder of its own (replay's
+    live view): ``ROS_LOG_DIR`` under the temporary folder (``temp``, default the system's) when
+    ``environ`` (default: this process's) leaves rcl only ``~/.ros/log`` and that cannot be
+    written (``HOME`` unset, or not a writable folder); none otherwise, and none when the user
+    chose the folder (``ROS_LOG_DIR`` or ``ROS_HOME``)."""
+    environ = os.environ if environ is None else environ
+    if environ.get("ROS_LOG_DIR", "").strip() or environ.get("ROS_HOME", "").strip():
+        return {}
+    home = environ.get("HOME", "").strip()
+    if home:
+        existing = _nearest_existing(Path(home) / ".ros" / "log")
+        if existing.is_dir() and os.access(existing, os.W_OK | os.X_OK):
+            return {}
+    folder = Path(temp if temp is not None else tempfile.gettempdir()) / f"cmas-ros-log-{os.getuid()}"
+    return {"ROS_LOG_DIR": str(folder)}
