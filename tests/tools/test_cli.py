@@ -86,6 +86,32 @@ def test_help_exits_0(name):
     assert result.stdout.startswith(f"usage: cmas {name}") and result.stderr == ""
 
 
+#: what a refused input must not wait for: the solver and the slowest scientific imports
+HEAVY_MODULES = ("cvxpy", "scipy.interpolate", "scipy.sparse", "matplotlib")
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["run", "--scenario", "missing.yaml"],
+        ["run", "--scenario", PAPER, "--gains", "missing.json"],
+        ["synth", "--config", "missing.yaml", "--out", "g.json"],
+        ["offline", "--scenario", "missing.yaml"],
+    ],
+    ids=["run-scenario", "run-gains", "synth", "offline"],
+)
+def test_a_refused_input_loads_no_solver_and_no_plotting(argv, tmp_path):
+    """Bad input is refused before CVXPY, scipy's splines or matplotlib load (each costs about a second)."""
+    probe = (
+        "import sys; from cmas_tools.cli import main; code = main(sys.argv[1:]); "
+        f"print(code, [m for m in {HEAVY_MODULES!r} if m in sys.modules])"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", probe, *map(str, argv)], capture_output=True, text=True, cwd=tmp_path, timeout=60
+    )
+    assert result.stdout.split(None, 1) == ["1", "[]\n"], (result.stdout, result.stderr)
+
+
 def test_cmas_help_prints_the_convention():
     result = cmas("--help")
     assert result.returncode == 0 and result.stderr == ""

@@ -26,7 +26,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from cmas_common.angles import wrap_angle
 from cmas_common.fields import Fields
@@ -270,6 +269,8 @@ class WaypointPath(Trajectory):
         if closed and len(points) < 3:
             raise ValueError(f"waypoints: a closed path needs at least 3 distinct points, got {len(points)}")
         self.waypoints = points
+        from scipy.interpolate import CubicSpline  # noqa: PLC0415 (slow to import; only waypoint paths need it)
+
         knots_xy = np.vstack([points, points[:1]]) if closed else points
         chords = np.hypot(*np.diff(knots_xy, axis=0).T)
         u_knots = np.concatenate([[0.0], np.cumsum(chords)])

@@ -9,7 +9,6 @@ from itertools import product
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 
 from cmas_leader.synthesis.config import BoundedParameters, TheoremOneParameters
 
@@ -182,6 +181,8 @@ def affine_maps(unknowns: Unknowns, lmis: LmiFunction) -> dict[str, tuple[Any, n
     """For each LMI family: (C, c0, shape) with vec(blocks(z)) = C z + c0 exactly."""
     n = unknowns.size
     zero = lmis(unknowns.unpack(np.zeros(n)))
+    import scipy.sparse as sp  # noqa: PLC0415 (loading a gain file needs this module, not scipy.sparse)
+
     columns: dict[str, list[np.ndarray]] = {k: [] for k in zero}
     unit = np.zeros(n)
     for k in range(n):

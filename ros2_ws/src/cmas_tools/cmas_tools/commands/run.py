@@ -74,7 +74,6 @@ from cmas_msgs.msg import AgentState
 from cmas_tools.analysis.run_metrics import write_run_metrics, write_unmeasured_run
 from cmas_tools.analysis.run_status import exit_code, status_lines
 from cmas_tools.bag.reader import BagError, open_bag
-from cmas_tools.commands.synth import command as synth
 from cmas_tools.launch import dds_profile, domains, external, hosts, middleware
 from cmas_tools.launch.hosts import HostsRun
 from cmas_tools.launch.limits import ProcessLimitError, check_process_limit
@@ -506,6 +505,8 @@ def synthesize_cached(config: Path | None) -> Path:
                 f"({exc.strerror if isinstance(exc, OSError) else exc}); set XDG_CACHE_HOME or pass --gains"
             ) from None
         print(f"run: synthesizing gains from {config} (cached in {cached})", file=sys.stderr)
+        from cmas_tools.commands.synth import command as synth  # noqa: PLC0415 (CVXPY, only to synthesize)
+
         if synth(["--config", str(config), "--out", str(cached)]) != 0:
             raise ScenarioError(f"leader.synthesis: synthesis from {config} failed (see above)")
     return cached

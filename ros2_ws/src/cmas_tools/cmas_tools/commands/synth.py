@@ -28,18 +28,9 @@ from pathlib import Path
 
 from cmas_common.atomic import OutputError, check_writable_file, write_json_atomic
 from cmas_common.resources import PACKAGE_URL, ResourceError, resolve_path
+from cmas_leader import synthesis  # its solver names load CVXPY on first use: a refused input never does
 from cmas_leader.gainfile import GainFileError, gainfile_data, load_gainfile, verify, write_gainfile
-from cmas_leader.synthesis import (
-    SOLVERS,
-    Certified,
-    ConfigError,
-    SynthesisConfig,
-    certified_rate_of,
-    load_config,
-    synthesize,
-    synthesize_family,
-    with_parameter,
-)
+from cmas_leader.synthesis import SOLVERS, ConfigError, SynthesisConfig, load_config
 from cmas_tools.usage import EXIT_NEGATIVE, EXIT_OK, ArgumentParser, UsageError, run_subcommand
 
 EXIT_NO_CERTIFICATE = EXIT_NEGATIVE
@@ -94,8 +85,8 @@ def _progress(line: str) -> None:
 def _synthesize(config: SynthesisConfig, config_path: str, out: str, solver: str | None) -> int:
     if solver is not None:
         config = replace(config, solver=solver)
-    outcome = synthesize(config, _progress)
-    if not isinstance(outcome, Certified):
+    outcome = synthesis.synthesize(config, _progress)
+    if not isinstance(outcome, synthesis.Certified):
         print(outcome.render())
         print(f"nothing written to {out}")
         return EXIT_NO_CERTIFICATE
@@ -111,7 +102,7 @@ def _synthesize(config: SynthesisConfig, config_path: str, out: str, solver: str
         f"(total {outcome.solver.wall_time:.2f} s)"
     )
     print(outcome.verification.render())
-    rate = certified_rate_of(outcome)
+    rate = synthesis.certified_rate_of(outcome)
     if rate is not None:
         print(f"certified decay rate: {rate:.5g} 1/s (dV/dt <= -2 alpha V)")
     return EXIT_OK
@@ -121,7 +112,7 @@ def _family(config: SynthesisConfig, config_path: str, out: str, sweep: tuple[st
     key, values = sweep
     try:
         for value in values:
-            with_parameter(config, key, value)  # refuse a key or value before solving anything
+            synthesis.with_parameter(config, key, value)  # refuse a key or value before solving anything
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     folder = Path(out)
@@ -130,12 +121,12 @@ def _family(config: SynthesisConfig, config_path: str, out: str, sweep: tuple[st
     except OSError as exc:
         raise UsageError(f"--out: cannot make the folder {out}: {exc.strerror}") from None
     stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
-    family = synthesize_family(config, key, values, _progress)
+    family = synthesis.synthesize_family(config, key, values, _progress)
     members = []
     stem = Path(config_path).stem
     for value, outcome in family:
         entry: dict = {"value": value}
-        if isinstance(outcome, Certified):
+        if isinstance(outcome, synthesis.Certified):
             name = f"{stem}-{key.split('.')[-1]}-{value:g}.json"
             data = gainfile_data(
                 outcome,
@@ -148,7 +139,7 @@ def _family(config: SynthesisConfig, config_path: str, out: str, sweep: tuple[st
                 raise UsageError(f"--out: cannot write {folder / name}: {exc.strerror}") from None
             entry.update(
                 file=name,
-                certified_decay_rate=certified_rate_of(outcome),
+                certified_decay_rate=synthesis.certified_rate_of(outcome),
                 asked_decay_rate=float(outcome.config.parameters.decay_rate),
             )
         else:
