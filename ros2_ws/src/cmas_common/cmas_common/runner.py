@@ -152,20 +152,7 @@ def run_nodes(
         executor = EventsExecutor(context=context) if use_events_executor else SingleThreadedExecutor(context=context)
         for node in nodes:
             executor.add_node(cast(Node, node))
-        if profiler is not None:
-            profiler.enable()
-        if slow_path("runner"):
-            while not stop.is_set() and not any(n.done for n in nodes) and context.ok():
-                executor.spin_once(timeout_sec=0.05)
-        else:
-            spin_until_done(executor, nodes, context, stop)
-        if not stop.is_set():  # a node is done (the simulator): the others still answer what it sent last
-            for node in nodes:
-                drain(node, executor, context)
-        status = next((int(n.exit_code) for n in nodes if n.exit_code), 0)
-        if profiler is not None:
-            profiler.disable()
-            profiler.dump_stats(os.path.join(profile_dir, f"{name.rsplit('.', 1)[-1]}-{os.getpid()}.prof"))
+        status = spin_nodes(executor, nodes, context, stop, profiler, profile_dir, name)
     except (ValueError, OSError) as exc:  # configuration errors: one clear line
         print(
             f"{nodes[0].get_fully_qualified_name() if built and len(nodes) == 1 else name}: error: {exc}",
@@ -175,44 +162,88 @@ def run_nodes(
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_IGN)
-        senders = [n for n in nodes if not is_recorder(n)]
-        recorders = [n for n in nodes if is_recorder(n)]
-        if executor is not None:  # they stop acting first: no message after their counts, none during the drain
-            for node in senders:
-                executor.remove_node(cast(Node, node))
-        for node in senders:
-            failed = finish(node)  # always called, whatever the status so far
-            status = status or failed
-        if executor is not None:
-            for node in recorders:
-                try:
-                    drain(node, executor, context)
-                except Exception as exc:  # a failing drain must not skip the bag's close nor the teardown
-                    print(f"{node.get_fully_qualified_name()}: error while draining: {exc}", file=sys.stderr)
-                    status = status or 1
-        for node in recorders:
-            failed = finish(node)  # always called, whatever the status so far
-            status = status or failed
-        # Everything worth keeping is flushed by now. rclpy 7.1.6 was seen, rarely, to spin forever in
-        # destroy_node() after an EventsExecutor shutdown, holding the GIL, so no Python watchdog
-        # can run. Remove the nodes from the executor first; if the teardown still outlasts
-        # TEARDOWN_S, faulthandler's C thread prints where it hangs and the kernel's SIGALRM ends
-        # the process (TEARDOWN_TIMED_OUT), which cmas run tells apart from a failure.
-        signal.signal(signal.SIGALRM, signal.SIG_DFL)
-        faulthandler.dump_traceback_later(TEARDOWN_S, exit=False)
-        signal.setitimer(signal.ITIMER_REAL, TEARDOWN_S + 0.5)
-        try:
-            if executor is not None:
-                for node in recorders:  # the others left it before finishing
-                    executor.remove_node(cast(Node, node))
-                executor.shutdown()
-            for node in nodes:
-                node.destroy_node()
-            rclpy.try_shutdown(context=context)
-        finally:
-            signal.setitimer(signal.ITIMER_REAL, 0)
-            faulthandler.cancel_dump_traceback_later()
+        status = finish_nodes(nodes, executor, context, status)
+        tear_down(nodes, executor, context)
     return status
+
+
+def spin_nodes(
+    executor,
+    nodes: list[ManagedNode],
+    context: Context,
+    stop: threading.Event,
+    profiler: cProfile.Profile | None,
+    profile_dir: str,
+    name: str,
+) -> int:
+    """Spin ``nodes`` (under ``profiler``, if any, its statistics then in ``profile_dir``) until
+    ``stop`` is set, a node is done or the context shut down; after a node is done, drain each
+    while the others still answer. Return the first nonzero ``exit_code`` of the nodes, else 0."""
+    if profiler is not None:
+        profiler.enable()
+    if slow_path("runner"):
+        while not stop.is_set() and not any(n.done for n in nodes) and context.ok():
+            executor.spin_once(timeout_sec=0.05)
+    else:
+        spin_until_done(executor, nodes, context, stop)
+    if not stop.is_set():  # a node is done (the simulator): the others still answer what it sent last
+        for node in nodes:
+            drain(node, executor, context)
+    status = next((int(n.exit_code) for n in nodes if n.exit_code), 0)
+    if profiler is not None:
+        profiler.disable()
+        profiler.dump_stats(os.path.join(profile_dir, f"{name.rsplit('.', 1)[-1]}-{os.getpid()}.prof"))
+    return status
+
+
+def finish_nodes(nodes: list[ManagedNode], executor, context: Context, status: int) -> int:
+    """At the stop: the nodes that are not recorders leave the executor and finish, then the
+    recorders drain and finish last. Return ``status``, or, if it was 0, 1 for a failed drain or
+    finish."""
+    senders = [n for n in nodes if not is_recorder(n)]
+    recorders = [n for n in nodes if is_recorder(n)]
+    if executor is not None:  # they stop acting first: no message after their counts, none during the drain
+        for node in senders:
+            executor.remove_node(cast(Node, node))
+    for node in senders:
+        failed = finish(node)  # always called, whatever the status so far
+        status = status or failed
+    if executor is not None:
+        for node in recorders:
+            try:
+                drain(node, executor, context)
+            except Exception as exc:  # a failing drain must not skip the bag's close nor the teardown
+                print(f"{node.get_fully_qualified_name()}: error while draining: {exc}", file=sys.stderr)
+                status = status or 1
+    for node in recorders:
+        failed = finish(node)  # always called, whatever the status so far
+        status = status or failed
+    return status
+
+
+def tear_down(nodes: list[ManagedNode], executor, context: Context) -> None:
+    """Shut the executor down, destroy the nodes and the context, bounded by :data:`TEARDOWN_S`.
+
+    Everything worth keeping is flushed by now. rclpy 7.1.6 was seen, rarely, to spin forever in
+    destroy_node() after an EventsExecutor shutdown, holding the GIL, so no Python watchdog can
+    run. Remove the nodes from the executor first; if the teardown still outlasts TEARDOWN_S,
+    faulthandler's C thread prints where it hangs and the kernel's SIGALRM ends the process
+    (TEARDOWN_TIMED_OUT), which cmas run tells apart from a failure."""
+    signal.signal(signal.SIGALRM, signal.SIG_DFL)
+    faulthandler.dump_traceback_later(TEARDOWN_S, exit=False)
+    signal.setitimer(signal.ITIMER_REAL, TEARDOWN_S + 0.5)
+    try:
+        if executor is not None:
+            for node in nodes:
+                if is_recorder(node):  # the others left it before finishing
+                    executor.remove_node(cast(Node, node))
+            executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        faulthandler.cancel_dump_traceback_later()
 
 
 def spin_until_done(executor, nodes: list[ManagedNode], context: Context, stop: threading.Event) -> None:
