@@ -11,7 +11,7 @@ from collections.abc import Callable
 import pytest
 import yaml
 
-from cmas_tools import scenario as sc
+from cmas_tools import scenario_fields as sc
 from cmas_tools.scenario import ScenarioError, load_scenario, scenario_from_dict, shipped_scenarios
 from conftest import SCENARIOS
 

@@ -47,7 +47,8 @@ import numpy as np
 import yaml
 
 from cmas_common.fields import load_yaml
-from cmas_tools.scenario import MAX_COORDINATE, MAX_WEIGHT, Scenario, scenario_from_dict
+from cmas_tools.scenario import Scenario, scenario_from_dict
+from cmas_tools.scenario_fields import MAX_COORDINATE, MAX_WEIGHT
 
 GRAPHS = ("chain", "star", "tree", "random-tree", "ring-with-leader", "k-nearest")
 LAYOUTS = ("grid", "circle")

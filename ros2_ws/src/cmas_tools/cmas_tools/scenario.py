@@ -32,17 +32,15 @@ starting at its scenario ``pose``.
 
 from __future__ import annotations
 
-import math
-import re
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from cmas_common import agent_parameters
-from cmas_common.fields import FieldError, Fields, read_yaml
-from cmas_common.impairments import ActuatorDisturbance, NetworkSpec, least_neighbour_timeout
+from cmas_common.fields import Fields, read_yaml
+from cmas_common.impairments import ActuatorDisturbance, NetworkSpec
 from cmas_common.parameters import default
 from cmas_common.resources import ResourceError, resolve_path, share_path
 from cmas_follower import follower_parameters
@@ -54,10 +52,36 @@ from cmas_leader.tracking import TrackingController
 from cmas_leader.trajectories import reference_from_config
 from cmas_sim import sim_parameters
 from cmas_sim.rates import default_clock_rate, whole_ratio
-
-
-class ScenarioError(FieldError):
-    """A scenario file that cannot be run; the message names the file and the field."""
+from cmas_tools.scenario_fields import (
+    MAX_ANGLE,
+    MAX_CONTROL_RATE,
+    MAX_COORDINATE,
+    MAX_DURATION,
+    MAX_GAIN,
+    MAX_HEADING_STD,
+    MAX_MAGNITUDE,
+    MAX_PHYSICS_RATE,
+    MAX_POSITION_STD,
+    MAX_SPEED,
+    MAX_TURN_RATE,
+    MAX_WAIT,
+    MAX_WEIGHT,
+    ScenarioError,
+    frame_id,
+    reference_ranges,
+    robot_id,
+    scenario_name,
+)
+from cmas_tools.scenario_sections import (
+    ExternalRobot,
+    ExternalSpec,
+    Fault,
+    default_external,
+    with_external,
+    with_faults,
+    with_graph_schedule,
+    with_network,
+)
 
 
 @dataclass(frozen=True)
@@ -94,62 +118,6 @@ class RobotImpairments:
 
 
 @dataclass(frozen=True)
-class Fault:
-    """One scheduled fault of a scenario's ``faults:`` (simulated s): ``kill`` the agent process of
-    ``robot`` at ``at``, or ``silence`` the edge ``source`` -> ``target`` during [``start``, ``end``)."""
-
-    kind: str  # "kill" or "silence"
-    robot: str = ""
-    at: float = 0.0
-    source: str = ""
-    target: str = ""
-    start: float = 0.0
-    end: float = 0.0
-
-    def describe(self) -> str:
-        if self.kind == "kill":
-            return f"kill {self.robot} at {self.at:g} s"
-        return f"silence {self.source} -> {self.target} from {self.start:g} s to {self.end:g} s"
-
-
-@dataclass(frozen=True)
-class ExternalRobot:
-    """How an agent reaches one robot outside cmas (``external.robots.<id>``): the robot's
-    ``namespace`` (default: its id), its odometry and command topics in it (``odom``, ``cmd_vel``,
-    as a TurtleBot3 or a Gazebo diff-drive names them; an absolute name is used as it is), and
-    ``odom_origin``, the pose (x, y, yaw) of its odometry frame ``<robot>/odom`` in the world frame:
-    its scenario pose by default (a real robot's odometry starts at zero where it stands), [0, 0, 0]
-    for odometry already in the world frame."""
-
-    namespace: str
-    odom: str
-    cmd_vel: str
-    odom_origin: tuple[float, float, float]
-
-    def _absolute(self, name: str) -> str:
-        return name if name.startswith("/") else f"/{self.namespace}/{name}"
-
-    @property
-    def odom_topic(self) -> str:
-        return self._absolute(self.odom)
-
-    @property
-    def cmd_vel_topic(self) -> str:
-        return self._absolute(self.cmd_vel)
-
-
-@dataclass(frozen=True)
-class ExternalSpec:
-    """The ``external:`` section: ``robots`` by id (every robot of the scenario), ``odom_wait``
-    (wall s ``cmas run`` waits for every robot's odometry to flow) and ``odom_loss`` (wall s of
-    silence of any robot's odometry that end the run failed)."""
-
-    robots: dict[str, ExternalRobot]
-    odom_wait: float = 30.0
-    odom_loss: float = 2.0
-
-
-@dataclass(frozen=True)
 class Scenario:
     """A validated mission. Times in seconds (simulated), rates in Hz, angles in radians."""
 
@@ -177,7 +145,7 @@ class Scenario:
         """How ``cmas run --external-robots`` reaches ``robot`` (the defaults without a section)."""
         if self.external is not None:
             return self.external.robots[robot]
-        return _default_external(self, robot)
+        return default_external(self, robot)
 
     @property
     def graph_edges(self) -> list[tuple[str, str]]:
@@ -301,60 +269,6 @@ _SAFETY_DEFAULTS = {
 _NOISE_DEFAULTS = {k: default(_SIM, f"noise_{k}") for k in ("position_std", "heading_std", "seed")}
 
 
-#: Names a run's other processes and namespaces take (their logs, statistics files and CPU
-#: figures are filed by name), so no robot may be called so.
-RESERVED_IDS = ("simulator", "recorder", "viz", "team", "cmas")
-
-#: A robot id is a ROS namespace (``/<id>``), a part of frame ids (``<id>/base_link``) and of file
-#: names (``logs/<id>.log``, ``stats/<id>.json``): one ROS name token, ASCII only (rcl refuses any
-#: other letter), no ``__`` (reserved by ROS for its own names: ``__ns``, ``__node``), no trailing
-#: ``_``.
-_ROBOT_ID = re.compile(r"[A-Za-z](?:[A-Za-z0-9]|_(?=[A-Za-z0-9]))*")
-#: The longest id: the longest ROS name a robot's node makes, its parameter service
-#: ``/<id>/controller/set_parameters_atomically``, has 38 characters more and rcl allows 247
-#: (RMW_TOPIC_MAX_NAME_LENGTH; an id of 210 characters is refused when the node starts), and the
-#: longest file name, ``stats/.<id>.json.<8 random>.tmp`` of an atomic write, 19 more of 255 bytes
-#: (``logs/<id>.restart-<k>.log`` 13 + the digits of k). 200 leaves room for a longer service name.
-MAX_ROBOT_ID = 200
-
-
-def _robot_id(fields: Fields, key: str) -> str:
-    value = fields.text(key)
-    if not _ROBOT_ID.fullmatch(value) or len(value) > MAX_ROBOT_ID:
-        shown = repr(value) if len(value) <= 60 else f"{value[:40]!r}... ({len(value)} characters)"
-        fields.fail(
-            key,
-            f"expected a ROS name of at most {MAX_ROBOT_ID} characters: an ASCII letter, then ASCII letters, "
-            f"digits and single underscores, not ending in _, got {shown}",
-        )
-    if value in RESERVED_IDS:
-        fields.fail(
-            key, f"{value!r} is taken by the run itself (reserved: {', '.join(RESERVED_IDS)}); choose another id"
-        )
-    return value
-
-
-#: A scenario's name becomes a folder name (``runs/<name>-<date>``): one plain file name, never a path.
-_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
-_NAME_MAX = 100
-
-
-def _scenario_name(fields: Fields, stem: str) -> str:
-    """The ``name`` field (default: the file's stem, made a plain file name): letters, digits and
-    ``_ . + -``, starting with a letter or digit, so that it can only name a folder inside the
-    runs folder (no ``/``, no ``..``)."""
-    if "name" not in fields:
-        return re.sub(r"[^A-Za-z0-9_.+-]", "_", stem).lstrip("._+-")[:_NAME_MAX] or "scenario"
-    value = fields.text("name")
-    if not _NAME.fullmatch(value) or len(value) > _NAME_MAX:
-        fields.fail(
-            "name",
-            f"expected a plain name of at most {_NAME_MAX} letters, digits and _ . + - (it names the run "
-            f"folder runs/<name>-<date>), starting with a letter or digit, got {value!r}",
-        )
-    return value
-
-
 def control_steps(duration: float, control_rate: float) -> int:
     """The control steps a mission of ``duration`` s has at ``control_rate`` Hz."""
     return int(duration * control_rate + 1e-9)
@@ -386,59 +300,6 @@ def scenario_path(given: str) -> Path:
     return path.resolve()
 
 
-#: The fastest rates a scenario may ask for (Hz): RK4 steps, and odometry and control.
-MAX_PHYSICS_RATE = 10_000.0
-MAX_CONTROL_RATE = 1_000.0
-
-#: The physical range of a scenario's numbers. A value outside is a typo or a unit slip (a
-#: 1e300 m/s speed, a 1e308 m pose), and would only show as an overflow, a dead node or a
-#: meaningless result. Speeds: no ground robot does 100 m/s (a TurtleBot3 does 0.22); turn rates:
-#: 100 rad/s is 16 turns a second (a TurtleBot3 does 2.84); positions and lengths: 1000 km around
-#: the world frame's origin (float64 still resolves 1e-10 m there); angles (headings, phases):
-#: 1000 rad, 159 turns; a mission: one day of simulated time; times inside it (timeouts, delays,
-#: waits): an hour; graph weights and Kanayama gains: 1000 (the shipped ones are 1 to 17);
-#: odometry noise: 100 m and pi rad of standard deviation.
-MAX_SPEED = 100.0  # m/s
-MAX_TURN_RATE = 100.0  # rad/s
-MAX_COORDINATE = 1e6  # m
-MAX_ANGLE = 1000.0  # rad
-MAX_DURATION = 86_400.0  # s
-MAX_WAIT = 3_600.0  # s
-MAX_WEIGHT = 1000.0
-MAX_GAIN = 1000.0
-MAX_POSITION_STD = 100.0  # m
-MAX_HEADING_STD = math.pi  # rad
-#: The magnitude bound of every other number of a scenario (the sections read by
-#: cmas_common.impairments: network delays, disturbances), which have no range of their own here.
-MAX_MAGNITUDE = 1e6
-
-#: The reference's numbers by key: (minimum or None for > 0, maximum, unit).
-_REFERENCE_RANGES: dict[str, tuple[float | None, float, str]] = {
-    "radius": (None, MAX_COORDINATE, "m"),
-    "speed": (None, MAX_SPEED, "m/s"),
-    "width": (None, MAX_COORDINATE, "m"),
-    "height": (None, MAX_COORDINATE, "m"),
-    "period": (None, MAX_DURATION, "s"),
-    "start_phase": (-MAX_ANGLE, MAX_ANGLE, "rad"),
-}
-#: At most this many samples of the reference are checked against MAX_SPEED and MAX_TURN_RATE.
-_REFERENCE_SAMPLES = 100_000
-
-#: A tf2 frame id: names of letters, digits and ``_`` joined by ``/``, no leading ``/`` (tf2
-#: refuses one), as REP 105's ``odom``, ``map``, ``robot_1/base_link``.
-_FRAME_ID = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
-
-
-def _frame_id(fields: Fields, key: str, default: str) -> str:
-    """A frame id field (see :data:`_FRAME_ID`)."""
-    frame = fields.text(key, default)
-    if not _FRAME_ID.fullmatch(frame):
-        fields.fail(
-            key, f"expected a tf2 frame id (letters, digits, _ and / between names, no leading /), got {frame!r}"
-        )
-    return frame
-
-
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file (or a shipped scenario's name, see :func:`scenario_path`);
     raise ``ScenarioError`` naming the file and field."""
@@ -452,9 +313,8 @@ def load_scenario(path: str | Path) -> Scenario:
 def scenario_from_dict(data: Any, path: Path) -> Scenario:
     """Validate a scenario mapping (``path`` names it in errors and anchors relative paths)."""
     path = Path(path)
-    source = str(path)
     top = Fields(
-        source,
+        str(path),
         "",
         data,
         allowed=_TOP_KEYS,
@@ -462,7 +322,36 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         error=ScenarioError,
         limit=MAX_MAGNITUDE,
     )
+    physics_rate, control_rate, clock_rate = _rates(top)
+    defaults = _robot_impairments(top.mapping("robot_defaults", {}, allowed=_IMPAIRMENT_KEYS), RobotImpairments())
+    leader = _leader(top, path, defaults)
+    followers = _followers(top, leader, defaults)
+    limits = top.mapping("limits", {}, allowed={"v_max", "omega_max"})
+    safety = top.mapping("safety", {}, allowed=set(_SAFETY_DEFAULTS))
+    reference = reference_ranges(top.mapping("reference")).data
+    scenario = Scenario(
+        path=path,
+        name=scenario_name(top, path.stem),
+        duration=top.number("duration", positive=True, maximum=MAX_DURATION, unit="s"),
+        physics_rate=physics_rate,
+        control_rate=control_rate,
+        clock_rate=clock_rate,
+        world_frame=frame_id(top, "world_frame", "world"),
+        reference=dict(reference),
+        leader=leader,
+        followers=followers,
+        v_max=limits.number("v_max", None, positive=True, allow_none=True, maximum=MAX_SPEED, unit="m/s"),
+        omega_max=limits.number("omega_max", None, positive=True, allow_none=True, maximum=MAX_TURN_RATE, unit="rad/s"),
+        noise=_noise(top.mapping("noise", {}, allowed=set(_NOISE_DEFAULTS))),
+        safety={k: safety.number(k, d, positive=True, maximum=MAX_WAIT, unit="s") for k, d in _SAFETY_DEFAULTS.items()},
+        raw=dict(data),
+    )
+    _check_mission(top, scenario)
+    return _with_sections(top, scenario)
 
+
+def _rates(top: Fields) -> tuple[float, float, float]:
+    """The ``rates`` section: (physics, control, clock) in Hz, each a whole ratio of the next."""
     rates = top.mapping("rates", {}, allowed={"physics", "control", "clock"})
     # a typo (200e3 for 200) would only show as a run that never ends
     physics_rate = rates.number(
@@ -482,8 +371,11 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
             f"expected rates.control ({control_rate:g} Hz) divided by a whole number "
             f"(/clock goes out with every k-th odometry), got {clock_rate:g}",
         )
+    return physics_rate, control_rate, clock_rate
 
-    defaults = _robot_impairments(top.mapping("robot_defaults", {}, allowed=_IMPAIRMENT_KEYS), RobotImpairments())
+
+def _leader(top: Fields, path: Path, defaults: RobotImpairments) -> LeaderSpec:
+    """The ``leader`` entry (its gain and synthesis paths anchored at the scenario's folder)."""
     leader_keys = {"id", "pose", "controller", "gains", "synthesis", "allow_uncertified", "kanayama"} | _IMPAIRMENT_KEYS
     lf = top.mapping("leader", allowed=leader_keys, required={"pose"})
     controller = lf.text("controller", default(leader_parameters.PARAMETERS, "controller"), choices=CONTROLLERS)
@@ -494,8 +386,8 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
     allow_uncertified = lf.boolean("allow_uncertified", default(leader_parameters.PARAMETERS, "allow_uncertified"))
     kan = lf.mapping("kanayama", {}, allowed={"kx", "ky", "ktheta"})
     kanayama = {k: kan.number(k, positive=True, maximum=MAX_GAIN) for k in ("kx", "ky", "ktheta") if k in kan}
-    leader = LeaderSpec(
-        _robot_id(lf, "id") if "id" in lf else "leader",
+    return LeaderSpec(
+        robot_id(lf, "id") if "id" in lf else "leader",
         lf.pose("pose", reach=MAX_COORDINATE, turns=MAX_ANGLE),
         controller,
         gains,
@@ -505,6 +397,9 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         _robot_impairments(lf, defaults),
     )
 
+
+def _followers(top: Fields, leader: LeaderSpec, defaults: RobotImpairments) -> tuple[FollowerSpec, ...]:
+    """The ``followers`` entries, their ids unique and their neighbours among the other followers."""
     ids = [leader.id]
     followers = []
     follower_fields = top.mappings(
@@ -513,7 +408,7 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         required={"id", "pose"},
     )
     for ff in follower_fields:
-        fid = _robot_id(ff, "id")
+        fid = robot_id(ff, "id")
         if fid in ids:
             ff.fail("id", f"duplicate robot id {fid!r}")
         ids.append(fid)
@@ -537,85 +432,56 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
                 ff.fail("neighbours", f"unknown robot {j!r} (robots: {', '.join(ids)})")
             if j == f.id:
                 ff.fail("neighbours", f"{f.id} cannot hear itself")
+    return tuple(followers)
 
-    limits = top.mapping("limits", {}, allowed={"v_max", "omega_max"})
-    noise = top.mapping("noise", {}, allowed=set(_NOISE_DEFAULTS))
-    safety = top.mapping("safety", {}, allowed=set(_SAFETY_DEFAULTS))
-    reference = _reference_ranges(top.mapping("reference")).data
 
-    scenario = Scenario(
-        path=path,
-        name=_scenario_name(top, path.stem),
-        duration=top.number("duration", positive=True, maximum=MAX_DURATION, unit="s"),
-        physics_rate=physics_rate,
-        control_rate=control_rate,
-        clock_rate=clock_rate,
-        world_frame=_frame_id(top, "world_frame", "world"),
-        reference=dict(reference),
-        leader=leader,
-        followers=tuple(followers),
-        v_max=limits.number("v_max", None, positive=True, allow_none=True, maximum=MAX_SPEED, unit="m/s"),
-        omega_max=limits.number("omega_max", None, positive=True, allow_none=True, maximum=MAX_TURN_RATE, unit="rad/s"),
-        noise={
-            "position_std": noise.number(
-                "position_std", _NOISE_DEFAULTS["position_std"], nonnegative=True, maximum=MAX_POSITION_STD, unit="m"
-            ),
-            "heading_std": noise.number(
-                "heading_std", _NOISE_DEFAULTS["heading_std"], nonnegative=True, maximum=MAX_HEADING_STD, unit="rad"
-            ),
-            "seed": noise.integer(
-                "seed", _NOISE_DEFAULTS["seed"], minimum=0, maximum=2**63 - 1
-            ),  # a ROS integer parameter
-        },
-        safety={k: safety.number(k, d, positive=True, maximum=MAX_WAIT, unit="s") for k, d in _SAFETY_DEFAULTS.items()},
-        raw=dict(data),
-    )
-    if control_steps(scenario.duration, control_rate) < 1:
+def _noise(noise: Fields) -> dict[str, float]:
+    """The ``noise`` section: the odometry's standard deviations and their seed."""
+    return {
+        "position_std": noise.number(
+            "position_std", _NOISE_DEFAULTS["position_std"], nonnegative=True, maximum=MAX_POSITION_STD, unit="m"
+        ),
+        "heading_std": noise.number(
+            "heading_std", _NOISE_DEFAULTS["heading_std"], nonnegative=True, maximum=MAX_HEADING_STD, unit="rad"
+        ),
+        "seed": noise.integer("seed", _NOISE_DEFAULTS["seed"], minimum=0, maximum=2**63 - 1),  # a ROS integer parameter
+    }
+
+
+def _check_mission(top: Fields, scenario: Scenario) -> None:
+    """At least one control step, and a reference a robot can follow over the mission."""
+    if control_steps(scenario.duration, scenario.control_rate) < 1:
         top.fail(
-            "duration", f"expected at least one control period ({1.0 / control_rate:g} s), got {scenario.duration:g}"
+            "duration",
+            f"expected at least one control period ({1.0 / scenario.control_rate:g} s), got {scenario.duration:g}",
         )
     try:
         trajectory = scenario.trajectory()
     except ValueError as exc:
-        raise ScenarioError(f"{path}: {exc}") from None
-    _check_reference_followable(top, trajectory, scenario.duration, control_rate)
+        raise ScenarioError(f"{scenario.path}: {exc}") from None
+    _check_reference_followable(top, trajectory, scenario.duration, scenario.control_rate)
+
+
+def _with_sections(top: Fields, scenario: Scenario) -> Scenario:
+    """The scenario with its optional sections, in the order they depend on each other."""
     if "graph_schedule" in top:
-        scenario = _with_graph_schedule(scenario, top)
+        scenario = with_graph_schedule(scenario, top)
     else:
         try:
             scenario.graph()
         except ValueError as exc:
-            raise ScenarioError(f"{path}: followers: {exc}") from None
+            raise ScenarioError(f"{scenario.path}: followers: {exc}") from None
     if "network" in top:  # after the schedule: its edges are the union's
-        scenario = _with_network(scenario, top)
+        scenario = with_network(scenario, top)
     if "faults" in top:  # after the network: a silence is a window of an edge's channel
-        scenario = _with_faults(scenario, top)
+        scenario = with_faults(scenario, top)
     if "external" in top:
-        scenario = _with_external(scenario, top)
+        scenario = with_external(scenario, top)
     return scenario
 
 
-def _reference_ranges(reference: Fields) -> Fields:
-    """``reference`` with each number it gives checked against its physical range
-    (:data:`_REFERENCE_RANGES`; ``center`` and ``waypoints`` coordinates within
-    :data:`MAX_COORDINATE`); its types and shapes are checked by the trajectory itself."""
-    for key, (low, high, unit) in _REFERENCE_RANGES.items():
-        if key in reference:
-            reference.number(key, positive=low is None, minimum=low, maximum=high, unit=unit)
-    points = [("center", reference.get("center", None))]
-    waypoints = reference.get("waypoints", None)
-    if isinstance(waypoints, (list, tuple)):
-        points += [(f"waypoints[{i}]", point) for i, point in enumerate(waypoints)]
-    for name, point in points:
-        if isinstance(point, (list, tuple)):
-            for i, value in enumerate(point):
-                if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
-                    if not -MAX_COORDINATE <= value <= MAX_COORDINATE:
-                        reference.fail(
-                            f"{name}[{i}]",
-                            f"expected a number in {-MAX_COORDINATE:g}..{MAX_COORDINATE:g} m, got {value!r}",
-                        )
-    return reference
+#: At most this many samples of the reference are checked against MAX_SPEED and MAX_TURN_RATE.
+_REFERENCE_SAMPLES = 100_000
 
 
 def _check_reference_followable(top: Fields, trajectory: Any, duration: float, rate: float) -> None:
@@ -638,111 +504,6 @@ def _check_reference_followable(top: Fields, trajectory: Any, duration: float, r
             )
 
 
-#: A topic name relative to a namespace, or absolute: ROS name tokens separated by ``/``.
-_TOPIC = re.compile(r"/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
-
-
-def _default_external(scenario: Scenario, robot: str) -> ExternalRobot:
-    specs: list[LeaderSpec | FollowerSpec] = [scenario.leader, *scenario.followers]
-    pose = next(spec.pose for spec in specs if spec.id == robot)
-    return ExternalRobot(robot, "odom", "cmd_vel", pose)
-
-
-def _with_external(scenario: Scenario, top: Fields) -> Scenario:
-    """The scenario with its ``external:`` section: ``odom_wait``, ``odom_loss`` and, per robot id
-    in ``robots``, ``namespace``, ``odom``, ``cmd_vel`` (ROS names) and ``odom_origin`` (``pose`` or
-    [x, y, yaw]); two robots may not share a topic."""
-    section = top.mapping("external", allowed=("robots", "odom_wait", "odom_loss"))
-    given = section.mapping("robots", {})
-    robots = {}
-    for robot in given.data:
-        if robot not in scenario.robot_ids:
-            given.fail(robot, f"unknown robot (robots: {', '.join(scenario.robot_ids)})")
-    for robot in scenario.robot_ids:
-        entry = given.mapping(robot, {}, allowed=("namespace", "odom", "cmd_vel", "odom_origin"))
-        default = _default_external(scenario, robot)
-        names = {}
-        for key, value in (("namespace", default.namespace), ("odom", default.odom), ("cmd_vel", default.cmd_vel)):
-            name = entry.text(key, value)
-            if not _TOPIC.fullmatch(name) or (key == "namespace" and name.startswith("/")):
-                what = "a namespace" if key == "namespace" else "a topic name (relative to the namespace, or absolute)"
-                entry.fail(key, f"expected {what} of letters, digits and underscores, got {name!r}")
-            names[key] = name
-        origin = default.odom_origin
-        if entry.get("odom_origin", "pose") != "pose":
-            origin = entry.pose("odom_origin", reach=MAX_COORDINATE, turns=MAX_ANGLE)
-        robots[robot] = ExternalRobot(names["namespace"], names["odom"], names["cmd_vel"], origin)
-    for key in ("odom_topic", "cmd_vel_topic"):
-        seen: dict[str, str] = {}
-        for robot, external in robots.items():
-            topic = getattr(external, key)
-            if topic in seen:
-                given.fail(robot, f"{topic} is also {seen[topic]}'s: every robot needs its own topics")
-            seen[topic] = robot
-    spec = ExternalSpec(
-        robots,
-        section.number("odom_wait", 30.0, positive=True, maximum=MAX_WAIT, unit="s"),
-        section.number("odom_loss", 2.0, positive=True, maximum=MAX_WAIT, unit="s"),
-    )
-    if spec.odom_loss <= scenario.safety["odom_timeout"]:
-        section.fail(
-            "odom_loss",
-            f"expected more than safety.odom_timeout ({scenario.safety['odom_timeout']:g} s: the agents stop "
-            f"the robot first), got {spec.odom_loss:g}",
-        )
-    return replace(scenario, external=spec)
-
-
-def _with_faults(scenario: Scenario, top: Fields) -> Scenario:
-    """The scenario with its ``faults:`` section: each entry a kill (``kill``, ``at``) or a silence
-    (``silence: {from, to}``, ``start``, ``end``), checked against the robots, the graph's edges and
-    the mission; every silence becomes a window of its edge's channel."""
-    faults = []
-    edges = scenario.graph_edges
-    for entry in top.mappings("faults", []):
-        if "kill" in entry:
-            entry.expect_keys(("kill", "at"), required=("at",))
-            robot = entry.text("kill")
-            if robot not in scenario.robot_ids:
-                entry.fail("kill", f"unknown robot {robot!r} (robots: {', '.join(scenario.robot_ids)})")
-            at = entry.number("at", nonnegative=True, maximum=MAX_DURATION, unit="s")
-            if not 0.0 < at < scenario.duration:
-                entry.fail("at", f"expected a time inside the mission, 0 < at < {scenario.duration:g} s, got {at:g}")
-            faults.append(Fault("kill", robot=robot, at=at))
-        elif "silence" in entry:
-            entry.expect_keys(("silence", "start", "end"), required=("start", "end"))
-            edge = entry.mapping("silence", allowed=("from", "to"), required=("from", "to"))
-            source, target = edge.text("from"), edge.text("to")
-            for key, robot in (("from", source), ("to", target)):
-                if robot not in scenario.robot_ids:
-                    edge.fail(key, f"unknown robot {robot!r} (robots: {', '.join(scenario.robot_ids)})")
-            if (source, target) not in edges:
-                listed = ", ".join(f"{s} -> {t}" for s, t in edges)
-                edge.fail("", f"{source} -> {target} is not an edge of the graph (edges: {listed})")
-            start = entry.number("start", nonnegative=True, maximum=MAX_DURATION, unit="s")
-            end = entry.number("end", nonnegative=True, maximum=MAX_DURATION, unit="s")
-            if end <= start:
-                entry.fail("end", f"expected end > start ({start:g} s), got {end:g}")
-            if start >= scenario.duration:
-                entry.fail("start", f"expected a time inside the mission (< {scenario.duration:g} s), got {start:g}")
-            faults.append(Fault("silence", source=source, target=target, start=start, end=end))
-        else:
-            entry.fail(
-                "", "expected a fault: {kill: <robot>, at: t} or {silence: {from: j, to: i}, start: t1, end: t2}"
-            )
-    silences = [f for f in faults if f.kind == "silence"]
-    network = scenario.network
-    if silences:
-        network = network or NetworkSpec(graph_edges=tuple(edges))
-        overrides = dict(network.overrides)
-        for f in silences:
-            channel = overrides.get((f.source, f.target), network.default)
-            windows = tuple(sorted((*channel.silence, (f.start, f.end))))
-            overrides[(f.source, f.target)] = replace(channel, silence=windows)
-        network = replace(network, overrides=overrides)
-    return replace(scenario, faults=tuple(faults), network=network)
-
-
 def _robot_impairments(fields: Fields, defaults: RobotImpairments) -> RobotImpairments:
     """A robot's ``odom_delay`` and ``disturbance`` keys (each absent one: ``defaults``')."""
     odom_delay = fields.number("odom_delay", defaults.odom_delay, nonnegative=True, maximum=MAX_WAIT, unit="s")
@@ -750,37 +511,3 @@ def _robot_impairments(fields: Fields, defaults: RobotImpairments) -> RobotImpai
     if "disturbance" in fields:
         disturbance = ActuatorDisturbance.from_fields(fields.mapping("disturbance"))
     return RobotImpairments(odom_delay, disturbance)
-
-
-def _with_graph_schedule(scenario: Scenario, top: Fields) -> Scenario:
-    """The scenario with its ``graph_schedule:`` section, checked over its mission (the followers'
-    graph is the schedule's first, in force from t = 0, and checked with the others)."""
-    try:
-        initial = CommunicationGraph.from_config(scenario._graph_config(), require_leader_path=False)
-    except ValueError as exc:
-        raise ScenarioError(f"{scenario.path}: followers: {exc}") from None
-    schedule = GraphSchedule.from_fields(
-        top.mapping("graph_schedule"),
-        initial,
-        duration=scenario.duration,
-        period=1.0 / scenario.control_rate,
-        leader=scenario.leader.id,
-    )
-    return replace(scenario, graph_schedule=schedule)
-
-
-def _with_network(scenario: Scenario, top: Fields) -> Scenario:
-    """The scenario with its ``network:`` section, checked against the graph and the timeout."""
-    network = NetworkSpec.from_fields(top.mapping("network", {}), scenario.graph_edges)
-    timeout, period = scenario.safety["neighbour_timeout"], 1.0 / scenario.control_rate
-    for source, target in network.graph_edges:
-        delay = network.channel(source, target).max_delay
-        least = least_neighbour_timeout(delay, period)
-        if timeout <= least:
-            top.fail(
-                "network",
-                f"edge {source} -> {target} delays states up to {delay:g} s, and a follower holds a state up to "
-                f"one control period ({period:g} s) longer: expected safety.neighbour_timeout above "
-                f"{least:g} s, got {timeout:g} s (a follower stops on a state older than the timeout)",
-            )
-    return replace(scenario, network=network)
