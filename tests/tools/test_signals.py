@@ -12,20 +12,16 @@ import time
 
 import pytest
 
-from cmas_tools import usage
-from cmas_tools.usage import (
-    EXIT_SIGHUP,
-    EXIT_SIGINT,
-    EXIT_SIGTERM,
+from cmas_tools import signals
+from cmas_tools.signals import (
     SignalInterrupt,
-    interrupt_exit_code,
     interrupts_raise,
     rclpy_shield,
-    run_subcommand,
     signals_deferred,
     spin_once,
     spin_until_future_complete,
 )
+from cmas_tools.usage import EXIT_SIGHUP, EXIT_SIGINT, EXIT_SIGTERM, interrupt_exit_code, run_subcommand
 
 SIGNALS = [(signal.SIGINT, EXIT_SIGINT), (signal.SIGTERM, EXIT_SIGTERM), (signal.SIGHUP, EXIT_SIGHUP)]
 
@@ -169,7 +165,7 @@ def test_run_subcommand_gives_the_signals_exit_code_from_inside_a_shield(signum,
 def test_the_previous_handlers_come_back():
     before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     with interrupts_raise():
-        assert signal.getsignal(signal.SIGINT) is usage._on_signal
+        assert signal.getsignal(signal.SIGINT) is signals._on_signal
     assert {s: signal.getsignal(s) for s in before} == before
 
 

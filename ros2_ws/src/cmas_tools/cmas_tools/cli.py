@@ -1,7 +1,7 @@
 """The ``cmas`` command line: one entry point, one subcommand per job.
 
 Each subcommand lives in its own module with a ``main(argv) -> int`` that follows
-:mod:`cmas_tools.usage` (exit codes, errors, signals); this dispatcher only finds it, so
+:mod:`cmas_tools.usage` (exit codes, errors) and :mod:`cmas_tools.signals`; this dispatcher only finds it, so
 ``cmas --help`` costs no heavy import. A subcommand whose module is not in this checkout is not
 listed (nothing pretends to exist).
 """
@@ -13,6 +13,7 @@ import importlib.util
 import os
 import sys
 
+from cmas_tools import signals
 from cmas_tools import usage as conventions
 from cmas_tools.launch import middleware
 
@@ -96,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             os.environ.update(fallback)
     try:
-        with conventions.interrupts_raise():  # from here on: a signal during the import counts too
+        with signals.interrupts_raise():  # from here on: a signal during the import counts too
             try:
                 module = importlib.import_module(commands[name][0])
             except (ImportError, ValueError, OSError) as exc:  # the environment, not the arguments
@@ -104,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
                 return conventions.EXIT_BAD_INPUT
             return int(module.main(rest) or 0)
     except KeyboardInterrupt as exc:
-        print(f"cmas {name}: interrupted by {conventions.interrupt_name(exc)}", file=sys.stderr)
+        print(f"cmas {name}: interrupted by {signals.interrupt_name(exc)}", file=sys.stderr)
         return conventions.interrupt_exit_code(exc)
 
 

@@ -74,11 +74,11 @@ from cmas_tools.commands.report import make_report
 from cmas_tools.commands.run import new_output_folder
 from cmas_tools.launch import domains
 from cmas_tools.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
+from cmas_tools.signals import SignalInterrupt
 from cmas_tools.usage import (
     EXIT_NEGATIVE,
     EXIT_OK,
     ArgumentParser,
-    SignalInterrupt,
     UsageError,
     positive_seconds,
     run_subcommand,

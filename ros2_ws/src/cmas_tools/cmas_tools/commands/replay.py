@@ -63,6 +63,7 @@ from cmas_tools.launch import domains
 from cmas_tools.launch.processes import Child, stop
 from cmas_tools.live.foxglove_bridge import bridge_parameters, spawn_bridge
 from cmas_tools.live.options import add_foxglove_arguments, check_foxglove_arguments
+from cmas_tools.signals import signals_deferred, spin_once
 from cmas_tools.usage import (
     EXIT_NEGATIVE,
     EXIT_OK,
@@ -72,8 +73,6 @@ from cmas_tools.usage import (
     in_option_terms,
     interrupt_exit_code,
     run_subcommand,
-    signals_deferred,
-    spin_once,
 )
 
 EXIT_DIFFERS = EXIT_NEGATIVE

@@ -107,6 +107,7 @@ from cmas_tools.launch.processes import (
 from cmas_tools.live.foxglove_bridge import bridge_parameters, spawn_bridge
 from cmas_tools.live.options import add_foxglove_arguments, check_foxglove_arguments
 from cmas_tools.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError, load_scenario
+from cmas_tools.signals import interrupt_for, interrupt_name, signals_deferred
 from cmas_tools.usage import (
     EXIT_NEGATIVE,
     EXIT_OK,
@@ -115,11 +116,8 @@ from cmas_tools.usage import (
     gain_file,
     in_option_terms,
     interrupt_exit_code,
-    interrupt_for,
-    interrupt_name,
     positive_seconds,
     run_subcommand,
-    signals_deferred,
 )
 
 

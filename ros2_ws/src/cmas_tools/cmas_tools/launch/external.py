@@ -46,7 +46,7 @@ from cmas_tools.launch.processes import (
     unmatched,
 )
 from cmas_tools.scenario import Scenario
-from cmas_tools.usage import spin_once, spin_until_future_complete
+from cmas_tools.signals import spin_once, spin_until_future_complete
 
 #: How far ahead of the moment it is set the mission's t = 0 lies (s): every agent has its
 #: ``mission_start`` before any odometry stamped after it arrives.

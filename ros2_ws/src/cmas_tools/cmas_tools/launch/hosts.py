@@ -75,6 +75,7 @@ from cmas_tools.launch.processes import (
     teardown_timed_out,
 )
 from cmas_tools.scenario import Scenario, ScenarioError
+from cmas_tools.signals import interrupt_name, signals_deferred, spin_once, spin_until_future_complete
 from cmas_tools.usage import (
     DOMAIN_FROM_ENVIRONMENT,
     DOMAIN_FROM_OPTION,
@@ -84,10 +85,6 @@ from cmas_tools.usage import (
     EXIT_OK,
     UsageError,
     interrupt_exit_code,
-    interrupt_name,
-    signals_deferred,
-    spin_once,
-    spin_until_future_complete,
 )
 
 #: ``ROS_AUTOMATIC_DISCOVERY_RANGE`` values a hosts file may ask for: ``LOCALHOST`` (multicast

@@ -31,7 +31,7 @@ from tqdm import tqdm
 from cmas_common.publishers import ACK_WAIT_S
 from cmas_common.runner import TEARDOWN_S, TEARDOWN_TIMED_OUT
 from cmas_tools.scenario import Scenario
-from cmas_tools.usage import spin_once, spin_until_future_complete
+from cmas_tools.signals import spin_once, spin_until_future_complete
 
 #: prctl(2) option: the signal a process gets when its parent dies
 PR_SET_PDEATHSIG = 1
