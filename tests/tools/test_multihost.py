@@ -32,9 +32,10 @@ from types import SimpleNamespace
 import pytest
 import yaml
 
-from cmas_tools.launch import hosts as hosts_module
+from cmas_tools.launch import hosts_file as hosts_file_module
 from cmas_tools.launch.domains import Domain
-from cmas_tools.launch.hosts import HostsError, HostsRun, configure, load_hosts, local_plans
+from cmas_tools.launch.hosts import HostsRun, configure, local_plans
+from cmas_tools.launch.hosts_file import HostsError, load_hosts
 from cmas_tools.launch.processes import RECORDER, SIMULATOR
 from cmas_tools.scenario import ScenarioError, load_scenario
 from cmas_tools.usage import DOMAIN_FROM_DEFAULT, DOMAIN_FROM_ENVIRONMENT, DOMAIN_FROM_OPTION, UsageError
@@ -229,7 +230,7 @@ def test_a_host_whose_address_does_not_resolve_is_refused_naming_the_file_the_ho
             raise socket.gaierror(socket.EAI_NONAME, "Name or service not known")
         return [(socket.AF_INET, socket.SOCK_DGRAM, 0, "", ("10.231.0.9", 0))]
 
-    monkeypatch.setattr(hosts_module.socket, "getaddrinfo", resolver)
+    monkeypatch.setattr(hosts_file_module.socket, "getaddrinfo", resolver)
     path = hosts_file(tmp_path, 17)
     data = yaml.safe_load(path.read_text())
     data["hosts"]["lead"]["address"] = "robot-a.lan"
