@@ -18,6 +18,25 @@ from cmas_leader.trajectories import Trajectory
 CONTROLLERS = ("convex", "kanayama")
 
 
+class UncertifiedGainsError(ValueError):
+    """A gain file marked uncertified, refused unless the caller accepts it (``allow_uncertified``);
+    :meth:`message` says so in the caller's terms."""
+
+    def __init__(self, gains_file: str):
+        super().__init__(gains_file)
+        self.gains_file = gains_file
+
+    def __str__(self) -> str:
+        return self.message("pass allow_uncertified")
+
+    def message(self, allow: str) -> str:
+        """The refusal, with ``allow`` as the way to run the gains anyway (a command: its option)."""
+        return (
+            f"{self.gains_file}: the gains are marked uncertified (no certificate of stability); "
+            f"{allow} to run them anyway"
+        )
+
+
 def make_controller(
     kind: str,
     gains_file: str | None = None,
@@ -32,11 +51,11 @@ def make_controller(
 
     The convex controller's gain file is loaded and verified: a file that fails its integrity or
     certificate checks is refused (``ValueError``); a file marked uncertified (the paper's Appendix
-    gains) is refused unless ``allow_uncertified``, and then accepted with a warning. Given the
-    mission's ``reference`` (over [0, ``duration``]; None: one period, or an open path's length),
-    a file whose scheduling box misses the reference's omega_r or v_r is refused
-    (:class:`~cmas_leader.scheduling_fit.SchedulingFitError`) unless ``allow_clipping``, and then
-    accepted with a warning.
+    gains) is refused (:class:`UncertifiedGainsError`) unless ``allow_uncertified``, and then
+    accepted with a warning. Given the mission's ``reference`` (over [0, ``duration``]; None: one
+    period, or an open path's length), a file whose scheduling box misses the reference's omega_r
+    or v_r is refused (:class:`~cmas_leader.scheduling_fit.SchedulingFitError`) unless
+    ``allow_clipping``, and then accepted with a warning.
     """
     if kind == "kanayama":
         return KanayamaController(**dict(kanayama or {})), []
@@ -48,10 +67,7 @@ def make_controller(
     warnings = []
     if not gain_file.certified:
         if not allow_uncertified:
-            raise ValueError(
-                f"{gains_file}: the gains are marked uncertified (no certificate of stability); "
-                "pass allow_uncertified to run them anyway"
-            )
+            raise UncertifiedGainsError(gains_file)
         warnings.append(f"{gains_file}: running UNCERTIFIED gains: nothing guarantees this closed loop is stable")
     else:
         report = verify(gain_file)

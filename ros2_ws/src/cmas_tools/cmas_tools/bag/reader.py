@@ -47,6 +47,22 @@ class BagError(Exception):
     """A bag cannot be read as asked: the message says which file and what is wrong."""
 
 
+class BagIncompleteError(BagError):
+    """A truncated or damaged bag, refused unless opened with ``allow_truncated`` (then its readable
+    part is used); :meth:`message` says so in the caller's terms."""
+
+    def __init__(self, problem: str, usable: str):
+        super().__init__(problem, usable)
+        self.problem, self.usable = problem, usable
+
+    def __str__(self) -> str:
+        return self.message("open it with allow_truncated=True")
+
+    def message(self, allow: str) -> str:
+        """The refusal, with ``allow`` as the way to use what can be read (a command: its option)."""
+        return f"{self.problem}; {allow} to use {self.usable}"
+
+
 class BagMessage(NamedTuple):
     topic: str
     type_name: str
@@ -122,7 +138,8 @@ class Bag:
 
 
 def open_bag(path: Path | str, *, allow_truncated: bool = False) -> Bag:
-    """Open a bag folder or a bare ``.mcap`` file; :class:`BagError` if it cannot be read whole."""
+    """Open a bag folder or a bare ``.mcap`` file; :class:`BagError` if it cannot be read whole
+    (:class:`BagIncompleteError` if only ``allow_truncated`` would open it)."""
     given = Path(path)
     if not given.exists():
         raise BagError(f"no bag at {given}: the path does not exist")
@@ -146,9 +163,10 @@ def open_bag(path: Path | str, *, allow_truncated: bool = False) -> Bag:
                 return bag
             if not allow_truncated:
                 more = f" (and {len(damaged) - 1} more)" if len(damaged) > 1 else ""
-                raise BagError(
+                raise BagIncompleteError(
                     f"{mcap_path} is damaged: {damaged[0]}{more}: its bytes changed after they were written, "
-                    f"so it cannot be read as a whole; open it with allow_truncated=True to use its intact chunks"
+                    "so it cannot be read as a whole",
+                    "its intact chunks",
                 )
         scan = _scan(stream, file_size)
         finished = _ends_with_magic(stream, file_size)
@@ -164,9 +182,7 @@ def open_bag(path: Path | str, *, allow_truncated: bool = False) -> Bag:
             if scan.damaged or finished
             else "is truncated (the recorder did not finish it)"
         )
-        raise BagError(
-            f"{mcap_path} {what}: {bag.truncation.describe()}; open it with allow_truncated=True to use what was read"
-        )
+        raise BagIncompleteError(f"{mcap_path} {what}: {bag.truncation.describe()}", "what was read")
     return bag
 
 

@@ -14,11 +14,12 @@ import json
 import sys
 
 from cmas_common.actuators import ActuatorLimits
+from cmas_leader.controllers import UncertifiedGainsError
 from cmas_tools.analysis.metrics import tracking_summary
 from cmas_tools.analysis.offline import simulate_tracking
 from cmas_tools.analysis.team_offline import simulate_team, team_figures, team_model
 from cmas_tools.scenario import Scenario, ScenarioError, load_scenario
-from cmas_tools.usage import ArgumentParser, UsageError, gain_file, in_option_terms, positive_seconds, run_subcommand
+from cmas_tools.usage import ArgumentParser, UsageError, gain_file, positive_seconds, run_subcommand
 
 
 def offline_leader_run(
@@ -82,8 +83,10 @@ def command(argv: list[str]) -> int:
         run = offline_leader_run(
             scenario, args.duration, args.controller, gains, args.allow_uncertified, args.allow_clipping
         )
+    except UncertifiedGainsError as exc:
+        raise UsageError(exc.message("pass --allow-uncertified")) from None
     except (ScenarioError, ValueError) as exc:
-        raise UsageError(in_option_terms(str(exc))) from None
+        raise UsageError(str(exc)) from None
     summary = offline_summary(run)
     if args.json:
         print(json.dumps(summary, indent=2))
@@ -108,8 +111,10 @@ def team_command(args) -> int:
         for note in model.notes:
             print(f"offline: warning: {note}", file=sys.stderr)
         figures = team_figures(simulate_team(model, 1))
+    except UncertifiedGainsError as exc:
+        raise UsageError(exc.message("pass --allow-uncertified")) from None
     except (ScenarioError, ValueError) as exc:
-        raise UsageError(in_option_terms(str(exc))) from None
+        raise UsageError(str(exc)) from None
     if args.json:
         print(json.dumps(figures, indent=2))
         return 0

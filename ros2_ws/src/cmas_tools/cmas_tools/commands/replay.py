@@ -52,6 +52,7 @@ from cmas_tools.analysis.replay_check import DEFAULT_TOLERANCE, check_controller
 from cmas_tools.analysis.run_metrics import run_parameters
 from cmas_tools.bag.reader import (
     BagError,
+    BagIncompleteError,
     channel_qos,
     message_class,
     open_bag,
@@ -70,7 +71,6 @@ from cmas_tools.usage import (
     ArgumentParser,
     UsageError,
     gain_file,
-    in_option_terms,
     interrupt_exit_code,
     run_subcommand,
 )
@@ -342,11 +342,6 @@ def check(bag, args) -> int:
     return EXIT_OK if report.passed else EXIT_DIFFERS
 
 
-def cli_hint(exc: Exception) -> str:
-    """A bag error in command-line terms (the reader speaks of its Python keyword)."""
-    return in_option_terms(str(exc))
-
-
 def command(argv: list[str]) -> int:
     """``cmas replay`` on ``argv``: its exit code; bad input raises :class:`UsageError`."""
 
@@ -360,8 +355,10 @@ def command(argv: list[str]) -> int:
         topics = list(args.topics) if args.topics else sorted(bag.topics)
         require_topics(bag, topics)
         return replay(bag, topics, args)
+    except BagIncompleteError as exc:
+        raise UsageError(exc.message("pass --allow-truncated")) from None
     except BagError as exc:
-        raise UsageError(cli_hint(exc)) from None
+        raise UsageError(str(exc)) from None
     except (OSError, ValueError) as exc:
         raise UsageError(f"{args.bag}: {exc}") from None
 

@@ -35,9 +35,9 @@ from cmas_common.atomic import FOLDER_MODE, OutputError, check_writable_file, wr
 from cmas_tools.analysis.report import FIGURES, summary_markdown, write_figures
 from cmas_tools.analysis.run_metrics import read_team, team_metrics
 from cmas_tools.analysis.run_status import OUTCOMES, status_lines
-from cmas_tools.bag.reader import BagError, open_bag
+from cmas_tools.bag.reader import BagError, BagIncompleteError, open_bag
 from cmas_tools.launch.middleware import forget_missing_middleware
-from cmas_tools.usage import ArgumentParser, UsageError, in_option_terms, run_subcommand
+from cmas_tools.usage import ArgumentParser, UsageError, run_subcommand
 
 
 def parse_args(argv):
@@ -170,8 +170,10 @@ def command(argv: list[str]) -> int:
     forget_missing_middleware()  # before rclpy loads: it would end this process (rcl's exit 102)
     try:
         metrics, figures = make_report(Path(args.bag), Path(args.out) if args.out else None, args.allow_truncated)
+    except BagIncompleteError as exc:
+        raise UsageError(exc.message("pass --allow-truncated")) from None
     except BagError as exc:
-        raise UsageError(in_option_terms(str(exc))) from None
+        raise UsageError(str(exc)) from None
     except ReportOutputError as exc:
         raise UsageError(str(exc)) from None
     except OSError as exc:  # e.g. a full disk while writing: nothing of this report stays
