@@ -8,8 +8,9 @@ v^2 + omega^2. A design is *non-dominated* when no other design of the same miss
 and all three efforts at most its own, one of them lower. For each effort measure alone, the
 two-dimensional front (the least RMS for each effort budget) says which family is best where
 (:func:`describe`); :func:`equal_budget_table` gives each family's best design within given peak
-budgets, the equal-effort comparison. ``cmas compare --front`` draws it (``front_figure`` there:
-the figures go through the report's plotting, which is not ROS-free).
+budgets, the equal-effort comparison. ``cmas compare --front`` draws it
+(:func:`cmas_tools.analysis.compare_figures.front_figure`: the figures go through the report's
+plotting, which is not ROS-free).
 
 Families (:func:`default_designs`): Kanayama on a 3 x 3 x 3 log grid of (kx, ky, ktheta), its
 default (1, 25, 10) and the scenario's own (tuned) gains; the convex law with the bounded family

@@ -49,27 +49,11 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from matplotlib.ticker import LogFormatterSciNotation
-
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.atomic import write_json_atomic, write_text_atomic
-from cmas_tools.analysis.front import (
-    BURGER,
-    COLORS,
-    EFFORTS,
-    FrontPoint,
-    default_designs,
-    describe,
-    equal_budget_table,
-    run_front,
-    two_d_front,
-)
-from cmas_tools.analysis.report import REFERENCE_STYLE, _figure, save_figure
-from cmas_tools.analysis.run_metrics import read_team
-from cmas_tools.analysis.team_series import leader_errors
+from cmas_tools.analysis.compare_figures import front_figure, write_overlay
+from cmas_tools.analysis.front import BURGER, default_designs, describe, equal_budget_table, run_front
 from cmas_tools.analysis.tuning import Mission
-from cmas_tools.bag.reader import open_bag
 from cmas_tools.commands.report import make_report
 from cmas_tools.commands.run import new_output_folder
 from cmas_tools.launch import domains
@@ -87,7 +71,6 @@ from cmas_tools.usage import (
 EXIT_RUN_FAILED = EXIT_NEGATIVE
 STOP_GRACE_S = 120.0  # a stopped ``cmas run``: its nodes stop, its recorder drains (up to 30 s), metrics
 PAPER_RMS = {"rms_x": 0.0145, "rms_y": 0.0261}
-ERROR_FLOOR_M = 1e-6  # the overlay's log axis stops here (errors below it are drawn at it)
 
 #: controller name -> (extra ``cmas run`` arguments, description)
 CONTROLLERS: dict[str, tuple[list[str], str]] = {
@@ -297,42 +280,6 @@ def text_table(results: dict) -> str:
     return "\n".join(lines)
 
 
-def write_overlay(results: dict, out: Path, scenario_name: str) -> Path | None:
-    """Leader paths of every run over the reference, and the position error norm against time."""
-
-    teams = {}
-    for name, result in results.items():
-        if "metrics" in result:
-            teams[name] = read_team(open_bag(result["bag"]))
-    if not teams:
-        return None
-    fig, axes = _figure(1, 2, size=(12.0, 5.2))
-    path_ax, err_ax = axes[0, 0], axes[0, 1]
-    colors = ["tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:brown"]
-    reference = next(iter(teams.values())).tracking.reference
-    path_ax.plot(reference[:, 0], reference[:, 1], label="reference", **REFERENCE_STYLE)
-    for k, (name, team) in enumerate(teams.items()):
-        err = leader_errors(team)
-        color = colors[k % len(colors)]
-        path_ax.plot(err.pose[:, 0], err.pose[:, 1], color=color, linewidth=1.3, label=name)
-        path_ax.plot(err.pose[0, 0], err.pose[0, 1], "o", color=color, markersize=5)
-        norm = np.hypot(err.world[:, 0], err.world[:, 1])
-        err_ax.semilogy(err.t, np.maximum(norm, ERROR_FLOOR_M), color=color, linewidth=1.2, label=name)
-    path_ax.set_xlabel("x (m)")
-    path_ax.set_ylabel("y (m)")
-    path_ax.set_aspect("equal", adjustable="datalim")
-    path_ax.grid(True, alpha=0.3)
-    path_ax.legend(loc="best", fontsize="small")
-    path_ax.set_title(f"Leader paths ({scenario_name})")
-    err_ax.axhline(0.05, color="gray", linestyle=":", linewidth=1.0, label="5 cm")
-    err_ax.set_xlabel("t (s, simulated)")
-    err_ax.set_ylabel("position error ‖(x_r − x, y_r − y)‖ (m)")
-    err_ax.grid(True, which="both", alpha=0.3)
-    err_ax.legend(loc="upper right", fontsize="small")
-    err_ax.set_title(f"Leader position error (drawn down to {ERROR_FLOOR_M * 1e6:g} µm)")
-    return save_figure(fig, out / "compare_overlay.png")
-
-
 # -- the front ---------------------------------------------------------------------------------
 BEHIND_S = 5.0  # s: the ``behind`` start is on the reference this long before its start
 HEADING_OFF_RAD = 0.5
@@ -368,53 +315,6 @@ def start_pose(text: str, scenario) -> tuple[float, float, float]:
     if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
         raise UsageError(f"--start: expected scenario, behind, heading-off or X,Y,PHI, got {text!r}")
     return (pose[0], pose[1], pose[2])
-
-
-class _PlainLogFormatter(LogFormatterSciNotation):
-    """matplotlib's choice of which log ticks to label, each label a plain 3-digit number."""
-
-    def __call__(self, x, pos=None):
-        return f"{x:.3g}" if super().__call__(x, pos) else ""
-
-
-def front_figure(points: list[FrontPoint], title: str, path: Path) -> Path:
-    """RMS against each effort measure (log-log), one colour per family; filled markers are the
-    non-dominated designs, the grey staircase each panel's two-dimensional front."""
-    fig, axes = _figure(1, 3, size=(15.0, 4.8))
-    floor = 1e-6
-    for ax, (effort, (label, unit)) in zip(axes[0], EFFORTS.items()):
-        for family, color in COLORS.items():
-            mine = [p for p in points if p.design.family == family]
-            if not mine:
-                continue
-            labelled = False
-            for flag, face in ((True, color), (False, "none")):
-                sel = [p for p in mine if p.non_dominated == flag]
-                if sel:
-                    ax.scatter(
-                        [getattr(p.evaluation, effort) for p in sel],
-                        [max(p.evaluation.rms, floor) for p in sel],
-                        facecolors=face,
-                        edgecolors=color,
-                        s=36,
-                        label=None if labelled else family,
-                    )
-                    labelled = True
-        front = two_d_front(points, effort)
-        xs = [getattr(p.evaluation, effort) for p in front]
-        ys = [max(p.evaluation.rms, floor) for p in front]
-        ax.step(xs, ys, where="post", color="gray", linewidth=1.0, alpha=0.7)
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        # plain numbers ("0.21", "4"): the default 2.1x10^-1 minor labels overlapped on a narrow range
-        ax.xaxis.set_major_formatter(_PlainLogFormatter())
-        ax.xaxis.set_minor_formatter(_PlainLogFormatter(labelOnlyBase=False))
-        ax.set_xlabel(f"{label}" + (f" ({unit})" if unit else ""))
-        ax.set_ylabel("time RMS of the position error (m)")
-        ax.grid(True, which="both", alpha=0.3)
-    axes[0, 0].legend(loc="best", fontsize="small", title="filled: non-dominated", markerfirst=True)
-    fig.suptitle(title)
-    return save_figure(fig, path)
 
 
 def _front_cell(p) -> str:
@@ -515,32 +415,48 @@ def command(argv: list[str]) -> int:
     )
     results: dict[str, dict] = {}
     for name in args.controllers:
-        run_out = out / "runs" / name
-        cmd = run_command(name, scenario.path, args.duration, run_out, args.domain_id)
-        started = time.monotonic()
-        code, message = run_one(name, cmd, args.timeout)
-        entry: dict[str, Any] = {
-            "command": _display(cmd),
-            "description": CONTROLLERS[name][1],
-            "wall_s": time.monotonic() - started,
-            "bag": str(run_out / "bag"),
-        }
-        metrics_file = run_out / "bag" / "metrics.json"
-        if code == 0 and metrics_file.is_file():
-            entry["metrics"] = json.loads(metrics_file.read_text())
-            lead = entry["metrics"]["leader"]
-            print(
-                f"compare: {name}: RMS x {lead['rms_x']:.4f} m, y {lead['rms_y']:.4f} m "
-                f"(second half {lead['rms_x_second_half']:.4f}, {lead['rms_y_second_half']:.4f}) in {entry['wall_s']:.0f} s"
-            )
-            if args.report:
-                make_report(run_out / "bag")
-        else:
-            entry["error"] = message or f"cmas run exited with code {code}"
-            print(f"compare: {name}: run failed: {entry['error']}", file=sys.stderr)
-        results[name] = entry
-
+        results[name] = run_controller(name, args, scenario.path, out)
     overlay = write_overlay(results, out, scenario.name)
+    write_comparison(results, out, scenario, duration, overlay)
+    print(text_table(results))
+    print(
+        f"compare: table in {out / 'compare.md'} and {out / 'compare.json'}"
+        + (f", overlay {overlay}" if overlay else "")
+    )
+    return EXIT_OK if all("metrics" in r for r in results.values()) else EXIT_RUN_FAILED
+
+
+def run_controller(name: str, args, scenario_path: Path, out: Path) -> dict[str, Any]:
+    """Run controller ``name`` as a whole ``cmas run`` under ``out/runs/<name>``: its entry of
+    ``compare.json`` (its command, its figures from ``metrics.json`` or its error)."""
+    run_out = out / "runs" / name
+    cmd = run_command(name, scenario_path, args.duration, run_out, args.domain_id)
+    started = time.monotonic()
+    code, message = run_one(name, cmd, args.timeout)
+    entry: dict[str, Any] = {
+        "command": _display(cmd),
+        "description": CONTROLLERS[name][1],
+        "wall_s": time.monotonic() - started,
+        "bag": str(run_out / "bag"),
+    }
+    metrics_file = run_out / "bag" / "metrics.json"
+    if code == 0 and metrics_file.is_file():
+        entry["metrics"] = json.loads(metrics_file.read_text())
+        lead = entry["metrics"]["leader"]
+        print(
+            f"compare: {name}: RMS x {lead['rms_x']:.4f} m, y {lead['rms_y']:.4f} m "
+            f"(second half {lead['rms_x_second_half']:.4f}, {lead['rms_y_second_half']:.4f}) in {entry['wall_s']:.0f} s"
+        )
+        if args.report:
+            make_report(run_out / "bag")
+    else:
+        entry["error"] = message or f"cmas run exited with code {code}"
+        print(f"compare: {name}: run failed: {entry['error']}", file=sys.stderr)
+    return entry
+
+
+def write_comparison(results: dict, out: Path, scenario, duration: float, overlay: Path | None) -> None:
+    """``compare.json`` (every run's entry) and ``compare.md`` (the table, the commands, the overlay)."""
     summary = {
         "scenario": str(scenario.path),
         "scenario_name": scenario.name,
@@ -571,12 +487,6 @@ def command(argv: list[str]) -> int:
     if overlay:
         md += [f"![leader paths and errors]({overlay.name})", ""]
     write_text_atomic(out / "compare.md", "\n".join(md))
-    print(text_table(results))
-    print(
-        f"compare: table in {out / 'compare.md'} and {out / 'compare.json'}"
-        + (f", overlay {overlay}" if overlay else "")
-    )
-    return EXIT_OK if all("metrics" in r for r in results.values()) else EXIT_RUN_FAILED
 
 
 def main(argv: list[str] | None = None) -> int:
