@@ -215,25 +215,7 @@ def _replay(bag, topics: list[str], args, log) -> int:
         }
         if args.viz:
             viz = spawn_viz(bag, args.domain_id)
-        if args.wait_for_subscribers > 0:
-            deadline = time.monotonic() + args.wait_for_subscribers
-            while time.monotonic() < deadline and not all(p.get_subscription_count() for p in publishers.values()):
-                spin_once(executor, 0.05)
-            lonely = [t for t, p in publishers.items() if not p.get_subscription_count()]
-            if lonely:
-                log(
-                    f"replay: warning: no subscriber after {args.wait_for_subscribers:g} s on {', '.join(lonely)}",
-                    file=sys.stderr,
-                )
-            # A writer sees its reader before the reader has finished matching the writer; a
-            # volatile reader would miss what is published in between.
-            settle = time.monotonic() + MATCH_SETTLE_S
-            while time.monotonic() < settle:
-                spin_once(executor, 0.05)
-        if args.delay > 0:
-            end = time.monotonic() + args.delay
-            while time.monotonic() < end:
-                spin_once(executor, min(0.05, max(0.0, end - time.monotonic())))
+        _wait_before_publishing(executor, publishers, args, log)
         span = (bag.end_ns - bag.start_ns) * 1e-9
         log(
             f"replay: {bag.folder or bag.path}: {sum(bag.topics[t].message_count for t in topics)} messages on "
@@ -263,23 +245,53 @@ def _replay(bag, topics: list[str], args, log) -> int:
         log(f"replay: interrupted after {published} messages", file=sys.stderr)
         return interrupt_exit_code(exc)
     finally:
-        if foxglove is not None:
-            with signals_deferred("replay: already stopping the live view"):  # its temporary files go too
-                stop([foxglove], grace=10.0)
-                foxglove.log.unlink(missing_ok=True)
-                foxglove.log.with_suffix(".yaml").unlink(missing_ok=True)
-        if viz is not None:
-            stop([viz], grace=5.0)
-            if viz.process.returncode not in (0, -signal.SIGINT):
-                log(
-                    f"replay: warning: the visualisation node exited with code {viz.process.returncode}:\n{viz.tail()}",
-                    file=sys.stderr,
-                )
-            viz.log.unlink(missing_ok=True)
-            viz.log.with_suffix(".yaml").unlink(missing_ok=True)
+        _stop_helpers(foxglove, viz, log)
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def _wait_before_publishing(executor, publishers: dict, args, log) -> None:
+    """``--wait-for-subscribers`` (then a warning naming the topics nobody subscribed to, and
+    :data:`MATCH_SETTLE_S` more), then ``--delay``, spinning ``executor`` meanwhile."""
+    if args.wait_for_subscribers > 0:
+        deadline = time.monotonic() + args.wait_for_subscribers
+        while time.monotonic() < deadline and not all(p.get_subscription_count() for p in publishers.values()):
+            spin_once(executor, 0.05)
+        lonely = [t for t, p in publishers.items() if not p.get_subscription_count()]
+        if lonely:
+            log(
+                f"replay: warning: no subscriber after {args.wait_for_subscribers:g} s on {', '.join(lonely)}",
+                file=sys.stderr,
+            )
+        # A writer sees its reader before the reader has finished matching the writer; a
+        # volatile reader would miss what is published in between.
+        settle = time.monotonic() + MATCH_SETTLE_S
+        while time.monotonic() < settle:
+            spin_once(executor, 0.05)
+    if args.delay > 0:
+        end = time.monotonic() + args.delay
+        while time.monotonic() < end:
+            spin_once(executor, min(0.05, max(0.0, end - time.monotonic())))
+
+
+def _stop_helpers(foxglove: Child | None, viz: Child | None, log) -> None:
+    """Stop the live view and the visualisation node (either may be None) and remove their
+    temporary files; a visualisation node that failed is a warning with the end of its log."""
+    if foxglove is not None:
+        with signals_deferred("replay: already stopping the live view"):  # its temporary files go too
+            stop([foxglove], grace=10.0)
+            foxglove.log.unlink(missing_ok=True)
+            foxglove.log.with_suffix(".yaml").unlink(missing_ok=True)
+    if viz is not None:
+        stop([viz], grace=5.0)
+        if viz.process.returncode not in (0, -signal.SIGINT):
+            log(
+                f"replay: warning: the visualisation node exited with code {viz.process.returncode}:\n{viz.tail()}",
+                file=sys.stderr,
+            )
+        viz.log.unlink(missing_ok=True)
+        viz.log.with_suffix(".yaml").unlink(missing_ok=True)
 
 
 def spawn_viz(bag, domain_id: int):
