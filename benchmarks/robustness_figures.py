@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cmas_common.impairments import gilbert_elliott_stationary_loss
+from cmas_common.fates import gilbert_elliott_stationary_loss
 from cmas_follower.delay_margin import ramp_lag, sampled_spectral_radius
 from cmas_tools.analysis.report import _figure, save_figure
 from cmas_tools.sweep import SweepSpec, load_sweep

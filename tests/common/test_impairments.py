@@ -9,9 +9,16 @@ import sys
 import numpy as np
 import pytest
 
+from cmas_common.fates import (
+    DRAWS_PER_MESSAGE,
+    draw_stream,
+    fates,
+    gilbert_elliott_loss,
+    gilbert_elliott_stationary_loss,
+    stream_seed,
+)
 from cmas_common.fields import FieldError, Fields
 from cmas_common.impairments import (
-    DRAWS_PER_MESSAGE,
     ChannelSpec,
     Delay,
     EdgeChannel,
@@ -19,11 +26,6 @@ from cmas_common.impairments import (
     NetworkSpec,
     ReleaseQueue,
     channels_from_parameters,
-    draw_stream,
-    fates,
-    gilbert_elliott_loss,
-    gilbert_elliott_stationary_loss,
-    stream_seed,
 )
 
 
@@ -55,7 +57,7 @@ def test_one_row_at_a_time_draws_the_rows_of_one_batch():
 
 def test_stream_seeds_are_stable_across_processes_and_differ_by_edge_kind_and_seed():
     here = stream_seed(3, "follower_1", "follower_3")
-    code = "from cmas_common.impairments import stream_seed; print(stream_seed(3, 'follower_1', 'follower_3'))"
+    code = "from cmas_common.fates import stream_seed; print(stream_seed(3, 'follower_1', 'follower_3'))"
     for hash_seed in ("0", "12345"):  # Python's own hash() would change with PYTHONHASHSEED
         out = subprocess.run(
             [sys.executable, "-c", code],
@@ -340,7 +342,7 @@ def test_bad_draws_are_refused():
 
 def test_each_draw_column_decides_what_the_docs_say():
     """LOSS decides a loss, TRANSITION the Gilbert–Elliott move, DELAY the delay, DUPLICATE a copy."""
-    from cmas_common.impairments import DELAY, DUPLICATE, LOSS, TRANSITION
+    from cmas_common.fates import DELAY, DUPLICATE, LOSS, TRANSITION
 
     spec = ChannelSpec(Delay("uniform", low=0.0, high=1.0), Loss("bernoulli", p=0.5), duplicate=0.5)
     row = np.full((1, DRAWS_PER_MESSAGE), 0.9)

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import pytest
 
-from cmas_common.impairments import ChannelSpec, Delay, Loss, NetworkSpec, draw_stream, fates
+from cmas_common.fates import draw_stream, fates
+from cmas_common.impairments import ChannelSpec, Delay, Loss, NetworkSpec
 
 pytestmark = pytest.mark.ros
 

@@ -4,7 +4,7 @@ and lockstep runs whose followers' inbound layers drop, delay and duplicate the 
 The runs are measured from their bags: each follower records its per-edge counts on
 ``/<follower>/diagnostics`` (diagnostic_msgs/DiagnosticArray), read here with rosbags (the
 independent reader), and the counts are checked against the fates the core model draws for that
-many messages (``cmas_common.impairments.fates`` on the edge's stream): the node applies exactly
+many messages (``cmas_common.fates.fates`` on the edge's stream): the node applies exactly
 the model, message for message.
 """
 
@@ -65,8 +65,9 @@ def bag_reports(bag: Path) -> tuple[dict[str, dict], dict[str, int]]:
 
 def predicted(network: dict, source: str, target: str, offered: int):
     """The fates the model gives the first ``offered`` states of an edge."""
+    from cmas_common.fates import draw_stream, fates
     from cmas_common.fields import Fields
-    from cmas_common.impairments import NetworkSpec, draw_stream, fates
+    from cmas_common.impairments import NetworkSpec
 
     spec = NetworkSpec.from_fields(Fields("", "network", network))
     return fates(spec.channel(source, target), draw_stream(spec.seed, source, target, offered))

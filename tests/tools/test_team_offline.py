@@ -18,14 +18,13 @@ from team_reference import simulate_team_reference
 
 from cmas_common.angles import HeadingUnwrapper
 from cmas_common.delay_line import DelayLine
+from cmas_common.fates import draw_stream, fates
 from cmas_common.impairments import (
     ActuatorDisturbance,
     ChannelSpec,
     Delay,
     Loss,
     NetworkSpec,
-    draw_stream,
-    fates,
 )
 from cmas_common.wire import heading_through_quaternion
 from cmas_follower.consensus import FollowerConsensus, TeamConsensus, follower_decision

@@ -68,6 +68,7 @@ ROS_FREE_CORE = [
     "cmas_common.wire",
     "cmas_common.delay_line",
     "cmas_common.impairments",
+    "cmas_common.fates",
     "cmas_leader.qlpv",
     "cmas_leader.tracking",
     "cmas_leader.convex_law",

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from cmas_common.impairments import RELEASE_TOLERANCE, ChannelSpec, NetworkSpec, draw_stream, fates, silenced
+from cmas_common.fates import draw_stream, fates
+from cmas_common.impairments import RELEASE_TOLERANCE, ChannelSpec, NetworkSpec, silenced
 from cmas_tools.analysis.team_offline.model import TeamModel
 
 
@@ -18,8 +19,8 @@ def state_schedule(
     The network is open loop: which state a follower holds depends on the messages' fates and
     stamps alone, so it is worked out before the simulation. On an ideal network it is the
     previous step's. Otherwise message m of edge j -> i (the state of step m) gets its fates from
-    row m of the edge's stream (:func:`cmas_common.impairments.draw_stream`,
-    :func:`~cmas_common.impairments.fates`, the functions a follower's inbound layer calls), each
+    row m of the edge's stream (:func:`cmas_common.fates.draw_stream`,
+    :func:`~cmas_common.fates.fates`, the functions a follower's inbound layer calls), each
     delivered copy the release stamp + delay; the copy is applied at the first decision k > m
     whose time t_k has ``release <= t_k + RELEASE_TOLERANCE`` (the inbound layer's
     :class:`~cmas_common.impairments.ReleaseQueue`), the copies applied at one decision in release
