@@ -91,19 +91,16 @@ from cmas_tools.launch.processes import (
     Ending,
     Faults,
     Outcome,
-    PublisherWatch,
     RunError,
     close_ros,
     death_notice,
     plan_processes,
     spawn,
     spawn_plan,
-    start_simulation,
     stop,
-    supervise,
     teardown_timed_out,
-    wait_for_graph,
 )
+from cmas_tools.launch.supervision import PublisherWatch, start_simulation, supervise, wait_for_graph
 from cmas_tools.live.foxglove_bridge import bridge_parameters, spawn_bridge
 from cmas_tools.live.options import add_foxglove_arguments, check_foxglove_arguments
 from cmas_tools.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError, load_scenario

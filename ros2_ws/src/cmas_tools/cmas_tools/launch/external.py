@@ -37,14 +37,12 @@ from cmas_tools.launch.processes import (
     CpuMeter,
     Ending,
     Outcome,
-    PublisherWatch,
     RunError,
-    ask_ready,
     check_alive,
     death_notice,
     stop,
-    unmatched,
 )
+from cmas_tools.launch.supervision import PublisherWatch, ask_ready, unmatched
 from cmas_tools.scenario import Scenario
 from cmas_tools.signals import spin_once, spin_until_future_complete
 
