@@ -14,17 +14,18 @@ pytestmark = pytest.mark.ros
 def test_a_state_read_from_its_bytes_is_the_message_s(frame, agent):
     from rclpy.serialization import serialize_message
 
-    from cmas_common.cdr import state_heard
+    from cmas_common.cdr import state_fields, state_heard
     from cmas_common.conversions import stamp_seconds, time_msg
     from cmas_msgs.msg import AgentState
 
     rng = np.random.default_rng(len(frame) * 17 + len(agent))
-    for values in rng.normal(scale=20.0, size=(10, 8)).tolist():
+    for values in rng.normal(scale=20.0, size=(10, 13)).tolist():
         msg = AgentState()
         msg.header.stamp, msg.header.frame_id = time_msg(abs(values[0])), frame
         msg.agent_id, msg.agent_index = agent, 3
         msg.x, msg.y, msg.heading, msg.speed, msg.turn_rate = values[1:6]
         msg.consensus_heading, msg.consensus_speed = values[6:8]
+        msg.leader_x, msg.leader_y, msg.leader_heading, msg.leader_speed, msg.leader_turn_rate = values[8:13]
         msg.healthy, msg.status = bool(values[0] > 0), "stale neighbour follower_2"
-        expected = (stamp_seconds(msg.header.stamp), msg.consensus_heading, msg.consensus_speed)
-        assert state_heard(serialize_message(msg)) == expected
+        expected = (stamp_seconds(msg.header.stamp), msg.consensus_heading, msg.consensus_speed, *values[8:13])
+        assert state_heard(serialize_message(msg)) == expected == state_fields(msg)

@@ -37,6 +37,8 @@ def filled(cls, seed: int = 3):
             setattr(msg, name, f"{name}-{value}")
         elif type_name.startswith("sequence<double"):
             setattr(msg, name, [value + 0.5, -value - 0.5, 0.125])
+        elif type_name.startswith("sequence<string"):
+            setattr(msg, name, [f"{name}-{value}", "robot_2", "r3"])
         elif type_name == "std_msgs/Header":
             msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = value, 1000 * value, "world"
         else:  # pragma: no cover - a new field type must be taught here
@@ -46,7 +48,7 @@ def filled(cls, seed: int = 3):
 
 def test_every_message_has_a_test_value():
     types = all_message_types()
-    assert {t.__name__ for t in types} >= {"AgentState", "TrackingError"}
+    assert {t.__name__ for t in types} >= {"AgentState", "Surroundings", "TrackingError"}
     for cls in types:
         assert filled(cls) != cls()
 

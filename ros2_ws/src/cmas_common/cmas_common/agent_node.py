@@ -68,7 +68,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from cmas_common.actuators import ActuatorLimits
-from cmas_common.agent_parameters import PARAMETERS
+from cmas_common.agent_parameters import PARAMETERS, SAFETY
 from cmas_common.angles import HeadingUnwrapper
 from cmas_common.atomic import write_json_atomic
 from cmas_common.conversions import pose_in_world, seconds_since, time_msg, yaw_from_quaternion
@@ -79,7 +79,11 @@ from cmas_common.publishers import CountingPublisher, publication_counts, wait_f
 from cmas_common.qos import DATA_QOS, PUBLISHED_QOS, ROBOT_COMMAND_QOS, ROBOT_ODOM_QOS
 from cmas_common.readiness import MatchGate
 from cmas_common.runner import Managed
-from cmas_msgs.msg import AgentState
+from cmas_common.safety_layer import SafetyLayer, SafetySettings
+from cmas_msgs.msg import AgentState, Surroundings
+
+#: (x, y, heading, v, omega) of an estimate nobody made
+NO_ESTIMATE = (math.nan,) * 5
 
 
 class AgentNode(Managed, Node):
@@ -136,6 +140,12 @@ class AgentNode(Managed, Node):
         self.stalled = False  # no odometry for odom_timeout, noticed by the watchdog
         self.watchdog_stop_stamps: list[float] = []  # the zero commands the watchdog published
         self.odom_stall_stamps: list[float] = []  # the stalls it only logged (lockstep source)
+        self.safety = self._safety_layer(declare(self, SAFETY))
+        self.pending: tuple[float, tuple[float, float, float]] | None = None  # a decision awaiting its report
+        if self.safety is not None:
+            sensed = self.create_subscription(Surroundings, "surroundings", self._on_surroundings, DATA_QOS)
+            if self.lockstep_source:
+                self.gate.expect_writers(sensed)
         # The watchdog runs on the steady clock: under use_sim_time a dead simulator stops the
         # simulated clock, and a sim-time watchdog would never fire.
         self.create_timer(
@@ -146,6 +156,57 @@ class AgentNode(Managed, Node):
     def decide(self, t: float, pose: tuple[float, float, float]) -> AgentDecision:
         """The decision at simulated time ``t`` for the robot at ``pose`` = (x, y, unwrapped heading)."""
         raise NotImplementedError
+
+    # -- the safety filter ---------------------------------------------------------------------
+    def _safety_layer(self, p: dict[str, Any]) -> SafetyLayer | None:
+        """The safety filter of the ``safety.*`` parameters (None while ``safety.min_distance`` is 0)."""
+        if p["safety.min_distance"] == 0:
+            return None
+        obstacles = list(p["safety.obstacles"] or [])
+        if len(obstacles) % 3:
+            raise ValueError(f"safety.obstacles: expected [x, y, r] concatenated, got {len(obstacles)} numbers")
+        arena = p["safety.arena"]
+        if arena is not None and len(arena) != 4:
+            raise ValueError(f"safety.arena: expected [x_min, x_max, y_min, y_max], got {list(arena)}")
+        own = self.limits
+        neighbours = ActuatorLimits.from_parameters(
+            p["safety.neighbour_v_max"] or (own.v_max or 0.0), p["safety.neighbour_omega_max"] or (own.omega_max or 0.0)
+        )
+        settings = SafetySettings(
+            min_distance=p["safety.min_distance"],
+            body_radius=p["safety.body_radius"] or p["safety.min_distance"] / 2,
+            look_ahead=p["safety.look_ahead"],
+            look_aside=p["safety.look_aside"],
+            barrier_gain=p["safety.barrier_gain"],
+            localization_error=p["safety.localization_error"],
+            obstacles=tuple(tuple(obstacles[k : k + 3]) for k in range(0, len(obstacles), 3)),
+            arena=None if arena is None else (arena[0], arena[1], arena[2], arena[3]),
+            deadlock_breaker=p["safety.deadlock_breaker"],
+            neighbour_limits=neighbours,
+        )
+        layer = SafetyLayer(own, 1.0 / self.control_rate, settings)
+        self.get_logger().info(f"safety filter on: {layer.filter!r}")
+        return layer
+
+    def _on_surroundings(self, msg: Surroundings) -> None:
+        """A report of the robots around: kept for the filter; a decision waiting for it goes on."""
+        assert self.safety is not None
+        if self.mission_start_ns is None:
+            return
+        stamp = seconds_since(msg.header.stamp, self.mission_start_ns)
+        self.safety.sense(stamp, msg.x, msg.y, msg.heading, msg.age)
+        if self.pending is not None and abs(self.pending[0] - stamp) < 1e-9:
+            t, pose = self.pending
+            self.pending = None
+            self._decide(t, pose)
+
+    def _awaits_report(self, t: float) -> bool:
+        """In lockstep a decision waits for the step's own report of the surroundings, so that
+        the result does not depend on which of the two messages arrived first."""
+        if self.safety is None or not self.lockstep_source:
+            return False
+        stamp = self.safety.report_stamp
+        return stamp is None or abs(stamp - t) >= 1e-9
 
     # -- a robot outside cmas: its frame, the mission's start and end --------------------------
     @staticmethod
@@ -230,6 +291,13 @@ class AgentNode(Managed, Node):
         elif not decision_due(t, self.last_decision_time, self.control_rate):
             return  # faster odometry than the control rate: decide at the control rate only
         self.last_decision_time = t
+        if self._awaits_report(t):
+            self.pending = (t, pose)
+            return
+        self._decide(t, pose)
+
+    def _decide(self, t: float, pose: tuple[float, float, float]) -> None:
+        """Decide, saturate, filter (the last step) and publish the command of time ``t``."""
         decision = self.decide(t, pose)
         if not decision.ok:
             self._stop(t, decision.status, pose)
@@ -238,7 +306,13 @@ class AgentNode(Managed, Node):
             self.get_logger().info(f"driving again ({self.stopped_reason} cleared)")
             self.stopped_reason = ""
         v, omega = self.limits.saturate(decision.v, decision.omega)
-        self._publish(t, pose, float(v), float(omega), decision.consensus_heading, decision.consensus_speed, True, "ok")
+        if self.safety is not None:
+            v, omega = self.safety.apply(t, pose, float(v), float(omega), decision.goal_distance)
+        # the leader's estimate of itself is its state: its pose and the command it sends
+        estimate = (*pose, float(v), float(omega)) if self.agent_index == 0 else decision.leader_estimate or NO_ESTIMATE
+        self._publish(
+            t, pose, float(v), float(omega), decision.consensus_heading, decision.consensus_speed, True, "ok", estimate
+        )
 
     def _stop(self, t: float, reason: str, pose=None) -> None:
         if reason != self.stopped_reason:
@@ -269,7 +343,7 @@ class AgentNode(Managed, Node):
             self.get_logger().warn(f"no odometry for {self.odom_timeout:g} s: publishing a zero command")
             self._stop(self.last_odom_stamp, "stale odom")  # stamped at the last simulated time it saw
 
-    def _publish(self, t, pose, v, omega, consensus_heading, consensus_speed, healthy, status) -> None:
+    def _publish(self, t, pose, v, omega, consensus_heading, consensus_speed, healthy, status, estimate=NO_ESTIMATE):
         cmd = Twist()
         cmd.linear.x, cmd.angular.z = v, omega
         self.cmd_pub.publish(cmd)
@@ -281,6 +355,7 @@ class AgentNode(Managed, Node):
         state.x, state.y, state.heading = float(pose[0]), float(pose[1]), float(pose[2])
         state.speed, state.turn_rate = v, omega
         state.consensus_heading, state.consensus_speed = float(consensus_heading), float(consensus_speed)
+        state.leader_x, state.leader_y, state.leader_heading, state.leader_speed, state.leader_turn_rate = estimate
         state.healthy, state.status = healthy, status
         self.state_pub.publish(state)
         self.after_publish(t)
@@ -317,5 +392,6 @@ class AgentNode(Managed, Node):
                     "mission_start_ns": self.mission_start_ns,
                     "final_zero_commands": self.final_zero_commands,
                 }
+                | ({"safety": self.safety.activity.as_dict()} if self.safety is not None else {})
                 | self.extra_stats(),
             )

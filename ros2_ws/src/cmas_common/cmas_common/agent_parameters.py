@@ -60,3 +60,48 @@ PARAMETERS: Table = (
         "odom_delay", 0.0, "the agent decides on the newest odometry stamped at least this long ago", "s", (0.0, INF)
     ),
 )
+
+#: The safety filter (:mod:`cmas_common.safety`; off while ``safety.min_distance`` is 0).
+SAFETY: Table = (
+    ParameterSpec(
+        "safety.min_distance",
+        0.0,
+        "centre-to-centre distance the filter keeps from every robot (0: off)",
+        "m",
+        (0.0, INF),
+    ),
+    ParameterSpec("safety.body_radius", 0.0, "the robot's radius against obstacles and the arena", "m", (0.0, INF)),
+    ParameterSpec("safety.look_ahead", 0.05, "l: the filtered point's distance ahead of the axle", "m", (0.0, INF)),
+    ParameterSpec("safety.look_aside", 0.05, "d: the filtered point's offset to the robot's right", "m", (0.0, INF)),
+    ParameterSpec("safety.barrier_gain", 10.0, "gamma: h' >= -gamma h (at most the control rate)", "1/s", (0.0, INF)),
+    ParameterSpec(
+        "safety.localization_error", 0.0, "how far a robot's own pose may be off (each robot's)", "m", (0.0, INF)
+    ),
+    ParameterSpec(
+        "safety.obstacles",
+        None,
+        "static circles, [x, y, r] concatenated",
+        "m",
+        kind="double_array",
+        constraints="a multiple of three numbers, r > 0",
+    ),
+    ParameterSpec(
+        "safety.arena",
+        None,
+        "[x_min, x_max, y_min, y_max] the robot stays inside (absent: none)",
+        "m",
+        kind="double_array",
+        constraints="four numbers, x_min < x_max, y_min < y_max",
+    ),
+    ParameterSpec("safety.deadlock_breaker", False, "circulate by the right-hand rule when stuck against a barrier"),
+    ParameterSpec(
+        "safety.neighbour_v_max",
+        0.0,
+        "the other robots' largest |v|, for their margins (0: this robot's)",
+        "m/s",
+        (0.0, INF),
+    ),
+    ParameterSpec(
+        "safety.neighbour_omega_max", 0.0, "the other robots' largest |omega| (0: this robot's)", "rad/s", (0.0, INF)
+    ),
+)

@@ -25,7 +25,17 @@ from rclpy.serialization import deserialize_message, serialize_message
 from cmas_common.wire import planar_quaternion, seconds_from_stamp, stamp_from_seconds
 from cmas_msgs.msg import AgentState
 
-__all__ = ["CDR_LE", "OdometryWire", "SLOW_PATHS", "marker_offsets", "slow_path", "state_heard", "twist_command"]
+__all__ = [
+    "CDR_LE",
+    "SLOW_PATHS",
+    "OdometryWire",
+    "StateHeard",
+    "marker_offsets",
+    "slow_path",
+    "state_fields",
+    "state_heard",
+    "twist_command",
+]
 
 #: The CDR encapsulation of the little-endian plain CDR (XCDR1) cmas's messages are sent in.
 CDR_LE = b"\x00\x01"
@@ -118,24 +128,37 @@ def twist_command(data: bytes) -> tuple[float, float]:
 TWIST_V_AT, TWIST_OMEGA_AT = _twist_offsets()
 
 
-def state_heard(data: bytes) -> tuple[float, float, float]:
-    """(stamp in s, consensus_heading, consensus_speed) of a serialized cmas_msgs/AgentState, read
-    from its bytes: what :meth:`FollowerNode._on_state` takes of a message, without building one
-    (about 13 us of Python objects per state heard; docs/benchmarks.md). Plain little-endian CDR:
-    after the stamp come the strings frame_id and agent_id (a length, the characters), agent_index
-    (uint32), then seven float64 from x to consensus_speed, aligned on 8 bytes from the body's start
-    (after the 4-byte encapsulation). Any other encoding is deserialized."""
+#: What a follower takes of a state it hears: (stamp in s, consensus_heading, consensus_speed,
+#: leader_x, leader_y, leader_heading, leader_speed, leader_turn_rate).
+StateHeard = tuple[float, float, float, float, float, float, float, float]
+
+
+def state_heard(data: bytes) -> StateHeard:
+    """What :meth:`FollowerNode._on_state` takes of a serialized cmas_msgs/AgentState
+    (:data:`StateHeard`), read from its bytes without building a message (about 13 us of Python
+    objects per state heard; docs/benchmarks.md). Plain little-endian CDR: after the stamp come the
+    strings frame_id and agent_id (a length, the characters), agent_index (uint32), then twelve
+    float64 from x to leader_turn_rate, aligned on 8 bytes from the body's start (after the 4-byte
+    encapsulation). Any other encoding is deserialized."""
     if data[:2] != CDR_LE:
-        msg = deserialize_message(data, AgentState)
-        return (
-            seconds_from_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec),
-            msg.consensus_heading,
-            msg.consensus_speed,
-        )
+        return state_fields(deserialize_message(data, AgentState))
     sec, nanosec = struct.unpack_from("<iI", data, 4)
     at = 8  # body offsets: the frame_id's length
     at = (at + 4 + struct.unpack_from("<I", data, 4 + at)[0] + 3) & ~3  # the agent_id's length
     at = (at + 4 + struct.unpack_from("<I", data, 4 + at)[0] + 3) & ~3  # agent_index
     at = (at + 4 + 7) & ~7  # x
-    heading, speed = struct.unpack_from("<2d", data, 4 + at + 5 * 8)
-    return seconds_from_stamp(sec, nanosec), heading, speed
+    return (seconds_from_stamp(sec, nanosec), *struct.unpack_from("<7d", data, 4 + at + 5 * 8))
+
+
+def state_fields(msg: AgentState) -> StateHeard:
+    """:data:`StateHeard` of a message (the slow path, and the reference of the fast one)."""
+    return (
+        seconds_from_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec),
+        msg.consensus_heading,
+        msg.consensus_speed,
+        msg.leader_x,
+        msg.leader_y,
+        msg.leader_heading,
+        msg.leader_speed,
+        msg.leader_turn_rate,
+    )

@@ -13,6 +13,9 @@ class AgentDecision:
     ``consensus_heading``, ``consensus_speed``: the agent's consensus states, published in its
     ``state`` for the followers that hear it.
     ``status``: ``"ok"``, or why the agent holds a zero command instead (e.g. a stale neighbour).
+    ``leader_estimate``: (x, y, heading, v, omega) of the leader as the agent estimates it, shared
+    in its ``state`` (None: it runs no observer); ``goal_distance``: m from its goal (a follower's
+    place), the safety filter's deadlock breaker's progress measure (None: no goal).
     """
 
     v: float
@@ -20,6 +23,8 @@ class AgentDecision:
     consensus_heading: float
     consensus_speed: float
     status: str = "ok"
+    leader_estimate: tuple[float, float, float, float, float] | None = None
+    goal_distance: float | None = None
 
     @property
     def ok(self) -> bool:

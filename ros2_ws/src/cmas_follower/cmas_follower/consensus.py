@@ -189,6 +189,7 @@ class FollowerConsensus:
         neighbours: Mapping[AgentId, AgentState | tuple[float, float]],
         leader: AgentState | tuple[float, float] | None,
         dt: float,
+        turn_rate_feedforward: float | None = None,
     ) -> FollowerCommand:
         """One control step at instant t_k.
 
@@ -199,11 +200,15 @@ class FollowerConsensus:
         leader : (heading_0, speed_0) last heard from the leader; None if this follower does
             not hear it.
         dt : s until the next control instant (> 0), for the speed update.
+        turn_rate_feedforward : rad/s, the leader's turn rate as the follower's observer estimates
+            it, added to omega (None: eq. 30 alone). Under a leader turning at omega_0 the errors
+            phi_0 - phi_i then obey e' = -(L + M) e + (omega_0 - estimate) 1, so a right estimate
+            leaves no steady lag.
 
         Returns
         -------
-        FollowerCommand with v = v_i(t_k), omega = phi_i' (eq. 30); afterwards :attr:`speed`
-        holds v_i(t_{k+1}).
+        FollowerCommand with v = v_i(t_k), omega = phi_i' (eq. 30, plus the feedforward);
+        afterwards :attr:`speed` holds v_i(t_{k+1}).
         """
         if isinstance(dt, bool) or not _finite(dt) or dt <= 0:
             raise ValueError(f"dt: expected a positive step, got {dt!r}")
@@ -217,6 +222,8 @@ class FollowerConsensus:
         leader_heading = leader_state.heading if leader_state else None
         leader_speed = leader_state.speed if leader_state else None
         omega = consensus_rate(float(heading), {j: s.heading for j, s in states.items()}, weights, leader_heading, m_i)
+        if turn_rate_feedforward is not None:
+            omega += turn_rate_feedforward
         v = self._speed
         speed_rate = consensus_rate(v, {j: s.speed for j, s in states.items()}, weights, leader_speed, m_i)
         if self.integration == "euler":
@@ -244,12 +251,13 @@ STALE_PREFIX = "stale neighbour "
 
 def follower_decision(
     consensus: FollowerConsensus,
-    heard: Mapping[AgentId, tuple[float, float, float]],
+    heard: Mapping[AgentId, tuple[float, ...]],
     leader_id: AgentId,
     t: float,
     heading: float,
     neighbour_timeout: float,
     dt: float,
+    turn_rate_feedforward: float | None = None,
 ) -> tuple[float, float, str]:
     """One follower's control step at ``t`` from what it has heard: ``(v, omega, status)``.
 
@@ -268,7 +276,7 @@ def follower_decision(
     neighbours = {j: (heard[j][1], heard[j][2]) for j in consensus.neighbour_weights}
     leader = (heard[leader_id][1], heard[leader_id][2]) if consensus.hears_leader else None
     try:
-        cmd = consensus.step(heading, neighbours, leader, dt)
+        cmd = consensus.step(heading, neighbours, leader, dt, turn_rate_feedforward)
     except ValueError as exc:  # a neighbour sent a non-finite state
         return 0.0, 0.0, f"bad neighbour data: {exc}"
     return cmd.v, cmd.omega, "ok"

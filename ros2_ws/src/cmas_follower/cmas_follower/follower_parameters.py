@@ -33,6 +33,28 @@ PARAMETERS: Table = (
         "network_report_period", 1.0, "simulated time between two diagnostics reports (positive)", "s", (0.0, INF)
     ),
     ParameterSpec("diagnostics_readers", 0, "readers of diagnostics awaited by ~/ready", range=(0, 2**31 - 1)),
+    ParameterSpec(
+        "protocol",
+        "paper",
+        "paper: Section 5's consensus; formation: drive to the place",
+        constraints="paper or formation",
+    ),
+    ParameterSpec("observer", False, "run the distributed leader observer (always on in the formation protocol)"),
+    ParameterSpec("observer_gain", 5.0, "k: the observer's correction rate per unit weight", "1/s", (0.0, INF)),
+    ParameterSpec(
+        "place",
+        [0.0, 0.0],
+        "[a_x, a_y]: the follower's place in the leader's frame (formation)",
+        "m",
+        constraints="two finite numbers",
+    ),
+    ParameterSpec(
+        "formation_gains",
+        [1.0, 25.0, 10.0],
+        "[k_x, k_y, k_theta] of the tracking law (formation)",
+        "1/s, 1/m^2, 1/m",
+        constraints="three positive numbers",
+    ),
 )
 
 #: The switching graph (absent: the graph of leader_weight / neighbours holds throughout).

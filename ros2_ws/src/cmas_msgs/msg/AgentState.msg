@@ -24,6 +24,15 @@ float64 turn_rate             # rad/s, counter-clockwise
 float64 consensus_heading     # rad, unwrapped
 float64 consensus_speed       # m/s
 
+# The agent's estimate of the leader's state at the stamp (Hong, Hu and Gao's distributed
+# observer, cmas_follower.leader_observer): what a neighbour that does not hear the leader uses.
+# For the leader its own pose and command; NaN where the agent runs no observer.
+float64 leader_x              # m
+float64 leader_y              # m
+float64 leader_heading        # rad, unwrapped
+float64 leader_speed          # m/s
+float64 leader_turn_rate      # rad/s
+
 # False while the agent is not driving on fresh inputs (stale odometry or neighbour messages,
 # NaN detected); a stopped agent still publishes, with speed = turn_rate = 0.
 bool healthy

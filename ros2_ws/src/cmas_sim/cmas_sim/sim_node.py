@@ -55,8 +55,10 @@ from cmas_common.impairments import ActuatorDisturbance, disturb_command
 from cmas_common.publishers import CountingPublisher, publication_counts, wait_for_acknowledgements
 from cmas_common.qos import DATA_QOS
 from cmas_common.runner import Managed, run_node
+from cmas_msgs.msg import Surroundings
 from cmas_sim.kinematics import rk4_step
 from cmas_sim.rates import default_clock_rate, whole_ratio
+from cmas_sim.sensing import ContactMonitor, RangeSensor
 from cmas_sim.sim_parameters import PARAMETERS
 
 
@@ -125,6 +127,7 @@ class SimulatorNode(Managed, Node):
             self.create_subscription(Twist, f"/{r}/cmd_vel", functools.partial(on_cmd, i), DATA_QOS, raw=self.raw_wire)
             for i, r in enumerate(self.robots)
         ]
+        self._sensing(p)
         self.create_service(Trigger, "~/start", self._on_start)
         # Wake twice per control period of wall time: advance() integrates every physics step that
         # is due at once, so waking at the physics rate would only cost CPU. With speed 0 the
@@ -160,6 +163,37 @@ class SimulatorNode(Managed, Node):
         self.steps_per_clock = steps_per_control * controls_per_clock
         self.total_steps = int(round(self.duration * self.physics_rate))
 
+    def _sensing(self, p: dict) -> None:
+        """The contacts counted from the true poses, and each robot's ``surroundings`` report
+        (cmas_msgs/Surroundings, with ``sensing_range`` > 0) for its safety filter."""
+        n = len(self.robots)
+        obstacles = list(p["obstacles"] or [])
+        if len(obstacles) % 3:
+            raise ValueError(f"obstacles: expected [x, y, r] concatenated, got {len(obstacles)} numbers")
+        self.contacts = (
+            ContactMonitor(n, p["footprint"], np.reshape(obstacles, (-1, 3)).tolist()) if p["footprint"] > 0 else None
+        )
+        self.sensor = None
+        self.surroundings_pubs: list[CountingPublisher] = []
+        if p["sensing_range"] > 0:
+            period = 1.0 / self.control_rate
+            self.sensor = RangeSensor(
+                n, p["sensing_range"], period, p["sensing_delay"], p["sensing_loss"], p["sensing_seed"]
+            )
+            self.surroundings_pubs = [CountingPublisher(self, Surroundings, f"/{r}/surroundings") for r in self.robots]
+
+    def _publish_surroundings(self, t: float, stamp) -> None:
+        """Each robot's report of the others within range (true poses, as the sensor reads them)."""
+        assert self.sensor is not None
+        for i, reading in enumerate(self.sensor.read(t, self.poses)):
+            msg = Surroundings()
+            msg.header.stamp, msg.header.frame_id = stamp, self.world_frame
+            msg.agent_id = [self.robots[k] for k in reading.index.tolist()]
+            msg.x, msg.y, msg.heading, msg.age = (
+                a.tolist() for a in (reading.x, reading.y, reading.heading, reading.age)
+            )
+            self.surroundings_pubs[i].publish(msg)
+
     def _disturbances(self, p: dict) -> dict[str, np.ndarray]:
         """The ``disturbance.<key>`` given with a non-zero value, one value per robot."""
         n = len(self.robots)
@@ -190,6 +224,9 @@ class SimulatorNode(Managed, Node):
             if p.publisher.get_subscription_count() < self.min_odom_subscribers
         ]
         missing += [f"{s.topic_name} (no writer)" for s in self.cmd_subs if s.get_publisher_count() < 1]
+        missing += [
+            f"{p.topic} (no reader)" for p in self.surroundings_pubs if p.publisher.get_subscription_count() < 1
+        ]
         if self.clock_pub.publisher.get_subscription_count() < 1:  # the recorder at least
             missing.append("/clock (no reader)")
         return missing
@@ -320,6 +357,10 @@ class SimulatorNode(Managed, Node):
             self.step % self.steps_per_clock == 0 or self.step + self.steps_per_control > self.total_steps
         ):  # and the last
             self.clock_pub.publish(Clock(clock=stamp))
+        if self.contacts is not None:
+            self.contacts.update(t, self.poses)
+        if self.sensor is not None:  # before the odometry: an agent's decision waits for both
+            self._publish_surroundings(t, stamp)
         noise = np.zeros_like(self.poses)
         if self.position_std > 0 or self.heading_std > 0:
             noise = self.rng.normal(size=self.poses.shape) * [self.position_std, self.position_std, self.heading_std]
@@ -350,7 +391,7 @@ class SimulatorNode(Managed, Node):
                 self.published_wall = time.monotonic()
 
     def finish(self) -> None:
-        publishers = [self.clock_pub, *self.odom_pubs]
+        publishers = [self.clock_pub, *self.odom_pubs, *self.surroundings_pubs]
         if not wait_for_acknowledgements(publishers):
             self.get_logger().warn("not every reader acknowledged the last messages")
         if self.stats_file:
@@ -373,7 +414,8 @@ class SimulatorNode(Managed, Node):
                     "max_lag_s": self.max_lag,
                     "real_time_factor": self.real_time_factor(),
                     "final_poses": {r: self.poses[i].tolist() for i, r in enumerate(self.robots)},
-                },
+                }
+                | ({"contacts": self.contacts.as_dict(self.robots)} if self.contacts is not None else {}),
             )
 
 

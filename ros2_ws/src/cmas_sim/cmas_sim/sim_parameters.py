@@ -70,4 +70,24 @@ PARAMETERS: Table = (
         )
         for key in ActuatorDisturbance.KEYS
     ),
+    ParameterSpec(
+        "footprint",
+        0.178,
+        "a robot's diameter: two centres closer than this are a collision (0: not counted)",
+        "m",
+        (0.0, INF),
+    ),
+    ParameterSpec(
+        "obstacles",
+        None,
+        "static circles [x, y, r] concatenated, for the collisions counted",
+        "m",
+        kind="double_array",
+    ),
+    ParameterSpec(
+        "sensing_range", 0.0, "each robot's surroundings report the robots this close (0: no report)", "m", (0.0, INF)
+    ),
+    ParameterSpec("sensing_delay", 0.0, "the surroundings report the poses of this long ago", "s", (0.0, INF)),
+    ParameterSpec("sensing_loss", 0.0, "the chance a reading is not refreshed at a step", range=(0.0, 0.999)),
+    ParameterSpec("sensing_seed", 0, "the seed of the readings' losses", range=(0, 2**63 - 1)),
 )

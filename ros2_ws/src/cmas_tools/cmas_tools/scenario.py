@@ -32,7 +32,7 @@ starting at its scenario ``pose``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -82,6 +82,7 @@ from cmas_tools.scenario_sections import (
     with_graph_schedule,
     with_network,
 )
+from cmas_tools.scenario_team import FILTER_KEYS, TeamSpec, team_spec
 
 
 @dataclass(frozen=True)
@@ -140,6 +141,7 @@ class Scenario:
     graph_schedule: GraphSchedule | None = None  # None: no ``graph_schedule:``, the followers' graph throughout
     faults: tuple[Fault, ...] = ()  # the ``faults:`` section, in file order
     external: ExternalSpec | None = None  # the ``external:`` section (every robot), filled in by load
+    team: TeamSpec = field(default_factory=TeamSpec)  # protocol, observer, places, safety filter
 
     def external_robot(self, robot: str) -> ExternalRobot:
         """How ``cmas run --external-robots`` reaches ``robot`` (the defaults without a section)."""
@@ -256,6 +258,8 @@ _TOP_KEYS = {
     "graph_schedule",
     "faults",
     "external",
+    "protocol",
+    "observer",
 }
 _IMPAIRMENT_KEYS = {"odom_delay", "disturbance"}
 # the nodes' defaults, from their parameter tables
@@ -327,7 +331,7 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
     leader = _leader(top, path, defaults)
     followers = _followers(top, leader, defaults)
     limits = top.mapping("limits", {}, allowed={"v_max", "omega_max"})
-    safety = top.mapping("safety", {}, allowed=set(_SAFETY_DEFAULTS))
+    safety = top.mapping("safety", {}, allowed=set(_SAFETY_DEFAULTS) | FILTER_KEYS)
     reference = reference_ranges(top.mapping("reference")).data
     scenario = Scenario(
         path=path,
@@ -347,6 +351,7 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         raw=dict(data),
     )
     _check_mission(top, scenario)
+    scenario = replace(scenario, team=team_spec(top, scenario))
     return _with_sections(top, scenario)
 
 
@@ -404,7 +409,7 @@ def _followers(top: Fields, leader: LeaderSpec, defaults: RobotImpairments) -> t
     followers = []
     follower_fields = top.mappings(
         "followers",
-        allowed={"id", "pose", "speed", "leader_weight", "neighbours"} | _IMPAIRMENT_KEYS,
+        allowed={"id", "pose", "speed", "leader_weight", "neighbours", "place"} | _IMPAIRMENT_KEYS,
         required={"id", "pose"},
     )
     for ff in follower_fields:

@@ -48,6 +48,7 @@ import yaml
 from cmas_common.atomic import write_json_atomic
 from cmas_common.impairments import DIAGNOSTICS_TOPIC, report_from_values
 from cmas_tools.analysis.run_status import read_stats, recording_balance, run_health, run_status, sent_counts
+from cmas_tools.analysis.team_formation import estimate_metrics, formation_metrics, safety_metrics
 from cmas_tools.analysis.team_series import (
     AgentSeries,
     LeaderTracking,
@@ -112,6 +113,7 @@ def read_team(bag: Bag) -> TeamSeries:
         else:
             rows[message.topic.split("/")[1]].append(
                 (t, m.x, m.y, m.heading, m.speed, m.turn_rate, m.consensus_heading, m.consensus_speed, float(m.healthy))
+                + (m.leader_x, m.leader_y, m.leader_heading, m.leader_speed, m.leader_turn_rate)
             )
     for robot, r in rows.items():
         if not r:
@@ -126,7 +128,9 @@ def read_team(bag: Bag) -> TeamSeries:
         a = np.array(rows[robot], dtype=float)
         order = np.argsort(a[:, 0], kind="stable")  # by stamp (a topic arrives in publication order anyway)
         a = a[order]
-        agents[robot] = AgentSeries(robot, a[:, 0], a[:, 1:4], a[:, 4:6], a[:, 6:8], a[:, 8] > 0.5, watchdog[robot])
+        agents[robot] = AgentSeries(
+            robot, a[:, 0], a[:, 1:4], a[:, 4:6], a[:, 6:8], a[:, 8] > 0.5, watchdog[robot], a[:, 9:14]
+        )
     e = np.array([row[:-1] for row in errors], dtype=float)
     e = e[np.argsort(e[:, 0], kind="stable")]
     # A truncated bag ends mid-step: keep the span every series covers, so figures compare like with like.
@@ -144,8 +148,9 @@ def _trim(a: AgentSeries, lo: float, hi: float) -> AgentSeries:
     keep = (a.t >= lo) & (a.t <= hi)
     if keep.all():
         return a
+    estimate = a.estimate[keep] if len(a.estimate) == len(a.t) else a.estimate
     return AgentSeries(
-        a.id, a.t[keep], a.pose[keep], a.command[keep], a.consensus[keep], a.healthy[keep], a.watchdog_stops
+        a.id, a.t[keep], a.pose[keep], a.command[keep], a.consensus[keep], a.healthy[keep], a.watchdog_stops, estimate
     )
 
 
@@ -345,11 +350,28 @@ def team_metrics(
     network = network_metrics(bag)
     if network:
         metrics["network"] = network
+    metrics |= _team_figures(team, stats, scenario)
     if rejoins is not None:
         metrics["faults"] = rejoins
     if bag.truncation is not None:
         metrics["truncated"] = bag.truncation.describe()
     return metrics
+
+
+def _team_figures(team: TeamSeries, stats: dict[str, dict], scenario: Scenario | None) -> dict:
+    """``formation``, ``estimates`` and ``safety`` (:mod:`cmas_tools.analysis.team_formation`),
+    each where the run has it."""
+    figures: dict = {}
+    if scenario is not None and scenario.team.places:
+        figures["formation"] = formation_metrics(team, scenario.team.places)
+    estimates = estimate_metrics(team)
+    if estimates:
+        figures["estimates"] = estimates
+    filter_spec = scenario.team.safety if scenario is not None else None
+    safety = safety_metrics(stats, None if filter_spec is None else filter_spec.min_distance)
+    if safety:
+        figures["safety"] = safety
+    return figures
 
 
 def write_run_metrics(

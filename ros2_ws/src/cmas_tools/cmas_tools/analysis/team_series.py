@@ -23,7 +23,7 @@ and call these functions, so their figures are the same computation.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -43,7 +43,8 @@ from cmas_tools.analysis.metrics import (
 @dataclass(frozen=True)
 class AgentSeries:
     """One robot's published states, one per control decision: t (n,), pose (n, 3), command (n, 2),
-    consensus (n, 2), healthy (n,); ``watchdog_stops`` counts the watchdog's states left out."""
+    consensus (n, 2), healthy (n,), the leader estimate it shared (n, 5: x, y, heading, v, omega;
+    NaN where none); ``watchdog_stops`` counts the watchdog's states left out."""
 
     id: str
     t: np.ndarray
@@ -52,6 +53,7 @@ class AgentSeries:
     consensus: np.ndarray
     healthy: np.ndarray
     watchdog_stops: int = 0
+    estimate: np.ndarray = field(default_factory=lambda: np.full((0, 5), np.nan))
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ from cmas_sim import sim_parameters, viz_node
 from cmas_sim.viz_node import viz_edges
 from cmas_tools.bag import recorder_node
 from cmas_tools.scenario import FollowerSpec, LeaderSpec, Scenario
+from cmas_tools.scenario_team import DEFAULT_FOOTPRINT
 
 
 def node_parameters(
@@ -62,7 +63,7 @@ def node_parameters(
     run sets it once every robot's odometry flows) and ``stop_after`` the mission's duration."""
     lockstep = not external
     limits = {"v_max": scenario.v_max or 0.0, "omega_max": scenario.omega_max or 0.0}
-    common = {
+    common: dict = {
         "use_sim_time": not external,
         "control_rate": scenario.control_rate,
         "world_frame": scenario.world_frame,
@@ -88,6 +89,7 @@ def node_parameters(
         "stats_file": str(stats / f"{leader.id}.json"),
         **({"kanayama": leader.kanayama} if leader.kanayama else {}),
         **_odom_delay(leader),
+        **_safety(scenario, follower=False),
     }
     for f in scenario.followers:
         params[f"/{f.id}/controller"] = _follower(scenario, f, common, stats)
@@ -129,11 +131,63 @@ def _simulator(scenario: Scenario, stats: Path, duration: float, speed: float, l
         "stats_file": str(stats / "simulator.json"),
         "min_odom_subscribers": 2,  # the agent and the recorder
         **limits,
+        **_sensing(scenario),
     }
     specs: list[LeaderSpec | FollowerSpec] = [scenario.leader, *scenario.followers]
     if any(not spec.impairments.disturbance.none for spec in specs):
         for key in ActuatorDisturbance.KEYS:
             values[f"disturbance.{key}"] = [float(getattr(s.impairments.disturbance, key)) for s in specs]
+    return values
+
+
+def _sensing(scenario: Scenario) -> dict:
+    """The simulator's contact count (always) and, with the safety filter, its range sensor."""
+    safety = scenario.team.safety
+    if safety is None:
+        return {"footprint": DEFAULT_FOOTPRINT}
+    values: dict = {
+        "footprint": safety.footprint,
+        "sensing_range": safety.sensing_range,
+        "sensing_delay": safety.sensing_delay,
+        "sensing_loss": safety.sensing_loss,
+        "sensing_seed": safety.sensing_seed,
+    }
+    if safety.obstacles:
+        values["obstacles"] = [float(v) for circle in safety.obstacles for v in circle]
+    return values
+
+
+def _safety(scenario: Scenario, follower: bool) -> dict:
+    """An agent's ``safety.*`` (none without the filter); the deadlock breaker is a follower's."""
+    safety = scenario.team.safety
+    if safety is None:
+        return {}
+    values: dict = {
+        "min_distance": safety.min_distance,
+        "body_radius": safety.footprint / 2,
+        "look_ahead": safety.look_ahead,
+        "look_aside": safety.look_aside,
+        "barrier_gain": safety.barrier_gain,
+        "localization_error": safety.localization_error,
+        "deadlock_breaker": safety.deadlock_breaker and follower,
+    }
+    if safety.obstacles:
+        values["obstacles"] = [float(v) for circle in safety.obstacles for v in circle]
+    if safety.arena is not None:
+        values["arena"] = [float(v) for v in safety.arena]
+    return {"safety": values}
+
+
+def _team(scenario: Scenario, f: FollowerSpec) -> dict:
+    """A follower's protocol, observer and place (only where they differ from the paper's)."""
+    team = scenario.team
+    values: dict = {}
+    if team.protocol != "paper":
+        values["protocol"] = team.protocol
+    if team.observer:
+        values |= {"observer": True, "observer_gain": team.observer_gain}
+    if f.id in team.places:
+        values["place"] = [float(v) for v in team.places[f.id]]
     return values
 
 
@@ -176,6 +230,8 @@ def _follower(scenario: Scenario, f: FollowerSpec, common: dict, stats: Path) ->
         "initial_speed": f.initial_speed,
         "neighbour_timeout": scenario.safety["neighbour_timeout"],
         "stats_file": str(stats / f"{f.id}.json"),
+        **_safety(scenario, follower=True),
+        **_team(scenario, f),
     }
     if scenario.graph_schedule is not None:
         values["graph_schedule"] = scenario.graph_schedule.follower(f.id).parameters()
@@ -204,8 +260,9 @@ def _add_readiness(params: dict, scenario: Scenario, external: bool, duration: f
 
 def node_tables(scenario: Scenario) -> dict[str, Table]:
     """The parameter table of every node of a run of ``scenario``, by fully qualified name."""
-    leader = (*agent_parameters.PARAMETERS, *leader_parameters.PARAMETERS, *leader_parameters.REFERENCE)
-    follower = (*agent_parameters.PARAMETERS, *follower_parameters.PARAMETERS, *SCHEDULE, *NETWORK)
+    agent = (*agent_parameters.PARAMETERS, *agent_parameters.SAFETY)
+    leader = (*agent, *leader_parameters.PARAMETERS, *leader_parameters.REFERENCE)
+    follower = (*agent, *follower_parameters.PARAMETERS, *SCHEDULE, *NETWORK)
     tables: dict[str, Table] = {
         "/simulator": sim_parameters.PARAMETERS,
         "/recorder": recorder_node.PARAMETERS,
@@ -238,7 +295,15 @@ def topics_of(scenario: Scenario, external: bool = False) -> list[str]:
             command_topic(scenario, robot, external),
             f"/{robot}/state",
         ]
-    return topics + network_topics(scenario)
+    return topics + network_topics(scenario) + surroundings_topics(scenario, external)
+
+
+def surroundings_topics(scenario: Scenario, external: bool = False) -> list[str]:
+    """Each robot's ``surroundings`` (cmas_msgs/Surroundings) from the simulator's range sensor,
+    with the safety filter only."""
+    if scenario.team.safety is None or external:
+        return []
+    return [f"/{robot}/surroundings" for robot in scenario.robot_ids]
 
 
 def network_topics(scenario: Scenario) -> list[str]:
@@ -267,6 +332,8 @@ def expected_graph(scenario: Scenario, external: bool = False) -> dict[str, tupl
         graph[f"/{robot}/state"] = (1, 1 + hearers[robot])
     for topic in network_topics(scenario):
         graph[topic] = (1, 1)  # the follower and the recorder
+    for topic in surroundings_topics(scenario, external):
+        graph[topic] = (1, 2)  # the simulator; the agent and the recorder
     if not external:
         graph["/clock"] = (1, 1)  # at least the recorder (sim-time nodes subscribe lazily)
     return graph

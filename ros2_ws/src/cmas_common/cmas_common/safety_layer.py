@@ -1,0 +1,116 @@
+"""An agent's safety filter with what it last sensed and what it did (ROS-free).
+
+:class:`SafetyLayer` holds one robot's :class:`~cmas_common.safety.SafetyFilter` (inside a
+:class:`~cmas_common.safety.DeadlockBreaker` for a follower, if asked), the last report of the
+robots around it (:meth:`SafetyLayer.sense`: ids, centres, headings and the age of each at the
+report's stamp) and the filter's activity: the steps it filtered, changed, could not satisfy,
+and its largest change. The agent node calls :meth:`SafetyLayer.apply` as the last thing before
+a command is sent; the age of each robot sensed is its age at the report plus the time since.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from cmas_common.actuators import ActuatorLimits
+from cmas_common.safety import DeadlockBreaker, SafetyFilter
+
+__all__ = ["SafetyActivity", "SafetyLayer", "SafetySettings"]
+
+
+@dataclass(frozen=True)
+class SafetySettings:
+    """What a robot's filter needs besides its limits and period (lengths in m; the module
+    docstring of :mod:`cmas_common.safety` defines each)."""
+
+    min_distance: float
+    body_radius: float
+    look_ahead: float = 0.05
+    look_aside: float = 0.05
+    barrier_gain: float = 10.0
+    localization_error: float = 0.0
+    obstacles: tuple[tuple[float, float, float], ...] = ()
+    arena: tuple[float, float, float, float] | None = None
+    deadlock_breaker: bool = False
+    neighbour_limits: ActuatorLimits | None = None
+
+
+@dataclass
+class SafetyActivity:
+    """The filter's record: ``steps`` filtered, ``changed`` (the command differs from nominal),
+    ``infeasible`` (no command met every barrier: the least violating one was sent),
+    ``largest_change`` (|W (u - u_nom)|), ``largest_change_at`` (s), ``circulating`` steps."""
+
+    steps: int = 0
+    changed: int = 0
+    infeasible: int = 0
+    largest_change: float = 0.0
+    largest_change_at: float = math.nan
+    circulating: int = 0
+
+    def as_dict(self) -> dict:
+        return {
+            "steps": self.steps,
+            "changed": self.changed,
+            "changed_fraction": self.changed / self.steps if self.steps else 0.0,
+            "infeasible": self.infeasible,
+            "largest_change": self.largest_change,
+            "largest_change_at": None if math.isnan(self.largest_change_at) else self.largest_change_at,
+            "circulating": self.circulating,
+        }
+
+
+class SafetyLayer:
+    """One robot's safety filter over its last report of the robots around it."""
+
+    def __init__(self, limits: ActuatorLimits, period: float, settings: SafetySettings):
+        core = SafetyFilter(
+            limits,
+            settings.min_distance,
+            look_ahead=settings.look_ahead,
+            look_aside=settings.look_aside,
+            barrier_gain=settings.barrier_gain,
+            period=period,
+            localization_error=settings.localization_error,
+            body_radius=settings.body_radius,
+            obstacles=settings.obstacles,
+            arena=settings.arena,
+            neighbour_limits=settings.neighbour_limits,
+        )
+        self.filter: SafetyFilter | DeadlockBreaker = DeadlockBreaker(core) if settings.deadlock_breaker else core
+        self.activity = SafetyActivity()
+        self.report_stamp: float | None = None  # s, the stamp of the last report sensed
+        self._positions = np.zeros((0, 2))
+        self._headings = np.zeros(0)
+        self._ages = np.zeros(0)
+
+    def sense(self, stamp: float, x: Sequence[float], y: Sequence[float], heading, age) -> None:
+        """A report stamped ``stamp``: the robots sensed, each ``age`` s old at the stamp."""
+        self.report_stamp = stamp
+        self._positions = np.column_stack([np.asarray(x, dtype=float), np.asarray(y, dtype=float)])
+        self._headings = np.asarray(heading, dtype=float)
+        self._ages = np.asarray(age, dtype=float)
+
+    def apply(self, t: float, pose, v: float, omega: float, distance: float | None = None) -> tuple[float, float]:
+        """The safe command nearest (v, omega) at time ``t`` for the robot at ``pose``; with no
+        report yet, the command within the limits only if nothing is known to be near (the filter
+        with no robot: obstacles and arena still hold). ``distance`` (m): how far a follower is
+        from its place (the deadlock breaker's progress measure)."""
+        since = 0.0 if self.report_stamp is None else max(0.0, t - self.report_stamp)
+        ages = self._ages + since
+        if isinstance(self.filter, DeadlockBreaker):
+            result = self.filter.filter(pose, v, omega, self._positions, self._headings, ages, error=distance)
+            self.activity.circulating = self.filter.steps
+        else:
+            result = self.filter.filter(pose, v, omega, self._positions, self._headings, ages)
+        record = self.activity
+        record.steps += 1
+        record.changed += int(result.changed)
+        record.infeasible += int(result.infeasible)
+        if result.change > record.largest_change:
+            record.largest_change, record.largest_change_at = float(result.change), t
+        return float(result.v), float(result.omega)

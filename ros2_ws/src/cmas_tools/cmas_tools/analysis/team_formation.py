@@ -1,0 +1,100 @@
+"""The team's figures beyond Section 5: formation, leader estimates and safety (ROS-free).
+
+- **formation** (``protocol: formation``): per follower the distance to its place, the place
+  computed from the leader's recorded state (:func:`cmas_follower.formation.place_reference`:
+  its pose and commanded v, omega); the time from which it stays within 5 cm, the RMS over the
+  second half, and the heading error against the place's own path, its mean magnitude over the
+  second half (the steady state);
+- **estimates** (the observer on): per follower the error of the leader estimate it shares
+  against the leader's state at the same stamp (position, heading, v, omega);
+- **safety**: the simulator's contacts from the true poses (:class:`cmas_sim.sensing.ContactMonitor`:
+  the smallest distance between two centres with its time and pair, collisions), and per robot
+  the filter's activity from its statistics (the fraction of steps it changed the command, its
+  largest change).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cmas_common.angles import wrap_angle
+from cmas_follower.formation import place_reference
+from cmas_tools.analysis.metrics import settling_time, time_rms
+from cmas_tools.analysis.team_series import POSITION_SETTLE_M, TeamSeries, _at, _finite_or_none
+
+__all__ = ["estimate_metrics", "formation_errors", "formation_metrics", "safety_metrics"]
+
+
+def formation_errors(team: TeamSeries, follower: str, place) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t, distance to the place (m), heading error against the place's path (rad)) of ``follower``."""
+    f = team.agents[follower]
+    leader = team.agents[team.leader]
+    pose = _at(leader.t, leader.pose, f.t, team.leader)
+    command = _at(leader.t, leader.command, f.t, team.leader)
+    places = np.array([place_reference((*p, *c), place) for p, c in zip(pose.tolist(), command.tolist(), strict=True)])
+    distance = np.hypot(places[:, 0] - f.pose[:, 0], places[:, 1] - f.pose[:, 1])
+    return f.t, distance, wrap_angle(places[:, 2] - f.pose[:, 2])
+
+
+def formation_metrics(team: TeamSeries, places: dict[str, tuple[float, float]]) -> dict:
+    """Per follower with a place: how close it came and stayed (module docstring)."""
+    out = {}
+    for fid, place in places.items():
+        t, distance, heading = formation_errors(team, fid, place)
+        half = t >= t[0] + 0.5 * (t[-1] - t[0])
+        out[fid] = {
+            "place": [float(v) for v in place],
+            "final_error": float(distance[-1]),
+            "peak_error_second_half": float(np.max(distance[half])),
+            "rms_error_second_half": float(time_rms(t[half], distance[half])),
+            "settling_time": _finite_or_none(settling_time(t, distance, POSITION_SETTLE_M)),
+            "settle_threshold": POSITION_SETTLE_M,
+            "mean_abs_heading_error_second_half": float(np.mean(np.abs(heading[half]))),
+        }
+    return out
+
+
+def estimate_metrics(team: TeamSeries) -> dict:
+    """Per follower that shares a leader estimate: its errors against the leader's state."""
+    leader = team.agents[team.leader]
+    truth = np.column_stack([leader.pose, leader.command])
+    out = {}
+    for fid in team.followers:
+        f = team.agents[fid]
+        shared = np.isfinite(f.estimate).all(axis=1)
+        if not shared.any():
+            continue
+        t, estimate = f.t[shared], f.estimate[shared]
+        true = _at(leader.t, truth, t, team.leader)
+        position = np.hypot(*(estimate[:, :2] - true[:, :2]).T)
+        heading = wrap_angle(estimate[:, 2] - true[:, 2])
+        half = t >= t[0] + 0.5 * (t[-1] - t[0])
+        out[fid] = {
+            "rms_position_error_second_half": float(time_rms(t[half], position[half])),
+            "peak_position_error": float(np.max(position)),
+            "rms_heading_error_second_half": float(time_rms(t[half], heading[half])),
+            "final_speed_error": float(estimate[-1, 3] - true[-1, 3]),
+            "final_turn_rate_error": float(estimate[-1, 4] - true[-1, 4]),
+            "shared_fraction": float(np.mean(shared)),
+        }
+    return out
+
+
+def safety_metrics(stats: dict[str, dict], min_distance: float | None) -> dict:
+    """The simulator's contacts and each agent's filter activity (empty without either)."""
+    out: dict = {}
+    simulator = stats.get("simulator", {})
+    contacts = simulator.get("contacts")
+    if contacts:
+        out.update(contacts)
+        if min_distance is not None:
+            out["min_distance_limit"] = min_distance
+            closest = contacts.get("min_distance")
+            out["limit_held"] = closest is not None and closest >= min_distance - 1e-9
+    filters = {name: node["safety"] for name, node in stats.items() if isinstance(node, dict) and "safety" in node}
+    if filters:
+        out["filters"] = filters
+        out["largest_change"] = max(f["largest_change"] for f in filters.values())
+        out["changed_fraction"] = max(f["changed_fraction"] for f in filters.values())
+        out["infeasible_steps"] = int(sum(f["infeasible"] for f in filters.values()))
+    return out
