@@ -1,0 +1,83 @@
+"""A scenario's team section (cmas_tools.scenario_team): protocol, observer, places and the
+safety filter, read and refused by field."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import pytest
+import yaml
+
+from cmas_tools.launch.parameters import node_parameters, topics_of
+from cmas_tools.scenario import ScenarioError, load_scenario, scenario_from_dict
+from conftest import SCENARIOS
+
+FORMATION = yaml.safe_load((SCENARIOS / "formation.yaml").read_text())
+
+
+def test_the_shipped_team_scenarios_load_with_their_team():
+    formation = load_scenario("formation")
+    assert formation.team.formation and formation.team.observer
+    assert formation.team.places["follower_3"] == (0.4854, -0.3527)
+    assert formation.team.safety is not None and formation.team.safety.min_distance == 0.3
+    crossing = load_scenario("crossing")
+    assert crossing.team.safety is not None and crossing.team.safety.obstacles == ((3.0, 1.2, 0.25),)
+    paper = load_scenario("paper")
+    assert paper.team.protocol == "paper" and not paper.team.observer and paper.team.safety is None
+
+
+def test_the_team_reaches_the_nodes_parameters(tmp_path):
+    scenario = load_scenario("formation")
+    params = node_parameters(scenario, tmp_path, None, 10.0)
+    follower = params["/follower_3/controller"]["ros__parameters"]
+    assert follower["protocol"] == "formation" and follower["place"] == [0.4854, -0.3527]
+    assert follower["safety"]["min_distance"] == 0.3 and follower["safety"]["deadlock_breaker"] is True
+    assert params["/leader/controller"]["ros__parameters"]["safety"]["deadlock_breaker"] is False
+    assert params["/simulator"]["ros__parameters"]["sensing_range"] == 2.0
+    assert "/follower_3/surroundings" in topics_of(scenario)
+    paper = node_parameters(load_scenario("paper"), tmp_path, None, 10.0)
+    assert "safety" not in paper["/follower_3/controller"]["ros__parameters"]
+    assert "protocol" not in paper["/follower_3/controller"]["ros__parameters"]
+    assert "sensing_range" not in paper["/simulator"]["ros__parameters"]  # the sensor off: its default 0
+
+
+def edited(edit) -> dict:
+    data = copy.deepcopy(FORMATION)
+    edit(data)
+    return data
+
+
+REFUSED = {
+    "protocol": (lambda d: d.update(protocol="flocking"), "protocol: expected one of"),
+    "missing-place": (lambda d: d["followers"][2].pop("place"), "followers[2].place: protocol: formation needs"),
+    "place-on-paper": (lambda d: d.update(protocol="paper"), "followers[0].place: a place is for protocol: formation"),
+    "place-too-far": (
+        lambda d: d["followers"][0].update(place=[-0.6, -3.0]),
+        "follower_1: its place (-0.6, -3) m in the leader's frame moves at 0.378 m/s",
+    ),
+    "place-shape": (lambda d: d["followers"][0].update(place=[1.0]), "followers[0].place: expected shape (2,)"),
+    "footprint": (lambda d: d["safety"].update(footprint=0.4), "safety.footprint: expected at most min_distance"),
+    "filter-without-distance": (
+        lambda d: d["safety"].pop("min_distance"),
+        "safety.footprint: a safety filter setting needs safety.min_distance",
+    ),
+    "obstacle-radius": (
+        lambda d: d["safety"].update(obstacles=[[1.0, 1.0, 0.0]]),
+        "safety.obstacles[0]: expected [x, y, radius] with radius > 0",
+    ),
+    "arena": (lambda d: d["safety"].update(arena=[5.0, -5.0, -5.0, 5.0]), "safety.arena: expected [x_min, x_max"),
+    "sensing-delay": (
+        lambda d: d["safety"].update(sensing_delay=0.03),
+        "safety.sensing_delay: expected a whole number of control periods",
+    ),
+    "observer-gain": (lambda d: d.update(observer={"gain": -1}), "observer.gain: expected a positive number"),
+}
+
+
+@pytest.mark.parametrize("case", REFUSED, ids=list(REFUSED))
+def test_a_bad_team_section_is_refused_naming_the_field(case):
+    edit, words = REFUSED[case]
+    with pytest.raises(ScenarioError) as error:
+        scenario_from_dict(edited(edit), Path("formation.yaml"))
+    assert "formation.yaml: " in str(error.value) and words in str(error.value), str(error.value)
