@@ -31,7 +31,7 @@ import numpy as np
 
 from cmas_common.fates import gilbert_elliott_stationary_loss
 from cmas_follower.delay_margin import ramp_lag, sampled_spectral_radius
-from cmas_tools.analysis.report import _figure, save_figure
+from cmas_tools.analysis.plotting import figure, save_figure
 from cmas_tools.sweep import SweepSpec, load_sweep
 
 REPO = Path(__file__).resolve().parents[1]
@@ -222,7 +222,7 @@ def grouped(rows: Sequence[Row], x: Callable[[Row], float], y: Callable[[Row], f
 def draw(curve: Curve, spec: SweepSpec, rows: Sequence[Row], out: Path) -> Path:
     offline = [r for r in rows if r["path"] == "offline" and not r.get("error")]
     ros = [r for r in rows if r["path"] == "ros" and not r.get("error")]
-    fig, axes = _figure(2, 3, size=(13.0, 7.5))
+    fig, axes = figure(2, 3, size=(13.0, 7.5))
     flat = [ax for line in axes for ax in line]
     colors = ("tab:blue", "tab:orange")
     for ax, (label, series, scale) in zip(flat, PANELS):

@@ -122,6 +122,7 @@ class ContactMonitor:
         pair = self.min_distance_pair
         return {
             "footprint": self.footprint,
+            "obstacles": self.obstacles.tolist(),
             "min_distance": None if math.isinf(self.min_distance) else self.min_distance,
             "min_distance_time": self.min_distance_time,
             "min_distance_pair": None if pair is None else [robots[pair[0]], robots[pair[1]]],

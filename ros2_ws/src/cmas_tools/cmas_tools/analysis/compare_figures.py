@@ -8,7 +8,7 @@ import numpy as np
 from matplotlib.ticker import LogFormatterSciNotation
 
 from cmas_tools.analysis.front import COLORS, EFFORTS, FrontPoint, two_d_front
-from cmas_tools.analysis.report import REFERENCE_STYLE, _figure, save_figure
+from cmas_tools.analysis.plotting import REFERENCE_STYLE, figure, save_figure
 from cmas_tools.analysis.run_metrics import read_team
 from cmas_tools.analysis.team_series import leader_errors
 from cmas_tools.bag.reader import open_bag
@@ -25,7 +25,7 @@ def write_overlay(results: dict, out: Path, scenario_name: str) -> Path | None:
             teams[name] = read_team(open_bag(result["bag"]))
     if not teams:
         return None
-    fig, axes = _figure(1, 2, size=(12.0, 5.2))
+    fig, axes = figure(1, 2, size=(12.0, 5.2))
     path_ax, err_ax = axes[0, 0], axes[0, 1]
     colors = ["tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:brown"]
     reference = next(iter(teams.values())).tracking.reference
@@ -62,7 +62,7 @@ class _PlainLogFormatter(LogFormatterSciNotation):
 def front_figure(points: list[FrontPoint], title: str, path: Path) -> Path:
     """RMS against each effort measure (log-log), one colour per family; filled markers are the
     non-dominated designs, the grey staircase each panel's two-dimensional front."""
-    fig, axes = _figure(1, 3, size=(15.0, 4.8))
+    fig, axes = figure(1, 3, size=(15.0, 4.8))
     floor = 1e-6
     for ax, (effort, (label, unit)) in zip(axes[0], EFFORTS.items()):
         for family, color in COLORS.items():

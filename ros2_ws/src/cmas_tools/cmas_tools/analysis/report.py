@@ -22,10 +22,18 @@ from pathlib import Path
 
 import matplotlib
 import numpy as np
-from matplotlib.figure import Figure
 
-from cmas_common.atomic import atomic_output
+from cmas_tools.analysis.plotting import (
+    REFERENCE_STYLE,
+    figure,
+    label,
+    mark_ends,
+    robot_colors,
+    robot_styles,
+    save_figure,
+)
 from cmas_tools.analysis.run_status import count_lines, pace_line
+from cmas_tools.analysis.team_figures import TEAM_FIGURES, team_markdown
 from cmas_tools.analysis.team_series import TeamSeries, consensus_errors, leader_errors
 
 FIGURES = {
@@ -37,64 +45,15 @@ FIGURES = {
     "consensus_error": "followers' consensus errors against time",
 }
 
-DPI = 100
-REFERENCE_STYLE = {"color": "black", "linestyle": "--", "linewidth": 1.2}
-
-
-def _figure(rows: int = 1, cols: int = 1, size=(7.0, 5.0), **kwargs):
-    fig = Figure(figsize=size, dpi=DPI, layout="constrained")
-    axes = fig.subplots(rows, cols, squeeze=False, **kwargs)
-    return fig, axes
-
-
-def save_figure(fig, path: Path) -> Path:
-    """Save ``fig`` as a PNG at ``path``, atomically."""
-    with atomic_output(path, "wb") as stream:
-        fig.savefig(stream, format="png", dpi=DPI)
-    return Path(path)
-
-
-def _robot_colors(team: TeamSeries) -> dict[str, str]:
-    palette = [
-        "tab:red",
-        "tab:blue",
-        "tab:green",
-        "tab:orange",
-        "tab:purple",
-        "tab:brown",
-        "tab:pink",
-        "tab:olive",
-        "tab:cyan",
-        "tab:gray",
-    ]
-    return {robot: palette[k % len(palette)] for k, robot in enumerate(team.agents)}
-
-
-def _robot_styles(team: TeamSeries) -> dict[str, str]:
-    """Line styles that keep robots with identical series (followers of one parent) visible."""
-    styles = ["-", "--", "-.", ":"]
-    return {
-        robot: "-" if robot == team.leader else styles[k % len(styles)] for k, robot in enumerate(team.followers)
-    } | {team.leader: "-"}
-
-
-def _label(robot: str) -> str:
-    return robot.replace("_", " ")
-
-
-def _mark_ends(ax, xy: np.ndarray, color: str) -> None:
-    ax.plot(xy[0, 0], xy[0, 1], "o", color=color, markersize=5)
-    ax.plot(xy[-1, 0], xy[-1, 1], "^", color=color, markersize=6)
-
 
 def fig_leader_path(team: TeamSeries, title: str = ""):
-    fig, axes = _figure(size=(6.0, 6.0))
+    fig, axes = figure(size=(6.0, 6.0))
     ax = axes[0, 0]
     leader = team.agents[team.leader]
     ref = team.tracking.reference
     ax.plot(ref[:, 0], ref[:, 1], label="reference", **REFERENCE_STYLE)
     ax.plot(leader.pose[:, 0], leader.pose[:, 1], color="tab:red", linewidth=1.6, label="leader")
-    _mark_ends(ax, leader.pose, "tab:red")
+    mark_ends(ax, leader.pose, "tab:red")
     ax.plot(ref[0, 0], ref[0, 1], "o", color="black", markersize=4)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -106,7 +65,7 @@ def fig_leader_path(team: TeamSeries, title: str = ""):
 
 
 def fig_leader_states(team: TeamSeries, title: str = ""):
-    fig, axes = _figure(4, 1, size=(7.5, 8.0), sharex=True)
+    fig, axes = figure(4, 1, size=(7.5, 8.0), sharex=True)
     tr = team.tracking
     err = leader_errors(team)
     rows = [
@@ -127,9 +86,9 @@ def fig_leader_states(team: TeamSeries, title: str = ""):
 
 
 def fig_paths(team: TeamSeries, title: str = ""):
-    fig, axes = _figure(size=(7.0, 6.5))
+    fig, axes = figure(size=(7.0, 6.5))
     ax = axes[0, 0]
-    colors, styles = _robot_colors(team), _robot_styles(team)
+    colors, styles = robot_colors(team), robot_styles(team)
     ref = team.tracking.reference
     ax.plot(ref[:, 0], ref[:, 1], label="leader reference", **REFERENCE_STYLE)
     for robot, series in team.agents.items():
@@ -140,10 +99,10 @@ def fig_paths(team: TeamSeries, title: str = ""):
             color=colors[robot],
             linestyle=styles[robot],
             linewidth=1.4,
-            label=_label(robot),
+            label=label(robot),
         )
         if ok.any():
-            _mark_ends(ax, series.pose[ok], colors[robot])
+            mark_ends(ax, series.pose[ok], colors[robot])
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal", adjustable="datalim")
@@ -154,14 +113,14 @@ def fig_paths(team: TeamSeries, title: str = ""):
 
 
 def fig_consensus(team: TeamSeries, title: str = ""):
-    fig, axes = _figure(2, 1, size=(7.5, 6.5), sharex=True)
-    colors, styles = _robot_colors(team), _robot_styles(team)
+    fig, axes = figure(2, 1, size=(7.5, 6.5), sharex=True)
+    colors, styles = robot_colors(team), robot_styles(team)
     for robot, series in team.agents.items():
         style = {
             "color": colors[robot],
             "linestyle": styles[robot],
             "linewidth": 2.0 if robot == team.leader else 1.3,
-            "label": _label(robot),
+            "label": label(robot),
         }
         axes[0, 0].plot(series.t, series.consensus[:, 1], **style)
         axes[1, 0].plot(series.t, series.consensus[:, 0], **style)
@@ -204,7 +163,7 @@ def _zoom_to_bulk(ax, values: np.ndarray, anchor: np.ndarray) -> None:
 
 
 def fig_tracking_error(team: TeamSeries, title: str = ""):
-    fig, axes = _figure(3, 1, size=(7.5, 7.5), sharex=True)
+    fig, axes = figure(3, 1, size=(7.5, 7.5), sharex=True)
     err = leader_errors(team)
     axes[0, 0].plot(err.t, err.world[:, 0], color="tab:blue", label="x_r − x")
     axes[0, 0].plot(err.t, err.world[:, 1], color="tab:orange", label="y_r − y")
@@ -224,11 +183,11 @@ def fig_tracking_error(team: TeamSeries, title: str = ""):
 
 
 def fig_consensus_error(team: TeamSeries, predicted_lag: dict[str, float] | None = None, title: str = ""):
-    fig, axes = _figure(2, 1, size=(7.5, 6.5), sharex=True)
-    colors, styles = _robot_colors(team), _robot_styles(team)
+    fig, axes = figure(2, 1, size=(7.5, 6.5), sharex=True)
+    colors, styles = robot_colors(team), robot_styles(team)
     for fid in team.followers:
         gap = consensus_errors(team, fid)
-        style = {"color": colors[fid], "linestyle": styles[fid], "linewidth": 1.3, "label": _label(fid)}
+        style = {"color": colors[fid], "linestyle": styles[fid], "linewidth": 1.3, "label": label(fid)}
         axes[0, 0].plot(gap.t, gap.speed, **style)
         axes[1, 0].plot(gap.t, gap.heading, **style)
         if predicted_lag and fid in predicted_lag:
@@ -389,6 +348,7 @@ def summary_markdown(metrics: dict, figures: dict[str, Path], source: str) -> st
         ]
         lines += [f"| {r} | {v['p50_ms']:.2f} | {v['p99_ms']:.2f} | {v['max_ms']:.2f} |" for r, v in latency.items()]
     lines += network_markdown(metrics)
+    lines += team_markdown(metrics)
     lost = metrics.get("recording", {}).get("lost")
     if lost:
         lines += ["", f"**Messages lost in recording**: {lost}"]
@@ -396,5 +356,6 @@ def summary_markdown(metrics: dict, figures: dict[str, Path], source: str) -> st
     if unsent:
         lines += ["", f"**Messages recorded but not sent by the run's nodes**: {unsent}"]
     lines += ["", "## Figures", ""]
-    lines += [f"- {FIGURES.get(name, name)}: ![{name}]({Path(path).name})" for name, path in figures.items()]
+    named = FIGURES | TEAM_FIGURES
+    lines += [f"- {named.get(name, name)}: ![{name}]({Path(path).name})" for name, path in figures.items()]
     return "\n".join(lines) + "\n"

@@ -8,7 +8,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from cmas_tools.analysis.report import _figure, save_figure
+from cmas_tools.analysis.plotting import figure, save_figure
 
 __all__ = ["figure_columns", "write_figures"]
 
@@ -50,7 +50,7 @@ def write_figures(spec, rows: Sequence[Mapping[str, Any]], folder: Path) -> list
     others = [p for p in spec.parameters if p != axis]
     written = []
     for column in figure_columns(rows, spec.parameters):
-        fig, axes = _figure()
+        fig, axes = figure()
         ax = axes[0][0]
         curves: dict[tuple, list[tuple[float, float]]] = {}
         for row in rows:

@@ -35,6 +35,7 @@ from cmas_common.atomic import FOLDER_MODE, OutputError, check_writable_file, wr
 from cmas_tools.analysis.report import FIGURES, summary_markdown, write_figures
 from cmas_tools.analysis.run_metrics import read_team, team_metrics
 from cmas_tools.analysis.run_status import OUTCOMES, status_lines
+from cmas_tools.analysis.team_figures import TEAM_FIGURES, write_team_figures
 from cmas_tools.bag.reader import BagError, BagIncompleteError, open_bag
 from cmas_tools.launch.middleware import forget_missing_middleware
 from cmas_tools.usage import ArgumentParser, UsageError, run_subcommand
@@ -58,7 +59,7 @@ def default_out(bag_path: Path) -> Path:
 
 
 #: What a report folder holds: a folder of only these is a previous report, which a new one replaces.
-REPORT_FILES = frozenset({"metrics.json", "summary.md", *(f"{name}.png" for name in FIGURES)})
+REPORT_FILES = frozenset({"metrics.json", "summary.md", *(f"{name}.png" for name in FIGURES | TEAM_FIGURES)})
 
 
 #: Bytes free asked of the output's device before the bag is read (a report takes 0.3-0.5 MB).
@@ -136,7 +137,7 @@ def make_report(bag_path: Path, out: Path | None = None, allow_truncated: bool =
     out.parent.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     try:
-        written = write_figures(team, work, predicted or None)
+        written = write_figures(team, work, predicted or None) | write_team_figures(team, metrics, work)
         metrics["figures"] = {name: path.name for name, path in written.items()}
         write_json_atomic(work / "metrics.json", metrics)
         write_text_atomic(work / "summary.md", summary_markdown(metrics, written, metrics["source"]))
