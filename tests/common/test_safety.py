@@ -9,7 +9,8 @@ import pytest
 from scipy import sparse
 
 from cmas_common.actuators import ActuatorLimits
-from cmas_common.safety import DeadlockBreaker, SafetyFilter, circulation, closest_point, least_violation
+from cmas_common.planar_qp import closest_point, least_violation
+from cmas_common.safety import DeadlockBreaker, SafetyFilter, circulation
 
 BURGER = ActuatorLimits(0.22, 2.84)
 FOOTPRINT = 0.178
