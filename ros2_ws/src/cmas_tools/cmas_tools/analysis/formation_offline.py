@@ -214,114 +214,150 @@ def simulate_formation(setup: FormationSetup) -> FormationRun:
     """Run ``setup`` (module docstring) and return its series."""
     T = setup.period
     steps = int(round(setup.duration / T))
-    graph = setup.graph
-    n = len(graph.followers)
-    agents = n + 1
+    team = _Team.start(setup, steps)
     lag = max(1, math.ceil(setup.delay / T - 1e-9))
     rng = np.random.default_rng(setup.seed)
     leader_law = KanayamaController()
-    places = setup.offsets
-    if setup.assign_places:
-        places = setup.offsets[assign_places(setup.initial_poses[1:, :2], setup.initial_poses[0], setup.offsets)]
-    trackers = [FormationTracker(places[i], setup.limits) for i in range(n)]
-    observers = [
-        LeaderObserver.from_graph(graph, f, gain=setup.observer_gain, timeout=setup.timeout) for f in graph.followers
-    ]
-    sources = [[graph.index(j) + 1 for j in obs.neighbour_weights] for obs in observers]
-    filters = [_agent_filter(setup, a > 0) for a in range(agents)]
-    poses = setup.initial_poses.copy()
-    sent_poses = np.zeros((steps, agents, 3))
-    sent_states = np.full((steps, agents, 6), np.nan)  # a leader state or estimate, with its stamp
-    last = np.full((agents, agents), -1)  # the step of the last message a has from b
-    out_poses = np.zeros((steps + 1, agents, 3))
-    out_poses[0] = poses
-    commands = np.zeros((steps, agents, 2))
-    nominal = np.zeros((steps, agents, 2))
-    formation_error = np.zeros((steps, n))
-    heading_error = np.zeros((steps, n))
-    estimate_error = np.full((steps, n, 4), np.nan)
-    changed = np.zeros((steps, agents), dtype=bool)
-    change = np.zeros((steps, agents))
-    infeasible = np.zeros((steps, agents), dtype=bool)
-    circulating = np.zeros((steps, agents), dtype=bool)
-    others = [np.array([b for b in range(agents) if b != a]) for a in range(agents)]
     for k in range(steps):
         t = k * T
         arrived = k - lag
         if arrived >= 0:
-            kept = rng.random((agents, agents)) >= setup.loss
-            last = np.where(kept, arrived, last)
-        # the leader
+            kept = rng.random((team.agents, team.agents)) >= setup.loss
+            team.last = np.where(kept, arrived, team.last)
         ref = setup.reference(t)
-        leader_cmd = leader_law.command(poses[0], ref)
-        nominal[k, 0] = leader_cmd.v, leader_cmd.omega
-        commands[k, 0] = _filtered(
-            filters[0],
-            setup,
-            k,
-            0,
-            poses,
-            nominal[k, 0],
-            last,
-            sent_poses,
-            others,
-            T,
-            out=(changed, change, infeasible, circulating),
-            error=math.hypot(ref.x - poses[0, 0], ref.y - poses[0, 1]),
-        )
-        leader_state = (*poses[0], *commands[k, 0])
-        # the followers
-        for i in range(n):
-            a = i + 1
-            heard = {}
-            for j, b in zip(observers[i].neighbour_weights, sources[i], strict=True):
-                s = last[a, b]
-                if s >= 0 and np.isfinite(sent_states[s, b, 0]):
-                    heard[j] = LeaderEstimate(*sent_states[s, b])
-            s = last[a, 0]
-            leader_msg = LeaderEstimate(*sent_states[s, 0]) if observers[i].leader_weight > 0 and s >= 0 else None
-            estimate = observers[i].update(t, heard, leader_msg)
-            distance = None
-            if estimate is None:
-                nominal[k, a] = 0.0, 0.0
-            else:
-                cmd = trackers[i].command(poses[a], estimate)
-                nominal[k, a], distance = (cmd.v, cmd.omega), cmd.distance
-                estimate_error[k, i] = _estimate_error(estimate, leader_state)
-            commands[k, a] = _filtered(
-                filters[a],
-                setup,
-                k,
-                a,
-                poses,
-                nominal[k, a],
-                last,
-                sent_poses,
-                others,
-                T,
-                out=(changed, change, infeasible, circulating),
-                error=distance,
-            )
-            place = place_reference((*poses[0], ref.v, ref.omega), places[i])
-            formation_error[k, i] = math.hypot(place[0] - poses[a, 0], place[1] - poses[a, 1])
-            heading_error[k, i] = math.remainder(place[2] - poses[a, 2], 2 * math.pi)
-            if estimate is not None:
-                sent_states[k, a] = (estimate.x, estimate.y, estimate.heading, estimate.v, estimate.omega, t)
-        sent_poses[k] = poses
-        sent_states[k, 0] = (*leader_state, t)
-        poses = _arc(poses, commands[k, :, 0], commands[k, :, 1], T)
-        out_poses[k + 1] = poses
+        leader_cmd = leader_law.command(team.poses[0], ref)
+        team.nominal[k, 0] = leader_cmd.v, leader_cmd.omega
+        error = math.hypot(ref.x - team.poses[0, 0], ref.y - team.poses[0, 1])
+        team.commands[k, 0] = team.filtered(k, 0, error)
+        leader_state = (*team.poses[0], *team.commands[k, 0])
+        for i in range(team.agents - 1):
+            team.follower_step(k, i, leader_state, ref)
+        team.sent_poses[k] = team.poses
+        team.sent_states[k, 0] = (*leader_state, t)
+        team.poses = _arc(team.poses, team.commands[k, :, 0], team.commands[k, :, 1], T)
+        team.out_poses[k + 1] = team.poses
     return _run(
         setup,
-        places,
-        out_poses,
-        commands,
-        nominal,
-        formation_error,
-        heading_error,
-        estimate_error,
-        (changed, change, infeasible, circulating),
+        team.places,
+        team.out_poses,
+        team.commands,
+        team.nominal,
+        team.formation_error,
+        team.heading_error,
+        team.estimate_error,
+        team.activity,
     )
+
+
+@dataclass
+class _Team:
+    """The state of :func:`simulate_formation`'s team: the agents' laws and what they sent and
+    heard (``last[a, b]``: the step of the last message a has from b), and the series."""
+
+    setup: FormationSetup
+    places: np.ndarray
+    trackers: list
+    observers: list
+    sources: list
+    filters: list
+    poses: np.ndarray
+    sent_poses: np.ndarray
+    sent_states: np.ndarray
+    last: np.ndarray
+    out_poses: np.ndarray
+    commands: np.ndarray
+    nominal: np.ndarray
+    formation_error: np.ndarray
+    heading_error: np.ndarray
+    estimate_error: np.ndarray
+    activity: tuple
+    others: list
+
+    @property
+    def agents(self) -> int:
+        return len(self.poses)
+
+    @classmethod
+    def start(cls, setup: FormationSetup, steps: int) -> _Team:
+        graph = setup.graph
+        n = len(graph.followers)
+        agents = n + 1
+        places = setup.offsets
+        if setup.assign_places:
+            places = setup.offsets[assign_places(setup.initial_poses[1:, :2], setup.initial_poses[0], setup.offsets)]
+        observers = [
+            LeaderObserver.from_graph(graph, f, gain=setup.observer_gain, timeout=setup.timeout)
+            for f in graph.followers
+        ]
+        out_poses = np.zeros((steps + 1, agents, 3))
+        out_poses[0] = setup.initial_poses
+        return cls(
+            setup=setup,
+            places=places,
+            trackers=[FormationTracker(places[i], setup.limits) for i in range(n)],
+            observers=observers,
+            sources=[[graph.index(j) + 1 for j in obs.neighbour_weights] for obs in observers],
+            filters=[_agent_filter(setup, a > 0) for a in range(agents)],
+            poses=setup.initial_poses.copy(),
+            sent_poses=np.zeros((steps, agents, 3)),
+            sent_states=np.full((steps, agents, 6), np.nan),  # a leader state or estimate, with its stamp
+            last=np.full((agents, agents), -1),
+            out_poses=out_poses,
+            commands=np.zeros((steps, agents, 2)),
+            nominal=np.zeros((steps, agents, 2)),
+            formation_error=np.zeros((steps, n)),
+            heading_error=np.zeros((steps, n)),
+            estimate_error=np.full((steps, n, 4), np.nan),
+            activity=(
+                np.zeros((steps, agents), dtype=bool),
+                np.zeros((steps, agents)),
+                np.zeros((steps, agents), dtype=bool),
+                np.zeros((steps, agents), dtype=bool),
+            ),
+            others=[np.array([b for b in range(agents) if b != a]) for a in range(agents)],
+        )
+
+    def filtered(self, k: int, a: int, error: float | None) -> tuple[float, float]:
+        """Agent a's nominal command of step k through its filter."""
+        return _filtered(
+            self.filters[a],
+            self.setup,
+            k,
+            a,
+            self.poses,
+            self.nominal[k, a],
+            self.last,
+            self.sent_poses,
+            self.others,
+            self.setup.period,
+            out=self.activity,
+            error=error,
+        )
+
+    def follower_step(self, k: int, i: int, leader_state: tuple, ref: ReferenceSample) -> None:
+        """Follower i's step k: its observer on what it heard, its place, its filter."""
+        a, t = i + 1, k * self.setup.period
+        heard = {}
+        for j, b in zip(self.observers[i].neighbour_weights, self.sources[i], strict=True):
+            s = self.last[a, b]
+            if s >= 0 and np.isfinite(self.sent_states[s, b, 0]):
+                heard[j] = LeaderEstimate(*self.sent_states[s, b])
+        s = self.last[a, 0]
+        leader_msg = LeaderEstimate(*self.sent_states[s, 0]) if self.observers[i].leader_weight > 0 and s >= 0 else None
+        estimate = self.observers[i].update(t, heard, leader_msg)
+        distance = None
+        if estimate is None:
+            self.nominal[k, a] = 0.0, 0.0
+        else:
+            cmd = self.trackers[i].command(self.poses[a], estimate)
+            self.nominal[k, a], distance = (cmd.v, cmd.omega), cmd.distance
+            self.estimate_error[k, i] = _estimate_error(estimate, leader_state)
+        self.commands[k, a] = self.filtered(k, a, distance)
+        place = place_reference((*self.poses[0], ref.v, ref.omega), self.places[i])
+        self.formation_error[k, i] = math.hypot(place[0] - self.poses[a, 0], place[1] - self.poses[a, 1])
+        self.heading_error[k, i] = math.remainder(place[2] - self.poses[a, 2], 2 * math.pi)
+        if estimate is not None:
+            self.sent_states[k, a] = (estimate.x, estimate.y, estimate.heading, estimate.v, estimate.omega, t)
 
 
 def _agent_filter(setup: FormationSetup, follower: bool = True) -> SafetyFilter | DeadlockBreaker:
