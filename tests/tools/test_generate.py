@@ -316,3 +316,35 @@ def test_the_default_name_is_the_file_s_stem_made_plain(tmp_path, capsys):
     out = tmp_path / "my team (v2).yaml"
     assert run_generate(capsys, "--followers", 2, "--graph", "star", "--out", out)[0] == 0
     assert load_scenario(out).name == "my_team__v2_"
+
+
+def test_a_formation_puts_each_follower_at_its_place_with_the_safety_filter(tmp_path, capsys):
+    out = tmp_path / "wedge.yaml"
+    code, stdout, _ = run_generate(
+        capsys, "--followers", 4, "--graph", "tree", "--formation", "wedge", "--spacing", 0.4, "--base", "formation",
+        "--out", out,
+    )  # fmt: skip
+    assert code == 0 and "a wedge formation" in stdout
+    scenario = load_scenario(out)
+    assert scenario.team.formation and scenario.team.safety is not None and scenario.team.safety.min_distance == 0.3
+    leader = np.array(scenario.leader.pose[:2])
+    for follower in scenario.followers:
+        a_x, a_y = scenario.team.places[follower.id]
+        assert np.allclose(np.array(follower.pose[:2]) - leader, [a_x, a_y], atol=1e-6)  # the leader heads along +x
+    assert min_distance(robot_points(scenario)) >= 0.4 - 2e-6
+
+
+def test_a_formation_the_limits_cannot_hold_is_refused_naming_the_place(tmp_path, capsys):
+    out = tmp_path / "ring.yaml"
+    code, _, stderr = run_generate(
+        capsys, "--followers", 20, "--graph", "chain", "--formation", "circle", "--spacing", 0.6, "--base", "formation",
+        "--out", out,
+    )  # fmt: skip
+    assert code == 1 and not out.exists()
+    assert "--formation: circle at --spacing 0.6:" in stderr and "more than 0.9 v_max = 0.198 m/s" in stderr
+
+
+def test_min_distance_turns_the_filter_on_over_any_base(tmp_path, capsys):
+    out = tmp_path / "safe.yaml"
+    code, _, _ = run_generate(capsys, "--followers", 3, "--graph", "star", "--min-distance", 0.3, "--out", out)
+    assert code == 0 and load_scenario(out).team.safety.min_distance == 0.3

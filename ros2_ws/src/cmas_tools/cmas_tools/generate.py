@@ -47,6 +47,7 @@ import numpy as np
 import yaml
 
 from cmas_common.fields import load_yaml
+from cmas_follower.formation import SHAPES, shape
 from cmas_tools.scenario import Scenario, scenario_from_dict
 from cmas_tools.scenario_fields import MAX_COORDINATE, MAX_WEIGHT
 
@@ -89,6 +90,8 @@ class TeamSpec:
     weights: tuple[float, float] = (1.0, 1.0)
     nearest: int = 2
     name: str = "generated"
+    formation: str | None = None  # a shape of cmas_follower.formation.SHAPES: protocol formation
+    min_distance: float | None = None  # the safety filter's safety.min_distance (None: the base's)
 
     def check(self) -> None:
         """Raise :class:`GenerateError` naming the first bad field."""
@@ -110,6 +113,10 @@ class TeamSpec:
             raise GenerateError("nearest", f"expected an integer >= 1, got {self.nearest!r}")
         if not isinstance(self.name, str) or not self.name.strip():
             raise GenerateError("name", f"expected a non-empty name, got {self.name!r}")
+        if self.formation is not None and self.formation not in SHAPES:
+            raise GenerateError("formation", f"expected one of {', '.join(SHAPES)}, got {self.formation!r}")
+        if self.min_distance is not None and not (_finite(self.min_distance) and self.min_distance > 0):
+            raise GenerateError("min-distance", f"expected a positive number of metres, got {self.min_distance!r}")
 
 
 def _finite(value: Any) -> bool:
@@ -261,7 +268,14 @@ def team_scenario(spec: TeamSpec, base: Scenario) -> dict[str, Any]:
     spec.check()
     rng = np.random.default_rng(spec.seed)
     leader_x, leader_y, heading = base.leader.pose
-    positions = layout_positions(spec.layout, spec.followers, (leader_x, leader_y), spec.spacing)
+    places = shape(spec.formation, spec.followers, spec.spacing) if spec.formation else None
+    if places is None:
+        positions = layout_positions(spec.layout, spec.followers, (leader_x, leader_y), spec.spacing)
+    else:  # every follower starts at its place
+        c, s = math.cos(heading), math.sin(heading)
+        positions = np.column_stack(
+            [leader_x + c * places[:, 0] - s * places[:, 1], leader_y + s * places[:, 0] + c * places[:, 1]]
+        ).round(POSITION_DECIMALS)
     senders = graph_senders(spec.graph, spec.followers, rng, np.vstack([[leader_x, leader_y], positions]), spec.nearest)
     weights = _weights(spec, senders, rng)
     ids = follower_ids(spec.followers)
@@ -289,8 +303,11 @@ def team_scenario(spec: TeamSpec, base: Scenario) -> dict[str, Any]:
         if links:
             entry["neighbours"] = {ids[j - 1]: weight for j, weight in links.items()}
         followers.append(entry)
+    if places is not None:
+        for entry, place in zip(followers, places.round(POSITION_DECIMALS).tolist(), strict=True):
+            entry["place"] = place
 
-    return {
+    data = {
         "name": spec.name,
         "duration": base.duration,
         "world_frame": base.world_frame,
@@ -300,8 +317,24 @@ def team_scenario(spec: TeamSpec, base: Scenario) -> dict[str, Any]:
         "followers": followers,
         "limits": {"v_max": base.v_max, "omega_max": base.omega_max},
         "noise": _section(base, "noise", base.noise),
-        "safety": _section(base, "safety", base.safety),
+        "safety": _section(base, "safety", base.safety) | _filter_section(spec, base),
     }
+    if places is not None:
+        data["protocol"] = "formation"
+    return data
+
+
+def _filter_section(spec: TeamSpec, base: Scenario) -> dict[str, Any]:
+    """The safety filter's keys: ``--min-distance``, else the base's filter (if it has one)."""
+    safety = base.team.safety
+    if spec.min_distance is not None:
+        return {"min_distance": spec.min_distance, **({"footprint": safety.footprint} if safety else {})}
+    if safety is None:
+        return {}
+    values = {"min_distance": safety.min_distance, "footprint": safety.footprint, "sensing_range": safety.sensing_range}
+    if safety.obstacles:
+        values["obstacles"] = [list(circle) for circle in safety.obstacles]
+    return values
 
 
 # -- the text -----------------------------------------------------------------------------------
@@ -328,6 +361,10 @@ _COMMENTS = {
     "safety.neighbour_timeout": "s (simulated): a follower whose neighbour state is older stops",
     "safety.cmd_timeout": "s (simulated): the simulator stops a robot whose last cmd_vel is older",
     "safety.command_wait": "s (wall): how long the simulator waits for a control step's commands",
+    "safety.min_distance": "m, centre to centre: the safety filter is on (docs/formation.md)",
+    "safety.footprint": "m, a robot's diameter: closer centres are a collision",
+    "safety.sensing_range": "m, what each robot's range sensor reports",
+    "safety.obstacles": "[x, y, radius] m",
 }
 _COMMENT_COLUMN = 25
 _PLAIN = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-./:")
@@ -391,12 +428,15 @@ def scenario_text(data: Mapping[str, Any], spec: TeamSpec, base: Scenario, comma
     n = spec.followers
     low, high = spec.weights
     weights = f"every weight {low:g}" if low == high else f"weights drawn uniformly in [{low:g}, {high:g}]"
-    if spec.layout == "grid":
+    if spec.formation:
+        layout = f"each at its place, a {spec.formation} of spacing {spec.spacing:g} m (protocol: formation)"
+    elif spec.layout == "grid":
         layout = f"a square grid of pitch {spec.spacing:g} m around the leader's start, filled ring by ring"
     else:
         layout = f"a circle of radius {circle_radius(n, spec.spacing):g} m around the leader's start"
     header = [
-        f"# A generated team of {n} follower{'s' if n > 1 else ''}: {spec.graph} graph, {spec.layout} layout.",
+        f"# A generated team of {n} follower{'s' if n > 1 else ''}: {spec.graph} graph, "
+        f"{f'a {spec.formation} formation' if spec.formation else f'{spec.layout} layout'}.",
         "#",
         "# Written by cmas scenario generate (cmas_tools.generate); made again by:",
         f"#   {command}",
@@ -409,6 +449,8 @@ def scenario_text(data: Mapping[str, Any], spec: TeamSpec, base: Scenario, comma
     ]
     lines = [*header]
     lines.append(_line("", "name", data["name"], None))
+    if "protocol" in data:
+        lines.append(_line("", "protocol", data["protocol"], "followers drive to their places (docs/formation.md)"))
     lines.append(_line("", "duration", data["duration"], _COMMENTS["duration"]))
     lines.append(_line("", "world_frame", data["world_frame"], _COMMENTS["world_frame"]))
     lines += _block(data, "rates", {"clock": _clock_comment(data["rates"])})
@@ -447,7 +489,9 @@ def generate(spec: TeamSpec, base: Scenario, command: str, path: str | Path) -> 
             f"{reach:g} m from the world origin, beyond a scenario's {MAX_COORDINATE:g} m",
         )
     distance = min_pairwise_distance(np.vstack([base.leader.pose[:2], points]))
-    if distance < spec.spacing - SPACING_TOLERANCE:  # the layouts are built to hold it
+    # the layouts are built to hold it; a formation's places are rounded to the micrometre
+    slack = SPACING_TOLERANCE if spec.formation is None else 2 * 10.0**-POSITION_DECIMALS
+    if distance < spec.spacing - slack:
         raise RuntimeError(f"layout {spec.layout}: robots {distance} m apart, below the spacing {spec.spacing} m")
     text = scenario_text(data, spec, base, command, distance)
     parsed = load_yaml(text)

@@ -21,6 +21,7 @@ import sys
 from pathlib import Path
 
 from cmas_common.atomic import write_text_atomic
+from cmas_follower.formation import SHAPES
 from cmas_tools.generate import GRAPHS, LAYOUTS, GenerateError, TeamSpec, generate
 from cmas_tools.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
 from cmas_tools.usage import ArgumentParser, UsageError, run_subcommand
@@ -76,6 +77,12 @@ def _parser() -> ArgumentParser:
         help=f"scenario (file or shipped name) giving reference, leader, rates, limits, noise, safety "
         f"(default {DEFAULT_SCENARIO})",
     )
+    gen.add_argument(
+        "--formation",
+        choices=sorted(SHAPES),
+        help="protocol formation: each follower's place in this shape, --spacing apart, and its start there",
+    )
+    gen.add_argument("--min-distance", type=float, metavar="M", help="turn the safety filter on: centres kept M apart")
     gen.add_argument("--name", help="the scenario's name (default: the --out file's stem)")
     gen.add_argument("--out", required=True, metavar="FILE", help="scenario YAML to write")
     gen.add_argument("--force", action="store_true", help="replace an existing --out")
@@ -108,6 +115,8 @@ def generate_command(args: argparse.Namespace, argv: list[str]) -> int:
         weights=args.weight,
         nearest=DEFAULT_NEAREST if args.nearest is None else args.nearest,
         name=args.name if args.name is not None else default_name(out),
+        formation=args.formation,
+        min_distance=args.min_distance,
     )
     try:
         spec.check()
@@ -127,6 +136,8 @@ def generate_command(args: argparse.Namespace, argv: list[str]) -> int:
         name_error = f"{target}: name: "
         if str(exc).startswith(name_error):
             raise UsageError(f"--name: {str(exc).removeprefix(name_error)}") from None
+        if spec.formation and "place:" in str(exc):
+            raise UsageError(f"--formation: {spec.formation} at --spacing {spec.spacing:g}: {exc}") from None
         raise UsageError(f"--base: the team made from it does not load: {exc}") from None
     try:
         write_text_atomic(out, team.text)
@@ -135,7 +146,8 @@ def generate_command(args: argparse.Namespace, argv: list[str]) -> int:
     links = sum(len(f.neighbours) + (f.leader_weight > 0) for f in team.scenario.followers)
     print(
         f"scenario: wrote {out}: {spec.followers} follower(s), {spec.graph} graph ({links} links), "
-        f"{spec.layout} layout, robots at least {team.min_distance:.6g} m apart"
+        f"{f'a {spec.formation} formation' if spec.formation else f'{spec.layout} layout'}, "
+        f"robots at least {team.min_distance:.6g} m apart"
     )
     return 0
 
