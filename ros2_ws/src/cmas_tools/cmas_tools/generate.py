@@ -331,7 +331,11 @@ def _filter_section(spec: TeamSpec, base: Scenario) -> dict[str, Any]:
         return {"min_distance": spec.min_distance, **({"footprint": safety.footprint} if safety else {})}
     if safety is None:
         return {}
-    values = {"min_distance": safety.min_distance, "footprint": safety.footprint, "sensing_range": safety.sensing_range}
+    values: dict[str, Any] = {
+        "min_distance": safety.min_distance,
+        "footprint": safety.footprint,
+        "sensing_range": safety.sensing_range,
+    }
     if safety.obstacles:
         values["obstacles"] = [list(circle) for circle in safety.obstacles]
     return values
