@@ -51,8 +51,17 @@ own odometry frame (REP 105 ``<robot>/odom``), which starts at the robot's own o
 Every parameter is declared from :data:`cmas_common.agent_parameters.PARAMETERS` (a description,
 unit and range each: ``ros2 param describe``); all but ``mission_start`` are read-only.
 
+**The safety filter** (``safety.*``, :data:`cmas_common.agent_parameters.SAFETY`; on while
+``safety.min_distance`` > 0) is the last step before a command is sent
+(:class:`cmas_common.safety_layer.SafetyLayer`), after the actuator saturation, and holds the
+limits itself. What it avoids: the robots reported on ``surroundings`` (cmas_msgs/Surroundings,
+the simulator's range sensor), the static ``safety.obstacles`` and the ``safety.arena``. With a
+lockstep source a decision waits for its own step's report (odometry and report may arrive in
+either order: the result does not depend on it). Its activity goes to the statistics
+(``safety``).
+
 With the defaults (``external_robot`` false, ``mission_start`` 0, the identity origin) the agent
-behaves exactly as before: times and poses are the stamps and poses of the odometry.
+takes times and poses as the stamps and poses of its odometry.
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ Parameters: ``leader_id``, ``leader_weight`` (m_i), ``neighbours`` (ids) with
 those of :class:`cmas_common.agent_node.AgentNode`: every one declared, with its description, unit
 and range, from :mod:`cmas_follower.follower_parameters`.
 
-**Impaired network** (issue 12): with parameters ``network.seed`` and
+**Impaired network**: with parameters ``network.seed`` and
 ``network.from.<source>.{delay,loss,duplicate}`` (a scenario's ``network:`` section, see
 ``cmas_tools.launch.parameters``; the channels of the sources it hears are declared once
 ``network.seed`` is given), every state heard goes through the inbound layer
@@ -27,16 +27,16 @@ can overwrite a newer one). The follower then publishes its per-edge counts (off
 dropped, duplicated, applied, delay p50/p99) on ``diagnostics`` (diagnostic_msgs/DiagnosticArray,
 one status per edge) every ``network_report_period`` s of simulated time (default 1) and when it
 finishes, and writes them into its statistics file under ``network``. Without ``network.*``
-parameters the states are taken as they arrive, as before, and nothing more is published.
+parameters the states are taken as they arrive and nothing more is published.
 
-**Switching graph** (issue 12): with parameters ``graph_schedule.times`` (s, the switches),
+**Switching graph**: with parameters ``graph_schedule.times`` (s, the switches),
 ``graph_schedule.sources`` and ``graph_schedule.weights`` (one row per switch, one weight per source:
 :class:`cmas_follower.topology.FollowerSchedule`) the follower subscribes to every source it hears in
 some graph, once, and at each decision applies the weights of the graph in force at the decision's
 simulated time (the speed state v_i carries over; each switch is logged once and listed under
 ``graph_switches`` in its statistics). Only the sources of the graph in force are required: one it
 does not hear now may be silent. A graph that cuts it off (no source) makes it hold its speed and
-heading (omega = 0), healthy. Without ``graph_schedule.*`` the graph is fixed, as before.
+heading (omega = 0), healthy. Without ``graph_schedule.*`` the graph is fixed.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ the paper protocol it gives the estimated turn rate that the consensus step feed
 
 A follower never drives on news older than ``timeout``: while none of its sources has been fresh
 for that long, the formation step stops the robot with a "stale neighbour" status naming the
-source heard last, and the paper protocol's own check stops it as before.
+source heard last, and the paper protocol's own check stops it.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Switching topologies: a time schedule of follower graphs (issue 12; ROS-free).
+"""Switching topologies: a time schedule of follower graphs (ROS-free).
 
 A :class:`GraphSchedule` holds the graphs a team switches between at given simulated times: the
 scenario's own graph (its ``followers`` entries) is in force from t = 0, each scheduled graph from

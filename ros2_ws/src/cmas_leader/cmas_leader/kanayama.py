@@ -27,8 +27,8 @@ little. The shipped scenarios carry gains tuned by a documented procedure
 (``cmas_tools.analysis.tuning``: a grid over (k_x, k_y, k_theta), then a compass search, least
 time-RMS position error of the leader on the scenario, offline, within the peak |v|, |omega| of
 the design it is compared with; ``benchmarks/tune_kanayama.py``) in their ``leader.kanayama``;
-this class's defaults stay what they were, so code that asks for "Kanayama at its defaults"
-gets the same law as before. docs/results.md has the figures.
+this class's defaults are the untuned law "Kanayama at its defaults" names. docs/results.md has
+the figures.
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ on the network, with their ages).
 
 :func:`simulate_formation` returns a :class:`FormationRun`: poses, formation and estimate errors,
 filter activity, the minimum pairwise distance with its time and pair, collisions from the true
-poses; :meth:`FormationRun.summary` the issue 22 figures. Every follower's filter sits in a
+poses; :meth:`FormationRun.summary` its scalar figures. Every follower's filter sits in a
 :class:`~cmas_common.safety.DeadlockBreaker` (``deadlock_breaker``); ``assign_places`` gives the
 places by proximity at the start. :func:`sweep_point` runs a flat dict of parameters and returns
 scalar figures, for sweeps (benchmarks/formation_sweep.py). docs/formation.md has the measurements.
@@ -172,7 +172,7 @@ class FormationRun:
     collision_steps: int
 
     def summary(self) -> dict:
-        """The issue 22 figures: per follower the time it is last outside 5 cm of its place, the
+        """The run's figures: per follower the time it is last outside 5 cm of its place, the
         RMS formation error over the second half and the largest |heading error| over the last
         quarter; the filter's activity; the minimum distance and collisions."""
         k = len(self.formation_error)

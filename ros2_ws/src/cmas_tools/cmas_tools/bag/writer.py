@@ -23,7 +23,7 @@ written, and a SIGKILLed recorder loses at most the chunk in progress: what arri
 last flush. ``cmas bag reindex`` (:mod:`cmas_tools.bag.reindex`) turns such a file back into a
 complete bag.
 
-Why this writer (issue 10): rosbags 0.11.9's ``rosbags.rosbag2.Writer`` (MCAP plugin) was tried on
+Why this writer: rosbags 0.11.9's ``rosbags.rosbag2.Writer`` (MCAP plugin) was tried on
 the same recorded sequence. Its public API writes ``publish_time`` equal to ``log_time`` (one
 timestamp per ``write``; the replay check and run metrics need the send time), sequence 0, no
 ``topic_type_hash`` channel metadata, and 1 MiB chunks with no flush: killed after 6 s at 79 kB/s
