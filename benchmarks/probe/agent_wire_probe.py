@@ -21,11 +21,11 @@ from geometry_msgs.msg import Twist
 from rclpy.serialization import deserialize_message, serialize_message
 
 from cmas_common import agent_node
+from cmas_common.cdr import CDR_LE
 from cmas_common.wire import stamp_from_seconds
 from cmas_msgs.msg import AgentState
 
 CHECKED = 50
-CDR_LE = b"\x00\x01"
 
 
 def _odom(sec, nanosec, x, y, qx, qy, qz, qw) -> SimpleNamespace:
