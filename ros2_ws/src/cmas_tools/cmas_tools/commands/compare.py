@@ -229,7 +229,18 @@ COLUMNS = [
     ("followers: max final |v_i − v_0| (m/s)", lambda m: m["consensus"]["max_abs_final_speed_error"], 4),
     ("followers: max final |φ_i − φ_0 − lag| (rad)", lambda m: _lag_residual(m), 4),
     ("followers: speeds settle < 0.01 (s)", lambda m: m["consensus"]["speed_settling_time"], 2),
+    ("formation: worst RMS, 2nd half (m)", lambda m: _worst(m.get("formation"), "rms_error_second_half"), 4),
+    ("closest pair (m)", lambda m: m.get("safety", {}).get("min_distance", NOT_MEASURED), 3),
+    ("collisions", lambda m: m.get("safety", {}).get("collisions", NOT_MEASURED), 0),
 ]
+
+#: A column a run does not have (no formation, no contact count): shown as a dash.
+NOT_MEASURED = "—"
+
+
+def _worst(section: dict | None, key: str):
+    """The largest ``key`` over a section's entries (NOT_MEASURED without the section)."""
+    return max(entry[key] for entry in section.values()) if section else NOT_MEASURED
 
 
 def _lag_residual(metrics: dict) -> float | None:
@@ -241,6 +252,8 @@ def _lag_residual(metrics: dict) -> float | None:
 
 
 def _cell(value, digits: int) -> str:
+    if isinstance(value, str):
+        return value
     if value is None:
         return "never"
     if value != 0 and abs(value) < 0.5 * 10.0**-digits:  # would print as 0.0000: show its size
