@@ -203,13 +203,23 @@ def publisher_runs(bag: Bag, topic: str) -> list[tuple[int, int]]:
     return runs
 
 
-def restart_gaps(bag: Bag, robot: str) -> list[tuple[float, float]]:
+def cached_runs(bag: Bag, topic: str, cache: dict[str, list[tuple[int, int]]] | None) -> list[tuple[int, int]]:
+    """:func:`publisher_runs` of ``topic``, split once per ``cache`` (None: no cache)."""
+    if cache is None:
+        return publisher_runs(bag, topic)
+    if topic not in cache:
+        cache[topic] = publisher_runs(bag, topic)
+    return cache[topic]
+
+
+def restart_gaps(bag: Bag, robot: str, cache: dict | None = None) -> list[tuple[float, float]]:
     """Per restart of ``robot``'s agent: (stamp of the last state of the process that ended, stamp
-    of its successor's first state), from the publisher runs of ``/<robot>/state``."""
+    of its successor's first state), from the publisher runs of ``/<robot>/state`` (split once
+    per ``cache``, shared with :func:`recording_check`)."""
     topic = f"/{robot}/state"
     if not bag.topics.get(topic) or not bag.topics[topic].message_count:
         return []
-    runs = publisher_runs(bag, topic)
+    runs = cached_runs(bag, topic, cache)
     if len(runs) < 2:
         return []
     edges = {index for first, last in runs for index in (first, last)}
@@ -220,7 +230,9 @@ def restart_gaps(bag: Bag, robot: str) -> list[tuple[float, float]]:
     return [(stamps[before[1]], stamps[after[0]]) for before, after in zip(runs, runs[1:])]
 
 
-def recording_check(bag: Bag, stats: dict[str, dict], restarted: frozenset[str] = frozenset()) -> dict:
+def recording_check(
+    bag: Bag, stats: dict[str, dict], restarted: frozenset[str] = frozenset(), cache: dict | None = None
+) -> dict:
     """What each node says it published (``stats``, from :func:`read_stats`) against what the bag
     holds: ``lost`` = max(0, sent - recorded), ``unsent`` = max(0, recorded - sent), per topic.
     For the topics of a ``restarted`` robot, the statistics are its last process's, so only that
@@ -232,7 +244,7 @@ def recording_check(bag: Bag, stats: dict[str, dict], restarted: frozenset[str] 
     before: dict[str, int] = {}
     for topic in sent:
         if recorded.get(topic) and topic.split("/")[1] in restarted:
-            runs = publisher_runs(bag, topic)
+            runs = cached_runs(bag, topic, cache)
             if len(runs) > 1:
                 own[topic] = runs[-1][1] - runs[-1][0] + 1
                 before[topic] = recorded[topic] - own[topic]
@@ -333,8 +345,9 @@ def team_metrics(
         predicted = predicted_heading_lags(scenario.graph(), float(np.mean(team.tracking.reference[half, 4])))
     followers = follower_metrics(team, predicted)
     restarted = frozenset(fault["node"] for fault in faults or [])
-    recording = recording_check(bag, stats, restarted)
-    gaps = {robot: restart_gaps(bag, robot) for robot in restarted}
+    runs: dict[str, list[tuple[int, int]]] = {}  # each restarted topic split by publisher once
+    recording = recording_check(bag, stats, restarted, runs)
+    gaps = {robot: restart_gaps(bag, robot, runs) for robot in restarted}
     rejoins = fault_rejoins(team, faults, gaps=gaps) if faults else None
     health = run_health(stats, recording, outcome, rejoins, require_pace)
     metrics = {
