@@ -104,7 +104,7 @@ def test_grouped_spreads_the_agents_in_contiguous_blocks(processes):
 
 
 def test_grouped_without_k_takes_the_usable_cores_at_most_the_agents(monkeypatch):
-    from cmas_tools.commands.run import agent_processes
+    from cmas_tools.commands.run.options import agent_processes
 
     scenario = load_scenario(PAPER)
     for cores, expected in ((1, 1), (2, 2), (64, 6)):
