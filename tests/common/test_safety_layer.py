@@ -48,3 +48,23 @@ def test_an_obstacle_is_kept_clear_without_any_report():
     safety = layer(obstacles=((0.42, 0.0, 0.2),))
     v, omega = safety.apply(0.0, (0.0, 0.0, 0.0), 0.22, 0.0)
     assert v < 0.2 and omega != 0.0
+
+
+def test_states_heard_from_other_robots_are_avoided_with_their_age():
+    """Robots outside cmas: the last state of each other robot, aged from its stamp."""
+    fresh, old = layer(), layer()
+    fresh.hear("follower_2", 1.0, 0.65, 0.0, math.pi)
+    old.hear("follower_2", 0.5, 0.65, 0.0, math.pi)
+    assert fresh.apply(1.0, (0.0, 0.0, 0.0), 0.22, 0.0) == (0.22, 0.0)
+    v_old, _ = old.apply(1.0, (0.0, 0.0, 0.0), 0.22, 0.0)
+    assert v_old < 0
+    fresh.hear("follower_2", 1.02, math.nan, 0.0, 0.0)  # a state without a pose is not kept
+    assert fresh.apply(1.02, (0.0, 0.0, 0.0), 0.22, 0.0) == (0.22, 0.0)
+
+
+def test_what_a_scan_shows_is_kept_clear():
+    safety = layer()
+    assert safety.apply(0.0, (0.0, 0.0, 0.0), 0.22, 0.0) == (0.22, 0.0)
+    safety.scan([(0.42, 0.0, 0.2)])
+    v, omega = safety.apply(0.0, (0.0, 0.0, 0.0), 0.22, 0.0)
+    assert v < 0.2 and omega != 0.0

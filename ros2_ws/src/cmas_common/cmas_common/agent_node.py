@@ -66,6 +66,7 @@ takes times and poses as the stamps and poses of its odometry.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from typing import Any
@@ -75,6 +76,7 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from sensor_msgs.msg import LaserScan
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.agent_parameters import PARAMETERS, SAFETY
@@ -89,6 +91,7 @@ from cmas_common.qos import DATA_QOS, PUBLISHED_QOS, ROBOT_COMMAND_QOS, ROBOT_OD
 from cmas_common.readiness import MatchGate
 from cmas_common.runner import Managed
 from cmas_common.safety_layer import SafetyLayer, SafetySettings
+from cmas_common.scan import scan_circles, to_world
 from cmas_msgs.msg import AgentState, Surroundings
 
 #: (x, y, heading, v, omega) of an estimate nobody made
@@ -138,6 +141,7 @@ class AgentNode(Managed, Node):
         self.gate.expect_writers(odom)
         self.gate.serve(self)
         self.heading = HeadingUnwrapper()
+        self.last_pose: tuple[float, float, float] | None = None  # the pose of the last odometry used
         self.odom_delay = DelayLine(p["odom_delay"])
         self.last_decision_time: float | None = None
         self.last_slot: int | None = None  # external robot: the control period k of the last decision
@@ -149,12 +153,11 @@ class AgentNode(Managed, Node):
         self.stalled = False  # no odometry for odom_timeout, noticed by the watchdog
         self.watchdog_stop_stamps: list[float] = []  # the zero commands the watchdog published
         self.odom_stall_stamps: list[float] = []  # the stalls it only logged (lockstep source)
-        self.safety = self._safety_layer(declare(self, SAFETY))
+        safety = declare(self, SAFETY)
+        self.safety = self._safety_layer(safety)
         self.pending: tuple[float, tuple[float, float, float]] | None = None  # a decision awaiting its report
         if self.safety is not None:
-            sensed = self.create_subscription(Surroundings, "surroundings", self._on_surroundings, DATA_QOS)
-            if self.lockstep_source:
-                self.gate.expect_writers(sensed)
+            self._safety_inputs(safety)
         # The watchdog runs on the steady clock: under use_sim_time a dead simulator stops the
         # simulated clock, and a sim-time watchdog would never fire.
         self.create_timer(
@@ -196,6 +199,39 @@ class AgentNode(Managed, Node):
         layer = SafetyLayer(own, 1.0 / self.control_rate, settings)
         self.get_logger().info(f"safety filter on: {layer.filter!r}")
         return layer
+
+    def _safety_inputs(self, p: dict[str, Any]) -> None:
+        """What the filter avoids besides obstacles and arena: the simulator's reports of the robots
+        around, the states of ``safety.state_sources`` (robots outside cmas) and a LaserScan."""
+        sensed = self.create_subscription(Surroundings, "surroundings", self._on_surroundings, DATA_QOS)
+        if self.lockstep_source:
+            self.gate.expect_writers(sensed)
+        for robot in p["safety.state_sources"] or []:
+            if robot and robot != self.agent_id:
+                self.create_subscription(
+                    AgentState, f"/{robot}/state", functools.partial(self._on_sensed_state, robot), DATA_QOS
+                )
+        self.scan_offset = tuple(float(v) for v in p["safety.scan_offset"])
+        if len(self.scan_offset) != 3 or not all(math.isfinite(v) for v in self.scan_offset):
+            raise ValueError(
+                f"safety.scan_offset: expected [x, y, yaw] (m, m, rad), got {list(p['safety.scan_offset'])}"
+            )
+        if p["safety.scan_topic"]:
+            self.create_subscription(LaserScan, p["safety.scan_topic"], self._on_scan, ROBOT_ODOM_QOS)
+
+    def _on_sensed_state(self, robot: str, msg: AgentState) -> None:
+        """Another robot's state: its pose for the filter (its healthy states only)."""
+        assert self.safety is not None
+        if msg.healthy and self.mission_start_ns is not None:
+            self.safety.hear(robot, seconds_since(msg.header.stamp, 0), msg.x, msg.y, msg.heading)
+
+    def _on_scan(self, msg: LaserScan) -> None:
+        """A range scan: its returns as circles in the world, from the robot's last pose."""
+        assert self.safety is not None
+        if self.heading.value is None or self.last_pose is None:
+            return
+        circles = scan_circles(msg.angle_min, msg.angle_increment, msg.ranges, msg.range_min, msg.range_max)
+        self.safety.scan(to_world(circles, self.last_pose, self.scan_offset))
 
     def _on_surroundings(self, msg: Surroundings) -> None:
         """A report of the robots around: kept for the filter; a decision waiting for it goes on."""
@@ -292,6 +328,7 @@ class AgentNode(Managed, Node):
         if self.odom_origin is not None:
             x, y, yaw = pose_in_world(self.odom_origin, x, y, yaw)
         pose = self.odom_delay.push(t, (x, y, self.heading(yaw)))
+        self.last_pose = pose
         if self.external_robot:  # wall-clock odometry jitters: one decision per control period's slot
             slot = math.floor(t * self.control_rate + 1e-6)
             if self.last_slot is not None and slot <= self.last_slot:

@@ -104,4 +104,18 @@ SAFETY: Table = (
     ParameterSpec(
         "safety.neighbour_omega_max", 0.0, "the other robots' largest |omega| (0: this robot's)", "rad/s", (0.0, INF)
     ),
+    ParameterSpec(
+        "safety.state_sources",
+        None,
+        "robots whose states (/<id>/state) the filter avoids, robots outside cmas (absent: none)",
+        kind="string_array",
+    ),
+    ParameterSpec("safety.scan_topic", "", "a sensor_msgs/LaserScan whose returns the filter avoids (empty: none)"),
+    ParameterSpec(
+        "safety.scan_offset",
+        [0.0, 0.0, 0.0],
+        "[x, y, yaw] of the scanner in the robot's frame",
+        "m, m, rad",
+        constraints="three finite numbers",
+    ),
 )

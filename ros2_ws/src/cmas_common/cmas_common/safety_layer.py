@@ -3,9 +3,12 @@
 :class:`SafetyLayer` holds one robot's :class:`~cmas_common.safety.SafetyFilter` (inside a
 :class:`~cmas_common.safety.DeadlockBreaker` for a follower, if asked), the last report of the
 robots around it (:meth:`SafetyLayer.sense`: ids, centres, headings and the age of each at the
-report's stamp) and the filter's activity: the steps it filtered, changed, could not satisfy,
-and its largest change. The agent node calls :meth:`SafetyLayer.apply` as the last thing before
-a command is sent; the age of each robot sensed is its age at the report plus the time since.
+report's stamp; a simulator's range sensor) or the last state heard from each other robot
+(:meth:`SafetyLayer.hear`: robots outside cmas, whose states are on the network), the circles a
+range scan shows (:meth:`SafetyLayer.scan`), and the filter's activity: the steps it filtered,
+changed, could not satisfy, and its largest change. The agent node calls
+:meth:`SafetyLayer.apply` as the last thing before a command is sent; the age of each robot
+sensed is its age at the report (or its state's stamp) plus the time since.
 """
 
 from __future__ import annotations
@@ -87,6 +90,8 @@ class SafetyLayer:
         self._positions = np.zeros((0, 2))
         self._headings = np.zeros(0)
         self._ages = np.zeros(0)
+        self._heard: dict[str, tuple[float, float, float, float]] = {}  # robot -> (stamp, x, y, heading)
+        self._scanned: np.ndarray | None = None  # (C, 3) circles in the world frame
 
     def sense(self, stamp: float, x: Sequence[float], y: Sequence[float], heading, age) -> None:
         """A report stamped ``stamp``: the robots sensed, each ``age`` s old at the stamp."""
@@ -95,18 +100,38 @@ class SafetyLayer:
         self._headings = np.asarray(heading, dtype=float)
         self._ages = np.asarray(age, dtype=float)
 
+    def hear(self, robot: str, stamp: float, x: float, y: float, heading: float) -> None:
+        """Another robot's state stamped ``stamp`` (its own pose); the last one per robot is kept."""
+        if all(math.isfinite(value) for value in (stamp, x, y, heading)):
+            self._heard[robot] = (stamp, x, y, heading)
+
+    def scan(self, circles) -> None:
+        """The circles (x, y, r) in the world that the robot's last range scan shows."""
+        self._scanned = np.asarray(circles, dtype=float).reshape(-1, 3)
+
+    def _sensed(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions, headings and ages at ``t`` of every robot reported or heard."""
+        since = 0.0 if self.report_stamp is None else max(0.0, t - self.report_stamp)
+        positions, headings, ages = self._positions, self._headings, self._ages + since
+        if self._heard:
+            heard = np.array(list(self._heard.values()))
+            positions = np.vstack([positions, heard[:, 1:3]])
+            headings = np.concatenate([headings, heard[:, 3]])
+            ages = np.concatenate([ages, np.maximum(0.0, t - heard[:, 0])])
+        return positions, headings, ages
+
     def apply(self, t: float, pose, v: float, omega: float, distance: float | None = None) -> tuple[float, float]:
         """The safe command nearest (v, omega) at time ``t`` for the robot at ``pose``; with no
         report yet, the command within the limits only if nothing is known to be near (the filter
         with no robot: obstacles and arena still hold). ``distance`` (m): how far a follower is
         from its place (the deadlock breaker's progress measure)."""
-        since = 0.0 if self.report_stamp is None else max(0.0, t - self.report_stamp)
-        ages = self._ages + since
+        positions, headings, ages = self._sensed(t)
+        scanned = self._scanned if self._scanned is not None and len(self._scanned) else None
         if isinstance(self.filter, DeadlockBreaker):
-            result = self.filter.filter(pose, v, omega, self._positions, self._headings, ages, error=distance)
+            result = self.filter.filter(pose, v, omega, positions, headings, ages, error=distance, sensed=scanned)
             self.activity.circulating = self.filter.steps
         else:
-            result = self.filter.filter(pose, v, omega, self._positions, self._headings, ages)
+            result = self.filter.filter(pose, v, omega, positions, headings, ages, sensed=scanned)
         record = self.activity
         record.steps += 1
         record.changed += int(result.changed)

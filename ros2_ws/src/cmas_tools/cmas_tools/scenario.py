@@ -82,7 +82,7 @@ from cmas_tools.scenario_sections import (
     with_graph_schedule,
     with_network,
 )
-from cmas_tools.scenario_team import FILTER_KEYS, TeamSpec, team_spec
+from cmas_tools.scenario_team import FILTER_KEYS, SWITCH, TeamSpec, team_spec
 
 
 @dataclass(frozen=True)
@@ -331,7 +331,7 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
     leader = _leader(top, path, defaults)
     followers = _followers(top, leader, defaults)
     limits = top.mapping("limits", {}, allowed={"v_max", "omega_max"})
-    safety = top.mapping("safety", {}, allowed=set(_SAFETY_DEFAULTS) | FILTER_KEYS)
+    safety = top.mapping("safety", {}, allowed=set(_SAFETY_DEFAULTS) | FILTER_KEYS | {SWITCH})
     reference = reference_ranges(top.mapping("reference")).data
     scenario = Scenario(
         path=path,

@@ -50,6 +50,7 @@ class ExternalRobot:
     odom: str
     cmd_vel: str
     odom_origin: tuple[float, float, float]
+    scan: str = ""  # its sensor_msgs/LaserScan topic, whose returns its safety filter avoids ("" none)
 
     def _absolute(self, name: str) -> str:
         return name if name.startswith("/") else f"/{self.namespace}/{name}"
@@ -61,6 +62,10 @@ class ExternalRobot:
     @property
     def cmd_vel_topic(self) -> str:
         return self._absolute(self.cmd_vel)
+
+    @property
+    def scan_topic(self) -> str:
+        return self._absolute(self.scan) if self.scan else ""
 
 
 @dataclass(frozen=True)
@@ -95,10 +100,12 @@ def with_external(scenario: Scenario, top: Fields) -> Scenario:
         if robot not in scenario.robot_ids:
             given.fail(robot, f"unknown robot (robots: {', '.join(scenario.robot_ids)})")
     for robot in scenario.robot_ids:
-        entry = given.mapping(robot, {}, allowed=("namespace", "odom", "cmd_vel", "odom_origin"))
+        entry = given.mapping(robot, {}, allowed=("namespace", "odom", "cmd_vel", "odom_origin", "scan"))
         default = default_external(scenario, robot)
         names = {}
-        for key, value in (("namespace", default.namespace), ("odom", default.odom), ("cmd_vel", default.cmd_vel)):
+        for key, value in (("namespace", default.namespace), ("odom", default.odom), ("cmd_vel", default.cmd_vel)) + (
+            (("scan", ""),) if "scan" in entry else ()
+        ):
             name = entry.text(key, value)
             if not _TOPIC.fullmatch(name) or (key == "namespace" and name.startswith("/")):
                 what = "a namespace" if key == "namespace" else "a topic name (relative to the namespace, or absolute)"
@@ -107,7 +114,9 @@ def with_external(scenario: Scenario, top: Fields) -> Scenario:
         origin = default.odom_origin
         if entry.get("odom_origin", "pose") != "pose":
             origin = entry.pose("odom_origin", reach=MAX_COORDINATE, turns=MAX_ANGLE)
-        robots[robot] = ExternalRobot(names["namespace"], names["odom"], names["cmd_vel"], origin)
+        robots[robot] = ExternalRobot(
+            names["namespace"], names["odom"], names["cmd_vel"], origin, names.get("scan", "")
+        )
     for key in ("odom_topic", "cmd_vel_topic"):
         seen: dict[str, str] = {}
         for robot, external in robots.items():

@@ -9,7 +9,8 @@ leader's frame, given in each follower's entry) with the observer's estimate of 
 (:mod:`cmas_follower.formation`); the places must be held within 0.9 of the limits
 (:func:`cmas_follower.formation.check_formation`).
 
-The safety filter (:mod:`cmas_common.safety`) is on when ``safety.min_distance`` is given: every
+The safety filter (:mod:`cmas_common.safety`) is on when ``safety.min_distance`` is given (and,
+with robots outside cmas, by default: 0.3 m, unless ``safety.filter: false``): every
 agent filters its command, last, against the robots its simulated range sensor reports within
 ``safety.sensing_range`` (the simulator's ``surroundings``), the scenario's ``obstacles``
 (circles [x, y, r]) and an optional ``arena`` [x_min, x_max, y_min, y_max]. ``footprint`` (m,
@@ -36,6 +37,9 @@ PROTOCOLS = ("paper", "formation")
 
 #: TurtleBot3 Burger: 0.178 m across (its published footprint).
 DEFAULT_FOOTPRINT = 0.178
+#: The distance the filter keeps between Burgers' centres when a run with robots outside cmas
+#: gives none (``cmas run --external-robots``).
+DEFAULT_MIN_DISTANCE = 0.3
 
 
 @dataclass(frozen=True)
@@ -59,6 +63,8 @@ class SafetySpec:
 
 #: The ``safety:`` keys of the filter (the others are the timeouts of :mod:`cmas_tools.scenario`).
 FILTER_KEYS = frozenset(SafetySpec.__dataclass_fields__)
+#: ``safety.filter``: false turns the filter off (robots outside cmas have it on by default).
+SWITCH = "filter"
 
 
 @dataclass(frozen=True)
@@ -71,6 +77,14 @@ class TeamSpec:
     observer_gain: float = 5.0
     places: dict[str, tuple[float, float]] = field(default_factory=dict)
     safety: SafetySpec | None = None
+    filter_off: bool = False  # ``safety.filter: false``: no filter, not even for robots outside cmas
+
+    def safety_for(self, external: bool) -> SafetySpec | None:
+        """The filter of a run: the scenario's; with robots outside cmas, Burger defaults unless
+        the scenario turns it off (``safety.filter: false``)."""
+        if self.safety is not None or not external or self.filter_off:
+            return self.safety
+        return SafetySpec(DEFAULT_MIN_DISTANCE)
 
     @property
     def formation(self) -> bool:
@@ -89,6 +103,7 @@ def team_spec(top: Fields, scenario: Scenario) -> TeamSpec:
         observer_gain=gain,
         places=places,
         safety=_safety(top.mapping("safety", {}), scenario.control_rate),
+        filter_off=top.mapping("safety", {}).get("filter", True) is False,
     )
 
 
@@ -130,8 +145,10 @@ def _sample_times(scenario: Scenario) -> list[float]:
 
 def _safety(section: Fields, control_rate: float) -> SafetySpec | None:
     """The filter's ``safety:`` keys (None without ``min_distance``)."""
+    if not section.boolean("filter", True):
+        return None
     if "min_distance" not in section:
-        for key in FILTER_KEYS & set(section.data):
+        for key in [k for k in section.data if k in FILTER_KEYS]:  # the first in the file
             section.fail(key, "a safety filter setting needs safety.min_distance (the filter is off without it)")
         return None
     d = SafetySpec(0.0)

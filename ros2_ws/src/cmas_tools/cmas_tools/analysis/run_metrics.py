@@ -380,8 +380,9 @@ def _team_figures(team: TeamSeries, stats: dict[str, dict], scenario: Scenario |
     estimates = estimate_metrics(team)
     if estimates:
         figures["estimates"] = estimates
-    filter_spec = scenario.team.safety if scenario is not None else None
-    safety = safety_metrics(stats, None if filter_spec is None else filter_spec.min_distance)
+    external = bool(stats.get("simulator", {}).get("external"))  # robots outside cmas: the filter is on by default
+    filter_spec = scenario.team.safety_for(external) if scenario is not None else None
+    safety = safety_metrics(team, stats, filter_spec)
     if safety:
         figures["safety"] = safety
     return figures

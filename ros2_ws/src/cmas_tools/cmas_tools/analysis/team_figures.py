@@ -19,7 +19,7 @@ from matplotlib.patches import Circle
 
 from cmas_follower.formation import place_reference
 from cmas_tools.analysis.plotting import figure, label, robot_colors, save_figure
-from cmas_tools.analysis.team_formation import formation_errors
+from cmas_tools.analysis.team_formation import formation_errors, pair_distances
 from cmas_tools.analysis.team_series import TeamSeries, _at
 
 __all__ = ["TEAM_FIGURES", "team_markdown", "write_team_figures"]
@@ -30,15 +30,6 @@ TEAM_FIGURES = {
     "formation_error": "each follower's distance to its place against time",
     "filter_activity": "how often each robot's safety filter changed its command",
 }
-
-
-def pair_distances(team: TeamSeries) -> tuple[np.ndarray, np.ndarray]:
-    """(t, the smallest centre-to-centre distance of the team at t) from the recorded poses."""
-    leader = team.agents[team.leader]
-    t = leader.t
-    xy = np.stack([_at(a.t, a.pose[:, :2], t, robot) for robot, a in team.agents.items()], axis=1)
-    i, j = np.triu_indices(xy.shape[1], 1)
-    return t, np.hypot(*(xy[:, i] - xy[:, j]).transpose(2, 0, 1)).min(axis=1)
 
 
 def fig_snapshots(team: TeamSeries, places: dict[str, tuple[float, float]], obstacles=()):
@@ -74,7 +65,7 @@ def fig_snapshots(team: TeamSeries, places: dict[str, tuple[float, float]], obst
 def fig_distance(team: TeamSeries, safety: dict):
     fig, axes = figure(size=(7.5, 4.0))
     ax = axes[0, 0]
-    t, d = pair_distances(team)
+    t, d, _, _ = pair_distances(team)
     ax.plot(t, d, color="tab:blue", label="closest pair (recorded poses)")
     if safety.get("min_distance_limit") is not None:
         ax.axhline(safety["min_distance_limit"], color="tab:red", linestyle="--", label="safety.min_distance")
@@ -160,13 +151,21 @@ def team_markdown(metrics: dict) -> list[str]:
     safety = metrics.get("safety")
     if safety and safety.get("min_distance") is not None:
         pair = " and ".join(safety.get("min_distance_pair") or [])
+        if "collisions" in safety:
+            counted = (
+                f"{safety['collisions']} collisions (centres closer than the footprint {safety['footprint']:g} m, "
+                f"the simulator's true poses), {safety['obstacle_collisions']} with obstacles."
+            )
+        else:
+            counted = (
+                f"from the recorded states (no simulator): {safety['closer_than_footprint_steps']} instants with "
+                f"centres closer than the footprint {safety['footprint']:g} m."
+            )
         lines += [
             "",
             "## Safety",
             "",
-            f"Closest approach {safety['min_distance']:.3f} m ({pair}, at {safety['min_distance_time']:.2f} s); "
-            f"{safety['collisions']} collisions (centres closer than the footprint {safety['footprint']:g} m), "
-            f"{safety['obstacle_collisions']} with obstacles.",
+            f"Closest approach {safety['min_distance']:.3f} m ({pair}, at {safety['min_distance_time']:.2f} s); {counted}",
         ]
         if "min_distance_limit" in safety:
             held = "held" if safety["limit_held"] else "**not held**"

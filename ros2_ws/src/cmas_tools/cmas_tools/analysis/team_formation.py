@@ -21,8 +21,16 @@ from cmas_common.angles import wrap_angle
 from cmas_follower.formation import place_reference
 from cmas_tools.analysis.metrics import settling_time, time_rms
 from cmas_tools.analysis.team_series import POSITION_SETTLE_M, TeamSeries, _at, _finite_or_none
+from cmas_tools.scenario_team import DEFAULT_FOOTPRINT
 
-__all__ = ["estimate_metrics", "formation_errors", "formation_metrics", "safety_metrics"]
+__all__ = [
+    "estimate_metrics",
+    "formation_errors",
+    "formation_metrics",
+    "pair_distances",
+    "recorded_contacts",
+    "safety_metrics",
+]
 
 
 def formation_errors(team: TeamSeries, follower: str, place) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -80,11 +88,40 @@ def estimate_metrics(team: TeamSeries) -> dict:
     return out
 
 
-def safety_metrics(stats: dict[str, dict], min_distance: float | None) -> dict:
-    """The simulator's contacts and each agent's filter activity (empty without either)."""
+def pair_distances(team: TeamSeries) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(t, the smallest centre-to-centre distance of the team at t, and the pair's indices into
+    ``team.agents``) from the recorded poses, at the leader's instants."""
+    t = team.agents[team.leader].t
+    xy = np.stack([_at(a.t, a.pose[:, :2], t, robot) for robot, a in team.agents.items()], axis=1)
+    i, j = np.triu_indices(xy.shape[1], 1)
+    d = np.hypot(*(xy[:, i] - xy[:, j]).transpose(2, 0, 1))
+    closest = np.argmin(d, axis=1)
+    return t, d[np.arange(len(t)), closest], i[closest], j[closest]
+
+
+def recorded_contacts(team: TeamSeries, footprint: float) -> dict:
+    """The closest approach from the recorded poses (robots outside cmas: no simulator counts)."""
+    t, d, i, j = pair_distances(team)
+    k = int(np.argmin(d))
+    robots = list(team.agents)
+    return {
+        "source": "recorded states",
+        "footprint": footprint,
+        "min_distance": float(d[k]),
+        "min_distance_time": float(t[k]),
+        "min_distance_pair": [robots[int(i[k])], robots[int(j[k])]],
+        "closer_than_footprint_steps": int(np.count_nonzero(d < footprint)),
+    }
+
+
+def safety_metrics(team: TeamSeries, stats: dict[str, dict], safety) -> dict:
+    """The simulator's contacts (or, without a simulator, the closest approach of the recorded
+    states) and each agent's filter activity; ``safety``: the run's filter (None: none)."""
     out: dict = {}
-    simulator = stats.get("simulator", {})
-    contacts = simulator.get("contacts")
+    min_distance = None if safety is None else safety.min_distance
+    contacts = stats.get("simulator", {}).get("contacts")
+    if not contacts and stats.get("simulator", {}).get("external") and len(team.agents) > 1:
+        contacts = recorded_contacts(team, DEFAULT_FOOTPRINT if safety is None else safety.footprint)
     if contacts:
         out.update(contacts)
         if min_distance is not None:

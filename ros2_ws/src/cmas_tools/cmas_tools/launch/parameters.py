@@ -79,20 +79,15 @@ def node_parameters(
     leader = scenario.leader
     params[f"/{leader.id}/controller"] = {
         **common,
-        "agent_index": 0,
         "controller": controller or leader.controller,
         "gains_file": str(gains or ""),
         "allow_uncertified": bool(allow_uncertified or leader.allow_uncertified),
         "allow_clipping": bool(allow_clipping),
         "duration": float(duration),  # the span its gain file's scheduling box must cover
-        "reference": _reference(scenario),
-        "stats_file": str(stats / f"{leader.id}.json"),
-        **({"kanayama": leader.kanayama} if leader.kanayama else {}),
-        **_odom_delay(leader),
-        **_safety(scenario, follower=False),
+        **_leader(scenario, stats, external),
     }
     for f in scenario.followers:
-        params[f"/{f.id}/controller"] = _follower(scenario, f, common, stats)
+        params[f"/{f.id}/controller"] = _follower(scenario, f, common, stats, external)
     _add_readiness(params, scenario, external, duration)
     if external:
         del params["/simulator"]
@@ -108,6 +103,19 @@ def node_parameters(
     }
     tables = node_tables(scenario)
     return {name: {"ros__parameters": as_declared(tables[name], values)} for name, values in params.items()}
+
+
+def _leader(scenario: Scenario, stats: Path, external: bool) -> dict:
+    """The leader's parameters that come from the scenario alone."""
+    leader = scenario.leader
+    return {
+        "agent_index": 0,
+        "reference": _reference(scenario),
+        "stats_file": str(stats / f"{leader.id}.json"),
+        **({"kanayama": leader.kanayama} if leader.kanayama else {}),
+        **_odom_delay(leader),
+        **_safety(scenario, False, external, leader.id),
+    }
 
 
 def _simulator(scenario: Scenario, stats: Path, duration: float, speed: float, lockstep: bool, limits: dict) -> dict:
@@ -157,9 +165,12 @@ def _sensing(scenario: Scenario) -> dict:
     return values
 
 
-def _safety(scenario: Scenario, follower: bool) -> dict:
-    """An agent's ``safety.*`` (none without the filter); the deadlock breaker is a follower's."""
-    safety = scenario.team.safety
+def _safety(scenario: Scenario, follower: bool, external: bool = False, robot: str = "") -> dict:
+    """An agent's ``safety.*`` (none without the filter); the deadlock breaker is a follower's.
+    With robots outside cmas (``external``) the filter is on unless the scenario turns it off
+    (:meth:`TeamSpec.safety_for`), and avoids the other robots by their states on the network
+    and what the robot's LaserScan shows (``external.robots.<id>.scan``)."""
+    safety = scenario.team.safety_for(external)
     if safety is None:
         return {}
     values: dict = {
@@ -175,6 +186,11 @@ def _safety(scenario: Scenario, follower: bool) -> dict:
         values["obstacles"] = [float(v) for circle in safety.obstacles for v in circle]
     if safety.arena is not None:
         values["arena"] = [float(v) for v in safety.arena]
+    if external:
+        values["state_sources"] = [other for other in scenario.robot_ids if other != robot]
+        scan = scenario.external_robot(robot).scan_topic
+        if scan:
+            values["scan_topic"] = scan
     return {"safety": values}
 
 
@@ -217,7 +233,7 @@ def _odom_delay(spec: LeaderSpec | FollowerSpec) -> dict:
     return {"odom_delay": spec.impairments.odom_delay} if spec.impairments.odom_delay > 0 else {}
 
 
-def _follower(scenario: Scenario, f: FollowerSpec, common: dict, stats: Path) -> dict:
+def _follower(scenario: Scenario, f: FollowerSpec, common: dict, stats: Path, external: bool = False) -> dict:
     """A follower's parameters: its graph from t = 0, its view of the graph schedule and the
     network channels of the sources it hears (each only with its section)."""
     values = {
@@ -230,7 +246,7 @@ def _follower(scenario: Scenario, f: FollowerSpec, common: dict, stats: Path) ->
         "initial_speed": f.initial_speed,
         "neighbour_timeout": scenario.safety["neighbour_timeout"],
         "stats_file": str(stats / f"{f.id}.json"),
-        **_safety(scenario, follower=True),
+        **_safety(scenario, True, external, f.id),
         **_team(scenario, f),
     }
     if scenario.graph_schedule is not None:
