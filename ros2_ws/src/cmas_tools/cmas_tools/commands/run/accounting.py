@@ -247,6 +247,36 @@ def _log_mentions(log: Path, text: str) -> bool:
         return False
 
 
+def team_lines(metrics: dict) -> list[str]:
+    """The followers' lines (against their places in a formation, against the leader otherwise)
+    and the safety line (the closest pair, collisions, the filter's limit)."""
+    formation = metrics.get("formation")
+    if formation:
+        lines = [
+            f"{fid}: formation error {f['final_error']:.4f} m at the end, RMS {f['rms_error_second_half']:.2e} m over "
+            f"the second half, within 5 cm from "
+            + ("never" if f["settling_time"] is None else f"{f['settling_time']:.2f} s")
+            for fid, f in formation.items()
+        ]
+    else:
+        lines = [
+            f"{fid}: final speed error {f['final_speed_error']:+.4f} m/s, heading error {f['final_heading_error']:+.4f} rad"
+            for fid, f in metrics["followers"].items()
+        ]
+    safety = metrics.get("safety", {})
+    if safety.get("min_distance") is not None:
+        pair = " and ".join(safety.get("min_distance_pair") or [])
+        text = f"closest pair {safety['min_distance']:.3f} m ({pair} at {safety['min_distance_time']:.2f} s)"
+        if "collisions" in safety:
+            text += f", {safety['collisions']} collisions"
+        if "min_distance_limit" in safety:
+            text += (
+                f"; filter limit {safety['min_distance_limit']:g} m {'held' if safety['limit_held'] else 'NOT held'}"
+            )
+        lines.append(f"safety: {text}")
+    return lines
+
+
 def print_summary(metrics: dict, bag: Path) -> None:
     """The status line first (and its counts unless complete), then the run's figures."""
     for line in status_lines(metrics["status"], metrics["health"]):
@@ -267,10 +297,8 @@ def print_summary(metrics: dict, bag: Path) -> None:
         f"(paper: 0.0145 m, 0.0261 m; second half {leader.get('rms_x_second_half', float('nan')):.4f} m, "
         f"{leader.get('rms_y_second_half', float('nan')):.4f} m)"
     )
-    for fid, f in metrics["followers"].items():
-        print(
-            f"run: {fid}: final speed error {f['final_speed_error']:+.4f} m/s, heading error {f['final_heading_error']:+.4f} rad"
-        )
+    for line in team_lines(metrics):
+        print(f"run: {line}")
     check = metrics.get("recording", {})
     if check:
         print(
