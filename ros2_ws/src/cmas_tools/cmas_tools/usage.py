@@ -149,20 +149,6 @@ def positive_seconds(text: str) -> float:
     return value
 
 
-#: How messages of the library layers name a keyword argument, and the option a command line takes.
-_OPTION_TERMS = {
-    "pass allow_uncertified": "pass --allow-uncertified",
-    "open it with allow_truncated=True": "pass --allow-truncated",
-}
-
-
-def in_option_terms(message: str) -> str:
-    """``message`` with the keyword arguments it names as the command line's options."""
-    for keyword, option in _OPTION_TERMS.items():
-        message = message.replace(keyword, option)
-    return message
-
-
 def gain_file(text: str) -> Path:
     """A ``--gains`` argument: a gain file's path or ``package://<package>/<path>``, which must
     exist (argparse ``type=``; the parser turns the error into a usage error naming --gains)."""

@@ -12,13 +12,12 @@ from dataclasses import replace
 from pathlib import Path
 
 from cmas_common.atomic import OutputError, check_writable_file
-from cmas_leader.controllers import make_controller
+from cmas_leader.controllers import UncertifiedGainsError, make_controller
 from cmas_leader.synthesis import ConfigError, load_config
 from cmas_tools.commands.run.options import RunOptions, agent_processes
 from cmas_tools.launch.limits import ProcessLimitError, check_process_limit
 from cmas_tools.launch.processes import plan_processes
 from cmas_tools.scenario import Scenario, ScenarioError, load_scenario
-from cmas_tools.usage import in_option_terms
 
 
 def prepare(options: RunOptions) -> tuple[Scenario, RunOptions, Path | None]:
@@ -73,7 +72,7 @@ def check_leader(scenario: Scenario, options: RunOptions) -> Path | None:
                 allow_clipping=options.allow_clipping,
             )
         except ValueError as exc:  # the gain file's own errors name it already
-            message = in_option_terms(str(exc))
+            message = exc.message("pass --allow-uncertified") if isinstance(exc, UncertifiedGainsError) else str(exc)
             raise ScenarioError(message if str(gains) in message else f"{gains}: {message}") from None
     return gains
 
