@@ -43,6 +43,8 @@ __all__ = [
     "FormationRun",
     "FormationSetup",
     "circle_start",
+    "formation_setup",
+    "scalar_figures",
     "simulate_formation",
     "sweep_point",
     "sweep_setup",
@@ -500,13 +502,16 @@ def _spread_start(places, radius, speed, displacement, seed, apart=0.5) -> np.nd
 
 
 def sweep_point(params: dict) -> dict:
-    """One point of a sweep: the run of :func:`sweep_setup` (``params``) as scalar figures:
-    ``min_distance_m``, ``collisions``, ``formation_rms_m`` (the worst follower's RMS over the
-    second half), ``time_to_place_s`` (the last follower within 5 cm for good; NaN if one never
-    is), ``heading_error_rad`` (the largest over the last quarter), ``filter_active`` (fraction
-    of agent-steps the filter changed), ``filter_largest_change``, ``infeasible_steps``,
-    ``circulating_steps``."""
-    run = simulate_formation(sweep_setup(params))
+    """One point of a sweep: the run of :func:`sweep_setup` (``params``) as :func:`scalar_figures`."""
+    return scalar_figures(simulate_formation(sweep_setup(params)))
+
+
+def scalar_figures(run: FormationRun) -> dict:
+    """A run's figures as scalars, for a sweep's table: ``min_distance_m``, ``collisions``,
+    ``formation_rms_m`` (the worst follower's RMS over the second half), ``time_to_place_s`` (the
+    last follower within 5 cm for good; NaN if one never is), ``heading_error_rad`` (the largest
+    over the last quarter), ``filter_active`` (fraction of agent-steps the filter changed),
+    ``filter_largest_change``, ``infeasible_steps``, ``circulating_steps``."""
     s = run.summary()
     last = max(s["within_5cm_from_s"])
     return {
@@ -520,3 +525,55 @@ def sweep_point(params: dict) -> dict:
         "infeasible_steps": sum(s["filter_infeasible_steps"]),
         "circulating_steps": sum(s["circulating_steps"]),
     }
+
+
+def formation_setup(scenario, duration: float | None = None) -> FormationSetup:
+    """The formation mission of a scenario (``protocol: formation``, a counter-clockwise circle
+    reference, Kanayama's leader at its default gains, finite limits), for the team offline: its
+    places, graph, start, limits and safety filter; the sensor's ``sensing_delay`` and
+    ``sensing_loss`` become the delay and loss of every message (the offline team's filter works on
+    the states of its network). ValueError naming what does not map."""
+    team, reference = scenario.team, scenario.reference
+    if not team.formation:
+        raise ValueError(f"{scenario.path}: protocol: expected formation for the formation team offline")
+    if reference.get("type") != "circle" or reference.get("direction", 1) != 1:
+        raise ValueError(f"{scenario.path}: reference: the formation team offline runs a counter-clockwise circle")
+    if scenario.v_max is None or scenario.omega_max is None:
+        raise ValueError(f"{scenario.path}: limits: the formation team offline needs finite v_max and omega_max")
+    safety = team.safety
+    options = {}
+    if safety is not None:
+        options = {
+            "min_distance": safety.min_distance,
+            "footprint": safety.footprint,
+            "sensing_range": safety.sensing_range,
+            "localization_error": safety.localization_error,
+            "obstacles": safety.obstacles,
+            "arena": safety.arena,
+            "deadlock_breaker": safety.deadlock_breaker,
+            "delay": safety.sensing_delay,
+            "loss": safety.sensing_loss,
+            "seed": safety.sensing_seed,
+            "safety_options": {
+                "look_ahead": safety.look_ahead,
+                "look_aside": safety.look_aside,
+                "barrier_gain": safety.barrier_gain,
+            },
+        }
+    centre = reference.get("center", (0.0, 0.0))
+    return FormationSetup(
+        np.array([team.places[f.id] for f in scenario.followers]),
+        scenario.graph(),
+        np.array(scenario.initial_poses),
+        duration=scenario.duration if duration is None else duration,
+        radius=float(reference.get("radius", 2.0)),
+        speed=float(reference.get("speed", 0.2)),
+        centre=(float(centre[0]), float(centre[1])),
+        reference_phase=float(reference.get("start_phase", 0.0)),
+        period=1.0 / scenario.control_rate,
+        limits=ActuatorLimits(scenario.v_max, scenario.omega_max),
+        safety=safety is not None,
+        observer_gain=team.observer_gain,
+        timeout=scenario.safety["neighbour_timeout"],
+        **options,
+    )

@@ -35,6 +35,7 @@ from dask.distributed import Client, LocalCluster, as_completed
 from tqdm import tqdm
 
 from cmas_common.atomic import write_text_atomic
+from cmas_tools.analysis.formation_offline import formation_setup, scalar_figures, simulate_formation
 from cmas_tools.analysis.sweep_figures import write_figures
 from cmas_tools.analysis.team_offline import figures_from_metrics, simulate_team_batch, team_figures
 from cmas_tools.commands.compare import run_one
@@ -115,6 +116,8 @@ def evaluate_chunk(spec: SweepSpec, points: Sequence[Point]) -> list[tuple[int, 
     sent to every worker once). A point that fails gives ``{"error": ...}``."""
     scenarios = [spec.scenario(p) for p in points]
     durations = [point_duration(spec, p) for p in points]
+    if scenarios and scenarios[0].team.formation:  # the formation team offline, one run at a time
+        return [(p.index, _formation_point(s, d)) for p, s, d in zip(points, scenarios, durations)]
     try:
         runs = simulate_team_batch(scenarios, durations)
         return [(p.index, flat_figures(team_figures(run))) for p, run in zip(points, runs)]
@@ -122,6 +125,17 @@ def evaluate_chunk(spec: SweepSpec, points: Sequence[Point]) -> list[tuple[int, 
         if len(points) == 1:
             return [(points[0].index, {"error": f"{type(exc).__name__}: {exc}"})]
     return [item for p in points for item in evaluate_chunk(spec, [p])]  # find the one that failed
+
+
+def _formation_point(scenario, duration: float) -> dict[str, Any]:
+    """A point of a formation scenario: :func:`formation_offline.scalar_figures` of its run."""
+    try:
+        return {
+            f"formation.{k}": v
+            for k, v in scalar_figures(simulate_formation(formation_setup(scenario, duration))).items()
+        }
+    except (ValueError, ArithmeticError) as exc:
+        return {"error": f"{type(exc).__name__}: {exc}"}
 
 
 def flat_figures(figures: dict[str, Any], prefix: str = "") -> dict[str, Any]:
