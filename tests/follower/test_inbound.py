@@ -58,7 +58,7 @@ def test_without_a_network_a_state_is_used_at_once(ros_context):
     try:
         assert node.inbox is None and not hasattr(node, "report_pub")
         node._on_state("follower_1", state(0.0, 0.5, 0.2))
-        assert node.heard["follower_1"] == (0.0, 0.5, 0.2)
+        assert node.heard["follower_1"][:3] == (0.0, 0.5, 0.2)  # stamp, heading, speed (then the estimate)
         decision = node.decide(0.0, (0.0, 0.0, 0.0))
         assert decision.status == "ok" and decision.omega == pytest.approx(0.5)
     finally:

@@ -54,6 +54,16 @@ class ActuatorLimits:
 
         Raises ``ValueError`` on non-finite input.
         """
+        if isinstance(v, float) and isinstance(omega, float):  # one robot's step: no arrays (the same result)
+            if not math.isfinite(v):
+                raise ValueError(f"v: non-finite value {float(v)!r}")
+            if not math.isfinite(omega):
+                raise ValueError(f"omega: non-finite value {float(omega)!r}")
+            if self.v_max is not None:
+                v = min(max(v, -self.v_max), self.v_max)
+            if self.omega_max is not None:
+                omega = min(max(omega, -self.omega_max), self.omega_max)
+            return float(v), float(omega)
         v_arr = np.asarray(v, dtype=float)
         omega_arr = np.asarray(omega, dtype=float)
         require_finite(v=v_arr, omega=omega_arr)

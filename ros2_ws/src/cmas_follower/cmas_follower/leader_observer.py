@@ -146,15 +146,18 @@ class LeaderObserver:
 
 
 def _blend(own: LeaderEstimate, fresh, beta: float, t: float) -> LeaderEstimate:
-    """own + beta (weighted mean of the fresh sources - own), headings modulo 2 pi about own's."""
+    """own + beta (weighted mean of the fresh sources - own), headings modulo 2 pi about own's
+    (in floats: five numbers are cheaper than an array, and the arithmetic is the same)."""
     total = sum(w for _, w in fresh)
-    mean = np.zeros(5)
+    base = (own.x, own.y, own.heading, own.v, own.omega)
+    mean = [0.0] * 5
     for source, w in fresh:
-        delta = source.as_array() - own.as_array()
+        share = w / total
+        delta = [s - o for s, o in zip((source.x, source.y, source.heading, source.v, source.omega), base)]
         delta[2] = math.remainder(delta[2], 2.0 * math.pi)
-        mean += (w / total) * delta
-    x, y, heading, v, omega = own.as_array() + beta * mean
-    return LeaderEstimate(float(x), float(y), float(heading), float(v), float(omega), t)
+        mean = [m + share * d for m, d in zip(mean, delta)]
+    x, y, heading, v, omega = (float(b + beta * m) for b, m in zip(base, mean))
+    return LeaderEstimate(x, y, heading, v, omega, t)
 
 
 def iteration_matrix(L, M, gain: float, period: float) -> np.ndarray:
