@@ -47,9 +47,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProf
 from rclpy.signals import SignalHandlerOptions
 
 from cmas_common.atomic import OutputError, check_writable_file, write_json_atomic
-from cmas_sim.viz_node import viz_parameters, viz_parameters_from_topics
+from cmas_sim.viz_node import viz_parameters_from_topics
 from cmas_tools.analysis.replay_check import DEFAULT_TOLERANCE, check_controllers
-from cmas_tools.analysis.run_metrics import run_parameters
+from cmas_tools.analysis.run_metrics import run_scenario
 from cmas_tools.bag.reader import (
     BagError,
     BagIncompleteError,
@@ -61,6 +61,7 @@ from cmas_tools.bag.reader import (
     topic_types,
 )
 from cmas_tools.launch import domains
+from cmas_tools.launch.parameters import viz_parameters
 from cmas_tools.launch.processes import Child, stop
 from cmas_tools.live.foxglove_bridge import bridge_parameters, spawn_bridge
 from cmas_tools.live.options import add_foxglove_arguments, check_foxglove_arguments
@@ -297,8 +298,12 @@ def _stop_helpers(foxglove: Child | None, viz: Child | None, log) -> None:
 def spawn_viz(bag, domain_id: int):
     """The visualisation node as a child process, configured from the bag's run description."""
 
-    params = run_parameters(bag)
-    values = viz_parameters(params) if params else viz_parameters_from_topics(list(bag.topics))
+    try:
+        scenario = run_scenario(bag)  # the run's own graph
+    except BagError as exc:
+        print(f"replay: the visualisation shows no graph edges: {exc}", file=sys.stderr)
+        scenario = None
+    values = viz_parameters(scenario) if scenario is not None else viz_parameters_from_topics(list(bag.topics))
     folder = Path(os.environ.get("TMPDIR", "/tmp"))
     params_file = folder / f"cmas-replay-viz-{os.getpid()}.yaml"
     params_file.write_text(yaml.safe_dump({"/cmas_viz": {"ros__parameters": values}}))

@@ -94,15 +94,21 @@ def node_parameters(
     params[f"/{leader.id}/controller"]["tracking_error_readers"] = expected_graph(scenario, external)[
         f"/{leader.id}/tracking_error"
     ][1]
-    params["/cmas_viz"] = {
+    params["/cmas_viz"] = viz_parameters(scenario)
+    tables = node_tables(scenario)
+    return {name: {"ros__parameters": as_declared(tables[name], values)} for name, values in params.items()}
+
+
+def viz_parameters(scenario: Scenario) -> dict:
+    """The visualisation node's parameters: the robots and the graph's edges of the scenario
+    (:attr:`Scenario.graph_edges`), for a run and for the replay of its bag alike."""
+    return {
         "robots": scenario.robot_ids,
-        "leader": leader.id,
+        "leader": scenario.leader.id,
         "edges": viz_edges(scenario.graph_edges),
         "world_frame": scenario.world_frame,
         "use_sim_time": False,
     }
-    tables = node_tables(scenario)
-    return {name: {"ros__parameters": as_declared(tables[name], values)} for name, values in params.items()}
 
 
 def _leader(scenario: Scenario, stats: Path, external: bool) -> dict:
