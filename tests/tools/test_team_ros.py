@@ -5,19 +5,23 @@ read back from its ``metrics.json``."""
 from __future__ import annotations
 
 import json
+import subprocess
 from pathlib import Path
 
 import pytest
 import yaml
 
-from conftest import SCENARIOS, cmas_run, next_domain_id
+from conftest import CMAS, SCENARIOS, cmas_run, next_domain_id
 
 pytestmark = [pytest.mark.ros, pytest.mark.processes, pytest.mark.slow]
 
 
 def run(tmp_path: Path, scenario: Path, *args) -> dict:
     out = tmp_path / "run"
-    result = cmas_run(out, "--scenario", scenario, "--speed", 0, "--domain-id", next_domain_id(), *args)
+    # one process: the same nodes and topics as a process per robot (tests/tools/test_layouts.py)
+    result = cmas_run(
+        out, "--scenario", scenario, "--speed", 0, "--layout", "one-process", "--domain-id", next_domain_id(), *args
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     return json.loads((out / "bag" / "metrics.json").read_text())
 
@@ -35,6 +39,11 @@ def test_the_formation_holds_every_place_and_no_robot_comes_closer_than_the_limi
     safety = metrics["safety"]
     assert safety["collisions"] == 0 and safety["limit_held"] and safety["min_distance"] >= 0.3
     assert set(safety["filters"]) == {"leader", *metrics["formation"]}
+    check = subprocess.run(
+        [str(CMAS), "replay", str(tmp_path / "run" / "bag"), "--check-controller"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert check.returncode == 1 and "nothing to check: every agent ran the safety filter" in check.stderr, check
 
 
 def test_robots_swapping_sides_and_one_aimed_at_an_obstacle_never_touch_with_their_sensing_late_and_lossy(
@@ -67,3 +76,10 @@ def test_the_paper_protocol_with_the_observer_has_no_steady_heading_lag(tmp_path
     predicted = {f: figures["predicted_heading_lag"] for f, figures in metrics["followers"].items()}
     assert max(abs(p) for p in predicted.values()) > 0.15  # what eq. (30) alone would leave
     assert max(abs(lag) for lag in lags.values()) < 0.01, lags
+    check = subprocess.run(
+        [str(CMAS), "replay", str(tmp_path / "run" / "bag"), "--check-controller"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert check.returncode == 0, check.stdout + check.stderr  # the leader reproduced, bit for bit
+    assert "follower_3" in check.stdout and "not checked: the leader observer" in check.stdout
+    assert "(5 robots not checked)" in check.stdout

@@ -63,6 +63,7 @@ class RobotCheck:
     skipped: int = 0  # the odometry watchdog's stops: they answer no odometry, so nothing to recompute
     unexplained: int = 0  # recorded commands with no odometry of their instant in the bag (counted as differing)
     notes: list[str] = field(default_factory=list)
+    not_checked: str = ""  # why this robot's commands are not recomputed (its law is not one the check replays)
 
     def add(self, t: float, dv: float, domega: float, tolerance: float) -> None:
         self.compared += 1
@@ -100,6 +101,7 @@ class RobotCheck:
             "skipped": self.skipped,
             "unexplained": self.unexplained,
             "notes": list(self.notes),
+            "not_checked": self.not_checked or None,
         }
 
 
@@ -113,7 +115,8 @@ class CheckReport:
 
     @property
     def passed(self) -> bool:
-        return all(r.passed(self.tolerance) for r in self.robots)
+        """Every robot checked reproduced (those not checked are named, never counted as a pass)."""
+        return all(r.passed(self.tolerance) for r in self.robots if not r.not_checked)
 
     def as_dict(self) -> dict:
         return {
@@ -134,6 +137,11 @@ class CheckReport:
             f"{'RMS dω':>10}  result",
         ]
         for r in self.robots:
+            if r.not_checked:
+                lines.append(
+                    f"  {r.robot:<12} {'-':>8} {'':>12} {'':>10} {'':>14} {'':>10}  not checked: {r.not_checked}"
+                )
+                continue
             verdict = (
                 "same"
                 if r.passed(self.tolerance)
@@ -155,7 +163,9 @@ class CheckReport:
                 f"  {r.robot:<12} {r.compared:>8} {r.max_dv:>12.3g} {r.rms_dv:>10.3g} {r.max_domega:>14.3g} "
                 f"{r.rms_domega:>10.3g}  {verdict}" + (f" ({'; '.join(extra)})" if extra else "")
             )
-        lines.append(f"replay check: {'PASS: every command reproduced' if self.passed else 'FAIL: commands differ'}")
+        skipped = [r.robot for r in self.robots if r.not_checked]
+        verdict = "PASS: every command checked reproduced" if self.passed else "FAIL: commands differ"
+        lines.append(f"replay check: {verdict}" + (f" ({len(skipped)} robots not checked)" if skipped else ""))
         return "\n".join(lines)
 
 
@@ -238,6 +248,29 @@ def _node_params(params: dict, robot: str) -> dict:
         if name in params:
             return params[name]
     raise BagError(f"run/params.yaml has no parameters for /{robot}/controller (it has: {', '.join(params)})")
+
+
+def _beyond_the_check(p: dict) -> str:
+    """Why an agent's commands cannot be recomputed here ("" if they can): the safety filter acts
+    on what the robot sensed, the formation protocol and the observer on estimates, neither of
+    which this check replays."""
+    if float(_flat(p).get("safety.min_distance", 0.0) or 0.0) > 0:
+        return "the safety filter"
+    if p.get("protocol", "paper") != "paper":
+        return f"protocol {p['protocol']}"
+    if p.get("observer"):
+        return "the leader observer"
+    return ""
+
+
+def _flat(p: dict, prefix: str = "") -> dict:
+    out: dict = {}
+    for key, value in p.items():
+        if isinstance(value, dict):
+            out |= _flat(value, f"{prefix}{key}.")
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
 
 
 def _limits(p: dict):
@@ -439,10 +472,23 @@ def check_controllers(
         if gains:
             raise BagError(f"--gains: the leader ran the {lp.get('controller')} controller, which takes no gain file")
     controller = leader_override or leader_controller(lp, use_gains)
-    robots = [check_leader(bag, leader, lp, controller, tolerance)]
+    beyond = {robot: _beyond_the_check(_node_params(params, robot)) for robot in [leader, *followers]}
+    if all(beyond.values()):
+        raise BagError(
+            f"bag {bag.folder or bag.path}: nothing to check: every agent ran {beyond[leader]} "
+            "(the check replays the leader's law and Section 5's protocol, without the safety filter)"
+        )
+    robots = [
+        RobotCheck(leader, not_checked=beyond[leader])
+        if beyond[leader]
+        else check_leader(bag, leader, lp, controller, tolerance)
+    ]
     states = {a: _read_states(bag, a) for a in agents}
     for follower in sorted(followers):
-        robots.append(check_follower(bag, follower, _node_params(params, follower), tolerance, states))
+        if beyond[follower]:
+            robots.append(RobotCheck(follower, not_checked=beyond[follower]))
+        else:
+            robots.append(check_follower(bag, follower, _node_params(params, follower), tolerance, states))
     return CheckReport(
         str(bag.folder or bag.path),
         tolerance,
