@@ -81,3 +81,15 @@ def test_a_bad_team_section_is_refused_naming_the_field(case):
     with pytest.raises(ScenarioError) as error:
         scenario_from_dict(edited(edit), Path("formation.yaml"))
     assert "formation.yaml: " in str(error.value) and words in str(error.value), str(error.value)
+
+
+def test_the_team_offline_batch_refuses_a_team_it_does_not_simulate():
+    """Its batch runs Section 5 without the filter: a formation or a filtered team is refused,
+    never simulated as if it were the paper's (the formation team offline runs those)."""
+    from cmas_tools.analysis.team_offline import team_model
+
+    with pytest.raises(ValueError, match="not protocol formation; the formation team offline runs it"):
+        team_model(load_scenario("formation"), 1.0)
+    data = yaml.safe_load((SCENARIOS / "paper.yaml").read_text()) | {"observer": {"gain": 5.0}}
+    with pytest.raises(ValueError, match="not the observer"):
+        team_model(scenario_from_dict(data, SCENARIOS / "paper.yaml"), 1.0)

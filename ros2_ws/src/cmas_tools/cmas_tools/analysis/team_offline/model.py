@@ -155,6 +155,22 @@ def team_model(
             f"{scenario.path}: faults: the team offline does not simulate a killed agent ({kills[0].describe()}); "
             "run it with cmas run --respawn (a silence fault it does simulate)"
         )
+    team = scenario.team
+    beyond = (
+        "protocol formation"
+        if team.formation
+        else "the safety filter"
+        if team.safety
+        else "the observer"
+        if team.observer
+        else ""
+    )
+    if beyond:  # the batch runs Section 5's protocol alone
+        raise ValueError(
+            f"{scenario.path}: the team offline batch runs Section 5's protocol without the safety filter, not "
+            f"{beyond}; the formation team offline runs it (cmas sweep over a formation scenario, "
+            "cmas_tools.analysis.formation_offline)"
+        )
     impairments = [scenario.leader.impairments] + [f.impairments for f in scenario.followers]
     kind = controller or scenario.leader.controller
     reference = scenario.trajectory()
