@@ -172,14 +172,14 @@ def test_replay_of_chosen_topics(run_folder, ros_context, executor, domain_id):
         text=True,
     )
     try:
-        spin_until(executor, lambda: player.poll() is not None and len(got) >= 151, 60)
+        spin_until(executor, lambda: player.poll() is not None and len(got) >= 251, 60)
     finally:
         if player.poll() is None:
             player.kill()
         player.communicate(timeout=30)
     assert player.returncode == 0
     assert [round(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, 3) for m in got] == [
-        round(0.02 * k, 3) for k in range(151)
+        round(0.02 * k, 3) for k in range(251)
     ]
     assert others == [], "only the chosen topics are republished"
 
@@ -219,7 +219,7 @@ def test_replay_loop_starts_again_at_the_end_until_ctrl_c(run_folder, ros_contex
         text=True,
     )
     try:
-        assert spin_until(executor, lambda: len(got) >= 151 + 20, 90), f"{len(got)} messages, player: {player.poll()}"
+        assert spin_until(executor, lambda: len(got) >= 251 + 20, 90), f"{len(got)} messages, player: {player.poll()}"
         assert player.poll() is None, "a looping replay keeps going after the last message"
         player.send_signal(signal.SIGINT)
         _, err = player.communicate(timeout=30)
@@ -230,8 +230,8 @@ def test_replay_loop_starts_again_at_the_end_until_ctrl_c(run_folder, ros_contex
     assert player.returncode == 130, err
     assert "interrupted after" in err
     stamps = [round(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, 3) for m in got]
-    one_pass = [round(0.02 * k, 3) for k in range(151)]
-    assert stamps[:151] == one_pass and stamps[151:171] == one_pass[:20], "the second pass starts again at t = 0"
+    one_pass = [round(0.02 * k, 3) for k in range(251)]
+    assert stamps[:251] == one_pass and stamps[251:271] == one_pass[:20], "the second pass starts again at t = 0"
 
 
 # -- the controller check -----------------------------------------------------------------------
@@ -245,7 +245,7 @@ def test_check_controller_reproduces_every_command(run_folder, tmp_path):
     data = json.loads(report.read_text())
     assert data["passed"] and [r["robot"] for r in data["robots"]] == ROBOTS
     for r in data["robots"]:
-        assert r["compared"] == 151, r
+        assert r["compared"] == 251, r
         assert r["max_abs_dv"] == 0.0 and r["max_abs_domega"] == 0.0, r  # bit for bit, not only within 1e-9
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import REPO_ROOT, SCENARIOS, next_domain_id
+from conftest import REPO_ROOT, SCENARIOS
 
 CMAS = REPO_ROOT / "scripts" / "cmas"
 PAPER = SCENARIOS / "paper.yaml"
@@ -38,24 +38,9 @@ def cmas(*args, timeout=300, **env) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture(scope="module")
-def run_folder(tmp_path_factory) -> Path:
-    """A 3 s paper mission recorded by ``cmas run`` as processes, once for this module."""
-    out = tmp_path_factory.mktemp("report") / "run"
-    result = cmas(
-        "run",
-        "--scenario",
-        PAPER,
-        "--duration",
-        3,
-        "--speed",
-        0,
-        "--out",
-        out,
-        "--domain-id",
-        next_domain_id(),
-        "--progress",
-        "off",
-    )
+def run_folder(paper_lockstep_run) -> Path:
+    """The session's 5 s lockstep paper mission recorded by ``cmas run`` as processes (tests/conftest.py)."""
+    out, result = paper_lockstep_run
     assert result.returncode == 0, result.stdout + result.stderr
     return out
 
@@ -104,7 +89,7 @@ def test_rms_equals_an_independent_computation(run_folder, report):
     t = np.array([stamp(e) for e in errors])
     dx = np.array([e.x_ref - pose[round(stamp(e), 9)][0] for e in errors])
     dy = np.array([e.y_ref - pose[round(stamp(e), 9)][1] for e in errors])
-    assert len(t) == 151, "3 s at 50 Hz, both ends included"
+    assert len(t) == 251, "5 s at 50 Hz, both ends included"
     lead = metrics["leader"]
 
     def time_rms(v, t):  # the RMS over time, by the trapezoid rule (docs: every RMS is one)
@@ -147,7 +132,7 @@ def test_every_figure_is_written_and_not_empty(report):
         assert f"({name}.png)" in summary
     assert not [p for p in out.iterdir() if p.name.startswith(".")], "no temporary file left behind"
     assert "report: leader RMS x" in result.stdout
-    assert "## Status\n\n**complete**" in summary and "| late_steps | 0 of 151 control steps |" in summary
+    assert "## Status\n\n**complete**" in summary and "| late_steps | 0 of 251 control steps |" in summary
     assert result.stdout.splitlines()[0] == "report: status: complete", "the status comes first"
     assert result.stdout.splitlines()[1].startswith("report: pace: "), "then its pace"
     assert "**pace**: " in summary
@@ -173,7 +158,7 @@ def test_metrics_hold_the_run_keys_and_more(report):
         "zeta_clipped_fraction",
     ):
         assert key in lead, key
-    assert lead["samples"] == 151 and lead["controller"] == "convex"
+    assert lead["samples"] == 251 and lead["controller"] == "convex"
     assert lead["initial_position_error"] == pytest.approx(2.0, abs=1e-9), (
         "the leader starts at (2, 2), the reference at (2, 0)"
     )
@@ -191,7 +176,7 @@ def test_metrics_hold_the_run_keys_and_more(report):
             "control_energy",
         ):
             assert key in f, f"{fid}.{key}"
-        assert f["watchdog_stops"] >= 0 and f["samples"] == 151
+        assert f["watchdog_stops"] >= 0 and f["samples"] == 251
     # the graph's steady lag, omega_r (L + M)^-1 1: 0.1 rad for followers 1 and 2, 0.2 rad downstream
     assert metrics["followers"]["follower_1"]["predicted_heading_lag"] == pytest.approx(-0.1)
     assert metrics["followers"]["follower_5"]["predicted_heading_lag"] == pytest.approx(-0.2)
@@ -279,7 +264,7 @@ def test_a_truncated_bag_can_be_reported_on_its_readable_part(run_folder, tmp_pa
     assert result.returncode == 0, result.stderr
     assert "truncated" in result.stderr
     metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())
-    assert "truncated" in metrics and 0 < metrics["duration"] < 3.0
+    assert "truncated" in metrics and 0 < metrics["duration"] < 5.0
     assert metrics["status"] == "unknown", "a bare .mcap has no statistics of its run beside it"
     assert "report: status: unknown" in result.stdout
     assert all((tmp_path / "r" / f"{name}.png").stat().st_size > 10_000 for name in FIGURES)
