@@ -9,7 +9,6 @@ classifies the run (cmas_tools.analysis.run_status) and exits by its status.
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 import os
@@ -20,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from conftest import REPO_ROOT, SCENARIOS, cmas_run, spin_until
 
@@ -236,57 +234,6 @@ def test_a_follower_stopped_for_2_s_never_passes_for_a_clean_run(clean_run, tmp_
         assert summary[0] == "run: status: degraded" and any("follower_1" in line for line in summary), summary
 
 
-def chain_scenario(tmp_path: Path, followers: int) -> Path:
-    """The paper scenario with ``followers`` in a chain: follower_1 hears the leader, each next one
-    the previous; poses 1 m apart."""
-    data = copy.deepcopy(yaml.safe_load(PAPER.read_text()))
-    data["name"] = f"chain-{followers}"
-    data["followers"] = [
-        {
-            "id": f"follower_{i}",
-            "pose": [2.0, 2.0 - i, math.pi / 2],
-            "speed": 0.0,
-            **({"leader_weight": 1.0} if i == 1 else {"neighbours": {f"follower_{i - 1}": 1.0}}),
-        }
-        for i in range(1, followers + 1)
-    ]
-    path = tmp_path / "chain.yaml"  # its package:// gain paths are valid from anywhere
-    path.write_text(yaml.safe_dump(data))
-    return path
-
-
-@pytest.mark.ros
-@pytest.mark.processes
-@pytest.mark.slow
-def test_a_team_that_cannot_keep_up_in_real_time_fails_a_required_pace(tmp_path, domain_id):
-    """60 followers in a chain, one process, --speed 1 --require-pace: the team falls behind real
-    time; the summary and metrics.json say so, and the run, asked to hold the pace, is degraded.
-    (30 followers nearly kept up on a 2-core machine: 7 late steps of 251, real-time factor 0.998.)"""
-    out = tmp_path / "run"
-    result = cmas_run(
-        out,
-        "--scenario",
-        chain_scenario(tmp_path, 60),
-        "--one-process",
-        "--duration",
-        5,
-        "--speed",
-        1,
-        "--require-pace",
-        "--domain-id",
-        domain_id,
-    )
-    assert result.returncode == 2, result.stdout + result.stderr
-    health = metrics_of(out)["health"]
-    assert metrics_of(out)["status"] == "degraded" and health["pace_required"] is True
-    assert health["real_time_factor"] < 1.0 and health["late_steps"] > 0, health
-    summary = summary_of(result.stdout)
-    assert summary[0] == "run: status: degraded"
-    counts = [line.removeprefix("run:").strip() for line in summary]
-    assert counts[1].startswith("pace: x1 asked, ") and counts[1].endswith("(not held, required)"), summary
-    assert any(line.startswith("- pace: ") for line in counts), summary
-
-
 @pytest.mark.ros
 @pytest.mark.processes
 @pytest.mark.parametrize(
@@ -298,7 +245,9 @@ def test_a_run_behind_its_pace_is_right_and_fails_only_a_required_pace(tmp_path,
     """200x real time is more than any team answers in lockstep (one control period is 0.1 ms of
     wall time). The result is the nominal one, bit for bit the offline leader's: the run is
     complete, exit 0, its pace reported in the summary and metrics.json. Asked to hold the pace
-    (--require-pace) it is degraded, exit 2; with --allow-degraded too, exit 0 and a warning."""
+    (--require-pace) it is degraded, exit 2, the summary naming the pace as the reason; with
+    --allow-degraded too, exit 0 and a warning. (A team too large for x1, 60 followers, is the
+    study benchmarks/bench_required_pace.py.)"""
     from cmas_tools.commands.offline import offline_leader_run
     from cmas_tools.scenario import load_scenario
 
@@ -311,10 +260,13 @@ def test_a_run_behind_its_pace_is_right_and_fails_only_a_required_pace(tmp_path,
     metrics = metrics_of(out)
     health = metrics["health"]
     assert health["late_steps"] > 0 and health["real_time_factor"] < 200, health
+    assert health["pace_required"] is required, health
     assert metrics["status"] == ("degraded" if required else "complete"), health["reasons"]
     summary = [line.removeprefix("run:").strip() for line in summary_of(result.stdout)]
     assert summary[0] == f"status: {metrics['status']}"
     assert summary[1].startswith("pace: x200 asked, x") and "(not held" in summary[1], summary
+    assert summary[1].endswith("(not held, required)" if required else "(not held)"), summary
+    assert any(line.startswith("- pace: ") for line in summary) == required, summary
     assert ("accepted by --allow-degraded" in result.stderr) == allowed, result.stderr
     t, pose, command = leader_samples(out)
     offline = offline_leader_run(load_scenario(PAPER), duration=2.0)
