@@ -415,7 +415,8 @@ def test_a_network_whose_delay_outlasts_the_timeout_is_refused():
 def test_with_delays_longer_than_a_control_period_the_ros_run_is_the_team_offline_bit_for_bit(tmp_path):
     """Every state delayed 0.03-0.07 s (and 20 % lost): a state is due two or more decisions after
     it is sent, long after DDS delivered it, so delivery order no longer matters: every robot's
-    series, every figure and every edge's counts are the offline's exactly (about 15 s here)."""
+    series, every figure and every edge's counts are the offline's exactly. In one process (the
+    same nodes and topics, tests/tools/test_layouts.py): about 10 s here, 15 s as processes."""
     import yaml
 
     data = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
@@ -429,6 +430,7 @@ def test_with_delays_longer_than_a_control_period_the_ros_run_is_the_team_offlin
     out = tmp_path / "run"
     command = [str(REPO_ROOT / "scripts" / "cmas"), "run", "--out", str(out), "--progress", "off", "--no-viz"]
     command += ["--scenario", str(path), "--duration", "5", "--speed", "0", "--domain-id", str(next_domain_id())]
+    command += ["--layout", "one-process"]
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     result = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env)
     assert result.returncode == 0, result.stdout + result.stderr
