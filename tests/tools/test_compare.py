@@ -67,16 +67,16 @@ def test_compare_tabulates_each_controller_from_its_bag(comparison):
     assert "paper (Section 6)" in result.stdout, "the table is printed too"
 
 
-def test_compare_refuses_bad_input_before_running(tmp_path):
+def test_compare_refuses_bad_input_before_running(tmp_path, capsys):
+    """Through ``main`` in this process; ``scripts/cmas compare``'s own refusal is the first case."""
     assert_one_clear_error(cmas("compare", "--controllers", "pid", "--out", tmp_path / "a"), "compare", "pid")
     assert not (tmp_path / "a").exists()
+    run = lambda *argv: _compare_in_process(capsys, *argv)  # noqa: E731
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "keep.txt").write_text("keep")
-    assert_one_clear_error(cmas("compare", "--out", tmp_path / "full"), "compare", "not an empty folder")
-    assert_one_clear_error(cmas("compare", "--duration", "-1", "--out", tmp_path / "b"), "compare", "--duration")
-    assert_one_clear_error(
-        cmas("compare", "--scenario", tmp_path / "none.yaml", "--out", tmp_path / "c"), "compare", "none.yaml"
-    )
+    assert_one_clear_error(run("--out", tmp_path / "full"), "compare", "not an empty folder")
+    assert_one_clear_error(run("--duration", "-1", "--out", tmp_path / "b"), "compare", "--duration")
+    assert_one_clear_error(run("--scenario", tmp_path / "none.yaml", "--out", tmp_path / "c"), "compare", "none.yaml")
 
 
 # --- the RMS-effort front (offline) ------------------------------------------------------------
