@@ -22,6 +22,8 @@ from conftest import REPO_ROOT, SCENARIOS, cmas_run, next_domain_id
 PAPER = SCENARIOS / "paper.yaml"
 CMAS = REPO_ROOT / "scripts" / "cmas"
 SECONDS = 10
+#: The runs are in one process: the same nodes and topics as processes (tests/tools/test_layouts.py), less CPU.
+ONE_PROCESS = ("--layout", "one-process")
 
 
 def scenario_file(folder: Path, network: dict | None, **safety) -> Path:
@@ -160,7 +162,16 @@ LOSSY = {"seed": 3, "edges": [{"from": "leader", "to": "follower_1", "loss": {"m
 def test_30_percent_loss_on_one_edge_delivers_30_percent_less_and_the_team_converges(tmp_path, domain_id):
     out = tmp_path / "run"
     result = cmas_run(
-        out, "--scenario", scenario_file(tmp_path, LOSSY), "--duration", SECONDS, "--speed", 0, "--domain-id", domain_id
+        out,
+        "--scenario",
+        scenario_file(tmp_path, LOSSY),
+        "--duration",
+        SECONDS,
+        "--speed",
+        0,
+        "--domain-id",
+        domain_id,
+        *ONE_PROCESS,
     )
     assert result.returncode == 0, result.stdout + result.stderr
     reports, counts = bag_reports(out / "bag")
@@ -222,6 +233,7 @@ def test_a_run_with_delays_duplicates_and_bursts_is_complete_and_reported(tmp_pa
         0,
         "--domain-id",
         domain_id,
+        *ONE_PROCESS,
     )
     assert result.returncode == 0, result.stdout + result.stderr
     assert "run: status: complete" in result.stdout, "an impaired run is a nominal experiment"

@@ -119,7 +119,8 @@ def test_an_odometry_delay_past_the_margin_makes_the_headings_oscillate_and_one_
         out = tmp_path / f"run-{steps}"
         result = subprocess.run(
             [str(CMAS), "run", "--scenario", str(scenario), "--duration", str(SECONDS), "--speed", "0"]
-            + ["--out", str(out), "--no-viz", "--progress", "off", "--domain-id", str(next_domain_id())],
+            + ["--out", str(out), "--no-viz", "--progress", "off", "--domain-id", str(next_domain_id())]
+            + ["--layout", "one-process"],  # the same nodes as processes (test_layouts), less CPU
             capture_output=True,
             text=True,
             timeout=300,

@@ -36,6 +36,7 @@ def test_a_late_echo_of_odometry_shows_the_present(tmp_path, domain_id, ros_cont
     out, log = tmp_path / "run", tmp_path / "stdout.txt"
     command = [str(CMAS), "run", "--scenario", str(PAPER), "--speed", "1", "--duration", "10", "--no-viz"]
     command += ["--domain-id", str(domain_id), "--out", str(out), "--progress", "off", "--allow-degraded"]
+    command += ["--layout", "one-process"]  # the same topics and QoS as processes (test_layouts), less CPU
     with open(log, "w") as stdout_file:
         run = subprocess.Popen(command, stdout=stdout_file, stderr=subprocess.PIPE, text=True)
     try:

@@ -25,6 +25,8 @@ PAPER = SCENARIOS / "paper.yaml"
 CMAS = REPO_ROOT / "scripts" / "cmas"
 SECONDS = 10
 PERIOD = 0.02  # s: the paper's control period (50 Hz)
+#: The runs are in one process: the same nodes and topics as processes (tests/tools/test_layouts.py), less CPU.
+ONE_PROCESS = ("--layout", "one-process")
 
 F1, F2, F3, F4, F5 = (f"follower_{k}" for k in range(1, 6))
 #: follower_2 hears the leader weakly and starts fast, so its speed stays apart from follower_1's
@@ -195,7 +197,16 @@ def test_a_follower_switched_to_another_source_at_4_s_follows_it_from_then_on(tm
     data = scenario_data(dict(FIG4, **SLOW_F2), {"graphs": [{"at": 4.0, "followers": MOVED}]})
     data["followers"][1]["speed"] = 0.6
     result = cmas_run(
-        out, "--scenario", scenario_file(tmp_path, data), "--duration", SECONDS, "--speed", 0, "--domain-id", domain_id
+        out,
+        "--scenario",
+        scenario_file(tmp_path, data),
+        "--duration",
+        SECONDS,
+        "--speed",
+        0,
+        "--domain-id",
+        domain_id,
+        *ONE_PROCESS,
     )
     assert result.returncode == 0, result.stdout + result.stderr
     metrics = json.loads((out / "bag" / "metrics.json").read_text())
@@ -203,7 +214,8 @@ def test_a_follower_switched_to_another_source_at_4_s_follows_it_from_then_on(tm
     stats = json.loads((out / "stats" / f"{F3}.json").read_text())
     assert stats["graph_switches"] == [{"graph": 1, "at": 4.0, "applied": 4.0, "changed": True}]
     assert json.loads((out / "stats" / f"{F1}.json").read_text())["graph_switches"][0]["changed"] is False
-    log = (out / "logs" / f"{F3}.log").read_text()
+    team_log = (out / "logs" / "team.log").read_text().splitlines()  # one process: every node's log
+    log = "\n".join(line for line in team_log if f"[{F3}.controller]" in line)
     assert log.count("graph switch at t=") == 1 and "hears follower_2 (1)" in log
 
     team = team_of(out)
@@ -231,7 +243,9 @@ def test_a_jointly_connected_schedule_runs_complete_and_the_team_converges(tmp_p
     out = tmp_path / "run"
     data = scenario_data(A, JOINT, duration=float(SECONDS))
     data["leader"]["pose"] = [2.0, 0.0, 1.5707963267948966]  # the reference's start
-    result = cmas_run(out, "--scenario", scenario_file(tmp_path, data), "--speed", 0, "--domain-id", domain_id)
+    result = cmas_run(
+        out, "--scenario", scenario_file(tmp_path, data), "--speed", 0, "--domain-id", domain_id, *ONE_PROCESS
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     metrics = json.loads((out / "bag" / "metrics.json").read_text())
     assert metrics["status"] == "complete", metrics["health"]

@@ -57,7 +57,8 @@ def test_offline_finds_the_shipped_scenario_and_gains(tmp_path):
 @pytest.mark.processes
 def test_run_writes_under_the_working_directory_only(tmp_path, domain_id):
     before = new_outputs_in_repository()
-    result = cmas(tmp_path, "run", "--duration", 2, "--speed", 0, "--no-viz", "--domain-id", domain_id)
+    args = ["--duration", 2, "--speed", 0, "--no-viz", "--layout", "one-process", "--domain-id", domain_id]
+    result = cmas(tmp_path, "run", *args)
     assert result.returncode == 0, result.stdout + result.stderr
     (run,) = (tmp_path / "runs").iterdir()
     bag = run / "bag"
