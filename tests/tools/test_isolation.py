@@ -27,8 +27,11 @@ def registry(tmp_path, monkeypatch) -> Path:
 
 
 def start(out: Path, *args: str, env: dict | None = None) -> tuple[subprocess.Popen, Path]:
+    """``cmas run`` of the paper scenario in one process (the domain is what these tests are about,
+    not the layout: the same nodes and topics, tests/tools/test_layouts.py)."""
     log = out.parent / f"{out.name}.stdout"
-    command = [str(CMAS), "run", "--scenario", str(PAPER), "--no-viz", "--progress", "off", "--out", str(out), *args]
+    command = [str(CMAS), "run", "--scenario", str(PAPER), "--no-viz", "--progress", "off", "--out", str(out)]
+    command += ["--layout", "one-process", *args]
     with open(log, "w") as stdout_file:
         proc = subprocess.Popen(command, stdout=stdout_file, stderr=subprocess.PIPE, text=True, env=env)
     return proc, log
@@ -88,15 +91,23 @@ def test_runs_given_no_domain_take_different_free_ones(tmp_path):
     assert domains[0] != domains[1], domains
 
 
+#: Once it hears the run's clock, publishes on a topic of the run until that clock has been
+#: silent for 2 s (the run is ending: its recorder drains until its topics fall quiet), 20 s at most.
 INTRUDER = """
 import sys, time, rclpy
 from geometry_msgs.msg import Twist
+from rclpy.qos import qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
 rclpy.init()
 node = rclpy.create_node("intruder")
+ticks = []
+node.create_subscription(Clock, "/clock", lambda _: ticks.append(time.monotonic()), qos_profile_sensor_data)
+deadline = time.monotonic() + 20
+while not ticks and time.monotonic() < deadline:
+    rclpy.spin_once(node, timeout_sec=0.05)
 pub = node.create_publisher(Twist, "/follower_3/cmd_vel", 10)
 print("publishing", flush=True)
-deadline = time.monotonic() + 20
-while time.monotonic() < deadline:
+while time.monotonic() < deadline and ticks and time.monotonic() - ticks[-1] < 2.0:
     pub.publish(Twist())
     rclpy.spin_once(node, timeout_sec=0.05)
 """
