@@ -119,10 +119,16 @@ def test_a_repaired_family_along_the_energy_bound_is_monotone_too():
     assert certified_rate_of(lo_out) <= certified_rate_of(hi_out)
 
 
-def test_the_repaired_effort_bound_holds_on_every_frozen_vertex_loop(tmp_path):
+@pytest.fixture(scope="module")
+def repaired_rate_design():
+    """The small repaired config with its decay rate maximized, and its design (the tests only read it)."""
     cfg = small_repaired(maximize="decay_rate")
+    return cfg, maximize_decay_rate(cfg)
+
+
+def test_the_repaired_effort_bound_holds_on_every_frozen_vertex_loop(tmp_path, repaired_rate_design):
+    cfg, out = repaired_rate_design
     energy = cfg.parameters.effort.energy
-    out = maximize_decay_rate(cfg)
     assert isinstance(out, Certified)
     A, B = vertex_matrices(cfg.space, "small_error")
     corners = initial_error_corners(cfg.parameters.effort.initial_error)
@@ -140,9 +146,9 @@ def test_the_repaired_effort_bound_holds_on_every_frozen_vertex_loop(tmp_path):
     assert verify(gf).passed
 
 
-def test_a_gain_file_with_an_edited_rate_or_energy_does_not_verify(tmp_path):
-    cfg = small_repaired(maximize="decay_rate")
-    out = maximize_decay_rate(cfg)
+def test_a_gain_file_with_an_edited_rate_or_energy_does_not_verify(tmp_path, repaired_rate_design):
+    cfg, out = repaired_rate_design
+    assert isinstance(out, Certified)
     data = gainfile_data(out, "test")
     rate = certified_rate_of(out)
     level = max(
