@@ -128,6 +128,7 @@ def test_cmas_run_serves_every_robot_live_and_only_on_loopback(tmp_path, domain_
     out, log = tmp_path / "run", tmp_path / "run.log"
     command = [str(CMAS), "run", "--scenario", str(SCENARIOS / "paper.yaml"), "--duration", "30", "--speed", "1"]
     command += ["--foxglove", "--foxglove-port", str(port), "--domain-id", str(domain_id), "--out", str(out)]
+    command += ["--layout", "one-process"]  # the same nodes and topics as processes (test_layouts), less CPU
     with open(log, "w") as handle:
         proc = subprocess.Popen(command, stdout=handle, stderr=subprocess.STDOUT)
     try:
