@@ -96,3 +96,31 @@ def test_the_wire_path_publishes_what_the_message_path_does(ros_context, monkeyp
     assert sent["wire"] == sent["messages"]
     for sim in sims.values():
         sim.destroy_node()
+
+
+@pytest.mark.parametrize("frame", ["", "w", "world", "a/b_c"])
+@pytest.mark.parametrize("robots", [0, 1, 2, 13])
+def test_a_surroundings_report_written_and_read_from_bytes_is_the_message_s(frame, robots):
+    """The simulator's report of the robots around one robot, written field by field, is the
+    message rclpy builds (compared as messages: rclpy's padding and buffer tail are not zero), and
+    the agent's raw read gives its numbers from either."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from cmas_common.cdr import surroundings_bytes, surroundings_read
+    from cmas_common.conversions import time_msg
+    from cmas_msgs.msg import Surroundings
+
+    rng = np.random.default_rng(robots * 7 + len(frame))
+    for _ in range(5):
+        ids = ["".join(rng.choice(list("abcdefg_12"), size=rng.integers(1, 12))) for _ in range(robots)]
+        values = [rng.normal(scale=10.0, size=robots) for _ in range(4)]
+        t = float(abs(rng.normal()) * 100)
+        msg = Surroundings()
+        msg.header.stamp, msg.header.frame_id, msg.agent_id = time_msg(t), frame, ids
+        msg.x, msg.y, msg.heading, msg.age = (v.tolist() for v in values)
+        data = surroundings_bytes(t, frame, ids, *values)
+        assert deserialize_message(data, Surroundings) == msg
+        for raw in (data, serialize_message(msg)):
+            stamp, *read = surroundings_read(raw)
+            assert stamp == (msg.header.stamp.sec, msg.header.stamp.nanosec)
+            assert all(np.array_equal(a, b) for a, b in zip(read, values))

@@ -82,7 +82,8 @@ from cmas_common.actuators import ActuatorLimits
 from cmas_common.agent_parameters import PARAMETERS, SAFETY
 from cmas_common.angles import HeadingUnwrapper
 from cmas_common.atomic import write_json_atomic
-from cmas_common.conversions import pose_in_world, seconds_since, time_msg, yaw_from_quaternion
+from cmas_common.cdr import surroundings_read
+from cmas_common.conversions import pose_in_world, seconds_after, seconds_since, time_msg, yaw_from_quaternion
 from cmas_common.decisions import AgentDecision, decision_due
 from cmas_common.declaration import declare
 from cmas_common.delay_line import DelayLine
@@ -203,7 +204,7 @@ class AgentNode(Managed, Node):
     def _safety_inputs(self, p: dict[str, Any]) -> None:
         """What the filter avoids besides obstacles and arena: the simulator's reports of the robots
         around, the states of ``safety.state_sources`` (robots outside cmas) and a LaserScan."""
-        sensed = self.create_subscription(Surroundings, "surroundings", self._on_surroundings, DATA_QOS)
+        sensed = self.create_subscription(Surroundings, "surroundings", self._on_surroundings, DATA_QOS, raw=True)
         if self.lockstep_source:
             self.gate.expect_writers(sensed)
         for robot in p["safety.state_sources"] or []:
@@ -233,13 +234,15 @@ class AgentNode(Managed, Node):
         circles = scan_circles(msg.angle_min, msg.angle_increment, msg.ranges, msg.range_min, msg.range_max)
         self.safety.scan(to_world(circles, self.last_pose, self.scan_offset))
 
-    def _on_surroundings(self, msg: Surroundings) -> None:
-        """A report of the robots around: kept for the filter; a decision waiting for it goes on."""
+    def _on_surroundings(self, data: bytes) -> None:
+        """A report of the robots around (read from its bytes): kept for the filter; a decision
+        waiting for it goes on."""
         assert self.safety is not None
         if self.mission_start_ns is None:
             return
-        stamp = seconds_since(msg.header.stamp, self.mission_start_ns)
-        self.safety.sense(stamp, msg.x, msg.y, msg.heading, msg.age)
+        (sec, nanosec), x, y, heading, age = surroundings_read(data)
+        stamp = seconds_after(sec, nanosec, self.mission_start_ns)  # as the odometry's
+        self.safety.sense(stamp, x, y, heading, age)
         if self.pending is not None and abs(self.pending[0] - stamp) < 1e-9:
             t, pose = self.pending
             self.pending = None

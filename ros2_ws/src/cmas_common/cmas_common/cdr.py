@@ -18,12 +18,13 @@ from __future__ import annotations
 import os
 import struct
 
+import numpy as np
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message, serialize_message
 
 from cmas_common.wire import planar_quaternion, seconds_from_stamp, stamp_from_seconds
-from cmas_msgs.msg import AgentState
+from cmas_msgs.msg import AgentState, Surroundings
 
 __all__ = [
     "CDR_LE",
@@ -34,6 +35,8 @@ __all__ = [
     "slow_path",
     "state_fields",
     "state_heard",
+    "surroundings_bytes",
+    "surroundings_read",
     "twist_command",
 ]
 
@@ -162,3 +165,66 @@ def state_fields(msg: AgentState) -> StateHeard:
         msg.leader_speed,
         msg.leader_turn_rate,
     )
+
+
+def _align(buffer: bytearray, boundary: int) -> None:
+    """Pad ``buffer`` (encapsulation included) so that the body's next field is aligned."""
+    buffer.extend(b"\0" * (-(len(buffer) - 4) % boundary))
+
+
+def _put_string(buffer: bytearray, text: str) -> None:
+    _align(buffer, 4)
+    data = text.encode()
+    buffer.extend(struct.pack("<I", len(data) + 1))
+    buffer.extend(data + b"\0")
+
+
+def _put_doubles(buffer: bytearray, values) -> None:
+    values = np.ascontiguousarray(values, dtype="<f8")
+    _align(buffer, 4)
+    buffer.extend(struct.pack("<I", len(values)))
+    if len(values):
+        _align(buffer, 8)
+        buffer.extend(values.tobytes())
+
+
+def surroundings_bytes(t: float, frame_id: str, agent_ids, x, y, heading, age) -> bytes:
+    """A cmas_msgs/Surroundings stamped ``t`` as plain little-endian CDR, written field by field:
+    the same bytes ``serialize_message`` gives (tests/sim/test_sim_wire.py), without building the
+    message's Python objects."""
+    buffer = bytearray(CDR_LE + b"\0\0")
+    buffer.extend(struct.pack("<iI", *stamp_from_seconds(t)))
+    _put_string(buffer, frame_id)
+    _align(buffer, 4)
+    buffer.extend(struct.pack("<I", len(agent_ids)))
+    for agent in agent_ids:
+        _put_string(buffer, agent)
+    for values in (x, y, heading, age):
+        _put_doubles(buffer, values)
+    return bytes(buffer)
+
+
+def surroundings_read(data: bytes) -> tuple[tuple[int, int], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """((stamp sec, nanosec), x, y, heading, age) of a serialized cmas_msgs/Surroundings, read from
+    its bytes (any encoding other than plain little-endian CDR is deserialized)."""
+    if data[:2] != CDR_LE:
+        msg = deserialize_message(data, Surroundings)
+        x, y, heading, age = (np.asarray(values, dtype=float) for values in (msg.x, msg.y, msg.heading, msg.age))
+        return (msg.header.stamp.sec, msg.header.stamp.nanosec), x, y, heading, age
+    sec, nanosec = struct.unpack_from("<iI", data, 4)
+    at = 8  # body offsets: the frame_id's length
+    at = (at + 4 + struct.unpack_from("<I", data, 4 + at)[0] + 3) & ~3  # the agent ids' count
+    (count,) = struct.unpack_from("<I", data, 4 + at)
+    at += 4
+    for _ in range(count):
+        at = (at + 4 + struct.unpack_from("<I", data, 4 + at)[0] + 3) & ~3
+    arrays = []
+    for _ in range(4):
+        at = (at + 3) & ~3
+        (n,) = struct.unpack_from("<I", data, 4 + at)
+        at += 4
+        if n:
+            at = (at + 7) & ~7
+        arrays.append(np.frombuffer(data, dtype="<f8", count=n, offset=4 + at).astype(float))
+        at += 8 * n
+    return (sec, nanosec), arrays[0], arrays[1], arrays[2], arrays[3]

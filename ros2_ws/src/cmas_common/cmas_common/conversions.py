@@ -47,7 +47,12 @@ def seconds_since(stamp, origin_ns: int) -> float:
     """A builtin_interfaces Time as float seconds after ``origin_ns`` (ns of the same clock),
     computed in whole nanoseconds first: wall-clock stamps (1.7e9 s) keep their nanoseconds.
     With ``origin_ns`` 0 it is :func:`stamp_seconds`, bit for bit."""
+    return seconds_after(stamp.sec, stamp.nanosec, origin_ns)
+
+
+def seconds_after(sec: int, nanosec: int, origin_ns: int) -> float:
+    """:func:`seconds_since` of a stamp given as its two fields (a stamp read from raw bytes)."""
     if origin_ns == 0:
-        return stamp_seconds(stamp)
-    sec, nanosec = divmod(stamp.sec * 1_000_000_000 + stamp.nanosec - origin_ns, 1_000_000_000)
+        return seconds_from_stamp(sec, nanosec)
+    sec, nanosec = divmod(sec * 1_000_000_000 + nanosec - origin_ns, 1_000_000_000)
     return seconds_from_stamp(sec, nanosec)

@@ -14,7 +14,6 @@ sensed is its age at the report (or its state's stamp) plus the time since.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -93,7 +92,7 @@ class SafetyLayer:
         self._heard: dict[str, tuple[float, float, float, float]] = {}  # robot -> (stamp, x, y, heading)
         self._scanned: np.ndarray | None = None  # (C, 3) circles in the world frame
 
-    def sense(self, stamp: float, x: Sequence[float], y: Sequence[float], heading, age) -> None:
+    def sense(self, stamp: float, x, y, heading, age) -> None:
         """A report stamped ``stamp``: the robots sensed, each ``age`` s old at the stamp."""
         self.report_stamp = stamp
         self._positions = np.column_stack([np.asarray(x, dtype=float), np.asarray(y, dtype=float)])

@@ -48,7 +48,7 @@ from std_srvs.srv import Trigger
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.atomic import write_json_atomic
-from cmas_common.cdr import OdometryWire, slow_path, twist_command
+from cmas_common.cdr import OdometryWire, slow_path, surroundings_bytes, twist_command
 from cmas_common.conversions import set_quaternion_from_yaw, time_msg
 from cmas_common.declaration import declare
 from cmas_common.impairments import ActuatorDisturbance, disturb_command
@@ -186,6 +186,11 @@ class SimulatorNode(Managed, Node):
         """Each robot's report of the others within range (true poses, as the sensor reads them)."""
         assert self.sensor is not None
         for i, reading in enumerate(self.sensor.read(t, self.poses)):
+            if self.raw_wire:  # written field by field (CMAS_SLOW_PATHS=sim-wire: built as a message)
+                ids = [self.robots[k] for k in reading.index.tolist()]
+                data = surroundings_bytes(t, self.world_frame, ids, reading.x, reading.y, reading.heading, reading.age)
+                self.surroundings_pubs[i].publish(data)
+                continue
             msg = Surroundings()
             msg.header.stamp, msg.header.frame_id = stamp, self.world_frame
             msg.agent_id = [self.robots[k] for k in reading.index.tolist()]
