@@ -12,7 +12,14 @@ import numpy as np
 import pytest
 
 from conftest import GAINS, REPO_ROOT, SCENARIOS, spin_until
-from test_report import assert_one_clear_error, cmas, copy_topics, run_folder, truncated_copy  # noqa: F401 (run_folder: a fixture)
+from test_report import (  # noqa: F401 (run_folder: a fixture)
+    assert_one_clear_error,
+    cmas,
+    copy_topics,
+    in_process,
+    run_folder,
+    truncated_copy,
+)
 
 PAPER = SCENARIOS / "paper.yaml"
 ROBOTS = ["leader"] + [f"follower_{i}" for i in range(1, 6)]
@@ -288,28 +295,32 @@ def test_check_controller_catches_one_gain_changed_slightly(run_folder):
 
 @pytest.mark.ros
 @pytest.mark.processes
-def test_bad_input_is_refused_in_one_line(run_folder, tmp_path):
+def test_bad_input_is_refused_in_one_line(run_folder, tmp_path, capsys):
+    """The first through ``scripts/cmas``, the others through ``main`` in this process."""
+    from cmas_tools.commands.replay import main
+
     missing = tmp_path / "missing"
     assert_one_clear_error(cmas("replay", missing), "replay", "does not exist")
-    assert_one_clear_error(cmas("replay", missing, "--check-controller"), "replay", "does not exist")
+    replay = lambda *argv: in_process(capsys, main, *argv)  # noqa: E731
+    assert_one_clear_error(replay(missing, "--check-controller"), "replay", "does not exist")
     not_mcap = tmp_path / "bag.mcap"
     not_mcap.write_bytes(b"\x00" * 100)
-    assert_one_clear_error(cmas("replay", not_mcap), "replay", "not an MCAP file")
+    assert_one_clear_error(replay(not_mcap), "replay", "not an MCAP file")
     cut = truncated_copy(run_folder / "bag", tmp_path / "cut.mcap")
-    line = assert_one_clear_error(cmas("replay", cut, "--check-controller"), "replay", "truncated", "--allow-truncated")
+    line = assert_one_clear_error(replay(cut, "--check-controller"), "replay", "truncated", "--allow-truncated")
     assert f"of {cut.stat().st_size} bytes" in line
-    assert_one_clear_error(cmas("replay", run_folder / "bag", "--topics", "/nope"), "replay", "/nope")
-    assert_one_clear_error(cmas("replay", run_folder / "bag", "--rate", "0"), "replay", "--rate")
+    assert_one_clear_error(replay(run_folder / "bag", "--topics", "/nope"), "replay", "/nope")
+    assert_one_clear_error(replay(run_folder / "bag", "--rate", "0"), "replay", "--rate")
 
     # a bag with its run description but without the command topics
     stripped = copy_topics(run_folder / "bag", tmp_path / "stripped", {"/clock", "/leader/odom", "/leader/state"})
     shutil.copytree(run_folder / "bag" / "run", stripped / "run")
-    assert_one_clear_error(cmas("replay", stripped, "--check-controller"), "replay", "/leader/cmd_vel")
+    assert_one_clear_error(replay(stripped, "--check-controller"), "replay", "/leader/cmd_vel")
     # a bare .mcap has no run description: the check says what it needs
     (mcap_file,) = (run_folder / "bag").glob("*.mcap")
     bare = tmp_path / "bare.mcap"
     shutil.copyfile(mcap_file, bare)
-    assert_one_clear_error(cmas("replay", bare, "--check-controller"), "replay", "run/params.yaml")
+    assert_one_clear_error(replay(bare, "--check-controller"), "replay", "run/params.yaml")
 
 
 # -- the visualisation node -------------------------------------------------------------------

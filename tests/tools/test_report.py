@@ -222,6 +222,15 @@ def truncated_copy(source_bag: Path, target: Path) -> Path:
     return target
 
 
+def in_process(capsys, main, *argv) -> subprocess.CompletedProcess:
+    """A subcommand's ``main(ARGV)`` in this process, as a completed process (its exit code and
+    output): the CLI's error path without a start-up of a few seconds."""
+    capsys.readouterr()
+    code = main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return subprocess.CompletedProcess(list(argv), code, captured.out, captured.err)
+
+
 def assert_one_clear_error(result: subprocess.CompletedProcess, prefix: str, *named: str) -> str:
     assert result.returncode == 1, result.stdout + result.stderr
     assert "Traceback" not in result.stderr, result.stderr
@@ -234,18 +243,20 @@ def assert_one_clear_error(result: subprocess.CompletedProcess, prefix: str, *na
 
 @pytest.mark.ros
 @pytest.mark.processes
-def test_bad_bags_are_refused_in_one_line(run_folder, tmp_path):
+def test_bad_bags_are_refused_in_one_line(run_folder, tmp_path, capsys):
+    """The first through ``scripts/cmas``, the others through ``main`` in this process."""
+    from cmas_tools.commands.report import main
+
     missing = tmp_path / "no-such-bag"
     assert_one_clear_error(cmas("report", missing), "report", str(missing), "does not exist")
+    report = lambda *argv: in_process(capsys, main, *argv)  # noqa: E731
 
     not_mcap = tmp_path / "notes.mcap"
     not_mcap.write_text("this is not a bag\n")
-    assert_one_clear_error(cmas("report", not_mcap), "report", "not an MCAP file")
+    assert_one_clear_error(report(not_mcap), "report", "not an MCAP file")
 
     cut = truncated_copy(run_folder / "bag", tmp_path / "cut.mcap")
-    line = assert_one_clear_error(
-        cmas("report", cut, "--out", tmp_path / "r1"), "report", "truncated", "--allow-truncated"
-    )
+    line = assert_one_clear_error(report(cut, "--out", tmp_path / "r1"), "report", "truncated", "--allow-truncated")
     size = cut.stat().st_size
     assert f"of {size} bytes" in line and " messages (" in line, "says how much could be read"
     assert not (tmp_path / "r1").exists(), "nothing written for a refused bag"
@@ -253,7 +264,7 @@ def test_bad_bags_are_refused_in_one_line(run_folder, tmp_path):
     only_odometry = copy_topics(
         run_folder / "bag", tmp_path / "odom-only", {"/clock", "/leader/odom", "/leader/cmd_vel"}
     )
-    assert_one_clear_error(cmas("report", only_odometry), "report", "tracking_error", "state")
+    assert_one_clear_error(report(only_odometry), "report", "tracking_error", "state")
 
 
 @pytest.mark.ros
