@@ -174,6 +174,17 @@ def cmas_run(out: Path, *args, timeout: float = 600) -> subprocess.CompletedProc
     )
 
 
+def cmas_run_in_process(capsys, out: Path, *args) -> subprocess.CompletedProcess:
+    """:func:`cmas_run`'s command through ``cmas run``'s ``main`` in this process, for input it
+    refuses before any ROS traffic (no start-up of a few seconds); its exit code and output."""
+    from cmas_tools.commands.run import main
+
+    capsys.readouterr()
+    code = main(["--out", str(out), "--progress", "off", "--no-viz", *map(str, args)])
+    captured = capsys.readouterr()
+    return subprocess.CompletedProcess(["cmas", "run", *map(str, args)], code, captured.out, captured.err)
+
+
 @pytest.fixture(scope="session")
 def paper_lockstep_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
     """A 5 s lockstep run (``cmas run --speed 0``) of the paper scenario as processes, made once per

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from conftest import REPO_ROOT, SCENARIOS, cmas_run, next_domain_id
+from conftest import REPO_ROOT, SCENARIOS, cmas_run, cmas_run_in_process, next_domain_id
 
 PAPER = SCENARIOS / "paper.yaml"
 CMAS = REPO_ROOT / "scripts" / "cmas"
@@ -140,12 +140,12 @@ BAD = {
 
 
 @pytest.mark.parametrize("case", list(BAD))
-def test_a_bad_network_section_is_refused_in_one_line(tmp_path, case):
+def test_a_bad_network_section_is_refused_in_one_line(tmp_path, case, capsys):
     network, safety, words = BAD[case]
     scenario = scenario_file(tmp_path, network, **safety)
     before = sorted(p.name for p in tmp_path.iterdir())
-    result = cmas_run(
-        tmp_path / "out", "--scenario", scenario, "--domain-id", next_domain_id()
+    result = cmas_run_in_process(
+        capsys, tmp_path / "out", "--scenario", scenario, "--domain-id", next_domain_id()
     )  # refused before any ROS traffic
     assert result.returncode == 1, result.stdout + result.stderr
     (line,) = result.stderr.splitlines()

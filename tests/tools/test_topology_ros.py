@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import REPO_ROOT, SCENARIOS, cmas_run, next_domain_id
+from conftest import REPO_ROOT, SCENARIOS, cmas_run, cmas_run_in_process, next_domain_id
 
 PAPER = SCENARIOS / "paper.yaml"
 CMAS = REPO_ROOT / "scripts" / "cmas"
@@ -175,12 +175,12 @@ BAD = {
 
 
 @pytest.mark.parametrize("case", list(BAD))
-def test_a_bad_graph_schedule_is_refused_in_one_line(tmp_path, case):
+def test_a_bad_graph_schedule_is_refused_in_one_line(tmp_path, case, capsys):
     data, args, words = BAD[case]
     scenario = scenario_file(tmp_path, data)
     before = sorted(p.name for p in tmp_path.iterdir())
-    result = cmas_run(
-        tmp_path / "out", "--scenario", scenario, "--domain-id", next_domain_id(), *args
+    result = cmas_run_in_process(
+        capsys, tmp_path / "out", "--scenario", scenario, "--domain-id", next_domain_id(), *args
     )  # refused before any ROS traffic
     assert result.returncode == 1, result.stdout + result.stderr
     (line,) = result.stderr.splitlines()
