@@ -86,7 +86,7 @@ def test_front_marks_non_dominated_designs_and_says_who_holds_the_front(tmp_path
     from cmas_tools.commands import compare as compare_cli
 
     out = tmp_path / "front"
-    argv = ["--front", "--scenario", str(PAPER), "--duration", "2", "--start", "behind", "--out", str(out)]
+    argv = ["--front", "--scenario", str(PAPER), "--duration", "1", "--start", "behind", "--out", str(out)]
     assert compare_cli.main(argv) == 0
     data = json.loads((out / "front.json").read_text())
     assert set(data["fronts"]) == {"behind_unlimited", "behind_burger"}
