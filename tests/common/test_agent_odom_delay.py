@@ -5,8 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-
-from conftest import spin_until
+from support import spin_until
 
 pytestmark = pytest.mark.ros
 

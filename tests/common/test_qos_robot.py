@@ -17,12 +17,12 @@ from geometry_msgs.msg import Twist  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data  # noqa: E402
+from support import spin_until  # noqa: E402
 
 from cmas_common.agent_node import AgentNode  # noqa: E402
 from cmas_common.conversions import pose_in_world, seconds_since, set_quaternion_from_yaw, time_msg  # noqa: E402
 from cmas_common.decisions import AgentDecision  # noqa: E402
 from cmas_common.qos import ROBOT_COMMAND_QOS, ROBOT_ODOM_QOS  # noqa: E402
-from conftest import spin_until  # noqa: E402
 
 
 class Probe(AgentNode):

@@ -6,10 +6,10 @@ import pytest
 import rclpy
 from geometry_msgs.msg import Twist
 from std_srvs.srv import Trigger
+from support import spin_until
 
 from cmas_common.qos import DATA_QOS, PUBLISHED_QOS
 from cmas_common.readiness import MatchGate
-from conftest import spin_until
 
 pytestmark = pytest.mark.ros
 

@@ -11,6 +11,7 @@ import math
 import numpy as np
 import pytest
 import yaml
+from support import SCENARIOS
 
 from cmas_follower.consensus import FollowerConsensus
 from cmas_follower.delay_margin import (
@@ -25,7 +26,6 @@ from cmas_follower.delay_margin import (
     sampled_spectral_radius,
 )
 from cmas_follower.graph import CommunicationGraph, GraphError
-from conftest import SCENARIOS
 
 
 def paper_graph_and_period():

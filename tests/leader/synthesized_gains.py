@@ -11,10 +11,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from support import SYNTHESIS_CONFIGS
 
 from cmas_leader.gainfile import gainfile_data, write_gainfile
 from cmas_leader.synthesis import Certified, load_config, synthesize
-from conftest import SYNTHESIS_CONFIGS
 
 _written: dict[str, Path] = {}
 

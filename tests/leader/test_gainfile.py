@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from support import GAINS
 
 from cmas_leader.convex_law import ConvexController
 from cmas_leader.gainfile import (
@@ -20,7 +21,6 @@ from cmas_leader.gainfile import (
 )
 from cmas_leader.qlpv import PAPER_SPACE
 from cmas_leader.tracking import ReferenceSample, tracking_error
-from conftest import GAINS
 from synthesized_gains import synthesized_gainfile
 
 

@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 import yaml
+from support import GAINS, SYNTHESIS_CONFIGS
 
 from cmas_leader.controllers import make_controller
 from cmas_leader.gainfile import gainfile_data, write_gainfile
@@ -22,7 +23,6 @@ from cmas_leader.scheduling_fit import (
 )
 from cmas_leader.synthesis import Certified, config_from_mapping, synthesize
 from cmas_leader.trajectories import Circle, Lemniscate, WaypointPath
-from conftest import GAINS, SYNTHESIS_CONFIGS
 
 #: the paper scenario's reference (scenarios/paper.yaml) and its one-lap mission
 PAPER_CIRCLE = Circle(center=(0.0, 0.0), radius=2.0, speed=0.2, direction=1, start_phase=0.0)

@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 import yaml
+from support import SYNTHESIS_CONFIGS
 
 from cmas_leader.gainfile import load_gains, verify
 from cmas_leader.qlpv import PAPER_SPACE, input_matrix, state_matrix, vertex_matrices
@@ -23,7 +24,6 @@ from cmas_leader.synthesis import (
     theorem1_blocks,
     theorem1_unknowns,
 )
-from conftest import SYNTHESIS_CONFIGS
 from synthesized_gains import synthesized_gainfile
 
 CONFIGS = SYNTHESIS_CONFIGS

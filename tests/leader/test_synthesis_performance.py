@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 import yaml
+from support import SYNTHESIS_CONFIGS
 
 from cmas_leader.gainfile import gainfile_data, load_gainfile, verify, write_gainfile
 from cmas_leader.qlpv import vertex_matrices
@@ -25,7 +26,6 @@ from cmas_leader.synthesis import (
     verify_certificate,
     with_parameter,
 )
-from conftest import SYNTHESIS_CONFIGS
 
 
 def small_repaired(name="repaired-effort.yaml", **changes):

@@ -9,11 +9,11 @@ import json
 
 import numpy as np
 import pytest
+from support import GAINS
 
 from cmas_leader.controllers import make_controller
 from cmas_leader.gainfile import content_hash, verify, write_gainfile
 from cmas_leader.synthesis.verify import Check, VerificationReport, definiteness_check
-from conftest import GAINS
 
 
 def shipped(name: str) -> dict:

@@ -8,8 +8,7 @@ import sys
 import textwrap
 
 import pytest
-
-from conftest import spin_until
+from support import spin_until
 
 cmas_msgs = pytest.importorskip("cmas_msgs.msg")
 pytestmark = pytest.mark.ros

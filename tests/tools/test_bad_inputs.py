@@ -27,6 +27,7 @@ from typing import Any
 import pytest
 import yaml
 from mcap.reader import make_reader
+from support import GAINS, REPO_ROOT, SCENARIOS, SYNTHESIS_CONFIGS, VENV, cmas, one_error_line
 
 from cmas_leader.gainfile import content_hash
 from cmas_tools.analysis.report import FIGURES
@@ -34,9 +35,7 @@ from cmas_tools.bag.reader import BagError, open_bag, topic_counts
 from cmas_tools.bag.writer import BagWriter
 from cmas_tools.commands.run import new_output_folder
 from cmas_tools.scenario import ScenarioError, load_scenario
-from conftest import GAINS, REPO_ROOT, SCENARIOS, SYNTHESIS_CONFIGS, VENV
 from team_bag import write_steps
-from test_cli import cmas, one_error_line
 
 PAPER = SCENARIOS / "paper.yaml"
 REPAIRED = SYNTHESIS_CONFIGS / "repaired.yaml"

@@ -25,6 +25,7 @@ from mcap.records import Channel, Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import String
+from support import REPO_ROOT, spin_until
 
 import cmas_tools.bag.reindex as reindex
 from cmas_tools.bag.msg_definitions import full_definition, type_hash
@@ -32,7 +33,6 @@ from cmas_tools.bag.reader import BagError, message_class, open_bag, read_messag
 from cmas_tools.bag.writer import MESSAGE_RECORD_OVERHEAD, BagWriter, offered_qos_yaml
 from cmas_tools.commands.bag import main as bag_main
 from cmas_tools.commands.report import main as report_main
-from conftest import REPO_ROOT, spin_until
 from team_bag import QOS, TOPICS, message_times, step_messages, write_steps
 
 TEAM_BAG_SCRIPT = Path(__file__).with_name("team_bag.py")

@@ -10,34 +10,11 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
+from support import CMAS, PAPER, alive, cmas, descendants, one_error_line
 
-from conftest import REPO_ROOT, SCENARIOS
-
-CMAS = REPO_ROOT / "scripts" / "cmas"
-PAPER = SCENARIOS / "paper.yaml"
 SUBCOMMANDS = ["synth", "offline", "run", "replay", "report", "compare", "bag", "scenario", "sweep"]
-
-
-def cmas(*args, env=None, timeout=120) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [str(CMAS), *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", **(env or {})},
-    )
-
-
-def one_error_line(result: subprocess.CompletedProcess, prefix: str) -> str:
-    """The one stderr line of a refused command line (exit 1, no traceback)."""
-    assert result.returncode == 1, result.stdout + result.stderr
-    assert "Traceback" not in result.stderr, result.stderr
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and lines[0].startswith(f"{prefix}: error: "), result.stderr
-    return lines[0]
 
 
 #: subcommand -> (a bad command line, what its one error line must name)
@@ -262,31 +239,6 @@ def test_compare_stops_a_run_that_times_out_with_sigterm(tmp_path):
 
 
 # -- SIGTERM to a real run ---------------------------------------------------------------------
-def descendants(pid: int) -> dict[int, str]:
-    """Every process below ``pid`` (by parent pid, as ps shows them) -> its command line."""
-    ps = subprocess.run(["ps", "-e", "-ww", "-o", "pid=,ppid=,args="], capture_output=True, text=True, check=True)
-    table = ps.stdout
-    rows = [line.split(None, 2) for line in table.splitlines() if line.strip()]
-    children: dict[int, list[tuple[int, str]]] = {}
-    for row in rows:
-        children.setdefault(int(row[1]), []).append((int(row[0]), row[2] if len(row) > 2 else ""))
-    found, todo = {}, [pid]
-    while todo:
-        for child, args in children.get(todo.pop(), []):
-            found[child] = args
-            todo.append(child)
-    return found
-
-
-def alive(pid: int, args: str) -> bool:
-    """Whether ``pid`` still runs the same command line (a reused pid does not count)."""
-    try:
-        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
-    except OSError:
-        return False
-    return cmdline == args.strip()
-
-
 @pytest.mark.ros
 @pytest.mark.processes
 @pytest.mark.parametrize("signum,code", [(signal.SIGTERM, 143), (signal.SIGHUP, 129)], ids=["SIGTERM", "SIGHUP"])

@@ -7,9 +7,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-
-from conftest import SCENARIOS, next_domain_id
-from test_report import assert_one_clear_error, cmas
+from support import SCENARIOS, assert_one_clear_error, cmas, next_domain_id
 
 PAPER = SCENARIOS / "paper.yaml"
 

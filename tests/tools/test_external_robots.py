@@ -16,10 +16,9 @@ from pathlib import Path
 
 import pytest
 import yaml
+from support import CMAS, REPO_ROOT, SCENARIOS
 
 from cmas_tools.scenario import ScenarioError, load_scenario, scenario_from_dict
-from conftest import REPO_ROOT, SCENARIOS
-from test_cli import CMAS
 
 STANDIN = Path(__file__).with_name("standin_robots.py")
 SCENARIO = SCENARIOS / "external-robots.yaml"
@@ -225,7 +224,7 @@ def test_the_team_converges_beside_external_robots_and_leaves_them_stopped(tmp_p
     report = subprocess.run([str(CMAS), "report", str(out / "bag")], capture_output=True, text=True, timeout=300)
     assert report.returncode == 0, report.stderr
     assert list((out / "bag" / "report").glob("*.png")), "cmas report draws the run's figures"
-    from conftest import next_domain_id
+    from support import next_domain_id
 
     replay = subprocess.run(
         [str(CMAS), "replay", str(out / "bag"), "--rate", "8", "--domain-id", str(next_domain_id())],

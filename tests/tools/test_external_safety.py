@@ -13,10 +13,10 @@ from pathlib import Path
 
 import pytest
 import yaml
+from support import REPO_ROOT, SCENARIOS
 
 from cmas_tools.launch.parameters import node_parameters
 from cmas_tools.scenario import scenario_from_dict
-from conftest import REPO_ROOT, SCENARIOS
 
 CMAS = REPO_ROOT / "scripts" / "cmas"
 STANDIN = Path(__file__).with_name("standin_robots.py")

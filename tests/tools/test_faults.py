@@ -10,8 +10,7 @@ import math
 import time
 
 import pytest
-
-from conftest import spin_until
+from support import spin_until
 
 pytestmark = pytest.mark.ros
 

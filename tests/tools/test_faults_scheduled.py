@@ -14,8 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-
-from conftest import SCENARIOS, cmas_run
+from support import SCENARIOS, cmas_run
 
 FAULTS = SCENARIOS / "paper-faults.yaml"
 SECONDS = 8
@@ -23,7 +22,7 @@ SECONDS = 8
 
 @pytest.fixture(scope="module")
 def fault_run(tmp_path_factory):
-    from conftest import next_domain_id
+    from support import next_domain_id
 
     out = tmp_path_factory.mktemp("faults") / "run"
     result = cmas_run(

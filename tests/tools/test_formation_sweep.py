@@ -6,9 +6,10 @@ from __future__ import annotations
 
 import math
 
+from support import SCENARIOS
+
 from cmas_tools.commands.sweep import evaluate_chunk
 from cmas_tools.sweep import load_sweep
-from conftest import SCENARIOS
 
 
 def test_a_sweep_of_the_formation_scenario_maps_safety_against_loss(tmp_path):

@@ -19,9 +19,7 @@ import time
 from pathlib import Path
 
 import pytest
-
-from conftest import REPO_ROOT, SCENARIOS, next_domain_id
-from test_cli import CMAS
+from support import CMAS, REPO_ROOT, SCENARIOS, next_domain_id
 
 pytestmark = [pytest.mark.ros, pytest.mark.processes]
 

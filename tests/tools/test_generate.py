@@ -11,12 +11,12 @@ import sys
 import numpy as np
 import pytest
 import yaml
+from support import REPO_ROOT, SCENARIOS
 
 from cmas_follower.graph import CommunicationGraph
 from cmas_tools import generate as gen
 from cmas_tools.commands import scenario as scenario_command
 from cmas_tools.scenario import Scenario, load_scenario
-from conftest import REPO_ROOT, SCENARIOS
 
 CMAS = REPO_ROOT / "scripts" / "cmas"
 SIZES = (1, 5, 50, 200)

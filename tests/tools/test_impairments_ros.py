@@ -16,8 +16,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-
-from conftest import REPO_ROOT, SCENARIOS, cmas_run, cmas_run_in_process, next_domain_id
+from support import REPO_ROOT, SCENARIOS, cmas_run, cmas_run_in_process, next_domain_id
 
 PAPER = SCENARIOS / "paper.yaml"
 CMAS = REPO_ROOT / "scripts" / "cmas"

@@ -12,8 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
-
-from test_cli import CMAS, PAPER
+from support import CMAS, PAPER
 
 pytestmark = [pytest.mark.ros, pytest.mark.processes]
 

@@ -25,7 +25,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from test_lockstep import leader_samples
+from support import REPO_ROOT, SCENARIOS, descendants, leader_samples, next_domain_id
 
 from cmas_tools.launch import team_process
 from cmas_tools.launch.processes import (
@@ -39,8 +39,6 @@ from cmas_tools.launch.processes import (
     stop_grace,
 )
 from cmas_tools.scenario import load_scenario
-from conftest import REPO_ROOT, SCENARIOS, next_domain_id
-from test_cli import descendants
 
 PAPER = SCENARIOS / "paper.yaml"
 CMAS = REPO_ROOT / "scripts" / "cmas"
@@ -391,8 +389,9 @@ def start_grouped_run(tmp_path: Path, domain_id: int) -> tuple[subprocess.Popen,
 
 
 def assert_none_left_and_bag_finalized(nodes: dict[int, str], out: Path) -> dict:
+    from support import alive
+
     from cmas_tools.bag.reader import open_bag, topic_counts
-    from test_cli import alive
 
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and any(alive(pid, args) for pid, args in nodes.items()):

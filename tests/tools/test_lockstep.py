@@ -19,8 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from conftest import REPO_ROOT, SCENARIOS, cmas_run, spin_until
+from support import REPO_ROOT, SCENARIOS, cmas_run, leader_samples, spin_until
 
 PAPER = SCENARIOS / "paper.yaml"
 CMAS = REPO_ROOT / "scripts" / "cmas"
@@ -35,16 +34,6 @@ def summary_of(stdout: str) -> list[str]:
     """The summary: the lines after the run started."""
     lines = stdout.splitlines()
     return lines[next(i for i, line in enumerate(lines) if line.startswith("run: started")) + 1 :]
-
-
-def leader_samples(out: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The leader's (t, pose, command) at every control step, from the run's bag."""
-    from cmas_tools.analysis.run_metrics import read_team
-    from cmas_tools.bag.reader import open_bag
-
-    team = read_team(open_bag(out / "bag"))
-    leader = team.agents[team.leader]
-    return leader.t, leader.pose, leader.command
 
 
 # -- the agent and the simulator, in one process ---------------------------------------------

@@ -8,8 +8,7 @@ import math
 import numpy as np
 import pytest
 import yaml
-
-from conftest import GAINS, SCENARIOS, spin_until
+from support import GAINS, SCENARIOS, spin_until
 
 pytestmark = pytest.mark.ros
 

@@ -31,6 +31,7 @@ from types import SimpleNamespace
 
 import pytest
 import yaml
+from support import REPO_ROOT, SCENARIOS, next_domain_id
 
 from cmas_tools.launch import hosts_file as hosts_file_module
 from cmas_tools.launch.domains import Domain
@@ -39,7 +40,6 @@ from cmas_tools.launch.hosts_file import HostsError, load_hosts
 from cmas_tools.launch.processes import RECORDER, SIMULATOR
 from cmas_tools.scenario import ScenarioError, load_scenario
 from cmas_tools.usage import DOMAIN_FROM_DEFAULT, DOMAIN_FROM_ENVIRONMENT, DOMAIN_FROM_OPTION, UsageError
-from conftest import REPO_ROOT, SCENARIOS, next_domain_id
 
 PAPER = SCENARIOS / "paper.yaml"
 CMAS = REPO_ROOT / "scripts" / "cmas"

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import yaml
+from support import GAINS, SCENARIOS, SYNTHESIS_CONFIGS
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_leader.convex_law import ConvexController
@@ -19,7 +20,6 @@ from cmas_tools.analysis.offline import simulate_tracking
 from cmas_tools.commands.offline import main as offline_main
 from cmas_tools.commands.offline import offline_leader_run, offline_summary
 from cmas_tools.scenario import load_scenario
-from conftest import GAINS, SCENARIOS, SYNTHESIS_CONFIGS
 
 PAPER_CIRCLE = Circle(center=(0.0, 0.0), radius=2.0, speed=0.2, direction=1, start_phase=0.0)
 PAPER_START = (2.0, 2.0, math.pi / 2)

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from support import spin_until
 
 from cmas_tools.bag.msg_definitions import DefinitionNotFound, full_definition, type_hash
 from cmas_tools.bag.reader import (
@@ -30,7 +31,6 @@ from cmas_tools.bag.reader import (
     topic_types,
 )
 from cmas_tools.bag.writer import BagWriter, offered_qos_yaml
-from conftest import spin_until
 
 INFINITE = {"sec": 9223372036, "nsec": 854775807}
 RELIABLE_QOS = {

@@ -10,14 +10,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from conftest import GAINS, REPO_ROOT, SCENARIOS, spin_until
-from test_report import (  # noqa: F401 (run_folder: a fixture)
+from support import (
+    GAINS,
+    REPO_ROOT,
+    SCENARIOS,
     assert_one_clear_error,
     cmas,
     copy_topics,
     in_process,
-    run_folder,
+    spin_until,
     truncated_copy,
 )
 
@@ -333,12 +334,12 @@ def test_viz_node_draws_paths_robots_reference_and_graph(ros_context, executor):
     from cmas_common.conversions import time_msg
     from cmas_common.qos import DATA_QOS
     from cmas_msgs.msg import AgentState, TrackingError
-    from cmas_sim.viz_node import VizNode, viz_parameters
-    from cmas_tools.launch.parameters import as_parameter_overrides, node_parameters
+    from cmas_sim.viz_node import VizNode
+    from cmas_tools.launch.parameters import as_parameter_overrides, viz_parameters
     from cmas_tools.scenario import load_scenario
 
     paper = load_scenario(PAPER)
-    values = viz_parameters(node_parameters(paper, Path("/tmp/unused"), None, paper.duration))
+    values = viz_parameters(paper)  # as cmas run and cmas replay give them
     assert values["robots"] == ROBOTS and sorted(values["edges"]) == sorted(
         [
             "leader>follower_1",

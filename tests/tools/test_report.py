@@ -5,14 +5,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-from conftest import REPO_ROOT, SCENARIOS
+from support import REPO_ROOT, SCENARIOS, assert_one_clear_error, cmas, copy_topics, in_process, truncated_copy
 
 CMAS = REPO_ROOT / "scripts" / "cmas"
 PAPER = SCENARIOS / "paper.yaml"
@@ -25,24 +23,6 @@ FIGURES = [
     "consensus_error",
 ]
 ROBOTS = ["leader"] + [f"follower_{i}" for i in range(1, 6)]
-
-
-def cmas(*args, timeout=300, **env) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [str(CMAS), *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", **env},
-    )
-
-
-@pytest.fixture(scope="module")
-def run_folder(paper_lockstep_run) -> Path:
-    """The session's 5 s lockstep paper mission recorded by ``cmas run`` as processes (tests/conftest.py)."""
-    out, result = paper_lockstep_run
-    assert result.returncode == 0, result.stdout + result.stderr
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -190,57 +170,6 @@ def test_metrics_hold_the_run_keys_and_more(report):
 
 
 # -- bad input ------------------------------------------------------------------------------------
-def copy_topics(source_bag: Path, target: Path, topics: set[str]) -> Path:
-    """A bag folder with only ``topics`` of ``source_bag`` (raw bytes copied with the mcap library)."""
-    from mcap.reader import make_reader
-
-    from cmas_tools.bag.writer import BagWriter
-
-    (mcap_file,) = source_bag.glob("*.mcap")
-    with open(mcap_file, "rb") as stream:
-        reader = make_reader(stream)
-        summary = reader.get_summary()
-        writer = BagWriter(target)
-        for channel in summary.channels.values():
-            if channel.topic in topics:
-                writer.add_topic(
-                    channel.topic,
-                    summary.schemas[channel.schema_id].name,
-                    channel.metadata.get("offered_qos_profiles", "[]"),
-                    channel.metadata.get("topic_type_hash", ""),
-                )
-        for _, channel, message in reader.iter_messages(topics=sorted(topics)):
-            writer.write(channel.topic, message.data, message.log_time, message.publish_time)
-        writer.close()
-    return target
-
-
-def truncated_copy(source_bag: Path, target: Path) -> Path:
-    (mcap_file,) = source_bag.glob("*.mcap")
-    data = mcap_file.read_bytes()
-    target.write_bytes(data[: len(data) // 2])
-    return target
-
-
-def in_process(capsys, main, *argv) -> subprocess.CompletedProcess:
-    """A subcommand's ``main(ARGV)`` in this process, as a completed process (its exit code and
-    output): the CLI's error path without a start-up of a few seconds."""
-    capsys.readouterr()
-    code = main([str(a) for a in argv])
-    captured = capsys.readouterr()
-    return subprocess.CompletedProcess(list(argv), code, captured.out, captured.err)
-
-
-def assert_one_clear_error(result: subprocess.CompletedProcess, prefix: str, *named: str) -> str:
-    assert result.returncode == 1, result.stdout + result.stderr
-    assert "Traceback" not in result.stderr, result.stderr
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and lines[0].startswith(f"cmas {prefix}: error:"), result.stderr
-    for word in named:
-        assert word in lines[0], f"{word!r} not in {lines[0]!r}"
-    return lines[0]
-
-
 @pytest.mark.ros
 @pytest.mark.processes
 def test_bad_bags_are_refused_in_one_line(run_folder, tmp_path, capsys):

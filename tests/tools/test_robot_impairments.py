@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from support import REPO_ROOT, SCENARIOS, next_domain_id
 
 from cmas_tools.scenario import ScenarioError, scenario_from_dict
-from conftest import REPO_ROOT, SCENARIOS, next_domain_id
 
 PAPER = SCENARIOS / "paper.yaml"
 CMAS = REPO_ROOT / "scripts" / "cmas"

@@ -10,10 +10,10 @@ from collections.abc import Callable
 
 import pytest
 import yaml
+from support import SCENARIOS
 
 from cmas_tools import scenario_fields as sc
 from cmas_tools.scenario import ScenarioError, load_scenario, scenario_from_dict, shipped_scenarios
-from conftest import SCENARIOS
 
 PAPER = SCENARIOS / "paper.yaml"
 BASE = yaml.safe_load(PAPER.read_text())

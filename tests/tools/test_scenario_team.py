@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 import yaml
+from support import SCENARIOS
 
 from cmas_tools.launch.parameters import node_parameters, topics_of
 from cmas_tools.scenario import ScenarioError, load_scenario, scenario_from_dict
-from conftest import SCENARIOS
 
 FORMATION = yaml.safe_load((SCENARIOS / "formation.yaml").read_text())
 

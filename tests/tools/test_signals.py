@@ -181,11 +181,11 @@ def test_a_signal_while_a_taken_message_is_built_is_the_signal(domain_id, monkey
     from nav_msgs.msg import Odometry
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.experimental import EventsExecutor
+    from support import SCENARIOS
 
     from cmas_tools.launch import external
     from cmas_tools.launch.parameters import odometry_topic
     from cmas_tools.scenario import load_scenario
-    from conftest import SCENARIOS
 
     scenario = load_scenario(SCENARIOS / "external-robots.yaml")
     robot = scenario.robot_ids[0]

@@ -11,9 +11,9 @@ import time
 from pathlib import Path
 
 import pytest
+from support import CMAS, PAPER, alive, descendants
 
 from cmas_tools.bag.reader import open_bag, topic_counts
-from test_cli import CMAS, PAPER, alive, descendants
 
 pytestmark = [pytest.mark.ros, pytest.mark.processes]
 

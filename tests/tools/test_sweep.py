@@ -9,6 +9,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from support import REPO_ROOT, SCENARIOS, next_domain_id
 
 from cmas_tools.sweep import (
     Point,
@@ -20,7 +21,6 @@ from cmas_tools.sweep import (
     write_result,
     write_table,
 )
-from conftest import REPO_ROOT, SCENARIOS, next_domain_id
 
 
 def spec_file(tmp_path: Path, text: str) -> Path:

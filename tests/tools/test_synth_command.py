@@ -8,10 +8,10 @@ import json
 
 import pytest
 import yaml
+from support import GAINS, SYNTHESIS_CONFIGS
 
 from cmas_leader.gainfile import content_hash, load_gains
 from cmas_tools.commands import synth as synth_cli
-from conftest import GAINS, SYNTHESIS_CONFIGS
 
 CONFIGS = SYNTHESIS_CONFIGS
 

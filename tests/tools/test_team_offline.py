@@ -14,6 +14,7 @@ import sys
 
 import numpy as np
 import pytest
+from support import GAINS, REPO_ROOT, SCENARIOS, next_domain_id
 from team_reference import simulate_team_reference
 
 from cmas_common.angles import HeadingUnwrapper
@@ -46,7 +47,6 @@ from cmas_tools.analysis.team_offline.odometry import delayed_steps, headings_th
 from cmas_tools.commands.offline import main as offline_main
 from cmas_tools.commands.offline import offline_leader_run
 from cmas_tools.scenario import ScenarioError, load_scenario, scenario_from_dict
-from conftest import GAINS, REPO_ROOT, SCENARIOS, next_domain_id
 
 PAPER = load_scenario(SCENARIOS / "paper.yaml")
 ARRAYS = ("pose", "command", "consensus", "status", "error", "feedback", "command_raw", "zeta_clipped")

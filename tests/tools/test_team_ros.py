@@ -10,8 +10,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-
-from conftest import CMAS, SCENARIOS, cmas_run, next_domain_id
+from support import CMAS, SCENARIOS, cmas_run, next_domain_id
 
 pytestmark = [pytest.mark.ros, pytest.mark.processes, pytest.mark.slow]
 

@@ -12,9 +12,7 @@ import pytest
 import rclpy
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
-from conftest import spin_until
-from test_cli import CMAS, PAPER
+from support import CMAS, PAPER, spin_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.processes]
 

@@ -11,10 +11,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from support import REPO_ROOT, SCENARIOS, VENV, sanitize_environment
 
 from cmas_tools.bag.writer import BagWriter
 from cmas_tools.launch import middleware
-from conftest import REPO_ROOT, SCENARIOS, VENV, sanitize_environment
 from team_bag import write_steps
 
 CMAS = REPO_ROOT / "scripts" / "cmas"

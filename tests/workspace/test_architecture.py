@@ -22,8 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-
-from conftest import REPO_ROOT
+from support import REPO_ROOT
 
 SRC = REPO_ROOT / "ros2_ws" / "src"
 TESTS = REPO_ROOT / "tests"

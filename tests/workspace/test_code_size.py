@@ -12,7 +12,7 @@ import ast
 import textwrap
 from pathlib import Path
 
-from conftest import REPO_ROOT
+from support import REPO_ROOT
 
 SRC = REPO_ROOT / "ros2_ws" / "src"
 MAX_FUNCTION_LINES = 80

@@ -22,8 +22,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
-
-from conftest import REPO_ROOT, VENV
+from support import REPO_ROOT, VENV
 
 SRC = REPO_ROOT / "ros2_ws" / "src"
 #: The ament_python packages and the folder of tests/ that each one's ``colcon test`` runs.

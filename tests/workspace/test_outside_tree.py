@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 import yaml
+from support import REPO_ROOT, VENV
 
 from cmas_common.resources import share_path
-from conftest import REPO_ROOT, VENV
 
 PYTHON = VENV / "bin" / "python"
 

@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from conftest import REPO_ROOT
+from support import REPO_ROOT
 
 SETUP = REPO_ROOT / "scripts" / "setup"
 

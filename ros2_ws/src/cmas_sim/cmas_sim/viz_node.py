@@ -15,8 +15,9 @@ Parameters: ``robots`` (ids; empty: every ``/<id>/state`` topic seen, looked for
 ``leader`` (id, default ``leader``), ``edges`` (``"source>hearer"`` strings), ``world_frame``,
 ``publish_rate`` (Hz, default 10), ``path_min_step`` (m, default 0.01), ``path_max_poses``
 (default 5000; older poses are dropped): the table :data:`PARAMETERS`. ``cmas run`` gives them
-from the scenario (``edges``: :func:`viz_edges` of ``Scenario.graph_edges``);
-:func:`viz_parameters` derives them from a run's node parameters (``run/params.yaml``).
+from the scenario (``edges``: :func:`viz_edges` of ``Scenario.graph_edges``), and ``cmas replay``
+from the bag's scenario (``cmas_tools.launch.parameters.viz_parameters``); a bag without its
+scenario gets the robots of its topics (:func:`viz_parameters_from_topics`).
 """
 
 from __future__ import annotations
@@ -51,27 +52,6 @@ PALETTE = [
     (0.74, 0.74, 0.13),
     (0.09, 0.75, 0.81),
 ]
-
-
-def viz_parameters(params: dict) -> dict:
-    """The viz node's parameters from a run's node parameters (``{node: {...}}``, with or without
-    the ``ros__parameters`` level, as ``cmas_tools.launch.parameters.node_parameters`` or ``run/params.yaml`` hold them)."""
-    flat = {
-        name: (values.get("ros__parameters", values) if isinstance(values, dict) else {})
-        for name, values in params.items()
-    }
-    agents = {name.strip("/").split("/")[0]: values for name, values in flat.items() if name.endswith("/controller")}
-    followers = {a: v for a, v in agents.items() if "leader_weight" in v}
-    leaders = [a for a in agents if a not in followers]
-    leader = leaders[0] if leaders else "leader"
-    edges = []
-    for fid in sorted(followers):
-        p = followers[fid]
-        if float(p.get("leader_weight", 0.0)) > 0:
-            edges.append(f"{p.get('leader_id', leader)}>{fid}")
-        edges += [f"{j}>{fid}" for j in p.get("neighbours", []) if j]
-    world = next((v.get("world_frame") for v in agents.values() if v.get("world_frame")), "world")
-    return {"robots": [leader] + sorted(followers), "leader": leader, "edges": edges or [""], "world_frame": world}
 
 
 def viz_parameters_from_topics(topics: list[str]) -> dict:
