@@ -1,8 +1,10 @@
-"""Every bad input is one clear line, never a traceback, and nothing half-written (issue 11).
+"""Every bad input is one clear line, never a traceback, and nothing half-written.
 
 ``ROWS`` is the table of docs/reliability.md, as data: one row per kind of bad input, with the
 subcommand, how the bad input is made, the exit code and the words its one error line must
-contain. Each row runs the real ``scripts/cmas`` (through ``test_cli.cmas``); a refused command
+contain. The first row of each subcommand, and every row with an environment of its own or an
+answer other than a refusal, runs the real ``scripts/cmas`` (``support.cmas``); the others run the
+dispatcher's ``main`` in this process (:data:`THROUGH_THE_SCRIPT`). A refused command
 (exit 1) must print exactly one stderr line, ``cmas <subcommand>: error: ...``, no traceback, and
 leave the test's folder exactly as it was (nothing written, nothing half-written). Adding a row is
 adding a line. The cases that need more (a full disk, a scenario name that climbs out of
@@ -27,7 +29,7 @@ from typing import Any
 import pytest
 import yaml
 from mcap.reader import make_reader
-from support import GAINS, REPO_ROOT, SCENARIOS, SYNTHESIS_CONFIGS, VENV, cmas, one_error_line
+from support import GAINS, REPO_ROOT, SCENARIOS, SYNTHESIS_CONFIGS, VENV, cmas, in_process, one_error_line
 
 from cmas_leader.gainfile import content_hash
 from cmas_tools.analysis.report import FIGURES
@@ -403,6 +405,15 @@ WRITES = {
 }
 
 
+#: The rows run through the real ``scripts/cmas``: the first of each subcommand, and every row that
+#: needs an environment of its own or answers with more than a refusal; the others through the
+#: dispatcher's ``main`` in this process (a start-up of a second each saved, the same refusal code).
+THROUGH_THE_SCRIPT = frozenset(
+    [next(r.id for r in ROWS if r.command == command) for command in dict.fromkeys(r.command for r in ROWS)]
+    + [r.id for r in ROWS if r.env or r.code != 1]
+)
+
+
 def _snapshot(folder: Path) -> dict[str, tuple[int, bytes]]:
     """Every file under ``folder``: (size, content) by relative path; folders as (-1, b'')."""
     found: dict[str, tuple[int, bytes]] = {}
@@ -425,14 +436,19 @@ def good_bag(tmp_path_factory) -> Path:
 @pytest.mark.ros
 @pytest.mark.processes
 @pytest.mark.parametrize("case", ROWS, ids=lambda r: r.id)
-def test_bad_input(case: Row, good_bag, tmp_path, domain_id):
+def test_bad_input(case: Row, good_bag, tmp_path, domain_id, capsys):
     bench = Bench(tmp_path / "bench", good_bag)
     bench.tmp.mkdir()
     argv = case.make(bench)
     if case.command in ("run", "compare") and "--out" not in map(str, argv):
         argv += ["--out", bench.out]  # had it not been refused, it would write here (and be seen)
     before = _snapshot(bench.tmp)
-    result = cmas(case.command, *argv, env=case.env, timeout=120)
+    if case.id in THROUGH_THE_SCRIPT:
+        result = cmas(case.command, *argv, env=case.env, timeout=120)
+    else:  # the dispatcher's main in this process: the same code once the interpreter runs
+        from cmas_tools.cli import main
+
+        result = in_process(capsys, main, case.command, *argv)
     assert "Traceback" not in result.stderr, result.stderr
     if case.code == 1:
         line = one_error_line(result, f"cmas {case.command}")
