@@ -344,7 +344,10 @@ def test_a_formation_the_limits_cannot_hold_is_refused_naming_the_place(tmp_path
     assert "--formation: circle at --spacing 0.6:" in stderr and "more than 0.9 v_max = 0.198 m/s" in stderr
 
 
-def test_min_distance_turns_the_filter_on_over_any_base(tmp_path, capsys):
+def test_min_distance_turns_the_filter_on_over_a_base_with_limits(tmp_path, capsys):
     out = tmp_path / "safe.yaml"
-    code, _, _ = run_generate(capsys, "--followers", 3, "--graph", "star", "--min-distance", 0.3, "--out", out)
+    argv = ["--followers", 3, "--graph", "star", "--min-distance", 0.3, "--out", out]
+    code, _, _ = run_generate(capsys, *argv, "--base", "paper-limited")
     assert code == 0 and load_scenario(out).team.safety.min_distance == 0.3
+    code, _, stderr = run_generate(capsys, *argv, "--base", "paper", "--force")  # no limits: the filter needs them
+    assert code == 1 and "give limits.v_max and limits.omega_max" in stderr

@@ -72,6 +72,10 @@ REFUSED = {
         "safety.sensing_delay: expected a whole number of control periods",
     ),
     "observer-gain": (lambda d: d.update(observer={"gain": -1}), "observer.gain: expected a positive number"),
+    "filter-without-limits": (
+        lambda d: d.update(limits={}),
+        "safety.min_distance: the safety filter holds the actuator limits itself: give limits.v_max",
+    ),
 }
 
 
@@ -93,3 +97,13 @@ def test_the_team_offline_batch_refuses_a_team_it_does_not_simulate():
     data = yaml.safe_load((SCENARIOS / "paper.yaml").read_text()) | {"observer": {"gain": 5.0}}
     with pytest.raises(ValueError, match="not the observer"):
         team_model(scenario_from_dict(data, SCENARIOS / "paper.yaml"), 1.0)
+
+
+def test_robots_outside_cmas_without_limits_get_no_default_filter(tmp_path):
+    """The filter needs the actuator limits (it holds them itself): a scenario without any gets
+    none by default beside robots outside cmas, rather than agents that fail to start."""
+    data = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
+    scenario = scenario_from_dict(data, SCENARIOS / "paper.yaml")
+    assert scenario.v_max is None and scenario.team.safety_for(external=True) is None
+    params = node_parameters(scenario, tmp_path, None, 10.0, external=True)
+    assert "safety" not in params["/follower_1/controller"]["ros__parameters"]

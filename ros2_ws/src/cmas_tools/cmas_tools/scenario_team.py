@@ -78,12 +78,13 @@ class TeamSpec:
     places: dict[str, tuple[float, float]] = field(default_factory=dict)
     safety: SafetySpec | None = None
     filter_off: bool = False  # ``safety.filter: false``: no filter, not even for robots outside cmas
+    limited: bool = False  # the scenario gives finite v_max and omega_max (the filter needs both)
 
     def safety_for(self, external: bool) -> SafetySpec | None:
         """The filter of a run: the scenario's; with robots outside cmas, Burger defaults unless
         the scenario turns it off (``safety.filter: false``)."""
-        if self.safety is not None or not external or self.filter_off:
-            return self.safety
+        if self.safety is not None or not external or self.filter_off or not self.limited:
+            return self.safety  # the filter holds the actuator limits: none without them
         return SafetySpec(DEFAULT_MIN_DISTANCE)
 
     @property
@@ -102,8 +103,9 @@ def team_spec(top: Fields, scenario: Scenario) -> TeamSpec:
         observer=protocol == "formation" or observer is not None,
         observer_gain=gain,
         places=places,
-        safety=_safety(top.mapping("safety", {}), scenario.control_rate),
+        safety=_safety(top.mapping("safety", {}), scenario.control_rate, scenario),
         filter_off=top.mapping("safety", {}).get("filter", True) is False,
+        limited=scenario.v_max is not None and scenario.omega_max is not None,
     )
 
 
@@ -143,7 +145,7 @@ def _sample_times(scenario: Scenario) -> list[float]:
     return [scenario.duration * k / (steps - 1) for k in range(steps)]
 
 
-def _safety(section: Fields, control_rate: float) -> SafetySpec | None:
+def _safety(section: Fields, control_rate: float, scenario: Scenario) -> SafetySpec | None:
     """The filter's ``safety:`` keys (None without ``min_distance``)."""
     if not section.boolean("filter", True):
         return None
@@ -151,6 +153,11 @@ def _safety(section: Fields, control_rate: float) -> SafetySpec | None:
         for key in [k for k in section.data if k in FILTER_KEYS]:  # the first in the file
             section.fail(key, "a safety filter setting needs safety.min_distance (the filter is off without it)")
         return None
+    if scenario.v_max is None or scenario.omega_max is None:
+        section.fail(
+            "min_distance",
+            "the safety filter holds the actuator limits itself: give limits.v_max and limits.omega_max",
+        )
     d = SafetySpec(0.0)
 
     def length(key: str, default: Any = MISSING) -> float:
