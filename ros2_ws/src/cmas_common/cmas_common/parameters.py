@@ -14,7 +14,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["KINDS", "ParameterSpec", "Table", "as_declared", "default", "defaults", "spec_of"]
+__all__ = ["KINDS", "ParameterSpec", "Table", "as_declared", "default", "defaults", "flat_names", "spec_of"]
 
 #: The parameter types a table names (rcl_interfaces/ParameterType without the byte array).
 KINDS = ("bool", "integer", "double", "string", "bool_array", "integer_array", "double_array", "string_array")
@@ -115,6 +115,18 @@ def default(table: Iterable[ParameterSpec], name: str) -> Any:
 def defaults(table: Iterable[ParameterSpec]) -> dict[str, Any]:
     """Every default of ``table`` by name (parameters without one left out)."""
     return {spec.name: spec.default for spec in table if spec.default is not None}
+
+
+def flat_names(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A node's nested parameters by the names ROS gives them (``{"reference": {"radius": 2}}``
+    -> ``{"reference.radius": 2}``)."""
+    flat: dict[str, Any] = {}
+    for key, value in values.items():
+        if isinstance(value, Mapping):
+            flat.update(flat_names(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
 
 
 def as_declared(table: Iterable[ParameterSpec], values: Mapping[str, Any]) -> dict[str, Any]:

@@ -37,6 +37,7 @@ from cmas_common.actuators import ActuatorLimits
 from cmas_common.angles import HeadingUnwrapper
 from cmas_common.conversions import yaw_from_quaternion
 from cmas_common.decisions import decision_due
+from cmas_common.parameters import flat_names
 from cmas_follower.consensus import FollowerConsensus, follower_decision
 from cmas_leader.controllers import make_controller
 from cmas_leader.trajectories import reference_from_parameters
@@ -254,23 +255,13 @@ def _beyond_the_check(p: dict) -> str:
     """Why an agent's commands cannot be recomputed here ("" if they can): the safety filter acts
     on what the robot sensed, the formation protocol and the observer on estimates, neither of
     which this check replays."""
-    if float(_flat(p).get("safety.min_distance", 0.0) or 0.0) > 0:
+    if float(flat_names(p).get("safety.min_distance", 0.0) or 0.0) > 0:
         return "the safety filter"
     if p.get("protocol", "paper") != "paper":
         return f"protocol {p['protocol']}"
     if p.get("observer"):
         return "the leader observer"
     return ""
-
-
-def _flat(p: dict, prefix: str = "") -> dict:
-    out: dict = {}
-    for key, value in p.items():
-        if isinstance(value, dict):
-            out |= _flat(value, f"{prefix}{key}.")
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
 
 
 def _limits(p: dict):

@@ -46,6 +46,7 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from cmas_common.atomic import write_text_atomic
+from cmas_common.parameters import flat_names
 from cmas_tools.analysis.run_status import read_stats
 from cmas_tools.launch.domains import Domain
 from cmas_tools.launch.hosts_file import Host, Hosts, HostsError, load_hosts
@@ -235,17 +236,6 @@ def _simulator_present(node: Node) -> bool:
 LOCAL_PATHS = ("stats_file", "output", "gains_file")
 
 
-def _flat(values: dict, prefix: str = "") -> dict:
-    """A params file's nested parameters as ROS names them (``reference.kind``)."""
-    flat = {}
-    for key, value in values.items():
-        if isinstance(value, dict):
-            flat.update(_flat(value, f"{prefix}{key}."))
-        else:
-            flat[f"{prefix}{key}"] = value
-    return flat
-
-
 def _same(got, want) -> bool:
     if isinstance(want, (list, tuple)):
         return isinstance(got, (list, tuple)) and len(got) == len(want) and all(map(_same, got, want))
@@ -270,7 +260,7 @@ def check_parameters(node: Node, executor, run: HostsRun, scenario: Scenario, pa
         for name in nodes[host.name]:
             want = {
                 key: value
-                for key, value in _flat(parameters[name]["ros__parameters"]).items()
+                for key, value in flat_names(parameters[name]["ros__parameters"]).items()
                 if key.rsplit(".", 1)[-1] not in LOCAL_PATHS
             }
             client = node.create_client(GetParameters, f"{name}/get_parameters")

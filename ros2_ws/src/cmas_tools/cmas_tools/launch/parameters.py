@@ -12,7 +12,7 @@ from rclpy.parameter import Parameter
 
 from cmas_common import agent_parameters
 from cmas_common.impairments import DIAGNOSTICS_TOPIC, ActuatorDisturbance
-from cmas_common.parameters import Table, as_declared
+from cmas_common.parameters import Table, as_declared, flat_names
 from cmas_follower import follower_parameters
 from cmas_follower.follower_parameters import NETWORK, SCHEDULE, channel_parameters
 from cmas_leader import leader_parameters
@@ -363,16 +363,4 @@ def expected_graph(scenario: Scenario, external: bool = False) -> dict[str, tupl
 
 def as_parameter_overrides(values: dict) -> list:
     """One node's ``ros__parameters`` mapping as rclpy ``Parameter`` overrides (nested keys dotted)."""
-
-    flat = {}
-
-    def walk(prefix, mapping):
-        for key, value in mapping.items():
-            name = f"{prefix}{key}"
-            if isinstance(value, dict):
-                walk(name + ".", value)
-            else:
-                flat[name] = value
-
-    walk("", values)
-    return [Parameter(name, value=value) for name, value in flat.items()]
+    return [Parameter(name, value=value) for name, value in flat_names(values).items()]
