@@ -251,6 +251,7 @@ def test_a_dead_node_stops_the_run_and_is_named(tmp_path, domain_id):
             proc.kill()
     assert proc.returncode == 2, log.read_text() + stderr  # the run failed (cmas_tools.usage: 2)
     assert "follower_3 died (killed by signal SIGKILL)" in stderr, stderr
+    assert stderr.count("follower_3 died") == 1, "said once, not again when the others stop"
     from cmas_tools.bag.reader import open_bag, topic_counts
 
     counts = topic_counts(open_bag(out / "bag"))

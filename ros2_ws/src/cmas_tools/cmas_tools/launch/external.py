@@ -175,7 +175,9 @@ def supervise_external(
             )
         for child in children:
             if child.process.poll() is not None:
-                return Outcome(Ending.DIED, death_notice(child, f"{time.monotonic() - started:.1f} s after the start"))
+                return Outcome(
+                    Ending.DIED, death_notice(child, f"{time.monotonic() - started:.1f} s after the start"), child.name
+                )
     return COMPLETE
 
 

@@ -50,10 +50,12 @@ class Ending(enum.Enum):
 @dataclass(frozen=True)
 class Outcome:
     """What :func:`supervise` (or :func:`cmas_tools.launch.external.supervise_external`) returns:
-    how the mission ended and, unless complete or interrupted, the one message that says why."""
+    how the mission ended and, unless complete or interrupted, the one message that says why;
+    ``process``: the name of the process whose death it reports (said once, not again at the stop)."""
 
     ending: Ending
     message: str = ""
+    process: str = ""
 
     @property
     def status(self) -> str:

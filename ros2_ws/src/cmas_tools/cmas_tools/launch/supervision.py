@@ -198,12 +198,16 @@ def supervise(
                 if simulator.process.returncode == 0 or teardown_timed_out(simulator):
                     return COMPLETE
                 return Outcome(
-                    Ending.DIED, death_notice(simulator, f"{time.monotonic() - started:.1f} s after the start")
+                    Ending.DIED,
+                    death_notice(simulator, f"{time.monotonic() - started:.1f} s after the start"),
+                    simulator.name,
                 )
             for child in children:
                 if child is not simulator and not child.replaced and child.process.poll() is not None:
                     return Outcome(
-                        Ending.DIED, death_notice(child, f"{time.monotonic() - started:.1f} s after the start")
+                        Ending.DIED,
+                        death_notice(child, f"{time.monotonic() - started:.1f} s after the start"),
+                        child.name,
                     )
     finally:
         if bar is not None:

@@ -127,8 +127,8 @@ def runtime_record(scenario: Scenario, options: RunOptions, files: RunFiles, tea
 
 def settle_outcome(team: Team, course: Course, full: str | None) -> tuple[str, list[str]]:
     """The run's status as the runner knows it (complete, interrupted, contaminated, failed) and
-    its errors: the outcome's message, every process that failed while stopping, the other hosts'
-    failures (each makes a complete run failed). A full disk makes any run but an interrupted one
+    its errors: the outcome's message, every other process that failed while stopping, the other
+    hosts' failures (each makes a complete run failed). A full disk makes any run but an interrupted one
     failed, and is said once, last; else the errors are printed here."""
     outcome = course.outcome
     status = outcome.status
@@ -136,7 +136,10 @@ def settle_outcome(team: Team, course: Course, full: str | None) -> tuple[str, l
     failed = [
         c
         for c in team.children
-        if c.process.returncode not in (0, -signal.SIGINT) and not teardown_timed_out(c) and not c.replaced
+        if c.process.returncode not in (0, -signal.SIGINT)
+        and not teardown_timed_out(c)
+        and not c.replaced
+        and c.name != outcome.process  # its death is the outcome's message
     ]
     for c in failed:
         errors.append(death_notice(c, "while stopping"))

@@ -333,19 +333,26 @@ def supervise_mission(
 def stop_team(options: RunOptions, out: Path, team: Team, runner: Runner, course: Course) -> None:
     """Stop every process in order, signals deferred: beside external robots the agents, the
     recorder, then a zero command to every robot; else the simulator's process first (no odometry
-    more), then the agents', the recorder's last (it drains). A signal that arrives meanwhile in a
+    more; together with the agents' when a process died), then the agents', the recorder's last
+    (it drains). A signal that arrives meanwhile in a
     run that had ended otherwise gives its exit code, but the result stands."""
     children, simulator, recorder = team.children, team.simulator, team.recorder
     with signals_deferred("run: already stopping the nodes and finalizing the bag") as arrived:
         if options.external_robots:
             external.stop_external(children, recorder, runner.link)
         close_ros(runner.executor, runner.node, runner.context)
-        if simulator is not None:
-            stop([simulator], grace=simulator.stop_grace())
-            time.sleep(0.3)
         others = [c for c in children if c not in (simulator, recorder)]
+        if simulator is not None and course.outcome.ending is Ending.DIED:
+            # a dead reader holds every writer's wait for acknowledgements to its deadline: the
+            # run failed, so the simulator and the agents wait out theirs together, not in turn
+            others = [simulator, *others]
+        elif simulator is not None:
+            running = simulator.process.poll() is None
+            stop([simulator], grace=simulator.stop_grace())
+            if running:  # the agents answer its last odometry (it had not finished on its own)
+                time.sleep(0.3)
+        # the recorder, stopped last, drains until its topics are quiet (cmas_common.runner.drain)
         stop(others, grace=max((c.stop_grace() for c in others), default=0.0))
-        time.sleep(0.3)
         if (
             options.multihost is not None and "start" in course.mission
         ):  # every host's agents stopped: then the recorder
