@@ -84,4 +84,16 @@ def paper_lockstep_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProc
     test session for every test that only reads it (its run folder and the completed process)."""
     out = tmp_path_factory.mktemp("paper_lockstep") / "run"
     scenario = SCENARIOS / "paper.yaml"
-    return out, cmas_run(out, "--scenario", scenario, "--duration", 5, "--speed", 0, "--domain-id", next_domain_id())
+    return out, cmas_run(
+        out,
+        "--scenario",
+        scenario,
+        "--duration",
+        5,
+        "--speed",
+        0,
+        "--domain-id",
+        next_domain_id(),
+        "--layout",
+        "per-robot",
+    )

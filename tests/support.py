@@ -111,10 +111,20 @@ def spin_until(executor, condition: Callable[[], bool], timeout: float = 10.0, s
 CMAS = REPO_ROOT / "scripts" / "cmas"
 
 
+#: Options of ``cmas run`` that choose the processes: without one, :func:`cmas_run` runs the team
+#: in one process (about 3 s less start-up than a process per node; tests/tools/test_layouts.py
+#: shows every layout gives the same run).
+LAYOUT_OPTIONS = frozenset({"--layout", "--processes", "--one-process", "--hosts", "--external-robots", "--respawn"})
+
+
 def cmas_run(out: Path, *args, timeout: float = 600) -> subprocess.CompletedProcess:
-    """``cmas run --out OUT --progress off --no-viz ARGS...`` on loopback, to its end; its output captured."""
+    """``cmas run --out OUT --progress off --no-viz ARGS...`` on loopback, to its end; its output
+    captured. The team in one process unless ``args`` choose a layout (:data:`LAYOUT_OPTIONS`)."""
+    words = [str(a) for a in args]
+    if not LAYOUT_OPTIONS.intersection(words):
+        words = ["--layout", "one-process", *words]
     return subprocess.run(
-        [str(CMAS), "run", "--out", str(out), "--progress", "off", "--no-viz", *map(str, args)],
+        [str(CMAS), "run", "--out", str(out), "--progress", "off", "--no-viz", *words],
         capture_output=True,
         text=True,
         timeout=timeout,

@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
 
 import numpy as np
 import pytest
-from support import GAINS, REPO_ROOT, SCENARIOS, next_domain_id
+from support import GAINS, SCENARIOS, cmas_run, next_domain_id
 from team_reference import simulate_team_reference
 
 from cmas_common.angles import HeadingUnwrapper
@@ -428,11 +427,7 @@ def test_with_delays_longer_than_a_control_period_the_ros_run_is_the_team_offlin
     path = tmp_path / "delayed.yaml"
     path.write_text(yaml.safe_dump(data))
     out = tmp_path / "run"
-    command = [str(REPO_ROOT / "scripts" / "cmas"), "run", "--out", str(out), "--progress", "off", "--no-viz"]
-    command += ["--scenario", str(path), "--duration", "5", "--speed", "0", "--domain-id", str(next_domain_id())]
-    command += ["--layout", "one-process"]
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    result = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env)
+    result = cmas_run(out, "--scenario", path, "--duration", 5, "--speed", 0, "--domain-id", next_domain_id())
     assert result.returncode == 0, result.stdout + result.stderr
     from cmas_tools.analysis.run_metrics import read_team
     from cmas_tools.bag.reader import open_bag
@@ -583,11 +578,9 @@ def impaired_ros_run(tmp_path_factory):
     folder = tmp_path_factory.mktemp("robot_impaired")
     path = folder / "robot-impaired.yaml"
     path.write_text(yaml.safe_dump(impaired_data("paper-limited")))
-    command = [str(REPO_ROOT / "scripts" / "cmas"), "run", "--out", str(folder / "run"), "--progress", "off"]
-    command += ["--no-viz", "--scenario", str(path), "--duration", "3", "--speed", "0"]
-    command += ["--domain-id", str(next_domain_id())]
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    result = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env)
+    result = cmas_run(
+        folder / "run", "--scenario", path, "--duration", 3, "--speed", 0, "--domain-id", next_domain_id()
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     return folder / "run" / "bag"
 
@@ -760,11 +753,9 @@ def switching_ros_run(tmp_path_factory):
     folder = tmp_path_factory.mktemp("switching")
     path = folder / "switch-at-4.yaml"
     path.write_text(yaml.safe_dump(switch_at_4_data()))
-    command = [str(REPO_ROOT / "scripts" / "cmas"), "run", "--out", str(folder / "run"), "--progress", "off"]
-    command += ["--no-viz", "--scenario", str(path), "--duration", "6", "--speed", "0"]
-    command += ["--domain-id", str(next_domain_id())]
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    result = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env)
+    result = cmas_run(
+        folder / "run", "--scenario", path, "--duration", 6, "--speed", 0, "--domain-id", next_domain_id()
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     return folder / "run"
 
