@@ -1,6 +1,8 @@
 """The safety filter beside robots outside cmas (``cmas run --external-robots``): on by default,
 fed by the other robots' states on the network; a follower whose place is the leader's own
-position drives head-on at it and never comes closer than ``safety.min_distance``."""
+position drives head-on at it and never comes closer than ``safety.min_distance``. Fed by the
+robots' own range scans (``external.robots.<id>.scan``): robots whose reference runs through a
+wall they only scan (the stand-in's ``--wall``) stop short of it."""
 
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ import pytest
 import yaml
 from support import REPO_ROOT, SCENARIOS
 
+from cmas_tools.bag.reader import open_bag, read_messages
 from cmas_tools.launch.parameters import node_parameters
 from cmas_tools.scenario import scenario_from_dict
 
@@ -33,6 +36,51 @@ def head_on() -> dict:
     data["followers"] = [{"id": "follower_1", "pose": [2.5, 0.0, 3.14159], "leader_weight": 1.0, "place": [0.0, 0.0]}]
     del data["safety"]  # the external robots' default filter
     return data
+
+
+WALL = 1.0  # m: the line x = WALL of each robot's odometry frame, which the stand-in scans
+FOOTPRINT = 0.178  # m: the external robots' default (a Burger's diameter)
+
+
+def at_a_wall() -> dict:
+    """The leader along +x from (0, 0) at 0.1 m/s, its reference 1.2 m on at the end, through the
+    wall x = WALL; one follower beside it, 0.6 m to its right, facing +x too. Both odometry
+    frames start on x = 0 facing +x, so the wall each robot's scan shows (x = WALL of its own
+    frame) is one wall, x = WALL of the world; each agent's filter gets its robot's scan."""
+    data = yaml.safe_load((SCENARIOS / "formation.yaml").read_text())
+    data["name"] = "at-a-wall"
+    data["duration"] = 12.0
+    data["reference"] = {"type": "waypoints", "waypoints": [[0.0, 0.0], [3.0, 0.0]], "speed": 0.1, "closed": False}
+    data["leader"]["pose"] = [0.0, 0.0, 0.0]
+    data["followers"] = [{"id": "follower_1", "pose": [0.0, -0.6, 0.0], "leader_weight": 1.0, "place": [0.0, -0.6]}]
+    del data["safety"]  # the external robots' default filter
+    data["external"] = {"robots": {"leader": {"scan": "scan"}, "follower_1": {"scan": "scan"}}}
+    return data
+
+
+def run_beside_standin(tmp_path: Path, data: dict, domain_id: int, *standin_args: str):
+    """``cmas run --external-robots`` of the scenario ``data`` beside the stand-in robots
+    (``leader``, ``follower_1``, 100 Hz odometry, plus ``standin_args``), the stand-in stopped
+    with SIGINT afterwards: the run's result and its output folder."""
+    scenario = tmp_path / f"{data['name']}.yaml"
+    scenario.write_text(yaml.safe_dump(data))
+    env = dict(os.environ)
+    with open(tmp_path / "standin.log", "w") as log:
+        standin = subprocess.Popen(
+            [sys.executable, str(STANDIN), "leader", "follower_1", "--rate", "100", *standin_args],
+            stdout=log, stderr=log, env=env,
+        )  # fmt: skip
+    try:
+        out = tmp_path / "run"
+        result = subprocess.run(
+            [str(CMAS), "run", "--scenario", str(scenario), "--external-robots", "--out", str(out), "--progress",
+             "off", "--domain-id", str(domain_id)],
+            capture_output=True, text=True, timeout=300, env=env,
+        )  # fmt: skip
+    finally:
+        standin.send_signal(signal.SIGINT)
+        standin.wait(timeout=10)
+    return result, out
 
 
 def test_robots_outside_cmas_get_the_filter_on_their_neighbours_states_unless_turned_off(tmp_path):
@@ -54,23 +102,7 @@ def test_robots_outside_cmas_get_the_filter_on_their_neighbours_states_unless_tu
 @pytest.mark.processes
 @pytest.mark.slow
 def test_a_follower_driven_head_on_at_the_leader_stops_short_of_it(tmp_path, domain_id):
-    scenario = tmp_path / "head-on.yaml"
-    scenario.write_text(yaml.safe_dump(head_on()))
-    env = dict(os.environ)
-    with open(tmp_path / "standin.log", "w") as log:
-        standin = subprocess.Popen(
-            [sys.executable, str(STANDIN), "leader", "follower_1", "--rate", "100"], stdout=log, stderr=log, env=env
-        )
-    try:
-        out = tmp_path / "run"
-        result = subprocess.run(
-            [str(CMAS), "run", "--scenario", str(scenario), "--external-robots", "--out", str(out), "--progress",
-             "off", "--domain-id", str(domain_id)],
-            capture_output=True, text=True, timeout=300, env=env,
-        )  # fmt: skip
-    finally:
-        standin.send_signal(signal.SIGINT)
-        standin.wait(timeout=10)
+    result, out = run_beside_standin(tmp_path, head_on(), domain_id)
     assert result.returncode == 0, result.stdout + result.stderr
     metrics = json.loads((out / "bag" / "metrics.json").read_text())
     safety = metrics["safety"]
@@ -78,3 +110,22 @@ def test_a_follower_driven_head_on_at_the_leader_stops_short_of_it(tmp_path, dom
     assert safety["min_distance"] >= 0.3 - 0.01, safety  # the recorded states: at the decisions
     assert safety["closer_than_footprint_steps"] == 0
     assert safety["filters"]["follower_1"]["changed"] > 0  # the nominal command would have hit the leader
+
+
+@pytest.mark.ros
+@pytest.mark.processes
+@pytest.mark.slow
+def test_robots_driven_at_a_wall_they_only_scan_stop_short_of_it(tmp_path, domain_id):
+    report = tmp_path / "standin.json"
+    result, out = run_beside_standin(tmp_path, at_a_wall(), domain_id, "--wall", str(WALL), "--report", str(report))
+    assert result.returncode == 0, result.stdout + result.stderr
+    reached = json.loads(report.read_text())  # each robot's largest x, in its odometry frame
+    for robot in ("leader", "follower_1"):
+        assert reached[robot]["max_x"] <= WALL - FOOTPRINT / 2 + 0.002, reached  # its body off the wall
+    assert reached["leader"]["max_x"] >= WALL - 0.4, reached  # it drove up to the wall (not a robot left standing)
+    bag = open_bag(out / "bag")
+    x_ref = [m.message.x_ref for m in read_messages(bag, ["/leader/tracking_error"])]
+    assert max(x_ref) >= WALL + 0.1  # the leader's reference went through: its nominal command too
+    assert max(m.message.x for m in read_messages(bag, ["/leader/state"])) <= WALL - FOOTPRINT / 2 + 0.002
+    filters = json.loads((out / "bag" / "metrics.json").read_text())["safety"]["filters"]
+    assert filters["leader"]["changed"] > 0, filters  # the filter held the leader back
