@@ -68,3 +68,51 @@ def test_what_a_scan_shows_is_kept_clear():
     safety.scan([(0.42, 0.0, 0.2)])
     v, omega = safety.apply(0.0, (0.0, 0.0, 0.0), 0.22, 0.0)
     assert v < 0.2 and omega != 0.0
+
+
+# -- a team of different robots ------------------------------------------------------------------
+WAFFLE = ActuatorLimits(0.26, 1.82)
+
+
+def head_on_closest(bodies) -> float:
+    """Two robots 2 m apart driven at each other at full speed, each through its own layer (a
+    Waffle-sized ``big`` and a Burger ``small``), unicycles stepped at 50 Hz: their closest centres."""
+    from cmas_common.safety_layer import TeamBodies
+
+    team = None if bodies is None else TeamBodies(("big", "small"), bodies, (0.26, 0.22), (1.82, 2.84), 0.178)
+    layers = {
+        "big": SafetyLayer(WAFFLE, 0.02, SafetySettings(0.3, 0.153, bodies=team, robot="big")),
+        "small": SafetyLayer(BURGER, 0.02, SafetySettings(0.3, 0.089, bodies=team, robot="small")),
+    }
+    poses = {"big": [0.0, 0.0, 0.0], "small": [2.0, 0.0, math.pi]}
+    speed = {"big": 0.26, "small": 0.22}
+    closest = math.inf
+    for k in range(600):
+        t = 0.02 * k
+        for me, other in (("big", "small"), ("small", "big")):
+            x, y, heading = poses[other]
+            layers[me].sense(t, [x], [y], [heading], [0.0], ids=[other])
+        commands = {me: layers[me].apply(t, tuple(poses[me]), speed[me], 0.0) for me in poses}
+        for me, (v, omega) in commands.items():
+            x, y, heading = poses[me]
+            poses[me] = [x + 0.02 * v * math.cos(heading), y + 0.02 * v * math.sin(heading), heading + 0.02 * omega]
+        closest = min(closest, math.dist(poses["big"][:2], poses["small"][:2]))
+    return closest
+
+
+def test_robots_of_different_sizes_keep_the_clearance_between_their_bodies():
+    """min_distance 0.3 m is meant for two Burgers (0.178 m): a Waffle (0.306 m) and a Burger keep
+    0.3 + (0.306 + 0.178) / 2 - 0.178 = 0.364 m between centres, the same 0.122 m between bodies;
+    a filter that does not know the sizes lets them come to 0.3 m."""
+    assert head_on_closest((0.306, 0.178)) >= 0.364  # measured 0.419
+    assert 0.3 <= head_on_closest(None) < 0.364  # 0.354: the Waffle's body within 0.122 m of the Burger's
+    assert 0.3 <= head_on_closest((0.178, 0.178)) < 0.364  # two of the reference footprint: min_distance
+
+
+def test_a_robot_sensed_that_is_not_in_the_team_is_taken_as_its_largest_and_fastest():
+    from cmas_common.safety_layer import TeamBodies
+
+    team = TeamBodies(("a", "b"), (0.306, 0.178), (0.26, 0.22), (1.82, 2.84), 0.178)
+    spacings, v_max, omega_max = team.of("b", ["a", "intruder", "b"])
+    assert max(abs(spacings - [0.064, 0.064, 0.0])) < 1e-12 and v_max.tolist() == [0.26, 0.26, 0.22]
+    assert omega_max.tolist() == [1.82, 2.84, 2.84]

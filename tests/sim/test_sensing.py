@@ -62,3 +62,16 @@ def test_contacts_count_each_episode_once_and_keep_the_closest_approach():
     monitor.update(1.0, np.array([[4.6, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 3.0, 0.0]]))
     assert monitor.as_dict(["a", "b", "c"])["obstacle_collisions"] == 1
     assert math.isfinite(monitor.min_obstacle_clearance) and monitor.min_obstacle_clearance < 0
+
+
+def test_robots_of_different_footprints_touch_at_the_sum_of_their_radii_and_the_closest_bodies_are_kept():
+    """a (0.4 m across) and b (0.2 m) touch below 0.3 m between centres; b and c (0.2 m) below 0.2 m."""
+    monitor = ContactMonitor(3, footprint=[0.4, 0.2, 0.2], obstacles=[(5.0, 0.0, 0.5)])
+    monitor.update(0.0, np.array([[0.0, 0.0, 0.0], [0.25, 0.0, 0.0], [0.25, 3.0, 0.0]]))  # a-b: 0.25 < 0.3
+    monitor.update(0.1, np.array([[0.0, 0.0, 0.0], [0.6, 0.0, 0.0], [0.6, 0.25, 0.0]]))  # b-c: 0.25 > 0.2
+    d = monitor.as_dict(["a", "b", "c"])
+    assert d["collisions"] == 1 and d["contact_steps"] == 1 and d["footprint"] == [0.4, 0.2, 0.2]
+    assert d["min_gap"] == pytest.approx(-0.05) and d["min_gap_pair"] == ["a", "b"] and d["min_gap_time"] == 0.0
+    assert d["min_obstacle_clearance"] == pytest.approx(5.0 - 0.6 - 0.5 - 0.1)  # b at x = 0.6, its radius 0.1
+    alike = ContactMonitor(3, footprint=0.2).as_dict(["a", "b", "c"])
+    assert "min_gap" not in alike  # a team all alike: no second account

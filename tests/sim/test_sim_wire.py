@@ -124,3 +124,5 @@ def test_a_surroundings_report_written_and_read_from_bytes_is_the_message_s(fram
             stamp, *read = surroundings_read(raw)
             assert stamp == (msg.header.stamp.sec, msg.header.stamp.nanosec)
             assert all(np.array_equal(a, b) for a, b in zip(read, values))
+            *numbers, named = surroundings_read(raw, ids=True)[1:]
+            assert named == ids and all(np.array_equal(a, b) for a, b in zip(numbers, values, strict=True))

@@ -76,7 +76,46 @@ REFUSED = {
         lambda d: d.update(limits={}),
         "safety.min_distance: the safety filter holds the actuator limits itself: give limits.v_max",
     ),
+    "robot-footprint": (
+        lambda d: d["followers"][0].update(footprint=-1),
+        "followers[0].footprint: expected a positive number",
+    ),
+    "robot-limits-key": (
+        lambda d: d["followers"][0].update(limits={"v": 1}),
+        "followers[0].limits.v: unknown key; allowed: omega_max, v_max",
+    ),
+    "robot-limits-too-slow-for-its-place": (
+        lambda d: d["followers"][0].update(limits={"v_max": 0.1}),
+        "follower_1: its place (-0.6, 0) m in the leader's frame moves at 0.157 m/s",
+    ),
+    "leader-limits": (lambda d: d["leader"].update(limits={"v_max": 0.1}), "leader.limits: unknown key"),
+    "robot-limits-without-the-team's": (
+        lambda d: (d["followers"][0].update(limits={"v_max": 0.3}), d.pop("limits"), d.pop("safety")),
+        "followers[0].limits: a robot's own limits need the scenario's limits.v_max and omega_max",
+    ),
 }
+
+
+def test_a_team_of_different_robots_reaches_the_simulator_and_every_agent(tmp_path):
+    """follower_1 a Waffle (0.306 m, 0.26 m/s, 1.82 rad/s), the others Burgers: its agent and the
+    simulator hold its limits, every agent's filter knows every robot's footprint and limits."""
+    waffle = {"footprint": 0.306, "limits": {"v_max": 0.26, "omega_max": 1.82}}
+    scenario = scenario_from_dict(edited(lambda d: d["followers"][0].update(waffle)), Path("formation.yaml"))
+    params = node_parameters(scenario, tmp_path, None, 10.0)
+    first = params["/follower_1/controller"]["ros__parameters"]
+    other = params["/follower_2/controller"]["ros__parameters"]
+    assert (first["v_max"], first["omega_max"], other["v_max"], other["omega_max"]) == (0.26, 1.82, 0.22, 2.84)
+    assert first["safety"]["body_radius"] == 0.153 and other["safety"]["body_radius"] == 0.089
+    robots = scenario.robot_ids
+    assert other["safety"]["robots"] == robots and other["safety"]["reference_footprint"] == 0.178
+    assert other["safety"]["robot_footprints"] == [0.306 if r == "follower_1" else 0.178 for r in robots]
+    assert other["safety"]["robot_v_max"] == [0.26 if r == "follower_1" else 0.22 for r in robots]
+    simulator = params["/simulator"]["ros__parameters"]
+    assert simulator["robot_omega_max"] == [1.82 if r == "follower_1" else 2.84 for r in robots]
+    assert simulator["robot_footprints"] == other["safety"]["robot_footprints"]
+    alike = node_parameters(load_scenario("formation"), tmp_path, None, 10.0)
+    assert "robot_v_max" not in alike["/simulator"]["ros__parameters"]
+    assert "robots" not in alike["/follower_2/controller"]["ros__parameters"]["safety"]
 
 
 @pytest.mark.parametrize("case", REFUSED, ids=list(REFUSED))
@@ -107,3 +146,12 @@ def test_robots_outside_cmas_without_limits_get_no_default_filter(tmp_path):
     assert scenario.v_max is None and scenario.team.safety_for(external=True) is None
     params = node_parameters(scenario, tmp_path, None, 10.0, external=True)
     assert "safety" not in params["/follower_1/controller"]["ros__parameters"]
+
+
+def test_the_formation_team_offline_refuses_a_team_of_different_robots():
+    from cmas_tools.analysis.formation_offline import formation_setup
+
+    waffle = {"footprint": 0.306, "limits": {"v_max": 0.26, "omega_max": 1.82}}
+    scenario = scenario_from_dict(edited(lambda d: d["followers"][0].update(waffle)), Path("formation.yaml"))
+    with pytest.raises(ValueError, match="a team of different robots runs on the ROS path only"):
+        formation_setup(scenario)

@@ -63,6 +63,26 @@ def test_robots_swapping_sides_and_one_aimed_at_an_obstacle_never_touch_with_the
     assert safety["changed_fraction"] > 0.01  # the filter did the work: the nominal commands collide
 
 
+def test_a_team_of_different_robots_keeps_the_clearance_between_their_bodies(tmp_path):
+    """The crossing scenario with follower_1 and follower_2, who meet head-on, as TurtleBot3 Waffles
+    (0.306 m across, 0.26 m/s, 1.82 rad/s) among Burgers: every pair keeps the clearance
+    min_distance - footprint = 0.122 m between its bodies (two Waffles 0.428 m between centres, a
+    Waffle and a Burger 0.364 m), no contact by the simulator's sum of radii."""
+    data = yaml.safe_load((SCENARIOS / "crossing.yaml").read_text())
+    for follower in data["followers"][:2]:
+        follower.update(footprint=0.306, limits={"v_max": 0.26, "omega_max": 1.82})
+    scenario = tmp_path / "crossing-waffles.yaml"
+    scenario.write_text(yaml.safe_dump(data))
+    metrics = run(tmp_path, scenario, "--duration", 12)
+    safety = metrics["safety"]
+    assert metrics["status"] == "complete"
+    assert safety["footprint"] == [0.178, 0.306, 0.306, 0.178, 0.178]
+    assert safety["collisions"] == 0 and safety["contact_steps"] == 0 and safety["obstacle_collisions"] == 0
+    assert safety["min_gap_limit"] == pytest.approx(0.122) and safety["min_gap"] >= 0.122, safety
+    assert safety["limit_held"] and safety["infeasible_steps"] == 0
+    assert safety["filters"]["follower_1"]["changed"] > 0 and safety["filters"]["follower_2"]["changed"] > 0
+
+
 def test_the_paper_protocol_with_the_observer_has_no_steady_heading_lag(tmp_path):
     """The paper scenario (Fig. 4's graph) with observer: {gain: 5}: the followers' heading lag,
     0.10 / 0.20 rad without it, falls below 0.01 rad."""

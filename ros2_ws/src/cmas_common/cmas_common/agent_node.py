@@ -91,7 +91,7 @@ from cmas_common.publishers import CountingPublisher, publication_counts, wait_f
 from cmas_common.qos import DATA_QOS, PUBLISHED_QOS, ROBOT_COMMAND_QOS, ROBOT_ODOM_QOS
 from cmas_common.readiness import MatchGate
 from cmas_common.runner import Managed
-from cmas_common.safety_layer import SafetyLayer, SafetySettings
+from cmas_common.safety_layer import SafetyLayer, SafetySettings, TeamBodies
 from cmas_common.scan import scan_circles, to_world
 from cmas_msgs.msg import AgentState, Surroundings
 
@@ -196,10 +196,26 @@ class AgentNode(Managed, Node):
             arena=None if arena is None else (arena[0], arena[1], arena[2], arena[3]),
             deadlock_breaker=p["safety.deadlock_breaker"],
             neighbour_limits=neighbours,
+            bodies=self._team_bodies(p),
+            robot=self.agent_id,
         )
         layer = SafetyLayer(own, 1.0 / self.control_rate, settings)
         self.get_logger().info(f"safety filter on: {layer.filter!r}")
         return layer
+
+    @staticmethod
+    def _team_bodies(p: dict[str, Any]) -> TeamBodies | None:
+        """The team's footprints and limits by id (``safety.robots``), None for a team all alike."""
+        robots = [r for r in p["safety.robots"] or [] if r]
+        if not robots:
+            return None
+        return TeamBodies(
+            tuple(robots),
+            tuple(p["safety.robot_footprints"] or []),
+            tuple(p["safety.robot_v_max"] or []),
+            tuple(p["safety.robot_omega_max"] or []),
+            p["safety.reference_footprint"],
+        )
 
     def _safety_inputs(self, p: dict[str, Any]) -> None:
         """What the filter avoids besides obstacles and arena: the simulator's reports of the robots
@@ -240,9 +256,10 @@ class AgentNode(Managed, Node):
         assert self.safety is not None
         if self.mission_start_ns is None:
             return
-        (sec, nanosec), x, y, heading, age = surroundings_read(data)
+        with_ids = self.safety.bodies is not None  # a team of different robots: who is who
+        (sec, nanosec), x, y, heading, age, *ids = surroundings_read(data, ids=with_ids)
         stamp = seconds_after(sec, nanosec, self.mission_start_ns)  # as the odometry's
-        self.safety.sense(stamp, x, y, heading, age)
+        self.safety.sense(stamp, x, y, heading, age, ids[0] if ids else ())
         if self.pending is not None and abs(self.pending[0] - stamp) < 1e-9:
             t, pose = self.pending
             self.pending = None

@@ -118,4 +118,31 @@ SAFETY: Table = (
         "m, m, rad",
         constraints="three finite numbers",
     ),
+    ParameterSpec(
+        "safety.robots",
+        None,
+        "a team of different robots: every robot's id, for the robot_* arrays (absent: all alike)",
+        kind="string_array",
+    ),
+    ParameterSpec(
+        "safety.robot_footprints",
+        None,
+        "each robot's diameter, in robots' order",
+        "m",
+        kind="double_array",
+        constraints="one positive number per robot",
+    ),
+    ParameterSpec(
+        "safety.robot_v_max", None, "each robot's limit on |v|, in robots' order", "m/s", kind="double_array"
+    ),
+    ParameterSpec(
+        "safety.robot_omega_max", None, "each robot's limit on |omega|, in robots' order", "rad/s", kind="double_array"
+    ),
+    ParameterSpec(
+        "safety.reference_footprint",
+        0.0,
+        "the footprint min_distance is meant for: robots keep min_distance - it between their bodies",
+        "m",
+        (0.0, INF),
+    ),
 )

@@ -204,20 +204,26 @@ def surroundings_bytes(t: float, frame_id: str, agent_ids, x, y, heading, age) -
     return bytes(buffer)
 
 
-def surroundings_read(data: bytes) -> tuple[tuple[int, int], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def surroundings_read(data: bytes, ids: bool = False) -> tuple:
     """((stamp sec, nanosec), x, y, heading, age) of a serialized cmas_msgs/Surroundings, read from
-    its bytes (any encoding other than plain little-endian CDR is deserialized)."""
+    its bytes (any encoding other than plain little-endian CDR is deserialized); with ``ids``, the
+    robots' ids (a list of str) follow."""
     if data[:2] != CDR_LE:
         msg = deserialize_message(data, Surroundings)
         x, y, heading, age = (np.asarray(values, dtype=float) for values in (msg.x, msg.y, msg.heading, msg.age))
-        return (msg.header.stamp.sec, msg.header.stamp.nanosec), x, y, heading, age
+        named = (list(msg.agent_id),) if ids else ()
+        return ((msg.header.stamp.sec, msg.header.stamp.nanosec), x, y, heading, age, *named)
     sec, nanosec = struct.unpack_from("<iI", data, 4)
     at = 8  # body offsets: the frame_id's length
     at = (at + 4 + struct.unpack_from("<I", data, 4 + at)[0] + 3) & ~3  # the agent ids' count
     (count,) = struct.unpack_from("<I", data, 4 + at)
     at += 4
+    agents = []
     for _ in range(count):
-        at = (at + 4 + struct.unpack_from("<I", data, 4 + at)[0] + 3) & ~3
+        (size,) = struct.unpack_from("<I", data, 4 + at)
+        if ids:
+            agents.append(data[8 + at : 8 + at + size - 1].decode())  # without its NUL
+        at = (at + 4 + size + 3) & ~3
     arrays = []
     for _ in range(4):
         at = (at + 3) & ~3
@@ -227,4 +233,5 @@ def surroundings_read(data: bytes) -> tuple[tuple[int, int], np.ndarray, np.ndar
             at = (at + 7) & ~7
         arrays.append(np.frombuffer(data, dtype="<f8", count=n, offset=4 + at).astype(float))
         at += 8 * n
-    return (sec, nanosec), arrays[0], arrays[1], arrays[2], arrays[3]
+    named = (agents,) if ids else ()
+    return ((sec, nanosec), arrays[0], arrays[1], arrays[2], arrays[3], *named)

@@ -245,6 +245,7 @@ class SafetyFilter:
         v_max=None,
         omega_max=None,
         errors=None,
+        spacings=None,
         circulate: float = 0.0,
         sensed=None,
     ) -> SafetyResult:
@@ -253,14 +254,16 @@ class SafetyFilter:
         ``positions`` (K, 2): the neighbours' sensed centres; ``headings`` (K,): theirs (NaN where
         unknown; None: all unknown); ``ages`` (K,): s since each was sensed (None: 0); ``v_max``,
         ``omega_max``, ``errors`` (K,): per-neighbour limits and localization errors (None: the
-        constructor's). Labels ``robot k`` in ``active`` index these arrays. ``circulate`` (m/s,
+        constructor's); ``spacings`` (K,): m added to ``min_distance`` for each neighbour (a team
+        of robots of different sizes, :class:`cmas_common.safety_layer.TeamBodies`; None: 0).
+        Labels ``robot k`` in ``active`` index these arrays. ``circulate`` (m/s,
         >= 0): where the nominal pushes into a barrier, the QP projects the right-hand rule's
         command at that speed instead (:func:`circulation`, a deadlock breaker's); the result's
         changes are against the (v, omega) given. ``sensed`` (C, 3): circles (x, y, radius) seen
         this step (a range scan, :func:`cmas_common.scan.scan_circles` and ``to_world``), kept
         clear like the static obstacles; labels ``sensed k``.
         """
-        A, b, rows = self._rows(pose, positions, headings, ages, v_max, omega_max, errors, sensed)
+        A, b, rows = self._rows(pose, positions, headings, ages, v_max, omega_max, errors, sensed, spacings)
         count = len(b)
         v_lo, v_hi = self._v_bounds
         w_lo, w_hi = self._omega_bounds
@@ -269,7 +272,7 @@ class SafetyFilter:
             if turned is not None:
                 v_turned, omega_turned = turned
                 result = self.filter(pose, v_turned, omega_turned, positions, headings, ages, v_max=v_max,
-                                     omega_max=omega_max, errors=errors, sensed=sensed)  # fmt: skip
+                                     omega_max=omega_max, errors=errors, spacings=spacings, sensed=sensed)  # fmt: skip
                 return self._result(v, omega, result.v, result.omega, result.active, result.slack, result.constraints)
         if count == 0 or not (A @ (v, omega) > b).any():
             v_out = v if v_lo <= v <= v_hi else min(max(v, v_lo), v_hi)
@@ -307,7 +310,7 @@ class SafetyFilter:
         changed = dv != 0 or dw != 0
         return SafetyResult(v_out, w_out, changed, dv, dw, change, active, slack > 0, slack, count)
 
-    def _rows(self, pose, positions, headings, ages, v_max, omega_max, errors, sensed=None):
+    def _rows(self, pose, positions, headings, ages, v_max, omega_max, errors, sensed=None, spacings=None):
         """The safety rows A u <= b (u-space) that can bind within the box, and their indices in
         the order robots, obstacles, sensed circles, arena (:meth:`_names`)."""
         x, y, phi = (float(c) for c in pose)
@@ -333,6 +336,8 @@ class SafetyFilter:
                         0.0,
                     )
             radius = self.pair_radius(age, v_max, omega_max, errors, known)
+            if spacings is not None:
+                radius = radius + np.asarray(spacings, dtype=float).reshape(k)
             parts_d.append(p - q)
             parts_r2.append(radius * radius)
             parts_gain.append(np.full(k, gamma * self.responsibility))

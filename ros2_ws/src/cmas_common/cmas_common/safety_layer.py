@@ -6,7 +6,8 @@ robots around it (:meth:`SafetyLayer.sense`: ids, centres, headings and the age 
 report's stamp; a simulator's range sensor) or the last state heard from each other robot
 (:meth:`SafetyLayer.hear`: robots outside cmas, whose states are on the network), the circles a
 range scan shows (:meth:`SafetyLayer.scan`), and the filter's activity: the steps it filtered,
-changed, could not satisfy, and its largest change. The agent node calls
+changed, could not satisfy, and its largest change. In a team of robots of different sizes and
+limits (:class:`TeamBodies`) each robot sensed is known by its id. The agent node calls
 :meth:`SafetyLayer.apply` as the last thing before a command is sent; the age of each robot
 sensed is its age at the report (or its state's stamp) plus the time since.
 """
@@ -21,7 +22,48 @@ import numpy as np
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.safety import DeadlockBreaker, SafetyFilter
 
-__all__ = ["SafetyActivity", "SafetyLayer", "SafetySettings"]
+__all__ = ["SafetyActivity", "SafetyLayer", "SafetySettings", "TeamBodies"]
+
+
+@dataclass(frozen=True)
+class TeamBodies:
+    """A team whose robots differ: each one's footprint (m, its diameter) and actuator limits by
+    id, and the footprint ``min_distance`` is meant for (``reference``). Robots i and j keep their
+    centres ``min_distance + (f_i + f_j) / 2 - reference`` apart: the same clearance
+    ``min_distance - reference`` between their bodies whatever their sizes (two robots of the
+    reference footprint: ``min_distance``). A robot sensed that is not in the table (an intruder)
+    is taken as the largest and fastest of it."""
+
+    ids: tuple[str, ...]
+    footprints: tuple[float, ...]
+    v_max: tuple[float, ...]
+    omega_max: tuple[float, ...]
+    reference: float
+
+    def __post_init__(self) -> None:
+        if not len(self.ids) == len(self.footprints) == len(self.v_max) == len(self.omega_max):
+            raise ValueError(
+                f"safety.robots: expected one footprint, v_max and omega_max per robot, got {len(self.ids)} robots, "
+                f"{len(self.footprints)} footprints, {len(self.v_max)} v_max, {len(self.omega_max)} omega_max"
+            )
+        values = (*self.footprints, *self.v_max, *self.omega_max, self.reference)
+        if not all(math.isfinite(v) and v > 0 for v in values):
+            raise ValueError("safety.robot_*: expected positive footprints and limits for every robot")
+
+    def footprint(self, robot: str) -> float:
+        """m, ``robot``'s footprint (the largest of the team for one not in it)."""
+        return self.footprints[self.ids.index(robot)] if robot in self.ids else max(self.footprints)
+
+    def of(self, own: str, robots) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(spacings, v_max, omega_max) of ``robots`` as ``own`` senses them, for the filter."""
+        index = {robot: k for k, robot in enumerate(self.ids)}
+        last = len(self.ids)  # the stand-in for a robot not in the table
+        rows = np.array([index.get(robot, last) for robot in robots], dtype=int)
+        footprints = np.array([*self.footprints, max(self.footprints)])
+        v_max = np.array([*self.v_max, max(self.v_max)])
+        omega_max = np.array([*self.omega_max, max(self.omega_max)])
+        spacings = (self.footprint(own) + footprints[rows]) / 2 - self.reference
+        return spacings, v_max[rows], omega_max[rows]
 
 
 @dataclass(frozen=True)
@@ -39,6 +81,8 @@ class SafetySettings:
     arena: tuple[float, float, float, float] | None = None
     deadlock_breaker: bool = False
     neighbour_limits: ActuatorLimits | None = None
+    bodies: TeamBodies | None = None  # a team of robots of different sizes or limits
+    robot: str = ""  # this robot's id in ``bodies``
 
 
 @dataclass
@@ -84,17 +128,21 @@ class SafetyLayer:
             neighbour_limits=settings.neighbour_limits,
         )
         self.filter: SafetyFilter | DeadlockBreaker = DeadlockBreaker(core) if settings.deadlock_breaker else core
+        self.bodies, self.robot = settings.bodies, settings.robot
         self.activity = SafetyActivity()
         self.report_stamp: float | None = None  # s, the stamp of the last report sensed
         self._positions = np.zeros((0, 2))
         self._headings = np.zeros(0)
         self._ages = np.zeros(0)
+        self._ids: list[str] = []  # the robots of the last report, with bodies
         self._heard: dict[str, tuple[float, float, float, float]] = {}  # robot -> (stamp, x, y, heading)
         self._scanned: np.ndarray | None = None  # (C, 3) circles in the world frame
 
-    def sense(self, stamp: float, x, y, heading, age) -> None:
-        """A report stamped ``stamp``: the robots sensed, each ``age`` s old at the stamp."""
+    def sense(self, stamp: float, x, y, heading, age, ids=()) -> None:
+        """A report stamped ``stamp``: the robots sensed, each ``age`` s old at the stamp, by id
+        (``ids``: needed with bodies)."""
         self.report_stamp = stamp
+        self._ids = list(ids) if len(ids) else [""] * len(x)  # by no id: the team's largest
         self._positions = np.column_stack([np.asarray(x, dtype=float), np.asarray(y, dtype=float)])
         self._headings = np.asarray(heading, dtype=float)
         self._ages = np.asarray(age, dtype=float)
@@ -126,11 +174,17 @@ class SafetyLayer:
         from its place (the deadlock breaker's progress measure)."""
         positions, headings, ages = self._sensed(t)
         scanned = self._scanned if self._scanned is not None and len(self._scanned) else None
+        bodies: dict = {}
+        if self.bodies is not None and len(positions):
+            spacings, v_max, omega_max = self.bodies.of(self.robot, [*self._ids, *self._heard])
+            bodies = {"spacings": spacings, "v_max": v_max, "omega_max": omega_max}
         if isinstance(self.filter, DeadlockBreaker):
-            result = self.filter.filter(pose, v, omega, positions, headings, ages, error=distance, sensed=scanned)
+            result = self.filter.filter(
+                pose, v, omega, positions, headings, ages, error=distance, sensed=scanned, **bodies
+            )
             self.activity.circulating = self.filter.steps
         else:
-            result = self.filter.filter(pose, v, omega, positions, headings, ages, sensed=scanned)
+            result = self.filter.filter(pose, v, omega, positions, headings, ages, sensed=scanned, **bodies)
         record = self.activity
         record.steps += 1
         record.changed += int(result.changed)

@@ -10,7 +10,9 @@ Each reading carries its age at the step, so a filter's margin can grow with it.
 :class:`ContactMonitor` watches the true poses at each control step: the smallest distance
 between two robots' centres (with when and which pair), the contacts (two centres closer than
 ``footprint``; one per pair and episode) and the steps any pair spends in contact, and the same
-against static circular obstacles (a centre closer than r + footprint / 2).
+against static circular obstacles (a centre closer than r + footprint / 2). In a team of robots
+of different footprints, i and j touch at (f_i + f_j) / 2, and the smallest gap between two
+bodies (centre distance minus that) is kept with its time and pair.
 """
 
 from __future__ import annotations
@@ -83,10 +85,19 @@ class RangeSensor:
 class ContactMonitor:
     """The closest approach and the contacts of a team, from its true poses (module docstring)."""
 
-    def __init__(self, n: int, footprint: float, obstacles: Sequence[Sequence[float]] = ()):
-        self.footprint = float(footprint)
+    def __init__(self, n: int, footprint: float | Sequence[float], obstacles: Sequence[Sequence[float]] = ()):
+        """``footprint``: m, every robot's diameter, or one per robot (a team of different robots:
+        i and j touch when their centres are closer than (f_i + f_j) / 2)."""
+        each = np.broadcast_to(np.asarray(footprint, dtype=float), (n,))
+        self.footprint: float | list[float] = each.tolist() if isinstance(footprint, Sequence) else float(footprint)
         self.obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
         self.pair_i, self.pair_j = np.triu_indices(n, 1)
+        self._touching = (each[self.pair_i] + each[self.pair_j]) / 2  # centre distance of a contact, per pair
+        self._radius = each[:, None] / 2
+        self.mixed = isinstance(footprint, Sequence)  # then the closest bodies are reported too
+        self.min_gap = math.inf  # m, the smallest distance between two robots' bodies
+        self.min_gap_time: float | None = None
+        self.min_gap_pair: tuple[int, int] | None = None
         self.in_contact = np.zeros(len(self.pair_i), dtype=bool)
         self.on_obstacle = np.zeros((n, len(self.obstacles)), dtype=bool)
         self.min_distance = math.inf
@@ -106,13 +117,19 @@ class ContactMonitor:
             if d[k] < self.min_distance:
                 self.min_distance, self.min_distance_time = float(d[k]), t
                 self.min_distance_pair = (int(self.pair_i[k]), int(self.pair_j[k]))
-            contact = d < self.footprint
+            contact = d < self._touching
+            if self.mixed:
+                gaps = d - self._touching
+                g = int(np.argmin(gaps))
+                if gaps[g] < self.min_gap:
+                    self.min_gap, self.min_gap_time = float(gaps[g]), t
+                    self.min_gap_pair = (int(self.pair_i[g]), int(self.pair_j[g]))
             self.collisions += int(np.count_nonzero(contact & ~self.in_contact))
             self.contact_steps += int(np.count_nonzero(contact))
             self.in_contact = contact
         if len(self.obstacles):
             gap = np.hypot(*(xy[:, None, :] - self.obstacles[None, :, :2]).transpose(2, 0, 1))
-            clearance = gap - self.obstacles[None, :, 2] - self.footprint / 2
+            clearance = gap - self.obstacles[None, :, 2] - self._radius
             self.min_obstacle_clearance = min(self.min_obstacle_clearance, float(clearance.min()))
             touching = clearance < 0
             self.obstacle_collisions += int(np.count_nonzero(touching & ~self.on_obstacle))
@@ -130,4 +147,14 @@ class ContactMonitor:
             "contact_steps": self.contact_steps,
             "obstacle_collisions": self.obstacle_collisions,
             "min_obstacle_clearance": None if math.isinf(self.min_obstacle_clearance) else self.min_obstacle_clearance,
+            **(self._gaps(robots) if self.mixed else {}),
+        }
+
+    def _gaps(self, robots: Sequence[str]) -> dict:
+        """The closest bodies of a team of different robots: centre distance minus (f_i + f_j) / 2."""
+        pair = self.min_gap_pair
+        return {
+            "min_gap": None if math.isinf(self.min_gap) else self.min_gap,
+            "min_gap_time": self.min_gap_time,
+            "min_gap_pair": None if pair is None else [robots[pair[0]], robots[pair[1]]],
         }

@@ -79,6 +79,7 @@ class SimulatorNode(Managed, Node):
         self.command_wait = p["command_wait"]
         self.cmd_timeout = p["cmd_timeout"]
         self.limits = ActuatorLimits.from_parameters(p["v_max"], p["omega_max"])
+        self.robot_limits = self._robot_limits(p)
         self.position_std = p["noise_position_std"]
         self.heading_std = p["noise_heading_std"]
         self.rng = np.random.default_rng(p["noise_seed"])
@@ -163,6 +164,20 @@ class SimulatorNode(Managed, Node):
         self.steps_per_clock = steps_per_control * controls_per_clock
         self.total_steps = int(round(self.duration * self.physics_rate))
 
+    def _robot_limits(self, p: dict) -> tuple[np.ndarray, np.ndarray] | None:
+        """Each robot's (v_max, omega_max) of a team of different robots (``robot_v_max``,
+        ``robot_omega_max``, 0: none), or None: the team's limits for every robot."""
+        if p["robot_v_max"] is None and p["robot_omega_max"] is None:
+            return None
+        n = len(self.robots)
+        each = []
+        for name in ("robot_v_max", "robot_omega_max"):
+            values = np.asarray(p[name] if p[name] is not None else [0.0] * n, dtype=float)
+            if len(values) != n or not np.isfinite(values).all() or (values < 0).any():
+                raise ValueError(f"{name}: expected {n} numbers >= 0 (one per robot), got {values.tolist()}")
+            each.append(np.where(values > 0, values, math.inf))
+        return each[0], each[1]
+
     def _sensing(self, p: dict) -> None:
         """The contacts counted from the true poses, and each robot's ``surroundings`` report
         (cmas_msgs/Surroundings, with ``sensing_range`` > 0) for its safety filter."""
@@ -170,8 +185,13 @@ class SimulatorNode(Managed, Node):
         obstacles = list(p["obstacles"] or [])
         if len(obstacles) % 3:
             raise ValueError(f"obstacles: expected [x, y, r] concatenated, got {len(obstacles)} numbers")
+        footprint = p["footprint"] if p["robot_footprints"] is None else list(p["robot_footprints"])
+        if not isinstance(footprint, float) and (len(footprint) != n or min(footprint) <= 0):
+            raise ValueError(f"robot_footprints: expected {n} positive numbers (one per robot), got {footprint}")
         self.contacts = (
-            ContactMonitor(n, p["footprint"], np.reshape(obstacles, (-1, 3)).tolist()) if p["footprint"] > 0 else None
+            ContactMonitor(n, footprint, np.reshape(obstacles, (-1, 3)).tolist())
+            if not isinstance(footprint, float) or footprint > 0
+            else None
         )
         self.sensor = None
         self.surroundings_pubs: list[CountingPublisher] = []
@@ -323,9 +343,12 @@ class SimulatorNode(Managed, Node):
         for i in np.flatnonzero(~stale & self.stale):
             self.get_logger().info(f"{self.robots[i]}: commands fresh again")
         self.stale = stale
-        v, omega = self.limits.saturate(
-            np.where(stale, 0.0, self.commands[:, 0]), np.where(stale, 0.0, self.commands[:, 1])
-        )
+        v, omega = np.where(stale, 0.0, self.commands[:, 0]), np.where(stale, 0.0, self.commands[:, 1])
+        if self.robot_limits is None:
+            v, omega = self.limits.saturate(v, omega)
+        else:  # each robot its own
+            v_max, omega_max = self.robot_limits
+            v, omega = np.clip(v, -v_max, v_max), np.clip(omega, -omega_max, omega_max)
         if self.disturbance:
             v, omega = disturb_command(v, omega, **self.disturbance)
         self.applied = np.column_stack([v, omega])

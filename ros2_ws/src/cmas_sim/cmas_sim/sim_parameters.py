@@ -78,6 +78,27 @@ PARAMETERS: Table = (
         (0.0, INF),
     ),
     ParameterSpec(
+        "robot_footprints",
+        None,
+        "each robot's diameter in robots' order, a team of different robots (absent: footprint for all)",
+        "m",
+        kind="double_array",
+    ),
+    ParameterSpec(
+        "robot_v_max",
+        None,
+        "each robot's limit on |v| in robots' order, a team of different robots (absent: v_max for all)",
+        "m/s",
+        kind="double_array",
+    ),
+    ParameterSpec(
+        "robot_omega_max",
+        None,
+        "each robot's limit on |omega| in robots' order (absent: omega_max for all)",
+        "rad/s",
+        kind="double_array",
+    ),
+    ParameterSpec(
         "obstacles",
         None,
         "static circles [x, y, r] concatenated, for the collisions counted",

@@ -82,7 +82,7 @@ from cmas_tools.scenario_sections import (
     with_graph_schedule,
     with_network,
 )
-from cmas_tools.scenario_team import FILTER_KEYS, SWITCH, TeamSpec, team_spec
+from cmas_tools.scenario_team import BODY_KEYS, FILTER_KEYS, SWITCH, TeamSpec, team_spec
 
 
 @dataclass(frozen=True)
@@ -381,7 +381,8 @@ def _rates(top: Fields) -> tuple[float, float, float]:
 
 def _leader(top: Fields, path: Path, defaults: RobotImpairments) -> LeaderSpec:
     """The ``leader`` entry (its gain and synthesis paths anchored at the scenario's folder)."""
-    leader_keys = {"id", "pose", "controller", "gains", "synthesis", "allow_uncertified", "kanayama"} | _IMPAIRMENT_KEYS
+    leader_keys = {"id", "pose", "controller", "gains", "synthesis", "allow_uncertified", "kanayama", "footprint"}
+    leader_keys |= _IMPAIRMENT_KEYS
     lf = top.mapping("leader", allowed=leader_keys, required={"pose"})
     controller = lf.text("controller", default(leader_parameters.PARAMETERS, "controller"), choices=CONTROLLERS)
     gains = lf.path("gains", None, anchor=path.parent, allow_none=True)
@@ -409,7 +410,7 @@ def _followers(top: Fields, leader: LeaderSpec, defaults: RobotImpairments) -> t
     followers = []
     follower_fields = top.mappings(
         "followers",
-        allowed={"id", "pose", "speed", "leader_weight", "neighbours", "place"} | _IMPAIRMENT_KEYS,
+        allowed={"id", "pose", "speed", "leader_weight", "neighbours", "place"} | BODY_KEYS | _IMPAIRMENT_KEYS,
         required={"id", "pose"},
     )
     for ff in follower_fields:

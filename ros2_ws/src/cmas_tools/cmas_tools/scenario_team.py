@@ -15,6 +15,14 @@ agent filters its command, last, against the robots its simulated range sensor r
 ``safety.sensing_range`` (the simulator's ``surroundings``), the scenario's ``obstacles``
 (circles [x, y, r]) and an optional ``arena`` [x_min, x_max, y_min, y_max]. ``footprint`` (m,
 the robot's diameter) is what the simulator counts a collision by: two centres closer than it.
+
+A team of different robots: a follower's entry may give its own ``footprint`` (m) and ``limits``
+({v_max, omega_max}; the scenario's ``limits`` are the leader's and every other robot's), the
+leader's entry its ``footprint``. Then two robots i and j count as touching when their centres
+are closer than (f_i + f_j) / 2, and the filter keeps them min_distance + (f_i + f_j) / 2 -
+footprint apart (the clearance min_distance - footprint between their bodies): every agent knows
+the team's footprints and limits by id (:class:`cmas_common.safety_layer.TeamBodies`), as it
+knows the obstacles.
 """
 
 from __future__ import annotations
@@ -26,12 +34,12 @@ from typing import TYPE_CHECKING, Any
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.fields import MISSING, Fields
 from cmas_follower.formation import FormationError, check_formation
-from cmas_tools.scenario_fields import MAX_COORDINATE, MAX_GAIN, MAX_WAIT
+from cmas_tools.scenario_fields import MAX_COORDINATE, MAX_GAIN, MAX_SPEED, MAX_TURN_RATE, MAX_WAIT
 
 if TYPE_CHECKING:
     from cmas_tools.scenario import Scenario
 
-__all__ = ["FILTER_KEYS", "PROTOCOLS", "SafetySpec", "TeamSpec", "team_spec"]
+__all__ = ["BODY_KEYS", "FILTER_KEYS", "PROTOCOLS", "RobotBody", "SafetySpec", "TeamSpec", "team_spec"]
 
 PROTOCOLS = ("paper", "formation")
 
@@ -61,6 +69,18 @@ class SafetySpec:
     arena: tuple[float, float, float, float] | None = None
 
 
+#: A robot entry's keys of its own body: the leader's ``footprint``, a follower's and its ``limits``.
+BODY_KEYS = frozenset({"footprint", "limits"})
+
+
+@dataclass(frozen=True)
+class RobotBody:
+    """One robot of a team of different robots: its footprint (m, its diameter) and its limits."""
+
+    footprint: float
+    limits: ActuatorLimits
+
+
 #: The ``safety:`` keys of the filter (the others are the timeouts of :mod:`cmas_tools.scenario`).
 FILTER_KEYS = frozenset(SafetySpec.__dataclass_fields__)
 #: ``safety.filter``: false turns the filter off (robots outside cmas have it on by default).
@@ -79,6 +99,9 @@ class TeamSpec:
     safety: SafetySpec | None = None
     filter_off: bool = False  # ``safety.filter: false``: no filter, not even for robots outside cmas
     limited: bool = False  # the scenario gives finite v_max and omega_max (the filter needs both)
+    #: every robot's body by id when a robot's entry gives its own (a team of different robots), else empty
+    bodies: dict[str, RobotBody] = field(default_factory=dict)
+    footprint: float = DEFAULT_FOOTPRINT  # the team's (``safety.footprint``): min_distance is meant for it
 
     def safety_for(self, external: bool) -> SafetySpec | None:
         """The filter of a run: the scenario's; with robots outside cmas, Burger defaults unless
@@ -97,19 +120,53 @@ def team_spec(top: Fields, scenario: Scenario) -> TeamSpec:
     protocol = top.text("protocol", "paper", choices=PROTOCOLS)
     observer = top.mapping("observer", {}, allowed={"gain"}) if "observer" in top else None
     gain = observer.number("gain", 5.0, positive=True, maximum=MAX_GAIN, unit="1/s") if observer is not None else 5.0
-    places = _places(top, scenario, protocol)
+    safety = _safety(top.mapping("safety", {}), scenario.control_rate, scenario)
+    footprint = DEFAULT_FOOTPRINT if safety is None else safety.footprint
+    bodies = _bodies(top, scenario, footprint)
+    places = _places(top, scenario, protocol, bodies)
     return TeamSpec(
         protocol=protocol,
         observer=protocol == "formation" or observer is not None,
         observer_gain=gain,
         places=places,
-        safety=_safety(top.mapping("safety", {}), scenario.control_rate, scenario),
+        safety=safety,
         filter_off=top.mapping("safety", {}).get("filter", True) is False,
         limited=scenario.v_max is not None and scenario.omega_max is not None,
+        bodies=bodies,
+        footprint=footprint,
     )
 
 
-def _places(top: Fields, scenario: Scenario, protocol: str) -> dict[str, tuple[float, float]]:
+def _bodies(top: Fields, scenario: Scenario, footprint: float) -> dict[str, RobotBody]:
+    """Every robot's body when an entry gives its own ``footprint`` or ``limits``, else none."""
+    entries = [(top.mapping("leader"), scenario.leader.id)]
+    entries += [(entry, f.id) for entry, f in zip(top.mappings("followers"), scenario.followers, strict=True)]
+    if not any(BODY_KEYS.intersection(entry.data) for entry, _ in entries):
+        return {}
+    team_limits = ActuatorLimits(scenario.v_max, scenario.omega_max)
+    bodies = {}
+    for entry, robot in entries:
+        own = footprint
+        if "footprint" in entry:
+            own = entry.number("footprint", positive=True, maximum=MAX_COORDINATE, unit="m")
+        limits = team_limits
+        if "limits" in entry:
+            if scenario.v_max is None or scenario.omega_max is None:
+                entry.fail(
+                    "limits", "a robot's own limits need the scenario's limits.v_max and omega_max (the leader's)"
+                )
+            given = entry.mapping("limits", allowed={"v_max", "omega_max"})
+            limits = ActuatorLimits(
+                given.number("v_max", scenario.v_max, positive=True, maximum=MAX_SPEED, unit="m/s"),
+                given.number("omega_max", scenario.omega_max, positive=True, maximum=MAX_TURN_RATE, unit="rad/s"),
+            )
+        bodies[robot] = RobotBody(own, limits)
+    return bodies
+
+
+def _places(
+    top: Fields, scenario: Scenario, protocol: str, bodies: dict[str, RobotBody]
+) -> dict[str, tuple[float, float]]:
     """Each follower's ``place`` (formation: required of every follower; paper: refused)."""
     entries = top.mappings("followers")
     places = {}
@@ -123,19 +180,26 @@ def _places(top: Fields, scenario: Scenario, protocol: str) -> dict[str, tuple[f
         a_x, a_y = _within(entry, "place", entry.array("place", (2,)))
         places[follower.id] = (a_x, a_y)
     if places:
-        _check_places(top, scenario, places)
+        _check_places(top, scenario, places, bodies)
     return places
 
 
-def _check_places(top: Fields, scenario: Scenario, places: dict[str, tuple[float, float]]) -> None:
-    """Refuse places the limits cannot hold on the reference (check_formation's 0.9)."""
+def _check_places(
+    top: Fields, scenario: Scenario, places: dict[str, tuple[float, float]], bodies: dict[str, RobotBody]
+) -> None:
+    """Refuse places the limits (each follower's own) cannot hold on the reference
+    (check_formation's 0.9)."""
     series = scenario.trajectory().sample_many(_sample_times(scenario))
     v_range = (float(min(series.v)), float(max(series.v)))
     w_range = (float(min(series.omega)), float(max(series.omega)))
-    limits = ActuatorLimits(scenario.v_max, scenario.omega_max)
-    offsets: dict[Hashable, Sequence[float]] = {f: place for f, place in places.items()}
+    team_limits = ActuatorLimits(scenario.v_max, scenario.omega_max)
+    groups: dict[ActuatorLimits, dict[Hashable, Sequence[float]]] = {}
+    for follower, place in places.items():
+        limits = bodies[follower].limits if follower in bodies else team_limits
+        groups.setdefault(limits, {})[follower] = place
     try:
-        check_formation(offsets, v_range, w_range, limits)
+        for limits, offsets in groups.items():
+            check_formation(offsets, v_range, w_range, limits)
     except FormationError as exc:
         top.fail("followers", f"place: {exc}")
 

@@ -540,6 +540,11 @@ def formation_setup(scenario, duration: float | None = None) -> FormationSetup:
         raise ValueError(f"{scenario.path}: reference: the formation team offline runs a counter-clockwise circle")
     if scenario.v_max is None or scenario.omega_max is None:
         raise ValueError(f"{scenario.path}: limits: the formation team offline needs finite v_max and omega_max")
+    if team.bodies:
+        raise ValueError(
+            f"{scenario.path}: footprint, limits: a team of different robots runs on the ROS path only (cmas run), "
+            "not in the formation team offline"
+        )
     safety = team.safety
     options = {}
     if safety is not None:

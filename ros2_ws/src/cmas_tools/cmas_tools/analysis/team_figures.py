@@ -69,7 +69,11 @@ def fig_distance(team: TeamSeries, safety: dict):
     ax.plot(t, d, color="tab:blue", label="closest pair (recorded poses)")
     if safety.get("min_distance_limit") is not None:
         ax.axhline(safety["min_distance_limit"], color="tab:red", linestyle="--", label="safety.min_distance")
-    ax.axhline(safety.get("footprint", 0.0), color="black", linestyle=":", label="footprint (contact)")
+    footprint = safety.get("footprint", 0.0)
+    if isinstance(footprint, list):  # robots of different sizes: the two smallest touch first
+        ax.axhline(min(footprint), color="black", linestyle=":", label="smallest footprint (contact)")
+    else:
+        ax.axhline(footprint, color="black", linestyle=":", label="footprint (contact)")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("distance (m)")
     ax.set_ylim(bottom=0)
@@ -151,9 +155,11 @@ def team_markdown(metrics: dict) -> list[str]:
     safety = metrics.get("safety")
     if safety and safety.get("min_distance") is not None:
         pair = " and ".join(safety.get("min_distance_pair") or [])
+        mixed = isinstance(safety.get("footprint"), list)
         if "collisions" in safety:
+            touching = "(f_i + f_j) / 2" if mixed else f"the footprint {safety['footprint']:g} m"
             counted = (
-                f"{safety['collisions']} collisions (centres closer than the footprint {safety['footprint']:g} m, "
+                f"{safety['collisions']} collisions (centres closer than {touching}, "
                 f"the simulator's true poses), {safety['obstacle_collisions']} with obstacles."
             )
         else:
@@ -167,10 +173,18 @@ def team_markdown(metrics: dict) -> list[str]:
             "",
             f"Closest approach {safety['min_distance']:.3f} m ({pair}, at {safety['min_distance_time']:.2f} s); {counted}",
         ]
+        if "min_gap_limit" in safety:
+            gap_pair = " and ".join(safety.get("min_gap_pair") or [])
+            lines.append(
+                f"Robots of different sizes: the closest bodies were {safety['min_gap']:.3f} m apart ({gap_pair}, at "
+                f"{safety['min_gap_time']:.2f} s), against the clearance {safety['min_gap_limit']:g} m the filter keeps."
+            )
         if "min_distance_limit" in safety:
             held = "held" if safety["limit_held"] else "**not held**"
+            limit = "clearance" if "min_gap_limit" in safety else "limit"
+            value = safety.get("min_gap_limit", safety["min_distance_limit"])
             lines.append(
-                f"The filter's limit of {safety['min_distance_limit']:g} m was {held}; it changed the command on up to "
+                f"The filter's {limit} of {value:g} m was {held}; it changed the command on up to "
                 f"{100 * safety['changed_fraction']:.1f} % of a robot's steps (largest change {safety['largest_change']:.3f}), "
                 f"{safety['infeasible_steps']} steps without a command meeting every barrier."
             )

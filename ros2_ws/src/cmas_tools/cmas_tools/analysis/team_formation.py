@@ -116,7 +116,8 @@ def recorded_contacts(team: TeamSeries, footprint: float) -> dict:
 
 def safety_metrics(team: TeamSeries, stats: dict[str, dict], safety) -> dict:
     """The simulator's contacts (or, without a simulator, the closest approach of the recorded
-    states) and each agent's filter activity; ``safety``: the run's filter (None: none)."""
+    states) and each agent's filter activity; ``safety``: the run's filter (None: none). In a team
+    of different robots the limit held is the clearance between bodies, min_distance - footprint."""
     out: dict = {}
     min_distance = None if safety is None else safety.min_distance
     contacts = stats.get("simulator", {}).get("contacts")
@@ -124,7 +125,12 @@ def safety_metrics(team: TeamSeries, stats: dict[str, dict], safety) -> dict:
         contacts = recorded_contacts(team, DEFAULT_FOOTPRINT if safety is None else safety.footprint)
     if contacts:
         out.update(contacts)
-        if min_distance is not None:
+        if min_distance is not None and "min_gap" in contacts:  # robots of different sizes: their bodies
+            out["min_distance_limit"] = min_distance
+            out["min_gap_limit"] = min_distance - safety.footprint
+            gap = contacts["min_gap"]
+            out["limit_held"] = gap is not None and gap >= out["min_gap_limit"] - 1e-9
+        elif min_distance is not None:
             out["min_distance_limit"] = min_distance
             closest = contacts.get("min_distance")
             out["limit_held"] = closest is not None and closest >= min_distance - 1e-9

@@ -154,12 +154,35 @@ def _simulator(scenario: Scenario, stats: Path, duration: float, speed: float, l
     return values
 
 
+def _own_limits(scenario: Scenario, robot: str) -> dict:
+    """A robot's own ``v_max`` and ``omega_max`` where it has them (a team of different robots)."""
+    body = scenario.team.bodies.get(robot)
+    if body is None:
+        return {}
+    return {"v_max": body.limits.v_max or 0.0, "omega_max": body.limits.omega_max or 0.0}
+
+
+def _bodies(scenario: Scenario) -> dict:
+    """Every robot's limits and footprint, in ``robots`` order (a team of different robots): the
+    simulator's ``robot_*`` and an agent's ``safety.robot_*``."""
+    bodies = scenario.team.bodies
+    if not bodies:
+        return {}
+    robots = scenario.robot_ids
+    return {
+        "robot_v_max": [float(bodies[r].limits.v_max or 0.0) for r in robots],
+        "robot_omega_max": [float(bodies[r].limits.omega_max or 0.0) for r in robots],
+        "robot_footprints": [float(bodies[r].footprint) for r in robots],
+    }
+
+
 def _sensing(scenario: Scenario) -> dict:
     """The simulator's contact count (always) and, with the safety filter, its range sensor."""
     safety = scenario.team.safety
     if safety is None:
-        return {"footprint": DEFAULT_FOOTPRINT}
+        return {"footprint": DEFAULT_FOOTPRINT, **_bodies(scenario)}
     values: dict = {
+        **_bodies(scenario),
         "footprint": safety.footprint,
         "sensing_range": safety.sensing_range,
         "sensing_delay": safety.sensing_delay,
@@ -179,9 +202,10 @@ def _safety(scenario: Scenario, follower: bool, external: bool = False, robot: s
     safety = scenario.team.safety_for(external)
     if safety is None:
         return {}
+    bodies = scenario.team.bodies
     values: dict = {
         "min_distance": safety.min_distance,
-        "body_radius": safety.footprint / 2,
+        "body_radius": (bodies[robot].footprint if robot in bodies else safety.footprint) / 2,
         "look_ahead": safety.look_ahead,
         "look_aside": safety.look_aside,
         "barrier_gain": safety.barrier_gain,
@@ -192,6 +216,8 @@ def _safety(scenario: Scenario, follower: bool, external: bool = False, robot: s
         values["obstacles"] = [float(v) for circle in safety.obstacles for v in circle]
     if safety.arena is not None:
         values["arena"] = [float(v) for v in safety.arena]
+    if bodies:  # a team of different robots: who is how large and how fast
+        values |= {"robots": list(scenario.robot_ids), **_bodies(scenario), "reference_footprint": safety.footprint}
     if external:
         values["state_sources"] = [other for other in scenario.robot_ids if other != robot]
         scan = scenario.external_robot(robot).scan_topic
@@ -252,6 +278,7 @@ def _follower(scenario: Scenario, f: FollowerSpec, common: dict, stats: Path, ex
         "initial_speed": f.initial_speed,
         "neighbour_timeout": scenario.safety["neighbour_timeout"],
         "stats_file": str(stats / f"{f.id}.json"),
+        **_own_limits(scenario, f.id),
         **_safety(scenario, True, external, f.id),
         **_team(scenario, f),
     }

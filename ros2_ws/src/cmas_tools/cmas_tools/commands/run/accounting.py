@@ -272,10 +272,15 @@ def team_lines(metrics: dict) -> list[str]:
         text = f"closest pair {safety['min_distance']:.3f} m ({pair} at {safety['min_distance_time']:.2f} s)"
         if "collisions" in safety:
             text += f", {safety['collisions']} collisions"
-        if "min_distance_limit" in safety:
+        held = "held" if safety.get("limit_held") else "NOT held"
+        if "min_gap_limit" in safety:  # robots of different sizes: the gap between their bodies
+            gap_pair = " and ".join(safety.get("min_gap_pair") or [])
             text += (
-                f"; filter limit {safety['min_distance_limit']:g} m {'held' if safety['limit_held'] else 'NOT held'}"
+                f"; closest bodies {safety['min_gap']:.3f} m apart ({gap_pair} at {safety['min_gap_time']:.2f} s), "
+                f"filter clearance {safety['min_gap_limit']:g} m {held}"
             )
+        elif "min_distance_limit" in safety:
+            text += f"; filter limit {safety['min_distance_limit']:g} m {held}"
         lines.append(f"safety: {text}")
     return lines
 
