@@ -136,6 +136,12 @@ def test_the_team_offline_batch_refuses_a_team_it_does_not_simulate():
     data = yaml.safe_load((SCENARIOS / "paper.yaml").read_text()) | {"observer": {"gain": 5.0}}
     with pytest.raises(ValueError, match="not the observer"):
         team_model(scenario_from_dict(data, SCENARIOS / "paper.yaml"), 1.0)
+    limited = yaml.safe_load((SCENARIOS / "paper-limited.yaml").read_text())
+    limited["followers"][0]["limits"] = {"v_max": 0.26, "omega_max": 1.82}
+    with pytest.raises(ValueError, match="limits for every robot, not follower_1's own"):
+        team_model(scenario_from_dict(limited, SCENARIOS / "paper-limited.yaml"), 1.0)
+    limited["followers"][0] = {k: v for k, v in limited["followers"][0].items() if k != "limits"} | {"footprint": 0.3}
+    team_model(scenario_from_dict(limited, SCENARIOS / "paper-limited.yaml"), 1.0)  # a footprint alone: no matter
 
 
 def test_robots_outside_cmas_without_limits_get_no_default_filter(tmp_path):
@@ -155,3 +161,30 @@ def test_the_formation_team_offline_refuses_a_team_of_different_robots():
     scenario = scenario_from_dict(edited(lambda d: d["followers"][0].update(waffle)), Path("formation.yaml"))
     with pytest.raises(ValueError, match="a team of different robots runs on the ROS path only"):
         formation_setup(scenario)
+
+
+def test_a_team_of_different_robots_beside_robots_outside_cmas_is_judged_by_its_bodies():
+    """No simulator: the verdict from the recorded states. A Waffle (0.306 m) and a Burger with
+    centres 0.34 m apart (above min_distance 0.3 m) have bodies 0.098 m apart, inside the clearance
+    0.122 m: not held; a Burger and a smaller robot 0.31 m apart keep 0.171 m: held."""
+    import numpy as np
+
+    from cmas_tools.analysis.team_formation import safety_metrics
+    from cmas_tools.analysis.team_series import AgentSeries, TeamSeries
+    from cmas_tools.scenario_team import SafetySpec
+
+    def series(robot: str, x: float) -> AgentSeries:
+        t = np.arange(3) * 0.02
+        pose = np.column_stack([np.full(3, x), np.zeros(3), np.zeros(3)])
+        return AgentSeries(robot, t, pose, np.zeros((3, 2)), np.zeros((3, 2)), np.ones(3, dtype=bool))
+
+    def judged(xs: dict[str, float], footprints: dict[str, float]) -> dict:
+        team = TeamSeries("a", {robot: series(robot, x) for robot, x in xs.items()}, None)  # type: ignore[arg-type]
+        return safety_metrics(team, {"simulator": {"external": True}}, SafetySpec(0.3), footprints)
+
+    mixed = judged({"a": 0.0, "b": 0.34}, {"a": 0.306, "b": 0.178})  # bodies 0.098 m apart: inside 0.122
+    assert mixed["min_gap"] == pytest.approx(0.34 - 0.242) and mixed["min_gap_limit"] == pytest.approx(0.122)
+    assert mixed["limit_held"] is False and mixed["min_distance"] >= 0.3  # centres alone would say held
+    small = judged({"a": 0.0, "b": 0.31}, {"a": 0.178, "b": 0.1})  # bodies 0.171 m apart
+    assert small["limit_held"] is True and small["footprint"] == [0.178, 0.1]
+    assert "min_gap" not in judged({"a": 0.0, "b": 0.31}, {})  # a team all alike: centres against 0.3 m

@@ -14,6 +14,7 @@ sensed is its age at the report (or its state's stamp) plus the time since.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -54,14 +55,19 @@ class TeamBodies:
         """m, ``robot``'s footprint (the largest of the team for one not in it)."""
         return self.footprints[self.ids.index(robot)] if robot in self.ids else max(self.footprints)
 
+    @functools.cached_property
+    def _table(self) -> tuple[dict[str, int], np.ndarray, np.ndarray, np.ndarray]:
+        """Row by id, and the footprints and limits with a last row for a robot not in the table."""
+        index = {robot: k for k, robot in enumerate(self.ids)}
+        columns = (self.footprints, self.v_max, self.omega_max)
+        footprints, v_max, omega_max = (np.array([*values, max(values)]) for values in columns)
+        return index, footprints, v_max, omega_max
+
     def of(self, own: str, robots) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(spacings, v_max, omega_max) of ``robots`` as ``own`` senses them, for the filter."""
-        index = {robot: k for k, robot in enumerate(self.ids)}
-        last = len(self.ids)  # the stand-in for a robot not in the table
+        index, footprints, v_max, omega_max = self._table
+        last = len(self.ids)
         rows = np.array([index.get(robot, last) for robot in robots], dtype=int)
-        footprints = np.array([*self.footprints, max(self.footprints)])
-        v_max = np.array([*self.v_max, max(self.v_max)])
-        omega_max = np.array([*self.omega_max, max(self.omega_max)])
         spacings = (self.footprint(own) + footprints[rows]) / 2 - self.reference
         return spacings, v_max[rows], omega_max[rows]
 

@@ -89,12 +89,12 @@ class ContactMonitor:
         """``footprint``: m, every robot's diameter, or one per robot (a team of different robots:
         i and j touch when their centres are closer than (f_i + f_j) / 2)."""
         each = np.broadcast_to(np.asarray(footprint, dtype=float), (n,))
-        self.footprint: float | list[float] = each.tolist() if isinstance(footprint, Sequence) else float(footprint)
+        self.mixed = np.ndim(footprint) > 0  # one per robot: then the closest bodies are reported too
+        self.footprint: float | list[float] = each.tolist() if self.mixed else float(np.asarray(footprint))
         self.obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
         self.pair_i, self.pair_j = np.triu_indices(n, 1)
         self._touching = (each[self.pair_i] + each[self.pair_j]) / 2  # centre distance of a contact, per pair
         self._radius = each[:, None] / 2
-        self.mixed = isinstance(footprint, Sequence)  # then the closest bodies are reported too
         self.min_gap = math.inf  # m, the smallest distance between two robots' bodies
         self.min_gap_time: float | None = None
         self.min_gap_pair: tuple[int, int] | None = None

@@ -382,7 +382,8 @@ def _team_figures(team: TeamSeries, stats: dict[str, dict], scenario: Scenario |
         figures["estimates"] = estimates
     external = bool(stats.get("simulator", {}).get("external"))  # robots outside cmas: the filter is on by default
     filter_spec = scenario.team.safety_for(external) if scenario is not None else None
-    safety = safety_metrics(team, stats, filter_spec)
+    bodies = scenario.team.bodies if scenario is not None else {}
+    safety = safety_metrics(team, stats, filter_spec, {robot: body.footprint for robot, body in bodies.items()})
     if safety:
         figures["safety"] = safety
     return figures

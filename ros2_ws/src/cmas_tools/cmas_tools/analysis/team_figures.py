@@ -71,7 +71,8 @@ def fig_distance(team: TeamSeries, safety: dict):
         ax.axhline(safety["min_distance_limit"], color="tab:red", linestyle="--", label="safety.min_distance")
     footprint = safety.get("footprint", 0.0)
     if isinstance(footprint, list):  # robots of different sizes: the two smallest touch first
-        ax.axhline(min(footprint), color="black", linestyle=":", label="smallest footprint (contact)")
+        smallest = sorted(footprint)[:2]
+        ax.axhline(sum(smallest) / 2, color="black", linestyle=":", label="the two smallest robots' contact")
     else:
         ax.axhline(footprint, color="black", linestyle=":", label="footprint (contact)")
     ax.set_xlabel("t (s)")

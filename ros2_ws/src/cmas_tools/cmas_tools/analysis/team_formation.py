@@ -88,23 +88,28 @@ def estimate_metrics(team: TeamSeries) -> dict:
     return out
 
 
-def pair_distances(team: TeamSeries) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def pair_distances(team: TeamSeries, radii=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(t, the smallest centre-to-centre distance of the team at t, and the pair's indices into
-    ``team.agents``) from the recorded poses, at the leader's instants."""
+    ``team.agents``) from the recorded poses, at the leader's instants; with ``radii`` (one per
+    robot, m), the smallest distance between bodies (centres minus r_i + r_j) instead."""
     t = team.agents[team.leader].t
     xy = np.stack([_at(a.t, a.pose[:, :2], t, robot) for robot, a in team.agents.items()], axis=1)
     i, j = np.triu_indices(xy.shape[1], 1)
     d = np.hypot(*(xy[:, i] - xy[:, j]).transpose(2, 0, 1))
+    if radii is not None:
+        d = d - (np.asarray(radii)[i] + np.asarray(radii)[j])
     closest = np.argmin(d, axis=1)
     return t, d[np.arange(len(t)), closest], i[closest], j[closest]
 
 
-def recorded_contacts(team: TeamSeries, footprint: float) -> dict:
-    """The closest approach from the recorded poses (robots outside cmas: no simulator counts)."""
+def recorded_contacts(team: TeamSeries, footprint: float, footprints: dict[str, float] | None = None) -> dict:
+    """The closest approach from the recorded poses (robots outside cmas: no simulator counts);
+    ``footprints`` by robot (a team of different robots): contacts at (f_i + f_j) / 2, and the
+    closest bodies as the simulator reports them (``min_gap``)."""
     t, d, i, j = pair_distances(team)
     k = int(np.argmin(d))
     robots = list(team.agents)
-    return {
+    out = {
         "source": "recorded states",
         "footprint": footprint,
         "min_distance": float(d[k]),
@@ -112,9 +117,23 @@ def recorded_contacts(team: TeamSeries, footprint: float) -> dict:
         "min_distance_pair": [robots[int(i[k])], robots[int(j[k])]],
         "closer_than_footprint_steps": int(np.count_nonzero(d < footprint)),
     }
+    if footprints:
+        each = np.array([footprints.get(robot, footprint) for robot in robots])
+        _, gaps, gi, gj = pair_distances(team, each / 2)
+        g = int(np.argmin(gaps))
+        out |= {
+            "footprint": each.tolist(),
+            "closer_than_footprint_steps": int(np.count_nonzero(gaps < 0)),
+            "min_gap": float(gaps[g]),
+            "min_gap_time": float(t[g]),
+            "min_gap_pair": [robots[int(gi[g])], robots[int(gj[g])]],
+        }
+    return out
 
 
-def safety_metrics(team: TeamSeries, stats: dict[str, dict], safety) -> dict:
+def safety_metrics(
+    team: TeamSeries, stats: dict[str, dict], safety, footprints: dict[str, float] | None = None
+) -> dict:
     """The simulator's contacts (or, without a simulator, the closest approach of the recorded
     states) and each agent's filter activity; ``safety``: the run's filter (None: none). In a team
     of different robots the limit held is the clearance between bodies, min_distance - footprint."""
@@ -122,7 +141,7 @@ def safety_metrics(team: TeamSeries, stats: dict[str, dict], safety) -> dict:
     min_distance = None if safety is None else safety.min_distance
     contacts = stats.get("simulator", {}).get("contacts")
     if not contacts and stats.get("simulator", {}).get("external") and len(team.agents) > 1:
-        contacts = recorded_contacts(team, DEFAULT_FOOTPRINT if safety is None else safety.footprint)
+        contacts = recorded_contacts(team, DEFAULT_FOOTPRINT if safety is None else safety.footprint, footprints)
     if contacts:
         out.update(contacts)
         if min_distance is not None and "min_gap" in contacts:  # robots of different sizes: their bodies

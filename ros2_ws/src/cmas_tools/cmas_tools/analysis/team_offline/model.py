@@ -135,20 +135,9 @@ class TeamModel:
         return CommunicationGraph.from_config(config, require_leader_path=False)
 
 
-def team_model(
-    scenario: Scenario,
-    duration: float | None = None,
-    controller: str | None = None,
-    gains: str | None = None,
-    allow_uncertified: bool = False,
-    allow_clipping: bool = False,
-) -> TeamModel:
-    """The team of ``scenario`` (duration, leader controller and gains as ``cmas offline``'s
-    options: None means the scenario's). The gain file is checked as every command checks it
-    (:func:`~cmas_leader.controllers.make_controller`); its warnings are the model's ``notes``.
-    A ``graph_schedule:`` gives each follower its :class:`FollowerSchedule` as its node reads it
-    (through its ROS parameters: the same weights, in the same order)."""
-    duration = scenario.check_duration(duration)
+def _refuse_what_the_batch_does_not_run(scenario: Scenario) -> None:
+    """ValueError for a team the batch does not simulate: a killed agent, the formation protocol,
+    the safety filter, the observer, a robot with limits of its own."""
     kills = [f for f in scenario.faults if f.kind == "kill"]
     if kills:  # a process killed and restarted by cmas run --respawn: nothing here to kill
         raise ValueError(
@@ -171,6 +160,30 @@ def team_model(
             f"{beyond}; the formation team offline runs it (cmas sweep over a formation scenario, "
             "cmas_tools.analysis.formation_offline)"
         )
+    team_limits = ActuatorLimits(scenario.v_max, scenario.omega_max)
+    own = [robot for robot, body in team.bodies.items() if body.limits != team_limits]
+    if own:  # the batch holds one pair of limits for the whole team
+        raise ValueError(
+            f"{scenario.path}: limits: the team offline batch holds the scenario's limits for every robot, not "
+            f"{', '.join(own)}'s own; a team of different robots runs on the ROS path (cmas run)"
+        )
+
+
+def team_model(
+    scenario: Scenario,
+    duration: float | None = None,
+    controller: str | None = None,
+    gains: str | None = None,
+    allow_uncertified: bool = False,
+    allow_clipping: bool = False,
+) -> TeamModel:
+    """The team of ``scenario`` (duration, leader controller and gains as ``cmas offline``'s
+    options: None means the scenario's). The gain file is checked as every command checks it
+    (:func:`~cmas_leader.controllers.make_controller`); its warnings are the model's ``notes``.
+    A ``graph_schedule:`` gives each follower its :class:`FollowerSchedule` as its node reads it
+    (through its ROS parameters: the same weights, in the same order)."""
+    duration = scenario.check_duration(duration)
+    _refuse_what_the_batch_does_not_run(scenario)
     impairments = [scenario.leader.impairments] + [f.impairments for f in scenario.followers]
     kind = controller or scenario.leader.controller
     reference = scenario.trajectory()
