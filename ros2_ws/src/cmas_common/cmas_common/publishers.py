@@ -5,8 +5,9 @@ A run checks that its bag holds every message each node published: the counts co
 
 from __future__ import annotations
 
+import contextlib
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 
 from rclpy.duration import Duration
 
@@ -43,14 +44,32 @@ def publication_counts(publishers: Iterable[CountingPublisher]) -> dict[str, int
     return {p.topic: p.count for p in publishers}
 
 
+#: The one deadline of the nodes of a process that finish one after another (:func:`shared_deadline`).
+_shared_deadline: float | None = None
+
+
+@contextlib.contextmanager
+def shared_deadline(budget: float = ACK_WAIT_S) -> Iterator[None]:
+    """Within it, every :func:`wait_for_acknowledgements` ends by one deadline ``budget`` s from
+    now: the nodes of one process finishing in turn wait out a dead reader once, not once each
+    (cmas_common.runner.finish_nodes)."""
+    global _shared_deadline
+    _shared_deadline = time.monotonic() + budget
+    try:
+        yield
+    finally:
+        _shared_deadline = None
+
+
 def wait_for_acknowledgements(publishers: Iterable[CountingPublisher], budget: float = ACK_WAIT_S) -> bool:
     """Seal ``publishers`` (they send nothing more), then wait until every reader acknowledged
-    what they sent, at most ``budget`` seconds in all; return whether they all did. A node calls
-    it when it finishes, before writing its counts."""
+    what they sent, at most ``budget`` seconds in all (or until the process's
+    :func:`shared_deadline`); return whether they all did. A node calls it when it finishes,
+    before writing its counts."""
     publishers = list(publishers)
     for p in publishers:
         p.sealed = True
-    deadline = time.monotonic() + budget
+    deadline = time.monotonic() + budget if _shared_deadline is None else _shared_deadline
     acked = True
     for p in publishers:
         remaining = max(0.0, deadline - time.monotonic())

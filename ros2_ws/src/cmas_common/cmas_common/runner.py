@@ -33,6 +33,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from cmas_common.cdr import slow_path
+from cmas_common.publishers import shared_deadline
 
 #: How long a node's teardown (executor shutdown, node destruction) may take once its data is
 #: flushed; it normally takes well under a second. Past it the process ends itself by SIGALRM.
@@ -205,9 +206,10 @@ def finish_nodes(nodes: list[ManagedNode], executor, context: Context, status: i
     if executor is not None:  # they stop acting first: no message after their counts, none during the drain
         for node in senders:
             executor.remove_node(cast(Node, node))
-    for node in senders:
-        failed = finish(node)  # always called, whatever the status so far
-        status = status or failed
+    with shared_deadline():  # a dead reader is waited out once for the process, not once a node
+        for node in senders:
+            failed = finish(node)  # always called, whatever the status so far
+            status = status or failed
     if executor is not None:
         for node in recorders:
             try:
