@@ -24,8 +24,8 @@ lockstep with ``CMAS_SLOW_PATHS=NAME`` (the old path, the baseline) and without 
 the order alternating, for each ``--ab-sizes`` N; it prints the median ratio of the real-time
 factors and of the CPU seconds per simulated second (and, with ``--ab-realtime``, the late-step
 fraction at speed 1), and keeps them in docs/figures/scale_ab.json. ``--ab-probe NAME``: the
-change is a benchmark probe (``benchmarks/probe``: ``agent-wire``, the agents' wire path, a patch
-of a file this benchmark does not own) loaded into the node processes, the baseline today's code.
+change is a benchmark probe (``benchmarks/probe``: ``gc-log``) loaded into the node processes, the
+baseline today's code.
 
     .venv/bin/python benchmarks/bench_scale.py [--duration 60] [--sizes 6 12 25 50 100 200]
         [--layouts one-process per-robot grouped] [--processes 2] [--write docs/benchmarks.md]

@@ -1,12 +1,10 @@
-"""Benchmark probe (not part of cmas): on ``PYTHONPATH`` with ``CMAS_PROBE=agent-wire``, every
-Python process of a run loads :mod:`agent_wire_probe`, which puts the agents on the wire path
-(``benchmarks/bench_scale.py --ab-probe agent-wire``); with ``gc-log``, :mod:`gc_probe` logs the
-garbage collector's pauses. Without ``CMAS_PROBE`` it does nothing."""
+"""Benchmark probe (not part of cmas): on ``PYTHONPATH`` with ``CMAS_PROBE=gc-log``, every Python
+process of a run loads :mod:`gc_probe`, which logs the garbage collector's pauses
+(``benchmarks/bench_scale.py --ab-probe gc-log``). Without ``CMAS_PROBE`` it does nothing. (The
+agents' wire path, once a probe here, is cmas_common.cdr's: ``--ab agent-wire``.)"""
 
 import os
 
 _PROBES = os.environ.get("CMAS_PROBE", "").split(",")
-if "agent-wire" in _PROBES:
-    import agent_wire_probe  # noqa: F401
 if "gc-log" in _PROBES:
     import gc_probe  # noqa: F401

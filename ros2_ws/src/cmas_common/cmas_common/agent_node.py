@@ -82,8 +82,8 @@ from cmas_common.actuators import ActuatorLimits
 from cmas_common.agent_parameters import PARAMETERS, SAFETY
 from cmas_common.angles import HeadingUnwrapper
 from cmas_common.atomic import write_json_atomic
-from cmas_common.cdr import surroundings_read
-from cmas_common.conversions import pose_in_world, seconds_after, seconds_since, time_msg, yaw_from_quaternion
+from cmas_common.cdr import StateWire, odometry_pose, slow_path, surroundings_read, twist_bytes
+from cmas_common.conversions import pose_in_world, seconds_after, seconds_since, time_msg
 from cmas_common.decisions import AgentDecision, decision_due
 from cmas_common.declaration import declare
 from cmas_common.delay_line import DelayLine
@@ -93,6 +93,7 @@ from cmas_common.readiness import MatchGate
 from cmas_common.runner import Managed
 from cmas_common.safety_layer import SafetyLayer, SafetySettings, TeamBodies
 from cmas_common.scan import scan_circles, to_world
+from cmas_common.wire import yaw_from_quaternion_components
 from cmas_msgs.msg import AgentState, Surroundings
 
 #: (x, y, heading, v, omega) of an estimate nobody made
@@ -134,7 +135,15 @@ class AgentNode(Managed, Node):
         self.state_pub = CountingPublisher(self, AgentState, "state")
         self.publishers_counted = [self.cmd_pub, self.state_pub]
         odom_qos = ROBOT_ODOM_QOS if self.external_robot else DATA_QOS
-        odom = self.create_subscription(Odometry, p["odom_topic"], self._on_odom, odom_qos)
+        #: the agents' wire path: odometry read from its bytes, cmd_vel and a healthy state written
+        #: into templates (cmas_common.cdr; the same messages); off with CMAS_SLOW_PATHS=agent-wire
+        self.state_wire = (
+            None if slow_path("agent-wire") else StateWire(self.world_frame, self.agent_id, int(self.agent_index))
+        )
+        if self.state_wire is None:
+            odom = self.create_subscription(Odometry, p["odom_topic"], self._on_odom, odom_qos)
+        else:
+            odom = self.create_subscription(Odometry, p["odom_topic"], self._on_odom_bytes, odom_qos, raw=True)
         # ~/ready: the readers a run expects for each topic (0: none awaited, as on a real robot)
         self.gate = MatchGate()
         self.gate.expect_readers(self.cmd_pub.publisher, p["cmd_vel_readers"])
@@ -320,6 +329,14 @@ class AgentNode(Managed, Node):
 
     # -- plumbing ------------------------------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        self._odometry(msg.header.stamp.sec, msg.header.stamp.nanosec, p.x, p.y, q.x, q.y, q.z, q.w)
+
+    def _on_odom_bytes(self, data: bytes) -> None:
+        self._odometry(*odometry_pose(data))
+
+    def _odometry(self, sec: int, nanosec: int, px: float, py: float, qx: float, qy: float, qz: float, qw: float):
+        """An odometry's stamp, position and orientation: the decision of its control step, if due."""
         self.odom_received += 1
         if self.stalled:
             self.get_logger().info(f"odometry again after {time.monotonic() - self.last_odom_wall:.2f} s")
@@ -327,15 +344,14 @@ class AgentNode(Managed, Node):
         self.last_odom_wall = time.monotonic()
         if self.mission_start_ns is None or self.mission_over:
             return  # not started yet, or over: nothing to decide
-        t = seconds_since(msg.header.stamp, self.mission_start_ns)
+        t = seconds_after(sec, nanosec, self.mission_start_ns)
         if t < 0:
             return  # odometry from before the mission's start
         self.last_odom_stamp = t
         if self.stop_after and t >= self.stop_after:
             self._end_mission(t)
             return
-        p, q = msg.pose.pose.position, msg.pose.pose.orientation
-        values = (t, p.x, p.y, q.x, q.y, q.z, q.w)
+        values = (t, px, py, qx, qy, qz, qw)
         if not all(math.isfinite(v) for v in values):
             self.nan_odom += 1
             self.get_logger().error(
@@ -344,7 +360,7 @@ class AgentNode(Managed, Node):
             )
             self._stop(t, "non-finite odometry")
             return
-        x, y, yaw = p.x, p.y, yaw_from_quaternion(q)
+        x, y, yaw = px, py, yaw_from_quaternion_components(qx, qy, qz, qw)
         if self.odom_origin is not None:
             x, y, yaw = pose_in_world(self.odom_origin, x, y, yaw)
         pose = self.odom_delay.push(t, (x, y, self.heading(yaw)))
@@ -410,6 +426,15 @@ class AgentNode(Managed, Node):
             self._stop(self.last_odom_stamp, "stale odom")  # stamped at the last simulated time it saw
 
     def _publish(self, t, pose, v, omega, consensus_heading, consensus_speed, healthy, status, estimate=NO_ESTIMATE):
+        if self.state_wire is not None and healthy and status == "ok":  # the wire path: the same messages
+            self.cmd_pub.publish(twist_bytes(v, omega))
+            self.last_command = (v, omega)
+            values = (float(pose[0]), float(pose[1]), float(pose[2]), v, omega)
+            self.state_pub.publish(
+                self.state_wire.encode(t, *values, float(consensus_heading), float(consensus_speed), *estimate)
+            )
+            self.after_publish(t)
+            return
         cmd = Twist()
         cmd.linear.x, cmd.angular.z = v, omega
         self.cmd_pub.publish(cmd)

@@ -1,15 +1,17 @@
 """The bytes of the messages on cmas's hot paths, in one place: CDR templates and raw readers.
 
 On big teams the simulator writes every odometry into a CDR template (:class:`OdometryWire`) and
-reads every command from its bytes (:func:`twist_command`), and a follower reads its neighbours'
-states from theirs (:func:`state_heard`): the same messages as rclpy's, without building Python
+reads every command from its bytes (:func:`twist_command`), a follower reads its neighbours'
+states from theirs (:func:`state_heard`), and every agent reads its odometry from its bytes
+(:func:`odometry_pose`) and writes its command and healthy state into templates
+(:func:`twist_bytes`, :class:`StateWire`): the same messages as rclpy's, without building Python
 message objects (tested field for field: tests/sim/test_sim_wire.py,
 tests/follower/test_follower_wire.py). Every one speaks little-endian plain CDR (XCDR1,
 :data:`CDR_LE`) and deserializes any other encoding. What a stamp and a quaternion do to a time and
 a heading is :mod:`cmas_common.wire` (ROS-free, shared with the offline simulators).
 
 For benchmarks only, ``CMAS_SLOW_PATHS`` (comma-separated names) takes back the path a speed-up
-replaced (:func:`slow_path`: ``runner``, ``sim-wire``, ``follower-wire``;
+replaced (:func:`slow_path`: ``runner``, ``sim-wire``, ``follower-wire``, ``agent-wire``;
 ``benchmarks/bench_scale.py --ab NAME``).
 """
 
@@ -31,12 +33,15 @@ __all__ = [
     "SLOW_PATHS",
     "OdometryWire",
     "StateHeard",
+    "StateWire",
     "marker_offsets",
+    "odometry_pose",
     "slow_path",
     "state_fields",
     "state_heard",
     "surroundings_bytes",
     "surroundings_read",
+    "twist_bytes",
     "twist_command",
 ]
 
@@ -129,6 +134,78 @@ def twist_command(data: bytes) -> tuple[float, float]:
 
 
 TWIST_V_AT, TWIST_OMEGA_AT = _twist_offsets()
+
+
+def odometry_pose(data: bytes) -> tuple[int, int, float, float, float, float, float, float]:
+    """(stamp sec, nanosec, x, y, qx, qy, qz, qw) of a serialized nav_msgs/Odometry, read from its
+    bytes without building the message (about fifteen Python objects; docs/benchmarks.md): after
+    the stamp come the strings frame_id and child_frame_id (a length, the characters), then the
+    pose's position and orientation, seven float64 aligned on 8 bytes from the body's start. Any
+    other encoding than plain little-endian CDR is deserialized."""
+    if data[:2] != CDR_LE:
+        msg = deserialize_message(data, Odometry)
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        return msg.header.stamp.sec, msg.header.stamp.nanosec, p.x, p.y, q.x, q.y, q.z, q.w
+    sec, nanosec = struct.unpack_from("<iI", data, 4)
+    at = 8  # body offsets: the frame_id's length
+    at = (at + 4 + struct.unpack_from("<I", data, 4 + at)[0] + 3) & ~3  # the child_frame_id's length
+    at = (at + 4 + struct.unpack_from("<I", data, 4 + at)[0] + 7) & ~7  # pose.pose.position.x
+    x, y, _z, qx, qy, qz, qw = struct.unpack_from("<7d", data, 4 + at)
+    return sec, nanosec, x, y, qx, qy, qz, qw
+
+
+#: geometry_msgs/Twist of (0, 0) as CDR: the template :func:`twist_bytes` writes into.
+_TWIST_TEMPLATE = serialize_message(Twist())
+
+
+def twist_bytes(v: float, omega: float) -> bytes:
+    """The serialized geometry_msgs/Twist with linear.x ``v`` and angular.z ``omega`` (the rest 0)."""
+    buf = bytearray(_TWIST_TEMPLATE)
+    struct.pack_into("<d", buf, TWIST_V_AT, v)
+    struct.pack_into("<d", buf, TWIST_OMEGA_AT, omega)
+    return bytes(buf)
+
+
+class StateWire:
+    """One agent's healthy cmas_msgs/AgentState (``healthy`` true, ``status`` "ok") as CDR bytes,
+    written into a template as :class:`OdometryWire` writes odometry: the stamp and the twelve
+    float64 from ``x`` to ``leader_turn_rate``, contiguous after ``agent_index``. Any other
+    status goes the message's way (its string changes the layout)."""
+
+    #: the float64 fields written, in the message's order
+    FIELDS = (
+        "x", "y", "heading", "speed", "turn_rate", "consensus_heading", "consensus_speed",
+        "leader_x", "leader_y", "leader_heading", "leader_speed", "leader_turn_rate",
+    )  # fmt: skip
+
+    def __init__(self, frame_id: str, agent_id: str, agent_index: int):
+        probe = _state(frame_id, agent_id, agent_index)
+        probe.header.stamp.sec, probe.header.stamp.nanosec = 0x5A3C1E0F, 0x1B2D3F4A
+        values = {name: k + 1.0 + 1.0 / (3 + 2 * k) for k, name in enumerate(self.FIELDS)}
+        for name, value in values.items():
+            setattr(probe, name, value)
+        markers = {name: struct.pack("<d", value) for name, value in values.items()}
+        markers["sec"] = struct.pack("<i", 0x5A3C1E0F)
+        data = serialize_message(probe)
+        at = marker_offsets(data, markers)
+        if data[:2] != CDR_LE or any(at[n] != at["x"] + 8 * k for k, n in enumerate(self.FIELDS)):
+            raise ValueError(f"AgentState: unexpected serialized layout {data[:2]!r}, {at}")
+        self.stamp_at, self.values_at = at["sec"], at["x"]
+        self.template = serialize_message(_state(frame_id, agent_id, agent_index))
+
+    def encode(self, t: float, *values: float) -> bytes:
+        """The serialized healthy state stamped ``t`` with the twelve :data:`FIELDS` ``values``."""
+        buf = bytearray(self.template)
+        struct.pack_into("<iI", buf, self.stamp_at, *stamp_from_seconds(t))
+        struct.pack_into("<12d", buf, self.values_at, *values)
+        return bytes(buf)
+
+
+def _state(frame_id: str, agent_id: str, agent_index: int) -> AgentState:
+    msg = AgentState()
+    msg.header.frame_id, msg.agent_id, msg.agent_index = frame_id, agent_id, agent_index
+    msg.healthy, msg.status = True, "ok"
+    return msg
 
 
 #: What a follower takes of a state it hears: (stamp in s, consensus_heading, consensus_speed,
