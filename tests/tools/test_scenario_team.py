@@ -154,13 +154,27 @@ def test_robots_outside_cmas_without_limits_get_no_default_filter(tmp_path):
     assert "safety" not in params["/follower_1/controller"]["ros__parameters"]
 
 
-def test_the_formation_team_offline_refuses_a_team_of_different_robots():
-    from cmas_tools.analysis.formation_offline import formation_setup
+def test_the_formation_team_offline_runs_a_team_of_different_robots():
+    """The formation scenario with follower_1 a Waffle, offline for 20 s: each agent holds its own
+    limits, no pair's bodies come closer than the clearance min_distance - footprint = 0.122 m,
+    and no contact at (f_i + f_j) / 2."""
+    import numpy as np
+
+    from cmas_tools.analysis.formation_offline import simulate_formation
+    from cmas_tools.analysis.formation_scenario import formation_setup
 
     waffle = {"footprint": 0.306, "limits": {"v_max": 0.26, "omega_max": 1.82}}
     scenario = scenario_from_dict(edited(lambda d: d["followers"][0].update(waffle)), Path("formation.yaml"))
-    with pytest.raises(ValueError, match="a team of different robots runs on the ROS path only"):
-        formation_setup(scenario)
+    setup = formation_setup(scenario, 20.0)
+    assert setup.bodies is not None and setup.bodies.footprints[:3] == (0.178, 0.306, 0.178)
+    run = simulate_formation(setup)
+    assert run.collisions == 0
+    footprints = np.array(setup.bodies.footprints)
+    i, j = np.triu_indices(len(footprints), 1)
+    d = np.hypot(*(run.poses[:, i, :2] - run.poses[:, j, :2]).transpose(2, 0, 1))
+    assert (d - (footprints[i] + footprints[j]) / 2).min() >= 0.122 - 1e-6
+    speeds = np.abs(run.commands[:, :, 0]).max(axis=0)
+    assert speeds[1] <= 0.26 + 1e-12 and max(speeds[2:]) <= 0.22 + 1e-12
 
 
 def test_a_team_of_different_robots_beside_robots_outside_cmas_is_judged_by_its_bodies():

@@ -17,7 +17,9 @@ filter activity, the minimum pairwise distance with its time and pair, collision
 poses; :meth:`FormationRun.summary` its scalar figures. Every follower's filter sits in a
 :class:`~cmas_common.safety.DeadlockBreaker` (``deadlock_breaker``); ``assign_places`` gives the
 places by proximity at the start. :func:`sweep_point` runs a flat dict of parameters and returns
-scalar figures, for sweeps (benchmarks/formation_sweep.py). docs/formation.md has the measurements.
+scalar figures, for sweeps (benchmarks/formation_sweep.py); ``bodies`` makes a team of different
+robots (:mod:`cmas_tools.analysis.formation_scenario` maps a scenario's). docs/formation.md has
+the measurements.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import numpy as np
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.fields import Fields
 from cmas_common.safety import DeadlockBreaker, SafetyFilter
+from cmas_common.safety_layer import TeamBodies
 from cmas_follower.formation import FormationTracker, assign_places, circle, place_reference
 from cmas_follower.graph import CommunicationGraph
 from cmas_follower.leader_observer import LeaderEstimate, LeaderObserver
@@ -43,7 +46,6 @@ __all__ = [
     "FormationRun",
     "FormationSetup",
     "circle_start",
-    "formation_setup",
     "scalar_figures",
     "simulate_formation",
     "sweep_point",
@@ -90,6 +92,8 @@ class FormationSetup:
     deadlock_breaker: bool = True
     assign_places: bool = False
     breaker_options: dict = field(default_factory=dict)
+    #: a team of different robots: each agent's footprint and limits, ids "0" (the leader) to "N"
+    bodies: TeamBodies | None = None
 
     def __post_init__(self):
         n = len(self.graph.followers)
@@ -296,10 +300,10 @@ class _Team:
         return cls(
             setup=setup,
             places=places,
-            trackers=[FormationTracker(places[i], setup.limits) for i in range(n)],
+            trackers=[FormationTracker(places[i], _limits(setup, i + 1)) for i in range(n)],
             observers=observers,
             sources=[[graph.index(j) + 1 for j in obs.neighbour_weights] for obs in observers],
-            filters=[_agent_filter(setup, a > 0) for a in range(agents)],
+            filters=[_agent_filter(setup, a) for a in range(agents)],
             poses=setup.initial_poses.copy(),
             sent_poses=np.zeros((steps, agents, 3)),
             sent_states=np.full((steps, agents, 6), np.nan),  # a leader state or estimate, with its stamp
@@ -362,26 +366,34 @@ class _Team:
             self.sent_states[k, a] = (estimate.x, estimate.y, estimate.heading, estimate.v, estimate.omega, t)
 
 
-def _agent_filter(setup: FormationSetup, follower: bool = True) -> SafetyFilter | DeadlockBreaker:
-    """One agent's safety filter, inside a deadlock breaker unless ``setup`` says not."""
+def _limits(setup: FormationSetup, a: int) -> ActuatorLimits:
+    """Agent a's limits: its own in a team of different robots."""
+    if setup.bodies is None:
+        return setup.limits
+    return ActuatorLimits(setup.bodies.v_max[a], setup.bodies.omega_max[a])
+
+
+def _agent_filter(setup: FormationSetup, a: int) -> SafetyFilter | DeadlockBreaker:
+    """Agent a's safety filter, a follower's inside a deadlock breaker unless ``setup`` says not."""
+    footprint = setup.footprint if setup.bodies is None else setup.bodies.footprints[a]
     f = SafetyFilter(
-        setup.limits,
+        _limits(setup, a),
         setup.min_distance,
         period=setup.period,
         obstacles=setup.obstacles,
         arena=setup.arena,
-        body_radius=setup.footprint / 2,
+        body_radius=footprint / 2,
         localization_error=setup.localization_error,
         **setup.safety_options,
     )
-    return DeadlockBreaker(f, **setup.breaker_options) if setup.deadlock_breaker and follower else f
+    return DeadlockBreaker(f, **setup.breaker_options) if setup.deadlock_breaker and a > 0 else f
 
 
 def _filtered(f, setup, k, a, poses, command, last, sent_poses, others, T, out, error=None) -> tuple[float, float]:
     """Agent a's command after its safety filter, against what it last heard within range."""
     v, omega = float(command[0]), float(command[1])
     if not setup.safety:
-        return setup.limits.saturate(v, omega)
+        return _limits(setup, a).saturate(v, omega)
     changed, change, infeasible, circulating = out
     senders = others[a]
     steps = last[a, senders]
@@ -390,13 +402,25 @@ def _filtered(f, setup, k, a, poses, command, last, sent_poses, others, T, out, 
     seen = sent_poses[steps, senders]
     near = np.hypot(seen[:, 0] - poses[a, 0], seen[:, 1] - poses[a, 1]) <= setup.sensing_range
     seen, steps = seen[near], steps[near]
+    bodies: dict = {}
+    if setup.bodies is not None and len(seen):  # the neighbours' sizes and limits
+        spacings, v_max, omega_max = setup.bodies.of(str(a), [str(b) for b in senders[near]])
+        bodies = {"spacings": spacings, "v_max": v_max, "omega_max": omega_max}
     if isinstance(f, DeadlockBreaker):
         circulating[k, a] = f.circulating
-        result = f.filter(poses[a], v, omega, seen[:, :2], seen[:, 2], (k - steps) * T, error=error)
+        result = f.filter(poses[a], v, omega, seen[:, :2], seen[:, 2], (k - steps) * T, error=error, **bodies)
     else:
-        result = f.filter(poses[a], v, omega, seen[:, :2], seen[:, 2], (k - steps) * T)
+        result = f.filter(poses[a], v, omega, seen[:, :2], seen[:, 2], (k - steps) * T, **bodies)
     changed[k, a], change[k, a], infeasible[k, a] = result.changed, result.change, result.infeasible
     return result.v, result.omega
+
+
+def _touching(setup: FormationSetup, pair_i: np.ndarray, pair_j: np.ndarray):
+    """The centre distance at which each pair touches: the footprint, or (f_i + f_j) / 2."""
+    if setup.bodies is None:
+        return setup.footprint
+    footprints = np.asarray(setup.bodies.footprints)
+    return (footprints[pair_i] + footprints[pair_j]) / 2
 
 
 def _estimate_error(estimate: LeaderEstimate, leader_state) -> tuple[float, float, float, float]:
@@ -419,7 +443,7 @@ def _run(setup, places, poses, commands, nominal, formation_error, heading_error
     d = np.sqrt((diff**2).sum(axis=2))  # (K + 1, pairs)
     flat = int(np.argmin(d))
     k_min, p_min = divmod(flat, d.shape[1])
-    contact = d < setup.footprint
+    contact = d < _touching(setup, pair_i, pair_j)
     entering = contact & ~np.vstack([np.zeros((1, d.shape[1]), dtype=bool), contact[:-1]])
     return FormationRun(
         setup=setup,
@@ -525,60 +549,3 @@ def scalar_figures(run: FormationRun) -> dict:
         "infeasible_steps": sum(s["filter_infeasible_steps"]),
         "circulating_steps": sum(s["circulating_steps"]),
     }
-
-
-def formation_setup(scenario, duration: float | None = None) -> FormationSetup:
-    """The formation mission of a scenario (``protocol: formation``, a counter-clockwise circle
-    reference, Kanayama's leader at its default gains, finite limits), for the team offline: its
-    places, graph, start, limits and safety filter; the sensor's ``sensing_delay`` and
-    ``sensing_loss`` become the delay and loss of every message (the offline team's filter works on
-    the states of its network). ValueError naming what does not map."""
-    team, reference = scenario.team, scenario.reference
-    if not team.formation:
-        raise ValueError(f"{scenario.path}: protocol: expected formation for the formation team offline")
-    if reference.get("type") != "circle" or reference.get("direction", 1) != 1:
-        raise ValueError(f"{scenario.path}: reference: the formation team offline runs a counter-clockwise circle")
-    if scenario.v_max is None or scenario.omega_max is None:
-        raise ValueError(f"{scenario.path}: limits: the formation team offline needs finite v_max and omega_max")
-    if team.bodies:
-        raise ValueError(
-            f"{scenario.path}: footprint, limits: a team of different robots runs on the ROS path only (cmas run), "
-            "not in the formation team offline"
-        )
-    safety = team.safety
-    options = {}
-    if safety is not None:
-        options = {
-            "min_distance": safety.min_distance,
-            "footprint": safety.footprint,
-            "sensing_range": safety.sensing_range,
-            "localization_error": safety.localization_error,
-            "obstacles": safety.obstacles,
-            "arena": safety.arena,
-            "deadlock_breaker": safety.deadlock_breaker,
-            "delay": safety.sensing_delay,
-            "loss": safety.sensing_loss,
-            "seed": safety.sensing_seed,
-            "safety_options": {
-                "look_ahead": safety.look_ahead,
-                "look_aside": safety.look_aside,
-                "barrier_gain": safety.barrier_gain,
-            },
-        }
-    centre = reference.get("center", (0.0, 0.0))
-    return FormationSetup(
-        np.array([team.places[f.id] for f in scenario.followers]),
-        scenario.graph(),
-        np.array(scenario.initial_poses),
-        duration=scenario.duration if duration is None else duration,
-        radius=float(reference.get("radius", 2.0)),
-        speed=float(reference.get("speed", 0.2)),
-        centre=(float(centre[0]), float(centre[1])),
-        reference_phase=float(reference.get("start_phase", 0.0)),
-        period=1.0 / scenario.control_rate,
-        limits=ActuatorLimits(scenario.v_max, scenario.omega_max),
-        safety=safety is not None,
-        observer_gain=team.observer_gain,
-        timeout=scenario.safety["neighbour_timeout"],
-        **options,
-    )

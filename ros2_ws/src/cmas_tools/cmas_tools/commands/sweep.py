@@ -35,7 +35,8 @@ from dask.distributed import Client, LocalCluster, as_completed
 from tqdm import tqdm
 
 from cmas_common.atomic import write_text_atomic
-from cmas_tools.analysis.formation_offline import formation_setup, scalar_figures, simulate_formation
+from cmas_tools.analysis.formation_offline import scalar_figures, simulate_formation
+from cmas_tools.analysis.formation_scenario import formation_setup
 from cmas_tools.analysis.sweep_figures import write_figures
 from cmas_tools.analysis.team_offline import figures_from_metrics, simulate_team_batch, team_figures
 from cmas_tools.commands.compare import run_one
