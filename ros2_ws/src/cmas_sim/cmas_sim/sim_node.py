@@ -138,10 +138,17 @@ class SimulatorNode(Managed, Node):
         self.get_logger().info(
             f"simulating {n} robots, {self.duration:g} s at {self.physics_rate:g} Hz physics, "
             f"{self.control_rate:g} Hz odometry, {self.clock_rate:g} Hz /clock, speed {'max' if self.speed <= 0 else f'{self.speed:g}x'}, "
-            f"lockstep {'on' if self.lockstep else 'off'}, limits {self.limits}"
+            f"lockstep {'on' if self.lockstep else 'off'}, limits {self._limits_text()}"
         )
         if autostart:
             self.start()
+
+    def _limits_text(self) -> str:
+        """The team's limits, or each robot's where they differ."""
+        if self.robot_limits is None:
+            return str(self.limits)
+        v_max, omega_max = self.robot_limits
+        return ", ".join(f"{r} {v:g} m/s {w:g} rad/s" for r, v, w in zip(self.robots, v_max, omega_max, strict=True))
 
     def _check_steps(self) -> None:
         """The physics, control and clock rates as whole ratios, and the mission's steps."""

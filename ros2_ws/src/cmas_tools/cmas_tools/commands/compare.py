@@ -231,6 +231,7 @@ COLUMNS = [
     ("followers: speeds settle < 0.01 (s)", lambda m: m["consensus"]["speed_settling_time"], 2),
     ("formation: worst RMS, 2nd half (m)", lambda m: _worst(m.get("formation"), "rms_error_second_half"), 4),
     ("closest pair (m)", lambda m: m.get("safety", {}).get("min_distance", NOT_MEASURED), 3),
+    ("closest bodies (m)", lambda m: m.get("safety", {}).get("min_gap", NOT_MEASURED), 3),  # robots of different sizes
     ("collisions", lambda m: m.get("safety", {}).get("collisions", NOT_MEASURED), 0),
 ]
 
