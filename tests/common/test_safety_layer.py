@@ -113,6 +113,7 @@ def test_a_robot_sensed_that_is_not_in_the_team_is_taken_as_its_largest_and_fast
     from cmas_common.safety_layer import TeamBodies
 
     team = TeamBodies(("a", "b"), (0.306, 0.178), (0.26, 0.22), (1.82, 2.84), 0.178)
-    spacings, v_max, omega_max = team.of("b", ["a", "intruder", "b"])
+    given = team.neighbours("b", ["a", "intruder", "b"])
+    spacings, v_max, omega_max = given["spacings"], given["v_max"], given["omega_max"]
     assert max(abs(spacings - [0.064, 0.064, 0.0])) < 1e-12 and v_max.tolist() == [0.26, 0.26, 0.22]
     assert omega_max.tolist() == [1.82, 2.84, 2.84]

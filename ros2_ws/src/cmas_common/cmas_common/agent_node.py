@@ -426,29 +426,24 @@ class AgentNode(Managed, Node):
             self._stop(self.last_odom_stamp, "stale odom")  # stamped at the last simulated time it saw
 
     def _publish(self, t, pose, v, omega, consensus_heading, consensus_speed, healthy, status, estimate=NO_ESTIMATE):
+        x, y, heading = float(pose[0]), float(pose[1]), float(pose[2])
+        values = (x, y, heading, v, omega, float(consensus_heading), float(consensus_speed), *estimate)  # FIELDS
         if self.state_wire is not None and healthy and status == "ok":  # the wire path: the same messages
             self.cmd_pub.publish(twist_bytes(v, omega))
-            self.last_command = (v, omega)
-            values = (float(pose[0]), float(pose[1]), float(pose[2]), v, omega)
-            self.state_pub.publish(
-                self.state_wire.encode(t, *values, float(consensus_heading), float(consensus_speed), *estimate)
-            )
-            self.after_publish(t)
-            return
-        cmd = Twist()
-        cmd.linear.x, cmd.angular.z = v, omega
-        self.cmd_pub.publish(cmd)
+            self.state_pub.publish(self.state_wire.encode(t, *values))
+        else:
+            cmd = Twist()
+            cmd.linear.x, cmd.angular.z = v, omega
+            self.cmd_pub.publish(cmd)
+            state = AgentState()
+            state.header.stamp = time_msg(t)
+            state.header.frame_id = self.world_frame
+            state.agent_id, state.agent_index = self.agent_id, int(self.agent_index)
+            for name, value in zip(StateWire.FIELDS, values, strict=True):
+                setattr(state, name, value)
+            state.healthy, state.status = healthy, status
+            self.state_pub.publish(state)
         self.last_command = (v, omega)
-        state = AgentState()
-        state.header.stamp = time_msg(t)
-        state.header.frame_id = self.world_frame
-        state.agent_id, state.agent_index = self.agent_id, int(self.agent_index)
-        state.x, state.y, state.heading = float(pose[0]), float(pose[1]), float(pose[2])
-        state.speed, state.turn_rate = v, omega
-        state.consensus_heading, state.consensus_speed = float(consensus_heading), float(consensus_speed)
-        state.leader_x, state.leader_y, state.leader_heading, state.leader_speed, state.leader_turn_rate = estimate
-        state.healthy, state.status = healthy, status
-        self.state_pub.publish(state)
         self.after_publish(t)
 
     def after_publish(self, t: float) -> None:

@@ -51,25 +51,23 @@ class TeamBodies:
         if not all(math.isfinite(v) and v > 0 for v in values):
             raise ValueError("safety.robot_*: expected positive footprints and limits for every robot")
 
-    def footprint(self, robot: str) -> float:
-        """m, ``robot``'s footprint (the largest of the team for one not in it)."""
-        return self.footprints[self.ids.index(robot)] if robot in self.ids else max(self.footprints)
-
     @functools.cached_property
     def _table(self) -> tuple[dict[str, int], np.ndarray, np.ndarray, np.ndarray]:
-        """Row by id, and the footprints and limits with a last row for a robot not in the table."""
+        """Row by id, and the footprints and limits with a last row for a robot not in the table
+        (the largest and fastest)."""
         index = {robot: k for k, robot in enumerate(self.ids)}
         columns = (self.footprints, self.v_max, self.omega_max)
         footprints, v_max, omega_max = (np.array([*values, max(values)]) for values in columns)
         return index, footprints, v_max, omega_max
 
-    def of(self, own: str, robots) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(spacings, v_max, omega_max) of ``robots`` as ``own`` senses them, for the filter."""
+    def neighbours(self, own: str, robots) -> dict[str, np.ndarray]:
+        """The filter's per-neighbour arguments (``spacings``, ``v_max``, ``omega_max``) of
+        ``robots`` as ``own`` senses them (:meth:`cmas_common.safety.SafetyFilter.filter`)."""
         index, footprints, v_max, omega_max = self._table
         last = len(self.ids)
         rows = np.array([index.get(robot, last) for robot in robots], dtype=int)
-        spacings = (self.footprint(own) + footprints[rows]) / 2 - self.reference
-        return spacings, v_max[rows], omega_max[rows]
+        spacings = (footprints[index.get(own, last)] + footprints[rows]) / 2 - self.reference
+        return {"spacings": spacings, "v_max": v_max[rows], "omega_max": omega_max[rows]}
 
 
 @dataclass(frozen=True)
@@ -182,8 +180,7 @@ class SafetyLayer:
         scanned = self._scanned if self._scanned is not None and len(self._scanned) else None
         bodies: dict = {}
         if self.bodies is not None and len(positions):
-            spacings, v_max, omega_max = self.bodies.of(self.robot, [*self._ids, *self._heard])
-            bodies = {"spacings": spacings, "v_max": v_max, "omega_max": omega_max}
+            bodies = self.bodies.neighbours(self.robot, [*self._ids, *self._heard])
         if isinstance(self.filter, DeadlockBreaker):
             result = self.filter.filter(
                 pose, v, omega, positions, headings, ages, error=distance, sensed=scanned, **bodies

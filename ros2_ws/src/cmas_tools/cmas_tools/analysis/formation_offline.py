@@ -404,8 +404,7 @@ def _filtered(f, setup, k, a, poses, command, last, sent_poses, others, T, out, 
     seen, steps = seen[near], steps[near]
     bodies: dict = {}
     if setup.bodies is not None and len(seen):  # the neighbours' sizes and limits
-        spacings, v_max, omega_max = setup.bodies.of(str(a), [str(b) for b in senders[near]])
-        bodies = {"spacings": spacings, "v_max": v_max, "omega_max": omega_max}
+        bodies = setup.bodies.neighbours(str(a), [str(b) for b in senders[near]])
     if isinstance(f, DeadlockBreaker):
         circulating[k, a] = f.circulating
         result = f.filter(poses[a], v, omega, seen[:, :2], seen[:, 2], (k - steps) * T, error=error, **bodies)
