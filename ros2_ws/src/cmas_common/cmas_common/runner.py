@@ -31,6 +31,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from cmas_common.cdr import slow_path
 from cmas_common.publishers import shared_deadline
@@ -44,10 +45,14 @@ TEARDOWN_S = 5.0
 TEARDOWN_TIMED_OUT = -signal.SIGALRM
 
 
-#: How often (wall s) the spin loop looks whether a node is done or the context shut down: the
-#: events executor's ``spin_once`` handles one event, and looking at every node after each of them
-#: took about a tenth of a 50-robot process's time (docs/benchmarks.md, "Real-time limit").
-DONE_CHECK_S = 0.002
+#: How often (wall s) the spin loop looks whether a node is done, the context shut down or a
+#: signal asked to stop. Between two looks the executor handles every event and timer itself
+#: (``spin_until_future_complete`` on a future nothing completes): ``spin_once`` handles one
+#: event per Python call, and that call, with the ``Context.ok`` the events executor makes in
+#: Python for each, cost about 3 us an event (docs/benchmarks.md, "Real-time limit").
+DONE_CHECK_S = 0.05
+#: The old loop (``CMAS_SLOW_PATHS=spin``): ``spin_once``, looking every 2 ms.
+SPIN_ONCE_CHECK_S = 0.002
 
 
 @runtime_checkable
@@ -249,16 +254,21 @@ def tear_down(nodes: list[ManagedNode], executor, context: Context) -> None:
 
 
 def spin_until_done(executor, nodes: list[ManagedNode], context: Context, stop: threading.Event) -> None:
-    """Spin until ``stop`` is set, a node is done or the context shut down; the last two are looked
-    at every :data:`DONE_CHECK_S` of wall time, not after every event."""
-    next_check = 0.0
-    while not stop.is_set():
-        now = time.monotonic()
-        if now >= next_check:
-            if any(n.done for n in nodes) or not context.ok():
-                return
-            next_check = now + DONE_CHECK_S
-        executor.spin_once(timeout_sec=0.05)
+    """Spin until ``stop`` is set, a node is done or the context shut down, looked at every
+    :data:`DONE_CHECK_S` of wall time; the executor handles the events in between."""
+    if slow_path("spin"):
+        next_check = 0.0
+        while not stop.is_set():
+            now = time.monotonic()
+            if now >= next_check:
+                if any(n.done for n in nodes) or not context.ok():
+                    return
+                next_check = now + SPIN_ONCE_CHECK_S
+            executor.spin_once(timeout_sec=0.05)
+        return
+    while not stop.is_set() and context.ok() and not any(n.done for n in nodes):
+        # a new future each time: the executor adds a done-callback to the one it is given
+        executor.spin_until_future_complete(Future(), timeout_sec=DONE_CHECK_S)
 
 
 def finish(node: ManagedNode) -> int:
