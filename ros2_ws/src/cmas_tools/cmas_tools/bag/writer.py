@@ -32,8 +32,13 @@ its file was 0 bytes, where this writer lost only the last 0.6 s. It also hard-c
 private ``storage_mcap.McapWriter`` and encoding MCAP message and channel records by hand: 113
 code lines of glue against 186 here (blank and docstring lines excluded), on internals that are
 not its API, with ``ros_distro`` still wrong unless ``Writer.close`` is rewritten too. This writer
-uses only the public API of ``mcap``, which :mod:`cmas_tools.bag.reader` needs anyway; rosbags
-stays an independent reader in the tests.
+builds on ``mcap``, which :mod:`cmas_tools.bag.reader` needs anyway; rosbags stays an independent
+reader in the tests.
+
+The records themselves are written by :class:`cmas_tools.bag.mcap_file.McapFile`: the file
+``mcap.writer.Writer`` writes, byte for byte (tested), at about a quarter of its Python per
+message (the recorder writes every message of a run). ``CMAS_SLOW_PATHS=recorder-wire`` takes the
+library's ``Writer`` instead.
 """
 
 from __future__ import annotations
@@ -48,6 +53,8 @@ import yaml
 from mcap.writer import CompressionType, Writer
 
 from cmas_common.atomic import write_text_atomic
+from cmas_common.cdr import slow_path
+from cmas_tools.bag.mcap_file import McapFile
 from cmas_tools.bag.msg_definitions import full_definition, split_type_name
 
 METADATA_VERSION = 9
@@ -206,7 +213,11 @@ class BagWriter:
         self.chunk_size = chunk_size
         self._chunk_bytes = 0  # message bytes in the chunk being built
         self._stream = open(self.mcap_path, "wb")
-        self._writer = Writer(self._stream, chunk_size=_NEVER, compression=_COMPRESSION[compression])
+        self._writer: Writer | McapFile
+        if slow_path("recorder-wire"):
+            self._writer = Writer(self._stream, chunk_size=_NEVER, compression=_COMPRESSION[compression])
+        else:
+            self._writer = McapFile(self._stream, compression="" if compression == "none" else compression)
         self._writer.start(profile="ros2", library="cmas_tools.bag.writer (mcap python)")
         self._schema_ids: dict[str, int] = {}
         self._topics: dict[str, dict] = {}  # name -> {channel_id, type, qos, hash}
