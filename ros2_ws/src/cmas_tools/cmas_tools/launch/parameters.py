@@ -11,6 +11,7 @@ from pathlib import Path
 from rclpy.parameter import Parameter
 
 from cmas_common import agent_parameters
+from cmas_common.cdr import slow_path
 from cmas_common.impairments import DIAGNOSTICS_TOPIC, ActuatorDisturbance
 from cmas_common.parameters import Table, as_declared, flat_names
 from cmas_follower import follower_parameters
@@ -55,6 +56,12 @@ def node_parameters(
     its agent, the actuator disturbances to the simulator (``disturbance.<key>``, one value per
     robot in ``robots`` order), each only when set.
 
+    No agent runs under ``use_sim_time``: an agent's time is its odometry's stamp (the simulated
+    time of the pose it answers) and its only timer, the watchdog, is on the steady clock, so
+    the node's ROS clock is read by nothing, and under ``use_sim_time`` rclpy would deliver it every
+    ``/clock`` (0.2 N of a step's 6.2 N + 1.2 deliveries; ``CMAS_SLOW_PATHS=agent-clock`` puts it
+    back, for the A/B in docs/benchmarks.md).
+
     ``external`` (``cmas run --external-robots``): the robots are outside cmas, so there is no
     simulator and no ``/clock``; every node runs on wall-clock time (``use_sim_time`` false), the
     agents are told so (``external_robot``: no lockstep source, their watchdog stops the robot)
@@ -64,7 +71,7 @@ def node_parameters(
     lockstep = not external
     limits = {"v_max": scenario.v_max or 0.0, "omega_max": scenario.omega_max or 0.0}
     common: dict = {
-        "use_sim_time": not external,
+        "use_sim_time": not external and slow_path("agent-clock"),
         "control_rate": scenario.control_rate,
         "world_frame": scenario.world_frame,
         "odom_timeout": scenario.safety["odom_timeout"],
