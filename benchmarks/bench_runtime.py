@@ -77,14 +77,17 @@ def deliveries_per_step(scenario_path: Path) -> float:
     """Messages delivered (one publisher to one subscriber) per control step of a mission, from
     its graph: each odometry to its agent and the recorder, each command to the simulator and the
     recorder, each state to the recorder and the followers that hear it, the tracking error to the
-    recorder, and /clock (every k-th step) to every agent and the recorder."""
+    recorder, and /clock (every k-th step) to the recorder (and to every agent too under
+    ``CMAS_SLOW_PATHS=agent-clock``, the agents' ``use_sim_time`` of before)."""
+    from cmas_common.cdr import slow_path
     from cmas_tools.scenario import load_scenario
 
     scenario = load_scenario(scenario_path)
     robots = len(scenario.robot_ids)
     heard = sum(len(f.neighbours) + (1 if f.leader_weight > 0 else 0) for f in scenario.followers)
     clock_share = scenario.clock_rate / scenario.control_rate
-    return 2 * robots + 2 * robots + (robots + heard) + 1 + clock_share * (robots + 1)
+    clock_readers = 1 + (robots if slow_path("agent-clock") else 0)
+    return 2 * robots + 2 * robots + (robots + heard) + 1 + clock_share * clock_readers
 
 
 def clock_at_control_rate(folder: Path) -> Path:

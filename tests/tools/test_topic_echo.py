@@ -1,6 +1,7 @@
 """``ros2 topic echo /leader/odom --once`` started mid-run prints a current message, not the oldest
 of a deep history: the data topics are volatile (cmas_common.qos), and the run loses nothing
-because its clock starts only once every writer-reader pair is matched (cmas_common.readiness)."""
+because its clock starts only once every writer-reader pair is matched (cmas_common.readiness).
+The same run shows that only the recorder reads ``/clock``."""
 
 from __future__ import annotations
 
@@ -51,6 +52,11 @@ def test_a_late_echo_of_odometry_shows_the_present(tmp_path, domain_id, ros_cont
         assert spin_until(executor, lambda: bool(received), 20), "no odometry heard"
         first = received[0].header.stamp.sec + 1e-9 * received[0].header.stamp.nanosec
         assert first > 3.0, f"the first message a late echo gets is stamped {first:.2f} s: an old one"
+        # the agents take their time from the odometry stamps: none of them is woken by /clock
+        assert spin_until(executor, lambda: node.count_subscribers("/clock") > 0, 20), "no reader of /clock seen"
+        spin_until(executor, lambda: False, 1.0)  # every endpoint of the run's participant discovered by now
+        clock_readers = [info.node_name for info in node.get_subscriptions_info_by_topic("/clock")]
+        assert clock_readers == ["recorder"], f"/clock is read by {clock_readers}, not by the recorder alone"
         _, stderr = run.communicate(timeout=120)
     finally:
         if run.poll() is None:
