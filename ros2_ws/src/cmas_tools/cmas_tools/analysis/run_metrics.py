@@ -261,14 +261,14 @@ def command_latency(bag: Bag, robots: list[str]) -> dict:
     times come from this machine's one clock, so the figure is the agent's whole reaction time
     (transport, executor, controller).
     """
+    topics = [f"/{robot}/{kind}" for robot in robots for kind in ("odom", "cmd_vel")]
+    sent: dict[str, list[int]] = {topic: [] for topic in topics}
+    for m in read_messages(bag, topics, decode=False):  # one pass: the bag's chunks hold every topic
+        sent[m.topic].append(m.publish_time_ns)
     out = {}
     for robot in robots:
-        odom = np.array(
-            [m.publish_time_ns for m in read_messages(bag, [f"/{robot}/odom"], decode=False)], dtype=np.int64
-        )
-        cmds = np.array(
-            [m.publish_time_ns for m in read_messages(bag, [f"/{robot}/cmd_vel"], decode=False)], dtype=np.int64
-        )
+        odom = np.sort(np.array(sent[f"/{robot}/odom"], dtype=np.int64))
+        cmds = np.array(sent[f"/{robot}/cmd_vel"], dtype=np.int64)
         if not len(odom) or not len(cmds):
             continue
         idx = np.searchsorted(odom, cmds, side="right") - 1

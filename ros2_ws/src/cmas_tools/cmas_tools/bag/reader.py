@@ -38,6 +38,16 @@ from mcap.records import Channel, Chunk, ChunkIndex, Message, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk, get_chunk_data_stream
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+#: libyaml's safe loader where PyYAML has it: a bag's metadata lists every topic's QoS, and the
+#: pure-Python loader took seconds for a 100-robot bag
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def _load_yaml(text: str):
+    """``yaml.safe_load`` of ``text``, by libyaml when available (the same safe subset)."""
+    return yaml.load(text, Loader=_YAML_LOADER)  # noqa: S506 (a safe loader)
+
+
 METADATA_FILE = "metadata.yaml"
 RECORD_HEAD = struct.Struct("<BQ")  # a record's opcode and length
 FOOTER_RECORD = RECORD_HEAD.size + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, summary_crc
@@ -215,7 +225,7 @@ def read_metadata_yaml(folder: Path | None) -> dict | None:
         return None
     path = folder / METADATA_FILE
     try:
-        loaded = yaml.safe_load(path.read_text(encoding="utf-8"))
+        loaded = _load_yaml(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
         raise BagError(f"{path} is not valid YAML: {exc}") from None
     if not isinstance(loaded, dict) or not isinstance(loaded.get("rosbag2_bagfile_information"), dict):
@@ -329,7 +339,7 @@ def _read_rosbag2_record(reader, mcap_path: Path) -> dict | None:
         text = record.metadata.get("serialized_metadata") if record.name == "rosbag2" else None
         if text:
             try:
-                loaded = yaml.safe_load(text)
+                loaded = _load_yaml(text)
             except yaml.YAMLError as exc:
                 raise BagError(f"{mcap_path}: the rosbag2 metadata record is not valid YAML: {exc}") from None
             return loaded if isinstance(loaded, dict) else None
@@ -363,7 +373,7 @@ class _Scan:
         elif isinstance(record, Metadata) and record.name == "rosbag2":
             text = record.metadata.get("serialized_metadata")
             try:
-                loaded = yaml.safe_load(text) if text else None
+                loaded = _load_yaml(text) if text else None
             except yaml.YAMLError:
                 loaded = None  # the folder's metadata.yaml, if any, is read instead
             self.metadata = loaded if isinstance(loaded, dict) else None
@@ -517,7 +527,7 @@ def channel_qos(bag: Bag, topic: str) -> list[dict]:
     if not text:
         return []
     try:
-        loaded = yaml.safe_load(text)
+        loaded = _load_yaml(text)
     except yaml.YAMLError as exc:
         raise BagError(f"bag {_where(bag)}: offered_qos_profiles of {topic} is not valid YAML: {exc}") from None
     if not isinstance(loaded, list):
