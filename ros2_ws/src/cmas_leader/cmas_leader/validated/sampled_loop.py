@@ -15,7 +15,7 @@ small-error model, no linearisation: the full bilinear loop, sampled. (The offli
 integrates the same motion by RK4 at 200 Hz; the two agree to about 1e-8 m along the paper's run,
 tested.)
 
-:func:`error_step` is written once over :mod:`cmas_leader.validated.interval`'s generic
+:func:`error_increment` is written once over :mod:`cmas_leader.validated.interval`'s generic
 functions: on floats it is a point simulation, on an ``Interval`` an enclosure, on ``Jet``
 variables an enclosure with its Jacobian. The two chord functions are evaluated on intervals as
 their Taylor polynomials with a bounded remainder (valid for |w h| <= 1, which a bounded omega
@@ -34,7 +34,14 @@ from cmas_leader.gainfile import GainSet
 from cmas_leader.synthesis.config import bounded_subspace
 from cmas_leader.validated.interval import Interval, Jet, clip, cos, remainder, sin, sqr, sqrt
 
-__all__ = ["SampledLoop", "sampled_loop", "error_step", "pose_error_step", "sine_error_step"]
+__all__ = [
+    "SampledLoop",
+    "sampled_loop",
+    "error_increment",
+    "pose_error_step",
+    "sine_error_increment",
+    "sine_error_step",
+]
 
 
 @dataclass(frozen=True)
@@ -141,9 +148,11 @@ def chord_versine(a: Any) -> Any:
     return 0.5 - a2 / 24.0 + sqr(a2) / 720.0 + remainder(a, 6, 1.0 / 40000.0)
 
 
-def error_step(loop: SampledLoop, e_x: Any, e_y: Any, e_s: Any, e_c: Any) -> tuple[Any, Any, Any, Any, Any]:
+def error_increment(loop: SampledLoop, e_x: Any, e_y: Any, e_s: Any, e_c: Any) -> tuple[Any, Any, Any, Any, Any]:
     """One control period from the error (e_x, e_y, sin theta, cos theta) at an instant:
-    (e_x', e_y', delta theta, v, omega), the command as sent (saturated)."""
+    (e_x' - e_x, e_y' - e_y, theta' - theta, v, omega), the command as sent (saturated). The
+    increments are computed as such (cos(w h) - 1 = -(w h)^2 (1 - cos(w h)) / (w h)^2), not as a
+    difference of two states, so that their enclosures stay as narrow as the step is short."""
     gain_low, gain_step, v_r, omega_r, h = loop.constants(e_x)
     low, high = loop.e_c_bounds
     width = Interval(high) - low if isinstance(h, Interval) else high - low
@@ -160,10 +169,12 @@ def error_step(loop: SampledLoop, e_x: Any, e_y: Any, e_s: Any, e_c: Any) -> tup
     a = omega * h
     ref_a = omega_r * h
     ref_x, ref_y = v_r * h * chord_sine(ref_a), v_r * h * ref_a * chord_versine(ref_a)
-    q_x = e_x + e_c * ref_x - e_s * ref_y - v * h * chord_sine(a)
-    q_y = e_y + e_s * ref_x + e_c * ref_y - v * h * a * chord_versine(a)
-    c, s = cos(a), sin(a)
-    return c * q_x + s * q_y, -s * q_x + c * q_y, (omega_r - omega) * h, v, omega
+    move_x = e_c * ref_x - e_s * ref_y - v * h * chord_sine(a)  # q - p
+    move_y = e_s * ref_x + e_c * ref_y - v * h * a * chord_versine(a)
+    c_minus_1, s = -(sqr(a) * chord_versine(a)), sin(a)
+    d_x = c_minus_1 * e_x + s * e_y + (1.0 + c_minus_1) * move_x + s * move_y
+    d_y = c_minus_1 * e_y - s * e_x + (1.0 + c_minus_1) * move_y - s * move_x
+    return d_x, d_y, (omega_r - omega) * h, v, omega
 
 
 def _limit(bound: float | None) -> float:
@@ -172,14 +183,21 @@ def _limit(bound: float | None) -> float:
 
 def pose_error_step(loop: SampledLoop, e_x: Any, e_y: Any, theta: Any) -> tuple[Any, Any, Any]:
     """:func:`error_step` on (e_x, e_y, theta), theta = phi_r - phi unwrapped: the next such."""
-    next_x, next_y, delta, _, _ = error_step(loop, e_x, e_y, sin(theta), cos(theta))
-    return next_x, next_y, theta + delta
+    d_x, d_y, delta, _, _ = error_increment(loop, e_x, e_y, sin(theta), cos(theta))
+    return e_x + d_x, e_y + d_y, theta + delta
+
+
+def sine_error_increment(loop: SampledLoop, e_x: Any, e_y: Any, e_s: Any) -> tuple[Any, Any, Any, Any]:
+    """:func:`error_increment` on s = (e_x, e_y, e_s) with |theta| < pi/2 (e_c = +sqrt(1 -
+    e_s^2)): (e_x' - e_x, e_y' - e_y, e_s' - e_s, e_c'); the new heading error stays on that
+    branch where e_c' > 0."""
+    e_c = sqrt(1.0 - sqr(e_s))
+    d_x, d_y, delta, _, _ = error_increment(loop, e_x, e_y, e_s, e_c)
+    c_minus_1, s = -(sqr(delta) * chord_versine(delta)), sin(delta)
+    return d_x, d_y, e_s * c_minus_1 + e_c * s, e_c + e_c * c_minus_1 - e_s * s
 
 
 def sine_error_step(loop: SampledLoop, e_x: Any, e_y: Any, e_s: Any) -> tuple[Any, Any, Any, Any]:
-    """:func:`error_step` on s = (e_x, e_y, e_s) with |theta| < pi/2 (e_c = +sqrt(1 - e_s^2)):
-    (e_x', e_y', e_s', e_c'); the new heading error stays on that branch where e_c' > 0."""
-    e_c = sqrt(1.0 - sqr(e_s))
-    next_x, next_y, delta, _, _ = error_step(loop, e_x, e_y, e_s, e_c)
-    c, s = cos(delta), sin(delta)
-    return next_x, next_y, e_s * c + e_c * s, e_c * c - e_s * s
+    """:func:`sine_error_increment` as the next state (e_x', e_y', e_s', e_c')."""
+    d_x, d_y, d_s, next_c = sine_error_increment(loop, e_x, e_y, e_s)
+    return e_x + d_x, e_y + d_y, e_s + d_s, next_c
