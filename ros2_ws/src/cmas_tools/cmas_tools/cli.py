@@ -20,6 +20,10 @@ from cmas_tools.launch import middleware
 #: subcommand -> (module with ``main(argv) -> int``, one-line summary)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("cmas_tools.commands.synth", "synthesize or verify the leader's convex gains (Theorem 1 LMIs)"),
+    "certify": (
+        "cmas_tools.commands.certify",
+        "prove the leader's run covered: reach from the start box into an invariant set (interval arithmetic)",
+    ),
     "offline": (
         "cmas_tools.commands.offline",
         "simulate the leader alone, without ROS (the reference for the ROS runs)",

@@ -59,6 +59,7 @@ from cmas_tools.commands.run import new_output_folder
 from cmas_tools.launch import domains
 from cmas_tools.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
 from cmas_tools.signals import SignalInterrupt
+from cmas_tools.starts import NAMED_STARTS, start_pose
 from cmas_tools.usage import (
     EXIT_NEGATIVE,
     EXIT_OK,
@@ -295,40 +296,14 @@ def text_table(results: dict) -> str:
 
 
 # -- the front ---------------------------------------------------------------------------------
-BEHIND_S = 5.0  # s: the ``behind`` start is on the reference this long before its start
-HEADING_OFF_RAD = 0.5
 #: (peak |v|, peak |omega|) budgets of the equal-effort table
 BUDGETS = ((0.22, 2.84), (1.0, 5.0), (3.0, 15.0), (10.0, 30.0), (math.inf, math.inf))
-
-
-NAMED_STARTS = ("scenario", "behind", "heading-off")
 
 
 def _pose_slug(pose: tuple[float, float, float]) -> str:
     """An ``X,Y,PHI`` start's pose as a file-name part, one pose to one name
     (``1.5,-2,0`` -> ``1p5_m2p0_0p0``; ``repr`` of a float is exact)."""
     return "_".join(repr(float(v)).replace(".", "p").replace("-", "m").replace("+", "") for v in pose)
-
-
-def start_pose(text: str, scenario) -> tuple[float, float, float]:
-    """A ``--start`` value as a pose."""
-    reference = scenario.trajectory()
-    if text == "scenario":
-        return tuple(scenario.leader.pose)
-    if text == "behind":
-        x, y, phi = reference.sample(-BEHIND_S).pose
-        return (float(x), float(y), float(phi))
-    if text == "heading-off":
-        x, y, phi = reference.sample(0.0).pose
-        return (float(x), float(y), float(phi) + HEADING_OFF_RAD)
-    parts = text.split(",")
-    try:
-        pose = tuple(float(p) for p in parts)
-    except ValueError:
-        pose = ()
-    if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
-        raise UsageError(f"--start: expected scenario, behind, heading-off or X,Y,PHI, got {text!r}")
-    return (pose[0], pose[1], pose[2])
 
 
 def _front_cell(p) -> str:
