@@ -14,12 +14,13 @@ import time
 import pytest
 from support import CMAS, PAPER, alive, cmas, descendants, one_error_line
 
-SUBCOMMANDS = ["synth", "offline", "run", "replay", "report", "compare", "bag", "scenario", "sweep"]
+SUBCOMMANDS = ["synth", "certify", "offline", "run", "replay", "report", "compare", "bag", "scenario", "sweep"]
 
 
 #: subcommand -> (a bad command line, what its one error line must name)
 BAD_ARGUMENT = {
     "synth": (["--verify", "gains.json", "--solver", "cplex"], "--solver: invalid choice: 'cplex'"),
+    "certify": (["--scenario", PAPER, "--horizon", "0"], "--horizon: expected a positive number of seconds, got 0"),
     "offline": (["--scenario", PAPER, "--duration", "-1"], "--duration: expected a positive number of seconds, got -1"),
     "run": (["--speed", "fast"], "--speed: invalid float value: 'fast'"),
     "replay": (["bag", "--queue-depth", "0"], "--queue-depth: expected 1..2147483647, got 0"),
@@ -51,7 +52,9 @@ def test_unknown_option_is_one_line_and_exit_1(name):
     }.get(name, [])
     if name == "scenario":
         positional = ["generate", "--followers", "3", "--graph", "chain", "--out", "x.yaml"]
-    extra = ["--verify", "g.json"] if name == "synth" else ["--scenario", PAPER] if name == "offline" else []
+    extra = (
+        ["--verify", "g.json"] if name == "synth" else ["--scenario", PAPER] if name in ("offline", "certify") else []
+    )
     line = one_error_line(cmas(name, *positional, *extra, "--no-such-option"), f"cmas {name}")
     assert "--no-such-option" in line
 

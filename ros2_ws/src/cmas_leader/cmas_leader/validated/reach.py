@@ -65,11 +65,11 @@ def _affine(centre: np.ndarray, basis: np.ndarray, u: Any) -> Any:
 
 def contains(pieces: Pieces, points: np.ndarray, tolerance: float = 1e-9) -> np.ndarray:
     """(m,) True where a point (m, 3) lies in some piece (solved in floats, to ``tolerance``)."""
-    inside = np.zeros(len(points), dtype=bool)
-    for c, a, lo, hi in zip(pieces.centre, pieces.basis, pieces.box.lo, pieces.box.hi):
-        u = np.linalg.solve(a, (points - c).T).T
-        inside |= np.all((u >= lo - tolerance) & (u <= hi + tolerance), axis=1)
-    return inside
+    u = np.linalg.solve(pieces.basis[:, None, :, :], (points[None, :, :] - pieces.centre[:, None, :])[..., None])[
+        ..., 0
+    ]
+    lo, hi = pieces.box.lo[:, None, :] - tolerance, pieces.box.hi[:, None, :] + tolerance
+    return np.any(np.all((u >= lo) & (u <= hi), axis=2), axis=0)
 
 
 def interval_inverse(matrix: Interval) -> Interval:
@@ -200,7 +200,7 @@ def reach(
     P: np.ndarray,
     level: float,
     max_steps: int,
-    split_width: float = 0.05,
+    split_width: float = 0.02,
     max_pieces: int = 4000,
     record: bool = False,
 ) -> ReachResult:

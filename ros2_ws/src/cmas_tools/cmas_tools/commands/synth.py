@@ -4,6 +4,10 @@
     cmas synth --config FILE --sweep KEY=V1,V2,... --out DIR [--solver clarabel|scs]
     cmas synth --verify GAINS
 
+``--verify`` also re-checks the run certificate beside the gain file (``<gains>.certificate.json``,
+written by ``cmas certify``), when there is one: its hash, the gain file's hash, every invariance
+cover and every run's reach; one that does not verify makes the answer 2.
+
 ``--maximize-rate`` (or ``maximize: decay_rate`` in the config) finds the largest certified decay
 rate by bisection. ``--sweep`` writes a family of certified gain files, one per value of an
 effort bound KEY (bounded: ``feedback_bounds.v_b``, ``feedback_bounds.omega_b``,
@@ -31,6 +35,7 @@ from cmas_common.resources import PACKAGE_URL, ResourceError, resolve_path
 from cmas_leader import synthesis  # its solver names load CVXPY on first use: a refused input never does
 from cmas_leader.gainfile import GainFileError, gainfile_data, load_gainfile, verify, write_gainfile
 from cmas_leader.synthesis import SOLVERS, ConfigError, SynthesisConfig, load_config
+from cmas_leader.validated.certificate import CertificateError, certificate_path, verify_certificate
 from cmas_tools.usage import EXIT_NEGATIVE, EXIT_OK, ArgumentParser, UsageError, run_subcommand
 
 EXIT_NO_CERTIFICATE = EXIT_NEGATIVE
@@ -167,7 +172,19 @@ def _verify(path: str) -> int:
     else:
         print(f"{path}: the stored certificate does NOT verify.")
     print(report.render())
-    return EXIT_OK if report.passed else EXIT_NO_CERTIFICATE
+    return EXIT_OK if report.passed and _verify_run_certificate(gf) else EXIT_NO_CERTIFICATE
+
+
+def _verify_run_certificate(gf) -> bool:
+    """The run certificate beside the gain file (``cmas certify``), if there is one, re-checked:
+    True when there is none or it verifies. A file that cannot be read raises CertificateError."""
+    path = certificate_path(gf.path)
+    if not path.is_file():
+        return True
+    check = verify_certificate(path, gf)
+    print(f"{path}: run certificate {'verified' if check.passed else 'does NOT verify'}.")
+    print(check.render())
+    return check.passed
 
 
 def installed(path: str) -> str:
@@ -207,7 +224,7 @@ def command(argv: list[str]) -> int:
         return _verify(path)
     except OutputError as exc:
         raise UsageError(f"--out: {exc}") from None
-    except (ConfigError, GainFileError, ResourceError) as exc:
+    except (ConfigError, GainFileError, ResourceError, CertificateError) as exc:
         raise UsageError(str(exc)) from None
     except OSError as exc:
         raise UsageError(f"{exc.filename or ''}: {exc.strerror}") from None
