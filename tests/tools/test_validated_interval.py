@@ -1,4 +1,4 @@
-"""(In the tools tests: it checks against the offline simulator of cmas_tools.) The interval core of the validated certificates: enclosures hold sampled points, jets enclose
+"""The interval core of the validated certificates: enclosures hold sampled points, jets enclose
 the mean-value slopes, and the exact sampled loop is the offline simulator's loop."""
 
 from __future__ import annotations
