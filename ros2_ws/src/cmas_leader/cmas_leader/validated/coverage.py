@@ -97,23 +97,27 @@ def cover_run(
 ) -> RunCoverage:
     """Reach every certified level from the start box; the settling from the best entry."""
     pairs = [(ls.level, ls.decay) for ls in levels]
+    ordered = sorted(levels, key=lambda s: s.level)
+    inner, outer = ordered[0], tuple(ls.level for ls in ordered[1:])
+    pieces = start_pieces(reference_pose, start - half_widths, start + half_widths, 1)
+    result: ReachResult = reach(loop, pieces, inner.P, inner.level, horizon_steps, max_pieces=max_pieces, outer=outer)
     entry: dict[float, int | None] = {}
     values: dict[float, float] = {}
-    settling, reasons, most = None, [], 0
-    for ls in sorted(levels, key=lambda s: -s.level):
-        pieces = start_pieces(reference_pose, start - half_widths, start + half_widths, 1)
-        result: ReachResult = reach(loop, pieces, ls.P, ls.level, horizon_steps, max_pieces=max_pieces)
-        most = max(most, result.pieces_max)
-        if not result.covered:
-            entry[ls.level] = None
-            reasons.append(f"S_{ls.level:g}: {result.reason}")
-            continue
+    candidates = []
+    if result.covered:
         k, v = int(result.entry_step.max()), float(result.entry_value.max())
-        entry[ls.level], values[ls.level] = k, v
-        total = k + settling_step(pairs, v, kappa, radius)
-        settling = total if settling is None else min(settling, total)
-    covered = settling is not None
-    return RunCoverage(covered, entry, values, settling, "" if covered else "; ".join(reasons), most)
+        entry[inner.level], values[inner.level] = k, v
+        candidates.append(k + settling_step(pairs, v, kappa, radius))
+    else:
+        entry[inner.level] = None
+    for level, k in zip(outer, result.outer_entry):
+        entry[level] = int(k) if k >= 0 else None
+        if k >= 0:  # every trajectory in S_level from period k on: V <= level there
+            values[level] = level
+            candidates.append(int(k) + settling_step(pairs, level, kappa, radius))
+    covered = bool(candidates)
+    reason = "" if covered else f"S_{max(ls.level for ls in levels):g}: {result.reason}"
+    return RunCoverage(covered, entry, values, min(candidates) if covered else None, reason, result.pieces_max)
 
 
 def pose_errors(reference_pose: np.ndarray, poses: np.ndarray) -> np.ndarray:

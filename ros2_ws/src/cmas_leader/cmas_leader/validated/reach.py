@@ -42,12 +42,14 @@ class Pieces:
     basis: np.ndarray
     box: Interval
     origin: np.ndarray
+    inside: np.ndarray | None = None  # (n, levels) True once a piece was proved in an outer level
 
     def __len__(self) -> int:
         return len(self.centre)
 
     def take(self, mask: np.ndarray) -> Pieces:
-        return Pieces(self.centre[mask], self.basis[mask], self.box[mask], self.origin[mask])
+        inside = None if self.inside is None else self.inside[mask]
+        return Pieces(self.centre[mask], self.basis[mask], self.box[mask], self.origin[mask], inside)
 
     def hull(self) -> Interval:
         """The axis-aligned box around each piece (n, 3)."""
@@ -114,7 +116,7 @@ def map_pieces(function: Callable[..., tuple[Any, Any, Any]], pieces: Pieces) ->
     inverse = interval_inverse(Interval(basis))
     shift = _interval_matmul(inverse, (f_mid - centre)[:, :, None])[:, :, 0]
     spread = _interval_matmul(_interval_matmul(inverse, slopes), (pieces.box - u_mid)[:, :, None])[:, :, 0]
-    return Pieces(centre, basis, shift + spread, pieces.origin)
+    return Pieces(centre, basis, shift + spread, pieces.origin, pieces.inside)
 
 
 def split_wide(pieces: Pieces, width: float) -> Pieces:
@@ -124,6 +126,11 @@ def split_wide(pieces: Pieces, width: float) -> Pieces:
     if not wide.any():
         return pieces
     keep, halve = pieces.take(~wide), pieces.take(wide)
+    both = (
+        None
+        if halve.inside is None or keep.inside is None
+        else np.concatenate([keep.inside, halve.inside, halve.inside])
+    )
     extent = np.abs(halve.basis) * (halve.box.hi - halve.box.lo)[:, None, :]
     axis = extent.max(axis=1).argmax(axis=1)
     rows = np.arange(len(halve))
@@ -141,6 +148,7 @@ def split_wide(pieces: Pieces, width: float) -> Pieces:
         np.concatenate([keep.basis, halves.basis]),
         Interval(np.concatenate([keep.box.lo, halves.box.lo]), np.concatenate([keep.box.hi, halves.box.hi])),
         np.concatenate([keep.origin, halves.origin]),
+        both,
     )
 
 
@@ -179,6 +187,7 @@ class ReachResult:
     reason: str = ""
     failing_origins: list[int] = field(default_factory=list)
     history: list[Pieces] = field(default_factory=list)
+    outer_entry: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
 
 
 def entered(pieces: Pieces, P: np.ndarray, level: float) -> tuple[np.ndarray, np.ndarray]:
@@ -203,11 +212,16 @@ def reach(
     split_width: float = 0.02,
     max_pieces: int = 4000,
     record: bool = False,
+    outer: tuple[float, ...] = (),
 ) -> ReachResult:
     """Map ``start`` period by period (splitting what grows wider than ``split_width``) until every
     piece has entered S_c = {cos theta > 0, V <= level}, or ``max_steps`` periods, or more than
-    ``max_pieces`` pieces at once."""
+    ``max_pieces`` pieces at once. ``outer``: larger levels of the same V whose entry periods are
+    wanted too (``outer_entry``: the first period by which every piece has been inside one; the
+    invariance of that level keeps it there)."""
     n_origins = int(start.origin.max()) + 1
+    outer_entry = np.full(len(outer), -1)
+    start = Pieces(start.centre, start.basis, start.box, start.origin, np.zeros((len(start), len(outer)), dtype=bool))
     entry_step = np.full(n_origins, -1)
     entry_value = np.zeros(n_origins)
     heading = np.column_stack((np.full(n_origins, np.inf), np.full(n_origins, -np.inf)))
@@ -217,6 +231,7 @@ def reach(
         if record:
             history.append(pieces)
         inside, upper = entered(pieces, P, level)
+        pieces = _mark_outer(pieces, P, outer, outer_entry, k)
         hull = pieces.hull()
         for origin in np.unique(pieces.origin[inside]):  # a start part enters when its last piece does
             mine = inside & (pieces.origin == origin)
@@ -231,7 +246,7 @@ def reach(
             if entry_step[origin] < 0:
                 entry_step[origin] = k
         if not len(pieces):
-            return ReachResult(True, entry_step, entry_value, heading, most, history=history)
+            return ReachResult(True, entry_step, entry_value, heading, most, history=history, outer_entry=outer_entry)
         if k == max_steps:
             break
         with np.errstate(invalid="ignore", over="ignore"):
@@ -242,7 +257,30 @@ def reach(
             if len(pieces) <= max_pieces:
                 why = f"the enclosure is unbounded at period {k + 1}"
             return ReachResult(
-                False, entry_step, entry_value, heading, most, why, sorted(set(pieces.origin.tolist())), history
+                False,
+                entry_step,
+                entry_value,
+                heading,
+                most,
+                why,
+                sorted(set(pieces.origin.tolist())),
+                history,
+                outer_entry,
             )
     why = f"not every piece is inside the invariant set after {max_steps} periods"
-    return ReachResult(False, entry_step, entry_value, heading, most, why, sorted(set(pieces.origin.tolist())), history)
+    return ReachResult(
+        False, entry_step, entry_value, heading, most, why, sorted(set(pieces.origin.tolist())), history, outer_entry
+    )
+
+
+def _mark_outer(pieces: Pieces, P: np.ndarray, outer: tuple[float, ...], outer_entry: np.ndarray, k: int) -> Pieces:
+    """Flag the pieces proved inside each outer level; record the period when all are."""
+    if not outer or pieces.inside is None:
+        return pieces
+    flags = pieces.inside.copy()
+    for j, level in enumerate(outer):
+        if outer_entry[j] < 0:
+            flags[:, j] |= entered(pieces, P, level)[0]
+            if flags[:, j].all():
+                outer_entry[j] = k
+    return Pieces(pieces.centre, pieces.basis, pieces.box, pieces.origin, flags)
