@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,7 +42,19 @@ FORMAT = "cmas-certificate/1"
 KEYS = ("format", "gains", "gains_sha256", "loop", "P", "M", "position_bound", "levels", "runs", "notes", "sha256")
 LOOP_KEYS = ("v_r", "omega_r", "control_rate", "v_max", "omega_max")
 LEVEL_KEYS = ("level", "decay", "near_zero_depth", "cover", "leaves")
-RUN_KEYS = ("name", "start", "box", "reference_pose", "horizon", "radius", "covered", "entry", "settling", "reason")
+RUN_KEYS = (
+    "name",
+    "start",
+    "box",
+    "reference_pose",
+    "horizon",
+    "radius",
+    "max_pieces",
+    "covered",
+    "entry",
+    "settling",
+    "reason",
+)
 
 __all__ = ["CertificateError", "certificate_path", "write_certificate", "load_certificate", "verify_certificate"]
 
@@ -100,6 +113,7 @@ def load_certificate(path: str | Path) -> dict:
         run.array("box", (3,))
         run.number("horizon", positive=True)
         run.number("radius", positive=True)
+        run.integer("max_pieces", minimum=1)
         run.array("reference_pose", (3,))
         run.boolean("covered")
     return data
@@ -154,18 +168,25 @@ def _check_runs(data: Mapping, loop: SampledLoop, levels: list[LevelSet], check:
     rate = float(data["loop"]["control_rate"])
     for run in data["runs"]:
         start, box = np.array(run["start"], dtype=float), np.array(run["box"], dtype=float)
-        steps = int(round(float(run["horizon"]) * rate))
+        steps = horizon_steps(float(run["horizon"]), rate)
         ref_pose = np.array(run["reference_pose"], dtype=float)
-        result = cover_run(loop, levels, kappa, start, box, ref_pose, steps, float(run["radius"]))
-        claimed = run_record(
-            run["name"], start, box, ref_pose, float(run["horizon"]), float(run["radius"]), result, rate
-        )
+        budget = int(run["max_pieces"])
+        result = cover_run(loop, levels, kappa, start, box, ref_pose, steps, float(run["radius"]), budget)
+        limits = (float(run["horizon"]), float(run["radius"]), budget)
+        claimed = run_record(run["name"], start, box, ref_pose, limits, result, rate)
         same = all(claimed[k] == run[k] for k in ("covered", "entry", "settling"))
         check.add(same, f"run {run['name']}: its reach, run again, says covered={result.covered} as stored")
 
 
-def run_record(name, start, box, reference_pose, horizon, radius, result, rate) -> dict:
-    """A run as the certificate stores it (times in s, at the control instants)."""
+def horizon_steps(horizon: float, rate: float) -> int:
+    """The control periods within ``horizon`` seconds (as the offline simulation counts them)."""
+    return int(math.floor(horizon * rate + 1e-9))
+
+
+def run_record(name, start, box, reference_pose, limits, result, rate) -> dict:
+    """A run as the certificate stores it (times in s, at the control instants); ``limits``:
+    (horizon s, settling radius m, most pieces)."""
+    horizon, radius, max_pieces = limits
     return {
         "name": name,
         "start": [float(v) for v in start],
@@ -173,6 +194,7 @@ def run_record(name, start, box, reference_pose, horizon, radius, result, rate) 
         "reference_pose": [float(v) for v in reference_pose],
         "horizon": float(horizon),
         "radius": float(radius),
+        "max_pieces": int(max_pieces),
         "covered": bool(result.covered),
         "entry": {f"{level:g}": (None if k is None else k / rate) for level, k in sorted(result.entry.items())},
         "settling": None if result.settling is None else result.settling / rate,

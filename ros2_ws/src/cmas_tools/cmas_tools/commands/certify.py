@@ -1,7 +1,7 @@
 """``cmas certify``: is the leader's run covered by a proof, from its start to its end?
 
     cmas certify --scenario FILE [--gains GAINS] [--start scenario|behind|heading-off|X,Y,PHI]
-                 [--box DX,DY,DPHI] [--horizon S] [--radius M] [--certificate FILE]
+                 [--box DX,DY,DPHI] [--horizon S] [--radius M] [--certificate FILE] [--max-pieces N]
 
 For a bounded design's gains on a scenario with a constant-twist reference (a circle) and bounded
 actuators, it proves (``cmas_leader.validated``, outward-rounded interval arithmetic, no solver)
@@ -34,6 +34,7 @@ from cmas_leader.validated.certificate import (
     FORMAT,
     CertificateError,
     certificate_path,
+    horizon_steps,
     level_sets,
     load_certificate,
     loop_of,
@@ -68,6 +69,9 @@ def _parser() -> ArgumentParser:
     p.add_argument("--horizon", type=positive_seconds, help="seconds to enter within (default: the scenario's)")
     p.add_argument("--radius", type=float, default=0.05, help="settling radius of the position error, m")
     p.add_argument("--certificate", help="certificate file (default: beside the gain file)")
+    p.add_argument(
+        "--max-pieces", type=int, default=20000, help="most parallelepipeds the reach may hold at once (default 20000)"
+    )
     return p
 
 
@@ -160,6 +164,8 @@ def command(argv: list[str]) -> int:
     box = _box(args.box)
     if not (args.radius > 0 and math.isfinite(args.radius)):
         raise UsageError(f"--radius: expected a positive number of metres, got {args.radius}")
+    if args.max_pieces < 1:
+        raise UsageError(f"--max-pieces: expected a positive number, got {args.max_pieces}")
     started = time.perf_counter()
     try:
         scenario = load_scenario(args.scenario)
@@ -197,12 +203,13 @@ def command(argv: list[str]) -> int:
 def _report(args, scenario, gf, data, path, pose, box, reference_pose, horizon, started) -> int:
     loop, levels = loop_of(data, gf), level_sets(data)
     rate = float(data["loop"]["control_rate"])
-    steps = int(math.floor(horizon * rate + 1e-9))
-    result = cover_run(loop, levels, float(data["position_bound"]), pose, box, reference_pose, steps, args.radius)
+    steps = horizon_steps(horizon, rate)
+    kappa = float(data["position_bound"])
+    result = cover_run(loop, levels, kappa, pose, box, reference_pose, steps, args.radius, args.max_pieces)
     reason = result.reason
     if not result.covered:
         reason += "; " + diagnose(loop, max(levels, key=lambda s: s.level), pose, box, reference_pose, steps)
-    record = run_record(args.start, pose, box, reference_pose, horizon, args.radius, result, rate)
+    record = run_record(args.start, pose, box, reference_pose, (horizon, args.radius, args.max_pieces), result, rate)
     record["reason"] = reason
     runs = [
         r for r in data["runs"] if (r["name"], r["start"], r["box"]) != (record["name"], record["start"], record["box"])
