@@ -110,11 +110,18 @@ def cover_run(
         candidates.append(k + settling_step(pairs, v, kappa, radius))
     else:
         entry[inner.level] = None
-    for level, k in zip(outer, result.outer_entry):
-        entry[level] = int(k) if k >= 0 else None
+    outer_entry = [int(k) for k in result.outer_entry]
+    if not result.covered and outer and outer_entry[-1] < 0:
+        # the pieces kept for the inner level outgrew the budget: reach the outermost alone
+        alone = reach(loop, pieces, inner.P, outer[-1], horizon_steps, max_pieces=max_pieces)
+        most = max(result.pieces_max, alone.pieces_max)
+        outer_entry[-1] = int(alone.entry_step.max()) if alone.covered else -1
+        result = ReachResult(False, result.entry_step, result.entry_value, result.entry_heading, most, alone.reason)
+    for level, k in zip(outer, outer_entry):
+        entry[level] = k if k >= 0 else None
         if k >= 0:  # every trajectory in S_level from period k on: V <= level there
             values[level] = level
-            candidates.append(int(k) + settling_step(pairs, level, kappa, radius))
+            candidates.append(k + settling_step(pairs, level, kappa, radius))
     covered = bool(candidates)
     reason = "" if covered else f"S_{max(ls.level for ls in levels):g}: {result.reason}"
     return RunCoverage(covered, entry, values, min(candidates) if covered else None, reason, result.pieces_max)
