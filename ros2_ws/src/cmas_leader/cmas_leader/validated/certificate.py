@@ -153,7 +153,8 @@ def level_sets(data: Mapping) -> list[LevelSet]:
     return out
 
 
-def _check_matrices(data: Mapping, gf: GainFile, check: CertificateCheck) -> None:
+def check_matrices(data: Mapping, gf: GainFile, check: CertificateCheck) -> None:
+    """The certificate's V is the gain file's: P = Q^-1 and M M^T = Q (to rounding)."""
     Q = gf.certificate["Q"] if gf.certificate is not None and "Q" in gf.certificate else None
     if Q is None:
         check.add(False, "the gain file carries no invariant ellipsoid Q (a bounded design's certificate)")
@@ -208,7 +209,7 @@ def verify_certificate(path: str | Path, gf: GainFile) -> CertificateCheck:
     data = load_certificate(path)
     check = CertificateCheck()
     check.add(data["gains_sha256"] == gf.data["sha256"], f"about these gains ({Path(gf.path).name}'s sha256)")
-    _check_matrices(data, gf, check)
+    check_matrices(data, gf, check)
     if not check.passed:
         return check
     try:

@@ -32,8 +32,10 @@ from cmas_common.actuators import ActuatorLimits
 from cmas_leader.gainfile import GainFile, GainFileError, load_gainfile, verify
 from cmas_leader.validated.certificate import (
     FORMAT,
+    CertificateCheck,
     CertificateError,
     certificate_path,
+    check_matrices,
     horizon_steps,
     level_sets,
     load_certificate,
@@ -118,7 +120,9 @@ def _invariance(gf: GainFile, loop_spec: dict, path: Path) -> dict:
         except CertificateError as exc:
             print(f"certify: {exc}; proving it again", file=sys.stderr)
         else:
-            if data["gains_sha256"] == gf.data["sha256"] and data["loop"] == loop_spec:
+            matching = CertificateCheck()
+            check_matrices(data, gf, matching)
+            if data["gains_sha256"] == gf.data["sha256"] and data["loop"] == loop_spec and matching.passed:
                 loop = loop_of(data, gf)
                 if all(recheck_level(loop, ls, lv["cover"])[0] for ls, lv in zip(level_sets(data), data["levels"])):
                     return data
