@@ -6,12 +6,15 @@ import math
 
 import numpy as np
 import pytest
+from support import REPO_ROOT
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.resources import share_path
 from cmas_leader.convex_law import ConvexController
 from cmas_leader.gainfile import GainSet, load_gainfile
 from cmas_leader.trajectories import Circle
+from cmas_leader.validated.certificate import CertificateCheck, check_matrices, level_sets, load_certificate, loop_of
+from cmas_leader.validated.coverage import recheck_level
 from cmas_leader.validated.invariance import check_cover, find_cover, level_set, position_bound, quadratic
 from cmas_leader.validated.sampled_loop import sampled_loop, sine_error_step
 from cmas_tools.analysis.offline import simulate_tracking
@@ -105,3 +108,19 @@ def test_a_gain_scaled_to_break_it_fails(design):
     simulated = _one_period_by_simulation(weak, growing[:3])
     assert np.any(quadratic(ls.P, tuple(simulated[:, :3].T)) > 1.0)
     assert not find_cover(loop, level_set(Q, 1.0, 0.0), max_depth=6).holds
+
+
+def test_the_shipped_run_certificate_is_about_the_shipped_gains_and_its_covers_recheck():
+    """gains/bounded.certificate.json (cmas certify) must be made again when bounded.json changes."""
+    gains = REPO_ROOT / "ros2_ws/src/cmas_leader/gains/bounded.json"
+    gf = load_gainfile(gains)
+    data = load_certificate(gains.with_name("bounded.certificate.json"))
+    assert data["gains_sha256"] == gf.data["sha256"], "bounded.json changed: run cmas certify again"
+    check = CertificateCheck()
+    check_matrices(data, gf, check)
+    assert check.passed, check.render()
+    loop = loop_of(data, gf)
+    for ls, stored in zip(level_sets(data), data["levels"]):
+        holds, reason, leaves = recheck_level(loop, ls, stored["cover"])
+        assert holds and leaves == stored["leaves"], reason
+    assert {run["name"] for run in data["runs"] if run["covered"]} == {"scenario", "heading-off", "behind"}
