@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cmas_leader.convex_law import tracking_errors
+from cmas_leader.tracking import ReferenceSample
 from cmas_leader.validated.invariance import LevelSet, check_cover, find_cover, level_set, quadratic
 from cmas_leader.validated.reach import ReachResult, reach, start_pieces
 from cmas_leader.validated.sampled_loop import SampledLoop, pose_error_step
@@ -128,11 +130,11 @@ def cover_run(
 
 
 def pose_errors(reference_pose: np.ndarray, poses: np.ndarray) -> np.ndarray:
-    """(e_x, e_y, theta) of eq. (13) for poses (n, 3) against one reference pose."""
-    x_r, y_r, phi_r = reference_pose
-    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-    dx, dy = x_r - poses[:, 0], y_r - poses[:, 1]
-    return np.column_stack((c * dx + s * dy, c * dy - s * dx, phi_r - poses[:, 2]))
+    """(e_x, e_y, theta) of eq. (13) for poses (n, 3) against one reference pose, theta unwrapped
+    (phi_r - phi): the controller's ``tracking_errors`` with the heading error kept as an angle."""
+    x_r, y_r, phi_r = (float(v) for v in reference_pose)
+    errors = tracking_errors(poses, ReferenceSample(x_r, y_r, phi_r, 0.0, 0.0))
+    return np.column_stack((errors[:, 0], errors[:, 1], phi_r - poses[:, 2]))
 
 
 def _sample_starts(start: np.ndarray, half_widths: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
