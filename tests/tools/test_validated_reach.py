@@ -13,10 +13,10 @@ from cmas_common.resources import share_path
 from cmas_leader.convex_law import ConvexController
 from cmas_leader.gainfile import load_gainfile
 from cmas_leader.trajectories import Circle
-from cmas_leader.validated.coverage import diagnose, settling_step
+from cmas_leader.validated.coverage import diagnose, pose_errors, settling_step
 from cmas_leader.validated.invariance import level_set, position_bound, quadratic
 from cmas_leader.validated.reach import contains, reach, start_pieces
-from cmas_leader.validated.sampled_loop import sampled_loop
+from cmas_leader.validated.sampled_loop import pose_error_step, sampled_loop
 from cmas_tools.analysis.offline import simulate_tracking
 
 BURGER = ActuatorLimits(0.22, 2.84)
@@ -56,9 +56,13 @@ def test_sampled_trajectories_never_leave_the_enclosures(design, start, half, st
     ls = level_set(Q, 1.0, 0.0)
     result = reach(loop, start_pieces(REFERENCE_AT_0, start - half, start + half, 1), ls.P, 1.0, steps, record=True)
     samples = _box_samples(start, half, 60, seed=4)
-    errors = _simulated_errors(gains, samples, steps / 50.0)
+    simulated = _simulated_errors(gains, samples, steps / 50.0)  # the offline RK4 simulator's runs
+    many = pose_errors(REFERENCE_AT_0, _box_samples(start, half, 2000, seed=5))  # and the float map's
+    mapped = [many]
+    for _ in range(steps):
+        mapped.append(np.column_stack(pose_error_step(loop, *mapped[-1].T)))
     for k, pieces in enumerate(result.history):
-        x = errors[:, k, :]
+        x = np.vstack((simulated[:, k, :], mapped[k]))
         in_set = (quadratic(ls.P, (x[:, 0], x[:, 1], np.sin(x[:, 2]))) <= 1.0 + 1e-9) & (np.cos(x[:, 2]) > 0)
         held = contains(pieces, x) if len(pieces) else np.zeros(len(x), dtype=bool)
         if len(pieces):
