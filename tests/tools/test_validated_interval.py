@@ -104,9 +104,14 @@ def test_the_sine_form_is_the_angle_form_on_its_branch(gains):
     assert np.allclose([sx, sy, ss, sc], [nx, ny, np.sin(nt), np.cos(nt)], atol=1e-14)
 
 
-def test_an_unbounded_omega_or_full_model_gains_are_refused(gains):
-    with pytest.raises(ValueError, match="bounded omega"):
-        sampled_loop(gains, 0.2, 0.1, 50.0, ActuatorLimits(0.22, None))
+def test_full_model_gains_are_refused_and_a_long_turn_is_no_enclosure(gains):
     repaired = load_gains(share_path("cmas_leader", "gains/paper-appendix.json"))
     with pytest.raises(ValueError, match="8 distinct vertices"):
         sampled_loop(repaired, 0.2, 0.1, 50.0, BURGER)
+    # without an omega limit, a turn of more than 1 rad in a period leaves the chord series' range
+    loop = sampled_loop(gains, 0.2, 0.1, 50.0, ActuatorLimits(0.22, None))
+    box = Interval(
+        np.array([[-0.1, -12.0, -0.1], [-0.01, -0.01, -0.01]]), np.array([[0.1, -11.0, 0.1], [0.01, 0.01, 0.01]])
+    )
+    far, near = (pose_error_step(loop, *Jet.variables(box[k : k + 1])) for k in range(2))
+    assert not np.isfinite(far[0].value.hi).all() and np.isfinite(near[0].value.hi).all()

@@ -119,7 +119,8 @@ class Interval:
         if isinstance(other, Jet):
             return NotImplemented
         o = enclose(other)
-        products = (self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi)
+        with np.errstate(invalid="ignore"):  # 0 * inf: handled below
+            products = (self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi)
         lo = np.minimum(np.minimum(products[0], products[1]), np.minimum(products[2], products[3]))
         hi = np.maximum(np.maximum(products[0], products[1]), np.maximum(products[2], products[3]))
         # 0 * inf is nan: a product with an unbounded factor is unbounded

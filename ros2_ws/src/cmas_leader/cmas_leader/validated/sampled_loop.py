@@ -18,8 +18,8 @@ tested.)
 :func:`error_increment` is written once over :mod:`cmas_leader.validated.interval`'s generic
 functions: on floats it is a point simulation, on an ``Interval`` an enclosure, on ``Jet``
 variables an enclosure with its Jacobian. The two chord functions are evaluated on intervals as
-their Taylor polynomials with a bounded remainder (valid for |w h| <= 1, which a bounded omega
-guarantees: ``sampled_loop`` refuses an unbounded one).
+their Taylor polynomials with a bounded remainder, valid for |w h| <= 1 (a bounded omega below
+50 rad/s at 50 Hz guarantees it; elsewhere the enclosure is unbounded, so a check there fails).
 """
 
 from __future__ import annotations
@@ -83,7 +83,7 @@ def sampled_loop(
     """The loop of a bounded design's gains on a reference of constant twist (v_r, omega_r),
     each widened by ``tolerance`` (relative) so that the real twist and the one the controller
     computes in floats are both inside. ValueError for gains whose F depends on e_x or e_y (only
-    the bounded design's 8-vertex gains are supported) or an unbounded or too large omega."""
+    the bounded design's 8-vertex gains are supported)."""
     sub, vertex_of = bounded_subspace(gains.space)
     vertex_gains = np.zeros((sub.n_vertices, 2, 3))
     for k in range(sub.n_vertices):
@@ -95,10 +95,6 @@ def sampled_loop(
             )
         vertex_gains[k] = members[0]
     h = Interval(1.0) / float(control_rate)
-    if limits.omega_max is None or not np.isfinite(limits.omega_max):
-        raise ValueError("the validated step needs a bounded omega (actuator limit omega_max)")
-    if (limits.omega_max * h).hi > 1.0:
-        raise ValueError(f"omega_max * h = {(limits.omega_max * h).hi:.3g} > 1: the chord enclosure needs <= 1")
     widen = 1.0 + np.array([-tolerance, tolerance])
     v_twist = Interval(*sorted(v_r * widen))
     w_twist = Interval(*sorted(omega_r * widen))
@@ -134,7 +130,7 @@ def chord_sine(a: Any) -> Any:
         safe = np.where(small, 1.0, a)
         return np.where(small, 1.0 - a * a / 6.0 + a**4 / 120.0, np.sin(safe) / safe)
     a2 = sqr(a)
-    return 1.0 - a2 / 6.0 + sqr(a2) / 120.0 + remainder(a, 6, 1.0 / 5000.0)
+    return _valid_where_small(a, 1.0 - a2 / 6.0 + sqr(a2) / 120.0 + remainder(a, 6, 1.0 / 5000.0))
 
 
 def chord_versine(a: Any) -> Any:
@@ -145,7 +141,22 @@ def chord_versine(a: Any) -> Any:
         safe = np.where(small, 1.0, a)
         return np.where(small, 0.5 - a * a / 24.0 + a**4 / 720.0, (1.0 - np.cos(safe)) / (safe * safe))
     a2 = sqr(a)
-    return 0.5 - a2 / 24.0 + sqr(a2) / 720.0 + remainder(a, 6, 1.0 / 40000.0)
+    return _valid_where_small(a, 0.5 - a2 / 24.0 + sqr(a2) / 720.0 + remainder(a, 6, 1.0 / 40000.0))
+
+
+def _valid_where_small(a: Any, enclosure: Any) -> Any:
+    """The chord enclosures hold for |a| <= 1 only (alternating series): unbounded elsewhere."""
+    value = a.value if isinstance(a, Jet) else a
+    large = value.mag > 1.0
+    if not large.any():
+        return enclosure
+
+    def unbounded(x: Interval, mask: np.ndarray) -> Interval:
+        return Interval(np.where(mask, -np.inf, x.lo), np.where(mask, np.inf, x.hi))
+
+    if isinstance(enclosure, Jet):
+        return Jet(unbounded(enclosure.value, large), unbounded(enclosure.derivative, large[..., None]))
+    return unbounded(enclosure, large)
 
 
 def error_increment(loop: SampledLoop, e_x: Any, e_y: Any, e_s: Any, e_c: Any) -> tuple[Any, Any, Any, Any, Any]:

@@ -3,8 +3,8 @@
     cmas certify --scenario FILE [--gains GAINS] [--start scenario|behind|heading-off|X,Y,PHI]
                  [--box DX,DY,DPHI] [--horizon S] [--radius M] [--certificate FILE] [--max-pieces N]
 
-For a bounded design's gains on a scenario with a constant-twist reference (a circle) and bounded
-actuators, it proves (``cmas_leader.validated``, outward-rounded interval arithmetic, no solver)
+For a bounded design's gains on a scenario with a constant-twist reference (a circle), with or
+without actuator limits, it proves (``cmas_leader.validated``, outward-rounded interval arithmetic, no solver)
 that level sets of the design's V are invariant for the real loop (full bilinear model,
 saturation, the 50 Hz zero-order hold) with V falling by a certified fraction every period, and
 that every trajectory from the start box (the start pose +- DX, DY, DPHI) enters one within the
@@ -231,7 +231,8 @@ def _print(args, scenario, gf, data, record, result, path, horizon, pose, box, s
         f"+- ({box[0]:g}, {box[1]:g}, {box[2]:g}), horizon {horizon:g} s, gains {Path(gf.path).name}"
     )
     print(
-        f"  invariant level sets of V (full bilinear model, |v| <= {lp['v_max']}, |omega| <= {lp['omega_max']}, "
+        f"  invariant level sets of V (full bilinear model, |v| <= {lp['v_max'] or 'unlimited'}, "
+        f"|omega| <= {lp['omega_max'] or 'unlimited'}, "
         f"{lp['control_rate']:g} Hz hold, v_r = {lp['v_r']:g}, omega_r = {lp['omega_r']:g}):"
     )
     for level in data["levels"]:
