@@ -26,7 +26,6 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -229,12 +228,3 @@ def verify_certificate(path: str | Path, gf: GainFile) -> CertificateCheck:
     if check.passed:
         _check_runs(data, loop, levels, check)
     return check
-
-
-def dump_json(value: Any) -> Any:
-    """numpy values as JSON values."""
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    return value

@@ -239,6 +239,9 @@ def _print(args, scenario, gf, data, record, result, path, horizon, pose, box, s
         print(
             f"    S_{level['level']:g}: V falls by at least {100 * level['decay']:.2f} % per period ({sum(level['leaves'].values())} leaves)"
         )
+    print(
+        f"  reach: validated enclosures of every trajectory from the box (pieces held at once, at most: {result.pieces_max})"
+    )
     for level, t in record["entry"].items():
         print(
             f"  reach into S_{level}: "
