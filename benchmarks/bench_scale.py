@@ -194,6 +194,8 @@ def cmas_run(scenario: Path, out: Path, layout: str, speed: float, duration: flo
         latency = m.get("latency") or {}
         if latency:
             result["worst_p99_ms"] = max(v["p99_ms"] for v in latency.values())
+    if speed > 0 and (out / "bag").exists():
+        result.update(late_by_phase(out / "bag", speed))
     if "failure" not in result and not result.get("completed"):
         result["failure"] = "the mission did not complete: " + " ".join(text.strip().splitlines()[-2:])[-300:]
     if speed > 0 and "failure" not in result:
@@ -203,6 +205,35 @@ def cmas_run(scenario: Path, out: Path, layout: str, speed: float, duration: flo
     else:
         result["holds"] = False if speed > 0 else None
     return result
+
+
+START_S = 5.0  # simulated seconds counted as the start, where the late steps of a run were seen to gather
+
+
+def late_by_phase(bag: Path, speed: float) -> dict:
+    """Where a real-time run's late steps fall: in the first :data:`START_S` simulated seconds or
+    after, from the bag (the leader's odometry: its receive time against its stamp, a step being
+    late when it arrives more than a control period behind the first one's pacing)."""
+    from cmas_tools.bag.reader import BagError, open_bag, read_messages
+
+    try:
+        steps = [
+            (m.message.header.stamp.sec + 1e-9 * m.message.header.stamp.nanosec, 1e-9 * m.log_time_ns)
+            for m in read_messages(open_bag(bag), ["/leader/odom"])
+        ]
+    except BagError:
+        return {}
+    if len(steps) < 2:
+        return {}
+    period = steps[1][0] - steps[0][0]
+    t0, w0 = steps[0]
+    lags = [(t, (w - w0) - (t - t0) / speed) for t, w in steps]
+    late = [t - t0 for t, lag in lags if lag > period / speed]
+    return {
+        "late_start": sum(t < START_S for t in late),
+        "late_after_start": sum(t >= START_S for t in late),
+        "max_lag_after_start_s": max((lag for t, lag in lags if t - t0 >= START_S), default=0.0),
+    }
 
 
 PROBES = Path(__file__).with_name("probe")  # sitecustomize.py: CMAS_PROBE=<name> patches the node processes
@@ -234,6 +265,10 @@ def say(result: dict) -> None:
         parts.append(f"rtf {result['real_time_factor']:.2f}")
     if result.get("late_fraction") is not None and result["speed"] > 0:
         parts.append(f"late {100 * result['late_fraction']:.2f} %")
+    if "late_start" in result:
+        parts.append(
+            f"late steps {result['late_start']} in the first {START_S:g} s, {result['late_after_start']} after"
+        )
     for key, unit in (("cpu_percent", "% CPU"), ("pss_mib", "MiB PSS"), ("discovery_s", "s discovery")):
         if result.get(key) is not None:
             parts.append(f"{result[key]:.1f} {unit}")
@@ -243,35 +278,56 @@ def say(result: dict) -> None:
     print("bench: " + ", ".join(parts), file=sys.stderr, flush=True)
 
 
-def sweep(args, folder: Path) -> list[dict]:
-    """Every layout's real-time attempts (stopping at the first failure), then its lockstep runs."""
-    results = []
-    env = node_env(args.domain_id)
-    for layout in args.layouts:
-        reached = []
-        for n in args.sizes:
-            run = cmas_run(scenario_for(n, folder), folder / f"{layout}-{n}-rt", layout, 1.0, args.duration, args, env)
-            say(run)
-            results.append(run)
-            if not run["holds"] and run["discovery_s"] is not None and args.retries:  # a shared machine: once more
-                again = cmas_run(
-                    scenario_for(n, folder), folder / f"{layout}-{n}-rt2", layout, 1.0, args.duration, args, env
-                )
-                say(again)
-                run["retried"] = True
-                again["retry_of_failure"] = run.get("failure")
-                results.append(again)
-                run = again
-            if run["discovery_s"] is not None:
-                reached.append(n)
-            if not run["holds"]:
-                break
-        for n in reached:
+def series_of(layout: str, code: str) -> str:
+    """The name of a layout's runs with today's code, or with the code of ``--then``."""
+    return layout if code == "today" else f"{layout}, then"
+
+
+def realtime_attempts(args, folder: Path, layout: str, n: int, env: dict, series: str) -> list[dict]:
+    """``--repeats`` real-time runs of N robots, each failed one past discovery tried once more
+    (``--retries``): every run kept, ``holds`` on the last of each repeat deciding."""
+    runs = []
+    for k in range(args.repeats):
+        for attempt in range(1 + args.retries):
             run = cmas_run(
-                scenario_for(n, folder), folder / f"{layout}-{n}-ls", layout, 0.0, args.lockstep_duration, args, env
+                scenario_for(n, folder), folder / f"{series}-{n}-rt{k}-{attempt}", layout, 1.0, args.duration, args, env
             )
+            run["series"], run["repeat"] = series, k
             say(run)
-            results.append(run)
+            runs.append(run)
+            if run["holds"] or run["discovery_s"] is None:
+                break
+            if attempt < args.retries:
+                run["retried"] = True
+    return runs
+
+
+def sweep(args, folder: Path) -> list[dict]:
+    """For today's code (and with ``--then``, the code of then): every layout's real-time attempts
+    (stopping at the first N that fails), then its lockstep runs at every N reached and at
+    ``--lockstep-sizes``."""
+    results = []
+    codes = {"today": node_env(args.domain_id)}
+    if args.then:
+        codes["then"] = node_env(args.domain_id, slow=args.then)
+    for code, env in codes.items():
+        for layout in args.layouts:
+            series, reached = series_of(layout, code), []
+            for n in args.sizes:
+                runs = realtime_attempts(args, folder, layout, n, env, series)
+                results += runs
+                decided = [r for r in runs if not r.get("retried")]
+                if any(r["discovery_s"] is not None for r in decided):
+                    reached.append(n)
+                if not all(r["holds"] for r in decided):
+                    break
+            extra = args.lockstep_sizes if code == "today" else []
+            for n in sorted(set(reached) | set(extra)):
+                out = folder / f"{series}-{n}-ls"
+                run = cmas_run(scenario_for(n, folder), out, layout, 0.0, args.lockstep_duration, args, env)
+                run["series"] = series
+                say(run)
+                results.append(run)
     return results
 
 
@@ -332,7 +388,8 @@ def machine() -> dict:
 def write_results(data: dict) -> None:
     FIGURES.mkdir(parents=True, exist_ok=True)
     (FIGURES / "scale_results.json").write_text(json.dumps(data, indent=1) + "\n")
-    keys = ["layout", "robots", "speed", "duration", "holds", "late_fraction", "real_time_factor", "cpu_percent"]
+    keys = ["series", "layout", "robots", "repeat", "speed", "duration", "holds", "late_fraction", "late_start"]
+    keys += ["late_after_start", "real_time_factor", "cpu_percent"]
     keys += ["pss_mib", "node_processes", "discovery_s", "lost", "worst_p99_ms", "wall_s", "load_before", "failure"]
     with open(FIGURES / "scale_results.csv", "w", newline="") as f:
         w = csv.DictWriter(f, keys, extrasaction="ignore")
@@ -348,7 +405,7 @@ def plot(runs: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 3, figsize=(14, 8))
-    colours = {"one-process": "C0", "per-robot": "C1", "grouped": "C2"}
+    colours = {series: f"C{i}" for i, series in enumerate(series_names(runs))}
     panels = [
         (axes[0, 0], 1.0, "late_fraction", 100.0, "late control steps at 50 Hz real time [%]", True),
         (axes[0, 1], 1.0, "cpu_per_robot", 1.0, "mission CPU per robot [% of one core]", False),
@@ -368,12 +425,15 @@ def plot(runs: list[dict], path: Path) -> None:
             pts = sorted(
                 (r["robots"], r[key] * scale)
                 for r in runs
-                if r["layout"] == layout and r["speed"] == speed and r.get(key) is not None
+                if r.get("series", r["layout"]) == layout and r["speed"] == speed and r.get(key) is not None
             )
             bad = [
                 (r["robots"], r[key] * scale)
                 for r in runs
-                if r["layout"] == layout and r["speed"] == speed and r.get(key) is not None and r.get("failure")
+                if r.get("series", r["layout"]) == layout
+                and r["speed"] == speed
+                and r.get(key) is not None
+                and r.get("failure")
             ]
             if pts:
                 ax.plot(*zip(*pts), "o-", color=colour, label=layout)
@@ -396,12 +456,9 @@ def plot(runs: list[dict], path: Path) -> None:
         ax.legend(fontsize=8)
     ax = axes[1, 2]
     for layout, colour in colours.items():
-        pts = sorted(
-            (r["robots"], r["discovery_s"])
-            for r in runs
-            if r["layout"] == layout and r["speed"] > 0 and r.get("discovery_s") is not None
-        )
-        held = [r["robots"] for r in runs if r["layout"] == layout and r["speed"] > 0 and r.get("holds")]
+        held = [
+            r["robots"] for r in runs if r.get("series", r["layout"]) == layout and r["speed"] > 0 and r.get("holds")
+        ]
         ax.bar(layout, max(held, default=0), color=colour)
     ax.set_ylabel("largest N holding 50 Hz real time (< 1 % late)")
     fig.suptitle("cmas run: real-time limit by layout (x: a failed attempt)")
@@ -410,26 +467,77 @@ def plot(runs: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+def series_names(runs: list[dict]) -> list[str]:
+    """The series of the runs (layout, and code if a ``--then`` sweep ran), in the order run."""
+    return list(dict.fromkeys(r.get("series", r["layout"]) for r in runs))
+
+
+def largest_holding(runs: list[dict], series: str) -> int:
+    """The largest N of ``series`` whose every real-time run (each repeat's deciding one) held."""
+    decided = [r for r in runs if r.get("series", r["layout"]) == series and r["speed"] > 0 and not r.get("retried")]
+    return max(
+        (n for n in {r["robots"] for r in decided} if all(r["holds"] for r in decided if r["robots"] == n)), default=0
+    )
+
+
 def table(runs: list[dict]) -> str:
     lines = [
-        "| layout | N | real time: late steps [%] | holds | CPU [% of one core] (per robot) | PSS [MiB] (per robot) | discovery [s] | lockstep real-time factor | load (1 min) |",
+        "| series | N | real time: late steps [%] (first 5 s / after) | holds | CPU [% of one core] (per robot) | PSS [MiB] (per robot) | discovery [s] | lockstep real-time factor (lost) | load (1 min) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for layout in LAYOUTS:
-        rt = {r["robots"]: r for r in runs if r["layout"] == layout and r["speed"] > 0}
-        ls = {r["robots"]: r for r in runs if r["layout"] == layout and r["speed"] == 0}
-        for n in sorted(rt):
-            r, lock = rt[n], ls.get(n, {})
-            late = f"{100 * r['late_fraction']:.2f}" if r.get("late_fraction") is not None else "-"
-            holds = "yes" if r.get("holds") else f"no ({r.get('failure', '')})"
-            cpu = f"{r['cpu_percent']:.0f} ({r['cpu_percent'] / n:.2f})" if r.get("cpu_percent") is not None else "-"
-            pss = f"{r['pss_mib']:.0f} ({r['pss_mib'] / n:.1f})" if r.get("pss_mib") else "-"
-            disc = f"{r['discovery_s']:.1f}" if r.get("discovery_s") is not None else "-"
-            factor = f"{lock['real_time_factor']:.2f}x" if lock.get("real_time_factor") else "-"
-            lines.append(
-                f"| {layout} | {n} | {late} | {holds} | {cpu} | {pss} | {disc} | {factor} | {r['load_before'][0]:.1f} |"
-            )
+    for series in series_names(runs):
+        mine = [r for r in runs if r.get("series", r["layout"]) == series and not r.get("retried")]
+        lockstep = {r["robots"]: r for r in mine if r["speed"] == 0}
+        for n in sorted({r["robots"] for r in mine}):
+            realtime = [r for r in mine if r["robots"] == n and r["speed"] > 0] or [{}]
+            for k, r in enumerate(realtime):
+                lock = lockstep.get(n, {}) if k == 0 else {}
+                lines.append(f"| {series} | {n} | " + " | ".join(_cells(r, lock, n)) + " |")
     return "\n".join(lines)
+
+
+def _cells(r: dict, lock: dict, n: int) -> list[str]:
+    """A table row's cells after the series and N: a real-time run ``r`` (or {}) and the lockstep run ``lock`` (or {})."""
+    late = "-"
+    if r.get("late_fraction") is not None:
+        late = f"{100 * r['late_fraction']:.2f}"
+        if "late_start" in r:
+            late += f" ({r['late_start']} / {r['late_after_start']})"
+    holds = ("yes" if r.get("holds") else f"no ({r.get('failure', '')})") if r else "-"
+    cpu = f"{r['cpu_percent']:.0f} ({r['cpu_percent'] / n:.2f})" if r.get("cpu_percent") is not None else "-"
+    pss = f"{r['pss_mib']:.0f} ({r['pss_mib'] / n:.1f})" if r.get("pss_mib") else "-"
+    disc = f"{r['discovery_s']:.1f}" if r.get("discovery_s") is not None else "-"
+    factor = "-"
+    if lock.get("real_time_factor"):
+        factor = f"{lock['real_time_factor']:.2f}x ({lock.get('lost', '?')})"
+    elif lock.get("failure"):
+        factor = f"failed: {lock['failure']}"
+    load = (r or lock).get("load_before", [float("nan")])[0]
+    return [late, holds, cpu, pss, disc, factor, f"{load:.1f}"]
+
+
+def method(args) -> str:
+    """What the table's figures are, for the section under it."""
+    then = (
+        f" A series marked *then* is the same sweep with `CMAS_SLOW_PATHS={args.then}`: the paths the"
+        " speed-ups replaced, the code of before them, run in the same command."
+        if args.then
+        else ""
+    )
+    return (
+        "N robots: a leader and N - 1 followers on the generated binary `tree` (`cmas scenario generate"
+        " --graph tree`: the paper's graph for N = 6). A series stops at the first N that fails (kept, with"
+        " a cross in the plot); a failed attempt that got past discovery is repeated once and the second"
+        f" decides; with {args.repeats} run(s) per N, N holds if every one does. Late steps: published more"
+        " than a control period behind real time (the simulator's count), split by where they fall (from"
+        f" the bag: the first {START_S:g} simulated s, or after). CPU: every node process's user + system time"
+        " over the mission (`metrics.json` runtime); PSS: every node process's, the largest of the samples"
+        " during the mission (`/proc/<pid>/smaps_rollup`); discovery: `cmas run`'s \"discovered its peers"
+        " in\" (start of `cmas run` to the clock's start); lockstep: `--speed 0`,"
+        f" {args.lockstep_duration:g} s, the simulator's `real_time_factor`, and the messages the bag lost"
+        " (`metrics.json` recording). The load (1 min) is the machine's before each run; every run's"
+        " figures are in `docs/figures/scale_results.json` and `.csv`." + then
+    )
 
 
 def main() -> int:
@@ -443,6 +551,9 @@ def main() -> int:
     parser.add_argument("--startup-timeout", type=float, default=90.0, help="wall s allowed for discovery")
     parser.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "21")))
     parser.add_argument("--retries", type=int, default=1, choices=[0, 1], help="repeat a failed real-time attempt once")
+    parser.add_argument("--repeats", type=int, default=1, help="real-time runs per N (it holds if every one does)")
+    parser.add_argument("--lockstep-sizes", type=int, nargs="*", default=[], help="lockstep runs at these N too")
+    parser.add_argument("--then", help="CMAS_SLOW_PATHS of the code to compare with: its sweep too, in the same run")
     parser.add_argument("--write", help="Markdown file whose section to replace (docs/benchmarks.md)")
     parser.add_argument("--ab", help="A/B of one CMAS_SLOW_PATHS switch instead of the sweep")
     parser.add_argument("--ab-probe", help="A/B of a benchmark probe (benchmarks/probe, CMAS_PROBE=NAME) against none")
@@ -470,18 +581,13 @@ def main() -> int:
     plot(runs, FIGURES / "scale_limit.png")
     print(table(runs))
     if args.write:
-        best = {
-            layout: max(
-                (r["robots"] for r in runs if r["layout"] == layout and r["speed"] > 0 and r.get("holds")), default=0
-            )
-            for layout in args.layouts
-        }
+        best = {series: largest_holding(runs, series) for series in series_names(runs)}
         text = (
             f"{SECTION}\n\n{measured_on()}; load average {data['machine']['load_average']}. Command:\n\n```\n"
             f".venv/bin/python benchmarks/bench_scale.py {data['command']}\n```\n\n"
             f"Largest team holding 50 Hz real time (< 1 % late steps, {args.duration:g} s): "
             + ", ".join(f"{k} **{v}**" for k, v in best.items())
-            + f".\n\n{table(runs)}\n\n![scale](figures/scale_limit.png)\n"
+            + f".\n\n{table(runs)}\n\n![scale](figures/scale_limit.png)\n\n{method(args)}\n"
         )
         write_section(SECTION, text, ROOT / args.write)
     return 0
