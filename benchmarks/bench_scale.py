@@ -303,7 +303,7 @@ def realtime_attempts(args, folder: Path, layout: str, n: int, env: dict, series
 
 
 def sweep(args, folder: Path) -> list[dict]:
-    """For today's code (and with ``--then``, the code of then): every layout's real-time attempts
+    """For today's code (and with ``--then``, the code of then, in the first layout): every layout's real-time attempts
     (stopping at the first N that fails), then its lockstep runs at every N reached and at
     ``--lockstep-sizes``."""
     results = []
@@ -311,7 +311,7 @@ def sweep(args, folder: Path) -> list[dict]:
     if args.then:
         codes["then"] = node_env(args.domain_id, slow=args.then)
     for code, env in codes.items():
-        for layout in args.layouts:
+        for layout in args.layouts if code == "today" else args.layouts[:1]:
             series, reached = series_of(layout, code), []
             for n in args.sizes:
                 runs = realtime_attempts(args, folder, layout, n, env, series)
@@ -553,7 +553,9 @@ def main() -> int:
     parser.add_argument("--retries", type=int, default=1, choices=[0, 1], help="repeat a failed real-time attempt once")
     parser.add_argument("--repeats", type=int, default=1, help="real-time runs per N (it holds if every one does)")
     parser.add_argument("--lockstep-sizes", type=int, nargs="*", default=[], help="lockstep runs at these N too")
-    parser.add_argument("--then", help="CMAS_SLOW_PATHS of the code to compare with: its sweep too, in the same run")
+    parser.add_argument(
+        "--then", help="CMAS_SLOW_PATHS of the code to compare with: its sweep too (the first layout), in the same run"
+    )
     parser.add_argument("--write", help="Markdown file whose section to replace (docs/benchmarks.md)")
     parser.add_argument("--ab", help="A/B of one CMAS_SLOW_PATHS switch instead of the sweep")
     parser.add_argument("--ab-probe", help="A/B of a benchmark probe (benchmarks/probe, CMAS_PROBE=NAME) against none")
