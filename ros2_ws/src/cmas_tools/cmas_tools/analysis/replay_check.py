@@ -197,51 +197,57 @@ def _stamp(msg) -> float:
     return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
 
 
-def _read_odometry(bag: Bag, robot: str) -> list[_Odom]:
+@dataclass
+class _TeamRecord:
+    """What the check reads of every agent's odometry, commands and states, from one pass over
+    the bag (a pass a topic was one over every chunk, each holding every topic: O(N^2))."""
 
-    out = []
-    for m in read_messages(bag, [f"/{robot}/odom"]):
-        p, q = m.message.pose.pose.position, m.message.pose.pose.orientation
-        t = _stamp(m.message)
-        values = (t, p.x, p.y, q.x, q.y, q.z, q.w)
-        finite = all(math.isfinite(v) for v in values)
-        out.append(_Odom(t, p.x, p.y, yaw_from_quaternion(q) if finite else math.nan, finite))
-    return out
+    where: str
+    odometry: dict[str, list[_Odom]]
+    commands: dict[str, list[tuple[int, float, float]]]  # send time [ns], v, omega
+    states: dict[
+        str, list[tuple[int, float, str, float, float]]
+    ]  # send time [ns], stamp, status, consensus heading, speed
 
 
-def _read_commands(bag: Bag, robot: str) -> list[_Sent]:
+def _read_team(bag: Bag, agents: list[str]) -> _TeamRecord:
+    record = _TeamRecord(
+        str(bag.folder or bag.path), {a: [] for a in agents}, {a: [] for a in agents}, {a: [] for a in agents}
+    )
+    topics = [f"/{a}/{kind}" for a in agents for kind in ("odom", "cmd_vel", "state")]
+    for m in read_messages(bag, topics):
+        robot, kind = m.topic.split("/")[1:3]
+        if kind == "odom":
+            p, q = m.message.pose.pose.position, m.message.pose.pose.orientation
+            t = _stamp(m.message)
+            finite = all(math.isfinite(v) for v in (t, p.x, p.y, q.x, q.y, q.z, q.w))
+            record.odometry[robot].append(_Odom(t, p.x, p.y, yaw_from_quaternion(q) if finite else math.nan, finite))
+        elif kind == "cmd_vel":
+            record.commands[robot].append((m.publish_time_ns, m.message.linear.x, m.message.angular.z))
+        else:
+            s = m.message
+            record.states[robot].append(
+                (m.publish_time_ns, _stamp(s), s.status, s.consensus_heading, s.consensus_speed)
+            )
+    return record
+
+
+def _read_commands(record: _TeamRecord, robot: str) -> list[_Sent]:
     """The robot's cmd_vel in send order, each paired with the state it published after it."""
-    cmds = sorted(
-        (
-            (m.publish_time_ns, m.message.linear.x, m.message.angular.z)
-            for m in read_messages(bag, [f"/{robot}/cmd_vel"])
-        ),
-        key=lambda c: c[0],
-    )
-    states = sorted(
-        ((m.publish_time_ns, m.message) for m in read_messages(bag, [f"/{robot}/state"])), key=lambda s: s[0]
-    )
+    cmds = sorted(record.commands[robot], key=lambda c: c[0])
+    states = sorted(record.states[robot], key=lambda s: s[0])
     if len(cmds) != len(states):
         raise BagError(
-            f"bag {bag.folder or bag.path}: /{robot}/cmd_vel has {len(cmds)} messages but /{robot}/state "
+            f"bag {record.where}: /{robot}/cmd_vel has {len(cmds)} messages but /{robot}/state "
             f"{len(states)}: every decision publishes one of each"
         )
-    return [
-        _Sent(c[0], c[1], c[2], _stamp(s), s.status, s.consensus_heading, s.consensus_speed)
-        for c, (_, s) in zip(cmds, states)
-    ]
+    return [_Sent(c[0], c[1], c[2], *s[1:]) for c, s in zip(cmds, states)]
 
 
-def _read_states(bag: Bag, robot: str) -> tuple[np.ndarray, list[tuple[float, float, float]]]:
+def _read_states(record: _TeamRecord, robot: str) -> tuple[np.ndarray, list[tuple[float, float, float]]]:
     """(send times (n,), [(stamp, consensus heading, consensus speed)]) of ``/<robot>/state``."""
-    rows = sorted(
-        (
-            (m.publish_time_ns, _stamp(m.message), m.message.consensus_heading, m.message.consensus_speed)
-            for m in read_messages(bag, [f"/{robot}/state"])
-        ),
-        key=lambda r: r[0],
-    )
-    return np.array([r[0] for r in rows], dtype=np.int64), [r[1:] for r in rows]
+    rows = sorted(record.states[robot], key=lambda r: r[0])
+    return np.array([r[0] for r in rows], dtype=np.int64), [(r[1], r[3], r[4]) for r in rows]
 
 
 def _node_params(params: dict, robot: str) -> dict:
@@ -306,13 +312,13 @@ def leader_controller(p: dict, gains: Path | None):
     return controller
 
 
-def check_leader(bag: Bag, robot: str, p: dict, controller, tolerance: float) -> RobotCheck:
+def check_leader(record: _TeamRecord, robot: str, p: dict, controller, tolerance: float) -> RobotCheck:
     result = RobotCheck(robot)
     trajectory = reference_from_parameters(reference_parameters(p))
     limits = _limits(p)
     unwrap = HeadingUnwrapper()
     decisions = {}
-    for odom in _decision_instants(_read_odometry(bag, robot), float(p.get("control_rate", 50.0))):
+    for odom in _decision_instants(record.odometry[robot], float(p.get("control_rate", 50.0))):
         if not odom.finite:
             decisions[round(odom.t, 9)] = (0.0, 0.0)
             continue
@@ -321,7 +327,7 @@ def check_leader(bag: Bag, robot: str, p: dict, controller, tolerance: float) ->
         v, omega = limits.saturate(out.v, out.omega)
         decisions[round(odom.t, 9)] = (float(v), float(omega))
     result.decisions = len(decisions)
-    for _, sent, decided in _matched_commands(_read_commands(bag, robot), decisions, result, tolerance):
+    for _, sent, decided in _matched_commands(_read_commands(record, robot), decisions, result, tolerance):
         result.add(sent.t, decided[0] - sent.v, decided[1] - sent.omega, tolerance)
     return result
 
@@ -343,7 +349,7 @@ def _matched_commands(sent_list: list[_Sent], by_stamp: dict, result: RobotCheck
 
 
 # -- a follower -------------------------------------------------------------------------------
-def check_follower(bag: Bag, robot: str, p: dict, tolerance: float, neighbour_states: dict) -> RobotCheck:
+def check_follower(record: _TeamRecord, robot: str, p: dict, tolerance: float, neighbour_states: dict) -> RobotCheck:
     """``neighbour_states``: {source: (send times, [(stamp, heading, speed)])} of every agent."""
 
     result = RobotCheck(robot)
@@ -358,14 +364,12 @@ def check_follower(bag: Bag, robot: str, p: dict, tolerance: float, neighbour_st
     sources = names + ([leader_id] if leader_weight > 0 else [])
     missing = [s for s in sources if s not in neighbour_states]
     if missing:
-        raise BagError(
-            f"bag {bag.folder or bag.path}: {robot} hears {', '.join(missing)}, whose state topic is not in the bag"
-        )
+        raise BagError(f"bag {record.where}: {robot} hears {', '.join(missing)}, whose state topic is not in the bag")
     unwrap = HeadingUnwrapper()
-    odometry = {round(o.t, 9): o for o in _decision_instants(_read_odometry(bag, robot), rate)}
+    odometry = {round(o.t, 9): o for o in _decision_instants(record.odometry[robot], rate)}
     result.decisions = len(odometry)
     used = {s: 0 for s in sources}  # per source: 1 + index of the newest message used so far (0: none yet)
-    sent_list = _read_commands(bag, robot)
+    sent_list = _read_commands(record, robot)
 
     def decide(t, pose, chosen, speed_state):
         """The node's decision (``follower_decision``) with the heard states ``chosen``
@@ -469,17 +473,18 @@ def check_controllers(
             f"bag {bag.folder or bag.path}: nothing to check: every agent ran {beyond[leader]} "
             "(the check replays the leader's law and Section 5's protocol, without the safety filter)"
         )
+    record = _read_team(bag, agents)
     robots = [
         RobotCheck(leader, not_checked=beyond[leader])
         if beyond[leader]
-        else check_leader(bag, leader, lp, controller, tolerance)
+        else check_leader(record, leader, lp, controller, tolerance)
     ]
-    states = {a: _read_states(bag, a) for a in agents}
+    states = {a: _read_states(record, a) for a in agents}
     for follower in sorted(followers):
         if beyond[follower]:
             robots.append(RobotCheck(follower, not_checked=beyond[follower]))
         else:
-            robots.append(check_follower(bag, follower, _node_params(params, follower), tolerance, states))
+            robots.append(check_follower(record, follower, _node_params(params, follower), tolerance, states))
     return CheckReport(
         str(bag.folder or bag.path),
         tolerance,
