@@ -1,9 +1,15 @@
-"""The simulator node: integrates every robot's unicycle and owns simulated time.
+"""The simulator node: moves every robot (a backend, ``simulator``) and owns simulated time.
 
 Publishes ``/clock`` (rosgraph_msgs/Clock) and, per robot, ``/<robot>/odom`` (nav_msgs/Odometry:
 pose in the world frame, body twist, ``child_frame_id`` ``<robot>/base_link``); subscribes
 ``/<robot>/cmd_vel`` (geometry_msgs/Twist). Any node that speaks these topics can replace it (a
 Gazebo model, a real robot's driver), like TurtleBot3's.
+
+Backends (``simulator``, :mod:`cmas_sim.backends`): ``kinematic`` (default) integrates ideal
+unicycles and its odometry is the truth; ``mujoco`` steps TurtleBot3 Burger-like robots in one
+MuJoCo model, publishes as ``odom`` what their wheel encoders integrate (it drifts when they slip)
+and the true pose on ``/<robot>/ground_truth`` (nav_msgs/Odometry, same frames). Contacts and the
+range sensor read the true poses; the odometry noise is added to ``odom`` only.
 
 Time: physics steps of 1/physics_rate s (RK4, command held); at every control step (a whole
 number of physics steps) it publishes every odometry, and ``/clock`` with every k-th of them
@@ -56,7 +62,7 @@ from cmas_common.publishers import CountingPublisher, publication_counts, wait_f
 from cmas_common.qos import DATA_QOS
 from cmas_common.runner import Managed, run_node
 from cmas_msgs.msg import Surroundings
-from cmas_sim.kinematics import rk4_step
+from cmas_sim.backends import make_team
 from cmas_sim.rates import default_clock_rate, whole_ratio
 from cmas_sim.sensing import ContactMonitor, RangeSensor
 from cmas_sim.sim_parameters import PARAMETERS
@@ -96,7 +102,7 @@ class SimulatorNode(Managed, Node):
         self._check_steps()
         n = len(self.robots)
         self.disturbance = self._disturbances(p)  # key -> (n,) array; empty: no disturbance
-        self.poses = np.array(poses, dtype=float).reshape(n, 3)
+        self._backend(p, np.array(poses, dtype=float).reshape(n, 3))
         self.commands = np.zeros((n, 2))  # as received (then saturated when applied)
         self.applied = np.zeros((n, 2))
         self.cmd_time = np.full(n, -math.inf)  # simulated time of each robot's last command
@@ -136,12 +142,23 @@ class SimulatorNode(Managed, Node):
         period = 0.01 if self.speed <= 0 else min(max(0.5 / (self.control_rate * self.speed), 0.001), 0.01)
         self.create_timer(period, self.advance)
         self.get_logger().info(
-            f"simulating {n} robots, {self.duration:g} s at {self.physics_rate:g} Hz physics, "
+            f"simulating {n} robots ({self.simulator}), {self.duration:g} s at {self.physics_rate:g} Hz physics, "
             f"{self.control_rate:g} Hz odometry, {self.clock_rate:g} Hz /clock, speed {'max' if self.speed <= 0 else f'{self.speed:g}x'}, "
             f"lockstep {'on' if self.lockstep else 'off'}, limits {self._limits_text()}"
         )
         if autostart:
             self.start()
+
+    def _backend(self, p: dict, poses: np.ndarray) -> None:
+        """What moves the robots (``simulator``), and each robot's ``ground_truth`` publisher
+        when its odometry is not the truth."""
+        self.simulator = p["simulator"]
+        self.team = make_team(self.simulator, poses, self.dt, p["friction"])
+        self.ground_truth = self.simulator != "kinematic"
+        self.max_drift = np.zeros(len(poses))  # m: the farthest each robot's odometry got from its true position
+        self.truth_pubs = (
+            [CountingPublisher(self, Odometry, f"/{r}/ground_truth") for r in self.robots] if self.ground_truth else []
+        )
 
     def _limits_text(self) -> str:
         """The team's limits, or each robot's where they differ."""
@@ -257,7 +274,9 @@ class SimulatorNode(Managed, Node):
         ]
         missing += [f"{s.topic_name} (no writer)" for s in self.cmd_subs if s.get_publisher_count() < 1]
         missing += [
-            f"{p.topic} (no reader)" for p in self.surroundings_pubs if p.publisher.get_subscription_count() < 1
+            f"{p.topic} (no reader)"
+            for p in (*self.surroundings_pubs, *self.truth_pubs)
+            if p.publisher.get_subscription_count() < 1
         ]
         if self.clock_pub.publisher.get_subscription_count() < 1:  # the recorder at least
             missing.append("/clock (no reader)")
@@ -359,8 +378,13 @@ class SimulatorNode(Managed, Node):
         if self.disturbance:
             v, omega = disturb_command(v, omega, **self.disturbance)
         self.applied = np.column_stack([v, omega])
-        self.poses = rk4_step(self.poses, v, omega, self.dt)
+        self.team.step(v, omega)
         self.step += 1
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(n, 3) the robots' true poses (heading unwrapped)."""
+        return self.team.poses
 
     @property
     def control_period_wall(self) -> float:
@@ -399,23 +423,31 @@ class SimulatorNode(Managed, Node):
         noise = np.zeros_like(self.poses)
         if self.position_std > 0 or self.heading_std > 0:
             noise = self.rng.normal(size=self.poses.shape) * [self.position_std, self.position_std, self.heading_std]
+        odometry = self.team.odometry
+        self._publish_odometry(self.odom_pubs, t, odometry.poses + noise, odometry.twist)
+        if self.ground_truth:
+            self._publish_odometry(self.truth_pubs, t, self.poses, self.team.twist)
+            drift = np.hypot(*(odometry.poses[:, :2] - self.poses[:, :2]).T)
+            self.max_drift = np.maximum(self.max_drift, drift)
+        self._await_step()
+
+    def _publish_odometry(self, pubs: list[CountingPublisher], t: float, poses: np.ndarray, twist: np.ndarray) -> None:
+        """Every robot's pose and body twist at time ``t`` on ``pubs`` (its odom or ground_truth)."""
         if self.raw_wire:
-            for i, (x, y, phi) in enumerate((self.poses + noise).tolist()):
-                v, omega = self.applied[i].tolist()
-                self.odom_pubs[i].publish(self.odom_wire[i].encode(t, x, y, phi, v, omega))
-            self._await_step()
+            for i, ((x, y, phi), (v, omega)) in enumerate(zip(poses.tolist(), twist.tolist(), strict=True)):
+                pubs[i].publish(self.odom_wire[i].encode(t, x, y, phi, v, omega))
             return
+        stamp = time_msg(t)
         for i, robot in enumerate(self.robots):
-            x, y, phi = self.poses[i] + noise[i]
+            x, y, phi = poses[i]
             odom = Odometry()
             odom.header.stamp = stamp
             odom.header.frame_id = self.world_frame
             odom.child_frame_id = f"{robot}/base_link"
             odom.pose.pose.position.x, odom.pose.pose.position.y = float(x), float(y)
             set_quaternion_from_yaw(odom.pose.pose.orientation, float(phi))
-            odom.twist.twist.linear.x, odom.twist.twist.angular.z = (float(u) for u in self.applied[i])
-            self.odom_pubs[i].publish(odom)
-        self._await_step()
+            odom.twist.twist.linear.x, odom.twist.twist.angular.z = (float(u) for u in twist[i])
+            pubs[i].publish(odom)
 
     def _await_step(self) -> None:
         """Lockstep: wait for every robot's answer to the step just published."""
@@ -426,7 +458,7 @@ class SimulatorNode(Managed, Node):
                 self.published_wall = time.monotonic()
 
     def finish(self) -> None:
-        publishers = [self.clock_pub, *self.odom_pubs, *self.surroundings_pubs]
+        publishers = [self.clock_pub, *self.odom_pubs, *self.truth_pubs, *self.surroundings_pubs]
         if not wait_for_acknowledgements(publishers):
             self.get_logger().warn("not every reader acknowledged the last messages")
         if self.stats_file:
@@ -440,6 +472,7 @@ class SimulatorNode(Managed, Node):
                     "duration": self.duration,
                     "speed": self.speed,
                     "lockstep": self.lockstep,
+                    "simulator": self.simulator,
                     "commands_received": dict(zip(self.robots, self.commands_received)),
                     "commands_missing": dict(zip(self.robots, self.commands_missing)),
                     "extra_commands": dict(zip(self.robots, self.extra_commands)),
@@ -450,8 +483,23 @@ class SimulatorNode(Managed, Node):
                     "real_time_factor": self.real_time_factor(),
                     "final_poses": {r: self.poses[i].tolist() for i, r in enumerate(self.robots)},
                 }
+                | self._drift_stats()
                 | ({"contacts": self.contacts.as_dict(self.robots)} if self.contacts is not None else {}),
             )
+
+    def _drift_stats(self) -> dict:
+        """With a backend whose odometry is not the truth: each robot's odometry at the end and
+        how far its position drifted from the true one (m, at the end and at worst)."""
+        if not self.ground_truth:
+            return {}
+        odometry = self.team.odometry.poses
+        final = np.hypot(*(odometry[:, :2] - self.poses[:, :2]).T)
+        return {
+            "final_odometry": {r: odometry[i].tolist() for i, r in enumerate(self.robots)},
+            "odometry_drift": {
+                r: {"final": float(final[i]), "max": float(self.max_drift[i])} for i, r in enumerate(self.robots)
+            },
+        }
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,6 +25,14 @@ _DISTURBANCE_UNITS = {"v_bias": "m/s", "omega_bias": "rad/s", "slip": "", "omega
 
 PARAMETERS: Table = (
     ParameterSpec("robots", ["leader"], "the ids of the robots simulated (their topics are /<id>/...)"),
+    ParameterSpec(
+        "simulator",
+        "kinematic",
+        "what moves the robots: kinematic (ideal unicycles) or mujoco (TurtleBot3 Burger-like robots with "
+        "physics; odom from their wheel encoders, the true pose on ground_truth)",
+        constraints="one of cmas_sim.backends.SIMULATORS",
+    ),
+    ParameterSpec("friction", 1.0, "simulator mujoco: the wheels' sliding friction on the floor", range=(0.0, INF)),
     ParameterSpec("initial_poses", [0.0, 0.0, 0.0], "x, y, heading of each robot in robots' order, flat", "m, m, rad"),
     ParameterSpec(
         "physics_rate",

@@ -51,6 +51,7 @@ from cmas_leader.controllers import CONTROLLERS, make_controller
 from cmas_leader.tracking import TrackingController
 from cmas_leader.trajectories import reference_from_config
 from cmas_sim import sim_parameters
+from cmas_sim.backends import SIMULATORS
 from cmas_sim.rates import default_clock_rate, whole_ratio
 from cmas_tools.scenario_fields import (
     MAX_ANGLE,
@@ -142,6 +143,7 @@ class Scenario:
     faults: tuple[Fault, ...] = ()  # the ``faults:`` section, in file order
     external: ExternalSpec | None = None  # the ``external:`` section (every robot), filled in by load
     team: TeamSpec = field(default_factory=TeamSpec)  # protocol, observer, places, safety filter
+    simulator: str = "kinematic"  # what moves the robots (cmas_sim.backends); cmas run --simulator overrides it
 
     def external_robot(self, robot: str) -> ExternalRobot:
         """How ``cmas run --external-robots`` reaches ``robot`` (the defaults without a section)."""
@@ -258,6 +260,7 @@ _TOP_KEYS = {
     "graph_schedule",
     "faults",
     "external",
+    "simulator",
     "protocol",
     "observer",
 }
@@ -349,6 +352,7 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         noise=_noise(top.mapping("noise", {}, allowed=set(_NOISE_DEFAULTS))),
         safety={k: safety.number(k, d, positive=True, maximum=MAX_WAIT, unit="s") for k, d in _SAFETY_DEFAULTS.items()},
         raw=dict(data),
+        simulator=top.text("simulator", default(_SIM, "simulator"), choices=SIMULATORS),
     )
     _check_mission(top, scenario)
     scenario = replace(scenario, team=team_spec(top, scenario))

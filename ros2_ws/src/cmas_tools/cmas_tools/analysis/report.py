@@ -23,6 +23,7 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 
+from cmas_tools.analysis.ground_truth import simulator_lines
 from cmas_tools.analysis.plotting import (
     REFERENCE_STYLE,
     figure,
@@ -348,6 +349,9 @@ def summary_markdown(metrics: dict, figures: dict[str, Path], source: str) -> st
         ]
         lines += [f"| {r} | {v['p50_ms']:.2f} | {v['p99_ms']:.2f} | {v['max_ms']:.2f} |" for r, v in latency.items()]
     lines += network_markdown(metrics)
+    simulator = simulator_lines(metrics)
+    if simulator:
+        lines += ["", "## Simulator", ""] + [f"- {line}" for line in simulator]
     lines += team_markdown(metrics)
     lost = metrics.get("recording", {}).get("lost")
     if lost:

@@ -47,6 +47,7 @@ import yaml
 
 from cmas_common.atomic import write_json_atomic
 from cmas_common.impairments import DIAGNOSTICS_TOPIC, report_from_values
+from cmas_tools.analysis.ground_truth import simulator_metrics
 from cmas_tools.analysis.run_status import read_stats, recording_balance, run_health, run_status, sent_counts
 from cmas_tools.analysis.team_formation import estimate_metrics, formation_metrics, safety_metrics
 from cmas_tools.analysis.team_series import (
@@ -363,6 +364,9 @@ def team_metrics(
     network = network_metrics(bag)
     if network:
         metrics["network"] = network
+    simulator = simulator_metrics(bag, team, stats.get("simulator", {}))
+    if simulator:
+        metrics["simulator"] = simulator
     metrics |= _team_figures(team, stats, scenario)
     if rejoins is not None:
         metrics["faults"] = rejoins

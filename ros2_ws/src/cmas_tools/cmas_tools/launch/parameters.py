@@ -130,6 +130,7 @@ def _simulator(scenario: Scenario, stats: Path, duration: float, speed: float, l
     values = {
         "robots": scenario.robot_ids,
         "initial_poses": [float(v) for pose in scenario.initial_poses for v in pose],
+        "simulator": scenario.simulator,
         "physics_rate": scenario.physics_rate,
         "control_rate": scenario.control_rate,
         "clock_rate": scenario.clock_rate,
@@ -344,7 +345,17 @@ def topics_of(scenario: Scenario, external: bool = False) -> list[str]:
             command_topic(scenario, robot, external),
             f"/{robot}/state",
         ]
-    return topics + network_topics(scenario) + surroundings_topics(scenario, external)
+    return (
+        topics + network_topics(scenario) + surroundings_topics(scenario, external) + truth_topics(scenario, external)
+    )
+
+
+def truth_topics(scenario: Scenario, external: bool = False) -> list[str]:
+    """Each robot's true pose (nav_msgs/Odometry) from a simulator whose ``odom`` is not the truth
+    (``simulator: mujoco``: the wheel encoders')."""
+    if scenario.simulator == "kinematic" or external:
+        return []
+    return [f"/{robot}/ground_truth" for robot in scenario.robot_ids]
 
 
 def surroundings_topics(scenario: Scenario, external: bool = False) -> list[str]:
@@ -383,6 +394,8 @@ def expected_graph(scenario: Scenario, external: bool = False) -> dict[str, tupl
         graph[topic] = (1, 1)  # the follower and the recorder
     for topic in surroundings_topics(scenario, external):
         graph[topic] = (1, 2)  # the simulator; the agent and the recorder
+    for topic in truth_topics(scenario, external):
+        graph[topic] = (1, 1)  # the simulator; the recorder
     if not external:
         graph["/clock"] = (1, 1)  # at least the recorder (sim-time nodes subscribe lazily)
     return graph

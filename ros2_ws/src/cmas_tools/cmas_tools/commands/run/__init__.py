@@ -90,6 +90,7 @@ def parse_args(argv) -> RunOptions:
         hosts=args.hosts,
         host=args.host,
         duration=args.duration,
+        simulator=args.simulator,
     )
 
 

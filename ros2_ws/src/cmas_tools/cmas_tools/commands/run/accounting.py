@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from cmas_common.atomic import copy_file_atomic, out_of_space
+from cmas_tools.analysis.ground_truth import simulator_lines
 from cmas_tools.analysis.run_metrics import write_run_metrics, write_unmeasured_run
 from cmas_tools.analysis.run_status import exit_code, status_lines
 from cmas_tools.bag.reader import BagError, open_bag
@@ -305,7 +306,7 @@ def print_summary(metrics: dict, bag: Path) -> None:
         f"(paper: 0.0145 m, 0.0261 m; second half {leader.get('rms_x_second_half', float('nan')):.4f} m, "
         f"{leader.get('rms_y_second_half', float('nan')):.4f} m)"
     )
-    for line in team_lines(metrics):
+    for line in team_lines(metrics) + simulator_lines(metrics):
         print(f"run: {line}")
     check = metrics.get("recording", {})
     if check:

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from cmas_sim.backends import SIMULATORS
 from cmas_tools.launch import domains
 from cmas_tools.launch.processes import LAYOUTS
 from cmas_tools.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError
@@ -53,6 +54,7 @@ class RunOptions:
     host: str | None
     duration: float | None  #: --duration; once prepared, the mission's (scenario.check_duration)
     multihost: HostsRun | None = None  #: with --hosts: this machine's part
+    simulator: str | None = None  #: --simulator; None: the scenario's
 
     @property
     def domain_id(self) -> int:
@@ -90,6 +92,13 @@ def add_mission_arguments(parser: ArgumentParser) -> None:
         type=float,
         default=1.0,
         help="simulated seconds per wall second; 0 = as fast as the nodes answer (default 1)",
+    )
+    parser.add_argument(
+        "--simulator",
+        choices=SIMULATORS,
+        help="what moves the robots (default: the scenario's simulator:, else kinematic): kinematic ideal unicycles; "
+        "mujoco TurtleBot3 Burger-like robots with physics, odom from their wheel encoders and the true pose on "
+        "/<robot>/ground_truth",
     )
     parser.add_domain_id_argument("of the run")
 
@@ -182,6 +191,7 @@ def check_external_robots(args) -> None:
             ("--processes", args.processes is not None),
             (f"--layout {args.layout}", args.layout not in (None, "per-robot")),
             (f"--speed {args.speed:g}", args.speed != 1.0),
+            (f"--simulator {args.simulator}", args.simulator is not None),
         )
         if used
     ]

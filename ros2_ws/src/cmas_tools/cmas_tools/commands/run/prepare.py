@@ -24,6 +24,8 @@ def prepare(options: RunOptions) -> tuple[Scenario, RunOptions, Path | None]:
     """Validate everything but the output folder; return (scenario, the options with the mission's
     duration and the grouped layout's process count resolved, gain file or None)."""
     scenario = load_scenario(options.scenario)
+    if options.simulator is not None:
+        scenario = replace(scenario, simulator=options.simulator)
     duration = scenario.check_duration(options.duration)
     if options.multihost is not None:
         options.multihost.hosts.robots(scenario)  # every robot on exactly one host

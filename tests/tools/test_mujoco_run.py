@@ -1,0 +1,61 @@
+"""``simulator: mujoco``: the scenario key and ``cmas run --simulator``, refused when misspelt,
+and a short lockstep mission on the physics backend that completes and records the truth."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import yaml
+from support import PAPER, SCENARIOS, cmas_run, cmas_run_in_process
+
+from cmas_tools.bag.reader import open_bag, topic_counts
+from cmas_tools.scenario import ScenarioError, load_scenario
+
+
+def test_a_misspelt_simulator_names_the_file_the_field_and_the_choices(tmp_path):
+    data = yaml.safe_load(PAPER.read_text())
+    path = tmp_path / "typo.yaml"
+    path.write_text(yaml.safe_dump(data | {"simulator": "mujoko"}))
+    with pytest.raises(ScenarioError) as caught:
+        load_scenario(path)
+    assert str(caught.value) == f"{path}: simulator: expected one of kinematic, mujoco, got 'mujoko'"
+    assert load_scenario(PAPER).simulator == "kinematic"
+    path.write_text(yaml.safe_dump(data | {"simulator": "mujoco"}))
+    assert load_scenario(path).simulator == "mujoco"
+
+
+def test_cmas_run_refuses_an_unknown_simulator(tmp_path, capsys):
+    result = cmas_run_in_process(capsys, tmp_path / "run", "--simulator", "gazebo")
+    assert result.returncode == 1
+    assert "--simulator: invalid choice: 'gazebo' (choose from 'kinematic', 'mujoco')" in result.stderr
+
+
+@pytest.mark.ros
+def test_a_lockstep_mission_on_mujoco_completes_and_records_the_ground_truth(tmp_path, domain_id):
+    out = tmp_path / "run"
+    scenario = SCENARIOS / "paper-limited.yaml"
+    result = cmas_run(
+        out, "--scenario", scenario, "--simulator", "mujoco", "--duration", 2, "--speed", 0, "--domain-id", domain_id
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "run: simulator mujoco: figures from odom: the wheel-encoder odometry" in result.stdout
+    robots = load_scenario(scenario).robot_ids
+    counts = topic_counts(open_bag(out / "bag"))
+    for robot in robots:  # one odometry and one true pose per control step, t = 0 to 2 s
+        assert counts[f"/{robot}/ground_truth"] == counts[f"/{robot}/odom"] == 101
+    simulator = json.loads((out / "stats" / "simulator.json").read_text())
+    assert simulator["simulator"] == "mujoco" and simulator["completed"]
+    assert sum(simulator["commands_missing"].values()) == 0
+    metrics = json.loads((out / "bag" / "metrics.json").read_text())
+    assert metrics["status"] == "complete"
+    figures = metrics["simulator"]
+    assert figures["backend"] == "mujoco" and set(figures["odometry_drift"]) == set(robots)
+    for robot, drift in figures["odometry_drift"].items():  # no slip to speak of: millimetres, not zero
+        assert 0 < drift["final"] <= drift["max"] < 0.02, robot
+        assert drift["final"] == pytest.approx(simulator["odometry_drift"][robot]["final"], abs=1e-9)
+    # the leader's figures by its odometry and by its true pose are close, and not the same
+    true, by_odom = figures["leader_true"], metrics["leader"]
+    assert true["rms_x"] != by_odom["rms_x"]
+    assert true["rms_x"] == pytest.approx(by_odom["rms_x"], abs=0.01)
+    assert true["rms_y"] == pytest.approx(by_odom["rms_y"], abs=0.01)
