@@ -1,9 +1,11 @@
 """``simulator: mujoco``: the scenario key and ``cmas run --simulator``, refused when misspelt,
-and a short lockstep mission on the physics backend that completes and records the truth."""
+and a short lockstep mission on the physics backend that completes and records the truth, with
+the team's /tf and /tf_static readable as the standard tf2_msgs type."""
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 import yaml
@@ -11,6 +13,8 @@ from support import PAPER, SCENARIOS, cmas_run, cmas_run_in_process
 
 from cmas_tools.bag.reader import open_bag, topic_counts
 from cmas_tools.scenario import ScenarioError, load_scenario
+
+REAL_HASH = "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087"  # Jazzy's tf2_msgs/msg/TFMessage
 
 
 def test_a_misspelt_simulator_names_the_file_the_field_and_the_choices(tmp_path):
@@ -59,3 +63,46 @@ def test_a_lockstep_mission_on_mujoco_completes_and_records_the_ground_truth(tmp
     assert true["rms_x"] != by_odom["rms_x"]
     assert true["rms_x"] == pytest.approx(by_odom["rms_x"], abs=0.01)
     assert true["rms_y"] == pytest.approx(by_odom["rms_y"], abs=0.01)
+    check_frames(out / "bag", robots)
+
+
+def check_frames(bag: Path, robots: list[str]) -> None:
+    """/tf and /tf_static decode as the standard tf2_msgs/msg/TFMessage (rosbags' own Jazzy
+    types, the real type hash on the channel): REP 105 frames, /tf the odometry's poses."""
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    with (bag / "bag_0.mcap").open("rb") as f:
+        channels = {c.topic: c for c in make_reader(f).get_summary().channels.values()}
+    for topic in ("/tf", "/tf_static"):
+        assert channels[topic].metadata["topic_type_hash"] == REAL_HASH
+    assert "durability: transient_local" in channels["/tf_static"].metadata["offered_qos_profiles"]
+    typestore = get_typestore(Stores.ROS2_JAZZY)  # no cmas type registered: the standard ones only
+    odom, tf, static = {}, {}, []
+    with AnyReader([bag], default_typestore=typestore) as reader:
+        wanted = [c for c in reader.connections if c.topic in ("/tf", "/tf_static", *(f"/{r}/odom" for r in robots))]
+        for connection, _, raw in reader.messages(connections=wanted):
+            m = reader.deserialize(raw, connection.msgtype)
+            if connection.topic == "/tf_static":
+                static.append(m)
+            elif connection.topic == "/tf":
+                for x in m.transforms:
+                    stamp = (x.header.stamp.sec, x.header.stamp.nanosec)
+                    tf[(x.child_frame_id, stamp)] = (
+                        x.header.frame_id,
+                        x.transform.translation.x,
+                        x.transform.translation.y,
+                    )
+            else:
+                stamp = (m.header.stamp.sec, m.header.stamp.nanosec)
+                odom[(m.child_frame_id, stamp)] = (m.header.frame_id, m.pose.pose.position.x, m.pose.pose.position.y)
+    assert len(static) == 1
+    assert [(x.header.frame_id, x.child_frame_id) for x in static[0].transforms] == [
+        ("world", f"{r}/odom") for r in robots
+    ]
+    assert all(x.transform.translation.x == 0 and x.transform.rotation.w == 1 for x in static[0].transforms)
+    assert tf == odom and len(tf) == 101 * len(robots)
+    assert {frames for frames in {(v[0], k[0]) for k, v in tf.items()}} == {
+        (f"{r}/odom", f"{r}/base_footprint") for r in robots
+    }

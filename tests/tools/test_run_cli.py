@@ -133,6 +133,7 @@ def test_run_records_every_message(tmp_path, domain_id, layout):
 
     robots = ["leader"] + [f"follower_{i}" for i in range(1, 6)]
     expected_types = {"/clock": "rosgraph_msgs/msg/Clock", "/leader/tracking_error": "cmas_msgs/msg/TrackingError"}
+    expected_types |= {"/tf": "tf2_msgs/msg/TFMessage", "/tf_static": "tf2_msgs/msg/TFMessage"}  # REP 105 frames
     for r in robots:
         expected_types |= {
             f"/{r}/odom": "nav_msgs/msg/Odometry",

@@ -31,10 +31,11 @@ TESTS = REPO_ROOT / "tests"
 #: stand on the roles, the roles (leader, follower, simulator) are peers on cmas_common.
 ALLOWED: dict[str, frozenset[str]] = {
     "cmas_msgs": frozenset(),
+    "tf2_msgs": frozenset(),  # the standard TFMessage, built from its definition
     "cmas_common": frozenset({"cmas_msgs"}),
     "cmas_leader": frozenset({"cmas_common", "cmas_msgs"}),
     "cmas_follower": frozenset({"cmas_common", "cmas_msgs"}),
-    "cmas_sim": frozenset({"cmas_common", "cmas_msgs"}),
+    "cmas_sim": frozenset({"cmas_common", "cmas_msgs", "tf2_msgs"}),
     "cmas_tools": frozenset({"cmas_common", "cmas_msgs", "cmas_leader", "cmas_follower", "cmas_sim"}),
 }
 
@@ -47,6 +48,7 @@ TEST_AREAS: dict[str, str] = {
     "sim": "cmas_sim",
     "tools": "cmas_tools",
     "msgs": "cmas_msgs",
+    "tf2_msgs": "tf2_msgs",
 }
 
 #: Folders of tests/ that belong to no package: they check the repository as a whole.
@@ -330,7 +332,9 @@ def test_each_package_s_tests_import_what_the_package_may_import():
     """tests/<area> is what ``colcon test`` runs for its package: it may use that package, what the
     package may import and its package.xml test_depends (tests/follower: cmas_sim), nothing else."""
     imports = [imp for area, pkg in TEST_AREAS.items() for imp in cmas_imports_in(pkg, area_files(TESTS / area))]
-    assert {imp.package for imp in imports} >= set(TEST_AREAS.values()) - {"cmas_msgs"}, "the checker read no tests"
+    assert {imp.package for imp in imports} >= set(TEST_AREAS.values()) - {"cmas_msgs", "tf2_msgs"}, (
+        "the checker read no tests"
+    )
     assert area_import_violations(TESTS, SRC) == []
 
 
@@ -532,7 +536,7 @@ def test_a_late_import_added_to_a_copy_of_the_real_tree_is_reported(tmp_path):
     lines = len(sim_node.read_text().splitlines())
     sim_node.write_text(sim_node.read_text() + "\n\ndef _late():\n    import cmas_leader.qlpv\n")
     assert import_violations(src) == [
-        f"cmas_sim/cmas_sim/sim_node.py:{lines + 4}: cmas_sim imports cmas_leader.qlpv (it may import: cmas_common, cmas_msgs)"
+        f"cmas_sim/cmas_sim/sim_node.py:{lines + 4}: cmas_sim imports cmas_leader.qlpv (it may import: cmas_common, cmas_msgs, tf2_msgs)"
     ]
     assert manifest_violations(src) == [
         "cmas_sim/package.xml: cmas_sim imports cmas_leader but has no <exec_depend>cmas_leader"

@@ -55,6 +55,7 @@ ROSDEP_KEYS = {
     "dask": "python3-dask",
     "foxglove": "python3-foxglove-sdk-pip",
     "websockets": "python3-websockets",
+    "mujoco": "python3-mujoco-pip",
 }
 #: Run dependencies that no module imports by their own name: CVXPY's solvers, chosen by name;
 #: Dask's distributed scheduler.

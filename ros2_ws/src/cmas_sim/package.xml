@@ -3,7 +3,7 @@
 <package format="3">
   <name>cmas_sim</name>
   <version>0.1.0</version>
-  <description>The kinematic simulator node (lockstep unicycles, /clock), its rates and the viz node.</description>
+  <description>The simulator node (lockstep, /clock) and its backends (kinematic unicycles, MuJoCo TurtleBot3 Burgers with encoder odometry), its rates, REP 105 frames on /tf, and the viz node.</description>
   <maintainer email="cmas@example.org">cmas developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -16,8 +16,10 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-mujoco-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

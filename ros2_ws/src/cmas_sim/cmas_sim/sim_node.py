@@ -1,14 +1,16 @@
 """The simulator node: moves every robot (a backend, ``simulator``) and owns simulated time.
 
 Publishes ``/clock`` (rosgraph_msgs/Clock) and, per robot, ``/<robot>/odom`` (nav_msgs/Odometry:
-pose in the world frame, body twist, ``child_frame_id`` ``<robot>/base_link``); subscribes
+pose and body twist in REP 105's ``<robot>/odom``, child ``<robot>/base_footprint``), with the team's
+``/tf`` (every odom -> base_footprint, one tf2_msgs/TFMessage per control step) and ``/tf_static``
+(``world_frame`` -> each ``<robot>/odom``, the identity; :mod:`cmas_sim.frames`); subscribes
 ``/<robot>/cmd_vel`` (geometry_msgs/Twist). Any node that speaks these topics can replace it (a
 Gazebo model, a real robot's driver), like TurtleBot3's.
 
 Backends (``simulator``, :mod:`cmas_sim.backends`): ``kinematic`` (default) integrates ideal
 unicycles and its odometry is the truth; ``mujoco`` steps TurtleBot3 Burger-like robots in one
 MuJoCo model, publishes as ``odom`` what their wheel encoders integrate (it drifts when they slip)
-and the true pose on ``/<robot>/ground_truth`` (nav_msgs/Odometry, same frames). Contacts and the
+and the true pose on ``/<robot>/ground_truth`` (nav_msgs/Odometry in the world frame). Contacts and the
 range sensor read the true poses; the odometry noise is added to ``odom`` only.
 
 Time: physics steps of 1/physics_rate s (RK4, command held); at every control step (a whole
@@ -51,11 +53,12 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.atomic import write_json_atomic
 from cmas_common.cdr import OdometryWire, slow_path, surroundings_bytes, twist_command
-from cmas_common.conversions import set_quaternion_from_yaw, time_msg
+from cmas_common.conversions import time_msg
 from cmas_common.declaration import declare
 from cmas_common.impairments import ActuatorDisturbance, disturb_command
 from cmas_common.publishers import CountingPublisher, publication_counts, wait_for_acknowledgements
@@ -63,6 +66,15 @@ from cmas_common.qos import DATA_QOS
 from cmas_common.runner import Managed, run_node
 from cmas_msgs.msg import Surroundings
 from cmas_sim.backends import make_team
+from cmas_sim.frames import (
+    TF_QOS,
+    TF_STATIC_QOS,
+    TransformsWire,
+    base_frame,
+    odom_frame,
+    odometry_message,
+    transforms_message,
+)
 from cmas_sim.rates import default_clock_rate, whole_ratio
 from cmas_sim.sensing import ContactMonitor, RangeSensor
 from cmas_sim.sim_parameters import PARAMETERS
@@ -128,7 +140,7 @@ class SimulatorNode(Managed, Node):
         # The wire path (default): odometry written into CDR templates, commands read from their
         # bytes; CMAS_SLOW_PATHS=sim-wire builds and reads messages (the same bytes, slower)
         self.raw_wire = not slow_path("sim-wire")
-        self.odom_wire = [OdometryWire(self.world_frame, f"{r}/base_link") for r in self.robots]
+        self._frames()
         on_cmd = self._on_cmd_bytes if self.raw_wire else self._on_cmd
         self.cmd_subs = [
             self.create_subscription(Twist, f"/{r}/cmd_vel", functools.partial(on_cmd, i), DATA_QOS, raw=self.raw_wire)
@@ -148,6 +160,17 @@ class SimulatorNode(Managed, Node):
         )
         if autostart:
             self.start()
+
+    def _frames(self) -> None:
+        """REP 105 frames (:mod:`cmas_sim.frames`): odometry in ``<robot>/odom``, the true pose in
+        the world frame, both of ``<robot>/base_footprint``; /tf and /tf_static of the team."""
+        self.odom_frames = [(odom_frame(r), base_frame(r)) for r in self.robots]
+        self.truth_frames = [(self.world_frame, base_frame(r)) for r in self.robots]
+        self.odom_wire = [OdometryWire(*frames) for frames in self.odom_frames]
+        self.truth_wire = [OdometryWire(*frames) for frames in self.truth_frames]
+        self.tf_wire = TransformsWire(self.odom_frames)
+        self.tf_pub = CountingPublisher(self, TFMessage, "/tf", TF_QOS)
+        self.tf_static_pub = CountingPublisher(self, TFMessage, "/tf_static", TF_STATIC_QOS)
 
     def _backend(self, p: dict, poses: np.ndarray) -> None:
         """What moves the robots (``simulator``), and each robot's ``ground_truth`` publisher
@@ -275,7 +298,7 @@ class SimulatorNode(Managed, Node):
         missing += [f"{s.topic_name} (no writer)" for s in self.cmd_subs if s.get_publisher_count() < 1]
         missing += [
             f"{p.topic} (no reader)"
-            for p in (*self.surroundings_pubs, *self.truth_pubs)
+            for p in (*self.surroundings_pubs, *self.truth_pubs, self.tf_pub, self.tf_static_pub)
             if p.publisher.get_subscription_count() < 1
         ]
         if self.clock_pub.publisher.get_subscription_count() < 1:  # the recorder at least
@@ -301,6 +324,9 @@ class SimulatorNode(Managed, Node):
         if self.started:
             return
         self.started = True
+        # the odometry starts at each robot's pose in the world frame: world -> <robot>/odom is the identity
+        statics = [(self.world_frame, frame) for frame, _ in self.odom_frames]
+        self.tf_static_pub.publish(transforms_message(0.0, statics, [(0.0, 0.0, 0.0)] * len(statics)))
         self.wall0 = time.monotonic()
         self._publish_control_step()
 
@@ -424,30 +450,25 @@ class SimulatorNode(Managed, Node):
         if self.position_std > 0 or self.heading_std > 0:
             noise = self.rng.normal(size=self.poses.shape) * [self.position_std, self.position_std, self.heading_std]
         odometry = self.team.odometry
-        self._publish_odometry(self.odom_pubs, t, odometry.poses + noise, odometry.twist)
+        estimate = odometry.poses + noise
+        if self.raw_wire:
+            self.tf_pub.publish(self.tf_wire.encode(t, estimate.tolist()))
+        else:
+            self.tf_pub.publish(transforms_message(t, self.odom_frames, estimate.tolist()))
+        self._publish_odometry(self.odom_pubs, self.odom_wire, self.odom_frames, t, estimate, odometry.twist)
         if self.ground_truth:
-            self._publish_odometry(self.truth_pubs, t, self.poses, self.team.twist)
+            self._publish_odometry(self.truth_pubs, self.truth_wire, self.truth_frames, t, self.poses, self.team.twist)
             drift = np.hypot(*(odometry.poses[:, :2] - self.poses[:, :2]).T)
             self.max_drift = np.maximum(self.max_drift, drift)
         self._await_step()
 
-    def _publish_odometry(self, pubs: list[CountingPublisher], t: float, poses: np.ndarray, twist: np.ndarray) -> None:
-        """Every robot's pose and body twist at time ``t`` on ``pubs`` (its odom or ground_truth)."""
-        if self.raw_wire:
-            for i, ((x, y, phi), (v, omega)) in enumerate(zip(poses.tolist(), twist.tolist(), strict=True)):
-                pubs[i].publish(self.odom_wire[i].encode(t, x, y, phi, v, omega))
-            return
-        stamp = time_msg(t)
-        for i, robot in enumerate(self.robots):
-            x, y, phi = poses[i]
-            odom = Odometry()
-            odom.header.stamp = stamp
-            odom.header.frame_id = self.world_frame
-            odom.child_frame_id = f"{robot}/base_link"
-            odom.pose.pose.position.x, odom.pose.pose.position.y = float(x), float(y)
-            set_quaternion_from_yaw(odom.pose.pose.orientation, float(phi))
-            odom.twist.twist.linear.x, odom.twist.twist.angular.z = (float(u) for u in twist[i])
-            pubs[i].publish(odom)
+    def _publish_odometry(self, pubs, wires, frames, t: float, poses: np.ndarray, twist: np.ndarray) -> None:
+        """Every robot's pose and body twist at time ``t`` on ``pubs`` (its odom or ground_truth,
+        in ``frames``), written by ``wires`` (CMAS_SLOW_PATHS=sim-wire: built as messages)."""
+        for i, (pose, body) in enumerate(zip(poses.tolist(), twist.tolist(), strict=True)):
+            pubs[i].publish(
+                wires[i].encode(t, *pose, *body) if self.raw_wire else odometry_message(t, frames[i], pose, body)
+            )
 
     def _await_step(self) -> None:
         """Lockstep: wait for every robot's answer to the step just published."""
@@ -458,7 +479,8 @@ class SimulatorNode(Managed, Node):
                 self.published_wall = time.monotonic()
 
     def finish(self) -> None:
-        publishers = [self.clock_pub, *self.odom_pubs, *self.truth_pubs, *self.surroundings_pubs]
+        publishers = [self.clock_pub, self.tf_pub, self.tf_static_pub, *self.odom_pubs, *self.truth_pubs]
+        publishers += self.surroundings_pubs
         if not wait_for_acknowledgements(publishers):
             self.get_logger().warn("not every reader acknowledged the last messages")
         if self.stats_file:

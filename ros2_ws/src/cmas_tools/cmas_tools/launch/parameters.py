@@ -337,7 +337,7 @@ def command_topic(scenario: Scenario, robot: str, external: bool = False) -> str
 
 def topics_of(scenario: Scenario, external: bool = False) -> list[str]:
     """The recorded topics; ``external``: the robots' own odom and cmd_vel names, no /clock."""
-    topics = [] if external else ["/clock"]
+    topics = [] if external else ["/clock", "/tf", "/tf_static"]
     topics.append(f"/{scenario.leader.id}/tracking_error")
     for robot in scenario.robot_ids:
         topics += [
@@ -398,6 +398,7 @@ def expected_graph(scenario: Scenario, external: bool = False) -> dict[str, tupl
         graph[topic] = (1, 1)  # the simulator; the recorder
     if not external:
         graph["/clock"] = (1, 1)  # at least the recorder (sim-time nodes subscribe lazily)
+        graph["/tf"] = graph["/tf_static"] = (1, 1)  # the simulator; the recorder
     return graph
 
 
