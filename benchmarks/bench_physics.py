@@ -94,6 +94,7 @@ def mission(simulator: str, controller: str, duration: float, speed: float, doma
     by_process = metrics["runtime"].get("mission_cpu_percent_by_process", {})
     return {
         "rms": (metrics["leader"]["rms_x"], metrics["leader"]["rms_y"]),
+        "second_half": (metrics["leader"]["rms_x_second_half"], metrics["leader"]["rms_y_second_half"]),
         "true": metrics.get("simulator", {}).get("leader_true"),
         "drift": metrics.get("simulator", {}).get("odometry_drift"),
         "late": stats["late_steps"],
@@ -121,8 +122,8 @@ def open_loop_table() -> list[str]:
 def closed_loop_table(duration: float, domain_id: int, tmp: Path) -> list[str]:
     lines = [
         "| leader | backend | RMS x (m) | RMS y (m) | RMS x, y by the true pose (m) | ratio to kinematic (x, y) "
-        "| worst drift at the end (mm) |",
-        "|---|---|---|---|---|---|---|",
+        "| second half: RMS x, y (m) | worst drift at the end (mm) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for controller in ("convex", "kanayama"):
         runs = {
@@ -134,8 +135,9 @@ def closed_loop_table(duration: float, domain_id: int, tmp: Path) -> list[str]:
             true = f"{r['true']['rms_x']:.4f}, {r['true']['rms_y']:.4f}" if r["true"] else "(the same)"
             ratio = f"{r['rms'][0] / base[0]:.3f}, {r['rms'][1] / base[1]:.3f}"
             drift = f"{1e3 * max(d['final'] for d in r['drift'].values()):.1f}" if r["drift"] else "0"
+            half = f"{r['second_half'][0]:.4f}, {r['second_half'][1]:.4f}"
             lines.append(
-                f"| {controller} | {simulator} | {r['rms'][0]:.4f} | {r['rms'][1]:.4f} | {true} | {ratio} | {drift} |"
+                f"| {controller} | {simulator} | {r['rms'][0]:.4f} | {r['rms'][1]:.4f} | {true} | {ratio} | {half} | {drift} |"
             )
     return lines
 
