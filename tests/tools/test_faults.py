@@ -186,6 +186,7 @@ def test_simulator_refuses_to_start_before_its_topics_are_matched(executor, ros_
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
     from std_srvs.srv import Trigger
+    from tf2_msgs.msg import TFMessage
 
     from cmas_sim.sim_node import SimulatorNode
     from cmas_tools.launch.parameters import as_parameter_overrides
@@ -213,8 +214,9 @@ def test_simulator_refuses_to_start_before_its_topics_are_matched(executor, ros_
     assert not sim.started
     probe.create_subscription(Odometry, "/r1/odom", lambda m: None, 10)
     probe.create_publisher(Twist, "/r1/cmd_vel", 10)
-    assert spin_until(executor, lambda: sim.not_ready() == ["/clock (no reader)"], 10)
+    assert spin_until(executor, lambda: sim.not_ready() == ["/tf (no reader)", "/clock (no reader)"], 10)
     probe.create_subscription(Clock, "/clock", lambda m: None, 10)
+    probe.create_subscription(TFMessage, "/tf", lambda m: None, 10)  # /tf_static is transient local: not awaited
     assert spin_until(executor, lambda: not sim.not_ready(), 10)
     assert ask().success and sim.started
 

@@ -298,7 +298,7 @@ class SimulatorNode(Managed, Node):
         missing += [f"{s.topic_name} (no writer)" for s in self.cmd_subs if s.get_publisher_count() < 1]
         missing += [
             f"{p.topic} (no reader)"
-            for p in (*self.surroundings_pubs, *self.truth_pubs, self.tf_pub, self.tf_static_pub)
+            for p in (*self.surroundings_pubs, *self.truth_pubs, self.tf_pub)  # /tf_static: transient local
             if p.publisher.get_subscription_count() < 1
         ]
         if self.clock_pub.publisher.get_subscription_count() < 1:  # the recorder at least
