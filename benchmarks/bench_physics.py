@@ -122,8 +122,9 @@ def open_loop_table() -> list[str]:
 def closed_loop_table(duration: float, domain_id: int, tmp: Path) -> list[str]:
     lines = [
         "| leader | backend | RMS x (m) | RMS y (m) | RMS x, y by the true pose (m) | ratio to kinematic (x, y) "
-        "| second half: RMS x, y (m) | worst drift at the end (mm) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| second half: RMS x by odometry, by the true pose (m) | the leader's drift at the end, at worst (mm) "
+        "| its heading drift at the end (mrad) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for controller in ("convex", "kanayama"):
         runs = {
@@ -134,10 +135,15 @@ def closed_loop_table(duration: float, domain_id: int, tmp: Path) -> list[str]:
         for simulator, r in runs.items():
             true = f"{r['true']['rms_x']:.4f}, {r['true']['rms_y']:.4f}" if r["true"] else "(the same)"
             ratio = f"{r['rms'][0] / base[0]:.3f}, {r['rms'][1] / base[1]:.3f}"
-            drift = f"{1e3 * max(d['final'] for d in r['drift'].values()):.1f}" if r["drift"] else "0"
-            half = f"{r['second_half'][0]:.4f}, {r['second_half'][1]:.4f}"
+            lead = (r["drift"] or {}).get("leader")
+            drift = f"{1e3 * lead['final']:.1f}, {1e3 * lead['max']:.1f}" if lead else "0"
+            heading = f"{1e3 * lead['heading_final']:+.1f}" if lead else "0"
+            half = f"{r['second_half'][0]:.4f}, " + (
+                f"{r['true']['rms_x_second_half']:.4f}" if r["true"] else "the same"
+            )
             lines.append(
-                f"| {controller} | {simulator} | {r['rms'][0]:.4f} | {r['rms'][1]:.4f} | {true} | {ratio} | {half} | {drift} |"
+                f"| {controller} | {simulator} | {r['rms'][0]:.4f} | {r['rms'][1]:.4f} | {true} | {ratio} | {half} "
+                f"| {drift} | {heading} |"
             )
     return lines
 
