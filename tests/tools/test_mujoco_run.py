@@ -29,6 +29,34 @@ def test_a_misspelt_simulator_names_the_file_the_field_and_the_choices(tmp_path)
     assert load_scenario(path).simulator == "mujoco"
 
 
+@pytest.mark.parametrize(
+    "section, error",
+    [
+        ({"friction": 0}, "mujoco.friction: expected a positive number up to 10, got 0"),
+        ({"frction": 1}, "mujoco.frction: unknown key (did you mean 'friction'?); allowed: friction"),
+    ],
+)
+def test_a_bad_friction_names_the_field(tmp_path, section, error):
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(yaml.safe_load(PAPER.read_text()) | {"simulator": "mujoco", "mujoco": section}))
+    with pytest.raises(ScenarioError) as caught:
+        load_scenario(path)
+    assert str(caught.value) == f"{path}: {error}"
+
+
+def test_the_simulator_gets_the_backend_and_the_friction(tmp_path):
+    from cmas_tools.launch.parameters import node_parameters
+
+    path = tmp_path / "ice.yaml"
+    path.write_text(
+        yaml.safe_dump(yaml.safe_load(PAPER.read_text()) | {"simulator": "mujoco", "mujoco": {"friction": 0.02}})
+    )
+    simulator = node_parameters(load_scenario(path), tmp_path, None, 1.0)["/simulator"]["ros__parameters"]
+    assert (simulator["simulator"], simulator["friction"]) == ("mujoco", 0.02)
+    default = node_parameters(load_scenario(PAPER), tmp_path, None, 1.0)["/simulator"]["ros__parameters"]
+    assert (default["simulator"], default["friction"]) == ("kinematic", 1.0)
+
+
 def test_cmas_run_refuses_an_unknown_simulator(tmp_path, capsys):
     result = cmas_run_in_process(capsys, tmp_path / "run", "--simulator", "gazebo")
     assert result.returncode == 1

@@ -23,6 +23,10 @@ i's inbound layer during [t1, t2): a ``silence`` window of the edge's channel in
 network, :mod:`cmas_common.impairments`, which a scenario without a ``network:`` section then gets,
 every other edge ideal).
 
+``simulator: mujoco`` moves the robots with physics (TurtleBot3 Burgers in MuJoCo, docs/physics.md;
+``cmas run --simulator`` overrides it), and the optional ``mujoco: {friction: f}`` sets the wheels'
+sliding friction on the floor there (default 1.0; ice is about 0.02).
+
 The optional ``external:`` section says how ``cmas run --external-robots`` reaches robots that
 are outside cmas (Gazebo, real robots; :class:`ExternalRobot`, docs/real-robots.md): each robot's
 namespace and topic names, and where its odometry frame's origin sits in the world frame.
@@ -144,6 +148,7 @@ class Scenario:
     external: ExternalSpec | None = None  # the ``external:`` section (every robot), filled in by load
     team: TeamSpec = field(default_factory=TeamSpec)  # protocol, observer, places, safety filter
     simulator: str = "kinematic"  # what moves the robots (cmas_sim.backends); cmas run --simulator overrides it
+    friction: float = 1.0  # simulator mujoco: the wheels' sliding friction on the floor (``mujoco: {friction}``)
 
     def external_robot(self, robot: str) -> ExternalRobot:
         """How ``cmas run --external-robots`` reaches ``robot`` (the defaults without a section)."""
@@ -261,10 +266,13 @@ _TOP_KEYS = {
     "faults",
     "external",
     "simulator",
+    "mujoco",
     "protocol",
     "observer",
 }
 _IMPAIRMENT_KEYS = {"odom_delay", "disturbance"}
+#: the ``mujoco: {friction}`` a typo would not reach (ice is 0.02, rubber on concrete about 1)
+MAX_FRICTION = 10.0
 # the nodes' defaults, from their parameter tables
 _AGENT, _FOLLOWER, _SIM = agent_parameters.PARAMETERS, follower_parameters.PARAMETERS, sim_parameters.PARAMETERS
 _SAFETY_DEFAULTS = {
@@ -353,6 +361,9 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         safety={k: safety.number(k, d, positive=True, maximum=MAX_WAIT, unit="s") for k, d in _SAFETY_DEFAULTS.items()},
         raw=dict(data),
         simulator=top.text("simulator", default(_SIM, "simulator"), choices=SIMULATORS),
+        friction=top.mapping("mujoco", {}, allowed={"friction"}).number(
+            "friction", default(_SIM, "friction"), positive=True, maximum=MAX_FRICTION
+        ),
     )
     _check_mission(top, scenario)
     scenario = replace(scenario, team=team_spec(top, scenario))

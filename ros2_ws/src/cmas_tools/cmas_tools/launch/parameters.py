@@ -131,6 +131,7 @@ def _simulator(scenario: Scenario, stats: Path, duration: float, speed: float, l
         "robots": scenario.robot_ids,
         "initial_poses": [float(v) for pose in scenario.initial_poses for v in pose],
         "simulator": scenario.simulator,
+        "friction": scenario.friction,
         "physics_rate": scenario.physics_rate,
         "control_rate": scenario.control_rate,
         "clock_rate": scenario.clock_rate,
