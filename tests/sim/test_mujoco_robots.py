@@ -5,8 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from cmas_sim.burger import Burger
 from cmas_sim.kinematics import rk4_step
-from cmas_sim.mujoco_robots import Burger, MujocoTeam
+from cmas_sim.mujoco_robots import MujocoTeam
 from cmas_sim.odometry import EncoderOdometry
 
 DT = 0.005  # the simulator's default physics step (200 Hz)

@@ -285,7 +285,8 @@ def test_every_layout_runs_complete_with_no_message_lost(runs, layout):
     followers = LAYOUTS[layout][1]
     assert set(metrics["followers"]) == {f"follower_{k}" for k in range(1, followers + 1)}
     sent = sent_counts(run.out)
-    assert len(sent) == 4 + 3 * (followers + 1), sorted(sent)  # /clock, /tf, /tf_static, the tracking error
+    # /clock, /tf, /tf_static, the tracking error; each robot's odom, cmd_vel, state, robot_description
+    assert len(sent) == 4 + 4 * (followers + 1), sorted(sent)
     assert topic_counts(open_bag(run.out / "bag")) == sent, "the bag holds every message every node sent"
     name = {"per-robot": "per-robot", "one-process": "one-process", "processes-2": "grouped"}[layout]
     assert metrics["runtime"]["layout"] == name

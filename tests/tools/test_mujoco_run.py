@@ -96,7 +96,8 @@ def test_a_lockstep_mission_on_mujoco_completes_and_records_the_ground_truth(tmp
 
 def check_frames(bag: Path, robots: list[str]) -> None:
     """/tf and /tf_static decode as the standard tf2_msgs/msg/TFMessage (rosbags' own Jazzy
-    types, the real type hash on the channel): REP 105 frames, /tf the odometry's poses."""
+    types, the real type hash on the channel): REP 105 frames, /tf the odometry's poses and the
+    wheels' joints, and each robot's URDF recorded."""
     from mcap.reader import make_reader
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
@@ -107,30 +108,31 @@ def check_frames(bag: Path, robots: list[str]) -> None:
         assert channels[topic].metadata["topic_type_hash"] == REAL_HASH
     assert "durability: transient_local" in channels["/tf_static"].metadata["offered_qos_profiles"]
     typestore = get_typestore(Stores.ROS2_JAZZY)  # no cmas type registered: the standard ones only
-    odom, tf, static = {}, {}, []
+    odom, tf, wheels, static, urdf = {}, {}, {}, [], {}
+    topics = ("/tf", "/tf_static", *(f"/{r}/{t}" for r in robots for t in ("odom", "robot_description")))
     with AnyReader([bag], default_typestore=typestore) as reader:
-        wanted = [c for c in reader.connections if c.topic in ("/tf", "/tf_static", *(f"/{r}/odom" for r in robots))]
-        for connection, _, raw in reader.messages(connections=wanted):
+        for connection, _, raw in reader.messages(connections=[c for c in reader.connections if c.topic in topics]):
             m = reader.deserialize(raw, connection.msgtype)
             if connection.topic == "/tf_static":
                 static.append(m)
             elif connection.topic == "/tf":
                 for x in m.transforms:
-                    stamp = (x.header.stamp.sec, x.header.stamp.nanosec)
-                    tf[(x.child_frame_id, stamp)] = (
-                        x.header.frame_id,
-                        x.transform.translation.x,
-                        x.transform.translation.y,
-                    )
+                    key = (x.child_frame_id, x.header.stamp.sec, x.header.stamp.nanosec)
+                    shelf = wheels if "wheel" in x.child_frame_id else tf
+                    shelf[key] = (x.header.frame_id, x.transform.translation.x, x.transform.translation.y)
+            elif connection.topic.endswith("robot_description"):
+                urdf[connection.topic.split("/")[1]] = m.data
             else:
-                stamp = (m.header.stamp.sec, m.header.stamp.nanosec)
-                odom[(m.child_frame_id, stamp)] = (m.header.frame_id, m.pose.pose.position.x, m.pose.pose.position.y)
+                key = (m.child_frame_id, m.header.stamp.sec, m.header.stamp.nanosec)
+                odom[key] = (m.header.frame_id, m.pose.pose.position.x, m.pose.pose.position.y)
     assert len(static) == 1
-    assert [(x.header.frame_id, x.child_frame_id) for x in static[0].transforms] == [
-        ("world", f"{r}/odom") for r in robots
-    ]
-    assert all(x.transform.translation.x == 0 and x.transform.rotation.w == 1 for x in static[0].transforms)
+    pairs = {(x.header.frame_id, x.child_frame_id) for x in static[0].transforms}
+    assert {("world", f"{r}/odom") for r in robots} | {
+        (f"{r}/base_footprint", f"{r}/base_link") for r in robots
+    } <= pairs
     assert tf == odom and len(tf) == 101 * len(robots)
-    assert {frames for frames in {(v[0], k[0]) for k, v in tf.items()}} == {
-        (f"{r}/odom", f"{r}/base_footprint") for r in robots
+    assert {(v[0], k[0]) for k, v in tf.items()} == {(f"{r}/odom", f"{r}/base_footprint") for r in robots}
+    assert len(wheels) == 2 * 101 * len(robots) and {v[0] for v in wheels.values()} == {
+        f"{r}/base_link" for r in robots
     }
+    assert set(urdf) == set(robots) and all(f'<link name="{r}/wheel_left_link">' in urdf[r] for r in robots)

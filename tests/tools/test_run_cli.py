@@ -139,6 +139,7 @@ def test_run_records_every_message(tmp_path, domain_id, layout):
             f"/{r}/odom": "nav_msgs/msg/Odometry",
             f"/{r}/cmd_vel": "geometry_msgs/msg/Twist",
             f"/{r}/state": "cmas_msgs/msg/AgentState",
+            f"/{r}/robot_description": "std_msgs/msg/String",
         }
     sent = {}
     for stats in (out / "stats").glob("*.json"):

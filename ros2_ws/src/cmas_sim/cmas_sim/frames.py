@@ -1,12 +1,15 @@
 """The simulated robots' frames as REP 105 names them, and their transforms on /tf and /tf_static.
 
-Each robot's odometry is stamped in ``<robot>/odom`` with child ``<robot>/base_footprint``; the
+Each robot's odometry is stamped in ``<robot>/odom`` with child ``<robot>/base_footprint``. The
 team's ``/tf`` carries one tf2_msgs/TFMessage per control step with every robot's
-``<robot>/odom -> <robot>/base_footprint`` (its odometry's pose), and ``/tf_static`` (transient
-local, as tf2 expects) once ``world_frame -> <robot>/odom`` for every robot: the identity, since
-the simulator's odometry starts at the robot's pose in the world frame (both backends). QoS as
-tf2's broadcasters: /tf reliable, volatile, keep-last 100; /tf_static reliable, transient local,
-keep-last 1.
+``<robot>/odom -> <robot>/base_footprint`` (its odometry's pose) and its wheel joints
+(``<robot>/base_link -> <robot>/wheel_{left,right}_link``, turned by the wheels' angles); and
+``/tf_static`` (transient local, as tf2 expects) once ``world_frame -> <robot>/odom`` for every
+robot (the identity, since the simulator's odometry starts at the robot's pose in the world frame,
+on both backends) and the fixed joints of its URDF (:func:`cmas_sim.burger.burger_urdf`). With no
+``robot_state_publisher`` among the wheels, this is what it would publish (:class:`TeamFrames`).
+QoS as tf2's broadcasters: /tf reliable, volatile, keep-last 100; /tf_static reliable, transient
+local, keep-last 1.
 
 :class:`TransformsWire` writes a TFMessage of fixed frames into CDR bytes, as
 :class:`cmas_common.cdr.OdometryWire` writes an odometry; :func:`transforms_message` builds the
@@ -15,6 +18,7 @@ same message (the slow path, and the static transforms).
 
 from __future__ import annotations
 
+import math
 import struct
 from collections.abc import Sequence
 
@@ -28,10 +32,16 @@ from tf2_msgs.msg import TFMessage
 from cmas_common.cdr import CDR_LE, marker_offsets
 from cmas_common.conversions import set_quaternion_from_yaw, time_msg
 from cmas_common.wire import planar_quaternion, stamp_from_seconds
+from cmas_sim.burger import Burger
+
+#: A transform: translation x, y, z, then the rotation's quaternion qx, qy, qz, qw.
+Transform = tuple[float, float, float, float, float, float, float]
 
 __all__ = [
     "TF_QOS",
     "TF_STATIC_QOS",
+    "TeamFrames",
+    "Transform",
     "TransformsWire",
     "base_frame",
     "odom_frame",
@@ -61,6 +71,51 @@ def base_frame(robot: str) -> str:
     return f"{robot}/base_footprint"
 
 
+def link_frame(robot: str, link: str) -> str:
+    """A link of the robot's URDF (its names prefixed with the robot's id)."""
+    return f"{robot}/{link}"
+
+
+def planar(x: float, y: float, yaw: float) -> Transform:
+    """The transform to a planar pose (x, y, heading yaw)."""
+    return (x, y, 0.0, *planar_quaternion(yaw))
+
+
+def about_y(origin: Sequence[float], angle: float) -> Transform:
+    """The transform of a joint at ``origin`` turned by ``angle`` about its y axis (a wheel's)."""
+    return (origin[0], origin[1], origin[2], 0.0, math.sin(angle / 2.0), 0.0, math.cos(angle / 2.0))
+
+
+class TeamFrames:
+    """Every robot's frames and transforms (module docstring): the (parent, child) pairs of /tf
+    and /tf_static and their transforms."""
+
+    def __init__(self, robots: Sequence[str], world_frame: str, body: Burger | None = None):
+        self.robots, self.body = list(robots), body or Burger()
+        wheels = [
+            (link_frame(r, "base_link"), link_frame(r, f"wheel_{side}_link"))
+            for r in robots
+            for side in ("left", "right")
+        ]
+        self.dynamic_pairs = [(odom_frame(r), base_frame(r)) for r in robots] + wheels
+        self.static_pairs = [(world_frame, odom_frame(r)) for r in robots]
+        self.static_pairs += [(base_frame(r), link_frame(r, "base_link")) for r in robots]
+        self.static_pairs += [(link_frame(r, "base_link"), link_frame(r, "caster_back_link")) for r in robots]
+
+    def dynamic(self, poses: Sequence[Sequence[float]], wheel_angles: Sequence[Sequence[float]]) -> list[Transform]:
+        """/tf's transforms: each robot's odometry pose (x, y, yaw), then each wheel's angle."""
+        origins = self.body.wheel_origins()
+        wheels = [about_y(origins[side], a) for pair in wheel_angles for side, a in zip(("left", "right"), pair)]
+        return [planar(*pose) for pose in poses] + wheels
+
+    def static(self) -> list[Transform]:
+        """/tf_static's transforms: world -> odom, footprint -> base_link, base_link -> caster."""
+        n = len(self.robots)
+        base = (0.0, 0.0, self.body.base_link_height, 0.0, 0.0, 0.0, 1.0)
+        caster = (*self.body.caster_origin, 0.0, 0.0, 0.0, 1.0)
+        return [planar(0.0, 0.0, 0.0)] * n + [base] * n + [caster] * n
+
+
 def odometry_message(t: float, frames: tuple[str, str], pose: Sequence[float], twist: Sequence[float]) -> Odometry:
     """An odometry stamped ``t`` in ``frames`` (frame, child) at the planar ``pose`` (x, y, yaw),
     moving at the body ``twist`` (v, omega)."""
@@ -73,15 +128,16 @@ def odometry_message(t: float, frames: tuple[str, str], pose: Sequence[float], t
     return odom
 
 
-def transforms_message(t: float, pairs: Sequence[tuple[str, str]], poses: Sequence[Sequence[float]]) -> TFMessage:
-    """A TFMessage stamped ``t`` of each (parent, child) pair at its planar pose (x, y, yaw)."""
+def transforms_message(t: float, pairs: Sequence[tuple[str, str]], transforms: Sequence[Transform]) -> TFMessage:
+    """A TFMessage stamped ``t`` of each (parent, child) pair with its transform."""
     stamp = time_msg(t)
     message = TFMessage()
-    for (parent, child), (x, y, yaw) in zip(pairs, poses, strict=True):
+    for (parent, child), (x, y, z, qx, qy, qz, qw) in zip(pairs, transforms, strict=True):
         transform = TransformStamped()
         transform.header.stamp, transform.header.frame_id, transform.child_frame_id = stamp, parent, child
-        transform.transform.translation.x, transform.transform.translation.y = float(x), float(y)
-        set_quaternion_from_yaw(transform.transform.rotation, float(yaw))
+        translation, rotation = transform.transform.translation, transform.transform.rotation
+        translation.x, translation.y, translation.z = float(x), float(y), float(z)
+        rotation.x, rotation.y, rotation.z, rotation.w = float(qx), float(qy), float(qz), float(qw)
         message.transforms.append(transform)
     return message
 
@@ -92,7 +148,8 @@ class TransformsWire:
 
     def __init__(self, pairs: Sequence[tuple[str, str]]):
         self.pairs = list(pairs)
-        probe = transforms_message(0.0, self.pairs, [(0.0, 0.0, 0.0)] * len(self.pairs))
+        identity = [planar(0.0, 0.0, 0.0)] * len(self.pairs)
+        probe = transforms_message(0.0, self.pairs, identity)
         markers = {}
         for i, transform in enumerate(probe.transforms):
             transform.header.stamp = Time(sec=0x5A3C0000 + i)  # its own (transforms_message shares one)
@@ -107,13 +164,13 @@ class TransformsWire:
             raise ValueError(f"TFMessage: unexpected encoding {data[:2]!r}")
         self.stamp_at = [at[f"sec{i}"] for i in range(len(self.pairs))]
         self.pose_at = [at[f"x{i}"] for i in range(len(self.pairs))]  # x, y, z, then qx, qy, qz, qw
-        self.template = serialize_message(transforms_message(0.0, self.pairs, [(0.0, 0.0, 0.0)] * len(self.pairs)))
+        self.template = serialize_message(transforms_message(0.0, self.pairs, identity))
 
-    def encode(self, t: float, poses: Sequence[Sequence[float]]) -> bytes:
-        """The serialized TFMessage stamped ``t`` with each pair at its (x, y, yaw)."""
+    def encode(self, t: float, transforms: Sequence[Transform]) -> bytes:
+        """The serialized TFMessage stamped ``t`` with each pair's transform."""
         buf = bytearray(self.template)
         stamp = stamp_from_seconds(t)
-        for stamp_at, pose_at, (x, y, yaw) in zip(self.stamp_at, self.pose_at, poses, strict=True):
+        for stamp_at, pose_at, transform in zip(self.stamp_at, self.pose_at, transforms, strict=True):
             struct.pack_into("<iI", buf, stamp_at, *stamp)
-            struct.pack_into("<7d", buf, pose_at, x, y, 0.0, *planar_quaternion(yaw))
+            struct.pack_into("<7d", buf, pose_at, *transform)
         return bytes(buf)

@@ -2,7 +2,7 @@
 
 Each robot is a free body (its frame at the wheel axle's centre, so its (x, y) is the base
 footprint's) with the Burger's base box and mass, two driven wheels on hinge joints and a caster,
-on a floor plane. The facts are the robot's public description (:class:`Burger`); what is assumed
+on a floor plane. The facts are the robot's public description (:class:`cmas_sim.burger.Burger`); what is assumed
 is said there. Two choices follow measurements of quick tests on this model:
 
 - the wheels are **spheres**: cylinder wheel geoms turned far less than commanded (1.0 rad for
@@ -23,44 +23,18 @@ simulator never loads MuJoCo.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 from cmas_common.actuators import require_finite
+from cmas_sim.burger import Burger
 from cmas_sim.odometry import EncoderOdometry
 
-__all__ = ["Burger", "MujocoTeam", "team_xml"]
+__all__ = ["MujocoTeam", "team_xml"]
 
 #: s of physics a team is given to settle on its wheels and caster before the mission starts
 SETTLE_S = 0.2
-
-
-@dataclass(frozen=True)
-class Burger:
-    """A TurtleBot3 Burger's dimensions (m), masses (kg) and motors, from its public description
-    (turtlebot3_description's URDF and the XL430-W250 servo's data), except where marked."""
-
-    wheel_radius: float = 0.033
-    wheel_separation: float = 0.160
-    base_mass: float = 0.8257  # base_link
-    wheel_mass: float = 0.0285
-    caster_mass: float = 0.005
-    caster_x: float = -0.081  # behind the axle
-    caster_drop: float = 0.027  # the caster's centre below the axle
-    base_size: tuple[float, float, float] = (0.140, 0.140, 0.143)  # the base's collision box
-    base_offset: tuple[float, float] = (-0.032, 0.047)  # its centre (x, z) from the axle's centre
-    motor_torque: float = 1.4  # N m, the XL430-W250's stall torque at the Burger's 11.1 V
-    servo_gain: float = 1.0  # N m per rad/s of speed error (assumed: a stiff velocity servo)
-    armature: float = 1e-2  # kg m^2 per wheel, the geared motor's reflected inertia (assumed: ~1.5e-7 rotor x 258.5^2)
-    friction: float = 1.0  # sliding friction of the wheels on the floor (rubber on a hard floor)
-
-    def wheel_speeds(self, v, omega) -> tuple[np.ndarray, np.ndarray]:
-        """The (left, right) wheel speeds (rad/s) that drive the unicycle command (v, omega)."""
-        half_turn = np.asarray(omega, dtype=float) * self.wheel_separation / 2.0
-        v = np.asarray(v, dtype=float)
-        return (v - half_turn) / self.wheel_radius, (v + half_turn) / self.wheel_radius
 
 
 def _robot_xml(i: int, pose: tuple[float, float, float], body: Burger) -> str:

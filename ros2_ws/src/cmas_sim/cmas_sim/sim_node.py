@@ -3,7 +3,9 @@
 Publishes ``/clock`` (rosgraph_msgs/Clock) and, per robot, ``/<robot>/odom`` (nav_msgs/Odometry:
 pose and body twist in REP 105's ``<robot>/odom``, child ``<robot>/base_footprint``), with the team's
 ``/tf`` (every odom -> base_footprint, one tf2_msgs/TFMessage per control step) and ``/tf_static``
-(``world_frame`` -> each ``<robot>/odom``, the identity; :mod:`cmas_sim.frames`); subscribes
+(``world_frame`` -> each ``<robot>/odom``, the identity, and the URDF's fixed joints;
+:mod:`cmas_sim.frames`), the wheel joints on ``/tf`` and each robot's URDF on
+``/<robot>/robot_description`` (std_msgs/String, transient local); subscribes
 ``/<robot>/cmd_vel`` (geometry_msgs/Twist). Any node that speaks these topics can replace it (a
 Gazebo model, a real robot's driver), like TurtleBot3's.
 
@@ -52,6 +54,7 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
 
@@ -66,9 +69,11 @@ from cmas_common.qos import DATA_QOS
 from cmas_common.runner import Managed, run_node
 from cmas_msgs.msg import Surroundings
 from cmas_sim.backends import make_team
+from cmas_sim.burger import burger_urdf
 from cmas_sim.frames import (
     TF_QOS,
     TF_STATIC_QOS,
+    TeamFrames,
     TransformsWire,
     base_frame,
     odom_frame,
@@ -168,9 +173,13 @@ class SimulatorNode(Managed, Node):
         self.truth_frames = [(self.world_frame, base_frame(r)) for r in self.robots]
         self.odom_wire = [OdometryWire(*frames) for frames in self.odom_frames]
         self.truth_wire = [OdometryWire(*frames) for frames in self.truth_frames]
-        self.tf_wire = TransformsWire(self.odom_frames)
+        self.team_frames = TeamFrames(self.robots, self.world_frame)
+        self.tf_wire = TransformsWire(self.team_frames.dynamic_pairs)
         self.tf_pub = CountingPublisher(self, TFMessage, "/tf", TF_QOS)
         self.tf_static_pub = CountingPublisher(self, TFMessage, "/tf_static", TF_STATIC_QOS)
+        self.description_pubs = [
+            CountingPublisher(self, String, f"/{r}/robot_description", TF_STATIC_QOS) for r in self.robots
+        ]
 
     def _backend(self, p: dict, poses: np.ndarray) -> None:
         """What moves the robots (``simulator``), and each robot's ``ground_truth`` publisher
@@ -324,9 +333,11 @@ class SimulatorNode(Managed, Node):
         if self.started:
             return
         self.started = True
-        # the odometry starts at each robot's pose in the world frame: world -> <robot>/odom is the identity
-        statics = [(self.world_frame, frame) for frame, _ in self.odom_frames]
-        self.tf_static_pub.publish(transforms_message(0.0, statics, [(0.0, 0.0, 0.0)] * len(statics)))
+        # world -> <robot>/odom (the identity) and the URDF's fixed joints; each robot's description
+        frames = self.team_frames
+        self.tf_static_pub.publish(transforms_message(0.0, frames.static_pairs, frames.static()))
+        for robot, pub in zip(self.robots, self.description_pubs, strict=True):
+            pub.publish(String(data=burger_urdf(robot)))
         self.wall0 = time.monotonic()
         self._publish_control_step()
 
@@ -451,10 +462,11 @@ class SimulatorNode(Managed, Node):
             noise = self.rng.normal(size=self.poses.shape) * [self.position_std, self.position_std, self.heading_std]
         odometry = self.team.odometry
         estimate = odometry.poses + noise
+        transforms = self.team_frames.dynamic(estimate.tolist(), self.team.wheel_angles().tolist())
         if self.raw_wire:
-            self.tf_pub.publish(self.tf_wire.encode(t, estimate.tolist()))
+            self.tf_pub.publish(self.tf_wire.encode(t, transforms))
         else:
-            self.tf_pub.publish(transforms_message(t, self.odom_frames, estimate.tolist()))
+            self.tf_pub.publish(transforms_message(t, self.team_frames.dynamic_pairs, transforms))
         self._publish_odometry(self.odom_pubs, self.odom_wire, self.odom_frames, t, estimate, odometry.twist)
         if self.ground_truth:
             self._publish_odometry(self.truth_pubs, self.truth_wire, self.truth_frames, t, self.poses, self.team.twist)
@@ -480,7 +492,7 @@ class SimulatorNode(Managed, Node):
 
     def finish(self) -> None:
         publishers = [self.clock_pub, self.tf_pub, self.tf_static_pub, *self.odom_pubs, *self.truth_pubs]
-        publishers += self.surroundings_pubs
+        publishers += self.surroundings_pubs + self.description_pubs
         if not wait_for_acknowledgements(publishers):
             self.get_logger().warn("not every reader acknowledged the last messages")
         if self.stats_file:

@@ -346,9 +346,13 @@ def topics_of(scenario: Scenario, external: bool = False) -> list[str]:
             command_topic(scenario, robot, external),
             f"/{robot}/state",
         ]
-    return (
-        topics + network_topics(scenario) + surroundings_topics(scenario, external) + truth_topics(scenario, external)
-    )
+    topics += network_topics(scenario) + surroundings_topics(scenario, external) + truth_topics(scenario, external)
+    return topics + description_topics(scenario, external)
+
+
+def description_topics(scenario: Scenario, external: bool = False) -> list[str]:
+    """Each simulated robot's URDF (std_msgs/String, transient local; cmas_sim.burger)."""
+    return [] if external else [f"/{robot}/robot_description" for robot in scenario.robot_ids]
 
 
 def truth_topics(scenario: Scenario, external: bool = False) -> list[str]:
@@ -395,7 +399,7 @@ def expected_graph(scenario: Scenario, external: bool = False) -> dict[str, tupl
         graph[topic] = (1, 1)  # the follower and the recorder
     for topic in surroundings_topics(scenario, external):
         graph[topic] = (1, 2)  # the simulator; the agent and the recorder
-    for topic in truth_topics(scenario, external):
+    for topic in truth_topics(scenario, external) + description_topics(scenario, external):
         graph[topic] = (1, 1)  # the simulator; the recorder
     if not external:
         graph["/clock"] = (1, 1)  # at least the recorder (sim-time nodes subscribe lazily)
