@@ -299,6 +299,8 @@ def realtime_attempts(args, folder: Path, layout: str, n: int, env: dict, series
                 break
             if attempt < args.retries:
                 run["retried"] = True
+        if not runs[-1]["holds"]:  # this N failed: its other repeats would not change that
+            break
     return runs
 
 
