@@ -79,7 +79,7 @@ def deliveries_per_step(scenario_path: Path) -> float:
     recorder, each state to the recorder and the followers that hear it, the tracking error to the
     recorder, and /clock (every k-th step) to the recorder (and to every agent too under
     ``CMAS_SLOW_PATHS=agent-clock``, the agents' ``use_sim_time`` of before)."""
-    from cmas_common.cdr import slow_path
+    from cmas_common.slow_paths import slow_path
     from cmas_tools.scenario import load_scenario
 
     scenario = load_scenario(scenario_path)

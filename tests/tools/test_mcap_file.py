@@ -5,7 +5,6 @@ from __future__ import annotations
 import io
 import random
 
-import pytest
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
@@ -48,9 +47,9 @@ def write_sequence(writer, seed: int = 7) -> None:
     writer.finish()
 
 
-def file_bytes(compression: str) -> bytes:
+def file_bytes() -> bytes:
     stream = io.BytesIO()
-    write_sequence(McapFile(stream, compression=compression))
+    write_sequence(McapFile(stream))
     return stream.getvalue()
 
 
@@ -67,15 +66,14 @@ class WrappingSequence:
         self.writer.add_message(sequence=sequence & 0xFFFFFFFF, **fields)
 
 
-@pytest.mark.parametrize(("library", "ours"), [(CompressionType.NONE, ""), (CompressionType.ZSTD, "zstd")])
-def test_the_file_is_the_librarys_byte_for_byte(library, ours):
+def test_the_file_is_the_librarys_byte_for_byte():
     reference = io.BytesIO()
-    write_sequence(WrappingSequence(Writer(reference, chunk_size=NEVER, compression=library)))
-    assert file_bytes(ours) == reference.getvalue()
+    write_sequence(WrappingSequence(Writer(reference, chunk_size=NEVER, compression=CompressionType.NONE)))
+    assert file_bytes() == reference.getvalue()
 
 
 def test_the_file_reads_back_whole_with_its_summary():
-    reader = make_reader(io.BytesIO(file_bytes("")), validate_crcs=True)
+    reader = make_reader(io.BytesIO(file_bytes()), validate_crcs=True)
     summary = reader.get_summary()
     assert summary is not None and summary.statistics is not None
     messages = list(reader.iter_messages())

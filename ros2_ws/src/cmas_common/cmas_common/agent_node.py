@@ -82,7 +82,7 @@ from cmas_common.actuators import ActuatorLimits
 from cmas_common.agent_parameters import PARAMETERS, SAFETY
 from cmas_common.angles import HeadingUnwrapper
 from cmas_common.atomic import write_json_atomic
-from cmas_common.cdr import StateWire, odometry_pose, slow_path, surroundings_read, twist_bytes
+from cmas_common.cdr import StateWire, odometry_pose, surroundings_read, twist_bytes
 from cmas_common.conversions import pose_in_world, seconds_after, seconds_since, time_msg
 from cmas_common.decisions import AgentDecision, decision_due
 from cmas_common.declaration import declare
@@ -93,6 +93,7 @@ from cmas_common.readiness import MatchGate
 from cmas_common.runner import Managed
 from cmas_common.safety_layer import SafetyLayer, SafetySettings, TeamBodies
 from cmas_common.scan import scan_circles, to_world
+from cmas_common.slow_paths import slow_path
 from cmas_common.wire import yaw_from_quaternion_components
 from cmas_msgs.msg import AgentState, Surroundings
 

@@ -11,13 +11,11 @@ tests/follower/test_follower_wire.py). Every one speaks little-endian plain CDR 
 a heading is :mod:`cmas_common.wire` (ROS-free, shared with the offline simulators).
 
 For benchmarks only, ``CMAS_SLOW_PATHS`` (comma-separated names) takes back the path a speed-up
-replaced (:func:`slow_path`: ``runner``, ``sim-wire``, ``follower-wire``, ``agent-wire``;
-``benchmarks/bench_scale.py --ab NAME``).
+replaced (:mod:`cmas_common.slow_paths`).
 """
 
 from __future__ import annotations
 
-import os
 import struct
 
 import numpy as np
@@ -30,13 +28,11 @@ from cmas_msgs.msg import AgentState, Surroundings
 
 __all__ = [
     "CDR_LE",
-    "SLOW_PATHS",
     "OdometryWire",
     "StateHeard",
     "StateWire",
     "marker_offsets",
     "odometry_pose",
-    "slow_path",
     "state_fields",
     "state_heard",
     "surroundings_bytes",
@@ -47,16 +43,6 @@ __all__ = [
 
 #: The CDR encapsulation of the little-endian plain CDR (XCDR1) cmas's messages are sent in.
 CDR_LE = b"\x00\x01"
-
-#: The environment variable of the benchmarks' switches back to the slower paths.
-SLOW_PATHS = "CMAS_SLOW_PATHS"
-
-
-def slow_path(name: str) -> bool:
-    """Whether ``name`` is listed in ``CMAS_SLOW_PATHS`` (comma-separated): the benchmark's switch
-    back to the path a speed-up replaced (``benchmarks/bench_scale.py --ab NAME``), the same
-    results by the slower way."""
-    return name in os.environ.get(SLOW_PATHS, "").split(",")
 
 
 def marker_offsets(data: bytes, markers: dict[str, bytes]) -> dict[str, int]:

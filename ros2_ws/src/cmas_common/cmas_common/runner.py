@@ -33,8 +33,8 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
-from cmas_common.cdr import slow_path
 from cmas_common.publishers import shared_deadline
+from cmas_common.slow_paths import slow_path
 
 #: How long a node's teardown (executor shutdown, node destruction) may take once its data is
 #: flushed; it normally takes well under a second. Past it the process ends itself by SIGALRM.

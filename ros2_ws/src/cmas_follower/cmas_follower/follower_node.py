@@ -50,7 +50,7 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from cmas_common.agent_node import AgentNode
-from cmas_common.cdr import StateHeard, slow_path, state_fields, state_heard
+from cmas_common.cdr import StateHeard, state_fields, state_heard
 from cmas_common.conversions import time_msg
 from cmas_common.decisions import AgentDecision
 from cmas_common.declaration import declare
@@ -64,6 +64,7 @@ from cmas_common.impairments import (
 from cmas_common.publishers import CountingPublisher
 from cmas_common.qos import DATA_QOS
 from cmas_common.runner import run_node
+from cmas_common.slow_paths import slow_path
 from cmas_follower.consensus import STALE_PREFIX, FollowerConsensus, follower_decision
 from cmas_follower.follower_parameters import NETWORK, PARAMETERS, SCHEDULE, channel_parameters
 from cmas_follower.formation import FormationTracker

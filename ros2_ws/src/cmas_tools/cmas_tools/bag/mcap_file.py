@@ -1,7 +1,8 @@
 """An MCAP file written with the least Python per message: the record stream of a bag (no rclpy).
 
 :class:`McapFile` writes what ``mcap.writer.Writer`` (mcap 1.6) writes, record for record, with the
-same options :class:`cmas_tools.bag.writer.BagWriter` gives it: chunked, every index, the schemas
+same options :class:`cmas_tools.bag.writer.BagWriter` gives it: chunked and uncompressed (a
+compressed bag is the library's to write), every index, the schemas
 and channels inside the chunks and repeated in the summary, statistics, summary offsets, chunk and
 summary CRCs, no data-section CRC. Only the hot path differs: a message is one ``struct`` header
 and its bytes appended to the chunk buffer, and its index entry two integers appended to an
@@ -19,11 +20,9 @@ import struct
 import sys
 import zlib
 from array import array
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import IO
 
-import lz4.frame
-import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import (
@@ -58,29 +57,16 @@ _MESSAGE_INDEX_OPCODE = int(Opcode.MESSAGE_INDEX)
 _CHUNK_OPCODE = int(Opcode.CHUNK)
 
 
-def _compressor(compression: str) -> Callable[[bytes], bytes] | None:
-    """The chunk compressor of ``compression`` ('' / 'zstd' / 'lz4')."""
-    if compression == "zstd":
-        return zstandard.compress
-    if compression == "lz4":
-        return lz4.frame.compress
-    if compression:
-        raise ValueError(f"compression must be '', 'zstd' or 'lz4', not {compression!r}")
-    return None
-
-
 class McapFile:
     """A chunked MCAP file on ``stream``: :meth:`start`, register schemas and channels, add
     messages, :meth:`flush` to end a chunk, :meth:`add_metadata`, :meth:`finish`."""
 
-    def __init__(self, stream: IO[bytes], compression: str = ""):
+    def __init__(self, stream: IO[bytes]):
         if sys.byteorder != "little":  # the index entries are written as the machine's integers
             raise RuntimeError(
                 "McapFile writes little-endian integers from arrays: big-endian machines are not supported"
             )
         self._stream = stream
-        self._compression = compression
-        self._compress = _compressor(compression)
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
         self._chunk_indexes: list[ChunkIndex] = []
@@ -165,9 +151,8 @@ class McapFile:
     def _end_chunk(self) -> None:
         if self._chunk_messages == 0:
             return
-        data = self._chunk
-        compressed = self._compress(bytes(data)) if self._compress else data
-        compression = self._compression.encode()
+        data = compressed = self._chunk  # uncompressed, as rosbag2 writes by default
+        compression = b""
         # the Chunk record (as mcap.records.Chunk writes it), its records written from the buffer itself
         head = _CHUNK.pack(
             _CHUNK_OPCODE,
@@ -200,7 +185,7 @@ class McapFile:
                 chunk_length=chunk_length,
                 message_index_offsets=offsets,
                 message_index_length=len(records),
-                compression=self._compression,
+                compression="",
                 compressed_size=len(compressed),
                 uncompressed_size=len(data),
             )

@@ -37,8 +37,8 @@ reader in the tests.
 
 The records themselves are written by :class:`cmas_tools.bag.mcap_file.McapFile`: the file
 ``mcap.writer.Writer`` writes, byte for byte (tested), at about a quarter of its Python per
-message (the recorder writes every message of a run). ``CMAS_SLOW_PATHS=recorder-wire`` takes the
-library's ``Writer`` instead.
+message (the recorder writes every message of a run). A compressed bag, and
+``CMAS_SLOW_PATHS=recorder-wire``, take the library's ``Writer`` instead.
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ import yaml
 from mcap.writer import CompressionType, Writer
 
 from cmas_common.atomic import write_text_atomic
-from cmas_common.cdr import slow_path
+from cmas_common.slow_paths import slow_path
 from cmas_tools.bag.mcap_file import McapFile
 from cmas_tools.bag.msg_definitions import full_definition, split_type_name
 
@@ -214,10 +214,10 @@ class BagWriter:
         self._chunk_bytes = 0  # message bytes in the chunk being built
         self._stream = open(self.mcap_path, "wb")
         self._writer: Writer | McapFile
-        if slow_path("recorder-wire"):
+        if slow_path("recorder-wire") or compression != "none":
             self._writer = Writer(self._stream, chunk_size=_NEVER, compression=_COMPRESSION[compression])
         else:
-            self._writer = McapFile(self._stream, compression="" if compression == "none" else compression)
+            self._writer = McapFile(self._stream)
         self._writer.start(profile="ros2", library="cmas_tools.bag.writer (mcap python)")
         self._schema_ids: dict[str, int] = {}
         self._topics: dict[str, dict] = {}  # name -> {channel_id, type, qos, hash}

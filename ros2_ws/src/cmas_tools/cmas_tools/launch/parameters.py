@@ -11,9 +11,9 @@ from pathlib import Path
 from rclpy.parameter import Parameter
 
 from cmas_common import agent_parameters
-from cmas_common.cdr import slow_path
 from cmas_common.impairments import DIAGNOSTICS_TOPIC, ActuatorDisturbance
 from cmas_common.parameters import Table, as_declared, flat_names
+from cmas_common.slow_paths import slow_path
 from cmas_follower import follower_parameters
 from cmas_follower.follower_parameters import NETWORK, SCHEDULE, channel_parameters
 from cmas_leader import leader_parameters
