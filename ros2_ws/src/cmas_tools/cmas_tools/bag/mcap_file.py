@@ -44,7 +44,7 @@ MAGIC = b"\x89MCAP0\r\n"
 _MESSAGE = struct.Struct("<BQHIQQ")
 _MESSAGE_FIELDS = 2 + 4 + 8 + 8
 #: a Chunk record's head: opcode, record length, start and end times, uncompressed size and CRC,
-#: the compression's length (then the compression, the records' length and the records)
+#: the compression name's length (0: none; then the records' length and the records)
 _CHUNK = struct.Struct("<BQQQQII")
 _CHUNK_FIELDS = 8 + 8 + 8 + 4 + 4 + 8
 _LENGTH = struct.Struct("<Q")
@@ -151,22 +151,15 @@ class McapFile:
     def _end_chunk(self) -> None:
         if self._chunk_messages == 0:
             return
-        data = compressed = self._chunk  # uncompressed, as rosbag2 writes by default
-        compression = b""
+        data = self._chunk  # uncompressed, as rosbag2 writes by default: no compression name
         # the Chunk record (as mcap.records.Chunk writes it), its records written from the buffer itself
         head = _CHUNK.pack(
-            _CHUNK_OPCODE,
-            _CHUNK_FIELDS + len(compression) + len(compressed),
-            self._chunk_start,
-            self._chunk_end,
-            len(data),
-            zlib.crc32(data),
-            len(compression),
+            _CHUNK_OPCODE, _CHUNK_FIELDS + len(data), self._chunk_start, self._chunk_end, len(data), zlib.crc32(data), 0
         )
         chunk_offset = self._stream.tell()
-        self._stream.write(head + compression + _LENGTH.pack(len(compressed)))
-        self._stream.write(compressed)
-        chunk_length = len(head) + len(compression) + _LENGTH.size + len(compressed)
+        self._stream.write(head + _LENGTH.pack(len(data)))
+        self._stream.write(data)
+        chunk_length = len(head) + _LENGTH.size + len(data)
         indexes_offset = chunk_offset + chunk_length
         offsets, records = {}, bytearray()
         for channel_id, entries in self._index.items():
@@ -186,7 +179,7 @@ class McapFile:
                 message_index_offsets=offsets,
                 message_index_length=len(records),
                 compression="",
-                compressed_size=len(compressed),
+                compressed_size=len(data),
                 uncompressed_size=len(data),
             )
         )

@@ -36,8 +36,9 @@ builds on ``mcap``, which :mod:`cmas_tools.bag.reader` needs anyway; rosbags sta
 reader in the tests.
 
 The records themselves are written by :class:`cmas_tools.bag.mcap_file.McapFile`: the file
-``mcap.writer.Writer`` writes, byte for byte (tested), at about a quarter of its Python per
-message (the recorder writes every message of a run). A compressed bag, and
+``mcap.writer.Writer`` writes, byte for byte (tested), with far less Python per message (the
+recorder writes every message of a run: docs/benchmarks.md, "The changes of 2026-12-22"). A
+compressed bag, and
 ``CMAS_SLOW_PATHS=recorder-wire``, take the library's ``Writer`` instead.
 """
 
