@@ -16,6 +16,7 @@ both lines.
 from __future__ import annotations
 
 import difflib
+import json
 import math
 import re
 from collections.abc import Iterable, Mapping, Sequence
@@ -76,6 +77,15 @@ def read_text(path: str | Path, error: type[ValueError] = FieldError) -> str:
         raise field_error(
             error, str(path), "file", f"not UTF-8 text (byte {exc.start} is 0x{exc.object[exc.start]:02x})"
         ) from None
+
+
+def read_json(path: str | Path, error: type[ValueError] = FieldError) -> Any:
+    """The parsed JSON of the file ``path`` (:func:`read_text`); text that is not JSON is
+    ``error("<path>: line N: not valid JSON (...)")``."""
+    try:
+        return json.loads(read_text(path, error))
+    except json.JSONDecodeError as exc:
+        raise field_error(error, str(path), f"line {exc.lineno}", f"not valid JSON ({exc.msg})") from None
 
 
 _MERGE_TAG = "tag:yaml.org,2002:merge"

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cmas_common.atomic import write_text_atomic
-from cmas_common.fields import FieldError, Fields, field_error, read_text
+from cmas_common.fields import FieldError, Fields, field_error, read_json
 from cmas_leader.qlpv import SchedulingSpace, SchedulingSpaceError, vertex_matrices
 from cmas_leader.synthesis.config import (
     FORMULATIONS,
@@ -294,13 +294,7 @@ def _non_finite(value: Any, name: str) -> tuple[str, float] | None:
 
 def load_gainfile(path: str | Path) -> GainFile:
     """Read and validate a gain file; every failure is a GainFileError naming file and field."""
-    source = str(path)
-    text = read_text(path, GainFileError)
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise field_error(GainFileError, source, f"line {exc.lineno}", f"not valid JSON ({exc.msg})") from None
-    return parse_gainfile(data, source)
+    return parse_gainfile(read_json(path, GainFileError), str(path))
 
 
 def load_gains(path: str | Path, expected_bounds: np.ndarray | None = None) -> GainSet:

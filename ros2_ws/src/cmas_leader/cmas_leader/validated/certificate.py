@@ -20,7 +20,6 @@ again; a claim that differs is a failure.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from collections.abc import Mapping
@@ -31,8 +30,8 @@ import numpy as np
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.atomic import write_text_atomic
-from cmas_common.fields import FieldError, Fields, field_error, read_text
-from cmas_leader.gainfile import GainFile
+from cmas_common.fields import FieldError, Fields, read_json
+from cmas_leader.gainfile import GainFile, content_hash
 from cmas_leader.validated.coverage import cover_run, recheck_level
 from cmas_leader.validated.invariance import LevelSet, position_bound
 from cmas_leader.validated.sampled_loop import SampledLoop, sampled_loop
@@ -68,12 +67,6 @@ def certificate_path(gains: str | Path) -> Path:
     return path.with_name(path.stem + ".certificate.json")
 
 
-def content_hash(data: Mapping) -> str:
-    body = {k: v for k, v in data.items() if k != "sha256"}
-    text = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
-    return hashlib.sha256(text.encode("ascii")).hexdigest()
-
-
 def write_certificate(path: str | Path, data: Mapping) -> dict:
     body = {k: data[k] for k in KEYS if k != "sha256"}
     body["sha256"] = content_hash(body)
@@ -84,11 +77,7 @@ def write_certificate(path: str | Path, data: Mapping) -> dict:
 def load_certificate(path: str | Path) -> dict:
     """The parsed certificate, its keys and hash checked (CertificateError naming the field)."""
     source = str(path)
-    text = read_text(path, CertificateError)
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise field_error(CertificateError, source, f"line {exc.lineno}", f"not valid JSON ({exc.msg})") from None
+    data = read_json(path, CertificateError)
     fields = Fields(source, "", data, allowed=KEYS, required=KEYS, error=CertificateError)
     fields.text("format", choices=(FORMAT,))
     if fields.text("sha256") != content_hash(data):
