@@ -278,6 +278,11 @@ def say(result: dict) -> None:
     print("bench: " + ", ".join(parts), file=sys.stderr, flush=True)
 
 
+def series_of_run(run: dict) -> str:
+    """The series a run belongs to (its layout, for a run recorded before series existed)."""
+    return run.get("series", run["layout"])
+
+
 def series_of(layout: str, code: str) -> str:
     """The name of a layout's runs with today's code, or with the code of ``--then``."""
     return layout if code == "today" else f"{layout}, then"
@@ -427,15 +432,12 @@ def plot(runs: list[dict], path: Path) -> None:
             pts = sorted(
                 (r["robots"], r[key] * scale)
                 for r in runs
-                if r.get("series", r["layout"]) == layout and r["speed"] == speed and r.get(key) is not None
+                if series_of_run(r) == layout and r["speed"] == speed and r.get(key) is not None
             )
             bad = [
                 (r["robots"], r[key] * scale)
                 for r in runs
-                if r.get("series", r["layout"]) == layout
-                and r["speed"] == speed
-                and r.get(key) is not None
-                and r.get("failure")
+                if series_of_run(r) == layout and r["speed"] == speed and r.get(key) is not None and r.get("failure")
             ]
             if pts:
                 ax.plot(*zip(*pts), "o-", color=colour, label=layout)
@@ -458,10 +460,7 @@ def plot(runs: list[dict], path: Path) -> None:
         ax.legend(fontsize=8)
     ax = axes[1, 2]
     for layout, colour in colours.items():
-        held = [
-            r["robots"] for r in runs if r.get("series", r["layout"]) == layout and r["speed"] > 0 and r.get("holds")
-        ]
-        ax.bar(layout, max(held, default=0), color=colour)
+        ax.bar(layout, largest_holding(runs, layout), color=colour)
     ax.set_ylabel("largest N holding 50 Hz real time (< 1 % late)")
     fig.suptitle("cmas run: real-time limit by layout (x: a failed attempt)")
     fig.tight_layout()
@@ -471,12 +470,12 @@ def plot(runs: list[dict], path: Path) -> None:
 
 def series_names(runs: list[dict]) -> list[str]:
     """The series of the runs (layout, and code if a ``--then`` sweep ran), in the order run."""
-    return list(dict.fromkeys(r.get("series", r["layout"]) for r in runs))
+    return list(dict.fromkeys(series_of_run(r) for r in runs))
 
 
 def largest_holding(runs: list[dict], series: str) -> int:
     """The largest N of ``series`` whose every real-time run (each repeat's deciding one) held."""
-    decided = [r for r in runs if r.get("series", r["layout"]) == series and r["speed"] > 0 and not r.get("retried")]
+    decided = [r for r in runs if series_of_run(r) == series and r["speed"] > 0 and not r.get("retried")]
     return max(
         (n for n in {r["robots"] for r in decided} if all(r["holds"] for r in decided if r["robots"] == n)), default=0
     )
@@ -488,7 +487,7 @@ def table(runs: list[dict]) -> str:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for series in series_names(runs):
-        mine = [r for r in runs if r.get("series", r["layout"]) == series and not r.get("retried")]
+        mine = [r for r in runs if series_of_run(r) == series and not r.get("retried")]
         lockstep = {r["robots"]: r for r in mine if r["speed"] == 0}
         for n in sorted({r["robots"] for r in mine}):
             realtime = [r for r in mine if r["robots"] == n and r["speed"] > 0] or [{}]
