@@ -151,6 +151,7 @@ class AgentNode(Managed, Node):
         self.gate.expect_readers(self.state_pub.publisher, p["state_readers"])
         self.gate.expect_writers(odom)
         self.gate.serve(self)
+        self.endpoints_matched = False  # latched by _matched: no decision before
         self.heading = HeadingUnwrapper()
         self.last_pose: tuple[float, float, float] | None = None  # the pose of the last odometry used
         self.odom_delay = DelayLine(p["odom_delay"])
@@ -373,6 +374,8 @@ class AgentNode(Managed, Node):
             self.last_slot = slot
         elif not decision_due(t, self.last_decision_time, self.control_rate):
             return  # faster odometry than the control rate: decide at the control rate only
+        if not self._matched():
+            return
         self.last_decision_time = t
         if self._awaits_report(t):
             self.pending = (t, pose)
@@ -396,6 +399,20 @@ class AgentNode(Managed, Node):
         self._publish(
             t, pose, float(v), float(omega), decision.consensus_heading, decision.consensus_speed, True, "ok", estimate
         )
+
+    def _matched(self) -> bool:
+        """Whether the endpoints of ``~/ready`` are matched; until then nothing is published. A
+        run's clock starts only once they are, but a restarted agent (``cmas run --respawn``) gets
+        odometry while the recorder is still discovering its new writers: what it sent before
+        they were matched would be lost. Checked until true once."""
+        if self.endpoints_matched:
+            return True
+        missing = self.gate.unmatched()
+        if missing:
+            self.get_logger().info("waiting for " + ", ".join(missing), throttle_duration_sec=1.0)
+            return False
+        self.endpoints_matched = True
+        return True
 
     def _stop(self, t: float, reason: str, pose=None) -> None:
         if reason != self.stopped_reason:
