@@ -109,6 +109,27 @@ def test_stale_odometry_stops_the_robot(executor, ros_context):
     assert h.cmds[-1].linear.x == 0.0 and h.cmds[-1].angular.z == 0.0
 
 
+def test_an_agent_sends_nothing_before_its_writers_have_their_readers(executor, ros_context):
+    """The ~/ready gate holds every decision, not only the clock's start: a restarted agent gets
+    odometry while the recorder is still discovering its new writers (what it sent then would be
+    lost). Two readers of cmd_vel expected, the probe is one: no command until a second reader."""
+    from geometry_msgs.msg import Twist
+
+    leader = leader_node(ros_context, cmd_vel_readers=2)
+    executor.add_node(leader)
+    h = Harness(executor, ros_context, "/leader")
+    h.wait_connected()
+    for k in range(5):
+        h.odom.publish(odometry(0.02 * k, 2.0, 2.0, math.pi / 2))
+    assert spin_until(executor, lambda: leader.odom_received >= 5, 10)
+    assert not h.cmds and not h.states, "decided before its cmd_vel had the readers it expects"
+    second: list = []
+    h.node.create_subscription(Twist, "/leader/cmd_vel", second.append, 100)
+    assert spin_until(executor, lambda: leader.cmd_pub.publisher.get_subscription_count() >= 2, 10)
+    h.send(h.odom, odometry(0.1, 2.0, 2.0, math.pi / 2), 1)
+    assert h.cmds[-1].linear.x != 0.0 and spin_until(executor, lambda: bool(second), 10)
+
+
 def test_follower_stops_when_a_neighbour_goes_silent(executor, ros_context):
     from cmas_follower.follower_node import FollowerNode
     from cmas_msgs.msg import AgentState
