@@ -110,12 +110,13 @@ def test_stale_odometry_stops_the_robot(executor, ros_context):
 
 
 def test_an_agent_sends_nothing_before_its_writers_have_their_readers(executor, ros_context):
-    """The ~/ready gate holds every decision, not only the clock's start: a restarted agent gets
-    odometry while the recorder is still discovering its new writers (what it sent then would be
-    lost). Two readers of cmd_vel expected, the probe is one: no command until a second reader."""
+    """With ``wait_for_readers`` (a restarted agent's), the ~/ready gate holds every decision, not
+    only the clock's start: a successor gets odometry while the recorder is still discovering its
+    new writers (what it sent then would be lost). Two readers of cmd_vel expected, the probe is
+    one: no command until a second reader."""
     from geometry_msgs.msg import Twist
 
-    leader = leader_node(ros_context, cmd_vel_readers=2)
+    leader = leader_node(ros_context, cmd_vel_readers=2, wait_for_readers=True)
     executor.add_node(leader)
     h = Harness(executor, ros_context, "/leader")
     h.wait_connected()

@@ -151,7 +151,7 @@ class AgentNode(Managed, Node):
         self.gate.expect_readers(self.state_pub.publisher, p["state_readers"])
         self.gate.expect_writers(odom)
         self.gate.serve(self)
-        self.endpoints_matched = False  # latched by _matched: no decision before
+        self.endpoints_matched = not p["wait_for_readers"]  # latched by _matched: no decision before
         self.heading = HeadingUnwrapper()
         self.last_pose: tuple[float, float, float] | None = None  # the pose of the last odometry used
         self.odom_delay = DelayLine(p["odom_delay"])
@@ -401,10 +401,11 @@ class AgentNode(Managed, Node):
         )
 
     def _matched(self) -> bool:
-        """Whether the endpoints of ``~/ready`` are matched; until then nothing is published. A
-        run's clock starts only once they are, but a restarted agent (``cmas run --respawn``) gets
-        odometry while the recorder is still discovering its new writers: what it sent before
-        they were matched would be lost. Checked until true once."""
+        """Whether the endpoints of ``~/ready`` are matched, with ``wait_for_readers`` (else
+        true); until then nothing is decided. A run's clock starts only once every node's are,
+        but a restarted agent (``cmas run --respawn`` sets it) gets odometry while the recorder is
+        still discovering its new writers: what it sent before they were matched would be lost.
+        Checked until true once."""
         if self.endpoints_matched:
             return True
         missing = self.gate.unmatched()

@@ -57,6 +57,11 @@ PARAMETERS: Table = (
     ParameterSpec("cmd_vel_readers", 0, "readers of cmd_vel awaited before ~/ready says matched", range=READERS),
     ParameterSpec("state_readers", 0, "readers of state awaited before ~/ready says matched", range=READERS),
     ParameterSpec(
+        "wait_for_readers",
+        False,
+        "decide nothing until ~/ready's readers and writers are matched (a restarted agent)",
+    ),
+    ParameterSpec(
         "odom_delay", 0.0, "the agent decides on the newest odometry stamped at least this long ago", "s", (0.0, INF)
     ),
 )

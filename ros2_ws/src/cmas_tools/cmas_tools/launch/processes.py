@@ -294,7 +294,8 @@ class Faults:
     process that dies: the same command and parameters file, its log ``logs/<name>.restart-<k>.log``.
     A follower restarts from the speed it last published on its ``state`` topic (``speeds``, kept
     by ``cmas run``; ``-p initial_speed:=v`` after the parameters file), else from its
-    ``initial_speed`` parameter. ``records``: one dict per death, ``node`` (the robot),
+    ``initial_speed`` parameter; it decides nothing before its writers have their readers
+(``wait_for_readers``: the recorder discovers a new process's writers anew). ``records``: one dict per death, ``node`` (the robot),
     ``died_at`` and ``restarted_at`` (simulated s, as the runner's clock had them), ``how``."""
 
     def __init__(self, params_file: Path, logs: Path, env: dict, kills=(), respawn: bool = False, speeds=None):
@@ -338,7 +339,8 @@ class Faults:
             k = self.restarts[robot] = self.restarts.get(robot, 0) + 1
             plan = child.plan
             speed = self.speeds.get(robot)
-            extra = ("-p", f"initial_speed:={speed!r}") if speed is not None and "follower" in plan.module else ()
+            resume = ("-p", f"initial_speed:={speed!r}") if speed is not None and "follower" in plan.module else ()
+            extra = ("-p", "wait_for_readers:=true", *resume)  # its messages only once the recorder has it
             new = spawn(
                 plan.name, plan.module, plan.namespace, self.params_file, self.logs, self.env, plan.args,
                 plan.on_orphan, log_name=f"{plan.name}.restart-{k}", ros_args=extra,
@@ -350,7 +352,7 @@ class Faults:
             record["restart_speed"] = speed
             if watch is not None:
                 watch.adopt(plan.nodes)
-            resumed = f" from speed {speed:.4f} m/s (its last state)" if extra else ""
+            resumed = f" from speed {speed:.4f} m/s (its last state)" if resume else ""
             print(f"run: fault: {robot} restarted at t={t:.2f} s{resumed} (log {new.log})", flush=True)
 
 
