@@ -295,8 +295,9 @@ class Faults:
     A follower restarts from the speed it last published on its ``state`` topic (``speeds``, kept
     by ``cmas run``; ``-p initial_speed:=v`` after the parameters file), else from its
     ``initial_speed`` parameter; it decides nothing before its writers have their readers
-(``wait_for_readers``: the recorder discovers a new process's writers anew). ``records``: one dict per death, ``node`` (the robot),
-    ``died_at`` and ``restarted_at`` (simulated s, as the runner's clock had them), ``how``."""
+    (``wait_for_readers``: the recorder discovers a new process's writers anew). ``records``: one
+    dict per death, ``node`` (the robot), ``died_at`` and ``restarted_at`` (simulated s, as the
+    runner's clock had them), ``how``."""
 
     def __init__(self, params_file: Path, logs: Path, env: dict, kills=(), respawn: bool = False, speeds=None):
         self.params_file, self.logs, self.env = params_file, logs, env
