@@ -165,6 +165,51 @@ def test_follower_stops_when_a_neighbour_goes_silent(executor, ros_context):
     assert h.cmds[-1].linear.x == 0.0 and h.cmds[-1].angular.z == 0.0
 
 
+class LogLines:
+    """A stand-in for a node's logger that keeps what it was told, by level."""
+
+    def __init__(self):
+        self.lines: list[tuple[str, str]] = []
+
+    def __getattr__(self, level):
+        return lambda text, **kwargs: self.lines.append((level, text))
+
+
+def test_the_start_wait_is_not_logged_but_a_long_one_is(executor, ros_context):
+    """Every follower waits for its sources' first state at t = 0 (the team offline's first step
+    too): 2N log lines at the clock's start were a stall. A wait past START_WAIT_QUIET_S, or any
+    other stop, is logged once; "driving again" only after a logged stop."""
+    from cmas_common.agent_node import START_WAIT_QUIET_S
+    from cmas_follower.follower_node import FollowerNode
+    from cmas_msgs.msg import AgentState
+    from cmas_tools.launch.parameters import as_parameter_overrides
+
+    follower = FollowerNode(
+        context=ros_context,
+        namespace="/follower_3",
+        parameter_overrides=as_parameter_overrides(
+            {"agent_index": 3, "neighbours": ["follower_1"], "neighbour_weights": [1.0], "leader_weight": 0.0}
+        ),
+    )
+    log = LogLines()
+    follower.get_logger = lambda: log
+    executor.add_node(follower)
+    h = Harness(executor, ros_context, "/follower_3")
+    neighbour = h.node.create_publisher(AgentState, "/follower_1/state", 10)
+    h.wait_connected(neighbour)
+    h.send(h.odom, odometry(0.0, 0.0, 0.0, 0.0), 1)
+    h.send(h.odom, odometry(0.02, 0.0, 0.0, 0.0), 2)
+    assert h.states[-1].status == "waiting for follower_1" and not log.lines
+    late = START_WAIT_QUIET_S + 0.1
+    h.send(h.odom, odometry(late, 0.0, 0.0, 0.0), 3)
+    h.send(h.odom, odometry(late + 0.02, 0.0, 0.0, 0.0), 4)
+    assert log.lines == [("warn", "stopping: waiting for follower_1")]
+    neighbour.publish(agent_state(late, 0.5, 0.2))
+    spin_until(executor, lambda: "follower_1" in follower.heard, 5)
+    h.send(h.odom, odometry(late + 0.04, 0.0, 0.0, 0.0), 5)
+    assert h.states[-1].healthy and log.lines[-1] == ("info", "driving again (waiting for follower_1 cleared)")
+
+
 def test_simulator_stops_a_robot_without_fresh_commands(executor, ros_context):
     from geometry_msgs.msg import Twist
 

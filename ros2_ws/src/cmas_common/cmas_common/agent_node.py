@@ -97,6 +97,11 @@ from cmas_common.slow_paths import slow_path
 from cmas_common.wire import yaw_from_quaternion_components
 from cmas_msgs.msg import AgentState, Surroundings
 
+#: How a decision's status begins while a source has not been heard yet (cmas_follower.consensus)
+START_WAIT = "waiting for "
+#: Mission seconds a first wait goes unlogged: the start's wait lasts a control step
+START_WAIT_QUIET_S = 1.0
+
 #: (x, y, heading, v, omega) of an estimate nobody made
 NO_ESTIMATE = (math.nan,) * 5
 
@@ -161,6 +166,8 @@ class AgentNode(Managed, Node):
         self.last_odom_stamp = 0.0  # simulated time of the last odometry: the agent's "now"
         self.odom_received = 0
         self.stopped_reason = ""  # non-empty while the agent holds a zero command
+        self.stop_logged = False  # whether that stop was logged (the start's wait is not)
+        self.decided = False  # whether it has driven once
         self.nan_odom = 0
         self.stalled = False  # no odometry for odom_timeout, noticed by the watchdog
         self.watchdog_stop_stamps: list[float] = []  # the zero commands the watchdog published
@@ -388,9 +395,9 @@ class AgentNode(Managed, Node):
         if not decision.ok:
             self._stop(t, decision.status, pose)
             return
-        if self.stopped_reason:
+        if self.stopped_reason and self.stop_logged:
             self.get_logger().info(f"driving again ({self.stopped_reason} cleared)")
-            self.stopped_reason = ""
+        self.stopped_reason, self.stop_logged, self.decided = "", False, True
         v, omega = self.limits.saturate(decision.v, decision.omega)
         if self.safety is not None:
             v, omega = self.safety.apply(t, pose, float(v), float(omega), decision.goal_distance)
@@ -416,9 +423,16 @@ class AgentNode(Managed, Node):
         return True
 
     def _stop(self, t: float, reason: str, pose=None) -> None:
+        """Hold a zero command for ``reason``, logged once per reason, except the wait for a first
+        state at the start (``waiting for j`` before the first drive, in the first
+        :data:`START_WAIT_QUIET_S`: every follower's first step, as the team offline has it; its
+        2N log lines were a stall of about N ms at the clock's start)."""
         if reason != self.stopped_reason:
+            self.stopped_reason, self.stop_logged = reason, False
+        expected = not self.decided and reason.startswith(START_WAIT) and t < START_WAIT_QUIET_S
+        if not self.stop_logged and not expected:
             self.get_logger().warn(f"stopping: {reason}")
-            self.stopped_reason = reason
+            self.stop_logged = True
         pose = pose or (math.nan, math.nan, self.heading.value if self.heading.value is not None else math.nan)
         self._publish(t, pose, 0.0, 0.0, pose[2], 0.0, False, reason)
 
