@@ -8,6 +8,7 @@ file; (d) the schema text of nav_msgs/msg/Odometry; plus the writer's own contra
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import shutil
@@ -589,3 +590,11 @@ def test_a_sample_delivered_twice_is_recorded_once():
         callback(b"x", info)
     callback((b"x", {"source_timestamp": 300, "received_timestamp": 301, "publication_sequence_number": 3}))
     assert [w[3] for w in writer.written] == [1, 2, 3] and callback.duplicates == 2
+    # the memory holds the last REMEMBERED pairs, out of the garbage collector's walk
+    n = callback.REMEMBERED
+    for k in range(4, n + 4):
+        callback(b"x", {"source_timestamp": 100 * k, "received_timestamp": 1, "publication_sequence_number": k})
+    assert len(callback.seen) == n and not gc.is_tracked(callback.seen)
+    callback(b"x", second)  # forgotten: the oldest three went
+    callback(b"x", {"source_timestamp": 100 * n, "received_timestamp": 1, "publication_sequence_number": n})
+    assert [w[3] for w in writer.written[-2:]] == [3 + n, 2] and callback.duplicates == 3

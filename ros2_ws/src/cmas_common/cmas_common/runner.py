@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import cProfile
 import faulthandler
+import gc
 import os
 import signal
 import sys
@@ -116,6 +117,16 @@ def run_node(make_node: Callable[..., ManagedNode], argv: list[str] | None = Non
     return run_nodes(lambda context: [make_node(context=context)], argv, getattr(make_node, "__name__", "cmas node"))
 
 
+def freeze_what_was_built() -> None:
+    """Move every object alive now (the nodes, their tables, the modules) out of the garbage
+    collector's full collections (``gc.freeze``), so a collection mid-run walks only what the run
+    built since: at 100 robots in one process, the full collection's pause fell from 66-70 ms to
+    20-26 ms (docs/benchmarks.md). ``CMAS_SLOW_PATHS=gc`` leaves them in."""
+    if not slow_path("gc"):
+        gc.collect()
+        gc.freeze()
+
+
 def run_nodes(
     make_nodes: Callable[[Context], Iterable[ManagedNode]], argv: list[str] | None = None, name: str = "cmas nodes"
 ) -> int:
@@ -158,6 +169,7 @@ def run_nodes(
         executor = EventsExecutor(context=context) if use_events_executor else SingleThreadedExecutor(context=context)
         for node in nodes:
             executor.add_node(cast(Node, node))
+        freeze_what_was_built()
         status = spin_nodes(executor, nodes, context, stop, profiler, profile_dir, name)
     except (ValueError, OSError) as exc:  # configuration errors: one clear line
         print(

@@ -2,7 +2,7 @@
 
 ``CMAS_SLOW_PATHS`` (comma-separated names) takes back, for an A/B in one command
 (``benchmarks/bench_scale.py --ab NAME``), the slower way to the same results: ``runner``,
-``spin`` (:mod:`cmas_common.runner`), ``sim-wire``, ``follower-wire``, ``agent-wire``
+``spin``, ``gc`` (:mod:`cmas_common.runner`), ``sim-wire``, ``follower-wire``, ``agent-wire``
 (:mod:`cmas_common.cdr`), ``recorder-wire`` (:mod:`cmas_tools.bag.writer`), ``agent-clock``
 (:mod:`cmas_tools.launch.parameters`).
 """

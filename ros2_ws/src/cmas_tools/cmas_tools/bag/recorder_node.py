@@ -38,10 +38,10 @@ The bag is finalized on SIGINT and SIGTERM (``main`` installs handlers for both)
 
 from __future__ import annotations
 
-import collections
 import inspect
 import sys
 import time
+from array import array
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -120,8 +120,13 @@ class _TopicCallback:
     def __init__(self, topic: str, writer: BagWriter):
         self.topic = topic
         self.writer = writer
-        self.recent: collections.deque = collections.deque(maxlen=self.REMEMBERED)
-        self.seen: set = set()
+        # The memory is out of the garbage collector's walk: one int per pair, in a dict of ints
+        # (never tracked) and a ring of two arrays. A deque and a set of tuples were walked item
+        # by item in every full collection: 3.3 M items at 100 robots, a 70 ms pause mid-run.
+        self.seen: dict[int, None] = {}
+        self.ring_sequence = array("Q", bytes(8 * self.REMEMBERED))
+        self.ring_sent = array("Q", bytes(8 * self.REMEMBERED))
+        self.ring_next = 0
         self.duplicates = 0
 
     def __call__(self, *args) -> None:
@@ -133,14 +138,16 @@ class _TopicCallback:
         sequence = info.get("publication_sequence_number") or 0
         # A transient-local writer replays its history to a reader that matches again (after a
         # liveliness loss on a starved machine): the same sample, same sequence and send time.
-        key = (sequence, sent)
+        key = sequence << 64 | sent
         if key in self.seen:
             self.duplicates += 1
             return
-        if len(self.recent) == self.recent.maxlen:
-            self.seen.discard(self.recent[0])
-        self.recent.append(key)
-        self.seen.add(key)
+        k = self.ring_next
+        if len(self.seen) == self.REMEMBERED:  # forget the oldest
+            del self.seen[self.ring_sequence[k] << 64 | self.ring_sent[k]]
+        self.ring_sequence[k], self.ring_sent[k] = sequence, sent
+        self.ring_next = (k + 1) % self.REMEMBERED
+        self.seen[key] = None
         self.writer.write(self.topic, data, received, sent, sequence=sequence)
 
 
