@@ -7,22 +7,15 @@ wall they only scan (the stand-in's ``--wall``) stop short of it."""
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 import yaml
-from support import REPO_ROOT, SCENARIOS
+from standin_run import run_beside_standin
+from support import SCENARIOS
 
 from cmas_tools.bag.reader import open_bag, read_messages
 from cmas_tools.launch.parameters import node_parameters
 from cmas_tools.scenario import scenario_from_dict
-
-CMAS = REPO_ROOT / "scripts" / "cmas"
-STANDIN = Path(__file__).with_name("standin_robots.py")
 
 
 def head_on() -> dict:
@@ -56,31 +49,6 @@ def at_a_wall() -> dict:
     del data["safety"]  # the external robots' default filter
     data["external"] = {"robots": {"leader": {"scan": "scan"}, "follower_1": {"scan": "scan"}}}
     return data
-
-
-def run_beside_standin(tmp_path: Path, data: dict, domain_id: int, *standin_args: str):
-    """``cmas run --external-robots`` of the scenario ``data`` beside the stand-in robots
-    (``leader``, ``follower_1``, 100 Hz odometry, plus ``standin_args``), the stand-in stopped
-    with SIGINT afterwards: the run's result and its output folder."""
-    scenario = tmp_path / f"{data['name']}.yaml"
-    scenario.write_text(yaml.safe_dump(data))
-    env = dict(os.environ)
-    with open(tmp_path / "standin.log", "w") as log:
-        standin = subprocess.Popen(
-            [sys.executable, str(STANDIN), "leader", "follower_1", "--rate", "100", *standin_args],
-            stdout=log, stderr=log, env=env,
-        )  # fmt: skip
-    try:
-        out = tmp_path / "run"
-        result = subprocess.run(
-            [str(CMAS), "run", "--scenario", str(scenario), "--external-robots", "--out", str(out), "--progress",
-             "off", "--domain-id", str(domain_id)],
-            capture_output=True, text=True, timeout=300, env=env,
-        )  # fmt: skip
-    finally:
-        standin.send_signal(signal.SIGINT)
-        standin.wait(timeout=10)
-    return result, out
 
 
 def test_robots_outside_cmas_get_the_filter_on_their_neighbours_states_unless_turned_off(tmp_path):
