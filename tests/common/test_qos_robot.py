@@ -13,7 +13,7 @@ pytestmark = pytest.mark.ros
 rclpy = pytest.importorskip("rclpy")
 
 from builtin_interfaces.msg import Time  # noqa: E402
-from geometry_msgs.msg import Twist  # noqa: E402
+from geometry_msgs.msg import Twist, TwistStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data  # noqa: E402
@@ -158,3 +158,34 @@ def test_finishing_leaves_the_robot_with_a_zero_command(ros_context, executor):
 def test_a_bad_origin_is_refused(ros_context):
     with pytest.raises(ValueError, match="odom_origin"):
         external_probe(ros_context, origin=(0.0, math.nan, 0.0))
+
+
+def test_a_bad_command_type_is_refused(ros_context):
+    with pytest.raises(ValueError, match="cmd_vel_type: expected one of Twist, TwistStamped, got 'Twist2'"):
+        external_probe(ros_context, cmd_vel_type="Twist2")
+
+
+def test_a_twist_stamped_answers_its_odometry_in_the_base_frame_and_a_stop_is_stamped_now(ros_context, executor):
+    """A driver that takes TwistStamped (Jazzy's diff_drive_controller): a decision is stamped
+    with the odometry it answers, in the odometry's child frame; the zero command of the end is
+    stamped now (that driver drops a command whose stamp is older than its timeout)."""
+    agent = external_probe(ros_context, start=0.0, cmd_vel_type="TwistStamped")
+    driver = rclpy.create_node("driver", context=ros_context)
+    executor.add_node(agent)
+    executor.add_node(driver)
+    odom = driver.create_publisher(Odometry, "/tb3_0/odom", 10)
+    commands: list[TwistStamped] = []
+    driver.create_subscription(TwistStamped, "/tb3_0/cmd_vel", commands.append, 10)
+    assert spin_until(
+        executor, lambda: odom.get_subscription_count() >= 1 and agent.cmd_pub.publisher.get_subscription_count() >= 1
+    )
+    odom.publish(odometry(1.25, 0.0, 0.0, 0.0))
+    assert spin_until(executor, lambda: len(commands) >= 1)
+    decided = commands[-1]
+    assert (decided.header.stamp.sec, decided.header.stamp.nanosec) == (1, 250_000_000)
+    assert decided.header.frame_id == "tb3_0/base_link" and decided.twist.linear.x == pytest.approx(0.22)
+    agent.finish()
+    assert spin_until(executor, lambda: len(commands) >= 2)
+    zero = commands[-1]
+    assert (zero.twist.linear.x, zero.twist.angular.z) == (0.0, 0.0) and zero.header.frame_id == "tb3_0/base_link"
+    assert zero.header.stamp.sec > 1_000_000_000, "stamped with the wall clock, not the last odometry's stamp"

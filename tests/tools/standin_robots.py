@@ -1,7 +1,7 @@
 """A stand-in for an external simulator or for real robots, as a separate process (not cmas_sim).
 
     python tests/tools/standin_robots.py ROBOT [ROBOT ...] [--rate HZ] [--cmd-timeout S]
-        [--wall X [--scan-rate HZ]] [--report FILE]
+        [--stamped ROBOT ...] [--wall X [--scan-rate HZ]] [--report FILE]
 
 For each robot it publishes ``/<robot>/odom`` (nav_msgs/Odometry, frames ``<robot>/odom`` and
 ``<robot>/base_link`` as REP 105 names them) at ``--rate`` Hz, stamped with the wall clock (no
@@ -12,6 +12,10 @@ ros_gz_bridge and the TurtleBot3 node have them. A command older than ``--cmd-ti
 diff_drive_controller's ``cmd_vel_timeout`` default) stops the robot. Nothing here is cmas code
 but the unicycle integration (cmas_sim.kinematics), so the test drives cmas from outside.
 
+A robot named by ``--stamped`` takes geometry_msgs/TwistStamped on its cmd_vel, as ROS 2 Jazzy's
+diff_drive_controller does: a command's age is that of its header stamp (a zero stamp is taken
+as now), and a command older than ``--cmd-timeout`` on arrival is ignored.
+
 With ``--wall X`` each robot also sees a straight wall, the line x = X of its own odometry frame
 (nothing stops a robot at it: the wall is only seen), in ``/<robot>/scan`` (sensor_msgs/LaserScan
 in ``<robot>/base_link``, the scanner at the robot's centre facing ahead, like a TurtleBot3's LDS:
@@ -19,8 +23,10 @@ in ``<robot>/base_link``, the scanner at the robot's centre facing ahead, like a
 ``--scan-rate`` Hz (10) from the pose just integrated, with the same stamp as that pose's
 odometry: each beam's range is the distance along it to the line, inf where the beam does not
 hit it within [range_min, range_max]. ``--report FILE`` writes, on exit (SIGINT), a JSON object
-with per robot its largest x reached in its odometry frame (``max_x``) and its final pose
-(``pose``: [x, y, yaw]). SIGINT ends it with exit status 0.
+with per robot its largest x reached in its odometry frame (``max_x``), its final pose
+(``pose``: [x, y, yaw]), the commands it took (``commands``) and ignored as too old
+(``ignored``), and the frame_ids of its TwistStamped commands (``frame_ids``). SIGINT ends it with
+exit status 0.
 """
 
 from __future__ import annotations
@@ -34,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -59,7 +65,13 @@ def wall_ranges(pose, wall_x: float) -> list[float]:
 
 class StandinRobots(Node):
     def __init__(
-        self, robots: list[str], rate: float, cmd_timeout: float, wall: float | None = None, scan_rate: float = 10.0
+        self,
+        robots: list[str],
+        rate: float,
+        cmd_timeout: float,
+        wall: float | None = None,
+        scan_rate: float = 10.0,
+        stamped: tuple[str, ...] = (),
     ):
         super().__init__("standin_robots")
         self.robots = robots
@@ -69,16 +81,30 @@ class StandinRobots(Node):
         self.next_scan = -math.inf
         self.pose = {r: np.zeros(3) for r in robots}
         self.max_x = {r: 0.0 for r in robots}
-        self.command = {r: (0.0, 0.0, -math.inf) for r in robots}  # v, omega, wall time received
+        self.command = {r: (0.0, 0.0, -math.inf) for r in robots}  # v, omega, monotonic time it was given
+        self.taken = {r: 0 for r in robots}
+        self.ignored = {r: 0 for r in robots}
+        self.frame_ids: dict[str, set[str]] = {r: set() for r in robots}
         self.odom = {r: self.create_publisher(Odometry, f"/{r}/odom", 10) for r in robots}
         self.scan = {r: self.create_publisher(LaserScan, f"/{r}/scan", 10) for r in robots} if wall is not None else {}
         for r in robots:
-            self.create_subscription(Twist, f"/{r}/cmd_vel", lambda m, r=r: self.on_cmd(r, m), 10)
+            kind = TwistStamped if r in stamped else Twist
+            self.create_subscription(kind, f"/{r}/cmd_vel", lambda m, r=r: self.on_cmd(r, m), 10)
         self.last = time.monotonic()
         self.create_timer(1.0 / rate, self.step)
 
-    def on_cmd(self, robot: str, msg: Twist) -> None:
-        self.command[robot] = (msg.linear.x, msg.angular.z, time.monotonic())
+    def on_cmd(self, robot: str, msg) -> None:
+        given = time.monotonic()
+        if isinstance(msg, TwistStamped):  # diff_drive_controller's rule: the stamp says how old it is
+            self.frame_ids[robot].add(msg.header.frame_id)
+            stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            given -= time.time() - stamp if stamp else 0.0
+            if time.monotonic() - given > self.cmd_timeout:
+                self.ignored[robot] += 1
+                return
+            msg = msg.twist
+        self.taken[robot] += 1
+        self.command[robot] = (msg.linear.x, msg.angular.z, given)
 
     def step(self) -> None:
         now = time.monotonic()
@@ -120,8 +146,17 @@ class StandinRobots(Node):
         self.scan[robot].publish(msg)
 
     def report(self) -> dict:
-        """Per robot the largest x reached and the final pose, in its odometry frame."""
-        return {r: {"max_x": self.max_x[r], "pose": [float(c) for c in self.pose[r]]} for r in self.robots}
+        """Per robot the largest x reached and the final pose, in its odometry frame, and its commands."""
+        return {
+            r: {
+                "max_x": self.max_x[r],
+                "pose": [float(c) for c in self.pose[r]],
+                "commands": self.taken[r],
+                "ignored": self.ignored[r],
+                "frame_ids": sorted(self.frame_ids[r]),
+            }
+            for r in self.robots
+        }
 
 
 def main(argv=None) -> int:
@@ -132,9 +167,10 @@ def main(argv=None) -> int:
     parser.add_argument("--wall", type=float, default=None, help="x of a wall each robot scans (its odometry frame)")
     parser.add_argument("--scan-rate", type=float, default=10.0)
     parser.add_argument("--report", type=Path, default=None, help="a JSON file written on exit")
+    parser.add_argument("--stamped", action="append", default=[], help="a robot that takes TwistStamped")
     args = parser.parse_args(argv)
     rclpy.init()
-    node = StandinRobots(args.robots, args.rate, args.cmd_timeout, args.wall, args.scan_rate)
+    node = StandinRobots(args.robots, args.rate, args.cmd_timeout, args.wall, args.scan_rate, tuple(args.stamped))
     print(
         "standin: publishing odometry" + (f" and scans of the wall x = {args.wall}" if args.wall is not None else ""),
         flush=True,

@@ -42,6 +42,7 @@ def test_external_section_defaults_and_names():
     assert custom.external_robot("leader").odom_topic == "/tb3_0/odom"
     assert custom.external_robot("leader").odom_origin == (0.0, 0.0, 0.0)
     assert custom.external_robot("follower_1").odom_topic == "/odom"
+    assert leader.cmd_vel_type == "Twist"  # the default
 
 
 @pytest.mark.parametrize(
@@ -55,6 +56,10 @@ def test_external_section_defaults_and_names():
             r"external.robots.leader.odom_origin: expected \[x, y, heading\]",
         ),
         ({"odom_loss": 0.2}, "external.odom_loss: expected more than safety.odom_timeout"),
+        (
+            {"robots": {"leader": {"cmd_vel_type": "Twist2"}}},
+            "external.robots.leader.cmd_vel_type: expected one of Twist, TwistStamped, got 'Twist2'",
+        ),
     ],
 )
 def test_external_section_errors_name_the_field(section, message):

@@ -30,6 +30,12 @@ own odometry frame (REP 105 ``<robot>/odom``), which starts at the robot's own o
 
 - ``odom_topic`` / ``cmd_vel_topic`` (default ``odom`` / ``cmd_vel``, relative to the agent's
   namespace, or absolute: ``/tb3_0/odom``) name the robot's topics;
+- ``cmd_vel_type``: ``Twist`` (the default) or ``TwistStamped`` (:mod:`cmas_common.command_types`),
+  for a driver that takes that only (ROS 2 Jazzy's ``diff_drive_controller``). A TwistStamped is in
+  the robot's base frame (the ``child_frame_id`` of its odometry, REP 105) and stamped with the
+  stamp of the odometry it answers; a command that answers none (the watchdog's, the end's) is
+  stamped now, since that driver drops a command whose stamp is older than its
+  ``cmd_vel_timeout``;
 - ``odom_origin`` = [x0, y0, yaw0]: where the odometry frame's origin sits in the world frame
   (``world_frame``, shared by the team); every pose is taken into the world frame
   (:func:`cmas_common.conversions.pose_in_world`) before the controller sees it;
@@ -71,11 +77,12 @@ import math
 import time
 from typing import Any
 
-from geometry_msgs.msg import Twist
+from builtin_interfaces.msg import Time
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import LaserScan
 
 from cmas_common.actuators import ActuatorLimits
@@ -83,6 +90,7 @@ from cmas_common.agent_parameters import PARAMETERS, SAFETY
 from cmas_common.angles import HeadingUnwrapper
 from cmas_common.atomic import write_json_atomic
 from cmas_common.cdr import StateWire, odometry_pose, surroundings_read, twist_bytes
+from cmas_common.command_types import command_class, command_message
 from cmas_common.conversions import pose_in_world, seconds_after, seconds_since, time_msg
 from cmas_common.decisions import AgentDecision, decision_due
 from cmas_common.declaration import declare
@@ -137,7 +145,11 @@ class AgentNode(Managed, Node):
         self.final_zero_commands = 0  # zero commands sent at the end of the mission or at the stop
 
         command_qos = ROBOT_COMMAND_QOS if self.external_robot else PUBLISHED_QOS
-        self.cmd_pub = CountingPublisher(self, Twist, p["cmd_vel_topic"], command_qos)
+        self.cmd_vel_type = p["cmd_vel_type"]
+        self.cmd_pub = CountingPublisher(self, command_class(self.cmd_vel_type), p["cmd_vel_topic"], command_qos)
+        self.stamped = self.cmd_vel_type == "TwistStamped"
+        self.base_frame: str | None = None  # the child_frame_id of the robot's odometry (read once)
+        self.odom_stamp = (0, 0)  # (sec, nanosec) of the last odometry: the stamp of a TwistStamped answering it
         self.state_pub = CountingPublisher(self, AgentState, "state")
         self.publishers_counted = [self.cmd_pub, self.state_pub]
         odom_qos = ROBOT_ODOM_QOS if self.external_robot else DATA_QOS
@@ -332,16 +344,33 @@ class AgentNode(Managed, Node):
 
     def _zero_command(self) -> None:
         """A zero ``cmd_vel`` alone (no decision, so no state): the robot is left stopped."""
-        self.cmd_pub.publish(Twist())
+        self._send_command(0.0, 0.0, answers_odometry=False)
         self.last_command = (0.0, 0.0)
         self.final_zero_commands += 1
 
+    def _send_command(self, v: float, omega: float, answers_odometry: bool = True) -> None:
+        """``cmd_vel`` (v, omega) as ``cmd_vel_type`` (module docstring): a TwistStamped stamped
+        with the last odometry's stamp if it answers it, else now; a Twist from its bytes on the
+        wire path."""
+        if self.stamped:
+            sec, nanosec = self.odom_stamp if answers_odometry else self.get_clock().now().seconds_nanoseconds()
+            stamp = Time(sec=sec, nanosec=nanosec)
+            self.cmd_pub.publish(command_message(self.cmd_vel_type, v, omega, stamp, self.base_frame or ""))
+        elif self.state_wire is not None:
+            self.cmd_pub.publish(twist_bytes(v, omega))
+        else:
+            self.cmd_pub.publish(command_message(self.cmd_vel_type, v, omega))
+
     # -- plumbing ------------------------------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:
+        if self.base_frame is None:
+            self.base_frame = msg.child_frame_id
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         self._odometry(msg.header.stamp.sec, msg.header.stamp.nanosec, p.x, p.y, q.x, q.y, q.z, q.w)
 
     def _on_odom_bytes(self, data: bytes) -> None:
+        if self.base_frame is None and self.stamped:  # the robot's base frame, once: a TwistStamped's frame
+            self.base_frame = deserialize_message(data, Odometry).child_frame_id
         self._odometry(*odometry_pose(data))
 
     def _odometry(self, sec: int, nanosec: int, px: float, py: float, qx: float, qy: float, qz: float, qw: float):
@@ -351,6 +380,7 @@ class AgentNode(Managed, Node):
             self.get_logger().info(f"odometry again after {time.monotonic() - self.last_odom_wall:.2f} s")
             self.stalled = False
         self.last_odom_wall = time.monotonic()
+        self.odom_stamp = (sec, nanosec)
         if self.mission_start_ns is None or self.mission_over:
             return  # not started yet, or over: nothing to decide
         t = seconds_after(sec, nanosec, self.mission_start_ns)
@@ -422,11 +452,11 @@ class AgentNode(Managed, Node):
         self.endpoints_matched = True
         return True
 
-    def _stop(self, t: float, reason: str, pose=None) -> None:
-        """Hold a zero command for ``reason``, logged once per reason, except the wait for a first
-        state at the start (``waiting for j`` before the first drive, in the first
-        :data:`START_WAIT_QUIET_S`: every follower's first step, as the team offline has it; its
-        2N log lines were a stall of about N ms at the clock's start)."""
+    def _stop(self, t: float, reason: str, pose=None, fresh: bool = True) -> None:
+        """Hold a zero command for ``reason`` (``fresh``: it answers the last odometry), logged
+        once per reason, except the wait for a first state at the start (``waiting for j`` before
+        the first drive, in the first :data:`START_WAIT_QUIET_S`: every follower's first step, as
+        the team offline has it; its 2N log lines were a stall of about N ms at the clock's start)."""
         if reason != self.stopped_reason:
             self.stopped_reason, self.stop_logged = reason, False
         expected = not self.decided and reason.startswith(START_WAIT) and t < START_WAIT_QUIET_S
@@ -434,7 +464,7 @@ class AgentNode(Managed, Node):
             self.get_logger().warn(f"stopping: {reason}")
             self.stop_logged = True
         pose = pose or (math.nan, math.nan, self.heading.value if self.heading.value is not None else math.nan)
-        self._publish(t, pose, 0.0, 0.0, pose[2], 0.0, False, reason)
+        self._publish(t, pose, 0.0, 0.0, pose[2], 0.0, False, reason, fresh=fresh)
 
     def _watchdog(self) -> None:
         if (
@@ -456,18 +486,18 @@ class AgentNode(Managed, Node):
         if not self.stopped_reason:
             self.watchdog_stop_stamps.append(self.last_odom_stamp)
             self.get_logger().warn(f"no odometry for {self.odom_timeout:g} s: publishing a zero command")
-            self._stop(self.last_odom_stamp, "stale odom")  # stamped at the last simulated time it saw
+            self._stop(self.last_odom_stamp, "stale odom", fresh=False)  # stamped at the last simulated time it saw
 
-    def _publish(self, t, pose, v, omega, consensus_heading, consensus_speed, healthy, status, estimate=NO_ESTIMATE):
+    def _publish(
+        self, t, pose, v, omega, consensus_heading, consensus_speed, healthy, status, estimate=NO_ESTIMATE, fresh=True
+    ):  # fmt: skip
+        """The command and the state of time ``t``; ``fresh``: they answer the last odometry."""
         x, y, heading = float(pose[0]), float(pose[1]), float(pose[2])
         values = (x, y, heading, v, omega, float(consensus_heading), float(consensus_speed), *estimate)  # FIELDS
+        self._send_command(v, omega, answers_odometry=fresh)
         if self.state_wire is not None and healthy and status == "ok":  # the wire path: the same messages
-            self.cmd_pub.publish(twist_bytes(v, omega))
             self.state_pub.publish(self.state_wire.encode(t, *values))
         else:
-            cmd = Twist()
-            cmd.linear.x, cmd.angular.z = v, omega
-            self.cmd_pub.publish(cmd)
             state = AgentState()
             state.header.stamp = time_msg(t)
             state.header.frame_id = self.world_frame

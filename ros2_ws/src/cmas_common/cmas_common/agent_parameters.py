@@ -10,6 +10,8 @@ from cmas_common.parameters import ROS_TIME_SPAN_S, ParameterSpec, Table
 INF = math.inf
 #: A count of readers a run awaits (0: none).
 READERS = (0, 2**31 - 1)
+#: The messages an agent can send on cmd_vel (``cmd_vel_type``; :mod:`cmas_common.command_types`).
+CMD_VEL_TYPES = ("Twist", "TwistStamped")
 
 PARAMETERS: Table = (
     ParameterSpec("agent_index", 0, "the robot's index in the team (0: the leader), sent in its states", range=READERS),
@@ -54,6 +56,12 @@ PARAMETERS: Table = (
     ),
     ParameterSpec("odom_topic", "odom", "the robot's odometry topic (relative to the namespace, or absolute)"),
     ParameterSpec("cmd_vel_topic", "cmd_vel", "the robot's command topic (relative to the namespace, or absolute)"),
+    ParameterSpec(
+        "cmd_vel_type",
+        "Twist",
+        "the message the robot takes on cmd_vel: Twist, or TwistStamped (Jazzy's diff_drive_controller)",
+        constraints=" or ".join(CMD_VEL_TYPES),
+    ),
     ParameterSpec("cmd_vel_readers", 0, "readers of cmd_vel awaited before ~/ready says matched", range=READERS),
     ParameterSpec("state_readers", 0, "readers of state awaited before ~/ready says matched", range=READERS),
     ParameterSpec(

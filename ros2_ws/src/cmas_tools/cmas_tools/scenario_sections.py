@@ -8,6 +8,7 @@ import re
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
+from cmas_common.agent_parameters import CMD_VEL_TYPES
 from cmas_common.fields import Fields
 from cmas_common.impairments import NetworkSpec, least_neighbour_timeout
 from cmas_follower.graph import CommunicationGraph
@@ -44,13 +45,15 @@ class ExternalRobot:
     as a TurtleBot3 or a Gazebo diff-drive names them; an absolute name is used as it is), and
     ``odom_origin``, the pose (x, y, yaw) of its odometry frame ``<robot>/odom`` in the world frame:
     its scenario pose by default (a real robot's odometry starts at zero where it stands), [0, 0, 0]
-    for odometry already in the world frame."""
+    for odometry already in the world frame; ``cmd_vel_type``, the message its driver takes on
+    ``cmd_vel`` (``Twist``, or ``TwistStamped`` as ROS 2 Jazzy's diff_drive_controller)."""
 
     namespace: str
     odom: str
     cmd_vel: str
     odom_origin: tuple[float, float, float]
     scan: str = ""  # its sensor_msgs/LaserScan topic, whose returns its safety filter avoids ("" none)
+    cmd_vel_type: str = "Twist"
 
     def _absolute(self, name: str) -> str:
         return name if name.startswith("/") else f"/{self.namespace}/{name}"
@@ -91,8 +94,8 @@ def default_external(scenario: Scenario, robot: str) -> ExternalRobot:
 
 def with_external(scenario: Scenario, top: Fields) -> Scenario:
     """The scenario with its ``external:`` section: ``odom_wait``, ``odom_loss`` and, per robot id
-    in ``robots``, ``namespace``, ``odom``, ``cmd_vel`` (ROS names) and ``odom_origin`` (``pose`` or
-    [x, y, yaw]); two robots may not share a topic."""
+    in ``robots``, ``namespace``, ``odom``, ``cmd_vel`` (ROS names), ``cmd_vel_type`` (``Twist`` or
+    ``TwistStamped``) and ``odom_origin`` (``pose`` or [x, y, yaw]); two robots may not share a topic."""
     section = top.mapping("external", allowed=("robots", "odom_wait", "odom_loss"))
     given = section.mapping("robots", {})
     robots = {}
@@ -100,7 +103,9 @@ def with_external(scenario: Scenario, top: Fields) -> Scenario:
         if robot not in scenario.robot_ids:
             given.fail(robot, f"unknown robot (robots: {', '.join(scenario.robot_ids)})")
     for robot in scenario.robot_ids:
-        entry = given.mapping(robot, {}, allowed=("namespace", "odom", "cmd_vel", "odom_origin", "scan"))
+        entry = given.mapping(
+            robot, {}, allowed=("namespace", "odom", "cmd_vel", "cmd_vel_type", "odom_origin", "scan")
+        )
         default = default_external(scenario, robot)
         names = {}
         for key, value in (("namespace", default.namespace), ("odom", default.odom), ("cmd_vel", default.cmd_vel)) + (
@@ -115,7 +120,12 @@ def with_external(scenario: Scenario, top: Fields) -> Scenario:
         if entry.get("odom_origin", "pose") != "pose":
             origin = entry.pose("odom_origin", reach=MAX_COORDINATE, turns=MAX_ANGLE)
         robots[robot] = ExternalRobot(
-            names["namespace"], names["odom"], names["cmd_vel"], origin, names.get("scan", "")
+            names["namespace"],
+            names["odom"],
+            names["cmd_vel"],
+            origin,
+            names.get("scan", ""),
+            entry.text("cmd_vel_type", "Twist", choices=CMD_VEL_TYPES),
         )
     for key in ("odom_topic", "cmd_vel_topic"):
         seen: dict[str, str] = {}

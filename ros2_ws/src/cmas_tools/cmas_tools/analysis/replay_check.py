@@ -35,6 +35,7 @@ import numpy as np
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.angles import HeadingUnwrapper
+from cmas_common.command_types import command_velocity
 from cmas_common.conversions import yaw_from_quaternion
 from cmas_common.decisions import decision_due
 from cmas_common.parameters import flat_names
@@ -223,7 +224,7 @@ def _read_team(bag: Bag, agents: list[str]) -> _TeamRecord:
             finite = all(math.isfinite(v) for v in (t, p.x, p.y, q.x, q.y, q.z, q.w))
             record.odometry[robot].append(_Odom(t, p.x, p.y, yaw_from_quaternion(q) if finite else math.nan, finite))
         elif kind == "cmd_vel":
-            record.commands[robot].append((m.publish_time_ns, m.message.linear.x, m.message.angular.z))
+            record.commands[robot].append((m.publish_time_ns, *command_velocity(m.message)))  # Twist or TwistStamped
         else:
             s = m.message
             record.states[robot].append(

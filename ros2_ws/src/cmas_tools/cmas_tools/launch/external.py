@@ -22,13 +22,13 @@ import signal
 import time
 from dataclasses import dataclass, field
 
-from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rcl_interfaces.srv import SetParameters
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 
 from cmas_common.atomic import write_json_atomic
+from cmas_common.command_types import command_class, command_message
 from cmas_common.qos import ROBOT_COMMAND_QOS, ROBOT_ODOM_QOS
 from cmas_tools.launch.parameters import command_topic, odometry_topic
 from cmas_tools.launch.processes import (
@@ -58,26 +58,31 @@ END_SETTLE_S = 0.5
 class _Heard:
     count: int = 0
     last: float = field(default_factory=time.monotonic)  # wall (monotonic) time of the last message
+    base_frame: str = ""  # the odometry's child_frame_id: the frame of a TwistStamped to the robot
 
 
 class RobotLink:
     """``cmas run``'s own link to the robots: each robot's odometry heard (best effort, as the
-    agents hear it) and a publisher on each robot's ``cmd_vel`` for the final zero command."""
+    agents hear it) and a publisher on each robot's ``cmd_vel`` (of its ``cmd_vel_type``) for the
+    final zero command."""
 
     def __init__(self, node, scenario: Scenario):
         self.node = node
         self.heard: dict[str, _Heard] = {}
         self.stoppers = {}
-        for robot in scenario.robot_ids:
+        self.command_types = {robot: scenario.external_robot(robot).cmd_vel_type for robot in scenario.robot_ids}
+        for robot, kind in self.command_types.items():
             self.heard[robot] = _Heard()
 
-            def on_odom(_msg, robot=robot) -> None:
+            def on_odom(msg, robot=robot) -> None:
                 heard = self.heard[robot]
                 heard.count += 1
                 heard.last = time.monotonic()
+                heard.base_frame = msg.child_frame_id
 
             node.create_subscription(Odometry, odometry_topic(scenario, robot, True), on_odom, ROBOT_ODOM_QOS)
-            self.stoppers[robot] = node.create_publisher(Twist, command_topic(scenario, robot, True), ROBOT_COMMAND_QOS)
+            topic = command_topic(scenario, robot, True)
+            self.stoppers[robot] = node.create_publisher(command_class(kind), topic, ROBOT_COMMAND_QOS)
         self.topics = {robot: odometry_topic(scenario, robot, True) for robot in scenario.robot_ids}
 
     def not_flowing(self, window: float) -> list[str]:
@@ -98,7 +103,9 @@ class RobotLink:
         robots to acknowledge it; the robots it was sent to."""
         robots = list(self.stoppers) if robots is None else list(robots)
         for robot in robots:
-            self.stoppers[robot].publish(Twist())
+            stamp = self.node.get_clock().now().to_msg()  # now: a driver drops a TwistStamped older than its timeout
+            zero = command_message(self.command_types[robot], 0.0, 0.0, stamp, self.heard[robot].base_frame)
+            self.stoppers[robot].publish(zero)
         deadline = time.monotonic() + wait
         for robot in robots:
             self.stoppers[robot].wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))

@@ -65,9 +65,9 @@ def node_parameters(
     ``external`` (``cmas run --external-robots``): the robots are outside cmas, so there is no
     simulator and no ``/clock``; every node runs on wall-clock time (``use_sim_time`` false), the
     agents are told so (``external_robot``: no lockstep source, their watchdog stops the robot)
-    and get their robot's topics, the pose of its odometry frame in the world frame
-    (``odom_origin``, :meth:`Scenario.external_robot`), ``mission_start`` -1 (not started: cmas
-    run sets it once every robot's odometry flows) and ``stop_after`` the mission's duration."""
+    and get their robot's topics, ``cmd_vel_type`` and odometry frame (``odom_origin``,
+    :meth:`Scenario.external_robot`), ``mission_start`` -1 (not started: cmas run sets it once
+    every robot's odometry flows) and ``stop_after`` the mission's duration."""
     lockstep = not external
     limits = {"v_max": scenario.v_max or 0.0, "omega_max": scenario.omega_max or 0.0}
     common: dict = {
@@ -301,7 +301,7 @@ def _follower(scenario: Scenario, f: FollowerSpec, common: dict, stats: Path, ex
 
 def _add_readiness(params: dict, scenario: Scenario, external: bool, duration: float) -> None:
     """Each agent's readers awaited before the clock starts (``~/ready``) and, ``external``, its
-    robot's topics, odometry frame, an unset ``mission_start`` and ``stop_after``."""
+    robot's topics and command type, odometry frame, an unset ``mission_start`` and ``stop_after``."""
     graph = expected_graph(scenario, external)
     for robot in scenario.robot_ids:
         agent = params[f"/{robot}/controller"]
@@ -311,6 +311,7 @@ def _add_readiness(params: dict, scenario: Scenario, external: bool, duration: f
             robot_spec = scenario.external_robot(robot)
             agent["external_robot"] = True
             agent["odom_topic"], agent["cmd_vel_topic"] = robot_spec.odom_topic, robot_spec.cmd_vel_topic
+            agent["cmd_vel_type"] = robot_spec.cmd_vel_type
             agent["odom_origin"] = [float(v) for v in robot_spec.odom_origin]
             agent["mission_start"] = -1.0
             agent["stop_after"] = float(duration)

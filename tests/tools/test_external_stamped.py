@@ -1,0 +1,63 @@
+"""An external run whose leader's driver takes geometry_msgs/TwistStamped (as ROS 2 Jazzy's
+diff_drive_controller), driven without a relay, and what that run leaves: its bag read by the
+metrics and the replay check, its kind, the static transforms of the robots' odometry frames."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import yaml
+from standin_run import run_beside_standin
+from support import SCENARIOS, next_domain_id
+
+from cmas_tools.bag.reader import open_bag, read_messages, topic_types
+
+ROBOTS = ("leader", "follower_1", "follower_2")
+
+
+def stamped_leader() -> dict:
+    """external-robots.yaml for 8 s, the leader's driver taking TwistStamped, without the safety
+    filter (whose commands the replay check does not recompute)."""
+    data = yaml.safe_load((SCENARIOS / "external-robots.yaml").read_text())
+    data["name"] = "stamped-leader"
+    data["duration"] = 8.0
+    data["safety"]["filter"] = False
+    data["external"]["robots"]["leader"]["cmd_vel_type"] = "TwistStamped"
+    return data
+
+
+@pytest.fixture(scope="module")
+def stamped_run(tmp_path_factory):
+    """The run (its result and folder) and the stand-in's report."""
+    tmp_path = tmp_path_factory.mktemp("stamped")
+    report = tmp_path / "standin.json"
+    result, out = run_beside_standin(
+        tmp_path, stamped_leader(), next_domain_id(), "--stamped", "leader", "--report", str(report), robots=ROBOTS
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    return out, json.loads(report.read_text())
+
+
+@pytest.mark.ros
+@pytest.mark.processes
+def test_a_robot_that_takes_twist_stamped_is_driven(stamped_run):
+    out, standin = stamped_run
+    metrics = json.loads((out / "bag" / "metrics.json").read_text())
+    assert metrics["status"] == "complete", metrics["health"]["reasons"]
+    leader = metrics["leader"]
+    assert leader["initial_position_error"] > 0.1 and leader["final_position_error"] < 0.01, leader
+    assert standin["leader"]["commands"] > 100 and standin["leader"]["frame_ids"] == ["leader/base_link"]
+    bag = open_bag(out / "bag")
+    types = topic_types(bag)
+    assert types["/leader/cmd_vel"] == "geometry_msgs/msg/TwistStamped"
+    assert types["/follower_1/cmd_vel"] == "geometry_msgs/msg/Twist"
+    odom = {(m.message.header.stamp.sec, m.message.header.stamp.nanosec) for m in read_messages(bag, ["/leader/odom"])}
+    commands = [m.message for m in read_messages(bag, ["/leader/cmd_vel"])]
+    decisions = sum(1 for _ in read_messages(bag, ["/leader/state"]))
+    answering = [c for c in commands if (c.header.stamp.sec, c.header.stamp.nanosec) in odom]
+    assert len(answering) >= decisions, "every decision is stamped with the odometry it answers"
+    assert {c.header.frame_id for c in commands} == {"leader/base_link"}
+    last = commands[-1]
+    assert (last.twist.linear.x, last.twist.angular.z) == (0.0, 0.0) and last.header.stamp.sec > 0
+    assert all(standin[r]["commands"] > 100 for r in ROBOTS), "the others take their Twist as before"
