@@ -61,3 +61,17 @@ def test_a_robot_that_takes_twist_stamped_is_driven(stamped_run):
     last = commands[-1]
     assert (last.twist.linear.x, last.twist.angular.z) == (0.0, 0.0) and last.header.stamp.sec > 0
     assert all(standin[r]["commands"] > 100 for r in ROBOTS), "the others take their Twist as before"
+
+
+@pytest.mark.ros
+@pytest.mark.processes
+def test_the_run_says_its_kind_beside_the_bag(stamped_run):
+    """No simulator record in the simulator's place: the run's kind and its mission are written
+    beside the bag (run/run.json), and the status reads them."""
+    out, _ = stamped_run
+    record = json.loads((out / "bag" / "run" / "run.json").read_text())
+    assert record["kind"] == "external" and record["completed"] is True and record["robots"] == list(ROBOTS)
+    assert record["mission_time"] == pytest.approx(8.0) and record["mission_start"] > 1e9
+    assert not (out / "stats" / "simulator.json").exists()
+    health = json.loads((out / "bag" / "metrics.json").read_text())["health"]
+    assert health["kind"] == "external" and health["mission_completed"] is True and health["missing_stats"] == []

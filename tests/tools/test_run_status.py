@@ -10,6 +10,7 @@ import pytest
 from cmas_tools.analysis.report import status_markdown
 from cmas_tools.analysis.run_status import (
     exit_code,
+    read_run_record,
     read_stats,
     recording_balance,
     run_health,
@@ -160,6 +161,37 @@ def test_read_stats(tmp_path):
     (tmp_path / "leader.json").write_text("[1, 2]")
     with pytest.raises(ValueError, match="leader.json: expected a JSON object"):
         read_stats(tmp_path)
+
+
+EXTERNAL = {"kind": "external", "mission_start": 1.7e9, "mission_time": 1.0, "completed": True, "robots": ROBOTS}
+
+
+def test_an_external_run_is_known_by_its_kind_not_by_a_simulator_record():
+    """Beside external robots there is no simulator: the run's record (``run/run.json``) says how
+    the mission went; a simulator's statistics that claim "external" make no external run."""
+    agents = stats(lambda d: (d.pop("simulator"), d.pop("recorder")))
+    health = run_health(agents, None, "complete", run=EXTERNAL)
+    assert health["kind"] == "external" and health["missing_stats"] == [] and run_status(health) == "complete"
+    assert status_lines("complete", health)[1].startswith("pace: the robots' own, on wall-clock time")
+    short = run_health(agents, None, None, run=EXTERNAL | {"completed": False, "mission_time": 0.4})
+    assert run_status(short) == "interrupted" and short["sim_time"] == 0.4
+    assert run_health(stats(lambda d: d.pop("follower_1")), run=EXTERNAL)["missing_stats"] == ["follower_1"]
+    claimed = stats(lambda d: d["simulator"].update(external=True, commands_received={}))
+    assert run_health(claimed, None, "complete")["kind"] == "simulated"
+    assert run_health(agents, None, "complete")["missing_stats"] == ["simulator"], "no record: a simulated run"
+
+
+def test_read_run_record(tmp_path):
+    assert read_run_record(None) is None and read_run_record(tmp_path) is None
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "run.json").write_text(json.dumps(EXTERNAL))
+    assert read_run_record(tmp_path) == EXTERNAL
+    (tmp_path / "run" / "run.json").write_text(json.dumps({"kind": "gazebo"}))
+    with pytest.raises(ValueError, match=r"run.json: kind: expected one of simulated, external, got 'gazebo'"):
+        read_run_record(tmp_path)
+    (tmp_path / "run" / "run.json").write_text("{not json")
+    with pytest.raises(ValueError, match="run.json: not a readable run record"):
+        read_run_record(tmp_path)
 
 
 def test_the_report_section_shows_status_reasons_and_counts():

@@ -194,7 +194,7 @@ def test_a_team_of_different_robots_beside_robots_outside_cmas_is_judged_by_its_
 
     def judged(xs: dict[str, float], footprints: dict[str, float]) -> dict:
         team = TeamSeries("a", {robot: series(robot, x) for robot, x in xs.items()}, None)  # type: ignore[arg-type]
-        return safety_metrics(team, {"simulator": {"external": True}}, SafetySpec(0.3), footprints)
+        return safety_metrics(team, {}, SafetySpec(0.3), footprints, recorded=True)
 
     mixed = judged({"a": 0.0, "b": 0.34}, {"a": 0.306, "b": 0.178})  # bodies 0.098 m apart: inside 0.122
     assert mixed["min_gap"] == pytest.approx(0.34 - 0.242) and mixed["min_gap_limit"] == pytest.approx(0.122)

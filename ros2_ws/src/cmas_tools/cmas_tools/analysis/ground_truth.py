@@ -57,7 +57,7 @@ def simulator_lines(metrics: dict) -> list[str]:
 def simulator_metrics(bag: Bag, team: TeamSeries, simulator_stats: dict) -> dict:
     """``metrics.json``'s ``simulator``: the backend, what the figures rest on and, when the bag
     holds ``/<robot>/ground_truth``, the drift and the leader's true RMS ({} without a simulator)."""
-    if not simulator_stats or simulator_stats.get("external"):
+    if not simulator_stats:
         return {}
     backend = simulator_stats.get("simulator", "kinematic")
     metrics: dict = {"backend": backend, "pose_source": POSE_SOURCES.get(backend, "odom")}

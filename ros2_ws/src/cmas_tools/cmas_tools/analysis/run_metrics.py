@@ -48,7 +48,14 @@ import yaml
 from cmas_common.atomic import write_json_atomic
 from cmas_common.impairments import DIAGNOSTICS_TOPIC, report_from_values
 from cmas_tools.analysis.ground_truth import simulator_metrics
-from cmas_tools.analysis.run_status import read_stats, recording_balance, run_health, run_status, sent_counts
+from cmas_tools.analysis.run_status import (
+    read_run_record,
+    read_stats,
+    recording_balance,
+    run_health,
+    run_status,
+    sent_counts,
+)
 from cmas_tools.analysis.team_formation import estimate_metrics, formation_metrics, safety_metrics
 from cmas_tools.analysis.team_series import (
     AgentSeries,
@@ -337,8 +344,10 @@ def team_metrics(
     require_pace: bool = False,
 ) -> dict:
     """:func:`run_metrics` of a bag already read; ``stats_dir`` holds the nodes' statistics;
-    ``faults``: the deaths ``cmas run --respawn`` recorded (:func:`fault_rejoins`)."""
+    ``faults``: the deaths ``cmas run --respawn`` recorded (:func:`fault_rejoins`); the run's
+    kind from ``run/run.json`` beside the bag (:func:`read_run_record`)."""
     stats = read_stats(stats_dir)
+    run = read_run_record(bag.folder)
     scenario = run_scenario(bag)
     predicted = None
     if scenario is not None and scenario.graph_schedule is None:  # a switching graph: no one steady lag
@@ -350,7 +359,7 @@ def team_metrics(
     recording = recording_check(bag, stats, restarted, runs)
     gaps = {robot: restart_gaps(bag, robot, runs) for robot in restarted}
     rejoins = fault_rejoins(team, faults, gaps=gaps) if faults else None
-    health = run_health(stats, recording, outcome, rejoins, require_pace)
+    health = run_health(stats, recording, outcome, rejoins, require_pace, run)
     metrics = {
         "status": run_status(health),
         "health": health,
@@ -367,7 +376,7 @@ def team_metrics(
     simulator = simulator_metrics(bag, team, stats.get("simulator", {}))
     if simulator:
         metrics["simulator"] = simulator
-    metrics |= _team_figures(team, stats, scenario)
+    metrics |= _team_figures(team, stats, scenario, external=health["kind"] == "external")
     if rejoins is not None:
         metrics["faults"] = rejoins
     if bag.truncation is not None:
@@ -375,19 +384,19 @@ def team_metrics(
     return metrics
 
 
-def _team_figures(team: TeamSeries, stats: dict[str, dict], scenario: Scenario | None) -> dict:
+def _team_figures(team: TeamSeries, stats: dict[str, dict], scenario: Scenario | None, external: bool) -> dict:
     """``formation``, ``estimates`` and ``safety`` (:mod:`cmas_tools.analysis.team_formation`),
-    each where the run has it."""
+    each where the run has it; ``external``: robots outside cmas (no simulator counted contacts)."""
     figures: dict = {}
     if scenario is not None and scenario.team.places:
         figures["formation"] = formation_metrics(team, scenario.team.places)
     estimates = estimate_metrics(team)
     if estimates:
         figures["estimates"] = estimates
-    external = bool(stats.get("simulator", {}).get("external"))  # robots outside cmas: the filter is on by default
-    filter_spec = scenario.team.safety_for(external) if scenario is not None else None
+    filter_spec = scenario.team.safety_for(external) if scenario is not None else None  # external: on by default
     bodies = scenario.team.bodies if scenario is not None else {}
-    safety = safety_metrics(team, stats, filter_spec, {robot: body.footprint for robot, body in bodies.items()})
+    footprints = {robot: body.footprint for robot, body in bodies.items()}
+    safety = safety_metrics(team, stats, filter_spec, footprints, recorded=external)
     if safety:
         figures["safety"] = safety
     return figures
@@ -425,7 +434,11 @@ def write_unmeasured_run(
     is ``failed``."""
 
     health = run_health(
-        read_stats(stats_dir), None, "failed" if outcome == "complete" else outcome, require_pace=require_pace
+        read_stats(stats_dir),
+        None,
+        "failed" if outcome == "complete" else outcome,
+        require_pace=require_pace,
+        run=read_run_record(Path(bag_path)),
     )
     metrics = {"status": run_status(health), "health": health, "error": error}
     _describe_run(metrics, scenario, runtime)

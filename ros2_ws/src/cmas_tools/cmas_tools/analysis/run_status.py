@@ -43,6 +43,13 @@ and which has no other reason is ``recovered``.
 ``odom_stalls`` (per robot: pauses of the odometry a lockstep agent only logged) are counted and
 shown, but change no result: the simulator waited.
 
+**The run's kind** is what ``cmas run`` writes beside the bag (``<bag>/run/run.json``,
+:func:`read_run_record`): ``simulated`` (cmas_sim drove the robots: its statistics say how far
+the mission went and hold the lockstep counts) or ``external`` (robots outside cmas, ``cmas run
+--external-robots``: no simulator, and the record itself says when the mission started, how far
+it went and whether it completed). A bag without the file (not made by ``cmas run``) is taken as
+simulated.
+
 **Pace** is reported, not judged: in lockstep the simulator waits for every command, so a run
 that fell behind real time computes the same result as one that kept up. ``late_steps``,
 ``max_lag_s`` and ``real_time_factor`` (simulated s / wall s reached) are in the health counts and
@@ -62,6 +69,8 @@ STATUSES = ("complete", "recovered", "interrupted", "degraded", "contaminated", 
 OUTCOMES = ("complete", "interrupted", "contaminated", "failed")
 
 SIMULATOR, RECORDER = "simulator", "recorder"
+#: A run's kinds (``kind`` in ``<bag>/run/run.json``).
+RUN_KINDS = ("simulated", "external")
 
 #: The share of late control steps a run at ``--speed K`` may have and still count as holding
 #: real time (the definition of docs/benchmarks.md: 50 Hz held with under 1 % deadline misses).
@@ -85,6 +94,24 @@ def read_stats(stats_dir: Path | None) -> dict[str, dict]:
             raise ValueError(f"{path}: expected a JSON object")
         stats[path.stem] = data
     return stats
+
+
+def read_run_record(bag_folder: Path | None) -> dict | None:
+    """``<bag_folder>/run/run.json``, what ``cmas run`` says of the run: its ``kind`` (one of
+    :data:`RUN_KINDS`) and, beside external robots, ``mission_start`` (ROS time, s), ``mission_time``
+    (s reached), ``completed`` and ``robots``; None without the file. A file that is not such an
+    object is a ``ValueError`` naming it and the field."""
+    path = Path(bag_folder) / "run" / "run.json" if bag_folder is not None else None
+    if path is None or not path.is_file():
+        return None
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: not a readable run record: {exc}") from None
+    if not isinstance(record, dict) or record.get("kind") not in RUN_KINDS:
+        kind = record.get("kind") if isinstance(record, dict) else record
+        raise ValueError(f"{path}: kind: expected one of {', '.join(RUN_KINDS)}, got {kind!r}")
+    return record
 
 
 def sent_counts(stats: dict[str, dict]) -> dict[str, int]:
@@ -113,16 +140,17 @@ def run_health(
     outcome: str | None = None,
     faults: list[dict] | None = None,
     require_pace: bool = False,
+    run: dict | None = None,
 ) -> dict:
     """The health counts of a run from its nodes' statistics (:func:`read_stats`), the recording
-    check (``lost``/``unsent`` per topic, as ``run_metrics.recording_check`` gives it) and what the
-    runner saw (one of :data:`OUTCOMES`, None if not known); ``require_pace``: the run was asked to
+    check (``lost``/``unsent`` per topic, as ``run_metrics.recording_check`` gives it), what the
+    runner saw (one of :data:`OUTCOMES`, None if not known) and the run's record
+    (:func:`read_run_record`: its kind; None: simulated); ``require_pace``: the run was asked to
     hold its ``--speed`` (a shortfall is then a reason). Per-robot counts keep only non-zero
     entries; ``reasons`` are :func:`degraded_reasons`."""
     if outcome is not None and outcome not in OUTCOMES:
         raise ValueError(f"outcome: expected one of {', '.join(OUTCOMES)}, got {outcome!r}")
-    sim = stats.get(SIMULATOR)
-    robots = list((sim or {}).get("commands_received", {}))
+    kind, sim, mission, robots = _mission(stats, run)
     missing, late = (sim or {}).get("commands_missing", {}), (sim or {}).get("late_steps", 0)
     agents = {name: data for name, data in stats.items() if name not in (SIMULATOR, RECORDER)}
     died = {fault["node"] for fault in faults or []}
@@ -131,7 +159,7 @@ def run_health(
         for robot, a in agents.items()
         if "network" not in a
     }
-    end = float(sim["sim_time"]) if sim is not None and "sim_time" in sim else float("inf")
+    end = float(mission["sim_time"]) if mission is not None and "sim_time" in mission else float("inf")
 
     def during_mission(stamps: list) -> int:  # a stall at the last time the simulator reached is its end
         return sum(1 for t in stamps if float(t) < end - 1e-9)
@@ -145,9 +173,10 @@ def run_health(
     fault_steps = {r: min(n, int(missing.get(r, 0))) for r, n in fault_steps.items()}
     missing = {r: int(n) - fault_steps.get(r, 0) for r, n in missing.items()}
     health = {
+        "kind": kind,
         "outcome": outcome,
-        "mission_completed": bool(sim.get("completed")) if sim is not None else None,
-        "sim_time": sim.get("sim_time") if sim is not None else None,
+        "mission_completed": bool(mission.get("completed")) if mission is not None else None,
+        "sim_time": mission.get("sim_time") if mission is not None else None,
         "speed": sim.get("speed") if sim is not None else None,
         "control_steps": int(sim.get("control_steps", 0)) if sim is not None else 0,
         "commands_missing": _nonzero(missing),
@@ -164,7 +193,7 @@ def run_health(
         "pace_required": bool(require_pace),
         "lost": {t: int(n) for t, n in recording.get("lost", {}).items() if n > 0},
         "unsent": {t: int(n) for t, n in recording.get("unsent", {}).items() if n > 0},
-        "missing_stats": ([] if sim is not None else [SIMULATOR]) + [r for r in robots if r not in agents],
+        "missing_stats": ([] if mission is not None else [SIMULATOR]) + [r for r in robots if r not in agents],
     }
     if faults:
         health["faults"] = len(faults)
@@ -172,6 +201,17 @@ def run_health(
         health["not_rejoined"] = [f["node"] for f in faults if f.get("rejoined_at") is None]
     health["reasons"] = degraded_reasons(health)
     return health
+
+
+def _mission(stats: dict[str, dict], run: dict | None) -> tuple[str, dict | None, dict | None, list[str]]:
+    """(kind, the simulator's statistics, the mission's record, the robots): a simulated run's
+    mission is its simulator's; an external run has no simulator, its record is ``cmas run``'s
+    (``mission_time`` the mission time reached)."""
+    if run is not None and run["kind"] == "external":
+        mission = {"completed": run.get("completed"), "sim_time": run.get("mission_time")}
+        return "external", None, mission, list(run.get("robots", []))
+    sim = stats.get(SIMULATOR)
+    return "simulated", sim, sim, list((sim or {}).get("commands_received", {}))
 
 
 def _by_robot(counts: dict[str, int], what: str) -> str:
@@ -212,7 +252,8 @@ def degraded_reasons(health: dict) -> list[str]:
     if health["missing_stats"]:
         reasons.append(f"missing_stats: no statistics from {', '.join(health['missing_stats'])}")
     if health["outcome"] == "complete" and health["mission_completed"] is False:
-        reasons.append(f"the simulator stopped at t={health['sim_time']:g} s, before the mission's end")
+        who = "the mission" if health.get("kind") == "external" else "the simulator"
+        reasons.append(f"{who} stopped at t={health['sim_time']:g} s, before the mission's end")
     return reasons
 
 
@@ -235,6 +276,8 @@ def pace_line(health: dict) -> str:
     ``require_pace``)."""
     speed, rtf = health.get("speed"), health.get("real_time_factor")
     reached = f"x{rtf:.3g} reached" if rtf is not None else "no real-time factor"
+    if health.get("kind") == "external":
+        return "pace: the robots' own, on wall-clock time (external robots: no simulator to pace)"
     if health.get("speed") is None:
         return f"pace: not measured ({reached})"
     if not speed:
@@ -290,6 +333,8 @@ def count_lines(health: dict) -> list[str]:
 
     rtf, speed = health.get("real_time_factor"), health.get("speed")
     asked = "as fast as the nodes answer" if not speed else f"x{speed:g} asked"
+    if health.get("kind") == "external":
+        asked = "external robots, wall-clock time"
     return [
         (f"real_time_factor: {rtf:.3f}" if rtf is not None else "real_time_factor: n/a") + f" ({asked})",
         f"late_steps: {health['late_steps']} of {health['control_steps']} control steps",

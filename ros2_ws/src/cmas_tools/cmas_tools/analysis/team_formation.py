@@ -132,15 +132,16 @@ def recorded_contacts(team: TeamSeries, footprint: float, footprints: dict[str, 
 
 
 def safety_metrics(
-    team: TeamSeries, stats: dict[str, dict], safety, footprints: dict[str, float] | None = None
+    team: TeamSeries, stats: dict[str, dict], safety, footprints: dict[str, float] | None = None, recorded=False
 ) -> dict:
-    """The simulator's contacts (or, without a simulator, the closest approach of the recorded
-    states) and each agent's filter activity; ``safety``: the run's filter (None: none). In a team
-    of different robots the limit held is the clearance between bodies, min_distance - footprint."""
+    """The simulator's contacts (or, ``recorded``: robots outside cmas, no simulator, the closest
+    approach of the recorded states) and each agent's filter activity; ``safety``: the run's filter
+    (None: none). In a team of different robots the limit held is the clearance between bodies,
+    min_distance - footprint."""
     out: dict = {}
     min_distance = None if safety is None else safety.min_distance
     contacts = stats.get("simulator", {}).get("contacts")
-    if not contacts and stats.get("simulator", {}).get("external") and len(team.agents) > 1:
+    if not contacts and recorded and len(team.agents) > 1:
         contacts = recorded_contacts(team, DEFAULT_FOOTPRINT if safety is None else safety.footprint, footprints)
     if contacts:
         out.update(contacts)

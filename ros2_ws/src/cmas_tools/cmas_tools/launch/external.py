@@ -27,7 +27,6 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 
-from cmas_common.atomic import write_json_atomic
 from cmas_common.command_types import command_class, command_message
 from cmas_common.qos import ROBOT_COMMAND_QOS, ROBOT_ODOM_QOS
 from cmas_tools.launch.parameters import command_topic, odometry_topic
@@ -211,24 +210,19 @@ def stop_external(children: list[Child], recorder: Child | None, link: RobotLink
         link.stop_robots()
 
 
-def write_mission_record(path, outcome: Outcome, start: float | None, end_wall: float, duration: float) -> None:
-    """The mission's record in the simulator's place (``stats/simulator.json``, which the run's
-    status reads): the robots were external, the mission time reached (wall s since
-    ``mission_start``), whether the whole duration ran."""
+def mission_record(scenario: Scenario, outcome: Outcome, start: float | None, end_wall: float, duration: float) -> dict:
+    """The run's record beside external robots (``<bag>/run/run.json``, which the run's status
+    reads: :func:`cmas_tools.analysis.run_status.read_run_record`): its kind, the mission's start
+    (ROS time, s; None if it never started), the mission time reached (wall s since then), whether
+    the whole duration ran, the robots."""
     reached = max(0.0, min(end_wall - start, duration)) if start is not None else 0.0
-    write_json_atomic(
-        path,
-        {
-            "node": "external robots (kept by cmas run)",
-            "external": True,
-            "mission_start": start,
-            "completed": outcome.complete and start is not None,
-            "sim_time": reached,
-            "speed": 1.0,
-            "control_steps": 0,
-            "commands_received": {},
-        },
-    )
+    return {
+        "kind": "external",
+        "mission_start": start,
+        "mission_time": reached,
+        "completed": outcome.complete and start is not None,
+        "robots": list(scenario.robot_ids),
+    }
 
 
 def run_mission(

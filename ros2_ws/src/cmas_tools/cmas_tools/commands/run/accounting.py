@@ -1,7 +1,8 @@
 """What a run leaves and says once its nodes stopped: its description in the bag, its status
 and figures, the summary, the exit code.
 
-The bag folder gets ``metrics.json`` with the run's ``status`` (complete, degraded, interrupted,
+The bag folder gets ``run/`` (what made the run and ``run.json``, its kind) and ``metrics.json``
+with the run's ``status`` (complete, degraded, interrupted,
 contaminated, failed), ``health`` counts (:mod:`cmas_tools.analysis.run_status`) and ``runtime``
 (with ``layout``, ``processes``, ``agent_processes``, ``nodes_by_process``); the summary printed
 starts with the status, then the layout. A disk that fills during the run ends it ``failed`` with
@@ -21,7 +22,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from cmas_common.atomic import copy_file_atomic, out_of_space
+from cmas_common.atomic import copy_file_atomic, out_of_space, write_json_atomic
 from cmas_tools.analysis.ground_truth import simulator_lines
 from cmas_tools.analysis.run_metrics import write_run_metrics, write_unmeasured_run
 from cmas_tools.analysis.run_status import exit_code, status_lines
@@ -45,25 +46,21 @@ def account(
     runner: Runner,
     course: Course,
 ) -> int:
-    """What the run leaves and says: the mission's record beside external robots, the run's
-    description in the bag, its status and figures in ``metrics.json``, the summary, the exit
-    code."""
+    """What the run leaves and says: the run's description in the bag (its kind and, beside
+    external robots, its mission's record), its status and figures in ``metrics.json``, the
+    summary, the exit code."""
     out = files.out
-    if options.external_robots:  # the mission's record, in the simulator's place
-        (out / "stats").mkdir(exist_ok=True)
-        external.write_mission_record(
-            out / "stats" / "simulator.json",
-            course.outcome,
-            course.mission_start,
-            time.time(),
-            options.mission_duration,
+    record = {"kind": "simulated"}
+    if options.external_robots:  # no simulator: cmas run keeps the mission's record
+        record = external.mission_record(
+            scenario, course.outcome, course.mission_start, time.time(), options.mission_duration
         )
     runtime = runtime_record(scenario, options, files, team, course)
     bag = out / "bag"
     own_errors: list[OSError] = []  # what this process could not write
     if bag.is_dir():
         try:
-            keep_run_description(bag, scenario, files.params_file, gains)
+            keep_run_description(bag, scenario, files.params_file, gains, record)
         except OSError as exc:
             own_errors.append(exc)
     full = disk_full(out, team.children, own_errors)
@@ -206,9 +203,11 @@ def verdict(status: str, options: RunOptions, course: Course) -> int:
     return code
 
 
-def keep_run_description(bag: Path, scenario: Scenario, params_file: Path, gains: Path | None) -> None:
+def keep_run_description(bag: Path, scenario: Scenario, params_file: Path, gains: Path | None, record: dict) -> None:
     """Copy what made the run into ``<bag>/run/`` (the nodes' parameters, the scenario, the gain
-    file), so replay and report need nothing but the bag folder."""
+    file) and write its ``record`` there (``run.json``: its kind,
+    :func:`cmas_tools.analysis.run_status.read_run_record`), so replay and report need nothing but
+    the bag folder."""
 
     folder = bag / "run"
     folder.mkdir(exist_ok=True)
@@ -216,6 +215,7 @@ def keep_run_description(bag: Path, scenario: Scenario, params_file: Path, gains
     copy_file_atomic(scenario.path, folder / "scenario.yaml")
     if gains is not None:
         copy_file_atomic(gains, folder / "gains.json")
+    write_json_atomic(folder / "run.json", record)
 
 
 NO_SPACE = os.strerror(errno.ENOSPC)  # "No space left on device", as a node's log quotes it
