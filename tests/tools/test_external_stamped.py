@@ -5,11 +5,12 @@ metrics and the replay check, its kind, the static transforms of the robots' odo
 from __future__ import annotations
 
 import json
+import subprocess
 
 import pytest
 import yaml
 from standin_run import run_beside_standin
-from support import SCENARIOS, next_domain_id
+from support import CMAS, SCENARIOS, next_domain_id
 
 from cmas_tools.bag.reader import open_bag, read_messages, topic_types
 
@@ -75,3 +76,27 @@ def test_the_run_says_its_kind_beside_the_bag(stamped_run):
     assert not (out / "stats" / "simulator.json").exists()
     health = json.loads((out / "bag" / "metrics.json").read_text())["health"]
     assert health["kind"] == "external" and health["mission_completed"] is True and health["missing_stats"] == []
+
+
+@pytest.mark.ros
+@pytest.mark.processes
+def test_the_replay_check_takes_an_external_runs_odometry_as_its_agents_did(stamped_run, tmp_path):
+    """Each robot's odometry starts at its own origin (odom_origin: its scenario pose, not the
+    identity) and is stamped by the wall clock: the replayed controllers get it in the world frame
+    and in mission time, as the agents did, and reproduce every recorded command."""
+    out, _ = stamped_run
+    scenario = yaml.safe_load((out / "bag" / "run" / "scenario.yaml").read_text())
+    assert scenario["leader"]["pose"] != [0.0, 0.0, 0.0], "the leader's odometry frame is not the world frame"
+    report = tmp_path / "check.json"
+    check = subprocess.run(
+        [str(CMAS), "replay", str(out / "bag"), "--check-controller", "--json", str(report)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert check.returncode == 0, check.stdout + check.stderr
+    robots = {r["robot"]: r for r in json.loads(report.read_text())["robots"]}
+    assert set(robots) == set(ROBOTS)
+    for result in robots.values():
+        assert result["compared"] > 100 and max(result["max_abs_dv"], result["max_abs_domega"]) <= 1e-9, result
+        assert any("after the last decision" in note for note in result["notes"]), result  # the end's zeros

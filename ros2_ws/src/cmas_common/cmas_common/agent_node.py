@@ -92,7 +92,7 @@ from cmas_common.atomic import write_json_atomic
 from cmas_common.cdr import StateWire, odometry_pose, surroundings_read, twist_bytes
 from cmas_common.command_types import command_class, command_message
 from cmas_common.conversions import pose_in_world, seconds_after, seconds_since, time_msg
-from cmas_common.decisions import AgentDecision, decision_due
+from cmas_common.decisions import AgentDecision, decision_due, decision_slot
 from cmas_common.declaration import declare
 from cmas_common.delay_line import DelayLine
 from cmas_common.publishers import CountingPublisher, publication_counts, wait_for_acknowledgements
@@ -405,7 +405,7 @@ class AgentNode(Managed, Node):
         pose = self.odom_delay.push(t, (x, y, self.heading(yaw)))
         self.last_pose = pose
         if self.external_robot:  # wall-clock odometry jitters: one decision per control period's slot
-            slot = math.floor(t * self.control_rate + 1e-6)
+            slot = decision_slot(t, self.control_rate)
             if self.last_slot is not None and slot <= self.last_slot:
                 return
             self.last_slot = slot

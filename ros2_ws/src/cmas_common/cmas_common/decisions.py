@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -35,3 +36,10 @@ def decision_due(t: float, last_decision: float | None, control_rate: float) -> 
     """Whether an agent decides on a sample stamped ``t``: the first one, then one per control
     period (faster odometry is skipped, to a microsecond of slack for stamp rounding)."""
     return last_decision is None or t - last_decision >= 1.0 / control_rate - 1e-6
+
+
+def decision_slot(t: float, control_rate: float) -> int:
+    """The control period k of a sample stamped ``t`` (t in [k/rate, (k+1)/rate), to a microsecond
+    of slack): an agent beside a robot outside cmas decides on the first sample of each slot, since
+    wall-clock odometry jitters (one period after the last decision would skip some)."""
+    return math.floor(t * control_rate + 1e-6)

@@ -22,6 +22,13 @@ give the same command, and only v_i carries the choice forward). An unchanged
 follower is reproduced exactly; a changed one matches no candidate, and the check reports its
 difference against the newest candidates. ``resolved_earlier`` counts the decisions that used an
 earlier message than the newest one sent.
+
+**Beside external robots** (``cmas run --external-robots``) an agent read its robot's own
+odometry, in the robot's odometry frame and stamped by its clock; the check reads it as the agent
+did (:mod:`cmas_tools.analysis.agent_frames`: ``odom_origin`` and the mission's start from the
+run's record). The zero commands after an agent's last decision (its own at the mission's end,
+``cmas run``'s last one) answer no odometry and publish no state: they are counted (a note), not
+recomputed.
 """
 
 from __future__ import annotations
@@ -36,13 +43,13 @@ import numpy as np
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.angles import HeadingUnwrapper
 from cmas_common.command_types import command_velocity
-from cmas_common.conversions import yaw_from_quaternion
-from cmas_common.decisions import decision_due
 from cmas_common.parameters import flat_names
 from cmas_follower.consensus import FollowerConsensus, follower_decision
 from cmas_leader.controllers import make_controller
 from cmas_leader.trajectories import reference_from_parameters
+from cmas_tools.analysis.agent_frames import AgentFrame, Odom, agent_frame, decision_instants, team_topics
 from cmas_tools.analysis.run_metrics import WATCHDOG_STATUS, run_parameters, run_scenario
+from cmas_tools.analysis.run_status import read_run_record
 from cmas_tools.bag.reader import Bag, BagError, read_messages, require_topics
 
 DEFAULT_TOLERANCE = 1e-9
@@ -173,15 +180,6 @@ class CheckReport:
 
 # -- inputs from the bag ----------------------------------------------------------------------
 @dataclass(frozen=True)
-class _Odom:
-    t: float
-    x: float
-    y: float
-    yaw: float
-    finite: bool
-
-
-@dataclass(frozen=True)
 class _Sent:
     """A recorded command with the agent state published right after it."""
 
@@ -204,25 +202,23 @@ class _TeamRecord:
     the bag (a pass a topic was one over every chunk, each holding every topic: O(N^2))."""
 
     where: str
-    odometry: dict[str, list[_Odom]]
+    odometry: dict[str, list[Odom]]
     commands: dict[str, list[tuple[int, float, float]]]  # send time [ns], v, omega
     states: dict[
         str, list[tuple[int, float, str, float, float]]
     ]  # send time [ns], stamp, status, consensus heading, speed
 
 
-def _read_team(bag: Bag, agents: list[str]) -> _TeamRecord:
+def _read_team(bag: Bag, frames: dict[str, AgentFrame]) -> _TeamRecord:
+    agents = list(frames)
     record = _TeamRecord(
         str(bag.folder or bag.path), {a: [] for a in agents}, {a: [] for a in agents}, {a: [] for a in agents}
     )
-    topics = [f"/{a}/{kind}" for a in agents for kind in ("odom", "cmd_vel", "state")]
+    topics = team_topics(frames)
     for m in read_messages(bag, topics):
-        robot, kind = m.topic.split("/")[1:3]
+        robot, kind = topics[m.topic]
         if kind == "odom":
-            p, q = m.message.pose.pose.position, m.message.pose.pose.orientation
-            t = _stamp(m.message)
-            finite = all(math.isfinite(v) for v in (t, p.x, p.y, q.x, q.y, q.z, q.w))
-            record.odometry[robot].append(_Odom(t, p.x, p.y, yaw_from_quaternion(q) if finite else math.nan, finite))
+            record.odometry[robot].append(frames[robot].odometry(m.message))
         elif kind == "cmd_vel":
             record.commands[robot].append((m.publish_time_ns, *command_velocity(m.message)))  # Twist or TwistStamped
         else:
@@ -233,10 +229,17 @@ def _read_team(bag: Bag, agents: list[str]) -> _TeamRecord:
     return record
 
 
-def _read_commands(record: _TeamRecord, robot: str) -> list[_Sent]:
-    """The robot's cmd_vel in send order, each paired with the state it published after it."""
+def _read_commands(record: _TeamRecord, robot: str, result: RobotCheck) -> list[_Sent]:
+    """The robot's cmd_vel in send order, each paired with the state it published after it; zero
+    commands after the last state (the mission's end: they answer no odometry) are noted in
+    ``result``, not paired."""
     cmds = sorted(record.commands[robot], key=lambda c: c[0])
     states = sorted(record.states[robot], key=lambda s: s[0])
+    ending = cmds[len(states) :]
+    if ending and states and ending[0][0] > states[-1][0] and all(c[1:] == (0.0, 0.0) for c in ending):
+        cmds = cmds[: len(states)]
+        zeros = f"{len(ending)} zero command" + ("s" if len(ending) != 1 else "")
+        result.notes.append(f"{zeros} after the last decision (the mission's end) not recomputed")
     if len(cmds) != len(states):
         raise BagError(
             f"bag {record.where}: /{robot}/cmd_vel has {len(cmds)} messages but /{robot}/state "
@@ -276,20 +279,6 @@ def _limits(p: dict):
     return ActuatorLimits.from_parameters(p.get("v_max", 0.0), p.get("omega_max", 0.0))
 
 
-def _decision_instants(odometry: list[_Odom], control_rate: float):
-    """The odometry samples an agent decides on (the agents' own rule, ``decision_due``), in order."""
-
-    last = None
-    for odom in odometry:
-        if not odom.finite:
-            yield odom
-            continue
-        if not decision_due(odom.t, last, control_rate):
-            continue
-        last = odom.t
-        yield odom
-
-
 # -- the leader -------------------------------------------------------------------------------
 def reference_parameters(p: dict) -> dict:
     """The leader's ``reference.*`` parameters, nested or dotted as a params file holds them."""
@@ -313,13 +302,15 @@ def leader_controller(p: dict, gains: Path | None):
     return controller
 
 
-def check_leader(record: _TeamRecord, robot: str, p: dict, controller, tolerance: float) -> RobotCheck:
+def check_leader(
+    record: _TeamRecord, robot: str, p: dict, controller, tolerance: float, frame: AgentFrame
+) -> RobotCheck:
     result = RobotCheck(robot)
     trajectory = reference_from_parameters(reference_parameters(p))
     limits = _limits(p)
     unwrap = HeadingUnwrapper()
     decisions = {}
-    for odom in _decision_instants(record.odometry[robot], float(p.get("control_rate", 50.0))):
+    for odom in decision_instants(record.odometry[robot], frame):
         if not odom.finite:
             decisions[round(odom.t, 9)] = (0.0, 0.0)
             continue
@@ -328,7 +319,7 @@ def check_leader(record: _TeamRecord, robot: str, p: dict, controller, tolerance
         v, omega = limits.saturate(out.v, out.omega)
         decisions[round(odom.t, 9)] = (float(v), float(omega))
     result.decisions = len(decisions)
-    for _, sent, decided in _matched_commands(_read_commands(record, robot), decisions, result, tolerance):
+    for _, sent, decided in _matched_commands(_read_commands(record, robot, result), decisions, result, tolerance):
         result.add(sent.t, decided[0] - sent.v, decided[1] - sent.omega, tolerance)
     return result
 
@@ -350,7 +341,9 @@ def _matched_commands(sent_list: list[_Sent], by_stamp: dict, result: RobotCheck
 
 
 # -- a follower -------------------------------------------------------------------------------
-def check_follower(record: _TeamRecord, robot: str, p: dict, tolerance: float, neighbour_states: dict) -> RobotCheck:
+def check_follower(
+    record: _TeamRecord, robot: str, p: dict, tolerance: float, neighbour_states: dict, frame: AgentFrame
+) -> RobotCheck:
     """``neighbour_states``: {source: (send times, [(stamp, heading, speed)])} of every agent."""
 
     result = RobotCheck(robot)
@@ -367,10 +360,10 @@ def check_follower(record: _TeamRecord, robot: str, p: dict, tolerance: float, n
     if missing:
         raise BagError(f"bag {record.where}: {robot} hears {', '.join(missing)}, whose state topic is not in the bag")
     unwrap = HeadingUnwrapper()
-    odometry = {round(o.t, 9): o for o in _decision_instants(record.odometry[robot], rate)}
+    odometry = {round(o.t, 9): o for o in decision_instants(record.odometry[robot], frame)}
     result.decisions = len(odometry)
     used = {s: 0 for s in sources}  # per source: 1 + index of the newest message used so far (0: none yet)
-    sent_list = _read_commands(record, robot)
+    sent_list = _read_commands(record, robot, result)
 
     def decide(t, pose, chosen, speed_state):
         """The node's decision (``follower_decision``) with the heard states ``chosen``
@@ -453,7 +446,9 @@ def check_controllers(
         raise BagError(
             f"run/params.yaml: no parameters of {', '.join(absent)} (agents: {agents}), whom run/scenario.yaml names"
         )
-    require_topics(bag, [f"/{r}/{kind}" for r in agents for kind in ("odom", "cmd_vel", "state")])
+    run = read_run_record(bag.folder)
+    frames = {robot: agent_frame(_node_params(params, robot), robot, run) for robot in agents}
+    require_topics(bag, list(team_topics(frames)))
     lp = _node_params(params, leader)
     recorded_gains = bag.folder / "run" / "gains.json" if bag.folder is not None else None
     if lp.get("controller", "convex") == "convex":
@@ -474,18 +469,19 @@ def check_controllers(
             f"bag {bag.folder or bag.path}: nothing to check: every agent ran {beyond[leader]} "
             "(the check replays the leader's law and Section 5's protocol, without the safety filter)"
         )
-    record = _read_team(bag, agents)
+    record = _read_team(bag, frames)
     robots = [
         RobotCheck(leader, not_checked=beyond[leader])
         if beyond[leader]
-        else check_leader(record, leader, lp, controller, tolerance)
+        else check_leader(record, leader, lp, controller, tolerance, frames[leader])
     ]
     states = {a: _read_states(record, a) for a in agents}
     for follower in sorted(followers):
         if beyond[follower]:
             robots.append(RobotCheck(follower, not_checked=beyond[follower]))
         else:
-            robots.append(check_follower(record, follower, _node_params(params, follower), tolerance, states))
+            p = _node_params(params, follower)
+            robots.append(check_follower(record, follower, p, tolerance, states, frames[follower]))
     return CheckReport(
         str(bag.folder or bag.path),
         tolerance,
