@@ -1,6 +1,6 @@
 """The team's frames (cmas_sim.frames): /tf written as bytes is the TFMessage built field by field,
-the wheels turn as they roll, and the URDF (cmas_sim.burger) names the frames /tf carries, at the
-Burger's dimensions."""
+the wheels turn as they roll, the URDF (cmas_sim.burger) names the frames /tf carries, at the
+Burger's dimensions, and an external robot's odometry frame is placed where its agent takes it."""
 
 from __future__ import annotations
 
@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message
 
+from cmas_common.conversions import pose_in_world
 from cmas_sim.backends import KinematicTeam
 from cmas_sim.burger import Burger, burger_urdf
-from cmas_sim.frames import TeamFrames, TransformsWire, transforms_message
+from cmas_sim.frames import TeamFrames, TransformsWire, odometry_origins, transforms_message
 
 tf2_msgs = pytest.importorskip("tf2_msgs.msg")
 
@@ -72,3 +73,18 @@ def test_the_urdf_names_the_frames_of_tf_at_the_burgers_dimensions():
     static = dict(zip(frames.static_pairs, frames.static()))
     assert static[("leader/base_footprint", "leader/base_link")][:3] == (0.0, 0.0, 0.010)
     assert static[("leader/base_link", "leader/caster_back_link")][:3] == pytest.approx((-0.081, 0, -0.004))
+
+
+def test_an_odometry_frames_origin_moves_a_pose_as_the_agent_takes_it_into_the_world():
+    """/tf_static's world -> <robot>/odom of a robot outside cmas (odometry_origins) applied to an
+    odometry pose gives the pose the agent computes (cmas_common.conversions.pose_in_world)."""
+    origin = (2.1, 0.05, math.pi / 2)
+    (placed,) = odometry_origins(12.5, "world", ["leader/odom"], [origin]).transforms
+    assert (placed.header.frame_id, placed.child_frame_id) == ("world", "leader/odom")
+    assert placed.header.stamp.sec == 12 and placed.header.stamp.nanosec == 500_000_000
+    tr, q = placed.transform.translation, placed.transform.rotation
+    turn = 2 * math.atan2(q.z, q.w)
+    for x, y, yaw in ((0.0, 0.0, 0.0), (0.3, -0.2, 1.0)):
+        moved = (tr.x + math.cos(turn) * x - math.sin(turn) * y, tr.y + math.sin(turn) * x + math.cos(turn) * y)
+        world = pose_in_world(origin, x, y, yaw)
+        assert moved == pytest.approx(world[:2], abs=1e-12) and turn + yaw == pytest.approx(world[2], abs=1e-12)

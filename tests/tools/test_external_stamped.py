@@ -5,6 +5,7 @@ metrics and the replay check, its kind, the static transforms of the robots' odo
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 
 import pytest
@@ -100,3 +101,25 @@ def test_the_replay_check_takes_an_external_runs_odometry_as_its_agents_did(stam
     for result in robots.values():
         assert result["compared"] > 100 and max(result["max_abs_dv"], result["max_abs_domega"]) <= 1e-9, result
         assert any("after the last decision" in note for note in result["notes"]), result  # the end's zeros
+
+
+@pytest.mark.ros
+@pytest.mark.processes
+def test_each_robots_odometry_frame_is_placed_in_the_world_on_tf_static(stamped_run):
+    """world -> <robot>/odom at the robot's odom_origin (its scenario pose), the frame its
+    odometry is stamped in; nothing of odom -> base (the robots' drivers publish it)."""
+    out, _ = stamped_run
+    scenario = yaml.safe_load((out / "bag" / "run" / "scenario.yaml").read_text())
+    poses = {scenario["leader"]["id"]: scenario["leader"]["pose"]} | {f["id"]: f["pose"] for f in scenario["followers"]}
+    bag = open_bag(out / "bag")
+    assert "/tf" not in topic_types(bag)
+    transforms = [t for m in read_messages(bag, ["/tf_static"]) for t in m.message.transforms]
+    placed = {t.child_frame_id: t for t in transforms}
+    assert len(transforms) == len(ROBOTS) and set(placed) == {f"{r}/odom" for r in ROBOTS}
+    for robot in ROBOTS:
+        t = placed[f"{robot}/odom"]
+        x, y, yaw = poses[robot]
+        assert t.header.frame_id == "world"
+        assert (t.transform.translation.x, t.transform.translation.y, t.transform.translation.z) == (x, y, 0.0)
+        q = t.transform.rotation
+        assert math.atan2(2 * q.w * q.z, 1 - 2 * q.z * q.z) == pytest.approx(yaw, abs=1e-12)

@@ -9,7 +9,11 @@ robot (the identity, since the simulator's odometry starts at the robot's pose i
 on both backends) and the fixed joints of its URDF (:func:`cmas_sim.burger.burger_urdf`). With no
 ``robot_state_publisher`` among the wheels, this is what it would publish (:class:`TeamFrames`).
 QoS as tf2's broadcasters: /tf reliable, volatile, keep-last 100; /tf_static reliable, transient
-local, keep-last 1.
+local, keep-last 1 (:func:`static_transforms_publisher`).
+
+Robots outside cmas (``cmas run --external-robots``) get only ``world_frame -> <robot>/odom``, at
+their odometry frames' origins in the world (:func:`odometry_origins`): their drivers publish
+``odom -> base`` on /tf themselves, and their own ``robot_state_publisher`` the URDF's joints.
 
 :class:`TransformsWire` writes a TFMessage of fixed frames into CDR bytes, as
 :class:`cmas_common.cdr.OdometryWire` writes an odometry; :func:`transforms_message` builds the
@@ -31,6 +35,7 @@ from tf2_msgs.msg import TFMessage
 
 from cmas_common.cdr import CDR_LE, marker_offsets
 from cmas_common.conversions import set_quaternion_from_yaw, time_msg
+from cmas_common.publishers import CountingPublisher
 from cmas_common.wire import planar_quaternion, stamp_from_seconds
 from cmas_sim.burger import Burger
 
@@ -46,6 +51,8 @@ __all__ = [
     "base_frame",
     "odom_frame",
     "odometry_message",
+    "odometry_origins",
+    "static_transforms_publisher",
     "transforms_message",
 ]
 
@@ -81,6 +88,14 @@ def planar(x: float, y: float, yaw: float) -> Transform:
     return (x, y, 0.0, *planar_quaternion(yaw))
 
 
+def origin_transforms(
+    world_frame: str, odom_frames: Sequence[str], origins: Sequence[Sequence[float]]
+) -> tuple[list[tuple[str, str]], list[Transform]]:
+    """The (parent, child) pairs ``world_frame -> odom frame`` and their transforms, each odometry
+    frame's origin (x, y, yaw) in the world frame."""
+    return [(world_frame, frame) for frame in odom_frames], [planar(*origin) for origin in origins]
+
+
 def about_y(origin: Sequence[float], angle: float) -> Transform:
     """The transform of a joint at ``origin`` turned by ``angle`` about its y axis (a wheel's)."""
     return (origin[0], origin[1], origin[2], 0.0, math.sin(angle / 2.0), 0.0, math.cos(angle / 2.0))
@@ -98,7 +113,10 @@ class TeamFrames:
             for side in ("left", "right")
         ]
         self.dynamic_pairs = [(odom_frame(r), base_frame(r)) for r in robots] + wheels
-        self.static_pairs = [(world_frame, odom_frame(r)) for r in robots]
+        # the simulator's odometry starts at the robot's pose in the world frame: the identity
+        self.static_pairs, self.origins = origin_transforms(
+            world_frame, [odom_frame(r) for r in robots], [(0, 0, 0)] * len(robots)
+        )
         self.static_pairs += [(base_frame(r), link_frame(r, "base_link")) for r in robots]
         self.static_pairs += [(link_frame(r, "base_link"), link_frame(r, "caster_back_link")) for r in robots]
 
@@ -113,7 +131,7 @@ class TeamFrames:
         n = len(self.robots)
         base = (0.0, 0.0, self.body.base_link_height, 0.0, 0.0, 0.0, 1.0)
         caster = (*self.body.caster_origin, 0.0, 0.0, 0.0, 1.0)
-        return [planar(0.0, 0.0, 0.0)] * n + [base] * n + [caster] * n
+        return self.origins + [base] * n + [caster] * n
 
 
 def odometry_message(t: float, frames: tuple[str, str], pose: Sequence[float], twist: Sequence[float]) -> Odometry:
@@ -140,6 +158,19 @@ def transforms_message(t: float, pairs: Sequence[tuple[str, str]], transforms: S
         rotation.x, rotation.y, rotation.z, rotation.w = float(qx), float(qy), float(qz), float(qw)
         message.transforms.append(transform)
     return message
+
+
+def odometry_origins(
+    t: float, world_frame: str, odom_frames: Sequence[str], origins: Sequence[Sequence[float]]
+) -> TFMessage:
+    """/tf_static's ``world_frame -> odom frame`` of robots outside cmas, stamped ``t``: each at its
+    odometry frame's origin (x, y, yaw) in the world frame (``odom_origin``)."""
+    return transforms_message(t, *origin_transforms(world_frame, odom_frames, origins))
+
+
+def static_transforms_publisher(node) -> CountingPublisher:
+    """A publisher on ``/tf_static`` with tf2's static broadcaster's QoS (:data:`TF_STATIC_QOS`)."""
+    return CountingPublisher(node, TFMessage, "/tf_static", TF_STATIC_QOS)
 
 
 class TransformsWire:

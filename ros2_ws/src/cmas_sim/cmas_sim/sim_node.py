@@ -79,6 +79,7 @@ from cmas_sim.frames import (
     base_frame,
     odom_frame,
     odometry_message,
+    static_transforms_publisher,
     transforms_message,
 )
 from cmas_sim.rates import default_clock_rate, whole_ratio
@@ -177,7 +178,7 @@ class SimulatorNode(Managed, Node):
         self.team_frames = TeamFrames(self.robots, self.world_frame)
         self.tf_wire = TransformsWire(self.team_frames.dynamic_pairs)
         self.tf_pub = CountingPublisher(self, TFMessage, "/tf", TF_QOS)
-        self.tf_static_pub = CountingPublisher(self, TFMessage, "/tf_static", TF_STATIC_QOS)
+        self.tf_static_pub = static_transforms_publisher(self)
         self.description_pubs = [
             CountingPublisher(self, String, f"/{r}/robot_description", TF_STATIC_QOS) for r in self.robots
         ]

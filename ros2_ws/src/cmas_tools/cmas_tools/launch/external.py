@@ -6,7 +6,9 @@ stamps, its own odometry frame) and listens on its ``cmd_vel``. ``cmas run`` kee
 :class:`RobotLink` of its own to every robot: it hears each robot's odometry (the run starts only
 once every robot's flows, and a robot whose odometry falls silent for ``external.odom_loss`` s
 ends the run failed) and holds a publisher on each robot's ``cmd_vel`` for the zero command it
-sends last, whatever ended the run. The mission starts when :func:`start_mission` sets every
+sends last, whatever ended the run; once every robot's odometry flows it publishes on
+``/tf_static`` each robot's ``world_frame -> odom frame`` at its ``odom_origin``
+(:meth:`RobotLink.publish_odometry_origins`; the drivers publish ``odom -> base`` themselves). The mission starts when :func:`start_mission` sets every
 agent's ``mission_start`` parameter (ROS time of t = 0, a moment ahead, the same for all, through
 each node's standard ``set_parameters`` service), and ends ``duration`` s later
 (:func:`supervise_external`); each agent sends a zero command itself at ``stop_after`` and when it
@@ -29,6 +31,7 @@ from rclpy.parameter import Parameter
 
 from cmas_common.command_types import command_class, command_message
 from cmas_common.qos import ROBOT_COMMAND_QOS, ROBOT_ODOM_QOS
+from cmas_sim.frames import odom_frame, odometry_origins, static_transforms_publisher
 from cmas_tools.launch.parameters import command_topic, odometry_topic
 from cmas_tools.launch.processes import (
     COMPLETE,
@@ -58,15 +61,18 @@ class _Heard:
     count: int = 0
     last: float = field(default_factory=time.monotonic)  # wall (monotonic) time of the last message
     base_frame: str = ""  # the odometry's child_frame_id: the frame of a TwistStamped to the robot
+    odom_frame: str = ""  # the odometry's frame_id: the frame whose origin is the robot's odom_origin
 
 
 class RobotLink:
     """``cmas run``'s own link to the robots: each robot's odometry heard (best effort, as the
-    agents hear it) and a publisher on each robot's ``cmd_vel`` (of its ``cmd_vel_type``) for the
-    final zero command."""
+    agents hear it), a publisher on each robot's ``cmd_vel`` (of its ``cmd_vel_type``) for the
+    final zero command, and one on ``/tf_static`` for the robots' odometry frames."""
 
     def __init__(self, node, scenario: Scenario):
         self.node = node
+        self.scenario = scenario
+        self.frames_pub = static_transforms_publisher(node)
         self.heard: dict[str, _Heard] = {}
         self.stoppers = {}
         self.command_types = {robot: scenario.external_robot(robot).cmd_vel_type for robot in scenario.robot_ids}
@@ -77,12 +83,22 @@ class RobotLink:
                 heard = self.heard[robot]
                 heard.count += 1
                 heard.last = time.monotonic()
-                heard.base_frame = msg.child_frame_id
+                heard.base_frame, heard.odom_frame = msg.child_frame_id, msg.header.frame_id
 
             node.create_subscription(Odometry, odometry_topic(scenario, robot, True), on_odom, ROBOT_ODOM_QOS)
             topic = command_topic(scenario, robot, True)
             self.stoppers[robot] = node.create_publisher(command_class(kind), topic, ROBOT_COMMAND_QOS)
         self.topics = {robot: odometry_topic(scenario, robot, True) for robot in scenario.robot_ids}
+
+    def publish_odometry_origins(self) -> None:
+        """``world_frame -> odom frame`` of every robot on /tf_static (transient local: a late tf2
+        listener gets it too), at its ``odom_origin``; the odom frame is the one its odometry is
+        stamped in (``<namespace>/odom`` while none was heard)."""
+        robots = self.scenario.robot_ids
+        specs = [self.scenario.external_robot(robot) for robot in robots]
+        frames = [self.heard[robot].odom_frame or odom_frame(spec.namespace) for robot, spec in zip(robots, specs)]
+        world = self.scenario.world_frame
+        self.frames_pub.publish(odometry_origins(time.time(), world, frames, [spec.odom_origin for spec in specs]))
 
     def not_flowing(self, window: float) -> list[str]:
         """The robots whose odometry is not flowing: fewer than two messages yet, or none for ``window`` s."""
@@ -243,6 +259,7 @@ def run_mission(
         node, executor, graph, children, link, max(timeout, odom_wait), ready_clients, scenario.safety["odom_timeout"]
     )
     watch = PublisherWatch(node, graph)  # this run's publishers (and the robots' drivers); any other contaminates it
+    link.publish_odometry_origins()
     agents = [f"/{robot}/controller" for robot in scenario.robot_ids]
     start = start_mission(node, executor, agents)
     print(

@@ -345,8 +345,9 @@ def command_topic(scenario: Scenario, robot: str, external: bool = False) -> str
 
 
 def topics_of(scenario: Scenario, external: bool = False) -> list[str]:
-    """The recorded topics; ``external``: the robots' own odom and cmd_vel names, no /clock."""
-    topics = [] if external else ["/clock", "/tf", "/tf_static"]
+    """The recorded topics; ``external``: the robots' own odom and cmd_vel names, /tf_static (the
+    odometry frames' origins), no /clock and no /tf (the drivers')."""
+    topics = ["/tf_static"] if external else ["/clock", "/tf", "/tf_static"]
     topics.append(f"/{scenario.leader.id}/tracking_error")
     for robot in scenario.robot_ids:
         topics += [
