@@ -17,6 +17,7 @@ from geometry_msgs.msg import Twist, TwistStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data  # noqa: E402
+from std_msgs.msg import Empty  # noqa: E402
 from support import spin_until  # noqa: E402
 
 from cmas_common.agent_node import AgentNode  # noqa: E402
@@ -189,3 +190,38 @@ def test_a_twist_stamped_answers_its_odometry_in_the_base_frame_and_a_stop_is_st
     zero = commands[-1]
     assert (zero.twist.linear.x, zero.twist.angular.z) == (0.0, 0.0) and zero.header.frame_id == "tb3_0/base_link"
     assert zero.header.stamp.sec > 1_000_000_000, "stamped with the wall clock, not the last odometry's stamp"
+
+
+def test_the_team_stop_leaves_the_robot_with_a_zero_command_and_nothing_more_is_decided(ros_context, executor):
+    """One std_msgs/Empty on /cmas/stop, as ``ros2 topic pub`` sends it (default QoS): a zero
+    command at once, then no decision on the odometry that keeps coming."""
+    agent = external_probe(ros_context, start=0.0)
+    driver = rclpy.create_node("driver", context=ros_context)
+    executor.add_node(agent)
+    executor.add_node(driver)
+    odom = driver.create_publisher(Odometry, "/tb3_0/odom", 10)
+    stop = driver.create_publisher(Empty, "/cmas/stop", 10)
+    commands: list[Twist] = []
+    driver.create_subscription(Twist, "/tb3_0/cmd_vel", commands.append, 10)
+    assert spin_until(
+        executor,
+        lambda: (
+            odom.get_subscription_count() >= 1
+            and stop.get_subscription_count() >= 1
+            and agent.cmd_pub.publisher.get_subscription_count() >= 1
+        ),
+    )
+    odom.publish(odometry(1.0, 0.0, 0.0, 0.0))
+    assert spin_until(executor, lambda: len(commands) >= 1) and commands[-1].linear.x > 0
+    stop.publish(Empty())
+    assert spin_until(executor, lambda: agent.team_stop_at is not None and len(commands) >= 2)
+    assert (commands[-1].linear.x, commands[-1].angular.z) == (0.0, 0.0) and agent.team_stop_at == 1.0
+    decided = len(agent.seen)
+    for k in range(1, 6):  # odometry goes on: no decision, no command
+        odom.publish(odometry(1.0 + 0.03 * k, 0.0, 0.0, 0.0))
+        executor.spin_once(timeout_sec=0.03)
+    spin_until(executor, lambda: False, timeout=0.3)
+    assert len(agent.seen) == decided and len(commands) == 2
+    agent.finish()  # its last command was zero: none more
+    spin_until(executor, lambda: False, timeout=0.2)
+    assert len(commands) == 2

@@ -19,6 +19,10 @@ pose its command answers. Faults are handled here, once, for every agent:
 newest pose stamped at least that long ago (:class:`cmas_common.delay_line.DelayLine`), the
 impairment whose delay margin is finite (docs/robustness.md).
 
+**The team-wide stop** (:mod:`cmas_common.team_stop`): a message on ``/cmas/stop``, from anyone,
+makes the agent send one zero command at once and decide nothing more, whatever its robot and
+its mission (``team_stop`` in its statistics: the mission time of its last odometry then).
+
 Statistics (``stats_file``, JSON): what it published, ``odom_received``, ``nan_odom``, and
 ``watchdog_stops`` / ``odom_stalls`` with the simulated stamps of the last odometry before each
 (``watchdog_stop_stamps``, ``odom_stall_stamps``), so a stall at the end of the mission (the
@@ -33,8 +37,8 @@ own odometry frame (REP 105 ``<robot>/odom``), which starts at the robot's own o
 - ``cmd_vel_type``: ``Twist`` (the default) or ``TwistStamped`` (:mod:`cmas_common.command_types`),
   for a driver that takes that only (ROS 2 Jazzy's ``diff_drive_controller``). A TwistStamped is in
   the robot's base frame (the ``child_frame_id`` of its odometry, REP 105) and stamped with the
-  stamp of the odometry it answers; a command that answers none (the watchdog's, the end's) is
-  stamped now, since that driver drops a command whose stamp is older than its
+  stamp of the odometry it answers; a command that answers none (the watchdog's, the end's, the
+  team stop's) is stamped now, since that driver drops a command whose stamp is older than its
   ``cmd_vel_timeout``;
 - ``odom_origin`` = [x0, y0, yaw0]: where the odometry frame's origin sits in the world frame
   (``world_frame``, shared by the team); every pose is taken into the world frame
@@ -84,6 +88,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import LaserScan
+from std_msgs.msg import Empty
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.agent_parameters import PARAMETERS, SAFETY
@@ -102,6 +107,7 @@ from cmas_common.runner import Managed
 from cmas_common.safety_layer import SafetyLayer, SafetySettings, TeamBodies
 from cmas_common.scan import scan_circles, to_world
 from cmas_common.slow_paths import slow_path
+from cmas_common.team_stop import TEAM_STOP_QOS, TEAM_STOP_TOPIC
 from cmas_common.wire import yaw_from_quaternion_components
 from cmas_msgs.msg import AgentState, Surroundings
 
@@ -184,6 +190,8 @@ class AgentNode(Managed, Node):
         self.stalled = False  # no odometry for odom_timeout, noticed by the watchdog
         self.watchdog_stop_stamps: list[float] = []  # the zero commands the watchdog published
         self.odom_stall_stamps: list[float] = []  # the stalls it only logged (lockstep source)
+        self.team_stop_at: float | None = None  # mission time of the last odometry when /cmas/stop came
+        self.create_subscription(Empty, TEAM_STOP_TOPIC, self._on_team_stop, TEAM_STOP_QOS)
         safety = declare(self, SAFETY)
         self.safety = self._safety_layer(safety)
         self.pending: tuple[float, tuple[float, float, float]] | None = None  # a decision awaiting its report
@@ -340,6 +348,18 @@ class AgentNode(Managed, Node):
         """``stop_after`` reached: one zero command, then nothing more is decided."""
         self.mission_over = True
         self.get_logger().info(f"mission over at t={t:.2f} s: zero command sent, holding the robot")
+        self._zero_command()
+
+    def _on_team_stop(self, _msg: Empty) -> None:
+        """``/cmas/stop``: one zero command now, and nothing decided from then on (a second stop
+        changes nothing)."""
+        if self.team_stop_at is not None:
+            return
+        self.team_stop_at = self.last_odom_stamp
+        self.mission_over, self.pending = True, None
+        self.get_logger().warn(
+            f"team stop ({TEAM_STOP_TOPIC}) at t={self.last_odom_stamp:.2f} s: zero command sent, deciding nothing more"
+        )
         self._zero_command()
 
     def _zero_command(self) -> None:
@@ -540,6 +560,7 @@ class AgentNode(Managed, Node):
                     "external_robot": self.external_robot,
                     "mission_start_ns": self.mission_start_ns,
                     "final_zero_commands": self.final_zero_commands,
+                    "team_stop": self.team_stop_at,
                 }
                 | ({"safety": self.safety.activity.as_dict()} if self.safety is not None else {})
                 | self.extra_stats(),
