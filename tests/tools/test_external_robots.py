@@ -276,3 +276,34 @@ def test_the_external_process_dying_ends_the_run_failed_with_the_robots_stopped(
     assert metrics["status"] == "failed"
     stats = {r: json.loads((out / "stats" / f"{r}.json").read_text()) for r in ROBOTS}
     assert all(s["watchdog_stops"] == 1 for s in stats.values()), "each agent stopped its robot itself first"
+
+
+@pytest.mark.ros
+@pytest.mark.processes
+def test_the_team_wide_stop_from_another_node_stops_every_robot_and_ends_the_run(tmp_path, domain_id, robots):
+    """A std_msgs/Empty on /cmas/stop from a node of its own (any host's would do): every agent sends
+    its robot a zero command and decides nothing more, cmas run ends the run stopped (exit 2), the
+    bag records the stop and the summary says who stopped when."""
+    from std_msgs.msg import Empty
+
+    proc, out, log = start_run(tmp_path, domain_id, duration=60)
+    robots.spin_while(proc, timeout=120, until=lambda: started(log))
+    assert started(log), log.read_text()
+    robots.settle(2.0)
+    assert robots.last["leader"][0] != 0.0, "the leader drives"
+    stop = robots.node.create_publisher(Empty, "/cmas/stop", 10)
+    listening = len(ROBOTS) + 2  # the agents, the recorder, cmas run
+    robots.spin_while(proc, timeout=30, until=lambda: stop.get_subscription_count() >= listening)
+    assert stop.get_subscription_count() >= listening
+    stop.publish(Empty())
+    robots.spin_while(proc, timeout=120)
+    robots.settle()
+    text = log.read_text()
+    assert proc.returncode == 2, text
+    assert "run: team stop on /cmas/stop" in text and "run: status: stopped" in text and "leader at t=" in text
+    assert robots.last == dict.fromkeys(ROBOTS, (0.0, 0.0)), "every robot is left with a zero command"
+    metrics = json.loads((out / "bag" / "metrics.json").read_text())
+    assert metrics["status"] == "stopped" and set(metrics["health"]["team_stop"]) == set(ROBOTS)
+    assert metrics["recording"]["recorded"]["/cmas/stop"] == 1, "the stop is in the bag"
+    stops = {r: json.loads((out / "stats" / f"{r}.json").read_text())["team_stop"] for r in ROBOTS}
+    assert all(t is not None and 0.0 < t < 60.0 for t in stops.values()), stops

@@ -181,6 +181,19 @@ def test_an_external_run_is_known_by_its_kind_not_by_a_simulator_record():
     assert run_health(agents, None, "complete")["missing_stats"] == ["simulator"], "no record: a simulated run"
 
 
+def test_the_team_stop_is_a_status_of_its_own_and_says_who_stopped_when():
+    stopped = stats(lambda d: [d[r].update(team_stop=0.62) for r in ROBOTS])
+    status, health = status_of(stopped, outcome="stopped")
+    assert status == "stopped" and exit_code(status) == 2
+    assert health["team_stop"] == {"leader": 0.62, "follower_1": 0.62}
+    lines = status_lines(status, health)
+    assert lines[0] == "status: stopped"
+    assert any(line.strip().startswith("- team_stop: leader at t=0.62 s, follower_1 at t=0.62 s") for line in lines)
+    assert status_of(stopped, outcome="complete")[0] == "degraded", "a stop the runner did not see is a reason"
+    incomplete = stats(lambda d: (d["simulator"].update(completed=False), d["leader"].update(team_stop=0.5)))
+    assert status_of(incomplete, outcome=None)[0] == "stopped"
+
+
 def test_read_run_record(tmp_path):
     assert read_run_record(None) is None and read_run_record(tmp_path) is None
     (tmp_path / "run").mkdir()

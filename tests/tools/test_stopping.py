@@ -177,3 +177,32 @@ def test_a_signal_after_the_missions_end_keeps_the_result_and_gives_its_exit_cod
     assert metrics["runtime"]["signal_during_close"] == "SIGINT"
     assert "after the mission's end" in stderr and "the result stands (complete)" in stderr, stderr
     assert "run: status: complete" in stdout
+
+
+def test_the_team_wide_stop_ends_a_simulated_run_stopped(tmp_path, domain_id, ros_context, executor):
+    """/cmas/stop works in a simulated run too: every agent stops deciding, cmas run ends the run
+    (the simulator, the agents, the recorder in order) with the status stopped."""
+    from std_msgs.msg import Empty
+
+    proc, out, log = start_run(tmp_path, domain_id)
+    try:
+        node = __import__("rclpy").create_node("operator", context=ros_context)
+        executor.add_node(node)
+        stop = node.create_publisher(Empty, "/cmas/stop", 10)
+        listening = 6 + 2  # the leader and five followers, the recorder, cmas run
+        deadline = time.monotonic() + 30
+        while stop.get_subscription_count() < listening and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        stop.publish(Empty())
+        executor.spin_once(timeout_sec=0.5)
+        _, stderr = proc.communicate(timeout=150)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    text = log.read_text()
+    assert proc.returncode == 2, text + stderr
+    assert "run: status: stopped" in text and "team_stop: " in text and "leader at t=" in text, text
+    metrics = json.loads((out / "bag" / "metrics.json").read_text())
+    assert metrics["status"] == "stopped" and len(metrics["health"]["team_stop"]) == 6
+    assert metrics["recording"]["recorded"]["/cmas/stop"] == 1

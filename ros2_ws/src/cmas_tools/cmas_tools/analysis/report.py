@@ -249,6 +249,8 @@ _STATUS_MEANING = {
     "(see the faults), and nothing else made its result differ",
     "degraded": "the mission ran to its end, but its result may not be the nominal one",
     "interrupted": "stopped by a signal before the end of the mission",
+    "stopped": "stopped by the team-wide stop (/cmas/stop) before the end of the mission: every agent sent its "
+    "robot a zero command and decided nothing more",
     "contaminated": "a publisher that is not the run's own appeared on one of its topics",
     "failed": "a node died, or the run could not start or be measured",
     "unknown": "no statistics of the run's nodes beside the bag: what they sent cannot be checked",

@@ -8,6 +8,8 @@
   when (its result is that experiment's, not the fault-free one);
 - ``degraded``: it ran to its end, but its result may not be the nominal one (the reasons say why);
 - ``interrupted``: stopped by a signal before its end;
+- ``stopped``: stopped by the team-wide stop (``/cmas/stop``, :mod:`cmas_common.team_stop`) before
+  its end: every agent sent its robot a zero command and decided nothing more;
 - ``contaminated``: a publisher that is not the run's own appeared on one of its topics;
 - ``failed``: a node died, or the run could not start or be measured.
 
@@ -29,7 +31,9 @@ What makes a run degraded (:func:`degraded_reasons`):
   period behind their wall deadline (the run did not hold the pace asked);
 - ``lost`` (per topic): messages a node sent that the bag lacks, max(0, sent - recorded), and
   ``unsent``: messages the bag holds beyond what the node sent, max(0, recorded - sent);
-- ``missing_stats``: nodes that wrote no statistics (nothing above can be checked for them).
+- ``missing_stats``: nodes that wrote no statistics (nothing above can be checked for them);
+- ``team_stop`` (per robot: the mission time its agent heard ``/cmas/stop``): a stop the runner did
+  not see end the run (it came at the very end, or ``cmas run`` was not there to hear it).
 
 **Faults** (``cmas run --respawn``, :func:`cmas_tools.analysis.run_metrics.fault_rejoins`): an
 injected or survived death is an experiment, not a degradation. A robot's ``commands_missing``
@@ -64,9 +68,9 @@ from pathlib import Path
 
 from cmas_tools.usage import EXIT_NEGATIVE, EXIT_OK
 
-STATUSES = ("complete", "recovered", "interrupted", "degraded", "contaminated", "failed")
+STATUSES = ("complete", "recovered", "interrupted", "stopped", "degraded", "contaminated", "failed")
 #: What ``cmas run`` saw of the mission itself (the status adds the health counts).
-OUTCOMES = ("complete", "interrupted", "contaminated", "failed")
+OUTCOMES = ("complete", "interrupted", "stopped", "contaminated", "failed")
 
 SIMULATOR, RECORDER = "simulator", "recorder"
 #: A run's kinds (``kind`` in ``<bag>/run/run.json``).
@@ -194,6 +198,7 @@ def run_health(
         "lost": {t: int(n) for t, n in recording.get("lost", {}).items() if n > 0},
         "unsent": {t: int(n) for t, n in recording.get("unsent", {}).items() if n > 0},
         "missing_stats": ([] if mission is not None else [SIMULATOR]) + [r for r in robots if r not in agents],
+        "team_stop": {robot: float(a["team_stop"]) for robot, a in agents.items() if a.get("team_stop") is not None},
     }
     if faults:
         health["faults"] = len(faults)
@@ -251,6 +256,12 @@ def degraded_reasons(health: dict) -> list[str]:
         )
     if health["missing_stats"]:
         reasons.append(f"missing_stats: no statistics from {', '.join(health['missing_stats'])}")
+    if health.get("team_stop"):
+        reasons.append(
+            "team_stop: "
+            + ", ".join(f"{robot} at t={t:.2f} s" for robot, t in health["team_stop"].items())
+            + " stopped by /cmas/stop (a zero command, no decision since)"
+        )
     if health["outcome"] == "complete" and health["mission_completed"] is False:
         who = "the mission" if health.get("kind") == "external" else "the simulator"
         reasons.append(f"{who} stopped at t={health['sim_time']:g} s, before the mission's end")
@@ -295,12 +306,13 @@ def run_status(health: dict) -> str:
     if it is not ``complete``, else ``degraded`` if there is a reason, else ``recovered`` if an
     agent died and came back, else ``complete``. Without
     a known outcome: ``unknown`` if the simulator's statistics are missing, ``interrupted`` if its
-    mission did not complete."""
+    mission did not complete (``stopped`` if the team-wide stop stopped it)."""
     outcome = health["outcome"]
     if outcome is None:
         if health["mission_completed"] is None:
             return "unknown"
-        outcome = "complete" if health["mission_completed"] else "interrupted"
+        incomplete = "stopped" if health.get("team_stop") else "interrupted"
+        outcome = "complete" if health["mission_completed"] else incomplete
     if outcome != "complete":
         return outcome
     if health["reasons"]:
@@ -310,8 +322,8 @@ def run_status(health: dict) -> str:
 
 def exit_code(status: str, allow_degraded: bool = False, interrupt_code: int | None = None) -> int:
     """``cmas run``'s exit code (:mod:`cmas_tools.usage`): complete and recovered 0; degraded 2, or
-    0 with ``allow_degraded``; failed and contaminated 2; interrupted ``interrupt_code`` (130, 143,
-    129)."""
+    0 with ``allow_degraded``; stopped, failed and contaminated 2; interrupted ``interrupt_code``
+    (130, 143, 129)."""
     if status in ("complete", "recovered"):
         return EXIT_OK
     if status == "degraded":
@@ -320,7 +332,7 @@ def exit_code(status: str, allow_degraded: bool = False, interrupt_code: int | N
         if interrupt_code is None:
             raise ValueError("interrupted: the signal's exit code is needed")
         return interrupt_code
-    if status in ("failed", "contaminated"):
+    if status in ("stopped", "failed", "contaminated"):
         return EXIT_NEGATIVE
     raise ValueError(f"status: expected one of {', '.join(STATUSES)}, got {status!r}")
 

@@ -44,7 +44,7 @@ from cmas_tools.launch.processes import (
     death_notice,
     stop,
 )
-from cmas_tools.launch.supervision import PublisherWatch, ask_ready, unmatched
+from cmas_tools.launch.supervision import PublisherWatch, TeamStopWatch, ask_ready, unmatched
 from cmas_tools.scenario import Scenario
 from cmas_tools.signals import spin_once, spin_until_future_complete
 
@@ -178,17 +178,22 @@ def start_mission(node, executor, agents: list[str], lead: float = START_LEAD_S)
 
 
 def supervise_external(
-    executor, children: list[Child], link: RobotLink, end: float, odom_loss: float, watch: PublisherWatch | None
-) -> Outcome:
+    executor, children: list[Child], link: RobotLink, end: float, odom_loss: float, watch: PublisherWatch | None,
+    team_stop: TeamStopWatch | None = None,
+) -> Outcome:  # fmt: skip
     """Spin until the wall clock (``time.time()``) reaches ``end``; return the :class:`Outcome`:
     complete, died (a process of the run died), failed (a robot's odometry stopped for
-    ``odom_loss`` s: its driver or the external simulator is gone) or contaminated."""
+    ``odom_loss`` s: its driver or the external simulator is gone), contaminated or stopped (the
+    team-wide stop, heard by ``team_stop``)."""
     started = time.monotonic()
     while time.time() < end:
         spin_once(executor, 0.1)
         intruder = watch.foreign() if watch is not None else None
         if intruder is not None:
             return Outcome(Ending.CONTAMINATED, intruder)
+        stopped = team_stop.outcome() if team_stop is not None else None
+        if stopped is not None:
+            return stopped
         silent = link.silent(odom_loss)
         if silent is not None:
             return Outcome(
@@ -243,7 +248,7 @@ def mission_record(scenario: Scenario, outcome: Outcome, start: float | None, en
 
 def run_mission(
     node, executor, scenario: Scenario, graph, children: list[Child], link: RobotLink, ready_clients,
-    duration: float, timeout: float, mission: dict,
+    duration: float, timeout: float, mission: dict, team_stop: TeamStopWatch | None = None,
 ) -> tuple[Outcome, float | None]:  # fmt: skip
     """The mission beside external robots, once the processes are started: wait for the team and
     the robots (:func:`wait_for_robots`), start it (:func:`start_mission`), supervise it
@@ -270,6 +275,6 @@ def run_mission(
     )
     meter = CpuMeter(children)
     mission["start"] = (time.monotonic(), meter.read(), meter.by_child())
-    outcome = supervise_external(executor, children, link, start + duration + END_SETTLE_S, odom_loss, watch)
+    outcome = supervise_external(executor, children, link, start + duration + END_SETTLE_S, odom_loss, watch, team_stop)
     mission["end"] = (time.monotonic(), meter.read(), meter.by_child())
     return outcome, start

@@ -14,6 +14,7 @@ from cmas_common import agent_parameters
 from cmas_common.impairments import DIAGNOSTICS_TOPIC, ActuatorDisturbance
 from cmas_common.parameters import Table, as_declared, flat_names
 from cmas_common.slow_paths import slow_path
+from cmas_common.team_stop import TEAM_STOP_TOPIC
 from cmas_follower import follower_parameters
 from cmas_follower.follower_parameters import NETWORK, SCHEDULE, channel_parameters
 from cmas_leader import leader_parameters
@@ -345,8 +346,8 @@ def command_topic(scenario: Scenario, robot: str, external: bool = False) -> str
 
 
 def topics_of(scenario: Scenario, external: bool = False) -> list[str]:
-    """The recorded topics; ``external``: the robots' own odom and cmd_vel names, /tf_static (the
-    odometry frames' origins), no /clock and no /tf (the drivers')."""
+    """The recorded topics, the team-wide stop's among them; ``external``: the robots' own odom and
+    cmd_vel names, /tf_static (the odometry frames' origins), no /clock and no /tf (the drivers')."""
     topics = ["/tf_static"] if external else ["/clock", "/tf", "/tf_static"]
     topics.append(f"/{scenario.leader.id}/tracking_error")
     for robot in scenario.robot_ids:
@@ -356,7 +357,7 @@ def topics_of(scenario: Scenario, external: bool = False) -> list[str]:
             f"/{robot}/state",
         ]
     topics += network_topics(scenario) + surroundings_topics(scenario, external) + truth_topics(scenario, external)
-    return topics + description_topics(scenario, external)
+    return topics + description_topics(scenario, external) + [TEAM_STOP_TOPIC]
 
 
 def description_topics(scenario: Scenario, external: bool = False) -> list[str]:

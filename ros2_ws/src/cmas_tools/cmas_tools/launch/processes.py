@@ -45,6 +45,7 @@ class Ending(enum.Enum):
     CONTAMINATED = "contaminated"  #: a publisher that is not the run's own; the message names it
     FAILED = "failed"  #: the run could not go on (it could not start, the robots went silent)
     INTERRUPTED = "interrupted"  #: a signal stopped it before its end
+    STOPPED = "stopped"  #: the team-wide stop (/cmas/stop) stopped it before its end; the message says so
 
 
 @dataclass(frozen=True)

@@ -4,16 +4,19 @@ gate, foreign publishers, supervision to the mission's end.
 ``cmas run`` waits until the ROS graph has every publisher and subscriber the scenario needs
 (:func:`wait_for_graph`), starts the simulated clock once every node says its writers and readers
 are matched (:func:`start_simulation`), then watches the processes until the simulator is done
-(:func:`supervise`); a node that dies ends the run, named, with the end of its log.
+(:func:`supervise`); a node that dies ends the run, named, with the end of its log, and the
+team-wide stop (:class:`TeamStopWatch`) ends it ``stopped``.
 """
 
 from __future__ import annotations
 
 import time
 
+from std_msgs.msg import Empty
 from std_srvs.srv import Trigger
 from tqdm import tqdm
 
+from cmas_common.team_stop import TEAM_STOP_QOS, TEAM_STOP_TOPIC
 from cmas_tools.launch.processes import (
     COMPLETE,
     Child,
@@ -115,6 +118,29 @@ class PublisherWatch:
         return None
 
 
+class TeamStopWatch:
+    """``cmas run``'s part in the team-wide stop (:mod:`cmas_common.team_stop`): it hears
+    ``/cmas/stop`` (the run then ends ``stopped``: every agent has sent its robot a zero command and
+    decides nothing more), and holds a publisher there that sends nothing but has the recorder
+    subscribe to the topic before the start, so a stop sent later from any host is recorded."""
+
+    def __init__(self, node):
+        self.publisher = node.create_publisher(Empty, TEAM_STOP_TOPIC, TEAM_STOP_QOS)
+        self.heard = 0
+        node.create_subscription(Empty, TEAM_STOP_TOPIC, self._on_stop, TEAM_STOP_QOS)
+
+    def _on_stop(self, _msg: Empty) -> None:
+        if not self.heard:
+            print(f"run: team stop on {TEAM_STOP_TOPIC}: every agent stops its robot; ending the run", flush=True)
+        self.heard += 1
+
+    def outcome(self) -> Outcome | None:
+        """The run's :class:`Outcome` once a stop was heard, else None."""
+        if not self.heard:
+            return None
+        return Outcome(Ending.STOPPED, f"the team was stopped on {TEAM_STOP_TOPIC} before the mission's end")
+
+
 def ask_ready(executor, waiting: dict, answer_wait: float) -> dict[str, str]:
     """Ask each node of ``waiting`` (name -> its ``~/ready`` Trigger client) once whether its
     writers and readers are matched; remove those that are from ``waiting``; return what the
@@ -165,9 +191,10 @@ def supervise(
     meter: CpuMeter,
     watch: PublisherWatch | None = None,
     faults: Faults | None = None,
+    team_stop: TeamStopWatch | None = None,
 ) -> Outcome:
     """Spin until the simulator finishes; return its :class:`Outcome`: complete, died (with the
-    death notice) or contaminated (naming the intruder).
+    death notice), contaminated (naming the intruder) or stopped (``team_stop`` heard a stop).
     Reads ``meter`` every turn, so the simulator's CPU up to its exit is counted; asks ``watch``
     for a publisher that is not the run's own about once a second. ``faults`` (scheduled kills,
     restarts) are applied every turn at the runner's clock ``progress["t"]``; a dead agent it
@@ -192,6 +219,9 @@ def supervise(
             intruder = watch.foreign() if watch is not None else None
             if intruder is not None:
                 return Outcome(Ending.CONTAMINATED, intruder)
+            stopped = team_stop.outcome() if team_stop is not None else None
+            if stopped is not None:
+                return stopped
             if faults is not None:
                 faults.apply(children, progress["t"], watch)
             if simulator.process.poll() is not None:

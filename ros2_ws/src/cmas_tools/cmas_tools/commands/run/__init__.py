@@ -11,8 +11,8 @@ Exit codes (:mod:`cmas_tools.usage`): 0 the run completed, or recovered from the
 told to recover from (or, with ``--allow-degraded``, was degraded); 1 bad input (argument,
 scenario, gain file, output folder), nothing spawned; 2 the run was degraded (its result may not
 be the nominal one: commands missing, a watchdog's stop, messages lost; with ``--require-pace``, the
-pace asked not held), contaminated or failed (a node died, discovery incomplete, no metrics from
-the bag); 130, 143, 129 interrupted by SIGINT, SIGTERM, SIGHUP (bag finalized, ``metrics.json``
+pace asked not held), stopped (the team-wide stop, ``/cmas/stop``), contaminated or failed (a
+node died, discovery incomplete, no metrics from the bag); 130, 143, 129 interrupted by SIGINT, SIGTERM, SIGHUP (bag finalized, ``metrics.json``
 written with ``status: interrupted``). The pace a run reached (real-time factor, late steps, worst
 lag) is always reported and, unless ``--require-pace``, judges nothing: in lockstep a run behind
 real time computes the same result. A signal that arrives once the mission has ended, while the

@@ -130,7 +130,7 @@ def settle_outcome(team: Team, course: Course, full: str | None) -> tuple[str, l
     failed, and is said once, last; else the errors are printed here."""
     outcome = course.outcome
     status = outcome.status
-    errors = [] if outcome.ending in (Ending.COMPLETE, Ending.INTERRUPTED) else [outcome.message]
+    errors = [] if outcome.ending in (Ending.COMPLETE, Ending.INTERRUPTED, Ending.STOPPED) else [outcome.message]
     failed = [
         c
         for c in team.children

@@ -60,7 +60,13 @@ from cmas_tools.launch.processes import (
     spawn_plan,
     stop,
 )
-from cmas_tools.launch.supervision import PublisherWatch, start_simulation, supervise, wait_for_graph
+from cmas_tools.launch.supervision import (
+    PublisherWatch,
+    TeamStopWatch,
+    start_simulation,
+    supervise,
+    wait_for_graph,
+)
 from cmas_tools.live.foxglove_bridge import bridge_parameters, spawn_bridge
 from cmas_tools.scenario import Scenario
 from cmas_tools.signals import interrupt_for, interrupt_name, signals_deferred
@@ -100,6 +106,7 @@ class Runner:
     progress: dict = field(default_factory=lambda: {"t": 0.0})
     faults: Faults | None = None  # --respawn: the scheduled kills and the restarts
     link: external.RobotLink | None = None  # --external-robots: the odometry watch and zero commands
+    team_stop: TeamStopWatch | None = None  # /cmas/stop: heard, and recorded from the start
     start_client: object = None
     ready_clients: list = field(default_factory=list)
 
@@ -263,6 +270,7 @@ def start_runner(scenario: Scenario, options: RunOptions, files: RunFiles, runne
                 faults.speeds[robot] = float(m.consensus_speed)
 
             node.create_subscription(AgentState, f"/{f.id}/state", on_state, qos_profile_sensor_data)
+    runner.team_stop = TeamStopWatch(node)
     runner.start_client = node.create_client(Trigger, "/simulator/start")
     runner.ready_clients = [
         (name, node.create_client(Trigger, f"{name}/ready"))
@@ -297,6 +305,7 @@ def supervise_mission(
             duration,
             timeout,
             course.mission,
+            runner.team_stop,
         )
         return outcome
     simulator, multihost = team.simulator, options.multihost
@@ -325,6 +334,7 @@ def supervise_mission(
         meter,
         watch,
         runner.faults,
+        runner.team_stop,
     )
     course.mission["end"] = (time.monotonic(), meter.read(), meter.by_child())
     return outcome
