@@ -287,7 +287,8 @@ def test_every_layout_runs_complete_with_no_message_lost(runs, layout):
     sent = sent_counts(run.out)
     # /clock, /tf, /tf_static, the tracking error; each robot's odom, cmd_vel, state, robot_description
     assert len(sent) == 4 + 4 * (followers + 1), sorted(sent)
-    assert topic_counts(open_bag(run.out / "bag")) == sent, "the bag holds every message every node sent"
+    no_stop = {"/cmas/stop": 0}  # the team-wide stop's topic, recorded from the start, nothing sent on it
+    assert topic_counts(open_bag(run.out / "bag")) == sent | no_stop, "the bag holds every message every node sent"
     name = {"per-robot": "per-robot", "one-process": "one-process", "processes-2": "grouped"}[layout]
     assert metrics["runtime"]["layout"] == name
     processes = {"per-robot": followers + 3, "one-process": 1, "processes-2": 2}[layout]  # the recorder, ...

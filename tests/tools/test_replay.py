@@ -95,7 +95,7 @@ def test_replay_republishes_every_message_in_order_with_the_recorded_qos(run_fol
     with open(mcap_file, "rb") as stream:
         summary = make_reader(stream).get_summary()
     types = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
-    assert "/clock" in types and len(types) == 28  # with /tf, /tf_static and each robot's robot_description
+    assert "/clock" in types and len(types) == 29  # with /tf, /tf_static, /cmas/stop and each robot's robot_description
     recorded_qos = recorded_offers(bag)
 
     node = Node("replay_counter", context=ros_context)

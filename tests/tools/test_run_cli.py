@@ -148,6 +148,7 @@ def test_run_records_every_message(tmp_path, domain_id, layout):
     odometry = sent["/leader/odom"]  # /clock goes out with every 5th odometry (10 Hz of 50) and with the last;
     # 3.04 s is no whole number of clock periods: the last odometry (t = 3.04 s) is not a 5th one
     assert sent["/clock"] == len(set(range(0, odometry, 5)) | {odometry - 1}), sent
+    expected_types["/cmas/stop"] = "std_msgs/msg/Empty"  # the team-wide stop's topic: recorded, nothing sent on it
 
     # independent reader 1: rosbags
     from rosbags.highlevel import AnyReader

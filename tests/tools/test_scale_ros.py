@@ -32,7 +32,8 @@ def test_a_generated_100_robot_team_runs_lockstep_in_one_process_with_nothing_lo
     sent: dict[str, int] = {}
     for stats in (out / "stats").glob("*.json"):
         sent.update(json.loads(stats.read_text()).get("published", {}))
-    assert topic_counts(open_bag(out / "bag")) == sent, "the bag holds every message every node sent"
+    no_stop = {"/cmas/stop": 0}  # the team-wide stop's topic, recorded from the start, nothing sent on it
+    assert topic_counts(open_bag(out / "bag")) == sent | no_stop, "the bag holds every message every node sent"
     batch = simulate_team(team_model(load_scenario(scenario), 1.0), 1)
     team = read_team(open_bag(out / "bag"))
     leader = team.agents[team.leader]
