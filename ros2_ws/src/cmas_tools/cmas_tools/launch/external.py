@@ -8,11 +8,12 @@ once every robot's flows, and a robot whose odometry falls silent for ``external
 ends the run failed) and holds a publisher on each robot's ``cmd_vel`` for the zero command it
 sends last, whatever ended the run; once every robot's odometry flows it publishes on
 ``/tf_static`` each robot's ``world_frame -> odom frame`` at its ``odom_origin``
-(:meth:`RobotLink.publish_odometry_origins`; the drivers publish ``odom -> base`` themselves). The mission starts when :func:`start_mission` sets every
-agent's ``mission_start`` parameter (ROS time of t = 0, a moment ahead, the same for all, through
-each node's standard ``set_parameters`` service), and ends ``duration`` s later
-(:func:`supervise_external`); each agent sends a zero command itself at ``stop_after`` and when it
-finishes (:class:`cmas_common.agent_node.AgentNode`). Stop order (:func:`stop_external`): the
+(:meth:`RobotLink.publish_odometry_origins`; the drivers publish ``odom -> base`` themselves).
+The mission starts when :func:`start_mission` sets every agent's ``mission_start`` parameter
+(ROS time of t = 0, a moment ahead, the same for all, through each node's standard
+``set_parameters`` service), and ends ``duration`` s later (:func:`supervise_external`), or at
+the team-wide stop (``/cmas/stop``); each agent sends a zero command itself at ``stop_after``, at
+the stop and when it finishes (:class:`cmas_common.agent_node.AgentNode`). Stop order (:func:`stop_external`): the
 agents (their zero commands go to the robots and the bag), a zero command from the link to every
 robot whose agent did not end cleanly, the recorder (it drains), then a zero command from the link
 to every robot. docs/real-robots.md tells the whole story.

@@ -2,8 +2,8 @@
 and figures, the summary, the exit code.
 
 The bag folder gets ``run/`` (what made the run and ``run.json``, its kind) and ``metrics.json``
-with the run's ``status`` (complete, degraded, interrupted,
-contaminated, failed), ``health`` counts (:mod:`cmas_tools.analysis.run_status`) and ``runtime``
+with the run's ``status`` (complete, degraded, interrupted, stopped, contaminated, failed),
+``health`` counts (:mod:`cmas_tools.analysis.run_status`) and ``runtime``
 (with ``layout``, ``processes``, ``agent_processes``, ``nodes_by_process``); the summary printed
 starts with the status, then the layout. A disk that fills during the run ends it ``failed`` with
 one line saying so and what it left (the bag cut short, which readers refuse as truncated); every
