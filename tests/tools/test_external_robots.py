@@ -91,6 +91,33 @@ sys.meta_path.insert(0, Block())
 """
 
 
+def test_the_stop_sends_its_own_zero_only_where_an_agent_did_not_finish(tmp_path):
+    """stop_external: the link's first zero command goes to the robots whose agent crashed, not to
+    one whose teardown hung after its data was flushed (its own zero sent and counted: the link's
+    would be in the bag but in no node's counts, 'unsent', and the run degraded); the last goes
+    to every robot."""
+    from cmas_tools.launch.external import stop_external
+    from cmas_tools.launch.processes import Child
+
+    def child(robot: str, code: str) -> Child:
+        process = subprocess.Popen([sys.executable, "-c", code])
+        process.wait()
+        return Child(robot, process, tmp_path / f"{robot}.log", nodes=(f"/{robot}/controller",))
+
+    class Link:
+        def __init__(self):
+            self.calls: list = []
+
+        def stop_robots(self, robots=None):
+            self.calls.append(robots)
+
+    hung = "import os, signal; os.kill(os.getpid(), signal.SIGALRM)"  # runner.TEARDOWN_TIMED_OUT
+    children = [child("leader", "pass"), child("follower_1", hung), child("follower_2", "raise SystemExit(1)")]
+    link = Link()
+    stop_external(children, None, link)
+    assert link.calls == [["follower_2"], None]
+
+
 def test_the_leader_verifies_a_gain_file_without_any_solver(tmp_path):
     """What the leader node does at start (make_controller: load, re-check the certificate with
     numpy) with cvxpy, clarabel and scs impossible to import; a file whose certificate does not

@@ -44,6 +44,7 @@ from cmas_tools.launch.processes import (
     check_alive,
     death_notice,
     stop,
+    teardown_timed_out,
 )
 from cmas_tools.launch.supervision import PublisherWatch, TeamStopWatch, ask_ready, unmatched
 from cmas_tools.scenario import Scenario
@@ -212,15 +213,16 @@ def supervise_external(
 def stop_external(children: list[Child], recorder: Child | None, link: RobotLink | None) -> None:
     """The stop of an external-robots run: the agents (and the viz node) first, each sending its
     robot a zero command as it finishes; the link's zero command to the robots whose agent did
-    not end cleanly (killed, crashed); the recorder (it drains); the link's zero command to every
-    robot last."""
+    not end cleanly (killed, crashed; not one whose teardown hung after its data was flushed, its
+    zero command sent and counted: the bag would hold a command no node counted); the recorder
+    (it drains); the link's zero command to every robot last."""
     others = [c for c in children if c is not recorder]
     stop(others, grace=max((c.stop_grace() for c in others), default=0.0))
     if link is not None:
         unclean = [
             node.split("/")[1]
             for c in others
-            if c.process.returncode not in (0, -signal.SIGINT)
+            if c.process.returncode not in (0, -signal.SIGINT) and not teardown_timed_out(c)
             for node in c.nodes
             if node.endswith("/controller")
         ]
