@@ -589,7 +589,9 @@ def main() -> int:
             f"{SECTION}\n\n{measured_on()}; load average {data['machine']['load_average']}. Command:\n\n```\n"
             f".venv/bin/python benchmarks/bench_scale.py {data['command']}\n```\n\n"
             f"Largest team holding 50 Hz real time (< 1 % late steps, {args.duration:g} s): "
-            + ", ".join(f"{k} **{v}**" for k, v in best.items())
+            + ", ".join(
+                f"{k} **{v}**" if v else f"{k} **none** of N = {min(args.sizes)} and more" for k, v in best.items()
+            )
             + f".\n\n{table(runs)}\n\n![scale](figures/scale_limit.png)\n\n{method(args)}\n"
         )
         write_section(SECTION, text, ROOT / args.write)
