@@ -121,6 +121,49 @@ def wait_for_line(log: Path, text: str, proc: subprocess.Popen, timeout: float =
     pytest.fail(f"{text!r} never came: {log.read_text()}")
 
 
+def test_a_viewer_that_connects_late_still_gets_the_latched_topics(executor, ros_context):
+    """A transient-local topic (a robot's description, /tf_static) is sent once at the start: the
+    bridge keeps it and logs it again to a client that subscribes after it came."""
+    import threading
+
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+
+    from cmas_tools.launch.parameters import as_parameter_overrides
+    from cmas_tools.live.foxglove_bridge import FoxgloveBridge
+
+    port = free_port()
+    publisher = Node("describer", context=ros_context)
+    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    description = publisher.create_publisher(String, "/leader/robot_description", latched)
+    description.publish(String(data="<robot name='leader'/>"))
+    bridge = FoxgloveBridge(context=ros_context, parameter_overrides=as_parameter_overrides({"port": port}))
+    for node in (publisher, bridge):
+        executor.add_node(node)
+    done = threading.Event()
+
+    def spin() -> None:
+        while not done.is_set():
+            executor.spin_once(timeout_sec=0.05)
+
+    spinner = threading.Thread(target=spin)
+    spinner.start()
+    try:
+        deadline = time.monotonic() + 30
+        while not (bridge.latched and all(bridge.latched.values())) and time.monotonic() < deadline:
+            time.sleep(0.05)  # the description reached the bridge before any client
+        assert bridge.latched, "the bridge never kept the transient-local description"
+        topic = "/leader/robot_description"
+        channels, received, _ = asyncio.run(live_view(port, {topic}, topic, messages=1, timeout=30))
+    finally:
+        done.set()
+        spinner.join()
+    assert channels[topic]["schemaName"] == "std_msgs/msg/String"
+    assert deserialize_message(received[0][1], String).data == "<robot name='leader'/>"
+
+
 def test_cmas_run_serves_every_robot_live_and_only_on_loopback(tmp_path, domain_id):
     port = free_port()
     out, log = tmp_path / "run", tmp_path / "run.log"

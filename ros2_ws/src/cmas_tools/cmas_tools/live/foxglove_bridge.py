@@ -12,6 +12,11 @@ errors, the viz node's paths and markers) without a ROS install, and ``docs/foxg
 shows the mission live. The server is foxglove-sdk's own (``foxglove.start_server``), not a
 home-made one, on its own :class:`foxglove.Context`.
 
+A transient-local topic (``/tf_static``, each robot's ``robot_description``: sent once, kept by
+their publishers for readers that join late) is latched here too: the bridge keeps its last
+:data:`LATCHED_KEPT` messages and logs them again to the channel whenever a client subscribes to
+it, so a viewer that connects after the start still gets the robots' models and static frames.
+
 Parameters: ``host`` (default ``127.0.0.1``: reachable from this machine only; another address
 only when named), ``port`` (default 8765; 0 picks a free one, logged), ``topics`` (only these;
 default every topic found). A port in use or foxglove-sdk missing is one line
@@ -20,6 +25,7 @@ default every topic found). A port in use or foxglove-sdk missing is one line
 
 from __future__ import annotations
 
+import collections
 import errno
 import socket
 import sys
@@ -29,6 +35,7 @@ from typing import Any
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy
 
 from cmas_common.declaration import declare
 from cmas_common.parameters import ParameterSpec, Table
@@ -44,6 +51,9 @@ DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 #: Topics never served: ROS's own bookkeeping.
 IGNORED = ("/parameter_events", "/rosout")
+#: The messages of a transient-local topic kept for a client that subscribes later (its
+#: publishers' whole history: /tf_static has one message per publisher, a description one).
+LATCHED_KEPT = 16
 
 
 def import_foxglove():
@@ -57,10 +67,24 @@ def import_foxglove():
     return foxglove
 
 
-def start_foxglove_server(foxglove, context, host: str, port: int, name: str = "cmas"):
-    """``foxglove.start_server`` on ``host``:``port``; a port in use is one ``OSError`` line."""
+class LatchedReplay:
+    """A foxglove-sdk server listener: when a client subscribes to a channel of a transient-local
+    topic, the messages kept of it (``latched``: channel id -> (channel, bytes) deque) are logged
+    to that client again (``sink_id``: the client's own, so nobody else gets them twice)."""
+
+    def __init__(self, latched: dict[int, collections.deque]):
+        self.latched = latched
+
+    def on_subscribe(self, client, channel) -> None:
+        for kept_channel, data in list(self.latched.get(channel.id, ())):
+            kept_channel.log(data, log_time=time.time_ns(), sink_id=client.id)
+
+
+def start_foxglove_server(foxglove, context, host: str, port: int, name: str = "cmas", listener=None):
+    """``foxglove.start_server`` on ``host``:``port`` (with ``listener``, a server listener); a
+    port in use is one ``OSError`` line."""
     try:
-        return foxglove.start_server(name=name, host=host, port=port, context=context)
+        return foxglove.start_server(name=name, host=host, port=port, context=context, server_listener=listener)
     except Exception as exc:  # the SDK raises its own error type for a bind failure
         text = str(exc)
         if "in use" in text.lower() or "address" in text.lower():
@@ -86,7 +110,10 @@ class FoxgloveBridge(Managed, Node):
         self.wanted = {t for t in p["topics"] if t}
         self.foxglove = import_foxglove()
         self.fox_context = self.foxglove.Context()
-        self.server = start_foxglove_server(self.foxglove, self.fox_context, self.host, self.port)
+        self.latched: dict[int, collections.deque] = {}  # channel id -> a transient-local topic's last messages
+        self.server = start_foxglove_server(
+            self.foxglove, self.fox_context, self.host, self.port, listener=LatchedReplay(self.latched)
+        )
         self.channels: dict[str, Any] = {}
         self.subscriptions_by_topic: dict[str, Any] = {}
         self.forwarded = 0
@@ -123,8 +150,13 @@ class FoxgloveBridge(Managed, Node):
             channel = self.foxglove.Channel(topic, message_encoding="cdr", schema=schema, context=self.fox_context)
             self.channels[topic] = channel
             qos = subscription_qos([p.qos_profile for p in publishers])
+            kept = None
+            if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
+                kept = self.latched[channel.id()] = collections.deque(maxlen=LATCHED_KEPT)
 
-            def forward(data: bytes, channel=channel) -> None:
+            def forward(data: bytes, channel=channel, kept=kept) -> None:
+                if kept is not None:
+                    kept.append((channel, bytes(data)))
                 if channel.has_sinks():
                     channel.log(bytes(data), log_time=time.time_ns())
                     self.forwarded += 1
