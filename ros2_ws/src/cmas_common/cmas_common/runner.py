@@ -120,8 +120,9 @@ def run_node(make_node: Callable[..., ManagedNode], argv: list[str] | None = Non
 def freeze_what_was_built() -> None:
     """Move every object alive now (the nodes, their tables, the modules) out of the garbage
     collector's full collections (``gc.freeze``), so a collection mid-run walks only what the run
-    built since: at 100 robots in one process, the full collection's pause fell from 66-70 ms to
-    20-26 ms (docs/benchmarks.md). ``CMAS_SLOW_PATHS=gc`` leaves them in."""
+    built since. At 100 robots in one process (20 s lockstep, docs/benchmarks.md) a full collection
+    mid-run took 66-70 ms; with the freeze 18-26 ms, and with the recorder's memory out of the
+    collector's walk too, none came. ``CMAS_SLOW_PATHS=gc`` leaves them in."""
     if not slow_path("gc"):
         gc.collect()
         gc.freeze()
