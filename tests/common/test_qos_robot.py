@@ -63,6 +63,28 @@ def odometry(stamp_s: float, x: float, y: float, yaw: float) -> Odometry:
     return msg
 
 
+def robot_driver(context, executor, agent, command_type=Twist, odom_qos=10, *others):
+    """The robot's side of ``agent``: a node publishing its odometry on /tb3_0/odom (``odom_qos``)
+    and keeping the commands it hears on /tb3_0/cmd_vel (``command_type``), both matched (and
+    each (type, topic) of ``others``, a publisher on that node, matched too) before it returns
+    (the odometry publisher, the commands, the publishers of ``others``)."""
+    driver = rclpy.create_node("driver", context=context)
+    executor.add_node(agent)
+    executor.add_node(driver)
+    odom = driver.create_publisher(Odometry, "/tb3_0/odom", odom_qos)
+    commands: list = []
+    driver.create_subscription(command_type, "/tb3_0/cmd_vel", commands.append, 10)
+    extra = [driver.create_publisher(kind, topic, 10) for kind, topic in others]
+    assert spin_until(
+        executor,
+        lambda: (
+            all(p.get_subscription_count() >= 1 for p in (odom, *extra))
+            and agent.cmd_pub.publisher.get_subscription_count() >= 1
+        ),
+    )
+    return odom, commands, extra
+
+
 def test_the_profiles_say_what_they_are():
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
@@ -84,15 +106,7 @@ def test_a_driver_with_the_usual_qos_is_heard_and_hears_the_agent(ros_context, e
     """The robot side as a driver writes it: ``create_publisher(Odometry, "odom", 10)`` (or the
     sensor-data profile) and ``create_subscription(Twist, "cmd_vel", cb, 10)``."""
     agent = external_probe(ros_context, start=0.0)
-    driver = rclpy.create_node("driver", context=ros_context)
-    executor.add_node(agent)
-    executor.add_node(driver)
-    odom = driver.create_publisher(Odometry, "/tb3_0/odom", driver_qos)
-    commands: list[Twist] = []
-    driver.create_subscription(Twist, "/tb3_0/cmd_vel", commands.append, 10)
-    assert spin_until(
-        executor, lambda: odom.get_subscription_count() >= 1 and agent.cmd_pub.publisher.get_subscription_count() >= 1
-    )
+    odom, commands, _ = robot_driver(ros_context, executor, agent, Twist, driver_qos)
     k = [0]
 
     def publish_and_check() -> bool:
@@ -108,15 +122,7 @@ def test_a_driver_with_the_usual_qos_is_heard_and_hears_the_agent(ros_context, e
 
 def test_nothing_before_the_start_then_mission_time_then_zero_at_the_end(ros_context, executor):
     agent = external_probe(ros_context, start=-1.0, stop_after=0.2)
-    driver = rclpy.create_node("driver", context=ros_context)
-    executor.add_node(agent)
-    executor.add_node(driver)
-    odom = driver.create_publisher(Odometry, "/tb3_0/odom", 10)
-    commands: list[Twist] = []
-    driver.create_subscription(Twist, "/tb3_0/cmd_vel", commands.append, 10)
-    assert spin_until(
-        executor, lambda: odom.get_subscription_count() >= 1 and agent.cmd_pub.publisher.get_subscription_count() >= 1
-    )
+    odom, commands, _ = robot_driver(ros_context, executor, agent)
     base = 1_797_000_000.0  # wall-clock stamps
     for k in range(5):
         odom.publish(odometry(base + 0.02 * k, 0.0, 0.0, 0.0))
@@ -139,15 +145,7 @@ def test_nothing_before_the_start_then_mission_time_then_zero_at_the_end(ros_con
 
 def test_finishing_leaves_the_robot_with_a_zero_command(ros_context, executor):
     agent = external_probe(ros_context, start=0.0)
-    driver = rclpy.create_node("driver", context=ros_context)
-    executor.add_node(agent)
-    executor.add_node(driver)
-    odom = driver.create_publisher(Odometry, "/tb3_0/odom", 10)
-    commands: list[Twist] = []
-    driver.create_subscription(Twist, "/tb3_0/cmd_vel", commands.append, 10)
-    assert spin_until(
-        executor, lambda: odom.get_subscription_count() >= 1 and agent.cmd_pub.publisher.get_subscription_count() >= 1
-    )
+    odom, commands, _ = robot_driver(ros_context, executor, agent)
     odom.publish(odometry(1.0, 0.0, 0.0, 0.0))
     assert spin_until(executor, lambda: len(commands) >= 1)
     assert commands[-1].linear.x > 0
@@ -171,15 +169,7 @@ def test_a_twist_stamped_answers_its_odometry_in_the_base_frame_and_a_stop_is_st
     with the odometry it answers, in the odometry's child frame; the zero command of the end is
     stamped now (that driver drops a command whose stamp is older than its timeout)."""
     agent = external_probe(ros_context, start=0.0, cmd_vel_type="TwistStamped")
-    driver = rclpy.create_node("driver", context=ros_context)
-    executor.add_node(agent)
-    executor.add_node(driver)
-    odom = driver.create_publisher(Odometry, "/tb3_0/odom", 10)
-    commands: list[TwistStamped] = []
-    driver.create_subscription(TwistStamped, "/tb3_0/cmd_vel", commands.append, 10)
-    assert spin_until(
-        executor, lambda: odom.get_subscription_count() >= 1 and agent.cmd_pub.publisher.get_subscription_count() >= 1
-    )
+    odom, commands, _ = robot_driver(ros_context, executor, agent, TwistStamped)
     odom.publish(odometry(1.25, 0.0, 0.0, 0.0))
     assert spin_until(executor, lambda: len(commands) >= 1)
     decided = commands[-1]
@@ -196,21 +186,7 @@ def test_the_team_stop_leaves_the_robot_with_a_zero_command_and_nothing_more_is_
     """One std_msgs/Empty on /cmas/stop, as ``ros2 topic pub`` sends it (default QoS): a zero
     command at once, then no decision on the odometry that keeps coming."""
     agent = external_probe(ros_context, start=0.0)
-    driver = rclpy.create_node("driver", context=ros_context)
-    executor.add_node(agent)
-    executor.add_node(driver)
-    odom = driver.create_publisher(Odometry, "/tb3_0/odom", 10)
-    stop = driver.create_publisher(Empty, "/cmas/stop", 10)
-    commands: list[Twist] = []
-    driver.create_subscription(Twist, "/tb3_0/cmd_vel", commands.append, 10)
-    assert spin_until(
-        executor,
-        lambda: (
-            odom.get_subscription_count() >= 1
-            and stop.get_subscription_count() >= 1
-            and agent.cmd_pub.publisher.get_subscription_count() >= 1
-        ),
-    )
+    odom, commands, (stop,) = robot_driver(ros_context, executor, agent, Twist, 10, (Empty, "/cmas/stop"))
     odom.publish(odometry(1.0, 0.0, 0.0, 0.0))
     assert spin_until(executor, lambda: len(commands) >= 1) and commands[-1].linear.x > 0
     stop.publish(Empty())
