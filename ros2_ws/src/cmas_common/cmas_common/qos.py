@@ -1,5 +1,6 @@
-"""The QoS profiles of a run's data topics (odom, cmd_vel, state, tracking_error, /clock), and of an
-agent's odom and cmd_vel when its robot is outside cmas (Gazebo, a real robot)."""
+"""The QoS profiles of a run's data topics (odom, cmd_vel, state, tracking_error, /clock), of an
+agent's odom and cmd_vel when its robot is outside cmas (Gazebo, a real robot), and of /tf and
+/tf_static."""
 
 from __future__ import annotations
 
@@ -57,4 +58,22 @@ ROBOT_COMMAND_QOS = QoSProfile(
     depth=10,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
+)
+
+#: ``/tf``: tf2's broadcaster's QoS (reliable, volatile, keep-last 100), so RViz, Foxglove and tf2
+#: listeners match it.
+TF_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+#: ``/tf_static`` and the robots' ``robot_description``: tf2's static broadcaster's QoS (reliable,
+#: transient local, keep-last 1), so a reader that joins late still gets the one message.
+TF_STATIC_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )

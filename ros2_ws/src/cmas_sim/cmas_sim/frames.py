@@ -8,8 +8,8 @@ team's ``/tf`` carries one tf2_msgs/TFMessage per control step with every robot'
 robot (the identity, since the simulator's odometry starts at the robot's pose in the world frame,
 on both backends) and the fixed joints of its URDF (:func:`cmas_sim.burger.burger_urdf`). With no
 ``robot_state_publisher`` among the wheels, this is what it would publish (:class:`TeamFrames`).
-QoS as tf2's broadcasters: /tf reliable, volatile, keep-last 100; /tf_static reliable, transient
-local, keep-last 1 (:func:`static_transforms_publisher`).
+QoS as tf2's broadcasters (:data:`cmas_common.qos.TF_QOS`, :data:`cmas_common.qos.TF_STATIC_QOS`;
+:func:`static_transforms_publisher`).
 
 Robots outside cmas (``cmas run --external-robots``) get only ``world_frame -> <robot>/odom``, at
 their odometry frames' origins in the world (:func:`odometry_origins`): their drivers publish
@@ -29,13 +29,13 @@ from collections.abc import Sequence
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from tf2_msgs.msg import TFMessage
 
 from cmas_common.cdr import CDR_LE, marker_offsets
 from cmas_common.conversions import set_quaternion_from_yaw, time_msg
 from cmas_common.publishers import CountingPublisher
+from cmas_common.qos import TF_STATIC_QOS
 from cmas_common.wire import planar_quaternion, stamp_from_seconds
 from cmas_sim.burger import Burger
 
@@ -43,8 +43,6 @@ from cmas_sim.burger import Burger
 Transform = tuple[float, float, float, float, float, float, float]
 
 __all__ = [
-    "TF_QOS",
-    "TF_STATIC_QOS",
     "TeamFrames",
     "Transform",
     "TransformsWire",
@@ -55,19 +53,6 @@ __all__ = [
     "static_transforms_publisher",
     "transforms_message",
 ]
-
-TF_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=100,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-TF_STATIC_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
 
 
 def odom_frame(robot: str) -> str:

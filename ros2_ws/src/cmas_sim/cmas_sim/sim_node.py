@@ -65,15 +65,13 @@ from cmas_common.conversions import time_msg
 from cmas_common.declaration import declare
 from cmas_common.impairments import ActuatorDisturbance, disturb_command
 from cmas_common.publishers import CountingPublisher, publication_counts, wait_for_acknowledgements
-from cmas_common.qos import DATA_QOS
+from cmas_common.qos import DATA_QOS, TF_QOS, TF_STATIC_QOS
 from cmas_common.runner import Managed, run_node
 from cmas_common.slow_paths import slow_path
 from cmas_msgs.msg import Surroundings
 from cmas_sim.backends import make_team
 from cmas_sim.burger import burger_urdf
 from cmas_sim.frames import (
-    TF_QOS,
-    TF_STATIC_QOS,
     TeamFrames,
     TransformsWire,
     base_frame,
