@@ -152,7 +152,7 @@ def test_a_viewer_that_connects_late_still_gets_the_latched_topics(executor, ros
     spinner.start()
     try:
         deadline = time.monotonic() + 30
-        while not (bridge.latched and all(bridge.latched.values())) and time.monotonic() < deadline:
+        while not (bridge.latched and all(kept for _, kept in bridge.latched.values())) and time.monotonic() < deadline:
             time.sleep(0.05)  # the description reached the bridge before any client
         assert bridge.latched, "the bridge never kept the transient-local description"
         topic = "/leader/robot_description"

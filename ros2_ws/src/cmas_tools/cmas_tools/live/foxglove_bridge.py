@@ -69,15 +69,18 @@ def import_foxglove():
 
 class LatchedReplay:
     """A foxglove-sdk server listener: when a client subscribes to a channel of a transient-local
-    topic, the messages kept of it (``latched``: channel id -> (channel, bytes) deque) are logged
-    to that client again (``sink_id``: the client's own, so nobody else gets them twice)."""
+    topic, the messages kept of it (``latched``: channel id -> (the channel, a deque of its
+    messages' bytes)) are logged to that client again (``sink_id``: the client's own, so nobody
+    else gets them twice)."""
 
-    def __init__(self, latched: dict[int, collections.deque]):
+    def __init__(self, latched: dict[int, tuple[Any, collections.deque[bytes]]]):
         self.latched = latched
 
     def on_subscribe(self, client, channel) -> None:
-        for kept_channel, data in list(self.latched.get(channel.id, ())):
-            kept_channel.log(data, log_time=time.time_ns(), sink_id=client.id)
+        if channel.id in self.latched:
+            kept_channel, kept = self.latched[channel.id]
+            for data in list(kept):
+                kept_channel.log(data, log_time=time.time_ns(), sink_id=client.id)
 
 
 def start_foxglove_server(foxglove, context, host: str, port: int, name: str = "cmas", listener=None):
@@ -110,7 +113,8 @@ class FoxgloveBridge(Managed, Node):
         self.wanted = {t for t in p["topics"] if t}
         self.foxglove = import_foxglove()
         self.fox_context = self.foxglove.Context()
-        self.latched: dict[int, collections.deque] = {}  # channel id -> a transient-local topic's last messages
+        # channel id -> (the channel, the last messages of its transient-local topic)
+        self.latched: dict[int, tuple[Any, collections.deque[bytes]]] = {}
         self.server = start_foxglove_server(
             self.foxglove, self.fox_context, self.host, self.port, listener=LatchedReplay(self.latched)
         )
@@ -150,15 +154,17 @@ class FoxgloveBridge(Managed, Node):
             channel = self.foxglove.Channel(topic, message_encoding="cdr", schema=schema, context=self.fox_context)
             self.channels[topic] = channel
             qos = subscription_qos([p.qos_profile for p in publishers])
-            kept = None
+            kept: collections.deque[bytes] | None = None
             if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
-                kept = self.latched[channel.id()] = collections.deque(maxlen=LATCHED_KEPT)
+                kept = collections.deque(maxlen=LATCHED_KEPT)
+                self.latched[channel.id()] = (channel, kept)
 
             def forward(data: bytes, channel=channel, kept=kept) -> None:
+                data = bytes(data)
                 if kept is not None:
-                    kept.append((channel, bytes(data)))
+                    kept.append(data)
                 if channel.has_sinks():
-                    channel.log(bytes(data), log_time=time.time_ns())
+                    channel.log(data, log_time=time.time_ns())
                     self.forwarded += 1
 
             self.subscriptions_by_topic[topic] = self.create_subscription(msg_type, topic, forward, qos, raw=True)
