@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from cmas_common.actuators import ActuatorLimits
+from cmas_common.actuators import AccelerationLimits, ActuatorLimits
 from cmas_sim.kinematics import rk4_step, unicycle_rhs
 
 
@@ -110,3 +110,24 @@ def test_bad_limits_are_refused(bounds):
 def test_saturate_refuses_non_finite_commands():
     with pytest.raises(ValueError, match="v: non-finite"):
         ActuatorLimits(0.22, 2.84).saturate(float("nan"), 0.0)
+
+
+def test_the_drive_ramps_towards_the_command_at_its_limits():
+    drive = AccelerationLimits(2.5, 3.2)
+    applied = np.array([[0.0, 0.0], [0.2, 1.0], [0.1, -0.5]])
+    v, omega = drive.ramp(applied, np.array([1.0, 0.0, 0.1]), np.array([2.84, -2.84, -0.5]), 0.01)
+    np.testing.assert_allclose(v, [0.025, 0.175, 0.1])  # speeding up, slowing down, there
+    np.testing.assert_allclose(omega, [0.032, 0.968, -0.5])
+    only_v = AccelerationLimits(v_accel_max=1.0)
+    assert only_v.limited and not AccelerationLimits().limited and not AccelerationLimits(math.inf, None).limited
+    v, omega = only_v.ramp(applied, np.array([1.0, 1.0, 1.0]), np.array([9.0, 9.0, 9.0]), 0.1)
+    np.testing.assert_allclose(v, [0.1, 0.3, 0.2])
+    np.testing.assert_allclose(omega, [9.0, 9.0, 9.0])  # no limit on the turn rate
+
+
+def test_the_drive_refuses_bad_limits_and_non_finite_commands():
+    with pytest.raises(ValueError, match="v_accel_max: expected a positive number"):
+        AccelerationLimits(-1.0, 3.2)
+    assert AccelerationLimits.from_parameters(0.0, 3.2) == AccelerationLimits(None, 3.2)
+    with pytest.raises(ValueError, match="omega: non-finite"):
+        AccelerationLimits(2.5, 3.2).ramp(np.zeros((1, 2)), np.array([0.1]), np.array([math.nan]), 0.01)

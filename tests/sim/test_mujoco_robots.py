@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from cmas_common.actuators import AccelerationLimits
 from cmas_sim.burger import Burger
 from cmas_sim.kinematics import rk4_step
 from cmas_sim.mujoco_robots import MujocoTeam
@@ -61,6 +62,25 @@ def test_encoder_odometry_drifts_when_the_wheels_slip():
     assert team.odometry.poses[0, 0] > 0.2  # what the encoders counted
     assert team.poses[0, 0] < 0.12  # what the robot did
     assert team.odometry.twist[0, 0] > team.twist[0, 0] + 0.05
+
+
+def test_a_hard_turn_slips_the_wheels_and_the_drives_ramp_does_not():
+    """Full speed on the tightest turn, from rest, then a stop (the paper mission's start is as
+    hard): stepped, the Burger's wheels slip and its odometry's heading is off the truth by about
+    10 mrad; ramped at 2.5 m/s² and 3.2 rad/s² (Nav2's velocity smoother), they roll."""
+    drift = {}
+    for ramped in (False, True):
+        team, ramp, applied = MujocoTeam(np.zeros((1, 3)), DT), AccelerationLimits(2.5, 3.2), np.zeros((1, 2))
+        for v, omega, seconds in ((0.22, 2.84, 1.0), (0.0, 0.0, 0.5)):
+            for _ in range(round(seconds / DT)):
+                command = np.array([v]), np.array([omega])
+                if ramped:
+                    command = ramp.ramp(applied, *command, DT)
+                    applied = np.column_stack(command)
+                team.step(*command)
+        drift[ramped] = abs(team.odometry.poses[0, 2] - team.poses[0, 2])
+    assert drift[False] > 0.005, drift  # slipped
+    assert drift[True] < 0.001, drift  # rolled
 
 
 def test_encoder_odometry_integrates_the_wheels_as_a_driver_does():

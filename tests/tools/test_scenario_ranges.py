@@ -130,6 +130,10 @@ BAD: dict[str, tuple[Callable[[dict], object], str]] = {
         lambda d: d.update(external={"odom_wait": 1e300}),
         "external.odom_wait: expected a positive number up to 3600 s, got 1e+300",
     ),
+    "drive": (
+        lambda d: d["limits"].update(v_accel_max=1e300),
+        "limits.v_accel_max: expected a positive number up to 1000 m/s^2, got 1e+300",
+    ),
     "clock-rate": (
         lambda d: d["rates"].update(clock=1e300),
         "rates.clock: expected a positive number up to 1000 Hz, got 1e+300",
@@ -153,7 +157,7 @@ def test_the_edges_of_the_ranges_load():
         d["followers"][1].update(leader_weight=sc.MAX_WEIGHT)
         d["followers"][2].update(neighbours={"follower_1": sc.MAX_WEIGHT})
         d["leader"]["kanayama"] = {"kx": sc.MAX_GAIN, "ky": sc.MAX_GAIN, "ktheta": sc.MAX_GAIN}
-        d["limits"].update(v_max=sc.MAX_SPEED, omega_max=sc.MAX_TURN_RATE)
+        d["limits"].update(v_max=sc.MAX_SPEED, omega_max=sc.MAX_TURN_RATE, omega_accel_max=sc.MAX_ACCELERATION)
         d["noise"].update(position_std=sc.MAX_POSITION_STD, heading_std=math.pi)
         d["safety"].update(odom_timeout=sc.MAX_WAIT, neighbour_timeout=sc.MAX_WAIT, cmd_timeout=sc.MAX_WAIT)
         d["reference"].update(radius=1.0, speed=sc.MAX_SPEED / 2, start_phase=-sc.MAX_ANGLE)  # 50 rad/s
@@ -161,6 +165,7 @@ def test_the_edges_of_the_ranges_load():
     scenario = scenario_from_dict(edited(edges), PAPER)
     assert scenario.followers[0].pose == (1e6, -1e6, 1000.0) and scenario.followers[0].initial_speed == -100.0
     assert scenario.v_max == 100.0 and scenario.noise["heading_std"] == math.pi
+    assert scenario.drive.omega_accel_max == 1000.0 and scenario.drive.v_accel_max is None
 
 
 @pytest.mark.parametrize("name", shipped_scenarios())

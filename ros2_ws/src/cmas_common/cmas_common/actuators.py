@@ -1,6 +1,8 @@
 """Actuator limits of a differential-drive robot (ROS-free).
 
-The controllers saturate what they send, and the simulator what it applies, with this one class.
+The controllers saturate what they send, and the simulator what it applies, with
+:class:`ActuatorLimits`. :class:`AccelerationLimits` is the robot's drive: the simulator ramps
+what it applies towards the command at most that fast (the controllers do not know it).
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ActuatorLimits", "require_finite"]
+__all__ = ["AccelerationLimits", "ActuatorLimits", "require_finite"]
 
 
 @dataclass(frozen=True)
@@ -25,18 +27,7 @@ class ActuatorLimits:
     omega_max: float | None = None
 
     def __post_init__(self):
-        for name in ("v_max", "omega_max"):
-            value = getattr(self, name)
-            if value is None:
-                continue
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, (int, float, np.floating))
-                or math.isnan(value)
-                or value <= 0
-            ):
-                raise ValueError(f"{name}: expected a positive number, inf or None, got {value!r}")
-            object.__setattr__(self, name, float(value))
+        _check_bounds(self, ("v_max", "omega_max"))
 
     @classmethod
     def from_parameters(cls, v_max: float, omega_max: float) -> ActuatorLimits:
@@ -72,6 +63,63 @@ class ActuatorLimits:
         if v_out.ndim == 0 and omega_out.ndim == 0:
             return float(v_out), float(omega_out)
         return v_out, omega_out
+
+
+@dataclass(frozen=True)
+class AccelerationLimits:
+    """A robot's drive: |dv/dt| <= v_accel_max (m/s²), |domega/dt| <= omega_accel_max (rad/s²).
+
+    ``None`` or ``math.inf`` means no limit. What the drive does is :meth:`ramp`: at each physics
+    step the velocity applied moves towards the command by at most the limit times the step, in
+    speeding up and in slowing down alike (a stop too: a robot brakes at the limit). Nav2's velocity
+    smoother defaults are ``AccelerationLimits(2.5, 3.2)``.
+    """
+
+    v_accel_max: float | None = None
+    omega_accel_max: float | None = None
+
+    def __post_init__(self):
+        _check_bounds(self, ("v_accel_max", "omega_accel_max"))
+
+    @classmethod
+    def from_parameters(cls, v_accel_max: float, omega_accel_max: float) -> AccelerationLimits:
+        """From ROS parameters, which cannot be null: 0 (or less) means unlimited."""
+        v, omega = float(v_accel_max), float(omega_accel_max)
+        return cls(v if v > 0 else None, omega if omega > 0 else None)
+
+    @property
+    def limited(self) -> bool:
+        """True when at least one acceleration is bounded."""
+        return any(b is not None and math.isfinite(b) for b in (self.v_accel_max, self.omega_accel_max))
+
+    def ramp(self, applied: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(v, omega) (n,) each moved from ``applied`` (n, 2: the last step's v, omega) by at most
+        the limit times ``dt`` (s)."""
+        require_finite(v=np.asarray(v, dtype=float), omega=np.asarray(omega, dtype=float))
+        return (
+            _towards(applied[:, 0], np.asarray(v, dtype=float), self.v_accel_max, dt),
+            _towards(applied[:, 1], np.asarray(omega, dtype=float), self.omega_accel_max, dt),
+        )
+
+
+def _towards(start: np.ndarray, goal: np.ndarray, rate: float | None, dt: float) -> np.ndarray:
+    return goal if rate is None else start + np.clip(goal - start, -rate * dt, rate * dt)
+
+
+def _check_bounds(limits, names: tuple[str, ...]) -> None:
+    """Each of ``names`` of the frozen ``limits`` a positive float, inf or None, else ValueError."""
+    for name in names:
+        value = getattr(limits, name)
+        if value is None:
+            continue
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float, np.floating))
+            or math.isnan(value)
+            or value <= 0
+        ):
+            raise ValueError(f"{name}: expected a positive number, inf or None, got {value!r}")
+        object.__setattr__(limits, name, float(value))
 
 
 def _clip(value: np.ndarray, bound: float | None) -> np.ndarray:

@@ -58,7 +58,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
 
-from cmas_common.actuators import ActuatorLimits
+from cmas_common.actuators import AccelerationLimits, ActuatorLimits
 from cmas_common.atomic import write_json_atomic
 from cmas_common.cdr import OdometryWire, surroundings_bytes, twist_command
 from cmas_common.conversions import time_msg
@@ -103,6 +103,7 @@ class SimulatorNode(Managed, Node):
         self.cmd_timeout = p["cmd_timeout"]
         self.limits = ActuatorLimits.from_parameters(p["v_max"], p["omega_max"])
         self.robot_limits = self._robot_limits(p)
+        self.drive = AccelerationLimits.from_parameters(p["v_accel_max"], p["omega_accel_max"])
         self.position_std = p["noise_position_std"]
         self.heading_std = p["noise_heading_std"]
         self.rng = np.random.default_rng(p["noise_seed"])
@@ -120,14 +121,7 @@ class SimulatorNode(Managed, Node):
         n = len(self.robots)
         self.disturbance = self._disturbances(p)  # key -> (n,) array; empty: no disturbance
         self._backend(p, np.array(poses, dtype=float).reshape(n, 3))
-        self.commands = np.zeros((n, 2))  # as received (then saturated when applied)
-        self.applied = np.zeros((n, 2))
-        self.cmd_time = np.full(n, -math.inf)  # simulated time of each robot's last command
-        self.stale = np.zeros(n, dtype=bool)
-        self.commands_received = [0] * n
-        self.commands_missing = [0] * n  # control steps that went on without the robot's answer
-        self.extra_commands = [0] * n  # commands after the robot's answer to the current step
-        self.bad_commands = [0] * n
+        self._commands(n)
         self.answered = np.zeros(n, dtype=bool)  # lockstep: who answered the current step
         self.control_steps = 0  # control steps published
         self.late_steps = 0  # of them, published more than one control period behind the pacing
@@ -166,6 +160,18 @@ class SimulatorNode(Managed, Node):
         if autostart:
             self.start()
 
+    def _commands(self, n: int) -> None:
+        """The robots' commands: as received, as their drives ramp them, as applied; their times and counts."""
+        self.commands = np.zeros((n, 2))  # as received (then saturated when applied)
+        self.ramped = np.zeros((n, 2))  # what the drives made of them (the drives' ramp, before disturbances)
+        self.applied = np.zeros((n, 2))  # what the robots did at the last physics step
+        self.cmd_time = np.full(n, -math.inf)  # simulated time of each robot's last command
+        self.stale = np.zeros(n, dtype=bool)
+        self.commands_received = [0] * n
+        self.commands_missing = [0] * n  # control steps that went on without the robot's answer
+        self.extra_commands = [0] * n  # commands after the robot's answer to the current step
+        self.bad_commands = [0] * n
+
     def _frames(self) -> None:
         """REP 105 frames (:mod:`cmas_sim.frames`): odometry in ``<robot>/odom``, the true pose in
         the world frame, both of ``<robot>/base_footprint``; /tf and /tf_static of the team."""
@@ -193,11 +199,13 @@ class SimulatorNode(Managed, Node):
         )
 
     def _limits_text(self) -> str:
-        """The team's limits, or each robot's where they differ."""
+        """The team's limits, or each robot's where they differ, and the drives' accelerations."""
+        drive = f", drives {self.drive}" if self.drive.limited else ""
         if self.robot_limits is None:
-            return str(self.limits)
+            return f"{self.limits}{drive}"
         v_max, omega_max = self.robot_limits
-        return ", ".join(f"{r} {v:g} m/s {w:g} rad/s" for r, v, w in zip(self.robots, v_max, omega_max, strict=True))
+        each = zip(self.robots, v_max, omega_max, strict=True)
+        return ", ".join(f"{r} {v:g} m/s {w:g} rad/s" for r, v, w in each) + drive
 
     def _check_steps(self) -> None:
         """The physics, control and clock rates as whole ratios, and the mission's steps."""
@@ -412,6 +420,9 @@ class SimulatorNode(Managed, Node):
         else:  # each robot its own
             v_max, omega_max = self.robot_limits
             v, omega = np.clip(v, -v_max, v_max), np.clip(omega, -omega_max, omega_max)
+        if self.drive.limited:  # the robots start at rest
+            v, omega = self.drive.ramp(self.ramped, v, omega, self.dt)
+            self.ramped = np.column_stack([v, omega])
         if self.disturbance:
             v, omega = disturb_command(v, omega, **self.disturbance)
         self.applied = np.column_stack([v, omega])

@@ -59,6 +59,8 @@ PARAMETERS: Table = (
     ParameterSpec("cmd_timeout", 0.25, "a robot whose last command is older than this is stopped", "s", (0.0, INF)),
     _agents("v_max", "actuator limit on |v| of every robot (0: none)"),
     _agents("omega_max", "actuator limit on |omega| of every robot (0: none)"),
+    ParameterSpec("v_accel_max", 0.0, "every robot's drive: limit on |dv/dt| (0: none)", "m/s^2", (0.0, INF)),
+    ParameterSpec("omega_accel_max", 0.0, "every robot's drive: limit on |domega/dt| (0: none)", "rad/s^2", (0.0, INF)),
     ParameterSpec("noise_position_std", 0.0, "standard deviation of the odometry's position noise", "m", (0.0, INF)),
     ParameterSpec("noise_heading_std", 0.0, "standard deviation of the odometry's heading noise", "rad", (0.0, INF)),
     ParameterSpec("noise_seed", 0, "the seed of the odometry noise", range=(0, 2**63 - 1)),

@@ -315,13 +315,22 @@ def team_scenario(spec: TeamSpec, base: Scenario) -> dict[str, Any]:
         "reference": dict(base.reference),
         "leader": leader,
         "followers": followers,
-        "limits": {"v_max": base.v_max, "omega_max": base.omega_max},
+        "limits": {"v_max": base.v_max, "omega_max": base.omega_max, **_drive(base)},
         "noise": _section(base, "noise", base.noise),
         "safety": _section(base, "safety", base.safety) | _filter_section(spec, base),
     }
+    if base.simulator != "kinematic":  # what moves the robots, as the base says
+        data["simulator"] = base.simulator
+        data["mujoco"] = {"friction": base.friction}
     if places is not None:
         data["protocol"] = "formation"
     return data
+
+
+def _drive(base: Scenario) -> dict[str, float]:
+    """The base's drives' accelerations (``limits.v_accel_max``, ``omega_accel_max``) it gives."""
+    given = {"v_accel_max": base.drive.v_accel_max, "omega_accel_max": base.drive.omega_accel_max}
+    return {key: value for key, value in given.items() if value is not None}
 
 
 def _filter_section(spec: TeamSpec, base: Scenario) -> dict[str, Any]:
@@ -359,6 +368,8 @@ _COMMENTS = {
     "leader.synthesis": "used to synthesize the gains when the file is missing",
     "limits.v_max": "m/s; null = unlimited (the paper's assumption)",
     "limits.omega_max": "rad/s",
+    "limits.v_accel_max": "m/s^2: each robot's drive ramps its speed at most this fast",
+    "limits.omega_accel_max": "rad/s^2",
     "noise.position_std": "m, Gaussian noise added to published odometry positions",
     "noise.heading_std": "rad, Gaussian noise added to published odometry headings",
     "safety.odom_timeout": "s (wall): an agent without fresh odometry stops (publishes zero cmd_vel)",
@@ -444,7 +455,7 @@ def scenario_text(data: Mapping[str, Any], spec: TeamSpec, base: Scenario, comma
         "#",
         "# Written by cmas scenario generate (cmas_tools.generate); made again by:",
         f"#   {command}",
-        f"#   - base: reference, leader, rates, limits, noise and safety of {base.name} ({base.path}).",
+        f"#   - base: reference, leader, rates, limits, noise, safety and simulator of {base.name} ({base.path}).",
         f"#   - followers: {layout};",
         f"#     heading {base.leader.pose[2]:.6g} rad (the leader's), initial speed 0. Minimum distance "
         f"between two robots: {spacing:.6g} m (asked: {spec.spacing:g} m).",
@@ -464,6 +475,9 @@ def scenario_text(data: Mapping[str, Any], spec: TeamSpec, base: Scenario, comma
     lines += [f"  - {flow(entry)}" for entry in data["followers"]]
     for name in ("limits", "noise", "safety"):
         lines += _block(data, name)
+    if "simulator" in data:
+        lines.append(_line("", "simulator", data["simulator"], "what moves the robots (the base's)"))
+        lines += _block(data, "mujoco")
     return "\n".join(lines) + "\n"
 
 

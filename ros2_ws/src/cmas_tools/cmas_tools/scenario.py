@@ -27,6 +27,11 @@ every other edge ideal).
 ``cmas run --simulator`` overrides it), and the optional ``mujoco: {friction: f}`` sets the wheels'
 sliding friction on the floor there (default 1.0; ice is about 0.02).
 
+``limits:`` may give, beside ``v_max`` and ``omega_max``, the robots' drives' accelerations
+``v_accel_max`` (m/s²) and ``omega_accel_max`` (rad/s²): the simulator then ramps what each robot
+does towards its command at most that fast, on either backend (:class:`AccelerationLimits`,
+``scenarios/paper-burger.yaml``). The controllers do not know of it, and no certificate covers it.
+
 The optional ``external:`` section says how ``cmas run --external-robots`` reaches robots that
 are outside cmas (Gazebo, real robots; :class:`ExternalRobot`, docs/real-robots.md): each robot's
 namespace and topic names, and where its odometry frame's origin sits in the world frame.
@@ -43,6 +48,7 @@ from typing import Any
 import numpy as np
 
 from cmas_common import agent_parameters
+from cmas_common.actuators import AccelerationLimits
 from cmas_common.fields import Fields, read_yaml
 from cmas_common.impairments import ActuatorDisturbance, NetworkSpec
 from cmas_common.parameters import default
@@ -58,6 +64,7 @@ from cmas_sim import sim_parameters
 from cmas_sim.backends import SIMULATORS
 from cmas_sim.rates import default_clock_rate, whole_ratio
 from cmas_tools.scenario_fields import (
+    MAX_ACCELERATION,
     MAX_ANGLE,
     MAX_CONTROL_RATE,
     MAX_COORDINATE,
@@ -149,6 +156,22 @@ class Scenario:
     team: TeamSpec = field(default_factory=TeamSpec)  # protocol, observer, places, safety filter
     simulator: str = "kinematic"  # what moves the robots (cmas_sim.backends); cmas run --simulator overrides it
     friction: float = 1.0  # simulator mujoco: the wheels' sliding friction on the floor (``mujoco: {friction}``)
+    drive: AccelerationLimits = field(default_factory=AccelerationLimits)  # limits.{v,omega}_accel_max: the drives'
+
+    @property
+    def beyond_unicycles(self) -> str:
+        """What moves the robots other than ideal unicycles (the field, for a message), or ``""``."""
+        if self.simulator != "kinematic":
+            return f"simulator: {self.simulator}"
+        return "limits: the drives' accelerations" if self.drive.limited else ""
+
+    def check_unicycles(self, who: str) -> None:
+        """ValueError when the robots are more than the ideal unicycles ``who`` moves (an offline path)."""
+        if self.beyond_unicycles:
+            raise ValueError(
+                f"{self.path}: {self.beyond_unicycles}: {who} moves ideal unicycles (RK4, no drive, no physics); "
+                "run it with cmas run"
+            )
 
     def external_robot(self, robot: str) -> ExternalRobot:
         """How ``cmas run --external-robots`` reaches ``robot`` (the defaults without a section)."""
@@ -271,6 +294,8 @@ _TOP_KEYS = {
     "observer",
 }
 _IMPAIRMENT_KEYS = {"odom_delay", "disturbance"}
+#: The drives' accelerations in ``limits:`` (:class:`AccelerationLimits`'s fields) and their units.
+DRIVE_KEYS = {"v_accel_max": "m/s^2", "omega_accel_max": "rad/s^2"}
 #: the ``mujoco: {friction}`` a typo would not reach (ice is 0.02, rubber on concrete about 1)
 MAX_FRICTION = 10.0
 # the nodes' defaults, from their parameter tables
@@ -341,7 +366,7 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
     defaults = _robot_impairments(top.mapping("robot_defaults", {}, allowed=_IMPAIRMENT_KEYS), RobotImpairments())
     leader = _leader(top, path, defaults)
     followers = _followers(top, leader, defaults)
-    limits = top.mapping("limits", {}, allowed={"v_max", "omega_max"})
+    limits = top.mapping("limits", {}, allowed={"v_max", "omega_max", *DRIVE_KEYS})
     safety = top.mapping("safety", {}, allowed=set(_SAFETY_DEFAULTS) | FILTER_KEYS | {SWITCH})
     reference = reference_ranges(top.mapping("reference")).data
     scenario = Scenario(
@@ -363,6 +388,12 @@ def scenario_from_dict(data: Any, path: Path) -> Scenario:
         simulator=top.text("simulator", default(_SIM, "simulator"), choices=SIMULATORS),
         friction=top.mapping("mujoco", {}, allowed={"friction"}).number(
             "friction", default(_SIM, "friction"), positive=True, maximum=MAX_FRICTION
+        ),
+        drive=AccelerationLimits(
+            *(
+                limits.number(k, None, positive=True, allow_none=True, maximum=MAX_ACCELERATION, unit=u)
+                for k, u in DRIVE_KEYS.items()
+            )
         ),
     )
     _check_mission(top, scenario)

@@ -24,9 +24,11 @@ MAX_CONTROL_RATE = 1_000.0
 #: the world frame's origin (float64 still resolves 1e-10 m there); angles (headings, phases):
 #: 1000 rad, 159 turns; a mission: one day of simulated time; times inside it (timeouts, delays,
 #: waits): an hour; graph weights and Kanayama gains: 1000 (the shipped ones are 1 to 17);
-#: odometry noise: 100 m and pi rad of standard deviation.
+#: odometry noise: 100 m and pi rad of standard deviation; a drive's accelerations: 1000 m/s² and
+#: rad/s² (a TurtleBot3 under Nav2's velocity smoother: 2.5 and 3.2).
 MAX_SPEED = 100.0  # m/s
 MAX_TURN_RATE = 100.0  # rad/s
+MAX_ACCELERATION = 1000.0  # m/s², rad/s²
 MAX_COORDINATE = 1e6  # m
 MAX_ANGLE = 1000.0  # rad
 MAX_DURATION = 86_400.0  # s

@@ -22,6 +22,7 @@ def formation_setup(scenario, duration: float | None = None) -> FormationSetup:
     ``sensing_loss`` become the delay and loss of every message (the offline team's filter works on
     the states of its network). ValueError naming what does not map."""
     team, reference = scenario.team, scenario.reference
+    scenario.check_unicycles("the formation team offline")
     if not team.formation:
         raise ValueError(f"{scenario.path}: protocol: expected formation for the formation team offline")
     if reference.get("type") != "circle" or reference.get("direction", 1) != 1:

@@ -185,6 +185,11 @@ def command(argv: list[str]) -> int:
         gf = _design(gains)
     except (ScenarioError, GainFileError) as exc:
         raise UsageError(str(exc)) from None
+    if scenario.beyond_unicycles:  # the proof's loop is the saturated unicycle
+        raise UsageError(
+            f"{args.scenario}: {scenario.beyond_unicycles}: the certificate's loop is the sampled unicycle with "
+            "saturated inputs, which these robots are not; certify the scenario without it (paper-limited)"
+        )
     horizon = args.horizon or float(scenario.duration)
     v_r, omega_r, reference_pose = _reference_twist(scenario, args.scenario, horizon)
     limits = ActuatorLimits(scenario.v_max, scenario.omega_max)

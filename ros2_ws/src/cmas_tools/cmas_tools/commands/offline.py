@@ -32,7 +32,7 @@ def offline_leader_run(
 ):
     """The offline ``TrackingRun`` of the scenario's leader (gains checked against its reference
     over the run, as :func:`cmas_leader.controllers.make_controller` does)."""
-
+    scenario.check_unicycles("the offline leader")
     reference = scenario.trajectory()
     duration = duration or scenario.duration
     law, notes = scenario.leader_law(duration, controller, gains, allow_uncertified, allow_clipping)

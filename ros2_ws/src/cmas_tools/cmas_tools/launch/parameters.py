@@ -155,6 +155,8 @@ def _simulator(scenario: Scenario, stats: Path, duration: float, speed: float, l
         "stats_file": str(stats / "simulator.json"),
         "min_odom_subscribers": 2,  # the agent and the recorder
         **limits,
+        "v_accel_max": scenario.drive.v_accel_max or 0.0,
+        "omega_accel_max": scenario.drive.omega_accel_max or 0.0,
         **_sensing(scenario),
     }
     specs: list[LeaderSpec | FollowerSpec] = [scenario.leader, *scenario.followers]

@@ -136,8 +136,10 @@ class TeamModel:
 
 
 def _refuse_what_the_batch_does_not_run(scenario: Scenario) -> None:
-    """ValueError for a team the batch does not simulate: a killed agent, the formation protocol,
-    the safety filter, the observer, a robot with limits of its own."""
+    """ValueError for a team the batch does not simulate: robots that are not ideal unicycles, a
+    killed agent, the formation protocol, the safety filter, the observer, a robot with limits of
+    its own."""
+    scenario.check_unicycles("the team offline")
     kills = [f for f in scenario.faults if f.kind == "kill"]
     if kills:  # a process killed and restarted by cmas run --respawn: nothing here to kill
         raise ValueError(
