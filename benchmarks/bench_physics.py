@@ -4,10 +4,10 @@
    (:func:`cmas_sim.kinematics.rk4_step`) at the simulator's 200 Hz physics step: straight lines,
    turns on the spot, an arc, and the paper's circle (0.2 m/s, 0.1 rad/s, one lap) at low speed;
    the gap between the two at the end and at worst, and how far the encoder odometry drifted.
-2. **Closed loop**: the paper mission with the Burger's limits (``paper-limited``, one lap) through
-   ``scripts/cmas run --speed 0`` on each backend, for the bounded convex leader and the tuned
-   Kanayama one: the leader's RMS by its odometry (and, on MuJoCo, by its true pose), the ratio to
-   the kinematic run, the drift.
+2. **Closed loop**: the paper mission with the Burger's limits (``paper-limited``, one lap; and
+   ``paper-burger``, the same with the drives' accelerations) through ``scripts/cmas run --speed 0``
+   on each backend, for the bounded convex leader and the tuned Kanayama one: the leader's RMS by
+   its odometry (and, on MuJoCo, by its true pose), the ratio to the kinematic run, the drift.
 3. **Cost**: one control step (four physics steps) of the backend alone for the paper team and for
    50 robots, and the paper mission at real time (``--speed 1``, a process per node) on each
    backend: the simulator process's CPU, its late steps and the real-time factor.
@@ -18,6 +18,7 @@
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import os
@@ -36,7 +37,9 @@ from cmas_sim.kinematics import rk4_step
 
 SECTION = "## The physics backend (MuJoCo Burger) against the kinematic one"
 DT = 0.005  # the scenarios' physics step (200 Hz)
-SCENARIO = share_path("cmas_tools", "scenarios", "paper-limited.yaml")
+SCENARIOS = share_path("cmas_tools", "scenarios")
+#: the closed loop's missions: the Burger's limits, without and with its drives' accelerations
+CLOSED_LOOP = ("paper-limited", "paper-burger")
 #: (name, v m/s, omega rad/s, seconds) driven from rest, held
 OPEN_LOOP = [
     ("straight, 0.10 m/s", 0.10, 0.0, 10.0),
@@ -79,10 +82,13 @@ def step_cost(simulator: str, robots: int, steps: int = 500) -> float:
     return 1e6 * (time.process_time() - start) / steps
 
 
-def mission(simulator: str, controller: str, duration: float, speed: float, domain_id: int, out: Path) -> dict:
-    """One ``cmas run`` of the Burger paper mission; what its metrics and simulator say."""
+def mission(
+    scenario: str, simulator: str, controller: str, duration: float, speed: float, domain_id: int, out: Path
+) -> dict:
+    """One ``cmas run`` of a shipped Burger mission; what its metrics and simulator say."""
     layout = ["--layout", "one-process"] if speed == 0 else []
-    command = [str(REPO / "scripts" / "cmas"), "run", "--scenario", str(SCENARIO), "--simulator", simulator]
+    path = SCENARIOS / f"{scenario}.yaml"
+    command = [str(REPO / "scripts" / "cmas"), "run", "--scenario", str(path), "--simulator", simulator]
     command += ["--controller", controller, "--duration", str(duration), "--speed", str(speed), "--out", str(out)]
     command += ["--domain-id", str(domain_id), "--progress", "off", "--no-viz", *layout]
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain_id)}
@@ -121,14 +127,14 @@ def open_loop_table() -> list[str]:
 
 def closed_loop_table(duration: float, domain_id: int, tmp: Path) -> list[str]:
     lines = [
-        "| leader | backend | RMS x (m) | RMS y (m) | RMS x, y by the true pose (m) | ratio to kinematic (x, y) "
+        "| scenario | leader | backend | RMS x (m) | RMS y (m) | RMS x, y by the true pose (m) | ratio to kinematic (x, y) "
         "| second half: RMS x by odometry, by the true pose (m) | the leader's drift at the end, at worst (mm) "
         "| its heading drift at the end (mrad) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for controller in ("convex", "kanayama"):
+    for scenario, controller in itertools.product(CLOSED_LOOP, ("convex", "kanayama")):
         runs = {
-            s: mission(s, controller, duration, 0.0, domain_id, tmp / f"{controller}-{s}")
+            s: mission(scenario, s, controller, duration, 0.0, domain_id, tmp / f"{scenario}-{controller}-{s}")
             for s in ("kinematic", "mujoco")
         }
         base = runs["kinematic"]["rms"]
@@ -142,7 +148,7 @@ def closed_loop_table(duration: float, domain_id: int, tmp: Path) -> list[str]:
                 f"{r['true']['rms_x_second_half']:.4f}" if r["true"] else "the same"
             )
             lines.append(
-                f"| {controller} | {simulator} | {r['rms'][0]:.4f} | {r['rms'][1]:.4f} | {true} | {ratio} | {half} "
+                f"| {scenario} | {controller} | {simulator} | {r['rms'][0]:.4f} | {r['rms'][1]:.4f} | {true} | {ratio} | {half} "
                 f"| {drift} | {heading} |"
             )
     return lines
@@ -156,7 +162,7 @@ def cost_table(paced: float, domain_id: int, tmp: Path) -> list[str]:
     ]
     for simulator in ("kinematic", "mujoco"):
         small, large = step_cost(simulator, 6), step_cost(simulator, 50, steps=100)
-        r = mission(simulator, "convex", paced, 1.0, domain_id, tmp / f"paced-{simulator}")
+        r = mission("paper-limited", simulator, "convex", paced, 1.0, domain_id, tmp / f"paced-{simulator}")
         cpu = "n/a" if r["sim_cpu"] is None else f"{r['sim_cpu']:.1f}"
         lines.append(
             f"| {simulator} | {small:.0f} | {large:.0f} | {cpu} | {r['late']} of {r['steps']} | {r['rtf']:.3f} |"
@@ -188,7 +194,8 @@ def main() -> int:
             "",
             *opened,
             "",
-            f"Closed loop: `paper-limited` (Burger limits), {args.duration:g} s, `cmas run --speed 0 --one-process`.",
+            f"Closed loop: `paper-limited` (Burger limits) and `paper-burger` (the same, and the drives ramp at "
+            f"2.5 m/s², 3.2 rad/s²), {args.duration:g} s, `cmas run --speed 0 --one-process`.",
             "",
             *closed,
             "",
