@@ -184,14 +184,24 @@ def test_a_twist_stamped_answers_its_odometry_in_the_base_frame_and_a_stop_is_st
 
 def test_the_team_stop_leaves_the_robot_with_a_zero_command_and_nothing_more_is_decided(ros_context, executor):
     """One std_msgs/Empty on /cmas/stop, as ``ros2 topic pub`` sends it (default QoS): a zero
-    command at once, then no decision on the odometry that keeps coming."""
+    command at once, the stop sent on once from the agent's own writer (for the nodes that had
+    not matched the sender yet), then no decision on the odometry that keeps coming."""
     agent = external_probe(ros_context, start=0.0)
+    listener = rclpy.create_node("listener", context=ros_context)
+    executor.add_node(listener)
+    heard: list = []
+    listener.create_subscription(Empty, "/cmas/stop", heard.append, 10)
     odom, commands, (stop,) = robot_driver(ros_context, executor, agent, Twist, 10, (Empty, "/cmas/stop"))
+    assert spin_until(executor, lambda: agent.team_stop_relay.get_subscription_count() >= 2)  # the listener's too
     odom.publish(odometry(1.0, 0.0, 0.0, 0.0))
     assert spin_until(executor, lambda: len(commands) >= 1) and commands[-1].linear.x > 0
     stop.publish(Empty())
-    assert spin_until(executor, lambda: agent.team_stop_at is not None and len(commands) >= 2)
+    assert spin_until(executor, lambda: agent.team_stop_at is not None and len(commands) >= 2 and len(heard) >= 2)
     assert (commands[-1].linear.x, commands[-1].angular.z) == (0.0, 0.0) and agent.team_stop_at == 1.0
+    stop.publish(Empty())  # a second stop: heard, not sent on again
+    assert spin_until(executor, lambda: len(heard) >= 3)
+    spin_until(executor, lambda: False, timeout=0.3)
+    assert len(heard) == 3, "the driver's two stops and the agent's one"
     decided = len(agent.seen)
     for k in range(1, 6):  # odometry goes on: no decision, no command
         odom.publish(odometry(1.0 + 0.03 * k, 0.0, 0.0, 0.0))

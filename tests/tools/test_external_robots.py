@@ -331,6 +331,7 @@ def test_the_team_wide_stop_from_another_node_stops_every_robot_and_ends_the_run
     assert robots.last == dict.fromkeys(ROBOTS, (0.0, 0.0)), "every robot is left with a zero command"
     metrics = json.loads((out / "bag" / "metrics.json").read_text())
     assert metrics["status"] == "stopped" and set(metrics["health"]["team_stop"]) == set(ROBOTS)
-    assert metrics["recording"]["recorded"]["/cmas/stop"] == 1, "the stop is in the bag"
+    # the stop is in the bag, and each agent's and cmas run's sending it on
+    assert metrics["recording"]["recorded"]["/cmas/stop"] == 1 + len(ROBOTS) + 1
     stops = {r: json.loads((out / "stats" / f"{r}.json").read_text())["team_stop"] for r in ROBOTS}
     assert all(t is not None and 0.0 < t < 60.0 for t in stops.values()), stops

@@ -180,8 +180,9 @@ def test_a_signal_after_the_missions_end_keeps_the_result_and_gives_its_exit_cod
 
 
 def test_the_team_wide_stop_ends_a_simulated_run_stopped(tmp_path, domain_id, ros_context, executor):
-    """/cmas/stop works in a simulated run too: every agent stops deciding, cmas run ends the run
-    (the simulator, the agents, the recorder in order) with the status stopped."""
+    """/cmas/stop works in a simulated run too: every agent stops deciding and sends the stop on
+    once, cmas run ends the run (the simulator, the agents, the recorder in order) with the status
+    stopped."""
     from std_msgs.msg import Empty
 
     proc, out, log = start_run(tmp_path, domain_id)
@@ -205,4 +206,31 @@ def test_the_team_wide_stop_ends_a_simulated_run_stopped(tmp_path, domain_id, ro
     assert "run: status: stopped" in text and "team_stop: " in text and "leader at t=" in text, text
     metrics = json.loads((out / "bag" / "metrics.json").read_text())
     assert metrics["status"] == "stopped" and len(metrics["health"]["team_stop"]) == 6
-    assert metrics["recording"]["recorded"]["/cmas/stop"] == 1
+    # the operator's stop, each agent's sending it on, cmas run's
+    assert metrics["recording"]["recorded"]["/cmas/stop"] == 1 + 6 + 1
+
+
+def test_cmas_run_sends_the_stop_on_once_for_the_nodes_that_missed_the_sender(ros_context, executor):
+    """A reader that had not matched the operator's new writer misses a volatile stop; cmas run (as
+    every agent) sends it on once from its own writer, matched since before the start."""
+    from std_msgs.msg import Empty
+
+    from cmas_tools.launch.supervision import TeamStopWatch
+
+    rclpy = __import__("rclpy")
+    runner, listener = (rclpy.create_node(name, context=ros_context) for name in ("cmas_run", "listener"))
+    for node in (runner, listener):
+        executor.add_node(node)
+    watch, heard = TeamStopWatch(runner), []
+    listener.create_subscription(Empty, "/cmas/stop", heard.append, 10)
+    deadline = time.monotonic() + 10
+    while watch.publisher.get_subscription_count() < 2 and time.monotonic() < deadline:  # its own and the listener
+        executor.spin_once(timeout_sec=0.05)
+    assert watch.outcome() is None
+    watch._on_stop(Empty())  # as the operator's stop arrives
+    watch._on_stop(Empty())  # and a second one, or an agent's sending it on
+    deadline = time.monotonic() + 1.0
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    assert len(heard) == 1, "sent on once"
+    assert watch.heard == 3 and watch.outcome() is not None, "its own sending it on is heard too"

@@ -21,7 +21,9 @@ impairment whose delay margin is finite (docs/robustness.md).
 
 **The team-wide stop** (:mod:`cmas_common.team_stop`): a message on ``/cmas/stop``, from anyone,
 makes the agent send one zero command at once and decide nothing more, whatever its robot and
-its mission (``team_stop`` in its statistics: the mission time of its last odometry then).
+its mission (``team_stop`` in its statistics: the mission time of its last odometry then), and
+send the stop on once from its own writer, for the nodes that had not yet matched the sender's
+(:mod:`cmas_common.team_stop`). A stop after the mission's end changes nothing.
 
 Statistics (``stats_file``, JSON): what it published, ``odom_received``, ``nan_odom``, and
 ``watchdog_stops`` / ``odom_stalls`` with the simulated stamps of the last odometry before each
@@ -192,6 +194,7 @@ class AgentNode(Managed, Node):
         self.odom_stall_stamps: list[float] = []  # the stalls it only logged (lockstep source)
         self.team_stop_at: float | None = None  # mission time of the last odometry when /cmas/stop came
         self.create_subscription(Empty, TEAM_STOP_TOPIC, self._on_team_stop, TEAM_STOP_QOS)
+        self.team_stop_relay = self.create_publisher(Empty, TEAM_STOP_TOPIC, TEAM_STOP_QOS)
         safety = declare(self, SAFETY)
         self.safety = self._safety_layer(safety)
         self.pending: tuple[float, tuple[float, float, float]] | None = None  # a decision awaiting its report
@@ -351,9 +354,9 @@ class AgentNode(Managed, Node):
         self._zero_command()
 
     def _on_team_stop(self, _msg: Empty) -> None:
-        """``/cmas/stop``: one zero command now, and nothing decided from then on (a second stop
-        changes nothing)."""
-        if self.team_stop_at is not None:
+        """``/cmas/stop``: one zero command now, nothing decided from then on, and the stop sent on
+        once (a second stop, or one after the mission's end, changes nothing)."""
+        if self.team_stop_at is not None or self.mission_over:
             return
         self.team_stop_at = self.last_odom_stamp
         self.mission_over, self.pending = True, None
@@ -361,6 +364,7 @@ class AgentNode(Managed, Node):
             f"team stop ({TEAM_STOP_TOPIC}) at t={self.last_odom_stamp:.2f} s: zero command sent, deciding nothing more"
         )
         self._zero_command()
+        self.team_stop_relay.publish(Empty())
 
     def _zero_command(self) -> None:
         """A zero ``cmd_vel`` alone (no decision, so no state): the robot is left stopped."""

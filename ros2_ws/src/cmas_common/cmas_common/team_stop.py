@@ -18,6 +18,15 @@ QoS: reliable, volatile, keep-last 10, what ``ros2 topic pub`` and ``create_publ
 offering only best effort is not heard). Volatile: a stop reaches the agents running when it is
 sent, not one started afterwards (``cmas run`` ends the run on a stop, so none starts afterwards
 in a run).
+
+Sent on: the sender's writer is new, and a volatile message reaches only the readers that have
+matched it when it is sent (``ros2 topic pub --once`` waits for one). Discovery matches the run's
+readers one by one, so a stop sent at once could reach some agents and not the others, or not
+``cmas run``, which then would not end the run (seen: the agents stopped, the lockstep simulator
+waited out ``command_wait`` at every step). So every agent, and ``cmas run``, sends the stop on
+once, on first hearing it, from a writer of its own that the others' readers have matched since
+before the start: one reader reached is the whole team reached. A bag holds the sender's stop and
+those (N agents + 1).
 """
 
 from __future__ import annotations

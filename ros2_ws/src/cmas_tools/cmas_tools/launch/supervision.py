@@ -121,8 +121,9 @@ class PublisherWatch:
 class TeamStopWatch:
     """``cmas run``'s part in the team-wide stop (:mod:`cmas_common.team_stop`): it hears
     ``/cmas/stop`` (the run then ends ``stopped``: every agent has sent its robot a zero command and
-    decides nothing more), and holds a publisher there that sends nothing but has the recorder
-    subscribe to the topic before the start, so a stop sent later from any host is recorded."""
+    decides nothing more) and sends it on once, as each agent does (:mod:`cmas_common.team_stop`);
+    its publisher, up from before the start, also has the recorder subscribe to the topic then, so
+    a stop sent later from any host is recorded."""
 
     def __init__(self, node):
         self.publisher = node.create_publisher(Empty, TEAM_STOP_TOPIC, TEAM_STOP_QOS)
@@ -132,6 +133,7 @@ class TeamStopWatch:
     def _on_stop(self, _msg: Empty) -> None:
         if not self.heard:
             print(f"run: team stop on {TEAM_STOP_TOPIC}: every agent stops its robot; ending the run", flush=True)
+            self.publisher.publish(Empty())
         self.heard += 1
 
     def outcome(self) -> Outcome | None:
