@@ -206,6 +206,8 @@ def test_the_team_wide_stop_ends_a_simulated_run_stopped(tmp_path, domain_id, ro
     assert "run: status: stopped" in text and "team_stop: " in text and "leader at t=" in text, text
     metrics = json.loads((out / "bag" / "metrics.json").read_text())
     assert metrics["status"] == "stopped" and len(metrics["health"]["team_stop"]) == 6
+    assert not metrics["health"]["extra_commands"], "in lockstep the stop's zeros answer the steps"
+    assert not metrics["health"]["commands_missing"], "and a stopped agent still answers each one"
     # the operator's stop, each agent's sending it on, cmas run's
     assert metrics["recording"]["recorded"]["/cmas/stop"] == 1 + 6 + 1
 

@@ -20,7 +20,8 @@ newest pose stamped at least that long ago (:class:`cmas_common.delay_line.Delay
 impairment whose delay margin is finite (docs/robustness.md).
 
 **The team-wide stop** (:mod:`cmas_common.team_stop`): a message on ``/cmas/stop``, from anyone,
-makes the agent send one zero command at once and decide nothing more, whatever its robot and
+makes the agent send one zero command at once (in lockstep, where the simulator takes one command
+a step, a zero answer to each odometry from then on) and decide nothing more, whatever its robot and
 its mission (``team_stop`` in its statistics: the mission time of its last odometry then), and
 send the stop on once from its own writer, for the nodes that had not yet matched the sender's
 (:mod:`cmas_common.team_stop`). A stop after the mission's end changes nothing.
@@ -354,16 +355,19 @@ class AgentNode(Managed, Node):
         self._zero_command()
 
     def _on_team_stop(self, _msg: Empty) -> None:
-        """``/cmas/stop``: one zero command now, nothing decided from then on, and the stop sent on
-        once (a second stop, or one after the mission's end, changes nothing)."""
+        """``/cmas/stop``: one zero command now (in lockstep: the answer to every odometry from
+        now on, as the simulator takes one command a step), nothing decided from then on, and the
+        stop sent on once (a second stop, or one after the mission's end, changes nothing)."""
         if self.team_stop_at is not None or self.mission_over:
             return
         self.team_stop_at = self.last_odom_stamp
         self.mission_over, self.pending = True, None
+        zero = "zero commands from the next step" if self.lockstep_source else "zero command sent"
         self.get_logger().warn(
-            f"team stop ({TEAM_STOP_TOPIC}) at t={self.last_odom_stamp:.2f} s: zero command sent, deciding nothing more"
+            f"team stop ({TEAM_STOP_TOPIC}) at t={self.last_odom_stamp:.2f} s: {zero}, deciding nothing more"
         )
-        self._zero_command()
+        if not self.lockstep_source:
+            self._zero_command()
         self.team_stop_relay.publish(Empty())
 
     def _zero_command(self) -> None:
@@ -405,6 +409,9 @@ class AgentNode(Managed, Node):
             self.stalled = False
         self.last_odom_wall = time.monotonic()
         self.odom_stamp = (sec, nanosec)
+        if self.team_stop_at is not None and self.lockstep_source:  # stopped: the step's answer is zero
+            self._send_command(0.0, 0.0)
+            return
         if self.mission_start_ns is None or self.mission_over:
             return  # not started yet, or over: nothing to decide
         t = seconds_after(sec, nanosec, self.mission_start_ns)
