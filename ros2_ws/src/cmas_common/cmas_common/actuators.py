@@ -8,15 +8,50 @@ what it applies towards the command at most that fast (the controllers do not kn
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import Self
 
 import numpy as np
 
 __all__ = ["AccelerationLimits", "ActuatorLimits", "require_finite"]
 
 
+class _Bounds:
+    """A pair of symmetric bounds on (v, omega), each a positive float or None (no bound): the
+    checks, the reading from ROS parameters and ``limited`` of both kinds of limits."""
+
+    def __post_init__(self):
+        for name in _names(self):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float, np.floating))
+                or math.isnan(value)
+                or value <= 0
+            ):
+                raise ValueError(f"{name}: expected a positive number, inf or None, got {value!r}")
+            object.__setattr__(self, name, float(value))
+
+    @classmethod
+    def from_parameters(cls, v_bound: float, omega_bound: float) -> Self:
+        """From ROS parameters, which cannot be null: 0 (or less) means unlimited."""
+        values = float(v_bound), float(omega_bound)
+        return cls(*(value if value > 0 else None for value in values))
+
+    @property
+    def limited(self) -> bool:
+        """True when at least one of the two is bounded."""
+        return any(b is not None and math.isfinite(b) for b in (getattr(self, n) for n in _names(self)))
+
+
+def _names(bounds) -> tuple[str, ...]:
+    return tuple(f.name for f in fields(bounds))
+
+
 @dataclass(frozen=True)
-class ActuatorLimits:
+class ActuatorLimits(_Bounds):
     """Symmetric bounds |v| <= v_max (m/s), |omega| <= omega_max (rad/s).
 
     ``None`` or ``math.inf`` means no limit on that input; ``ActuatorLimits()`` limits nothing.
@@ -25,20 +60,6 @@ class ActuatorLimits:
 
     v_max: float | None = None
     omega_max: float | None = None
-
-    def __post_init__(self):
-        _check_bounds(self, ("v_max", "omega_max"))
-
-    @classmethod
-    def from_parameters(cls, v_max: float, omega_max: float) -> ActuatorLimits:
-        """From ROS parameters, which cannot be null: 0 (or less) means unlimited."""
-        v_max, omega_max = float(v_max), float(omega_max)
-        return cls(v_max if v_max > 0 else None, omega_max if omega_max > 0 else None)
-
-    @property
-    def limited(self) -> bool:
-        """True when at least one input is bounded."""
-        return any(b is not None and math.isfinite(b) for b in (self.v_max, self.omega_max))
 
     def saturate(self, v, omega):
         """(v, omega) clipped to the bounds, each component independently (scalars or arrays).
@@ -66,7 +87,7 @@ class ActuatorLimits:
 
 
 @dataclass(frozen=True)
-class AccelerationLimits:
+class AccelerationLimits(_Bounds):
     """A robot's drive: |dv/dt| <= v_accel_max (m/s²), |domega/dt| <= omega_accel_max (rad/s²).
 
     ``None`` or ``math.inf`` means no limit. What the drive does is :meth:`ramp`: at each physics
@@ -77,20 +98,6 @@ class AccelerationLimits:
 
     v_accel_max: float | None = None
     omega_accel_max: float | None = None
-
-    def __post_init__(self):
-        _check_bounds(self, ("v_accel_max", "omega_accel_max"))
-
-    @classmethod
-    def from_parameters(cls, v_accel_max: float, omega_accel_max: float) -> AccelerationLimits:
-        """From ROS parameters, which cannot be null: 0 (or less) means unlimited."""
-        v, omega = float(v_accel_max), float(omega_accel_max)
-        return cls(v if v > 0 else None, omega if omega > 0 else None)
-
-    @property
-    def limited(self) -> bool:
-        """True when at least one acceleration is bounded."""
-        return any(b is not None and math.isfinite(b) for b in (self.v_accel_max, self.omega_accel_max))
 
     def ramp(self, applied: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """(v, omega) (n,) each moved from ``applied`` (n, 2: the last step's v, omega) by at most
@@ -104,22 +111,6 @@ class AccelerationLimits:
 
 def _towards(start: np.ndarray, goal: np.ndarray, rate: float | None, dt: float) -> np.ndarray:
     return goal if rate is None else start + np.clip(goal - start, -rate * dt, rate * dt)
-
-
-def _check_bounds(limits, names: tuple[str, ...]) -> None:
-    """Each of ``names`` of the frozen ``limits`` a positive float, inf or None, else ValueError."""
-    for name in names:
-        value = getattr(limits, name)
-        if value is None:
-            continue
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, (int, float, np.floating))
-            or math.isnan(value)
-            or value <= 0
-        ):
-            raise ValueError(f"{name}: expected a positive number, inf or None, got {value!r}")
-        object.__setattr__(limits, name, float(value))
 
 
 def _clip(value: np.ndarray, bound: float | None) -> np.ndarray:
