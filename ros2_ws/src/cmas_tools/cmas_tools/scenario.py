@@ -156,7 +156,7 @@ class Scenario:
     team: TeamSpec = field(default_factory=TeamSpec)  # protocol, observer, places, safety filter
     simulator: str = "kinematic"  # what moves the robots (cmas_sim.backends); cmas run --simulator overrides it
     friction: float = 1.0  # simulator mujoco: the wheels' sliding friction on the floor (``mujoco: {friction}``)
-    drive: AccelerationLimits = field(default_factory=AccelerationLimits)  # limits.{v,omega}_accel_max: the drives'
+    drive: AccelerationLimits = field(default_factory=AccelerationLimits)  # the drives' (limits.*_accel_max)
 
     @property
     def beyond_unicycles(self) -> str:
