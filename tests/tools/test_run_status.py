@@ -9,6 +9,8 @@ import pytest
 
 from cmas_tools.analysis.report import status_markdown
 from cmas_tools.analysis.run_status import (
+    NOTHING_REQUIRED,
+    Required,
     exit_code,
     read_run_record,
     read_stats,
@@ -58,9 +60,9 @@ def stats(edit=None) -> dict:
 
 
 def status_of(
-    data: dict, recording: dict | None = None, outcome: str | None = "complete", require_pace: bool = False
+    data: dict, recording: dict | None = None, outcome: str | None = "complete", required: Required = NOTHING_REQUIRED
 ) -> tuple[str, dict]:
-    health = run_health(data, recording, outcome, require_pace=require_pace)
+    health = run_health(data, recording, outcome, required=required)
     return run_status(health), health
 
 
@@ -229,7 +231,7 @@ def test_late_steps_are_reported_and_judge_nothing_unless_the_pace_is_required()
         "status: complete",
         "pace: x1 asked, x4.2 reached; 200 of 500 control steps late, worst lag 0.25 s (not held)",
     ]
-    status, health = status_of(stats(late(200)), require_pace=True)
+    status, health = status_of(stats(late(200)), required=Required(pace=True))
     assert status == "degraded" and exit_code(status) == 2
     (reason,) = health["reasons"]
     assert reason.startswith("pace: 200 of 500 control steps") and "real time x1" in reason, reason
@@ -239,10 +241,10 @@ def test_late_steps_are_reported_and_judge_nothing_unless_the_pace_is_required()
 def test_a_few_late_steps_still_hold_the_pace():
     """Under 1 % of the steps late (a scheduling hiccup on a shared machine) holds the pace asked;
     just over it does not (what ``require_pace`` judges)."""
-    status, health = status_of(stats(late(5)), require_pace=True)
+    status, health = status_of(stats(late(5)), required=Required(pace=True))
     assert status == "complete" and health["late_steps"] == 5 and health["reasons"] == []
     assert status_lines(status, health)[1].endswith("(held, required)")
-    status, health = status_of(stats(late(6)), require_pace=True)
+    status, health = status_of(stats(late(6)), required=Required(pace=True))
     assert status == "degraded" and health["reasons"][0].startswith("pace: 6 of 500")
 
 
@@ -250,7 +252,7 @@ def test_a_few_late_steps_still_hold_the_pace():
 def test_a_run_without_a_pace_to_hold_is_never_short_of_it(speed):
     """``--speed 0`` (as fast as the nodes answer) or no simulator statistics (external robots):
     nothing to hold, whatever the late count says."""
-    status, health = status_of(stats(late(400, speed=speed)), require_pace=True)
+    status, health = status_of(stats(late(400, speed=speed)), required=Required(pace=True))
     assert status == "complete" and health["reasons"] == [], health["reasons"]
 
 
@@ -283,3 +285,30 @@ def test_stale_neighbour_stops_the_experiment_made_are_no_reason():
     fault = {"node": "leader", "died_at": 0.3, "missing_steps": 0, "rejoined_at": 0.6}
     health = run_health(data, None, "complete", [fault])
     assert health["stale_neighbour_stops"] == {} and run_status(health) == "recovered"
+
+
+@pytest.mark.parametrize(
+    "safety, shortfall",
+    [
+        (
+            {"min_distance": 0.27, "collisions": 0, "min_distance_limit": 0.3, "limit_held": False},
+            "closest pair 0.270 m, the filter's limit 0.3 m",
+        ),
+        ({"min_distance": 0.1, "collisions": 2}, "2 collision(s)"),
+        (
+            {"min_gap": None, "collisions": 1, "min_gap_limit": 0.122, "limit_held": False},
+            "1 collision(s); closest bodies not measured apart, the filter's clearance 0.122 m",
+        ),
+    ],
+)
+def test_a_safety_breach_is_reported_and_degrades_only_a_run_that_required_safety(safety, shortfall):
+    """The summary always has the safety line; ``--require-safety`` makes a breach (a collision,
+    the filter's limit not held) a reason: degraded, exit 2. A run that kept its limit stays complete."""
+    reported = run_health(stats(), None, "complete", safety=safety)
+    assert reported["safety_shortfall"] == shortfall and run_status(reported) == "complete"
+    required = run_health(stats(), None, "complete", required=Required(safety=True), safety=safety)
+    assert run_status(required) == "degraded" and exit_code("degraded") == 2
+    assert required["reasons"] == [f"safety: {shortfall} (--require-safety)"]
+    held = {"min_distance": 0.35, "collisions": 0, "min_distance_limit": 0.3, "limit_held": True}
+    kept = run_health(stats(), None, "complete", required=Required(safety=True), safety=held)
+    assert kept["safety_shortfall"] is None and run_status(kept) == "complete"

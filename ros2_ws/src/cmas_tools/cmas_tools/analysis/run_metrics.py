@@ -49,6 +49,9 @@ from cmas_common.atomic import write_json_atomic
 from cmas_common.impairments import DIAGNOSTICS_TOPIC, report_from_values
 from cmas_tools.analysis.ground_truth import simulator_metrics
 from cmas_tools.analysis.run_status import (
+    NOTHING_REQUIRED,
+    Required,
+    is_external,
     read_run_record,
     read_stats,
     recording_balance,
@@ -325,14 +328,14 @@ def run_metrics(
     allow_truncated: bool = False,
     outcome: str | None = None,
     faults: list[dict] | None = None,
-    require_pace: bool = False,
+    required: Required = NOTHING_REQUIRED,
 ) -> dict:
     """Every figure of a run from its bag (see the module docstring for the keys); ``outcome`` is
     what the runner saw (:data:`cmas_tools.analysis.run_status.OUTCOMES`, None: not known);
-    ``require_pace``: the run was asked to hold its speed (:func:`run_health`)."""
+    ``required``: what the run was asked to hold (:func:`run_health`)."""
     bag = open_bag(bag_path, allow_truncated=allow_truncated)
     team = read_team(bag)
-    return team_metrics(bag, team, stats_dir, outcome, faults, require_pace)
+    return team_metrics(bag, team, stats_dir, outcome, faults, required)
 
 
 def team_metrics(
@@ -341,7 +344,7 @@ def team_metrics(
     stats_dir: Path | None = None,
     outcome: str | None = None,
     faults=None,
-    require_pace: bool = False,
+    required: Required = NOTHING_REQUIRED,
 ) -> dict:
     """:func:`run_metrics` of a bag already read; ``stats_dir`` holds the nodes' statistics;
     ``faults``: the deaths ``cmas run --respawn`` recorded (:func:`fault_rejoins`); the run's
@@ -359,7 +362,8 @@ def team_metrics(
     recording = recording_check(bag, stats, restarted, runs)
     gaps = {robot: restart_gaps(bag, robot, runs) for robot in restarted}
     rejoins = fault_rejoins(team, faults, gaps=gaps) if faults else None
-    health = run_health(stats, recording, outcome, rejoins, require_pace, run)
+    figures = _team_figures(team, stats, scenario, external=is_external(run))
+    health = run_health(stats, recording, outcome, rejoins, required, run, figures.get("safety"))
     metrics = {
         "status": run_status(health),
         "health": health,
@@ -376,7 +380,7 @@ def team_metrics(
     simulator = simulator_metrics(bag, team, stats.get("simulator", {}))
     if simulator:
         metrics["simulator"] = simulator
-    metrics |= _team_figures(team, stats, scenario, external=health["kind"] == "external")
+    metrics |= figures
     if rejoins is not None:
         metrics["faults"] = rejoins
     if bag.truncation is not None:
@@ -409,12 +413,13 @@ def write_run_metrics(
     runtime: dict | None = None,
     outcome: str | None = "complete",
     faults: list[dict] | None = None,
-    require_pace: bool = False,
+    required: Required = NOTHING_REQUIRED,
 ) -> dict:
     """Compute the run's metrics and write them to ``<bag>/metrics.json`` (atomically); ``faults``:
-    the deaths ``cmas run --respawn`` recorded; ``require_pace``: ``cmas run --require-pace``."""
+    the deaths ``cmas run --respawn`` recorded; ``required``: ``cmas run --require-pace``,
+    ``--require-safety``."""
 
-    metrics = run_metrics(Path(bag_path), stats_dir, outcome=outcome, faults=faults, require_pace=require_pace)
+    metrics = run_metrics(Path(bag_path), stats_dir, outcome=outcome, faults=faults, required=required)
     _describe_run(metrics, scenario, runtime)
     write_json_atomic(Path(bag_path) / "metrics.json", metrics)
     return metrics
@@ -427,7 +432,7 @@ def write_unmeasured_run(
     error: str,
     scenario=None,
     runtime: dict | None = None,
-    require_pace: bool = False,
+    required: Required = NOTHING_REQUIRED,
 ) -> dict:
     """``<bag>/metrics.json`` of a run whose bag gives no figures (``error`` says why): its status
     and the health its nodes' statistics show. A run that went to its end but cannot be measured
@@ -437,7 +442,7 @@ def write_unmeasured_run(
         read_stats(stats_dir),
         None,
         "failed" if outcome == "complete" else outcome,
-        require_pace=require_pace,
+        required=required,
         run=read_run_record(Path(bag_path)),
     )
     metrics = {"status": run_status(health), "health": health, "error": error}

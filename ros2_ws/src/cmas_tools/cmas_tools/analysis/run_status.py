@@ -29,6 +29,9 @@ What makes a run degraded (:func:`degraded_reasons`):
 - ``pace`` (only when the run was asked to hold it, ``cmas run --require-pace``): with ``--speed K``
   > 0, more than :data:`LATE_STEPS_ALLOWED` of the control steps published more than one control
   period behind their wall deadline (the run did not hold the pace asked);
+- ``safety`` (only when the run was asked to keep it, ``cmas run --require-safety``): a collision
+  the simulator counted (or, beside external robots, the recorded states showed), or, with the
+  safety filter on, a closest pair nearer than the filter's limit (:func:`safety_shortfall`);
 - ``lost`` (per topic): messages a node sent that the bag lacks, max(0, sent - recorded), and
   ``unsent``: messages the bag holds beyond what the node sent, max(0, recorded - sent);
 - ``missing_stats``: nodes that wrote no statistics (nothing above can be checked for them);
@@ -58,13 +61,18 @@ simulated.
 that fell behind real time computes the same result as one that kept up. ``late_steps``,
 ``max_lag_s`` and ``real_time_factor`` (simulated s / wall s reached) are in the health counts and
 in every summary's ``pace`` line (:func:`pace_line`); only a run that asked for the pace
-(``require_pace``) is degraded by a shortfall (:func:`pace_shortfall`).
+(``require_pace``) is degraded by a shortfall (:func:`pace_shortfall`). **Safety** likewise: the
+closest pair, the collisions and the filter's limit are in every summary; a breach degrades only
+a run that asked (:class:`Required`): the filter's guarantee holds for its model and fresh news,
+so an experiment with late or lost news may breach it and still be a right run of that experiment.
 """
 
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeGuard
 
 from cmas_tools.usage import EXIT_NEGATIVE, EXIT_OK
 
@@ -81,6 +89,19 @@ RUN_KINDS = ("simulated", "external")
 #: On a shared machine a single step behind by a scheduling hiccup is common and, in lockstep,
 #: changes no result.
 LATE_STEPS_ALLOWED = 0.01
+
+
+@dataclass(frozen=True)
+class Required:
+    """What a run was asked to hold beyond running right: its pace (``cmas run --require-pace``)
+    and its safety (``--require-safety``); a shortfall of either is then a reason."""
+
+    pace: bool = False
+    safety: bool = False
+
+
+#: A run asked to hold nothing beyond running right (the default).
+NOTHING_REQUIRED = Required()
 
 
 def read_stats(stats_dir: Path | None) -> dict[str, dict]:
@@ -143,15 +164,17 @@ def run_health(
     recording: dict | None = None,
     outcome: str | None = None,
     faults: list[dict] | None = None,
-    require_pace: bool = False,
+    required: Required = NOTHING_REQUIRED,
     run: dict | None = None,
+    safety: dict | None = None,
 ) -> dict:
     """The health counts of a run from its nodes' statistics (:func:`read_stats`), the recording
     check (``lost``/``unsent`` per topic, as ``run_metrics.recording_check`` gives it), what the
-    runner saw (one of :data:`OUTCOMES`, None if not known) and the run's record
-    (:func:`read_run_record`: its kind; None: simulated); ``require_pace``: the run was asked to
-    hold its ``--speed`` (a shortfall is then a reason). Per-robot counts keep only non-zero
-    entries; ``reasons`` are :func:`degraded_reasons`."""
+    runner saw (one of :data:`OUTCOMES`, None if not known), the run's record
+    (:func:`read_run_record`: its kind; None: simulated) and its ``safety`` figures
+    (``team_formation.safety_metrics``); ``required``: what the run was asked to hold (a shortfall
+    is then a reason). Per-robot counts keep only non-zero entries; ``reasons`` are
+    :func:`degraded_reasons`."""
     if outcome is not None and outcome not in OUTCOMES:
         raise ValueError(f"outcome: expected one of {', '.join(OUTCOMES)}, got {outcome!r}")
     kind, sim, mission, robots = _mission(stats, run)
@@ -194,7 +217,9 @@ def run_health(
         "late_steps": int(late),
         "max_lag_s": (sim or {}).get("max_lag_s"),
         "real_time_factor": (sim or {}).get("real_time_factor"),
-        "pace_required": bool(require_pace),
+        "pace_required": required.pace,
+        "safety_required": required.safety,
+        "safety_shortfall": safety_shortfall(safety or {}),
         "lost": {t: int(n) for t, n in recording.get("lost", {}).items() if n > 0},
         "unsent": {t: int(n) for t, n in recording.get("unsent", {}).items() if n > 0},
         "missing_stats": ([] if mission is not None else [SIMULATOR]) + [r for r in robots if r not in agents],
@@ -208,11 +233,37 @@ def run_health(
     return health
 
 
+def safety_shortfall(safety: dict) -> str | None:
+    """What the run's ``safety`` figures breach, in words, or None: collisions, and with the safety
+    filter on, the closest pair (or, in a team of different robots, the closest bodies) nearer than
+    its limit."""
+    breaches = []
+    if safety.get("collisions"):
+        breaches.append(f"{safety['collisions']} collision(s)")
+    if safety.get("limit_held") is False:
+        if "min_gap_limit" in safety:
+            closest, limit = f"closest bodies {_metres(safety.get('min_gap'))} apart", safety["min_gap_limit"]
+            breaches.append(f"{closest}, the filter's clearance {limit:g} m")
+        else:
+            closest, limit = f"closest pair {_metres(safety.get('min_distance'))}", safety["min_distance_limit"]
+            breaches.append(f"{closest}, the filter's limit {limit:g} m")
+    return "; ".join(breaches) or None
+
+
+def _metres(value: float | None) -> str:
+    return "not measured" if value is None else f"{value:.3f} m"
+
+
+def is_external(run: dict | None) -> TypeGuard[dict]:
+    """Whether the run's record (:func:`read_run_record`) is of robots outside cmas."""
+    return run is not None and run["kind"] == "external"
+
+
 def _mission(stats: dict[str, dict], run: dict | None) -> tuple[str, dict | None, dict | None, list[str]]:
     """(kind, the simulator's statistics, the mission's record, the robots): a simulated run's
     mission is its simulator's; an external run has no simulator, its record is ``cmas run``'s
     (``mission_time`` the mission time reached)."""
-    if run is not None and run["kind"] == "external":
+    if is_external(run):
         mission = {"completed": run.get("completed"), "sim_time": run.get("mission_time")}
         return "external", None, mission, list(run.get("robots", []))
     sim = stats.get(SIMULATOR)
@@ -245,6 +296,8 @@ def degraded_reasons(health: dict) -> list[str]:
     shortfall = pace_shortfall(health)
     if shortfall is not None and health.get("pace_required"):
         reasons.append(f"pace: {shortfall} (--require-pace)")
+    if health.get("safety_shortfall") and health.get("safety_required"):
+        reasons.append(f"safety: {health['safety_shortfall']} (--require-safety)")
     if health["lost"]:
         reasons.append(f"lost: {sum(health['lost'].values())} message(s) sent but not recorded {health['lost']}")
     if health["unsent"]:

@@ -34,7 +34,7 @@ from pathlib import Path
 from cmas_common.atomic import FOLDER_MODE, OutputError, check_writable_file, write_json_atomic, write_text_atomic
 from cmas_tools.analysis.report import FIGURES, summary_markdown, write_figures
 from cmas_tools.analysis.run_metrics import read_team, team_metrics
-from cmas_tools.analysis.run_status import OUTCOMES, status_lines
+from cmas_tools.analysis.run_status import OUTCOMES, Required, status_lines
 from cmas_tools.analysis.team_figures import TEAM_FIGURES, write_team_figures
 from cmas_tools.bag.reader import BagError, BagIncompleteError, open_bag
 from cmas_tools.launch.middleware import forget_missing_middleware
@@ -119,13 +119,14 @@ def make_report(bag_path: Path, out: Path | None = None, allow_truncated: bool =
     health: dict = recorded["health"] if isinstance(recorded.get("health"), dict) else {}
     outcome = health.get("outcome")
     faults = recorded.get("faults") if isinstance(recorded.get("faults"), list) else None
-    metrics = team_metrics(  # what cmas run knew beside the bag: its outcome, its faults, a pace required
+    required = Required(bool(health.get("pace_required")), bool(health.get("safety_required")))
+    metrics = team_metrics(  # what cmas run knew beside the bag: its outcome, its faults, what it required
         bag,
         team,
         stats if stats is not None and stats.is_dir() else None,
         outcome if outcome in OUTCOMES else None,
         [runner_record(f) for f in faults] if faults else None,
-        bool(health.get("pace_required")),
+        required,
     )
     metrics["source"] = str(bag.folder or bag.path)
     for key in ("scenario", "runtime"):

@@ -82,6 +82,7 @@ def parse_args(argv) -> RunOptions:
         startup_timeout=args.startup_timeout,
         respawn=args.respawn,
         require_pace=args.require_pace,
+        require_safety=args.require_safety,
         allow_degraded=args.allow_degraded,
         external_robots=args.external_robots,
         foxglove=args.foxglove,

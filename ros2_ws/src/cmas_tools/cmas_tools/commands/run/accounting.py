@@ -169,7 +169,7 @@ def measure(
     without figures."""
     try:
         return write_run_metrics(
-            bag, out / "stats", scenario, runtime, outcome, faults=faults, require_pace=options.require_pace
+            bag, out / "stats", scenario, runtime, outcome, faults=faults, required=options.required
         )
     except (BagError, ValueError, OSError) as exc:
         if not quiet:
@@ -177,7 +177,7 @@ def measure(
         try:
             if bag.is_dir():
                 return write_unmeasured_run(
-                    bag, out / "stats", outcome, str(exc), scenario, runtime, require_pace=options.require_pace
+                    bag, out / "stats", outcome, str(exc), scenario, runtime, required=options.required
                 )
         except (ValueError, OSError) as again:  # unreadable statistics: the line above says the rest
             if not full:
@@ -273,7 +273,9 @@ def team_lines(metrics: dict) -> list[str]:
         text = f"closest pair {safety['min_distance']:.3f} m ({pair} at {safety['min_distance_time']:.2f} s)"
         if "collisions" in safety:
             text += f", {safety['collisions']} collisions"
-        held = "held" if safety.get("limit_held") else "NOT held"
+        held = ("held" if safety.get("limit_held") else "NOT held") + (
+            ", required" if metrics.get("health", {}).get("safety_required") else ""
+        )
         if "min_gap_limit" in safety:  # robots of different sizes: the gap between their bodies
             gap_pair = " and ".join(safety.get("min_gap_pair") or [])
             text += (

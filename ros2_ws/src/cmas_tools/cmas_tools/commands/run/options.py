@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from cmas_sim.backends import SIMULATORS
+from cmas_tools.analysis.run_status import Required
 from cmas_tools.launch import domains
 from cmas_tools.launch.processes import LAYOUTS
 from cmas_tools.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError
@@ -45,6 +46,7 @@ class RunOptions:
     startup_timeout: float
     respawn: bool
     require_pace: bool
+    require_safety: bool
     allow_degraded: bool
     external_robots: bool
     foxglove: bool
@@ -55,6 +57,11 @@ class RunOptions:
     duration: float | None  #: --duration; once prepared, the mission's (scenario.check_duration)
     multihost: HostsRun | None = None  #: with --hosts: this machine's part
     simulator: str | None = None  #: --simulator; None: the scenario's
+
+    @property
+    def required(self) -> Required:
+        """What the run must hold beyond running right (``--require-pace``, ``--require-safety``)."""
+        return Required(pace=self.require_pace, safety=self.require_safety)
 
     @property
     def domain_id(self) -> int:
@@ -152,6 +159,13 @@ def add_process_arguments(parser: ArgumentParser) -> None:
         help="with --speed K > 0: a run that does not hold the pace asked (more than 1%% of its control steps "
         "late) is degraded, exit 2 (a real-time capacity benchmark, real robots); by default the pace is "
         "reported only",
+    )
+    parser.add_argument(
+        "--require-safety",
+        action="store_true",
+        help="a run with a collision, or with the safety filter on a closest pair nearer than its limit, is "
+        "degraded, exit 2 (real robots, safety studies); by default it is reported only (the summary's "
+        "safety line)",
     )
     parser.add_argument(
         "--allow-degraded",
