@@ -87,6 +87,7 @@ ROS_FREE_CORE = [
     "cmas_common.planar_qp",
     "cmas_common.scan",
     "cmas_follower.leader_tracking",
+    "cmas_follower.follower_core",
     "cmas_sim.sensing",
     "cmas_tools.scenario_team",
     "cmas_tools.analysis.team_formation",

@@ -99,14 +99,14 @@ from cmas_common.atomic import write_json_atomic
 from cmas_common.cdr import StateWire, odometry_pose, surroundings_read, twist_bytes
 from cmas_common.command_types import command_class, command_message
 from cmas_common.conversions import pose_in_world, seconds_after, seconds_since, time_msg
-from cmas_common.decisions import AgentDecision, decision_due, decision_slot
+from cmas_common.decisions import AgentDecision, decision_due, decision_slot, sent_command
 from cmas_common.declaration import declare
 from cmas_common.delay_line import DelayLine
 from cmas_common.publishers import CountingPublisher, publication_counts, wait_for_acknowledgements
 from cmas_common.qos import DATA_QOS, PUBLISHED_QOS, ROBOT_COMMAND_QOS, ROBOT_ODOM_QOS
 from cmas_common.readiness import MatchGate
 from cmas_common.runner import Managed
-from cmas_common.safety_layer import SafetyLayer, SafetySettings, TeamBodies
+from cmas_common.safety_layer import SafetyLayer, safety_layer_from_parameters
 from cmas_common.scan import scan_circles, to_world
 from cmas_common.slow_paths import slow_path
 from cmas_common.team_stop import TEAM_STOP_QOS, TEAM_STOP_TOPIC
@@ -214,49 +214,10 @@ class AgentNode(Managed, Node):
     # -- the safety filter ---------------------------------------------------------------------
     def _safety_layer(self, p: dict[str, Any]) -> SafetyLayer | None:
         """The safety filter of the ``safety.*`` parameters (None while ``safety.min_distance`` is 0)."""
-        if p["safety.min_distance"] == 0:
-            return None
-        obstacles = list(p["safety.obstacles"] or [])
-        if len(obstacles) % 3:
-            raise ValueError(f"safety.obstacles: expected [x, y, r] concatenated, got {len(obstacles)} numbers")
-        arena = p["safety.arena"]
-        if arena is not None and len(arena) != 4:
-            raise ValueError(f"safety.arena: expected [x_min, x_max, y_min, y_max], got {list(arena)}")
-        own = self.limits
-        neighbours = ActuatorLimits.from_parameters(
-            p["safety.neighbour_v_max"] or (own.v_max or 0.0), p["safety.neighbour_omega_max"] or (own.omega_max or 0.0)
-        )
-        settings = SafetySettings(
-            min_distance=p["safety.min_distance"],
-            body_radius=p["safety.body_radius"] or p["safety.min_distance"] / 2,
-            look_ahead=p["safety.look_ahead"],
-            look_aside=p["safety.look_aside"],
-            barrier_gain=p["safety.barrier_gain"],
-            localization_error=p["safety.localization_error"],
-            obstacles=tuple(tuple(obstacles[k : k + 3]) for k in range(0, len(obstacles), 3)),
-            arena=None if arena is None else (arena[0], arena[1], arena[2], arena[3]),
-            deadlock_breaker=p["safety.deadlock_breaker"],
-            neighbour_limits=neighbours,
-            bodies=self._team_bodies(p),
-            robot=self.agent_id,
-        )
-        layer = SafetyLayer(own, 1.0 / self.control_rate, settings)
-        self.get_logger().info(f"safety filter on: {layer.filter!r}")
+        layer = safety_layer_from_parameters(p, self.limits, self.control_rate, self.agent_id)
+        if layer is not None:
+            self.get_logger().info(f"safety filter on: {layer.filter!r}")
         return layer
-
-    @staticmethod
-    def _team_bodies(p: dict[str, Any]) -> TeamBodies | None:
-        """The team's footprints and limits by id (``safety.robots``), None for a team all alike."""
-        robots = [r for r in p["safety.robots"] or [] if r]
-        if not robots:
-            return None
-        return TeamBodies(
-            tuple(robots),
-            tuple(p["safety.robot_footprints"] or []),
-            tuple(p["safety.robot_v_max"] or []),
-            tuple(p["safety.robot_omega_max"] or []),
-            p["safety.reference_footprint"],
-        )
 
     def _safety_inputs(self, p: dict[str, Any]) -> None:
         """What the filter avoids besides obstacles and arena: the simulator's reports of the robots
@@ -452,9 +413,7 @@ class AgentNode(Managed, Node):
         if self.stopped_reason and self.stop_logged:
             self.get_logger().info(f"driving again ({self.stopped_reason} cleared)")
         self.stopped_reason, self.stop_logged, self.decided = "", False, True
-        v, omega = self.limits.saturate(decision.v, decision.omega)
-        if self.safety is not None:
-            v, omega = self.safety.apply(t, pose, float(v), float(omega), decision.goal_distance)
+        v, omega = sent_command(decision, t, pose, self.limits, self.safety)
         # the leader's estimate of itself is its state: its pose and the command it sends
         estimate = (*pose, float(v), float(omega)) if self.agent_index == 0 else decision.leader_estimate or NO_ESTIMATE
         self._publish(

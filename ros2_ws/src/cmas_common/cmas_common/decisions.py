@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from cmas_common.actuators import ActuatorLimits
+    from cmas_common.safety_layer import SafetyLayer
 
 
 @dataclass(frozen=True)
@@ -43,3 +48,18 @@ def decision_slot(t: float, control_rate: float) -> int:
     of slack): an agent beside a robot outside cmas decides on the first sample of each slot, since
     wall-clock odometry jitters (one period after the last decision would skip some)."""
     return math.floor(t * control_rate + 1e-6)
+
+
+def sent_command(
+    decision: AgentDecision,
+    t: float,
+    pose: tuple[float, float, float],
+    limits: ActuatorLimits,
+    safety: SafetyLayer | None = None,
+) -> tuple[float, float]:
+    """The command an agent sends for an ok ``decision`` at ``t``: saturated to its ``limits``,
+    then through its safety filter, the last step (the filter holds the limits itself)."""
+    v, omega = limits.saturate(decision.v, decision.omega)
+    if safety is not None:
+        v, omega = safety.apply(t, pose, float(v), float(omega), decision.goal_distance)
+    return float(v), float(omega)

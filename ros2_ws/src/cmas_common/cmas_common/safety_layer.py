@@ -10,20 +10,24 @@ changed, could not satisfy, and its largest change. In a team of robots of diffe
 limits (:class:`TeamBodies`) each robot sensed is known by its id. The agent node calls
 :meth:`SafetyLayer.apply` as the last thing before a command is sent; the age of each robot
 sensed is its age at the report (or its state's stamp) plus the time since.
+:func:`safety_layer_from_parameters` builds an agent's layer from its ``safety.*`` parameters
+(the agent node's, and the replay check's of a recorded run).
 """
 
 from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.safety import DeadlockBreaker, SafetyFilter
 
-__all__ = ["SafetyActivity", "SafetyLayer", "SafetySettings", "TeamBodies"]
+__all__ = ["SafetyActivity", "SafetyLayer", "SafetySettings", "TeamBodies", "safety_layer_from_parameters"]
 
 
 @dataclass(frozen=True)
@@ -195,3 +199,52 @@ class SafetyLayer:
         if result.change > record.largest_change:
             record.largest_change, record.largest_change_at = float(result.change), t
         return float(result.v), float(result.omega)
+
+
+def safety_layer_from_parameters(
+    p: Mapping[str, Any], limits: ActuatorLimits, control_rate: float, robot: str
+) -> SafetyLayer | None:
+    """The safety filter of an agent's ``safety.*`` parameters (``p``: every parameter of
+    :data:`cmas_common.agent_parameters.SAFETY` by its dotted name), None while
+    ``safety.min_distance`` is 0; ``limits``: the agent's own, ``robot``: its id."""
+    if p["safety.min_distance"] == 0:
+        return None
+    obstacles = list(p["safety.obstacles"] or [])
+    if len(obstacles) % 3:
+        raise ValueError(f"safety.obstacles: expected [x, y, r] concatenated, got {len(obstacles)} numbers")
+    arena = p["safety.arena"]
+    if arena is not None and len(arena) != 4:
+        raise ValueError(f"safety.arena: expected [x_min, x_max, y_min, y_max], got {list(arena)}")
+    neighbours = ActuatorLimits.from_parameters(
+        p["safety.neighbour_v_max"] or (limits.v_max or 0.0),
+        p["safety.neighbour_omega_max"] or (limits.omega_max or 0.0),
+    )
+    settings = SafetySettings(
+        min_distance=p["safety.min_distance"],
+        body_radius=p["safety.body_radius"] or p["safety.min_distance"] / 2,
+        look_ahead=p["safety.look_ahead"],
+        look_aside=p["safety.look_aside"],
+        barrier_gain=p["safety.barrier_gain"],
+        localization_error=p["safety.localization_error"],
+        obstacles=tuple(tuple(obstacles[k : k + 3]) for k in range(0, len(obstacles), 3)),
+        arena=None if arena is None else (arena[0], arena[1], arena[2], arena[3]),
+        deadlock_breaker=p["safety.deadlock_breaker"],
+        neighbour_limits=neighbours,
+        bodies=_team_bodies(p),
+        robot=robot,
+    )
+    return SafetyLayer(limits, 1.0 / control_rate, settings)
+
+
+def _team_bodies(p: Mapping[str, Any]) -> TeamBodies | None:
+    """The team's footprints and limits by id (``safety.robots``), None for a team all alike."""
+    robots = [r for r in p["safety.robots"] or [] if r]
+    if not robots:
+        return None
+    return TeamBodies(
+        tuple(robots),
+        tuple(p["safety.robot_footprints"] or []),
+        tuple(p["safety.robot_v_max"] or []),
+        tuple(p["safety.robot_omega_max"] or []),
+        p["safety.reference_footprint"],
+    )

@@ -52,7 +52,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from cmas_common.agent_node import AgentNode
 from cmas_common.cdr import StateHeard, state_fields, state_heard
 from cmas_common.conversions import time_msg
-from cmas_common.decisions import AgentDecision
 from cmas_common.declaration import declare
 from cmas_common.impairments import (
     DIAGNOSTICS_TOPIC,
@@ -65,11 +64,9 @@ from cmas_common.publishers import CountingPublisher
 from cmas_common.qos import DATA_QOS
 from cmas_common.runner import run_node
 from cmas_common.slow_paths import slow_path
-from cmas_follower.consensus import STALE_PREFIX, FollowerConsensus, follower_decision
+from cmas_follower.consensus import STALE_PREFIX
+from cmas_follower.follower_core import FollowerCore
 from cmas_follower.follower_parameters import NETWORK, PARAMETERS, SCHEDULE, channel_parameters
-from cmas_follower.formation import FormationTracker
-from cmas_follower.leader_observer import LeaderObserver
-from cmas_follower.leader_tracking import LeaderTracking
 from cmas_follower.topology import FollowerSchedule
 from cmas_msgs.msg import AgentState
 
@@ -93,12 +90,8 @@ class FollowerNode(AgentNode):
             if schedule
             else None
         )
-        self.consensus = FollowerConsensus(
-            dict(zip(names, weights)),
-            leader_weight,
-            p["initial_speed"],
-            allow_isolated=self.schedule is not None,
-        )
+        self.core = FollowerCore.from_parameters(p, self.limits, self.control_rate, scheduled=self.schedule is not None)
+        self.consensus = self.core.consensus
         self.graph_index = 0  # the schedule's graph in force at the last decision
         self.graph_switches: list[dict[str, Any]] = []
         self.heard: dict[Hashable, StateHeard] = {}  # id -> (stamp, heading, speed, leader estimate)
@@ -115,8 +108,6 @@ class FollowerNode(AgentNode):
             )
             self.gate.expect_writers(heard)
         self.sources = sources
-        self.protocol = p["protocol"]
-        self.tracking = self._tracking(p, dict(zip(names, weights)), leader_weight)
         self.inbox = self._inbox(sources, self._network(sources))
         self.get_logger().info(f"follower ready: hears {', '.join(sources)} ({self.consensus!r})")
         if self.schedule is not None:
@@ -125,28 +116,6 @@ class FollowerNode(AgentNode):
                 for k in range(len(self.schedule.starts))
             )
             self.get_logger().info(f"graph schedule: {switches}")
-
-    def _tracking(self, p: dict[str, Any], weights: dict[str, float], leader_weight: float) -> LeaderTracking | None:
-        """The leader observer (and the formation's tracker) of the parameters; None for the paper
-        protocol without an observer."""
-        if p["protocol"] not in ("paper", "formation"):
-            raise ValueError(f"protocol: expected paper or formation, got {p['protocol']!r}")
-        formation = p["protocol"] == "formation"
-        if not (formation or p["observer"]):
-            return None
-        if self.schedule is not None:
-            raise ValueError("observer: the leader observer runs on a fixed graph (no graph_schedule)")
-        heard: dict[Hashable, float] = {}
-        for source, weight in weights.items():
-            heard[source] = weight
-        observer = LeaderObserver(heard, leader_weight, p["observer_gain"], self.neighbour_timeout)
-        tracker = None
-        if formation:
-            place, gains = list(p["place"]), list(p["formation_gains"])
-            if len(place) != 2 or len(gains) != 3:
-                raise ValueError(f"place, formation_gains: expected 2 and 3 numbers, got {place} and {gains}")
-            tracker = FormationTracker(place, self.limits, *gains)
-        return LeaderTracking(observer, self.leader_id, tracker)
 
     def _network(self, sources: list[str]) -> dict[str, Any]:
         """The ``network.*`` parameters given, by name below ``network.`` (empty: none): the
@@ -221,42 +190,11 @@ class FollowerNode(AgentNode):
                 self.heard[source] = heard
         if self.schedule is not None:
             self._switch(t)
-        decision = self._formation(t, pose) if self.protocol == "formation" else self._consensus(t, pose)
+        decision = self.core.decide(t, pose, self.heard)
         if decision.status.startswith(STALE_PREFIX):  # "stale neighbour <source> (<age> s old)"
             source = decision.status.removeprefix(STALE_PREFIX).split(" ", 1)[0]
             self.stale_stops[source] = self.stale_stops.get(source, 0) + 1
         return decision
-
-    def _consensus(self, t: float, pose) -> AgentDecision:
-        """Section 5's step; with the observer, its turn-rate estimate fed forward."""
-        estimate = self.tracking.estimate(t, self.heard) if self.tracking is not None else None
-        v, omega, status = follower_decision(
-            self.consensus,
-            self.heard,
-            self.leader_id,
-            t,
-            pose[2],
-            self.neighbour_timeout,
-            1.0 / self.control_rate,
-            None if estimate is None else estimate.omega,
-        )
-        shared = None if estimate is None else tuple(estimate.as_array().tolist())
-        return AgentDecision(v, omega, pose[2], v, status, leader_estimate=shared)
-
-    def _formation(self, t: float, pose) -> AgentDecision:
-        """The formation protocol's step: to the place, from the observer's estimate."""
-        assert self.tracking is not None
-        step = self.tracking.formation_step(t, pose, self.heard)
-        shared = None if step.estimate is None else tuple(step.estimate.as_array().tolist())
-        return AgentDecision(
-            step.v,
-            step.omega,
-            pose[2],
-            step.v,
-            step.status,
-            leader_estimate=shared,
-            goal_distance=step.distance,
-        )
 
     def after_publish(self, t: float) -> None:
         if self.inbox is not None and t >= self.next_report - 1e-9:
