@@ -33,85 +33,32 @@ recomputed.
 
 from __future__ import annotations
 
-import itertools
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.angles import HeadingUnwrapper
-from cmas_common.command_types import command_velocity
-from cmas_common.parameters import flat_names
-from cmas_follower.consensus import FollowerConsensus, follower_decision
 from cmas_leader.controllers import make_controller
 from cmas_leader.trajectories import reference_from_parameters
-from cmas_tools.analysis.agent_frames import AgentFrame, Odom, agent_frame, decision_instants, team_topics
-from cmas_tools.analysis.run_metrics import WATCHDOG_STATUS, run_parameters, run_scenario
+from cmas_tools.analysis.agent_frames import AgentFrame, agent_frame, decision_instants, team_topics
+from cmas_tools.analysis.replay_record import (
+    RobotCheck,
+    TeamRecord,
+    matched_commands,
+    read_commands,
+    read_states,
+    read_team,
+)
+from cmas_tools.analysis.replay_team import LeaderLaw, check_agent, full_parameters, replica
+from cmas_tools.analysis.run_metrics import run_parameters, run_scenario
 from cmas_tools.analysis.run_status import read_run_record
-from cmas_tools.bag.reader import Bag, BagError, read_messages, require_topics
+from cmas_tools.bag.reader import Bag, BagError, require_topics
+
+__all__ = ["DEFAULT_TOLERANCE", "CheckReport", "RobotCheck", "check_controllers"]
 
 DEFAULT_TOLERANCE = 1e-9
-_CANDIDATES = 3  # the newest state sent before a command, and the two before it
-
-
-@dataclass
-class RobotCheck:
-    """The comparison of one robot's recomputed commands with the recorded ones."""
-
-    robot: str
-    decisions: int = 0
-    compared: int = 0
-    max_dv: float = 0.0
-    max_domega: float = 0.0
-    sum_dv2: float = 0.0
-    sum_domega2: float = 0.0
-    first_difference: float | None = None  # simulated time of the first command beyond tolerance
-    resolved_earlier: int = 0
-    skipped: int = 0  # the odometry watchdog's stops: they answer no odometry, so nothing to recompute
-    unexplained: int = 0  # recorded commands with no odometry of their instant in the bag (counted as differing)
-    notes: list[str] = field(default_factory=list)
-    not_checked: str = ""  # why this robot's commands are not recomputed (its law is not one the check replays)
-
-    def add(self, t: float, dv: float, domega: float, tolerance: float) -> None:
-        self.compared += 1
-        dv, domega = abs(dv), abs(domega)
-        if not (math.isfinite(dv) and math.isfinite(domega)):
-            dv = domega = math.inf
-        self.max_dv, self.max_domega = max(self.max_dv, dv), max(self.max_domega, domega)
-        self.sum_dv2 += dv * dv
-        self.sum_domega2 += domega * domega
-        if self.first_difference is None and max(dv, domega) > tolerance:
-            self.first_difference = t
-
-    @property
-    def rms_dv(self) -> float:
-        return math.sqrt(self.sum_dv2 / self.compared) if self.compared else 0.0
-
-    @property
-    def rms_domega(self) -> float:
-        return math.sqrt(self.sum_domega2 / self.compared) if self.compared else 0.0
-
-    def passed(self, tolerance: float) -> bool:
-        return self.compared > 0 and max(self.max_dv, self.max_domega) <= tolerance
-
-    def as_dict(self) -> dict:
-        return {
-            "robot": self.robot,
-            "decisions": self.decisions,
-            "compared": self.compared,
-            "max_abs_dv": self.max_dv,
-            "rms_dv": self.rms_dv,
-            "max_abs_domega": self.max_domega,
-            "rms_domega": self.rms_domega,
-            "first_difference_t": self.first_difference,
-            "resolved_earlier": self.resolved_earlier,
-            "skipped": self.skipped,
-            "unexplained": self.unexplained,
-            "notes": list(self.notes),
-            "not_checked": self.not_checked or None,
-        }
 
 
 @dataclass
@@ -179,81 +126,6 @@ class CheckReport:
 
 
 # -- inputs from the bag ----------------------------------------------------------------------
-@dataclass(frozen=True)
-class _Sent:
-    """A recorded command with the agent state published right after it."""
-
-    sent_ns: int  # the cmd_vel's send time
-    v: float
-    omega: float
-    t: float  # the state's stamp: the decision's instant
-    status: str
-    consensus_heading: float
-    consensus_speed: float
-
-
-def _stamp(msg) -> float:
-    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-
-
-@dataclass
-class _TeamRecord:
-    """What the check reads of every agent's odometry, commands and states, from one pass over
-    the bag (a pass a topic was one over every chunk, each holding every topic: O(N^2))."""
-
-    where: str
-    odometry: dict[str, list[Odom]]
-    commands: dict[str, list[tuple[int, float, float]]]  # send time [ns], v, omega
-    states: dict[
-        str, list[tuple[int, float, str, float, float]]
-    ]  # send time [ns], stamp, status, consensus heading, speed
-
-
-def _read_team(bag: Bag, frames: dict[str, AgentFrame]) -> _TeamRecord:
-    agents = list(frames)
-    record = _TeamRecord(
-        str(bag.folder or bag.path), {a: [] for a in agents}, {a: [] for a in agents}, {a: [] for a in agents}
-    )
-    topics = team_topics(frames)
-    for m in read_messages(bag, topics):
-        robot, kind = topics[m.topic]
-        if kind == "odom":
-            record.odometry[robot].append(frames[robot].odometry(m.message))
-        elif kind == "cmd_vel":
-            record.commands[robot].append((m.publish_time_ns, *command_velocity(m.message)))  # Twist or TwistStamped
-        else:
-            s = m.message
-            record.states[robot].append(
-                (m.publish_time_ns, _stamp(s), s.status, s.consensus_heading, s.consensus_speed)
-            )
-    return record
-
-
-def _read_commands(record: _TeamRecord, robot: str, result: RobotCheck) -> list[_Sent]:
-    """The robot's cmd_vel in send order, each paired with the state it published after it; zero
-    commands after the last state (the mission's end: they answer no odometry) are noted in
-    ``result``, not paired."""
-    cmds = sorted(record.commands[robot], key=lambda c: c[0])
-    states = sorted(record.states[robot], key=lambda s: s[0])
-    ending = cmds[len(states) :]
-    if ending and states and ending[0][0] > states[-1][0] and all(c[1:] == (0.0, 0.0) for c in ending):
-        cmds = cmds[: len(states)]
-        zeros = f"{len(ending)} zero command" + ("s" if len(ending) != 1 else "")
-        result.notes.append(f"{zeros} after the last decision (the mission's end) not recomputed")
-    if len(cmds) != len(states):
-        raise BagError(
-            f"bag {record.where}: /{robot}/cmd_vel has {len(cmds)} messages but /{robot}/state "
-            f"{len(states)}: every decision publishes one of each"
-        )
-    return [_Sent(c[0], c[1], c[2], *s[1:]) for c, s in zip(cmds, states)]
-
-
-def _read_states(record: _TeamRecord, robot: str) -> tuple[np.ndarray, list[tuple[float, float, float]]]:
-    """(send times (n,), [(stamp, consensus heading, consensus speed)]) of ``/<robot>/state``."""
-    rows = sorted(record.states[robot], key=lambda r: r[0])
-    return np.array([r[0] for r in rows], dtype=np.int64), [(r[1], r[3], r[4]) for r in rows]
-
-
 def _node_params(params: dict, robot: str) -> dict:
     for name in (f"/{robot}/controller", f"{robot}/controller"):
         if name in params:
@@ -261,17 +133,33 @@ def _node_params(params: dict, robot: str) -> dict:
     raise BagError(f"run/params.yaml has no parameters for /{robot}/controller (it has: {', '.join(params)})")
 
 
-def _beyond_the_check(p: dict) -> str:
-    """Why an agent's commands cannot be recomputed here ("" if they can): the safety filter acts
-    on what the robot sensed, the formation protocol and the observer on estimates, neither of
-    which this check replays."""
-    if float(flat_names(p).get("safety.min_distance", 0.0) or 0.0) > 0:
-        return "the safety filter"
-    if p.get("protocol", "paper") != "paper":
-        return f"protocol {p['protocol']}"
-    if p.get("observer"):
-        return "the leader observer"
+def _beyond_the_check(p: dict, robot: str, bag: Bag) -> str:
+    """Why an agent's commands cannot be recomputed here ("" if they can); ``p``: its parameters
+    completed (:func:`cmas_tools.analysis.replay_team.full_parameters`)."""
+    if p.get("graph_schedule.times") is not None:
+        return "a switching graph (graph_schedule), whose reweighting at each switch the check does not replay"
+    if p.get("network.seed") is not None:
+        return (
+            "an impaired network (network.*): which states its inbound layer dropped, delayed and applied "
+            "(drawn per state as it arrived) is not resolved by the check"
+        )
+    if p["odom_delay"] > 0:
+        return "odom_delay: which delayed pose each decision used is not replayed"
+    if p["safety.min_distance"] > 0:
+        if p["safety.state_sources"] and any(r and r != robot for r in p["safety.state_sources"]):
+            return (
+                "the safety filter on other robots' states (safety.state_sources): which state of each robot it "
+                "had is not resolved by the check"
+            )
+        if p["safety.scan_topic"]:
+            return f"the safety filter on a range scan ({p['safety.scan_topic']}), which the bag does not hold"
+        if _surroundings_topic(robot) not in bag.topics:
+            return f"the safety filter, whose reports ({_surroundings_topic(robot)}) the bag does not hold"
     return ""
+
+
+def _surroundings_topic(robot: str) -> str:
+    return f"/{robot}/surroundings"
 
 
 def _limits(p: dict):
@@ -303,7 +191,7 @@ def leader_controller(p: dict, gains: Path | None):
 
 
 def check_leader(
-    record: _TeamRecord, robot: str, p: dict, controller, tolerance: float, frame: AgentFrame
+    record: TeamRecord, robot: str, p: dict, controller, tolerance: float, frame: AgentFrame
 ) -> RobotCheck:
     result = RobotCheck(robot)
     trajectory = reference_from_parameters(reference_parameters(p))
@@ -319,104 +207,8 @@ def check_leader(
         v, omega = limits.saturate(out.v, out.omega)
         decisions[round(odom.t, 9)] = (float(v), float(omega))
     result.decisions = len(decisions)
-    for _, sent, decided in _matched_commands(_read_commands(record, robot, result), decisions, result, tolerance):
+    for _, sent, decided in matched_commands(read_commands(record, robot, result), decisions, result, tolerance):
         result.add(sent.t, decided[0] - sent.v, decided[1] - sent.omega, tolerance)
-    return result
-
-
-def _matched_commands(sent_list: list[_Sent], by_stamp: dict, result: RobotCheck, tolerance: float):
-    """Each recorded command to explain, as (its index, it, the entry of ``by_stamp`` at its stamp).
-    Watchdog stops are counted as skipped; a command with no entry as unexplained (an infinite
-    difference): neither is yielded."""
-    for k, sent in enumerate(sent_list):
-        if sent.status == WATCHDOG_STATUS:
-            result.skipped += 1
-            continue
-        found = by_stamp.get(round(sent.t, 9))
-        if found is None:
-            result.unexplained += 1
-            result.add(sent.t, math.inf, math.inf, tolerance)
-            continue
-        yield k, sent, found
-
-
-# -- a follower -------------------------------------------------------------------------------
-def check_follower(
-    record: _TeamRecord, robot: str, p: dict, tolerance: float, neighbour_states: dict, frame: AgentFrame
-) -> RobotCheck:
-    """``neighbour_states``: {source: (send times, [(stamp, heading, speed)])} of every agent."""
-
-    result = RobotCheck(robot)
-    leader_id = p.get("leader_id", "leader")
-    leader_weight = float(p.get("leader_weight", 0.0))
-    names = [n for n in p.get("neighbours", [""]) if n]
-    weights = [float(w) for w in p.get("neighbour_weights", [0.0])][: len(names)]
-    timeout = float(p.get("neighbour_timeout", 0.5))
-    rate = float(p.get("control_rate", 50.0))
-    limits = _limits(p)
-    consensus = FollowerConsensus(dict(zip(names, weights)), leader_weight, float(p.get("initial_speed", 0.0)))
-    sources = names + ([leader_id] if leader_weight > 0 else [])
-    missing = [s for s in sources if s not in neighbour_states]
-    if missing:
-        raise BagError(f"bag {record.where}: {robot} hears {', '.join(missing)}, whose state topic is not in the bag")
-    unwrap = HeadingUnwrapper()
-    odometry = {round(o.t, 9): o for o in decision_instants(record.odometry[robot], frame)}
-    result.decisions = len(odometry)
-    used = {s: 0 for s in sources}  # per source: 1 + index of the newest message used so far (0: none yet)
-    sent_list = _read_commands(record, robot, result)
-
-    def decide(t, pose, chosen, speed_state):
-        """The node's decision (``follower_decision``) with the heard states ``chosen``
-        {source: index or None}, from the speed state ``speed_state``."""
-        consensus._speed = speed_state
-        heard = {s: neighbour_states[s][1][i] for s, i in chosen.items() if i is not None}
-        v, omega, status = follower_decision(consensus, heard, leader_id, t, pose[2], timeout, 1.0 / rate)
-        if status != "ok":
-            return 0.0, 0.0, status, speed_state
-        v, omega = limits.saturate(v, omega)
-        return float(v), float(omega), "ok", consensus.speed
-
-    speed_state = consensus.speed
-    for k, sent, odom in _matched_commands(sent_list, odometry, result, tolerance):
-        if not odom.finite:
-            result.add(sent.t, -sent.v, -sent.omega, tolerance)
-            continue
-        pose = (odom.x, odom.y, unwrap(odom.yaw))
-        options = {}
-        for s in sources:
-            send_times = neighbour_states[s][0]
-            # c messages heard (c = 0: none yet, else the newest is index c - 1): at most the number
-            # sent before the command, at least as many as the previous decision had
-            # sent before the command, and as a last resort what the previous decision had (nothing
-            # new delivered yet: a subscription still matching at start-up misses several)
-            newest = int(np.searchsorted(send_times, sent.sent_ns, side="left"))
-            lowest = min(newest, max(used[s], newest - _CANDIDATES + 1))
-            counts = list(range(newest, lowest - 1, -1)) + ([used[s]] if used[s] < lowest else [])
-            options[s] = [c - 1 if c > 0 else None for c in counts]
-        # v_i(t_k+1), the speed state this step makes: the next driving decision publishes it as
-        # its consensus speed, unsaturated (the command may be clipped; stops publish 0)
-        next_speed = next((n.consensus_speed for n in sent_list[k + 1 :] if n.status == "ok"), None)
-        best = None
-        for combo in itertools.product(*(options[s] for s in sources)):
-            chosen = dict(zip(sources, combo))
-            v, omega, status, new_speed = decide(sent.t, pose, chosen, speed_state)
-            if best is None:
-                best = (chosen, v, omega, status, new_speed)
-            same_now = abs(v - sent.v) <= tolerance and abs(omega - sent.omega) <= tolerance
-            same_status = (status == "ok") == (sent.status == "ok")
-            same_next = next_speed is None or status != "ok" or abs(new_speed - next_speed) <= tolerance
-            if same_now and same_status and same_next:
-                best = (chosen, v, omega, status, new_speed)
-                break
-        assert best is not None  # itertools.product of non-empty option lists yields at least once
-        chosen, v, omega, status, speed_state = best
-        newest_combo = {s: options[s][0] for s in sources}
-        if chosen != newest_combo:
-            result.resolved_earlier += 1
-        for s, i in chosen.items():
-            if i is not None:
-                used[s] = max(used[s], i + 1)
-        result.add(sent.t, v - sent.v, omega - sent.omega, tolerance)
     return result
 
 
@@ -463,25 +255,7 @@ def check_controllers(
         if gains:
             raise BagError(f"--gains: the leader ran the {lp.get('controller')} controller, which takes no gain file")
     controller = leader_override or leader_controller(lp, use_gains)
-    beyond = {robot: _beyond_the_check(_node_params(params, robot)) for robot in [leader, *followers]}
-    if all(beyond.values()):
-        raise BagError(
-            f"bag {bag.folder or bag.path}: nothing to check: every agent ran {beyond[leader]} "
-            "(the check replays the leader's law and Section 5's protocol, without the safety filter)"
-        )
-    record = _read_team(bag, frames)
-    robots = [
-        RobotCheck(leader, not_checked=beyond[leader])
-        if beyond[leader]
-        else check_leader(record, leader, lp, controller, tolerance, frames[leader])
-    ]
-    states = {a: _read_states(record, a) for a in agents}
-    for follower in sorted(followers):
-        if beyond[follower]:
-            robots.append(RobotCheck(follower, not_checked=beyond[follower]))
-        else:
-            p = _node_params(params, follower)
-            robots.append(check_follower(record, follower, p, tolerance, states, frames[follower]))
+    robots = _check_team(bag, params, frames, leader, followers, controller, tolerance)
     return CheckReport(
         str(bag.folder or bag.path),
         tolerance,
@@ -489,3 +263,44 @@ def check_controllers(
         getattr(controller, "name", lp.get("controller", "?")),
         robots,
     )
+
+
+def _check_team(
+    bag: Bag, params: dict, frames: dict[str, AgentFrame], leader: str, followers: list[str], controller, tolerance
+) -> list[RobotCheck]:
+    """Every agent's check, the leader first: one it cannot recompute named, with why."""
+    full = {robot: full_parameters(_node_params(params, robot), robot != leader) for robot in [leader, *followers]}
+    beyond = {robot: _beyond_the_check(p, robot, bag) for robot, p in full.items()}
+    if all(beyond.values()):
+        raise BagError(
+            f"bag {bag.folder or bag.path}: nothing to check: no agent's commands can be recomputed "
+            f"(the leader: {beyond[leader]})"
+        )
+    filtered = {r: _surroundings_topic(r) for r, p in full.items() if not beyond[r] and p["safety.min_distance"] > 0}
+    record = read_team(bag, frames, filtered)
+    states = {a: read_states(record, a) for a in frames}
+    lp = _node_params(params, leader)
+    if beyond[leader]:
+        robots = [RobotCheck(leader, not_checked=beyond[leader])]
+    elif leader not in filtered:  # its odometry alone: the leader's own check, exact
+        robots = [check_leader(record, leader, lp, controller, tolerance, frames[leader])]
+    else:
+        law = LeaderLaw(controller, reference_from_parameters(reference_parameters(lp)))
+        agent = replica(full[leader], leader, law)
+        lockstep = bool(full[leader]["lockstep_source"])
+        robots = [check_agent(record, leader, agent, [], states, frames[leader], tolerance, lockstep)]
+    for follower in sorted(followers):
+        p = full[follower]
+        if beyond[follower]:
+            robots.append(RobotCheck(follower, not_checked=beyond[follower]))
+            continue
+        agent = replica(p, follower)
+        sources = agent.law.sources
+        missing = [s for s in sources if s not in states]
+        if missing:
+            raise BagError(
+                f"bag {bag.folder or bag.path}: {follower} hears {', '.join(missing)}, whose state topic is not in the bag"
+            )
+        lockstep = bool(p["lockstep_source"])
+        robots.append(check_agent(record, follower, agent, sources, states, frames[follower], tolerance, lockstep))
+    return robots

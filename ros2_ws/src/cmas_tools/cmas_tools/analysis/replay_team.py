@@ -1,0 +1,263 @@
+"""The replay check of an agent whose decision depends on more than its odometry: a follower (in
+either protocol, with or without the leader observer) and any agent that ran the safety filter.
+
+Each agent is rebuilt from its recorded parameters (completed with the nodes' own defaults, from
+their parameter tables) by the constructors the nodes call:
+:meth:`cmas_follower.follower_core.FollowerCore.from_parameters` (Section 5's consensus, the
+observer, the formation step) and :func:`cmas_common.safety_layer.safety_layer_from_parameters`;
+each decision goes through :func:`cmas_common.decisions.sent_command` (saturate, then filter) as
+in :class:`cmas_common.agent_node.AgentNode`. Nothing of their mathematics is redone here.
+
+The inputs the bag does not pin down exactly are resolved by candidates
+(:mod:`cmas_tools.analysis.replay_check` explains the neighbour states'): per channel — each
+neighbour's ``state`` and, with the filter, the robot's ``surroundings`` — the newest message
+sent before the command or one of the two before it, or the one the previous decision used,
+newest first. In lockstep (``lockstep_source``) the report is no candidate: an agent with the
+filter decides only once its step's report (stamped with the odometry's time) has come, so the
+check takes that one. A combination is kept if it reproduces the recorded command, status and
+published state (the consensus speed, and the leader estimate the agent shared: the observer's
+state after the step, which pins it) and, in the paper protocol, the speed state v_i the next
+driving decision publishes. Each combination is tried on a copy of the agent (its observer, speed
+state and deadlock breaker carry the choice forward); the one kept goes on. A state difference
+(consensus speed, shared estimate) beyond the tolerance counts as a difference, as a command's
+does; so does a stop where the run drove, or the reverse.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import math
+from collections.abc import Hashable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from cmas_common.actuators import ActuatorLimits
+from cmas_common.agent_parameters import PARAMETERS as AGENT_PARAMETERS
+from cmas_common.agent_parameters import SAFETY
+from cmas_common.angles import HeadingUnwrapper
+from cmas_common.decisions import AgentDecision, sent_command
+from cmas_common.parameters import as_declared, flat_names
+from cmas_common.safety_layer import SafetyLayer, safety_layer_from_parameters
+from cmas_follower.follower_core import FollowerCore
+from cmas_follower.follower_parameters import PARAMETERS as FOLLOWER_PARAMETERS
+from cmas_tools.analysis.agent_frames import AgentFrame, decision_instants
+from cmas_tools.analysis.replay_record import (
+    Heard,
+    Report,
+    RobotCheck,
+    Sent,
+    TeamRecord,
+    matched_commands,
+    read_commands,
+)
+
+CANDIDATES = 3  # the newest message sent before a command, and the two before it
+NO_ESTIMATE = (math.nan,) * 5  # the leader estimate of an agent that runs no observer, or stops
+_REPORT = "/surroundings"  # the channel of the filter's reports (no agent id has a slash)
+
+
+class Law(Protocol):
+    def decide(self, t: float, pose: Sequence[float], heard: Mapping[Hashable, Sequence[float]]) -> AgentDecision: ...
+
+
+class LeaderLaw:
+    """The leader node's decision: its controller on the reference, from its odometry alone."""
+
+    def __init__(self, controller, trajectory):
+        self.controller, self.trajectory = controller, trajectory
+
+    def decide(self, t: float, pose: Sequence[float], heard: Mapping[Hashable, Sequence[float]]) -> AgentDecision:
+        out = self.controller.command(np.array(pose), self.trajectory.sample(t))
+        return AgentDecision(out.v, out.omega, consensus_heading=pose[2], consensus_speed=out.v)
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """One recomputed decision: what the agent sent and published."""
+
+    v: float
+    omega: float
+    status: str
+    consensus_speed: float = math.nan
+    estimate: tuple[float, ...] = NO_ESTIMATE
+    speed_state: float = math.nan  # v_i after the step (the paper protocol)
+
+
+@dataclass
+class Replica:
+    """An agent rebuilt from its parameters: its law, limits and safety filter."""
+
+    law: Any  # a Law: LeaderLaw or FollowerCore
+    limits: ActuatorLimits
+    safety: SafetyLayer | None
+    leader: bool  # its shared estimate is its own pose and command
+
+    def step(self, t: float, pose: tuple[float, float, float], heard: dict, report: Report | None) -> Outcome:
+        """The agent node's ``_decide`` with ``heard`` and, for the filter, ``report`` the last
+        ones it had (a stop sends zero and publishes no estimate)."""
+        if report is not None and self.safety is not None:
+            ids = report.ids if self.safety.bodies is not None else ()
+            self.safety.sense(report.stamp, report.x, report.y, report.heading, report.age, ids)
+        decision = self.law.decide(t, pose, heard)
+        if not decision.ok:
+            return Outcome(0.0, 0.0, decision.status)
+        v, omega = sent_command(decision, t, pose, self.limits, self.safety)
+        estimate = (*pose, v, omega) if self.leader else decision.leader_estimate or NO_ESTIMATE
+        speed = self.law.consensus.speed if isinstance(self.law, FollowerCore) else math.nan
+        return Outcome(v, omega, "ok", float(decision.consensus_speed), tuple(estimate), speed)
+
+    @property
+    def carries_speed(self) -> bool:
+        """Whether the speed state v_i carries a choice forward (Section 5's protocol)."""
+        return isinstance(self.law, FollowerCore) and self.law.protocol == "paper"
+
+
+def full_parameters(recorded: dict, follower: bool) -> dict[str, Any]:
+    """An agent's recorded parameters by their ROS names, completed with the defaults the node
+    declares (its tables; None for one declared without a default, as
+    :func:`cmas_common.declaration.declare` gives it) and typed as it declared them."""
+    tables = AGENT_PARAMETERS + SAFETY + (FOLLOWER_PARAMETERS if follower else ())
+    return {spec.name: spec.default for spec in tables} | flat_names(as_declared(tables, recorded))
+
+
+def replica(p: dict[str, Any], robot: str, leader_law: LeaderLaw | None = None) -> Replica:
+    """The agent of parameters ``p`` (:func:`full_parameters`): the leader with ``leader_law``,
+    else a follower."""
+    limits = ActuatorLimits.from_parameters(p["v_max"], p["omega_max"])
+    safety = safety_layer_from_parameters(p, limits, p["control_rate"], robot)
+    if leader_law is not None:
+        return Replica(leader_law, limits, safety, leader=True)
+    return Replica(FollowerCore.from_parameters(p, limits, p["control_rate"]), limits, safety, leader=False)
+
+
+def _options(send_times: np.ndarray, sent_ns: int, used: int) -> list[int | None]:
+    """The candidate messages of one channel for a command sent at ``sent_ns``: c messages had (c
+    = 0: none yet, else the newest is index c - 1): at most the number sent before the command,
+    at least as many as the previous decision had, and as a last resort what the previous decision
+    had (nothing new delivered yet: a subscription still matching at start-up misses several)."""
+    newest = int(np.searchsorted(send_times, sent_ns, side="left"))
+    lowest = min(newest, max(used, newest - CANDIDATES + 1))
+    counts = list(range(newest, lowest - 1, -1)) + ([used] if used < lowest else [])
+    return [c - 1 if c > 0 else None for c in counts]
+
+
+def _state_difference(outcome: Outcome, sent: Sent) -> float:
+    """The largest difference of the published state (consensus speed, shared estimate), NaN
+    against NaN counted as equal; infinite for a stop where the run drove or the reverse."""
+    if outcome.status != sent.status:
+        return math.inf
+    if outcome.status != "ok":
+        return 0.0
+    pairs = zip((outcome.consensus_speed, *outcome.estimate), (sent.consensus_speed, *sent.estimate))
+    return max((0.0 if math.isnan(a) and math.isnan(b) else abs(a - b)) for a, b in pairs)
+
+
+@dataclass
+class _Channels:
+    """What one agent may have had of each channel: the send times and messages, and per channel
+    1 + the index of the newest message used so far (0: none yet)."""
+
+    sources: list[str]
+    states: dict[str, tuple[np.ndarray, list[Heard]]]
+    reports: list[Report] | None
+    lockstep: bool
+
+    def __post_init__(self) -> None:
+        self.used = {s: 0 for s in self.keys}
+        if self.reports is not None:
+            self.report_times = np.array([r.sent_ns for r in self.reports], dtype=np.int64)
+            self.report_at = {round(r.stamp, 9): k for k, r in enumerate(self.reports)}
+
+    @property
+    def keys(self) -> list[str]:
+        return self.sources + ([_REPORT] if self.reports is not None else [])
+
+    def options(self, sent: Sent) -> dict[str, list[int | None]]:
+        out = {s: _options(self.states[s][0], sent.sent_ns, self.used[s]) for s in self.sources}
+        if self.reports is not None:
+            exact = self.report_at.get(round(sent.t, 9)) if self.lockstep else None
+            out[_REPORT] = (
+                [exact] if exact is not None else _options(self.report_times, sent.sent_ns, self.used[_REPORT])
+            )
+        return out
+
+    def inputs(self, chosen: dict[str, int | None]) -> tuple[dict[str, Heard], Report | None]:
+        heard = {s: self.states[s][1][i] for s in self.sources if (i := chosen[s]) is not None}
+        k = chosen.get(_REPORT)
+        return heard, None if k is None or self.reports is None else self.reports[k]
+
+    def take(self, chosen: dict[str, int | None]) -> None:
+        for s, i in chosen.items():
+            if i is not None:
+                self.used[s] = max(self.used[s], i + 1)
+
+
+def _distance(agent: Replica, outcome: Outcome, sent: Sent, next_speed: float | None) -> float:
+    """How far ``outcome`` is from the record: the command, the state published and, in the paper
+    protocol, the speed state the next driving decision publishes."""
+    distance = max(abs(outcome.v - sent.v), abs(outcome.omega - sent.omega), _state_difference(outcome, sent))
+    if next_speed is not None and agent.carries_speed and outcome.status == "ok":
+        distance = max(distance, abs(outcome.speed_state - next_speed))
+    return distance if math.isfinite(distance) else math.inf
+
+
+def _resolve(agent: Replica, channels: _Channels, sent: Sent, pose, next_speed: float | None, tolerance: float):
+    """((the inputs chosen, the outcome, the agent after the step), whether they are not the
+    newest): the first combination of candidates that reproduces the record exactly, else the
+    first within ``tolerance``, else the newest."""
+    options = channels.options(sent)
+    combos = list(itertools.product(*(options[s] for s in channels.keys)))
+    newest = within = None
+    for combo in combos:
+        trial = copy.deepcopy(agent) if len(combos) > 1 else agent
+        chosen = dict(zip(channels.keys, combo))
+        outcome = trial.step(sent.t, pose, *channels.inputs(chosen))
+        distance = _distance(agent, outcome, sent, next_speed)
+        if newest is None:
+            newest = (chosen, outcome, trial)
+        if distance == 0.0:
+            within = (chosen, outcome, trial)
+            break
+        if within is None and distance <= tolerance:
+            within = (chosen, outcome, trial)
+    assert newest is not None  # itertools.product of non-empty option lists yields at least once
+    best = within or newest
+    return best, best[0] != newest[0]
+
+
+def check_agent(
+    record: TeamRecord,
+    robot: str,
+    agent: Replica,
+    sources: list[str],
+    states: dict[str, tuple[np.ndarray, list[Heard]]],
+    frame: AgentFrame,
+    tolerance: float,
+    lockstep: bool,
+) -> RobotCheck:
+    """Recompute ``robot``'s commands: ``sources`` the agents it hears, ``states`` {agent: (send
+    times, [Heard])} of every agent; the filter's reports from ``record.reports``."""
+    result = RobotCheck(robot)
+    unwrap = HeadingUnwrapper()
+    odometry = {round(o.t, 9): o for o in decision_instants(record.odometry[robot], frame)}
+    result.decisions = len(odometry)
+    sent_list = read_commands(record, robot, result)
+    reports = record.reports.get(robot) if agent.safety is not None else None
+    channels = _Channels(sources, states, reports, lockstep)
+    for k, sent, odom in matched_commands(sent_list, odometry, result, tolerance):
+        if not odom.finite:  # refused by the agent node: a zero command, nothing decided
+            result.add(sent.t, -sent.v, -sent.omega, tolerance)
+            continue
+        pose = (odom.x, odom.y, unwrap(odom.yaw))
+        # v_i(t_k+1), the speed state this step makes: the next driving decision publishes it as
+        # its consensus speed, unsaturated (the command may be clipped; stops publish 0)
+        next_speed = next((n.consensus_speed for n in sent_list[k + 1 :] if n.status == "ok"), None)
+        (chosen, outcome, agent), earlier = _resolve(agent, channels, sent, pose, next_speed, tolerance)
+        result.resolved_earlier += int(earlier)
+        channels.take(chosen)
+        dstate = _state_difference(outcome, sent)
+        result.add(sent.t, outcome.v - sent.v, outcome.omega - sent.omega, tolerance, dstate)
+    return result
