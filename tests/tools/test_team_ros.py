@@ -42,7 +42,7 @@ def test_the_formation_holds_every_place_and_no_robot_comes_closer_than_the_limi
         [str(CMAS), "replay", str(tmp_path / "run" / "bag"), "--check-controller"],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
-    assert check.returncode == 1 and "nothing to check: every agent ran the safety filter" in check.stderr, check
+    assert check.returncode == 0 and "not checked" not in check.stdout, check  # every agent, filter and all
 
 
 def test_robots_swapping_sides_and_one_aimed_at_an_obstacle_never_touch_with_their_sensing_late_and_lossy(
@@ -61,6 +61,11 @@ def test_robots_swapping_sides_and_one_aimed_at_an_obstacle_never_touch_with_the
     assert safety["limit_held"] and safety["min_distance"] >= 0.3, safety
     assert safety["min_obstacle_clearance"] > 0
     assert safety["changed_fraction"] > 0.01  # the filter did the work: the nominal commands collide
+    check = subprocess.run(
+        [str(CMAS), "replay", str(tmp_path / "run" / "bag"), "--check-controller"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert check.returncode == 0 and "not checked" not in check.stdout, check  # the reports' ages and all
 
 
 def test_a_team_of_different_robots_keeps_the_clearance_between_their_bodies(tmp_path):
@@ -81,6 +86,11 @@ def test_a_team_of_different_robots_keeps_the_clearance_between_their_bodies(tmp
     assert safety["min_gap_limit"] == pytest.approx(0.122) and safety["min_gap"] >= 0.122, safety
     assert safety["limit_held"] and safety["infeasible_steps"] == 0
     assert safety["filters"]["follower_1"]["changed"] > 0 and safety["filters"]["follower_2"]["changed"] > 0
+    check = subprocess.run(
+        [str(CMAS), "replay", str(tmp_path / "run" / "bag"), "--check-controller"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert check.returncode == 0 and "not checked" not in check.stdout, check  # each robot sensed by its id
 
 
 def test_the_paper_protocol_with_the_observer_has_no_steady_heading_lag(tmp_path):
@@ -99,6 +109,5 @@ def test_the_paper_protocol_with_the_observer_has_no_steady_heading_lag(tmp_path
         [str(CMAS), "replay", str(tmp_path / "run" / "bag"), "--check-controller"],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
-    assert check.returncode == 0, check.stdout + check.stderr  # the leader reproduced, bit for bit
-    assert "follower_3" in check.stdout and "not checked: the leader observer" in check.stdout
-    assert "(5 robots not checked)" in check.stdout
+    assert check.returncode == 0, check.stdout + check.stderr  # every agent reproduced, the observer's too
+    assert "follower_3" in check.stdout and "not checked" not in check.stdout

@@ -1,27 +1,49 @@
-"""Replay regression: fresh controllers fed a bag's odometry, compared with its recorded cmd_vel.
+"""Replay regression: fresh controllers fed a bag's inputs, compared with its recorded cmd_vel.
 
-No DDS: the bag's odometry and time drive, in process, the same code the agents run — the
-controller cores (:func:`cmas_leader.controllers.make_controller`,
-:class:`cmas_follower.consensus.FollowerConsensus`), built from the parameters the nodes had
-(``run/params.yaml`` in the bag folder) and the leader's gain file (``run/gains.json``, or
-another one to check a changed controller), wrapped in the same decision rules as
+No DDS: the bag's odometry, states, surroundings and time drive, in process, the same code the
+agents run, built from the parameters the nodes had (``run/params.yaml`` in the bag folder,
+completed with the defaults of the nodes' parameter tables) and the leader's gain file
+(``run/gains.json``, or another one to check a changed controller): the leader's controller
+(:func:`cmas_leader.controllers.make_controller`), a follower's
+:class:`cmas_follower.follower_core.FollowerCore` (Section 5's consensus, the leader observer,
+the formation step: what the follower node decides with), the safety filter of
+:func:`cmas_common.safety_layer.safety_layer_from_parameters`, in the decision rules of
 :class:`cmas_common.agent_node.AgentNode` (one decision per control period, heading unwrapping,
-refusal of non-finite odometry, actuator saturation) and the follower node (stop while a
-neighbour is unheard or stale).
+refusal of non-finite odometry, a stop's zero command, then :func:`cmas_common.decisions.sent_command`:
+actuator saturation, then the filter).
 
-The leader's decision depends on its odometry only, so an unchanged leader reproduces its
-recorded commands bit for bit. A follower's also depends on which neighbour states it had
-received when its odometry arrived, which DDS delivery order decides and the bag does not hold
-exactly. A state the follower used was sent before the follower sent its command, and a
-follower only moves forward in each neighbour's sequence; so for each decision the check takes,
-per neighbour, the newest state sent before the command or one of the two before it, or else the
-one the previous decision used (nothing new delivered since), newest first, and keeps the first combination that
-reproduces the recorded command and the speed state v_i the next driving decision publishes (its
+The leader's decision without the filter depends on its odometry only, so an unchanged leader
+reproduces its recorded commands bit for bit. A follower's also depends on which neighbour
+states it had received when its odometry arrived, which DDS delivery order decides and the bag
+does not hold exactly. A state the follower used was sent before the follower sent its command,
+and a follower only moves forward in each neighbour's sequence; so for each decision the check
+takes, per neighbour, the newest state sent before the command or one of the two before it, or
+else the one the previous decision used (nothing new delivered since), newest first, and keeps
+the first combination that reproduces exactly (else within the tolerance) the recorded command,
+status and published state — the consensus speed, and the leader estimate the agent shared,
+which is its observer's state after the step and so pins which states the observer took — and,
+in the paper protocol, the speed state v_i the next driving decision publishes (its
 ``consensus_speed``, which actuator saturation does not clip: under saturation several inputs
-give the same command, and only v_i carries the choice forward). An unchanged
-follower is reproduced exactly; a changed one matches no candidate, and the check reports its
-difference against the newest candidates. ``resolved_earlier`` counts the decisions that used an
-earlier message than the newest one sent.
+give the same command, and only v_i carries the choice forward). An agent with the safety filter
+also depends on the report of its surroundings it held (``/<robot>/surroundings``, recorded): in
+lockstep (every ``cmas run`` beside the simulator) it decides only once its step's own report
+has come, so the check takes the report stamped with the decision's time; otherwise the report
+is a candidate like a neighbour's state. Every combination is tried on a copy of the agent (its
+observer, speed state and deadlock breaker carry the choice forward)
+(:mod:`cmas_tools.analysis.replay_team`). An unchanged agent is reproduced exactly; a changed one
+matches no candidate, and the check reports its difference against the nearest (the one that
+reproduces the most recorded values exactly, then the smallest difference). A difference of the
+published state counts as a command's does (``max_abs_dstate``). ``resolved_earlier`` counts the
+decisions that used an earlier message than the newest one sent.
+
+**Not checked**, with the reason named (:func:`_beyond_the_check`): a follower on a switching
+graph (``graph_schedule``: the node reweights at each switch, which the check does not replay)
+or behind an impaired network (``network.*``: which states its inbound layer dropped, delayed and
+applied is drawn per state as it arrived, which the candidates do not cover), an agent with
+``odom_delay``, and the safety filter on other robots' states (``safety.state_sources``, the
+default beside external robots: one candidate set per robot, not resolved) or on a range scan
+(not recorded). A leader observer whose gain makes no difference in the run (a leader at
+constant v and omega: every estimate exact, whatever the gain) cannot be told from another.
 
 **Beside external robots** (``cmas run --external-robots``) an agent read its robot's own
 odometry, in the robot's odometry frame and stamped by its clock; the check reads it as the agent
@@ -114,6 +136,10 @@ class CheckReport:
                 extra.append(f"{r.skipped} watchdog commands skipped")
             if r.unexplained:
                 extra.append(f"{r.unexplained} commands without odometry at their instant")
+            if r.max_dstate > self.tolerance:
+                extra.append(
+                    f"its published state (consensus speed, leader estimate) differs by up to {r.max_dstate:.3g}"
+                )
             extra += r.notes
             lines.append(
                 f"  {r.robot:<12} {r.compared:>8} {r.max_dv:>12.3g} {r.rms_dv:>10.3g} {r.max_domega:>14.3g} "

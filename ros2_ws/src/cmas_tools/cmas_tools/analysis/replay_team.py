@@ -14,13 +14,15 @@ neighbour's ``state`` and, with the filter, the robot's ``surroundings`` — the
 sent before the command or one of the two before it, or the one the previous decision used,
 newest first. In lockstep (``lockstep_source``) the report is no candidate: an agent with the
 filter decides only once its step's report (stamped with the odometry's time) has come, so the
-check takes that one. A combination is kept if it reproduces the recorded command, status and
+check takes that one. The combination kept is the first that reproduces exactly (else the first
+within the tolerance, else the nearest: :func:`_resolve`) the recorded command, status and
 published state (the consensus speed, and the leader estimate the agent shared: the observer's
 state after the step, which pins it) and, in the paper protocol, the speed state v_i the next
-driving decision publishes. Each combination is tried on a copy of the agent (its observer, speed
-state and deadlock breaker carry the choice forward); the one kept goes on. A state difference
-(consensus speed, shared estimate) beyond the tolerance counts as a difference, as a command's
-does; so does a stop where the run drove, or the reverse.
+driving decision publishes. Exact first: two inputs may give commands a few ulps apart, and only
+the right one leaves the observer's state as the agent's. Each combination is tried on a copy of
+the agent (its observer, speed state and deadlock breaker carry the choice forward); the one kept
+goes on. A state difference (consensus speed, shared estimate) beyond the tolerance counts as a
+difference, as a command's does; so does a stop where the run drove, or the reverse.
 """
 
 from __future__ import annotations
@@ -144,15 +146,20 @@ def _options(send_times: np.ndarray, sent_ns: int, used: int) -> list[int | None
     return [c - 1 if c > 0 else None for c in counts]
 
 
-def _state_difference(outcome: Outcome, sent: Sent) -> float:
-    """The largest difference of the published state (consensus speed, shared estimate), NaN
-    against NaN counted as equal; infinite for a stop where the run drove or the reverse."""
+def _state_differences(outcome: Outcome, sent: Sent) -> list[float]:
+    """The differences of the published state (consensus speed, shared estimate), NaN against NaN
+    counted as equal; infinite for a stop where the run drove or the reverse (or another stop)."""
     if outcome.status != sent.status:
-        return math.inf
+        return [math.inf]
     if outcome.status != "ok":
-        return 0.0
+        return []
     pairs = zip((outcome.consensus_speed, *outcome.estimate), (sent.consensus_speed, *sent.estimate))
-    return max((0.0 if math.isnan(a) and math.isnan(b) else abs(a - b)) for a, b in pairs)
+    return [0.0 if math.isnan(a) and math.isnan(b) else abs(a - b) for a, b in pairs]
+
+
+def _state_difference(outcome: Outcome, sent: Sent) -> float:
+    """The largest of :func:`_state_differences` (0 for none)."""
+    return max(_state_differences(outcome, sent), default=0.0)
 
 
 @dataclass
@@ -195,37 +202,37 @@ class _Channels:
                 self.used[s] = max(self.used[s], i + 1)
 
 
-def _distance(agent: Replica, outcome: Outcome, sent: Sent, next_speed: float | None) -> float:
-    """How far ``outcome`` is from the record: the command, the state published and, in the paper
-    protocol, the speed state the next driving decision publishes."""
-    distance = max(abs(outcome.v - sent.v), abs(outcome.omega - sent.omega), _state_difference(outcome, sent))
+def _distance(agent: Replica, outcome: Outcome, sent: Sent, next_speed: float | None) -> tuple[int, float]:
+    """How far ``outcome`` is from the record — the command, the state published and, in the
+    paper protocol, the speed state the next driving decision publishes — as (how many of those
+    values differ at all, the largest difference): the nearest candidate is the one that
+    reproduces the most values exactly (an altered command leaves its true inputs at one)."""
+    differences = [abs(outcome.v - sent.v), abs(outcome.omega - sent.omega), *_state_differences(outcome, sent)]
     if next_speed is not None and agent.carries_speed and outcome.status == "ok":
-        distance = max(distance, abs(outcome.speed_state - next_speed))
-    return distance if math.isfinite(distance) else math.inf
+        differences.append(abs(outcome.speed_state - next_speed))
+    largest = max(differences)
+    return sum(d != 0.0 for d in differences), largest if math.isfinite(largest) else math.inf
 
 
 def _resolve(agent: Replica, channels: _Channels, sent: Sent, pose, next_speed: float | None, tolerance: float):
     """((the inputs chosen, the outcome, the agent after the step), whether they are not the
     newest): the first combination of candidates that reproduces the record exactly, else the
-    first within ``tolerance``, else the newest."""
+    first within ``tolerance``, else the nearest (:func:`_distance`; newest first among equals)."""
     options = channels.options(sent)
     combos = list(itertools.product(*(options[s] for s in channels.keys)))
-    newest = within = None
+    best, best_distance = None, (0, math.inf)
     for combo in combos:
         trial = copy.deepcopy(agent) if len(combos) > 1 else agent
         chosen = dict(zip(channels.keys, combo))
         outcome = trial.step(sent.t, pose, *channels.inputs(chosen))
         distance = _distance(agent, outcome, sent, next_speed)
-        if newest is None:
-            newest = (chosen, outcome, trial)
-        if distance == 0.0:
-            within = (chosen, outcome, trial)
+        if distance[0] == 0:
+            best = (chosen, outcome, trial)
             break
-        if within is None and distance <= tolerance:
-            within = (chosen, outcome, trial)
-    assert newest is not None  # itertools.product of non-empty option lists yields at least once
-    best = within or newest
-    return best, best[0] != newest[0]
+        if best is None or (best_distance[1] > tolerance and (distance[1] <= tolerance or distance < best_distance)):
+            best, best_distance = (chosen, outcome, trial), distance
+    assert best is not None  # itertools.product of non-empty option lists yields at least once
+    return best, best[0] != {s: options[s][0] for s in channels.keys}
 
 
 def check_agent(
