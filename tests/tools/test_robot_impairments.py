@@ -127,6 +127,10 @@ def test_an_odometry_delay_past_the_margin_makes_the_headings_oscillate_and_one_
             env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
         )
         assert result.returncode == 0, result.stdout + result.stderr
+        check = subprocess.run(
+            [str(CMAS), "replay", str(out / "bag"), "--check-controller"], capture_output=True, text=True, timeout=120
+        )  # every agent decided on the pose its odom_delay line showed it: reproduced exactly
+        assert check.returncode == 0 and "not checked" not in check.stdout, check.stdout + check.stderr
         omega = np.abs(follower_turn_rates(out))
         early, late = omega[:, 25:50].max(), omega[:, -100:].max()  # 0.5-1 s, the last 2 s
         growth[steps] = late / early

@@ -15,8 +15,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+from cmas_common.angles import HeadingUnwrapper
 from cmas_common.conversions import pose_in_world, seconds_after, yaw_from_quaternion
 from cmas_common.decisions import decision_due, decision_slot
+from cmas_common.delay_line import DelayLine
 from cmas_tools.bag.reader import BagError
 
 
@@ -36,7 +38,8 @@ class AgentFrame:
     """How an agent read its odometry (the agent node's rules): its robot's topics, the mission's
     start in ns of the stamps' clock (0: the stamps are mission time, as cmas_sim's), the pose of
     the odometry frame in the world frame (None: the identity), its control rate; ``external``: one
-    decision per control period's slot, none from ``stop_after`` (s, 0: never) on."""
+    decision per control period's slot, none from ``stop_after`` (s, 0: never) on; its
+    ``odom_delay``."""
 
     odom_topic: str
     cmd_vel_topic: str
@@ -45,6 +48,7 @@ class AgentFrame:
     origin: tuple[float, float, float] | None = None
     external: bool = False
     stop_after: float = 0.0
+    odom_delay: float = 0.0  # s: the agent decides on the newest pose at least this old
 
     def odometry(self, msg) -> Odom:
         """A recorded odometry as the agent took it: mission time, world frame."""
@@ -70,6 +74,7 @@ def agent_frame(p: dict, robot: str, run: dict | None) -> AgentFrame:
         _topic(p.get("cmd_vel_topic", "cmd_vel"), robot),
         float(p.get("control_rate", 50.0)),
         stop_after=float(p.get("stop_after", 0.0)),
+        odom_delay=float(p.get("odom_delay", 0.0)),
     )
     if not p.get("external_robot"):
         return frame
@@ -98,19 +103,24 @@ def team_topics(frames: dict[str, AgentFrame]) -> dict[str, tuple[str, str]]:
 
 
 def decision_instants(odometry: list[Odom], frame: AgentFrame):
-    """The odometry samples an agent decides on, in order: none before the mission's start or from
-    ``stop_after`` on; a robot outside cmas on the first of each control period's slot, else the
-    agents' rule ``decision_due``."""
+    """(sample, pose) of each odometry sample an agent decides on, in order: none before the
+    mission's start or from ``stop_after`` on; a robot outside cmas on the first of each control
+    period's slot, else the agents' rule ``decision_due``. ``pose`` is what the agent decided on,
+    as :meth:`cmas_common.agent_node.AgentNode._odometry` makes it: (x, y, heading) with the
+    heading unwrapped over every finite sample, through its ``odom_delay`` line (the newest pose
+    at least that old); None for a non-finite sample (refused: a zero command)."""
 
     last, last_slot = None, None
+    unwrap, delay = HeadingUnwrapper(), DelayLine(frame.odom_delay)
     for odom in odometry:
         if odom.t < 0:
             continue
         if frame.stop_after and odom.t >= frame.stop_after:
             return
         if not odom.finite:
-            yield odom
+            yield odom, None
             continue
+        pose = delay.push(odom.t, (odom.x, odom.y, unwrap(odom.yaw)))
         if frame.external:  # as AgentNode._odometry: one decision per slot k/rate to (k+1)/rate
             slot = decision_slot(odom.t, frame.control_rate)
             if last_slot is not None and slot <= last_slot:
@@ -119,4 +129,4 @@ def decision_instants(odometry: list[Odom], frame: AgentFrame):
         elif not decision_due(odom.t, last, frame.control_rate):
             continue
         last = odom.t
-        yield odom
+        yield odom, pose

@@ -39,8 +39,7 @@ decisions that used an earlier message than the newest one sent.
 **Not checked**, with the reason named (:func:`_beyond_the_check`): a follower on a switching
 graph (``graph_schedule``: the node reweights at each switch, which the check does not replay)
 or behind an impaired network (``network.*``: which states its inbound layer dropped, delayed and
-applied is drawn per state as it arrived, which the candidates do not cover), an agent with
-``odom_delay``, and the safety filter on other robots' states (``safety.state_sources``, the
+applied is drawn per state as it arrived, which the candidates do not cover), and the safety filter on other robots' states (``safety.state_sources``, the
 default beside external robots: one candidate set per robot, not resolved) or on a range scan
 (not recorded). A leader observer whose gain makes no difference in the run (a leader at
 constant v and omega: every estimate exact, whatever the gain) cannot be told from another.
@@ -61,7 +60,6 @@ from pathlib import Path
 import numpy as np
 
 from cmas_common.actuators import ActuatorLimits
-from cmas_common.angles import HeadingUnwrapper
 from cmas_leader.controllers import make_controller
 from cmas_leader.trajectories import reference_from_parameters
 from cmas_tools.analysis.agent_frames import AgentFrame, agent_frame, decision_instants, team_topics
@@ -169,8 +167,6 @@ def _beyond_the_check(p: dict, robot: str, bag: Bag) -> str:
             "an impaired network (network.*): which states its inbound layer dropped, delayed and applied "
             "(drawn per state as it arrived) is not resolved by the check"
         )
-    if p["odom_delay"] > 0:
-        return "odom_delay: which delayed pose each decision used is not replayed"
     if p["safety.min_distance"] > 0:
         if p["safety.state_sources"] and any(r and r != robot for r in p["safety.state_sources"]):
             return (
@@ -222,13 +218,11 @@ def check_leader(
     result = RobotCheck(robot)
     trajectory = reference_from_parameters(reference_parameters(p))
     limits = _limits(p)
-    unwrap = HeadingUnwrapper()
     decisions = {}
-    for odom in decision_instants(record.odometry[robot], frame):
-        if not odom.finite:
+    for odom, pose in decision_instants(record.odometry[robot], frame):
+        if pose is None:
             decisions[round(odom.t, 9)] = (0.0, 0.0)
             continue
-        pose = (odom.x, odom.y, unwrap(odom.yaw))
         out = controller.command(np.array(pose), trajectory.sample(odom.t))
         v, omega = limits.saturate(out.v, out.omega)
         decisions[round(odom.t, 9)] = (float(v), float(omega))

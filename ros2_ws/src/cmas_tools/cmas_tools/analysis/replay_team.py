@@ -39,7 +39,6 @@ import numpy as np
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.agent_parameters import PARAMETERS as AGENT_PARAMETERS
 from cmas_common.agent_parameters import SAFETY
-from cmas_common.angles import HeadingUnwrapper
 from cmas_common.decisions import AgentDecision, sent_command
 from cmas_common.parameters import as_declared, flat_names
 from cmas_common.safety_layer import SafetyLayer, safety_layer_from_parameters
@@ -248,17 +247,15 @@ def check_agent(
     """Recompute ``robot``'s commands: ``sources`` the agents it hears, ``states`` {agent: (send
     times, [Heard])} of every agent; the filter's reports from ``record.reports``."""
     result = RobotCheck(robot)
-    unwrap = HeadingUnwrapper()
-    odometry = {round(o.t, 9): o for o in decision_instants(record.odometry[robot], frame)}
+    odometry = {round(o.t, 9): (o, pose) for o, pose in decision_instants(record.odometry[robot], frame)}
     result.decisions = len(odometry)
     sent_list = read_commands(record, robot, result)
     reports = record.reports.get(robot) if agent.safety is not None else None
     channels = _Channels(sources, states, reports, lockstep)
-    for k, sent, odom in matched_commands(sent_list, odometry, result, tolerance):
-        if not odom.finite:  # refused by the agent node: a zero command, nothing decided
+    for k, sent, (_, pose) in matched_commands(sent_list, odometry, result, tolerance):
+        if pose is None:  # non-finite odometry, refused by the agent node: a zero command, nothing decided
             result.add(sent.t, -sent.v, -sent.omega, tolerance)
             continue
-        pose = (odom.x, odom.y, unwrap(odom.yaw))
         # v_i(t_k+1), the speed state this step makes: the next driving decision publishes it as
         # its consensus speed, unsaturated (the command may be clipped; stops publish 0)
         next_speed = next((n.consensus_speed for n in sent_list[k + 1 :] if n.status == "ok"), None)
