@@ -258,3 +258,7 @@ def test_a_run_with_delays_duplicates_and_bursts_is_complete_and_reported(tmp_pa
     assert report.returncode == 0, report.stderr
     text = (tmp_path / "report" / "summary.md").read_text()
     assert "## Network" in text and "| follower_2 → follower_5 |" in text
+    check = subprocess.run(
+        [str(CMAS), "replay", str(out / "bag"), "--check-controller"], capture_output=True, text=True, timeout=120
+    )  # each follower's inbound layer rebuilt from its parameters: every state it applied, when
+    assert check.returncode == 0 and "not checked" not in check.stdout, check.stdout + check.stderr

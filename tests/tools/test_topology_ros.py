@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from support import REPO_ROOT, SCENARIOS, cmas_run, cmas_run_in_process, next_domain_id
+from support import REPO_ROOT, SCENARIOS, cmas, cmas_run, cmas_run_in_process, next_domain_id
 
 PAPER = SCENARIOS / "paper.yaml"
 CMAS = REPO_ROOT / "scripts" / "cmas"
@@ -230,6 +230,8 @@ def test_a_follower_switched_to_another_source_at_4_s_follows_it_from_then_on(tm
     # what that does: follower_3's speed leaves follower_1's (the leader's) for follower_2's
     v1, v2, v3 = (team.agents[f].consensus[:, 1] for f in (F1, F2, F3))
     assert abs(v3[-1] - v2[-1]) < 0.2 * abs(v3[-1] - v1[-1]), (v1[-1], v2[-1], v3[-1])
+    check = cmas("replay", out / "bag", "--check-controller")  # the switch replayed by the follower's own core
+    assert check.returncode == 0 and "not checked" not in check.stdout, check.stdout + check.stderr
 
 
 @pytest.mark.ros

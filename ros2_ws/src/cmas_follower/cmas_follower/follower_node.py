@@ -67,7 +67,6 @@ from cmas_common.slow_paths import slow_path
 from cmas_follower.consensus import STALE_PREFIX
 from cmas_follower.follower_core import FollowerCore
 from cmas_follower.follower_parameters import NETWORK, PARAMETERS, SCHEDULE, channel_parameters
-from cmas_follower.topology import FollowerSchedule
 from cmas_msgs.msg import AgentState
 
 
@@ -84,15 +83,9 @@ class FollowerNode(AgentNode):
         self.diagnostics_readers = p["diagnostics_readers"]
         if len(weights) != len(names):
             raise ValueError(f"neighbour_weights: expected one weight per neighbour {names}, got {weights}")
-        schedule = {k.removeprefix("graph_schedule."): v for k, v in declare(self, SCHEDULE).items() if v is not None}
-        self.schedule = (
-            FollowerSchedule.from_parameters(schedule, dict(zip(names, weights)), leader_weight, self.leader_id)
-            if schedule
-            else None
-        )
-        self.core = FollowerCore.from_parameters(p, self.limits, self.control_rate, scheduled=self.schedule is not None)
+        self.core = FollowerCore.from_parameters(p | declare(self, SCHEDULE), self.limits, self.control_rate)
+        self.schedule = self.core.schedule
         self.consensus = self.core.consensus
-        self.graph_index = 0  # the schedule's graph in force at the last decision
         self.graph_switches: list[dict[str, Any]] = []
         self.heard: dict[Hashable, StateHeard] = {}  # id -> (stamp, heading, speed, leader estimate)
         self.stale_stops: dict[str, int] = {}  # source -> control steps stopped for its stale state
@@ -170,12 +163,11 @@ class FollowerNode(AgentNode):
     def _switch(self, t: float) -> None:
         """Apply the schedule's graph in force at ``t`` if it is not the one in force already."""
         assert self.schedule is not None
-        k = self.schedule.index(t)
-        if k == self.graph_index:
+        before = self.core.graph_index
+        k = self.core.switch(t)
+        if k is None:
             return
-        same = self.schedule.weights(k) == self.schedule.weights(self.graph_index)
-        self.consensus.reweight(*self.schedule.weights(k))
-        self.graph_index = k
+        same = self.schedule.weights(k) == self.schedule.weights(before)
         start = self.schedule.starts[k]
         self.graph_switches.append({"graph": k, "at": start, "applied": t, "changed": not same})
         heard = "unchanged for this follower" if same else f"hears {self.schedule.hears(k)}"

@@ -36,13 +36,19 @@ reproduces the most recorded values exactly, then the smallest difference). A di
 published state counts as a command's does (``max_abs_dstate``). ``resolved_earlier`` counts the
 decisions that used an earlier message than the newest one sent.
 
-**Not checked**, with the reason named (:func:`_beyond_the_check`): a follower on a switching
-graph (``graph_schedule``: the node reweights at each switch, which the check does not replay)
-or behind an impaired network (``network.*``: which states its inbound layer dropped, delayed and
-applied is drawn per state as it arrived, which the candidates do not cover), and the safety filter on other robots' states (``safety.state_sources``, the
-default beside external robots: one candidate set per robot, not resolved) or on a range scan
-(not recorded). A leader observer whose gain makes no difference in the run (a leader at
-constant v and omega: every estimate exact, whatever the gain) cannot be told from another.
+A follower on a switching graph (``graph_schedule``) is reweighted at the first decision in each
+new graph, by its own core
+(:meth:`cmas_follower.follower_core.FollowerCore.switch`); one behind an impaired network
+(``network.*``) has its inbound layer rebuilt as the node builds it (the same seeded stream per
+edge): the states that arrived since the last decision (the candidates) are offered to it, and
+those due are taken, in release order. An agent with ``odom_delay`` decides on the pose its delay
+line shows (:func:`cmas_tools.analysis.agent_frames.decision_instants`).
+
+**Not checked**, with the reason named (:func:`_beyond_the_check`): the safety filter on other
+robots' states (``safety.state_sources``, the default beside external robots: one candidate set
+per robot, not resolved) or on a range scan (not recorded). A leader observer whose gain makes
+no difference in the run (a leader at constant v and omega: every estimate exact, whatever the
+gain) cannot be told from another.
 
 **Beside external robots** (``cmas run --external-robots``) an agent read its robot's own
 odometry, in the robot's odometry frame and stamped by its clock; the check reads it as the agent
@@ -160,13 +166,6 @@ def _node_params(params: dict, robot: str) -> dict:
 def _beyond_the_check(p: dict, robot: str, bag: Bag) -> str:
     """Why an agent's commands cannot be recomputed here ("" if they can); ``p``: its parameters
     completed (:func:`cmas_tools.analysis.replay_team.full_parameters`)."""
-    if p.get("graph_schedule.times") is not None:
-        return "a switching graph (graph_schedule), whose reweighting at each switch the check does not replay"
-    if p.get("network.seed") is not None:
-        return (
-            "an impaired network (network.*): which states its inbound layer dropped, delayed and applied "
-            "(drawn per state as it arrived) is not resolved by the check"
-        )
     if p["safety.min_distance"] > 0:
         if p["safety.state_sources"] and any(r and r != robot for r in p["safety.state_sources"]):
             return (

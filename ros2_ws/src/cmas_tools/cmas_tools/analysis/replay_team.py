@@ -6,7 +6,10 @@ their parameter tables) by the constructors the nodes call:
 :meth:`cmas_follower.follower_core.FollowerCore.from_parameters` (Section 5's consensus, the
 observer, the formation step) and :func:`cmas_common.safety_layer.safety_layer_from_parameters`;
 each decision goes through :func:`cmas_common.decisions.sent_command` (saturate, then filter) as
-in :class:`cmas_common.agent_node.AgentNode`. Nothing of their mathematics is redone here.
+in :class:`cmas_common.agent_node.AgentNode`; behind an impaired network, the follower's
+:class:`cmas_common.impairments.Inbox`, built as the follower node builds it, is offered each
+state as it arrived and gives the states due at each decision. Nothing of their mathematics is
+redone here.
 
 The inputs the bag does not pin down exactly are resolved by candidates
 (:mod:`cmas_tools.analysis.replay_check` explains the neighbour states'): per channel — each
@@ -31,7 +34,7 @@ import copy
 import itertools
 import math
 from collections.abc import Hashable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -40,6 +43,7 @@ from cmas_common.actuators import ActuatorLimits
 from cmas_common.agent_parameters import PARAMETERS as AGENT_PARAMETERS
 from cmas_common.agent_parameters import SAFETY
 from cmas_common.decisions import AgentDecision, sent_command
+from cmas_common.impairments import Inbox, channels_from_parameters
 from cmas_common.parameters import as_declared, flat_names
 from cmas_common.safety_layer import SafetyLayer, safety_layer_from_parameters
 from cmas_follower.follower_core import FollowerCore
@@ -89,20 +93,37 @@ class Outcome:
 
 @dataclass
 class Replica:
-    """An agent rebuilt from its parameters: its law, limits and safety filter."""
+    """An agent rebuilt from its parameters: its law, limits and safety filter, the last state it
+    took from each source (``heard``) and, behind an impaired network, its inbound layer."""
 
     law: Any  # a Law: LeaderLaw or FollowerCore
     limits: ActuatorLimits
     safety: SafetyLayer | None
     leader: bool  # its shared estimate is its own pose and command
+    inbox: Inbox | None = None
+    heard: dict[str, Heard] = field(default_factory=dict)
 
-    def step(self, t: float, pose: tuple[float, float, float], heard: dict, report: Report | None) -> Outcome:
-        """The agent node's ``_decide`` with ``heard`` and, for the filter, ``report`` the last
-        ones it had (a stop sends zero and publishes no estimate)."""
+    def step(
+        self, t: float, pose: tuple[float, float, float], arrived: dict[str, list[Heard]], report: Report | None
+    ) -> Outcome:
+        """The agent node's ``_decide`` once the states ``arrived`` since the last decision (per
+        source, in order) have come and, for the filter, with ``report`` the last it had (a stop
+        sends zero and publishes no estimate). As the follower node: each state taken as it comes,
+        or offered to the inbound layer and taken when due, in release order."""
+        for source, states in arrived.items():
+            for state in states:
+                if self.inbox is None:
+                    self.heard[source] = state
+                else:
+                    self.inbox.offer(source, state[0], state)
+        if self.inbox is not None:
+            self.heard.update(self.inbox.due(t))
         if report is not None and self.safety is not None:
             ids = report.ids if self.safety.bodies is not None else ()
             self.safety.sense(report.stamp, report.x, report.y, report.heading, report.age, ids)
-        decision = self.law.decide(t, pose, heard)
+        if isinstance(self.law, FollowerCore):
+            self.law.switch(t)
+        decision = self.law.decide(t, pose, self.heard)
         if not decision.ok:
             return Outcome(0.0, 0.0, decision.status)
         v, omega = sent_command(decision, t, pose, self.limits, self.safety)
@@ -119,19 +140,26 @@ class Replica:
 def full_parameters(recorded: dict, follower: bool) -> dict[str, Any]:
     """An agent's recorded parameters by their ROS names, completed with the defaults the node
     declares (its tables; None for one declared without a default, as
-    :func:`cmas_common.declaration.declare` gives it) and typed as it declared them."""
+    :func:`cmas_common.declaration.declare` gives it) and typed as it declared them; the optional
+    sections (``graph_schedule.*``, ``network.*``) as recorded."""
     tables = AGENT_PARAMETERS + SAFETY + (FOLLOWER_PARAMETERS if follower else ())
     return {spec.name: spec.default for spec in tables} | flat_names(as_declared(tables, recorded))
 
 
 def replica(p: dict[str, Any], robot: str, leader_law: LeaderLaw | None = None) -> Replica:
     """The agent of parameters ``p`` (:func:`full_parameters`): the leader with ``leader_law``,
-    else a follower."""
+    else a follower (with the inbound layer of its ``network.*``, as the follower node builds it)."""
     limits = ActuatorLimits.from_parameters(p["v_max"], p["omega_max"])
     safety = safety_layer_from_parameters(p, limits, p["control_rate"], robot)
     if leader_law is not None:
         return Replica(leader_law, limits, safety, leader=True)
-    return Replica(FollowerCore.from_parameters(p, limits, p["control_rate"]), limits, safety, leader=False)
+    core = FollowerCore.from_parameters(p, limits, p["control_rate"])
+    network = {k.removeprefix("network."): v for k, v in p.items() if k.startswith("network.") and v is not None}
+    inbox = None
+    if network:
+        seed, channels = channels_from_parameters(network)
+        inbox = Inbox({s: channels[s] for s in core.sources}, seed, robot)
+    return Replica(core, limits, safety, leader=False, inbox=inbox)
 
 
 def _options(send_times: np.ndarray, sent_ns: int, used: int) -> list[int | None]:
@@ -190,10 +218,12 @@ class _Channels:
             )
         return out
 
-    def inputs(self, chosen: dict[str, int | None]) -> tuple[dict[str, Heard], Report | None]:
-        heard = {s: self.states[s][1][i] for s in self.sources if (i := chosen[s]) is not None}
+    def inputs(self, chosen: dict[str, int | None]) -> tuple[dict[str, list[Heard]], Report | None]:
+        """The states arrived since the last decision per source (up to the one ``chosen``, the
+        newest had) and the report held."""
+        arrived = {s: self.states[s][1][self.used[s] : 0 if (i := chosen[s]) is None else i + 1] for s in self.sources}
         k = chosen.get(_REPORT)
-        return heard, None if k is None or self.reports is None else self.reports[k]
+        return arrived, None if k is None or self.reports is None else self.reports[k]
 
     def take(self, chosen: dict[str, int | None]) -> None:
         for s, i in chosen.items():
