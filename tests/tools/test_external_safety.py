@@ -11,7 +11,7 @@ import json
 import pytest
 import yaml
 from standin_run import run_beside_standin
-from support import SCENARIOS
+from support import SCENARIOS, cmas
 
 from cmas_tools.bag.reader import open_bag, read_messages
 from cmas_tools.launch.parameters import node_parameters
@@ -78,6 +78,8 @@ def test_a_follower_driven_head_on_at_the_leader_stops_short_of_it(tmp_path, dom
     assert safety["min_distance"] >= 0.3 - 0.01, safety  # the recorded states: at the decisions
     assert safety["closer_than_footprint_steps"] == 0
     assert safety["filters"]["follower_1"]["changed"] > 0  # the nominal command would have hit the leader
+    check = cmas("replay", out / "bag", "--check-controller")  # each filter on the other's recorded states
+    assert check.returncode == 0 and "not checked" not in check.stdout, check.stdout + check.stderr
 
 
 @pytest.mark.ros
@@ -97,3 +99,5 @@ def test_robots_driven_at_a_wall_they_only_scan_stop_short_of_it(tmp_path, domai
     assert max(m.message.x for m in read_messages(bag, ["/leader/state"])) <= WALL - FOOTPRINT / 2 + 0.002
     filters = json.loads((out / "bag" / "metrics.json").read_text())["safety"]["filters"]
     assert filters["leader"]["changed"] > 0, filters  # the filter held the leader back
+    check = cmas("replay", out / "bag", "--check-controller")  # a scan is not recorded: named, not checked
+    assert check.returncode == 1 and "nothing to check" in check.stderr and "range scan" in check.stderr, check

@@ -44,9 +44,12 @@ edge): the states that arrived since the last decision (the candidates) are offe
 those due are taken, in release order. An agent with ``odom_delay`` decides on the pose its delay
 line shows (:func:`cmas_tools.analysis.agent_frames.decision_instants`).
 
-**Not checked**, with the reason named (:func:`_beyond_the_check`): the safety filter on other
-robots' states (``safety.state_sources``, the default beside external robots: one candidate set
-per robot, not resolved) or on a range scan (not recorded). A leader observer whose gain makes
+Beside external robots the filter avoids the other robots' states (``safety.state_sources``):
+each robot's is one more channel of candidates (its healthy states heard, as the agent node hears
+them).
+
+**Not checked**, with the reason named (:func:`_beyond_the_check`): the safety filter on a range
+scan (not recorded) or on robots the bag has no states of. A leader observer whose gain makes
 no difference in the run (a leader at constant v and omega: every estimate exact, whatever the
 gain) cannot be told from another.
 
@@ -135,7 +138,7 @@ class CheckReport:
             )
             extra = []
             if r.resolved_earlier:
-                extra.append(f"{r.resolved_earlier} inputs were an earlier neighbour message")
+                extra.append(f"{r.resolved_earlier} decisions used an earlier message than the newest sent")
             if r.skipped:
                 extra.append(f"{r.skipped} watchdog commands skipped")
             if r.unexplained:
@@ -163,18 +166,17 @@ def _node_params(params: dict, robot: str) -> dict:
     raise BagError(f"run/params.yaml has no parameters for /{robot}/controller (it has: {', '.join(params)})")
 
 
-def _beyond_the_check(p: dict, robot: str, bag: Bag) -> str:
+def _beyond_the_check(p: dict, robot: str, bag: Bag, agents: list[str]) -> str:
     """Why an agent's commands cannot be recomputed here ("" if they can); ``p``: its parameters
-    completed (:func:`cmas_tools.analysis.replay_team.full_parameters`)."""
+    completed (:func:`cmas_tools.analysis.replay_team.full_parameters`), ``agents``: the run's."""
     if p["safety.min_distance"] > 0:
-        if p["safety.state_sources"] and any(r and r != robot for r in p["safety.state_sources"]):
-            return (
-                "the safety filter on other robots' states (safety.state_sources): which state of each robot it "
-                "had is not resolved by the check"
-            )
         if p["safety.scan_topic"]:
             return f"the safety filter on a range scan ({p['safety.scan_topic']}), which the bag does not hold"
-        if _surroundings_topic(robot) not in bag.topics:
+        avoided = [r for r in p["safety.state_sources"] or [] if r and r != robot]
+        unknown = [r for r in avoided if r not in agents]
+        if unknown:
+            return f"the safety filter on the states of {', '.join(unknown)}, which the bag does not hold"
+        if not avoided and _surroundings_topic(robot) not in bag.topics:
             return f"the safety filter, whose reports ({_surroundings_topic(robot)}) the bag does not hold"
     return ""
 
@@ -289,19 +291,23 @@ def _check_team(
 ) -> list[RobotCheck]:
     """Every agent's check, the leader first: one it cannot recompute named, with why."""
     full = {robot: full_parameters(_node_params(params, robot), robot != leader) for robot in [leader, *followers]}
-    beyond = {robot: _beyond_the_check(p, robot, bag) for robot, p in full.items()}
+    beyond = {robot: _beyond_the_check(p, robot, bag, list(frames)) for robot, p in full.items()}
     if all(beyond.values()):
         raise BagError(
             f"bag {bag.folder or bag.path}: nothing to check: no agent's commands can be recomputed "
             f"(the leader: {beyond[leader]})"
         )
-    filtered = {r: _surroundings_topic(r) for r, p in full.items() if not beyond[r] and p["safety.min_distance"] > 0}
+    filtered = {
+        r: _surroundings_topic(r)
+        for r, p in full.items()
+        if not beyond[r] and p["safety.min_distance"] > 0 and _surroundings_topic(r) in bag.topics
+    }
     record = read_team(bag, frames, filtered)
     states = {a: read_states(record, a) for a in frames}
     lp = _node_params(params, leader)
     if beyond[leader]:
         robots = [RobotCheck(leader, not_checked=beyond[leader])]
-    elif leader not in filtered:  # its odometry alone: the leader's own check, exact
+    elif full[leader]["safety.min_distance"] == 0:  # its odometry alone: the leader's own check, exact
         robots = [check_leader(record, leader, lp, controller, tolerance, frames[leader])]
     else:
         law = LeaderLaw(controller, reference_from_parameters(reference_parameters(lp)))

@@ -124,7 +124,7 @@ class TeamRecord:
     where: str
     odometry: dict[str, list[Odom]]
     commands: dict[str, list[tuple[int, float, float]]]  # send time [ns], v, omega
-    states: dict[str, list[tuple]]  # send time [ns], stamp, status, consensus heading, speed, estimate (5)
+    states: dict[str, list[tuple]]  # send time [ns], stamp, status, consensus heading, speed, estimate (5), pose
     reports: dict[str, list[Report]] = field(default_factory=dict)  # the agents whose surroundings are read
 
 
@@ -156,8 +156,9 @@ def read_team(bag: Bag, frames: dict[str, AgentFrame], surroundings: dict[str, s
             record.reports[robot].append(Report(m.publish_time_ns, stamp, x, y, heading, age, tuple(s.agent_id)))
         else:
             estimate = (s.leader_x, s.leader_y, s.leader_heading, s.leader_speed, s.leader_turn_rate)
+            pose = (s.x, s.y, s.heading, s.healthy)
             record.states[robot].append(
-                (m.publish_time_ns, _stamp(s), s.status, s.consensus_heading, s.consensus_speed, estimate)
+                (m.publish_time_ns, _stamp(s), s.status, s.consensus_heading, s.consensus_speed, estimate, pose)
             )
     for reports in record.reports.values():
         reports.sort(key=lambda r: r.sent_ns)
@@ -180,13 +181,20 @@ def read_commands(record: TeamRecord, robot: str, result: RobotCheck) -> list[Se
             f"bag {record.where}: /{robot}/cmd_vel has {len(cmds)} messages but /{robot}/state "
             f"{len(states)}: every decision publishes one of each"
         )
-    return [Sent(c[0], c[1], c[2], *s[1:]) for c, s in zip(cmds, states)]
+    return [Sent(c[0], c[1], c[2], *s[1:6]) for c, s in zip(cmds, states)]
 
 
 def read_states(record: TeamRecord, robot: str) -> tuple[np.ndarray, list[Heard]]:
     """(send times (n,), [:data:`Heard`]) of ``/<robot>/state``: what a follower takes of each."""
     rows = sorted(record.states[robot], key=lambda r: r[0])
     return np.array([r[0] for r in rows], dtype=np.int64), [(r[1], r[3], r[4], *r[5]) for r in rows]
+
+
+def read_poses(record: TeamRecord, robot: str) -> tuple[np.ndarray, list[tuple]]:
+    """(send times (n,), [(stamp, x, y, heading, healthy)]) of ``/<robot>/state``: what another
+    robot's safety filter takes of each (``safety.state_sources``)."""
+    rows = sorted(record.states[robot], key=lambda r: r[0])
+    return np.array([r[0] for r in rows], dtype=np.int64), [(r[1], *r[6]) for r in rows]
 
 
 def matched_commands(sent_list: list[Sent], by_stamp: dict, result: RobotCheck, tolerance: float):

@@ -57,6 +57,7 @@ from cmas_tools.analysis.replay_record import (
     TeamRecord,
     matched_commands,
     read_commands,
+    read_poses,
 )
 
 CANDIDATES = 3  # the newest message sent before a command, and the two before it
@@ -102,14 +103,26 @@ class Replica:
     leader: bool  # its shared estimate is its own pose and command
     inbox: Inbox | None = None
     heard: dict[str, Heard] = field(default_factory=dict)
+    state_sources: list[str] = field(default_factory=list)  # the robots whose states its filter avoids
 
     def step(
-        self, t: float, pose: tuple[float, float, float], arrived: dict[str, list[Heard]], report: Report | None
+        self,
+        t: float,
+        pose: tuple[float, float, float],
+        arrived: dict[str, list[Heard]],
+        report: Report | None,
+        sensed: dict[str, list[tuple]],
     ) -> Outcome:
         """The agent node's ``_decide`` once the states ``arrived`` since the last decision (per
-        source, in order) have come and, for the filter, with ``report`` the last it had (a stop
-        sends zero and publishes no estimate). As the follower node: each state taken as it comes,
-        or offered to the inbound layer and taken when due, in release order."""
+        source, in order) have come and, for the filter, with ``report`` the last it had and the
+        other robots' states ``sensed`` since (``safety.state_sources``: (stamp, x, y, heading,
+        healthy) each, the healthy ones heard); a stop sends zero and publishes no estimate. As the
+        follower node: each state taken as it comes, or offered to the inbound layer and taken
+        when due, in release order."""
+        for robot, states in sensed.items():
+            for stamp, x, y, heading, healthy in states:
+                if healthy and self.safety is not None:
+                    self.safety.hear(robot, stamp, x, y, heading)
         for source, states in arrived.items():
             for state in states:
                 if self.inbox is None:
@@ -151,15 +164,16 @@ def replica(p: dict[str, Any], robot: str, leader_law: LeaderLaw | None = None) 
     else a follower (with the inbound layer of its ``network.*``, as the follower node builds it)."""
     limits = ActuatorLimits.from_parameters(p["v_max"], p["omega_max"])
     safety = safety_layer_from_parameters(p, limits, p["control_rate"], robot)
+    avoided = [r for r in p["safety.state_sources"] or [] if r and r != robot] if safety is not None else []
     if leader_law is not None:
-        return Replica(leader_law, limits, safety, leader=True)
+        return Replica(leader_law, limits, safety, leader=True, state_sources=avoided)
     core = FollowerCore.from_parameters(p, limits, p["control_rate"])
     network = {k.removeprefix("network."): v for k, v in p.items() if k.startswith("network.") and v is not None}
     inbox = None
     if network:
         seed, channels = channels_from_parameters(network)
         inbox = Inbox({s: channels[s] for s in core.sources}, seed, robot)
-    return Replica(core, limits, safety, leader=False, inbox=inbox)
+    return Replica(core, limits, safety, leader=False, inbox=inbox, state_sources=avoided)
 
 
 def _options(send_times: np.ndarray, sent_ns: int, used: int) -> list[int | None]:
@@ -191,13 +205,16 @@ def _state_difference(outcome: Outcome, sent: Sent) -> float:
 
 @dataclass
 class _Channels:
-    """What one agent may have had of each channel: the send times and messages, and per channel
-    1 + the index of the newest message used so far (0: none yet)."""
+    """What one agent may have had of each channel — its sources' states, its surroundings'
+    reports, the states of the robots its filter avoids (``sensed``, keyed ``/<robot>``) — the
+    send times and messages, and per channel 1 + the index of the newest message used so far (0:
+    none yet)."""
 
     sources: list[str]
     states: dict[str, tuple[np.ndarray, list[Heard]]]
     reports: list[Report] | None
     lockstep: bool
+    sensed: dict[str, tuple[np.ndarray, list[tuple]]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.used = {s: 0 for s in self.keys}
@@ -207,7 +224,7 @@ class _Channels:
 
     @property
     def keys(self) -> list[str]:
-        return self.sources + ([_REPORT] if self.reports is not None else [])
+        return self.sources + ([_REPORT] if self.reports is not None else []) + [f"/{r}" for r in self.sensed]
 
     def options(self, sent: Sent) -> dict[str, list[int | None]]:
         out = {s: _options(self.states[s][0], sent.sent_ns, self.used[s]) for s in self.sources}
@@ -216,14 +233,22 @@ class _Channels:
             out[_REPORT] = (
                 [exact] if exact is not None else _options(self.report_times, sent.sent_ns, self.used[_REPORT])
             )
+        for robot, (times, _) in self.sensed.items():
+            out[f"/{robot}"] = _options(times, sent.sent_ns, self.used[f"/{robot}"])
         return out
 
-    def inputs(self, chosen: dict[str, int | None]) -> tuple[dict[str, list[Heard]], Report | None]:
+    def _since(self, key: str, messages: list, chosen: dict[str, int | None]) -> list:
+        """The messages of channel ``key`` arrived since the last decision, up to the one chosen."""
+        i = chosen[key]
+        return messages[self.used[key] : 0 if i is None else i + 1]
+
+    def inputs(self, chosen: dict[str, int | None]) -> tuple[dict[str, list[Heard]], Report | None, dict]:
         """The states arrived since the last decision per source (up to the one ``chosen``, the
-        newest had) and the report held."""
-        arrived = {s: self.states[s][1][self.used[s] : 0 if (i := chosen[s]) is None else i + 1] for s in self.sources}
+        newest had), the report held, and the other robots' states arrived since."""
+        arrived = {s: self._since(s, self.states[s][1], chosen) for s in self.sources}
+        sensed = {r: self._since(f"/{r}", rows, chosen) for r, (_, rows) in self.sensed.items()}
         k = chosen.get(_REPORT)
-        return arrived, None if k is None or self.reports is None else self.reports[k]
+        return arrived, None if k is None or self.reports is None else self.reports[k], sensed
 
     def take(self, chosen: dict[str, int | None]) -> None:
         for s, i in chosen.items():
@@ -275,13 +300,15 @@ def check_agent(
     lockstep: bool,
 ) -> RobotCheck:
     """Recompute ``robot``'s commands: ``sources`` the agents it hears, ``states`` {agent: (send
-    times, [Heard])} of every agent; the filter's reports from ``record.reports``."""
+    times, [Heard])} of every agent; the filter's reports from ``record.reports``, the states of
+    the robots it avoids from ``record``."""
     result = RobotCheck(robot)
     odometry = {round(o.t, 9): (o, pose) for o, pose in decision_instants(record.odometry[robot], frame)}
     result.decisions = len(odometry)
     sent_list = read_commands(record, robot, result)
     reports = record.reports.get(robot) if agent.safety is not None else None
-    channels = _Channels(sources, states, reports, lockstep)
+    sensed = {r: read_poses(record, r) for r in agent.state_sources}
+    channels = _Channels(sources, states, reports, lockstep, sensed)
     for k, sent, (_, pose) in matched_commands(sent_list, odometry, result, tolerance):
         if pose is None:  # non-finite odometry, refused by the agent node: a zero command, nothing decided
             result.add(sent.t, -sent.v, -sent.omega, tolerance)
