@@ -320,7 +320,7 @@ def _check_team(
             robots.append(RobotCheck(follower, not_checked=beyond[follower]))
             continue
         agent = replica(p, follower)
-        sources = agent.law.sources
+        sources = agent.sources
         missing = [s for s in sources if s not in states]
         if missing:
             raise BagError(

@@ -33,7 +33,7 @@ from __future__ import annotations
 import copy
 import itertools
 import math
-from collections.abc import Hashable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -66,7 +66,9 @@ _REPORT = "/surroundings"  # the channel of the filter's reports (no agent id ha
 
 
 class Law(Protocol):
-    def decide(self, t: float, pose: Sequence[float], heard: Mapping[Hashable, Sequence[float]]) -> AgentDecision: ...
+    """What an agent decides with: :class:`LeaderLaw` or :class:`FollowerCore`."""
+
+    def decide(self, t: float, pose: Sequence[float], heard: Mapping[Any, Sequence[float]]) -> AgentDecision: ...
 
 
 class LeaderLaw:
@@ -75,7 +77,7 @@ class LeaderLaw:
     def __init__(self, controller, trajectory):
         self.controller, self.trajectory = controller, trajectory
 
-    def decide(self, t: float, pose: Sequence[float], heard: Mapping[Hashable, Sequence[float]]) -> AgentDecision:
+    def decide(self, t: float, pose: Sequence[float], heard: Mapping[Any, Sequence[float]]) -> AgentDecision:
         out = self.controller.command(np.array(pose), self.trajectory.sample(t))
         return AgentDecision(out.v, out.omega, consensus_heading=pose[2], consensus_speed=out.v)
 
@@ -97,7 +99,7 @@ class Replica:
     """An agent rebuilt from its parameters: its law, limits and safety filter, the last state it
     took from each source (``heard``) and, behind an impaired network, its inbound layer."""
 
-    law: Any  # a Law: LeaderLaw or FollowerCore
+    law: Law  # LeaderLaw or FollowerCore
     limits: ActuatorLimits
     safety: SafetyLayer | None
     leader: bool  # its shared estimate is its own pose and command
@@ -143,6 +145,11 @@ class Replica:
         estimate = (*pose, v, omega) if self.leader else decision.leader_estimate or NO_ESTIMATE
         speed = self.law.consensus.speed if isinstance(self.law, FollowerCore) else math.nan
         return Outcome(v, omega, "ok", float(decision.consensus_speed), tuple(estimate), speed)
+
+    @property
+    def sources(self) -> list[str]:
+        """The agents whose states it hears (a follower's sources; none for the leader)."""
+        return self.law.sources if isinstance(self.law, FollowerCore) else []
 
     @property
     def carries_speed(self) -> bool:
