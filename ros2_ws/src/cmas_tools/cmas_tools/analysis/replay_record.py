@@ -167,15 +167,15 @@ def read_team(bag: Bag, frames: dict[str, AgentFrame], surroundings: dict[str, s
 
 def read_commands(record: TeamRecord, robot: str, result: RobotCheck) -> list[Sent]:
     """The robot's cmd_vel in send order, each paired with the state it published after it; zero
-    commands after the last state (the mission's end: they answer no odometry) are noted in
-    ``result``, not paired."""
+    commands after the last state (the mission's end, or a team stop's: no decision made them) are
+    noted in ``result``, not paired."""
     cmds = sorted(record.commands[robot], key=lambda c: c[0])
     states = sorted(record.states[robot], key=lambda s: s[0])
     ending = cmds[len(states) :]
     if ending and states and ending[0][0] > states[-1][0] and all(c[1:] == (0.0, 0.0) for c in ending):
         cmds = cmds[: len(states)]
         zeros = f"{len(ending)} zero command" + ("s" if len(ending) != 1 else "")
-        result.notes.append(f"{zeros} after the last decision (the mission's end) not recomputed")
+        result.notes.append(f"{zeros} after the last decision (the mission's end or a team stop) not recomputed")
     if len(cmds) != len(states):
         raise BagError(
             f"bag {record.where}: /{robot}/cmd_vel has {len(cmds)} messages but /{robot}/state "
