@@ -295,6 +295,7 @@ def test_stale_neighbour_stops_the_experiment_made_are_no_reason():
             "closest pair 0.270 m, the filter's limit 0.3 m",
         ),
         ({"min_distance": 0.1, "collisions": 2}, "2 collision(s)"),
+        ({"min_distance": 0.5, "collisions": 0, "obstacle_collisions": 1}, "1 collision(s) with an obstacle"),
         (
             {"min_gap": None, "collisions": 1, "min_gap_limit": 0.122, "limit_held": False},
             "1 collision(s); closest bodies not measured apart, the filter's clearance 0.122 m",

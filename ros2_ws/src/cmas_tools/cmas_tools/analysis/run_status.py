@@ -30,7 +30,7 @@ What makes a run degraded (:func:`degraded_reasons`):
   > 0, more than :data:`LATE_STEPS_ALLOWED` of the control steps published more than one control
   period behind their wall deadline (the run did not hold the pace asked);
 - ``safety`` (only when the run was asked to keep it, ``cmas run --require-safety``): a collision
-  the simulator counted (or, beside external robots, the recorded states showed), or, with the
+  (between robots or with an obstacle) the simulator counted (or, beside external robots, the recorded states showed), or, with the
   safety filter on, a closest pair nearer than the filter's limit (:func:`safety_shortfall`);
 - ``lost`` (per topic): messages a node sent that the bag lacks, max(0, sent - recorded), and
   ``unsent``: messages the bag holds beyond what the node sent, max(0, recorded - sent);
@@ -234,12 +234,14 @@ def run_health(
 
 
 def safety_shortfall(safety: dict) -> str | None:
-    """What the run's ``safety`` figures breach, in words, or None: collisions, and with the safety
-    filter on, the closest pair (or, in a team of different robots, the closest bodies) nearer than
-    its limit."""
+    """What the run's ``safety`` figures breach, in words, or None: collisions (between robots, with
+    an obstacle), and with the safety filter on, the closest pair (or, in a team of different
+    robots, the closest bodies) nearer than its limit."""
     breaches = []
     if safety.get("collisions"):
         breaches.append(f"{safety['collisions']} collision(s)")
+    if safety.get("obstacle_collisions"):
+        breaches.append(f"{safety['obstacle_collisions']} collision(s) with an obstacle")
     if safety.get("limit_held") is False:
         if "min_gap_limit" in safety:
             closest, limit = f"closest bodies {_metres(safety.get('min_gap'))} apart", safety["min_gap_limit"]
