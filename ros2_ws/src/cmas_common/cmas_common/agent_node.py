@@ -151,7 +151,7 @@ class AgentNode(Managed, Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.mission_over = False
         self.last_command: tuple[float, float] | None = None
-        self.final_zero_commands = 0  # zero commands sent at the end of the mission or at the stop
+        self.final_zero_commands = 0  # zero commands sent at the end of the mission or since the team stop
 
         command_qos = ROBOT_COMMAND_QOS if self.external_robot else PUBLISHED_QOS
         self.cmd_vel_type = p["cmd_vel_type"]
@@ -372,6 +372,7 @@ class AgentNode(Managed, Node):
         self.odom_stamp = (sec, nanosec)
         if self.team_stop_at is not None and self.lockstep_source:  # stopped: the step's answer is zero
             self._send_command(0.0, 0.0)
+            self.final_zero_commands += 1
             return
         if self.mission_start_ns is None or self.mission_over:
             return  # not started yet, or over: nothing to decide
