@@ -208,6 +208,11 @@ def test_the_team_wide_stop_ends_a_simulated_run_stopped(tmp_path, domain_id, ro
     assert metrics["status"] == "stopped" and len(metrics["health"]["team_stop"]) == 6
     assert not metrics["health"]["extra_commands"], "in lockstep the stop's zeros answer the steps"
     assert not metrics["health"]["commands_missing"], "and a stopped agent still answers each one"
+    check = subprocess.run(
+        [str(CMAS), "replay", str(out / "bag"), "--check-controller"], capture_output=True, text=True, timeout=120
+    )
+    assert check.returncode == 0 and "replay check: PASS" in check.stdout, check.stdout + check.stderr
+    assert "after the last decision (the mission's end or a team stop) not recomputed" in check.stdout
     # the operator's stop, each agent's sending it on, cmas run's
     assert metrics["recording"]["recorded"]["/cmas/stop"] == 1 + 6 + 1
 
