@@ -104,6 +104,7 @@ class SimulatorNode(Managed, Node):
         self.limits = ActuatorLimits.from_parameters(p["v_max"], p["omega_max"])
         self.robot_limits = self._robot_limits(p)
         self.drive = AccelerationLimits.from_parameters(p["v_accel_max"], p["omega_accel_max"])
+        self.ramping = self.drive.limited  # read at every physics step
         self.position_std = p["noise_position_std"]
         self.heading_std = p["noise_heading_std"]
         self.rng = np.random.default_rng(p["noise_seed"])
@@ -420,7 +421,7 @@ class SimulatorNode(Managed, Node):
         else:  # each robot its own
             v_max, omega_max = self.robot_limits
             v, omega = np.clip(v, -v_max, v_max), np.clip(omega, -omega_max, omega_max)
-        if self.drive.limited:  # the robots start at rest
+        if self.ramping:  # the robots start at rest
             v, omega = self.drive.ramp(self.ramped, v, omega, self.dt)
             self.ramped = np.column_stack([v, omega])
         if self.disturbance:
