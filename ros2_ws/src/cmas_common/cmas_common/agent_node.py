@@ -100,7 +100,14 @@ from cmas_common.atomic import write_json_atomic
 from cmas_common.cdr import StateWire, odometry_pose, surroundings_read, twist_bytes
 from cmas_common.command_types import command_class, command_message
 from cmas_common.conversions import pose_in_world, seconds_after, seconds_since, time_msg
-from cmas_common.decisions import AgentDecision, decision_due, decision_slot, sent_command
+from cmas_common.decisions import (
+    NO_ESTIMATE,
+    AgentDecision,
+    decision_due,
+    decision_slot,
+    sent_command,
+    shared_estimate,
+)
 from cmas_common.declaration import declare
 from cmas_common.delay_line import DelayLine
 from cmas_common.publishers import CountingPublisher, publication_counts, wait_for_acknowledgements
@@ -118,9 +125,6 @@ from cmas_msgs.msg import AgentState, Surroundings
 START_WAIT = "waiting for "
 #: Mission seconds a first wait goes unlogged: the start's wait lasts a control step
 START_WAIT_QUIET_S = 1.0
-
-#: (x, y, heading, v, omega) of an estimate nobody made
-NO_ESTIMATE = (math.nan,) * 5
 
 
 class AgentNode(Managed, Node):
@@ -422,8 +426,7 @@ class AgentNode(Managed, Node):
             self.get_logger().info(f"driving again ({self.stopped_reason} cleared)")
         self.stopped_reason, self.stop_logged, self.decided = "", False, True
         v, omega = sent_command(decision, t, pose, self.limits, self.safety)
-        # the leader's estimate of itself is its state: its pose and the command it sends
-        estimate = (*pose, float(v), float(omega)) if self.agent_index == 0 else decision.leader_estimate or NO_ESTIMATE
+        estimate = shared_estimate(decision, pose, v, omega, leader=self.agent_index == 0)
         self._publish(
             t, pose, float(v), float(omega), decision.consensus_heading, decision.consensus_speed, True, "ok", estimate
         )

@@ -10,6 +10,9 @@ if TYPE_CHECKING:
     from cmas_common.actuators import ActuatorLimits
     from cmas_common.safety_layer import SafetyLayer
 
+#: (x, y, heading, v, omega) of an estimate nobody made
+NO_ESTIMATE = (math.nan,) * 5
+
 
 @dataclass(frozen=True)
 class AgentDecision:
@@ -63,3 +66,14 @@ def sent_command(
     if safety is not None:
         v, omega = safety.apply(t, pose, float(v), float(omega), decision.goal_distance)
     return float(v), float(omega)
+
+
+def shared_estimate(
+    decision: AgentDecision, pose: tuple[float, float, float], v: float, omega: float, leader: bool
+) -> tuple[float, ...]:
+    """The leader estimate an agent publishes with the command (v, omega) it sent for ``decision``:
+    the leader's of itself is its pose and that command; a follower's its observer's
+    (:data:`NO_ESTIMATE` without one)."""
+    if leader:
+        return (*pose, float(v), float(omega))
+    return tuple(decision.leader_estimate or NO_ESTIMATE)

@@ -42,7 +42,7 @@ import numpy as np
 from cmas_common.actuators import ActuatorLimits
 from cmas_common.agent_parameters import PARAMETERS as AGENT_PARAMETERS
 from cmas_common.agent_parameters import SAFETY
-from cmas_common.decisions import AgentDecision, sent_command
+from cmas_common.decisions import NO_ESTIMATE, AgentDecision, sent_command, shared_estimate
 from cmas_common.impairments import Inbox, channels_from_parameters
 from cmas_common.parameters import as_declared, flat_names
 from cmas_common.safety_layer import SafetyLayer, safety_layer_from_parameters
@@ -61,7 +61,6 @@ from cmas_tools.analysis.replay_record import (
 )
 
 CANDIDATES = 3  # the newest message sent before a command, and the two before it
-NO_ESTIMATE = (math.nan,) * 5  # the leader estimate of an agent that runs no observer, or stops
 _REPORT = "/surroundings"  # the channel of the filter's reports (no agent id has a slash)
 
 
@@ -142,9 +141,9 @@ class Replica:
         if not decision.ok:
             return Outcome(0.0, 0.0, decision.status)
         v, omega = sent_command(decision, t, pose, self.limits, self.safety)
-        estimate = (*pose, v, omega) if self.leader else decision.leader_estimate or NO_ESTIMATE
+        estimate = shared_estimate(decision, pose, v, omega, self.leader)
         speed = self.law.consensus.speed if isinstance(self.law, FollowerCore) else math.nan
-        return Outcome(v, omega, "ok", float(decision.consensus_speed), tuple(estimate), speed)
+        return Outcome(v, omega, "ok", float(decision.consensus_speed), estimate, speed)
 
     @property
     def sources(self) -> list[str]:
