@@ -48,7 +48,7 @@ import yaml
 
 from cmas_common.fields import load_yaml
 from cmas_follower.formation import SHAPES, shape
-from cmas_tools.scenario import Scenario, scenario_from_dict
+from cmas_tools.scenario import DRIVE_KEYS, Scenario, scenario_from_dict
 from cmas_tools.scenario_fields import MAX_COORDINATE, MAX_WEIGHT
 
 GRAPHS = ("chain", "star", "tree", "random-tree", "ring-with-leader", "k-nearest")
@@ -329,7 +329,7 @@ def team_scenario(spec: TeamSpec, base: Scenario) -> dict[str, Any]:
 
 def _drive(base: Scenario) -> dict[str, float]:
     """The base's drives' accelerations (``limits.v_accel_max``, ``omega_accel_max``) it gives."""
-    given = {"v_accel_max": base.drive.v_accel_max, "omega_accel_max": base.drive.omega_accel_max}
+    given = {key: getattr(base.drive, key) for key in DRIVE_KEYS}
     return {key: value for key, value in given.items() if value is not None}
 
 
